@@ -1,0 +1,53 @@
+"""Errors raised by lumptrack.
+
+Every error says what was wrong and, where it can, what would be right. All derive
+from :class:`LumptrackError`; settings errors are also :class:`ValueError`, so code that
+already catches ``ValueError`` keeps working.
+"""
+
+from __future__ import annotations
+
+
+class LumptrackError(Exception):
+    """Base class of every error lumptrack raises on purpose."""
+
+
+class RobotModelError(LumptrackError):
+    """A robot description cannot be loaded or is physically invalid."""
+
+
+class UnknownRobotError(RobotModelError, KeyError):
+    """A robot name is not in the registry; the message lists the known names."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class UnsupportedJointError(RobotModelError):
+    """A joint lumptrack cannot control (not 1-DOF, or a mimic joint)."""
+
+
+class SettingsError(LumptrackError, ValueError):
+    """A number or array given by the user has the wrong shape, sign or value."""
+
+
+class ReferenceTrackingError(LumptrackError):
+    """A reference trajectory cannot be produced (out of reach, singular, wrong size)."""
+
+
+class SimulationDivergedError(LumptrackError):
+    """A closed-loop run produced a non-finite or exploding state.
+
+    Attributes:
+        time: Simulated time of the failure in [s].
+        joint: Name of the first offending joint, or ``None``.
+    """
+
+    def __init__(self, message: str, *, time: float, joint: str | None = None):
+        super().__init__(message)
+        self.time = time
+        self.joint = joint
+
+
+class ResultFileError(LumptrackError):
+    """A saved result is missing, corrupt or of another format version."""

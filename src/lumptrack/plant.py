@@ -1,0 +1,263 @@
+r"""The simulated *true* plant.
+
+.. math::
+
+    M(q)\,\ddot q + C(q,\dot q)\,\dot q + G(q) + B(\dot q) = \tau + \tau_d
+
+The rigid-body part is Pinocchio's ABA on the true model, which may differ from the
+nominal URDF (scaled masses and inertias, a payload). Friction, disturbances and torque
+limits are applied here: Pinocchio's ``aba`` ignores the URDF's damping, friction and
+effort fields. Positions move on the configuration manifold with a fixed-step RK4.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from lumptrack.configuration import ConfigurationSpace
+from lumptrack.disturbances import Disturbance, NoDisturbance
+from lumptrack.errors import SettingsError
+from lumptrack.friction import JointFriction
+from lumptrack.robots import Robot
+
+# -- true model ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A rigid mass attached to a frame of the robot.
+
+    Attributes:
+        frame: Name of the frame it is attached to (e.g. the end effector).
+        mass: [kg], > 0.
+        com: Centre of mass in the frame [m], shape ``(3,)``.
+        inertia: Rotational inertia about the centre of mass [kg·m²], ``(3, 3)``;
+            default a point mass.
+    """
+
+    frame: str
+    mass: float
+    com: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    inertia: tuple[tuple[float, ...], ...] | None = None
+
+
+def perturbed_model(
+    robot: Robot,
+    *,
+    mass_scale: float | Mapping[str, float] = 1.0,
+    inertia_scale: float | Mapping[str, float] | None = None,
+    payloads: Sequence[Payload] = (),
+) -> pin.Model:
+    """A copy of the robot's model with scaled bodies and added payloads.
+
+    Args:
+        robot: The nominal robot (its model is not modified).
+        mass_scale: Factor on the mass of every body, or a mapping joint name → factor
+            for the body each joint moves (others keep 1). The centre of mass is kept.
+        inertia_scale: Factor on the rotational inertia about the centre of mass, in the
+            same form; default: the same as ``mass_scale`` (a uniformly denser body).
+        payloads: Masses added at named frames.
+
+    Returns:
+        A new Pinocchio model.
+    """
+    model = pin.Model(robot.model)
+    inertia_scale = mass_scale if inertia_scale is None else inertia_scale
+    for jid in range(1, model.njoints):
+        name = model.names[jid]
+        ms = _factor(mass_scale, name, robot, "mass_scale")
+        js = _factor(inertia_scale, name, robot, "inertia_scale")
+        old = model.inertias[jid]
+        model.inertias[jid] = pin.Inertia(old.mass * ms, old.lever.copy(), old.inertia * js)
+    for payload in payloads:
+        if not (np.isfinite(payload.mass) and payload.mass > 0):
+            raise SettingsError(f"payload mass must be finite and > 0 [kg], got {payload.mass}")
+        frame_id = robot.frame_id(payload.frame)
+        frame = model.frames[frame_id]
+        rot = np.zeros((3, 3)) if payload.inertia is None else np.asarray(payload.inertia, float)
+        local = pin.Inertia(payload.mass, np.asarray(payload.com, float), rot)
+        joint = frame.parentJoint
+        model.inertias[joint] = model.inertias[joint] + frame.placement.act(local)
+    return model
+
+
+def _factor(scale: float | Mapping[str, float], joint: str, robot: Robot, what: str) -> float:
+    if isinstance(scale, Mapping):
+        unknown = set(scale) - set(robot.joint_names)
+        if unknown:
+            raise SettingsError(
+                f"{what} names unknown joints {sorted(unknown)}; joints are {robot.joint_names}"
+            )
+        value = float(scale.get(joint, 1.0))
+    else:
+        value = float(scale)
+    if not (np.isfinite(value) and value > 0):
+        raise SettingsError(f"{what} must be finite and > 0, got {value} for joint '{joint}'")
+    return value
+
+
+# -- plant ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ModelChange:
+    """The true model switches to ``model`` from time ``time`` [s] on (a payload picked up)."""
+
+    time: float
+    model: pin.Model
+
+
+@dataclass(eq=False)
+class Plant:
+    """The true robot: perturbed model, friction, disturbances and torque limits.
+
+    Attributes:
+        robot: Nominal robot (joint names, limits, configuration space).
+        model: True model at t = 0; default the robot's nominal model.
+        friction: Joint friction; default none.
+        disturbance: External torques τ_d(t); default none.
+        torque_limits: Symmetric actuator limits [N·m], shape ``(nv,)``; ``inf`` means
+            none. Default: the URDF effort limits (a URDF 0 means none).
+        substeps: RK4 steps per control period, ≥ 1.
+        changes: Later switches of the true model, sorted by time.
+    """
+
+    robot: Robot
+    model: pin.Model | None = None
+    friction: JointFriction | None = None
+    disturbance: Disturbance | None = None
+    torque_limits: np.ndarray | None = None
+    substeps: int = 4
+    changes: Sequence[ModelChange] = ()
+    _space: ConfigurationSpace = field(init=False, repr=False)
+
+    def __post_init__(self):
+        nv = self.robot.nv
+        if self.model is None:
+            self.model = self.robot.model
+        if self.model.nq != self.robot.nq or self.model.nv != nv:
+            raise SettingsError(
+                f"true model has nq = {self.model.nq}, nv = {self.model.nv}; robot "
+                f"'{self.robot.name}' has nq = {self.robot.nq}, nv = {nv}"
+            )
+        if self.friction is None:
+            self.friction = JointFriction.zero(nv)
+        self.friction = self.friction.for_joints(nv)
+        if self.disturbance is None:
+            self.disturbance = NoDisturbance(nv)
+        probe = np.asarray(self.disturbance.torque(0.0))
+        if probe.shape != (nv,):
+            raise SettingsError(f"disturbance gives shape {probe.shape} at t = 0, expected ({nv},)")
+        if self.torque_limits is None:
+            self.torque_limits = self.robot.effort_limits
+        limits = np.asarray(self.torque_limits, dtype=float)
+        if limits.ndim == 0:
+            limits = np.full(nv, float(limits))
+        if limits.shape != (nv,) or np.any(np.isnan(limits)) or np.any(limits <= 0):
+            raise SettingsError(
+                f"torque_limits must be {nv} values > 0 [N·m] (inf for none), got {limits}"
+            )
+        self.torque_limits = limits
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise SettingsError(f"substeps must be an integer ≥ 1, got {self.substeps}")
+        self.substeps = int(self.substeps)
+        self.changes = tuple(sorted(self.changes, key=lambda c: c.time))
+        for change in self.changes:
+            if change.model.nv != nv or change.model.nq != self.robot.nq:
+                raise SettingsError("a model change must keep the robot's joints")
+        self._space = ConfigurationSpace(self.model)
+        self._datas = {id(m): m.createData() for m in self._models()}
+
+    def _models(self) -> list[pin.Model]:
+        return [self.model, *(c.model for c in self.changes)]
+
+    @property
+    def nv(self) -> int:
+        """Number of joints."""
+        return self.robot.nv
+
+    @property
+    def space(self) -> ConfigurationSpace:
+        """Configuration-space arithmetic of the plant."""
+        return self._space
+
+    def model_at(self, t: float) -> pin.Model:
+        """The true model in force at time ``t`` [s]."""
+        model = self.model
+        for change in self.changes:
+            if t >= change.time:
+                model = change.model
+        return model
+
+    def saturate(self, tau: np.ndarray) -> np.ndarray:
+        """Clip a commanded torque to the actuator limits [N·m]."""
+        return np.clip(tau, -self.torque_limits, self.torque_limits)
+
+    def acceleration(
+        self,
+        t: float,
+        q: np.ndarray,
+        v: np.ndarray,
+        tau: np.ndarray,
+        model: pin.Model | None = None,
+    ) -> np.ndarray:
+        """True joint acceleration q̈ [rad/s²] under applied torque ``tau`` [N·m]."""
+        model = self.model_at(t) if model is None else model
+        total = tau + self.disturbance.torque(t) - self.friction.torque(v)
+        return pin.aba(model, self._datas[id(model)], q, v, total)
+
+    def step(
+        self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance the state over one control period with ``tau`` held.
+
+        Args:
+            t: Start time [s].
+            q: Configuration at ``t``, shape ``(nq,)``.
+            v: Velocity at ``t`` [rad/s], shape ``(nv,)``.
+            tau: Applied (already saturated) torque [N·m], held constant, ``(nv,)``.
+            dt: Control period [s].
+
+        Returns:
+            ``(q, v, a0)``: the state at ``t + dt`` and the acceleration at ``t``
+            [rad/s²] (the first RK4 stage, so the true η at the sample costs nothing).
+        """
+        model = self.model_at(t)
+        data = self._datas[id(model)]
+        space = self._space
+        friction = self.friction.torque
+        disturbance = self.disturbance.torque
+        h = dt / self.substeps
+        a0 = None
+        for i in range(self.substeps):
+            ti = t + i * h
+            d0, dm, d1 = disturbance(ti), disturbance(ti + 0.5 * h), disturbance(ti + h)
+            k1v = v
+            k1a = pin.aba(model, data, q, v, tau + d0 - friction(v))
+            if a0 is None:
+                a0 = k1a.copy()
+            k2v = v + 0.5 * h * k1a
+            k2a = pin.aba(
+                model, data, space.integrate(q, 0.5 * h * k1v), k2v, tau + dm - friction(k2v)
+            )
+            k3v = v + 0.5 * h * k2a
+            k3a = pin.aba(
+                model, data, space.integrate(q, 0.5 * h * k2v), k3v, tau + dm - friction(k3v)
+            )
+            k4v = v + h * k3a
+            k4a = pin.aba(model, data, space.integrate(q, h * k3v), k4v, tau + d1 - friction(k4v))
+            q = space.integrate(q, (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
+            v = v + (h / 6.0) * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
+        return q, v, a0
+
+    def energy(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> float:
+        """Kinetic plus potential energy of the true model [J]."""
+        model = self.model_at(t)
+        data = self._datas[id(model)]
+        return float(
+            pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
+        )

@@ -1,0 +1,24 @@
+"""Shared fixtures: the registry of robot models every core test runs on."""
+
+from __future__ import annotations
+
+from functools import cache
+
+import pytest
+
+from lumptrack.robots import Robot, load_robot
+
+# The generated RR arm, arms from example-robot-data (one with continuous joints, one
+# with locked fingers) and a degenerate 2-link pendulum without limits.
+CORE_ROBOTS = ("rr", "double_pendulum", "ur5", "panda", "kinova", "z1", "xarm7", "so101")
+
+
+@cache
+def robot(name: str) -> Robot:
+    """Load each robot once per test session."""
+    return load_robot(name)
+
+
+@pytest.fixture(params=CORE_ROBOTS)
+def any_robot(request) -> Robot:
+    return robot(request.param)
