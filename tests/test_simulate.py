@@ -110,3 +110,19 @@ def test_wrong_initial_state_is_refused():
     r, plant, ctrl, ref = _setup()
     with pytest.raises(SettingsError, match=r"q0 must have shape \(2,\)"):
         simulate(plant, ctrl, ref, duration=0.1, Ts=1e-3, q0=np.zeros(3))
+
+
+def test_json_files_are_atomic_and_versioned(tmp_path):
+    from lumptrack.io import read_json, write_json
+
+    path = write_json(tmp_path / "m.json", {"a": 1.5})
+    assert read_json(path) == {"format_version": 1, "a": 1.5}
+    path.write_text('{"format_version": 99}')
+    with pytest.raises(ResultFileError, match="version 99"):
+        read_json(path)
+    path.write_text('{"format_version": 1, "a": ')
+    with pytest.raises(ResultFileError, match="corrupt"):
+        read_json(path)
+    with pytest.raises(ValueError):
+        write_json(tmp_path / "nan.json", {"a": float("nan")})  # never NaN on disk
+    assert not list(tmp_path.glob("*.tmp"))

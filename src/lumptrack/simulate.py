@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -20,11 +19,10 @@ import numpy as np
 from lumptrack.controllers import Controller, ReferenceSample, TrueState, check_A_e
 from lumptrack.errors import ResultFileError, SettingsError, SimulationDivergedError
 from lumptrack.estimator import check_period
+from lumptrack.io import FORMAT_VERSION, atomic_write, check_version
 from lumptrack.plant import Plant
 from lumptrack.references import Reference
 from lumptrack.sensors import IdealSensor, Sensor
-
-RESULT_FORMAT_VERSION = 1
 
 DIVERGENCE_SPEED = 1e3
 """A joint faster than this [rad/s or m/s] is taken as a diverged run."""
@@ -88,9 +86,8 @@ class SimulationResult:
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the result to a ``.npz`` file atomically (no half-written file is left)."""
-        path = Path(path)
         meta = {
-            "format_version": RESULT_FORMAT_VERSION,
+            "format_version": FORMAT_VERSION,
             "Ts": self.Ts,
             "robot": self.robot,
             "controller": self.controller,
@@ -98,16 +95,9 @@ class SimulationResult:
             "info": self.info,
         }
         arrays = {name: getattr(self, name) for name in self._ARRAYS}
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as file:
-                np.savez_compressed(file, meta=np.array(json.dumps(meta)), **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        with atomic_write(path) as file:
+            np.savez_compressed(file, meta=np.array(json.dumps(meta)), **arrays)
+        return Path(path)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SimulationResult:
@@ -127,12 +117,7 @@ class SimulationResult:
             raise ResultFileError(
                 f"result file '{path}' is corrupt or not a lumptrack result: {exc}"
             ) from exc
-        version = meta.get("format_version")
-        if version != RESULT_FORMAT_VERSION:
-            raise ResultFileError(
-                f"result file '{path}' has format version {version}; this lumptrack reads "
-                f"version {RESULT_FORMAT_VERSION}: re-run the simulation to regenerate it"
-            )
+        check_version(meta, path)
         names = {f.name for f in fields(cls)}
         kwargs = {k: v for k, v in meta.items() if k in names}
         return cls(**arrays, **kwargs)
