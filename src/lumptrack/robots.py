@@ -31,7 +31,7 @@ from lumptrack.errors import (
     UnknownRobotError,
     UnsupportedJointError,
 )
-from lumptrack.validation import validate_model
+from lumptrack.validation import validate_model, validate_urdf_xml
 
 # -- example-robot-data --------------------------------------------------------------------
 
@@ -507,18 +507,33 @@ def build_model_from_xml(xml: str, *, source: str = "URDF") -> pin.Model:
         source: File or robot name used in messages.
     """
     try:
-        ET.fromstring(xml)
+        root = ET.fromstring(xml)
     except ET.ParseError as exc:
         raise RobotModelError(f"'{source}' is not well-formed XML: {exc}") from exc
+    validate_urdf_xml(root, source)
     with _captured_stderr() as captured:
         try:
             model = pin.buildModelFromXML(xml)
         except (ValueError, RuntimeError, IndexError) as exc:
-            reason = captured.text().strip()
+            reason = _parser_reason(captured.text())
             raise RobotModelError(
-                f"Pinocchio cannot parse '{source}': {exc}" + (f" ({reason})" if reason else "")
+                f"Pinocchio cannot parse '{source}': "
+                + (f"{reason} ({exc})" if reason else f"{exc} (the parser printed no reason)")
             ) from exc
     return model
+
+
+def _parser_reason(printed: str) -> str:
+    """The reasons urdfdom printed, one sentence each, without its source-file locations."""
+    reasons = []
+    for line in printed.splitlines():
+        line = line.strip()
+        if not line or line.startswith("at line "):
+            continue
+        line = line.removeprefix("Error:").strip()
+        if line and line not in reasons:
+            reasons.append(line)
+    return "; ".join(reasons)
 
 
 def _refuse_mimic_joints(xml: str, locked: Sequence[str]) -> None:
