@@ -1,4 +1,4 @@
-"""Randomly corrupted URDFs either load into a model with finite dynamics or raise a lumptrack error.
+"""Corrupted URDFs either load into a model with finite dynamics or raise a lumptrack error.
 
 Corruptions of the RR arm's and the UR5's URDF text, seeded: a deleted element, two
 numbers swapped, one number replaced by NaN, ±inf, its negative, zero, a huge value or a
