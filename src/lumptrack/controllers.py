@@ -114,6 +114,14 @@ def check_A_e(A_e: np.ndarray, nv: int) -> np.ndarray:
         )
     if not np.all(np.isfinite(A_e)):
         raise SettingsError(f"A_e must be finite, got {A_e}")
+    diagonal = np.diag(A_e)
+    if np.any(diagonal <= 0):
+        k = int(np.argmax(diagonal <= 0))
+        raise SettingsError(
+            f"A_e[{k}, {k}] = {diagonal[k]:g} is not > 0, but every diagonal entry of M⁻¹ is "
+            "positive (M is positive definite): this A_e can never be sign-consistent with "
+            "M⁻¹; give positive diagonal entries"
+        )
     cond = np.linalg.cond(A_e)
     if not np.isfinite(cond) or cond > 1e12:
         raise SettingsError(

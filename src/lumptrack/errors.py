@@ -41,13 +41,35 @@ class SimulationDivergedError(LumptrackError):
     Attributes:
         time: Simulated time of the failure in [s].
         joint: Name of the first offending joint, or ``None``.
+        causes: Likely causes found by cheap checks at the failing state, most likely
+            first (see :mod:`lumptrack.diagnosis`); empty when none was checked.
     """
 
-    def __init__(self, message: str, *, time: float, joint: str | None = None):
+    def __init__(
+        self,
+        message: str,
+        *,
+        time: float,
+        joint: str | None = None,
+        causes: tuple[str, ...] = (),
+    ):
         super().__init__(message)
         self.time = time
         self.joint = joint
+        self.causes = tuple(causes)
+
+
+class SensorError(LumptrackError):
+    """A sensor gave measurements the closed loop cannot use (wrong shape, none at all)."""
 
 
 class ResultFileError(LumptrackError):
     """A saved result is missing, corrupt or of another format version."""
+
+
+class LumptrackWarning(UserWarning):
+    """Base class of the warnings lumptrack issues: the run goes on, but look at this."""
+
+
+class ReferenceJumpWarning(LumptrackWarning):
+    """The reference starts away from the robot's initial state: the run begins with a step."""

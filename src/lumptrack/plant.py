@@ -20,9 +20,10 @@ import pinocchio as pin
 
 from lumptrack.configuration import ConfigurationSpace
 from lumptrack.disturbances import Disturbance, NoDisturbance
-from lumptrack.errors import SettingsError
+from lumptrack.errors import RobotModelError, SettingsError
 from lumptrack.friction import JointFriction
 from lumptrack.robots import Robot
+from lumptrack.validation import check_inertia, validate_model
 
 # -- true model ----------------------------------------------------------------------------
 
@@ -43,6 +44,21 @@ class Payload:
     mass: float
     com: tuple[float, float, float] = (0.0, 0.0, 0.0)
     inertia: tuple[tuple[float, ...], ...] | None = None
+
+    def __post_init__(self):
+        mass = float(self.mass)
+        if not (np.isfinite(mass) and mass > 0):
+            raise SettingsError(f"payload mass must be finite and > 0 [kg], got {self.mass}")
+        com = np.asarray(self.com, dtype=float)
+        if com.shape != (3,):
+            raise SettingsError(f"payload com must be 3 numbers [m], got shape {com.shape}")
+        rot = np.zeros((3, 3)) if self.inertia is None else np.asarray(self.inertia, float)
+        if rot.shape != (3, 3):
+            raise SettingsError(f"payload inertia must be a 3×3 matrix, got shape {rot.shape}")
+        try:
+            check_inertia(mass, com, rot, f"the payload at frame '{self.frame}'")
+        except RobotModelError as exc:
+            raise SettingsError(str(exc)) from None
 
 
 def perturbed_model(
@@ -110,6 +126,10 @@ class ModelChange:
     time: float
     model: pin.Model
 
+    def __post_init__(self):
+        if not (np.isfinite(self.time) and self.time >= 0):
+            raise SettingsError(f"model change time must be finite and ≥ 0 [s], got {self.time}")
+
 
 @dataclass(eq=False)
 class Plant:
@@ -162,13 +182,21 @@ class Plant:
                 f"torque_limits must be {nv} values > 0 [N·m] (inf for none), got {limits}"
             )
         self.torque_limits = limits
-        if int(self.substeps) != self.substeps or self.substeps < 1:
+        if (
+            not np.isfinite(self.substeps)
+            or int(self.substeps) != self.substeps
+            or self.substeps < 1
+        ):
             raise SettingsError(f"substeps must be an integer ≥ 1, got {self.substeps}")
         self.substeps = int(self.substeps)
         self.changes = tuple(sorted(self.changes, key=lambda c: c.time))
         for change in self.changes:
             if change.model.nv != nv or change.model.nq != self.robot.nq:
                 raise SettingsError("a model change must keep the robot's joints")
+        for label, model in [("true model", self.model)] + [
+            (f"model change at t = {c.time:g} s", c.model) for c in self.changes
+        ]:
+            validate_model(model, f"{self.robot.name} ({label})")
         self._space = ConfigurationSpace(self.model)
         self._datas = {id(m): m.createData() for m in self._models()}
 

@@ -4,12 +4,31 @@ Every ``Ts`` the controller reads the measured configuration (the true position 
 sample instant) and returns a torque; the torque is saturated and held (zero-order hold)
 while the plant integrates its RK4 substeps. The torque actually applied is handed back
 to the controller at the next sample, so its estimator sees what the plant felt.
+
+Faults the loop survives or reports:
+
+- a *dropout* (a measurement with non-finite entries) is replaced, joint by joint, by the
+  last good sample of that joint and counted (``info["dropouts"]``: samples with any
+  held joint; ``info["dropouts_per_joint"]``). Before every joint has delivered one
+  finite sample the controller is not started and the actuators apply zero torque (a
+  drive has no position to act on yet); it then starts bumplessly from the first
+  complete measurement (``info["startup_samples"]``). A run with no complete
+  measurement at all raises :class:`~lumptrack.errors.SensorError`;
+- a reference that is non-finite or leaves the joint limits (the workspace) is refused
+  before the run with the first time it does so;
+- a reference that starts away from the given initial state gives a
+  :class:`~lumptrack.errors.ReferenceJumpWarning` with the size of the jump;
+- a diverging run raises :class:`~lumptrack.errors.SimulationDivergedError` with the
+  time, the joint and the likely causes (:mod:`lumptrack.diagnosis`).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import warnings
+import zipfile
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -17,7 +36,15 @@ from pathlib import Path
 import numpy as np
 
 from lumptrack.controllers import Controller, ReferenceSample, TrueState, check_A_e
-from lumptrack.errors import ResultFileError, SettingsError, SimulationDivergedError
+from lumptrack.diagnosis import divergence_causes
+from lumptrack.errors import (
+    ReferenceJumpWarning,
+    ReferenceTrackingError,
+    ResultFileError,
+    SensorError,
+    SettingsError,
+    SimulationDivergedError,
+)
 from lumptrack.estimator import check_period
 from lumptrack.io import FORMAT_VERSION, atomic_write, check_version
 from lumptrack.plant import Plant
@@ -26,6 +53,12 @@ from lumptrack.sensors import IdealSensor, Sensor
 
 DIVERGENCE_SPEED = 1e3
 """A joint faster than this [rad/s or m/s] is taken as a diverged run."""
+
+REFERENCE_JUMP_POSITION = 0.05
+"""Initial |q0 ⊖ q_r(0)| [rad or m] on any joint above which a warning is given."""
+
+LIMIT_TOLERANCE = 1e-9
+"""Slack [rad or m] allowed on the joint limits when checking a reference."""
 
 
 @dataclass(eq=False)
@@ -113,14 +146,42 @@ class SimulationResult:
             with np.load(path, allow_pickle=False) as data:
                 meta = json.loads(str(data["meta"]))
                 arrays = {name: np.array(data[name]) for name in cls._ARRAYS}
-        except (OSError, ValueError, KeyError, EOFError) as exc:
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
             raise ResultFileError(
-                f"result file '{path}' is corrupt or not a lumptrack result: {exc}"
+                f"result file '{path}' is corrupt, truncated or not a lumptrack result "
+                f"({type(exc).__name__}: {exc}); re-run the command that made it"
             ) from exc
         check_version(meta, path)
         names = {f.name for f in fields(cls)}
         kwargs = {k: v for k, v in meta.items() if k in names}
+        _check_loaded_shapes(arrays, kwargs, path)
         return cls(**arrays, **kwargs)
+
+
+def _check_loaded_shapes(arrays: dict[str, np.ndarray], meta: dict, path: Path) -> None:
+    """Refuse a result whose arrays do not fit together (a foreign or tampered file)."""
+    t = arrays["t"]
+    nv = len(meta.get("joint_names", ()))
+    Ts = meta.get("Ts")
+    if not (isinstance(Ts, int | float) and np.isfinite(Ts) and Ts > 0):
+        raise ResultFileError(f"result file '{path}' has an invalid period Ts = {Ts!r}")
+    if t.ndim != 1 or nv == 0:
+        raise ResultFileError(
+            f"result file '{path}' has t of shape {t.shape} and {nv} joint names; expected "
+            "t of shape (N,) and at least one joint"
+        )
+    n = t.size
+    nq = arrays["q"].shape[1] if arrays["q"].ndim == 2 else -1
+    for name, value in arrays.items():
+        if name == "t":
+            continue
+        width = nq if name in ("q", "q_ref", "y") else nv
+        if value.shape != (n, width) or value.dtype.kind != "f":
+            raise ResultFileError(
+                f"result file '{path}': array '{name}' has shape {value.shape} and dtype "
+                f"{value.dtype}, expected ({n}, {width}) floats for {n} samples, nq = {nq}, "
+                f"nv = {nv}"
+            )
 
 
 def simulate(
@@ -174,12 +235,15 @@ def simulate(
             f"reference gives shapes {q_ref.shape}, {v_ref.shape}, {a_ref.shape}; robot "
             f"'{robot.name}' needs ({n}, {nq}), ({n}, {nv}), ({n}, {nv})"
         )
+    _check_reference_path(robot, t, q_ref, v_ref, a_ref)
+    _check_controller(controller, robot, Ts)
     if A_e is None:
         A_e = getattr(controller, "A_e", None)
     A_e = None if A_e is None else check_A_e(A_e, nv)
 
     q = robot.check_configuration(q_ref[0] if q0 is None else q0, "q0")
     v = np.zeros(nv) if v0 is None else robot.check_velocity_vector(v0, "v0")
+    _warn_if_reference_jumps(robot, plant, q, q_ref[0])
     Q, V = np.empty((n, nq)), np.empty((n, nv))
     TAU, CMD, QDD = np.empty((n, nv)), np.empty((n, nv)), np.empty((n, nv))
     VHAT, EHAT = np.full((n, nv), np.nan), np.full((n, nv), np.nan)
@@ -187,39 +251,56 @@ def simulate(
     sensor = IdealSensor() if sensor is None else sensor
     sensor.reset()
     measured = np.empty((n, nq))
-    last_good = q.copy()
+    joint_of_q = _joint_of_each_coordinate(robot)
+    last_good = np.full(nq, np.nan)
     dropouts = 0
+    dropouts_per_joint = np.zeros(nv, dtype=int)
+    started = False
+    startup = 0
     applied = None
     wants_state = controller.requires_true_state
     report_every = max(1, n // 50)
     for k in range(n):
         tk = t[k]
         ref = ReferenceSample(q_ref[k], v_ref[k], a_ref[k])
-        y = sensor.measure(tk, q)
-        if np.all(np.isfinite(y)):
-            last_good = y
-        else:
-            y = last_good
+        y = _measure(sensor, tk, q, nq)
+        bad = ~np.isfinite(y)
+        if np.any(bad):
+            held = np.isin(joint_of_q, joint_of_q[bad])
+            y = np.where(held, last_good, y)
             dropouts += 1
+            dropouts_per_joint[np.unique(joint_of_q[bad])] += 1
+        last_good = y
         measured[k] = y
-        command = controller.update(
-            tk, y, ref, applied_torque=applied,
-            true_state=TrueState(q.copy(), v.copy()) if wants_state else None,
-        )  # fmt: skip
-        if not np.all(np.isfinite(command)):
-            _diverged(robot, tk, command, "the controller's torque command")
+        if not started and not np.all(np.isfinite(y)):
+            startup += 1  # no complete measurement yet: the drives stay off
+            command = np.zeros(nv)
+        else:
+            started = True
+            command = controller.update(
+                tk, y, ref, applied_torque=applied,
+                true_state=TrueState(q.copy(), v.copy()) if wants_state else None,
+            )  # fmt: skip
+            if not np.all(np.isfinite(command)):
+                _diverged(plant, controller, tk, q, command, "the controller's torque command")
+            vh, eh = controller.velocity_estimate, controller.eta_estimate
+            if vh is not None:
+                VHAT[k] = vh
+            if eh is not None:
+                EHAT[k] = eh
         applied = plant.saturate(command)
         Q[k], V[k], CMD[k], TAU[k] = q, v, command, applied
-        vh, eh = controller.velocity_estimate, controller.eta_estimate
-        if vh is not None:
-            VHAT[k] = vh
-        if eh is not None:
-            EHAT[k] = eh
+        q_last = q
         q, v, QDD[k] = plant.step(tk, q, v, applied, Ts)
         if not (np.all(np.isfinite(q)) and np.all(np.abs(v) < DIVERGENCE_SPEED)):
-            _diverged(robot, tk + Ts, v, "the joint velocity")
+            _diverged(plant, controller, tk + Ts, q_last, v, "the joint velocity")
         if progress is not None and k % report_every == 0:
             progress(k / n)
+    if not started:
+        raise SensorError(
+            f"the sensor gave no complete (all-finite) measurement in the whole run of {n} "
+            f"samples ({duration:g} s): every sample had a dropout on some joint"
+        )
     if progress is not None:
         progress(1.0)
     eta = QDD - TAU @ A_e.T if A_e is not None else np.full((n, nv), np.nan)
@@ -228,19 +309,105 @@ def simulate(
         v_hat=VHAT, eta_hat=EHAT, eta=eta, qdd=QDD,
         friction=plant.friction.torque(V), disturbance=plant.disturbance.torque(t),
         y=measured, Ts=Ts, robot=robot.name, controller=controller.name,
-        joint_names=robot.joint_names, info={"dropouts": dropouts},
+        joint_names=robot.joint_names,
+        info={
+            "dropouts": dropouts,
+            "dropouts_per_joint": dropouts_per_joint.tolist(),
+            "startup_samples": startup,
+        },
     )  # fmt: skip
 
 
-def _diverged(robot, time: float, values: np.ndarray, what: str) -> None:
+def _measure(sensor: Sensor, t: float, q: np.ndarray, nq: int) -> np.ndarray:
+    y = np.asarray(sensor.measure(t, q.copy()), dtype=float)
+    if y.shape != (nq,):
+        raise SensorError(
+            f"sensor {type(sensor).__name__} returned a measurement of shape {y.shape} at "
+            f"t = {t:.4f} s; it must return the configuration, shape ({nq},)"
+        )
+    return y
+
+
+def _joint_of_each_coordinate(robot) -> np.ndarray:
+    """Index of the joint each configuration coordinate belongs to, shape ``(nq,)``."""
+    owner = np.empty(robot.nq, dtype=int)
+    for index, joint in enumerate(robot.joints):
+        width = 2 if joint.kind == "continuous" else 1
+        owner[joint.idx_q : joint.idx_q + width] = index
+    return owner
+
+
+def _check_reference_path(robot, t, q_ref, v_ref, a_ref) -> None:
+    """Refuse a reference that is non-finite or leaves the joint limits, with its first time."""
+    for name, values in (("q_r", q_ref), ("q̇_r", v_ref), ("q̈_r", a_ref)):
+        bad = ~np.isfinite(values)
+        if np.any(bad):
+            k, i = np.argwhere(bad)[0]
+            raise ReferenceTrackingError(
+                f"the reference is not finite: {name} = {values[k, i]} at t = {t[k]:.4f} s "
+                f"(coordinate {i}); fix the reference before running"
+            )
+    for joint in robot.joints:
+        if joint.kind == "continuous":
+            continue
+        theta = q_ref[:, joint.idx_q]
+        outside = (theta < joint.lower - LIMIT_TOLERANCE) | (theta > joint.upper + LIMIT_TOLERANCE)
+        if np.any(outside):
+            k = int(np.argmax(outside))
+            raise ReferenceTrackingError(
+                f"the reference leaves the workspace at t = {t[k]:.4f} s: joint '{joint.name}' "
+                f"at {theta[k]:.4g} is outside its limits [{joint.lower:.4g}, {joint.upper:.4g}]"
+                "; shrink the reference or move its centre"
+            )
+
+
+def _check_controller(controller: Controller, robot, Ts: float) -> None:
+    nv = getattr(controller, "nv", robot.nv)
+    if nv != robot.nv:
+        raise SettingsError(
+            f"controller '{controller.name}' is built for {nv} joints; robot '{robot.name}' "
+            f"has {robot.nv} ({', '.join(robot.joint_names)})"
+        )
+    period = getattr(controller, "Ts", None)
+    if period is not None and not np.isclose(period, Ts, rtol=1e-9, atol=0.0):
+        raise SettingsError(
+            f"controller '{controller.name}' was discretized for Ts = {period:g} s but the run "
+            f"uses Ts = {Ts:g} s; its estimator would be wrong: build it with Ts = {Ts:g}"
+        )
+
+
+def _warn_if_reference_jumps(robot, plant, q, q_r0) -> None:
+    offset = plant.space.difference(q_r0, q)
+    k = int(np.argmax(np.abs(offset)))
+    if abs(offset[k]) > REFERENCE_JUMP_POSITION:
+        warnings.warn(
+            f"the reference starts {abs(offset[k]):.4g} rad (or m) away from the initial "
+            f"state on joint '{robot.joint_names[k]}' (q0 ⊖ q_r(0) = "
+            f"{np.round(offset, 4).tolist()}, warning above {REFERENCE_JUMP_POSITION:g}); the "
+            "run starts with a step of that size: start the reference at q0, or blend into it",
+            ReferenceJumpWarning,
+            stacklevel=3,
+        )
+
+
+def _diverged(plant, controller, time: float, q_last, values: np.ndarray, what: str) -> None:
+    robot = plant.robot
     bad = ~np.isfinite(values) | (np.abs(np.nan_to_num(values, nan=np.inf)) >= DIVERGENCE_SPEED)
     index = int(np.flatnonzero(bad)[0]) if np.any(bad) else 0
     joint = robot.joint_names[index] if index < robot.nv else None
+    estimator = getattr(controller, "estimator", None)
+    causes = divergence_causes(
+        plant.model_at(time),
+        q_last,
+        robot.joint_names,
+        A_e=getattr(controller, "A_e", None),
+        lam=getattr(estimator, "lam", None),
+        Ts=getattr(controller, "Ts", None),
+    )
     raise SimulationDivergedError(
         f"simulation diverged at t = {time:.4f} s: {what} of joint '{joint}' is "
-        f"{values[index]:.4g}; likely causes: estimator gain λ too large for the period "
-        "(λ·Ts beyond the sampled stability limit), A_e too far from M⁻¹ (check it with the "
-        "A_e certificate), or tracking gains too high",
+        f"{values[index]:.4g}; likely cause: " + "; also ".join(causes),
         time=time,
         joint=joint,
+        causes=causes,
     )
