@@ -6,14 +6,20 @@ and the controller's settings. Two checks cost almost nothing there (DESIGN.md �
 - the *gain ratio* :math:`G = M^{-1}(q)\,A_e^{-1}` with the **true** inertia at the last
   finite state. The estimator closes a loop through G; for one joint the sampled loop
   (ω_c = 40 rad/s, λ = 500 rad/s, Ts = 1 ms) is stable for roughly
-  :data:`GAIN_RATIO_WINDOW` = 0.1 < g < 3. An eigenvalue above the window means A_e is
-  too small for the real robot (the usual cause of a fast blow-up), below it A_e is far
-  too large (a sluggish, drifting loop). This is a frozen, one-configuration version of
-  the A_e certificate of ``lumptrack.tuning``;
+  :data:`GAIN_RATIO_WINDOW` = 0.1 < g < 3 (DESIGN.md §3). An eigenvalue above the window
+  means A_e is too small for the real robot (the usual cause of a fast blow-up), below
+  it A_e is far too large (a sluggish, drifting loop). This is a frozen,
+  one-configuration version of the A_e certificate of ``lumptrack.tuning``;
 - the *sampling ratio* λ·Ts per joint. Exact discretization keeps the estimator itself
   stable for any λ·Ts, but above :data:`LAMBDA_TS_LIMIT` the closed loop tolerates far
-  less error in A_e: on the RR arm at Ts = 1 ms a gain ratio g = 5 still tracks at
-  λ·Ts = 1 and diverges at λ·Ts = 2 (measured in ``tests/test_bad_input.py``).
+  less error in A_e.
+
+Measured on the RR arm (ω_c = 10 rad/s, Ts = 1 ms, 1 s runs; ``diag M⁻¹(home)`` has
+g = 0.30 and 1.70 at home): A_e three times too small (largest g = 5.1) still tracks to
+0.7 mrad at λ = 300 rad/s; five times (8.5) survives with errors near 1 rad for
+λ·Ts = 0.3 to 1 but diverges within 30 ms at λ·Ts = 2; eight times (13.6) diverges at
+every λ tried. The window is therefore a conservative indicator at lower bandwidths.
+With the nominal diagonal A_e alone, λ·Ts up to 3 stayed stable.
 
 Neither check is a proof; both are stated with their numbers so the user can act.
 """

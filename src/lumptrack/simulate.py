@@ -143,7 +143,7 @@ class SimulationResult:
         if not path.is_file():
             raise ResultFileError(f"result file '{path}' does not exist")
         try:
-            with np.load(path, allow_pickle=False) as data:
+            with open(path, "rb") as file, np.load(file, allow_pickle=False) as data:
                 meta = json.loads(str(data["meta"]))
                 arrays = {name: np.array(data[name]) for name in cls._ARRAYS}
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
