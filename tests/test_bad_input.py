@@ -260,6 +260,7 @@ def _negative_inertia_model():
 
 BAD_SETTINGS = {
     "Ts zero": (lambda: _run(Ts=0.0), SettingsError, ("Ts", "0.0")),
+    "Ts not a number": (lambda: _run(Ts="1ms"), SettingsError, ("Ts", "'1ms'")),
     "duration NaN": (lambda: _run(duration=float("nan")), SettingsError, ("duration", "nan")),
     "duration negative": (lambda: _run(duration=-1.0), SettingsError, ("duration", "-1.0")),
     "controller period differs from the run": (
@@ -614,3 +615,12 @@ def test_truncated_metrics_json_is_refused(tmp_path):
     with pytest.raises(ResultFileError) as info:
         read_json(path)
     _assert_names(info.value, "metrics.json", "corrupt")
+
+
+def test_the_command_line_reports_bad_input_without_a_traceback(capsys):
+    from lumptrack.cli import main
+
+    assert main(["demo", "--robot", "rr", "--Ts", "-0.001", "--duration", "0.01"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("lumptrack: error: ") and "Ts" in err and "-0.001" in err
+    assert "Traceback" not in err

@@ -57,7 +57,10 @@ def check_kappa(kappa: tuple[float, float, float] | np.ndarray) -> np.ndarray:
 
 def check_period(Ts: float) -> float:
     """Return the control period [s] or raise :class:`SettingsError`."""
-    Ts = float(Ts)
+    try:
+        Ts = float(Ts)
+    except (TypeError, ValueError):
+        raise SettingsError(f"the control period Ts must be a number [s], got {Ts!r}") from None
     if not (np.isfinite(Ts) and Ts > 0):
         raise SettingsError(f"the control period Ts must be finite and > 0 [s], got {Ts}")
     return Ts

@@ -224,7 +224,10 @@ def simulate(
     robot = plant.robot
     nq, nv = robot.nq, robot.nv
     Ts = check_period(Ts)
-    duration = float(duration)
+    try:
+        duration = float(duration)
+    except (TypeError, ValueError):
+        raise SettingsError(f"duration must be a number [s], got {duration!r}") from None
     if not (np.isfinite(duration) and duration > 0):
         raise SettingsError(f"duration must be finite and > 0 [s], got {duration}")
     n = max(1, int(round(duration / Ts)))
