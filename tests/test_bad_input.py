@@ -45,6 +45,7 @@ from lumptrack.robots import load_robot
 from lumptrack.rr_arm import rr_arm_urdf
 from lumptrack.sensors import Sensor
 from lumptrack.simulate import SimulationResult, simulate
+from lumptrack.validation import check_inertia, pseudo_inertia
 
 from conftest import robot
 
@@ -67,6 +68,24 @@ def _without_link2_inertial() -> str:
     start = RR_XML.index("<inertial>", RR_XML.index('<link name="link2">'))
     end = RR_XML.index("</inertial>", start) + len("</inertial>")
     return RR_XML[:start] + RR_XML[end:]
+
+
+def _without_link1_inertial(xml: str = RR_XML) -> str:
+    start = xml.index("<inertial>", xml.index('<link name="link1">'))
+    end = xml.index("</inertial>", start) + len("</inertial>")
+    return xml[:start] + xml[end:]
+
+
+def _point_mass_on_joint1_axis() -> str:
+    """Link 1 massless, link 2 a point mass sitting on joint 1's axis at q = 0."""
+    xml = _without_link1_inertial()
+    xml = xml.replace(
+        '<origin xyz="0.145 0.0 0.0" rpy="0.0 -0.0 0.0"/>', '<origin xyz="-0.35 0 0"/>'
+    )
+    return xml.replace(
+        'ixx="1e-05" ixy="0.0" ixz="0.0" iyy="0.004" iyz="0.0" izz="0.004"',
+        'ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"',
+    )
 
 
 def _assert_names(exc: BaseException, *fragments: str) -> None:
@@ -148,6 +167,11 @@ BAD_URDFS = {
         RobotModelError,
         ("joint 'joint2'", "moves nothing with mass", "0 kg"),
     ),
+    "singular mass matrix": (
+        _point_mass_on_joint1_axis(),
+        RobotModelError,
+        ("mass matrix is singular", "joint 'joint1'", "smallest eigenvalue"),
+    ),
     "parent link missing (parser reason)": (
         _edit('<parent link="link1"/>', '<parent link="forearm"/>'),
         RobotModelError,
@@ -201,6 +225,40 @@ def test_the_unbroken_text_loads(tmp_path):
     path = tmp_path / "arm.urdf"
     path.write_text(RR_XML)
     assert load_robot(path).nv == 2
+
+
+def test_a_massless_link_between_joints_is_legitimate(tmp_path):
+    """Link 1 without inertial: joint 1 still moves link 2, M stays positive definite."""
+    path = tmp_path / "arm.urdf"
+    path.write_text(_without_link1_inertial())
+    r = load_robot(path)
+    data = r.model.createData()
+    for q2 in (0.0, 1.0, 2.5):
+        M = pin.crba(r.model, data, np.array([0.3, q2]))
+        assert np.linalg.eigvalsh(np.triu(M) + np.triu(M, 1).T)[0] > 0
+        assert np.all(
+            np.isfinite(pin.aba(r.model, data, np.array([0.3, q2]), np.ones(2), np.ones(2)))
+        )
+
+
+def test_pseudo_inertia_is_psd_exactly_when_the_triangle_inequality_holds():
+    rng = np.random.default_rng(3)
+    agree = {True: 0, False: 0}
+    for _ in range(400):
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        moments = rng.uniform(0.0, 1.0, 3)
+        inertia = R @ np.diag(moments) @ R.T
+        mass, com = rng.uniform(0.1, 2.0), rng.normal(size=3)
+        physical = np.linalg.eigvalsh(pseudo_inertia(mass, com, inertia))[0] >= -1e-12
+        s = np.sort(moments)
+        assert physical == (s[0] + s[1] >= s[2] - 1e-12)
+        agree[physical] += 1
+        if physical:
+            check_inertia(mass, com, inertia, "body")
+        else:
+            with pytest.raises(RobotModelError, match="triangle inequality"):
+                check_inertia(mass, com, inertia, "body")
+    assert min(agree.values()) > 50  # both sides were exercised
 
 
 @pytest.mark.parametrize(
