@@ -137,7 +137,8 @@ class SimulationResult:
         """Read a result written by :meth:`save`.
 
         Raises:
-            ResultFileError: Missing, corrupt, or written by another format version.
+            ResultFileError: Missing, truncated, corrupt, written by another format
+                version, or with arrays whose shapes do not fit together.
         """
         path = Path(path)
         if not path.is_file():
@@ -210,8 +211,9 @@ def simulate(
         v0: Initial velocity [rad/s] ``(nv,)``; default zero.
         A_e: The A_e used to report the true η = q̈ − A_e τ; default the controller's.
         sensor: Position measurement model; default exact positions. A non-finite
-            measurement (a dropout) is replaced by the last good one and counted in
-            ``result.info["dropouts"]``.
+            entry (a dropout) is replaced by that joint's last good value and counted in
+            ``result.info["dropouts"]`` and ``["dropouts_per_joint"]``; before a first
+            complete measurement the drives apply zero torque (see the module docstring).
         progress: Called with the fraction done (0–1) about every 2 % of the run.
 
     Returns:
@@ -219,7 +221,17 @@ def simulate(
 
     Raises:
         SimulationDivergedError: The state became non-finite or a joint exceeded
-            :data:`DIVERGENCE_SPEED`; the message names the time and the joint.
+            :data:`DIVERGENCE_SPEED`; the message names the time, the joint and the
+            likely causes (also in its ``causes`` attribute).
+        ReferenceTrackingError: The reference is non-finite or leaves the joint limits;
+            the message names the first time, the joint and the value.
+        SensorError: The sensor returns the wrong shape, or never a complete measurement.
+        SettingsError: A setting has the wrong shape or value, or the controller was built
+            for another robot or another period.
+
+    Warns:
+        ReferenceJumpWarning: ``q0`` is more than :data:`REFERENCE_JUMP_POSITION` from
+            the reference's start on some joint.
     """
     robot = plant.robot
     nq, nv = robot.nq, robot.nv
