@@ -6,6 +6,7 @@ message names the culprit (link, joint or parameter) and the offending value.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import re
 from pathlib import Path
@@ -630,8 +631,7 @@ def test_truncated_result_file_is_refused(saved_result, tmp_path):
 
 
 def test_result_with_wrong_array_shapes_is_refused(saved_result, tmp_path):
-    res, _ = saved_result
-    res.q_ref = res.q_ref[:, :1]
+    res = dataclasses.replace(saved_result[0], q_ref=saved_result[0].q_ref[:, :1])
     path = res.save(tmp_path / "bad_shape.npz")
     with pytest.raises(ResultFileError) as info:
         SimulationResult.load(path)
