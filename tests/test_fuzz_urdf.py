@@ -99,7 +99,8 @@ def test_corrupted_urdfs_load_validly_or_raise_a_lumptrack_error(name, tmp_path)
         try:
             robot = load_robot(path)
         except LumptrackError as exc:
-            assert str(exc), f"case {case} ({corrupt.__name__}): empty error message"
+            # the message names the culprit: 'link1' (ours) or [joint1] (the parser's)
+            assert re.search(r"'[^']+'|\[[^\]]+\]", str(exc)), f"case {case}: {exc}"
             outcomes["refused"] += 1
             continue
         except Exception as exc:  # pragma: no cover - this is the failure being hunted
