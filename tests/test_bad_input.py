@@ -321,6 +321,11 @@ BAD_SETTINGS = {
     "Ts zero": (lambda: _run(Ts=0.0), SettingsError, ("Ts", "0.0")),
     "Ts not a number": (lambda: _run(Ts="1ms"), SettingsError, ("Ts", "'1ms'")),
     "duration NaN": (lambda: _run(duration=float("nan")), SettingsError, ("duration", "nan")),
+    "duration shorter than a period": (
+        lambda: _run(duration=1e-4),
+        SettingsError,
+        ("duration 0.0001 s", "Ts = 0.001 s"),
+    ),
     "duration negative": (lambda: _run(duration=-1.0), SettingsError, ("duration", "-1.0")),
     "controller period differs from the run": (
         lambda: _run(Ts=2e-3),

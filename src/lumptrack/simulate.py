@@ -242,6 +242,11 @@ def simulate(
         raise SettingsError(f"duration must be a number [s], got {duration!r}") from None
     if not (np.isfinite(duration) and duration > 0):
         raise SettingsError(f"duration must be finite and > 0 [s], got {duration}")
+    if duration < Ts * (1 - 1e-9):
+        raise SettingsError(
+            f"duration {duration:g} s is shorter than one control period Ts = {Ts:g} s; "
+            "give a duration of at least Ts"
+        )
     n = max(1, int(round(duration / Ts)))
     t = np.arange(n) * Ts
     q_ref, v_ref, a_ref = reference.evaluate(t)
@@ -308,7 +313,7 @@ def simulate(
         q_last = q
         q, v, QDD[k] = plant.step(tk, q, v, applied, Ts)
         if not (np.all(np.isfinite(q)) and np.all(np.abs(v) < DIVERGENCE_SPEED)):
-            _diverged(plant, controller, tk + Ts, q_last, v, "the joint velocity")
+            _diverged(plant, controller, tk + Ts, q_last, v, "the joint velocity", model_time=tk)
         if progress is not None and k % report_every == 0:
             progress(k / n)
     if not started:
@@ -405,14 +410,16 @@ def _warn_if_reference_jumps(robot, plant, q, q_r0) -> None:
         )
 
 
-def _diverged(plant, controller, time: float, q_last, values: np.ndarray, what: str) -> None:
+def _diverged(
+    plant, controller, time: float, q_last, values: np.ndarray, what: str, *, model_time=None
+) -> None:
     robot = plant.robot
     bad = ~np.isfinite(values) | (np.abs(np.nan_to_num(values, nan=np.inf)) >= DIVERGENCE_SPEED)
     index = int(np.flatnonzero(bad)[0]) if np.any(bad) else 0
     joint = robot.joint_names[index] if index < robot.nv else None
     estimator = getattr(controller, "estimator", None)
     causes = divergence_causes(
-        plant.model_at(time),
+        plant.model_at(time if model_time is None else model_time),
         q_last,
         robot.joint_names,
         A_e=getattr(controller, "A_e", None),
