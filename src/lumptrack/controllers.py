@@ -329,3 +329,72 @@ class PerfectController(Controller):
             + self.plant.friction.torque(v)
             - self.plant.disturbance.torque(t)
         )
+
+
+class ComputedTorqueController(Controller):
+    """Computed torque on a nominal model, velocities by finite differences of positions.
+
+    What a user would write by hand without the paper's estimator:
+    τ = M̂(y)(q̈_r − K1 (y ⊖ q_r) − K2 (v̂ − q̇_r)) + Ĉ(y, v̂) v̂ + Ĝ(y), computed with
+    RNEA on ``model`` (typically the URDF with a mass error), and
+    v̂_k = (y_k ⊖ y_{k−1}) / Ts (zero at the first sample). Friction and disturbances are
+    unknown to it.
+
+    Args:
+        model: The controller's nominal model (never the true plant).
+        tracking_gains: K1 [1/s²], K2 [1/s].
+        Ts: Control period [s], the finite-difference step.
+        name: Name in tables.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        tracking_gains: TrackingGains,
+        Ts: float,
+        *,
+        name: str = "computed_torque",
+    ):
+        self.model = model
+        self.data = model.createData()
+        self.nv, self.nq = model.nv, model.nq
+        self.Ts = check_period(Ts)
+        self.K1, self.K2 = tracking_gains.for_joints(self.nv)
+        self.space = ConfigurationSpace(model)
+        self.name = name
+        self._y_prev: np.ndarray | None = None
+        self._v = np.zeros(self.nv)
+
+    def reset(self) -> None:
+        """Forget the previous measurement (the next velocity estimate is zero)."""
+        self._y_prev = None
+        self._v = np.zeros(self.nv)
+
+    @property
+    def velocity_estimate(self) -> np.ndarray:
+        """The finite-difference velocity v̂ [rad/s] of the last :meth:`update`."""
+        return self._v
+
+    def update(
+        self,
+        t: float,
+        y: np.ndarray,
+        reference: ReferenceSample,
+        *,
+        applied_torque: np.ndarray | None = None,
+        true_state: TrueState | None = None,
+    ) -> np.ndarray:
+        """Inverse dynamics of the nominal model at (y, v̂) [N·m]."""
+        if self._y_prev is None:
+            if np.shape(y) != (self.nq,):
+                raise SettingsError(
+                    f"measurement y must have shape ({self.nq},), got {np.shape(y)}"
+                )
+            _check_reference(reference, self.nq, self.nv)
+            self._v = np.zeros(self.nv)
+        else:
+            self._v = self.space.difference(self._y_prev, y) / self.Ts
+        self._y_prev = np.array(y, dtype=float)
+        q_r, v_r, a_r = reference
+        a_des = a_r - self.K1 * self.space.difference(q_r, y) - self.K2 * (self._v - v_r)
+        return pin.rnea(self.model, self.data, y, self._v, a_des).copy()

@@ -1,0 +1,338 @@
+r"""The paper's RR example (Section 4) as one experiment: scenario, baselines, λ study.
+
+:func:`paper_scenario` builds the experiment; every default below is our choice where
+the paper prints nothing, and the reason is given with it (DESIGN.md §6):
+
+- *Robot*: the generated RR URDF (``load_robot("rr")``), the paper's parameters. The
+  controller is told nothing else about it except A_e.
+- *True plant*: the URDF rigid body plus the paper's friction (eq. 2), the *literal*
+  reading ``tanh(ω q̇)`` by default, the *sharp* reading ``tanh(q̇/ω)`` on request, and
+  the 8 / 7 N·m sinusoidal disturbances at 1 rad/s. These are large for this arm: with
+  P2 ≈ 0.011 kg·m², η on joint 2 is several hundred rad/s².
+- *Substeps* of the plant's RK4 per period: 2 for the literal friction (the RMS
+  workspace error is unchanged to 1e-5 relative from 1 to 4 substeps) and 8 for the
+  sharp one, whose slope ∂B/∂q̇ ≈ 10³ N·m·s/rad on joint 2 makes it stiff: doubling
+  8 → 16 changes the RMS workspace error by 0.6 % (:func:`substep_check` measures it).
+- *Reference*: :class:`~lumptrack.rr_reference.CartesianDuffingReference` with
+  c = (0.30, 0.25) m, S = 0.08 m, elbow up.
+- *Initial state*: 0.05 rad above and 0.05 rad below the reference on joints 1 and 2,
+  at rest (about 2.5 cm from the reference tip), so the transient is visible.
+- *Sampling*: Ts = 1 ms, positions only (the ideal sensor).
+- *A_e* = diag(M⁻¹) of the nominal URDF at the path's centre pose IK(c) (≈ diag(16.5,
+  94.7) 1/(kg·m²)): positive and sign-consistent, no other model knowledge.
+- *Tracking gains*: ω_c = 40 rad/s (K1 = 1600 1/s², K2 = 80 1/s): the error falls as
+  1/ω_c², and 40 rad/s is still 25 times below the sampling rate.
+- *Estimator*: λ = 1000 rad/s, κ = (3, 3, 1) (triple pole at −λ). The error falls as
+  1/λ up to about λ = 2000 rad/s; λ·Ts = 1 leaves a factor of ten to the sampled
+  stability limit (the run diverges near λ = 12000 rad/s with the linear measurement
+  hold) and reaches the 0.5 mm aim.
+- *Payload variant* (``payload_mass > 0``): a point mass at the tip, picked up at
+  ``payload_time`` (a :class:`~lumptrack.plant.ModelChange`), with nothing retuned.
+
+The baselines, under identical plant, reference, initial state and sampling
+(:meth:`PaperScenario.controllers`): the perfect controller (true model, velocity and
+disturbance), the η̂ = 0 ablation (same estimator and law, η̂ not cancelled) and a
+computed-torque controller on the URDF with a 30 % mass error and finite-difference
+velocities.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from lumptrack.controllers import (
+    ComputedTorqueController,
+    Controller,
+    PerfectController,
+    RobustTrackingController,
+    TrackingGains,
+    nominal_diagonal_A_e,
+)
+from lumptrack.disturbances import SinusoidalDisturbance
+from lumptrack.errors import SettingsError, SimulationDivergedError
+from lumptrack.estimator import EstimatorGains
+from lumptrack.friction import JointFriction
+from lumptrack.metrics import tracking_metrics
+from lumptrack.plant import ModelChange, Payload, Plant, perturbed_model
+from lumptrack.robots import Robot, load_robot
+from lumptrack.rr_arm import PAPER_RR, forward_kinematics, inverse_kinematics
+from lumptrack.rr_reference import DEFAULT_CENTER, DEFAULT_SCALE, CartesianDuffingReference
+from lumptrack.simulate import SimulationResult, simulate
+
+SUBSTEPS = {"literal": 2, "sharp": 8}
+"""Plant RK4 substeps per period for each friction reading (module docstring)."""
+
+TRANSIENT = 2.0
+"""Initial window skipped by the paper's metrics [s] (issue 3)."""
+
+INITIAL_OFFSET = (0.05, -0.05)
+"""Initial joint offset from the reference [rad]."""
+
+CONTROLLER_NAMES = ("robust", "perfect", "no_eta", "computed_torque")
+"""The controllers :meth:`PaperScenario.controllers` builds, in table order."""
+
+
+@dataclass(frozen=True, eq=False)
+class PaperScenario:
+    """The paper's RR experiment, everything fixed except the controller.
+
+    Attributes:
+        robot: The nominal RR robot (the URDF).
+        plant: The true plant (friction, disturbance, optional payload change).
+        reference: The Cartesian Duffing reference.
+        friction: Friction reading, ``"literal"`` or ``"sharp"``.
+        A_e: Diagonal estimate of M⁻¹ [1/(kg·m²)], ``(2, 2)``.
+        estimator_gains: λ [rad/s] and κ.
+        tracking_gains: K1 [1/s²], K2 [1/s].
+        Ts: Control period [s].
+        q0: Initial configuration [rad], ``(2,)``.
+        v0: Initial velocity [rad/s], ``(2,)``.
+        ct_mass_error: Mass error of the computed-torque baseline's model (0.3: +30 %).
+    """
+
+    robot: Robot
+    plant: Plant
+    reference: CartesianDuffingReference
+    friction: str
+    A_e: np.ndarray
+    estimator_gains: EstimatorGains
+    tracking_gains: TrackingGains
+    Ts: float
+    q0: np.ndarray
+    v0: np.ndarray
+    ct_mass_error: float = 0.3
+
+    def robust(self, *, lam: float | None = None, use_eta: bool = True, name: str = "robust"):
+        """The paper's controller (optionally another λ [rad/s] or the η̂ = 0 ablation)."""
+        gains = self.estimator_gains if lam is None else EstimatorGains(lam)
+        return RobustTrackingController(
+            self.robot.model, self.A_e, gains, self.tracking_gains, self.Ts,
+            use_eta=use_eta, name=name,
+        )  # fmt: skip
+
+    def controllers(self) -> dict[str, Controller]:
+        """Fresh instances of the robust controller and every baseline, by name."""
+        ct_model = perturbed_model(self.robot, mass_scale=1.0 + self.ct_mass_error)
+        return {
+            "robust": self.robust(),
+            "perfect": PerfectController(self.plant, self.tracking_gains),
+            "no_eta": self.robust(use_eta=False, name="no_eta"),
+            "computed_torque": ComputedTorqueController(ct_model, self.tracking_gains, self.Ts),
+        }
+
+    def run(
+        self,
+        controller: Controller,
+        *,
+        duration: float,
+        plant: Plant | None = None,
+        progress: Callable[[float], None] | None = None,
+    ) -> SimulationResult:
+        """Simulate ``controller`` for ``duration`` [s] on the scenario's plant (or ``plant``).
+
+        The true η is always reported against the scenario's A_e, so every controller's
+        result holds the same lumped state definition.
+        """
+        return simulate(
+            self.plant if plant is None else plant, controller, self.reference,
+            duration=duration, Ts=self.Ts, q0=self.q0, v0=self.v0, A_e=self.A_e,
+            progress=progress,
+        )  # fmt: skip
+
+
+def paper_scenario(
+    *,
+    friction: str = "literal",
+    lam: float = 1000.0,
+    omega_c: float = 40.0,
+    Ts: float = 1e-3,
+    horizon: float = 60.0,
+    substeps: int | None = None,
+    payload_mass: float = 0.0,
+    payload_time: float = 5.0,
+) -> PaperScenario:
+    """The paper's RR experiment with the defaults of the module docstring.
+
+    Args:
+        friction: ``"literal"`` (default) or ``"sharp"`` reading of the paper's friction.
+        lam: Estimator gain λ [rad/s].
+        omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c).
+        Ts: Control period [s].
+        horizon: Longest run the reference is prepared for [s].
+        substeps: Plant RK4 substeps per period; default :data:`SUBSTEPS` [friction].
+        payload_mass: Mass picked up at the tip [kg]; 0 for none.
+        payload_time: When it is picked up [s].
+
+    Raises:
+        SettingsError: An unknown friction reading or a negative payload.
+    """
+    if friction not in SUBSTEPS:
+        raise SettingsError(f"friction must be 'literal' or 'sharp', got {friction!r}")
+    if not (np.isfinite(payload_mass) and payload_mass >= 0):
+        raise SettingsError(f"payload_mass must be finite and ≥ 0 [kg], got {payload_mass}")
+    if not (np.isfinite(payload_time) and payload_time >= 0):
+        raise SettingsError(f"payload_time must be finite and ≥ 0 [s], got {payload_time}")
+    robot = load_robot("rr")
+    changes = ()
+    if payload_mass > 0:
+        loaded = perturbed_model(robot, payloads=[Payload("tip", payload_mass)])
+        changes = (ModelChange(payload_time, loaded),)
+    plant = Plant(
+        robot,
+        friction=JointFriction.paper(friction),
+        disturbance=SinusoidalDisturbance.paper(),
+        substeps=SUBSTEPS[friction] if substeps is None else substeps,
+        changes=changes,
+    )
+    reference = CartesianDuffingReference(horizon=horizon)
+    q_mid = inverse_kinematics(np.asarray(DEFAULT_CENTER), PAPER_RR, elbow=reference.elbow)
+    q0 = reference.sample(0.0).q + np.asarray(INITIAL_OFFSET)
+    return PaperScenario(
+        robot=robot,
+        plant=plant,
+        reference=reference,
+        friction=friction,
+        A_e=nominal_diagonal_A_e(robot.model, q_mid),
+        estimator_gains=EstimatorGains(lam),
+        tracking_gains=TrackingGains.from_bandwidth(omega_c),
+        Ts=Ts,
+        q0=q0,
+        v0=np.zeros(2),
+    )
+
+
+def workspace_error(result: SimulationResult) -> np.ndarray:
+    """Tip position error Y − Y_R in the arm's (x, z) plane [m], ``(N, 2)``."""
+    return forward_kinematics(result.q, PAPER_RR) - forward_kinematics(result.q_ref, PAPER_RR)
+
+
+def summary(result: SimulationResult, robot: Robot, *, transient: float = TRANSIENT) -> dict:
+    """The issue's table row of one run, JSON-ready.
+
+    Returns:
+        ``rms_joint_error_rad`` (per joint), ``rms_workspace_error_mm``,
+        ``max_workspace_error_mm``, ``rms_eta_error`` (per joint [rad/s²], ``None``
+        without an estimate) and ``peak_torque_nm`` (per joint, whole run).
+    """
+    m = tracking_metrics(result, robot, transient=transient)
+    return {
+        "rms_joint_error_rad": m.rms_joint_error.tolist(),
+        "rms_workspace_error_mm": m.rms_ee_error * 1e3,
+        "max_workspace_error_mm": m.max_ee_error * 1e3,
+        "rms_eta_error": None if m.rms_eta_error is None else m.rms_eta_error.tolist(),
+        "peak_torque_nm": m.peak_torque.tolist(),
+    }
+
+
+LAMBDAS = (125.0, 250.0, 500.0, 1000.0, 2000.0, 4000.0, 8000.0, 16000.0)
+"""λ values of the default study [rad/s]: doublings from λ·Ts = 0.125 to 16."""
+
+
+@dataclass(frozen=True)
+class LambdaPoint:
+    """One point of the λ study.
+
+    Attributes:
+        lam: λ [rad/s].
+        rms_workspace_error_mm: RMS workspace error after the transient [mm]; ``None``
+            when the run diverged (beyond the sampled stability limit).
+        diverged_at: Time of divergence [s], or ``None``.
+    """
+
+    lam: float
+    rms_workspace_error_mm: float | None
+    diverged_at: float | None = None
+
+
+def lambda_study(
+    scenario: PaperScenario,
+    lambdas: Sequence[float] = LAMBDAS,
+    *,
+    duration: float = 3.0,
+    transient: float = 1.0,
+    progress: Callable[[int, float], None] | None = None,
+) -> list[LambdaPoint]:
+    """RMS workspace error of the robust controller against λ at the scenario's Ts.
+
+    Each point is a shorter run than the main one (``duration`` [s], error measured after
+    ``transient`` [s]) to keep the study cheap; the points are comparable with each
+    other, not with the main table. A run that diverges is recorded, not raised.
+
+    Args:
+        scenario: The experiment (its plant, reference, gains other than λ).
+        lambdas: λ values [rad/s], > 0.
+        duration: Simulated time per point [s].
+        transient: Window skipped [s], shorter than ``duration``.
+        progress: Called with (index of the point, fraction done of its run).
+    """
+    if not transient < duration:
+        raise SettingsError(
+            f"λ study transient ({transient} s) must be shorter than its duration ({duration} s)"
+        )
+    points = []
+    for i, lam in enumerate(lambdas):
+        report = None if progress is None else (lambda f, i=i: progress(i, f))
+        try:
+            result = scenario.run(scenario.robust(lam=lam), duration=duration, progress=report)
+        except SimulationDivergedError as exc:
+            points.append(LambdaPoint(float(lam), None, float(exc.time)))
+            continue
+        m = tracking_metrics(result, scenario.robot, transient=transient)
+        points.append(LambdaPoint(float(lam), m.rms_ee_error * 1e3))
+    return points
+
+
+def decrease_per_doubling(points: Sequence[LambdaPoint]) -> list[tuple[float, float]]:
+    """(λ, e(λ/2) / e(λ)) for consecutive doublings where both runs stayed stable."""
+    out = []
+    for a, b in zip(points[:-1], points[1:], strict=True):
+        if a.rms_workspace_error_mm is None or b.rms_workspace_error_mm is None:
+            continue
+        if not np.isclose(b.lam, 2 * a.lam):
+            continue
+        out.append((b.lam, a.rms_workspace_error_mm / b.rms_workspace_error_mm))
+    return out
+
+
+def substep_check(
+    scenario: PaperScenario, *, duration: float, transient: float = TRANSIENT
+) -> tuple[float, float]:
+    """Relative change of the robust RMS workspace error when the substeps double.
+
+    Returns:
+        (relative change of the RMS workspace error, of the max workspace error) between
+        the scenario's substeps and twice as many.
+    """
+    base = scenario.plant
+    doubled = Plant(
+        base.robot, model=base.model, friction=base.friction, disturbance=base.disturbance,
+        torque_limits=base.torque_limits, substeps=2 * base.substeps, changes=base.changes,
+    )  # fmt: skip
+    a = summary(scenario.run(scenario.robust(), duration=duration), base.robot, transient=transient)
+    b = summary(
+        scenario.run(scenario.robust(), duration=duration, plant=doubled),
+        base.robot,
+        transient=transient,
+    )
+    rms = abs(b["rms_workspace_error_mm"] / a["rms_workspace_error_mm"] - 1.0)
+    peak = abs(b["max_workspace_error_mm"] / a["max_workspace_error_mm"] - 1.0)
+    return rms, peak
+
+
+__all__ = [
+    "CONTROLLER_NAMES",
+    "DEFAULT_CENTER",
+    "DEFAULT_SCALE",
+    "LAMBDAS",
+    "LambdaPoint",
+    "PaperScenario",
+    "decrease_per_doubling",
+    "lambda_study",
+    "paper_scenario",
+    "substep_check",
+    "summary",
+    "workspace_error",
+]
