@@ -1,6 +1,7 @@
 """Command-line interface: ``lumptrack <command>``.
 
 Commands:
+    paper: Reproduce the paper's RR example: every controller, the λ study, figures.
     demo: Track a sum-of-sinusoids joint reference on any arm with the robust controller.
 """
 
@@ -9,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -70,6 +72,84 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+SNAPSHOT_FILE = "rr_paper.html"
+"""Name of the offline HTML snapshot of the robust run in the output folder.
+
+Written by ``lumptrack.viz`` (meshcat), which the core never imports; see
+:func:`_write_snapshot`.
+"""
+
+
+def _write_snapshot(out: Path, reproduction) -> Path | None:
+    """Where the robust run's HTML snapshot ``rr_paper.html`` goes: wired in with ``lumptrack.viz``.
+
+    Returns the written path, or ``None`` while no snapshot writer is wired in.
+    """
+    return None
+
+
+def _paper(args: argparse.Namespace) -> int:
+    from lumptrack.io import write_json
+    from lumptrack.paper import LAMBDAS, reproduce
+    from lumptrack.plots import save_paper_figures
+
+    bars: dict[str, object] = {}
+    open_bar: list[str] = []  # the label of a bar not yet at 100 % (a run that diverged)
+
+    def progress(label: str, fraction: float) -> None:
+        if open_bar and open_bar[0] != label:
+            sys.stderr.write("  (stopped)\n")
+        open_bar[:] = [] if fraction >= 1.0 else [label]
+        bars.setdefault(label, _progress_bar(label))(fraction)
+
+    out = Path(args.out)
+    print(
+        f"lumptrack paper: RR arm, {args.friction} friction, {args.duration:g} s per run, "
+        f"results in {out}/",
+        file=sys.stderr,
+    )
+    reproduction = reproduce(
+        friction=args.friction,
+        duration=args.duration,
+        lambdas=() if args.no_lambda_study else LAMBDAS,
+        payload_mass=args.payload,
+        progress=progress,
+    )
+    if open_bar:
+        sys.stderr.write("  (stopped)\n")
+    metrics = reproduction.metrics()
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "metrics.json", metrics)
+    for name, result in reproduction.results.items():
+        result.save(out / f"{name}.npz")
+    figures = save_paper_figures(reproduction.results, reproduction.lambda_points or None, out)
+    _write_snapshot(out, reproduction)
+    s = metrics["scenario"]
+    print(
+        f"RR arm, {s['friction']} friction ({s['substeps']} substeps), "
+        f"Ts = {s['Ts_s'] * 1e3:g} ms, "
+        f"λ = {s['lambda_rad_s'][0]:g} rad/s, K1 = {s['K1'][0]:g}, K2 = {s['K2'][0]:g}, "
+        f"metrics after {s['transient_s']:g} s"
+    )
+    print(reproduction.table())
+    if metrics["lambda_sweep"]:
+        sweep = ", ".join(
+            f"{p['lambda']:g}: "
+            + ("diverged" if p["rms_workspace_error_mm"] is None
+               else f"{p['rms_workspace_error_mm']:.3g}")
+            for p in metrics["lambda_sweep"]
+        )  # fmt: skip
+        print(
+            f"λ study [λ rad/s: RMS workspace error mm, "
+            f"{s['lambda_study_duration_s']:g} s runs]: {sweep}"
+        )
+    print(
+        f"wrote metrics.json, {len(reproduction.results)} .npz files and "
+        f"{len(figures)} figures to {out}/"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``lumptrack``."""
     parser = argparse.ArgumentParser(
@@ -77,6 +157,27 @@ def build_parser() -> argparse.ArgumentParser:
         description="Robust tracking control of robot manipulators from any URDF.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
+    paper = sub.add_parser(
+        "paper", help="reproduce the paper's RR example: all controllers, λ study, figures"
+    )
+    paper.add_argument(
+        "--duration", type=float, default=10.0, help="simulated time per run [s] (default 10)"
+    )
+    paper.add_argument(
+        "--friction", choices=("literal", "sharp"), default="literal",
+        help="reading of the paper's friction sharpness (default literal)",
+    )  # fmt: skip
+    paper.add_argument(
+        "--out", default="./lumptrack-results", help="output folder (default ./lumptrack-results)"
+    )
+    paper.add_argument(
+        "--payload", type=float, default=0.3,
+        help="tip payload picked up mid-run by the robust controller [kg] (0 skips it)",
+    )  # fmt: skip
+    paper.add_argument(
+        "--no-lambda-study", action="store_true", help="skip the λ study (saves ~8 runs of 3 s)"
+    )
+    paper.set_defaults(run=_paper)
     demo = sub.add_parser("demo", help="track sinusoids on any arm with the robust controller")
     demo.add_argument("--robot", default="ur5", help="registry name or URDF path (default ur5)")
     demo.add_argument("--duration", type=float, default=5.0, help="simulated time [s]")

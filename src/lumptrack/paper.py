@@ -322,6 +322,151 @@ def substep_check(
     return rms, peak
 
 
+LAMBDA_DURATION = 3.0
+"""Simulated time of each λ study point [s] (its error is measured after 1 s)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Reproduction:
+    """Every run of the reproduction and its λ study.
+
+    Attributes:
+        scenario: The experiment.
+        results: Runs by controller name: :data:`CONTROLLER_NAMES` plus
+            ``"robust_payload"`` when a payload variant was run.
+        lambda_points: The λ study (empty when it was skipped).
+        transient: Window skipped by the metrics [s].
+        payload_mass: Mass of the payload variant [kg] (0: not run).
+        payload_time: When the payload is picked up [s].
+    """
+
+    scenario: PaperScenario
+    results: dict[str, SimulationResult]
+    lambda_points: list[LambdaPoint]
+    transient: float
+    payload_mass: float
+    payload_time: float
+
+    def metrics(self) -> dict:
+        """The JSON document of ``metrics.json`` (without ``format_version``).
+
+        Keys: ``controllers.<name>`` (see :func:`summary`), ``lambda_sweep`` (a list of
+        ``{"lambda", "rms_workspace_error_mm"}``; the error is ``null`` where the run
+        diverged) and ``scenario`` (the settings that produced them).
+        """
+        s = self.scenario
+        lam = s.estimator_gains.lam
+        duration = float(len(self.results["robust"]) * s.Ts)
+        return {
+            "controllers": {
+                name: summary(result, s.robot, transient=self.transient)
+                for name, result in self.results.items()
+            },
+            "lambda_sweep": [
+                {"lambda": p.lam, "rms_workspace_error_mm": p.rms_workspace_error_mm}
+                for p in self.lambda_points
+            ],
+            "scenario": {
+                "friction": s.friction,
+                "substeps": s.plant.substeps,
+                "Ts_s": s.Ts,
+                "duration_s": duration,
+                "transient_s": self.transient,
+                "lambda_rad_s": lam.tolist(),
+                "kappa": list(s.estimator_gains.kappa),
+                "K1": s.tracking_gains.K1.tolist(),
+                "K2": s.tracking_gains.K2.tolist(),
+                "A_e_diag": np.diag(s.A_e).tolist(),
+                "q0_rad": s.q0.tolist(),
+                "payload_kg": self.payload_mass,
+                "payload_time_s": self.payload_time,
+                "lambda_study_duration_s": min(LAMBDA_DURATION, duration),
+            },
+        }
+
+    def table(self) -> str:
+        """The issue's table as fixed-width text."""
+        head = (
+            f"{'controller':<16} {'RMS joint err [rad]':>22} {'RMS ws [mm]':>11} "
+            f"{'max ws [mm]':>11} {'RMS η err [rad/s²]':>20} {'peak τ [N·m]':>14}"
+        )
+        lines = [head, "-" * len(head)]
+        for name, row in self.metrics()["controllers"].items():
+            joint = " ".join(f"{x:.2e}" for x in row["rms_joint_error_rad"])
+            eta = (
+                "—"
+                if row["rms_eta_error"] is None
+                else " ".join(f"{x:.3g}" for x in row["rms_eta_error"])
+            )
+            peak = " ".join(f"{x:.2f}" for x in row["peak_torque_nm"])
+            lines.append(
+                f"{name:<16} {joint:>22} {row['rms_workspace_error_mm']:>11.4f} "
+                f"{row['max_workspace_error_mm']:>11.4f} {eta:>20} {peak:>14}"
+            )
+        return "\n".join(lines)
+
+
+def reproduce(
+    *,
+    friction: str = "literal",
+    duration: float = 10.0,
+    lambdas: Sequence[float] = LAMBDAS,
+    payload_mass: float = 0.3,
+    progress: Callable[[str, float], None] | None = None,
+) -> Reproduction:
+    """Run the paper scenario with every controller, the payload variant and the λ study.
+
+    Args:
+        friction: ``"literal"`` or ``"sharp"``.
+        duration: Simulated time of each main run [s]; the metrics skip
+            ``min(2 s, duration / 2)``.
+        lambdas: λ values of the study [rad/s] (each run :data:`LAMBDA_DURATION`, or
+            ``duration`` if shorter); empty to skip it.
+        payload_mass: Tip payload picked up at ``duration / 2`` by the robust controller
+            with nothing retuned [kg]; 0 skips the variant.
+        progress: Called with (label, fraction done of that run).
+    """
+    duration = float(duration)
+    if not (np.isfinite(duration) and duration > 0):
+        raise SettingsError(f"duration must be finite and > 0 [s], got {duration}")
+    horizon = max(duration, LAMBDA_DURATION) + 1.0
+    scenario = paper_scenario(friction=friction, horizon=horizon)
+
+    def reporter(label: str):
+        return None if progress is None else (lambda f: progress(label, f))
+
+    results = {
+        name: scenario.run(controller, duration=duration, progress=reporter(name))
+        for name, controller in scenario.controllers().items()
+    }
+    payload_time = duration / 2
+    if payload_mass > 0:
+        loaded = paper_scenario(
+            friction=friction, horizon=horizon, payload_mass=payload_mass,
+            payload_time=payload_time,
+        )  # fmt: skip
+        results["robust_payload"] = loaded.run(
+            loaded.robust(name="robust_payload"), duration=duration,
+            progress=reporter("robust_payload"),
+        )  # fmt: skip
+    points = []
+    if len(lambdas):
+        lam_duration = min(LAMBDA_DURATION, duration)
+        points = lambda_study(
+            scenario, lambdas, duration=lam_duration, transient=lam_duration / 3,
+            progress=None if progress is None
+            else (lambda i, f: progress(f"λ = {lambdas[i]:g}", f)),
+        )  # fmt: skip
+    return Reproduction(
+        scenario=scenario,
+        results=results,
+        lambda_points=points,
+        transient=min(TRANSIENT, duration / 2),
+        payload_mass=float(payload_mass),
+        payload_time=payload_time,
+    )
+
+
 __all__ = [
     "CONTROLLER_NAMES",
     "DEFAULT_CENTER",
@@ -329,9 +474,11 @@ __all__ = [
     "LAMBDAS",
     "LambdaPoint",
     "PaperScenario",
+    "Reproduction",
     "decrease_per_doubling",
     "lambda_study",
     "paper_scenario",
+    "reproduce",
     "substep_check",
     "summary",
     "workspace_error",
