@@ -11,8 +11,9 @@ the paper prints nothing, and the reason is given with it (DESIGN.md §6):
   P2 ≈ 0.011 kg·m², η on joint 2 is several hundred rad/s².
 - *Substeps* of the plant's RK4 per period: 2 for the literal friction (the RMS
   workspace error is unchanged to 1e-5 relative from 1 to 4 substeps) and 8 for the
-  sharp one, whose slope ∂B/∂q̇ ≈ 10³ N·m·s/rad on joint 2 makes it stiff: doubling
-  8 → 16 changes the RMS workspace error by 0.6 % (:func:`substep_check` measures it).
+  sharp one, whose slope ∂B/∂q̇ ≈ 10³ N·m·s/rad on joint 2 makes it stiff at velocity
+  reversals: doubling 8 → 16 changes the RMS workspace error by 0.4–0.6 % (2 → 4: 3 %;
+  :func:`substep_check` measures it).
 - *Reference*: :class:`~lumptrack.rr_reference.CartesianDuffingReference` with
   c = (0.30, 0.25) m, S = 0.08 m, elbow up.
 - *Initial state*: 0.05 rad above and 0.05 rad below the reference on joints 1 and 2,
@@ -297,29 +298,51 @@ def decrease_per_doubling(points: Sequence[LambdaPoint]) -> list[tuple[float, fl
     return out
 
 
+@dataclass(frozen=True)
+class SubstepCheck:
+    """The robust run with the scenario's substeps and with twice as many.
+
+    Attributes:
+        base: :func:`summary` of the run with the scenario's substeps.
+        doubled: :func:`summary` of the run with twice the substeps.
+        rms_change: Relative change of the RMS workspace error.
+        max_change: Relative change of the max workspace error.
+    """
+
+    base: dict
+    doubled: dict
+    rms_change: float
+    max_change: float
+
+
 def substep_check(
     scenario: PaperScenario, *, duration: float, transient: float = TRANSIENT
-) -> tuple[float, float]:
-    """Relative change of the robust RMS workspace error when the substeps double.
+) -> SubstepCheck:
+    """Run the robust controller with the scenario's plant substeps and with twice as many.
 
-    Returns:
-        (relative change of the RMS workspace error, of the max workspace error) between
-        the scenario's substeps and twice as many.
+    The plant is accurate enough when the result barely moves (issue 3: < 1 % for the
+    sharp friction).
     """
     base = scenario.plant
     doubled = Plant(
         base.robot, model=base.model, friction=base.friction, disturbance=base.disturbance,
         torque_limits=base.torque_limits, substeps=2 * base.substeps, changes=base.changes,
     )  # fmt: skip
-    a = summary(scenario.run(scenario.robust(), duration=duration), base.robot, transient=transient)
-    b = summary(
-        scenario.run(scenario.robust(), duration=duration, plant=doubled),
-        base.robot,
-        transient=transient,
+    rows = [
+        summary(
+            scenario.run(scenario.robust(), duration=duration, plant=plant),
+            base.robot,
+            transient=transient,
+        )
+        for plant in (base, doubled)
+    ]
+
+    def change(key: str) -> float:
+        return abs(rows[1][key] / rows[0][key] - 1.0)
+
+    return SubstepCheck(
+        rows[0], rows[1], change("rms_workspace_error_mm"), change("max_workspace_error_mm")
     )
-    rms = abs(b["rms_workspace_error_mm"] / a["rms_workspace_error_mm"] - 1.0)
-    peak = abs(b["max_workspace_error_mm"] / a["max_workspace_error_mm"] - 1.0)
-    return rms, peak
 
 
 LAMBDA_DURATION = 3.0
@@ -479,6 +502,7 @@ __all__ = [
     "lambda_study",
     "paper_scenario",
     "reproduce",
+    "SubstepCheck",
     "substep_check",
     "summary",
     "workspace_error",
