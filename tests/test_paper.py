@@ -134,3 +134,12 @@ def test_sharp_friction_is_integrated_accurately_and_still_tracked():
     assert check.rms_change < 0.01, check
     assert check.base["rms_workspace_error_mm"] < 1.0
     assert check.base["max_workspace_error_mm"] < 3.0
+
+
+def test_the_core_and_the_paper_module_never_import_matplotlib():
+    import subprocess
+    import sys
+
+    code = "import sys, lumptrack, lumptrack.paper; print('matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

@@ -6,6 +6,7 @@ state η holding everything the controller does not know; a linearizing-like law
 """
 
 from lumptrack.controllers import (
+    ComputedTorqueController,
     Controller,
     PerfectController,
     ReferenceSample,
@@ -18,21 +19,26 @@ from lumptrack.disturbances import NoDisturbance, SinusoidalDisturbance
 from lumptrack.estimator import EstimatorGains, HighGainEstimator
 from lumptrack.friction import JointFriction
 from lumptrack.metrics import TrackingMetrics, tracking_metrics
+from lumptrack.paper import PaperScenario, paper_scenario
 from lumptrack.plant import ModelChange, Payload, Plant, perturbed_model
 from lumptrack.references import Reference, SinusoidalJointReference
 from lumptrack.robots import ROBOTS, Robot, load_robot, robot_names
+from lumptrack.rr_reference import CartesianDuffingReference
 from lumptrack.simulate import SimulationResult, simulate
 
 __version__ = "0.1.0"
 
 __all__ = [
     "ROBOTS",
+    "CartesianDuffingReference",
+    "ComputedTorqueController",
     "Controller",
     "EstimatorGains",
     "HighGainEstimator",
     "JointFriction",
     "ModelChange",
     "NoDisturbance",
+    "PaperScenario",
     "Payload",
     "PerfectController",
     "Plant",
@@ -47,6 +53,7 @@ __all__ = [
     "TrackingMetrics",
     "load_robot",
     "nominal_diagonal_A_e",
+    "paper_scenario",
     "perturbed_model",
     "positive_diagonal_A_e",
     "robot_names",

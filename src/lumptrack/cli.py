@@ -90,7 +90,7 @@ def _write_snapshot(out: Path, reproduction) -> Path | None:
 
 def _paper(args: argparse.Namespace) -> int:
     from lumptrack.io import write_json
-    from lumptrack.paper import LAMBDAS, reproduce
+    from lumptrack.paper import LAMBDAS, reproduce, substep_check
     from lumptrack.plots import save_paper_figures
 
     bars: dict[str, object] = {}
@@ -118,6 +118,22 @@ def _paper(args: argparse.Namespace) -> int:
     if open_bar:
         sys.stderr.write("  (stopped)\n")
     metrics = reproduction.metrics()
+    if args.check_substeps:
+        check = substep_check(
+            reproduction.scenario, duration=args.duration, transient=reproduction.transient
+        )
+        metrics["substep_check"] = {
+            "substeps": [
+                reproduction.scenario.plant.substeps,
+                2 * reproduction.scenario.plant.substeps,
+            ],
+            "rms_workspace_error_mm": [
+                check.base["rms_workspace_error_mm"],
+                check.doubled["rms_workspace_error_mm"],
+            ],
+            "rms_change": check.rms_change,
+            "max_change": check.max_change,
+        }
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "metrics.json", metrics)
     for name, result in reproduction.results.items():
@@ -142,6 +158,12 @@ def _paper(args: argparse.Namespace) -> int:
         print(
             f"λ study [λ rad/s: RMS workspace error mm, "
             f"{s['lambda_study_duration_s']:g} s runs]: {sweep}"
+        )
+    if args.check_substeps:
+        c = metrics["substep_check"]
+        print(
+            f"substeps {c['substeps'][0]} → {c['substeps'][1]}: RMS workspace error changes by "
+            f"{c['rms_change']:.3%}, max by {c['max_change']:.3%}"
         )
     print(
         f"wrote metrics.json, {len(reproduction.results)} .npz files and "
@@ -177,6 +199,10 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument(
         "--no-lambda-study", action="store_true", help="skip the λ study (saves ~8 runs of 3 s)"
     )
+    paper.add_argument(
+        "--check-substeps", action="store_true",
+        help="rerun the robust controller with twice the plant substeps and report the change",
+    )  # fmt: skip
     paper.set_defaults(run=_paper)
     demo = sub.add_parser("demo", help="track sinusoids on any arm with the robust controller")
     demo.add_argument("--robot", default="ur5", help="registry name or URDF path (default ur5)")
