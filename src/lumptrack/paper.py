@@ -24,9 +24,10 @@ the paper prints nothing, and the reason is given with it (DESIGN.md §6):
 - *Tracking gains*: ω_c = 40 rad/s (K1 = 1600 1/s², K2 = 80 1/s): the error falls as
   1/ω_c², and 40 rad/s is still 25 times below the sampling rate.
 - *Estimator*: λ = 1000 rad/s, κ = (3, 3, 1) (triple pole at −λ). The error falls as
-  1/λ up to about λ = 2000 rad/s; λ·Ts = 1 leaves a factor of ten to the sampled
-  stability limit (the run diverges near λ = 12000 rad/s with the linear measurement
-  hold) and reaches the 0.5 mm aim.
+  1/λ (≥ 1.5× per doubling) up to λ ≈ 4000 rad/s, then flattens at the sampling floor;
+  λ·Ts = 1 reaches the 0.5 mm aim and leaves a factor of about ten to the sampled
+  stability limit (runs diverge at λ = 12000–16000 rad/s with the linear measurement
+  hold).
 - *Payload variant* (``payload_mass > 0``): a point mass at the tip, picked up at
   ``payload_time`` (a :class:`~lumptrack.plant.ModelChange`), with nothing retuned.
 
@@ -228,6 +229,13 @@ def summary(result: SimulationResult, robot: Robot, *, transient: float = TRANSI
     }
 
 
+LAMBDA_DURATION = 4.5
+"""Simulated time of each λ study point [s]; its error is measured after a third of it.
+
+Long enough to hold velocity reversals of both joints (t ≈ 3.16 s and 4.03 s), where
+the sharp friction acts; shorter than the main runs to keep the study cheap.
+"""
+
 LAMBDAS = (125.0, 250.0, 500.0, 1000.0, 2000.0, 4000.0, 8000.0, 16000.0)
 """λ values of the default study [rad/s]: doublings from λ·Ts = 0.125 to 16."""
 
@@ -252,8 +260,8 @@ def lambda_study(
     scenario: PaperScenario,
     lambdas: Sequence[float] = LAMBDAS,
     *,
-    duration: float = 3.0,
-    transient: float = 1.0,
+    duration: float = LAMBDA_DURATION,
+    transient: float = LAMBDA_DURATION / 3,
     progress: Callable[[int, float], None] | None = None,
 ) -> list[LambdaPoint]:
     """RMS workspace error of the robust controller against λ at the scenario's Ts.
@@ -343,10 +351,6 @@ def substep_check(
     return SubstepCheck(
         rows[0], rows[1], change("rms_workspace_error_mm"), change("max_workspace_error_mm")
     )
-
-
-LAMBDA_DURATION = 3.0
-"""Simulated time of each λ study point [s] (its error is measured after 1 s)."""
 
 
 @dataclass(frozen=True, eq=False)
