@@ -197,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="tip payload picked up mid-run by the robust controller [kg] (0 skips it)",
     )  # fmt: skip
     paper.add_argument(
-        "--no-lambda-study", action="store_true", help="skip the λ study (saves ~8 runs of 3 s)"
+        "--no-lambda-study", action="store_true", help="skip the λ study (8 runs of 4.5 s)"
     )
     paper.add_argument(
         "--check-substeps", action="store_true",
