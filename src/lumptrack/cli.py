@@ -73,19 +73,11 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 SNAPSHOT_FILE = "rr_paper.html"
-"""Name of the offline HTML snapshot of the robust run in the output folder.
+"""Offline HTML snapshot of the robust run, written into the ``lumptrack paper`` folder.
 
-Written by ``lumptrack.viz`` (meshcat), which the core never imports; see
-:func:`_write_snapshot`.
+It is made by ``lumptrack.viz`` (meshcat), which the core never imports; the place
+where ``_paper`` writes it is marked "HTML snapshot".
 """
-
-
-def _write_snapshot(out: Path, reproduction) -> Path | None:
-    """Where the robust run's HTML snapshot ``rr_paper.html`` goes: wired in with ``lumptrack.viz``.
-
-    Returns the written path, or ``None`` while no snapshot writer is wired in.
-    """
-    return None
 
 
 def _paper(args: argparse.Namespace) -> int:
@@ -139,7 +131,8 @@ def _paper(args: argparse.Namespace) -> int:
     for name, result in reproduction.results.items():
         result.save(out / f"{name}.npz")
     figures = save_paper_figures(reproduction.results, reproduction.lambda_points or None, out)
-    _write_snapshot(out, reproduction)
+    # HTML snapshot: out / SNAPSHOT_FILE of reproduction.results["robust"] is written here
+    # by lumptrack.viz once it is merged (imported lazily: meshcat stays out of the core).
     s = metrics["scenario"]
     print(
         f"RR arm, {s['friction']} friction ({s['substeps']} substeps), "
