@@ -109,5 +109,7 @@ def test_table_and_progress_are_printed(paper_run):
 def test_bad_options_are_refused_clearly(tmp_path, capsys):
     assert main(["paper", "--duration", "-1", "--out", str(tmp_path)]) == 2
     assert "duration" in capsys.readouterr().err
+    assert main(["paper", "--payload", "-0.1", "--out", str(tmp_path)]) == 2
+    assert "payload_mass" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["paper", "--friction", "coulomb"])

@@ -140,7 +140,7 @@ def _paper(args: argparse.Namespace) -> int:
         f"λ = {s['lambda_rad_s'][0]:g} rad/s, K1 = {s['K1'][0]:g}, K2 = {s['K2'][0]:g}, "
         f"metrics after {s['transient_s']:g} s"
     )
-    print(reproduction.table())
+    print(reproduction.table(metrics))
     if metrics["lambda_sweep"]:
         sweep = ", ".join(
             f"{p['lambda']:g}: "

@@ -107,7 +107,9 @@ class PaperScenario:
     v0: np.ndarray
     ct_mass_error: float = 0.3
 
-    def robust(self, *, lam: float | None = None, use_eta: bool = True, name: str = "robust"):
+    def robust(
+        self, *, lam: float | None = None, use_eta: bool = True, name: str = "robust"
+    ) -> RobustTrackingController:
         """The paper's controller (optionally another λ [rad/s] or the η̂ = 0 ablation)."""
         gains = self.estimator_gains if lam is None else EstimatorGains(lam)
         return RobustTrackingController(
@@ -411,14 +413,15 @@ class Reproduction:
             },
         }
 
-    def table(self) -> str:
-        """The issue's table as fixed-width text."""
+    def table(self, metrics: dict | None = None) -> str:
+        """The issue's table as fixed-width text (from ``metrics``, default :meth:`metrics`)."""
         head = (
             f"{'controller':<16} {'RMS joint err [rad]':>22} {'RMS ws [mm]':>11} "
             f"{'max ws [mm]':>11} {'RMS η err [rad/s²]':>20} {'peak τ [N·m]':>14}"
         )
         lines = [head, "-" * len(head)]
-        for name, row in self.metrics()["controllers"].items():
+        metrics = self.metrics() if metrics is None else metrics
+        for name, row in metrics["controllers"].items():
             joint = " ".join(f"{x:.2e}" for x in row["rms_joint_error_rad"])
             eta = (
                 "—"
@@ -456,6 +459,8 @@ def reproduce(
     duration = float(duration)
     if not (np.isfinite(duration) and duration > 0):
         raise SettingsError(f"duration must be finite and > 0 [s], got {duration}")
+    if not (np.isfinite(payload_mass) and payload_mass >= 0):
+        raise SettingsError(f"payload_mass must be finite and ≥ 0 [kg], got {payload_mass}")
     horizon = max(duration, LAMBDA_DURATION) + 1.0
     scenario = paper_scenario(friction=friction, horizon=horizon)
 
