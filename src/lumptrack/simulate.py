@@ -54,8 +54,9 @@ from lumptrack.sensors import IdealSensor, Sensor
 DIVERGENCE_SPEED = 1e3
 """A joint faster than this [rad/s or m/s] is taken as a diverged run."""
 
-REFERENCE_JUMP_POSITION = 0.05
-"""Initial |q0 ⊖ q_r(0)| [rad or m] on any joint above which a warning is given."""
+REFERENCE_JUMP_POSITION = 0.2
+"""Initial |q0 ⊖ q_r(0)| [rad or m] on any joint above which a warning is given (11°: a
+start deliberately off the reference, like the paper scenario's 0.05 rad, stays quiet)."""
 
 LIMIT_TOLERANCE = 1e-9
 """Slack [rad or m] allowed on the joint limits when checking a reference."""
