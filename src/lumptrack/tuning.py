@@ -1,0 +1,675 @@
+r"""Gain design and stability certificates for the sampled robust controller.
+
+Everything here is about one object, the *frozen, linearized, sampled closed loop*
+(DESIGN.md §3): the plant :math:`\ddot q = B\tau` with a constant input matrix
+:math:`B = M^{-1}(q)` at a frozen configuration (gravity, Coriolis, friction and the
+disturbance are exogenous and drop out of the stability question), the torque held over
+each period (zero-order hold), an optional delay of whole samples on the measurement,
+and the controller exactly as :class:`~lumptrack.controllers.RobustTrackingController`
+runs it: at sample :math:`t_{k+1}` the estimator advances over :math:`[t_k, t_{k+1}]`
+with :math:`y_k`, :math:`y_{k+1}` and :math:`A_e\tau_k`, through the very matrices of
+:func:`lumptrack.estimator.discretize`, and then
+:math:`\tau_{k+1} = A_e^{-1}(-\hat\eta_{k+1} - K_1 y_{k+1} - K_2\hat z_{2,k+1})`.
+The loop is stable iff the spectral radius of its transition matrix is below 1.
+
+For one joint the loop depends on :math:`B` and :math:`A_e` only through their ratio
+:math:`g = b/\hat b`; :func:`joint_spectral_radius`, :func:`lambda_limit` and
+:func:`gain_window` answer the per-joint questions, :func:`design_gains` turns a
+control period and a bandwidth into checked gains, and :func:`certify_A_e` checks an
+``A_e`` for a whole arm over sampled configurations. :func:`propose_diagonal_A_e`
+chooses a diagonal ``A_e`` from a nominal model that maximizes the margin.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+import scipy.linalg
+import scipy.optimize
+
+from lumptrack.controllers import TrackingGains, check_A_e
+from lumptrack.errors import SettingsError
+from lumptrack.estimator import (
+    DEFAULT_KAPPA,
+    MEASUREMENT_HOLDS,
+    EstimatorGains,
+    check_kappa,
+    check_period,
+    discretize,
+)
+from lumptrack.robots import Robot
+
+STABILITY_MARGIN = 1.0 - 1e-9
+"""A loop counts as stable when its spectral radius is below this (1 less round-off)."""
+
+LAMBDA_TS_SEARCH = (1e-3, 50.0)
+"""Range of λ·Ts searched for the stability limit."""
+
+GAIN_RATIO_SEARCH = (1e-4, 1e4)
+"""Range of g = b/b̂ searched for the stable window."""
+
+
+class SampledStabilityWarning(UserWarning):
+    """Gains beyond the sampled stability limit were accepted with ``on_unstable="warn"``."""
+
+
+def _check_delay(delay: int) -> int:
+    if int(delay) != delay or delay < 0:
+        raise SettingsError(f"delay must be a whole number of samples ≥ 0, got {delay}")
+    return int(delay)
+
+
+# -- the frozen loop -----------------------------------------------------------------------
+
+
+def closed_loop_matrix(
+    B: np.ndarray,
+    A_e: np.ndarray,
+    lam: np.ndarray,
+    K1: np.ndarray,
+    K2: np.ndarray,
+    Ts: float,
+    *,
+    kappa: tuple[float, float, float] | np.ndarray = DEFAULT_KAPPA,
+    delay: int = 0,
+    hold: str = "linear",
+    damping: np.ndarray | None = None,
+) -> np.ndarray:
+    r"""Transition matrix of the frozen, linearized, sampled closed loop of ``n`` joints.
+
+    The state at sample k (just after :math:`\tau_k` is computed) is
+    ``(q_k, v_k, q_{k-1}, …, q_{k-d}, ẑ1_k, ẑ2_k, η̂_k)``, each block ``(n,)``; the
+    measurement is :math:`y_k = q_{k-d}`.
+
+    Args:
+        B: Frozen plant input matrix M⁻¹(q) [1/(kg·m²)], ``(n, n)``.
+        A_e: The controller's estimate of M⁻¹, ``(n, n)``.
+        lam: Estimator gain λ per joint [rad/s], ``(n,)``.
+        K1: Position gain per joint [1/s²], ``(n,)``.
+        K2: Velocity gain per joint [1/s], ``(n,)``.
+        Ts: Control period [s].
+        kappa: Estimator polynomial (κ1, κ2, κ3).
+        delay: Measurement delay d [samples], ≥ 0.
+        hold: Measurement hold of the estimator (``"linear"`` or ``"zero"``).
+        damping: Linear friction D [N·m·s/rad], ``(n, n)`` or ``(n,)`` for a diagonal,
+            making the plant q̈ = B (τ − D q̇); default none. The estimator lumps
+            friction into η, but its damping still acts on the loop's fast modes.
+
+    Returns:
+        The ``((5 + d) n, (5 + d) n)`` matrix mapping the state at k to the state at k + 1.
+    """
+    B = np.atleast_2d(np.asarray(B, dtype=float))
+    n = B.shape[0]
+    A_e = np.atleast_2d(np.asarray(A_e, dtype=float))
+    lam = np.broadcast_to(np.asarray(lam, dtype=float), (n,))
+    K1 = np.broadcast_to(np.asarray(K1, dtype=float), (n,))
+    K2 = np.broadcast_to(np.asarray(K2, dtype=float), (n,))
+    kappa = check_kappa(kappa)
+    d = _check_delay(delay)
+    Ts = check_period(Ts)
+    A_e_inv = np.linalg.inv(A_e)
+    mats = [discretize(lam[j], kappa, Ts, hold) for j in range(n)]
+    Phi = np.array([m[0] for m in mats])  # (n, 3, 3)
+    Gamma = np.array([m[1] for m in mats])  # (n, 3, 3)
+
+    dim = (5 + d) * n
+    Z = np.eye(dim)  # columns: unit states, propagated through one linear step
+    q, v = Z[:n], Z[n : 2 * n]
+    hist = [Z[(2 + i) * n : (3 + i) * n] for i in range(d)]  # q_{k-1}, ..., q_{k-d}
+    x = Z[(2 + d) * n :].reshape(3, n, dim)  # (ẑ1, ẑ2, η̂) blocks
+    y_k = q if d == 0 else hist[d - 1]
+    # the law of RobustTrackingController.update with a zero reference
+    tau = A_e_inv @ (-x[2] - K1[:, None] * y_k - K2[:, None] * x[1])
+    # zero-order hold of τ over the period: exact discretization of q̈ = B (τ − D q̇)
+    P = _plant_step(B, damping, Ts)
+    q_next = P[:n, :n] @ q + P[:n, n : 2 * n] @ v + P[:n, 2 * n :] @ tau
+    v_next = P[n : 2 * n, :n] @ q + P[n : 2 * n, n : 2 * n] @ v + P[n : 2 * n, 2 * n :] @ tau
+    hist_next = ([q] + hist[:-1]) if d > 0 else []
+    y_next = q_next if d == 0 else hist_next[d - 1]
+    u = A_e @ tau
+    inputs = np.stack([y_k, y_next - y_k, u])  # (3, n, dim)
+    x_next = np.einsum("jab,bjm->ajm", Phi, x) + np.einsum("jab,bjm->ajm", Gamma, inputs)
+    return np.vstack([q_next, v_next, *hist_next, x_next.reshape(3 * n, dim)])
+
+
+def _plant_step(B: np.ndarray, damping: np.ndarray | None, Ts: float) -> np.ndarray:
+    """``[q⁺; v⁺] = P [q; v; τ]`` for q̈ = B (τ − D q̇) with τ held, ``(2n, 3n)``."""
+    n = B.shape[0]
+    D = np.zeros((n, n)) if damping is None else np.asarray(damping, dtype=float)
+    if D.ndim == 1:
+        D = np.diag(np.broadcast_to(D, (n,)))
+    F = np.zeros((3 * n, 3 * n))
+    F[:n, n : 2 * n] = np.eye(n)
+    F[n : 2 * n, n : 2 * n] = -B @ D
+    F[n : 2 * n, 2 * n :] = B
+    return scipy.linalg.expm(F * Ts)[: 2 * n]
+
+
+def spectral_radius(matrix: np.ndarray) -> float:
+    """Largest eigenvalue modulus of a square matrix."""
+    return float(np.max(np.abs(np.linalg.eigvals(matrix))))
+
+
+def joint_spectral_radius(
+    g: float,
+    lam: float,
+    K1: float,
+    K2: float,
+    Ts: float,
+    *,
+    kappa: tuple[float, float, float] | np.ndarray = DEFAULT_KAPPA,
+    delay: int = 0,
+    hold: str = "linear",
+) -> float:
+    """Spectral radius of one joint's sampled loop with gain ratio ``g = b/b̂``.
+
+    Args:
+        g: True input gain over the controller's estimate, b/A_e[k, k] [-].
+        lam: Estimator gain λ [rad/s].
+        K1: Position gain [1/s²].
+        K2: Velocity gain [1/s].
+        Ts: Control period [s].
+        kappa: Estimator polynomial.
+        delay: Measurement delay [samples].
+        hold: Measurement hold of the estimator.
+    """
+    return spectral_radius(
+        closed_loop_matrix(
+            [[g]], [[1.0]], [lam], [K1], [K2], Ts, kappa=kappa, delay=delay, hold=hold
+        )
+    )
+
+
+def _boundary(stable, lo: float, hi: float, *, rel_tol: float = 1e-3) -> float:
+    """Bisect (geometrically) between a stable ``lo`` and an unstable ``hi``."""
+    while hi / lo > 1.0 + rel_tol:
+        mid = np.sqrt(lo * hi)
+        if stable(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def lambda_limit(
+    Ts: float,
+    *,
+    K1: float,
+    K2: float,
+    g: float = 1.0,
+    kappa: tuple[float, float, float] | np.ndarray = DEFAULT_KAPPA,
+    delay: int = 0,
+    hold: str = "linear",
+    lam_min: float | None = None,
+) -> float:
+    """Largest λ [rad/s] for which one joint's sampled loop is stable.
+
+    The search starts at ``lam_min`` (default ``3 √K1``, an estimator three times faster
+    than the tracking loop), which must itself be stable, walks up in λ·Ts until the
+    loop becomes unstable (up to λ·Ts = 50) and bisects that boundary to 0.1 %.
+
+    Returns:
+        The limit λ_max [rad/s]; ``inf`` if the loop stays stable up to λ·Ts = 50.
+
+    Raises:
+        SettingsError: The loop is already unstable at ``lam_min``.
+    """
+    Ts = check_period(Ts)
+    lam_min = 3.0 * np.sqrt(K1) if lam_min is None else float(lam_min)
+
+    def stable(lam: float) -> bool:
+        rho = joint_spectral_radius(g, lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold)
+        return rho < STABILITY_MARGIN
+
+    if not stable(lam_min):
+        raise SettingsError(
+            f"the sampled loop is unstable already at λ = {lam_min:.4g} rad/s (Ts = {Ts:g} s, "
+            f"K1 = {K1:g}, K2 = {K2:g}, g = {g:g}, delay {delay}): lower the tracking "
+            "bandwidth ω_c or the control period"
+        )
+    grid = np.geomspace(lam_min, LAMBDA_TS_SEARCH[1] / Ts, 60)
+    prev = lam_min
+    for lam in grid[1:]:
+        if not stable(lam):
+            return _boundary(stable, prev, lam)
+        prev = lam
+    return np.inf
+
+
+def gain_window(
+    lam: float,
+    K1: float,
+    K2: float,
+    Ts: float,
+    *,
+    kappa: tuple[float, float, float] | np.ndarray = DEFAULT_KAPPA,
+    delay: int = 0,
+    hold: str = "linear",
+) -> tuple[float, float]:
+    """Stable window ``(g_lo, g_hi)`` of the gain ratio g = b/b̂ around g = 1 for one joint.
+
+    Returns ``(nan, nan)`` when the loop is unstable even at g = 1; an end that is not
+    reached within 10⁻⁴ … 10⁴ is reported as that bound.
+    """
+
+    def stable(g: float) -> bool:
+        rho = joint_spectral_radius(g, lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold)
+        return rho < STABILITY_MARGIN
+
+    if not stable(1.0):
+        return (np.nan, np.nan)
+    lo_bound, hi_bound = GAIN_RATIO_SEARCH
+    ends = []
+    for direction in (-1, 1):
+        prev = 1.0
+        end = lo_bound if direction < 0 else hi_bound
+        for g in np.geomspace(1.0, end, 41)[1:]:
+            if not stable(g):
+                if direction > 0:
+                    end = _boundary(stable, prev, g)
+                else:  # bisect in 1/g so that the stable side is the lower one
+                    end = 1.0 / _boundary(lambda r: stable(1.0 / r), 1.0 / prev, 1.0 / g)
+                break
+            prev = g
+        ends.append(end)
+    return (ends[0], ends[1])
+
+
+# -- gain design ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class GainDesign:
+    """Gains for a control period, checked on each joint's sampled loop.
+
+    Attributes:
+        estimator_gains: λ per joint and κ.
+        tracking_gains: K1 = ω_c², K2 = 2 ω_c per joint.
+        Ts: Control period [s].
+        delay: Measurement delay [samples] the check assumed.
+        hold: Measurement hold of the estimator.
+        lam_max: Largest stable λ per joint for this Ts at g = 1 [rad/s], ``(nv,)``.
+        spectral_radius: Spectral radius of each joint's loop at g = 1, ``(nv,)``.
+        gain_window: Stable window of g = b/b̂ per joint, ``(nv, 2)``.
+    """
+
+    estimator_gains: EstimatorGains
+    tracking_gains: TrackingGains
+    Ts: float
+    delay: int
+    hold: str
+    lam_max: np.ndarray
+    spectral_radius: np.ndarray
+    gain_window: np.ndarray
+
+    @property
+    def stable(self) -> bool:
+        """Every joint's sampled loop is stable at g = 1."""
+        return bool(np.all(self.spectral_radius < STABILITY_MARGIN))
+
+    def summary(self) -> str:
+        """A few readable lines."""
+        lam = self.estimator_gains.lam
+        lines = [f"gain design at Ts = {self.Ts:g} s, delay {self.delay}, hold {self.hold!r}"]
+        for k in range(self.lam_max.size):
+            lk = lam[k] if lam.size > 1 else lam[0]
+            K1 = self.tracking_gains.K1[k if self.tracking_gains.K1.size > 1 else 0]
+            lines.append(
+                f"  joint {k}: ω_c = {np.sqrt(K1):.4g} rad/s, λ = {lk:.4g} rad/s "
+                f"(λ·Ts = {lk * self.Ts:.3g}), λ_max = {self.lam_max[k]:.4g} rad/s, "
+                f"ρ = {self.spectral_radius[k]:.4f}, stable for "
+                f"{self.gain_window[k, 0]:.3g} < b/b̂ < {self.gain_window[k, 1]:.3g}"
+            )
+        return "\n".join(lines)
+
+
+def design_gains(
+    Ts: float,
+    *,
+    omega_c: float | np.ndarray,
+    lam: float | np.ndarray | None = None,
+    lam_ratio: float | None = None,
+    nv: int = 1,
+    kappa: tuple[float, float, float] = DEFAULT_KAPPA,
+    delay: int = 0,
+    hold: str = "linear",
+    on_unstable: str = "raise",
+) -> GainDesign:
+    """K1, K2, κ and λ per joint from a control period and the wished bandwidths.
+
+    K1 = ω_c², K2 = 2 ω_c (critically damped tracking) and λ either given or
+    ``lam_ratio · ω_c`` (default ratio 10). The checks: κ Hurwitz; λ·Ts finite and the
+    estimator's exact discretization computable (:func:`~lumptrack.estimator.discretize`);
+    and each joint's frozen sampled loop (double integrator, estimator with b̂ = A_e[k, k]
+    and b = b̂, the law, ZOH, ``delay``) stable, with the largest stable λ reported.
+
+    Args:
+        Ts: Control period [s].
+        omega_c: Tracking bandwidth ω_c [rad/s], scalar or ``(nv,)``.
+        lam: Estimator gain λ [rad/s], scalar or ``(nv,)``; exclusive with ``lam_ratio``.
+        lam_ratio: λ / ω_c [-] when ``lam`` is not given (default 10).
+        nv: Number of joints (when all inputs are scalars).
+        kappa: Estimator polynomial (κ1, κ2, κ3).
+        delay: Measurement delay [samples] to design for.
+        hold: Measurement hold of the estimator.
+        on_unstable: ``"raise"`` (:class:`SettingsError`) or ``"warn"``
+            (:class:`SampledStabilityWarning`) when a joint's loop is unstable.
+
+    Returns:
+        The :class:`GainDesign`.
+    """
+    Ts = check_period(Ts)
+    kappa = tuple(check_kappa(kappa))
+    delay = _check_delay(delay)
+    if hold not in MEASUREMENT_HOLDS:
+        raise SettingsError(f"measurement hold must be one of {MEASUREMENT_HOLDS}, got {hold!r}")
+    if on_unstable not in ("raise", "warn"):
+        raise SettingsError(f"on_unstable must be 'raise' or 'warn', got {on_unstable!r}")
+    if lam is not None and lam_ratio is not None:
+        raise SettingsError("give either lam or lam_ratio, not both")
+    omega = np.atleast_1d(np.asarray(omega_c, dtype=float))
+    tracking = TrackingGains.from_bandwidth(omega)
+    if lam is None:
+        ratio = 10.0 if lam_ratio is None else float(lam_ratio)
+        if not (np.isfinite(ratio) and ratio > 0):
+            raise SettingsError(f"lam_ratio must be finite and > 0, got {ratio}")
+        lam_arr = ratio * omega
+    else:
+        lam_arr = np.atleast_1d(np.asarray(lam, dtype=float))
+    estimator = EstimatorGains(lam_arr, kappa)
+    n = max(nv, omega.size, lam_arr.size)
+    K1, K2 = tracking.for_joints(n)
+    lam_j = estimator.for_joints(n)
+    for k in range(n):
+        Phi, Gamma = discretize(lam_j[k], np.asarray(kappa), Ts, hold)
+        if not (np.all(np.isfinite(Phi)) and np.all(np.isfinite(Gamma))):
+            raise SettingsError(
+                f"the estimator cannot be discretized at λ·Ts = {lam_j[k] * Ts:.3g} on joint "
+                f"{k}: lower λ or Ts"
+            )
+    rho = np.empty(n)
+    lam_max = np.empty(n)
+    window = np.empty((n, 2))
+    for k in range(n):
+        rho[k] = joint_spectral_radius(
+            1.0, lam_j[k], K1[k], K2[k], Ts, kappa=kappa, delay=delay, hold=hold
+        )
+        try:
+            lam_max[k] = lambda_limit(
+                Ts, K1=K1[k], K2=K2[k], kappa=kappa, delay=delay, hold=hold,
+                lam_min=min(lam_j[k], 3.0 * np.sqrt(K1[k])),
+            )  # fmt: skip
+        except SettingsError:
+            lam_max[k] = np.nan
+        window[k] = gain_window(lam_j[k], K1[k], K2[k], Ts, kappa=kappa, delay=delay, hold=hold)
+    design = GainDesign(estimator, tracking, Ts, delay, hold, lam_max, rho, window)
+    bad = np.flatnonzero(rho >= STABILITY_MARGIN)
+    if bad.size:
+        k = int(bad[0])
+        message = (
+            f"joint {k}: λ = {lam_j[k]:.4g} rad/s with ω_c = {np.sqrt(K1[k]):.4g} rad/s at "
+            f"Ts = {Ts:g} s (delay {delay}) gives an unstable sampled loop (spectral radius "
+            f"{rho[k]:.4f} ≥ 1); the largest stable λ for this Ts is {lam_max[k]:.4g} rad/s "
+            f"(λ·Ts = {lam_max[k] * Ts:.3g})"
+        )
+        if on_unstable == "raise":
+            raise SettingsError(message + ": lower λ, raise the sampling rate or lower ω_c")
+        warnings.warn(message, SampledStabilityWarning, stacklevel=2)
+    return design
+
+
+# -- the A_e certificate -------------------------------------------------------------------
+
+
+def _inverse_inertia(model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
+    Minv = pin.computeMinverse(model, data, q)
+    return np.triu(Minv) + np.triu(Minv, 1).T
+
+
+def sample_configurations(
+    robot: Robot, samples: int, *, seed: int = 0, include_home: bool = True
+) -> np.ndarray:
+    """Configurations drawn uniformly within the joint limits, ``(samples, nq)``.
+
+    Joints without limits (continuous joints, or none in the URDF) are drawn over
+    [−π, π]; the home pose comes first when ``include_home``.
+    """
+    if int(samples) != samples or samples < 1:
+        raise SettingsError(f"samples must be a whole number ≥ 1, got {samples}")
+    rng = np.random.default_rng(seed)
+    lower = np.where(np.isfinite(robot.lower_limits), robot.lower_limits, -np.pi)
+    upper = np.where(np.isfinite(robot.upper_limits), robot.upper_limits, np.pi)
+    theta = rng.uniform(lower, upper, size=(int(samples), robot.nv))
+    if include_home:
+        theta[0] = robot.home_theta
+    return np.array([robot.configuration(row) for row in theta])
+
+
+@dataclass(frozen=True)
+class AECertificate:
+    """What the sampled configurations say about one A_e.
+
+    Attributes:
+        A_e: The A_e checked, ``(nv, nv)``.
+        Ts: Control period [s].
+        delay: Measurement delay [samples].
+        samples: Number of configurations checked.
+        sign_consistent: sign(A_e) = sign(M⁻¹(q)) entry by entry at every sample
+            (entries of A_e that are exactly 0 are not checked: no sign claimed).
+        sign_violations: Number of samples with at least one violated sign.
+        worst_sign_q: A configuration with a violated sign, ``(nq,)``, or ``None``.
+        g_window: Intersection over joints of the per-joint stable windows of g = b/b̂.
+        g_min: Smallest real part of an eigenvalue of G(q) = M⁻¹(q) A_e⁻¹ found.
+        g_min_q: Its configuration, ``(nq,)``.
+        g_max: Largest modulus of an eigenvalue of G(q) found.
+        g_max_q: Its configuration, ``(nq,)``.
+        spectral_radius: Largest spectral radius of the frozen sampled loop found.
+        worst_q: Its configuration, ``(nq,)``.
+    """
+
+    A_e: np.ndarray
+    Ts: float
+    delay: int
+    samples: int
+    sign_consistent: bool
+    sign_violations: int
+    worst_sign_q: np.ndarray | None
+    g_window: tuple[float, float]
+    g_min: float
+    g_min_q: np.ndarray
+    g_max: float
+    g_max_q: np.ndarray
+    spectral_radius: float
+    worst_q: np.ndarray
+
+    @property
+    def stable(self) -> bool:
+        """The frozen sampled loop is stable at every sampled configuration (decisive)."""
+        return self.spectral_radius < STABILITY_MARGIN
+
+    @property
+    def in_window(self) -> bool:
+        """Every eigenvalue of G found lies inside the per-joint stable window."""
+        lo, hi = self.g_window
+        return bool(self.g_min > lo and self.g_max < hi)
+
+    @property
+    def margin(self) -> float:
+        """1 − worst spectral radius: > 0 is stable, larger is safer."""
+        return 1.0 - self.spectral_radius
+
+    def summary(self) -> str:
+        """A readable report."""
+        verdict = "STABLE" if self.stable else "UNSTABLE"
+        lo, hi = self.g_window
+        sign = (
+            "consistent"
+            if self.sign_consistent
+            else f"VIOLATED at {self.sign_violations} of {self.samples} samples "
+            f"(e.g. q = {np.round(self.worst_sign_q, 3).tolist()})"
+        )
+        return "\n".join(
+            [
+                f"A_e certificate: {verdict} over {self.samples} configurations "
+                f"(Ts = {self.Ts:g} s, delay {self.delay})",
+                f"  A_e = {np.round(self.A_e, 4).tolist()}",
+                f"  signs of A_e vs M⁻¹(q): {sign}",
+                f"  eigenvalues of G = M⁻¹A_e⁻¹: {self.g_min:.4g} … {self.g_max:.4g}; "
+                f"per-joint stable window {lo:.3g} … {hi:.3g} "
+                f"({'inside' if self.in_window else 'OUTSIDE'})",
+                f"  worst spectral radius of the frozen sampled loop {self.spectral_radius:.5f} "
+                f"at q = {np.round(self.worst_q, 3).tolist()}",
+            ]
+        )
+
+
+def _friction_damping(friction, nv: int) -> np.ndarray | None:
+    """Viscous slope of a :class:`~lumptrack.friction.JointFriction` [N·m·s/rad]."""
+    if friction is None:
+        return None
+    return np.asarray(friction.for_joints(nv).viscous, dtype=float)
+
+
+def certify_A_e(
+    robot: Robot,
+    A_e: np.ndarray,
+    estimator_gains: EstimatorGains,
+    tracking_gains: TrackingGains,
+    Ts: float,
+    *,
+    model: pin.Model | None = None,
+    friction=None,
+    delay: int = 0,
+    hold: str = "linear",
+    samples: int = 200,
+    seed: int = 0,
+    configurations: np.ndarray | None = None,
+) -> AECertificate:
+    """Check an A_e for a whole arm over configurations within the joint limits.
+
+    Args:
+        robot: The robot (joint limits, configuration space).
+        A_e: Constant estimate of M⁻¹, ``(nv, nv)`` or ``(nv,)``.
+        estimator_gains: λ per joint and κ.
+        tracking_gains: K1, K2.
+        Ts: Control period [s].
+        model: Model whose M(q) is used (the true one if known, else the nominal);
+            default ``robot.model``.
+        friction: Optional :class:`~lumptrack.friction.JointFriction`; its viscous
+            slope damps the frozen plant (default: none, the conservative choice).
+        delay: Measurement delay [samples].
+        hold: Measurement hold of the estimator.
+        samples: Random configurations to check (the home pose is the first).
+        seed: Seed of the configuration sampler.
+        configurations: Explicit configurations ``(N, nq)`` instead of random ones.
+
+    Returns:
+        The :class:`AECertificate`, with the worst configuration of each test.
+    """
+    nv = robot.nv
+    A_e = check_A_e(A_e, nv)
+    Ts = check_period(Ts)
+    delay = _check_delay(delay)
+    model = robot.model if model is None else model
+    if model.nv != nv or model.nq != robot.nq:
+        raise SettingsError(f"model has nv = {model.nv}; robot '{robot.name}' has nv = {nv}")
+    if configurations is None:
+        configurations = sample_configurations(robot, samples, seed=seed)
+    configurations = np.atleast_2d(np.asarray(configurations, dtype=float))
+    if configurations.shape[1] != robot.nq:
+        raise SettingsError(
+            f"configurations must have {robot.nq} columns, got shape {configurations.shape}"
+        )
+    lam = estimator_gains.for_joints(nv)
+    kappa = estimator_gains.kappa
+    K1, K2 = tracking_gains.for_joints(nv)
+    damping = _friction_damping(friction, nv)
+    windows = np.array(
+        [
+            gain_window(lam[k], K1[k], K2[k], Ts, kappa=kappa, delay=delay, hold=hold)
+            for k in range(nv)
+        ]
+    )
+    window = (float(np.max(windows[:, 0])), float(np.min(windows[:, 1])))
+    A_e_inv = np.linalg.inv(A_e)
+    sign_of = np.sign(A_e)
+    checked = sign_of != 0
+    data = model.createData()
+    violations, sign_q = 0, None
+    g_min, g_max, rho_max = np.inf, -np.inf, -np.inf
+    g_min_q = g_max_q = worst_q = configurations[0]
+    for q in configurations:
+        Minv = _inverse_inertia(model, data, q)
+        if np.any(np.sign(Minv)[checked] != sign_of[checked]):
+            violations += 1
+            sign_q = q if sign_q is None else sign_q
+        eig = np.linalg.eigvals(Minv @ A_e_inv)
+        if np.min(eig.real) < g_min:
+            g_min, g_min_q = float(np.min(eig.real)), q
+        if np.max(np.abs(eig)) > g_max:
+            g_max, g_max_q = float(np.max(np.abs(eig))), q
+        rho = spectral_radius(
+            closed_loop_matrix(
+                Minv, A_e, lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold, damping=damping
+            )
+        )
+        if rho > rho_max:
+            rho_max, worst_q = rho, q
+    return AECertificate(
+        A_e=A_e, Ts=Ts, delay=delay, samples=len(configurations),
+        sign_consistent=violations == 0, sign_violations=violations, worst_sign_q=sign_q,
+        g_window=window, g_min=g_min, g_min_q=g_min_q, g_max=g_max, g_max_q=g_max_q,
+        spectral_radius=rho_max, worst_q=worst_q,
+    )  # fmt: skip
+
+
+def propose_diagonal_A_e(
+    robot: Robot,
+    estimator_gains: EstimatorGains,
+    tracking_gains: TrackingGains,
+    Ts: float,
+    *,
+    model: pin.Model | None = None,
+    friction=None,
+    delay: int = 0,
+    hold: str = "linear",
+    samples: int = 50,
+    seed: int = 0,
+) -> tuple[np.ndarray, AECertificate]:
+    """A positive diagonal A_e from a nominal model, chosen to maximize the margin.
+
+    The shape is the geometric mean of diag M⁻¹(q) over the sampled configurations
+    (each joint's typical inverse inertia); one common scale factor, searched over
+    1/30 … 30, then minimizes the worst spectral radius of the frozen sampled loop.
+
+    Returns:
+        ``(A_e, certificate)``: the proposal ``(nv, nv)`` and its certificate on the
+        same configurations.
+    """
+    model = robot.model if model is None else model
+    configurations = sample_configurations(robot, samples, seed=seed)
+    data = model.createData()
+    diag = np.array([np.diag(_inverse_inertia(model, data, q)) for q in configurations])
+    shape = np.exp(np.mean(np.log(diag), axis=0))
+
+    def certificate(log_scale: float) -> AECertificate:
+        return certify_A_e(
+            robot, np.exp(log_scale) * shape, estimator_gains, tracking_gains, Ts,
+            model=model, friction=friction, delay=delay, hold=hold,
+            configurations=configurations,
+        )  # fmt: skip
+
+    grid = np.linspace(np.log(1 / 30), np.log(30), 25)
+    radii = [certificate(s).spectral_radius for s in grid]
+    best = int(np.argmin(radii))
+    lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
+    result = scipy.optimize.minimize_scalar(
+        lambda s: certificate(s).spectral_radius, bounds=(lo, hi), method="bounded",
+        options={"xatol": 1e-3},
+    )  # fmt: skip
+    scale = result.x if result.fun <= radii[best] else grid[best]
+    cert = certificate(scale)
+    return cert.A_e, cert
