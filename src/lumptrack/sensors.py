@@ -2,15 +2,21 @@
 
 The controller of the paper measures joint positions only. A :class:`Sensor` turns the
 true configuration at a sample instant into that measurement; models of quantization,
-noise and delay build on it. A non-finite measurement is a dropout: the simulator holds
-the last good sample and counts it.
+noise and delay build on it (:class:`QuantizedSensor`, :class:`NoisySensor`,
+:class:`DelayedSensor`), and :class:`SensorChain` composes them. A non-finite
+measurement is a dropout: the simulator holds the last good sample and counts it.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections import deque
 
 import numpy as np
+
+from lumptrack.configuration import ConfigurationSpace
+from lumptrack.errors import SettingsError
+from lumptrack.robots import Robot
 
 
 class Sensor(ABC):
@@ -30,3 +36,153 @@ class IdealSensor(Sensor):
     def measure(self, t: float, q: np.ndarray) -> np.ndarray:
         """A copy of ``q``."""
         return q.copy()
+
+
+def _per_joint(value, nv: int, name: str, *, allow_zero: bool) -> np.ndarray:
+    array = np.atleast_1d(np.asarray(value, dtype=float))
+    if array.size == 1:
+        array = np.full(nv, array[0])
+    if array.shape != (nv,):
+        raise SettingsError(f"{name} must be one value or {nv} (one per joint), got {array}")
+    low = np.any(array < 0) if allow_zero else np.any(array <= 0)
+    if not np.all(np.isfinite(array)) or low:
+        bound = "≥ 0" if allow_zero else "> 0"
+        raise SettingsError(f"{name} must be finite and {bound}, got {array.tolist()}")
+    return array
+
+
+class QuantizedSensor(Sensor):
+    """An incremental encoder per joint: the joint coordinate rounded to whole counts.
+
+    The resolution is Δ = 2π / counts_per_revolution [rad] for revolute and continuous
+    joints (a continuous joint's angle is quantized, then mapped back to cos, sin) and
+    Δ = 1 / counts_per_meter [m] for prismatic ones. The quantizer rounds to the nearest
+    count (mid-tread: zero-mean error within ±Δ/2), i.e. an encoder zeroed half a count
+    off, which keeps the reading unbiased.
+
+    Args:
+        robot: The robot (joint kinds and configuration space).
+        counts_per_revolution: Counts per revolution, one value or ``(nv,)``, > 0.
+        counts_per_meter: Counts per meter of prismatic joints, one value or ``(nv,)``;
+            required when the robot has prismatic joints.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        counts_per_revolution: float | np.ndarray,
+        *,
+        counts_per_meter: float | np.ndarray | None = None,
+    ):
+        nv = robot.nv
+        counts = _per_joint(counts_per_revolution, nv, "counts_per_revolution", allow_zero=False)
+        resolution = 2.0 * np.pi / counts
+        prismatic = np.array([j.kind == "prismatic" for j in robot.joints], dtype=bool)
+        if np.any(prismatic):
+            if counts_per_meter is None:
+                raise SettingsError(
+                    f"robot '{robot.name}' has prismatic joints: give counts_per_meter"
+                )
+            per_m = _per_joint(counts_per_meter, nv, "counts_per_meter", allow_zero=False)
+            resolution = np.where(prismatic, 1.0 / per_m, resolution)
+        self.robot = robot
+        self.resolution = resolution
+        self._vector = not robot.has_continuous_joints
+
+    @classmethod
+    def from_bits(cls, robot: Robot, bits: int) -> QuantizedSensor:
+        """An absolute encoder of ``bits`` bits per revolution on every joint."""
+        if int(bits) != bits or not 1 <= bits <= 52:
+            raise SettingsError(f"encoder bits must be a whole number in 1 … 52, got {bits}")
+        return cls(robot, 2.0 ** int(bits))
+
+    def measure(self, t: float, q: np.ndarray) -> np.ndarray:
+        """``q`` with every joint coordinate rounded to a whole count, ``(nq,)``."""
+        if self._vector:
+            return self.resolution * np.round(q / self.resolution)
+        theta = self.robot.joint_coordinates(q)
+        return self.robot.configuration(self.resolution * np.round(theta / self.resolution))
+
+
+class NoisySensor(Sensor):
+    """Additive white Gaussian noise on every joint coordinate, reproducible from a seed.
+
+    Continuous joints get the noise along their tangent (``pin.integrate``).
+
+    Args:
+        robot: The robot (configuration space).
+        std: Standard deviation per joint [rad or m], one value or ``(nv,)``, ≥ 0.
+        seed: Seed of the generator; :meth:`reset` restarts it, so every run that
+            resets the sensor (``simulate`` does) sees the same noise.
+    """
+
+    def __init__(self, robot: Robot, std: float | np.ndarray, *, seed: int = 0):
+        self.std = _per_joint(std, robot.nv, "noise std", allow_zero=True)
+        if int(seed) != seed or seed < 0:
+            raise SettingsError(f"seed must be a whole number ≥ 0, got {seed}")
+        self.seed = int(seed)
+        self.space = ConfigurationSpace(robot.model)
+        self._rng = np.random.default_rng(self.seed)
+
+    def reset(self) -> None:
+        """Restart the generator from the seed."""
+        self._rng = np.random.default_rng(self.seed)
+
+    def measure(self, t: float, q: np.ndarray) -> np.ndarray:
+        """``q`` moved by a Gaussian draw of standard deviation ``std``, ``(nq,)``."""
+        return self.space.integrate(q, self.std * self._rng.standard_normal(self.std.size))
+
+
+class DelayedSensor(Sensor):
+    """A delay of whole control periods: at sample k the measurement of sample k − d.
+
+    Before d samples have been taken it repeats the first one (the controller starts
+    from a still robot it saw once).
+
+    Args:
+        delay: d [samples], a whole number ≥ 0.
+    """
+
+    def __init__(self, delay: int):
+        if isinstance(delay, bool) or int(delay) != delay or delay < 0:
+            raise SettingsError(f"delay must be a whole number of samples ≥ 0, got {delay}")
+        self.delay = int(delay)
+        self._line: deque[np.ndarray] = deque(maxlen=self.delay + 1)
+
+    def reset(self) -> None:
+        """Empty the delay line."""
+        self._line.clear()
+
+    def measure(self, t: float, q: np.ndarray) -> np.ndarray:
+        """The input of ``delay`` samples ago, ``(nq,)``."""
+        if not self._line:
+            self._line.extend(np.array(q, dtype=float) for _ in range(self.delay))
+        self._line.append(np.array(q, dtype=float))
+        return self._line[0].copy()
+
+
+class SensorChain(Sensor):
+    """Several measurement models applied in the order given.
+
+    ``SensorChain(QuantizedSensor(...), NoisySensor(...), DelayedSensor(2))`` quantizes
+    the true position, adds noise to the count and delivers it two samples late.
+
+    Args:
+        *stages: Sensors, each fed the output of the previous one; at least one.
+    """
+
+    def __init__(self, *stages: Sensor):
+        if not stages or not all(isinstance(s, Sensor) for s in stages):
+            raise SettingsError(f"SensorChain needs one or more Sensor stages, got {stages!r}")
+        self.stages = tuple(stages)
+
+    def reset(self) -> None:
+        """Reset every stage."""
+        for stage in self.stages:
+            stage.reset()
+
+    def measure(self, t: float, q: np.ndarray) -> np.ndarray:
+        """The output of the last stage, ``(nq,)``."""
+        for stage in self.stages:
+            q = stage.measure(t, q)
+        return q
