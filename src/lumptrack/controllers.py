@@ -192,6 +192,88 @@ def _check_reference(reference: ReferenceSample, nq: int, nv: int) -> None:
         )
 
 
+@dataclass(frozen=True)
+class EstimateLimits:
+    """Bounds on the estimates the robust law uses (anti-peaking, DESIGN.md §4).
+
+    The estimator itself runs unclipped; only the ẑ2 and η̂ fed to the law are
+    saturated, so a high-gain transient (peaking) cannot reach the motors.
+
+    Attributes:
+        velocity: Bound on |ẑ2| per joint [rad/s], ``(nv,)``; ``inf`` for none.
+        eta: Bound on |η̂| per joint [rad/s²], ``(nv,)``; ``inf`` for none.
+    """
+
+    velocity: np.ndarray
+    eta: np.ndarray
+
+    def __post_init__(self):
+        for name in ("velocity", "eta"):
+            value = np.atleast_1d(np.asarray(getattr(self, name), dtype=float))
+            if value.ndim != 1 or np.any(np.isnan(value)) or np.any(value <= 0):
+                raise SettingsError(
+                    f"estimate limit {name} must be > 0 per joint (inf for none), got {value}"
+                )
+            object.__setattr__(self, name, value)
+
+    def for_joints(self, nv: int) -> tuple[np.ndarray, np.ndarray]:
+        """(velocity, eta) bounds as arrays of shape ``(nv,)``."""
+        out = []
+        for name in ("velocity", "eta"):
+            value = getattr(self, name)
+            if value.size not in (1, nv):
+                raise SettingsError(
+                    f"estimate limit {name} has {value.size} entries for {nv} joints"
+                )
+            out.append(np.broadcast_to(value, (nv,)).copy())
+        return out[0], out[1]
+
+    @classmethod
+    def from_limits(
+        cls,
+        model: pin.Model,
+        A_e: np.ndarray,
+        *,
+        torque_limits: np.ndarray | None = None,
+        velocity_limits: np.ndarray | None = None,
+        velocity_margin: float = 1.5,
+        eta_margin: float = 1.0,
+    ) -> EstimateLimits:
+        """Defaults from the actuator limits.
+
+        ``|ẑ2_k| ≤ velocity_margin · v_max,k`` (the joint cannot be faster than its limit)
+        and ``|η̂_k| ≤ eta_margin · (|A_e| τ_max)_k``: an η̂ beyond the acceleration that
+        the whole torque range accounts for could only drive the law into saturation.
+
+        Args:
+            model: Pinocchio model; its URDF velocity and effort limits are the defaults.
+            A_e: The controller's A_e, ``(nv, nv)`` or ``(nv,)``.
+            torque_limits: τ_max [N·m], ``(nv,)``; default the model's effort limits.
+            velocity_limits: v_max [rad/s], ``(nv,)``; default the model's.
+            velocity_margin: Factor on v_max, ≥ 1.
+            eta_margin: Factor on the η̂ bound, > 0.
+
+        A limit that is not given (0 or inf in the URDF) leaves that estimate unclipped.
+        """
+        nv = model.nv
+        A_e = check_A_e(A_e, nv)
+        if not (velocity_margin >= 1.0 and eta_margin > 0):
+            raise SettingsError(
+                f"velocity_margin must be ≥ 1 and eta_margin > 0, got {velocity_margin}, "
+                f"{eta_margin}"
+            )
+        tau = model.effortLimit if torque_limits is None else torque_limits
+        vel = model.velocityLimit if velocity_limits is None else velocity_limits
+        tau = np.broadcast_to(np.asarray(tau, dtype=float), (nv,))
+        vel = np.broadcast_to(np.asarray(vel, dtype=float), (nv,))
+        tau = np.where(tau > 0, tau, np.inf)
+        vel = np.where(vel > 0, vel, np.inf)
+        with np.errstate(invalid="ignore"):
+            eta = np.abs(A_e) @ tau  # inf where any contributing limit is missing
+        eta = np.where(np.isnan(eta), np.inf, eta)
+        return cls(velocity=velocity_margin * vel, eta=eta_margin * eta)
+
+
 class RobustTrackingController(Controller):
     """The paper's high-gain-estimator controller (DESIGN.md §4–§5).
 
@@ -206,6 +288,9 @@ class RobustTrackingController(Controller):
             what the lumped state buys: the estimator still runs, its η̂ is not used.
         hold: Measurement hold of the estimator's discretization (see
             :class:`~lumptrack.estimator.HighGainEstimator`).
+        estimate_limits: Anti-peaking: saturate the ẑ2 and η̂ fed to the law
+            (:class:`EstimateLimits`, e.g. ``EstimateLimits.from_limits(...)``); default
+            none. The estimator is always fed the applied torque (anti-windup).
         name: Name in tables.
     """
 
@@ -219,6 +304,7 @@ class RobustTrackingController(Controller):
         *,
         use_eta: bool = True,
         hold: str = "linear",
+        estimate_limits: EstimateLimits | None = None,
         name: str = "robust",
     ):
         self.nv = model.nv
@@ -230,6 +316,9 @@ class RobustTrackingController(Controller):
         self.estimator = HighGainEstimator(model, estimator_gains, self.Ts, hold)
         self.space = ConfigurationSpace(model)
         self.use_eta = bool(use_eta)
+        self.estimate_limits = estimate_limits
+        if estimate_limits is not None:
+            self._v_max, self._eta_max = estimate_limits.for_joints(self.nv)
         self.name = name
         self._y_prev: np.ndarray | None = None
         self._tau_prev = np.zeros(self.nv)
@@ -271,8 +360,12 @@ class RobustTrackingController(Controller):
             tau = self._tau_prev if applied_torque is None else applied_torque
             estimator.advance(self._y_prev, y, self.A_e @ tau)
         q_r, v_r, a_r = reference
-        nu = -self.K1 * self.space.difference(q_r, y) - self.K2 * (estimator.velocity - v_r)
-        demand = a_r + nu - estimator.eta if self.use_eta else a_r + nu
+        velocity, eta = estimator.velocity, estimator.eta
+        if self.estimate_limits is not None:  # anti-peaking
+            velocity = np.clip(velocity, -self._v_max, self._v_max)
+            eta = np.clip(eta, -self._eta_max, self._eta_max)
+        nu = -self.K1 * self.space.difference(q_r, y) - self.K2 * (velocity - v_r)
+        demand = a_r + nu - eta if self.use_eta else a_r + nu
         tau = self.A_e_inv @ demand
         self._y_prev = y
         self._tau_prev = tau
