@@ -41,7 +41,7 @@ def test_quantizer_per_joint_counts_and_zero_mean_error():
     delta = 2 * np.pi / np.array([1000, 360])
     assert np.all(np.abs(errors) <= delta / 2 + 1e-12)
     # uniform quantization error: mean 0, std Δ/√12
-    np.testing.assert_allclose(errors.mean(axis=0), 0.0, atol=0.05 * delta)
+    assert np.all(np.abs(errors.mean(axis=0)) < 0.05 * delta)
     np.testing.assert_allclose(errors.std(axis=0), delta / np.sqrt(12), rtol=0.05)
 
 
