@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import pinocchio as pin
@@ -112,7 +113,7 @@ def closed_loop_matrix(
     d = _check_delay(delay)
     Ts = check_period(Ts)
     A_e_inv = np.linalg.inv(A_e)
-    mats = [discretize(lam[j], kappa, Ts, hold) for j in range(n)]
+    mats = [_discretized(float(lam[j]), tuple(kappa), Ts, hold) for j in range(n)]
     Phi = np.array([m[0] for m in mats])  # (n, 3, 3)
     Gamma = np.array([m[1] for m in mats])  # (n, 3, 3)
 
@@ -136,10 +137,19 @@ def closed_loop_matrix(
     return np.vstack([q_next, v_next, *hist_next, x_next.reshape(3 * n, dim)])
 
 
+@lru_cache(maxsize=4096)
+def _discretized(lam: float, kappa: tuple, Ts: float, hold: str) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`~lumptrack.estimator.discretize`, memoized for the many searches here."""
+    return discretize(lam, np.asarray(kappa), Ts, hold)
+
+
 def _plant_step(B: np.ndarray, damping: np.ndarray | None, Ts: float) -> np.ndarray:
     """``[q⁺; v⁺] = P [q; v; τ]`` for q̈ = B (τ − D q̇) with τ held, ``(2n, 3n)``."""
     n = B.shape[0]
-    D = np.zeros((n, n)) if damping is None else np.asarray(damping, dtype=float)
+    if damping is None:  # the double integrator in closed form
+        eye = np.eye(n)
+        return np.block([[eye, Ts * eye, 0.5 * Ts**2 * B], [0 * eye, eye, Ts * B]])
+    D = np.asarray(damping, dtype=float)
     if D.ndim == 1:
         D = np.diag(np.broadcast_to(D, (n,)))
     F = np.zeros((3 * n, 3 * n))
@@ -184,7 +194,7 @@ def joint_spectral_radius(
     )
 
 
-def _boundary(stable, lo: float, hi: float, *, rel_tol: float = 1e-3) -> float:
+def _boundary(stable, lo: float, hi: float, *, rel_tol: float = 2e-3) -> float:
     """Bisect (geometrically) between a stable ``lo`` and an unstable ``hi``."""
     while hi / lo > 1.0 + rel_tol:
         mid = np.sqrt(lo * hi)
@@ -210,7 +220,7 @@ def lambda_limit(
 
     The search starts at ``lam_min`` (default ``3 √K1``, an estimator three times faster
     than the tracking loop), which must itself be stable, walks up in λ·Ts until the
-    loop becomes unstable (up to λ·Ts = 50) and bisects that boundary to 0.1 %.
+    loop becomes unstable (up to λ·Ts = 50) and bisects that boundary to 0.2 %.
 
     Returns:
         The limit λ_max [rad/s]; ``inf`` if the loop stays stable up to λ·Ts = 50.
@@ -231,7 +241,7 @@ def lambda_limit(
             f"K1 = {K1:g}, K2 = {K2:g}, g = {g:g}, delay {delay}): lower the tracking "
             "bandwidth ω_c or the control period"
         )
-    grid = np.geomspace(lam_min, LAMBDA_TS_SEARCH[1] / Ts, 60)
+    grid = np.geomspace(lam_min, LAMBDA_TS_SEARCH[1] / Ts, 30)
     prev = lam_min
     for lam in grid[1:]:
         if not stable(lam):
@@ -277,6 +287,11 @@ def gain_window(
             prev = g
         ends.append(end)
     return (ends[0], ends[1])
+
+
+@lru_cache(maxsize=1024)
+def _window(lam, K1, K2, Ts, kappa, delay, hold) -> tuple[float, float]:
+    return gain_window(lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold)
 
 
 # -- gain design ---------------------------------------------------------------------------
