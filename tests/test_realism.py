@@ -120,19 +120,20 @@ def test_anti_windup_the_estimator_sees_the_applied_torque(saturated_run):
 
 
 def test_anti_peaking_lowers_the_first_50_ms_torque_peak():
-    """Start far from the reference (0.5 rad off, joints moving at 4 rad/s)."""
+    """Start far from the reference: at its position but moving at 4 rad/s (the estimator
+    starts bumplessly at ẑ2 = 0, so its velocity error is the full 4 rad/s)."""
     rr = robot("rr")
     limits = EstimateLimits.from_limits(rr.model, rr_A_e(), torque_limits=20.0, velocity_limits=5.0)
     peaks = []
     for estimate_limits in (None, limits):
         r = simulate(
             rr_plant(), robust(1000.0, 20.0, estimate_limits=estimate_limits), rr_reference(),
-            duration=0.06, Ts=TS, q0=rr.home() + np.array([0.5, -0.5]), v0=np.array([4.0, -4.0]),
+            duration=0.06, Ts=TS, v0=np.array([4.0, -4.0]),
         )  # fmt: skip
         peaks.append(np.abs(r.tau[window(r, 0.0, 0.05)]).max(axis=0))
     off, on = peaks
-    assert np.all(on <= off + 1e-9) and np.max(on / off) < 1.0
-    assert on[0] < 0.75 * off[0]
+    assert np.all(on < off)
+    assert on[0] < 0.6 * off[0]
 
 
 def test_estimate_limits_defaults_and_errors():
