@@ -235,3 +235,14 @@ def test_proposed_diagonal_A_e_has_at_least_the_nominal_margin():
     assert cert.margin >= nominal.margin - 1e-9
     scaled_away = certify_A_e(rr, 3.0 * A_e, gains, tracking, TS, configurations=q)
     assert cert.margin > scaled_away.margin
+
+
+def test_closed_loop_matrix_refuses_mismatched_shapes():
+    with pytest.raises(SettingsError, match="square"):
+        closed_loop_matrix(np.ones((2, 3)), np.eye(2), 400.0, 400.0, 40.0, TS)
+    with pytest.raises(SettingsError, match="A_e"):
+        closed_loop_matrix(M_INV, np.eye(3), 400.0, 400.0, 40.0, TS)
+    with pytest.raises(SettingsError, match="entries"):
+        closed_loop_matrix(M_INV, np.eye(2), [400.0, 300.0, 200.0], 400.0, 40.0, TS)
+    with pytest.raises(SettingsError, match="delay"):
+        closed_loop_matrix(M_INV, np.eye(2), 400.0, 400.0, 40.0, TS, delay=-1)

@@ -105,10 +105,13 @@ def closed_loop_matrix(
     """
     B = np.atleast_2d(np.asarray(B, dtype=float))
     n = B.shape[0]
-    A_e = np.atleast_2d(np.asarray(A_e, dtype=float))
-    lam = np.broadcast_to(np.asarray(lam, dtype=float), (n,))
-    K1 = np.broadcast_to(np.asarray(K1, dtype=float), (n,))
-    K2 = np.broadcast_to(np.asarray(K2, dtype=float), (n,))
+    if B.shape != (n, n) or not np.all(np.isfinite(B)):
+        raise SettingsError(f"B = M⁻¹(q) must be a finite square matrix, got shape {B.shape}")
+    A_e = check_A_e(A_e, n)
+    try:
+        lam, K1, K2 = (np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x in (lam, K1, K2))
+    except ValueError as exc:
+        raise SettingsError(f"λ, K1 and K2 must have 1 or {n} entries") from exc
     kappa = check_kappa(kappa)
     d = _check_delay(delay)
     Ts = check_period(Ts)
