@@ -186,7 +186,7 @@ def stable_run(controller, duration=2.0):
 
 def test_design_lambda_limit_within_25_percent_of_the_nonlinear_one():
     """The simulated limit lies in [predicted, 1.25 predicted] (benchmarks/lambda_limit.py
-    bisects it: 9592 predicted, ≈ 11345 simulated)."""
+    bisects it: 9580 predicted, ≈ 11331 simulated)."""
     predicted = design_gains(TS, omega_c=20.0, lam=1000.0, nv=2).lam_max.min()
     assert 5.0 < predicted * TS < 15.0
     assert stable_run(robust(predicted, 20.0))
