@@ -7,6 +7,7 @@ state η holding everything the controller does not know; a linearizing-like law
 
 from lumptrack.controllers import (
     Controller,
+    EstimateLimits,
     PerfectController,
     ReferenceSample,
     RobustTrackingController,
@@ -21,34 +22,44 @@ from lumptrack.metrics import TrackingMetrics, tracking_metrics
 from lumptrack.plant import ModelChange, Payload, Plant, perturbed_model
 from lumptrack.references import Reference, SinusoidalJointReference
 from lumptrack.robots import ROBOTS, Robot, load_robot, robot_names
+from lumptrack.sensors import DelayedSensor, NoisySensor, QuantizedSensor, SensorChain
 from lumptrack.simulate import SimulationResult, simulate
+from lumptrack.tuning import certify_A_e, design_gains, propose_diagonal_A_e
 
 __version__ = "0.1.0"
 
 __all__ = [
     "ROBOTS",
     "Controller",
+    "DelayedSensor",
+    "EstimateLimits",
     "EstimatorGains",
     "HighGainEstimator",
     "JointFriction",
     "ModelChange",
     "NoDisturbance",
+    "NoisySensor",
     "Payload",
     "PerfectController",
     "Plant",
+    "QuantizedSensor",
     "Reference",
     "ReferenceSample",
     "Robot",
     "RobustTrackingController",
+    "SensorChain",
     "SimulationResult",
     "SinusoidalDisturbance",
     "SinusoidalJointReference",
     "TrackingGains",
     "TrackingMetrics",
+    "certify_A_e",
+    "design_gains",
     "load_robot",
     "nominal_diagonal_A_e",
     "perturbed_model",
     "positive_diagonal_A_e",
+    "propose_diagonal_A_e",
     "robot_names",
     "simulate",
     "tracking_metrics",
