@@ -73,3 +73,7 @@ class LumptrackWarning(UserWarning):
 
 class ReferenceJumpWarning(LumptrackWarning):
     """The reference starts away from the robot's initial state: the run begins with a step."""
+
+
+class SampledStabilityWarning(LumptrackWarning):
+    """Gains beyond the sampled stability limit were accepted with ``on_unstable="warn"``."""

@@ -32,7 +32,7 @@ import scipy.linalg
 import scipy.optimize
 
 from lumptrack.controllers import RobustTrackingController, TrackingGains, check_A_e
-from lumptrack.errors import SettingsError, SimulationDivergedError
+from lumptrack.errors import SampledStabilityWarning, SettingsError, SimulationDivergedError
 from lumptrack.estimator import (
     DEFAULT_KAPPA,
     MEASUREMENT_HOLDS,
@@ -52,10 +52,6 @@ LAMBDA_TS_SEARCH = (1e-3, 50.0)
 
 GAIN_RATIO_SEARCH = (1e-4, 1e4)
 """Range of g = b/b̂ searched for the stable window."""
-
-
-class SampledStabilityWarning(UserWarning):
-    """Gains beyond the sampled stability limit were accepted with ``on_unstable="warn"``."""
 
 
 def _check_delay(delay: int) -> int:
