@@ -51,3 +51,7 @@ class SimulationDivergedError(LumptrackError):
 
 class ResultFileError(LumptrackError):
     """A saved result is missing, corrupt or of another format version."""
+
+
+class VisualizationError(LumptrackError):
+    """A snapshot cannot be built: no meshcat server, an unreadable mesh, a bad result."""

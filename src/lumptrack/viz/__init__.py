@@ -1,0 +1,24 @@
+"""Visualization of simulation results (never imported by the core).
+
+- :mod:`lumptrack.viz.meshcat`: animated, self-contained HTML snapshots built by a real
+  meshcat server (:func:`write_snapshot`), and the pieces for interactive use.
+- :mod:`lumptrack.viz.browser`: headless Chromium, to check and screenshot a snapshot.
+"""
+
+from lumptrack.viz.meshcat import (
+    MeshcatServer,
+    SnapshotSettings,
+    build_scene,
+    connect,
+    snapshot_html,
+    write_snapshot,
+)
+
+__all__ = [
+    "MeshcatServer",
+    "SnapshotSettings",
+    "build_scene",
+    "connect",
+    "snapshot_html",
+    "write_snapshot",
+]

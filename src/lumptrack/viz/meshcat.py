@@ -1,0 +1,561 @@
+"""Animated, self-contained HTML snapshots of a simulation, built by a real meshcat server.
+
+A snapshot is one HTML file (meshcat's ``static_html``) that holds the viewer's
+JavaScript, the robot's visual geometry (primitives, or the meshes of an
+example-robot-data arm) and one animation clip per moving joint, so it plays the
+simulated motion in any browser, offline, with no server.
+
+Scene layout (meshcat paths below ``/meshcat/lumptrack``):
+
+- ``robot/<joint>/<geometry>``: the visual geometry, grouped by its parent joint; the
+  animation moves the joint groups only (one track per joint, not per geometry, which
+  keeps the file small).
+- ``ghost/<joint>/...``: the reference configuration ``q_ref(t)``, translucent: the full
+  visual geometry when the robot is drawn by primitives only, a skeleton of cylinders
+  between joint origins otherwise (a second copy of an arm's meshes would double the file).
+- ``reference_path``: the end-effector reference path as a line.
+
+The whole scene is shifted so that the centre of the motion sits at the origin, where the
+viewer's orbit controls look; the camera is placed per arm from the extent of the motion
+(looking along the normal of a planar motion, such as the RR arm's).
+
+Server lifetime: :func:`snapshot_html` either connects to a running server (``zmq_url``)
+and leaves it running, or starts one in its own process group and kills the whole group
+before returning, whatever happened (see :class:`MeshcatServer`).
+
+Interactive use in a notebook (keep one server open and watch it live)::
+
+    from lumptrack.viz import MeshcatServer, build_scene, connect
+    server = MeshcatServer().start()          # stays up until server.stop()
+    vis = connect(server.zmq_url)
+    build_scene(vis, robot, result)           # animates in the browser tab / cell
+    vis.jupyter_cell()                        # or open server.web_url
+    ...
+    server.stop()                             # or use ``with MeshcatServer() as server:``
+
+or from a terminal, ``meshcat-server`` (prints its ``zmq_url``), then
+``write_snapshot(robot, result, "run.html", zmq_url=...)`` renders into that viewer too.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import meshcat
+import meshcat.geometry as mg
+import numpy as np
+import pinocchio as pin
+import zmq
+from meshcat.animation import Animation
+from meshcat.visualizer import ViewerWindow
+from pinocchio.visualize import MeshcatVisualizer
+
+from lumptrack.errors import SettingsError, VisualizationError
+from lumptrack.io import atomic_write
+from lumptrack.robots import Robot, load_robot
+from lumptrack.simulate import SimulationResult
+
+ROOT = "lumptrack"
+"""Name of the scene node under which everything lumptrack draws lives."""
+
+OWNER_ENV = "LUMPTRACK_MESHCAT_OWNER"
+"""Environment variable set in a server started here: the pid of the starting process."""
+
+GHOST_MODES = ("auto", "full", "skeleton", "none")
+
+_GHOST_RGBA = (0.2, 0.85, 0.35, 0.35)
+_PATH_COLOR = 0x22CC55
+_FIELD_OF_VIEW = math.radians(75.0)  # meshcat's default perspective camera [rad]
+
+
+# -- server --------------------------------------------------------------------------------
+
+
+class MeshcatServer:
+    """A meshcat zmq/web server in its own process group, stopped with the whole group.
+
+    Use it as a context manager, or call :meth:`start` and :meth:`stop` (a notebook that
+    keeps the viewer open). :meth:`stop` kills the process group and waits until the
+    process is gone; it is safe to call twice.
+
+    Attributes:
+        zmq_url: Address clients connect to (``tcp://127.0.0.1:6000``), once started.
+        web_url: Page of the live viewer, once started.
+    """
+
+    def __init__(self, *, startup_timeout: float = 30.0):
+        """Prepare a server (not started).
+
+        Args:
+            startup_timeout: Longest wait for the server to print its addresses [s].
+        """
+        if not startup_timeout > 0:
+            raise SettingsError(f"startup_timeout must be > 0 s, got {startup_timeout}")
+        self._startup_timeout = float(startup_timeout)
+        self._proc: subprocess.Popen | None = None
+        self._pending = b""
+        self.zmq_url: str | None = None
+        self.web_url: str | None = None
+
+    @property
+    def pid(self) -> int | None:
+        """Process id of the server (also its process-group id), or ``None``."""
+        return None if self._proc is None else self._proc.pid
+
+    def start(self) -> MeshcatServer:
+        """Start the server process and read its addresses; returns ``self``."""
+        if self._proc is not None:
+            raise VisualizationError("this MeshcatServer is already started")
+        env = dict(os.environ, **{OWNER_ENV: str(os.getpid())})
+        self._proc = subprocess.Popen(
+            [sys.executable, "-u", "-m", "meshcat.servers.zmqserver"],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            bufsize=0,
+            env=env,
+            start_new_session=True,  # its own process group, killed as a whole in stop()
+        )
+        try:
+            self.zmq_url = self._read_address("zmq_url=")
+            self.web_url = self._read_address("web_url=")
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def _read_address(self, prefix: str) -> str:
+        """The rest of the first line of the server's output that starts with ``prefix``."""
+        assert self._proc is not None and self._proc.stdout is not None
+        fd = self._proc.stdout.fileno()
+        deadline = time.monotonic() + self._startup_timeout
+        while True:
+            lines = self._pending.split(b"\n")
+            for k, line in enumerate(lines[:-1]):
+                text = line.decode(errors="replace").strip()
+                if text.startswith(prefix):
+                    self._pending = b"\n".join(lines[k + 1 :])
+                    return text.removeprefix(prefix)
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise VisualizationError(
+                    f"the meshcat server did not print its address within "
+                    f"{self._startup_timeout:g} s; is the port range 6000-7000 exhausted?"
+                )
+            ready, _, _ = select.select([fd], [], [], remaining)
+            if not ready:
+                continue
+            chunk = os.read(fd, 4096)  # unbuffered: select() sees what is still unread
+            if not chunk:
+                raise VisualizationError(
+                    f"the meshcat server exited with code {self._proc.wait()} before "
+                    "printing its address; run 'python -m meshcat.servers.zmqserver' to see why"
+                )
+            self._pending += chunk
+
+    def stop(self) -> None:
+        """Kill the server's process group and wait until the server process is gone."""
+        proc, self._proc = self._proc, None
+        if proc is None:
+            return
+        for sig, wait in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 10.0)):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, sig)
+            try:
+                proc.wait(timeout=wait)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        if proc.stdout is not None:
+            proc.stdout.close()
+        if proc.poll() is None:  # pragma: no cover - SIGKILL always ends a process
+            raise VisualizationError(f"the meshcat server (pid {proc.pid}) does not die")
+
+    def __enter__(self) -> MeshcatServer:
+        return self.start()
+
+    def __exit__(self, *exc_info) -> None:
+        self.stop()
+
+
+class _Window(ViewerWindow):
+    """meshcat's client window, with a receive timeout instead of an endless wait."""
+
+    context = zmq.Context.instance()
+
+    def __init__(self, zmq_url: str, timeout: float):
+        self.server_proc = None
+        self.zmq_url = zmq_url
+        self._timeout_ms = int(timeout * 1e3)
+        self.zmq_socket = None
+        self.connect_zmq()
+        self.web_url = self.request_web_url()
+        self.connect_zmq()  # meshcat reconnects after asking the URL (see ViewerWindow)
+
+    def connect_zmq(self) -> None:
+        if self.zmq_socket is not None:
+            self.zmq_socket.close(linger=0)
+        self.zmq_socket = self.context.socket(zmq.REQ)
+        self.zmq_socket.setsockopt(zmq.RCVTIMEO, self._timeout_ms)
+        self.zmq_socket.setsockopt(zmq.SNDTIMEO, self._timeout_ms)
+        self.zmq_socket.setsockopt(zmq.LINGER, 0)
+        self.zmq_socket.connect(self.zmq_url)
+
+    def close(self) -> None:
+        if self.zmq_socket is not None:
+            self.zmq_socket.close(linger=0)
+            self.zmq_socket = None
+
+
+def connect(zmq_url: str, *, timeout: float = 30.0) -> meshcat.Visualizer:
+    """A meshcat ``Visualizer`` talking to the server at ``zmq_url``.
+
+    Args:
+        zmq_url: The server's address, e.g. ``"tcp://127.0.0.1:6000"``.
+        timeout: Longest wait for any answer of the server [s].
+
+    Raises:
+        VisualizationError: Nobody answers at ``zmq_url`` within ``timeout``.
+    """
+    if not timeout > 0:
+        raise SettingsError(f"timeout must be > 0 s, got {timeout}")
+    try:
+        window = _Window(zmq_url, timeout)
+    except zmq.ZMQError as exc:
+        raise VisualizationError(
+            f"no meshcat server answers at '{zmq_url}' within {timeout:g} s ({exc}); start "
+            "one with 'meshcat-server' or leave zmq_url unset to start one for this call"
+        ) from exc
+    return meshcat.Visualizer(window=window)
+
+
+# -- scene ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SnapshotSettings:
+    """How a snapshot looks and how large it gets.
+
+    Attributes:
+        fps: Animation frame rate [1/s]; the played time is the simulated time.
+        max_frames: Most frames in the animation; a longer run is shown at a lower rate
+            (``fps`` is reduced so that the whole run fits), which bounds the file size.
+        ghost: ``"auto"`` (full ghost for primitive-only robots, skeleton for meshed
+            ones), ``"full"``, ``"skeleton"`` or ``"none"``.
+        reference_path: Draw the end-effector reference path as a line.
+        loop: Play the animation in a loop (else once).
+    """
+
+    fps: float = 30.0
+    max_frames: int = 900
+    ghost: str = "auto"
+    reference_path: bool = True
+    loop: bool = True
+
+    def __post_init__(self):
+        if not (math.isfinite(self.fps) and self.fps > 0):
+            raise SettingsError(f"fps must be a positive frame rate [1/s], got {self.fps}")
+        if int(self.max_frames) != self.max_frames or self.max_frames < 2:
+            raise SettingsError(f"max_frames must be an integer ≥ 2, got {self.max_frames}")
+        if self.ghost not in GHOST_MODES:
+            raise SettingsError(f"ghost must be one of {GHOST_MODES}, got {self.ghost!r}")
+
+
+@dataclass(frozen=True)
+class _Frames:
+    """The animation's sample instants, picked from the result's rows."""
+
+    index: np.ndarray  # rows of the result, (F,)
+    fps: float  # effective frame rate [1/s]
+
+
+def _frames(result: SimulationResult, settings: SnapshotSettings) -> _Frames:
+    t = np.asarray(result.t, dtype=float)
+    duration = float(t[-1] - t[0])
+    fps = settings.fps
+    if duration * fps + 1 > settings.max_frames:
+        fps = (settings.max_frames - 1) / duration
+    count = int(math.floor(duration * fps + 1e-9)) + 1
+    wanted = t[0] + np.arange(count) / fps
+    index = np.clip(np.searchsorted(t, wanted - 0.5 * (t[1] - t[0])), 0, t.size - 1)
+    return _Frames(index=index, fps=fps)
+
+
+def _check_result(robot: Robot, result: SimulationResult) -> None:
+    t = np.asarray(result.t)
+    if t.ndim != 1 or t.size < 2:
+        raise VisualizationError(f"a snapshot needs at least 2 samples, the result has {t.size}")
+    if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)):
+        raise VisualizationError("the result's times t are not finite and increasing")
+    for name in ("q", "q_ref"):
+        value = np.asarray(getattr(result, name))
+        if value.shape != (t.size, robot.nq):
+            raise VisualizationError(
+                f"result.{name} has shape {value.shape}, robot '{robot.name}' needs "
+                f"({t.size}, {robot.nq}): is the result from another robot "
+                f"(it says '{result.robot}')?"
+            )
+        if not np.all(np.isfinite(value)):
+            raise VisualizationError(f"result.{name} holds non-finite values (a diverged run?)")
+
+
+class _JointGroupedVisualizer(MeshcatVisualizer):
+    """Pinocchio's meshcat loader, with every geometry placed under its parent joint."""
+
+    def __init__(self, model, visual_model, root: str):
+        super().__init__(model, None, visual_model)
+        self._root = root
+
+    def getViewerNodeName(self, geometry_object, geometry_type):  # noqa: N802 - Pinocchio API
+        joint = self.model.names[geometry_object.parentJoint]
+        return f"{self._root}/{joint}/{geometry_object.name}"
+
+
+def _has_meshes(geom: pin.GeometryModel) -> bool:
+    return any(obj.meshPath for obj in geom.geometryObjects)
+
+
+def _load_geometry(vis, robot: Robot, geom: pin.GeometryModel, root: str, rgba) -> None:
+    """Load each geometry object below ``root/<joint>/<name>`` at its joint placement."""
+    viz = _JointGroupedVisualizer(robot.model, geom, root)
+    viz.viewer = vis
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for obj in geom.geometryObjects:
+            if rgba is not None:
+                obj.overrideMaterial = True
+            viz.loadViewerGeometryObject(obj, pin.GeometryType.VISUAL, rgba)
+            placement = obj.placement.homogeneous @ np.diag([*obj.meshScale, 1.0])
+            vis[viz.getViewerNodeName(obj, pin.GeometryType.VISUAL)].set_transform(placement)
+    problems = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
+    if problems:
+        raise VisualizationError(
+            f"cannot draw the visual geometry of '{robot.name}': " + "; ".join(problems)
+        )
+
+
+def _segment(start: np.ndarray, end: np.ndarray) -> np.ndarray | None:
+    """Transform placing meshcat's y-axis cylinder of unit placement between two points."""
+    axis = end - start
+    length = float(np.linalg.norm(axis))
+    if length < 1e-6:
+        return None
+    T = np.eye(4)
+    T[:3, :3] = pin.Quaternion.FromTwoVectors(np.array([0.0, 1.0, 0.0]), axis / length).matrix()
+    T[:3, 3] = 0.5 * (start + end)
+    return T
+
+
+def _load_skeleton(vis, robot: Robot, root: str, rgba) -> None:
+    """Cylinders from each joint to its children (and the end effector), spheres at joints."""
+    model = robot.model
+    material = mg.MeshPhongMaterial(
+        color=int(rgba[0] * 255) << 16 | int(rgba[1] * 255) << 8 | int(rgba[2] * 255),
+        transparent=True,
+        opacity=rgba[3],
+    )
+    radius = 0.015 * max(_reach(robot), 0.2)
+    ends: dict[int, list[np.ndarray]] = {j: [] for j in range(model.njoints)}
+    for child in range(1, model.njoints):
+        ends[model.parents[child]].append(model.jointPlacements[child].translation)
+    ee = model.frames[robot.end_effector_id]
+    ends[ee.parentJoint].append(ee.placement.translation)
+    for joint in range(model.njoints):
+        node = vis[f"{root}/{model.names[joint]}"]
+        if joint > 0:
+            node["joint"].set_object(mg.Sphere(1.4 * radius), material)
+        for k, end in enumerate(ends[joint]):
+            T = _segment(np.zeros(3), np.asarray(end))
+            if T is not None:
+                node[f"link_{k}"].set_object(mg.Cylinder(1.0, radius), material)
+                node[f"link_{k}"].set_transform(T @ np.diag([1.0, np.linalg.norm(end), 1.0, 1.0]))
+
+
+def _reach(robot: Robot) -> float:
+    """Sum of the distances between consecutive joints and to the end effector [m]."""
+    model = robot.model
+    total = sum(float(np.linalg.norm(p.translation)) for p in model.jointPlacements[1:])
+    return total + float(np.linalg.norm(model.frames[robot.end_effector_id].placement.translation))
+
+
+def _joint_poses(robot: Robot, configurations: np.ndarray) -> np.ndarray:
+    """World placement of every joint, ``(F, njoints, 4, 4)``."""
+    model = robot.model
+    data = model.createData()
+    poses = np.empty((len(configurations), model.njoints, 4, 4))
+    for f, q in enumerate(configurations):
+        pin.forwardKinematics(model, data, q)
+        for j in range(model.njoints):
+            poses[f, j] = data.oMi[j].homogeneous
+    return poses
+
+
+def _camera(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Scene centre and camera position (world, z up) that frame ``points`` ``(P, 3)`` [m]."""
+    center = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    radius = max(float(np.max(np.linalg.norm(points - center, axis=1))), 0.05)
+    spread = points - points.mean(axis=0)
+    _, s, vt = np.linalg.svd(spread, full_matrices=False)
+    if len(s) == 3 and s[2] < 0.05 * s[0]:  # planar motion: look along the plane normal
+        normal = vt[2] * (1.0 if vt[2][1] <= 0 else -1.0)  # from the −y side if possible
+        direction = normal + np.array([0.3, 0.0, 0.25])
+    else:
+        direction = np.array([1.0, -1.0, 0.7])
+    direction /= np.linalg.norm(direction)
+    distance = 1.25 * radius / math.sin(0.5 * _FIELD_OF_VIEW)
+    return center, distance * direction
+
+
+def build_scene(
+    vis: meshcat.Visualizer,
+    robot: Robot,
+    result: SimulationResult,
+    *,
+    settings: SnapshotSettings | None = None,
+) -> _Frames:
+    """Draw the robot, the reference and the animation of ``result`` into ``vis``.
+
+    Args:
+        vis: A connected meshcat visualizer (see :func:`connect`).
+        robot: The robot the result was simulated on.
+        result: The run; ``t`` ``(N,)``, ``q`` and ``q_ref`` ``(N, nq)`` are used.
+        settings: Frame rate, ghost and path options; defaults to :class:`SnapshotSettings`.
+
+    Returns:
+        The frames the animation plays (rows of ``result`` and the effective rate).
+    """
+    settings = SnapshotSettings() if settings is None else settings
+    _check_result(robot, result)
+    frames = _frames(result, settings)
+    q = np.asarray(result.q)[frames.index]
+    q_ref = np.asarray(result.q_ref)[frames.index]
+    geom = robot.geometry("visual")
+    ghost = settings.ghost
+    if ghost == "auto":
+        ghost = "skeleton" if _has_meshes(geom) else "full"
+
+    scene = vis[ROOT]
+    scene.delete()
+    _load_geometry(vis, robot, geom, f"{ROOT}/robot", None)
+    poses = {"robot": _joint_poses(robot, q)}
+    if ghost == "full":
+        _load_geometry(vis, robot, robot.geometry("visual"), f"{ROOT}/ghost", _GHOST_RGBA)
+    elif ghost == "skeleton":
+        _load_skeleton(vis, robot, f"{ROOT}/ghost", _GHOST_RGBA)
+    if ghost != "none":
+        poses["ghost"] = _joint_poses(robot, q_ref)
+
+    ee_ref = np.array([robot.frame_position(qr) for qr in q_ref])
+    if settings.reference_path:
+        scene["reference_path"].set_object(
+            mg.Line(mg.PointsGeometry(ee_ref.T), mg.LineBasicMaterial(color=_PATH_COLOR))
+        )
+    joint_points = np.concatenate([p[:, :, :3, 3].reshape(-1, 3) for p in poses.values()])
+    center, eye = _camera(np.concatenate([joint_points, ee_ref]))
+    shift = np.eye(4)
+    shift[:3, 3] = -center
+    scene.set_transform(shift)
+    # The camera lives in meshcat's y-up "rotated" frame: world (x, y, z) is (x, z, −y).
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [eye[0], eye[2], -eye[1]])
+    vis["/Grid"].set_property("visible", False)
+    vis["/Axes"].set_property("visible", False)
+
+    animation = Animation(default_framerate=frames.fps)
+    moving = range(1, robot.model.njoints)
+    for group, group_poses in poses.items():
+        for j in moving:
+            node = scene[group][robot.model.names[j]]
+            node.set_transform(group_poses[0, j])
+            for f in range(len(frames.index)):
+                with animation.at_frame(node, f) as frame:
+                    frame.set_transform(group_poses[f, j])
+    vis.set_animation(animation, play=True, repetitions=math.inf if settings.loop else 1)
+    return frames
+
+
+# -- snapshot ------------------------------------------------------------------------------
+
+
+def snapshot_html(
+    robot: Robot,
+    result: SimulationResult,
+    *,
+    settings: SnapshotSettings | None = None,
+    zmq_url: str | None = None,
+    timeout: float = 60.0,
+) -> str:
+    """The self-contained HTML of an animated snapshot of ``result``.
+
+    Args:
+        robot: The robot the result was simulated on.
+        result: The run to show.
+        settings: Look and size options; defaults to :class:`SnapshotSettings`.
+        zmq_url: A running meshcat server to use (it is left running, with the scene in
+            it); ``None`` starts a private server and stops it before returning.
+        timeout: Longest wait for any answer of the server [s].
+
+    Raises:
+        VisualizationError: No server, an undrawable geometry, a result of another robot.
+    """
+    _check_result(robot, result)
+    server = MeshcatServer(startup_timeout=timeout) if zmq_url is None else None
+    try:
+        if server is not None:
+            zmq_url = server.start().zmq_url
+        vis = connect(zmq_url, timeout=timeout)
+        try:
+            build_scene(vis, robot, result, settings=settings)
+            html = vis.static_html()
+        except zmq.ZMQError as exc:
+            raise VisualizationError(
+                f"the meshcat server at '{zmq_url}' stopped answering ({exc})"
+            ) from exc
+        finally:
+            vis.window.close()
+    finally:
+        if server is not None:
+            server.stop()
+    return html
+
+
+def write_snapshot(
+    robot: Robot | str,
+    result: SimulationResult | str | os.PathLike[str],
+    path: str | os.PathLike[str],
+    *,
+    settings: SnapshotSettings | None = None,
+    zmq_url: str | None = None,
+    timeout: float = 60.0,
+) -> Path:
+    """Write an animated, self-contained HTML snapshot of a run (atomically).
+
+    Args:
+        robot: The robot, or its registry name or URDF path.
+        result: The run, or the path of a ``.npz`` written by ``SimulationResult.save``.
+        path: Output ``.html`` file; folders are created.
+        settings: Look and size options; defaults to :class:`SnapshotSettings`.
+        zmq_url: A running meshcat server to use; ``None`` starts and stops a private one.
+        timeout: Longest wait for any answer of the server [s].
+
+    Returns:
+        The path written.
+    """
+    if not isinstance(result, SimulationResult):
+        result = SimulationResult.load(result)
+    if not isinstance(robot, Robot):
+        robot = load_robot(robot)
+    html = snapshot_html(robot, result, settings=settings, zmq_url=zmq_url, timeout=timeout)
+    with atomic_write(path, "w") as file:
+        file.write(html)
+    return Path(path)
+
