@@ -2,6 +2,7 @@
 
 Commands:
     demo: Track a sum-of-sinusoids joint reference on any arm with the robust controller.
+    snapshot: Render a saved result as an animated, self-contained HTML file (meshcat).
 """
 
 from __future__ import annotations
@@ -70,6 +71,22 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _snapshot(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from lumptrack.robots import load_robot
+    from lumptrack.simulate import SimulationResult
+    from lumptrack.viz import SnapshotSettings, write_snapshot
+
+    result = SimulationResult.load(args.result)
+    robot = load_robot(args.robot or result.robot)
+    out = Path(args.out) if args.out else Path(args.result).with_suffix(".html")
+    settings = SnapshotSettings(fps=args.fps, max_frames=args.max_frames, ghost=args.ghost)
+    path = write_snapshot(robot, result, out, settings=settings, zmq_url=args.zmq_url)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, robot {robot.name})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``lumptrack``."""
     parser = argparse.ArgumentParser(
@@ -86,6 +103,18 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--mass-error", type=float, default=0.2, help="true/nominal mass − 1")
     demo.add_argument("--disturbance", type=float, default=2.0, help="amplitude [N·m]")
     demo.set_defaults(run=_demo)
+    snap = sub.add_parser("snapshot", help="render a saved result (.npz) as animated HTML")
+    snap.add_argument("result", help="result file written by SimulationResult.save")
+    snap.add_argument("--robot", help="registry name or URDF path (default: the result's)")
+    snap.add_argument("--out", help="output .html (default: the result's name, .html)")
+    snap.add_argument("--fps", type=float, default=30.0, help="animation frame rate [1/s]")
+    snap.add_argument("--max-frames", type=int, default=900, help="frames at most")
+    snap.add_argument(
+        "--ghost", default="auto", choices=("auto", "full", "skeleton", "none"),
+        help="how the reference configuration is drawn",
+    )  # fmt: skip
+    snap.add_argument("--zmq-url", help="use this running meshcat server (default: start one)")
+    snap.set_defaults(run=_snapshot)
     return parser
 
 

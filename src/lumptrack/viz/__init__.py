@@ -6,6 +6,7 @@
 """
 
 from lumptrack.viz.meshcat import (
+    AnimationFrames,
     MeshcatServer,
     SnapshotSettings,
     build_scene,
@@ -15,6 +16,7 @@ from lumptrack.viz.meshcat import (
 )
 
 __all__ = [
+    "AnimationFrames",
     "MeshcatServer",
     "SnapshotSettings",
     "build_scene",

@@ -12,14 +12,12 @@ from __future__ import annotations
 
 import asyncio
 import base64
-import contextlib
 import itertools
 import json
 import os
 import re
 import select
 import shutil
-import signal
 import subprocess
 import tempfile
 import time
@@ -28,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lumptrack.errors import VisualizationError
+from lumptrack.viz.processes import kill_process_group
 
 CHROMIUM_FLAGS = (
     "--headless",
@@ -124,6 +123,10 @@ class HeadlessChromium:
             self._loop.run_until_complete(self._connect(ws_url))
             for domain in ("Page", "Runtime", "Log"):
                 self._call(f"{domain}.enable")
+            self._call(
+                "Emulation.setDeviceMetricsOverride",
+                width=width, height=height, deviceScaleFactor=1, mobile=False,
+            )  # fmt: skip
         except BaseException:
             self.close()
             raise
@@ -142,14 +145,7 @@ class HeadlessChromium:
             self._loop = None
         proc, self._proc = self._proc, None
         if proc is not None:
-            for sig in (signal.SIGTERM, signal.SIGKILL):
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(proc.pid, sig)
-                try:
-                    proc.wait(timeout=5.0)
-                    break
-                except subprocess.TimeoutExpired:
-                    continue
+            kill_process_group(proc)
             if proc.stderr is not None:
                 proc.stderr.close()
         if self._profile is not None:
@@ -288,12 +284,25 @@ class HeadlessChromium:
             raise VisualizationError(f"JavaScript failed: {text}")
         return result.get("result", {}).get("value")
 
+    def wait_for(self, expression: str, *, timeout: float | None = None) -> None:
+        """Poll a JavaScript expression until it is truthy.
+
+        Raises:
+            VisualizationError: Still falsy after ``timeout`` [s] (default: the browser's).
+        """
+        deadline = time.monotonic() + (self._timeout if timeout is None else timeout)
+        while not self.evaluate(f"Boolean({expression})"):
+            if time.monotonic() > deadline:
+                raise VisualizationError(f"'{expression}' is still false after waiting")
+            self._loop.run_until_complete(self._drain(0.1))
+
     def screenshot(self) -> bytes:
         """A PNG of the viewport."""
         return base64.b64decode(self._call("Page.captureScreenshot", format="png")["data"])
 
     def show_snapshot_time(self, t: float) -> None:
         """Pause a meshcat snapshot's animation at time ``t`` [s] and render that frame."""
+        self.wait_for("window.viewer && viewer.animator.actions.length > 0")
         self.evaluate(
             f"viewer.animator.pause(); viewer.animator.seek({float(t)!r}); viewer.render(); true"
         )

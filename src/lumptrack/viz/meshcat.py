@@ -39,11 +39,9 @@ or from a terminal, ``meshcat-server`` (prints its ``zmq_url``), then
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import select
-import signal
 import subprocess
 import sys
 import time
@@ -64,6 +62,7 @@ from lumptrack.errors import SettingsError, VisualizationError
 from lumptrack.io import atomic_write
 from lumptrack.robots import Robot, load_robot
 from lumptrack.simulate import SimulationResult
+from lumptrack.viz.processes import kill_process_group
 
 ROOT = "lumptrack"
 """Name of the scene node under which everything lumptrack draws lives."""
@@ -168,18 +167,9 @@ class MeshcatServer:
         proc, self._proc = self._proc, None
         if proc is None:
             return
-        for sig, wait in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 10.0)):
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, sig)
-            try:
-                proc.wait(timeout=wait)
-                break
-            except subprocess.TimeoutExpired:
-                continue
+        kill_process_group(proc)
         if proc.stdout is not None:
             proc.stdout.close()
-        if proc.poll() is None:  # pragma: no cover - SIGKILL always ends a process
-            raise VisualizationError(f"the meshcat server (pid {proc.pid}) does not die")
 
     def __enter__(self) -> MeshcatServer:
         return self.start()
@@ -198,9 +188,13 @@ class _Window(ViewerWindow):
         self.zmq_url = zmq_url
         self._timeout_ms = int(timeout * 1e3)
         self.zmq_socket = None
-        self.connect_zmq()
-        self.web_url = self.request_web_url()
-        self.connect_zmq()  # meshcat reconnects after asking the URL (see ViewerWindow)
+        try:
+            self.connect_zmq()
+            self.web_url = self.request_web_url()
+            self.connect_zmq()  # meshcat reconnects after asking the URL (see ViewerWindow)
+        except BaseException:
+            self.close()
+            raise
 
     def connect_zmq(self) -> None:
         if self.zmq_socket is not None:
@@ -271,15 +265,21 @@ class SnapshotSettings:
             raise SettingsError(f"ghost must be one of {GHOST_MODES}, got {self.ghost!r}")
 
 
-@dataclass(frozen=True)
-class _Frames:
-    """The animation's sample instants, picked from the result's rows."""
+@dataclass(frozen=True, eq=False)
+class AnimationFrames:
+    """The instants an animation shows, picked from the rows of a result.
 
-    index: np.ndarray  # rows of the result, (F,)
-    fps: float  # effective frame rate [1/s]
+    Attributes:
+        index: Row of the result shown by each frame, ``(F,)``; frame ``f`` plays at
+            ``f / fps`` seconds after the start.
+        fps: Effective frame rate [1/s] (lower than asked when ``max_frames`` binds).
+    """
+
+    index: np.ndarray
+    fps: float
 
 
-def _frames(result: SimulationResult, settings: SnapshotSettings) -> _Frames:
+def _frames(result: SimulationResult, settings: SnapshotSettings) -> AnimationFrames:
     t = np.asarray(result.t, dtype=float)
     duration = float(t[-1] - t[0])
     fps = settings.fps
@@ -288,7 +288,7 @@ def _frames(result: SimulationResult, settings: SnapshotSettings) -> _Frames:
     count = int(math.floor(duration * fps + 1e-9)) + 1
     wanted = t[0] + np.arange(count) / fps
     index = np.clip(np.searchsorted(t, wanted - 0.5 * (t[1] - t[0])), 0, t.size - 1)
-    return _Frames(index=index, fps=fps)
+    return AnimationFrames(index=index, fps=fps)
 
 
 def _check_result(robot: Robot, result: SimulationResult) -> None:
@@ -422,7 +422,7 @@ def build_scene(
     result: SimulationResult,
     *,
     settings: SnapshotSettings | None = None,
-) -> _Frames:
+) -> AnimationFrames:
     """Draw the robot, the reference and the animation of ``result`` into ``vis``.
 
     Args:
@@ -558,4 +558,3 @@ def write_snapshot(
     with atomic_write(path, "w") as file:
         file.write(html)
     return Path(path)
-

@@ -1,0 +1,270 @@
+"""Animated HTML snapshots: built by a real meshcat server, checked in headless Chromium."""
+
+from __future__ import annotations
+
+import base64
+import io
+import os
+import re
+from functools import cache
+
+import numpy as np
+import pytest
+import umsgpack
+from PIL import Image
+
+from lumptrack.cli import main
+from lumptrack.controllers import RobustTrackingController
+from lumptrack.errors import SettingsError, VisualizationError
+from lumptrack.rr_arm import RRArmParameters
+from lumptrack.scenarios import arm_tracking_scenario
+from lumptrack.simulate import SimulationResult, simulate
+from lumptrack.viz import MeshcatServer, SnapshotSettings, connect, write_snapshot
+from lumptrack.viz import meshcat as snapshot_module
+from lumptrack.viz.browser import HeadlessChromium, find_chromium
+from lumptrack.viz.processes import processes_with_env
+
+from conftest import robot
+
+DURATION = {"rr": 20.0, "ur5": 20.0}  # [s] the runs whose file sizes the issue bounds
+SIZE_LIMIT = {"rr": 2e6, "ur5": 15e6}  # [bytes]
+WIDTH, HEIGHT = 480, 360  # [px]
+
+
+@cache
+def run(name: str) -> SimulationResult:
+    """The generic uncertain-arm experiment with the robust controller, once per session."""
+    arm = robot(name)
+    sc = arm_tracking_scenario(arm)
+    controller = RobustTrackingController(
+        arm.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts
+    )
+    return simulate(
+        sc.plant, controller, sc.reference, duration=DURATION[name], Ts=sc.Ts, A_e=sc.A_e
+    )
+
+
+@pytest.fixture(scope="module")
+def snapshots(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("snapshots")
+    return {
+        name: write_snapshot(robot(name), run(name), folder / f"{name}.html") for name in DURATION
+    }
+
+
+def our_servers() -> list[int]:
+    """meshcat servers started by this test process (tagged with our pid)."""
+    return processes_with_env(snapshot_module.OWNER_ENV, str(os.getpid()))
+
+
+def commands(html: str) -> list[dict]:
+    """The meshcat commands embedded in a static snapshot, decoded."""
+    blobs = re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)
+    return [umsgpack.unpackb(base64.b64decode(blob)) for blob in blobs]
+
+
+def require_browser() -> str:
+    path = find_chromium()
+    if path is None:
+        reason = "headless Chromium not found (Debian: apt-get install chromium)"
+        if os.environ.get("LUMPTRACK_REQUIRE_BROWSER") == "1":
+            pytest.fail(f"LUMPTRACK_REQUIRE_BROWSER=1 but {reason}")
+        pytest.skip(reason)
+    return path
+
+
+def pixels(png: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+
+
+def changed_share(a: np.ndarray, b: np.ndarray) -> float:
+    """Share of pixels whose colour differs by more than 24 levels in some channel."""
+    return float(np.mean(np.max(np.abs(a - b), axis=-1) > 24))
+
+
+# -- the files -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(DURATION))
+def test_snapshot_is_small_and_self_contained(snapshots, name):
+    html = snapshots[name].read_text()
+    size = snapshots[name].stat().st_size
+    assert size < SIZE_LIMIT[name], f"{name}: {size / 1e6:.2f} MB"
+    assert not re.search(r"<script[^>]+src=|<link[^>]+href=|https?://[^\s\"']+\.(js|dae|stl)", html)
+    cmds = commands(html)
+    kinds = {c["type"] for c in cmds}
+    assert {"set_object", "set_transform", "set_animation"} <= kinds
+    if name == "ur5":  # the real meshes travel inside the file
+        meshes = [c for c in cmds if c["type"] == "set_object" and "dae" in str(c)[:100000]]
+        assert len(meshes) >= 6
+
+
+def test_rr_animation_follows_the_closed_form_kinematics(snapshots):
+    """Joint 2's animated position is l1 (cos q1, 0, sin q1) of the simulated q (DESIGN §6)."""
+    result = run("rr")
+    cmds = commands(snapshots["rr"].read_text())
+    (animation,) = [c for c in cmds if c["type"] == "set_animation"]
+    clips = {a["path"]: a["clip"] for a in animation["animations"]}
+    assert set(clips) == {
+        f"/meshcat/lumptrack/{g}/joint{j}" for g in ("robot", "ghost") for j in (1, 2)
+    }
+    clip = clips["/meshcat/lumptrack/robot/joint2"]
+    fps = clip["fps"]
+    assert fps == pytest.approx(30.0)
+    track = next(t for t in clip["tracks"] if t["name"] == ".position")
+    times = np.array([k["time"] for k in track["keys"]]) / fps  # [s]
+    assert len(times) == int((result.t[-1] - result.t[0]) * 30) + 1
+    rows = np.rint(times / result.Ts).astype(int)
+    q1 = result.q[rows, 0]
+    l1 = RRArmParameters().l1
+    expected = np.stack([l1 * np.cos(q1), np.zeros_like(q1), l1 * np.sin(q1)], axis=1)
+    drawn = np.array([k["value"] for k in track["keys"]])  # in the robot base frame
+    np.testing.assert_allclose(drawn, expected, atol=1e-9)
+    # and the ghost follows the reference, not the robot
+    ghost = next(
+        t for t in clips["/meshcat/lumptrack/ghost/joint2"]["tracks"] if t["name"] == ".position"
+    )
+    q1_ref = result.q_ref[rows, 0]
+    drawn_ref = np.array([k["value"] for k in ghost["keys"]])
+    np.testing.assert_allclose(drawn_ref[:, 0], l1 * np.cos(q1_ref), atol=1e-9)
+
+
+def test_long_runs_are_downsampled_to_max_frames(tmp_path):
+    result = run("rr")
+    settings = SnapshotSettings(fps=30.0, max_frames=101)
+    path = write_snapshot(robot("rr"), result, tmp_path / "short.html", settings=settings)
+    (animation,) = [c for c in commands(path.read_text()) if c["type"] == "set_animation"]
+    clip = animation["animations"][0]["clip"]
+    keys = clip["tracks"][0]["keys"]
+    assert len(keys) == 101
+    assert clip["fps"] == pytest.approx(
+        100 / (result.t[-1] - result.t[0])
+    )  # the whole run still plays
+    assert keys[-1]["time"] / clip["fps"] == pytest.approx(result.t[-1] - result.t[0])
+    assert (
+        path.stat().st_size
+        < write_snapshot(robot("rr"), result, tmp_path / "full.html").stat().st_size
+    )
+
+
+# -- in a real browser ---------------------------------------------------------------------
+
+
+@pytest.mark.browser
+@pytest.mark.parametrize("name", sorted(DURATION))
+def test_snapshot_plays_in_headless_chromium(snapshots, name):
+    require_browser()
+    with HeadlessChromium(width=WIDTH, height=HEIGHT) as browser:
+        report = browser.load(snapshots[name])
+        assert report.errors == [], report.errors
+        browser.wait_for("window.viewer && viewer.animator.actions.length > 0")
+        assert browser.evaluate("viewer.animator.playing")  # autoplay
+        duration = browser.evaluate("viewer.animator.duration")
+        assert duration == pytest.approx(DURATION[name], abs=0.05)
+        browser.show_snapshot_time(0.0)
+        first = pixels(browser.screenshot())
+        assert first.shape == (HEIGHT, WIDTH, 3)
+        browser.evaluate(
+            "viewer.scene_tree.find(['meshcat', 'lumptrack']).object.visible = false; true"
+        )
+        browser.show_snapshot_time(0.0)
+        empty = pixels(browser.screenshot())
+        browser.evaluate(
+            "viewer.scene_tree.find(['meshcat', 'lumptrack']).object.visible = true; true"
+        )
+        browser.show_snapshot_time(0.5 * duration)
+        later = pixels(browser.screenshot())
+        report = browser._report()
+    drawn, moved = changed_share(first, empty), changed_share(first, later)
+    print(f"{name}: robot covers {drawn:.1%} of the view, {moved:.1%} changes by t = T/2")
+    assert drawn > 0.01, f"the robot covers only {drawn:.2%} of the view"
+    assert moved > 0.002, f"only {moved:.3%} of the pixels change: the animation does not play"
+    assert report.errors == [], report.errors
+
+
+@pytest.mark.browser
+def test_browser_check_sees_script_errors(snapshots, tmp_path):
+    """The load check can fail: a snapshot with a throwing script is reported."""
+    require_browser()
+    broken = tmp_path / "broken.html"
+    html = snapshots["rr"].read_text()
+    broken.write_text(html.replace("<body>", "<body><script>throw new Error('boom');</script>", 1))
+    with HeadlessChromium(width=WIDTH, height=HEIGHT) as browser:
+        report = browser.load(broken, settle=0.5)
+    assert any("boom" in e for e in report.errors), report
+
+
+# -- the server ----------------------------------------------------------------------------
+
+
+def test_no_server_outlives_a_snapshot(tmp_path, monkeypatch):
+    seen = []
+    build = snapshot_module.build_scene
+
+    def spy(*args, **kwargs):
+        seen.append(our_servers())
+        return build(*args, **kwargs)
+
+    monkeypatch.setattr(snapshot_module, "build_scene", spy)
+    assert our_servers() == []
+    write_snapshot(robot("rr"), run("rr"), tmp_path / "rr.html")
+    assert len(seen) == 1 and len(seen[0]) == 1  # a server did run during the call
+    assert our_servers() == []
+
+
+def test_no_server_outlives_a_failed_snapshot(tmp_path, monkeypatch):
+    seen = []
+
+    def failing(*args, **kwargs):
+        seen.append(our_servers())
+        raise RuntimeError("scene building failed")
+
+    monkeypatch.setattr(snapshot_module, "build_scene", failing)
+    with pytest.raises(RuntimeError, match="scene building failed"):
+        write_snapshot(robot("rr"), run("rr"), tmp_path / "rr.html")
+    assert len(seen) == 1 and len(seen[0]) == 1
+    assert our_servers() == []
+    assert not (tmp_path / "rr.html").exists()
+
+
+def test_a_running_server_is_used_and_left_running(tmp_path):
+    with MeshcatServer() as server:
+        path = write_snapshot(robot("rr"), run("rr"), tmp_path / "rr.html", zmq_url=server.zmq_url)
+        assert our_servers() == [server.pid]
+        vis = connect(server.zmq_url)  # the scene stays in the live viewer
+        paths = {c.get("path", "") for c in commands(vis.static_html())}
+        assert "/meshcat/lumptrack/robot/joint2" in paths
+        vis.window.close()
+    assert path.stat().st_size > 0
+    assert our_servers() == []
+
+
+def test_nobody_at_the_address_is_a_clear_error():
+    with pytest.raises(VisualizationError, match="no meshcat server answers"):
+        connect("tcp://127.0.0.1:1", timeout=0.5)
+
+
+def test_result_of_another_robot_is_refused_before_any_server_starts(tmp_path):
+    with pytest.raises(VisualizationError, match="another robot"):
+        write_snapshot(robot("ur5"), run("rr"), tmp_path / "x.html")
+    assert our_servers() == []
+
+
+def test_settings_are_validated():
+    for bad in ({"fps": 0.0}, {"fps": float("nan")}, {"max_frames": 1}, {"ghost": "shadow"}):
+        with pytest.raises(SettingsError):
+            SnapshotSettings(**bad)
+
+
+# -- command line --------------------------------------------------------------------------
+
+
+def test_cli_snapshot_takes_the_robot_from_the_result(tmp_path, capsys):
+    saved = run("rr").save(tmp_path / "rr.npz")
+    out = tmp_path / "out" / "rr.html"
+    assert main(["snapshot", str(saved), "--out", str(out), "--fps", "10"]) == 0
+    assert out.stat().st_size > 0
+    assert str(out) in capsys.readouterr().out
+    assert main(["snapshot", str(tmp_path / "missing.npz"), "--out", str(out)]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert our_servers() == []
