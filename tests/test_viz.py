@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import html
 import io
 import os
 import re
@@ -19,7 +20,7 @@ from lumptrack.errors import SettingsError, VisualizationError
 from lumptrack.rr_arm import RRArmParameters
 from lumptrack.scenarios import arm_tracking_scenario
 from lumptrack.simulate import SimulationResult, simulate
-from lumptrack.viz import MeshcatServer, SnapshotSettings, connect, write_snapshot
+from lumptrack.viz import MeshcatServer, SnapshotSettings, connect, notebook_view, write_snapshot
 from lumptrack.viz import meshcat as snapshot_module
 from lumptrack.viz.browser import HeadlessChromium, find_chromium
 from lumptrack.viz.processes import processes_with_env
@@ -268,3 +269,11 @@ def test_cli_snapshot_takes_the_robot_from_the_result(tmp_path, capsys):
     assert main(["snapshot", str(tmp_path / "missing.npz"), "--out", str(out)]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert our_servers() == []
+
+
+def test_notebook_view_embeds_the_whole_snapshot(snapshots):
+    view = notebook_view(snapshots["rr"], height=300)
+    assert view.data.startswith("<iframe srcdoc=") and "height: 300px" in view.data
+    assert html.unescape(view.data.split('"')[1]) == snapshots["rr"].read_text()
+    with pytest.raises(VisualizationError, match="does not exist"):
+        notebook_view(snapshots["rr"].with_name("missing.html"))

@@ -11,6 +11,7 @@ from lumptrack.viz.meshcat import (
     SnapshotSettings,
     build_scene,
     connect,
+    notebook_view,
     snapshot_html,
     write_snapshot,
 )
@@ -21,6 +22,7 @@ __all__ = [
     "SnapshotSettings",
     "build_scene",
     "connect",
+    "notebook_view",
     "snapshot_html",
     "write_snapshot",
 ]

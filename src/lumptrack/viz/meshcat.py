@@ -47,6 +47,7 @@ import sys
 import time
 import warnings
 from dataclasses import dataclass
+from html import escape as html_escape
 from pathlib import Path
 
 import meshcat
@@ -412,7 +413,7 @@ def _camera(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     else:
         direction = np.array([1.0, -1.0, 0.7])
     direction /= np.linalg.norm(direction)
-    distance = 1.25 * radius / math.sin(0.5 * _FIELD_OF_VIEW)
+    distance = 0.85 * radius / math.sin(0.5 * _FIELD_OF_VIEW)  # the sphere overestimates
     return center, distance * direction
 
 
@@ -558,3 +559,28 @@ def write_snapshot(
     with atomic_write(path, "w") as file:
         file.write(html)
     return Path(path)
+
+
+def notebook_view(snapshot: str | os.PathLike[str], *, height: int = 480):
+    """Show a snapshot file inline in a Jupyter notebook (an ``<iframe srcdoc>``).
+
+    The HTML is copied into the notebook's output, so the notebook shows it offline and
+    after a restart, at the price of the snapshot's size in the ``.ipynb``.
+
+    Args:
+        snapshot: An HTML file written by :func:`write_snapshot`.
+        height: Height of the view [px].
+
+    Returns:
+        An ``IPython.display.HTML`` object (the last expression of a cell displays it).
+    """
+    from IPython.display import HTML
+
+    path = Path(snapshot)
+    if not path.is_file():
+        raise VisualizationError(f"snapshot '{path}' does not exist: write it with write_snapshot")
+    source = html_escape(path.read_text(), quote=True)
+    return HTML(
+        f'<iframe srcdoc="{source}" style="width: 100%; height: {int(height)}px; border: none">'
+        "</iframe>"
+    )
