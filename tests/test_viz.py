@@ -27,8 +27,9 @@ from lumptrack.viz.processes import processes_with_env
 
 from conftest import robot
 
-DURATION = {"rr": 20.0, "ur5": 20.0}  # [s] the runs whose file sizes the issue bounds
+DURATION = {"rr": 20.0, "ur5": 5.0}  # [s] simulated runs (the issue bounds the 20 s RR's size)
 SIZE_LIMIT = {"rr": 2e6, "ur5": 15e6}  # [bytes]
+LONG = 60.0  # [s] a run long enough for the default max_frames to bind: the largest file
 WIDTH, HEIGHT = 480, 360  # [px]
 
 
@@ -43,6 +44,22 @@ def run(name: str) -> SimulationResult:
     return simulate(
         sc.plant, controller, sc.reference, duration=DURATION[name], Ts=sc.Ts, A_e=sc.A_e
     )
+
+
+def kinematic_run(name: str, duration: float) -> SimulationResult:
+    """A result that follows the scenario's reference exactly (no dynamics needed)."""
+    arm = robot(name)
+    reference = arm_tracking_scenario(arm).reference
+    Ts = 1e-3
+    t = np.arange(int(round(duration / Ts)) + 1) * Ts
+    q_ref, v_ref, a_ref = reference.evaluate(t)
+    zeros = np.zeros_like(v_ref)
+    return SimulationResult(
+        t=t, q=q_ref, v=v_ref, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, tau=zeros,
+        tau_command=zeros, v_hat=v_ref, eta_hat=zeros, eta=zeros, qdd=a_ref, friction=zeros,
+        disturbance=zeros, y=q_ref, Ts=Ts, robot=arm.name, controller="kinematic",
+        joint_names=arm.joint_names,
+    )  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -86,11 +103,28 @@ def changed_share(a: np.ndarray, b: np.ndarray) -> float:
 # -- the files -----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", sorted(DURATION))
-def test_snapshot_is_small_and_self_contained(snapshots, name):
-    html = snapshots[name].read_text()
-    size = snapshots[name].stat().st_size
+def test_rr_snapshot_of_a_20_s_run_is_under_2_mb(snapshots):
+    assert DURATION["rr"] == 20.0
+    size = snapshots["rr"].stat().st_size
+    print(f"rr, 20 s robust run: {size / 1e6:.2f} MB")
+    assert size < SIZE_LIMIT["rr"]
+
+
+@pytest.mark.parametrize("name", sorted(SIZE_LIMIT))
+def test_the_largest_snapshot_is_under_the_limit(tmp_path, name):
+    """At the default max_frames any longer run gives the same size: this bounds them all."""
+    result = kinematic_run(name, LONG)
+    path = write_snapshot(robot(name), result, tmp_path / f"{name}.html")
+    (animation,) = [c for c in commands(path.read_text()) if c["type"] == "set_animation"]
+    assert len(animation["animations"][0]["clip"]["tracks"][0]["keys"]) == 900
+    size = path.stat().st_size
+    print(f"{name}, {LONG:g} s run (900 frames): {size / 1e6:.2f} MB")
     assert size < SIZE_LIMIT[name], f"{name}: {size / 1e6:.2f} MB"
+
+
+@pytest.mark.parametrize("name", sorted(DURATION))
+def test_snapshot_is_self_contained(snapshots, name):
+    html = snapshots[name].read_text()
     assert not re.search(r"<script[^>]+src=|<link[^>]+href=|https?://[^\s\"']+\.(js|dae|stl)", html)
     cmds = commands(html)
     kinds = {c["type"] for c in cmds}
@@ -161,7 +195,7 @@ def test_snapshot_plays_in_headless_chromium(snapshots, name):
         browser.wait_for("window.viewer && viewer.animator.actions.length > 0")
         assert browser.evaluate("viewer.animator.playing")  # autoplay
         duration = browser.evaluate("viewer.animator.duration")
-        assert duration == pytest.approx(DURATION[name], abs=0.05)
+        assert duration == pytest.approx(run(name).t[-1], abs=0.05)
         browser.show_snapshot_time(0.0)
         first = pixels(browser.screenshot())
         assert first.shape == (HEIGHT, WIDTH, 3)
@@ -273,7 +307,8 @@ def test_cli_snapshot_takes_the_robot_from_the_result(tmp_path, capsys):
 
 def test_notebook_view_embeds_the_whole_snapshot(snapshots):
     view = notebook_view(snapshots["rr"], height=300)
-    assert view.data.startswith("<iframe srcdoc=") and "height: 300px" in view.data
-    assert html.unescape(view.data.split('"')[1]) == snapshots["rr"].read_text()
+    assert "<iframe srcdoc=" in view.data and "height: 300px" in view.data
+    (source,) = re.findall(r'srcdoc="([^"]*)"', view.data)
+    assert html.unescape(source) == snapshots["rr"].read_text()
     with pytest.raises(VisualizationError, match="does not exist"):
         notebook_view(snapshots["rr"].with_name("missing.html"))

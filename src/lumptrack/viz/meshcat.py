@@ -581,6 +581,7 @@ def notebook_view(snapshot: str | os.PathLike[str], *, height: int = 480):
         raise VisualizationError(f"snapshot '{path}' does not exist: write it with write_snapshot")
     source = html_escape(path.read_text(), quote=True)
     return HTML(
-        f'<iframe srcdoc="{source}" style="width: 100%; height: {int(height)}px; border: none">'
-        "</iframe>"
+        f'<div style="width: 100%; height: {int(height)}px">'
+        f'<iframe srcdoc="{source}" style="width: 100%; height: 100%; border: none"></iframe>'
+        "</div>"
     )
