@@ -91,6 +91,14 @@ def require_browser() -> str:
     return path
 
 
+@pytest.fixture(scope="module")
+def browser():
+    """One headless Chromium for every browser test of the module."""
+    require_browser()
+    with HeadlessChromium(width=WIDTH, height=HEIGHT) as chromium:
+        yield chromium
+
+
 def pixels(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
 
@@ -187,45 +195,42 @@ def test_long_runs_are_downsampled_to_max_frames(tmp_path):
 
 @pytest.mark.browser
 @pytest.mark.parametrize("name", sorted(DURATION))
-def test_snapshot_plays_in_headless_chromium(snapshots, name):
-    require_browser()
-    with HeadlessChromium(width=WIDTH, height=HEIGHT) as browser:
-        report = browser.load(snapshots[name])
-        assert report.errors == [], report.errors
-        browser.wait_for("window.viewer && viewer.animator.actions.length > 0")
-        assert browser.evaluate("viewer.animator.playing")  # autoplay
-        duration = browser.evaluate("viewer.animator.duration")
-        assert duration == pytest.approx(run(name).t[-1], abs=0.05)
-        browser.show_snapshot_time(0.0)
-        first = pixels(browser.screenshot())
-        assert first.shape == (HEIGHT, WIDTH, 3)
-        browser.evaluate(
-            "viewer.scene_tree.find(['meshcat', 'lumptrack']).object.visible = false; true"
-        )
-        browser.show_snapshot_time(0.0)
-        empty = pixels(browser.screenshot())
-        browser.evaluate(
-            "viewer.scene_tree.find(['meshcat', 'lumptrack']).object.visible = true; true"
-        )
-        browser.show_snapshot_time(0.5 * duration)
-        later = pixels(browser.screenshot())
-        report = browser._report()
+def test_snapshot_plays_in_headless_chromium(browser, snapshots, name):
+    report = browser.load(snapshots[name], settle=0.5)
+    assert report.errors == [], report.errors
+    browser.wait_for("window.viewer && viewer.animator.actions.length > 0")
+    assert browser.evaluate("viewer.animator.playing")  # autoplay
+    duration = browser.evaluate("viewer.animator.duration")
+    assert duration == pytest.approx(run(name).t[-1], abs=0.05)
+    browser.show_snapshot_time(0.0)
+    first = pixels(browser.screenshot())
+    assert first.shape == (HEIGHT, WIDTH, 3)
+    browser.evaluate(
+        "viewer.scene_tree.find(['meshcat', 'lumptrack']).object.visible = false; true"
+    )
+    browser.show_snapshot_time(0.0)
+    empty = pixels(browser.screenshot())
+    browser.evaluate("viewer.scene_tree.find(['meshcat', 'lumptrack']).object.visible = true; true")
+    browser.show_snapshot_time(0.5 * duration)
+    later = pixels(browser.screenshot())
+    browser.show_snapshot_time(0.0)
+    again = pixels(browser.screenshot())
+    report = browser.report()
     drawn, moved = changed_share(first, empty), changed_share(first, later)
     print(f"{name}: robot covers {drawn:.1%} of the view, {moved:.1%} changes by t = T/2")
     assert drawn > 0.01, f"the robot covers only {drawn:.2%} of the view"
     assert moved > 0.002, f"only {moved:.3%} of the pixels change: the animation does not play"
+    assert changed_share(first, again) < 1e-4  # the change is the animation's, not noise
     assert report.errors == [], report.errors
 
 
 @pytest.mark.browser
-def test_browser_check_sees_script_errors(snapshots, tmp_path):
+def test_browser_check_sees_script_errors(browser, snapshots, tmp_path):
     """The load check can fail: a snapshot with a throwing script is reported."""
-    require_browser()
     broken = tmp_path / "broken.html"
     html = snapshots["rr"].read_text()
     broken.write_text(html.replace("<body>", "<body><script>throw new Error('boom');</script>", 1))
-    with HeadlessChromium(width=WIDTH, height=HEIGHT) as browser:
-        report = browser.load(broken, settle=0.5)
+    report = browser.load(broken, settle=0.5)
     assert any("boom" in e for e in report.errors), report
 
 

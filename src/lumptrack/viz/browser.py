@@ -247,9 +247,10 @@ class HeadlessChromium:
                 raise VisualizationError(f"'{path}' did not load within {self._timeout:g} s")
             self._loop.run_until_complete(self._drain(0.2))
         self._loop.run_until_complete(self._drain(settle))
-        return self._report()
+        return self.report()
 
-    def _report(self) -> PageReport:
+    def report(self) -> PageReport:
+        """Script errors and console messages of the page since it was loaded."""
         report = PageReport()
         for event in self._events:
             params = event.get("params", {})
