@@ -82,7 +82,9 @@ def _snapshot(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot or result.robot)
     out = Path(args.out) if args.out else Path(args.result).with_suffix(".html")
     settings = SnapshotSettings(fps=args.fps, max_frames=args.max_frames, ghost=args.ghost)
-    path = write_snapshot(robot, result, out, settings=settings, zmq_url=args.zmq_url)
+    path = write_snapshot(
+        robot, result, out, settings=settings, zmq_url=args.zmq_url, timeout=args.timeout
+    )
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, robot {robot.name})")
     return 0
 
@@ -114,6 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="how the reference configuration is drawn",
     )  # fmt: skip
     snap.add_argument("--zmq-url", help="use this running meshcat server (default: start one)")
+    snap.add_argument("--timeout", type=float, default=60.0, help="server answer wait [s]")
     snap.set_defaults(run=_snapshot)
     return parser
 
