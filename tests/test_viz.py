@@ -210,14 +210,27 @@ def test_snapshot_plays_in_headless_chromium(browser, snapshots, name):
     )
     browser.show_snapshot_time(0.0)
     empty = pixels(browser.screenshot())
-    browser.evaluate("viewer.scene_tree.find(['meshcat', 'lumptrack']).object.visible = true; true")
+    browser.evaluate(
+        "viewer.scene_tree.find(['meshcat', 'lumptrack']).object.visible = true;"
+        "viewer.scene_tree.find(['meshcat', 'lumptrack', 'robot']).object.visible = false; true"
+    )
+    browser.show_snapshot_time(0.0)
+    reference_only = pixels(browser.screenshot())  # the ghost and the path
+    browser.evaluate(
+        "viewer.scene_tree.find(['meshcat', 'lumptrack', 'robot']).object.visible = true; true"
+    )
     browser.show_snapshot_time(0.5 * duration)
     later = pixels(browser.screenshot())
     browser.show_snapshot_time(0.0)
     again = pixels(browser.screenshot())
     report = browser.report()
     drawn, moved = changed_share(first, empty), changed_share(first, later)
-    print(f"{name}: robot covers {drawn:.1%} of the view, {moved:.1%} changes by t = T/2")
+    reference = changed_share(reference_only, empty)
+    print(
+        f"{name}: robot covers {drawn:.1%} of the view, the reference {reference:.1%}, "
+        f"{moved:.1%} changes by t = T/2"
+    )
+    assert reference > 0.002, f"the reference (ghost, path) covers only {reference:.2%}"
     assert drawn > 0.01, f"the robot covers only {drawn:.2%} of the view"
     assert moved > 0.002, f"only {moved:.3%} of the pixels change: the animation does not play"
     assert changed_share(first, again) < 1e-4  # the change is the animation's, not noise
