@@ -16,7 +16,8 @@ from PIL import Image
 
 from lumptrack.cli import main
 from lumptrack.controllers import RobustTrackingController
-from lumptrack.errors import SettingsError, VisualizationError
+from lumptrack.errors import RobotModelError, SettingsError, VisualizationError
+from lumptrack.robots import load_robot
 from lumptrack.rr_arm import RRArmParameters
 from lumptrack.scenarios import arm_tracking_scenario
 from lumptrack.simulate import SimulationResult, simulate
@@ -330,3 +331,46 @@ def test_notebook_view_embeds_the_whole_snapshot(snapshots):
     assert html.unescape(source) == snapshots["rr"].read_text()
     with pytest.raises(VisualizationError, match="does not exist"):
         notebook_view(snapshots["rr"].with_name("missing.html"))
+
+
+BROKEN_URDF = """<robot name="broken_mesh">
+  <link name="base"/>
+  <link name="l1">
+    <inertial><mass value="1"/><origin xyz="0.1 0 0"/>
+      <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><geometry><mesh filename="missing_mesh.stl"/></geometry></visual>
+  </link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="10" velocity="5"/></joint>
+  <link name="tip"/>
+  <joint name="tip_joint" type="fixed"><parent link="l1"/><child link="tip"/>
+    <origin xyz="0.2 0 0"/></joint>
+</robot>
+"""
+
+
+def test_a_missing_mesh_fails_cleanly_after_the_server_started(tmp_path, monkeypatch):
+    """A real failure inside scene building: the mesh file is gone. No server survives."""
+    urdf = tmp_path / "broken_mesh.urdf"
+    urdf.write_text(BROKEN_URDF)
+    arm = load_robot(urdf, end_effector="tip")
+    t = np.linspace(0.0, 1.0, 11)
+    q = np.sin(t)[:, None]
+    zeros = np.zeros_like(q)
+    result = SimulationResult(
+        t=t, q=q, v=zeros, q_ref=q, v_ref=zeros, a_ref=zeros, tau=zeros, tau_command=zeros,
+        v_hat=zeros, eta_hat=zeros, eta=zeros, qdd=zeros, friction=zeros, disturbance=zeros,
+        y=q, Ts=0.1, robot=arm.name, controller="none",
+    )  # fmt: skip
+    seen = []
+    build = snapshot_module.build_scene
+
+    def spy(*args, **kwargs):
+        seen.append(our_servers())
+        return build(*args, **kwargs)
+
+    monkeypatch.setattr(snapshot_module, "build_scene", spy)
+    with pytest.raises(RobotModelError, match="missing_mesh.stl could not be found"):
+        write_snapshot(arm, result, tmp_path / "broken.html")
+    assert len(seen) == 1 and len(seen[0]) == 1
+    assert our_servers() == []
