@@ -5,7 +5,8 @@ animation plays) and to make the README's picture. The protocol is spoken over a
 websocket with tornado's client (tornado comes with meshcat), so nothing else is needed.
 
 Chromium runs in its own process group with a fresh profile folder, and is killed with
-the whole group when the :class:`HeadlessChromium` context closes.
+the whole group when the :class:`HeadlessChromium` context closes (Debian's crashpad
+handlers put themselves in groups of their own; they end by themselves with Chromium).
 """
 
 from __future__ import annotations

@@ -54,7 +54,10 @@ def processes_with_env(name: str, value: str) -> list[int]:
 
 
 def kill_process_group(proc: subprocess.Popen, *, grace: float = 5.0) -> None:
-    """End every process of ``proc``'s group (SIGTERM, then SIGKILL) and verify it.
+    """End every process of ``proc``'s group and verify that none is left.
+
+    SIGTERM to the leader first (Chromium then ends and reaps its helpers, leaving no
+    zombies), then SIGTERM and SIGKILL to the whole group, ``grace`` seconds apart.
 
     ``proc`` must have been started with ``start_new_session=True`` (its pid is the
     group id).
@@ -63,13 +66,18 @@ def kill_process_group(proc: subprocess.Popen, *, grace: float = 5.0) -> None:
         VisualizationError: A process of the group survives SIGKILL.
     """
     pgid = proc.pid
-    for sig, wait in ((signal.SIGTERM, grace), (signal.SIGKILL, grace)):
+    steps = (
+        (proc.terminate, grace),  # the leader first: it ends and reaps its own children
+        (lambda: os.killpg(pgid, signal.SIGTERM), grace),
+        (lambda: os.killpg(pgid, signal.SIGKILL), grace),
+    )
+    for send, wait in steps:
         with contextlib.suppress(ProcessLookupError):
-            os.killpg(pgid, sig)
+            send()
         deadline = time.monotonic() + wait
         while time.monotonic() < deadline:
             with contextlib.suppress(subprocess.TimeoutExpired):
-                proc.wait(timeout=0.05)  # reap our child; the others are reaped by init
+                proc.wait(timeout=0.05)  # reap our child; orphans are reaped by init
             if proc.poll() is not None and not group_members(pgid):
                 return
     raise VisualizationError(f"processes of group {pgid} survive SIGKILL")
