@@ -113,3 +113,14 @@ def test_bad_options_are_refused_clearly(tmp_path, capsys):
     assert "payload_mass" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["paper", "--friction", "coulomb"])
+
+
+def test_the_robust_run_is_written_as_an_html_snapshot(paper_run):
+    from lumptrack.cli import SNAPSHOT_FILE
+
+    _, out, stdout, _ = paper_run
+    page = out / SNAPSHOT_FILE
+    html = page.read_text()
+    assert SNAPSHOT_FILE == "rr_paper.html" and SNAPSHOT_FILE in stdout
+    assert "<html" in html.lower() and "meshcat" in html.lower()
+    assert 10_000 < page.stat().st_size < 2_000_000

@@ -3,6 +3,7 @@
 Commands:
     paper: Reproduce the paper's RR example: every controller, the λ study, figures.
     demo: Track a sum-of-sinusoids joint reference on any arm with the robust controller.
+    snapshot: Render a saved result as an animated, self-contained HTML file (meshcat).
 """
 
 from __future__ import annotations
@@ -75,8 +76,7 @@ def _demo(args: argparse.Namespace) -> int:
 SNAPSHOT_FILE = "rr_paper.html"
 """Offline HTML snapshot of the robust run, written into the ``lumptrack paper`` folder.
 
-It is made by ``lumptrack.viz`` (meshcat), which the core never imports; the place
-where ``_paper`` writes it is marked "HTML snapshot".
+It is made by ``lumptrack.viz`` (meshcat, imported lazily: the core never imports it).
 """
 
 
@@ -131,8 +131,11 @@ def _paper(args: argparse.Namespace) -> int:
     for name, result in reproduction.results.items():
         result.save(out / f"{name}.npz")
     figures = save_paper_figures(reproduction.results, reproduction.lambda_points or None, out)
-    # HTML snapshot: out / SNAPSHOT_FILE of reproduction.results["robust"] is written here
-    # by lumptrack.viz once it is merged (imported lazily: meshcat stays out of the core).
+    from lumptrack.viz import write_snapshot
+
+    snapshot = write_snapshot(
+        reproduction.scenario.robot, reproduction.results["robust"], out / SNAPSHOT_FILE
+    )
     s = metrics["scenario"]
     print(
         f"RR arm, {s['friction']} friction ({s['substeps']} substeps), "
@@ -159,9 +162,27 @@ def _paper(args: argparse.Namespace) -> int:
             f"{c['rms_change']:.3%}, max by {c['max_change']:.3%}"
         )
     print(
-        f"wrote metrics.json, {len(reproduction.results)} .npz files and "
-        f"{len(figures)} figures to {out}/"
+        f"wrote metrics.json, {len(reproduction.results)} .npz files, "
+        f"{len(figures)} figures and {snapshot.name} to {out}/"
     )
+    return 0
+
+
+def _snapshot(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from lumptrack.robots import load_robot
+    from lumptrack.simulate import SimulationResult
+    from lumptrack.viz import SnapshotSettings, write_snapshot
+
+    result = SimulationResult.load(args.result)
+    robot = load_robot(args.robot or result.robot)
+    out = Path(args.out) if args.out else Path(args.result).with_suffix(".html")
+    settings = SnapshotSettings(fps=args.fps, max_frames=args.max_frames, ghost=args.ghost)
+    path = write_snapshot(
+        robot, result, out, settings=settings, zmq_url=args.zmq_url, timeout=args.timeout
+    )
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, robot {robot.name})")
     return 0
 
 
@@ -206,6 +227,19 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--mass-error", type=float, default=0.2, help="true/nominal mass − 1")
     demo.add_argument("--disturbance", type=float, default=2.0, help="amplitude [N·m]")
     demo.set_defaults(run=_demo)
+    snap = sub.add_parser("snapshot", help="render a saved result (.npz) as animated HTML")
+    snap.add_argument("result", help="result file written by SimulationResult.save")
+    snap.add_argument("--robot", help="registry name or URDF path (default: the result's)")
+    snap.add_argument("--out", help="output .html (default: the result's name, .html)")
+    snap.add_argument("--fps", type=float, default=30.0, help="animation frame rate [1/s]")
+    snap.add_argument("--max-frames", type=int, default=900, help="frames at most")
+    snap.add_argument(
+        "--ghost", default="auto", choices=("auto", "full", "skeleton", "none"),
+        help="how the reference configuration is drawn",
+    )  # fmt: skip
+    snap.add_argument("--zmq-url", help="use this running meshcat server (default: start one)")
+    snap.add_argument("--timeout", type=float, default=60.0, help="server answer wait [s]")
+    snap.set_defaults(run=_snapshot)
     return parser
 
 

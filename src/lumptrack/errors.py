@@ -77,3 +77,7 @@ class ReferenceJumpWarning(LumptrackWarning):
 
 class SampledStabilityWarning(LumptrackWarning):
     """Gains beyond the sampled stability limit were accepted with ``on_unstable="warn"``."""
+
+
+class VisualizationError(LumptrackError):
+    """A snapshot cannot be built: no meshcat server, an unreadable mesh, a bad result."""
