@@ -10,8 +10,12 @@ comparable trouble. The numbers and their reasons:
 - viscous friction ``B_ν,i = 2 s⁻¹ · M_ii(home)`` (the joint's speed decays at 2 1/s);
   Coulomb and Stribeck terms of ``0.1 s_i`` each with the paper's literal sharpness;
 - disturbance ``0.5 s_i sin(t + φ_i)``, phases spread over the joints;
-- reference: each joint ``0.3 rad`` (``0.02 m`` if prismatic) of two sinusoids about the
-  home pose, clipped inside the joint limits;
+- reference (``reference="sinusoid"``): each joint ``0.3 rad`` (``0.02 m`` if prismatic)
+  of two sinusoids about the home pose, clipped inside the joint limits;
+- reference (``reference="duffing"``): each joint a copy of the Duffing signal y1, twice
+  as fast (time scale 2), shifted in time by 2π i / n and scaled so its largest excursion
+  is the same amplitude (at most 90 % of the room to the nearer limit)
+  (:class:`~lumptrack.references.DuffingJointReference`);
 - A_e: ``diag(M⁻¹(home))`` of the *nominal* URDF — the true plant is never consulted.
 """
 
@@ -24,13 +28,16 @@ import pinocchio as pin
 
 from lumptrack.controllers import TrackingGains, nominal_diagonal_A_e
 from lumptrack.disturbances import SinusoidalDisturbance
+from lumptrack.errors import SettingsError
 from lumptrack.estimator import EstimatorGains
 from lumptrack.friction import PAPER_OMEGA1, PAPER_OMEGA2, JointFriction
 from lumptrack.plant import Plant, perturbed_model
-from lumptrack.references import SinusoidalJointReference
+from lumptrack.references import DuffingJointReference, Reference, SinusoidalJointReference
 from lumptrack.robots import Robot
 
 REFERENCE_ACCELERATION = 10.0  # [rad/s²] used for the torque scale
+REFERENCES = ("sinusoid", "duffing")
+DUFFING_TIME_SCALE = 2.0  # Duffing time per second of reference
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,7 +56,7 @@ class ArmScenario:
 
     robot: Robot
     plant: Plant
-    reference: SinusoidalJointReference
+    reference: Reference
     A_e: np.ndarray
     estimator_gains: EstimatorGains
     tracking_gains: TrackingGains
@@ -75,6 +82,9 @@ def arm_tracking_scenario(
     Ts: float = 1e-3,
     substeps: int = 2,
     amplitude: float = 0.3,
+    reference: str = "sinusoid",
+    duration: float = 60.0,
+    friction_scale: float = 1.0,
 ) -> ArmScenario:
     """The standard joint-space tracking experiment for any arm (see module docstring).
 
@@ -86,17 +96,24 @@ def arm_tracking_scenario(
         Ts: Control period [s].
         substeps: Plant RK4 steps per period.
         amplitude: Reference amplitude of revolute joints [rad].
+        reference: ``"sinusoid"`` or ``"duffing"`` (see module docstring).
+        duration: Horizon the Duffing reference is built for [s].
+        friction_scale: Factor on every friction coefficient of the true plant (≥ 0).
     """
+    if reference not in REFERENCES:
+        raise SettingsError(f"reference must be one of {REFERENCES}, got {reference!r}")
+    if not (np.isfinite(friction_scale) and friction_scale >= 0):
+        raise SettingsError(f"friction_scale must be finite and ≥ 0, got {friction_scale}")
     q_home = robot.home()
     model = robot.model
     M = pin.crba(model, model.createData(), q_home)
     scale = torque_scale(robot, q_home)
     nv = robot.nv
     friction = JointFriction(
-        viscous=2.0 * np.diag(M),
-        coulomb=0.1 * scale,
+        viscous=friction_scale * 2.0 * np.diag(M),
+        coulomb=friction_scale * 0.1 * scale,
         coulomb_sharpness=PAPER_OMEGA1,
-        stribeck=0.1 * scale,
+        stribeck=friction_scale * 0.1 * scale,
         stribeck_sharpness=PAPER_OMEGA2,
     )
     phases = np.linspace(0.0, np.pi, nv, endpoint=False)
@@ -111,20 +128,27 @@ def arm_tracking_scenario(
     prismatic = np.array([j.kind == "prismatic" for j in robot.joints])
     amp = np.where(prismatic, 0.02, amplitude)
     room = np.minimum(robot.home_theta - robot.lower_limits, robot.upper_limits - robot.home_theta)
-    amp = np.minimum(amp, 0.45 * room)  # two components, each below half the room
-    amplitudes = np.stack([0.6 * amp, 0.4 * amp])
-    frequencies = np.stack([np.full(nv, 1.3), np.full(nv, 2.9)])
-    reference = SinusoidalJointReference(
-        robot,
-        amplitudes,
-        frequencies,
-        phases=np.stack([phases, 2 * phases]),
-        center=robot.home_theta,
-    )
+    if reference == "duffing":
+        path: Reference = DuffingJointReference(
+            robot,
+            amplitude=amp,
+            duration=duration,
+            time_scale=DUFFING_TIME_SCALE,
+            center=robot.home_theta,
+        )
+    else:
+        amp = np.minimum(amp, 0.45 * room)  # two components, each below half the room
+        path = SinusoidalJointReference(
+            robot,
+            np.stack([0.6 * amp, 0.4 * amp]),
+            np.stack([np.full(nv, 1.3), np.full(nv, 2.9)]),
+            phases=np.stack([phases, 2 * phases]),
+            center=robot.home_theta,
+        )
     return ArmScenario(
         robot=robot,
         plant=plant,
-        reference=reference,
+        reference=path,
         A_e=nominal_diagonal_A_e(model, q_home),
         estimator_gains=EstimatorGains(lam),
         tracking_gains=TrackingGains.from_bandwidth(omega_c),
