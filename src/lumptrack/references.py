@@ -444,8 +444,8 @@ class CartesianDuffingReference(Reference):
         sigma = np.sqrt(max(eig[3 - min(3, self.nv)], 0.0))
         return pinv @ task + null, float(np.linalg.norm(Y - p)), float(sigma)
 
-    def _check(self, t: float, distance: float, sigma: float) -> None:
-        if distance > self.tolerance or sigma < self.min_singular_value:
+    def _check(self, t: float, distance: float, sigma: float, *, force: bool = False) -> None:
+        if force or distance > self.tolerance or sigma < self.min_singular_value:
             reason = "J is singular there" if sigma < self.min_singular_value else "out of reach"
             raise ReferenceTrackingError(
                 f"frame '{self.frame}' of '{self.robot.name}' cannot follow the Cartesian path "
@@ -457,11 +457,18 @@ class CartesianDuffingReference(Reference):
     def _integrate(self, x0: np.ndarray):
         nv = self.nv
 
+        def point(t):
+            return (p[0] for p in self.path(np.array([t])))
+
         def rate(t, x):
-            Y, dY, ddY = (p[0] for p in self.path(np.array([t])))
-            a, _, _ = self._acceleration(x[:nv], x[nv:], Y, dY, ddY)
+            a, _, _ = self._acceleration(x[:nv], x[nv:], *point(t))
             return np.concatenate([x[nv:], a])
 
+        def margin(t, x):  # < 0 once the arm falls behind the path or J is singular
+            _, distance, sigma = self._acceleration(x[:nv], x[nv:], *point(t))
+            return min(self.tolerance - distance, sigma - self.min_singular_value)
+
+        margin.terminal = True
         solution = scipy.integrate.solve_ivp(
             rate,
             (0.0, self.duration),
@@ -470,11 +477,16 @@ class CartesianDuffingReference(Reference):
             rtol=1e-9,
             atol=1e-9,
             dense_output=True,
+            events=margin,
         )
+        if solution.status == 1:  # stopped by the event: report where it happened
+            t = float(solution.t_events[0][0])
+            x = solution.y_events[0][0]
+            self._check(t, *self._acceleration(x[:nv], x[nv:], *point(t))[1:], force=True)
         grid = np.linspace(0.0, solution.t[-1], max(2, int(solution.t[-1] / 5e-3) + 1))
         states = solution.sol(grid).T
-        for t, x, *point in zip(grid, states, *self.path(grid), strict=True):
-            _, distance, sigma = self._acceleration(x[:nv], x[nv:], *point)
+        for t, x, *sample in zip(grid, states, *self.path(grid), strict=True):
+            _, distance, sigma = self._acceleration(x[:nv], x[nv:], *sample)
             self._check(t, distance, sigma)
         if not solution.success:
             raise ReferenceTrackingError(
