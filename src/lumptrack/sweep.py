@@ -1,0 +1,395 @@
+"""Many closed-loop runs from a list of cases, on any :class:`concurrent.futures.Executor`.
+
+A :class:`Case` is a small, frozen, picklable description — a robot name, parameters and
+a seed — and a *runner* is a top-level function ``runner(case) -> dict of metrics``. Only
+cases and rows cross process boundaries: every worker loads its robots itself (once per
+process), so no Pinocchio object is ever pickled.
+
+:func:`run_sweep` runs the cases on a process pool by default, or on any executor the
+user passes — a Dask cluster through ``distributed.Client(...).get_executor()``. A case
+that fails (the run diverges, a parameter is bad) becomes a row with ``status =
+"failed"`` and its error, and every other case still runs. Rows are ordered by case
+index and every random draw is seeded per case, so the table is the same whatever the
+executor and however many workers.
+
+The default runner, :func:`run_arm_case`, is :func:`~lumptrack.scenarios.arm_tracking_scenario`
+with the robust controller; point a sweep at another experiment by passing another
+top-level runner.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import csv
+import math
+import os
+import sys
+import traceback
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cache
+from itertools import product
+from pathlib import Path
+
+import numpy as np
+
+from lumptrack.errors import SettingsError
+from lumptrack.io import atomic_write, read_json, write_json
+
+Scalar = int | float | str | bool
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run of a sweep.
+
+    Attributes:
+        robot: Registry name of the robot (see :func:`lumptrack.robots.robot_names`).
+        parameters: Parameters of the run as ``(name, value)`` pairs, sorted by name;
+            a mapping is accepted and converted. Values are numbers, strings or booleans.
+        seed: Seed of any randomness inside the run (≥ 0).
+    """
+
+    robot: str
+    parameters: tuple[tuple[str, Scalar], ...] | Mapping[str, Scalar] = ()
+    seed: int = 0
+
+    def __post_init__(self):
+        if not isinstance(self.robot, str) or not self.robot:
+            raise SettingsError(f"case robot must be a registry name, got {self.robot!r}")
+        items = dict(self.parameters).items()
+        clean = []
+        for name, value in sorted(items):
+            if isinstance(value, np.generic):
+                value = value.item()
+            if not isinstance(value, int | float | str | bool):
+                raise SettingsError(
+                    f"case parameter {name!r} must be a number, string or boolean, got "
+                    f"{type(value).__name__} {value!r}"
+                )
+            if name in ("robot", "seed", "index", "status", "error"):
+                raise SettingsError(f"case parameter name {name!r} is reserved by the table")
+            clean.append((str(name), value))
+        object.__setattr__(self, "parameters", tuple(clean))
+        if int(self.seed) != self.seed or self.seed < 0:
+            raise SettingsError(f"case seed must be an integer ≥ 0, got {self.seed}")
+        object.__setattr__(self, "seed", int(self.seed))
+
+    @property
+    def params(self) -> dict[str, Scalar]:
+        """The parameters as a dictionary."""
+        return dict(self.parameters)
+
+
+# -- making cases ----------------------------------------------------------------------------
+
+
+def monte_carlo_cases(
+    robot: str,
+    n: int,
+    *,
+    seed: int = 0,
+    ranges: Mapping[str, tuple[float, float]],
+    fixed: Mapping[str, Scalar] | None = None,
+) -> list[Case]:
+    """``n`` cases with parameters drawn uniformly, each from its own seeded generator.
+
+    Case ``i`` draws from ``numpy.random.default_rng((seed, i))``, so a case's draw does
+    not depend on ``n`` or on which worker runs it.
+
+    Args:
+        robot: Registry name.
+        n: Number of cases (≥ 1).
+        seed: Seed of the whole study (≥ 0).
+        ranges: Parameter name → ``(low, high)`` of its uniform draw.
+        fixed: Parameters shared by every case.
+    """
+    if int(n) != n or n < 1:
+        raise SettingsError(f"n must be an integer ≥ 1, got {n}")
+    for name, bounds in ranges.items():
+        low, high = (float(b) for b in bounds)
+        if not (np.isfinite(low) and np.isfinite(high) and low <= high):
+            raise SettingsError(f"range of {name!r} must be finite with low ≤ high, got {bounds}")
+    cases = []
+    for i in range(int(n)):
+        rng = np.random.default_rng((int(seed), i))
+        draw = {name: float(rng.uniform(*bounds)) for name, bounds in sorted(ranges.items())}
+        cases.append(Case(robot, {**(fixed or {}), **draw}, seed=int(seed) * 1_000_003 + i))
+    return cases
+
+
+def grid_cases(
+    robots: str | Sequence[str],
+    grid: Mapping[str, Sequence[Scalar]] | None = None,
+    *,
+    fixed: Mapping[str, Scalar] | None = None,
+    seed: int = 0,
+) -> list[Case]:
+    """Every combination of robots and parameter values (robots vary slowest).
+
+    Args:
+        robots: One registry name or several.
+        grid: Parameter name → values to try.
+        fixed: Parameters shared by every case.
+        seed: Seed given to every case.
+    """
+    robots = [robots] if isinstance(robots, str) else list(robots)
+    grid = dict(grid or {})
+    names = sorted(grid)
+    cases = []
+    for name in robots:
+        for values in product(*(grid[k] for k in names)):
+            cases.append(
+                Case(name, {**(fixed or {}), **dict(zip(names, values, strict=True))}, seed)
+            )
+    return cases
+
+
+# -- the default runner ----------------------------------------------------------------------
+
+SCENARIO_PARAMETERS = (
+    "mass_error",
+    "friction_scale",
+    "lam",
+    "omega_c",
+    "Ts",
+    "substeps",
+    "amplitude",
+    "reference",
+)
+RUN_PARAMETERS = ("duration", "transient")
+
+
+@cache
+def _robot(name: str):
+    from lumptrack.robots import load_robot
+
+    return load_robot(name)
+
+
+def run_arm_case(case: Case) -> dict[str, float]:
+    """Run :func:`~lumptrack.scenarios.arm_tracking_scenario` for one case.
+
+    Parameters understood: those of ``arm_tracking_scenario`` (``mass_error``,
+    ``friction_scale``, ``lam``, ``omega_c``, ``Ts``, ``substeps``, ``amplitude``,
+    ``reference``) and ``duration`` [s] (default 3) and ``transient`` [s] (default 1) of
+    the run.
+
+    Returns:
+        Scalar metrics: ``rms_joint_error`` and ``max_joint_error`` (worst joint) [rad
+        or m], ``rms_ee_error``, ``max_ee_error`` [m], ``peak_torque`` (worst joint) [N·m].
+
+    Raises:
+        SettingsError: An unknown parameter (the message lists the known ones).
+        SimulationDivergedError: The run diverged.
+    """
+    from lumptrack.controllers import RobustTrackingController
+    from lumptrack.metrics import tracking_metrics
+    from lumptrack.scenarios import arm_tracking_scenario
+    from lumptrack.simulate import simulate
+
+    params = case.params
+    unknown = set(params) - set(SCENARIO_PARAMETERS) - set(RUN_PARAMETERS)
+    if unknown:
+        raise SettingsError(
+            f"unknown case parameters {sorted(unknown)}; run_arm_case understands "
+            f"{', '.join(SCENARIO_PARAMETERS + RUN_PARAMETERS)}"
+        )
+    duration = float(params.get("duration", 3.0))
+    transient = float(params.get("transient", 1.0))
+    robot = _robot(case.robot)
+    scenario_kwargs = {k: params[k] for k in SCENARIO_PARAMETERS if k in params}
+    sc = arm_tracking_scenario(robot, duration=duration, **scenario_kwargs)
+    controller = RobustTrackingController(
+        robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts
+    )
+    result = simulate(sc.plant, controller, sc.reference, duration=duration, Ts=sc.Ts)
+    m = tracking_metrics(result, robot, transient=transient)
+    return {
+        "rms_joint_error": float(m.rms_joint_error.max()),
+        "max_joint_error": float(m.max_joint_error.max()),
+        "rms_ee_error": m.rms_ee_error,
+        "max_ee_error": m.max_ee_error,
+        "peak_torque": float(m.peak_torque.max()),
+    }
+
+
+# -- running ---------------------------------------------------------------------------------
+
+
+def _run_one(runner: Callable[[Case], Mapping[str, float]], index: int, case: Case) -> dict:
+    """One row of the table; a failure is recorded, never raised."""
+    row: dict = {"index": index, "robot": case.robot, "seed": case.seed, **case.params}
+    try:
+        metrics = dict(runner(case))
+    except Exception as exc:  # noqa: BLE001 - recorded in the row, with its type and place
+        where = traceback.extract_tb(exc.__traceback__)[-1]
+        row.update(
+            status="failed",
+            error=f"{type(exc).__name__}: {exc} (at {Path(where.filename).name}:{where.lineno})",
+        )
+        return row
+    row.update(status="ok", error="")
+    for name, value in metrics.items():
+        value = float(value)
+        row[name] = value if math.isfinite(value) else None
+    return row
+
+
+class _ProgressBar:
+    def __init__(self, total: int, label: str, stream):
+        self.total, self.label, self.stream = total, label, stream
+        self.done = self.failed = 0
+
+    def update(self, row: dict) -> None:
+        self.done += 1
+        self.failed += row["status"] != "ok"
+        width = 30
+        filled = int(round(width * self.done / max(self.total, 1)))
+        failed = f", {self.failed} failed" if self.failed else ""
+        self.stream.write(
+            f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] "
+            f"{self.done}/{self.total}{failed}"
+        )
+        if self.done == self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def run_sweep(
+    cases: Iterable[Case],
+    runner: Callable[[Case], Mapping[str, float]] = run_arm_case,
+    *,
+    executor: concurrent.futures.Executor | None = None,
+    max_workers: int | None = None,
+    progress: bool = True,
+    label: str = "sweep",
+) -> SweepTable:
+    """Run every case and gather one row per case.
+
+    Args:
+        cases: The cases; row ``i`` of the table is case ``i``.
+        runner: Top-level (picklable) function ``runner(case) -> {metric: value}``.
+        executor: Where to run. Default: a process pool of ``max_workers`` made and shut
+            down here. A Dask cluster: ``distributed.Client(...).get_executor()``. The
+            executor passed is not shut down.
+        max_workers: Size of the default process pool; default ``os.cpu_count()``.
+        progress: Draw a progress bar on stderr.
+        label: Text in front of the progress bar.
+
+    Returns:
+        The :class:`SweepTable`, ordered by case index.
+    """
+    cases = list(cases)
+    for case in cases:
+        if not isinstance(case, Case):
+            raise SettingsError(f"every case must be a lumptrack.sweep.Case, got {case!r}")
+    if max_workers is not None and (int(max_workers) != max_workers or max_workers < 1):
+        raise SettingsError(f"max_workers must be an integer ≥ 1, got {max_workers}")
+    bar = _ProgressBar(len(cases), label, sys.stderr) if progress else None
+    own = executor is None
+    pool = (
+        concurrent.futures.ProcessPoolExecutor(max_workers or os.cpu_count()) if own else executor
+    )
+    rows: list[dict | None] = [None] * len(cases)
+    try:
+        futures = {pool.submit(_run_one, runner, i, case): i for i, case in enumerate(cases)}
+        for future in concurrent.futures.as_completed(futures):
+            row = future.result()
+            rows[futures[future]] = row
+            if bar is not None:
+                bar.update(row)
+    finally:
+        if own:
+            pool.shutdown(wait=True, cancel_futures=True)
+    return SweepTable(rows=tuple(rows))
+
+
+# -- the table -------------------------------------------------------------------------------
+
+_LEADING = ("index", "robot", "seed")
+_STATUS = ("status", "error")
+
+
+@dataclass(frozen=True)
+class SweepTable:
+    """One row per case: its index, robot, seed, parameters, status, error and metrics.
+
+    Attributes:
+        rows: One dictionary per case, ordered by case index. A failed case has
+            ``status = "failed"``, its error text, and no metric values.
+        columns: Column names: index, robot, seed, parameters (sorted), status, error,
+            then the metrics in the order the runner gave them.
+    """
+
+    rows: tuple[dict, ...]
+    columns: tuple[str, ...] = field(default=())
+
+    def __post_init__(self):
+        if not self.columns:
+            params, metrics = [], []
+            for row in self.rows:
+                status_at = list(row).index("status") if "status" in row else len(row)
+                for i, key in enumerate(row):
+                    if key in _LEADING or key in _STATUS:
+                        continue
+                    target = params if i < status_at else metrics
+                    if key not in params and key not in metrics:
+                        target.append(key)
+            object.__setattr__(self, "columns", (*_LEADING, *sorted(params), *_STATUS, *metrics))
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    @property
+    def failed(self) -> list[dict]:
+        """The rows whose case failed."""
+        return [row for row in self.rows if row.get("status") != "ok"]
+
+    def column(self, name: str) -> np.ndarray:
+        """Values of one column over all rows (``nan`` where a row has none)."""
+        if name not in self.columns:
+            raise SettingsError(f"no column {name!r}; columns are {', '.join(self.columns)}")
+        values = [row.get(name) for row in self.rows]
+        if all(isinstance(v, int | float) or v is None for v in values):
+            return np.array([np.nan if v is None else v for v in values], dtype=float)
+        return np.array(values, dtype=object)
+
+    def to_json(self, path: str | os.PathLike[str]) -> Path:
+        """Write the table as JSON (``columns`` and ``rows``), atomically."""
+        return write_json(
+            path, {"kind": "sweep", "columns": list(self.columns), "rows": list(self.rows)}
+        )
+
+    @classmethod
+    def from_json(cls, path: str | os.PathLike[str]) -> SweepTable:
+        """Read a table written by :meth:`to_json`."""
+        document = read_json(path)
+        return cls(rows=tuple(document["rows"]), columns=tuple(document["columns"]))
+
+    def to_csv(self, path: str | os.PathLike[str]) -> Path:
+        """Write the table as CSV (one header line, empty cells where a row has no value)."""
+        with atomic_write(path, "w") as file:
+            writer = csv.DictWriter(file, fieldnames=list(self.columns), lineterminator="\n")
+            writer.writeheader()
+            for row in self.rows:
+                writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
+        return Path(path)
+
+    def to_markdown(self, columns: Sequence[str] | None = None, *, digits: int = 4) -> str:
+        """A Markdown table of some columns (default all but ``error``)."""
+        columns = [c for c in self.columns if c != "error"] if columns is None else list(columns)
+        for c in columns:
+            if c not in self.columns:
+                raise SettingsError(f"no column {c!r}; columns are {', '.join(self.columns)}")
+
+        def cell(v):
+            if v is None:
+                return ""
+            if isinstance(v, float):
+                return f"{v:.{digits}g}"
+            return str(v)
+
+        lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+        lines += ["| " + " | ".join(cell(row.get(c)) for c in columns) + " |" for row in self.rows]
+        return "\n".join(lines)
