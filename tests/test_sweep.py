@@ -9,7 +9,8 @@ import pytest
 from lumptrack.errors import ResultFileError, SettingsError
 from lumptrack.sweep import Case, SweepTable, grid_cases, monte_carlo_cases, run_arm_case, run_sweep
 
-SHORT = {"duration": 0.4, "transient": 0.1}  # [s] cheap runs: the table, not the physics
+# Cheap runs (the table is under test, not the physics): 200 samples of 2 ms, one RK4 step each.
+SHORT = {"duration": 0.4, "transient": 0.1, "Ts": 2e-3, "substeps": 1, "lam": 200.0}
 RANGES = {"mass_error": (-0.3, 0.5), "friction_scale": (0.5, 2.0)}
 
 

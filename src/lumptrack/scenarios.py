@@ -38,6 +38,8 @@ from lumptrack.robots import Robot
 REFERENCE_ACCELERATION = 10.0  # [rad/s²] used for the torque scale
 REFERENCES = ("sinusoid", "duffing")
 DUFFING_TIME_SCALE = 2.0  # Duffing time per second of reference
+ROBOT_MATRIX = ("rr", "ur3", "ur5", "ur10", "panda", "kinova", "xarm7", "z1", "so101")
+"""The arms every scaling study runs on: the paper's RR and eight from example-robot-data."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,56 @@
+"""The robot matrix: nine arms track a joint-space Duffing reference knowing only A_e.
+
+Each true plant is 20 % heavier than its URDF (masses and inertias), has friction and a
+sinusoidal disturbance scaled to each joint (:mod:`lumptrack.scenarios`). The controller
+gets A_e = diag(M⁻¹(home)) of the *nominal* URDF — never the true model — and λ = 400
+rad/s, ω_c = 10 rad/s, Ts = 1 ms. Bound, after a 1 s transient: RMS joint error below
+25 mrad on every joint and RMS end-effector error below 15 mm.
+"""
+
+from functools import cache
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from lumptrack.controllers import RobustTrackingController, nominal_diagonal_A_e
+from lumptrack.metrics import tracking_metrics
+from lumptrack.references import DuffingJointReference
+from lumptrack.scenarios import ROBOT_MATRIX, arm_tracking_scenario
+from lumptrack.simulate import simulate
+
+from conftest import robot
+
+DURATION = 4.0  # [s]
+JOINT_BOUND = 25e-3  # [rad]
+EE_BOUND = 15e-3  # [m]
+
+
+@cache
+def _run(name: str):
+    r = robot(name)
+    sc = arm_tracking_scenario(r, reference="duffing", duration=DURATION)
+    ctrl = RobustTrackingController(r.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts)
+    result = simulate(sc.plant, ctrl, sc.reference, duration=DURATION, Ts=sc.Ts)
+    return sc, result, tracking_metrics(result, r, transient=1.0)
+
+
+def test_the_matrix_has_at_least_eight_arms():
+    assert len(set(ROBOT_MATRIX)) >= 8 and "rr" in ROBOT_MATRIX
+
+
+@pytest.mark.parametrize("name", ROBOT_MATRIX)
+def test_arm_tracks_duffing_under_the_bound(name):
+    r = robot(name)
+    sc, result, m = _run(name)
+    # The experiment is the one documented: uncertain plant, nominal diagonal A_e.
+    assert isinstance(sc.reference, DuffingJointReference)
+    assert np.array_equal(sc.A_e, nominal_diagonal_A_e(r.model, r.home()))
+    assert np.all(np.diag(sc.A_e) > 0)
+    true_minv = pin.computeMinverse(sc.plant.model, sc.plant.model.createData(), r.home())
+    assert np.allclose(np.diag(true_minv), np.diag(sc.A_e) / 1.2, rtol=1e-6)  # 20 % heavier
+    assert np.abs(result.friction).max() > 0 and np.abs(result.disturbance).max() > 0
+    # The reference moves every joint, and the arm follows it.
+    assert np.all(np.ptp(result.q_ref, axis=0) > 0.01)
+    assert m.rms_joint_error.max() < JOINT_BOUND, m.rms_joint_error
+    assert m.rms_ee_error < EE_BOUND, m.rms_ee_error
