@@ -165,3 +165,9 @@ def test_cartesian_refuses_bad_settings():
         CartesianDuffingReference(r, duration=1.0, damping=0.0)
     with pytest.raises(ReferenceTrackingError, match="cannot reach"):
         CartesianDuffingReference(r, duration=1.0, center=(5.0, 0.0, 0.0))
+
+
+def test_singular_jacobian_is_reported_as_such():
+    # The RR's position Jacobian has singular values below l1 + l2 = 0.65 m everywhere.
+    with pytest.raises(ReferenceTrackingError, match=r"t = 0\.000 s \(J is singular there\)"):
+        CartesianDuffingReference(robot("rr"), duration=1.0, min_singular_value=0.7, **RR_PATH)

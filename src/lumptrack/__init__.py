@@ -19,7 +19,13 @@ from lumptrack.estimator import EstimatorGains, HighGainEstimator
 from lumptrack.friction import JointFriction
 from lumptrack.metrics import TrackingMetrics, tracking_metrics
 from lumptrack.plant import ModelChange, Payload, Plant, perturbed_model
-from lumptrack.references import Reference, SinusoidalJointReference
+from lumptrack.references import (
+    CartesianDuffingReference,
+    DuffingJointReference,
+    QuinticReference,
+    Reference,
+    SinusoidalJointReference,
+)
 from lumptrack.robots import ROBOTS, Robot, load_robot, robot_names
 from lumptrack.simulate import SimulationResult, simulate
 
@@ -27,7 +33,9 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ROBOTS",
+    "CartesianDuffingReference",
     "Controller",
+    "DuffingJointReference",
     "EstimatorGains",
     "HighGainEstimator",
     "JointFriction",
@@ -36,6 +44,7 @@ __all__ = [
     "Payload",
     "PerfectController",
     "Plant",
+    "QuinticReference",
     "Reference",
     "ReferenceSample",
     "Robot",
