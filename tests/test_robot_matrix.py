@@ -51,6 +51,7 @@ def test_arm_tracks_duffing_under_the_bound(name):
     assert np.allclose(np.diag(true_minv), np.diag(sc.A_e) / 1.2, rtol=1e-6)  # 20 % heavier
     assert np.abs(result.friction).max() > 0 and np.abs(result.disturbance).max() > 0
     # The reference moves every joint, and the arm follows it.
-    assert np.all(np.ptp(result.q_ref, axis=0) > 0.01)
+    theta_ref, _, _ = sc.reference.joint_coordinates(result.t)
+    assert np.all(np.ptp(theta_ref, axis=0) > 0.01)  # [rad or m], every joint moves
     assert m.rms_joint_error.max() < JOINT_BOUND, m.rms_joint_error
     assert m.rms_ee_error < EE_BOUND, m.rms_ee_error

@@ -84,6 +84,15 @@ def test_failures_are_recorded_and_the_rest_completes(capsys):
     assert "6/6, 4 failed" in err
 
 
+def test_run_sweep_refuses_bad_arguments():
+    with pytest.raises(SettingsError, match="max_workers"):
+        run_sweep([Case("rr")], max_workers=0)
+    with pytest.raises(SettingsError, match="size that executor"):
+        run_sweep([Case("rr")], executor=concurrent.futures.ThreadPoolExecutor(1), max_workers=2)
+    with pytest.raises(SettingsError, match="Case"):
+        run_sweep([("rr", {})])
+
+
 def test_draws_depend_only_on_seed_and_index():
     a = monte_carlo_cases("rr", 10, seed=5, ranges=RANGES)
     b = monte_carlo_cases("rr", 4, seed=5, ranges=RANGES)

@@ -2,6 +2,15 @@
 
 A :class:`Reference` is evaluated on a whole time grid at once (the simulator asks for
 every sample instant before the run), which keeps the closed loop free of reference code.
+
+- :class:`SinusoidalJointReference`: sums of sinusoids per joint;
+- :class:`DuffingJointReference`: the Duffing chaotic signal per joint, about a pose;
+- :class:`CartesianDuffingReference`: the Duffing signal as an end-effector position path,
+  followed by damped-least-squares differential inverse kinematics;
+- :class:`QuinticReference`: rest-to-rest quintic moves through waypoints.
+
+Positions are produced in joint coordinates θ and mapped by ``robot.configuration`` (so
+continuous joints are handled); velocities and accelerations live in the tangent space.
 """
 
 from __future__ import annotations

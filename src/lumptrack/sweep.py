@@ -284,6 +284,11 @@ def run_sweep(
     for case in cases:
         if not isinstance(case, Case):
             raise SettingsError(f"every case must be a lumptrack.sweep.Case, got {case!r}")
+    if executor is not None and max_workers is not None:
+        raise SettingsError(
+            "max_workers sizes the default process pool; with an executor given, size that "
+            "executor instead (e.g. LocalCluster(n_workers=...))"
+        )
     if max_workers is not None and (int(max_workers) != max_workers or max_workers < 1):
         raise SettingsError(f"max_workers must be an integer ≥ 1, got {max_workers}")
     bar = _ProgressBar(len(cases), label, sys.stderr) if progress else None
