@@ -4,7 +4,7 @@ import pytest
 from lumptrack import rr_arm
 from lumptrack.duffing import DuffingSignal
 from lumptrack.errors import ReferenceTrackingError, SettingsError
-from lumptrack.rr_reference import CartesianDuffingReference
+from lumptrack.rr_reference import RRDuffingReference
 
 from conftest import robot
 
@@ -12,7 +12,7 @@ SIGNAL = DuffingSignal(horizon=25.0)
 
 
 def test_forward_kinematics_of_the_joint_reference_reproduces_the_path():
-    ref = CartesianDuffingReference(SIGNAL)
+    ref = RRDuffingReference(SIGNAL)
     t = np.linspace(0.0, 25.0, 25001)
     q, _, _ = ref.evaluate(t)
     Y, _, _ = ref.cartesian(t)
@@ -28,17 +28,17 @@ def test_forward_kinematics_of_the_joint_reference_reproduces_the_path():
 
 def test_elbow_branch_is_kept_and_the_path_stays_inside_the_annulus():
     t = np.linspace(0.0, 25.0, 5001)
-    up, _, _ = CartesianDuffingReference(SIGNAL).evaluate(t)
-    down, _, _ = CartesianDuffingReference(SIGNAL, elbow=1).evaluate(t)
+    up, _, _ = RRDuffingReference(SIGNAL).evaluate(t)
+    down, _, _ = RRDuffingReference(SIGNAL, elbow=1).evaluate(t)
     assert np.all(up[:, 1] < 0) and np.all(down[:, 1] > 0)
     assert np.max(np.abs(np.diff(up, axis=0))) < 0.01  # continuous joint path
-    radius = np.linalg.norm(CartesianDuffingReference(SIGNAL).cartesian(t)[0], axis=1)
+    radius = np.linalg.norm(RRDuffingReference(SIGNAL).cartesian(t)[0], axis=1)
     assert 0.05 + 0.1 < radius.min() and radius.max() < 0.65 - 0.1
 
 
 @pytest.mark.parametrize("elbow", [-1, 1])
 def test_joint_rates_agree_with_finite_differences(elbow):
-    ref = CartesianDuffingReference(SIGNAL, elbow=elbow)
+    ref = RRDuffingReference(SIGNAL, elbow=elbow)
     t = np.linspace(0.5, 24.5, 97)
     h = 1e-5
     q, v, a = ref.evaluate(t)
@@ -56,7 +56,7 @@ def test_joint_rates_agree_with_finite_differences(elbow):
 
 
 def test_a_path_leaving_the_annulus_is_refused_naming_the_time():
-    ref = CartesianDuffingReference(SIGNAL, center=(0.55, 0.0), scale=0.08)
+    ref = RRDuffingReference(SIGNAL, center=(0.55, 0.0), scale=0.08)
     t = np.arange(0.0, 25.0, 1e-3)
     Y, _, _ = ref.cartesian(t)
     first = t[np.flatnonzero(np.linalg.norm(Y, axis=1) >= 0.65)[0]]
@@ -66,18 +66,18 @@ def test_a_path_leaving_the_annulus_is_refused_naming_the_time():
 
 def test_bad_settings_are_refused():
     with pytest.raises(SettingsError, match="center"):
-        CartesianDuffingReference(SIGNAL, center=(0.3, np.nan))
+        RRDuffingReference(SIGNAL, center=(0.3, np.nan))
     with pytest.raises(SettingsError, match="scale"):
-        CartesianDuffingReference(SIGNAL, scale=np.ones(3))
+        RRDuffingReference(SIGNAL, scale=np.ones(3))
     with pytest.raises(SettingsError, match="elbow"):
-        CartesianDuffingReference(SIGNAL, elbow=0)
+        RRDuffingReference(SIGNAL, elbow=0)
     with pytest.raises(ReferenceTrackingError, match="horizon"):
-        CartesianDuffingReference(SIGNAL).evaluate(np.array([30.0]))
+        RRDuffingReference(SIGNAL).evaluate(np.array([30.0]))
 
 
 def test_matrix_scale_maps_each_axis():
     S = np.array([[0.05, 0.01], [0.0, 0.07]])
-    ref = CartesianDuffingReference(SIGNAL, scale=S)
+    ref = RRDuffingReference(SIGNAL, scale=S)
     t = np.linspace(0, 5, 11)
     y, dy, _ = SIGNAL.evaluate(t)
     Y, dY, _ = ref.cartesian(t)

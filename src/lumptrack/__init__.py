@@ -22,9 +22,15 @@ from lumptrack.friction import JointFriction
 from lumptrack.metrics import TrackingMetrics, tracking_metrics
 from lumptrack.paper import PaperScenario, paper_scenario
 from lumptrack.plant import ModelChange, Payload, Plant, perturbed_model
-from lumptrack.references import Reference, SinusoidalJointReference
+from lumptrack.references import (
+    CartesianDuffingReference,
+    DuffingJointReference,
+    QuinticReference,
+    Reference,
+    SinusoidalJointReference,
+)
 from lumptrack.robots import ROBOTS, Robot, load_robot, robot_names
-from lumptrack.rr_reference import CartesianDuffingReference
+from lumptrack.rr_reference import RRDuffingReference
 from lumptrack.sensors import DelayedSensor, NoisySensor, QuantizedSensor, SensorChain
 from lumptrack.simulate import SimulationResult, simulate
 from lumptrack.tuning import certify_A_e, design_gains, propose_diagonal_A_e
@@ -32,23 +38,26 @@ from lumptrack.tuning import certify_A_e, design_gains, propose_diagonal_A_e
 __version__ = "0.1.0"
 
 __all__ = [
-    "ROBOTS",
     "CartesianDuffingReference",
     "ComputedTorqueController",
     "Controller",
     "DelayedSensor",
+    "DuffingJointReference",
     "EstimateLimits",
     "EstimatorGains",
     "HighGainEstimator",
     "JointFriction",
     "ModelChange",
     "NoDisturbance",
-    "PaperScenario",
     "NoisySensor",
+    "PaperScenario",
     "Payload",
     "PerfectController",
     "Plant",
     "QuantizedSensor",
+    "QuinticReference",
+    "ROBOTS",
+    "RRDuffingReference",
     "Reference",
     "ReferenceSample",
     "Robot",

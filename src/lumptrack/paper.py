@@ -14,7 +14,7 @@ the paper prints nothing, and the reason is given with it (DESIGN.md §6):
   sharp one, whose slope ∂B/∂q̇ ≈ 10³ N·m·s/rad on joint 2 makes it stiff at velocity
   reversals: doubling 8 → 16 changes the RMS workspace error by 0.4–0.6 % (2 → 4: 3 %;
   :func:`substep_check` measures it).
-- *Reference*: :class:`~lumptrack.rr_reference.CartesianDuffingReference` with
+- *Reference*: :class:`~lumptrack.rr_reference.RRDuffingReference` with
   c = (0.30, 0.25) m, S = 0.08 m, elbow up.
 - *Initial state*: 0.05 rad above and 0.05 rad below the reference on joints 1 and 2,
   at rest (about 2.5 cm from the reference tip), so the transient is visible.
@@ -61,7 +61,7 @@ from lumptrack.metrics import tracking_metrics
 from lumptrack.plant import ModelChange, Payload, Plant, perturbed_model
 from lumptrack.robots import Robot, load_robot
 from lumptrack.rr_arm import PAPER_RR, forward_kinematics, inverse_kinematics
-from lumptrack.rr_reference import DEFAULT_CENTER, DEFAULT_SCALE, CartesianDuffingReference
+from lumptrack.rr_reference import DEFAULT_CENTER, DEFAULT_SCALE, RRDuffingReference
 from lumptrack.simulate import SimulationResult, simulate
 
 SUBSTEPS = {"literal": 2, "sharp": 8}
@@ -97,7 +97,7 @@ class PaperScenario:
 
     robot: Robot
     plant: Plant
-    reference: CartesianDuffingReference
+    reference: RRDuffingReference
     friction: str
     A_e: np.ndarray
     estimator_gains: EstimatorGains
@@ -191,7 +191,7 @@ def paper_scenario(
         substeps=SUBSTEPS[friction] if substeps is None else substeps,
         changes=changes,
     )
-    reference = CartesianDuffingReference(horizon=horizon)
+    reference = RRDuffingReference(horizon=horizon)
     q_mid = inverse_kinematics(np.asarray(DEFAULT_CENTER), PAPER_RR, elbow=reference.elbow)
     q0 = reference.sample(0.0).q + np.asarray(INITIAL_OFFSET)
     return PaperScenario(

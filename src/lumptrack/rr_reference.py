@@ -46,7 +46,7 @@ DEFAULT_SCALE = 0.08
 """Scale S from the Duffing state to metres [m]."""
 
 
-class CartesianDuffingReference(Reference):
+class RRDuffingReference(Reference):
     r"""Joint reference of the RR arm whose tip follows :math:`Y_R = c + S\,y(t)`.
 
     Args:
