@@ -209,3 +209,26 @@ def test_certificate_predicts_which_scaled_A_e_runs_go_unstable(factor, expected
     assert cert.sign_consistent
     assert cert.stable is expected
     assert stable_run(robust(400.0, 40.0, A_e=A_e)) is expected
+
+
+def test_design_lambda_limit_holds_on_the_paper_scenario():
+    """The paper scenario itself (Duffing path, ω_c = 40): benchmarks/lambda_limit.py
+    bisects 8547 rad/s predicted against ≈ 8974 rad/s simulated (−4.8 %)."""
+    from lumptrack.paper import paper_scenario
+
+    scenario = paper_scenario()
+    omega_c = float(np.sqrt(scenario.tracking_gains.K1[0]))
+    predicted = design_gains(scenario.Ts, omega_c=omega_c, lam=1000.0, nv=2).lam_max.min()
+
+    def stable(lam):
+        try:
+            result = simulate(
+                scenario.plant, scenario.robust(lam=lam), scenario.reference,
+                duration=2.0, Ts=scenario.Ts, q0=scenario.q0,
+            )  # fmt: skip
+        except SimulationDivergedError:
+            return False
+        return run_growth(result) < 1.0
+
+    assert stable(predicted)
+    assert not stable(1.25 * predicted)
