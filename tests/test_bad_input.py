@@ -15,6 +15,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from lumptrack import tuning
 from lumptrack.controllers import (
     RobustTrackingController,
     TrackingGains,
@@ -596,23 +597,50 @@ def test_divergence_from_a_too_small_A_e_names_the_certificate():
     _assert_names(err, f"t = {err.time:.4f} s", f"joint '{err.joint}'", "likely cause")
 
 
-def test_lambda_ts_shrinks_the_tolerance_of_A_e_and_is_named():
+def test_the_window_of_the_controllers_own_gains_is_used():
     r = robot("rr")
-    # A_e five times too small (largest g = 8.5): survives at λ·Ts = 1, diverges at 2
+    # A_e five times too small (largest g ≈ 8.5 at home): survives at λ = 1000 rad/s, whose
+    # sampled window reaches above it, and diverges at λ = 2000 rad/s, whose window does not
     res = _run(controller=_controller(r, lam=1000.0, A_scale=0.2), duration=0.3)
     assert np.all(np.isfinite(res.q))
     with pytest.raises(SimulationDivergedError) as info:
         _run(controller=_controller(r, lam=2000.0, A_scale=0.2), duration=0.3)
-    assert any("λ·Ts = 2 on joint" in c for c in info.value.causes), info.value.causes
-    assert any("A_e certificate" in c for c in info.value.causes)
+    cause = info.value.causes[0]
+    assert "A_e certificate" in cause and "sampled per-joint loop with these gains" in cause
+    hi = float(re.search(r"< g < ([0-9.]+)", cause).group(1))
+    K1, K2 = 100.0, 20.0  # ω_c = 10 rad/s
+    assert hi == pytest.approx(tuning.gain_window(2000.0, K1, K2, 1e-3)[1], rel=1e-2)
 
 
-def test_divergence_without_a_cheap_cause_says_so():
+def test_lambda_beyond_the_sampled_limit_is_named():
+    r = robot("rr")
+    limit = tuning.lambda_limit(1e-3, K1=100.0, K2=20.0)
+    with pytest.raises(SimulationDivergedError) as info:
+        _run(controller=_controller(r, lam=3.0 * limit), duration=1.0)
+    assert any(f"largest stable λ of its sampled loop, {limit:.4g} rad/s" in c
+               for c in info.value.causes), info.value.causes  # fmt: skip
+
+
+def test_tracking_gains_too_high_for_the_period_are_named():
     r = robot("rr")
     with pytest.raises(SimulationDivergedError) as info:  # ω_c·Ts = 3: the PD loop itself
         _run(controller=_controller(r, omega_c=3000.0), duration=0.3)
-    assert info.value.causes[0].startswith("neither cheap check flags a cause")
-    assert "K1, K2" in str(info.value)
+    assert info.value.causes[0].startswith("tracking gains K1 = 9e+06, K2 = 6000")
+    assert "unstable for every λ" in str(info.value)
+
+
+def test_divergence_without_a_cheap_cause_says_so():
+    from lumptrack.diagnosis import divergence_causes
+
+    r = robot("rr")  # the exact inverse inertia and safe gains: nothing to blame
+    Minv = pin.computeMinverse(r.model, r.model.createData(), r.home())
+    Minv = np.triu(Minv) + np.triu(Minv, 1).T
+    causes = divergence_causes(
+        r.model, r.home(), r.joint_names, A_e=Minv, lam=np.full(2, 400.0), Ts=1e-3,
+        K1=np.full(2, 100.0), K2=np.full(2, 20.0), kappa=(3.0, 3.0, 1.0),
+    )  # fmt: skip
+    assert len(causes) == 1 and causes[0].startswith("neither cheap check flags a cause")
+    assert "K1, K2" in causes[0]
 
 
 # -- results on disk -----------------------------------------------------------------------

@@ -419,6 +419,7 @@ def _diverged(
     index = int(np.flatnonzero(bad)[0]) if np.any(bad) else 0
     joint = robot.joint_names[index] if index < robot.nv else None
     estimator = getattr(controller, "estimator", None)
+    gains = getattr(estimator, "gains", None)
     causes = divergence_causes(
         plant.model_at(time if model_time is None else model_time),
         q_last,
@@ -426,6 +427,10 @@ def _diverged(
         A_e=getattr(controller, "A_e", None),
         lam=getattr(estimator, "lam", None),
         Ts=getattr(controller, "Ts", None),
+        K1=getattr(controller, "K1", None),
+        K2=getattr(controller, "K2", None),
+        kappa=None if gains is None else tuple(gains.kappa),
+        hold=getattr(estimator, "hold", "linear"),
     )
     raise SimulationDivergedError(
         f"simulation diverged at t = {time:.4f} s: {what} of joint '{joint}' is "
