@@ -12,7 +12,7 @@ effort fields. Positions move on the configuration manifold with a fixed-step RK
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -171,6 +171,7 @@ class Plant:
                 raise SettingsError("a model change must keep the robot's joints")
         self._space = ConfigurationSpace(self.model)
         self._datas = {id(m): m.createData() for m in self._models()}
+        self._friction_terms = FrictionTerms.of(self.friction)
 
     def _models(self) -> list[pin.Model]:
         return [self.model, *(c.model for c in self.changes)]
@@ -228,31 +229,17 @@ class Plant:
         """
         model = self.model_at(t)
         data = self._datas[id(model)]
-        space = self._space
-        friction = self.friction.torque
-        disturbance = self.disturbance.torque
         h = dt / self.substeps
-        a0 = None
-        for i in range(self.substeps):
-            ti = t + i * h
-            d0, dm, d1 = disturbance(ti), disturbance(ti + 0.5 * h), disturbance(ti + h)
-            k1v = v
-            k1a = pin.aba(model, data, q, v, tau + d0 - friction(v))
-            if a0 is None:
-                a0 = k1a.copy()
-            k2v = v + 0.5 * h * k1a
-            k2a = pin.aba(
-                model, data, space.integrate(q, 0.5 * h * k1v), k2v, tau + dm - friction(k2v)
-            )
-            k3v = v + 0.5 * h * k2a
-            k3a = pin.aba(
-                model, data, space.integrate(q, 0.5 * h * k2v), k3v, tau + dm - friction(k3v)
-            )
-            k4v = v + h * k3a
-            k4a = pin.aba(model, data, space.integrate(q, h * k3v), k4v, tau + d1 - friction(k4v))
-            q = space.integrate(q, (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
-            v = v + (h / 6.0) * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
-        return q, v, a0
+        base = tau + self.disturbance.torque(stage_times(t, h, self.substeps))
+        return rk4_period(
+            lambda qs, vs, total: pin.aba(model, data, qs, vs, total),
+            self._space.integrate,
+            self._friction_terms,
+            q,
+            v,
+            base,
+            h,
+        )
 
     def energy(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> float:
         """Kinetic plus potential energy of the true model [J]."""
@@ -261,3 +248,100 @@ class Plant:
         return float(
             pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
         )
+
+
+# -- the RK4 kernel, shared with lumptrack.batch -------------------------------------------
+
+
+def stage_times(t: float, h: float, substeps: int) -> np.ndarray:
+    """Times [s] at which RK4 evaluates τ_d over one period, shape ``(3 substeps,)``.
+
+    Substep ``i`` starts at ``t_i = t + i h`` and samples ``t_i``, ``t_i + h/2`` and
+    ``t_i + h`` (its stages 2 and 3 share the midpoint).
+    """
+    out = np.empty(3 * substeps)
+    for i in range(substeps):
+        ti = t + i * h
+        out[3 * i : 3 * i + 3] = (ti, ti + 0.5 * h, ti + h)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class FrictionTerms:
+    """Friction coefficients stacked so that B(q̇) costs five array operations.
+
+    ``B(q̇) = Σ_j coefficients[j] · g_j(q̇)`` with ``g = (q̇, tanh(s1 q̇), tanh(s2 q̇))``,
+    summed in the order of :meth:`JointFriction.torque`, so both give the same bits.
+
+    Attributes:
+        coefficients: (Bν, Bf1, Bf2), shape ``(3, ..., nv)``.
+        sharpness: (s1, s2) [s/rad], shape ``(2, ..., nv)``.
+    """
+
+    coefficients: np.ndarray
+    sharpness: np.ndarray
+
+    @classmethod
+    def of(cls, friction: JointFriction) -> FrictionTerms:
+        """Terms of one friction model (shapes ``(3, nv)`` and ``(2, nv)``)."""
+        return cls(
+            np.stack([friction.viscous, friction.coulomb, friction.stribeck]),
+            np.stack([friction.coulomb_sharpness, friction.stribeck_sharpness]),
+        )
+
+    def torque(self, v: np.ndarray, work: np.ndarray) -> np.ndarray:
+        """B(q̇) [N·m], shape of ``v``; ``work`` is scratch of shape ``(3, *v.shape)``."""
+        work[0] = v
+        np.multiply(self.sharpness, v, out=work[1:])
+        np.tanh(work[1:], out=work[1:])
+        work *= self.coefficients
+        return work.sum(axis=0)
+
+
+def rk4_period(
+    acceleration: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
+    integrate: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    friction: FrictionTerms,
+    q: np.ndarray,
+    v: np.ndarray,
+    base: np.ndarray,
+    h: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Classic RK4 over one control period, for one arm or a batch of them.
+
+    Every array may carry leading batch axes; the arithmetic is elementwise in the
+    batch, so a batch row gets exactly the bits of the same arm stepped alone.
+
+    Args:
+        acceleration: ``(q, v, τ_total) → q̈`` of the rigid body [rad/s²].
+        integrate: ``(q, dq) → q ⊕ dq`` on the configuration space.
+        friction: Friction terms, subtracted from the torque at each stage.
+        q: Configuration at the period start, ``(..., nq)``.
+        v: Velocity [rad/s], ``(..., nv)``.
+        base: Applied torque plus τ_d at :func:`stage_times` [N·m],
+            ``(3 substeps, ..., nv)``.
+        h: Substep [s].
+
+    Returns:
+        ``(q, v, a0)`` at the period end, and the acceleration at its start [rad/s²].
+    """
+    substeps = base.shape[0] // 3
+    K = np.empty((4, 2) + v.shape)  # stage j: (k_v, k_a)
+    work = np.empty((3,) + v.shape)
+    weights = np.array([1.0, 2.0, 2.0, 1.0]).reshape((4,) + (1,) * (K.ndim - 1))
+    a0 = None
+    for i in range(substeps):
+        d0, dm, d1 = base[3 * i], base[3 * i + 1], base[3 * i + 2]
+        K[0, 0] = v
+        K[0, 1] = acceleration(q, v, d0 - friction.torque(v, work))
+        if a0 is None:
+            a0 = K[0, 1].copy()
+        for j, (c, d) in enumerate(((0.5 * h, dm), (0.5 * h, dm), (h, d1)), start=1):
+            vs = np.add(v, np.multiply(c, K[j - 1, 1], out=K[j, 0]), out=K[j, 0])
+            qs = integrate(q, c * K[j - 1, 0])
+            K[j, 1] = acceleration(qs, vs, d - friction.torque(vs, work))
+        step = np.multiply(K, weights).sum(axis=0)
+        step *= h / 6.0
+        q = integrate(q, step[0])
+        v = v + step[1]
+    return q, v, a0
