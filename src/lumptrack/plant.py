@@ -171,7 +171,7 @@ class Plant:
                 raise SettingsError("a model change must keep the robot's joints")
         self._space = ConfigurationSpace(self.model)
         self._datas = {id(m): m.createData() for m in self._models()}
-        self._friction_terms = FrictionTerms.of(self.friction)
+        self._rk4 = RK4Stepper.for_friction(self.friction)
 
     def _models(self) -> list[pin.Model]:
         return [self.model, *(c.model for c in self.changes)]
@@ -231,10 +231,9 @@ class Plant:
         data = self._datas[id(model)]
         h = dt / self.substeps
         base = tau + self.disturbance.torque(stage_times(t, h, self.substeps))
-        return rk4_period(
+        return self._rk4.period(
             lambda qs, vs, total: pin.aba(model, data, qs, vs, total),
             self._space.integrate,
-            self._friction_terms,
             q,
             v,
             base,
@@ -266,82 +265,88 @@ def stage_times(t: float, h: float, substeps: int) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True, eq=False)
-class FrictionTerms:
-    """Friction coefficients stacked so that B(q̇) costs five array operations.
+class RK4Stepper:
+    """Classic RK4 over one control period, for one arm or a batch of them.
 
-    ``B(q̇) = Σ_j coefficients[j] · g_j(q̇)`` with ``g = (q̇, tanh(s1 q̇), tanh(s2 q̇))``,
-    summed in the order of :meth:`JointFriction.torque`, so both give the same bits.
+    The friction is stacked as ``B(q̇) = Σ_j C_j g_j(q̇)`` with
+    ``g = (q̇, tanh(s1 q̇), tanh(s2 q̇))`` and summed in the order of
+    :meth:`JointFriction.torque`, so both give the same bits in five array operations.
+    Scratch arrays are allocated once. Every array may carry leading batch axes; the
+    arithmetic is elementwise in the batch, so a batch row gets exactly the bits of the
+    same arm stepped alone.
 
-    Attributes:
-        coefficients: (Bν, Bf1, Bf2), shape ``(3, ..., nv)``.
-        sharpness: (s1, s2) [s/rad], shape ``(2, ..., nv)``.
+    Args:
+        friction_coefficients: (Bν, Bf1, Bf2), shape ``(3, *shape)``.
+        friction_sharpness: (s1, s2) [s/rad], shape ``(2, *shape)``.
+        shape: Shape of a velocity: ``(nv,)`` or ``(batch, nv)``.
     """
 
-    coefficients: np.ndarray
-    sharpness: np.ndarray
+    def __init__(self, friction_coefficients: np.ndarray, friction_sharpness: np.ndarray, shape):
+        self.shape = tuple(shape)
+        self._C = np.ascontiguousarray(np.broadcast_to(friction_coefficients, (3, *shape)))
+        self._S = np.ascontiguousarray(np.broadcast_to(friction_sharpness, (2, *shape)))
+        self._K = K = np.empty((4, 2, *shape))  # stage j: (k_v, k_a)
+        self._kv = [K[j, 0] for j in range(4)]
+        self._ka = [K[j, 1] for j in range(4)]
+        self._weights = np.array([1.0, 2.0, 2.0, 1.0]).reshape((4,) + (1,) * (K.ndim - 1))
+        self._work = np.empty((3, *shape))
+        self._work_v, self._work_tanh = self._work[0], self._work[1:]
 
     @classmethod
-    def of(cls, friction: JointFriction) -> FrictionTerms:
-        """Terms of one friction model (shapes ``(3, nv)`` and ``(2, nv)``)."""
+    def for_friction(cls, friction: JointFriction) -> RK4Stepper:
+        """Stepper of one arm with this friction."""
         return cls(
             np.stack([friction.viscous, friction.coulomb, friction.stribeck]),
             np.stack([friction.coulomb_sharpness, friction.stribeck_sharpness]),
+            (friction.nv,),
         )
 
-    def torque(self, v: np.ndarray, work: np.ndarray) -> np.ndarray:
-        """B(q̇) [N·m], shape of ``v``; ``work`` is scratch of shape ``(3, *v.shape)``."""
-        work[0] = v
-        np.multiply(self.sharpness, v, out=work[1:])
-        np.tanh(work[1:], out=work[1:])
-        work *= self.coefficients
+    def friction(self, v: np.ndarray) -> np.ndarray:
+        """B(q̇) [N·m], same bits as :meth:`JointFriction.torque`."""
+        work, tanh = self._work, self._work_tanh
+        self._work_v[...] = v
+        np.multiply(self._S, v, out=tanh)
+        np.tanh(tanh, out=tanh)
+        work *= self._C
         return work.sum(axis=0)
 
+    def period(
+        self,
+        acceleration: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
+        integrate: Callable[[np.ndarray, np.ndarray], np.ndarray],
+        q: np.ndarray,
+        v: np.ndarray,
+        base: np.ndarray,
+        h: float,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """RK4 substeps over one period.
 
-def rk4_period(
-    acceleration: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
-    integrate: Callable[[np.ndarray, np.ndarray], np.ndarray],
-    friction: FrictionTerms,
-    q: np.ndarray,
-    v: np.ndarray,
-    base: np.ndarray,
-    h: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Classic RK4 over one control period, for one arm or a batch of them.
+        Args:
+            acceleration: ``(q, v, τ_total) → q̈`` of the rigid body [rad/s²].
+            integrate: ``(q, dq) → q ⊕ dq`` on the configuration space.
+            q: Configuration at the period start, ``(..., nq)``.
+            v: Velocity [rad/s], ``shape``.
+            base: Applied torque plus τ_d at :func:`stage_times` [N·m],
+                ``(3 substeps, *shape)``.
+            h: Substep [s].
 
-    Every array may carry leading batch axes; the arithmetic is elementwise in the
-    batch, so a batch row gets exactly the bits of the same arm stepped alone.
-
-    Args:
-        acceleration: ``(q, v, τ_total) → q̈`` of the rigid body [rad/s²].
-        integrate: ``(q, dq) → q ⊕ dq`` on the configuration space.
-        friction: Friction terms, subtracted from the torque at each stage.
-        q: Configuration at the period start, ``(..., nq)``.
-        v: Velocity [rad/s], ``(..., nv)``.
-        base: Applied torque plus τ_d at :func:`stage_times` [N·m],
-            ``(3 substeps, ..., nv)``.
-        h: Substep [s].
-
-    Returns:
-        ``(q, v, a0)`` at the period end, and the acceleration at its start [rad/s²].
-    """
-    substeps = base.shape[0] // 3
-    K = np.empty((4, 2) + v.shape)  # stage j: (k_v, k_a)
-    work = np.empty((3,) + v.shape)
-    weights = np.array([1.0, 2.0, 2.0, 1.0]).reshape((4,) + (1,) * (K.ndim - 1))
-    a0 = None
-    for i in range(substeps):
-        d0, dm, d1 = base[3 * i], base[3 * i + 1], base[3 * i + 2]
-        K[0, 0] = v
-        K[0, 1] = acceleration(q, v, d0 - friction.torque(v, work))
-        if a0 is None:
-            a0 = K[0, 1].copy()
-        for j, (c, d) in enumerate(((0.5 * h, dm), (0.5 * h, dm), (h, d1)), start=1):
-            vs = np.add(v, np.multiply(c, K[j - 1, 1], out=K[j, 0]), out=K[j, 0])
-            qs = integrate(q, c * K[j - 1, 0])
-            K[j, 1] = acceleration(qs, vs, d - friction.torque(vs, work))
-        step = np.multiply(K, weights).sum(axis=0)
-        step *= h / 6.0
-        q = integrate(q, step[0])
-        v = v + step[1]
-    return q, v, a0
+        Returns:
+            ``(q, v, a0)`` at the period end, and the acceleration at its start [rad/s²].
+        """
+        kv, ka, friction = self._kv, self._ka, self.friction
+        half = 0.5 * h
+        a0 = None
+        for i in range(base.shape[0] // 3):
+            dm, d1 = base[3 * i + 1], base[3 * i + 2]
+            kv[0][...] = v
+            ka[0][...] = acceleration(q, v, base[3 * i] - friction(v))
+            if a0 is None:
+                a0 = ka[0].copy()
+            for j, c, d in ((1, half, dm), (2, half, dm), (3, h, d1)):
+                vs = np.add(v, np.multiply(c, ka[j - 1], out=kv[j]), out=kv[j])
+                ka[j][...] = acceleration(integrate(q, c * kv[j - 1]), vs, d - friction(vs))
+            step = np.multiply(self._K, self._weights).sum(axis=0)
+            step *= h / 6.0
+            q = integrate(q, step[0])
+            v = v + step[1]
+        return q, v, a0
