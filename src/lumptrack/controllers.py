@@ -123,6 +123,23 @@ def check_A_e(A_e: np.ndarray, nv: int) -> np.ndarray:
     return A_e
 
 
+def matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``A x`` as row sums of ``A * x``, for one ``(nv, nv)`` matrix or a batch.
+
+    Unlike ``A @ x`` (BLAS, whose summation order depends on the shapes), each row is
+    summed the same way alone and in a batch, so batched runs match single runs to the
+    bit.
+
+    Args:
+        A: ``(..., nv, nv)``.
+        x: ``(..., nv)``.
+
+    Returns:
+        ``(..., nv)``.
+    """
+    return (A * x[..., None, :]).sum(axis=-1)
+
+
 def positive_diagonal_A_e(values: np.ndarray) -> np.ndarray:
     """A diagonal A_e from positive entries [1/(kg·m²)], the common choice for arms."""
     values = np.atleast_1d(np.asarray(values, dtype=float))
@@ -269,11 +286,11 @@ class RobustTrackingController(Controller):
             estimator.reset(y)
         else:
             tau = self._tau_prev if applied_torque is None else applied_torque
-            estimator.advance(self._y_prev, y, self.A_e @ tau)
+            estimator.advance(self._y_prev, y, matvec(self.A_e, tau))
         q_r, v_r, a_r = reference
         nu = -self.K1 * self.space.difference(q_r, y) - self.K2 * (estimator.velocity - v_r)
         demand = a_r + nu - estimator.eta if self.use_eta else a_r + nu
-        tau = self.A_e_inv @ demand
+        tau = matvec(self.A_e_inv, demand)
         self._y_prev = y
         self._tau_prev = tau
         return tau

@@ -164,15 +164,9 @@ class HighGainEstimator:
         self.lam = gains.for_joints(nv)
         kappa = np.asarray(gains.kappa)
         self.hold = hold
-        # x̃⁺ = W [ẑ2, η̂, y_k ⊖ ẑ1, y_{k+1} ⊖ y_k, u]; rows (δẑ1, ẑ2, η̂), each for all joints.
-        W = np.zeros((3 * nv, 5 * nv))
-        for k in range(nv):
-            Phi, Gamma = discretize(self.lam[k], kappa, self.Ts, hold)
-            columns = (Phi[:, 1], Phi[:, 2], Gamma[:, 0], Gamma[:, 1], Gamma[:, 2])
-            for block, column in enumerate(columns):
-                W[k::nv, block * nv + k] = column
-        self._W = W
-        self._input = np.zeros(5 * nv)
+        self.coefficients = estimator_coefficients(self.lam, kappa, self.Ts, hold)
+        self._inputs = np.zeros((5, nv))
+        self._products = np.zeros((5, 3, nv))
         self.position: np.ndarray | None = None
         self.velocity = np.zeros(nv)
         self.eta = np.zeros(nv)
@@ -197,15 +191,54 @@ class HighGainEstimator:
             y_end: Measured configuration at its end, ``(nq,)`` (unused by ``hold="zero"``).
             u: ``A_e τ`` with the torque applied over the period [rad/s²], ``(nv,)``.
         """
-        nv = self.nv
-        space = self.space
-        buf = self._input
-        buf[:nv] = self.velocity
-        buf[nv : 2 * nv] = self.eta
-        buf[2 * nv : 3 * nv] = space.difference(self.position, y_start)
-        buf[3 * nv : 4 * nv] = space.difference(y_start, y_end)
-        buf[4 * nv :] = u
-        out = self._W @ buf
-        self.position = self.space.integrate(self.position, out[:nv])
-        self.velocity = out[nv : 2 * nv]
-        self.eta = out[2 * nv :]
+        X, space = self._inputs, self.space
+        X[0] = self.velocity
+        X[1] = self.eta
+        X[2] = space.difference(self.position, y_start)
+        X[3] = space.difference(y_start, y_end)
+        X[4] = u
+        out = propagate(self.coefficients, X, self._products)
+        self.position = space.integrate(self.position, out[0])
+        self.velocity = out[1]
+        self.eta = out[2]
+
+
+def estimator_coefficients(lam: np.ndarray, kappa: np.ndarray, Ts: float, hold: str) -> np.ndarray:
+    """The exact discrete update of every joint as per-joint coefficients.
+
+    In coordinates centred on ẑ1 the update of joint k is
+    ``(δẑ1, ẑ2, η̂)⁺ = Σ_b C[b, :, k] X[b, k]`` with the inputs
+    ``X = (ẑ2, η̂, y_k ⊖ ẑ1, y_{k+1} ⊖ y_k, (A_e τ)_k)``.
+
+    Args:
+        lam: λ per joint [rad/s], shape ``(nv,)``.
+        kappa: (κ1, κ2, κ3).
+        Ts: Sample period [s].
+        hold: Measurement hold (see :func:`discretize`).
+
+    Returns:
+        ``C`` of shape ``(5, 3, nv)``.
+    """
+    C = np.zeros((5, 3, lam.size))
+    for k, lam_k in enumerate(lam):
+        Phi, Gamma = discretize(lam_k, kappa, Ts, hold)
+        C[:, :, k] = (Phi[:, 1], Phi[:, 2], Gamma[:, 0], Gamma[:, 1], Gamma[:, 2])
+    return C
+
+
+def propagate(C: np.ndarray, X: np.ndarray, work: np.ndarray) -> np.ndarray:
+    """``Σ_b C[b] X[b]``: the estimator update, elementwise over joints (and a batch).
+
+    The five terms are added in a fixed order, so a batch row gets exactly the bits of
+    the same estimator run alone.
+
+    Args:
+        C: Coefficients, ``(5, 3, ..., nv)``.
+        X: Inputs, ``(5, ..., nv)``.
+        work: Scratch of the shape of ``C``.
+
+    Returns:
+        ``(δẑ1, ẑ2, η̂)``, shape ``(3, ..., nv)``.
+    """
+    np.multiply(C, X[:, None], out=work)
+    return work.sum(axis=0)

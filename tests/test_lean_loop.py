@@ -1,0 +1,151 @@
+"""The lean closed loop against a plain, straightforward reference implementation.
+
+The reference below is the loop as first written (RK4 with one ``pin.aba`` per stage and
+friction and disturbance evaluated per stage, the estimator as one dense matrix product,
+the law with ``@``). The optimized plant step must give the same bits; the whole loop
+may differ only by rounding (the estimator sums in another order than BLAS).
+"""
+
+import time
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from lumptrack.controllers import RobustTrackingController
+from lumptrack.disturbances import SinusoidalDisturbance
+from lumptrack.estimator import discretize
+from lumptrack.friction import JointFriction
+from lumptrack.plant import Plant
+from lumptrack.references import SinusoidalJointReference
+from lumptrack.scenarios import arm_tracking_scenario
+from lumptrack.simulate import simulate
+
+from conftest import robot
+
+
+def reference_step(plant, t, q, v, tau, dt):
+    model = plant.model_at(t)
+    data = model.createData()
+    space, friction, disturbance = plant.space, plant.friction.torque, plant.disturbance.torque
+    h = dt / plant.substeps
+    a0 = None
+    for i in range(plant.substeps):
+        ti = t + i * h
+        d0, dm, d1 = disturbance(ti), disturbance(ti + 0.5 * h), disturbance(ti + h)
+        k1v = v
+        k1a = pin.aba(model, data, q, v, tau + d0 - friction(v))
+        a0 = k1a.copy() if a0 is None else a0
+        k2v = v + 0.5 * h * k1a
+        k2a = pin.aba(model, data, space.integrate(q, 0.5 * h * k1v), k2v, tau + dm - friction(k2v))
+        k3v = v + 0.5 * h * k2a
+        k3a = pin.aba(model, data, space.integrate(q, 0.5 * h * k2v), k3v, tau + dm - friction(k3v))
+        k4v = v + h * k3a
+        k4a = pin.aba(model, data, space.integrate(q, h * k3v), k4v, tau + d1 - friction(k4v))
+        q = space.integrate(q, (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
+        v = v + (h / 6.0) * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
+    return q, v, a0
+
+
+def reference_run(plant, ctrl, reference, duration, Ts):
+    """Plain closed loop: ideal sensor, the robust law, the estimator as W @ x."""
+    nv, space = plant.nv, plant.space
+    n = int(round(duration / Ts))
+    t = np.arange(n) * Ts
+    q_ref, v_ref, a_ref = reference.evaluate(t)
+    W = np.zeros((3 * nv, 5 * nv))
+    for k in range(nv):
+        Phi, Gamma = discretize(ctrl.estimator.lam[k], np.asarray(ctrl.estimator.gains.kappa), Ts)
+        for block, col in enumerate((Phi[:, 1], Phi[:, 2], Gamma[:, 0], Gamma[:, 1], Gamma[:, 2])):
+            W[k::nv, block * nv + k] = col
+    q, v = q_ref[0].copy(), np.zeros(nv)
+    z1, z2, eta, y_prev, tau = q.copy(), np.zeros(nv), np.zeros(nv), None, np.zeros(nv)
+    out = {name: [] for name in ("q", "v", "tau", "v_hat", "eta_hat", "qdd")}
+    for k in range(n):
+        y = q.copy()
+        if y_prev is not None:
+            x = np.concatenate(
+                [z2, eta, space.difference(z1, y_prev), space.difference(y_prev, y), ctrl.A_e @ tau]
+            )
+            w = W @ x
+            z1, z2, eta = space.integrate(z1, w[:nv]), w[nv : 2 * nv], w[2 * nv :]
+        nu = -ctrl.K1 * space.difference(q_ref[k], y) - ctrl.K2 * (z2 - v_ref[k])
+        tau = plant.saturate(ctrl.A_e_inv @ (a_ref[k] + nu - eta))
+        y_prev = y
+        for name, value in (("q", q), ("v", v), ("tau", tau), ("v_hat", z2), ("eta_hat", eta)):
+            out[name].append(value)
+        q, v, qdd = reference_step(plant, t[k], q, v, tau, Ts)
+        out["qdd"].append(qdd)
+    return {name: np.array(value) for name, value in out.items()}
+
+
+def _paper_rr_plant(substeps=2):
+    r = robot("rr")
+    sc = arm_tracking_scenario(r)
+    plant = Plant(
+        r,
+        model=sc.plant.model,
+        friction=JointFriction.paper("literal"),
+        disturbance=SinusoidalDisturbance.paper(),
+        substeps=substeps,
+    )
+    return sc, plant
+
+
+@pytest.mark.parametrize("name", ["rr", "ur5", "kinova"])  # kinova: continuous joints
+def test_plant_step_is_bit_identical_to_plain_rk4(name):
+    r = robot(name)
+    plant = arm_tracking_scenario(r, substeps=3).plant
+    rng = np.random.default_rng(3)
+    q, v = r.home(), rng.normal(size=r.nv)
+    for k in range(20):
+        tau = rng.normal(size=r.nv) * 3.0
+        lean = plant.step(0.1 + k * 1e-3, q, v, tau, 1e-3)
+        plain = reference_step(plant, 0.1 + k * 1e-3, q, v, tau, 1e-3)
+        for a, b in zip(lean, plain, strict=True):
+            assert np.array_equal(a, b)
+        q, v = lean[0], lean[1]
+
+
+# The loop amplifies rounding differences slowly (on the kinova's light wrist fastest:
+# 1e-12 relative after about 0.2 s), so the horizon is chosen per arm.
+@pytest.mark.parametrize(("name", "duration"), [("rr", 1.0), ("ur5", 0.5), ("kinova", 0.15)])
+def test_closed_loop_matches_the_plain_loop(name, duration):
+    if name == "rr":
+        sc, plant = _paper_rr_plant()
+    else:
+        sc = arm_tracking_scenario(robot(name))
+        plant = sc.plant
+    ctrl = RobustTrackingController(
+        plant.robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts
+    )
+    res = simulate(plant, ctrl, sc.reference, duration=duration, Ts=sc.Ts)
+    plain = reference_run(plant, ctrl, sc.reference, duration, sc.Ts)
+    for field, value in plain.items():
+        got = getattr(res, field)
+        scale = max(1.0, float(np.abs(value).max()))
+        assert np.abs(got - value).max() <= 1e-12 * scale, field
+
+
+def test_no_late_slowdown_from_subnormal_numbers():
+    """A decaying estimator error must not fall into subnormals and slow the loop late.
+
+    The RR arm is held at rest with no friction or disturbance, so every error decays
+    towards zero, the worst case for subnormals. The last 1.5 s must cost about the same
+    as the first 1.5 s (best of three slices each, to ride out a shared machine).
+    """
+    r = robot("rr")
+    sc = arm_tracking_scenario(r)
+    plant = Plant(r, model=sc.plant.model, substeps=2)
+    hold = SinusoidalJointReference(r, np.zeros(r.nv), 1.0)
+    ctrl = RobustTrackingController(r.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts)
+    marks = []
+    res = simulate(
+        plant, ctrl, hold, duration=8.0, Ts=sc.Ts,
+        progress=lambda fraction: marks.append((fraction, time.perf_counter())),
+    )  # fmt: skip
+    assert np.abs(res.eta_hat[-1] - res.eta[-1]).max() < 1e-6  # the error did decay
+    f, w = np.array(marks).T
+    rate = np.diff(w) / np.diff(f)  # wall seconds per run fraction, per 2 % slice
+    early, late = np.sort(rate[:9])[:3].mean(), np.sort(rate[-9:])[:3].mean()
+    assert late < 2.0 * early
