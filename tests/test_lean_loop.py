@@ -12,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack.controllers import RobustTrackingController
+from lumptrack.controllers import RobustTrackingController, TrackingGains
 from lumptrack.disturbances import SinusoidalDisturbance
 from lumptrack.estimator import discretize
 from lumptrack.friction import JointFriction
@@ -128,24 +128,32 @@ def test_closed_loop_matches_the_plain_loop(name, duration):
 
 
 def test_no_late_slowdown_from_subnormal_numbers():
-    """A decaying estimator error must not fall into subnormals and slow the loop late.
+    """Numbers decaying into subnormals must not slow the loop down.
 
-    The RR arm is held at rest with no friction or disturbance, so every error decays
-    towards zero, the worst case for subnormals. The last 1.5 s must cost about the same
-    as the first 1.5 s (best of three slices each, to ride out a shared machine).
+    The RR arm without gravity, friction or disturbance, at rest at zero with a tiny
+    initial speed: every signal decays towards zero, the worst case, and crosses into
+    subnormal numbers (below 2.2e-308) after about a second. The last second, spent in
+    subnormals, must cost about what the first did (best 3 of 10 slices each).
     """
     r = robot("rr")
     sc = arm_tracking_scenario(r)
-    plant = Plant(r, model=sc.plant.model, substeps=2)
-    hold = SinusoidalJointReference(r, np.zeros(r.nv), 1.0)
-    ctrl = RobustTrackingController(r.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts)
+    model = pin.Model(r.model)
+    model.gravity.linear[:] = 0.0
+    plant = Plant(r, model=model, substeps=2)
+    rest = SinusoidalJointReference(r, np.zeros(r.nv), 1.0, center=np.zeros(r.nv))
+    ctrl = RobustTrackingController(
+        r.model, sc.A_e, sc.estimator_gains, TrackingGains.from_bandwidth(40.0), sc.Ts
+    )
     marks = []
     res = simulate(
-        plant, ctrl, hold, duration=8.0, Ts=sc.Ts,
-        progress=lambda fraction: marks.append((fraction, time.perf_counter())),
+        plant, ctrl, rest, duration=5.0, Ts=sc.Ts, v0=np.full(r.nv, 1e-300),
+        progress=lambda fraction: marks.append((fraction, time.process_time())),
     )  # fmt: skip
-    assert np.abs(res.eta_hat[-1] - res.eta[-1]).max() < 1e-6  # the error did decay
+    tiny = np.finfo(float).tiny
+    late = slice(-1000, None)
+    for x in (res.v[late], res.v_hat[late], res.tau[late]):  # the case does reach them
+        assert np.mean((x != 0) & (np.abs(x) < tiny)) > 0.3
     f, w = np.array(marks).T
-    rate = np.diff(w) / np.diff(f)  # wall seconds per run fraction, per 2 % slice
-    early, late = np.sort(rate[:9])[:3].mean(), np.sort(rate[-9:])[:3].mean()
-    assert late < 2.0 * early
+    rate = np.diff(w) / np.diff(f)  # CPU seconds (not wall: the machine is shared) per fraction
+    early, late = np.sort(rate[:10])[:3].mean(), np.sort(rate[-10:])[:3].mean()
+    assert late < 1.5 * early
