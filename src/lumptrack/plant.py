@@ -182,6 +182,11 @@ class Plant:
         return self.robot.nv
 
     @property
+    def stepper(self) -> RK4Stepper:
+        """The RK4 integrator of one period, with this plant's friction."""
+        return self._rk4
+
+    @property
     def space(self) -> ConfigurationSpace:
         """Configuration-space arithmetic of the plant."""
         return self._space
@@ -279,12 +284,20 @@ class RK4Stepper:
         friction_coefficients: (Bν, Bf1, Bf2), shape ``(3, *shape)``.
         friction_sharpness: (s1, s2) [s/rad], shape ``(2, *shape)``.
         shape: Shape of a velocity: ``(nv,)`` or ``(batch, nv)``.
+
+    Attributes:
+        friction_coefficients: ``(3, *shape)``.
+        friction_sharpness: ``(2, *shape)`` [s/rad].
     """
 
     def __init__(self, friction_coefficients: np.ndarray, friction_sharpness: np.ndarray, shape):
         self.shape = tuple(shape)
-        self._C = np.ascontiguousarray(np.broadcast_to(friction_coefficients, (3, *shape)))
-        self._S = np.ascontiguousarray(np.broadcast_to(friction_sharpness, (2, *shape)))
+        self.friction_coefficients = np.ascontiguousarray(
+            np.broadcast_to(friction_coefficients, (3, *shape))
+        )
+        self.friction_sharpness = np.ascontiguousarray(
+            np.broadcast_to(friction_sharpness, (2, *shape))
+        )
         self._K = K = np.empty((4, 2, *shape))  # stage j: (k_v, k_a)
         self._kv = [K[j, 0] for j in range(4)]
         self._ka = [K[j, 1] for j in range(4)]
@@ -305,9 +318,9 @@ class RK4Stepper:
         """B(q̇) [N·m], same bits as :meth:`JointFriction.torque`."""
         work, tanh = self._work, self._work_tanh
         self._work_v[...] = v
-        np.multiply(self._S, v, out=tanh)
+        np.multiply(self.friction_sharpness, v, out=tanh)
         np.tanh(tanh, out=tanh)
-        work *= self._C
+        work *= self.friction_coefficients
         return work.sum(axis=0)
 
     def period(

@@ -1,0 +1,315 @@
+"""Many closed-loop runs of the same arm stepped together, identical to running each alone.
+
+A Monte Carlo sweep runs the same arm hundreds of times with other true masses,
+references, gains or disturbances. Run one by one, each period costs a few dozen numpy
+calls on arrays of ``nv`` numbers, and the interpreter, not the dynamics, sets the pace.
+:func:`simulate_batch` steps ``B`` cases at once: the estimator, the law, friction and
+the RK4 stages are array operations over ``(B, nv)``, and the rigid-body dynamics of
+all cases is one ``pin.aba`` call on a *forest*: one Pinocchio model holding the ``B``
+true arms as independent kinematic trees hanging from the universe.
+
+Why a forest and not ``pin.abaInParallel``: a ``pin.ModelPool`` holds one model per
+*thread* (the batch is split over threads that all run the pool's model), so it cannot
+give each case its own true masses. ABA on a forest runs, joint by joint, exactly the
+arithmetic of ABA on each tree alone, so the accelerations match to the bit; the other
+operations are elementwise over the batch (the estimator and ``A x`` are written as
+fixed-order sums, see :func:`lumptrack.estimator.propagate` and
+:func:`lumptrack.controllers.matvec`), so each case gets the bits
+:func:`~lumptrack.simulate.simulate` gives it. Use several processes (one batch each) to
+use several cores.
+
+Scope: the robust controller (:class:`~lumptrack.controllers.RobustTrackingController`)
+with exact position measurements (no :class:`~lumptrack.sensors.Sensor`); cases share
+the robot, the plant substeps and the period; anything else may differ per case.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from lumptrack.configuration import ConfigurationSpace
+from lumptrack.controllers import RobustTrackingController, check_A_e, matvec
+from lumptrack.errors import SettingsError, SimulationDivergedError
+from lumptrack.estimator import check_period, propagate
+from lumptrack.plant import Plant, RK4Stepper, stage_times
+from lumptrack.references import Reference
+from lumptrack.simulate import DIVERGENCE_SPEED, SimulationResult, _diverged
+
+DISTURBANCE_CHUNK = 1000
+"""Periods whose disturbance torques are evaluated in one call per case."""
+
+
+@dataclass(frozen=True, eq=False)
+class BatchCase:
+    """One closed-loop run of a batch: what :func:`~lumptrack.simulate.simulate` takes.
+
+    Attributes:
+        plant: The true plant of this case.
+        controller: The robust controller (only its settings are read; its state is
+            left untouched).
+        reference: The reference.
+        q0: Initial configuration ``(nq,)``; default the reference at t = 0.
+        v0: Initial velocity [rad/s], ``(nv,)``; default zero.
+        A_e: The A_e used to report the true η; default the controller's.
+    """
+
+    plant: Plant
+    controller: RobustTrackingController
+    reference: Reference
+    q0: np.ndarray | None = None
+    v0: np.ndarray | None = None
+    A_e: np.ndarray | None = None
+
+
+def forest_model(models: Sequence[pin.Model]) -> pin.Model:
+    """One Pinocchio model holding the given models as independent trees.
+
+    Args:
+        models: Models of the same gravity; their joints are appended in order, so the
+            configuration of case ``i`` is the ``i``-th block of ``nq`` entries.
+
+    Returns:
+        A new model with ``nq = Σ nq_i`` and ``nv = Σ nv_i``.
+    """
+    forest = pin.Model()
+    forest.gravity = models[0].gravity
+    for i, model in enumerate(models):
+        if not np.array_equal(model.gravity.vector, forest.gravity.vector):
+            raise SettingsError("cases of a batch must share the gravity vector")
+        ids = {0: 0}
+        for jid in range(1, model.njoints):
+            name = f"{i}/{model.names[jid]}"
+            new = forest.addJoint(
+                ids[model.parents[jid]], model.joints[jid], model.jointPlacements[jid], name
+            )
+            forest.inertias[new] = model.inertias[jid]
+            ids[jid] = new
+    forest.armature = np.concatenate([m.armature for m in models])
+    return forest
+
+
+class _Forest:
+    """The true models of all cases in force over one interval, as one forest."""
+
+    def __init__(self, models: Sequence[pin.Model], batch: int, nq: int, nv: int):
+        self.model = forest_model(models)
+        self.data = self.model.createData()
+        self.space = ConfigurationSpace(self.model)
+        self._q, self._v = (batch, nq), (batch, nv)
+
+    def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        a = pin.aba(self.model, self.data, q.reshape(-1), v.reshape(-1), tau.reshape(-1))
+        return a.reshape(self._v)
+
+    def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        if self.space.is_vector_space:
+            return q + dq
+        return pin.integrate(self.model, q.reshape(-1), dq.reshape(-1)).reshape(self._q)
+
+    def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        if self.space.is_vector_space:
+            return q1 - q0
+        return pin.difference(self.model, q0.reshape(-1), q1.reshape(-1)).reshape(self._v)
+
+
+def simulate_batch(
+    cases: Sequence[BatchCase],
+    *,
+    duration: float,
+    Ts: float,
+    progress: Callable[[float], None] | None = None,
+) -> list[SimulationResult]:
+    """Run every case's closed loop, all stepped together.
+
+    Each result equals what ``simulate(case.plant, case.controller, case.reference,
+    duration=duration, Ts=Ts, q0=case.q0, v0=case.v0, A_e=case.A_e)`` returns.
+
+    Args:
+        cases: The runs, all on the same robot with the same plant substeps.
+        duration: Simulated time [s], > 0.
+        Ts: Control period [s], > 0.
+        progress: Called with the fraction done (0–1) about every 2 % of the run.
+
+    Returns:
+        One :class:`~lumptrack.simulate.SimulationResult` per case, in order. Their
+        arrays are views into shared ``(B, N, ·)`` blocks.
+
+    Raises:
+        SettingsError: The cases do not fit one batch (the message says why).
+        SimulationDivergedError: A case diverged; the message names the case.
+    """
+    cases = list(cases)
+    if not cases:
+        raise SettingsError("simulate_batch needs at least one case")
+    robot = cases[0].plant.robot
+    nq, nv, B = robot.nq, robot.nv, len(cases)
+    Ts = check_period(Ts)
+    duration = float(duration)
+    if not (np.isfinite(duration) and duration > 0):
+        raise SettingsError(f"duration must be finite and > 0 [s], got {duration}")
+    _check_cases(cases)
+    plants = [c.plant for c in cases]
+    ctrls = [c.controller for c in cases]
+    substeps = plants[0].substeps
+    n = max(1, int(round(duration / Ts)))
+    t = np.arange(n) * Ts
+
+    # per-case settings, stacked along the batch axis
+    refs = [_evaluate(c.reference, t, robot) for c in cases]
+    q_ref, v_ref, a_ref = (np.stack([r[j] for r in refs], axis=1) for j in range(3))  # (n, B, ·)
+    A_e = np.stack([c.A_e for c in ctrls])
+    A_e_inv = np.stack([c.A_e_inv for c in ctrls])
+    K1, K2 = np.stack([c.K1 for c in ctrls]), np.stack([c.K2 for c in ctrls])
+    C = np.stack([c.estimator.coefficients for c in ctrls], axis=2)  # (5, 3, B, nv)
+    use_eta = np.array([1.0 if c.use_eta else 0.0 for c in ctrls])[:, None]
+    limits = np.stack([p.torque_limits for p in plants])
+    stepper = RK4Stepper(
+        np.stack([p.stepper.friction_coefficients for p in plants], axis=1),
+        np.stack([p.stepper.friction_sharpness for p in plants], axis=1),
+        (B, nv),
+    )
+    forests: dict[tuple[int, ...], _Forest] = {}
+
+    def forest_at(time: float) -> _Forest:
+        models = [p.model_at(time) for p in plants]
+        key = tuple(id(m) for m in models)
+        if key not in forests:
+            forests[key] = _Forest(models, B, nq, nv)
+        return forests[key]
+
+    q = np.stack(
+        [
+            robot.check_configuration(r[0][0] if c.q0 is None else c.q0, "q0")
+            for c, r in zip(cases, refs, strict=True)
+        ]
+    )
+    v = np.stack(
+        [np.zeros(nv) if c.v0 is None else robot.check_velocity_vector(c.v0, "v0") for c in cases]
+    )
+    Q, V = np.empty((B, n, nq)), np.empty((B, n, nv))
+    TAU, CMD, QDD = np.empty((B, n, nv)), np.empty((B, n, nv)), np.empty((B, n, nv))
+    VHAT, EHAT = np.empty((B, n, nv)), np.empty((B, n, nv))
+    X, work = np.empty((5, B, nv)), np.empty_like(C)
+    h = Ts / substeps
+    report_every = max(1, n // 50)
+    z1 = z2 = eta = y_prev = applied = None
+    for k in range(n):
+        if k % DISTURBANCE_CHUNK == 0:
+            disturbance = _disturbance_chunk(plants, t[k : k + DISTURBANCE_CHUNK], h, substeps)
+        forest = forest_at(t[k])
+        y = q.copy()
+        # the robust law, as RobustTrackingController.update, for every case at once
+        if k == 0:
+            z1, z2, eta = y.copy(), np.zeros((B, nv)), np.zeros((B, nv))
+        else:
+            X[0], X[1] = z2, eta
+            X[2] = forest.difference(z1, y_prev)
+            X[3] = forest.difference(y_prev, y)
+            X[4] = matvec(A_e, applied)
+            out = propagate(C, X, work)
+            z1, z2, eta = forest.integrate(z1, out[0]), out[1], out[2]
+        nu = -K1 * forest.difference(q_ref[k], y) - K2 * (z2 - v_ref[k])
+        command = matvec(A_e_inv, a_ref[k] + nu - use_eta * eta)
+        y_prev = y
+        if not np.all(np.isfinite(command)):
+            _batch_diverged(cases, t[k], command, "the controller's torque command")
+        applied = np.clip(command, -limits, limits)
+        Q[:, k], V[:, k], CMD[:, k], TAU[:, k] = q, v, command, applied
+        VHAT[:, k], EHAT[:, k] = z2, eta
+        base = applied + disturbance[k % DISTURBANCE_CHUNK]
+        q, v, QDD[:, k] = stepper.period(forest.acceleration, forest.integrate, q, v, base, h)
+        if not (np.all(np.isfinite(q)) and np.all(np.abs(v) < DIVERGENCE_SPEED)):
+            _batch_diverged(cases, t[k] + Ts, v, "the joint velocity")
+        if progress is not None and k % report_every == 0:
+            progress(k / n)
+    if progress is not None:
+        progress(1.0)
+
+    results = []
+    for i, case in enumerate(cases):
+        A_rep = case.controller.A_e if case.A_e is None else check_A_e(case.A_e, nv)
+        plant = case.plant
+        results.append(
+            SimulationResult(
+                t=t,
+                q=Q[i],
+                v=V[i],
+                q_ref=refs[i][0],
+                v_ref=refs[i][1],
+                a_ref=refs[i][2],
+                tau=TAU[i],
+                tau_command=CMD[i],
+                v_hat=VHAT[i],
+                eta_hat=EHAT[i],
+                eta=QDD[i] - TAU[i] @ A_rep.T,
+                qdd=QDD[i],
+                friction=plant.friction.torque(V[i]),
+                disturbance=plant.disturbance.torque(t),
+                y=Q[i].copy(),
+                Ts=Ts,
+                robot=robot.name,
+                controller=case.controller.name,
+                joint_names=robot.joint_names,
+                info={"dropouts": 0, "batch_index": i},
+            )  # fmt: skip
+        )
+    return results
+
+
+def _check_cases(cases: list[BatchCase]) -> None:
+    first = cases[0].plant
+    model = first.robot.model
+    structure = [j.shortname() for j in model.joints], list(model.parents)
+    for i, case in enumerate(cases):
+        if type(case.controller) is not RobustTrackingController:
+            raise SettingsError(
+                f"case {i}: the batch mode vectorizes RobustTrackingController only, got "
+                f"{type(case.controller).__name__}; run it with lumptrack.simulate.simulate"
+            )
+        plant = case.plant
+        m = plant.robot.model
+        if ([j.shortname() for j in m.joints], list(m.parents)) != structure:
+            raise SettingsError(
+                f"case {i}: robot '{plant.robot.name}' differs from case 0's "
+                f"'{first.robot.name}'; a batch runs one robot (group the cases by robot)"
+            )
+        if plant.substeps != first.substeps:
+            raise SettingsError(
+                f"case {i}: plant substeps {plant.substeps} differ from case 0's "
+                f"{first.substeps}; a batch shares the integrator step"
+            )
+        if case.controller.nv != m.nv:
+            raise SettingsError(f"case {i}: the controller is for {case.controller.nv} joints")
+
+
+def _evaluate(reference: Reference, t: np.ndarray, robot) -> tuple[np.ndarray, ...]:
+    n = t.size
+    q_ref, v_ref, a_ref = reference.evaluate(t)
+    if q_ref.shape != (n, robot.nq) or v_ref.shape != (n, robot.nv) or a_ref.shape != (n, robot.nv):
+        raise SettingsError(
+            f"reference gives shapes {q_ref.shape}, {v_ref.shape}, {a_ref.shape}; robot "
+            f"'{robot.name}' needs ({n}, {robot.nq}), ({n}, {robot.nv}), ({n}, {robot.nv})"
+        )
+    return q_ref, v_ref, a_ref
+
+
+def _disturbance_chunk(plants: list[Plant], t: np.ndarray, h: float, substeps: int) -> np.ndarray:
+    """τ_d of every case at the RK4 stage times of periods ``t``, ``(len(t), 3s, B, nv)``."""
+    times = np.stack([stage_times(tk, h, substeps) for tk in t])
+    torques = [p.disturbance.torque(times.reshape(-1)).reshape(*times.shape, -1) for p in plants]
+    return np.stack(torques, axis=2)
+
+
+def _batch_diverged(cases: list[BatchCase], time: float, values: np.ndarray, what: str) -> None:
+    bad = ~np.isfinite(values) | (np.abs(np.nan_to_num(values, nan=np.inf)) >= DIVERGENCE_SPEED)
+    i = int(np.flatnonzero(bad.any(axis=1))[0]) if np.any(bad) else 0
+    try:
+        _diverged(cases[i].plant.robot, time, values[i], what)
+    except SimulationDivergedError as exc:
+        raise SimulationDivergedError(
+            f"batch case {i}: {exc}", time=exc.time, joint=exc.joint
+        ) from None

@@ -1,0 +1,140 @@
+"""Batched runs against single runs: each case must get, bit for bit, what simulate gives."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from lumptrack.batch import BatchCase, forest_model, simulate_batch
+from lumptrack.controllers import PerfectController, RobustTrackingController, TrackingGains
+from lumptrack.disturbances import SinusoidalDisturbance
+from lumptrack.errors import SettingsError, SimulationDivergedError
+from lumptrack.estimator import EstimatorGains
+from lumptrack.friction import JointFriction
+from lumptrack.plant import ModelChange, Payload, Plant, perturbed_model
+from lumptrack.references import SinusoidalJointReference
+from lumptrack.scenarios import arm_tracking_scenario
+from lumptrack.simulate import simulate
+
+from conftest import robot
+
+FIELDS = ("q", "v", "q_ref", "v_ref", "a_ref", "tau", "tau_command", "v_hat", "eta_hat", "eta",
+          "qdd", "friction", "disturbance", "y")  # fmt: skip
+
+
+def _rr_cases():
+    """RR cases differing in every way a sweep varies them."""
+    r = robot("rr")
+    sc = arm_tracking_scenario(r)
+    cases = []
+    settings = [
+        # mass scale, λ, ω_c, reference amplitude, disturbance, A_e factor, use_eta, limit
+        (1.2, 400.0, 10.0, 0.3, 1.0, 1.0, True, np.inf),
+        (0.8, 300.0, 15.0, 0.2, 0.5, 1.5, True, np.inf),
+        (1.5, 500.0, 8.0, 0.4, 2.0, 0.7, False, np.inf),
+        (1.0, 400.0, 12.0, 0.3, 1.0, 1.0, True, 3.0),  # saturates
+    ]
+    for i, (mass, lam, wc, amp, dist, a_scale, use_eta, limit) in enumerate(settings):
+        plant = Plant(
+            r,
+            model=perturbed_model(r, mass_scale=mass),
+            friction=JointFriction.paper("literal").scaled(1.0 + 0.1 * i),
+            disturbance=SinusoidalDisturbance(
+                amplitude=dist * np.array([8.0, 7.0]), frequency=1.0 + 0.2 * i, phase=0.3 * i
+            ),
+            torque_limits=limit,
+            substeps=2,
+        )
+        ctrl = RobustTrackingController(
+            r.model, a_scale * sc.A_e, EstimatorGains(lam), TrackingGains.from_bandwidth(wc),
+            sc.Ts, use_eta=use_eta,
+        )  # fmt: skip
+        ref = SinusoidalJointReference(r, [amp, 0.5 * amp], [1.3, 2.1 + 0.1 * i], center=[0.2, 0.3])
+        v0 = None if i % 2 == 0 else np.array([0.1, -0.2])
+        cases.append(BatchCase(plant, ctrl, ref, v0=v0))
+    return cases
+
+
+def _assert_identical(cases, batch, duration, Ts):
+    for case, got in zip(cases, batch, strict=True):
+        want = simulate(
+            case.plant, case.controller, case.reference, duration=duration, Ts=Ts,
+            q0=case.q0, v0=case.v0, A_e=case.A_e,
+        )  # fmt: skip
+        for name in FIELDS:
+            a, b = getattr(got, name), getattr(want, name)
+            assert a.shape == b.shape, name
+            assert np.array_equal(a, b), (name, np.abs(a - b).max())
+        assert got.controller == want.controller and got.robot == want.robot
+
+
+def test_forest_aba_is_the_aba_of_each_tree_to_the_bit():
+    r = robot("kinova")  # continuous joints: nq != nv
+    models = [perturbed_model(r, mass_scale=s) for s in (0.8, 1.0, 1.3)]
+    forest = forest_model(models)
+    assert (forest.nq, forest.nv) == (3 * r.nq, 3 * r.nv)
+    rng = np.random.default_rng(0)
+    q = np.stack([r.configuration(rng.uniform(-1, 1, r.nv)) for _ in models])
+    v, tau = rng.normal(size=(3, r.nv)), rng.normal(size=(3, r.nv))
+    a = pin.aba(forest, forest.createData(), q.ravel(), v.ravel(), tau.ravel()).reshape(3, -1)
+    for i, m in enumerate(models):
+        assert np.array_equal(a[i], pin.aba(m, m.createData(), q[i], v[i], tau[i]))
+
+
+def test_rr_batch_matches_single_runs():
+    cases = _rr_cases()
+    batch = simulate_batch(cases, duration=1.5, Ts=1e-3)
+    assert np.any(np.abs(batch[3].tau) == 3.0)  # the saturating case saturates
+    _assert_identical(cases, batch, 1.5, 1e-3)
+
+
+def test_batch_on_continuous_joints_with_a_payload_change():
+    r = robot("kinova")
+    sc = arm_tracking_scenario(r)
+    cases = []
+    for i, mass in enumerate((1.0, 1.2, 1.4)):
+        model = perturbed_model(r, mass_scale=mass)
+        changes = ()
+        if i == 1:
+            grab = perturbed_model(r, mass_scale=mass, payloads=[Payload(r.end_effector, 0.3)])
+            changes = (ModelChange(0.1, grab),)
+        plant = Plant(r, model=model, friction=sc.plant.friction,
+                      disturbance=sc.plant.disturbance, substeps=2, changes=changes)  # fmt: skip
+        ctrl = RobustTrackingController(
+            r.model, sc.A_e, EstimatorGains(300.0 + 50 * i), sc.tracking_gains, sc.Ts
+        )
+        cases.append(BatchCase(plant, ctrl, sc.reference))
+    _assert_identical(cases, simulate_batch(cases, duration=0.2, Ts=sc.Ts), 0.2, sc.Ts)
+
+
+def test_batch_refuses_what_it_cannot_vectorize():
+    cases = _rr_cases()
+    with pytest.raises(SettingsError, match="at least one case"):
+        simulate_batch([], duration=1.0, Ts=1e-3)
+    perfect = BatchCase(cases[0].plant, PerfectController(cases[0].plant, TrackingGains(1, 1)),
+                        cases[0].reference)  # fmt: skip
+    with pytest.raises(SettingsError, match="RobustTrackingController only"):
+        simulate_batch([cases[0], perfect], duration=1.0, Ts=1e-3)
+    other = Plant(cases[0].plant.robot, substeps=3)
+    with pytest.raises(SettingsError, match="substeps"):
+        simulate_batch([cases[0], BatchCase(other, cases[0].controller, cases[0].reference)],
+                       duration=1.0, Ts=1e-3)  # fmt: skip
+    ur5 = arm_tracking_scenario(robot("ur5"))
+    ur5_case = BatchCase(
+        ur5.plant,
+        RobustTrackingController(
+            ur5.robot.model, ur5.A_e, ur5.estimator_gains, ur5.tracking_gains, ur5.Ts
+        ),
+        ur5.reference,
+    )
+    with pytest.raises(SettingsError, match="one robot"):
+        simulate_batch([cases[0], ur5_case], duration=1.0, Ts=1e-3)
+
+
+def test_a_diverging_case_is_named():
+    cases = _rr_cases()
+    r = robot("rr")
+    wild = RobustTrackingController(r.model, 0.02 * cases[1].controller.A_e, EstimatorGains(400.0),
+                                    TrackingGains.from_bandwidth(10.0), 1e-3)  # fmt: skip
+    cases[1] = BatchCase(cases[1].plant, wild, cases[1].reference)
+    with pytest.raises(SimulationDivergedError, match="batch case 1"):
+        simulate_batch(cases, duration=2.0, Ts=1e-3)
