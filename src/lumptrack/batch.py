@@ -35,7 +35,7 @@ from lumptrack.configuration import ConfigurationSpace
 from lumptrack.controllers import RobustTrackingController, check_A_e, matvec
 from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.estimator import check_period, propagate
-from lumptrack.plant import Plant, RK4Stepper, stage_times
+from lumptrack.plant import Plant, RK4Stepper
 from lumptrack.references import Reference
 from lumptrack.simulate import DIVERGENCE_SPEED, SimulationResult, _diverged
 
@@ -172,6 +172,8 @@ def simulate_batch(
         np.stack([p.stepper.friction_sharpness for p in plants], axis=1),
         (B, nv),
     )
+    # the forest changes only when some case's true model does
+    switches = sorted({c.time for p in plants for c in p.changes if c.time > 0.0})
     forests: dict[tuple[int, ...], _Forest] = {}
 
     def forest_at(time: float) -> _Forest:
@@ -200,7 +202,10 @@ def simulate_batch(
     for k in range(n):
         if k % DISTURBANCE_CHUNK == 0:
             disturbance = _disturbance_chunk(plants, t[k : k + DISTURBANCE_CHUNK], h, substeps)
-        forest = forest_at(t[k])
+        if k == 0 or (switches and t[k] >= switches[0]):
+            while switches and t[k] >= switches[0]:
+                switches.pop(0)
+            forest = forest_at(t[k])
         y = q.copy()
         # the robust law, as RobustTrackingController.update, for every case at once
         if k == 0:
@@ -299,7 +304,8 @@ def _evaluate(reference: Reference, t: np.ndarray, robot) -> tuple[np.ndarray, .
 
 def _disturbance_chunk(plants: list[Plant], t: np.ndarray, h: float, substeps: int) -> np.ndarray:
     """τ_d of every case at the RK4 stage times of periods ``t``, ``(len(t), 3s, B, nv)``."""
-    times = np.stack([stage_times(tk, h, substeps) for tk in t])
+    ti = t[:, None] + np.arange(substeps) * h  # as in plant.stage_times, vectorized
+    times = np.stack([ti, ti + 0.5 * h, ti + h], axis=-1).reshape(t.size, 3 * substeps)
     torques = [p.disturbance.torque(times.reshape(-1)).reshape(*times.shape, -1) for p in plants]
     return np.stack(torques, axis=2)
 

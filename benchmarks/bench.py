@@ -1,0 +1,287 @@
+"""Closed-loop speed against the floor the dynamics set, measured in the same run.
+
+Usage::
+
+    PYTHONPATH=src python benchmarks/bench.py            # the full figures (a few minutes)
+    PYTHONPATH=src python benchmarks/bench.py --short    # quick look (used by the tests)
+
+Every figure is the best of ``--repeats`` measurements and is printed next to its floor:
+a bare loop making the same ``pin.aba`` calls on the same model and nothing else.
+Single-process figures are CPU time of this process (``time.process_time``): on a
+shared machine wall time mostly measures the neighbours; figures that use several
+processes are wall time. Targets of issue #7 are printed with each figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from lumptrack.batch import BatchCase, forest_model, simulate_batch
+from lumptrack.controllers import ReferenceSample, RobustTrackingController
+from lumptrack.disturbances import SinusoidalDisturbance
+from lumptrack.friction import JointFriction
+from lumptrack.plant import Plant, perturbed_model
+from lumptrack.references import SinusoidalJointReference
+from lumptrack.robots import load_robot
+from lumptrack.scenarios import arm_tracking_scenario
+from lumptrack.simulate import simulate
+
+TS = 1e-3  # [s]
+SUBSTEPS = 2
+
+
+def best_of(repeats: int, fn, clock=time.process_time) -> float:
+    """Smallest time [s] on ``clock`` of ``repeats`` calls of ``fn``."""
+    times = []
+    for _ in range(repeats):
+        start = clock()
+        fn()
+        times.append(clock() - start)
+    return min(times)
+
+
+def aba_floor(model: pin.Model, q: np.ndarray, calls: int, repeats: int) -> float:
+    """CPU time [s] of ``calls`` bare ``pin.aba`` calls on ``model`` (best of ``repeats``)."""
+    data = model.createData()
+    v, tau = np.full(model.nv, 0.1), np.ones(model.nv)
+
+    def loop():
+        for _ in range(calls):
+            pin.aba(model, data, q, v, tau)
+
+    return best_of(repeats, loop)
+
+
+# -- the experiments -------------------------------------------------------------------------
+
+
+def rr_paper_plant(robot, mass_scale: float = 1.2, disturbance_scale: float = 1.0) -> Plant:
+    """The RR plant of the paper scenario: literal friction, the paper's disturbance."""
+    paper = SinusoidalDisturbance.paper()
+    return Plant(
+        robot,
+        model=perturbed_model(robot, mass_scale=mass_scale),
+        friction=JointFriction.paper("literal"),
+        disturbance=SinusoidalDisturbance(disturbance_scale * paper.amplitude, frequency=1.0),
+        substeps=SUBSTEPS,
+    )
+
+
+def single_run_setup(name: str):
+    robot = load_robot(name)
+    sc = arm_tracking_scenario(robot, substeps=SUBSTEPS, Ts=TS)
+    plant = rr_paper_plant(robot) if name == "rr" else sc.plant
+    ctrl = RobustTrackingController(robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, TS)
+    return robot, plant, ctrl, sc.reference
+
+
+def bench_single(names, duration: float, repeats: int) -> None:
+    print(f"\n== single run: {duration:g} s at Ts = 1 ms, {SUBSTEPS} RK4 substeps ==")
+    print("target: RR RTF >= 20 and <= 5x the aba floor; UR5 <= 3x")
+    print(
+        f"{'robot':>8} {'nv':>3} {'us/period':>10} {'RTF':>6} {'floor us':>9} {'ratio':>6}  (CPU)"
+    )
+    periods = int(round(duration / TS))
+    for name in names:
+        robot, plant, ctrl, ref = single_run_setup(name)
+        wall = best_of(repeats, lambda: simulate(plant, ctrl, ref, duration=duration, Ts=TS))  # noqa: B023
+        floor = aba_floor(plant.model, robot.home(), periods * 4 * SUBSTEPS, repeats)
+        print(
+            f"{name:>8} {robot.nv:>3} {wall / periods * 1e6:>10.1f} {duration / wall:>6.1f} "
+            f"{floor / periods * 1e6:>9.1f} {wall / floor:>6.2f}"
+        )
+
+
+def bench_late_slowdown(duration: float, window: float) -> None:
+    print(f"\n== late slowdown: RR paper run of {duration:g} s, first vs last {window:g} s ==")
+    robot, plant, ctrl, ref = single_run_setup("rr")
+    marks = []
+    simulate(
+        plant, ctrl, ref, duration=duration, Ts=TS,
+        progress=lambda f: marks.append((f * duration, time.process_time())),
+    )  # fmt: skip
+    t, w = np.array(marks).T
+    first = np.interp(window, t, w) - w[0]
+    last = w[-1] - np.interp(duration - window, t, w)
+    print(f"first {first:.3f} s, last {last:.3f} s of CPU time: ratio {last / first:.2f}")
+    print("(a ratio near 1 means no slowdown; see tests/test_lean_loop.py for the subnormal case)")
+
+
+def bench_update(names, calls: int, repeats: int) -> None:
+    print("\n== controller update alone (estimator + law) ==")
+    print("target: <= 15 us/call for n = 6")
+    for name in names:
+        robot, _, ctrl, ref = single_run_setup(name)
+        t = np.arange(calls) * TS
+        q_r, v_r, a_r = ref.evaluate(t)
+        samples = [ReferenceSample(q_r[k], v_r[k], a_r[k]) for k in range(calls)]
+        ys = [q_r[k] + 1e-3 for k in range(calls)]
+        tau = np.zeros(robot.nv)
+
+        def loop(ctrl=ctrl, t=t, ys=ys, samples=samples, tau=tau):
+            ctrl.reset()
+            for k in range(calls):
+                ctrl.update(t[k], ys[k], samples[k], applied_torque=tau)
+
+        wall = best_of(repeats, loop)
+        print(f"{name:>8} n = {robot.nv:>2}: {wall / calls * 1e6:6.2f} us/call")
+
+
+# -- Monte Carlo -------------------------------------------------------------------------------
+
+
+def rr_cases(indices, seed: int = 0) -> list[BatchCase]:
+    """RR paper cases with random true masses, disturbance sizes, gains and references."""
+    robot = load_robot("rr")
+    sc = arm_tracking_scenario(robot, substeps=SUBSTEPS, Ts=TS)
+    cases = []
+    for i in indices:
+        rng = np.random.default_rng([seed, i])
+        plant = rr_paper_plant(robot, rng.uniform(0.8, 1.4), rng.uniform(0.5, 1.5))
+        ctrl = RobustTrackingController(
+            robot.model, sc.A_e, sc.estimator_gains.__class__(rng.uniform(300.0, 500.0)),
+            sc.tracking_gains, TS,
+        )  # fmt: skip
+        ref = SinusoidalJointReference(
+            robot, [0.25, 0.15], [1.3, 2.9], phases=rng.uniform(0, np.pi, 2),
+            center=robot.home_theta,
+        )  # fmt: skip
+        cases.append(BatchCase(plant, ctrl, ref))
+    return cases
+
+
+def _sequential(indices, duration: float) -> int:
+    for case in rr_cases(indices):
+        simulate(case.plant, case.controller, case.reference, duration=duration, Ts=TS)
+    return len(indices)
+
+
+def _batched(indices, duration: float) -> int:
+    simulate_batch(rr_cases(indices), duration=duration, Ts=TS)
+    return len(indices)
+
+
+def _on_workers(fn, runs: int, duration: float, workers: int) -> None:
+    chunks = [list(c) for c in np.array_split(np.arange(runs), workers)]
+    context = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(workers, mp_context=context) as pool:
+        assert sum(pool.map(fn, chunks, [duration] * workers)) == runs
+
+
+def bench_monte_carlo(runs: int, duration: float, repeats: int, sequential_runs: int) -> None:
+    print(f"\n== Monte Carlo: {runs} RR paper runs of {duration:g} s ==")
+    print("target: >= 250 simulated s per wall s on 2 cores with the batched mode")
+    total = runs * duration
+    seq = min(runs, sequential_runs)
+    wall = time.perf_counter
+    rows = [
+        (f"sequential ({seq} runs)", seq * duration,
+         best_of(1, lambda: _sequential(range(seq), duration), wall)),
+        (f"sequential, 2 workers ({2 * seq} runs)", 2 * seq * duration,
+         best_of(1, lambda: _on_workers(_sequential, 2 * seq, duration, 2), wall)),
+        ("batched, 1 process", total,
+         best_of(repeats, lambda: _batched(range(runs), duration), wall)),
+        ("batched, 2 workers", total,
+         best_of(repeats, lambda: _on_workers(_batched, runs, duration, 2), wall)),
+    ]  # fmt: skip
+    robot = load_robot("rr")
+    forest = forest_model([perturbed_model(robot, mass_scale=1.2)] * runs)
+    periods = int(round(duration / TS))
+    floor = aba_floor(forest, np.tile(robot.home(), runs), periods * 4 * SUBSTEPS, repeats)
+    for label, simulated, wall in rows:
+        print(f"{label:>34}: {simulated / wall:8.1f} simulated s / wall s")
+    label = "floor: the batch's aba calls alone"
+    print(f"{label:>34}: {total / floor:8.1f} simulated s / CPU s (1 core)")
+
+
+# -- scaling with the number of joints ---------------------------------------------------------
+
+
+def chain_urdf(n: int) -> str:
+    """A serial chain of ``n`` revolute joints (axes alternating y and z), 1 kg links."""
+    links = ['<link name="base"/>']
+    joints = []
+    for i in range(n):
+        axis = "0 1 0" if i % 2 == 0 else "0 0 1"
+        links.append(
+            f'<link name="l{i}"><inertial><origin xyz="0.05 0 0"/>'
+            f'<mass value="{1.0 / (1 + 0.05 * i):.4f}"/><inertia ixx="1e-3" iyy="2e-3" izz="2e-3"'
+            ' ixy="0" ixz="0" iyz="0"/></inertial></link>'
+        )
+        parent = "base" if i == 0 else f"l{i - 1}"
+        joints.append(
+            f'<joint name="j{i}" type="revolute"><parent link="{parent}"/><child link="l{i}"/>'
+            f'<origin xyz="{0.0 if i == 0 else 0.1} 0 0"/><axis xyz="{axis}"/>'
+            '<limit lower="-3" upper="3" effort="1000" velocity="10"/></joint>'
+        )
+    return f'<robot name="chain{n}">{"".join(links)}{"".join(joints)}</robot>'
+
+
+def bench_scaling(sizes, duration: float, repeats: int, batch: int) -> None:
+    print(f"\n== cost per control period on a synthetic chain ({duration:g} s runs) ==")
+    print("target: the cost grows no faster than the aba floor (the ratio must not grow)")
+    print(
+        f"{'n':>3} {'single us':>10} {'floor us':>9} {'ratio':>6} | "
+        f"{'batch us/case':>13} {'floor us':>9} {'ratio':>6}"
+    )
+    periods = int(round(duration / TS))
+    with tempfile.TemporaryDirectory() as folder:
+        for n in sizes:
+            path = Path(folder) / f"chain{n}.urdf"
+            path.write_text(chain_urdf(n))
+            robot = load_robot(path)
+            sc = arm_tracking_scenario(robot, substeps=SUBSTEPS, Ts=TS)
+            ctrl = RobustTrackingController(
+                robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, TS
+            )
+
+            def single(sc=sc, ctrl=ctrl):
+                simulate(sc.plant, ctrl, sc.reference, duration=duration, Ts=TS)
+
+            cases = [BatchCase(sc.plant, ctrl, sc.reference)] * batch
+
+            def batched(cases=cases):
+                simulate_batch(cases, duration=duration, Ts=TS)
+
+            calls = periods * 4 * SUBSTEPS
+            wall = best_of(repeats, single)
+            floor = aba_floor(sc.plant.model, robot.home(), calls, repeats)
+            bwall = best_of(repeats, batched)
+            forest = forest_model([sc.plant.model] * batch)
+            bfloor = aba_floor(forest, np.tile(robot.home(), batch), calls, repeats)
+            per = 1e6 / periods
+            print(
+                f"{n:>3} {wall * per:>10.1f} {floor * per:>9.1f} {wall / floor:>6.2f} | "
+                f"{bwall * per / batch:>13.2f} {bfloor * per / batch:>9.2f} {bwall / bfloor:>6.2f}"
+            )
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--short", action="store_true", help="short horizons, for a quick look")
+    parser.add_argument("--repeats", type=int, default=3, help="best of this many")
+    args = parser.parse_args(argv)
+    if args.short:
+        duration, repeats, runs, seq, mc, late, window = 0.5, 1, 8, 2, 0.5, 1.0, 0.2
+        sizes, scale_duration = (2, 10), 0.2
+    else:
+        duration, repeats, runs, seq, mc, late, window = 20.0, args.repeats, 64, 8, 20.0, 60.0, 10.0
+        sizes, scale_duration = (2, 5, 10, 20, 35, 50), 2.0
+    print(f"pinocchio {pin.__version__}, numpy {np.__version__}; best of {repeats}")
+    bench_single(("rr", "ur5", "panda"), duration, repeats)
+    bench_update(("rr", "ur5", "panda"), 2000, repeats)
+    bench_late_slowdown(late, window)
+    bench_monte_carlo(runs, mc, repeats, seq)
+    bench_scaling(sizes, scale_duration, repeats, batch=16)
+
+
+if __name__ == "__main__":
+    main()
