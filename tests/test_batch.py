@@ -51,6 +51,12 @@ def _rr_cases():
         ref = SinusoidalJointReference(r, [amp, 0.5 * amp], [1.3, 2.1 + 0.1 * i], center=[0.2, 0.3])
         v0 = None if i % 2 == 0 else np.array([0.1, -0.2])
         cases.append(BatchCase(plant, ctrl, ref, v0=v0))
+    # a full (not diagonal) A_e: M⁻¹ of the nominal model at home
+    M = pin.crba(r.model, r.model.createData(), r.home())
+    full = np.linalg.inv(np.triu(M) + np.triu(M, 1).T)
+    assert full[0, 1] != 0.0
+    ctrl = RobustTrackingController(r.model, full, EstimatorGains(400.0), sc.tracking_gains, sc.Ts)
+    cases.append(BatchCase(cases[0].plant, ctrl, cases[0].reference))
     return cases
 
 

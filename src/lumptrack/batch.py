@@ -32,7 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 from lumptrack.configuration import ConfigurationSpace
-from lumptrack.controllers import RobustTrackingController, check_A_e, matvec
+from lumptrack.controllers import RobustTrackingController, check_A_e, diagonal_of, matvec
 from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.estimator import check_period, propagate
 from lumptrack.plant import Plant, RK4Stepper
@@ -163,6 +163,7 @@ def simulate_batch(
     q_ref, v_ref, a_ref = (np.stack([r[j] for r in refs], axis=1) for j in range(3))  # (n, B, ·)
     A_e = np.stack([c.A_e for c in ctrls])
     A_e_inv = np.stack([c.A_e_inv for c in ctrls])
+    A_e_diagonal, A_e_inv_diagonal = diagonal_of(A_e), diagonal_of(A_e_inv)
     K1, K2 = np.stack([c.K1 for c in ctrls]), np.stack([c.K2 for c in ctrls])
     C = np.stack([c.estimator.coefficients for c in ctrls], axis=2)  # (5, 3, B, nv)
     use_eta = np.array([1.0 if c.use_eta else 0.0 for c in ctrls])[:, None]
@@ -214,11 +215,11 @@ def simulate_batch(
             X[0], X[1] = z2, eta
             X[2] = forest.difference(z1, y_prev)
             X[3] = forest.difference(y_prev, y)
-            X[4] = matvec(A_e, applied)
+            X[4] = matvec(A_e, applied, A_e_diagonal)
             out = propagate(C, X, work)
             z1, z2, eta = forest.integrate(z1, out[0]), out[1], out[2]
         nu = -K1 * forest.difference(q_ref[k], y) - K2 * (z2 - v_ref[k])
-        command = matvec(A_e_inv, a_ref[k] + nu - use_eta * eta)
+        command = matvec(A_e_inv, a_ref[k] + nu - use_eta * eta, A_e_inv_diagonal)
         y_prev = y
         if not np.all(np.isfinite(command)):
             _batch_diverged(cases, t[k], command, "the controller's torque command")
@@ -281,6 +282,10 @@ def _check_cases(cases: list[BatchCase]) -> None:
             raise SettingsError(
                 f"case {i}: robot '{plant.robot.name}' differs from case 0's "
                 f"'{first.robot.name}'; a batch runs one robot (group the cases by robot)"
+            )
+        if type(plant) is not Plant:
+            raise SettingsError(
+                f"case {i}: the batch mode steps lumptrack.plant.Plant, got {type(plant).__name__}"
             )
         if plant.substeps != first.substeps:
             raise SettingsError(

@@ -123,21 +123,31 @@ def check_A_e(A_e: np.ndarray, nv: int) -> np.ndarray:
     return A_e
 
 
-def matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+def matvec(A: np.ndarray, x: np.ndarray, diagonal: np.ndarray | None = None) -> np.ndarray:
     """``A x`` as row sums of ``A * x``, for one ``(nv, nv)`` matrix or a batch.
 
     Unlike ``A @ x`` (BLAS, whose summation order depends on the shapes), each row is
     summed the same way alone and in a batch, so batched runs match single runs to the
-    bit.
+    bit. For a diagonal ``A`` the row sum is its one product, so ``diagonal * x`` gives
+    the same numbers in one operation.
 
     Args:
         A: ``(..., nv, nv)``.
         x: ``(..., nv)``.
+        diagonal: The diagonal of ``A``, ``(..., nv)``, given only if ``A`` is diagonal.
 
     Returns:
         ``(..., nv)``.
     """
+    if diagonal is not None:
+        return diagonal * x
     return (A * x[..., None, :]).sum(axis=-1)
+
+
+def diagonal_of(A: np.ndarray) -> np.ndarray | None:
+    """The diagonal of ``A`` ``(..., nv, nv)`` if every off-diagonal entry is 0, else ``None``."""
+    d = np.diagonal(A, axis1=-2, axis2=-1).copy()
+    return d if np.array_equal(A, d[..., None] * np.eye(A.shape[-1])) else None
 
 
 def positive_diagonal_A_e(values: np.ndarray) -> np.ndarray:
@@ -243,6 +253,7 @@ class RobustTrackingController(Controller):
         self.Ts = check_period(Ts)
         self.A_e = check_A_e(A_e, self.nv)
         self.A_e_inv = np.linalg.inv(self.A_e)
+        self._diagonals = diagonal_of(self.A_e), diagonal_of(self.A_e_inv)
         self.K1, self.K2 = tracking_gains.for_joints(self.nv)
         self.estimator = HighGainEstimator(model, estimator_gains, self.Ts, hold)
         self.space = ConfigurationSpace(model)
@@ -286,11 +297,11 @@ class RobustTrackingController(Controller):
             estimator.reset(y)
         else:
             tau = self._tau_prev if applied_torque is None else applied_torque
-            estimator.advance(self._y_prev, y, matvec(self.A_e, tau))
+            estimator.advance(self._y_prev, y, matvec(self.A_e, tau, self._diagonals[0]))
         q_r, v_r, a_r = reference
         nu = -self.K1 * self.space.difference(q_r, y) - self.K2 * (estimator.velocity - v_r)
         demand = a_r + nu - estimator.eta if self.use_eta else a_r + nu
-        tau = matvec(self.A_e_inv, demand)
+        tau = matvec(self.A_e_inv, demand, self._diagonals[1])
         self._y_prev = y
         self._tau_prev = tau
         return tau

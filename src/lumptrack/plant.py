@@ -162,6 +162,7 @@ class Plant:
                 f"torque_limits must be {nv} values > 0 [N·m] (inf for none), got {limits}"
             )
         self.torque_limits = limits
+        self._lower_limits = -limits
         if int(self.substeps) != self.substeps or self.substeps < 1:
             raise SettingsError(f"substeps must be an integer ≥ 1, got {self.substeps}")
         self.substeps = int(self.substeps)
@@ -201,7 +202,7 @@ class Plant:
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         """Clip a commanded torque to the actuator limits [N·m]."""
-        return np.clip(tau, -self.torque_limits, self.torque_limits)
+        return np.minimum(np.maximum(tau, self._lower_limits), self.torque_limits)
 
     def acceleration(
         self,

@@ -196,7 +196,7 @@ def simulate(
         tk = t[k]
         ref = ReferenceSample(q_ref[k], v_ref[k], a_ref[k])
         y = sensor.measure(tk, q)
-        if np.all(np.isfinite(y)):
+        if np.isfinite(y).all():
             last_good = y
         else:
             y = last_good
@@ -206,7 +206,7 @@ def simulate(
             tk, y, ref, applied_torque=applied,
             true_state=TrueState(q.copy(), v.copy()) if wants_state else None,
         )  # fmt: skip
-        if not np.all(np.isfinite(command)):
+        if not np.isfinite(command).all():
             _diverged(robot, tk, command, "the controller's torque command")
         applied = plant.saturate(command)
         Q[k], V[k], CMD[k], TAU[k] = q, v, command, applied
@@ -216,7 +216,7 @@ def simulate(
         if eh is not None:
             EHAT[k] = eh
         q, v, QDD[k] = plant.step(tk, q, v, applied, Ts)
-        if not (np.all(np.isfinite(q)) and np.all(np.abs(v) < DIVERGENCE_SPEED)):
+        if not (np.isfinite(q).all() and (np.abs(v) < DIVERGENCE_SPEED).all()):
             _diverged(robot, tk + Ts, v, "the joint velocity")
         if progress is not None and k % report_every == 0:
             progress(k / n)
