@@ -141,7 +141,7 @@ def matvec(A: np.ndarray, x: np.ndarray, diagonal: np.ndarray | None = None) -> 
     """
     if diagonal is not None:
         return diagonal * x
-    return (A * x[..., None, :]).sum(axis=-1)
+    return np.add.reduce(A * x[..., None, :], axis=-1)
 
 
 def diagonal_of(A: np.ndarray) -> np.ndarray | None:

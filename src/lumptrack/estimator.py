@@ -241,4 +241,4 @@ def propagate(C: np.ndarray, X: np.ndarray, work: np.ndarray) -> np.ndarray:
         ``(δẑ1, ẑ2, η̂)``, shape ``(3, ..., nv)``.
     """
     np.multiply(C, X[:, None], out=work)
-    return work.sum(axis=0)
+    return np.add.reduce(work, axis=0)

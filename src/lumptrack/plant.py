@@ -322,7 +322,7 @@ class RK4Stepper:
         np.multiply(self.friction_sharpness, v, out=tanh)
         np.tanh(tanh, out=tanh)
         work *= self.friction_coefficients
-        return work.sum(axis=0)
+        return np.add.reduce(work, axis=0)
 
     def period(
         self,
@@ -359,7 +359,7 @@ class RK4Stepper:
             for j, c, d in ((1, half, dm), (2, half, dm), (3, h, d1)):
                 vs = np.add(v, np.multiply(c, ka[j - 1], out=kv[j]), out=kv[j])
                 ka[j][...] = acceleration(integrate(q, c * kv[j - 1]), vs, d - friction(vs))
-            step = np.multiply(self._K, self._weights).sum(axis=0)
+            step = np.add.reduce(np.multiply(self._K, self._weights), axis=0)
             step *= h / 6.0
             q = integrate(q, step[0])
             v = v + step[1]
