@@ -270,17 +270,17 @@ def main(argv=None) -> None:
     parser.add_argument("--repeats", type=int, default=3, help="best of this many")
     args = parser.parse_args(argv)
     if args.short:
-        duration, repeats, runs, seq, mc, late, window = 0.5, 1, 8, 2, 0.5, 1.0, 0.2
-        sizes, scale_duration = (2, 10), 0.2
+        duration, repeats, runs, seq, mc, late, window = 0.2, 1, 4, 1, 0.2, 0.5, 0.1
+        sizes, scale_duration, scale_batch, calls = (2, 5), 0.1, 4, 200
     else:
         duration, repeats, runs, seq, mc, late, window = 20.0, args.repeats, 64, 8, 20.0, 60.0, 10.0
-        sizes, scale_duration = (2, 5, 10, 20, 35, 50), 2.0
+        sizes, scale_duration, scale_batch, calls = (2, 5, 10, 20, 35, 50), 2.0, 16, 2000
     print(f"pinocchio {pin.__version__}, numpy {np.__version__}; best of {repeats}")
     bench_single(("rr", "ur5", "panda"), duration, repeats)
-    bench_update(("rr", "ur5", "panda"), 2000, repeats)
+    bench_update(("rr", "ur5", "panda"), calls, repeats)
     bench_late_slowdown(late, window)
     bench_monte_carlo(runs, mc, repeats, seq)
-    bench_scaling(sizes, scale_duration, repeats, batch=16)
+    bench_scaling(sizes, scale_duration, repeats, batch=scale_batch)
 
 
 if __name__ == "__main__":

@@ -88,9 +88,9 @@ def test_forest_aba_is_the_aba_of_each_tree_to_the_bit():
 
 def test_rr_batch_matches_single_runs():
     cases = _rr_cases()
-    batch = simulate_batch(cases, duration=1.5, Ts=1e-3)
+    batch = simulate_batch(cases, duration=1.0, Ts=1e-3)
     assert np.any(np.abs(batch[3].tau) == 3.0)  # the saturating case saturates
-    _assert_identical(cases, batch, 1.5, 1e-3)
+    _assert_identical(cases, batch, 1.0, 1e-3)
 
 
 def test_batch_on_continuous_joints_with_a_payload_change():

@@ -1,0 +1,31 @@
+"""The benchmark script runs (short horizons) and prints every figure against its floor."""
+
+import importlib.util
+import re
+from pathlib import Path
+
+import numpy as np
+
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench.py"
+
+
+def test_bench_short_prints_every_figure(capsys):
+    spec = importlib.util.spec_from_file_location("bench", BENCH)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    bench.main(["--short"])
+    out = capsys.readouterr().out
+    for title in ("single run", "controller update", "late slowdown", "Monte Carlo", "synthetic"):
+        assert f"== {title}" in out
+    single = re.findall(r"^\s+(rr|ur5|panda)\s+(\d+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)$",
+                        out, re.M)  # fmt: skip
+    assert [row[0] for row in single] == ["rr", "ur5", "panda"]
+    assert [int(row[1]) for row in single] == [2, 6, 7]
+    for _, _, per, rtf, floor, ratio in single:
+        per, rtf, floor, ratio = map(float, (per, rtf, floor, ratio))
+        assert np.isclose(rtf, 1e3 / per, rtol=0.05)  # RTF = Ts / cost per period
+        assert ratio > 1.0  # the loop makes the floor's aba calls and more
+    throughput = re.findall(r":\s+([\d.]+) simulated s / (?:wall|CPU) s", out)
+    assert len(throughput) == 5 and all(float(x) > 0 for x in throughput)
+    scaling = re.findall(r"^\s+(\d+)\s+[\d.]+\s+[\d.]+\s+([\d.]+) \|", out, re.M)
+    assert [int(n) for n, _ in scaling] == [2, 5]
