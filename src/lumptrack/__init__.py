@@ -5,6 +5,7 @@ state η holding everything the controller does not know; a linearizing-like law
 η̂ using only a sign-consistent constant estimate ``A_e`` of the inverse inertia.
 """
 
+from lumptrack.batch import BatchCase, simulate_batch
 from lumptrack.controllers import (
     Controller,
     PerfectController,
@@ -27,6 +28,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ROBOTS",
+    "BatchCase",
     "Controller",
     "EstimatorGains",
     "HighGainEstimator",
@@ -51,5 +53,6 @@ __all__ = [
     "positive_diagonal_A_e",
     "robot_names",
     "simulate",
+    "simulate_batch",
     "tracking_metrics",
 ]
