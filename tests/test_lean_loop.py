@@ -157,3 +157,14 @@ def test_no_late_slowdown_from_subnormal_numbers():
     rate = np.diff(w) / np.diff(f)  # CPU seconds (not wall: the machine is shared) per fraction
     early, late = np.sort(rate[:10])[:3].mean(), np.sort(rate[-10:])[:3].mean()
     assert late < 1.5 * early
+
+
+def test_replacing_the_friction_after_construction_is_seen():
+    r = robot("rr")
+    plant = Plant(r, substeps=2)
+    q, v, tau = r.home(), np.array([0.5, -0.3]), np.zeros(2)
+    plant.step(0.0, q, v, tau, 1e-3)
+    plant.friction = JointFriction.paper("sharp")
+    assert np.array_equal(
+        plant.step(0.0, q, v, tau, 1e-3)[2], reference_step(plant, 0.0, q, v, tau, 1e-3)[2]
+    )

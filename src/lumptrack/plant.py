@@ -162,7 +162,6 @@ class Plant:
                 f"torque_limits must be {nv} values > 0 [N·m] (inf for none), got {limits}"
             )
         self.torque_limits = limits
-        self._lower_limits = -limits
         if int(self.substeps) != self.substeps or self.substeps < 1:
             raise SettingsError(f"substeps must be an integer ≥ 1, got {self.substeps}")
         self.substeps = int(self.substeps)
@@ -173,6 +172,7 @@ class Plant:
         self._space = ConfigurationSpace(self.model)
         self._datas = {id(m): m.createData() for m in self._models()}
         self._rk4 = RK4Stepper.for_friction(self.friction)
+        self._rk4_friction = self.friction
 
     def _models(self) -> list[pin.Model]:
         return [self.model, *(c.model for c in self.changes)]
@@ -185,6 +185,9 @@ class Plant:
     @property
     def stepper(self) -> RK4Stepper:
         """The RK4 integrator of one period, with this plant's friction."""
+        if self._rk4_friction is not self.friction:  # the friction was replaced
+            self._rk4 = RK4Stepper.for_friction(self.friction.for_joints(self.nv))
+            self._rk4_friction = self.friction
         return self._rk4
 
     @property
@@ -202,7 +205,8 @@ class Plant:
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         """Clip a commanded torque to the actuator limits [N·m]."""
-        return np.minimum(np.maximum(tau, self._lower_limits), self.torque_limits)
+        limits = self.torque_limits
+        return np.minimum(np.maximum(tau, -limits), limits)
 
     def acceleration(
         self,
@@ -237,7 +241,7 @@ class Plant:
         data = self._datas[id(model)]
         h = dt / self.substeps
         base = tau + self.disturbance.torque(stage_times(t, h, self.substeps))
-        return self._rk4.period(
+        return self.stepper.period(
             lambda qs, vs, total: pin.aba(model, data, qs, vs, total),
             self._space.integrate,
             q,
