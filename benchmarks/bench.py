@@ -196,8 +196,10 @@ def bench_monte_carlo(runs: int, duration: float, repeats: int, sequential_runs:
     forest = forest_model([perturbed_model(robot, mass_scale=1.2)] * runs)
     periods = int(round(duration / TS))
     floor = aba_floor(forest, np.tile(robot.home(), runs), periods * 4 * SUBSTEPS, repeats)
+    cpu = best_of(repeats, lambda: _batched(range(runs), duration))
     for label, simulated, wall in rows:
         print(f"{label:>34}: {simulated / wall:8.1f} simulated s / wall s")
+    print(f"{'batched, 1 process':>34}: {total / cpu:8.1f} simulated s / CPU s")
     label = "floor: the batch's aba calls alone"
     print(f"{label:>34}: {total / floor:8.1f} simulated s / CPU s (1 core)")
 
@@ -206,21 +208,25 @@ def bench_monte_carlo(runs: int, duration: float, repeats: int, sequential_runs:
 
 
 def chain_urdf(n: int) -> str:
-    """A serial chain of ``n`` revolute joints (axes alternating y and z), 1 kg links."""
+    """A hanging serial chain of ``n`` revolute joints (axes alternating y and x), 0.1 m links.
+
+    It hangs straight down at q = 0, so the gravity torque there is zero and the
+    equilibrium stable, whatever ``n``.
+    """
     links = ['<link name="base"/>']
     joints = []
     for i in range(n):
-        axis = "0 1 0" if i % 2 == 0 else "0 0 1"
+        axis = "0 1 0" if i % 2 == 0 else "1 0 0"
         links.append(
-            f'<link name="l{i}"><inertial><origin xyz="0.05 0 0"/>'
-            f'<mass value="{1.0 / (1 + 0.05 * i):.4f}"/><inertia ixx="1e-3" iyy="2e-3" izz="2e-3"'
-            ' ixy="0" ixz="0" iyz="0"/></inertial></link>'
+            f'<link name="l{i}"><inertial><origin xyz="0 0 -0.05"/><mass value="1.0"/>'
+            '<inertia ixx="0.01" iyy="0.01" izz="0.005" ixy="0" ixz="0" iyz="0"/>'
+            "</inertial></link>"
         )
         parent = "base" if i == 0 else f"l{i - 1}"
         joints.append(
             f'<joint name="j{i}" type="revolute"><parent link="{parent}"/><child link="l{i}"/>'
-            f'<origin xyz="{0.0 if i == 0 else 0.1} 0 0"/><axis xyz="{axis}"/>'
-            '<limit lower="-3" upper="3" effort="1000" velocity="10"/></joint>'
+            f'<origin xyz="0 0 {0.0 if i == 0 else -0.1}"/><axis xyz="{axis}"/>'
+            '<limit lower="-3" upper="3" effort="10000" velocity="10"/></joint>'
         )
     return f'<robot name="chain{n}">{"".join(links)}{"".join(joints)}</robot>'
 
@@ -238,24 +244,34 @@ def bench_scaling(sizes, duration: float, repeats: int, batch: int) -> None:
             path = Path(folder) / f"chain{n}.urdf"
             path.write_text(chain_urdf(n))
             robot = load_robot(path)
-            sc = arm_tracking_scenario(robot, substeps=SUBSTEPS, Ts=TS)
+            sc = arm_tracking_scenario(robot, substeps=SUBSTEPS, Ts=TS, amplitude=0.05)
+            # the scenario's viscous friction 2 M_ii/s is stiff for RK4 on a long chain (its
+            # light distal modes see the base's large coefficient): a plain 0.1 N·m·s/rad
+            f = sc.plant.friction
+            friction = JointFriction(
+                0.1, f.coulomb, f.coulomb_sharpness, f.stribeck, f.stribeck_sharpness
+            )
+            plant = Plant(
+                robot, model=sc.plant.model, friction=friction,
+                disturbance=sc.plant.disturbance, substeps=SUBSTEPS,
+            )  # fmt: skip
             ctrl = RobustTrackingController(
                 robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, TS
             )
 
-            def single(sc=sc, ctrl=ctrl):
-                simulate(sc.plant, ctrl, sc.reference, duration=duration, Ts=TS)
+            def single(plant=plant, ctrl=ctrl, ref=sc.reference):
+                simulate(plant, ctrl, ref, duration=duration, Ts=TS)
 
-            cases = [BatchCase(sc.plant, ctrl, sc.reference)] * batch
+            cases = [BatchCase(plant, ctrl, sc.reference)] * batch
 
             def batched(cases=cases):
                 simulate_batch(cases, duration=duration, Ts=TS)
 
             calls = periods * 4 * SUBSTEPS
             wall = best_of(repeats, single)
-            floor = aba_floor(sc.plant.model, robot.home(), calls, repeats)
+            floor = aba_floor(plant.model, robot.home(), calls, repeats)
             bwall = best_of(repeats, batched)
-            forest = forest_model([sc.plant.model] * batch)
+            forest = forest_model([plant.model] * batch)
             bfloor = aba_floor(forest, np.tile(robot.home(), batch), calls, repeats)
             per = 1e6 / periods
             print(

@@ -26,6 +26,6 @@ def test_bench_short_prints_every_figure(capsys):
         assert np.isclose(rtf, 1e3 / per, rtol=0.05)  # RTF = Ts / cost per period
         assert ratio > 1.0  # the loop makes the floor's aba calls and more
     throughput = re.findall(r":\s+([\d.]+) simulated s / (?:wall|CPU) s", out)
-    assert len(throughput) == 5 and all(float(x) > 0 for x in throughput)
+    assert len(throughput) == 6 and all(float(x) > 0 for x in throughput)
     scaling = re.findall(r"^\s+(\d+)\s+[\d.]+\s+[\d.]+\s+([\d.]+) \|", out, re.M)
     assert [int(n) for n, _ in scaling] == [2, 5]
