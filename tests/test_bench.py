@@ -2,6 +2,7 @@
 
 import importlib.util
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -9,13 +10,14 @@ import numpy as np
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench.py"
 
 
-def test_bench_short_prints_every_figure(capsys):
+def test_bench_short_prints_every_figure(capsys, monkeypatch):
     spec = importlib.util.spec_from_file_location("bench", BENCH)
     bench = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "bench", bench)  # the worker processes pickle by name
     spec.loader.exec_module(bench)
     bench.main(["--short"])
     out = capsys.readouterr().out
-    for title in ("single run", "controller update", "late slowdown", "Monte Carlo", "synthetic"):
+    for title in ("single run", "controller update", "late slowdown", "Monte Carlo", "cost per"):
         assert f"== {title}" in out
     single = re.findall(r"^\s+(rr|ur5|panda)\s+(\d+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)$",
                         out, re.M)  # fmt: skip
