@@ -4,6 +4,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from lumptrack import batch
 from lumptrack.batch import BatchCase, forest_model, simulate_batch
 from lumptrack.controllers import PerfectController, RobustTrackingController, TrackingGains
 from lumptrack.disturbances import SinusoidalDisturbance
@@ -93,7 +94,14 @@ def test_rr_batch_matches_single_runs():
     _assert_identical(cases, batch, 1.0, 1e-3)
 
 
-def test_batch_on_continuous_joints_with_a_payload_change():
+def test_batch_split_over_several_forests_matches_too(monkeypatch):
+    monkeypatch.setattr(batch, "FOREST_JOINTS", 4)  # two RR arms per forest
+    cases = _rr_cases()
+    _assert_identical(cases, simulate_batch(cases, duration=0.3, Ts=1e-3), 0.3, 1e-3)
+
+
+def test_batch_on_continuous_joints_with_a_payload_change(monkeypatch):
+    monkeypatch.setattr(batch, "FOREST_JOINTS", 12)  # the kinova has 6: two forests
     r = robot("kinova")
     sc = arm_tracking_scenario(r)
     cases = []

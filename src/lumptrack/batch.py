@@ -5,8 +5,9 @@ references, gains or disturbances. Run one by one, each period costs a few dozen
 calls on arrays of ``nv`` numbers, and the interpreter, not the dynamics, sets the pace.
 :func:`simulate_batch` steps ``B`` cases at once: the estimator, the law, friction and
 the RK4 stages are array operations over ``(B, nv)``, and the rigid-body dynamics of
-all cases is one ``pin.aba`` call on a *forest*: one Pinocchio model holding the ``B``
-true arms as independent kinematic trees hanging from the universe.
+all cases is one ``pin.aba`` call per *forest*: a Pinocchio model holding many of the
+true arms as independent kinematic trees hanging from the universe (up to
+:data:`FOREST_JOINTS` joints each).
 
 Why a forest and not ``pin.abaInParallel``: a ``pin.ModelPool`` holds one model per
 *thread* (the batch is split over threads that all run the pool's model), so it cannot
@@ -31,7 +32,6 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from lumptrack.configuration import ConfigurationSpace
 from lumptrack.controllers import RobustTrackingController, check_A_e, diagonal_of, matvec
 from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.estimator import check_period, propagate
@@ -41,6 +41,9 @@ from lumptrack.simulate import DIVERGENCE_SPEED, SimulationResult, _diverged
 
 DISTURBANCE_CHUNK = 1000
 """Periods whose disturbance torques are evaluated in one call per case."""
+
+FOREST_JOINTS = 128
+"""Most joints in one forest model (one ``aba`` call per forest and RK4 stage)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,27 +96,44 @@ def forest_model(models: Sequence[pin.Model]) -> pin.Model:
 
 
 class _Forest:
-    """The true models of all cases in force over one interval, as one forest."""
+    """The true models of all cases in force over one interval, as forests.
+
+    Pinocchio's ``createData`` grows faster than cubically with the number of joints
+    (7 s for 560), so the cases are split into forests of at most
+    :data:`FOREST_JOINTS` joints; each costs one ``aba`` call per stage.
+    """
 
     def __init__(self, models: Sequence[pin.Model], batch: int, nq: int, nv: int):
-        self.model = forest_model(models)
-        self.data = self.model.createData()
-        self.space = ConfigurationSpace(self.model)
-        self._q, self._v = (batch, nq), (batch, nv)
+        per = max(1, FOREST_JOINTS // nv)
+        self.groups = [(i, min(i + per, batch)) for i in range(0, batch, per)]
+        self.models = [forest_model(models[a:b]) for a, b in self.groups]
+        self.datas = [m.createData() for m in self.models]
+        self.is_vector_space = nq == nv
+        self._nq, self._nv, self._batch = nq, nv, batch
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        a = pin.aba(self.model, self.data, q.reshape(-1), v.reshape(-1), tau.reshape(-1))
-        return a.reshape(self._v)
+        a = np.empty((self._batch, self._nv))
+        for (i, j), model, data in zip(self.groups, self.models, self.datas, strict=True):
+            a[i:j] = pin.aba(model, data, q[i:j].ravel(), v[i:j].ravel(), tau[i:j].ravel()).reshape(
+                j - i, -1
+            )
+        return a
 
     def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        if self.space.is_vector_space:
+        if self.is_vector_space:
             return q + dq
-        return pin.integrate(self.model, q.reshape(-1), dq.reshape(-1)).reshape(self._q)
+        out = np.empty((self._batch, self._nq))
+        for (i, j), model in zip(self.groups, self.models, strict=True):
+            out[i:j] = pin.integrate(model, q[i:j].ravel(), dq[i:j].ravel()).reshape(j - i, -1)
+        return out
 
     def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-        if self.space.is_vector_space:
+        if self.is_vector_space:
             return q1 - q0
-        return pin.difference(self.model, q0.reshape(-1), q1.reshape(-1)).reshape(self._v)
+        out = np.empty((self._batch, self._nv))
+        for (i, j), model in zip(self.groups, self.models, strict=True):
+            out[i:j] = pin.difference(model, q0[i:j].ravel(), q1[i:j].ravel()).reshape(j - i, -1)
+        return out
 
 
 def simulate_batch(
