@@ -194,8 +194,12 @@ class HighGainEstimator:
         X, space = self._inputs, self.space
         X[0] = self.velocity
         X[1] = self.eta
-        X[2] = space.difference(self.position, y_start)
-        X[3] = space.difference(y_start, y_end)
+        if space.is_vector_space:  # the differences straight into the input rows
+            np.subtract(y_start, self.position, out=X[2])
+            np.subtract(y_end, y_start, out=X[3])
+        else:
+            X[2] = space.difference(self.position, y_start)
+            X[3] = space.difference(y_start, y_end)
         X[4] = u
         out = propagate(self.coefficients, X, self._products)
         self.position = space.integrate(self.position, out[0])
