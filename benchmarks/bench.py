@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from lumptrack.batch import BatchCase, forest_model, simulate_batch
+from lumptrack.batch import BatchCase, _Forest, simulate_batch
 from lumptrack.controllers import ReferenceSample, RobustTrackingController
 from lumptrack.disturbances import SinusoidalDisturbance
 from lumptrack.friction import JointFriction
@@ -56,6 +56,26 @@ def aba_floor(model: pin.Model, q: np.ndarray, calls: int, repeats: int) -> floa
     def loop():
         for _ in range(calls):
             pin.aba(model, data, q, v, tau)
+
+    return best_of(repeats, loop)
+
+
+def batch_aba_floor(model: pin.Model, q: np.ndarray, batch: int, calls: int, repeats: int) -> float:
+    """CPU time [s] of the bare ``pin.aba`` calls a batch of ``batch`` copies makes.
+
+    The batch splits its cases over forests of at most ``FOREST_JOINTS`` joints, one
+    ``aba`` call each per stage; so does this floor.
+    """
+    forest = _Forest([model] * batch, batch, model.nq, model.nv)
+    inputs = [
+        (m, d, np.tile(q, j - i), np.full(m.nv, 0.1), np.ones(m.nv))
+        for (i, j), m, d in zip(forest.groups, forest.models, forest.datas, strict=True)
+    ]
+
+    def loop():
+        for _ in range(calls):
+            for m, d, qf, vf, tf in inputs:
+                pin.aba(m, d, qf, vf, tf)
 
     return best_of(repeats, loop)
 
@@ -193,9 +213,9 @@ def bench_monte_carlo(runs: int, duration: float, repeats: int, sequential_runs:
          best_of(repeats, lambda: _on_workers(_batched, runs, duration, 2), wall)),
     ]  # fmt: skip
     robot = load_robot("rr")
-    forest = forest_model([perturbed_model(robot, mass_scale=1.2)] * runs)
     periods = int(round(duration / TS))
-    floor = aba_floor(forest, np.tile(robot.home(), runs), periods * 4 * SUBSTEPS, repeats)
+    model = perturbed_model(robot, mass_scale=1.2)
+    floor = batch_aba_floor(model, robot.home(), runs, periods * 4 * SUBSTEPS, repeats)
     cpu = best_of(repeats, lambda: _batched(range(runs), duration))
     for label, simulated, wall in rows:
         print(f"{label:>34}: {simulated / wall:8.1f} simulated s / wall s")
@@ -271,8 +291,7 @@ def bench_scaling(sizes, duration: float, repeats: int, batch: int) -> None:
             wall = best_of(repeats, single)
             floor = aba_floor(plant.model, robot.home(), calls, repeats)
             bwall = best_of(repeats, batched)
-            forest = forest_model([plant.model] * batch)
-            bfloor = aba_floor(forest, np.tile(robot.home(), batch), calls, repeats)
+            bfloor = batch_aba_floor(plant.model, robot.home(), batch, calls, repeats)
             per = 1e6 / periods
             print(
                 f"{n:>3} {wall * per:>10.1f} {floor * per:>9.1f} {wall / floor:>6.2f} | "
