@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from lumptrack.batch import BatchCase, _Forest, simulate_batch
+from lumptrack.batch import BatchCase, ForestDynamics, simulate_batch
 from lumptrack.controllers import ReferenceSample, RobustTrackingController
 from lumptrack.disturbances import SinusoidalDisturbance
 from lumptrack.friction import JointFriction
@@ -66,7 +66,7 @@ def batch_aba_floor(model: pin.Model, q: np.ndarray, batch: int, calls: int, rep
     The batch splits its cases over forests of at most ``FOREST_JOINTS`` joints, one
     ``aba`` call each per stage; so does this floor.
     """
-    forest = _Forest([model] * batch, batch, model.nq, model.nv)
+    forest = ForestDynamics([model] * batch, batch, model.nq, model.nv)
     inputs = [
         (m, d, np.tile(q, j - i), np.full(m.nv, 0.1), np.ones(m.nv))
         for (i, j), m, d in zip(forest.groups, forest.models, forest.datas, strict=True)

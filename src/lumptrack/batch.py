@@ -95,12 +95,23 @@ def forest_model(models: Sequence[pin.Model]) -> pin.Model:
     return forest
 
 
-class _Forest:
-    """The true models of all cases in force over one interval, as forests.
+class ForestDynamics:
+    """Dynamics and configuration arithmetic of ``batch`` arms, stored as forests.
 
     Pinocchio's ``createData`` grows faster than cubically with the number of joints
     (7 s for 560), so the cases are split into forests of at most
     :data:`FOREST_JOINTS` joints; each costs one ``aba`` call per stage.
+
+    Args:
+        models: The true model of each case, same structure.
+        batch: Number of cases.
+        nq: Configuration size of one arm.
+        nv: Velocity size of one arm.
+
+    Attributes:
+        groups: ``(first, last + 1)`` case indices held by each forest.
+        models: The forest models.
+        datas: Their data.
     """
 
     def __init__(self, models: Sequence[pin.Model], batch: int, nq: int, nv: int):
@@ -112,6 +123,7 @@ class _Forest:
         self._nq, self._nv, self._batch = nq, nv, batch
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """ABA of every case [rad/s²], ``(batch, nv)``, from ``(batch, nq)``, ``(batch, nv)``."""
         a = np.empty((self._batch, self._nv))
         for (i, j), model, data in zip(self.groups, self.models, self.datas, strict=True):
             a[i:j] = pin.aba(model, data, q[i:j].ravel(), v[i:j].ravel(), tau[i:j].ravel()).reshape(
@@ -120,6 +132,7 @@ class _Forest:
         return a
 
     def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """``q ⊕ dq`` of every case, ``(batch, nq)``."""
         if self.is_vector_space:
             return q + dq
         out = np.empty((self._batch, self._nq))
@@ -128,6 +141,7 @@ class _Forest:
         return out
 
     def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        """``q1 ⊖ q0`` of every case, ``(batch, nv)``."""
         if self.is_vector_space:
             return q1 - q0
         out = np.empty((self._batch, self._nv))
@@ -195,13 +209,13 @@ def simulate_batch(
     )
     # the forest changes only when some case's true model does
     switches = sorted({c.time for p in plants for c in p.changes if c.time > 0.0})
-    forests: dict[tuple[int, ...], _Forest] = {}
+    forests: dict[tuple[int, ...], ForestDynamics] = {}
 
-    def forest_at(time: float) -> _Forest:
+    def forest_at(time: float) -> ForestDynamics:
         models = [p.model_at(time) for p in plants]
         key = tuple(id(m) for m in models)
         if key not in forests:
-            forests[key] = _Forest(models, B, nq, nv)
+            forests[key] = ForestDynamics(models, B, nq, nv)
         return forests[key]
 
     q = np.stack(
