@@ -5,6 +5,7 @@ state η holding everything the controller does not know; a linearizing-like law
 η̂ using only a sign-consistent constant estimate ``A_e`` of the inverse inertia.
 """
 
+from lumptrack.batch import BatchCase, simulate_batch
 from lumptrack.controllers import (
     ComputedTorqueController,
     Controller,
@@ -38,6 +39,7 @@ from lumptrack.tuning import certify_A_e, design_gains, propose_diagonal_A_e
 __version__ = "0.1.0"
 
 __all__ = [
+    "BatchCase",
     "CartesianDuffingReference",
     "ComputedTorqueController",
     "Controller",
@@ -78,5 +80,6 @@ __all__ = [
     "propose_diagonal_A_e",
     "robot_names",
     "simulate",
+    "simulate_batch",
     "tracking_metrics",
 ]

@@ -12,7 +12,7 @@ effort fields. Positions move on the configuration manifold with a fixed-step RK
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -199,6 +199,8 @@ class Plant:
             validate_model(model, f"{self.robot.name} ({label})")
         self._space = ConfigurationSpace(self.model)
         self._datas = {id(m): m.createData() for m in self._models()}
+        self._rk4 = RK4Stepper.for_friction(self.friction)
+        self._rk4_friction = self.friction
 
     def _models(self) -> list[pin.Model]:
         return [self.model, *(c.model for c in self.changes)]
@@ -207,6 +209,14 @@ class Plant:
     def nv(self) -> int:
         """Number of joints."""
         return self.robot.nv
+
+    @property
+    def stepper(self) -> RK4Stepper:
+        """The RK4 integrator of one period, with this plant's friction."""
+        if self._rk4_friction is not self.friction:  # the friction was replaced
+            self._rk4 = RK4Stepper.for_friction(self.friction.for_joints(self.nv))
+            self._rk4_friction = self.friction
+        return self._rk4
 
     @property
     def space(self) -> ConfigurationSpace:
@@ -223,7 +233,8 @@ class Plant:
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         """Clip a commanded torque to the actuator limits [N·m]."""
-        return np.clip(tau, -self.torque_limits, self.torque_limits)
+        limits = self.torque_limits
+        return np.minimum(np.maximum(tau, -limits), limits)
 
     def acceleration(
         self,
@@ -256,31 +267,16 @@ class Plant:
         """
         model = self.model_at(t)
         data = self._datas[id(model)]
-        space = self._space
-        friction = self.friction.torque
-        disturbance = self.disturbance.torque
         h = dt / self.substeps
-        a0 = None
-        for i in range(self.substeps):
-            ti = t + i * h
-            d0, dm, d1 = disturbance(ti), disturbance(ti + 0.5 * h), disturbance(ti + h)
-            k1v = v
-            k1a = pin.aba(model, data, q, v, tau + d0 - friction(v))
-            if a0 is None:
-                a0 = k1a.copy()
-            k2v = v + 0.5 * h * k1a
-            k2a = pin.aba(
-                model, data, space.integrate(q, 0.5 * h * k1v), k2v, tau + dm - friction(k2v)
-            )
-            k3v = v + 0.5 * h * k2a
-            k3a = pin.aba(
-                model, data, space.integrate(q, 0.5 * h * k2v), k3v, tau + dm - friction(k3v)
-            )
-            k4v = v + h * k3a
-            k4a = pin.aba(model, data, space.integrate(q, h * k3v), k4v, tau + d1 - friction(k4v))
-            q = space.integrate(q, (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
-            v = v + (h / 6.0) * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
-        return q, v, a0
+        base = tau + self.disturbance.torque(stage_times(t, h, self.substeps))
+        return self.stepper.period(
+            lambda qs, vs, total: pin.aba(model, data, qs, vs, total),
+            self._space.integrate,
+            q,
+            v,
+            base,
+            h,
+        )
 
     def energy(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> float:
         """Kinetic plus potential energy of the true model [J]."""
@@ -289,3 +285,114 @@ class Plant:
         return float(
             pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
         )
+
+
+# -- the RK4 kernel, shared with lumptrack.batch -------------------------------------------
+
+
+def stage_times(t: float, h: float, substeps: int) -> np.ndarray:
+    """Times [s] at which RK4 evaluates τ_d over one period, shape ``(3 substeps,)``.
+
+    Substep ``i`` starts at ``t_i = t + i h`` and samples ``t_i``, ``t_i + h/2`` and
+    ``t_i + h`` (its stages 2 and 3 share the midpoint).
+    """
+    out = np.empty(3 * substeps)
+    for i in range(substeps):
+        ti = t + i * h
+        out[3 * i : 3 * i + 3] = (ti, ti + 0.5 * h, ti + h)
+    return out
+
+
+class RK4Stepper:
+    """Classic RK4 over one control period, for one arm or a batch of them.
+
+    The friction is stacked as ``B(q̇) = Σ_j C_j g_j(q̇)`` with
+    ``g = (q̇, tanh(s1 q̇), tanh(s2 q̇))`` and summed in the order of
+    :meth:`JointFriction.torque`, so both give the same bits in five array operations.
+    Scratch arrays are allocated once. Every array may carry leading batch axes; the
+    arithmetic is elementwise in the batch, so a batch row gets exactly the bits of the
+    same arm stepped alone.
+
+    Args:
+        friction_coefficients: (Bν, Bf1, Bf2), shape ``(3, *shape)``.
+        friction_sharpness: (s1, s2) [s/rad], shape ``(2, *shape)``.
+        shape: Shape of a velocity: ``(nv,)`` or ``(batch, nv)``.
+
+    Attributes:
+        friction_coefficients: ``(3, *shape)``.
+        friction_sharpness: ``(2, *shape)`` [s/rad].
+    """
+
+    def __init__(self, friction_coefficients: np.ndarray, friction_sharpness: np.ndarray, shape):
+        self.shape = tuple(shape)
+        self.friction_coefficients = np.ascontiguousarray(
+            np.broadcast_to(friction_coefficients, (3, *shape))
+        )
+        self.friction_sharpness = np.ascontiguousarray(
+            np.broadcast_to(friction_sharpness, (2, *shape))
+        )
+        self._K = K = np.empty((4, 2, *shape))  # stage j: (k_v, k_a)
+        self._kv = [K[j, 0] for j in range(4)]
+        self._ka = [K[j, 1] for j in range(4)]
+        self._weights = np.array([1.0, 2.0, 2.0, 1.0]).reshape((4,) + (1,) * (K.ndim - 1))
+        self._work = np.empty((3, *shape))
+        self._work_v, self._work_tanh = self._work[0], self._work[1:]
+
+    @classmethod
+    def for_friction(cls, friction: JointFriction) -> RK4Stepper:
+        """Stepper of one arm with this friction."""
+        return cls(
+            np.stack([friction.viscous, friction.coulomb, friction.stribeck]),
+            np.stack([friction.coulomb_sharpness, friction.stribeck_sharpness]),
+            (friction.nv,),
+        )
+
+    def friction(self, v: np.ndarray) -> np.ndarray:
+        """B(q̇) [N·m], same bits as :meth:`JointFriction.torque`."""
+        work, tanh = self._work, self._work_tanh
+        self._work_v[...] = v
+        np.multiply(self.friction_sharpness, v, out=tanh)
+        np.tanh(tanh, out=tanh)
+        work *= self.friction_coefficients
+        return np.add.reduce(work, axis=0)
+
+    def period(
+        self,
+        acceleration: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
+        integrate: Callable[[np.ndarray, np.ndarray], np.ndarray],
+        q: np.ndarray,
+        v: np.ndarray,
+        base: np.ndarray,
+        h: float,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """RK4 substeps over one period.
+
+        Args:
+            acceleration: ``(q, v, τ_total) → q̈`` of the rigid body [rad/s²].
+            integrate: ``(q, dq) → q ⊕ dq`` on the configuration space.
+            q: Configuration at the period start, ``(..., nq)``.
+            v: Velocity [rad/s], ``shape``.
+            base: Applied torque plus τ_d at :func:`stage_times` [N·m],
+                ``(3 substeps, *shape)``.
+            h: Substep [s].
+
+        Returns:
+            ``(q, v, a0)`` at the period end, and the acceleration at its start [rad/s²].
+        """
+        kv, ka, friction = self._kv, self._ka, self.friction
+        half = 0.5 * h
+        a0 = None
+        for i in range(base.shape[0] // 3):
+            dm, d1 = base[3 * i + 1], base[3 * i + 2]
+            kv[0][...] = v
+            ka[0][...] = acceleration(q, v, base[3 * i] - friction(v))
+            if a0 is None:
+                a0 = ka[0].copy()
+            for j, c, d in ((1, half, dm), (2, half, dm), (3, h, d1)):
+                vs = np.add(v, np.multiply(c, ka[j - 1], out=kv[j]), out=kv[j])
+                ka[j][...] = acceleration(integrate(q, c * kv[j - 1]), vs, d - friction(vs))
+            step = np.add.reduce(np.multiply(self._K, self._weights), axis=0)
+            step *= h / 6.0
+            q = integrate(q, step[0])
+            v = v + step[1]
+        return q, v, a0
