@@ -28,5 +28,8 @@ def test_notebook_is_stored_without_outputs_and_runs(name, monkeypatch):
     assert not [o for o in outputs if o.output_type == "error"]
     images = [o for o in outputs if o.output_type == "display_data" and "image/png" in o.data]
     assert len(images) == 7
+    snapshots = [o for o in outputs if "text/html" in o.get("data", {})]
+    assert any("<iframe srcdoc=" in o.data["text/html"] and "meshcat" in o.data["text/html"]
+               for o in snapshots)  # fmt: skip
     text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
     assert "robust_payload" in text and "RMS ws [mm]" in text and "error ÷" in text
