@@ -28,6 +28,8 @@ from lumptrack.batch import BatchCase, ForestDynamics, simulate_batch
 from lumptrack.controllers import ReferenceSample, RobustTrackingController
 from lumptrack.disturbances import SinusoidalDisturbance
 from lumptrack.friction import JointFriction
+from lumptrack.paper import SUBSTEPS as PAPER_SUBSTEPS
+from lumptrack.paper import paper_scenario
 from lumptrack.plant import Plant, perturbed_model
 from lumptrack.references import SinusoidalJointReference
 from lumptrack.robots import load_robot
@@ -91,41 +93,49 @@ def rr_paper_plant(robot, mass_scale: float = 1.2, disturbance_scale: float = 1.
         model=perturbed_model(robot, mass_scale=mass_scale),
         friction=JointFriction.paper("literal"),
         disturbance=SinusoidalDisturbance(disturbance_scale * paper.amplitude, frequency=1.0),
-        substeps=SUBSTEPS,
+        substeps=PAPER_SUBSTEPS["literal"],
     )
 
 
 def single_run_setup(name: str):
+    """(robot, plant, controller, reference, q0): the paper scenario itself for ``"rr"``."""
+    if name == "rr":
+        s = paper_scenario(horizon=65.0)
+        return s.robot, s.plant, s.robust(), s.reference, s.q0
     robot = load_robot(name)
     sc = arm_tracking_scenario(robot, substeps=SUBSTEPS, Ts=TS)
-    plant = rr_paper_plant(robot) if name == "rr" else sc.plant
     ctrl = RobustTrackingController(robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, TS)
-    return robot, plant, ctrl, sc.reference
+    return robot, sc.plant, ctrl, sc.reference, None
 
 
 def bench_single(names, duration: float, repeats: int) -> None:
-    print(f"\n== single run: {duration:g} s at Ts = 1 ms, {SUBSTEPS} RK4 substeps ==")
+    print(f"\n== single run: {duration:g} s at Ts = 1 ms, the scenario's RK4 substeps ==")
     print("target: RR RTF >= 20 and <= 5x the aba floor; UR5 <= 3x")
     print(
-        f"{'robot':>8} {'nv':>3} {'us/period':>10} {'RTF':>6} {'floor us':>9} {'ratio':>6}  (CPU)"
+        f"{'robot':>8} {'nv':>3} {'sub':>3} {'us/period':>10} {'RTF':>6} {'floor us':>9} "
+        f"{'ratio':>6}  (CPU)"
     )
     periods = int(round(duration / TS))
     for name in names:
-        robot, plant, ctrl, ref = single_run_setup(name)
-        wall = best_of(repeats, lambda: simulate(plant, ctrl, ref, duration=duration, Ts=TS))  # noqa: B023
-        floor = aba_floor(plant.model, robot.home(), periods * 4 * SUBSTEPS, repeats)
+        robot, plant, ctrl, ref, q0 = single_run_setup(name)
+        wall = best_of(
+            repeats,
+            lambda: simulate(plant, ctrl, ref, duration=duration, Ts=TS, q0=q0),  # noqa: B023
+        )
+        floor = aba_floor(plant.model, robot.home(), periods * 4 * plant.substeps, repeats)
         print(
-            f"{name:>8} {robot.nv:>3} {wall / periods * 1e6:>10.1f} {duration / wall:>6.1f} "
+            f"{name:>8} {robot.nv:>3} {plant.substeps:>3} {wall / periods * 1e6:>10.1f} "
+            f"{duration / wall:>6.1f} "
             f"{floor / periods * 1e6:>9.1f} {wall / floor:>6.2f}"
         )
 
 
 def bench_late_slowdown(duration: float, window: float) -> None:
     print(f"\n== late slowdown: RR paper run of {duration:g} s, first vs last {window:g} s ==")
-    robot, plant, ctrl, ref = single_run_setup("rr")
+    robot, plant, ctrl, ref, q0 = single_run_setup("rr")
     marks = []
     simulate(
-        plant, ctrl, ref, duration=duration, Ts=TS,
+        plant, ctrl, ref, duration=duration, Ts=TS, q0=q0,
         progress=lambda f: marks.append((f * duration, time.process_time())),
     )  # fmt: skip
     t, w = np.array(marks).T
@@ -139,7 +149,7 @@ def bench_update(names, calls: int, repeats: int) -> None:
     print("\n== controller update alone (estimator + law) ==")
     print("target: <= 15 us/call for n = 6")
     for name in names:
-        robot, _, ctrl, ref = single_run_setup(name)
+        robot, _, ctrl, ref, _ = single_run_setup(name)
         t = np.arange(calls) * TS
         q_r, v_r, a_r = ref.evaluate(t)
         samples = [ReferenceSample(q_r[k], v_r[k], a_r[k]) for k in range(calls)]

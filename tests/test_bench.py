@@ -19,11 +19,14 @@ def test_bench_short_prints_every_figure(capsys, monkeypatch):
     out = capsys.readouterr().out
     for title in ("single run", "controller update", "late slowdown", "Monte Carlo", "cost per"):
         assert f"== {title}" in out
-    single = re.findall(r"^\s+(rr|ur5|panda)\s+(\d+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)$",
-                        out, re.M)  # fmt: skip
+    single = re.findall(
+        r"^\s+(rr|ur5|panda)\s+(\d+)\s+(\d+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)$",
+        out, re.M,
+    )  # fmt: skip
     assert [row[0] for row in single] == ["rr", "ur5", "panda"]
     assert [int(row[1]) for row in single] == [2, 6, 7]
-    for _, _, per, rtf, floor, ratio in single:
+    assert [int(row[2]) for row in single] == [1, 2, 2]  # the scenarios' RK4 substeps
+    for _, _, _, per, rtf, floor, ratio in single:
         per, rtf, floor, ratio = map(float, (per, rtf, floor, ratio))
         assert np.isclose(rtf, 1e3 / per, rtol=0.05)  # RTF = Ts / cost per period
         assert ratio > 1.0  # the loop makes the floor's aba calls and more

@@ -131,7 +131,7 @@ def test_sharp_friction_is_integrated_accurately_and_still_tracked():
     # changes by 3 % when doubled, so this check can fail.
     s = paper.paper_scenario(friction="sharp", horizon=5.0)
     check = paper.substep_check(s, duration=4.2, transient=2.5)
-    assert check.rms_change < 0.01, check
+    assert check.rms_change < 0.01 and check.max_change < 0.01, check
     assert check.base["rms_workspace_error_mm"] < 1.0
     assert check.base["max_workspace_error_mm"] < 3.0
 

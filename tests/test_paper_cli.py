@@ -61,7 +61,7 @@ def test_metrics_json_has_the_issues_schema(paper_run):
     assert sweep[0]["rms_workspace_error_mm"] > sweep[3]["rms_workspace_error_mm"]
     assert doc["scenario"]["friction"] == "literal" and doc["scenario"]["duration_s"] == 1.0
     check = doc["substep_check"]
-    assert check["substeps"] == [2, 4] and check["rms_change"] < 0.01
+    assert check["substeps"] == [1, 2] and check["rms_change"] < 0.01
     assert np.isclose(
         check["rms_workspace_error_mm"][0], doc["controllers"]["robust"]["rms_workspace_error_mm"]
     )
@@ -102,7 +102,7 @@ def test_table_and_progress_are_printed(paper_run):
     assert "RMS ws [mm]" in stdout and "peak τ [N·m]" in stdout
     for name in CONTROLLER_NAMES:
         assert f"\n{name} " in stdout
-    assert "λ study" in stdout and "diverged" in stdout and "substeps 2 → 4" in stdout
+    assert "λ study" in stdout and "diverged" in stdout and "substeps 1 → 2" in stdout
     assert "100%" in stderr and "robust" in stderr
 
 

@@ -9,10 +9,13 @@ the paper prints nothing, and the reason is given with it (DESIGN.md §6):
   reading ``tanh(ω q̇)`` by default, the *sharp* reading ``tanh(q̇/ω)`` on request, and
   the 8 / 7 N·m sinusoidal disturbances at 1 rad/s. These are large for this arm: with
   P2 ≈ 0.011 kg·m², η on joint 2 is several hundred rad/s².
-- *Substeps* of the plant's RK4 per period: 2 for the literal friction (the RMS
-  workspace error is unchanged to 1e-5 relative from 1 to 4 substeps) and 8 for the
+- *Substeps* of the plant's RK4 per period: 1 for the literal friction (over a 10 s run
+  the RMS and max workspace errors change by 1.2e-11 relative from 1 to 2 substeps: the
+  torque is held, the friction smooth, and RK4 at 1 ms is far below the arm's time
+  scales) and 12 for the
   sharp one, whose slope ∂B/∂q̇ ≈ 10³ N·m·s/rad on joint 2 makes it stiff at velocity
-  reversals: doubling 8 → 16 changes the RMS workspace error by 0.4–0.6 % (2 → 4: 3 %;
+  reversals: over a 10 s run, doubling 12 → 24 changes the RMS workspace error by 0.24 %
+  and its max by 0.43 % (8 → 16: 0.36 % and 1.1 %; 2 → 4: 3 % on the RMS;
   :func:`substep_check` measures it).
 - *Reference*: :class:`~lumptrack.rr_reference.RRDuffingReference` with
   c = (0.30, 0.25) m, S = 0.08 m, elbow up.
@@ -64,7 +67,7 @@ from lumptrack.rr_arm import PAPER_RR, forward_kinematics, inverse_kinematics
 from lumptrack.rr_reference import DEFAULT_CENTER, DEFAULT_SCALE, RRDuffingReference
 from lumptrack.simulate import SimulationResult, simulate
 
-SUBSTEPS = {"literal": 2, "sharp": 8}
+SUBSTEPS = {"literal": 1, "sharp": 12}
 """Plant RK4 substeps per period for each friction reading (module docstring)."""
 
 TRANSIENT = 2.0
