@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from lumptrack.errors import ResultFileError, SettingsError
+from lumptrack.paper import run_paper_case
 from lumptrack.sweep import Case, SweepTable, grid_cases, monte_carlo_cases, run_arm_case, run_sweep
 
 # Cheap runs (the table is under test, not the physics): 200 samples of 2 ms, one RK4 step each.
@@ -15,27 +16,33 @@ RANGES = {"mass_error": (-0.3, 0.5), "friction_scale": (0.5, 2.0)}
 
 
 def _mc64():
-    return monte_carlo_cases("rr", 64, seed=7, ranges=RANGES, fixed=SHORT)
+    """64 draws of mass and friction error on the paper's RR scenario (0.4 s runs)."""
+    return monte_carlo_cases(
+        "rr", 64, seed=7, ranges=RANGES, fixed={"duration": 0.4, "transient": 0.2}
+    )
 
 
 @pytest.fixture(scope="module")
 def serial_table():
-    return run_sweep(_mc64(), max_workers=1, progress=False)
+    return run_sweep(_mc64(), run_paper_case, max_workers=1, progress=False)
 
 
 def test_monte_carlo_64_cases_one_worker(serial_table):
     assert len(serial_table) == 64 and not serial_table.failed
     assert list(serial_table.column("index")) == list(range(64))
     mass = serial_table.column("mass_error")
+    friction = serial_table.column("friction_scale")
     assert mass.min() >= -0.3 and mass.max() <= 0.5 and mass.std() > 0.1
-    rms = serial_table.column("rms_joint_error")
-    assert np.all(np.isfinite(rms)) and rms.max() < 0.1  # [rad]
-    # Heavier arms with the same A_e track worse: the table carries real physics.
-    assert np.corrcoef(mass, rms)[0, 1] > 0.5
+    rms = serial_table.column("rms_workspace_error_mm")
+    # The paper's claim, drawn 64 times: nothing retuned, masses −30 … +50 %, friction
+    # ×0.5 … 2, and the tip stays within the 1 mm target, the draws barely moving it.
+    assert np.all(np.isfinite(rms)) and rms.max() < 1.0
+    assert friction.min() >= 0.5 and friction.max() <= 2.0
+    assert rms.max() / rms.min() < 1.5 and rms.std() > 0
 
 
 def test_monte_carlo_64_cases_is_the_same_on_two_workers(serial_table):
-    table = run_sweep(_mc64(), max_workers=2, progress=False)
+    table = run_sweep(_mc64(), run_paper_case, max_workers=2, progress=False)
     assert table == serial_table
 
 
@@ -47,7 +54,7 @@ def test_monte_carlo_64_cases_is_the_same_on_dask(serial_table):
         ) as cluster,
         distributed.Client(cluster) as client,
     ):
-        table = run_sweep(_mc64(), executor=client.get_executor(), progress=False)
+        table = run_sweep(_mc64(), run_paper_case, executor=client.get_executor(), progress=False)
     assert table == serial_table
 
 
@@ -139,3 +146,10 @@ def test_table_round_trips_through_json_and_csv(tmp_path):
         SweepTable.from_json(tmp_path / "bad.json")
     with pytest.raises(SettingsError, match="no column"):
         table.column("nope")
+
+
+def test_paper_runner_refuses_other_robots_and_unknown_parameters():
+    with pytest.raises(SettingsError, match="RR paper scenario"):
+        run_paper_case(Case("ur5", {}))
+    with pytest.raises(SettingsError, match="unknown case parameters \\['gain'\\]"):
+        run_paper_case(Case("rr", {"gain": 1.0}))

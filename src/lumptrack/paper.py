@@ -160,6 +160,8 @@ def paper_scenario(
     substeps: int | None = None,
     payload_mass: float = 0.0,
     payload_time: float = 5.0,
+    mass_scale: float = 1.0,
+    friction_scale: float = 1.0,
 ) -> PaperScenario:
     """The paper's RR experiment with the defaults of the module docstring.
 
@@ -172,6 +174,9 @@ def paper_scenario(
         substeps: Plant RK4 substeps per period; default :data:`SUBSTEPS` [friction].
         payload_mass: Mass picked up at the tip [kg]; 0 for none.
         payload_time: When it is picked up [s].
+        mass_scale: True link masses and inertias relative to the URDF (Monte Carlo draws;
+            the controller's A_e stays that of the URDF).
+        friction_scale: Factor on every friction coefficient of the true plant.
 
     Raises:
         SettingsError: An unknown friction reading or a negative payload.
@@ -182,14 +187,20 @@ def paper_scenario(
         raise SettingsError(f"payload_mass must be finite and ≥ 0 [kg], got {payload_mass}")
     if not (np.isfinite(payload_time) and payload_time >= 0):
         raise SettingsError(f"payload_time must be finite and ≥ 0 [s], got {payload_time}")
+    if not (np.isfinite(friction_scale) and friction_scale >= 0):
+        raise SettingsError(f"friction_scale must be finite and ≥ 0, got {friction_scale}")
     robot = load_robot("rr")
+    true_model = robot.model if mass_scale == 1.0 else perturbed_model(robot, mass_scale=mass_scale)
     changes = ()
     if payload_mass > 0:
-        loaded = perturbed_model(robot, payloads=[Payload("tip", payload_mass)])
+        loaded = perturbed_model(
+            robot, mass_scale=mass_scale, payloads=[Payload("tip", payload_mass)]
+        )
         changes = (ModelChange(payload_time, loaded),)
     plant = Plant(
         robot,
-        friction=JointFriction.paper(friction),
+        model=true_model,
+        friction=JointFriction.paper(friction).scaled(friction_scale),
         disturbance=SinusoidalDisturbance.paper(),
         substeps=SUBSTEPS[friction] if substeps is None else substeps,
         changes=changes,
@@ -519,3 +530,47 @@ __all__ = [
     "summary",
     "workspace_error",
 ]
+
+
+PAPER_CASE_PARAMETERS = (
+    "mass_error", "friction_scale", "lam", "omega_c", "duration", "transient", "friction",
+)  # fmt: skip
+"""Parameters :func:`run_paper_case` understands."""
+
+
+def run_paper_case(case) -> dict[str, float]:
+    """Run the paper scenario for one sweep case (:class:`~lumptrack.sweep.Case`, robot "rr").
+
+    Parameters understood (:data:`PAPER_CASE_PARAMETERS`): ``mass_error`` (true masses
+    ``1 + mass_error`` times the URDF's), ``friction_scale``, ``lam`` [rad/s], ``omega_c``
+    [rad/s], ``friction`` (reading), ``duration`` [s] (default 10) and ``transient`` [s]
+    (default 2). The robust controller keeps the scenario's A_e: nothing is retuned.
+
+    Returns:
+        ``rms_workspace_error_mm``, ``max_workspace_error_mm`` and ``peak_torque_nm``
+        (worst joint).
+
+    Raises:
+        SettingsError: Another robot than "rr", or an unknown parameter.
+        SimulationDivergedError: The run diverged.
+    """
+    params = dict(case.params)
+    if case.robot != "rr":
+        raise SettingsError(f"run_paper_case runs the RR paper scenario, got robot {case.robot!r}")
+    unknown = set(params) - set(PAPER_CASE_PARAMETERS)
+    if unknown:
+        raise SettingsError(
+            f"unknown case parameters {sorted(unknown)}; run_paper_case understands "
+            f"{', '.join(PAPER_CASE_PARAMETERS)}"
+        )
+    duration = float(params.pop("duration", 10.0))
+    transient = float(params.pop("transient", TRANSIENT))
+    mass_scale = 1.0 + float(params.pop("mass_error", 0.0))
+    scenario = paper_scenario(horizon=duration + 1.0, mass_scale=mass_scale, **params)
+    result = scenario.run(scenario.robust(), duration=duration)
+    row = summary(result, scenario.robot, transient=transient)
+    return {
+        "rms_workspace_error_mm": row["rms_workspace_error_mm"],
+        "max_workspace_error_mm": row["max_workspace_error_mm"],
+        "peak_torque_nm": max(row["peak_torque_nm"]),
+    }
