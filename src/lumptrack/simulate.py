@@ -285,15 +285,16 @@ def simulate(
         tk = t[k]
         ref = ReferenceSample(q_ref[k], v_ref[k], a_ref[k])
         y = _measure(sensor, tk, q, nq)
-        bad = ~np.isfinite(y)
-        if np.any(bad):
+        finite = np.isfinite(y)
+        if not finite.all():
+            bad = ~finite
             held = np.isin(joint_of_q, joint_of_q[bad])
             y = np.where(held, last_good, y)
             dropouts += 1
             dropouts_per_joint[np.unique(joint_of_q[bad])] += 1
         last_good = y
         measured[k] = y
-        if not started and not np.all(np.isfinite(y)):
+        if not started and not np.isfinite(y).all():
             startup += 1  # no complete measurement yet: the drives stay off
             command = np.zeros(nv)
         else:
@@ -302,7 +303,7 @@ def simulate(
                 tk, y, ref, applied_torque=applied,
                 true_state=TrueState(q.copy(), v.copy()) if wants_state else None,
             )  # fmt: skip
-            if not np.all(np.isfinite(command)):
+            if not np.isfinite(command).all():
                 _diverged(plant, controller, tk, q, command, "the controller's torque command")
             vh, eh = controller.velocity_estimate, controller.eta_estimate
             if vh is not None:
@@ -313,7 +314,7 @@ def simulate(
         Q[k], V[k], CMD[k], TAU[k] = q, v, command, applied
         q_last = q
         q, v, QDD[k] = plant.step(tk, q, v, applied, Ts)
-        if not (np.all(np.isfinite(q)) and np.all(np.abs(v) < DIVERGENCE_SPEED)):
+        if not (np.isfinite(q).all() and (np.abs(v) < DIVERGENCE_SPEED).all()):
             _diverged(plant, controller, tk + Ts, q_last, v, "the joint velocity", model_time=tk)
         if progress is not None and k % report_every == 0:
             progress(k / n)
