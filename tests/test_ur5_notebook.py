@@ -37,3 +37,6 @@ def test_notebook_runs_short(monkeypatch):
         o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"
     ]
     assert not errors
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
+    html = [o.data["text/html"] for o in outputs if "text/html" in o.get("data", {})]
+    assert any("<iframe srcdoc=" in h and "meshcat" in h for h in html)  # the inline snapshot
