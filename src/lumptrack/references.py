@@ -212,12 +212,7 @@ class DuffingJointReference(Reference):
 
     def joint_coordinates(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """θ, θ̇, θ̈ of shape ``(N, nv)`` at times ``t`` [s] in ``[0, duration]``."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        if t.size and (t.min() < 0 or t.max() > self.duration + 1e-9):
-            raise ReferenceTrackingError(
-                f"reference asked at t in [{t.min():g}, {t.max():g}] s but built for "
-                f"[0, {self.duration:g}] s; pass a longer duration="
-            )
+        t = _within_horizon(t, self.duration, "reference")
         s = self.time_scale
         theta, dtheta, ddtheta = (np.empty((t.size, self.nv)) for _ in range(3))
         for i in range(self.nv):
@@ -507,12 +502,7 @@ class CartesianDuffingReference(Reference):
 
     def joint_coordinates(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """θ, θ̇, θ̈ of shape ``(N, nv)`` at times ``t`` [s] in ``[0, duration]``."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        if t.size and (t.min() < 0 or t.max() > self.duration + 1e-9):
-            raise ReferenceTrackingError(
-                f"Cartesian reference asked at t in [{t.min():g}, {t.max():g}] s but built "
-                f"for [0, {self.duration:g}] s; pass a longer duration="
-            )
+        t = _within_horizon(t, self.duration, "Cartesian reference")
         x = self._solution(np.minimum(t, self.duration)).T
         theta, dtheta = x[:, : self.nv], x[:, self.nv :]
         ddtheta = np.empty_like(dtheta)
@@ -525,3 +515,14 @@ class CartesianDuffingReference(Reference):
         """q_r ``(N, nq)``, q̇_r ``(N, nv)``, q̈_r ``(N, nv)`` at times ``t`` [s]."""
         theta, dtheta, ddtheta = self.joint_coordinates(t)
         return configurations(self.robot, theta), dtheta, ddtheta
+
+
+def _within_horizon(t: np.ndarray, duration: float, what: str) -> np.ndarray:
+    """``t`` [s] as a 1-D array, or :class:`ReferenceTrackingError` if outside [0, duration]."""
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    if t.size and (t.min() < 0 or t.max() > duration + 1e-9):
+        raise ReferenceTrackingError(
+            f"{what} asked at t in [{t.min():g}, {t.max():g}] s but built for "
+            f"[0, {duration:g}] s; pass a longer duration="
+        )
+    return t
