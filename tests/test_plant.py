@@ -115,3 +115,20 @@ def test_model_change_takes_effect_at_its_time():
     before, after = plant.acceleration(0.5, q, v, tau), plant.acceleration(1.5, q, v, tau)
     assert np.allclose(before, pin.aba(r.model, r.model.createData(), q, v, tau))
     assert np.allclose(after, pin.aba(heavy, heavy.createData(), q, v, tau))
+
+
+def test_disturbance_precomputed_for_many_periods_is_what_a_step_evaluates():
+    from lumptrack.plant import stage_times
+
+    r = robot("rr")
+    plant = Plant(r, disturbance=SinusoidalDisturbance.paper(), substeps=3)
+    t = np.arange(7) * 1e-3
+    many = plant.disturbance_at_stages(t, 1e-3)
+    assert many.shape == (7, 9, 2)
+    for k, tk in enumerate(t):
+        assert np.array_equal(stage_times(t, 1e-3 / 3, 3)[k], stage_times(tk, 1e-3 / 3, 3))
+        assert np.array_equal(many[k], plant.disturbance.torque(stage_times(tk, 1e-3 / 3, 3)))
+        q, v, tau = r.home(), np.array([0.1, -0.2]), np.array([0.3, 0.4])
+        a = plant.step(tk, q, v, tau, 1e-3)
+        b = plant.step(tk, q, v, tau, 1e-3, disturbance=many[k])
+        assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))

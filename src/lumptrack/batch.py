@@ -37,10 +37,7 @@ from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.estimator import check_period, propagate
 from lumptrack.plant import Plant, RK4Stepper
 from lumptrack.references import Reference
-from lumptrack.simulate import DIVERGENCE_SPEED, SimulationResult, _diverged
-
-DISTURBANCE_CHUNK = 1000
-"""Periods whose disturbance torques are evaluated in one call per case."""
+from lumptrack.simulate import DISTURBANCE_CHUNK, DIVERGENCE_SPEED, SimulationResult, _diverged
 
 FOREST_JOINTS = 128
 """Most joints in one forest model (one ``aba`` call per forest and RK4 stage)."""
@@ -241,7 +238,7 @@ def simulate_batch(
     z1 = z2 = eta = y_prev = applied = None
     for k in range(n):
         if k % DISTURBANCE_CHUNK == 0:
-            disturbance = _disturbance_chunk(plants, t[k : k + DISTURBANCE_CHUNK], h, substeps)
+            disturbance = _disturbance_chunk(plants, t[k : k + DISTURBANCE_CHUNK], Ts)
         if k == 0 or (switches and t[k] >= switches[0]):
             while switches and t[k] >= switches[0]:
                 switches.pop(0)
@@ -350,12 +347,9 @@ def _evaluate(reference: Reference, t: np.ndarray, robot) -> tuple[np.ndarray, .
     return q_ref, v_ref, a_ref
 
 
-def _disturbance_chunk(plants: list[Plant], t: np.ndarray, h: float, substeps: int) -> np.ndarray:
+def _disturbance_chunk(plants: list[Plant], t: np.ndarray, Ts: float) -> np.ndarray:
     """τ_d of every case at the RK4 stage times of periods ``t``, ``(len(t), 3s, B, nv)``."""
-    ti = t[:, None] + np.arange(substeps) * h  # as in plant.stage_times, vectorized
-    times = np.stack([ti, ti + 0.5 * h, ti + h], axis=-1).reshape(t.size, 3 * substeps)
-    torques = [p.disturbance.torque(times.reshape(-1)).reshape(*times.shape, -1) for p in plants]
-    return np.stack(torques, axis=2)
+    return np.stack([p.disturbance_at_stages(t, Ts) for p in plants], axis=2)
 
 
 def _batch_diverged(

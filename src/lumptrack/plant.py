@@ -249,8 +249,27 @@ class Plant:
         total = tau + self.disturbance.torque(t) - self.friction.torque(v)
         return pin.aba(model, self._datas[id(model)], q, v, total)
 
+    def disturbance_at_stages(self, t: np.ndarray, dt: float) -> np.ndarray:
+        """τ_d [N·m] at the RK4 stage times of the periods starting at ``t`` [s].
+
+        One call for many periods (the closed loop asks for a thousand at a time).
+
+        Returns:
+            Shape ``(N, 3 substeps, nv)`` for ``t`` of shape ``(N,)``; row ``k`` is what
+            :meth:`step` at ``t[k]`` would evaluate, to the bit.
+        """
+        times = stage_times(t, dt / self.substeps, self.substeps)
+        return self.disturbance.torque(times.reshape(-1)).reshape(*times.shape, self.nv)
+
     def step(
-        self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray, dt: float
+        self,
+        t: float,
+        q: np.ndarray,
+        v: np.ndarray,
+        tau: np.ndarray,
+        dt: float,
+        *,
+        disturbance: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance the state over one control period with ``tau`` held.
 
@@ -260,6 +279,8 @@ class Plant:
             v: Velocity at ``t`` [rad/s], shape ``(nv,)``.
             tau: Applied (already saturated) torque [N·m], held constant, ``(nv,)``.
             dt: Control period [s].
+            disturbance: τ_d at this period's stage times [N·m], ``(3 substeps, nv)``,
+                from :meth:`disturbance_at_stages`; default evaluated here.
 
         Returns:
             ``(q, v, a0)``: the state at ``t + dt`` and the acceleration at ``t``
@@ -268,7 +289,9 @@ class Plant:
         model = self.model_at(t)
         data = self._datas[id(model)]
         h = dt / self.substeps
-        base = tau + self.disturbance.torque(stage_times(t, h, self.substeps))
+        if disturbance is None:
+            disturbance = self.disturbance.torque(stage_times(t, h, self.substeps))
+        base = tau + disturbance
         return self.stepper.period(
             lambda qs, vs, total: pin.aba(model, data, qs, vs, total),
             self._space.integrate,
@@ -290,17 +313,25 @@ class Plant:
 # -- the RK4 kernel, shared with lumptrack.batch -------------------------------------------
 
 
-def stage_times(t: float, h: float, substeps: int) -> np.ndarray:
-    """Times [s] at which RK4 evaluates τ_d over one period, shape ``(3 substeps,)``.
+def stage_times(t: float | np.ndarray, h: float, substeps: int) -> np.ndarray:
+    """Times [s] at which RK4 evaluates τ_d over the period(s) starting at ``t``.
 
     Substep ``i`` starts at ``t_i = t + i h`` and samples ``t_i``, ``t_i + h/2`` and
     ``t_i + h`` (its stages 2 and 3 share the midpoint).
+
+    Returns:
+        Shape ``(3 substeps,)`` for a scalar ``t``, ``(N, 3 substeps)`` for ``t`` of
+        shape ``(N,)``.
     """
-    out = np.empty(3 * substeps)
-    for i in range(substeps):
-        ti = t + i * h
-        out[3 * i : 3 * i + 3] = (ti, ti + 0.5 * h, ti + h)
-    return out
+    if np.ndim(t) == 0:  # one period: a plain loop is ~8× cheaper than the array code
+        out = np.empty(3 * substeps)
+        for i in range(substeps):
+            ti = t + i * h
+            out[3 * i : 3 * i + 3] = (ti, ti + 0.5 * h, ti + h)
+        return out
+    t = np.asarray(t, dtype=float)
+    ti = t[:, None] + np.arange(substeps) * h  # the same arithmetic, for every period
+    return np.stack([ti, ti + 0.5 * h, ti + h], axis=-1).reshape(t.size, 3 * substeps)
 
 
 class RK4Stepper:

@@ -51,6 +51,9 @@ from lumptrack.plant import Plant
 from lumptrack.references import Reference
 from lumptrack.sensors import IdealSensor, Sensor
 
+DISTURBANCE_CHUNK = 1000
+"""Periods whose disturbance torques at the RK4 stages are evaluated in one call."""
+
 DIVERGENCE_SPEED = 1e3
 """A joint faster than this [rad/s or m/s] is taken as a diverged run."""
 
@@ -282,6 +285,8 @@ def simulate(
     wants_state = controller.requires_true_state
     report_every = max(1, n // 50)
     for k in range(n):
+        if k % DISTURBANCE_CHUNK == 0:
+            disturbance = plant.disturbance_at_stages(t[k : k + DISTURBANCE_CHUNK], Ts)
         tk = t[k]
         ref = ReferenceSample(q_ref[k], v_ref[k], a_ref[k])
         y = _measure(sensor, tk, q, nq)
@@ -313,7 +318,9 @@ def simulate(
         applied = plant.saturate(command)
         Q[k], V[k], CMD[k], TAU[k] = q, v, command, applied
         q_last = q
-        q, v, QDD[k] = plant.step(tk, q, v, applied, Ts)
+        q, v, QDD[k] = plant.step(
+            tk, q, v, applied, Ts, disturbance=disturbance[k % DISTURBANCE_CHUNK]
+        )
         if not (np.isfinite(q).all() and (np.abs(v) < DIVERGENCE_SPEED).all()):
             _diverged(plant, controller, tk + Ts, q_last, v, "the joint velocity", model_time=tk)
         if progress is not None and k % report_every == 0:
