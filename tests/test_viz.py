@@ -251,7 +251,8 @@ def test_browser_check_sees_script_errors(browser, snapshots, tmp_path):
 # -- the server ----------------------------------------------------------------------------
 
 
-def test_no_server_outlives_a_snapshot(tmp_path, monkeypatch):
+def _servers_seen_while_building(monkeypatch) -> list:
+    """Record, at each scene build, the meshcat servers of this process then running."""
     seen = []
     build = snapshot_module.build_scene
 
@@ -260,6 +261,11 @@ def test_no_server_outlives_a_snapshot(tmp_path, monkeypatch):
         return build(*args, **kwargs)
 
     monkeypatch.setattr(snapshot_module, "build_scene", spy)
+    return seen
+
+
+def test_no_server_outlives_a_snapshot(tmp_path, monkeypatch):
+    seen = _servers_seen_while_building(monkeypatch)
     assert our_servers() == []
     write_snapshot(robot("rr"), run("rr"), tmp_path / "rr.html")
     assert len(seen) == 1 and len(seen[0]) == 1  # a server did run during the call
@@ -362,14 +368,7 @@ def test_a_missing_mesh_fails_cleanly_after_the_server_started(tmp_path, monkeyp
         v_hat=zeros, eta_hat=zeros, eta=zeros, qdd=zeros, friction=zeros, disturbance=zeros,
         y=q, Ts=0.1, robot=arm.name, controller="none",
     )  # fmt: skip
-    seen = []
-    build = snapshot_module.build_scene
-
-    def spy(*args, **kwargs):
-        seen.append(our_servers())
-        return build(*args, **kwargs)
-
-    monkeypatch.setattr(snapshot_module, "build_scene", spy)
+    seen = _servers_seen_while_building(monkeypatch)
     with pytest.raises(RobotModelError, match="missing_mesh.stl could not be found"):
         write_snapshot(arm, result, tmp_path / "broken.html")
     assert len(seen) == 1 and len(seen[0]) == 1
