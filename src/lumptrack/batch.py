@@ -1,23 +1,21 @@
 """Many closed-loop runs of the same arm stepped together, identical to running each alone.
 
 A Monte Carlo sweep runs the same arm hundreds of times with other true masses,
-references, gains or disturbances. Run one by one, each period costs a few dozen numpy
-calls on arrays of ``nv`` numbers, and the interpreter, not the dynamics, sets the pace.
-:func:`simulate_batch` steps ``B`` cases at once: the estimator, the law, friction and
-the RK4 stages are array operations over ``(B, nv)``, and the rigid-body dynamics of
-all cases is one ``pin.aba`` call per *forest*: a Pinocchio model holding many of the
-true arms as independent kinematic trees hanging from the universe (up to
+references, gains or disturbances. Run one by one, each period costs a few ``pin.aba``
+calls and, between them, a few calls into the compiled kernels of
+:mod:`lumptrack.kernels`, all paid once per case. :func:`simulate_batch` steps ``B``
+cases at once: the same kernels run over all cases in one call, and the rigid-body
+dynamics of all cases is one ``pin.aba`` call per *forest*: a Pinocchio model holding
+many of the true arms as independent kinematic trees hanging from the universe (up to
 :data:`FOREST_JOINTS` joints each).
 
 Why a forest and not ``pin.abaInParallel``: a ``pin.ModelPool`` holds one model per
 *thread* (the batch is split over threads that all run the pool's model), so it cannot
 give each case its own true masses. ABA on a forest runs, joint by joint, exactly the
-arithmetic of ABA on each tree alone, so the accelerations match to the bit; the other
-operations are elementwise over the batch (the estimator and ``A x`` are written as
-fixed-order sums, see :func:`lumptrack.estimator.propagate` and
-:func:`lumptrack.controllers.matvec`), so each case gets the bits
-:func:`~lumptrack.simulate.simulate` gives it. Use several processes (one batch each) to
-use several cores.
+arithmetic of ABA on each tree alone, so the accelerations match to the bit; the
+kernels do the same scalar arithmetic for an arm whether it is alone or in a batch, so
+each case gets the bits :func:`~lumptrack.simulate.simulate` gives it. Use several
+processes (one batch each) to use several cores.
 
 Scope: the robust controller (:class:`~lumptrack.controllers.RobustTrackingController`)
 with exact position measurements (no :class:`~lumptrack.sensors.Sensor`); cases share
@@ -32,9 +30,10 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from lumptrack.controllers import RobustTrackingController, check_A_e, diagonal_of, matvec
+from lumptrack import kernels
+from lumptrack.controllers import RobustTrackingController, check_A_e, law_parameters
 from lumptrack.errors import SettingsError, SimulationDivergedError
-from lumptrack.estimator import check_period, propagate
+from lumptrack.estimator import check_period
 from lumptrack.plant import Plant, RK4Stepper
 from lumptrack.references import Reference
 from lumptrack.simulate import DISTURBANCE_CHUNK, DIVERGENCE_SPEED, SimulationResult, _diverged
@@ -120,31 +119,16 @@ class ForestDynamics:
         self._nq, self._nv, self._batch = nq, nv, batch
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """ABA of every case [rad/s²], ``(batch, nv)``, from ``(batch, nq)``, ``(batch, nv)``."""
-        a = np.empty((self._batch, self._nv))
+        """ABA of every case [rad/s²], ``(batch·nv,)``, from ``(batch·nq,)``, ``(batch·nv,)``."""
+        if len(self.models) == 1:
+            return pin.aba(self.models[0], self.datas[0], q, v, tau)
+        a = np.empty(self._batch * self._nv)
+        nq, nv = self._nq, self._nv
         for (i, j), model, data in zip(self.groups, self.models, self.datas, strict=True):
-            a[i:j] = pin.aba(model, data, q[i:j].ravel(), v[i:j].ravel(), tau[i:j].ravel()).reshape(
-                j - i, -1
+            a[i * nv : j * nv] = pin.aba(
+                model, data, q[i * nq : j * nq], v[i * nv : j * nv], tau[i * nv : j * nv]
             )
         return a
-
-    def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """``q ⊕ dq`` of every case, ``(batch, nq)``."""
-        if self.is_vector_space:
-            return q + dq
-        out = np.empty((self._batch, self._nq))
-        for (i, j), model in zip(self.groups, self.models, strict=True):
-            out[i:j] = pin.integrate(model, q[i:j].ravel(), dq[i:j].ravel()).reshape(j - i, -1)
-        return out
-
-    def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-        """``q1 ⊖ q0`` of every case, ``(batch, nv)``."""
-        if self.is_vector_space:
-            return q1 - q0
-        out = np.empty((self._batch, self._nv))
-        for (i, j), model in zip(self.groups, self.models, strict=True):
-            out[i:j] = pin.difference(model, q0[i:j].ravel(), q1[i:j].ravel()).reshape(j - i, -1)
-        return out
 
 
 def simulate_batch(
@@ -189,25 +173,20 @@ def simulate_batch(
     n = max(1, int(round(duration / Ts)))
     t = np.arange(n) * Ts
 
-    # per-case settings, stacked along the batch axis
+    # per-case settings, stacked along the batch axis: case i holds entries i·nv … (i+1)·nv
     refs = [_evaluate(c.reference, t, robot) for c in cases]
-    q_ref, v_ref, a_ref = (np.stack([r[j] for r in refs], axis=1) for j in range(3))  # (n, B, ·)
+    q_ref, v_ref, a_ref = (np.concatenate([r[j] for r in refs], axis=1) for j in range(3))
     A_e = np.stack([c.A_e for c in ctrls])
     A_e_inv = np.stack([c.A_e_inv for c in ctrls])
-    A_e_diagonal, A_e_inv_diagonal = diagonal_of(A_e), diagonal_of(A_e_inv)
-    K1, K2 = np.stack([c.K1 for c in ctrls]), np.stack([c.K2 for c in ctrls])
-    C = np.stack([c.estimator.coefficients for c in ctrls], axis=2)  # (5, 3, B, nv)
-    use_eta = np.array([1.0 if c.use_eta else 0.0 for c in ctrls])[:, None]
-    no_limit = (np.full(nv, np.inf), np.full(nv, np.inf))
-    clips = [
-        no_limit if c.estimate_limits is None else c.estimate_limits.for_joints(nv) for c in ctrls
-    ]
-    v_max, eta_max = np.stack([c[0] for c in clips]), np.stack([c[1] for c in clips])
-    limits = np.stack([p.torque_limits for p in plants])
+    law = np.concatenate([law_parameters(c) for c in ctrls], axis=1)
+    C = np.concatenate([c.estimator.coefficients for c in ctrls], axis=2)  # (5, 3, B·nv)
+    limits = np.concatenate([p.torque_limits for p in plants])
+    layout = kernels.joint_layout(robot.model)
     stepper = RK4Stepper(
-        np.stack([p.stepper.friction_coefficients for p in plants], axis=1),
-        np.stack([p.stepper.friction_sharpness for p in plants], axis=1),
-        (B, nv),
+        np.concatenate([p.stepper.friction_coefficients for p in plants], axis=1),
+        np.concatenate([p.stepper.friction_sharpness for p in plants], axis=1),
+        layout,
+        B,
     )
     # the forest changes only when some case's true model does
     switches = sorted({c.time for p in plants for c in p.changes if c.time > 0.0})
@@ -220,22 +199,23 @@ def simulate_batch(
             forests[key] = ForestDynamics(models, B, nq, nv)
         return forests[key]
 
-    q = np.stack(
+    q = np.concatenate(
         [
             robot.check_configuration(r[0][0] if c.q0 is None else c.q0, "q0")
             for c, r in zip(cases, refs, strict=True)
         ]
     )
-    v = np.stack(
+    v = np.concatenate(
         [np.zeros(nv) if c.v0 is None else robot.check_velocity_vector(c.v0, "v0") for c in cases]
     )
-    Q, V = np.empty((B, n, nq)), np.empty((B, n, nv))
-    TAU, CMD, QDD = np.empty((B, n, nv)), np.empty((B, n, nv)), np.empty((B, n, nv))
-    VHAT, EHAT = np.empty((B, n, nv)), np.empty((B, n, nv))
-    X, work = np.empty((5, B, nv)), np.empty_like(C)
+    # time-major records, one row per sample holding every case
+    Q, V = np.empty((n, B * nq)), np.empty((n, B * nv))
+    TAU, CMD, QDD = np.empty((n, B * nv)), np.empty((n, B * nv)), np.empty((n, B * nv))
+    VHAT, EHAT = np.empty((n, B * nv)), np.empty((n, B * nv))
+    estimates, positions = np.zeros((kernels.ESTIMATOR_ROWS, B * nv)), np.zeros((2, B * nq))
     h = Ts / substeps
     report_every = max(1, n // 50)
-    z1 = z2 = eta = y_prev = applied = None
+    applied = np.zeros(B * nv)
     for k in range(n):
         if k % DISTURBANCE_CHUNK == 0:
             disturbance = _disturbance_chunk(plants, t[k : k + DISTURBANCE_CHUNK], Ts)
@@ -243,37 +223,31 @@ def simulate_batch(
             while switches and t[k] >= switches[0]:
                 switches.pop(0)
             forest = forest_at(t[k])
-        y = q.copy()
-        # the robust law, as RobustTrackingController.update, for every case at once
-        if k == 0:
-            z1, z2, eta = y.copy(), np.zeros((B, nv)), np.zeros((B, nv))
-        else:
-            X[0], X[1] = z2, eta
-            X[2] = forest.difference(z1, y_prev)
-            X[3] = forest.difference(y_prev, y)
-            X[4] = matvec(A_e, applied, A_e_diagonal)
-            out = propagate(C, X, work)
-            z1, z2, eta = forest.integrate(z1, out[0]), out[1], out[2]
-        z2_law, eta_law = (
-            np.clip(z2, -v_max, v_max),
-            np.clip(eta, -eta_max, eta_max),
-        )  # anti-peaking
-        nu = -K1 * forest.difference(q_ref[k], y) - K2 * (z2_law - v_ref[k])
-        command = matvec(A_e_inv, a_ref[k] + nu - use_eta * eta_law, A_e_inv_diagonal)
-        y_prev = y
+        command = np.empty(B * nv)  # the robust law of every case, as the controller's update
+        kernels.robust_update(
+            estimates, positions, q, q_ref[k], v_ref[k], a_ref[k], applied, law, C, A_e,
+            A_e_inv, layout, k == 0, command,
+        )  # fmt: skip
         if not np.all(np.isfinite(command)):
-            _batch_diverged(cases, t[k], q, command, "the controller's torque command")
-        applied = np.clip(command, -limits, limits)
-        Q[:, k], V[:, k], CMD[:, k], TAU[:, k] = q, v, command, applied
-        VHAT[:, k], EHAT[:, k] = z2, eta
-        base = applied + disturbance[k % DISTURBANCE_CHUNK]
-        q, v, QDD[:, k] = stepper.period(forest.acceleration, forest.integrate, q, v, base, h)
+            _batch_diverged(cases, t[k], _per_case(q, B), _per_case(command, B),
+                            "the controller's torque command")  # fmt: skip
+        applied = np.minimum(np.maximum(command, -limits), limits)
+        Q[k], V[k], CMD[k], TAU[k] = q, v, command, applied
+        VHAT[k], EHAT[k] = estimates[kernels.Z2], estimates[kernels.ETA]
+        q, v, QDD[k] = stepper.period(
+            forest.acceleration, q, v, applied, disturbance[k % DISTURBANCE_CHUNK], h
+        )
         if not (np.all(np.isfinite(q)) and np.all(np.abs(v) < DIVERGENCE_SPEED)):
-            _batch_diverged(cases, t[k] + Ts, Q[:, k], v, "the joint velocity", model_time=t[k])
+            _batch_diverged(cases, t[k] + Ts, _per_case(Q[k], B), _per_case(v, B),
+                            "the joint velocity", model_time=t[k])  # fmt: skip
         if progress is not None and k % report_every == 0:
             progress(k / n)
     if progress is not None:
         progress(1.0)
+    Q, V, TAU, CMD, QDD, VHAT, EHAT = (
+        np.ascontiguousarray(x.reshape(n, B, -1).transpose(1, 0, 2))
+        for x in (Q, V, TAU, CMD, QDD, VHAT, EHAT)
+    )
 
     results = []
     for i, case in enumerate(cases):
@@ -348,8 +322,13 @@ def _evaluate(reference: Reference, t: np.ndarray, robot) -> tuple[np.ndarray, .
 
 
 def _disturbance_chunk(plants: list[Plant], t: np.ndarray, Ts: float) -> np.ndarray:
-    """τ_d of every case at the RK4 stage times of periods ``t``, ``(len(t), 3s, B, nv)``."""
-    return np.stack([p.disturbance_at_stages(t, Ts) for p in plants], axis=2)
+    """τ_d of every case at the RK4 stage times of periods ``t``, ``(len(t), 3s, B·nv)``."""
+    return np.concatenate([p.disturbance_at_stages(t, Ts) for p in plants], axis=2)
+
+
+def _per_case(x: np.ndarray, batch: int) -> np.ndarray:
+    """A flat ``(B·w,)`` array as ``(B, w)``."""
+    return x.reshape(batch, -1)
 
 
 def _batch_diverged(

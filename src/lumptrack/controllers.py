@@ -27,9 +27,10 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from lumptrack import kernels
 from lumptrack.configuration import ConfigurationSpace
 from lumptrack.errors import SettingsError
-from lumptrack.estimator import EstimatorGains, HighGainEstimator, check_period
+from lumptrack.estimator import EstimatorGains, HighGainEstimator, check_period, vector
 
 
 class ReferenceSample(NamedTuple):
@@ -129,33 +130,6 @@ def check_A_e(A_e: np.ndarray, nv: int) -> np.ndarray:
             "invertible estimate of M⁻¹, e.g. positive_diagonal_A_e(...)"
         )
     return A_e
-
-
-def matvec(A: np.ndarray, x: np.ndarray, diagonal: np.ndarray | None = None) -> np.ndarray:
-    """``A x`` as row sums of ``A * x``, for one ``(nv, nv)`` matrix or a batch.
-
-    Unlike ``A @ x`` (BLAS, whose summation order depends on the shapes), each row is
-    summed the same way alone and in a batch, so batched runs match single runs to the
-    bit. For a diagonal ``A`` the row sum is its one product, so ``diagonal * x`` gives
-    the same numbers in one operation.
-
-    Args:
-        A: ``(..., nv, nv)``.
-        x: ``(..., nv)``.
-        diagonal: The diagonal of ``A``, ``(..., nv)``, given only if ``A`` is diagonal.
-
-    Returns:
-        ``(..., nv)``.
-    """
-    if diagonal is not None:
-        return diagonal * x
-    return np.add.reduce(A * x[..., None, :], axis=-1)
-
-
-def diagonal_of(A: np.ndarray) -> np.ndarray | None:
-    """The diagonal of ``A`` ``(..., nv, nv)`` if every off-diagonal entry is 0, else ``None``."""
-    d = np.diagonal(A, axis1=-2, axis2=-1).copy()
-    return d if np.array_equal(A, d[..., None] * np.eye(A.shape[-1])) else None
 
 
 def positive_diagonal_A_e(values: np.ndarray) -> np.ndarray:
@@ -342,31 +316,30 @@ class RobustTrackingController(Controller):
         estimate_limits: EstimateLimits | None = None,
         name: str = "robust",
     ):
-        self.nv = model.nv
+        self.nv = nv = model.nv
         self.nq = model.nq
         self.Ts = check_period(Ts)
-        self.A_e = check_A_e(A_e, self.nv)
+        self.A_e = check_A_e(A_e, nv)
         self.A_e_inv = np.linalg.inv(self.A_e)
-        self._diagonals = diagonal_of(self.A_e), diagonal_of(self.A_e_inv)
-        self.K1, self.K2 = tracking_gains.for_joints(self.nv)
+        self.K1, self.K2 = tracking_gains.for_joints(nv)
         self.estimator = HighGainEstimator(model, estimator_gains, self.Ts, hold)
         self.space = ConfigurationSpace(model)
         self.use_eta = bool(use_eta)
         self.estimate_limits = estimate_limits
-        if estimate_limits is not None:
-            self._v_max, self._eta_max = estimate_limits.for_joints(self.nv)
         self.name = name
-        self._y_prev: np.ndarray | None = None
-        self._tau_prev = np.zeros(self.nv)
+        self.law_parameters = law_parameters(self)
+        self._A_e_stack, self._A_e_inv_stack = self.A_e[None], self.A_e_inv[None]
+        self._started = False
+        self._tau_prev = np.zeros(nv)
 
     def reset(self) -> None:
         """Restart the estimator from the next measurement (bumpless)."""
-        self._y_prev = None
+        self._started = False
         self._tau_prev = np.zeros(self.nv)
 
     @property
     def velocity_estimate(self) -> np.ndarray:
-        """ẑ2 [rad/s] used by the last :meth:`update`."""
+        """ẑ2 [rad/s] used by the last :meth:`update` (before anti-peaking clipping)."""
         return self.estimator.velocity
 
     @property
@@ -383,29 +356,55 @@ class RobustTrackingController(Controller):
         applied_torque: np.ndarray | None = None,
         true_state: TrueState | None = None,
     ) -> np.ndarray:
-        """τ = A_e⁻¹(−η̂ + q̈_r + ν) [N·m] from the measured configuration ``y``."""
-        estimator = self.estimator
-        if self._y_prev is None:
-            if np.shape(y) != (self.nq,):
-                raise SettingsError(
-                    f"measurement y must have shape ({self.nq},), got {np.shape(y)}"
-                )
-            _check_reference(reference, self.nq, self.nv)
-            estimator.reset(y)
-        else:
-            tau = self._tau_prev if applied_torque is None else applied_torque
-            estimator.advance(self._y_prev, y, matvec(self.A_e, tau, self._diagonals[0]))
+        """τ = A_e⁻¹(−η̂ + q̈_r + ν) [N·m] from the measured configuration ``y``.
+
+        One compiled call (:func:`lumptrack.kernels.robust_update`) advances the
+        estimator with the applied torque and evaluates the law.
+        """
+        nq, nv = self.nq, self.nv
+        if len(reference) != 3:
+            raise SettingsError("the reference sample must be (q_r, q̇_r, q̈_r)")
         q_r, v_r, a_r = reference
-        velocity, eta = estimator.velocity, estimator.eta
-        if self.estimate_limits is not None:  # anti-peaking
-            velocity = np.clip(velocity, -self._v_max, self._v_max)
-            eta = np.clip(eta, -self._eta_max, self._eta_max)
-        nu = -self.K1 * self.space.difference(q_r, y) - self.K2 * (velocity - v_r)
-        demand = a_r + nu - eta if self.use_eta else a_r + nu
-        tau = matvec(self.A_e_inv, demand, self._diagonals[1])
-        self._y_prev = y
+        estimator = self.estimator
+        tau = np.empty(nv)
+        kernels.robust_update(
+            estimator.workspace,
+            estimator.positions,
+            vector(y, nq, "measurement y"),
+            vector(q_r, nq, "reference sample q_r"),
+            vector(v_r, nv, "reference sample q̇_r"),
+            vector(a_r, nv, "reference sample q̈_r"),
+            self._tau_prev if applied_torque is None else vector(applied_torque, nv, "τ"),
+            self.law_parameters,
+            estimator.coefficients,
+            self._A_e_stack,
+            self._A_e_inv_stack,
+            estimator.layout,
+            not self._started,
+            tau,
+        )
+        if not self._started:
+            estimator.reset(y)  # what the kernel did: ẑ1 = y, ẑ2 = η̂ = 0
+            self._started = True
         self._tau_prev = tau
         return tau
+
+
+def law_parameters(controller: RobustTrackingController) -> np.ndarray:
+    """The robust law's per-joint settings as the rows of :mod:`lumptrack.kernels`.
+
+    Returns:
+        ``(LAW_ROWS, nv)``: K1, K2, the anti-peaking bounds (inf for none) and 1 or 0
+        for cancelling η̂.
+    """
+    P = np.empty((kernels.LAW_ROWS, controller.nv))
+    P[kernels.K1], P[kernels.K2] = controller.K1, controller.K2
+    if controller.estimate_limits is None:
+        P[kernels.V_MAX] = P[kernels.ETA_MAX] = np.inf
+    else:
+        P[kernels.V_MAX], P[kernels.ETA_MAX] = controller.estimate_limits.for_joints(controller.nv)
+    P[kernels.USE_ETA] = 1.0 if controller.use_eta else 0.0
+    return P
 
 
 class PerfectController(Controller):

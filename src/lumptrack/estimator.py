@@ -34,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 import scipy.linalg
 
+from lumptrack import kernels
 from lumptrack.configuration import ConfigurationSpace
 from lumptrack.errors import SettingsError
 
@@ -168,11 +169,25 @@ class HighGainEstimator:
         kappa = np.asarray(gains.kappa)
         self.hold = hold
         self.coefficients = estimator_coefficients(self.lam, kappa, self.Ts, hold)
-        self._inputs = np.zeros((5, nv))
-        self._products = np.zeros((5, 3, nv))
-        self.position: np.ndarray | None = None
-        self.velocity = np.zeros(nv)
-        self.eta = np.zeros(nv)
+        self.layout = kernels.joint_layout(model)
+        self.workspace = np.zeros((kernels.ESTIMATOR_ROWS, nv))
+        self.positions = np.zeros((2, model.nq))  # ẑ1, and the controller's last y
+        self._started = False
+
+    @property
+    def position(self) -> np.ndarray | None:
+        """ẑ1, the estimated configuration ``(nq,)``; ``None`` before :meth:`reset`."""
+        return self.positions[kernels.Z1] if self._started else None
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """ẑ2 [rad/s], ``(nv,)`` (a view of the state: copy it to keep it)."""
+        return self.workspace[kernels.Z2]
+
+    @property
+    def eta(self) -> np.ndarray:
+        """η̂ [rad/s²], ``(nv,)`` (a view of the state: copy it to keep it)."""
+        return self.workspace[kernels.ETA]
 
     @property
     def poles(self) -> np.ndarray:
@@ -182,9 +197,10 @@ class HighGainEstimator:
 
     def reset(self, y0: np.ndarray) -> None:
         """Bumpless start: ẑ1 = y(0), ẑ2 = 0, η̂ = 0."""
-        self.position = np.array(y0, dtype=float)
-        self.velocity = np.zeros(self.nv)
-        self.eta = np.zeros(self.nv)
+        self.positions[kernels.Z1] = y0
+        self.workspace[kernels.Z2] = 0.0
+        self.workspace[kernels.ETA] = 0.0
+        self._started = True
 
     def advance(self, y_start: np.ndarray, y_end: np.ndarray, u: np.ndarray) -> None:
         """Propagate the estimate over one period.
@@ -194,20 +210,29 @@ class HighGainEstimator:
             y_end: Measured configuration at its end, ``(nq,)`` (unused by ``hold="zero"``).
             u: ``A_e τ`` with the torque applied over the period [rad/s²], ``(nv,)``.
         """
-        X, space = self._inputs, self.space
-        X[0] = self.velocity
-        X[1] = self.eta
-        if space.is_vector_space:  # the differences straight into the input rows
-            np.subtract(y_start, self.position, out=X[2])
-            np.subtract(y_end, y_start, out=X[3])
-        else:
-            X[2] = space.difference(self.position, y_start)
-            X[3] = space.difference(y_start, y_end)
-        X[4] = u
-        out = propagate(self.coefficients, X, self._products)
-        self.position = space.integrate(self.position, out[0])
-        self.velocity = out[1]
-        self.eta = out[2]
+        if not self._started:
+            raise SettingsError("reset the estimator with a first measurement before advancing")
+        nq = self.positions.shape[1]
+        self.workspace[kernels.INPUT] = u
+        kernels.estimator_advance(
+            self.workspace,
+            self.positions,
+            vector(y_start, nq, "y_start"),
+            vector(y_end, nq, "y_end"),
+            self.coefficients,
+            self.layout,
+        )
+
+
+def vector(x, size: int, name: str) -> np.ndarray:
+    """``x`` as a contiguous float vector of ``size`` entries, or :class:`SettingsError`.
+
+    The compiled kernels read exactly ``size`` numbers, so a wrong shape is refused here.
+    """
+    x = np.ascontiguousarray(x, dtype=float)
+    if x.shape != (size,):
+        raise SettingsError(f"{name} must have shape ({size},), got {x.shape}")
+    return x
 
 
 def estimator_coefficients(lam: np.ndarray, kappa: np.ndarray, Ts: float, hold: str) -> np.ndarray:
@@ -231,21 +256,3 @@ def estimator_coefficients(lam: np.ndarray, kappa: np.ndarray, Ts: float, hold: 
         Phi, Gamma = discretize(lam_k, kappa, Ts, hold)
         C[:, :, k] = (Phi[:, 1], Phi[:, 2], Gamma[:, 0], Gamma[:, 1], Gamma[:, 2])
     return C
-
-
-def propagate(C: np.ndarray, X: np.ndarray, work: np.ndarray) -> np.ndarray:
-    """``Σ_b C[b] X[b]``: the estimator update, elementwise over joints (and a batch).
-
-    The five terms are added in a fixed order, so a batch row gets exactly the bits of
-    the same estimator run alone.
-
-    Args:
-        C: Coefficients, ``(5, 3, ..., nv)``.
-        X: Inputs, ``(5, ..., nv)``.
-        work: Scratch of the shape of ``C``.
-
-    Returns:
-        ``(δẑ1, ẑ2, η̂)``, shape ``(3, ..., nv)``.
-    """
-    np.multiply(C, X[:, None], out=work)
-    return np.add.reduce(work, axis=0)

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from lumptrack import kernels
 from lumptrack.configuration import ConfigurationSpace
 from lumptrack.disturbances import Disturbance, NoDisturbance
 from lumptrack.errors import RobotModelError, SettingsError
@@ -199,7 +200,7 @@ class Plant:
             validate_model(model, f"{self.robot.name} ({label})")
         self._space = ConfigurationSpace(self.model)
         self._datas = {id(m): m.createData() for m in self._models()}
-        self._rk4 = RK4Stepper.for_friction(self.friction)
+        self._rk4 = RK4Stepper.for_friction(self.friction, self.model)
         self._rk4_friction = self.friction
 
     def _models(self) -> list[pin.Model]:
@@ -214,7 +215,7 @@ class Plant:
     def stepper(self) -> RK4Stepper:
         """The RK4 integrator of one period, with this plant's friction."""
         if self._rk4_friction is not self.friction:  # the friction was replaced
-            self._rk4 = RK4Stepper.for_friction(self.friction.for_joints(self.nv))
+            self._rk4 = RK4Stepper.for_friction(self.friction.for_joints(self.nv), self.model)
             self._rk4_friction = self.friction
         return self._rk4
 
@@ -232,7 +233,7 @@ class Plant:
         return model
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
-        """Clip a commanded torque to the actuator limits [N·m]."""
+        """Clip a commanded torque to the actuator limits [N·m] (any leading shape)."""
         limits = self.torque_limits
         return np.minimum(np.maximum(tau, -limits), limits)
 
@@ -270,6 +271,7 @@ class Plant:
         dt: float,
         *,
         disturbance: np.ndarray | None = None,
+        out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance the state over one control period with ``tau`` held.
 
@@ -281,6 +283,8 @@ class Plant:
             dt: Control period [s].
             disturbance: τ_d at this period's stage times [N·m], ``(3 substeps, nv)``,
                 from :meth:`disturbance_at_stages`; default evaluated here.
+            out: Arrays ``(nq,)``, ``(nv,)``, ``(nv,)`` to write the result into (the
+                closed loop passes rows of its records); default new arrays.
 
         Returns:
             ``(q, v, a0)``: the state at ``t + dt`` and the acceleration at ``t``
@@ -291,14 +295,14 @@ class Plant:
         h = dt / self.substeps
         if disturbance is None:
             disturbance = self.disturbance.torque(stage_times(t, h, self.substeps))
-        base = tau + disturbance
         return self.stepper.period(
             lambda qs, vs, total: pin.aba(model, data, qs, vs, total),
-            self._space.integrate,
-            q,
-            v,
-            base,
+            _floats(q),
+            _floats(v),
+            _floats(tau),
+            _floats(disturbance),
             h,
+            out,
         )
 
     def energy(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> float:
@@ -310,7 +314,12 @@ class Plant:
         )
 
 
-# -- the RK4 kernel, shared with lumptrack.batch -------------------------------------------
+def _floats(x) -> np.ndarray:
+    """``x`` as a C-contiguous float array (what the compiled kernels take)."""
+    return np.ascontiguousarray(x, dtype=float)
+
+
+# -- the RK4 stepper, shared with lumptrack.batch -------------------------------------------
 
 
 def stage_times(t: float | np.ndarray, h: float, substeps: int) -> np.ndarray:
@@ -337,93 +346,87 @@ def stage_times(t: float | np.ndarray, h: float, substeps: int) -> np.ndarray:
 class RK4Stepper:
     """Classic RK4 over one control period, for one arm or a batch of them.
 
-    The friction is stacked as ``B(q̇) = Σ_j C_j g_j(q̇)`` with
-    ``g = (q̇, tanh(s1 q̇), tanh(s2 q̇))`` and summed in the order of
-    :meth:`JointFriction.torque`, so both give the same bits in five array operations.
-    Scratch arrays are allocated once. Every array may carry leading batch axes; the
-    arithmetic is elementwise in the batch, so a batch row gets exactly the bits of the
-    same arm stepped alone.
+    The arithmetic between two ``aba`` calls is one compiled call
+    (:func:`lumptrack.kernels.rk4_stage`), on workspaces allocated once. Velocities are
+    flat, ``(B·nv,)``, and configurations ``(B·nq,)`` for ``B`` arms; every operation is
+    elementwise over the arms, so an arm in a batch gets exactly the bits of the same arm
+    stepped alone.
 
     Args:
-        friction_coefficients: (Bν, Bf1, Bf2), shape ``(3, *shape)``.
-        friction_sharpness: (s1, s2) [s/rad], shape ``(2, *shape)``.
-        shape: Shape of a velocity: ``(nv,)`` or ``(batch, nv)``.
-
-    Attributes:
-        friction_coefficients: ``(3, *shape)``.
-        friction_sharpness: ``(2, *shape)`` [s/rad].
+        friction_coefficients: (Bν, Bf1, Bf2) of every joint of every arm, ``(3, B·nv)``.
+        friction_sharpness: (s1, s2) [s/rad], ``(2, B·nv)``.
+        layout: One arm's :func:`lumptrack.kernels.joint_layout`.
+        arms: ``B``.
     """
 
-    def __init__(self, friction_coefficients: np.ndarray, friction_sharpness: np.ndarray, shape):
-        self.shape = tuple(shape)
-        self.friction_coefficients = np.ascontiguousarray(
-            np.broadcast_to(friction_coefficients, (3, *shape))
+    def __init__(
+        self,
+        friction_coefficients: np.ndarray,
+        friction_sharpness: np.ndarray,
+        layout: np.ndarray,
+        arms: int = 1,
+    ):
+        nv = layout.shape[0]
+        nq = int(layout[-1, 0] + 1 + layout[-1, 1])
+        shape = (arms * nv,)
+        self.layout = layout
+        self._S = kernels.plant_workspace(
+            np.broadcast_to(friction_coefficients, (3, *shape)),
+            np.broadcast_to(friction_sharpness, (2, *shape)),
         )
-        self.friction_sharpness = np.ascontiguousarray(
-            np.broadcast_to(friction_sharpness, (2, *shape))
-        )
-        self._K = K = np.empty((4, 2, *shape))  # stage j: (k_v, k_a)
-        self._kv = [K[j, 0] for j in range(4)]
-        self._ka = [K[j, 1] for j in range(4)]
-        self._weights = np.array([1.0, 2.0, 2.0, 1.0]).reshape((4,) + (1,) * (K.ndim - 1))
-        self._work = np.empty((3, *shape))
-        self._work_v, self._work_tanh = self._work[0], self._work[1:]
+        self._Q = np.zeros((2, arms * nq))
+        self.stage_inputs = self._Q[kernels.QS], self._S[kernels.VS], self._S[kernels.TOTAL]
 
     @classmethod
-    def for_friction(cls, friction: JointFriction) -> RK4Stepper:
-        """Stepper of one arm with this friction."""
+    def for_friction(cls, friction: JointFriction, model: pin.Model) -> RK4Stepper:
+        """Stepper of one arm (``model``'s configuration space) with this friction."""
         return cls(
             np.stack([friction.viscous, friction.coulomb, friction.stribeck]),
             np.stack([friction.coulomb_sharpness, friction.stribeck_sharpness]),
-            (friction.nv,),
+            kernels.joint_layout(model),
         )
 
-    def friction(self, v: np.ndarray) -> np.ndarray:
-        """B(q̇) [N·m], same bits as :meth:`JointFriction.torque`."""
-        work, tanh = self._work, self._work_tanh
-        self._work_v[...] = v
-        np.multiply(self.friction_sharpness, v, out=tanh)
-        np.tanh(tanh, out=tanh)
-        work *= self.friction_coefficients
-        return np.add.reduce(work, axis=0)
+    @property
+    def friction_coefficients(self) -> np.ndarray:
+        """(Bν, Bf1, Bf2) per joint, ``(3, B·nv)``."""
+        return self._S[kernels.COEFFICIENTS : kernels.COEFFICIENTS + 3].copy()
+
+    @property
+    def friction_sharpness(self) -> np.ndarray:
+        """(s1, s2) per joint [s/rad], ``(2, B·nv)``."""
+        return self._S[kernels.SHARPNESS : kernels.SHARPNESS + 2].copy()
 
     def period(
         self,
         acceleration: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
-        integrate: Callable[[np.ndarray, np.ndarray], np.ndarray],
         q: np.ndarray,
         v: np.ndarray,
-        base: np.ndarray,
+        tau: np.ndarray,
+        disturbance: np.ndarray,
         h: float,
+        out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """RK4 substeps over one period.
+        """RK4 substeps over one period, with the torque held.
 
         Args:
-            acceleration: ``(q, v, τ_total) → q̈`` of the rigid body [rad/s²].
-            integrate: ``(q, dq) → q ⊕ dq`` on the configuration space.
-            q: Configuration at the period start, ``(..., nq)``.
-            v: Velocity [rad/s], ``shape``.
-            base: Applied torque plus τ_d at :func:`stage_times` [N·m],
-                ``(3 substeps, *shape)``.
+            acceleration: ``(q, v, τ_total) → q̈`` of the rigid body [rad/s²], called
+                with the stage inputs (views of the workspace; it must not keep them).
+            q: Configuration at the period start, ``(B·nq,)``.
+            v: Velocity [rad/s], ``(B·nv,)``.
+            tau: Applied torque [N·m], ``(B·nv,)``.
+            disturbance: τ_d at :func:`stage_times` [N·m], ``(3 substeps, B·nv)``.
             h: Substep [s].
+            out: ``(q, v, a0)`` arrays to write the result into; default new ones.
 
         Returns:
             ``(q, v, a0)`` at the period end, and the acceleration at its start [rad/s²].
         """
-        kv, ka, friction = self._kv, self._ka, self.friction
-        half = 0.5 * h
-        a0 = None
-        for i in range(base.shape[0] // 3):
-            dm, d1 = base[3 * i + 1], base[3 * i + 2]
-            kv[0][...] = v
-            ka[0][...] = acceleration(q, v, base[3 * i] - friction(v))
-            if a0 is None:
-                a0 = ka[0].copy()
-            for j, c, d in ((1, half, dm), (2, half, dm), (3, h, d1)):
-                vs = np.add(v, np.multiply(c, ka[j - 1], out=kv[j]), out=kv[j])
-                ka[j][...] = acceleration(integrate(q, c * kv[j - 1]), vs, d - friction(vs))
-            step = np.add.reduce(np.multiply(self._K, self._weights), axis=0)
-            step *= h / 6.0
-            q = integrate(q, step[0])
-            v = v + step[1]
-        return q, v, a0
+        S, Qw, layout = self._S, self._Q, self.layout
+        qs, vs, total = self.stage_inputs
+        kernels.rk4_begin(S, Qw, q, v, tau, disturbance)
+        for s in range(4 * (disturbance.shape[0] // 3)):
+            kernels.rk4_stage(S, Qw, acceleration(qs, vs, total), s, h, tau, disturbance, layout)
+        if out is None:
+            out = np.empty_like(Qw[kernels.Q]), np.empty_like(S[kernels.V]), np.empty_like(v)
+        kernels.rk4_results(S, Qw, *out)
+        return out

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lumptrack import kernels
 from lumptrack.controllers import Controller, ReferenceSample, TrueState, check_A_e
 from lumptrack.diagnosis import divergence_causes
 from lumptrack.errors import (
@@ -268,15 +269,19 @@ def simulate(
     q = robot.check_configuration(q_ref[0] if q0 is None else q0, "q0")
     v = np.zeros(nv) if v0 is None else robot.check_velocity_vector(v0, "v0")
     _warn_if_reference_jumps(robot, plant, q, q_ref[0])
-    Q, V = np.empty((n, nq)), np.empty((n, nv))
+    # records; the plant writes each period's end state straight into the next row
+    Q, V = np.empty((n + 1, nq)), np.empty((n + 1, nv))
+    Q[0], V[0] = q, v
     TAU, CMD, QDD = np.empty((n, nv)), np.empty((n, nv)), np.empty((n, nv))
     VHAT, EHAT = np.full((n, nv), np.nan), np.full((n, nv), np.nan)
     controller.reset()
     sensor = IdealSensor() if sensor is None else sensor
     sensor.reset()
-    measured = np.empty((n, nq))
+    ideal = type(sensor) is IdealSensor
+    measured = None if ideal else np.empty((n, nq))
     joint_of_q = _joint_of_each_coordinate(robot)
     last_good = np.full(nq, np.nan)
+    limits = plant.torque_limits
     dropouts = 0
     dropouts_per_joint = np.zeros(nv, dtype=int)
     started = False
@@ -288,43 +293,50 @@ def simulate(
         if k % DISTURBANCE_CHUNK == 0:
             disturbance = plant.disturbance_at_stages(t[k : k + DISTURBANCE_CHUNK], Ts)
         tk = t[k]
-        ref = ReferenceSample(q_ref[k], v_ref[k], a_ref[k])
-        y = _measure(sensor, tk, q, nq)
-        finite = np.isfinite(y)
-        if not finite.all():
-            bad = ~finite
-            held = np.isin(joint_of_q, joint_of_q[bad])
-            y = np.where(held, last_good, y)
-            dropouts += 1
-            dropouts_per_joint[np.unique(joint_of_q[bad])] += 1
-        last_good = y
-        measured[k] = y
-        if not started and not np.isfinite(y).all():
+        q, v = Q[k], V[k]
+        if ideal:  # the true configuration, finite: the last period's check saw to it
+            y = q.copy()
+        else:
+            y = _measure(sensor, tk, q, nq)
+            if not kernels.all_finite(y):
+                bad = ~np.isfinite(y)
+                held = np.isin(joint_of_q, joint_of_q[bad])
+                y = np.where(held, last_good, y)
+                dropouts += 1
+                dropouts_per_joint[np.unique(joint_of_q[bad])] += 1
+            last_good = measured[k] = y
+        if not started and not kernels.all_finite(y):
             startup += 1  # no complete measurement yet: the drives stay off
             command = np.zeros(nv)
         else:
             started = True
             command = controller.update(
-                tk, y, ref, applied_torque=applied,
+                tk, y, ReferenceSample(q_ref[k], v_ref[k], a_ref[k]), applied_torque=applied,
                 true_state=TrueState(q.copy(), v.copy()) if wants_state else None,
             )  # fmt: skip
-            if not np.isfinite(command).all():
-                _diverged(plant, controller, tk, q, command, "the controller's torque command")
             vh, eh = controller.velocity_estimate, controller.eta_estimate
             if vh is not None:
                 VHAT[k] = vh
             if eh is not None:
                 EHAT[k] = eh
-        applied = plant.saturate(command)
-        Q[k], V[k], CMD[k], TAU[k] = q, v, command, applied
-        q_last = q
-        q, v, QDD[k] = plant.step(
-            tk, q, v, applied, Ts, disturbance=disturbance[k % DISTURBANCE_CHUNK]
-        )
-        if not (np.isfinite(q).all() and (np.abs(v) < DIVERGENCE_SPEED).all()):
-            _diverged(plant, controller, tk + Ts, q_last, v, "the joint velocity", model_time=tk)
+            if np.shape(command) != (nv,):
+                raise SettingsError(
+                    f"controller '{controller.name}' returned a torque of shape "
+                    f"{np.shape(command)}; it must return ({nv},) [N·m]"
+                )
+        CMD[k] = command
+        applied = TAU[k]
+        if not kernels.saturate(CMD[k], limits, applied):
+            _diverged(plant, controller, tk, q, command, "the controller's torque command")
+        plant.step(
+            tk, q, v, applied, Ts, disturbance=disturbance[k % DISTURBANCE_CHUNK],
+            out=(Q[k + 1], V[k + 1], QDD[k]),
+        )  # fmt: skip
+        if not kernels.state_is_sane(Q[k + 1], V[k + 1], DIVERGENCE_SPEED):
+            _diverged(plant, controller, tk + Ts, q, V[k + 1], "the joint velocity", model_time=tk)
         if progress is not None and k % report_every == 0:
             progress(k / n)
+    Q, V = Q[:n], V[:n]
     if not started:
         raise SensorError(
             f"the sensor gave no complete (all-finite) measurement in the whole run of {n} "
@@ -337,7 +349,7 @@ def simulate(
         t=t, q=Q, v=V, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, tau=TAU, tau_command=CMD,
         v_hat=VHAT, eta_hat=EHAT, eta=eta, qdd=QDD,
         friction=plant.friction.torque(V), disturbance=plant.disturbance.torque(t),
-        y=measured, Ts=Ts, robot=robot.name, controller=controller.name,
+        y=Q.copy() if ideal else measured, Ts=Ts, robot=robot.name, controller=controller.name,
         joint_names=robot.joint_names,
         info={
             "dropouts": dropouts,

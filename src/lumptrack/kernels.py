@@ -1,0 +1,368 @@
+"""Compiled inner loops of the closed loop, shared by single runs and batches.
+
+A closed-loop period makes a handful of ``pin.aba`` calls; what lies between them (the
+RK4 stage arithmetic, friction, the estimator and the law) is a few dozen operations on
+vectors of ``nv`` numbers. Written as numpy calls, the interpreter overhead of those
+operations costs several times the dynamics. Here they are compiled with numba, so one
+call does the work between two ``aba`` calls.
+
+Conventions of every kernel:
+
+- Arrays hold ``B`` arms one after another (``B = 1`` for a single run): a velocity
+  is ``(B·nv,)`` and a configuration ``(B·nq,)``. Per-arm parameters are stacked the
+  same way, so a batch is the same loop run over more rows.
+- Arithmetic is scalar and in a fixed order, so an arm in a batch gets exactly the bits
+  of the same arm run alone.
+- A :func:`joint_layout` ``(nv, 2)`` describes one arm's configuration space: the
+  first configuration index of each joint and whether it is a continuous joint (a unit
+  complex number ``(cos θ, sin θ)``, ``nq = 2``, ``nv = 1``) or a plain coordinate
+  (revolute or prismatic). The arithmetic is Pinocchio's (``integrate`` and
+  ``difference`` on SO(2) and R), checked against it in the tests.
+- Non-finite numbers propagate (no clipping hides a NaN), so the loop's divergence
+  checks see them.
+
+The module compiles on first use and caches the machine code next to the source.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+
+# -- configuration space -------------------------------------------------------------------
+
+
+def joint_layout(model) -> np.ndarray:
+    """``(nv, 2)`` int array: first configuration index and 1 for a continuous joint.
+
+    Args:
+        model: Pinocchio model with revolute, prismatic and continuous joints only.
+    """
+    rows = []
+    for joint in model.joints[1:]:
+        if joint.nq == joint.nv:
+            rows.extend((joint.idx_q + i, 0) for i in range(joint.nv))
+        elif (joint.nq, joint.nv) == (2, 1):
+            rows.append((joint.idx_q, 1))
+        else:  # robots.load_robot refuses these before a kernel sees them
+            raise ValueError(f"joint {joint.shortname()} has no kernel arithmetic")
+    return np.array(rows, dtype=np.int64).reshape(-1, 2)
+
+
+@_jit
+def _configuration_size(layout):
+    last = layout.shape[0] - 1
+    return layout[last, 0] + 1 + layout[last, 1]
+
+
+@_jit
+def integrate(q, dq, out, layout):
+    """``out = q ⊕ dq`` for every arm; ``out`` may be ``q``."""
+    nv = layout.shape[0]
+    nq = _configuration_size(layout)
+    for b in range(dq.size // nv):
+        for j in range(nv):
+            iq = b * nq + layout[j, 0]
+            w = dq[b * nv + j]
+            if layout[j, 1]:
+                c, s = q[iq], q[iq + 1]
+                cw, sw = math.cos(w), math.sin(w)
+                x = cw * c - sw * s
+                y = sw * c + cw * s
+                renormalize = (3.0 - (x * x + y * y)) / 2.0  # as Pinocchio's SO(2)
+                out[iq] = x * renormalize
+                out[iq + 1] = y * renormalize
+            else:
+                out[iq] = q[iq] + w
+
+
+@_jit
+def difference(q0, q1, out, layout):
+    """``out = q1 ⊖ q0`` for every arm (shortest angle on continuous joints)."""
+    nv = layout.shape[0]
+    nq = _configuration_size(layout)
+    for b in range(out.size // nv):
+        for j in range(nv):
+            iq = b * nq + layout[j, 0]
+            if layout[j, 1]:
+                c0, s0, c1, s1 = q0[iq], q0[iq + 1], q1[iq], q1[iq + 1]
+                out[b * nv + j] = math.atan2(c0 * s1 - s0 * c1, c0 * c1 + s0 * s1)
+            else:
+                out[b * nv + j] = q1[iq] - q0[iq]
+
+
+# -- the plant: friction and the RK4 stages --------------------------------------------------
+
+# Rows of the plant workspace ``S`` (each ``(B·nv,)``).
+V, VS, TOTAL, STEP, A0 = 0, 1, 2, 3, 4
+KV, KA = 5, 9  # four rows each: the stage velocities and accelerations
+COEFFICIENTS, SHARPNESS = 13, 16  # (Bν, Bf1, Bf2) and (s1, s2)
+PLANT_ROWS = 18
+# Rows of the configuration workspace ``Q`` (each ``(B·nq,)``).
+Q, QS = 0, 1
+
+
+def plant_workspace(friction_coefficients: np.ndarray, friction_sharpness: np.ndarray):
+    """``(S, Q)`` workspaces of :func:`rk4_begin` / :func:`rk4_stage` holding this friction.
+
+    Args:
+        friction_coefficients: (Bν, Bf1, Bf2) per joint of every arm, ``(3, B·nv)``.
+        friction_sharpness: (s1, s2) [s/rad], ``(2, B·nv)``.
+
+    Returns:
+        ``S`` ``(PLANT_ROWS, B·nv)``; ``Q`` is made by :func:`rk4_begin`'s caller as
+        ``(2, B·nq)``.
+    """
+    S = np.zeros((PLANT_ROWS, friction_coefficients.shape[1]))
+    S[COEFFICIENTS : COEFFICIENTS + 3] = friction_coefficients
+    S[SHARPNESS : SHARPNESS + 2] = friction_sharpness
+    return S
+
+
+@_jit
+def _friction(S, i, v):
+    """B_i(q̇) [N·m] in the order of JointFriction.torque."""
+    return (
+        S[COEFFICIENTS, i] * v
+        + S[COEFFICIENTS + 1, i] * math.tanh(S[SHARPNESS, i] * v)
+        + S[COEFFICIENTS + 2, i] * math.tanh(S[SHARPNESS + 1, i] * v)
+    )
+
+
+@_jit
+def friction(S, v, out):
+    """``out = B(v)`` [N·m] with the workspace's friction."""
+    for i in range(v.size):
+        out[i] = _friction(S, i, v[i])
+
+
+@_jit
+def _stage_inputs(S, Qw, tau, disturbance, c, j, layout):
+    """Stage inputs after stage ``j``: ``qs = q ⊕ c kv_j``, ``vs = v + c ka_j``, torque."""
+    n = tau.size
+    for i in range(n):
+        S[STEP, i] = c * S[KV + j, i]
+        vs = S[V, i] + c * S[KA + j, i]
+        S[VS, i] = vs
+        S[TOTAL, i] = (tau[i] + disturbance[i]) - _friction(S, i, vs)
+    integrate(Qw[Q], S[STEP], Qw[QS], layout)
+
+
+@_jit
+def _substep_start(S, Qw, tau, disturbance):
+    """Stage 0 of a substep: the inputs are the state itself."""
+    Qw[QS, :] = Qw[Q]
+    for i in range(tau.size):
+        v = S[V, i]
+        S[VS, i] = v
+        S[TOTAL, i] = (tau[i] + disturbance[i]) - _friction(S, i, v)
+
+
+@_jit
+def rk4_begin(S, Qw, q, v, tau, disturbance):
+    """Load the state and set up the first stage of a period.
+
+    Args:
+        S: Plant workspace.
+        Qw: Configuration workspace ``(2, B·nq)``.
+        q: Configuration at the period start, ``(B·nq,)``.
+        v: Velocity [rad/s], ``(B·nv,)``.
+        tau: Applied torque, held over the period [N·m], ``(B·nv,)``.
+        disturbance: τ_d at the stage times [N·m], ``(3 substeps, B·nv)``.
+    """
+    Qw[Q, :] = q
+    S[V, :] = v
+    _substep_start(S, Qw, tau, disturbance[0])
+
+
+@_jit
+def rk4_stage(S, Qw, a, s, h, tau, disturbance, layout):
+    """Take the acceleration of stage ``s`` and set up stage ``s + 1``.
+
+    Stage ``s = 4 i + j`` is stage ``j`` of substep ``i``; its inputs are in rows
+    ``Q[QS]``, ``S[VS]`` and ``S[TOTAL]``. After stage 3 the substep is combined,
+    ``x ← x + h/6 (k0 + 2 k1 + 2 k2 + k3)``, into ``Q[Q]`` and ``S[V]``.
+
+    Args:
+        S: Plant workspace.
+        Qw: Configuration workspace.
+        a: q̈ [rad/s²] of the rigid body at the stage inputs, ``(B·nv,)``.
+        s: Stage index.
+        h: Substep [s].
+        tau: Applied torque [N·m], ``(B·nv,)``.
+        disturbance: τ_d at the stage times [N·m], ``(3 substeps, B·nv)``.
+        layout: :func:`joint_layout`.
+    """
+    i, j = s // 4, s % 4
+    n = a.size
+    for m in range(n):
+        S[KV + j, m] = S[VS, m]
+        S[KA + j, m] = a[m]
+    if s == 0:
+        S[A0, :] = a
+    if j < 3:
+        c = 0.5 * h if j < 2 else h
+        _stage_inputs(S, Qw, tau, disturbance[3 * i + (1 if j < 2 else 2)], c, j, layout)
+        return
+    sixth = h / 6.0
+    for m in range(n):
+        S[STEP, m] = (((S[KV, m] + 2.0 * S[KV + 1, m]) + 2.0 * S[KV + 2, m]) + S[KV + 3, m]) * sixth
+        dv = (((S[KA, m] + 2.0 * S[KA + 1, m]) + 2.0 * S[KA + 2, m]) + S[KA + 3, m]) * sixth
+        S[V, m] = S[V, m] + dv
+    integrate(Qw[Q], S[STEP], Qw[Q], layout)
+    if 3 * (i + 1) < disturbance.shape[0]:
+        _substep_start(S, Qw, tau, disturbance[3 * (i + 1)])
+
+
+@_jit
+def rk4_results(S, Qw, q, v, a0):
+    """Copy the period's result out: configuration, velocity and first acceleration."""
+    q[:] = Qw[Q]
+    v[:] = S[V]
+    a0[:] = S[A0]
+
+
+# -- checks and limits of the closed loop ----------------------------------------------------
+
+
+@_jit
+def all_finite(x):
+    """Whether every entry of ``x`` is finite."""
+    for value in x:
+        if not math.isfinite(value):
+            return False
+    return True
+
+
+@_jit
+def state_is_sane(q, v, speed):
+    """Whether ``q`` is finite and every ``|v|`` is below ``speed`` (NaN is not)."""
+    if not all_finite(q):
+        return False
+    for value in v:
+        if not abs(value) < speed:
+            return False
+    return True
+
+
+@_jit
+def saturate(command, limits, out):
+    """``out = command`` clipped to ``±limits``; returns whether ``command`` is finite."""
+    finite = True
+    for i in range(command.size):
+        x = command[i]
+        if not math.isfinite(x):
+            finite = False
+        out[i] = min(max(x, -limits[i]), limits[i])
+    return finite
+
+
+# -- the estimator and the robust law ---------------------------------------------------------
+
+# Rows of the estimator workspace ``E`` (each ``(B·nv,)``).
+Z2, ETA, INNOVATION, INCREMENT, INPUT, DZ1 = 0, 1, 2, 3, 4, 5
+ESTIMATOR_ROWS = 6
+# Rows of the estimator's configuration workspace ``Z`` (each ``(B·nq,)``).
+Z1, Y_PREVIOUS = 0, 1
+# Rows of the law's parameters ``P`` (each ``(B·nv,)``).
+K1, K2, V_MAX, ETA_MAX, USE_ETA = 0, 1, 2, 3, 4
+LAW_ROWS = 5
+
+
+@_jit
+def estimator_advance(E, Z, y_start, y_end, C, layout):
+    """Propagate the estimate over one period (exact discretization).
+
+    ``E[INPUT]`` must hold ``A_e τ`` with the torque applied over the period. In
+    coordinates centred on ẑ1 the update of joint ``k`` is
+    ``(δẑ1, ẑ2, η̂)⁺ = Σ_b C[b, :, k] X[b, k]`` with
+    ``X = (ẑ2, η̂, y_start ⊖ ẑ1, y_end ⊖ y_start, A_e τ)``, summed in that order.
+
+    Args:
+        E: Estimator workspace ``(ESTIMATOR_ROWS, B·nv)``.
+        Z: ``(2, B·nq)``: ẑ1 in row ``Z1``.
+        y_start: Measured configuration at the period start, ``(B·nq,)``.
+        y_end: Measured configuration at its end, ``(B·nq,)``.
+        C: Coefficients ``(5, 3, B·nv)`` (:func:`~lumptrack.estimator.estimator_coefficients`).
+        layout: :func:`joint_layout`.
+    """
+    difference(Z[Z1], y_start, E[INNOVATION], layout)
+    difference(y_start, y_end, E[INCREMENT], layout)
+    for k in range(E.shape[1]):
+        x0, x1, x2, x3, x4 = E[Z2, k], E[ETA, k], E[INNOVATION, k], E[INCREMENT, k], E[INPUT, k]
+        for r, row in ((0, DZ1), (1, Z2), (2, ETA)):  # Z2 and ETA are read above
+            total = C[0, r, k] * x0
+            total += C[1, r, k] * x1
+            total += C[2, r, k] * x2
+            total += C[3, r, k] * x3
+            E[row, k] = total + C[4, r, k] * x4
+    integrate(Z[Z1], E[DZ1], Z[Z1], layout)
+
+
+@_jit
+def matvec(A, x, out):
+    """``out = A x`` for every arm: ``A`` ``(B, nv, nv)``, row sums in column order."""
+    nv = A.shape[1]
+    for b in range(A.shape[0]):
+        for i in range(nv):
+            total = 0.0
+            for j in range(nv):
+                total += A[b, i, j] * x[b * nv + j]
+            out[b * nv + i] = total
+
+
+@_jit
+def _clip(x, bound):
+    """``x`` limited to ``[-bound, bound]``; NaN stays NaN."""
+    if x > bound:
+        return bound
+    if x < -bound:
+        return -bound
+    return x
+
+
+@_jit
+def robust_update(E, Z, y, q_r, v_r, a_r, tau_applied, P, C, A_e, A_e_inv, layout, first, out):
+    """The robust controller's update: estimator, then τ = A_e⁻¹(−η̂ + q̈_r + ν).
+
+    ``ν = −K1 (y ⊖ q_r) − K2 (ẑ2 − q̇_r)``, with ẑ2 and η̂ clipped to the estimate limits
+    (anti-peaking) and η̂ left out where ``USE_ETA`` is 0 (the ablation).
+
+    Args:
+        E: Estimator workspace; ``E[INPUT]`` is overwritten.
+        Z: ``(2, B·nq)``: ẑ1 and the previous measurement.
+        y: Measured configuration, ``(B·nq,)``.
+        q_r: Reference configuration, ``(B·nq,)``.
+        v_r: Reference velocity [rad/s], ``(B·nv,)``.
+        a_r: Reference acceleration [rad/s²], ``(B·nv,)``.
+        tau_applied: Torque applied over the previous period [N·m], ``(B·nv,)``.
+        P: Law parameters ``(LAW_ROWS, B·nv)``.
+        C: Estimator coefficients ``(5, 3, B·nv)``.
+        A_e: ``(B, nv, nv)``.
+        A_e_inv: ``(B, nv, nv)``.
+        layout: :func:`joint_layout`.
+        first: Start the estimator at ``y`` (ẑ2 = η̂ = 0) instead of advancing it.
+        out: The torque command [N·m], ``(B·nv,)``.
+    """
+    if first:
+        Z[Z1, :] = y
+        E[Z2, :] = 0.0
+        E[ETA, :] = 0.0
+    else:
+        matvec(A_e, tau_applied, E[INPUT])
+        estimator_advance(E, Z, Z[Y_PREVIOUS], y, C, layout)
+    Z[Y_PREVIOUS, :] = y
+    difference(q_r, y, out, layout)  # the tracking error y ⊖ q_r, for now
+    demand = E[INPUT]  # free once the estimator has used it
+    for k in range(out.size):
+        velocity = _clip(E[Z2, k], P[V_MAX, k])
+        nu = -P[K1, k] * out[k] - P[K2, k] * (velocity - v_r[k])
+        if P[USE_ETA, k] != 0.0:
+            demand[k] = a_r[k] + nu - _clip(E[ETA, k], P[ETA_MAX, k])
+        else:
+            demand[k] = a_r[k] + nu
+    matvec(A_e_inv, demand, out)
