@@ -186,6 +186,7 @@ def simulate_batch(
         np.concatenate([p.stepper.friction_coefficients for p in plants], axis=1),
         np.concatenate([p.stepper.friction_sharpness for p in plants], axis=1),
         layout,
+        substeps,
         B,
     )
     # the forest changes only when some case's true model does
@@ -209,43 +210,44 @@ def simulate_batch(
         [np.zeros(nv) if c.v0 is None else robot.check_velocity_vector(c.v0, "v0") for c in cases]
     )
     # time-major records, one row per sample holding every case
-    Q, V = np.empty((n, B * nq)), np.empty((n, B * nv))
+    Q, V = np.empty((n + 1, B * nq)), np.empty((n + 1, B * nv))  # the plant writes row k + 1
     TAU, CMD, QDD = np.empty((n, B * nv)), np.empty((n, B * nv)), np.empty((n, B * nv))
     VHAT, EHAT = np.empty((n, B * nv)), np.empty((n, B * nv))
     estimates, positions = np.zeros((kernels.ESTIMATOR_ROWS, B * nv)), np.zeros((2, B * nq))
     h = Ts / substeps
     report_every = max(1, n // 50)
     applied = np.zeros(B * nv)
+    Q[0], V[0] = q, v
     for k in range(n):
+        q, v = Q[k], V[k]
         if k % DISTURBANCE_CHUNK == 0:
             disturbance = _disturbance_chunk(plants, t[k : k + DISTURBANCE_CHUNK], Ts)
         if k == 0 or (switches and t[k] >= switches[0]):
             while switches and t[k] >= switches[0]:
                 switches.pop(0)
             forest = forest_at(t[k])
-        command = np.empty(B * nv)  # the robust law of every case, as the controller's update
+        command = CMD[k]  # the robust law of every case, as the controller's update
         kernels.robust_update(
             estimates, positions, q, q_ref[k], v_ref[k], a_ref[k], applied, law, C, A_e,
             A_e_inv, layout, k == 0, command,
         )  # fmt: skip
-        if not np.all(np.isfinite(command)):
-            _batch_diverged(cases, t[k], _per_case(q, B), _per_case(command, B),
-                            "the controller's torque command")  # fmt: skip
-        applied = np.minimum(np.maximum(command, -limits), limits)
-        Q[k], V[k], CMD[k], TAU[k] = q, v, command, applied
-        VHAT[k], EHAT[k] = estimates[kernels.Z2], estimates[kernels.ETA]
-        q, v, QDD[k] = stepper.period(
-            forest.acceleration, q, v, applied, disturbance[k % DISTURBANCE_CHUNK], h
-        )
-        if not (np.all(np.isfinite(q)) and np.all(np.abs(v) < DIVERGENCE_SPEED)):
-            _batch_diverged(cases, t[k] + Ts, _per_case(Q[k], B), _per_case(v, B),
+        applied = TAU[k]
+        if not stepper.period(
+            forest.acceleration, q, v, command, limits, disturbance[k % DISTURBANCE_CHUNK], h,
+            (Q[k + 1], V[k + 1], QDD[k]), applied, DIVERGENCE_SPEED,
+        ):  # fmt: skip
+            if not kernels.all_finite(command):
+                _batch_diverged(cases, t[k], _per_case(q, B), _per_case(command, B),
+                                "the controller's torque command")  # fmt: skip
+            _batch_diverged(cases, t[k] + Ts, _per_case(q, B), _per_case(V[k + 1], B),
                             "the joint velocity", model_time=t[k])  # fmt: skip
+        VHAT[k], EHAT[k] = estimates[kernels.Z2], estimates[kernels.ETA]
         if progress is not None and k % report_every == 0:
             progress(k / n)
     if progress is not None:
         progress(1.0)
     Q, V, TAU, CMD, QDD, VHAT, EHAT = (
-        np.ascontiguousarray(x.reshape(n, B, -1).transpose(1, 0, 2))
+        np.ascontiguousarray(x[:n].reshape(n, B, -1).transpose(1, 0, 2))
         for x in (Q, V, TAU, CMD, QDD, VHAT, EHAT)
     )
 

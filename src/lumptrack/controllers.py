@@ -30,7 +30,7 @@ import pinocchio as pin
 from lumptrack import kernels
 from lumptrack.configuration import ConfigurationSpace
 from lumptrack.errors import SettingsError
-from lumptrack.estimator import EstimatorGains, HighGainEstimator, check_period, vector
+from lumptrack.estimator import EstimatorGains, HighGainEstimator, check_period
 
 
 class ReferenceSample(NamedTuple):
@@ -370,11 +370,11 @@ class RobustTrackingController(Controller):
         kernels.robust_update(
             estimator.workspace,
             estimator.positions,
-            vector(y, nq, "measurement y"),
-            vector(q_r, nq, "reference sample q_r"),
-            vector(v_r, nv, "reference sample q̇_r"),
-            vector(a_r, nv, "reference sample q̈_r"),
-            self._tau_prev if applied_torque is None else vector(applied_torque, nv, "τ"),
+            kernels.vector(y, nq, "measurement y"),
+            kernels.vector(q_r, nq, "reference sample q_r"),
+            kernels.vector(v_r, nv, "reference sample q̇_r"),
+            kernels.vector(a_r, nv, "reference sample q̈_r"),
+            self._tau_prev if applied_torque is None else kernels.vector(applied_torque, nv, "τ"),
             self.law_parameters,
             estimator.coefficients,
             self._A_e_stack,

@@ -217,22 +217,11 @@ class HighGainEstimator:
         kernels.estimator_advance(
             self.workspace,
             self.positions,
-            vector(y_start, nq, "y_start"),
-            vector(y_end, nq, "y_end"),
+            kernels.vector(y_start, nq, "y_start"),
+            kernels.vector(y_end, nq, "y_end"),
             self.coefficients,
             self.layout,
         )
-
-
-def vector(x, size: int, name: str) -> np.ndarray:
-    """``x`` as a contiguous float vector of ``size`` entries, or :class:`SettingsError`.
-
-    The compiled kernels read exactly ``size`` numbers, so a wrong shape is refused here.
-    """
-    x = np.ascontiguousarray(x, dtype=float)
-    if x.shape != (size,):
-        raise SettingsError(f"{name} must have shape ({size},), got {x.shape}")
-    return x
 
 
 def estimator_coefficients(lam: np.ndarray, kappa: np.ndarray, Ts: float, hold: str) -> np.ndarray:

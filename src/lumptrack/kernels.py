@@ -31,7 +31,21 @@ import math
 import numba
 import numpy as np
 
+from lumptrack.errors import SettingsError
+
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+
+
+def vector(x, size: int, name: str) -> np.ndarray:
+    """``x`` as a contiguous float vector of ``size`` entries, or :class:`SettingsError`.
+
+    The compiled kernels read exactly ``size`` numbers, so a wrong shape is refused here.
+    """
+    x = np.ascontiguousarray(x, dtype=float)
+    if x.shape != (size,):
+        raise SettingsError(f"{name} must have shape ({size},), got {x.shape}")
+    return x
+
 
 # -- configuration space -------------------------------------------------------------------
 
@@ -97,27 +111,30 @@ def difference(q0, q1, out, layout):
 
 # -- the plant: friction and the RK4 stages --------------------------------------------------
 
-# Rows of the plant workspace ``S`` (each ``(B·nv,)``).
+# Rows of the plant workspace ``S`` (each ``(B·nv,)``); rows from BASE on hold the
+# applied torque plus τ_d at each stage time of the period (3 per substep).
 V, VS, TOTAL, STEP, A0 = 0, 1, 2, 3, 4
 KV, KA = 5, 9  # four rows each: the stage velocities and accelerations
 COEFFICIENTS, SHARPNESS = 13, 16  # (Bν, Bf1, Bf2) and (s1, s2)
-PLANT_ROWS = 18
+BASE = 18
 # Rows of the configuration workspace ``Q`` (each ``(B·nq,)``).
 Q, QS = 0, 1
 
 
-def plant_workspace(friction_coefficients: np.ndarray, friction_sharpness: np.ndarray):
-    """``(S, Q)`` workspaces of :func:`rk4_begin` / :func:`rk4_stage` holding this friction.
+def plant_workspace(
+    friction_coefficients: np.ndarray, friction_sharpness: np.ndarray, substeps: int
+) -> np.ndarray:
+    """The plant workspace ``S`` of :func:`rk4_begin` and :func:`rk4_stage`.
 
     Args:
         friction_coefficients: (Bν, Bf1, Bf2) per joint of every arm, ``(3, B·nv)``.
         friction_sharpness: (s1, s2) [s/rad], ``(2, B·nv)``.
+        substeps: RK4 steps per period.
 
     Returns:
-        ``S`` ``(PLANT_ROWS, B·nv)``; ``Q`` is made by :func:`rk4_begin`'s caller as
-        ``(2, B·nq)``.
+        ``(BASE + 3 substeps, B·nv)``, holding the friction.
     """
-    S = np.zeros((PLANT_ROWS, friction_coefficients.shape[1]))
+    S = np.zeros((BASE + 3 * substeps, friction_coefficients.shape[1]))
     S[COEFFICIENTS : COEFFICIENTS + 3] = friction_coefficients
     S[SHARPNESS : SHARPNESS + 2] = friction_sharpness
     return S
@@ -134,53 +151,60 @@ def _friction(S, i, v):
 
 
 @_jit
-def friction(S, v, out):
-    """``out = B(v)`` [N·m] with the workspace's friction."""
-    for i in range(v.size):
-        out[i] = _friction(S, i, v[i])
-
-
-@_jit
-def _stage_inputs(S, Qw, tau, disturbance, c, j, layout):
+def _stage_inputs(S, Qw, base, c, j, layout):
     """Stage inputs after stage ``j``: ``qs = q ⊕ c kv_j``, ``vs = v + c ka_j``, torque."""
-    n = tau.size
-    for i in range(n):
+    for i in range(S.shape[1]):
         S[STEP, i] = c * S[KV + j, i]
         vs = S[V, i] + c * S[KA + j, i]
         S[VS, i] = vs
-        S[TOTAL, i] = (tau[i] + disturbance[i]) - _friction(S, i, vs)
+        S[TOTAL, i] = S[base, i] - _friction(S, i, vs)
     integrate(Qw[Q], S[STEP], Qw[QS], layout)
 
 
 @_jit
-def _substep_start(S, Qw, tau, disturbance):
+def _substep_start(S, Qw, base):
     """Stage 0 of a substep: the inputs are the state itself."""
     Qw[QS, :] = Qw[Q]
-    for i in range(tau.size):
+    for i in range(S.shape[1]):
         v = S[V, i]
         S[VS, i] = v
-        S[TOTAL, i] = (tau[i] + disturbance[i]) - _friction(S, i, v)
+        S[TOTAL, i] = S[base, i] - _friction(S, i, v)
 
 
 @_jit
-def rk4_begin(S, Qw, q, v, tau, disturbance):
-    """Load the state and set up the first stage of a period.
+def rk4_begin(S, Qw, q, v, command, limits, disturbance, applied):
+    """Saturate the command, load the state and set up the first stage of a period.
 
     Args:
-        S: Plant workspace.
+        S: Plant workspace (:func:`plant_workspace`).
         Qw: Configuration workspace ``(2, B·nq)``.
         q: Configuration at the period start, ``(B·nq,)``.
         v: Velocity [rad/s], ``(B·nv,)``.
-        tau: Applied torque, held over the period [N·m], ``(B·nv,)``.
+        command: Torque command [N·m], ``(B·nv,)``.
+        limits: Actuator limits [N·m] (inf for none), ``(B·nv,)``.
         disturbance: τ_d at the stage times [N·m], ``(3 substeps, B·nv)``.
+        applied: Out: the command clipped to ``±limits``, held over the period [N·m].
+
+    Returns:
+        Whether the command is finite.
     """
+    finite = True
+    for i in range(command.size):
+        x = command[i]
+        if not math.isfinite(x):
+            finite = False
+        applied[i] = min(max(x, -limits[i]), limits[i])
     Qw[Q, :] = q
     S[V, :] = v
-    _substep_start(S, Qw, tau, disturbance[0])
+    for r in range(disturbance.shape[0]):
+        for i in range(applied.size):
+            S[BASE + r, i] = applied[i] + disturbance[r, i]
+    _substep_start(S, Qw, BASE)
+    return finite
 
 
 @_jit
-def rk4_stage(S, Qw, a, s, h, tau, disturbance, layout):
+def rk4_stage(S, Qw, a, s, h, layout):
     """Take the acceleration of stage ``s`` and set up stage ``s + 1``.
 
     Stage ``s = 4 i + j`` is stage ``j`` of substep ``i``; its inputs are in rows
@@ -188,13 +212,11 @@ def rk4_stage(S, Qw, a, s, h, tau, disturbance, layout):
     ``x ← x + h/6 (k0 + 2 k1 + 2 k2 + k3)``, into ``Q[Q]`` and ``S[V]``.
 
     Args:
-        S: Plant workspace.
+        S: Plant workspace, loaded by :func:`rk4_begin`.
         Qw: Configuration workspace.
         a: q̈ [rad/s²] of the rigid body at the stage inputs, ``(B·nv,)``.
         s: Stage index.
         h: Substep [s].
-        tau: Applied torque [N·m], ``(B·nv,)``.
-        disturbance: τ_d at the stage times [N·m], ``(3 substeps, B·nv)``.
         layout: :func:`joint_layout`.
     """
     i, j = s // 4, s % 4
@@ -206,7 +228,7 @@ def rk4_stage(S, Qw, a, s, h, tau, disturbance, layout):
         S[A0, :] = a
     if j < 3:
         c = 0.5 * h if j < 2 else h
-        _stage_inputs(S, Qw, tau, disturbance[3 * i + (1 if j < 2 else 2)], c, j, layout)
+        _stage_inputs(S, Qw, BASE + 3 * i + (1 if j < 2 else 2), c, j, layout)
         return
     sixth = h / 6.0
     for m in range(n):
@@ -214,19 +236,37 @@ def rk4_stage(S, Qw, a, s, h, tau, disturbance, layout):
         dv = (((S[KA, m] + 2.0 * S[KA + 1, m]) + 2.0 * S[KA + 2, m]) + S[KA + 3, m]) * sixth
         S[V, m] = S[V, m] + dv
     integrate(Qw[Q], S[STEP], Qw[Q], layout)
-    if 3 * (i + 1) < disturbance.shape[0]:
-        _substep_start(S, Qw, tau, disturbance[3 * (i + 1)])
+    if BASE + 3 * (i + 1) < S.shape[0]:
+        _substep_start(S, Qw, BASE + 3 * (i + 1))
 
 
 @_jit
-def rk4_results(S, Qw, q, v, a0):
-    """Copy the period's result out: configuration, velocity and first acceleration."""
+def rk4_finish(S, Qw, a, s, h, layout, q, v, a0, speed):
+    """The last stage (:func:`rk4_stage`), then the result copied out and checked.
+
+    Args:
+        S: Plant workspace.
+        Qw: Configuration workspace.
+        a: q̈ [rad/s²] at the last stage's inputs, ``(B·nv,)``.
+        s: Index of the last stage, ``4 substeps − 1``.
+        h: Substep [s].
+        layout: :func:`joint_layout`.
+        q: Out: configuration at the period end, ``(B·nq,)``.
+        v: Out: velocity at the period end [rad/s], ``(B·nv,)``.
+        a0: Out: acceleration at the period start [rad/s²], ``(B·nv,)``.
+        speed: Divergence bound [rad/s or m/s].
+
+    Returns:
+        Whether ``q`` is finite and every ``|v| < speed`` (:func:`state_is_sane`).
+    """
+    rk4_stage(S, Qw, a, s, h, layout)
     q[:] = Qw[Q]
     v[:] = S[V]
     a0[:] = S[A0]
+    return state_is_sane(q, v, speed)
 
 
-# -- checks and limits of the closed loop ----------------------------------------------------
+# -- checks of the closed loop ----------------------------------------------------
 
 
 @_jit
@@ -247,18 +287,6 @@ def state_is_sane(q, v, speed):
         if not abs(value) < speed:
             return False
     return True
-
-
-@_jit
-def saturate(command, limits, out):
-    """``out = command`` clipped to ``±limits``; returns whether ``command`` is finite."""
-    finite = True
-    for i in range(command.size):
-        x = command[i]
-        if not math.isfinite(x):
-            finite = False
-        out[i] = min(max(x, -limits[i]), limits[i])
-    return finite
 
 
 # -- the estimator and the robust law ---------------------------------------------------------

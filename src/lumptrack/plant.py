@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 import pinocchio as pin
@@ -200,7 +201,8 @@ class Plant:
             validate_model(model, f"{self.robot.name} ({label})")
         self._space = ConfigurationSpace(self.model)
         self._datas = {id(m): m.createData() for m in self._models()}
-        self._rk4 = RK4Stepper.for_friction(self.friction, self.model)
+        self._dynamics = {id(m): partial(pin.aba, m, self._datas[id(m)]) for m in self._models()}
+        self._rk4 = RK4Stepper.for_friction(self.friction, self.model, self.substeps)
         self._rk4_friction = self.friction
 
     def _models(self) -> list[pin.Model]:
@@ -213,9 +215,11 @@ class Plant:
 
     @property
     def stepper(self) -> RK4Stepper:
-        """The RK4 integrator of one period, with this plant's friction."""
-        if self._rk4_friction is not self.friction:  # the friction was replaced
-            self._rk4 = RK4Stepper.for_friction(self.friction.for_joints(self.nv), self.model)
+        """The RK4 integrator of one period, with this plant's friction and substeps."""
+        if self._rk4_friction is not self.friction or self._rk4.substeps != self.substeps:
+            self._rk4 = RK4Stepper.for_friction(
+                self.friction.for_joints(self.nv), self.model, self.substeps
+            )
             self._rk4_friction = self.friction
         return self._rk4
 
@@ -271,7 +275,6 @@ class Plant:
         dt: float,
         *,
         disturbance: np.ndarray | None = None,
-        out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance the state over one control period with ``tau`` held.
 
@@ -279,31 +282,50 @@ class Plant:
             t: Start time [s].
             q: Configuration at ``t``, shape ``(nq,)``.
             v: Velocity at ``t`` [rad/s], shape ``(nv,)``.
-            tau: Applied (already saturated) torque [N·m], held constant, ``(nv,)``.
+            tau: Torque command [N·m], ``(nv,)``; the plant applies it saturated to
+                :attr:`torque_limits` (as :meth:`saturate`), held over the period.
             dt: Control period [s].
             disturbance: τ_d at this period's stage times [N·m], ``(3 substeps, nv)``,
                 from :meth:`disturbance_at_stages`; default evaluated here.
-            out: Arrays ``(nq,)``, ``(nv,)``, ``(nv,)`` to write the result into (the
-                closed loop passes rows of its records); default new arrays.
 
         Returns:
             ``(q, v, a0)``: the state at ``t + dt`` and the acceleration at ``t``
             [rad/s²] (the first RK4 stage, so the true η at the sample costs nothing).
         """
-        model = self.model_at(t)
-        data = self._datas[id(model)]
+        nq, nv = self.robot.nq, self.nv
         h = dt / self.substeps
         if disturbance is None:
             disturbance = self.disturbance.torque(stage_times(t, h, self.substeps))
-        return self.stepper.period(
-            lambda qs, vs, total: pin.aba(model, data, qs, vs, total),
-            _floats(q),
-            _floats(v),
-            _floats(tau),
-            _floats(disturbance),
-            h,
+        disturbance = np.ascontiguousarray(disturbance, dtype=float)
+        if disturbance.shape != (3 * self.substeps, nv):
+            raise SettingsError(
+                f"disturbance must have shape ({3 * self.substeps}, {nv}): τ_d at the "
+                f"stage times of {self.substeps} substeps, got {disturbance.shape}"
+            )
+        out = np.empty(nq), np.empty(nv), np.empty(nv)
+        self._advance(
+            t,
+            kernels.vector(q, nq, "q"),
+            kernels.vector(v, nv, "v"),
+            kernels.vector(tau, nv, "tau"),
+            dt,
+            disturbance,
             out,
+            np.empty(nv),
         )
+        return out
+
+    def _advance(self, t, q, v, command, dt, disturbance, out, applied, speed=np.inf) -> bool:
+        """:meth:`step` on arguments already checked (the closed loop's own arrays).
+
+        Writes the result into ``out`` and the saturated torque into ``applied``; returns
+        what :meth:`RK4Stepper.period` returns.
+        """
+        return self.stepper.period(
+            self._dynamics[id(self.model_at(t))],
+            q, v, command, self.torque_limits, disturbance, dt / self.substeps, out, applied,
+            speed,
+        )  # fmt: skip
 
     def energy(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> float:
         """Kinetic plus potential energy of the true model [J]."""
@@ -312,11 +334,6 @@ class Plant:
         return float(
             pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
         )
-
-
-def _floats(x) -> np.ndarray:
-    """``x`` as a C-contiguous float array (what the compiled kernels take)."""
-    return np.ascontiguousarray(x, dtype=float)
 
 
 # -- the RK4 stepper, shared with lumptrack.batch -------------------------------------------
@@ -356,6 +373,7 @@ class RK4Stepper:
         friction_coefficients: (Bν, Bf1, Bf2) of every joint of every arm, ``(3, B·nv)``.
         friction_sharpness: (s1, s2) [s/rad], ``(2, B·nv)``.
         layout: One arm's :func:`lumptrack.kernels.joint_layout`.
+        substeps: RK4 steps per period.
         arms: ``B``.
     """
 
@@ -364,6 +382,7 @@ class RK4Stepper:
         friction_coefficients: np.ndarray,
         friction_sharpness: np.ndarray,
         layout: np.ndarray,
+        substeps: int,
         arms: int = 1,
     ):
         nv = layout.shape[0]
@@ -373,17 +392,20 @@ class RK4Stepper:
         self._S = kernels.plant_workspace(
             np.broadcast_to(friction_coefficients, (3, *shape)),
             np.broadcast_to(friction_sharpness, (2, *shape)),
+            substeps,
         )
+        self.substeps = substeps
         self._Q = np.zeros((2, arms * nq))
         self.stage_inputs = self._Q[kernels.QS], self._S[kernels.VS], self._S[kernels.TOTAL]
 
     @classmethod
-    def for_friction(cls, friction: JointFriction, model: pin.Model) -> RK4Stepper:
+    def for_friction(cls, friction: JointFriction, model: pin.Model, substeps: int) -> RK4Stepper:
         """Stepper of one arm (``model``'s configuration space) with this friction."""
         return cls(
             np.stack([friction.viscous, friction.coulomb, friction.stribeck]),
             np.stack([friction.coulomb_sharpness, friction.stribeck_sharpness]),
             kernels.joint_layout(model),
+            substeps,
         )
 
     @property
@@ -401,32 +423,45 @@ class RK4Stepper:
         acceleration: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
         q: np.ndarray,
         v: np.ndarray,
-        tau: np.ndarray,
+        command: np.ndarray,
+        limits: np.ndarray,
         disturbance: np.ndarray,
         h: float,
-        out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """RK4 substeps over one period, with the torque held.
+        out: tuple[np.ndarray, np.ndarray, np.ndarray],
+        applied: np.ndarray,
+        speed: float = np.inf,
+    ) -> bool:
+        """RK4 substeps over one period, with the saturated torque held.
 
         Args:
             acceleration: ``(q, v, τ_total) → q̈`` of the rigid body [rad/s²], called
                 with the stage inputs (views of the workspace; it must not keep them).
             q: Configuration at the period start, ``(B·nq,)``.
             v: Velocity [rad/s], ``(B·nv,)``.
-            tau: Applied torque [N·m], ``(B·nv,)``.
+            command: Torque command [N·m], ``(B·nv,)``.
+            limits: Actuator limits [N·m] (inf for none), ``(B·nv,)``.
             disturbance: τ_d at :func:`stage_times` [N·m], ``(3 substeps, B·nv)``.
             h: Substep [s].
-            out: ``(q, v, a0)`` arrays to write the result into; default new ones.
+            out: ``(q, v, a0)`` arrays the result is written into: the state at the
+                period end and the acceleration at its start [rad/s²].
+            applied: Out: the saturated torque [N·m], ``(B·nv,)``.
+            speed: Bound on ``|v|`` at the period end [rad/s or m/s].
 
         Returns:
-            ``(q, v, a0)`` at the period end, and the acceleration at its start [rad/s²].
+            Whether the command was finite and the end state is finite with every
+            ``|v| < speed``.
         """
         S, Qw, layout = self._S, self._Q, self.layout
         qs, vs, total = self.stage_inputs
-        kernels.rk4_begin(S, Qw, q, v, tau, disturbance)
-        for s in range(4 * (disturbance.shape[0] // 3)):
-            kernels.rk4_stage(S, Qw, acceleration(qs, vs, total), s, h, tau, disturbance, layout)
-        if out is None:
-            out = np.empty_like(Qw[kernels.Q]), np.empty_like(S[kernels.V]), np.empty_like(v)
-        kernels.rk4_results(S, Qw, *out)
-        return out
+        if disturbance.shape[0] != 3 * self.substeps:
+            raise SettingsError(
+                f"the disturbance has {disturbance.shape[0]} stage rows; {self.substeps} "
+                f"substeps need {3 * self.substeps} (see stage_times)"
+            )
+        finite = kernels.rk4_begin(S, Qw, q, v, command, limits, disturbance, applied)
+        last = 4 * self.substeps - 1
+        for s in range(last):
+            kernels.rk4_stage(S, Qw, acceleration(qs, vs, total), s, h, layout)
+        q1, v1, a0 = out
+        a = acceleration(qs, vs, total)
+        return kernels.rk4_finish(S, Qw, a, last, h, layout, q1, v1, a0, speed) and finite

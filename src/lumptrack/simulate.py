@@ -281,7 +281,6 @@ def simulate(
     measured = None if ideal else np.empty((n, nq))
     joint_of_q = _joint_of_each_coordinate(robot)
     last_good = np.full(nq, np.nan)
-    limits = plant.torque_limits
     dropouts = 0
     dropouts_per_joint = np.zeros(nv, dtype=int)
     started = False
@@ -319,20 +318,21 @@ def simulate(
                 VHAT[k] = vh
             if eh is not None:
                 EHAT[k] = eh
-            if np.shape(command) != (nv,):
+            if type(command) is not np.ndarray:
+                command = np.asarray(command, dtype=float)
+            if command.shape != (nv,):
                 raise SettingsError(
                     f"controller '{controller.name}' returned a torque of shape "
                     f"{np.shape(command)}; it must return ({nv},) [N·m]"
                 )
         CMD[k] = command
         applied = TAU[k]
-        if not kernels.saturate(CMD[k], limits, applied):
-            _diverged(plant, controller, tk, q, command, "the controller's torque command")
-        plant.step(
-            tk, q, v, applied, Ts, disturbance=disturbance[k % DISTURBANCE_CHUNK],
-            out=(Q[k + 1], V[k + 1], QDD[k]),
-        )  # fmt: skip
-        if not kernels.state_is_sane(Q[k + 1], V[k + 1], DIVERGENCE_SPEED):
+        if not plant._advance(  # the checks of plant.step hold for the loop's own arrays
+            tk, q, v, CMD[k], Ts, disturbance[k % DISTURBANCE_CHUNK],
+            (Q[k + 1], V[k + 1], QDD[k]), applied, DIVERGENCE_SPEED,
+        ):  # fmt: skip
+            if not kernels.all_finite(CMD[k]):
+                _diverged(plant, controller, tk, q, command, "the controller's torque command")
             _diverged(plant, controller, tk + Ts, q, V[k + 1], "the joint velocity", model_time=tk)
         if progress is not None and k % report_every == 0:
             progress(k / n)
