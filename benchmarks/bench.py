@@ -6,7 +6,8 @@ Usage::
     PYTHONPATH=src python benchmarks/bench.py --short    # quick look (used by the tests)
 
 Every figure is the best of ``--repeats`` measurements and is printed next to its floor:
-a bare loop making the same ``pin.aba`` calls on the same model and nothing else.
+a bare loop making the same ``pin.aba`` calls (same model, same frame convention,
+``lumptrack.plant.ABA_CONVENTION``) and nothing else.
 Single-process figures are CPU time of this process (``time.process_time``): on a
 shared machine wall time mostly measures the neighbours; figures that use several
 processes are wall time. Targets of issue #7 are printed with each figure.
@@ -30,7 +31,7 @@ from lumptrack.disturbances import SinusoidalDisturbance
 from lumptrack.friction import JointFriction
 from lumptrack.paper import SUBSTEPS as PAPER_SUBSTEPS
 from lumptrack.paper import paper_scenario
-from lumptrack.plant import Plant, perturbed_model
+from lumptrack.plant import ABA_CONVENTION, Plant, perturbed_model
 from lumptrack.references import SinusoidalJointReference
 from lumptrack.robots import load_robot
 from lumptrack.scenarios import arm_tracking_scenario
@@ -40,30 +41,36 @@ TS = 1e-3  # [s]
 SUBSTEPS = 2
 
 
-def best_of(repeats: int, fn, clock=time.process_time) -> float:
-    """Smallest time [s] on ``clock`` of ``repeats`` calls of ``fn``."""
-    times = []
+def best_of(repeats: int, *fns, clock=time.process_time) -> float | tuple[float, ...]:
+    """Smallest time [s] on ``clock`` of ``repeats`` calls of each of ``fns``.
+
+    The functions take turns, so a run and its floor see the same state of a shared
+    machine. One function gives one time, several a tuple.
+    """
+    times = [[] for _ in fns]
     for _ in range(repeats):
-        start = clock()
-        fn()
-        times.append(clock() - start)
-    return min(times)
+        for fn, spent in zip(fns, times, strict=True):
+            start = clock()
+            fn()
+            spent.append(clock() - start)
+    best = tuple(min(spent) for spent in times)
+    return best[0] if len(fns) == 1 else best
 
 
-def aba_floor(model: pin.Model, q: np.ndarray, calls: int, repeats: int) -> float:
-    """CPU time [s] of ``calls`` bare ``pin.aba`` calls on ``model`` (best of ``repeats``)."""
+def aba_floor(model: pin.Model, q: np.ndarray, calls: int):
+    """A function making ``calls`` bare ``pin.aba`` calls on ``model``: the floor of a run."""
     data = model.createData()
     v, tau = np.full(model.nv, 0.1), np.ones(model.nv)
 
     def loop():
         for _ in range(calls):
-            pin.aba(model, data, q, v, tau)
+            pin.aba(model, data, q, v, tau, ABA_CONVENTION)
 
-    return best_of(repeats, loop)
+    return loop
 
 
-def batch_aba_floor(model: pin.Model, q: np.ndarray, batch: int, calls: int, repeats: int) -> float:
-    """CPU time [s] of the bare ``pin.aba`` calls a batch of ``batch`` copies makes.
+def batch_aba_floor(model: pin.Model, q: np.ndarray, batch: int, calls: int):
+    """A function making the bare ``pin.aba`` calls a batch of ``batch`` copies makes.
 
     The batch splits its cases over forests of at most ``FOREST_JOINTS`` joints, one
     ``aba`` call each per stage; so does this floor.
@@ -77,9 +84,9 @@ def batch_aba_floor(model: pin.Model, q: np.ndarray, batch: int, calls: int, rep
     def loop():
         for _ in range(calls):
             for m, d, qf, vf, tf in inputs:
-                pin.aba(m, d, qf, vf, tf)
+                pin.aba(m, d, qf, vf, tf, ABA_CONVENTION)
 
-    return best_of(repeats, loop)
+    return loop
 
 
 # -- the experiments -------------------------------------------------------------------------
@@ -118,11 +125,11 @@ def bench_single(names, duration: float, repeats: int) -> None:
     periods = int(round(duration / TS))
     for name in names:
         robot, plant, ctrl, ref, q0 = single_run_setup(name)
-        wall = best_of(
+        wall, floor = best_of(
             repeats,
             lambda: simulate(plant, ctrl, ref, duration=duration, Ts=TS, q0=q0),  # noqa: B023
+            aba_floor(plant.model, robot.home(), periods * 4 * plant.substeps),
         )
-        floor = aba_floor(plant.model, robot.home(), periods * 4 * plant.substeps, repeats)
         print(
             f"{name:>8} {robot.nv:>3} {plant.substeps:>3} {wall / periods * 1e6:>10.1f} "
             f"{duration / wall:>6.1f} "
@@ -214,19 +221,23 @@ def bench_monte_carlo(runs: int, duration: float, repeats: int, sequential_runs:
     wall = time.perf_counter
     rows = [
         (f"sequential ({seq} runs)", seq * duration,
-         best_of(1, lambda: _sequential(range(seq), duration), wall)),
+         best_of(1, lambda: _sequential(range(seq), duration), clock=wall)),
         (f"sequential, 2 workers ({2 * seq} runs)", 2 * seq * duration,
-         best_of(1, lambda: _on_workers(_sequential, 2 * seq, duration, 2), wall)),
+         best_of(1, lambda: _on_workers(_sequential, 2 * seq, duration, 2), clock=wall)),
         ("batched, 1 process", total,
-         best_of(repeats, lambda: _batched(range(runs), duration), wall)),
+         best_of(repeats, lambda: _batched(range(runs), duration), clock=wall)),
         ("batched, 2 workers", total,
-         best_of(repeats, lambda: _on_workers(_batched, runs, duration, 2), wall)),
+         best_of(repeats, lambda: _on_workers(_batched, runs, duration, 2), clock=wall)),
     ]  # fmt: skip
     robot = load_robot("rr")
     periods = int(round(duration / TS))
     model = perturbed_model(robot, mass_scale=1.2)
-    floor = batch_aba_floor(model, robot.home(), runs, periods * 4 * SUBSTEPS, repeats)
-    cpu = best_of(repeats, lambda: _batched(range(runs), duration))
+    calls = periods * 4 * PAPER_SUBSTEPS["literal"]  # the substeps of rr_paper_plant
+    cpu, floor = best_of(
+        repeats,
+        lambda: _batched(range(runs), duration),
+        batch_aba_floor(model, robot.home(), runs, calls),
+    )
     for label, simulated, wall in rows:
         print(f"{label:>34}: {simulated / wall:8.1f} simulated s / wall s")
     print(f"{'batched, 1 process':>34}: {total / cpu:8.1f} simulated s / CPU s")
@@ -298,10 +309,13 @@ def bench_scaling(sizes, duration: float, repeats: int, batch: int) -> None:
                 simulate_batch(cases, duration=duration, Ts=TS)
 
             calls = periods * 4 * SUBSTEPS
-            wall = best_of(repeats, single)
-            floor = aba_floor(plant.model, robot.home(), calls, repeats)
-            bwall = best_of(repeats, batched)
-            bfloor = batch_aba_floor(plant.model, robot.home(), batch, calls, repeats)
+            wall, floor, bwall, bfloor = best_of(
+                repeats,
+                single,
+                aba_floor(plant.model, robot.home(), calls),
+                batched,
+                batch_aba_floor(plant.model, robot.home(), batch, calls),
+            )
             per = 1e6 / periods
             print(
                 f"{n:>3} {wall * per:>10.1f} {floor * per:>9.1f} {wall / floor:>6.2f} | "

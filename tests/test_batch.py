@@ -93,9 +93,11 @@ def test_forest_aba_is_the_aba_of_each_tree_to_the_bit():
     rng = np.random.default_rng(0)
     q = np.stack([r.configuration(rng.uniform(-1, 1, r.nv)) for _ in models])
     v, tau = rng.normal(size=(3, r.nv)), rng.normal(size=(3, r.nv))
-    a = pin.aba(forest, forest.createData(), q.ravel(), v.ravel(), tau.ravel()).reshape(3, -1)
-    for i, m in enumerate(models):
-        assert np.array_equal(a[i], pin.aba(m, m.createData(), q[i], v[i], tau[i]))
+    for convention in (pin.Convention.LOCAL, pin.Convention.WORLD):
+        a = pin.aba(forest, forest.createData(), q.ravel(), v.ravel(), tau.ravel(), convention)
+        for i, m in enumerate(models):
+            single = pin.aba(m, m.createData(), q[i], v[i], tau[i], convention)
+            assert np.array_equal(a.reshape(3, -1)[i], single)
 
 
 def test_rr_batch_matches_single_runs():

@@ -16,7 +16,7 @@ from lumptrack.controllers import RobustTrackingController, TrackingGains
 from lumptrack.disturbances import SinusoidalDisturbance
 from lumptrack.estimator import discretize
 from lumptrack.friction import JointFriction
-from lumptrack.plant import Plant
+from lumptrack.plant import ABA_CONVENTION, Plant
 from lumptrack.references import SinusoidalJointReference
 from lumptrack.scenarios import arm_tracking_scenario
 from lumptrack.simulate import simulate
@@ -27,6 +27,10 @@ from conftest import robot
 def reference_step(plant, t, q, v, tau, dt):
     model = plant.model_at(t)
     data = model.createData()
+
+    def aba(q, v, tau):
+        return pin.aba(model, data, q, v, tau, ABA_CONVENTION)
+
     space, friction, disturbance = plant.space, plant.friction.torque, plant.disturbance.torque
     h = dt / plant.substeps
     a0 = None
@@ -34,14 +38,14 @@ def reference_step(plant, t, q, v, tau, dt):
         ti = t + i * h
         d0, dm, d1 = disturbance(ti), disturbance(ti + 0.5 * h), disturbance(ti + h)
         k1v = v
-        k1a = pin.aba(model, data, q, v, tau + d0 - friction(v))
+        k1a = aba(q, v, tau + d0 - friction(v))
         a0 = k1a.copy() if a0 is None else a0
         k2v = v + 0.5 * h * k1a
-        k2a = pin.aba(model, data, space.integrate(q, 0.5 * h * k1v), k2v, tau + dm - friction(k2v))
+        k2a = aba(space.integrate(q, 0.5 * h * k1v), k2v, tau + dm - friction(k2v))
         k3v = v + 0.5 * h * k2a
-        k3a = pin.aba(model, data, space.integrate(q, 0.5 * h * k2v), k3v, tau + dm - friction(k3v))
+        k3a = aba(space.integrate(q, 0.5 * h * k2v), k3v, tau + dm - friction(k3v))
         k4v = v + h * k3a
-        k4a = pin.aba(model, data, space.integrate(q, h * k3v), k4v, tau + d1 - friction(k4v))
+        k4a = aba(space.integrate(q, h * k3v), k4v, tau + d1 - friction(k4v))
         q = space.integrate(q, (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
         v = v + (h / 6.0) * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
     return q, v, a0

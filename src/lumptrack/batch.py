@@ -34,7 +34,7 @@ from lumptrack import kernels
 from lumptrack.controllers import RobustTrackingController, check_A_e, law_parameters
 from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.estimator import check_period
-from lumptrack.plant import Plant, RK4Stepper
+from lumptrack.plant import Plant, RK4Stepper, forward_dynamics
 from lumptrack.references import Reference
 from lumptrack.simulate import DISTURBANCE_CHUNK, DIVERGENCE_SPEED, SimulationResult, _diverged
 
@@ -115,18 +115,21 @@ class ForestDynamics:
         self.groups = [(i, min(i + per, batch)) for i in range(0, batch, per)]
         self.models = [forest_model(models[a:b]) for a, b in self.groups]
         self.datas = [m.createData() for m in self.models]
+        self._dynamics = [
+            forward_dynamics(m, d) for m, d in zip(self.models, self.datas, strict=True)
+        ]
         self.is_vector_space = nq == nv
         self._nq, self._nv, self._batch = nq, nv, batch
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """ABA of every case [rad/s²], ``(batch·nv,)``, from ``(batch·nq,)``, ``(batch·nv,)``."""
-        if len(self.models) == 1:
-            return pin.aba(self.models[0], self.datas[0], q, v, tau)
+        if len(self._dynamics) == 1:
+            return self._dynamics[0](q, v, tau)
         a = np.empty(self._batch * self._nv)
         nq, nv = self._nq, self._nv
-        for (i, j), model, data in zip(self.groups, self.models, self.datas, strict=True):
-            a[i * nv : j * nv] = pin.aba(
-                model, data, q[i * nq : j * nq], v[i * nv : j * nv], tau[i * nv : j * nv]
+        for (i, j), dynamics in zip(self.groups, self._dynamics, strict=True):
+            a[i * nv : j * nv] = dynamics(
+                q[i * nq : j * nq], v[i * nv : j * nv], tau[i * nv : j * nv]
             )
         return a
 

@@ -172,22 +172,16 @@ class HighGainEstimator:
         self.layout = kernels.joint_layout(model)
         self.workspace = np.zeros((kernels.ESTIMATOR_ROWS, nv))
         self.positions = np.zeros((2, model.nq))  # ẑ1, and the controller's last y
+        self.velocity = self.workspace[kernels.Z2]
+        """ẑ2 [rad/s], ``(nv,)`` (a view of the state: copy it to keep it)."""
+        self.eta = self.workspace[kernels.ETA]
+        """η̂ [rad/s²], ``(nv,)`` (a view of the state: copy it to keep it)."""
         self._started = False
 
     @property
     def position(self) -> np.ndarray | None:
         """ẑ1, the estimated configuration ``(nq,)``; ``None`` before :meth:`reset`."""
         return self.positions[kernels.Z1] if self._started else None
-
-    @property
-    def velocity(self) -> np.ndarray:
-        """ẑ2 [rad/s], ``(nv,)`` (a view of the state: copy it to keep it)."""
-        return self.workspace[kernels.Z2]
-
-    @property
-    def eta(self) -> np.ndarray:
-        """η̂ [rad/s²], ``(nv,)`` (a view of the state: copy it to keep it)."""
-        return self.workspace[kernels.ETA]
 
     @property
     def poles(self) -> np.ndarray:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import partial
 
 import numpy as np
 import pinocchio as pin
@@ -26,6 +25,18 @@ from lumptrack.errors import RobotModelError, SettingsError
 from lumptrack.friction import JointFriction
 from lumptrack.robots import Robot
 from lumptrack.validation import check_inertia, validate_model
+
+ABA_CONVENTION = pin.Convention.WORLD
+"""The frames Pinocchio's ``aba`` works in: the world frame is 10–25 % faster than the
+local one on these arms (measured in ``benchmarks/bench.py``) and exact all the same;
+the two differ by rounding only (1e-13 to 1e-11 rad/s²)."""
+
+
+def forward_dynamics(model: pin.Model, data: pin.Data) -> Callable:
+    """``(q, v, τ) → q̈`` [rad/s²]: Pinocchio's ABA on ``model`` in :data:`ABA_CONVENTION`."""
+    aba, convention = pin.aba, ABA_CONVENTION
+    return lambda q, v, tau: aba(model, data, q, v, tau, convention)
+
 
 # -- true model ----------------------------------------------------------------------------
 
@@ -201,7 +212,7 @@ class Plant:
             validate_model(model, f"{self.robot.name} ({label})")
         self._space = ConfigurationSpace(self.model)
         self._datas = {id(m): m.createData() for m in self._models()}
-        self._dynamics = {id(m): partial(pin.aba, m, self._datas[id(m)]) for m in self._models()}
+        self._dynamics = {id(m): forward_dynamics(m, self._datas[id(m)]) for m in self._models()}
         self._rk4 = RK4Stepper.for_friction(self.friction, self.model, self.substeps)
         self._rk4_friction = self.friction
 
@@ -252,7 +263,7 @@ class Plant:
         """True joint acceleration q̈ [rad/s²] under applied torque ``tau`` [N·m]."""
         model = self.model_at(t) if model is None else model
         total = tau + self.disturbance.torque(t) - self.friction.torque(v)
-        return pin.aba(model, self._datas[id(model)], q, v, total)
+        return self._dynamics[id(model)](q, v, total)
 
     def disturbance_at_stages(self, t: np.ndarray, dt: float) -> np.ndarray:
         """τ_d [N·m] at the RK4 stage times of the periods starting at ``t`` [s].

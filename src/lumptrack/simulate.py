@@ -53,7 +53,8 @@ from lumptrack.references import Reference
 from lumptrack.sensors import IdealSensor, Sensor
 
 DISTURBANCE_CHUNK = 1000
-"""Periods whose disturbance torques at the RK4 stages are evaluated in one call."""
+"""Periods whose disturbance torques at the RK4 stages (and reference samples) are
+prepared in one call."""
 
 DIVERGENCE_SPEED = 1e3
 """A joint faster than this [rad/s or m/s] is taken as a diverged run."""
@@ -290,7 +291,9 @@ def simulate(
     report_every = max(1, n // 50)
     for k in range(n):
         if k % DISTURBANCE_CHUNK == 0:
-            disturbance = plant.disturbance_at_stages(t[k : k + DISTURBANCE_CHUNK], Ts)
+            chunk = slice(k, k + DISTURBANCE_CHUNK)
+            disturbance = plant.disturbance_at_stages(t[chunk], Ts)
+            samples = list(map(ReferenceSample, q_ref[chunk], v_ref[chunk], a_ref[chunk]))
         tk = t[k]
         q, v = Q[k], V[k]
         if ideal:  # the true configuration, finite: the last period's check saw to it
@@ -310,7 +313,7 @@ def simulate(
         else:
             started = True
             command = controller.update(
-                tk, y, ReferenceSample(q_ref[k], v_ref[k], a_ref[k]), applied_torque=applied,
+                tk, y, samples[k % DISTURBANCE_CHUNK], applied_torque=applied,
                 true_state=TrueState(q.copy(), v.copy()) if wants_state else None,
             )  # fmt: skip
             vh, eh = controller.velocity_estimate, controller.eta_estimate
