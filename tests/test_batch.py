@@ -1,4 +1,9 @@
-"""Batched runs against single runs: each case must get, bit for bit, what simulate gives."""
+"""Batched runs against single runs: each case must get, bit for bit, what simulate gives.
+
+And the compiled loop that both use for the robust law against the general loop of
+:func:`simulate` (taken for any other sensor), which calls ``controller.update`` and
+``plant.step``'s kernels one by one.
+"""
 
 import numpy as np
 import pinocchio as pin
@@ -19,6 +24,7 @@ from lumptrack.friction import JointFriction
 from lumptrack.plant import ModelChange, Payload, Plant, perturbed_model
 from lumptrack.references import SinusoidalJointReference
 from lumptrack.scenarios import arm_tracking_scenario
+from lumptrack.sensors import IdealSensor
 from lumptrack.simulate import simulate
 
 from conftest import robot
@@ -114,8 +120,8 @@ def test_batch_split_over_several_forests_matches_too(monkeypatch):
     _assert_identical(cases, simulate_batch(cases, duration=0.3, Ts=1e-3), 0.3, 1e-3)
 
 
-def test_batch_on_continuous_joints_with_a_payload_change(monkeypatch):
-    monkeypatch.setattr(batch, "FOREST_JOINTS", 12)  # the kinova has 6: two forests
+def _kinova_cases():
+    """Continuous joints (nq != nv); case 1 picks up a payload at 0.1 s."""
     r = robot("kinova")
     sc = arm_tracking_scenario(r)
     cases = []
@@ -131,7 +137,44 @@ def test_batch_on_continuous_joints_with_a_payload_change(monkeypatch):
             r.model, sc.A_e, EstimatorGains(300.0 + 50 * i), sc.tracking_gains, sc.Ts
         )
         cases.append(BatchCase(plant, ctrl, sc.reference))
-    _assert_identical(cases, simulate_batch(cases, duration=0.2, Ts=sc.Ts), 0.2, sc.Ts)
+    return cases, sc.Ts
+
+
+def test_batch_on_continuous_joints_with_a_payload_change(monkeypatch):
+    monkeypatch.setattr(batch, "FOREST_JOINTS", 12)  # the kinova has 6: two forests
+    cases, Ts = _kinova_cases()
+    _assert_identical(cases, simulate_batch(cases, duration=0.2, Ts=Ts), 0.2, Ts)
+
+
+class ExactSensor(IdealSensor):
+    """The ideal sensor under another type, so that simulate takes its general loop."""
+
+
+@pytest.mark.parametrize("arm", ["rr", "kinova"])
+def test_compiled_robust_loop_gives_the_bits_of_the_general_loop(arm):
+    cases, Ts, duration = (_rr_cases(), 1e-3, 0.5) if arm == "rr" else (*_kinova_cases(), 0.2)
+    for case in cases:
+        runs, states = [], []
+        for sensor in (None, ExactSensor()):  # compiled loop, then the general one
+            runs.append(
+                simulate(
+                    case.plant,
+                    case.controller,
+                    case.reference,
+                    duration=duration,
+                    Ts=Ts,
+                    v0=case.v0,
+                    sensor=sensor,
+                )  # fmt: skip
+            )
+            est = case.controller.estimator
+            states.append((est.position.copy(), est.velocity.copy(), est.eta.copy()))
+        for name in FIELDS:
+            a, b = getattr(runs[0], name), getattr(runs[1], name)
+            assert np.array_equal(a, b), (name, np.abs(a - b).max())
+        # the controller is left as update would leave it
+        for a, b in zip(*states, strict=True):
+            assert np.array_equal(a, b)
 
 
 def test_batch_refuses_what_it_cannot_vectorize():

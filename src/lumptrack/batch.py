@@ -30,13 +30,13 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from lumptrack import kernels
-from lumptrack.controllers import RobustTrackingController, check_A_e, law_parameters
+from lumptrack.controllers import RobustTrackingController, check_A_e
 from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.estimator import check_period
-from lumptrack.plant import Plant, RK4Stepper, forward_dynamics
+from lumptrack.plant import Plant, forward_dynamics
 from lumptrack.references import Reference
-from lumptrack.simulate import DISTURBANCE_CHUNK, DIVERGENCE_SPEED, SimulationResult, _diverged
+from lumptrack.robust_loop import DIVERGENCE_SPEED, Diverged, run_robust_loop
+from lumptrack.simulate import SimulationResult, _diverged
 
 FOREST_JOINTS = 128
 """Most joints in one forest model (one ``aba`` call per forest and RK4 stage)."""
@@ -172,37 +172,12 @@ def simulate_batch(
     _check_cases(cases)
     plants = [c.plant for c in cases]
     ctrls = [c.controller for c in cases]
-    substeps = plants[0].substeps
     n = max(1, int(round(duration / Ts)))
     t = np.arange(n) * Ts
 
-    # per-case settings, stacked along the batch axis: case i holds entries i·nv … (i+1)·nv
+    # every case's arrays stacked along one axis: case i holds entries i·nv … (i+1)·nv
     refs = [_evaluate(c.reference, t, robot) for c in cases]
-    q_ref, v_ref, a_ref = (np.concatenate([r[j] for r in refs], axis=1) for j in range(3))
-    A_e = np.stack([c.A_e for c in ctrls])
-    A_e_inv = np.stack([c.A_e_inv for c in ctrls])
-    law = np.concatenate([law_parameters(c) for c in ctrls], axis=1)
-    C = np.concatenate([c.estimator.coefficients for c in ctrls], axis=2)  # (5, 3, B·nv)
-    limits = np.concatenate([p.torque_limits for p in plants])
-    layout = kernels.joint_layout(robot.model)
-    stepper = RK4Stepper(
-        np.concatenate([p.stepper.friction_coefficients for p in plants], axis=1),
-        np.concatenate([p.stepper.friction_sharpness for p in plants], axis=1),
-        layout,
-        substeps,
-        B,
-    )
-    # the forest changes only when some case's true model does
-    switches = sorted({c.time for p in plants for c in p.changes if c.time > 0.0})
-    forests: dict[tuple[int, ...], ForestDynamics] = {}
-
-    def forest_at(time: float) -> ForestDynamics:
-        models = [p.model_at(time) for p in plants]
-        key = tuple(id(m) for m in models)
-        if key not in forests:
-            forests[key] = ForestDynamics(models, B, nq, nv)
-        return forests[key]
-
+    references = tuple(np.concatenate([r[j] for r in refs], axis=1) for j in range(3))
     q = np.concatenate(
         [
             robot.check_configuration(r[0][0] if c.q0 is None else c.q0, "q0")
@@ -212,47 +187,26 @@ def simulate_batch(
     v = np.concatenate(
         [np.zeros(nv) if c.v0 is None else robot.check_velocity_vector(c.v0, "v0") for c in cases]
     )
-    # time-major records, one row per sample holding every case
-    Q, V = np.empty((n + 1, B * nq)), np.empty((n + 1, B * nv))  # the plant writes row k + 1
-    TAU, CMD, QDD = np.empty((n, B * nv)), np.empty((n, B * nv)), np.empty((n, B * nv))
-    VHAT, EHAT = np.empty((n, B * nv)), np.empty((n, B * nv))
-    estimates, positions = np.zeros((kernels.ESTIMATOR_ROWS, B * nv)), np.zeros((2, B * nq))
-    h = Ts / substeps
-    report_every = max(1, n // 50)
-    applied = np.zeros(B * nv)
-    Q[0], V[0] = q, v
-    for k in range(n):
-        q, v = Q[k], V[k]
-        if k % DISTURBANCE_CHUNK == 0:
-            disturbance = _disturbance_chunk(plants, t[k : k + DISTURBANCE_CHUNK], Ts)
-        if k == 0 or (switches and t[k] >= switches[0]):
-            while switches and t[k] >= switches[0]:
-                switches.pop(0)
-            forest = forest_at(t[k])
-        command = CMD[k]  # the robust law of every case, as the controller's update
-        kernels.robust_update(
-            estimates, positions, q, q_ref[k], v_ref[k], a_ref[k], applied, law, C, A_e,
-            A_e_inv, layout, k == 0, command,
-        )  # fmt: skip
-        applied = TAU[k]
-        if not stepper.period(
-            forest.acceleration, q, v, command, limits, disturbance[k % DISTURBANCE_CHUNK], h,
-            (Q[k + 1], V[k + 1], QDD[k]), applied, DIVERGENCE_SPEED,
-        ):  # fmt: skip
-            if not kernels.all_finite(command):
-                _batch_diverged(cases, t[k], _per_case(q, B), _per_case(command, B),
-                                "the controller's torque command")  # fmt: skip
-            _batch_diverged(cases, t[k] + Ts, _per_case(q, B), _per_case(V[k + 1], B),
-                            "the joint velocity", model_time=t[k])  # fmt: skip
-        VHAT[k], EHAT[k] = estimates[kernels.Z2], estimates[kernels.ETA]
-        if progress is not None and k % report_every == 0:
-            progress(k / n)
-    if progress is not None:
-        progress(1.0)
+    forests: dict[tuple[int, ...], ForestDynamics] = {}
+
+    def forest_at(time: float):
+        models = [p.model_at(time) for p in plants]
+        key = tuple(id(m) for m in models)
+        if key not in forests:
+            forests[key] = ForestDynamics(models, B, nq, nv)
+        return forests[key].acceleration
+
+    try:
+        records = run_robust_loop(ctrls, plants, t, Ts, references, q, v, forest_at, progress)
+    except Diverged as bad:
+        what = "the controller's torque command" if bad.what == "command" else "the joint velocity"
+        _batch_diverged(cases, bad.time, _per_case(bad.q_last, B), _per_case(bad.values, B),
+                        what, model_time=bad.model_time)  # fmt: skip
     Q, V, TAU, CMD, QDD, VHAT, EHAT = (
-        np.ascontiguousarray(x[:n].reshape(n, B, -1).transpose(1, 0, 2))
-        for x in (Q, V, TAU, CMD, QDD, VHAT, EHAT)
-    )
+        np.ascontiguousarray(x.reshape(n, B, -1).transpose(1, 0, 2))
+        for x in (records.q, records.v, records.tau, records.command, records.qdd,
+                  records.v_hat, records.eta_hat)
+    )  # fmt: skip
 
     results = []
     for i, case in enumerate(cases):
@@ -324,11 +278,6 @@ def _evaluate(reference: Reference, t: np.ndarray, robot) -> tuple[np.ndarray, .
             f"'{robot.name}' needs ({n}, {robot.nq}), ({n}, {robot.nv}), ({n}, {robot.nv})"
         )
     return q_ref, v_ref, a_ref
-
-
-def _disturbance_chunk(plants: list[Plant], t: np.ndarray, Ts: float) -> np.ndarray:
-    """τ_d of every case at the RK4 stage times of periods ``t``, ``(len(t), 3s, B·nv)``."""
-    return np.concatenate([p.disturbance_at_stages(t, Ts) for p in plants], axis=2)
 
 
 def _per_case(x: np.ndarray, batch: int) -> np.ndarray:

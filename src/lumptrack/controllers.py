@@ -337,6 +337,23 @@ class RobustTrackingController(Controller):
         self._started = False
         self._tau_prev = np.zeros(self.nv)
 
+    def load_state(
+        self, estimator_workspace: np.ndarray, positions: np.ndarray, last_command: np.ndarray
+    ) -> None:
+        """Take the state :meth:`update` would have reached, computed elsewhere.
+
+        The compiled loop of :mod:`lumptrack.robust_loop` runs the same kernel as
+        :meth:`update`; this leaves the controller as if :meth:`update` had run.
+
+        Args:
+            estimator_workspace: The estimator's kernel workspace, ``(ESTIMATOR_ROWS, nv)``.
+            positions: ẑ1 and the last measurement, ``(2, nq)``.
+            last_command: The last torque returned [N·m], ``(nv,)``.
+        """
+        self.estimator.load_state(estimator_workspace, positions)
+        self._tau_prev = np.array(last_command, dtype=float)
+        self._started = True
+
     @property
     def velocity_estimate(self) -> np.ndarray:
         """ẑ2 [rad/s] used by the last :meth:`update` (before anti-peaking clipping)."""

@@ -196,6 +196,17 @@ class HighGainEstimator:
         self.workspace[kernels.ETA] = 0.0
         self._started = True
 
+    def load_state(self, workspace: np.ndarray, positions: np.ndarray) -> None:
+        """Take a state computed by :func:`lumptrack.kernels.estimator_advance` elsewhere.
+
+        Args:
+            workspace: ``(ESTIMATOR_ROWS, nv)`` kernel workspace (ẑ2 and η̂ among its rows).
+            positions: ``(2, nq)``: ẑ1 and the last measurement.
+        """
+        self.workspace[:] = workspace
+        self.positions[:] = positions
+        self._started = True
+
     def advance(self, y_start: np.ndarray, y_end: np.ndarray, u: np.ndarray) -> None:
         """Propagate the estimate over one period.
 

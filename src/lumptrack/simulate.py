@@ -36,7 +36,13 @@ from pathlib import Path
 import numpy as np
 
 from lumptrack import kernels
-from lumptrack.controllers import Controller, ReferenceSample, TrueState, check_A_e
+from lumptrack.controllers import (
+    Controller,
+    ReferenceSample,
+    RobustTrackingController,
+    TrueState,
+    check_A_e,
+)
 from lumptrack.diagnosis import divergence_causes
 from lumptrack.errors import (
     ReferenceJumpWarning,
@@ -50,14 +56,13 @@ from lumptrack.estimator import check_period
 from lumptrack.io import FORMAT_VERSION, atomic_write, check_version
 from lumptrack.plant import Plant
 from lumptrack.references import Reference
+from lumptrack.robust_loop import (
+    DISTURBANCE_CHUNK,
+    DIVERGENCE_SPEED,
+    Diverged,
+    run_robust_loop,
+)
 from lumptrack.sensors import IdealSensor, Sensor
-
-DISTURBANCE_CHUNK = 1000
-"""Periods whose disturbance torques at the RK4 stages (and reference samples) are
-prepared in one call."""
-
-DIVERGENCE_SPEED = 1e3
-"""A joint faster than this [rad/s or m/s] is taken as a diverged run."""
 
 REFERENCE_JUMP_POSITION = 0.2
 """Initial |q0 ⊖ q_r(0)| [rad or m] on any joint above which a warning is given (11°: a
@@ -270,14 +275,63 @@ def simulate(
     q = robot.check_configuration(q_ref[0] if q0 is None else q0, "q0")
     v = np.zeros(nv) if v0 is None else robot.check_velocity_vector(v0, "v0")
     _warn_if_reference_jumps(robot, plant, q, q_ref[0])
+    controller.reset()
+    sensor = IdealSensor() if sensor is None else sensor
+    sensor.reset()
+    if (type(controller), type(plant), type(sensor)) == (
+        RobustTrackingController, Plant, IdealSensor
+    ):  # fmt: skip
+        records, measured, info = _robust_run(
+            plant, controller, t, Ts, (q_ref, v_ref, a_ref), q, v, progress
+        )
+    else:
+        records, measured, info = _general_loop(
+            plant, controller, sensor, t, Ts, (q_ref, v_ref, a_ref), q, v, progress
+        )
+    Q, V, TAU, CMD, QDD, VHAT, EHAT = records
+    eta = QDD - TAU @ A_e.T if A_e is not None else np.full((n, nv), np.nan)
+    return SimulationResult(
+        t=t, q=Q, v=V, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, tau=TAU, tau_command=CMD,
+        v_hat=VHAT, eta_hat=EHAT, eta=eta, qdd=QDD,
+        friction=plant.friction.torque(V), disturbance=plant.disturbance.torque(t),
+        y=measured, Ts=Ts, robot=robot.name, controller=controller.name,
+        joint_names=robot.joint_names, info=info,
+    )  # fmt: skip
+
+
+def _robust_run(plant, controller, t, Ts, references, q, v, progress):
+    """The robust law with exact measurements: :mod:`lumptrack.robust_loop` for one arm.
+
+    The controller ends in the state :meth:`RobustTrackingController.update` would have
+    left it in.
+    """
+    try:
+        records = run_robust_loop(
+            [controller], [plant], t, Ts, references, q, v,
+            lambda time: plant._dynamics[id(plant.model_at(time))], progress,
+        )  # fmt: skip
+    except Diverged as bad:
+        what = "the controller's torque command" if bad.what == "command" else "the joint velocity"
+        _diverged(plant, controller, bad.time, bad.q_last, bad.values, what,
+                  model_time=bad.model_time)  # fmt: skip
+    estimates, positions = records.estimator
+    controller.load_state(estimates, positions, records.command[-1])
+    info = {"dropouts": 0, "dropouts_per_joint": [0] * plant.nv, "startup_samples": 0}
+    arrays = (records.q, records.v, records.tau, records.command, records.qdd, records.v_hat,
+              records.eta_hat)  # fmt: skip
+    return arrays, records.q.copy(), info
+
+
+def _general_loop(plant, controller, sensor, t, Ts, references, q, v, progress):
+    """Any controller, plant and sensor: the loop of the module docstring, in Python."""
+    robot, n = plant.robot, t.size
+    nq, nv = robot.nq, robot.nv
+    q_ref, v_ref, a_ref = references
     # records; the plant writes each period's end state straight into the next row
     Q, V = np.empty((n + 1, nq)), np.empty((n + 1, nv))
     Q[0], V[0] = q, v
     TAU, CMD, QDD = np.empty((n, nv)), np.empty((n, nv)), np.empty((n, nv))
     VHAT, EHAT = np.full((n, nv), np.nan), np.full((n, nv), np.nan)
-    controller.reset()
-    sensor = IdealSensor() if sensor is None else sensor
-    sensor.reset()
     ideal = type(sensor) is IdealSensor
     measured = None if ideal else np.empty((n, nq))
     joint_of_q = _joint_of_each_coordinate(robot)
@@ -339,27 +393,20 @@ def simulate(
             _diverged(plant, controller, tk + Ts, q, V[k + 1], "the joint velocity", model_time=tk)
         if progress is not None and k % report_every == 0:
             progress(k / n)
-    Q, V = Q[:n], V[:n]
     if not started:
         raise SensorError(
             f"the sensor gave no complete (all-finite) measurement in the whole run of {n} "
-            f"samples ({duration:g} s): every sample had a dropout on some joint"
+            f"samples ({n * Ts:g} s): every sample had a dropout on some joint"
         )
     if progress is not None:
         progress(1.0)
-    eta = QDD - TAU @ A_e.T if A_e is not None else np.full((n, nv), np.nan)
-    return SimulationResult(
-        t=t, q=Q, v=V, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, tau=TAU, tau_command=CMD,
-        v_hat=VHAT, eta_hat=EHAT, eta=eta, qdd=QDD,
-        friction=plant.friction.torque(V), disturbance=plant.disturbance.torque(t),
-        y=Q.copy() if ideal else measured, Ts=Ts, robot=robot.name, controller=controller.name,
-        joint_names=robot.joint_names,
-        info={
-            "dropouts": dropouts,
-            "dropouts_per_joint": dropouts_per_joint.tolist(),
-            "startup_samples": startup,
-        },
-    )  # fmt: skip
+    info = {
+        "dropouts": dropouts,
+        "dropouts_per_joint": dropouts_per_joint.tolist(),
+        "startup_samples": startup,
+    }
+    Q = Q[:n]
+    return (Q, V[:n], TAU, CMD, QDD, VHAT, EHAT), Q.copy() if ideal else measured, info
 
 
 def _measure(sensor: Sensor, t: float, q: np.ndarray, nq: int) -> np.ndarray:
