@@ -41,15 +41,22 @@ TS = 1e-3  # [s]
 SUBSTEPS = 2
 
 
-def best_of(repeats: int, *fns, clock=time.process_time) -> float | tuple[float, ...]:
+def best_of(
+    repeats: int, *fns, clock=time.process_time, warm: bool = False
+) -> float | tuple[float, ...]:
     """Smallest time [s] on ``clock`` of ``repeats`` calls of each of ``fns``.
 
     The functions take turns, so a run and its floor see the same state of a shared
-    machine. One function gives one time, several a tuple.
+    machine. With ``warm`` each timed call follows an untimed one of the same function:
+    a bare ``aba`` loop on a 20-joint chain right after a simulation was seen to run at
+    half its speed for a whole 0.15 s measurement. One function gives one time, several
+    a tuple.
     """
     times = [[] for _ in fns]
     for _ in range(repeats):
         for fn, spent in zip(fns, times, strict=True):
+            if warm:
+                fn()
             start = clock()
             fn()
             spent.append(clock() - start)
@@ -315,12 +322,20 @@ def bench_scaling(sizes, duration: float, repeats: int, batch: int) -> None:
                 aba_floor(plant.model, robot.home(), calls),
                 batched,
                 batch_aba_floor(plant.model, robot.home(), batch, calls),
+                warm=True,  # short measurements: the first after another workload is slow
             )
             per = 1e6 / periods
             print(
                 f"{n:>3} {wall * per:>10.1f} {floor * per:>9.1f} {wall / floor:>6.2f} | "
                 f"{bwall * per / batch:>13.2f} {bfloor * per / batch:>9.2f} {bwall / bfloor:>6.2f}"
             )
+
+
+def warm_up() -> None:
+    """Load the compiled kernels (numba's cache) before anything is timed."""
+    robot, plant, ctrl, ref, q0 = single_run_setup("rr")
+    simulate(plant, ctrl, ref, duration=0.01, Ts=TS, q0=q0)
+    simulate_batch(rr_cases(range(2)), duration=0.01, Ts=TS)
 
 
 def main(argv=None) -> None:
@@ -335,6 +350,7 @@ def main(argv=None) -> None:
         duration, repeats, runs, seq, mc, late, window = 20.0, args.repeats, 64, 8, 20.0, 60.0, 10.0
         sizes, scale_duration, scale_batch, calls = (2, 5, 10, 20, 35, 50), 2.0, 16, 2000
     print(f"pinocchio {pin.__version__}, numpy {np.__version__}; best of {repeats}")
+    warm_up()
     bench_single(("rr", "ur5", "panda"), duration, repeats)
     bench_update(("rr", "ur5", "panda"), calls, repeats)
     bench_late_slowdown(late, window)

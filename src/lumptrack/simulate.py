@@ -5,6 +5,12 @@ sample instant) and returns a torque; the torque is saturated and held (zero-ord
 while the plant integrates its RK4 substeps. The torque actually applied is handed back
 to the controller at the next sample, so its estimator sees what the plant felt.
 
+Two loops run it. The robust law with exact measurements (the common case) runs on the
+compiled loop of :mod:`lumptrack.robust_loop`, which the batch mode shares; every other
+controller, sensor or plant runs in the general loop below, which calls
+``controller.update``, ``sensor.measure`` and the plant's step once per period. Both
+give the same bits for the robust law (``tests/test_batch.py``).
+
 Faults the loop survives or reports:
 
 - a *dropout* (a measurement with non-finite entries) is replaced, joint by joint, by the
