@@ -114,3 +114,12 @@ def test_reference_of_the_wrong_size_is_refused():
 def test_bad_tracking_gains_are_refused(K1, K2):
     with pytest.raises(SettingsError, match="tracking gain"):
         TrackingGains(K1, K2)
+
+
+def test_settings_the_compiled_law_holds_cannot_be_changed_behind_its_back():
+    ctrl = _controller(robot("rr"))
+    with pytest.raises(AttributeError):
+        ctrl.K1 = np.ones(2)
+    for name in ("A_e", "A_e_inv", "K1", "K2", "law_parameters"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(ctrl, name)[0] = 1.0

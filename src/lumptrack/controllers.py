@@ -319,18 +319,37 @@ class RobustTrackingController(Controller):
         self.nv = nv = model.nv
         self.nq = model.nq
         self.Ts = check_period(Ts)
-        self.A_e = check_A_e(A_e, nv)
-        self.A_e_inv = np.linalg.inv(self.A_e)
-        self.K1, self.K2 = tracking_gains.for_joints(nv)
+        self._A_e = _frozen(check_A_e(A_e, nv))
+        self._A_e_inv = _frozen(np.linalg.inv(self._A_e))
+        self._K1, self._K2 = (_frozen(K) for K in tracking_gains.for_joints(nv))
         self.estimator = HighGainEstimator(model, estimator_gains, self.Ts, hold)
         self.space = ConfigurationSpace(model)
-        self.use_eta = bool(use_eta)
-        self.estimate_limits = estimate_limits
+        self._use_eta = bool(use_eta)
+        self._estimate_limits = estimate_limits
         self.name = name
-        self.law_parameters = law_parameters(self)
-        self._A_e_stack, self._A_e_inv_stack = self.A_e[None], self.A_e_inv[None]
+        self.law_parameters = _frozen(law_parameters(self))
+        estimator = self.estimator
+        # what robust_update takes after the run's vectors, fixed at construction
+        self._law = (
+            self.law_parameters,
+            estimator.coefficients,
+            self._A_e[None],
+            self._A_e_inv[None],
+            estimator.layout,
+        )
         self._started = False
         self._tau_prev = np.zeros(nv)
+
+    # The settings are fixed at construction (the compiled law holds them): build a new
+    # controller to change one.
+    A_e = property(lambda self: self._A_e, doc="A_e, the estimate of M⁻¹, ``(nv, nv)``.")
+    A_e_inv = property(lambda self: self._A_e_inv, doc="A_e⁻¹, ``(nv, nv)``.")
+    K1 = property(lambda self: self._K1, doc="Position gain per joint [1/s²], ``(nv,)``.")
+    K2 = property(lambda self: self._K2, doc="Velocity gain per joint [1/s], ``(nv,)``.")
+    use_eta = property(lambda self: self._use_eta, doc="Whether the law cancels η̂.")
+    estimate_limits = property(
+        lambda self: self._estimate_limits, doc="Anti-peaking bounds, or ``None``."
+    )
 
     def reset(self) -> None:
         """Restart the estimator from the next measurement (bumpless)."""
@@ -378,7 +397,7 @@ class RobustTrackingController(Controller):
         One compiled call (:func:`lumptrack.kernels.robust_update`) advances the
         estimator with the applied torque and evaluates the law.
         """
-        nq, nv = self.nq, self.nv
+        nq, nv, vector = self.nq, self.nv, kernels.vector
         if len(reference) != 3:
             raise SettingsError("the reference sample must be (q_r, q̇_r, q̈_r)")
         q_r, v_r, a_r = reference
@@ -387,16 +406,12 @@ class RobustTrackingController(Controller):
         kernels.robust_update(
             estimator.workspace,
             estimator.positions,
-            kernels.vector(y, nq, "measurement y"),
-            kernels.vector(q_r, nq, "reference sample q_r"),
-            kernels.vector(v_r, nv, "reference sample q̇_r"),
-            kernels.vector(a_r, nv, "reference sample q̈_r"),
-            self._tau_prev if applied_torque is None else kernels.vector(applied_torque, nv, "τ"),
-            self.law_parameters,
-            estimator.coefficients,
-            self._A_e_stack,
-            self._A_e_inv_stack,
-            estimator.layout,
+            vector(y, nq, "measurement y"),
+            vector(q_r, nq, "reference sample q_r"),
+            vector(v_r, nv, "reference sample q̇_r"),
+            vector(a_r, nv, "reference sample q̈_r"),
+            self._tau_prev if applied_torque is None else vector(applied_torque, nv, "τ"),
+            *self._law,
             not self._started,
             tau,
         )
@@ -405,6 +420,12 @@ class RobustTrackingController(Controller):
             self._started = True
         self._tau_prev = tau
         return tau
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    """``array``, made read-only (a setting the compiled law has taken)."""
+    array.flags.writeable = False
+    return array
 
 
 def law_parameters(controller: RobustTrackingController) -> np.ndarray:

@@ -218,7 +218,7 @@ class HighGainEstimator:
         if not self._started:
             raise SettingsError("reset the estimator with a first measurement before advancing")
         nq = self.positions.shape[1]
-        self.workspace[kernels.INPUT] = u
+        self.workspace[kernels.INPUT] = kernels.vector(u, self.nv, "u = A_e τ")
         kernels.estimator_advance(
             self.workspace,
             self.positions,
