@@ -123,3 +123,21 @@ def test_settings_the_compiled_law_holds_cannot_be_changed_behind_its_back():
     for name in ("A_e", "A_e_inv", "K1", "K2", "law_parameters"):
         with pytest.raises(ValueError, match="read-only"):
             getattr(ctrl, name)[0] = 1.0
+
+
+def test_update_converts_lists_and_refuses_wrong_sizes_by_name():
+    r = robot("rr")
+    ctrl = _controller(r)
+    ref = ReferenceSample(r.home(), np.zeros(2), np.zeros(2))
+    as_arrays = ctrl.update(0.0, r.home(), ref)
+    ctrl.reset()
+    as_lists = ctrl.update(0.0, list(r.home()), ReferenceSample(*(list(x) for x in ref)))
+    assert np.array_equal(as_arrays, as_lists)
+    for bad, name in [
+        ((np.zeros(3), ref, None), "measurement y"),
+        ((r.home(), ReferenceSample(r.home(), np.zeros(3), np.zeros(2)), None), "q̇_r"),
+        ((r.home(), ref, np.zeros(1)), "applied torque"),
+    ]:
+        y, sample, applied = bad
+        with pytest.raises(SettingsError, match=name):
+            ctrl.update(0.001, y, sample, applied_torque=applied)

@@ -356,6 +356,17 @@ class RobustTrackingController(Controller):
         self._started = False
         self._tau_prev = np.zeros(self.nv)
 
+    def _checked(self, vectors: tuple) -> tuple[np.ndarray, ...]:
+        """``(y, q_r, q̇_r, q̈_r, τ)`` as float vectors of the right sizes, or SettingsError."""
+        nq, nv = self.nq, self.nv
+        names = ("measurement y", "reference sample q_r", "reference sample q̇_r",
+                 "reference sample q̈_r", "applied torque τ")  # fmt: skip
+        sizes = (nq, nq, nv, nv, nv)
+        return tuple(
+            kernels.vector(x, size, name)
+            for x, size, name in zip(vectors, sizes, names, strict=True)
+        )
+
     def load_state(
         self, estimator_workspace: np.ndarray, positions: np.ndarray, last_command: np.ndarray
     ) -> None:
@@ -397,29 +408,36 @@ class RobustTrackingController(Controller):
         One compiled call (:func:`lumptrack.kernels.robust_update`) advances the
         estimator with the applied torque and evaluates the law.
         """
-        nq, nv, vector = self.nq, self.nv, kernels.vector
         if len(reference) != 3:
             raise SettingsError("the reference sample must be (q_r, q̇_r, q̈_r)")
         q_r, v_r, a_r = reference
+        tau_in = self._tau_prev if applied_torque is None else applied_torque
+        vectors = (y, q_r, v_r, a_r, tau_in)
+        if not _float_vectors(vectors):
+            vectors = self._checked(vectors)  # lists, ints, matrices: convert or refuse
         estimator = self.estimator
-        tau = np.empty(nv)
-        kernels.robust_update(
-            estimator.workspace,
-            estimator.positions,
-            vector(y, nq, "measurement y"),
-            vector(q_r, nq, "reference sample q_r"),
-            vector(v_r, nv, "reference sample q̇_r"),
-            vector(a_r, nv, "reference sample q̈_r"),
-            self._tau_prev if applied_torque is None else vector(applied_torque, nv, "τ"),
-            *self._law,
-            not self._started,
-            tau,
-        )
+        tau = np.empty(self.nv)
+        first = not self._started
+        if not kernels.robust_update(
+            estimator.workspace, estimator.positions, *vectors, *self._law, first, tau
+        ):
+            self._checked(vectors)  # a vector of the wrong size: say which
         if not self._started:
             estimator.reset(y)  # what the kernel did: ẑ1 = y, ẑ2 = η̂ = 0
             self._started = True
         self._tau_prev = tau
         return tau
+
+
+_FLOAT = np.dtype(float)
+
+
+def _float_vectors(arrays: tuple) -> bool:
+    """Whether every entry is a 1-D float64 array (what the kernel was compiled for)."""
+    for x in arrays:
+        if type(x) is not np.ndarray or x.dtype is not _FLOAT or x.ndim != 1:
+            return False
+    return True
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:

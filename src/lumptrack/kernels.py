@@ -375,7 +375,15 @@ def robust_update(E, Z, y, q_r, v_r, a_r, tau_applied, P, C, A_e, A_e_inv, layou
         layout: :func:`joint_layout`.
         first: Start the estimator at ``y`` (ẑ2 = η̂ = 0) instead of advancing it.
         out: The torque command [N·m], ``(B·nv,)``.
+
+    Returns:
+        False, with nothing touched, if a vector has the wrong size; True otherwise.
     """
+    nq, nv = Z.shape[1], out.size
+    if y.size != nq or q_r.size != nq or v_r.size != nv or a_r.size != nv:
+        return False
+    if tau_applied.size != nv:
+        return False
     if first:
         Z[Z1, :] = y
         E[Z2, :] = 0.0
@@ -394,3 +402,4 @@ def robust_update(E, Z, y, q_r, v_r, a_r, tau_applied, P, C, A_e, A_e_inv, layou
         else:
             demand[k] = a_r[k] + nu
     matvec(A_e_inv, demand, out)
+    return True
