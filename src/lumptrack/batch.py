@@ -92,7 +92,7 @@ def forest_model(models: Sequence[pin.Model]) -> pin.Model:
 
 
 class ForestDynamics:
-    """Dynamics and configuration arithmetic of ``batch`` arms, stored as forests.
+    """Rigid-body dynamics of ``batch`` arms, stored as forests.
 
     Pinocchio's ``createData`` grows faster than cubically with the number of joints
     (7 s for 560), so the cases are split into forests of at most
@@ -118,7 +118,6 @@ class ForestDynamics:
         self._dynamics = [
             forward_dynamics(m, d) for m, d in zip(self.models, self.datas, strict=True)
         ]
-        self.is_vector_space = nq == nv
         self._nq, self._nv, self._batch = nq, nv, batch
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:

@@ -323,7 +323,6 @@ class RobustTrackingController(Controller):
         self._A_e_inv = _frozen(np.linalg.inv(self._A_e))
         self._K1, self._K2 = (_frozen(K) for K in tracking_gains.for_joints(nv))
         self.estimator = HighGainEstimator(model, estimator_gains, self.Ts, hold)
-        self.space = ConfigurationSpace(model)
         self._use_eta = bool(use_eta)
         self._estimate_limits = estimate_limits
         self.name = name

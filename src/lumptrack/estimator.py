@@ -35,7 +35,6 @@ import pinocchio as pin
 import scipy.linalg
 
 from lumptrack import kernels
-from lumptrack.configuration import ConfigurationSpace
 from lumptrack.errors import SettingsError
 
 DEFAULT_KAPPA = (3.0, 3.0, 1.0)
@@ -161,7 +160,6 @@ class HighGainEstimator:
     """
 
     def __init__(self, model: pin.Model, gains: EstimatorGains, Ts: float, hold: str = "linear"):
-        self.space = ConfigurationSpace(model)
         self.nv = nv = model.nv
         self.Ts = check_period(Ts)
         self.gains = gains
