@@ -260,13 +260,37 @@ def rk4_finish(S, Qw, a, s, h, layout, q, v, a0, speed):
         Whether ``q`` is finite and every ``|v| < speed`` (:func:`state_is_sane`).
     """
     rk4_stage(S, Qw, a, s, h, layout)
+    flush_tiny(Qw[Q])
+    flush_tiny(S[V])
     q[:] = Qw[Q]
     v[:] = S[V]
     a0[:] = S[A0]
     return state_is_sane(q, v, speed)
 
 
-# -- checks of the closed loop ----------------------------------------------------
+# -- subnormal numbers -----------------------------------------------------------------------
+
+FLUSH_BELOW = 1e-200
+"""States smaller than this in magnitude are set to zero at the end of each period."""
+
+
+@_jit
+def flush_tiny(x):
+    """Set every ``|x_i| < FLUSH_BELOW`` to zero, in place.
+
+    A state decaying to rest heads for subnormal numbers (below 2.2e-308), on which x86
+    arithmetic is some hundred times slower; there the rounding of gradual underflow even
+    sustains a limit cycle near 1e-305, so a run at rest stays twice as expensive per
+    period. Flushing only values below 2.2e-308 is not enough: their products with the
+    loop's coefficients are subnormal too. Below 1e-200 (rad, rad/s, N·m …) nothing is
+    physical, and products with any coefficient above 1e-100 stay normal.
+    """
+    for i in range(x.size):
+        if abs(x[i]) < FLUSH_BELOW:
+            x[i] = 0.0
+
+
+# -- checks of the closed loop --------------------------------------------------------------
 
 
 @_jit
@@ -391,6 +415,9 @@ def robust_update(E, Z, y, q_r, v_r, a_r, tau_applied, P, C, A_e, A_e_inv, layou
     else:
         matvec(A_e, tau_applied, E[INPUT])
         estimator_advance(E, Z, Z[Y_PREVIOUS], y, C, layout)
+    flush_tiny(E[Z2])
+    flush_tiny(E[ETA])
+    flush_tiny(Z[Z1])
     Z[Y_PREVIOUS, :] = y
     difference(q_r, y, out, layout)  # the tracking error y ⊖ q_r, for now
     demand = E[INPUT]  # free once the estimator has used it
@@ -402,4 +429,5 @@ def robust_update(E, Z, y, q_r, v_r, a_r, tau_applied, P, C, A_e, A_e_inv, layou
         else:
             demand[k] = a_r[k] + nu
     matvec(A_e_inv, demand, out)
+    flush_tiny(out)
     return True
