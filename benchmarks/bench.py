@@ -7,7 +7,7 @@ Usage::
 
 Every figure is the best of ``--repeats`` measurements and is printed next to its floor:
 a bare loop making the same ``pin.aba`` calls (same model, same frame convention,
-``lumptrack.plant.ABA_CONVENTION``) and nothing else.
+``lumptrack.sim.plant.ABA_CONVENTION``) and nothing else.
 Single-process figures are CPU time of this process (``time.process_time``): on a
 shared machine wall time mostly measures the neighbours; figures that use several
 processes are wall time. Targets of issue #7 are printed with each figure.
@@ -25,17 +25,17 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from lumptrack.batch import BatchCase, ForestDynamics, simulate_batch
-from lumptrack.controllers import ReferenceSample, RobustTrackingController
-from lumptrack.disturbances import SinusoidalDisturbance
-from lumptrack.friction import JointFriction
-from lumptrack.paper import SUBSTEPS as PAPER_SUBSTEPS
-from lumptrack.paper import paper_scenario
-from lumptrack.plant import ABA_CONVENTION, Plant, perturbed_model
-from lumptrack.references import SinusoidalJointReference
-from lumptrack.robots import load_robot
-from lumptrack.scenarios import arm_tracking_scenario
-from lumptrack.simulate import simulate
+from lumptrack.control.controllers import ReferenceSample, RobustTrackingController
+from lumptrack.model.robots import load_robot
+from lumptrack.references.trajectories import SinusoidalJointReference
+from lumptrack.sim.batch import BatchCase, ForestDynamics, simulate_batch
+from lumptrack.sim.disturbances import SinusoidalDisturbance
+from lumptrack.sim.friction import JointFriction
+from lumptrack.sim.plant import ABA_CONVENTION, Plant, perturbed_model
+from lumptrack.sim.simulate import simulate
+from lumptrack.studies.paper import SUBSTEPS as PAPER_SUBSTEPS
+from lumptrack.studies.paper import paper_scenario
+from lumptrack.studies.scenarios import arm_tracking_scenario
 
 TS = 1e-3  # [s]
 SUBSTEPS = 2

@@ -1,8 +1,8 @@
 """Largest stable estimator gain λ at Ts = 1 ms: the design check against the simulation.
 
-The per-joint design check (:func:`lumptrack.tuning.design_gains`, b = b̂) predicts a
+The per-joint design check (:func:`lumptrack.control.tuning.design_gains`, b = b̂) predicts a
 λ_max for the control period; the full nonlinear closed loop of the paper scenario
-(:func:`lumptrack.paper.paper_scenario`: RR arm, Duffing path, paper friction and
+(:func:`lumptrack.studies.paper.paper_scenario`: RR arm, Duffing path, paper friction and
 disturbances, its A_e and ω_c = 40 rad/s) is bisected for the λ at which it stops being
 stable. The issue asks that the two agree within 25 %.
 
@@ -17,8 +17,9 @@ import time
 import numpy as np
 
 from lumptrack import EstimatorGains
-from lumptrack.paper import paper_scenario
-from lumptrack.tuning import certify_A_e, design_gains, simulated_lambda_limit
+from lumptrack.control.tuning import certify_A_e, design_gains
+from lumptrack.studies.lambda_bisection import simulated_lambda_limit
+from lumptrack.studies.paper import paper_scenario
 
 
 def main() -> None:

@@ -7,9 +7,9 @@ reference (the scenario of tests/test_robot_matrix.py, run longer).
 import argparse
 import time
 
-from lumptrack.robots import ROBOTS
-from lumptrack.scenarios import ROBOT_MATRIX
-from lumptrack.sweep import grid_cases, run_sweep
+from lumptrack.model.robots import ROBOTS
+from lumptrack.studies.scenarios import ROBOT_MATRIX
+from lumptrack.studies.sweep import grid_cases, run_sweep
 
 
 def main() -> None:

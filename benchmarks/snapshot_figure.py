@@ -14,12 +14,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from lumptrack.controllers import RobustTrackingController
-from lumptrack.robots import load_robot
-from lumptrack.scenarios import arm_tracking_scenario
-from lumptrack.simulate import simulate
+from lumptrack.control.controllers import RobustTrackingController
+from lumptrack.model.robots import load_robot
+from lumptrack.sim.simulate import simulate
+from lumptrack.studies.scenarios import arm_tracking_scenario
 from lumptrack.viz import write_snapshot
-from lumptrack.viz.browser import HeadlessChromium
+from support.browser import HeadlessChromium
 
 FIGURES = Path(__file__).resolve().parent.parent / "notebooks" / "figures"
 

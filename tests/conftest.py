@@ -6,7 +6,7 @@ from functools import cache
 
 import pytest
 
-from lumptrack.robots import Robot, load_robot
+from lumptrack.model.robots import Robot, load_robot
 
 # The generated RR arm, arms from example-robot-data (one with continuous joints, one
 # with locked fingers) and a degenerate 2-link pendulum without limits.

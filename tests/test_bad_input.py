@@ -15,16 +15,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack import tuning
-from lumptrack.controllers import (
+from lumptrack.control import tuning
+from lumptrack.control.controllers import (
     RobustTrackingController,
     TrackingGains,
     check_A_e,
     nominal_diagonal_A_e,
 )
-from lumptrack.diagnosis import GAIN_RATIO_WINDOW, gain_ratio_eigenvalues
-from lumptrack.disturbances import SinusoidalDisturbance
-from lumptrack.duffing import DuffingSignal
+from lumptrack.control.estimator import EstimatorGains
 from lumptrack.errors import (
     LumptrackWarning,
     ReferenceJumpWarning,
@@ -37,17 +35,19 @@ from lumptrack.errors import (
     UnknownRobotError,
     UnsupportedJointError,
 )
-from lumptrack.estimator import EstimatorGains
-from lumptrack.friction import JointFriction
-from lumptrack.io import read_json, write_json
-from lumptrack.metrics import tracking_metrics
-from lumptrack.plant import ModelChange, Payload, Plant, perturbed_model
-from lumptrack.references import Reference, SinusoidalJointReference
-from lumptrack.robots import load_robot
-from lumptrack.rr_arm import rr_arm_urdf
-from lumptrack.sensors import Sensor
-from lumptrack.simulate import SimulationResult, simulate
-from lumptrack.validation import check_inertia, pseudo_inertia
+from lumptrack.model._validation import check_inertia, pseudo_inertia
+from lumptrack.model.robots import load_robot
+from lumptrack.model.rr_urdf import rr_arm_urdf
+from lumptrack.references.duffing import DuffingSignal
+from lumptrack.references.trajectories import Reference, SinusoidalJointReference
+from lumptrack.sim.diagnosis import GAIN_RATIO_WINDOW, gain_ratio_eigenvalues
+from lumptrack.sim.disturbances import SinusoidalDisturbance
+from lumptrack.sim.friction import JointFriction
+from lumptrack.sim.io import read_json, write_json
+from lumptrack.sim.metrics import tracking_metrics
+from lumptrack.sim.plant import ModelChange, Payload, Plant, perturbed_model
+from lumptrack.sim.sensors import Sensor
+from lumptrack.sim.simulate import SimulationResult, simulate
 
 from conftest import robot
 
@@ -630,7 +630,7 @@ def test_tracking_gains_too_high_for_the_period_are_named():
 
 
 def test_divergence_without_a_cheap_cause_says_so():
-    from lumptrack.diagnosis import divergence_causes
+    from lumptrack.sim.diagnosis import divergence_causes
 
     r = robot("rr")  # the exact inverse inertia and safe gains: nothing to blame
     Minv = pin.computeMinverse(r.model, r.model.createData(), r.home())
@@ -672,7 +672,7 @@ def test_result_with_wrong_array_shapes_is_refused(saved_result, tmp_path):
 
 
 def test_result_of_another_version_is_refused(saved_result, tmp_path, monkeypatch):
-    simulate_module = importlib.import_module("lumptrack.simulate")
+    simulate_module = importlib.import_module("lumptrack.sim.simulate")
     res, _ = saved_result
     monkeypatch.setattr(simulate_module, "FORMAT_VERSION", 7)
     path = res.save(tmp_path / "future.npz")

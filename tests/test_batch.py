@@ -9,23 +9,23 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack import batch
-from lumptrack.batch import BatchCase, forest_model, simulate_batch
-from lumptrack.controllers import (
+from lumptrack.control.controllers import (
     EstimateLimits,
     PerfectController,
     RobustTrackingController,
     TrackingGains,
 )
-from lumptrack.disturbances import SinusoidalDisturbance
+from lumptrack.control.estimator import EstimatorGains
 from lumptrack.errors import SettingsError, SimulationDivergedError
-from lumptrack.estimator import EstimatorGains
-from lumptrack.friction import JointFriction
-from lumptrack.plant import ModelChange, Payload, Plant, perturbed_model
-from lumptrack.references import SinusoidalJointReference
-from lumptrack.scenarios import arm_tracking_scenario
-from lumptrack.sensors import IdealSensor
-from lumptrack.simulate import simulate
+from lumptrack.references.trajectories import SinusoidalJointReference
+from lumptrack.sim import batch
+from lumptrack.sim.batch import BatchCase, forest_model, simulate_batch
+from lumptrack.sim.disturbances import SinusoidalDisturbance
+from lumptrack.sim.friction import JointFriction
+from lumptrack.sim.plant import ModelChange, Payload, Plant, perturbed_model
+from lumptrack.sim.sensors import IdealSensor
+from lumptrack.sim.simulate import simulate
+from lumptrack.studies.scenarios import arm_tracking_scenario
 
 from conftest import robot
 

@@ -2,11 +2,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack.controllers import ComputedTorqueController, ReferenceSample, TrackingGains
+from lumptrack.control.controllers import ComputedTorqueController, ReferenceSample, TrackingGains
 from lumptrack.errors import SettingsError
-from lumptrack.plant import Plant, perturbed_model
-from lumptrack.references import SinusoidalJointReference
-from lumptrack.simulate import simulate
+from lumptrack.references.trajectories import SinusoidalJointReference
+from lumptrack.sim.plant import Plant, perturbed_model
+from lumptrack.sim.simulate import simulate
 
 from conftest import robot
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from lumptrack.controllers import (
+from lumptrack.control.controllers import (
     PerfectController,
     ReferenceSample,
     RobustTrackingController,
@@ -10,9 +10,9 @@ from lumptrack.controllers import (
     nominal_diagonal_A_e,
     positive_diagonal_A_e,
 )
+from lumptrack.control.estimator import EstimatorGains
 from lumptrack.errors import SettingsError
-from lumptrack.estimator import EstimatorGains
-from lumptrack.plant import Plant
+from lumptrack.sim.plant import Plant
 
 from conftest import robot
 

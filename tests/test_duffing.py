@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from lumptrack.duffing import DuffingSignal
 from lumptrack.errors import ReferenceTrackingError, SettingsError
+from lumptrack.references.duffing import DuffingSignal
 
 
 def test_derivatives_agree_with_finite_differences():

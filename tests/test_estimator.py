@@ -3,8 +3,13 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 
+from lumptrack.control.estimator import (
+    EstimatorGains,
+    HighGainEstimator,
+    continuous_matrices,
+    discretize,
+)
 from lumptrack.errors import SettingsError
-from lumptrack.estimator import EstimatorGains, HighGainEstimator, continuous_matrices, discretize
 
 from conftest import robot
 

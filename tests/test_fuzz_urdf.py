@@ -17,8 +17,8 @@ import pinocchio as pin
 import pytest
 
 from lumptrack.errors import LumptrackError
-from lumptrack.robots import example_robot_data_share, load_robot
-from lumptrack.rr_arm import rr_arm_urdf
+from lumptrack.model.robots import example_robot_data_share, load_robot
+from lumptrack.model.rr_urdf import rr_arm_urdf
 
 CASES_PER_ROBOT = 200
 NUMBER = re.compile(r"-?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")

@@ -4,7 +4,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack import kernels
+from lumptrack import _kernels as kernels
 from lumptrack.errors import SettingsError
 
 from conftest import robot

@@ -12,14 +12,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack.controllers import RobustTrackingController, TrackingGains
-from lumptrack.disturbances import SinusoidalDisturbance
-from lumptrack.estimator import discretize
-from lumptrack.friction import JointFriction
-from lumptrack.plant import ABA_CONVENTION, Plant
-from lumptrack.references import SinusoidalJointReference
-from lumptrack.scenarios import arm_tracking_scenario
-from lumptrack.simulate import simulate
+from lumptrack.control.controllers import RobustTrackingController, TrackingGains
+from lumptrack.control.estimator import discretize
+from lumptrack.references.trajectories import SinusoidalJointReference
+from lumptrack.sim.disturbances import SinusoidalDisturbance
+from lumptrack.sim.friction import JointFriction
+from lumptrack.sim.plant import ABA_CONVENTION, Plant
+from lumptrack.sim.simulate import simulate
+from lumptrack.studies.scenarios import arm_tracking_scenario
 
 from conftest import robot
 

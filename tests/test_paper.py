@@ -6,14 +6,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack import paper, rr_arm
-from lumptrack.controllers import (
+from lumptrack.control.controllers import (
     ComputedTorqueController,
     PerfectController,
     RobustTrackingController,
 )
 from lumptrack.errors import SettingsError
-from lumptrack.friction import JointFriction
+from lumptrack.model import rr_arm
+from lumptrack.sim.friction import JointFriction
+from lumptrack.studies import paper
 
 DURATION = 3.0  # [s] short runs; the 10 s figures are in the README (lumptrack paper)
 TRANSIENT = 1.0
@@ -140,6 +141,6 @@ def test_the_core_and_the_paper_module_never_import_matplotlib():
     import subprocess
     import sys
 
-    code = "import sys, lumptrack, lumptrack.paper; print('matplotlib' in sys.modules)"
+    code = "import sys, lumptrack, lumptrack.studies.paper; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

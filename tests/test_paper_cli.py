@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from lumptrack.cli import main
-from lumptrack.io import FORMAT_VERSION
-from lumptrack.paper import CONTROLLER_NAMES, LAMBDAS
-from lumptrack.plots import FIGURES, paper_figures
-from lumptrack.simulate import SimulationResult
+from lumptrack.sim.io import FORMAT_VERSION
+from lumptrack.sim.simulate import SimulationResult
+from lumptrack.studies.paper import CONTROLLER_NAMES, LAMBDAS
+from lumptrack.studies.plots import FIGURES, paper_figures
 
 KEYS = {
     "rms_joint_error_rad",

@@ -2,11 +2,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack import rr_arm
-from lumptrack.disturbances import SinusoidalDisturbance
 from lumptrack.errors import SettingsError
-from lumptrack.friction import JointFriction
-from lumptrack.plant import ModelChange, Payload, Plant, perturbed_model
+from lumptrack.model import rr_arm
+from lumptrack.sim.disturbances import SinusoidalDisturbance
+from lumptrack.sim.friction import JointFriction
+from lumptrack.sim.plant import ModelChange, Payload, Plant, perturbed_model
 
 from conftest import robot
 
@@ -118,7 +118,7 @@ def test_model_change_takes_effect_at_its_time():
 
 
 def test_disturbance_precomputed_for_many_periods_is_what_a_step_evaluates():
-    from lumptrack.plant import stage_times
+    from lumptrack.sim.plant import stage_times
 
     r = robot("rr")
     plant = Plant(r, disturbance=SinusoidalDisturbance.paper(), substeps=3)

@@ -18,10 +18,11 @@ from lumptrack import (
     simulate,
     tracking_metrics,
 )
-from lumptrack.controllers import Controller, EstimateLimits
+from lumptrack.control.controllers import Controller, EstimateLimits
+from lumptrack.control.tuning import certify_A_e, design_gains
 from lumptrack.errors import SettingsError, SimulationDivergedError
-from lumptrack.sensors import NoisySensor, QuantizedSensor, SensorChain
-from lumptrack.tuning import certify_A_e, design_gains, run_growth
+from lumptrack.sim.sensors import NoisySensor, QuantizedSensor, SensorChain
+from lumptrack.studies.lambda_bisection import run_growth
 
 from conftest import robot
 
@@ -214,7 +215,7 @@ def test_certificate_predicts_which_scaled_A_e_runs_go_unstable(factor, expected
 def test_design_lambda_limit_holds_on_the_paper_scenario():
     """The paper scenario itself (Duffing path, ω_c = 40): benchmarks/lambda_limit.py
     bisects 8547 rad/s predicted against ≈ 8974 rad/s simulated (−4.8 %)."""
-    from lumptrack.paper import paper_scenario
+    from lumptrack.studies.paper import paper_scenario
 
     scenario = paper_scenario()
     omega_c = float(np.sqrt(scenario.tracking_gains.K1[0]))

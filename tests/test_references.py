@@ -7,15 +7,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack.duffing import DuffingSignal
 from lumptrack.errors import ReferenceTrackingError, SettingsError
-from lumptrack.metrics import frame_positions
-from lumptrack.references import (
+from lumptrack.references.duffing import DuffingSignal
+from lumptrack.references.trajectories import (
     CartesianDuffingReference,
     DuffingJointReference,
     QuinticReference,
     SinusoidalJointReference,
 )
+from lumptrack.sim.metrics import frame_positions
 
 from conftest import robot
 

@@ -1,7 +1,7 @@
 """The robot matrix: nine arms track a joint-space Duffing reference knowing only A_e.
 
 Each true plant is 20 % heavier than its URDF (masses and inertias), has friction and a
-sinusoidal disturbance scaled to each joint (:mod:`lumptrack.scenarios`). The controller
+sinusoidal disturbance scaled to each joint (:mod:`lumptrack.studies.scenarios`). The controller
 gets A_e = diag(M⁻¹(home)) of the *nominal* URDF — never the true model — and λ = 400
 rad/s, ω_c = 10 rad/s, Ts = 1 ms. Bound, after a 1 s transient: RMS joint error below
 25 mrad on every joint and RMS end-effector error below 15 mm.
@@ -13,11 +13,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack.controllers import RobustTrackingController, nominal_diagonal_A_e
-from lumptrack.metrics import tracking_metrics
-from lumptrack.references import DuffingJointReference
-from lumptrack.scenarios import ROBOT_MATRIX, arm_tracking_scenario
-from lumptrack.simulate import simulate
+from lumptrack.control.controllers import RobustTrackingController, nominal_diagonal_A_e
+from lumptrack.references.trajectories import DuffingJointReference
+from lumptrack.sim.metrics import tracking_metrics
+from lumptrack.sim.simulate import simulate
+from lumptrack.studies.scenarios import ROBOT_MATRIX, arm_tracking_scenario
 
 from conftest import robot
 

@@ -3,7 +3,7 @@ import pinocchio as pin
 import pytest
 
 from lumptrack.errors import UnsupportedJointError
-from lumptrack.robots import ROBOTS, example_robot_data_share, load_robot, robot_names
+from lumptrack.model.robots import ROBOTS, example_robot_data_share, load_robot, robot_names
 
 from conftest import CORE_ROBOTS, robot
 

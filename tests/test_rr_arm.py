@@ -2,19 +2,19 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack import rr_arm
+from lumptrack.model import rr_arm, rr_urdf
 
 from conftest import robot
 
 
 def test_committed_urdf_equals_a_fresh_generation():
-    assert rr_arm.REPO_URDF.read_text() == rr_arm.rr_arm_urdf()
+    assert rr_urdf.REPO_URDF.read_text() == rr_urdf.rr_arm_urdf()
 
 
 def test_generation_is_deterministic_and_parametrized():
     other = rr_arm.RRArmParameters(m2=1.0)
-    assert rr_arm.rr_arm_urdf() == rr_arm.rr_arm_urdf()
-    assert rr_arm.rr_arm_urdf(other) != rr_arm.rr_arm_urdf()
+    assert rr_urdf.rr_arm_urdf() == rr_urdf.rr_arm_urdf()
+    assert rr_urdf.rr_arm_urdf(other) != rr_urdf.rr_arm_urdf()
 
 
 def test_pinocchio_matches_the_closed_form():

@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from lumptrack import rr_arm
-from lumptrack.duffing import DuffingSignal
 from lumptrack.errors import ReferenceTrackingError, SettingsError
-from lumptrack.rr_reference import RRDuffingReference
+from lumptrack.model import rr_arm
+from lumptrack.references.duffing import DuffingSignal
+from lumptrack.references.rr_reference import RRDuffingReference
 
 from conftest import robot
 

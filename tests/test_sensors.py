@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from lumptrack import EstimatorGains, Plant, RobustTrackingController, TrackingGains, simulate
-from lumptrack.controllers import nominal_diagonal_A_e
+from lumptrack.control.controllers import nominal_diagonal_A_e
 from lumptrack.errors import SettingsError
-from lumptrack.references import SinusoidalJointReference
-from lumptrack.sensors import DelayedSensor, NoisySensor, QuantizedSensor, SensorChain
+from lumptrack.references.trajectories import SinusoidalJointReference
+from lumptrack.sim.sensors import DelayedSensor, NoisySensor, QuantizedSensor, SensorChain
 
 from conftest import robot
 

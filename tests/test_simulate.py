@@ -1,14 +1,18 @@
 import numpy as np
 import pytest
 
-from lumptrack.controllers import RobustTrackingController, TrackingGains, nominal_diagonal_A_e
+from lumptrack.control.controllers import (
+    RobustTrackingController,
+    TrackingGains,
+    nominal_diagonal_A_e,
+)
+from lumptrack.control.estimator import EstimatorGains
 from lumptrack.errors import ResultFileError, SettingsError, SimulationDivergedError
-from lumptrack.estimator import EstimatorGains
-from lumptrack.metrics import tracking_metrics
-from lumptrack.plant import Plant
-from lumptrack.references import SinusoidalJointReference
-from lumptrack.sensors import Sensor
-from lumptrack.simulate import SimulationResult, simulate
+from lumptrack.references.trajectories import SinusoidalJointReference
+from lumptrack.sim.metrics import tracking_metrics
+from lumptrack.sim.plant import Plant
+from lumptrack.sim.sensors import Sensor
+from lumptrack.sim.simulate import SimulationResult, simulate
 
 from conftest import robot
 
@@ -113,7 +117,7 @@ def test_wrong_initial_state_is_refused():
 
 
 def test_json_files_are_atomic_and_versioned(tmp_path):
-    from lumptrack.io import read_json, write_json
+    from lumptrack.sim.io import read_json, write_json
 
     path = write_json(tmp_path / "m.json", {"a": 1.5})
     assert read_json(path) == {"format_version": 1, "a": 1.5}

@@ -7,8 +7,15 @@ import numpy as np
 import pytest
 
 from lumptrack.errors import ResultFileError, SettingsError
-from lumptrack.paper import run_paper_case
-from lumptrack.sweep import Case, SweepTable, grid_cases, monte_carlo_cases, run_arm_case, run_sweep
+from lumptrack.studies.paper import run_paper_case
+from lumptrack.studies.sweep import (
+    Case,
+    SweepTable,
+    grid_cases,
+    monte_carlo_cases,
+    run_arm_case,
+    run_sweep,
+)
 
 # Cheap runs (the table is under test, not the physics): 200 samples of 2 ms, one RK4 step each.
 SHORT = {"duration": 0.4, "transient": 0.1, "Ts": 2e-3, "substeps": 1, "lam": 200.0}

@@ -1,7 +1,7 @@
 """The robust controller on every core robot, knowing only a positive diagonal A_e.
 
 Plant: 20 % heavier than the URDF, friction and a sinusoidal disturbance scaled to each
-joint (see :mod:`lumptrack.scenarios`). Bound: RMS joint error after 1 s below 40 mrad at
+joint (see :mod:`lumptrack.studies.scenarios`). Bound: RMS joint error after 1 s below 40 mrad at
 λ = 400 rad/s; doubling λ to 800 rad/s must cut it by at least 1.3× (Proposition 2).
 """
 
@@ -10,10 +10,10 @@ from functools import cache
 import numpy as np
 import pytest
 
-from lumptrack.controllers import RobustTrackingController
-from lumptrack.metrics import tracking_metrics
-from lumptrack.scenarios import arm_tracking_scenario
-from lumptrack.simulate import simulate
+from lumptrack.control.controllers import RobustTrackingController
+from lumptrack.sim.metrics import tracking_metrics
+from lumptrack.sim.simulate import simulate
+from lumptrack.studies.scenarios import arm_tracking_scenario
 
 from conftest import CORE_ROBOTS, robot
 

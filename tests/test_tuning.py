@@ -9,9 +9,8 @@ import scipy.integrate
 import scipy.linalg
 
 from lumptrack import EstimatorGains, RobustTrackingController, TrackingGains
-from lumptrack.controllers import ReferenceSample, nominal_diagonal_A_e
-from lumptrack.errors import SettingsError
-from lumptrack.tuning import (
+from lumptrack.control.controllers import ReferenceSample, nominal_diagonal_A_e
+from lumptrack.control.tuning import (
     SampledStabilityWarning,
     _plant_step,
     certify_A_e,
@@ -24,6 +23,7 @@ from lumptrack.tuning import (
     sample_configurations,
     spectral_radius,
 )
+from lumptrack.errors import SettingsError
 
 from conftest import robot
 

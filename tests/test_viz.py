@@ -15,16 +15,16 @@ import umsgpack
 from PIL import Image
 
 from lumptrack.cli import main
-from lumptrack.controllers import RobustTrackingController
+from lumptrack.control.controllers import RobustTrackingController
 from lumptrack.errors import RobotModelError, SettingsError, VisualizationError
-from lumptrack.robots import load_robot
-from lumptrack.rr_arm import RRArmParameters
-from lumptrack.scenarios import arm_tracking_scenario
-from lumptrack.simulate import SimulationResult, simulate
+from lumptrack.model.robots import load_robot
+from lumptrack.model.rr_arm import RRArmParameters
+from lumptrack.sim.simulate import SimulationResult, simulate
+from lumptrack.studies.scenarios import arm_tracking_scenario
 from lumptrack.viz import MeshcatServer, SnapshotSettings, connect, notebook_view, write_snapshot
 from lumptrack.viz import meshcat as snapshot_module
-from lumptrack.viz.browser import HeadlessChromium, find_chromium
-from lumptrack.viz.processes import processes_with_env
+from lumptrack.viz._processes import processes_with_env
+from support.browser import HeadlessChromium, find_chromium
 
 from conftest import robot
 

@@ -5,8 +5,7 @@ state η holding everything the controller does not know; a linearizing-like law
 η̂ using only a sign-consistent constant estimate ``A_e`` of the inverse inertia.
 """
 
-from lumptrack.batch import BatchCase, simulate_batch
-from lumptrack.controllers import (
+from lumptrack.control.controllers import (
     ComputedTorqueController,
     Controller,
     EstimateLimits,
@@ -17,24 +16,25 @@ from lumptrack.controllers import (
     nominal_diagonal_A_e,
     positive_diagonal_A_e,
 )
-from lumptrack.disturbances import NoDisturbance, SinusoidalDisturbance
-from lumptrack.estimator import EstimatorGains, HighGainEstimator
-from lumptrack.friction import JointFriction
-from lumptrack.metrics import TrackingMetrics, tracking_metrics
-from lumptrack.paper import PaperScenario, paper_scenario
-from lumptrack.plant import ModelChange, Payload, Plant, perturbed_model
-from lumptrack.references import (
+from lumptrack.control.estimator import EstimatorGains, HighGainEstimator
+from lumptrack.control.tuning import certify_A_e, design_gains, propose_diagonal_A_e
+from lumptrack.model.robots import ROBOTS, Robot, load_robot, robot_names
+from lumptrack.references.rr_reference import RRDuffingReference
+from lumptrack.references.trajectories import (
     CartesianDuffingReference,
     DuffingJointReference,
     QuinticReference,
     Reference,
     SinusoidalJointReference,
 )
-from lumptrack.robots import ROBOTS, Robot, load_robot, robot_names
-from lumptrack.rr_reference import RRDuffingReference
-from lumptrack.sensors import DelayedSensor, NoisySensor, QuantizedSensor, SensorChain
-from lumptrack.simulate import SimulationResult, simulate
-from lumptrack.tuning import certify_A_e, design_gains, propose_diagonal_A_e
+from lumptrack.sim.batch import BatchCase, simulate_batch
+from lumptrack.sim.disturbances import NoDisturbance, SinusoidalDisturbance
+from lumptrack.sim.friction import JointFriction
+from lumptrack.sim.metrics import TrackingMetrics, tracking_metrics
+from lumptrack.sim.plant import ModelChange, Payload, Plant, perturbed_model
+from lumptrack.sim.sensors import DelayedSensor, NoisySensor, QuantizedSensor, SensorChain
+from lumptrack.sim.simulate import SimulationResult, simulate
+from lumptrack.studies.paper import PaperScenario, paper_scenario
 
 __version__ = "0.1.0"
 

@@ -31,15 +31,19 @@ def _progress_bar(label: str):
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from lumptrack.controllers import RobustTrackingController, TrackingGains, nominal_diagonal_A_e
-    from lumptrack.disturbances import SinusoidalDisturbance
-    from lumptrack.estimator import EstimatorGains
-    from lumptrack.friction import JointFriction
-    from lumptrack.metrics import tracking_metrics
-    from lumptrack.plant import Plant, perturbed_model
-    from lumptrack.references import SinusoidalJointReference
-    from lumptrack.robots import load_robot
-    from lumptrack.simulate import simulate
+    from lumptrack.control.controllers import (
+        RobustTrackingController,
+        TrackingGains,
+        nominal_diagonal_A_e,
+    )
+    from lumptrack.control.estimator import EstimatorGains
+    from lumptrack.model.robots import load_robot
+    from lumptrack.references.trajectories import SinusoidalJointReference
+    from lumptrack.sim.disturbances import SinusoidalDisturbance
+    from lumptrack.sim.friction import JointFriction
+    from lumptrack.sim.metrics import tracking_metrics
+    from lumptrack.sim.plant import Plant, perturbed_model
+    from lumptrack.sim.simulate import simulate
 
     robot = load_robot(args.robot)
     nv = robot.nv
@@ -81,9 +85,9 @@ It is made by ``lumptrack.viz`` (meshcat, imported lazily: the core never import
 
 
 def _paper(args: argparse.Namespace) -> int:
-    from lumptrack.io import write_json
-    from lumptrack.paper import LAMBDAS, reproduce, substep_check
-    from lumptrack.plots import save_paper_figures
+    from lumptrack.sim.io import write_json
+    from lumptrack.studies.paper import LAMBDAS, reproduce, substep_check
+    from lumptrack.studies.plots import save_paper_figures
 
     bars: dict[str, object] = {}
     open_bar: list[str] = []  # the label of a bar not yet at 100 % (a run that diverged)
@@ -171,8 +175,8 @@ def _paper(args: argparse.Namespace) -> int:
 def _snapshot(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from lumptrack.robots import load_robot
-    from lumptrack.simulate import SimulationResult
+    from lumptrack.model.robots import load_robot
+    from lumptrack.sim.simulate import SimulationResult
     from lumptrack.viz import SnapshotSettings, write_snapshot
 
     result = SimulationResult.load(args.result)

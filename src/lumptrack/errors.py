@@ -42,7 +42,7 @@ class SimulationDivergedError(LumptrackError):
         time: Simulated time of the failure in [s].
         joint: Name of the first offending joint, or ``None``.
         causes: Likely causes found by cheap checks at the failing state, most likely
-            first (see :mod:`lumptrack.diagnosis`); empty when none was checked.
+            first (see :mod:`lumptrack.sim.diagnosis`); empty when none was checked.
     """
 
     def __init__(

@@ -2,7 +2,6 @@
 
 - :mod:`lumptrack.viz.meshcat`: animated, self-contained HTML snapshots built by a real
   meshcat server (:func:`write_snapshot`), and the pieces for interactive use.
-- :mod:`lumptrack.viz.browser`: headless Chromium, to check and screenshot a snapshot.
 """
 
 from lumptrack.viz.meshcat import (

@@ -60,10 +60,10 @@ from meshcat.visualizer import ViewerWindow
 from pinocchio.visualize import MeshcatVisualizer
 
 from lumptrack.errors import SettingsError, VisualizationError
-from lumptrack.io import atomic_write
-from lumptrack.robots import Robot, load_robot
-from lumptrack.simulate import SimulationResult
-from lumptrack.viz.processes import kill_process_group
+from lumptrack.model.robots import Robot, load_robot
+from lumptrack.sim.io import atomic_write
+from lumptrack.sim.simulate import SimulationResult
+from lumptrack.viz._processes import kill_process_group
 
 ROOT = "lumptrack"
 """Name of the scene node under which everything lumptrack draws lives."""

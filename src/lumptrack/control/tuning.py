@@ -5,10 +5,10 @@ Everything here is about one object, the *frozen, linearized, sampled closed loo
 :math:`B = M^{-1}(q)` at a frozen configuration (gravity, Coriolis, friction and the
 disturbance are exogenous and drop out of the stability question), the torque held over
 each period (zero-order hold), an optional delay of whole samples on the measurement,
-and the controller exactly as :class:`~lumptrack.controllers.RobustTrackingController`
+and the controller exactly as :class:`~lumptrack.control.controllers.RobustTrackingController`
 runs it: at sample :math:`t_{k+1}` the estimator advances over :math:`[t_k, t_{k+1}]`
 with :math:`y_k`, :math:`y_{k+1}` and :math:`A_e\tau_k`, through the very matrices of
-:func:`lumptrack.estimator.discretize`, and then
+:func:`lumptrack.control.estimator.discretize`, and then
 :math:`\tau_{k+1} = A_e^{-1}(-\hat\eta_{k+1} - K_1 y_{k+1} - K_2\hat z_{2,k+1})`.
 The loop is stable iff the spectral radius of its transition matrix is below 1.
 
@@ -31,9 +31,8 @@ import pinocchio as pin
 import scipy.linalg
 import scipy.optimize
 
-from lumptrack.controllers import RobustTrackingController, TrackingGains, check_A_e
-from lumptrack.errors import SampledStabilityWarning, SettingsError, SimulationDivergedError
-from lumptrack.estimator import (
+from lumptrack.control.controllers import TrackingGains, check_A_e
+from lumptrack.control.estimator import (
     DEFAULT_KAPPA,
     MEASUREMENT_HOLDS,
     EstimatorGains,
@@ -41,8 +40,8 @@ from lumptrack.estimator import (
     check_period,
     discretize,
 )
-from lumptrack.robots import Robot
-from lumptrack.simulate import simulate
+from lumptrack.errors import SampledStabilityWarning, SettingsError
+from lumptrack.model.robots import Robot
 
 STABILITY_MARGIN = 1.0 - 1e-9
 """A loop counts as stable when its spectral radius is below this (1 less round-off)."""
@@ -138,7 +137,7 @@ def closed_loop_matrix(
 
 @lru_cache(maxsize=4096)
 def _discretized(lam: float, kappa: tuple, Ts: float, hold: str) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`~lumptrack.estimator.discretize`, memoized for the many searches here."""
+    """:func:`~lumptrack.control.estimator.discretize`, memoized for the many searches here."""
     return discretize(lam, np.asarray(kappa), Ts, hold)
 
 
@@ -357,7 +356,7 @@ def design_gains(
 
     K1 = ω_c², K2 = 2 ω_c (critically damped tracking) and λ either given or
     ``lam_ratio · ω_c`` (default ratio 10). The checks: κ Hurwitz; λ·Ts finite and the
-    estimator's exact discretization computable (:func:`~lumptrack.estimator.discretize`);
+    estimator's exact discretization computable (:func:`~lumptrack.control.estimator.discretize`);
     and each joint's frozen sampled loop (double integrator, estimator with b̂ = A_e[k, k]
     and b = b̂, the law, ZOH, ``delay``) stable, with the largest stable λ reported.
 
@@ -542,7 +541,7 @@ class AECertificate:
 
 
 def _friction_damping(friction, nv: int) -> np.ndarray | None:
-    """Viscous slope of a :class:`~lumptrack.friction.JointFriction` [N·m·s/rad]."""
+    """Viscous slope of a :class:`~lumptrack.sim.friction.JointFriction` [N·m·s/rad]."""
     if friction is None:
         return None
     return np.asarray(friction.for_joints(nv).viscous, dtype=float)
@@ -573,7 +572,7 @@ def certify_A_e(
         Ts: Control period [s].
         model: Model whose M(q) is used (the true one if known, else the nominal);
             default ``robot.model``.
-        friction: Optional :class:`~lumptrack.friction.JointFriction`; its viscous
+        friction: Optional :class:`~lumptrack.sim.friction.JointFriction`; its viscous
             slope damps the frozen plant (default: none, the conservative choice).
         delay: Measurement delay [samples].
         hold: Measurement hold of the estimator.
@@ -688,121 +687,3 @@ def propose_diagonal_A_e(
     scale = result.x if result.fun <= radii[best] else grid[best]
     cert = certificate(scale)
     return cert.A_e, cert
-
-
-# -- the same limit found by simulation ----------------------------------------------------
-
-
-@dataclass(frozen=True)
-class SimulatedLambdaLimit:
-    """The largest stable λ of the full nonlinear closed loop, bracketed by bisection.
-
-    Attributes:
-        lam_stable: Largest λ whose run was stable [rad/s].
-        lam_unstable: Smallest λ whose run was not [rad/s].
-        runs: ``(λ [rad/s], stable, growth)`` of every run, in the order made.
-    """
-
-    lam_stable: float
-    lam_unstable: float
-    runs: tuple[tuple[float, bool, float], ...]
-
-    @property
-    def lam_limit(self) -> float:
-        """Geometric mean of the bracket [rad/s]."""
-        return float(np.sqrt(self.lam_stable * self.lam_unstable))
-
-
-def run_growth(result) -> float:
-    r"""How fast a run's torque chatter grows: a growth above 1 means unstable.
-
-    The fast modes that sampling destabilizes show in the second difference of the
-    applied torque, :math:`\Delta^2\tau`, which a smooth reference and disturbance keep
-    small. The growth is its RMS over the last quarter of the run divided by that over
-    the second quarter (the first holds the start transient).
-
-    Args:
-        result: A :class:`~lumptrack.simulate.SimulationResult` of at least 8 samples.
-    """
-    tau = result.tau
-    n = tau.shape[0]
-    if n < 8:
-        raise SettingsError(f"a run needs at least 8 samples to measure growth, got {n}")
-    d2 = np.diff(tau, 2, axis=0)
-    m = d2.shape[0] // 4
-    floor = 1e-9 * max(1.0, float(np.sqrt(np.mean(tau**2))))
-    early = np.sqrt(np.mean(d2[m : 2 * m] ** 2))
-    late = np.sqrt(np.mean(d2[-m:] ** 2))
-    return float((late + floor) / (early + floor))
-
-
-def simulated_lambda_limit(
-    plant,
-    reference,
-    *,
-    A_e: np.ndarray,
-    tracking_gains: TrackingGains,
-    Ts: float,
-    lam_low: float,
-    lam_high: float,
-    kappa: tuple[float, float, float] = DEFAULT_KAPPA,
-    hold: str = "linear",
-    duration: float = 3.0,
-    q0: np.ndarray | None = None,
-    sensor=None,
-    rel_tol: float = 0.02,
-) -> SimulatedLambdaLimit:
-    """Bisect the largest λ for which the full nonlinear simulation stays stable.
-
-    A run is stable when it does not diverge and its :func:`run_growth` is below 1.
-    Each run builds a fresh :class:`~lumptrack.controllers.RobustTrackingController`
-    with the pieces given, so any scenario (plant, reference, A_e, gains) can be re-run.
-
-    Args:
-        plant: The true :class:`~lumptrack.plant.Plant`.
-        reference: The :class:`~lumptrack.references.Reference`.
-        A_e: The controller's A_e.
-        tracking_gains: K1, K2.
-        Ts: Control period [s].
-        lam_low: A λ [rad/s] expected stable (checked).
-        lam_high: A λ [rad/s] expected unstable (checked).
-        kappa: Estimator polynomial.
-        hold: Measurement hold.
-        duration: Length of each run [s].
-        q0: Initial configuration; default the reference's.
-        sensor: Measurement model; default exact.
-        rel_tol: Stop when the bracket is narrower than this fraction.
-
-    Raises:
-        SettingsError: ``lam_low`` is unstable or ``lam_high`` stable (the bracket is wrong).
-    """
-    robot = plant.robot
-    runs: list[tuple[float, bool, float]] = []
-
-    def stable(lam: float) -> bool:
-        controller = RobustTrackingController(
-            robot.model, A_e, EstimatorGains(lam, kappa), tracking_gains, Ts, hold=hold
-        )
-        try:
-            result = simulate(
-                plant, controller, reference, duration=duration, Ts=Ts, q0=q0, sensor=sensor
-            )
-            growth = run_growth(result)
-        except SimulationDivergedError:
-            growth = np.inf
-        ok = bool(growth < 1.0)
-        runs.append((float(lam), ok, growth))
-        return ok
-
-    if not stable(lam_low):
-        raise SettingsError(f"lam_low = {lam_low:g} rad/s is already unstable: lower it")
-    if stable(lam_high):
-        raise SettingsError(f"lam_high = {lam_high:g} rad/s is still stable: raise it")
-    lo, hi = float(lam_low), float(lam_high)
-    while hi / lo > 1.0 + rel_tol:
-        mid = np.sqrt(lo * hi)
-        if stable(mid):
-            lo = mid
-        else:
-            hi = mid
-    return SimulatedLambdaLimit(lo, hi, tuple(runs))

@@ -1,4 +1,4 @@
-"""Tracking, estimation and effort metrics of a :class:`~lumptrack.simulate.SimulationResult`.
+"""Tracking, estimation and effort metrics of a :class:`~lumptrack.sim.simulate.SimulationResult`.
 
 All metrics except the peaks skip an initial transient window; the estimation metrics
 are ``None`` for controllers that keep no estimate.
@@ -11,10 +11,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pinocchio as pin
 
-from lumptrack.configuration import ConfigurationSpace
 from lumptrack.errors import SettingsError
-from lumptrack.robots import Robot
-from lumptrack.simulate import SimulationResult
+from lumptrack.model._configuration import ConfigurationSpace
+from lumptrack.model.robots import Robot
+from lumptrack.sim.simulate import SimulationResult
 
 
 @dataclass(frozen=True)

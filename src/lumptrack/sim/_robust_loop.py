@@ -1,15 +1,15 @@
 """The robust controller's closed loop on the compiled kernels, for one arm or a batch.
 
-:func:`~lumptrack.simulate.simulate` runs this loop when the controller is the robust
-law (:class:`~lumptrack.controllers.RobustTrackingController`) and the sensor is exact,
-the common case; :func:`~lumptrack.batch.simulate_batch` runs it for ``B`` cases at once.
+:func:`~lumptrack.sim.simulate.simulate` runs this loop when the controller is the robust
+law (:class:`~lumptrack.control.controllers.RobustTrackingController`) and the sensor is exact,
+the common case; :func:`~lumptrack.sim.batch.simulate_batch` runs it for ``B`` cases at once.
 Each period makes one kernel call for the law (estimator, anti-peaking, A_e⁻¹), one to
 saturate the command and start the RK4 period, one between consecutive ``aba`` calls
 and one to finish and check the period; the interpreter runs nothing else but the loop.
 The kernels are those the controller's ``update`` and the plant's ``step`` call, so the
-general loop of :func:`~lumptrack.simulate.simulate` gives the same bits (tested).
+general loop of :func:`~lumptrack.sim.simulate.simulate` gives the same bits (tested).
 
-Arrays of all arms are stacked along one axis (see :mod:`lumptrack.kernels`).
+Arrays of all arms are stacked along one axis (see :mod:`lumptrack._kernels`).
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lumptrack import kernels
-from lumptrack.controllers import RobustTrackingController, law_parameters
-from lumptrack.plant import Plant, RK4Stepper
+from lumptrack import _kernels as kernels
+from lumptrack.control.controllers import RobustTrackingController, law_parameters
+from lumptrack.sim.plant import Plant, RK4Stepper
 
 DISTURBANCE_CHUNK = 1000
 """Periods whose disturbance torques at the RK4 stages (and reference samples) are
@@ -45,7 +45,7 @@ class LoopRecords:
         qdd: Acceleration at the sample [rad/s²], ``(N, B·nv)``.
         v_hat: ẑ2 [rad/s], ``(N, B·nv)``.
         eta_hat: η̂ [rad/s²], ``(N, B·nv)``.
-        estimator: Final estimator workspace (:data:`lumptrack.kernels.ESTIMATOR_ROWS`
+        estimator: Final estimator workspace (:data:`lumptrack._kernels.ESTIMATOR_ROWS`
             rows) and configurations ``(ẑ1, last y)``.
     """
 

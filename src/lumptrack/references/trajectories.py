@@ -21,10 +21,10 @@ import numpy as np
 import pinocchio as pin
 import scipy.integrate
 
-from lumptrack.controllers import ReferenceSample
-from lumptrack.duffing import DuffingSignal
+from lumptrack.control.controllers import ReferenceSample
 from lumptrack.errors import ReferenceTrackingError, SettingsError
-from lumptrack.robots import Robot
+from lumptrack.model.robots import Robot
+from lumptrack.references.duffing import DuffingSignal
 
 
 class Reference(ABC):
@@ -140,7 +140,7 @@ class DuffingJointReference(Reference):
     chosen so that the largest excursion of joint i over the horizon is ``amplitude_i``,
     then reduced, if needed, to 90 % of the room between the centre and the nearer joint
     limit: the reference never leaves the limits. Derivatives are exact
-    (:class:`~lumptrack.duffing.DuffingSignal`): θ̇_i = a_i s ẏ_1, θ̈_i = a_i s² ÿ_1.
+    (:class:`~lumptrack.references.duffing.DuffingSignal`): θ̇_i = a_i s ẏ_1, θ̈_i = a_i s² ÿ_1.
 
     Args:
         robot: The robot.

@@ -27,10 +27,10 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from lumptrack import kernels
-from lumptrack.configuration import ConfigurationSpace
+from lumptrack import _kernels as kernels
+from lumptrack.control.estimator import EstimatorGains, HighGainEstimator, check_period
 from lumptrack.errors import SettingsError
-from lumptrack.estimator import EstimatorGains, HighGainEstimator, check_period
+from lumptrack.model._configuration import ConfigurationSpace
 
 
 class ReferenceSample(NamedTuple):
@@ -296,7 +296,7 @@ class RobustTrackingController(Controller):
         use_eta: Cancel η̂ in the law (the paper). ``False`` is the ablation that shows
             what the lumped state buys: the estimator still runs, its η̂ is not used.
         hold: Measurement hold of the estimator's discretization (see
-            :class:`~lumptrack.estimator.HighGainEstimator`).
+            :class:`~lumptrack.control.estimator.HighGainEstimator`).
         estimate_limits: Anti-peaking: saturate the ẑ2 and η̂ fed to the law
             (:class:`EstimateLimits`, e.g. ``EstimateLimits.from_limits(...)``); default
             none. The estimator is always fed the applied torque (anti-windup).
@@ -371,7 +371,7 @@ class RobustTrackingController(Controller):
     ) -> None:
         """Take the state :meth:`update` would have reached, computed elsewhere.
 
-        The compiled loop of :mod:`lumptrack.robust_loop` runs the same kernel as
+        The compiled loop of :mod:`lumptrack.sim._robust_loop` runs the same kernel as
         :meth:`update`; this leaves the controller as if :meth:`update` had run.
 
         Args:
@@ -404,7 +404,7 @@ class RobustTrackingController(Controller):
     ) -> np.ndarray:
         """τ = A_e⁻¹(−η̂ + q̈_r + ν) [N·m] from the measured configuration ``y``.
 
-        One compiled call (:func:`lumptrack.kernels.robust_update`) advances the
+        One compiled call (:func:`lumptrack._kernels.robust_update`) advances the
         estimator with the applied torque and evaluates the law.
         """
         if len(reference) != 3:
@@ -446,7 +446,7 @@ def _frozen(array: np.ndarray) -> np.ndarray:
 
 
 def law_parameters(controller: RobustTrackingController) -> np.ndarray:
-    """The robust law's per-joint settings as the rows of :mod:`lumptrack.kernels`.
+    """The robust law's per-joint settings as the rows of :mod:`lumptrack._kernels`.
 
     Returns:
         ``(LAW_ROWS, nv)``: K1, K2, the anti-peaking bounds (inf for none) and 1 or 0

@@ -12,9 +12,9 @@ that fails (the run diverges, a parameter is bad) becomes a row with ``status =
 index and every random draw is seeded per case, so the table is the same whatever the
 executor and however many workers.
 
-The default runner, :func:`run_arm_case`, is :func:`~lumptrack.scenarios.arm_tracking_scenario`
-with the robust controller; point a sweep at another experiment by passing another
-top-level runner.
+The default runner, :func:`run_arm_case`, is
+:func:`~lumptrack.studies.scenarios.arm_tracking_scenario` with the robust controller;
+point a sweep at another experiment by passing another top-level runner.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from lumptrack.errors import SettingsError
-from lumptrack.io import atomic_write, read_json, write_json
+from lumptrack.sim.io import atomic_write, read_json, write_json
 
 Scalar = int | float | str | bool
 
@@ -44,7 +44,7 @@ class Case:
     """One run of a sweep.
 
     Attributes:
-        robot: Registry name of the robot (see :func:`lumptrack.robots.robot_names`).
+        robot: Registry name of the robot (see :func:`lumptrack.model.robots.robot_names`).
         parameters: Parameters of the run as ``(name, value)`` pairs, sorted by name;
             a mapping is accepted and converted. Values are numbers, strings or booleans.
         seed: Seed of any randomness inside the run (≥ 0).
@@ -162,13 +162,13 @@ RUN_PARAMETERS = ("duration", "transient")
 
 @cache
 def _robot(name: str):
-    from lumptrack.robots import load_robot
+    from lumptrack.model.robots import load_robot
 
     return load_robot(name)
 
 
 def run_arm_case(case: Case) -> dict[str, float]:
-    """Run :func:`~lumptrack.scenarios.arm_tracking_scenario` for one case.
+    """Run :func:`~lumptrack.studies.scenarios.arm_tracking_scenario` for one case.
 
     Parameters understood: those of ``arm_tracking_scenario`` (``mass_error``,
     ``friction_scale``, ``lam``, ``omega_c``, ``Ts``, ``substeps``, ``amplitude``,
@@ -183,10 +183,10 @@ def run_arm_case(case: Case) -> dict[str, float]:
         SettingsError: An unknown parameter (the message lists the known ones).
         SimulationDivergedError: The run diverged.
     """
-    from lumptrack.controllers import RobustTrackingController
-    from lumptrack.metrics import tracking_metrics
-    from lumptrack.scenarios import arm_tracking_scenario
-    from lumptrack.simulate import simulate
+    from lumptrack.control.controllers import RobustTrackingController
+    from lumptrack.sim.metrics import tracking_metrics
+    from lumptrack.sim.simulate import simulate
+    from lumptrack.studies.scenarios import arm_tracking_scenario
 
     params = case.params
     unknown = set(params) - set(SCENARIO_PARAMETERS) - set(RUN_PARAMETERS)
@@ -283,7 +283,7 @@ def run_sweep(
     cases = list(cases)
     for case in cases:
         if not isinstance(case, Case):
-            raise SettingsError(f"every case must be a lumptrack.sweep.Case, got {case!r}")
+            raise SettingsError(f"every case must be a lumptrack.studies.sweep.Case, got {case!r}")
     if executor is not None and max_workers is not None:
         raise SettingsError(
             "max_workers sizes the default process pool; with an executor given, size that "

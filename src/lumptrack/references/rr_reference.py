@@ -27,10 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from lumptrack.duffing import DuffingSignal
 from lumptrack.errors import ReferenceTrackingError, SettingsError
-from lumptrack.references import Reference
-from lumptrack.rr_arm import (
+from lumptrack.model.rr_arm import (
     PAPER_RR,
     RRArmParameters,
     forward_kinematics,
@@ -38,6 +36,8 @@ from lumptrack.rr_arm import (
     jacobian,
     jacobian_derivative,
 )
+from lumptrack.references.duffing import DuffingSignal
+from lumptrack.references.trajectories import Reference
 
 DEFAULT_CENTER = (0.30, 0.25)
 """Centre c of the Cartesian path in the arm's (x, z) plane [m]."""

@@ -9,13 +9,13 @@ and the controller's settings. Two checks cost almost nothing there (DESIGN.md �
   :data:`GAIN_RATIO_WINDOW` = 0.1 < g < 3 (DESIGN.md §3). An eigenvalue above the window
   means A_e is too small for the real robot (the usual cause of a fast blow-up), below
   it A_e is far too large (a sluggish, drifting loop). This is a frozen,
-  one-configuration version of the A_e certificate of ``lumptrack.tuning``;
+  one-configuration version of the A_e certificate of ``lumptrack.control.tuning``;
 - the *sampling ratio* λ·Ts per joint against the largest stable λ of the frozen sampled
-  per-joint loop with the controller's own gains (:func:`lumptrack.tuning.lambda_limit`);
+  per-joint loop with the controller's own gains (:func:`lumptrack.control.tuning.lambda_limit`);
   without the gains, against :data:`LAMBDA_TS_LIMIT`.
 
 With the controller's gains known, the window of the gain ratio is that of the frozen
-sampled loop with those gains (:func:`lumptrack.tuning.gain_window`) instead of the
+sampled loop with those gains (:func:`lumptrack.control.tuning.gain_window`) instead of the
 generic one.
 
 Measured on the RR arm (ω_c = 10 rad/s, Ts = 1 ms, 1 s runs; ``diag M⁻¹(home)`` has
@@ -32,6 +32,9 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+
+from lumptrack.control.tuning import gain_window, lambda_limit
+from lumptrack.errors import SettingsError
 
 GAIN_RATIO_WINDOW = (0.1, 3.0)
 """Eigenvalues g of M⁻¹(q) A_e⁻¹ inside which the sampled loop is expected stable."""
@@ -77,7 +80,7 @@ def divergence_causes(
 
     With the controller's gains (λ, K1, K2, κ, Ts) the window of the gain ratio is the
     stable window of the frozen sampled per-joint loop for *those* gains, and λ is compared
-    with that loop's largest stable λ (:mod:`lumptrack.tuning`); without them the generic
+    with that loop's largest stable λ (:mod:`lumptrack.control.tuning`); without them the generic
     :data:`GAIN_RATIO_WINDOW` and :data:`LAMBDA_TS_LIMIT` stand in.
 
     Args:
@@ -117,7 +120,7 @@ def divergence_causes(
                 f"A_e certificate violated: the eigenvalues of M⁻¹(q)A_e⁻¹ at the last finite "
                 f"state are {_fmt(g)}, outside {lo:.3g} < g < {hi:.3g} ({source}; {side}); "
                 "bring A_e closer to M⁻¹ of the real robot (e.g. nominal_diagonal_A_e of a "
-                "heavier model) and check it with lumptrack.tuning.certify_A_e"
+                "heavier model) and check it with lumptrack.control.tuning.certify_A_e"
             )
     if lam is not None and Ts is not None:
         lam = np.asarray(lam, dtype=float)
@@ -158,8 +161,6 @@ def _sampled_windows(lam, Ts, K1, K2, kappa, hold):
     """Per-joint stable windows ``(nv, 2)`` and λ limits ``(nv,)``, or ``(None, None)``."""
     if lam is None or Ts is None or K1 is None or K2 is None or kappa is None:
         return None, None
-    from lumptrack.errors import SettingsError
-    from lumptrack.tuning import gain_window, lambda_limit  # tuning imports the simulator
 
     lam, K1, K2 = (np.asarray(x, dtype=float) for x in (lam, K1, K2))
     windows, limits = [], []

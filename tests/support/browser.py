@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lumptrack.errors import VisualizationError
-from lumptrack.viz.processes import kill_process_group
+from lumptrack.viz._processes import kill_process_group
 
 CHROMIUM_FLAGS = (
     "--headless",

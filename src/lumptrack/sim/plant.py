@@ -18,13 +18,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from lumptrack import kernels
-from lumptrack.configuration import ConfigurationSpace
-from lumptrack.disturbances import Disturbance, NoDisturbance
+from lumptrack import _kernels as kernels
 from lumptrack.errors import RobotModelError, SettingsError
-from lumptrack.friction import JointFriction
-from lumptrack.robots import Robot
-from lumptrack.validation import check_inertia, validate_model
+from lumptrack.model._configuration import ConfigurationSpace
+from lumptrack.model._validation import check_inertia, validate_model
+from lumptrack.model.robots import Robot
+from lumptrack.sim.disturbances import Disturbance, NoDisturbance
+from lumptrack.sim.friction import JointFriction
 
 ABA_CONVENTION = pin.Convention.WORLD
 """The frames Pinocchio's ``aba`` works in: the world frame is 10–25 % faster than the
@@ -347,7 +347,7 @@ class Plant:
         )
 
 
-# -- the RK4 stepper, shared with lumptrack.batch -------------------------------------------
+# -- the RK4 stepper, shared with lumptrack.sim.batch -------------------------------------------
 
 
 def stage_times(t: float | np.ndarray, h: float, substeps: int) -> np.ndarray:
@@ -375,7 +375,7 @@ class RK4Stepper:
     """Classic RK4 over one control period, for one arm or a batch of them.
 
     The arithmetic between two ``aba`` calls is one compiled call
-    (:func:`lumptrack.kernels.rk4_stage`), on workspaces allocated once. Velocities are
+    (:func:`lumptrack._kernels.rk4_stage`), on workspaces allocated once. Velocities are
     flat, ``(B·nv,)``, and configurations ``(B·nq,)`` for ``B`` arms; every operation is
     elementwise over the arms, so an arm in a batch gets exactly the bits of the same arm
     stepped alone.
@@ -383,7 +383,7 @@ class RK4Stepper:
     Args:
         friction_coefficients: (Bν, Bf1, Bf2) of every joint of every arm, ``(3, B·nv)``.
         friction_sharpness: (s1, s2) [s/rad], ``(2, B·nv)``.
-        layout: One arm's :func:`lumptrack.kernels.joint_layout`.
+        layout: One arm's :func:`lumptrack._kernels.joint_layout`.
         substeps: RK4 steps per period.
         arms: ``B``.
     """

@@ -339,7 +339,8 @@ def estimator_advance(E, Z, y_start, y_end, C, layout):
         Z: ``(2, B·nq)``: ẑ1 in row ``Z1``.
         y_start: Measured configuration at the period start, ``(B·nq,)``.
         y_end: Measured configuration at its end, ``(B·nq,)``.
-        C: Coefficients ``(5, 3, B·nv)`` (:func:`~lumptrack.estimator.estimator_coefficients`).
+        C: Coefficients ``(5, 3, B·nv)``
+            (:func:`~lumptrack.control.estimator.estimator_coefficients`).
         layout: :func:`joint_layout`.
     """
     difference(Z[Z1], y_start, E[INNOVATION], layout)

@@ -34,7 +34,7 @@ import numpy as np
 import pinocchio as pin
 import scipy.linalg
 
-from lumptrack import kernels
+from lumptrack import _kernels as kernels
 from lumptrack.errors import SettingsError
 
 DEFAULT_KAPPA = (3.0, 3.0, 1.0)
@@ -195,7 +195,7 @@ class HighGainEstimator:
         self._started = True
 
     def load_state(self, workspace: np.ndarray, positions: np.ndarray) -> None:
-        """Take a state computed by :func:`lumptrack.kernels.estimator_advance` elsewhere.
+        """Take a state computed by :func:`lumptrack._kernels.estimator_advance` elsewhere.
 
         Args:
             workspace: ``(ESTIMATOR_ROWS, nv)`` kernel workspace (ẑ2 and η̂ among its rows).

@@ -6,7 +6,7 @@ while the plant integrates its RK4 substeps. The torque actually applied is hand
 to the controller at the next sample, so its estimator sees what the plant felt.
 
 Two loops run it. The robust law with exact measurements (the common case) runs on the
-compiled loop of :mod:`lumptrack.robust_loop`, which the batch mode shares; every other
+compiled loop of :mod:`lumptrack.sim._robust_loop`, which the batch mode shares; every other
 controller, sensor or plant runs in the general loop below, which calls
 ``controller.update``, ``sensor.measure`` and the plant's step once per period. Both
 give the same bits for the robust law (``tests/test_batch.py``).
@@ -25,7 +25,7 @@ Faults the loop survives or reports:
 - a reference that starts away from the given initial state gives a
   :class:`~lumptrack.errors.ReferenceJumpWarning` with the size of the jump;
 - a diverging run raises :class:`~lumptrack.errors.SimulationDivergedError` with the
-  time, the joint and the likely causes (:mod:`lumptrack.diagnosis`).
+  time, the joint and the likely causes (:mod:`lumptrack.sim.diagnosis`).
 """
 
 from __future__ import annotations
@@ -41,15 +41,15 @@ from pathlib import Path
 
 import numpy as np
 
-from lumptrack import kernels
-from lumptrack.controllers import (
+from lumptrack import _kernels as kernels
+from lumptrack.control.controllers import (
     Controller,
     ReferenceSample,
     RobustTrackingController,
     TrueState,
     check_A_e,
 )
-from lumptrack.diagnosis import divergence_causes
+from lumptrack.control.estimator import check_period
 from lumptrack.errors import (
     ReferenceJumpWarning,
     ReferenceTrackingError,
@@ -58,17 +58,17 @@ from lumptrack.errors import (
     SettingsError,
     SimulationDivergedError,
 )
-from lumptrack.estimator import check_period
-from lumptrack.io import FORMAT_VERSION, atomic_write, check_version
-from lumptrack.plant import Plant
-from lumptrack.references import Reference
-from lumptrack.robust_loop import (
+from lumptrack.references.trajectories import Reference
+from lumptrack.sim._robust_loop import (
     DISTURBANCE_CHUNK,
     DIVERGENCE_SPEED,
     Diverged,
     run_robust_loop,
 )
-from lumptrack.sensors import IdealSensor, Sensor
+from lumptrack.sim.diagnosis import divergence_causes
+from lumptrack.sim.io import FORMAT_VERSION, atomic_write, check_version
+from lumptrack.sim.plant import Plant
+from lumptrack.sim.sensors import IdealSensor, Sensor
 
 REFERENCE_JUMP_POSITION = 0.2
 """Initial |q0 ⊖ q_r(0)| [rad or m] on any joint above which a warning is given (11°: a
@@ -306,7 +306,7 @@ def simulate(
 
 
 def _robust_run(plant, controller, t, Ts, references, q, v, progress):
-    """The robust law with exact measurements: :mod:`lumptrack.robust_loop` for one arm.
+    """The robust law with exact measurements: :mod:`lumptrack.sim._robust_loop` for one arm.
 
     The controller ends in the state :meth:`RobustTrackingController.update` would have
     left it in.

@@ -15,7 +15,7 @@ comparable trouble. The numbers and their reasons:
 - reference (``reference="duffing"``): each joint a copy of the Duffing signal y1, twice
   as fast (time scale 2), shifted in time by 2π i / n and scaled so its largest excursion
   is the same amplitude (at most 90 % of the room to the nearer limit)
-  (:class:`~lumptrack.references.DuffingJointReference`);
+  (:class:`~lumptrack.references.trajectories.DuffingJointReference`);
 - A_e: ``diag(M⁻¹(home))`` of the *nominal* URDF — the true plant is never consulted.
 """
 
@@ -26,14 +26,18 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from lumptrack.controllers import TrackingGains, nominal_diagonal_A_e
-from lumptrack.disturbances import SinusoidalDisturbance
+from lumptrack.control.controllers import TrackingGains, nominal_diagonal_A_e
+from lumptrack.control.estimator import EstimatorGains
 from lumptrack.errors import SettingsError
-from lumptrack.estimator import EstimatorGains
-from lumptrack.friction import PAPER_OMEGA1, PAPER_OMEGA2, JointFriction
-from lumptrack.plant import Plant, perturbed_model
-from lumptrack.references import DuffingJointReference, Reference, SinusoidalJointReference
-from lumptrack.robots import Robot
+from lumptrack.model.robots import Robot
+from lumptrack.references.trajectories import (
+    DuffingJointReference,
+    Reference,
+    SinusoidalJointReference,
+)
+from lumptrack.sim.disturbances import SinusoidalDisturbance
+from lumptrack.sim.friction import PAPER_OMEGA1, PAPER_OMEGA2, JointFriction
+from lumptrack.sim.plant import Plant, perturbed_model
 
 REFERENCE_ACCELERATION = 10.0  # [rad/s²] used for the torque scale
 REFERENCES = ("sinusoid", "duffing")

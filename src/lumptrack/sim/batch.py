@@ -3,7 +3,7 @@
 A Monte Carlo sweep runs the same arm hundreds of times with other true masses,
 references, gains or disturbances. Run one by one, each period costs a few ``pin.aba``
 calls and, between them, a few calls into the compiled kernels of
-:mod:`lumptrack.kernels`, all paid once per case. :func:`simulate_batch` steps ``B``
+:mod:`lumptrack._kernels`, all paid once per case. :func:`simulate_batch` steps ``B``
 cases at once: the same kernels run over all cases in one call, and the rigid-body
 dynamics of all cases is one ``pin.aba`` call per *forest*: a Pinocchio model holding
 many of the true arms as independent kinematic trees hanging from the universe (up to
@@ -14,11 +14,11 @@ Why a forest and not ``pin.abaInParallel``: a ``pin.ModelPool`` holds one model 
 give each case its own true masses. ABA on a forest runs, joint by joint, exactly the
 arithmetic of ABA on each tree alone, so the accelerations match to the bit; the
 kernels do the same scalar arithmetic for an arm whether it is alone or in a batch, so
-each case gets the bits :func:`~lumptrack.simulate.simulate` gives it. Use several
+each case gets the bits :func:`~lumptrack.sim.simulate.simulate` gives it. Use several
 processes (one batch each) to use several cores.
 
-Scope: the robust controller (:class:`~lumptrack.controllers.RobustTrackingController`)
-with exact position measurements (no :class:`~lumptrack.sensors.Sensor`); cases share
+Scope: the robust controller (:class:`~lumptrack.control.controllers.RobustTrackingController`)
+with exact position measurements (no :class:`~lumptrack.sim.sensors.Sensor`); cases share
 the robot, the plant substeps and the period; anything else may differ per case.
 """
 
@@ -30,13 +30,13 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from lumptrack.controllers import RobustTrackingController, check_A_e
+from lumptrack.control.controllers import RobustTrackingController, check_A_e
+from lumptrack.control.estimator import check_period
 from lumptrack.errors import SettingsError, SimulationDivergedError
-from lumptrack.estimator import check_period
-from lumptrack.plant import Plant, forward_dynamics
-from lumptrack.references import Reference
-from lumptrack.robust_loop import DIVERGENCE_SPEED, Diverged, run_robust_loop
-from lumptrack.simulate import SimulationResult, _diverged
+from lumptrack.references.trajectories import Reference
+from lumptrack.sim._robust_loop import DIVERGENCE_SPEED, Diverged, run_robust_loop
+from lumptrack.sim.plant import Plant, forward_dynamics
+from lumptrack.sim.simulate import SimulationResult, _diverged
 
 FOREST_JOINTS = 128
 """Most joints in one forest model (one ``aba`` call per forest and RK4 stage)."""
@@ -44,7 +44,7 @@ FOREST_JOINTS = 128
 
 @dataclass(frozen=True, eq=False)
 class BatchCase:
-    """One closed-loop run of a batch: what :func:`~lumptrack.simulate.simulate` takes.
+    """One closed-loop run of a batch: what :func:`~lumptrack.sim.simulate.simulate` takes.
 
     Attributes:
         plant: The true plant of this case.
@@ -152,7 +152,7 @@ def simulate_batch(
         progress: Called with the fraction done (0–1) about every 2 % of the run.
 
     Returns:
-        One :class:`~lumptrack.simulate.SimulationResult` per case, in order. Their
+        One :class:`~lumptrack.sim.simulate.SimulationResult` per case, in order. Their
         arrays are views into shared ``(B, N, ·)`` blocks.
 
     Raises:
@@ -246,7 +246,7 @@ def _check_cases(cases: list[BatchCase]) -> None:
         if type(case.controller) is not RobustTrackingController:
             raise SettingsError(
                 f"case {i}: the batch mode vectorizes RobustTrackingController only, got "
-                f"{type(case.controller).__name__}; run it with lumptrack.simulate.simulate"
+                f"{type(case.controller).__name__}; run it with lumptrack.sim.simulate.simulate"
             )
         plant = case.plant
         m = plant.robot.model
@@ -257,7 +257,7 @@ def _check_cases(cases: list[BatchCase]) -> None:
             )
         if type(plant) is not Plant:
             raise SettingsError(
-                f"case {i}: the batch mode steps lumptrack.plant.Plant, got {type(plant).__name__}"
+                f"case {i}: the batch mode steps lumptrack.Plant, got {type(plant).__name__}"
             )
         if plant.substeps != first.substeps:
             raise SettingsError(

@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from lumptrack.io import atomic_write
-from lumptrack.paper import LambdaPoint, workspace_error
-from lumptrack.rr_arm import PAPER_RR, forward_kinematics
-from lumptrack.simulate import SimulationResult
+from lumptrack.model.rr_arm import PAPER_RR, forward_kinematics
+from lumptrack.sim.io import atomic_write
+from lumptrack.sim.simulate import SimulationResult
+from lumptrack.studies.paper import LambdaPoint, workspace_error
 
 LABELS = {
     "robust": "robust (paper)",

@@ -17,7 +17,7 @@ the paper prints nothing, and the reason is given with it (DESIGN.md §6):
   reversals: over a 10 s run, doubling 12 → 24 changes the RMS workspace error by 0.24 %
   and its max by 0.43 % (8 → 16: 0.36 % and 1.1 %; 2 → 4: 3 % on the RMS;
   :func:`substep_check` measures it).
-- *Reference*: :class:`~lumptrack.rr_reference.RRDuffingReference` with
+- *Reference*: :class:`~lumptrack.references.rr_reference.RRDuffingReference` with
   c = (0.30, 0.25) m, S = 0.08 m, elbow up.
 - *Initial state*: 0.05 rad above and 0.05 rad below the reference on joints 1 and 2,
   at rest (about 2.5 cm from the reference tip), so the transient is visible.
@@ -32,7 +32,7 @@ the paper prints nothing, and the reason is given with it (DESIGN.md §6):
   stability limit (runs diverge at λ = 12000–16000 rad/s with the linear measurement
   hold).
 - *Payload variant* (``payload_mass > 0``): a point mass at the tip, picked up at
-  ``payload_time`` (a :class:`~lumptrack.plant.ModelChange`), with nothing retuned.
+  ``payload_time`` (a :class:`~lumptrack.sim.plant.ModelChange`), with nothing retuned.
 
 The baselines, under identical plant, reference, initial state and sampling
 (:meth:`PaperScenario.controllers`): the perfect controller (true model, velocity and
@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lumptrack.controllers import (
+from lumptrack.control.controllers import (
     ComputedTorqueController,
     Controller,
     PerfectController,
@@ -56,16 +56,16 @@ from lumptrack.controllers import (
     TrackingGains,
     nominal_diagonal_A_e,
 )
-from lumptrack.disturbances import SinusoidalDisturbance
+from lumptrack.control.estimator import EstimatorGains
 from lumptrack.errors import SettingsError, SimulationDivergedError
-from lumptrack.estimator import EstimatorGains
-from lumptrack.friction import JointFriction
-from lumptrack.metrics import tracking_metrics
-from lumptrack.plant import ModelChange, Payload, Plant, perturbed_model
-from lumptrack.robots import Robot, load_robot
-from lumptrack.rr_arm import PAPER_RR, forward_kinematics, inverse_kinematics
-from lumptrack.rr_reference import DEFAULT_CENTER, DEFAULT_SCALE, RRDuffingReference
-from lumptrack.simulate import SimulationResult, simulate
+from lumptrack.model.robots import Robot, load_robot
+from lumptrack.model.rr_arm import PAPER_RR, forward_kinematics, inverse_kinematics
+from lumptrack.references.rr_reference import DEFAULT_CENTER, DEFAULT_SCALE, RRDuffingReference
+from lumptrack.sim.disturbances import SinusoidalDisturbance
+from lumptrack.sim.friction import JointFriction
+from lumptrack.sim.metrics import tracking_metrics
+from lumptrack.sim.plant import ModelChange, Payload, Plant, perturbed_model
+from lumptrack.sim.simulate import SimulationResult, simulate
 
 SUBSTEPS = {"literal": 1, "sharp": 12}
 """Plant RK4 substeps per period for each friction reading (module docstring)."""
@@ -539,7 +539,9 @@ PAPER_CASE_PARAMETERS = (
 
 
 def run_paper_case(case) -> dict[str, float]:
-    """Run the paper scenario for one sweep case (:class:`~lumptrack.sweep.Case`, robot "rr").
+    """Run the paper scenario for one sweep case (robot "rr").
+
+    The case is a :class:`~lumptrack.studies.sweep.Case`.
 
     Parameters understood (:data:`PAPER_CASE_PARAMETERS`): ``mass_error`` (true masses
     ``1 + mass_error`` times the URDF's), ``friction_scale``, ``lam`` [rad/s], ``omega_c``

@@ -14,9 +14,9 @@ from collections import deque
 
 import numpy as np
 
-from lumptrack.configuration import ConfigurationSpace
 from lumptrack.errors import SettingsError
-from lumptrack.robots import Robot
+from lumptrack.model._configuration import ConfigurationSpace
+from lumptrack.model.robots import Robot
 
 
 class Sensor(ABC):

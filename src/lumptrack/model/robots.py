@@ -31,7 +31,7 @@ from lumptrack.errors import (
     UnknownRobotError,
     UnsupportedJointError,
 )
-from lumptrack.validation import validate_model, validate_urdf_xml
+from lumptrack.model._validation import validate_model, validate_urdf_xml
 
 # -- example-robot-data --------------------------------------------------------------------
 
@@ -477,7 +477,7 @@ def _resolve(robot: str | os.PathLike[str]) -> tuple[RobotSpec | None, str, Path
     if isinstance(robot, str) and robot in ROBOTS:
         spec = ROBOTS[robot]
         if not spec.urdf:
-            from lumptrack.rr_arm import rr_arm_urdf
+            from lumptrack.model.rr_urdf import rr_arm_urdf
 
             return spec, rr_arm_urdf(), None
         path = example_robot_data_share() / "example-robot-data" / "robots" / spec.urdf

@@ -1,0 +1,4 @@
+"""Robot models: the registry and loader, URDF validation, the paper's RR arm.
+
+Also the configuration-space arithmetic of continuous joints.
+"""

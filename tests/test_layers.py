@@ -1,0 +1,164 @@
+"""The package's layers: nothing imports upward, and no modules import each other in a circle.
+
+From the ground up: ``errors`` and the compiled ``_kernels``; ``model``; ``control``;
+``references``; ``sim``; ``studies``; ``viz``; ``cli``. The package's ``__init__`` (the
+public API) sits on top. Every import counts, function-level ones included.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "lumptrack"
+
+LAYERS = (
+    ("errors", "_kernels"),
+    ("model",),
+    ("control",),
+    ("references",),
+    ("sim",),
+    ("studies",),
+    ("viz",),
+    ("cli", "__main__"),
+)
+TOP = len(LAYERS)  # the package's own __init__: the public API
+
+
+def layer_of(module: str) -> int:
+    """Layer of a dotted module name inside the package (``lumptrack.sim.plant`` -> 4)."""
+    parts = module.split(".")
+    if parts[0] != "lumptrack":
+        raise ValueError(module)
+    if len(parts) == 1:
+        return TOP
+    for level, names in enumerate(LAYERS):
+        if parts[1] in names:
+            return level
+    raise AssertionError(f"{module} is in no layer: add it to LAYERS in {Path(__file__).name}")
+
+
+def imported_modules(module: str, source: str, known: set[str]) -> set[str]:
+    """Every package module that ``source`` imports, at any depth of the code."""
+    package = module if module in _packages(known) else module.rsplit(".", 1)[0]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join([*anchor, base] if base else anchor)
+            names = [f"{base}.{alias.name}" for alias in node.names]
+        else:
+            continue
+        for name in names:
+            while name and name not in known:  # `from module import function` -> module
+                name = name.rpartition(".")[0]
+            if name and name != module:
+                found.add(name)
+    return found
+
+
+def _packages(known: set[str]) -> set[str]:
+    return {m.rpartition(".")[0] for m in known if "." in m}
+
+
+def import_graph(sources: dict[str, str]) -> dict[str, set[str]]:
+    known = set(sources)
+    return {m: imported_modules(m, s, known) for m, s in sources.items()}
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    return sorted(
+        f"{m} (layer {layer_of(m)}) imports {d} (layer {layer_of(d)})"
+        for m, deps in graph.items()
+        for d in deps
+        if layer_of(d) > layer_of(m)
+    )
+
+
+def circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Import circles (strongly connected components of more than one module)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(m: str) -> None:
+        index[m] = low[m] = len(index)
+        stack.append(m)
+        for d in graph.get(m, ()):
+            if d not in index:
+                visit(d)
+                low[m] = min(low[m], low[d])
+            elif d in stack:
+                low[m] = min(low[m], index[d])
+        if low[m] == index[m]:
+            component = []
+            while True:
+                x = stack.pop()
+                component.append(x)
+                if x == m:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for m in sorted(graph):
+        if m not in index:
+            visit(m)
+    return found
+
+
+def package_sources() -> dict[str, str]:
+    sources = {}
+    for path in sorted(SRC.rglob("*.py")):
+        parts = ("lumptrack", *path.relative_to(SRC).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        sources[".".join(parts)] = path.read_text()
+    return sources
+
+
+def test_every_module_has_a_layer():
+    for module in package_sources():
+        layer_of(module)
+
+
+def test_no_module_imports_from_a_higher_layer():
+    assert upward_imports(import_graph(package_sources())) == []
+
+
+def test_no_import_circles():
+    assert circles(import_graph(package_sources())) == []
+
+
+def test_the_checks_can_fail():
+    sources = package_sources()
+    sources["lumptrack.model.robots"] += "\nfrom lumptrack.sim.plant import Plant\n"
+    sources["lumptrack.sim.io"] += "\ndef f():\n    from lumptrack.sim import metrics\n"
+    graph = import_graph(sources)
+    assert upward_imports(graph) == [
+        "lumptrack.model.robots (layer 1) imports lumptrack.sim.plant (layer 4)"
+    ]
+    circle = {"lumptrack.sim.io", "lumptrack.sim.metrics", "lumptrack.sim.simulate"}
+    assert any(circle <= set(c) for c in circles(graph))
+
+
+@pytest.mark.parametrize(
+    ("module", "source", "expected"),
+    [
+        (
+            "lumptrack.sim.plant",
+            "from lumptrack import _kernels as kernels",
+            {"lumptrack._kernels"},
+        ),
+        ("lumptrack.sim.plant", "from . import friction", {"lumptrack.sim.friction"}),
+        ("lumptrack.sim.plant", "from ..model.robots import Robot", {"lumptrack.model.robots"}),
+        ("lumptrack.cli", "def f():\n    import lumptrack.viz", {"lumptrack.viz"}),
+        ("lumptrack.sim.plant", "import numpy as np", set()),
+    ],
+)
+def test_imports_are_read_in_every_form(module, source, expected):
+    assert imported_modules(module, source, set(package_sources())) == expected
