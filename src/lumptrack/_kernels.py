@@ -432,3 +432,160 @@ def robust_update(E, Z, y, q_r, v_r, a_r, tau_applied, P, C, A_e, A_e_inv, layou
     matvec(A_e_inv, demand, out)
     flush_tiny(out)
     return True
+
+
+# -- the robust closed loop, a whole period between two aba calls ----------------------------
+
+# The loop's settings and state live in three buffers (:func:`loop_buffers`), so that a
+# call between two ``aba`` calls passes a handful of arguments: each array argument costs
+# the interpreter about as much as a dozen of the operations the call then makes, and
+# each reshape inside a call almost as much, so the blocks are rows of 2-D buffers:
+# ``F`` ``(·, B·nv)`` holds, from row 0 on, the plant workspace ``S``, the estimator
+# workspace, the law parameters, the estimator coefficients (15 rows), A_e and A_e⁻¹
+# (``nv`` rows each, ``(B, nv, nv)`` in C order), the torque limits, the substep [s] (in
+# column 0) and the divergence speed (column 0 of the last row); ``G`` ``(4, B·nq)`` holds
+# the configuration workspace and the estimator's configurations; ``I`` ``(2 + nv, 2)``
+# holds ``(B, nv)``, ``(nq, substeps)`` and the :func:`joint_layout`.
+LAYOUT_ROW = 2
+# Rows of the records ``R`` ``(RECORD_ROWS, N + 1, W)``, ``W = B·nq ≥ B·nv`` (velocity-
+# sized rows use the first ``B·nv`` columns; the references have N rows of use).
+R_Q, R_V, R_TAU, R_COMMAND, R_QDD, R_V_HAT, R_ETA_HAT, R_Q_REF, R_V_REF, R_A_REF = range(10)
+RECORD_ROWS = 10
+# What :func:`loop_begin` and :func:`loop_period` return.
+LOOP_OK, LOOP_BAD_COMMAND, LOOP_BAD_STATE = 0, 1, 2
+
+
+def loop_buffers(
+    S: np.ndarray,
+    law: np.ndarray,
+    C: np.ndarray,
+    A_e: np.ndarray,
+    A_e_inv: np.ndarray,
+    limits: np.ndarray,
+    layout: np.ndarray,
+    substeps: int,
+    h: float,
+    speed: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The buffers ``(F, G, I)`` of :func:`loop_begin`, :func:`loop_stage`, :func:`loop_period`.
+
+    Args:
+        S: Plant workspace holding the friction (:func:`plant_workspace`).
+        law: Law parameters ``(LAW_ROWS, B·nv)``.
+        C: Estimator coefficients ``(5, 3, B·nv)``.
+        A_e: ``(B, nv, nv)``.
+        A_e_inv: ``(B, nv, nv)``.
+        limits: Actuator limits [N·m] (inf for none), ``(B·nv,)``.
+        layout: One arm's :func:`joint_layout`.
+        substeps: RK4 steps per period.
+        h: Substep [s].
+        speed: Divergence bound on ``|v|`` [rad/s or m/s].
+    """
+    B, nv = A_e.shape[0], layout.shape[0]
+    nq = int(layout[-1, 0] + 1 + layout[-1, 1])
+    scalars = np.zeros((2, B * nv))
+    scalars[:, 0] = h, speed
+    F = np.concatenate(
+        [
+            S,
+            np.zeros((ESTIMATOR_ROWS, B * nv)),
+            law,
+            C.reshape(15, B * nv),
+            A_e.reshape(nv, B * nv),
+            A_e_inv.reshape(nv, B * nv),
+            limits.reshape(1, B * nv),
+            scalars,
+        ]
+    )
+    G = np.zeros((4, B * nq))
+    I = np.concatenate([[[B, nv], [nq, substeps]], layout]).astype(np.int64)
+    return np.ascontiguousarray(F, dtype=float), G, I
+
+
+@_jit
+def _plant_rows(I):
+    return BASE + 3 * I[1, 1]
+
+
+@_jit
+def loop_begin(F, G, I, R, D, k):
+    """Period ``k``'s controller update (recorded), then :func:`rk4_begin`.
+
+    Args:
+        F: Velocity-sized buffer (:func:`loop_buffers`).
+        G: Configuration-sized buffer.
+        I: Sizes and joint layout.
+        R: Records ``(RECORD_ROWS, N + 1, W)``; row ``k`` of ``R_Q`` and ``R_V`` holds the
+            state at ``t_k``, rows ``R_Q_REF`` … the reference.
+        D: τ_d at the stage times of a chunk of periods, period ``k`` at row
+            ``k % D.shape[0]``, ``(chunk, 3 substeps, B·nv)``.
+        k: Period index.
+
+    Returns:
+        ``LOOP_OK`` or ``LOOP_BAD_COMMAND`` (a non-finite command).
+    """
+    B, nv = I[0, 0], I[0, 1]
+    bv, bq = B * nv, B * I[1, 0]
+    o = _plant_rows(I)
+    S, E = F[:o], F[o : o + ESTIMATOR_ROWS]
+    o += ESTIMATOR_ROWS
+    law = F[o : o + LAW_ROWS]
+    o += LAW_ROWS
+    C = F[o : o + 15].reshape((5, 3, bv))
+    o += 15
+    A_e = F[o : o + nv].reshape((B, nv, nv))
+    A_e_inv = F[o + nv : o + 2 * nv].reshape((B, nv, nv))
+    limits = F[o + 2 * nv]
+    layout = I[LAYOUT_ROW:]
+    y = R[R_Q, k, :bq]
+    command = R[R_COMMAND, k, :bv]
+    previous = R[R_TAU, k - 1, :bv] if k > 0 else R[R_TAU, k, :bv]  # unread at k = 0
+    robust_update(
+        E, G[2:], y, R[R_Q_REF, k, :bq], R[R_V_REF, k, :bv], R[R_A_REF, k, :bv], previous,
+        law, C, A_e, A_e_inv, layout, k == 0, command,
+    )  # fmt: skip
+    R[R_V_HAT, k, :bv] = E[Z2]
+    R[R_ETA_HAT, k, :bv] = E[ETA]
+    finite = rk4_begin(
+        S, G[:2], y, R[R_V, k, :bv], command, limits, D[k % D.shape[0]], R[R_TAU, k, :bv]
+    )
+    return LOOP_OK if finite else LOOP_BAD_COMMAND
+
+
+@_jit
+def loop_stage(F, G, I, a, s):
+    """:func:`rk4_stage` ``s`` (not the last) on the loop's buffers."""
+    rk4_stage(F[: _plant_rows(I)], G[:2], a, s, F[-2, 0], I[LAYOUT_ROW:])
+
+
+@_jit
+def loop_period(F, G, I, R, D, a, k):
+    """Finish period ``k`` (:func:`rk4_finish` into the records), then begin ``k + 1``.
+
+    Period ``k + 1`` is begun (:func:`loop_begin`) unless it is the end of the run or
+    the first of a new chunk of ``D``; the caller begins those.
+
+    Args:
+        F: Velocity-sized buffer (:func:`loop_buffers`).
+        G: Configuration-sized buffer.
+        I: Sizes and joint layout.
+        R: Records, as :func:`loop_begin`.
+        D: Disturbance chunk, as :func:`loop_begin`.
+        a: q̈ [rad/s²] at the last stage's inputs, ``(B·nv,)``.
+        k: Period index.
+
+    Returns:
+        ``LOOP_OK``, ``LOOP_BAD_STATE`` (the state at ``t_{k+1}`` is not finite or too
+        fast) or ``LOOP_BAD_COMMAND`` (period ``k + 1``'s command is not finite).
+    """
+    bv, bq = I[0, 0] * I[0, 1], I[0, 0] * I[1, 0]
+    sane = rk4_finish(
+        F[: _plant_rows(I)], G[:2], a, 4 * I[1, 1] - 1, F[-2, 0], I[LAYOUT_ROW:],
+        R[R_Q, k + 1, :bq], R[R_V, k + 1, :bv], R[R_QDD, k, :bv], F[-1, 0],
+    )  # fmt: skip
+    if not sane:
+        return LOOP_BAD_STATE
+    following = k + 1
+    if following >= R.shape[1] - 1 or following % D.shape[0] == 0:
+        return LOOP_OK
+    return loop_begin(F, G, I, R, D, following)

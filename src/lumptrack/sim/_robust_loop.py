@@ -18,10 +18,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from lumptrack import _kernels as kernels
 from lumptrack.control.controllers import RobustTrackingController, law_parameters
-from lumptrack.sim.plant import Plant, RK4Stepper
+from lumptrack.sim.plant import ABA_CONVENTION, AbaDynamics, Plant
 
 DISTURBANCE_CHUNK = 1000
 """Periods whose disturbance torques at the RK4 stages (and reference samples) are
@@ -112,54 +113,97 @@ def run_robust_loop(
     nq, nv = q0.size // B, v0.size // B
     substeps = plants[0].substeps
     layout = kernels.joint_layout(plants[0].robot.model)
-    law = np.concatenate([law_parameters(c) for c in controllers], axis=1)
-    C = np.concatenate([c.estimator.coefficients for c in controllers], axis=2)  # (5, 3, B·nv)
-    A_e = np.stack([c.A_e for c in controllers])
-    A_e_inv = np.stack([c.A_e_inv for c in controllers])
-    limits = np.concatenate([p.torque_limits for p in plants])
-    stepper = RK4Stepper(
+    S = kernels.plant_workspace(
         np.concatenate([p.stepper.friction_coefficients for p in plants], axis=1),
         np.concatenate([p.stepper.friction_sharpness for p in plants], axis=1),
+        substeps,
+    )
+    F, G, I = kernels.loop_buffers(
+        S,
+        np.concatenate([law_parameters(c) for c in controllers], axis=1),
+        np.concatenate([c.estimator.coefficients for c in controllers], axis=2),
+        np.stack([c.A_e for c in controllers]),
+        np.stack([c.A_e_inv for c in controllers]),
+        np.concatenate([p.torque_limits for p in plants]),
         layout,
         substeps,
-        B,
+        Ts / substeps,
+        DIVERGENCE_SPEED,
     )
+    qs, vs, total = G[kernels.QS], F[kernels.VS], F[kernels.TOTAL]
+    bq, bv = B * nq, B * nv
+    R = np.empty((kernels.RECORD_ROWS, n + 1, bq))  # the plant writes row k + 1
+    R[kernels.R_Q, 0], R[kernels.R_V, 0, :bv] = q0, v0
+    for row, values in zip(
+        (kernels.R_Q_REF, kernels.R_V_REF, kernels.R_A_REF), references, strict=True
+    ):
+        R[row, :n, : values.shape[1]] = values
+    D = np.zeros((DISTURBANCE_CHUNK, 3 * substeps, bv))
     switches = sorted({c.time for p in plants for c in p.changes if c.time > 0.0})
-    q_ref, v_ref, a_ref = references
-    Q, V = np.empty((n + 1, B * nq)), np.empty((n + 1, B * nv))  # the plant writes row k + 1
-    TAU, CMD, QDD = np.empty((n, B * nv)), np.empty((n, B * nv)), np.empty((n, B * nv))
-    VHAT, EHAT = np.empty((n, B * nv)), np.empty((n, B * nv))
-    estimates, positions = np.zeros((kernels.ESTIMATOR_ROWS, B * nv)), np.zeros((2, B * nq))
-    h = Ts / substeps
-    report_every = max(1, n // 50)
-    applied = np.zeros(B * nv)
-    Q[0], V[0] = q0, v0
+    switch_periods = sorted({int(np.searchsorted(t, time, side="left")) for time in switches})
+    report_every = max(1, n // 50) if progress is not None else n
+    stages = range(4 * substeps - 1)
+    stage, finish, aba, convention = (
+        kernels.loop_stage,
+        kernels.loop_period,
+        pin.aba,
+        ABA_CONVENTION,
+    )
     dynamics = dynamics_at(t[0])
-    for k in range(n):
-        q, v = Q[k], V[k]
-        if k % DISTURBANCE_CHUNK == 0:
-            times = t[k : k + DISTURBANCE_CHUNK]
-            disturbance = np.concatenate([p.disturbance_at_stages(times, Ts) for p in plants], 2)
-        if switches and t[k] >= switches[0]:
-            while switches and t[k] >= switches[0]:
-                switches.pop(0)
+    if progress is not None:
+        progress(0.0)
+    k = 0
+    while k < n:
+        stop = min(n, (k // DISTURBANCE_CHUNK + 1) * DISTURBANCE_CHUNK)
+        stop = min(stop, (k // report_every + 1) * report_every)
+        while switch_periods and switch_periods[0] <= k:
+            switch_periods.pop(0)
             dynamics = dynamics_at(t[k])
-        command = CMD[k]
-        kernels.robust_update(
-            estimates, positions, q, q_ref[k], v_ref[k], a_ref[k], applied, law, C, A_e,
-            A_e_inv, layout, k == 0, command,
-        )  # fmt: skip
-        applied = TAU[k]
-        if not stepper.period(
-            dynamics, q, v, command, limits, disturbance[k % DISTURBANCE_CHUNK], h,
-            (Q[k + 1], V[k + 1], QDD[k]), applied, DIVERGENCE_SPEED,
-        ):  # fmt: skip
-            if not kernels.all_finite(command):
-                raise Diverged("command", t[k], q, command, t[k])
-            raise Diverged("state", t[k] + Ts, q, V[k + 1], t[k])
-        VHAT[k], EHAT[k] = estimates[kernels.Z2], estimates[kernels.ETA]
-        if progress is not None and k % report_every == 0:
+        if switch_periods:
+            stop = min(stop, switch_periods[0])
+        if k % DISTURBANCE_CHUNK == 0:  # a new chunk: the loop begins its first period here
+            times = t[k : k + DISTURBANCE_CHUNK]
+            D[: times.size] = np.concatenate(
+                [p.disturbance_at_stages(times, Ts) for p in plants], 2
+            )
+            status = kernels.loop_begin(F, G, I, R, D, k)
+            if status != kernels.LOOP_OK:
+                _diverged(status, k, t, Ts, R, bq, bv)
+        if isinstance(dynamics, AbaDynamics):  # pin.aba called here, nothing in between
+            model, data = dynamics.model, dynamics.data
+            for k in range(k, stop):  # noqa: B020 (k is the loop's period counter)
+                for s in stages:
+                    stage(F, G, I, aba(model, data, qs, vs, total, convention), s)
+                status = finish(F, G, I, R, D, aba(model, data, qs, vs, total, convention), k)
+                if status != kernels.LOOP_OK:
+                    _diverged(status, k, t, Ts, R, bq, bv, finishing=True)
+        else:
+            for k in range(k, stop):  # noqa: B020
+                for s in stages:
+                    stage(F, G, I, dynamics(qs, vs, total), s)
+                status = finish(F, G, I, R, D, dynamics(qs, vs, total), k)
+                if status != kernels.LOOP_OK:
+                    _diverged(status, k, t, Ts, R, bq, bv, finishing=True)
+        k = stop
+        if progress is not None and k < n and k % report_every == 0:
             progress(k / n)
     if progress is not None:
         progress(1.0)
-    return LoopRecords(Q[:n], V[:n], TAU, CMD, QDD, VHAT, EHAT, (estimates, positions))
+    rows = [R[kernels.R_Q, :n]] + [R[row, :n, :bv] for row in range(1, kernels.R_Q_REF)]
+    Q, V, TAU, CMD, QDD, VHAT, EHAT = (np.ascontiguousarray(x) for x in rows)
+    o = kernels.BASE + 3 * substeps
+    return LoopRecords(
+        Q, V, TAU, CMD, QDD, VHAT, EHAT, (F[o : o + kernels.ESTIMATOR_ROWS].copy(), G[2:].copy())
+    )
+
+
+def _diverged(status, k, t, Ts, R, bq, bv, *, finishing=False):
+    """Raise :class:`Diverged` for what a loop kernel reported at period ``k``.
+
+    ``finishing``: the status is :func:`lumptrack._kernels.loop_period`'s, whose bad
+    command is that of the next period.
+    """
+    if status == kernels.LOOP_BAD_STATE:
+        raise Diverged("state", t[k] + Ts, R[kernels.R_Q, k, :bq], R[kernels.R_V, k + 1, :bv], t[k])
+    j = k + 1 if finishing else k
+    raise Diverged("command", t[j], R[kernels.R_Q, j, :bq], R[kernels.R_COMMAND, j, :bv], t[j])

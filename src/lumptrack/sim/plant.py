@@ -32,10 +32,30 @@ local one on these arms (measured in ``benchmarks/bench.py``) and exact all the 
 the two differ by rounding only (1e-13 to 1e-11 rad/s²)."""
 
 
-def forward_dynamics(model: pin.Model, data: pin.Data) -> Callable:
+class AbaDynamics:
+    """``(q, v, τ) → q̈`` [rad/s²]: Pinocchio's ABA on ``model`` in :data:`ABA_CONVENTION`.
+
+    The compiled closed loop calls ``pin.aba(model, data, …)`` itself, without this
+    object's own call in between.
+
+    Attributes:
+        model: The Pinocchio model.
+        data: Its data (the workspace ``aba`` writes into).
+    """
+
+    __slots__ = ("model", "data")
+
+    def __init__(self, model: pin.Model, data: pin.Data):
+        self.model, self.data = model, data
+
+    def __call__(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """q̈ [rad/s²] at ``(q, v)`` under the total torque ``tau`` [N·m]."""
+        return pin.aba(self.model, self.data, q, v, tau, ABA_CONVENTION)
+
+
+def forward_dynamics(model: pin.Model, data: pin.Data) -> AbaDynamics:
     """``(q, v, τ) → q̈`` [rad/s²]: Pinocchio's ABA on ``model`` in :data:`ABA_CONVENTION`."""
-    aba, convention = pin.aba, ABA_CONVENTION
-    return lambda q, v, tau: aba(model, data, q, v, tau, convention)
+    return AbaDynamics(model, data)
 
 
 # -- true model ----------------------------------------------------------------------------
