@@ -4,19 +4,26 @@ Usage::
 
     PYTHONPATH=src python benchmarks/bench.py            # the full figures (a few minutes)
     PYTHONPATH=src python benchmarks/bench.py --short    # quick look (used by the tests)
+    PYTHONPATH=src python benchmarks/bench.py --readme README.md   # and rewrite its table
+
+The peer loop (a user's MuJoCo ``mj_step`` plus lumptrack's ``update``) needs the
+optional ``bench`` extra (``pip install -e ".[bench]"``); without MuJoCo its section says
+so and the rest runs.
 
 Every figure is the best of ``--repeats`` measurements and is printed next to its floor:
 a bare loop making the same ``pin.aba`` calls (same model, same frame convention,
 ``lumptrack.sim.plant.ABA_CONVENTION``) and nothing else.
 Single-process figures are CPU time of this process (``time.process_time``): on a
 shared machine wall time mostly measures the neighbours; figures that use several
-processes are wall time. Targets of issue #7 are printed with each figure.
+processes are wall time. The targets are printed with each figure.
 """
 
 from __future__ import annotations
 
 import argparse
 import multiprocessing
+import os
+import re
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -39,6 +46,8 @@ from lumptrack.studies.scenarios import arm_tracking_scenario
 
 TS = 1e-3  # [s]
 SUBSTEPS = 2
+FIGURES: dict[str, object] = {}
+"""What the run measured, for :func:`readme_table`."""
 
 
 def best_of(
@@ -124,7 +133,7 @@ def single_run_setup(name: str):
 
 def bench_single(names, duration: float, repeats: int) -> None:
     print(f"\n== single run: {duration:g} s at Ts = 1 ms, the scenario's RK4 substeps ==")
-    print("target: RR RTF >= 20 and <= 5x the aba floor; UR5 <= 3x")
+    print("target: RR RTF >= 20 and <= 2x the aba floor; UR5 <= 1.5x")
     print(
         f"{'robot':>8} {'nv':>3} {'sub':>3} {'us/period':>10} {'RTF':>6} {'floor us':>9} "
         f"{'ratio':>6}  (CPU)"
@@ -137,10 +146,99 @@ def bench_single(names, duration: float, repeats: int) -> None:
             lambda: simulate(plant, ctrl, ref, duration=duration, Ts=TS, q0=q0),  # noqa: B023
             aba_floor(plant.model, robot.home(), periods * 4 * plant.substeps),
         )
+        FIGURES[f"single/{name}"] = (plant.substeps, wall / periods * 1e6, floor / periods * 1e6)
         print(
             f"{name:>8} {robot.nv:>3} {plant.substeps:>3} {wall / periods * 1e6:>10.1f} "
             f"{duration / wall:>6.1f} "
             f"{floor / periods * 1e6:>9.1f} {wall / floor:>6.2f}"
+        )
+
+
+def mujoco_model(robot, Ts: float = TS):
+    """MuJoCo's model of the robot's URDF: RK4 at ``Ts``, contacts off, meshes dropped.
+
+    Joint damping, friction and armature are zero on these URDFs, as on lumptrack's plant
+    model; the comparison is of the cost of a period, not of the two trajectories.
+    """
+    import mujoco
+
+    xml = re.sub(r"<\?xml.*?\?>", "", robot.urdf_xml)
+    xml = re.sub(r"<(visual|collision|gazebo|transmission)\b.*?</\1>", "", xml, flags=re.S)
+    compiler = '<mujoco><compiler discardvisual="true" fusestatic="false"/></mujoco>'
+    xml = re.sub(r"(<robot\b[^>]*>)", r"\1" + compiler, xml, count=1)
+    model = mujoco.MjModel.from_xml_string(xml)
+    names = [model.joint(i).name for i in range(model.njnt)]
+    if names != robot.joint_names or model.nq != robot.nq:
+        raise SystemExit(f"MuJoCo's joints {names} are not lumptrack's {robot.joint_names}")
+    model.opt.timestep = Ts
+    model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    return model
+
+
+def mujoco_loop(robot, ctrl, reference, q0, periods: int):
+    """The loop a user writes around MuJoCo with lumptrack's controller: a function."""
+    import mujoco
+
+    model = mujoco_model(robot)
+    data = mujoco.MjData(model)
+    q_r, v_r, a_r = reference.evaluate(np.arange(periods) * TS)
+    samples = [ReferenceSample(q_r[k], v_r[k], a_r[k]) for k in range(periods)]
+    start = q_r[0] if q0 is None else q0
+    step = mujoco.mj_step
+
+    def loop():
+        mujoco.mj_resetData(model, data)
+        data.qpos[:] = start
+        ctrl.reset()
+        tau = np.zeros(robot.nv)
+        for k in range(periods):
+            tau = ctrl.update(k * TS, data.qpos, samples[k], applied_torque=tau)
+            data.qfrc_applied[:] = tau
+            step(model, data)
+
+    return loop
+
+
+def peer_setup(name: str):
+    """(robot, plant, controller, reference, q0) with one RK4 step per period, as MuJoCo's."""
+    if name == "rr":
+        return single_run_setup("rr")  # the paper scenario takes one substep
+    robot = load_robot(name)
+    sc = arm_tracking_scenario(robot, substeps=1, Ts=TS)
+    ctrl = RobustTrackingController(robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, TS)
+    return robot, sc.plant, ctrl, sc.reference, None
+
+
+def bench_peer(names, duration: float, repeats: int) -> None:
+    print(f"\n== versus MuJoCo: {duration:g} s runs at Ts = 1 ms, one RK4 step per period ==")
+    print("target: lumptrack <= 0.7x the MuJoCo loop; <= 2x the four-aba floor (RR), 1.5x (UR5)")
+    try:
+        import mujoco
+    except ImportError:
+        print("MuJoCo is not installed (pip install -e '.[bench]'): peer loop skipped")
+        mujoco = None
+    print(
+        f"{'robot':>8} {'lumptrack us':>12} {'MuJoCo us':>10} {'ratio':>6} {'floor us':>9} "
+        f"{'ratio':>6}  (CPU per period)"
+    )
+    periods = int(round(duration / TS))
+    for name in names:
+        robot, plant, ctrl, ref, q0 = peer_setup(name)
+        assert plant.substeps == 1
+        runs = [
+            lambda: simulate(plant, ctrl, ref, duration=duration, Ts=TS, q0=q0),  # noqa: B023
+            aba_floor(plant.model, robot.home(), periods * 4),
+        ]
+        if mujoco is not None:
+            runs.append(mujoco_loop(robot, ctrl, ref, q0, periods))
+        times = best_of(repeats, *runs)
+        ours, floor = times[0] / periods * 1e6, times[1] / periods * 1e6
+        peer = times[2] / periods * 1e6 if mujoco is not None else float("nan")
+        FIGURES[f"peer/{name}"] = (ours, peer, floor)
+        print(
+            f"{name:>8} {ours:>12.2f} {peer:>10.2f} {ours / peer:>6.2f} {floor:>9.2f} "
+            f"{ours / floor:>6.2f}"
         )
 
 
@@ -222,7 +320,7 @@ def _on_workers(fn, runs: int, duration: float, workers: int) -> None:
 
 def bench_monte_carlo(runs: int, duration: float, repeats: int, sequential_runs: int) -> None:
     print(f"\n== Monte Carlo: {runs} RR paper runs of {duration:g} s ==")
-    print("target: >= 250 simulated s per wall s on 2 cores with the batched mode")
+    print("target: >= 700 simulated s per wall s on 2 workers with the batched mode")
     total = runs * duration
     seq = min(runs, sequential_runs)
     wall = time.perf_counter
@@ -247,6 +345,9 @@ def bench_monte_carlo(runs: int, duration: float, repeats: int, sequential_runs:
     )
     for label, simulated, wall in rows:
         print(f"{label:>34}: {simulated / wall:8.1f} simulated s / wall s")
+        FIGURES[f"mc/{label}"] = simulated / wall
+    FIGURES["mc/floor"] = total / floor
+    FIGURES["mc/cpu"] = total / cpu
     print(f"{'batched, 1 process':>34}: {total / cpu:8.1f} simulated s / CPU s")
     label = "floor: the batch's aba calls alone"
     print(f"{label:>34}: {total / floor:8.1f} simulated s / CPU s (1 core)")
@@ -338,10 +439,78 @@ def warm_up() -> None:
     simulate_batch(rr_cases(range(2)), duration=0.01, Ts=TS)
 
 
+TABLE_START = "<!-- bench.py --readme: start -->"
+TABLE_END = "<!-- bench.py --readme: end -->"
+
+
+def readme_table(repeats: int, load: str) -> str:
+    """The README's performance table from :data:`FIGURES` (what this run measured)."""
+    rows = [
+        f"Measured by `benchmarks/bench.py --repeats {repeats} --readme README.md` (best of "
+        f"{repeats}, CPU µs per 1 ms period, 20 s runs; machine load {load}).",
+        "",
+        "| 20 s run, Ts = 1 ms | RK4 steps / period | lumptrack `simulate` µs | MuJoCo "
+        "`mj_step` + lumptrack `update` µs | ratio (target ≤ 0.7) | four-`pin.aba` floor µs "
+        "| ratio to floor (target) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    titles = {"rr": "RR paper scenario (`paper_scenario()`)", "ur5": "UR5, `arm_tracking_scenario`"}
+    for name, target in (("rr", 2.0), ("ur5", 1.5)):
+        if f"peer/{name}" not in FIGURES:
+            continue
+        ours, peer, floor = FIGURES[f"peer/{name}"]
+        rows.append(
+            f"| {titles[name]} | 1 | {ours:.2f} | {peer:.2f} | {ours / peer:.2f}× | "
+            f"{floor:.2f} | {ours / floor:.2f}× (≤ {target:g}×) |"
+        )
+    for name, (substeps, ours, floor) in (
+        (key.split("/")[1], value) for key, value in FIGURES.items() if key.startswith("single/")
+    ):
+        if name == "rr" or substeps == 1:
+            continue  # in the rows above
+        label = {"ur5": "UR5", "panda": "Panda (n = 7)"}.get(name, name)
+        rows.append(
+            f"| {label}, `arm_tracking_scenario` | {substeps} | {ours:.2f} | — | — | "
+            f"{floor * 1.0:.2f} (4 × {substeps} aba) | {ours / floor:.2f}× |"
+        )
+    if "mc/batched, 2 workers" in FIGURES:
+        rows += [
+            "",
+            "| 64 × 20 s RR Monte Carlo (random masses, disturbances, λ, phases) | simulated s "
+            "per wall s |",
+            "|---|---|",
+        ]
+        for key, value in FIGURES.items():
+            if key.startswith("mc/") and key not in ("mc/floor", "mc/cpu"):
+                target = " (target ≥ 700)" if key == "mc/batched, 2 workers" else ""
+                rows.append(f"| {key[3:]} | {value:.0f}{target} |")
+        rows.append(f"| batched, 1 process, per CPU s | {FIGURES['mc/cpu']:.0f} |")
+        rows.append(
+            f"| floor: the batch's `aba` calls alone, per CPU s | {FIGURES['mc/floor']:.0f} |"
+        )
+    return "\n".join(rows)
+
+
+def write_readme(path: Path, table: str) -> None:
+    """Replace the text between the table markers of ``path`` with ``table``."""
+    text = path.read_text()
+    if TABLE_START not in text or TABLE_END not in text:
+        raise SystemExit(f"{path} has no '{TABLE_START}' … '{TABLE_END}' block to rewrite")
+    head, rest = text.split(TABLE_START, 1)
+    tail = rest.split(TABLE_END, 1)[1]
+    path.write_text(f"{head}{TABLE_START}\n{table}\n{TABLE_END}{tail}")
+    print(f"\nwrote the table into {path}")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--short", action="store_true", help="short horizons, for a quick look")
     parser.add_argument("--repeats", type=int, default=3, help="best of this many")
+    parser.add_argument("--readme", type=Path, help="rewrite the performance table of this file")
+    parser.add_argument(
+        "--only", choices=("peer", "single", "update", "late", "mc", "scaling"), nargs="*",
+        help="run only these sections",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     if args.short:
         duration, repeats, runs, seq, mc, late, window = 0.2, 1, 4, 1, 0.2, 0.5, 0.1
@@ -349,13 +518,23 @@ def main(argv=None) -> None:
     else:
         duration, repeats, runs, seq, mc, late, window = 20.0, args.repeats, 64, 8, 20.0, 60.0, 10.0
         sizes, scale_duration, scale_batch, calls = (2, 5, 10, 20, 35, 50), 2.0, 16, 2000
-    print(f"pinocchio {pin.__version__}, numpy {np.__version__}; best of {repeats}")
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"pinocchio {pin.__version__}, numpy {np.__version__}; best of {repeats}; load {load}")
     warm_up()
-    bench_single(("rr", "ur5", "panda"), duration, repeats)
-    bench_update(("rr", "ur5", "panda"), calls, repeats)
-    bench_late_slowdown(late, window)
-    bench_monte_carlo(runs, mc, repeats, seq)
-    bench_scaling(sizes, scale_duration, repeats, batch=scale_batch)
+    sections = {
+        "peer": lambda: bench_peer(("rr", "ur5"), duration, repeats),
+        "single": lambda: bench_single(("rr", "ur5", "panda"), duration, repeats),
+        "update": lambda: bench_update(("rr", "ur5", "panda"), calls, repeats),
+        "late": lambda: bench_late_slowdown(late, window),
+        "mc": lambda: bench_monte_carlo(runs, mc, repeats, seq),
+        "scaling": lambda: bench_scaling(sizes, scale_duration, repeats, batch=scale_batch),
+    }
+    for name, section in sections.items():
+        if args.only is None or name in args.only:
+            section()
+    if args.readme is not None:
+        load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+        write_readme(args.readme, readme_table(repeats, f"{load} at the end (1, 5, 15 min)"))
 
 
 if __name__ == "__main__":

@@ -30,6 +30,8 @@ import math
 
 import numba
 import numpy as np
+from numba import types
+from numba.extending import intrinsic
 
 from lumptrack.errors import SettingsError
 
@@ -436,17 +438,24 @@ def robust_update(E, Z, y, q_r, v_r, a_r, tau_applied, P, C, A_e, A_e_inv, layou
 
 # -- the robust closed loop, a whole period between two aba calls ----------------------------
 
-# The loop's settings and state live in three buffers (:func:`loop_buffers`), so that a
-# call between two ``aba`` calls passes a handful of arguments: each array argument costs
-# the interpreter about as much as a dozen of the operations the call then makes, and
-# each reshape inside a call almost as much, so the blocks are rows of 2-D buffers:
-# ``F`` ``(·, B·nv)`` holds, from row 0 on, the plant workspace ``S``, the estimator
-# workspace, the law parameters, the estimator coefficients (15 rows), A_e and A_e⁻¹
-# (``nv`` rows each, ``(B, nv, nv)`` in C order), the torque limits, the substep [s] (in
-# column 0) and the divergence speed (column 0 of the last row); ``G`` ``(4, B·nq)`` holds
-# the configuration workspace and the estimator's configurations; ``I`` ``(2 + nv, 2)``
-# holds ``(B, nv)``, ``(nq, substeps)`` and the :func:`joint_layout`.
-LAYOUT_ROW = 2
+# Between two ``aba`` calls the loop makes one kernel call, and what that call costs
+# beyond its arithmetic is set by its arguments: each array argument costs the interpreter
+# about as much as a dozen of the operations the call then makes, and inside the call
+# every view of an array handed in from Python counts references to it (two atomic
+# operations each; a period makes some fifty views). So the loop's arrays are reached
+# through one address: :class:`LoopBuffers` keeps them alive, and the header of its int
+# buffer holds their sizes and addresses; a kernel makes views of them that count no
+# references (``numba.carray``), then runs the same kernels as ``update`` and ``step``.
+#
+# The velocity-sized buffer ``F`` ``(·, B·nv)`` holds, from row 0 on, the plant workspace
+# ``S``, the estimator workspace, the law parameters, the estimator coefficients (15 rows),
+# A_e and A_e⁻¹ (``nv`` rows each, ``(B, nv, nv)`` in C order), the torque limits, the
+# substep [s] (in column 0) and the divergence speed (column 0 of the last row); ``G``
+# ``(4, B·nq)`` holds the configuration workspace and the estimator's configurations.
+# Header of the int buffer (then the :func:`joint_layout`, ``(nv, 2)``):
+ARMS, JOINTS, COORDINATES, SUBSTEPS, PERIODS, CHUNK, F_ROWS = 0, 1, 2, 3, 4, 5, 6
+F_ADDRESS, G_ADDRESS, R_ADDRESS, D_ADDRESS = 7, 8, 9, 10
+HEADER = 11
 # Rows of the records ``R`` ``(RECORD_ROWS, N + 1, W)``, ``W = B·nq ≥ B·nv`` (velocity-
 # sized rows use the first ``B·nv`` columns; the references have N rows of use).
 R_Q, R_V, R_TAU, R_COMMAND, R_QDD, R_V_HAT, R_ETA_HAT, R_Q_REF, R_V_REF, R_A_REF = range(10)
@@ -455,19 +464,8 @@ RECORD_ROWS = 10
 LOOP_OK, LOOP_BAD_COMMAND, LOOP_BAD_STATE = 0, 1, 2
 
 
-def loop_buffers(
-    S: np.ndarray,
-    law: np.ndarray,
-    C: np.ndarray,
-    A_e: np.ndarray,
-    A_e_inv: np.ndarray,
-    limits: np.ndarray,
-    layout: np.ndarray,
-    substeps: int,
-    h: float,
-    speed: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The buffers ``(F, G, I)`` of :func:`loop_begin`, :func:`loop_stage`, :func:`loop_period`.
+class LoopBuffers:
+    """The arrays of one run of the compiled loop, reached by the kernels through :attr:`address`.
 
     Args:
         S: Plant workspace holding the friction (:func:`plant_workspace`).
@@ -480,53 +478,80 @@ def loop_buffers(
         substeps: RK4 steps per period.
         h: Substep [s].
         speed: Divergence bound on ``|v|`` [rad/s or m/s].
-    """
-    B, nv = A_e.shape[0], layout.shape[0]
-    nq = int(layout[-1, 0] + 1 + layout[-1, 1])
-    scalars = np.zeros((2, B * nv))
-    scalars[:, 0] = h, speed
-    F = np.concatenate(
-        [
-            S,
-            np.zeros((ESTIMATOR_ROWS, B * nv)),
-            law,
-            C.reshape(15, B * nv),
-            A_e.reshape(nv, B * nv),
-            A_e_inv.reshape(nv, B * nv),
-            limits.reshape(1, B * nv),
-            scalars,
-        ]
-    )
-    G = np.zeros((4, B * nq))
-    I = np.concatenate([[[B, nv], [nq, substeps]], layout]).astype(np.int64)
-    return np.ascontiguousarray(F, dtype=float), G, I
+        periods: ``N``.
+        chunk: Periods of disturbance samples :attr:`D` holds.
 
-
-@_jit
-def _plant_rows(I):
-    return BASE + 3 * I[1, 1]
-
-
-@_jit
-def loop_begin(F, G, I, R, D, k):
-    """Period ``k``'s controller update (recorded), then :func:`rk4_begin`.
-
-    Args:
-        F: Velocity-sized buffer (:func:`loop_buffers`).
+    Attributes:
+        F: Velocity-sized buffer (see above).
         G: Configuration-sized buffer.
-        I: Sizes and joint layout.
-        R: Records ``(RECORD_ROWS, N + 1, W)``; row ``k`` of ``R_Q`` and ``R_V`` holds the
-            state at ``t_k``, rows ``R_Q_REF`` … the reference.
-        D: τ_d at the stage times of a chunk of periods, period ``k`` at row
-            ``k % D.shape[0]``, ``(chunk, 3 substeps, B·nv)``.
-        k: Period index.
-
-    Returns:
-        ``LOOP_OK`` or ``LOOP_BAD_COMMAND`` (a non-finite command).
+        R: Records ``(RECORD_ROWS, N + 1, B·nq)``; row ``k`` of ``R_Q`` and ``R_V`` is the
+            state at ``t_k``, rows ``R_Q_REF`` … the reference, to be filled by the caller.
+        D: τ_d at the stage times of ``chunk`` periods, period ``k`` in row ``k % chunk``,
+            ``(chunk, 3 substeps, B·nv)``, to be filled by the caller.
+        stage_inputs: ``(q_s, v_s, τ_total)``, views of the buffers to call ``aba`` with.
+        address: What the loop kernels take. Valid while this object lives; the arrays
+            must not be replaced.
     """
-    B, nv = I[0, 0], I[0, 1]
-    bv, bq = B * nv, B * I[1, 0]
-    o = _plant_rows(I)
+
+    def __init__(self, S, law, C, A_e, A_e_inv, limits, layout, substeps, h, speed, periods, chunk):
+        B, nv = A_e.shape[0], layout.shape[0]
+        nq = int(layout[-1, 0] + 1 + layout[-1, 1])
+        bv, bq = B * nv, B * nq
+        scalars = np.zeros((2, bv))
+        scalars[:, 0] = h, speed
+        blocks = [S, np.zeros((ESTIMATOR_ROWS, bv)), law, C.reshape(15, bv)]
+        blocks += [A_e.reshape(nv, bv), A_e_inv.reshape(nv, bv), limits.reshape(1, bv), scalars]
+        self.F = np.ascontiguousarray(np.concatenate(blocks), dtype=float)
+        self.G = np.zeros((4, bq))
+        self.R = np.empty((RECORD_ROWS, periods + 1, bq))
+        self.D = np.zeros((chunk, 3 * substeps, bv))
+        header = [B, nv, nq, substeps, periods, chunk, self.F.shape[0]]
+        header += [x.ctypes.data for x in (self.F, self.G, self.R, self.D)]
+        self._I = np.array(header + list(layout.ravel()), dtype=np.int64)
+        self.address = self._I.ctypes.data
+        self.stage_inputs = self.G[QS], self.F[VS], self.F[TOTAL]
+
+    @property
+    def estimator(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the estimator workspace and its configurations ``(ẑ1, last y)``."""
+        o = BASE + 3 * int(self._I[SUBSTEPS])
+        return self.F[o : o + ESTIMATOR_ROWS].copy(), self.G[2:].copy()
+
+
+@intrinsic
+def _float_pointer(typingctx, address):
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+    return types.CPointer(types.float64)(types.intp), codegen
+
+
+@intrinsic
+def _int_pointer(typingctx, address):
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+    return types.CPointer(types.int64)(types.intp), codegen
+
+
+@_jit
+def _loop_arrays(address):
+    """Views ``(F, G, R, D, layout, header)`` of a :class:`LoopBuffers`."""
+    head = numba.carray(_int_pointer(address), (HEADER,))
+    bv, bq = head[ARMS] * head[JOINTS], head[ARMS] * head[COORDINATES]
+    F = numba.carray(_float_pointer(head[F_ADDRESS]), (head[F_ROWS], bv))
+    G = numba.carray(_float_pointer(head[G_ADDRESS]), (4, bq))
+    R = numba.carray(_float_pointer(head[R_ADDRESS]), (RECORD_ROWS, head[PERIODS] + 1, bq))
+    D = numba.carray(_float_pointer(head[D_ADDRESS]), (head[CHUNK], 3 * head[SUBSTEPS], bv))
+    layout = numba.carray(_int_pointer(address + 8 * HEADER), (head[JOINTS], 2))
+    return F, G, R, D, layout, head
+
+
+@_jit
+def _begin(F, G, R, D, layout, head, k):
+    B, nv = head[ARMS], head[JOINTS]
+    bv, bq = B * nv, B * head[COORDINATES]
+    o = BASE + 3 * head[SUBSTEPS]
     S, E = F[:o], F[o : o + ESTIMATOR_ROWS]
     o += ESTIMATOR_ROWS
     law = F[o : o + LAW_ROWS]
@@ -536,7 +561,6 @@ def loop_begin(F, G, I, R, D, k):
     A_e = F[o : o + nv].reshape((B, nv, nv))
     A_e_inv = F[o + nv : o + 2 * nv].reshape((B, nv, nv))
     limits = F[o + 2 * nv]
-    layout = I[LAYOUT_ROW:]
     y = R[R_Q, k, :bq]
     command = R[R_COMMAND, k, :bv]
     previous = R[R_TAU, k - 1, :bv] if k > 0 else R[R_TAU, k, :bv]  # unread at k = 0
@@ -544,8 +568,9 @@ def loop_begin(F, G, I, R, D, k):
         E, G[2:], y, R[R_Q_REF, k, :bq], R[R_V_REF, k, :bv], R[R_A_REF, k, :bv], previous,
         law, C, A_e, A_e_inv, layout, k == 0, command,
     )  # fmt: skip
-    R[R_V_HAT, k, :bv] = E[Z2]
-    R[R_ETA_HAT, k, :bv] = E[ETA]
+    for i in range(bv):
+        R[R_V_HAT, k, i] = E[Z2, i]
+        R[R_ETA_HAT, k, i] = E[ETA, i]
     finite = rk4_begin(
         S, G[:2], y, R[R_V, k, :bv], command, limits, D[k % D.shape[0]], R[R_TAU, k, :bv]
     )
@@ -553,24 +578,36 @@ def loop_begin(F, G, I, R, D, k):
 
 
 @_jit
-def loop_stage(F, G, I, a, s):
-    """:func:`rk4_stage` ``s`` (not the last) on the loop's buffers."""
-    rk4_stage(F[: _plant_rows(I)], G[:2], a, s, F[-2, 0], I[LAYOUT_ROW:])
+def loop_begin(address, k):
+    """Period ``k``'s controller update (recorded), then :func:`rk4_begin`.
+
+    Args:
+        address: :attr:`LoopBuffers.address`; row ``k`` of the state records is filled.
+        k: Period index.
+
+    Returns:
+        ``LOOP_OK`` or ``LOOP_BAD_COMMAND`` (a non-finite command).
+    """
+    F, G, R, D, layout, head = _loop_arrays(address)
+    return _begin(F, G, R, D, layout, head, k)
 
 
 @_jit
-def loop_period(F, G, I, R, D, a, k):
+def loop_stage(address, a, s):
+    """:func:`rk4_stage` ``s`` (not the last) on the buffers at ``address``."""
+    F, G, R, D, layout, head = _loop_arrays(address)
+    rk4_stage(F[: BASE + 3 * head[SUBSTEPS]], G[:2], a, s, F[-2, 0], layout)
+
+
+@_jit
+def loop_period(address, a, k):
     """Finish period ``k`` (:func:`rk4_finish` into the records), then begin ``k + 1``.
 
     Period ``k + 1`` is begun (:func:`loop_begin`) unless it is the end of the run or
-    the first of a new chunk of ``D``; the caller begins those.
+    the first of a new chunk of disturbance samples; the caller begins those.
 
     Args:
-        F: Velocity-sized buffer (:func:`loop_buffers`).
-        G: Configuration-sized buffer.
-        I: Sizes and joint layout.
-        R: Records, as :func:`loop_begin`.
-        D: Disturbance chunk, as :func:`loop_begin`.
+        address: :attr:`LoopBuffers.address`.
         a: q̈ [rad/s²] at the last stage's inputs, ``(B·nv,)``.
         k: Period index.
 
@@ -578,14 +615,30 @@ def loop_period(F, G, I, R, D, a, k):
         ``LOOP_OK``, ``LOOP_BAD_STATE`` (the state at ``t_{k+1}`` is not finite or too
         fast) or ``LOOP_BAD_COMMAND`` (period ``k + 1``'s command is not finite).
     """
-    bv, bq = I[0, 0] * I[0, 1], I[0, 0] * I[1, 0]
+    F, G, R, D, layout, head = _loop_arrays(address)
+    bv, bq = head[ARMS] * head[JOINTS], head[ARMS] * head[COORDINATES]
     sane = rk4_finish(
-        F[: _plant_rows(I)], G[:2], a, 4 * I[1, 1] - 1, F[-2, 0], I[LAYOUT_ROW:],
+        F[: BASE + 3 * head[SUBSTEPS]], G[:2], a, 4 * head[SUBSTEPS] - 1, F[-2, 0], layout,
         R[R_Q, k + 1, :bq], R[R_V, k + 1, :bv], R[R_QDD, k, :bv], F[-1, 0],
     )  # fmt: skip
     if not sane:
         return LOOP_BAD_STATE
     following = k + 1
-    if following >= R.shape[1] - 1 or following % D.shape[0] == 0:
+    if following >= head[PERIODS] or following % head[CHUNK] == 0:
         return LOOP_OK
-    return loop_begin(F, G, I, R, D, following)
+    return _begin(F, G, R, D, layout, head, following)
+
+
+def compiled(kernel, *examples):
+    """``kernel``'s machine code for the types of ``examples``, called without dispatch.
+
+    A call through numba's dispatcher first looks up the compiled version for the
+    argument types, about a third of the cost of a kernel call between two ``aba``
+    calls. The returned function skips that lookup: it must only be given arguments of
+    exactly the example types (same dtype, dimensions and contiguity), as the loop's own
+    buffers are. If numba cannot hand the function out, the dispatcher is returned.
+    """
+    try:
+        return kernel.compile(tuple(numba.typeof(x) for x in examples))
+    except Exception:  # noqa: BLE001 (any numba internals change: keep the dispatcher)
+        return kernel

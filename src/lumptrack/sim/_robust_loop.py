@@ -118,7 +118,8 @@ def run_robust_loop(
         np.concatenate([p.stepper.friction_sharpness for p in plants], axis=1),
         substeps,
     )
-    F, G, I = kernels.loop_buffers(
+    bq, bv = B * nq, B * nv
+    loop = kernels.LoopBuffers(
         S,
         np.concatenate([law_parameters(c) for c in controllers], axis=1),
         np.concatenate([c.estimator.coefficients for c in controllers], axis=2),
@@ -129,27 +130,25 @@ def run_robust_loop(
         substeps,
         Ts / substeps,
         DIVERGENCE_SPEED,
+        n,
+        DISTURBANCE_CHUNK,
     )
-    qs, vs, total = G[kernels.QS], F[kernels.VS], F[kernels.TOTAL]
-    bq, bv = B * nq, B * nv
-    R = np.empty((kernels.RECORD_ROWS, n + 1, bq))  # the plant writes row k + 1
+    qs, vs, total = loop.stage_inputs
+    R, D, address = loop.R, loop.D, loop.address
     R[kernels.R_Q, 0], R[kernels.R_V, 0, :bv] = q0, v0
     for row, values in zip(
         (kernels.R_Q_REF, kernels.R_V_REF, kernels.R_A_REF), references, strict=True
     ):
         R[row, :n, : values.shape[1]] = values
-    D = np.zeros((DISTURBANCE_CHUNK, 3 * substeps, bv))
     switches = sorted({c.time for p in plants for c in p.changes if c.time > 0.0})
     switch_periods = sorted({int(np.searchsorted(t, time, side="left")) for time in switches})
     report_every = max(1, n // 50) if progress is not None else n
     stages = range(4 * substeps - 1)
-    stage, finish, aba, convention = (
-        kernels.loop_stage,
-        kernels.loop_period,
-        pin.aba,
-        ABA_CONVENTION,
-    )
+    aba, convention = pin.aba, ABA_CONVENTION
     dynamics = dynamics_at(t[0])
+    a = np.empty(bv)  # of the type pin.aba returns
+    stage = kernels.compiled(kernels.loop_stage, address, a, 0)
+    finish = kernels.compiled(kernels.loop_period, address, a, 0)
     if progress is not None:
         progress(0.0)
     k = 0
@@ -166,22 +165,31 @@ def run_robust_loop(
             D[: times.size] = np.concatenate(
                 [p.disturbance_at_stages(times, Ts) for p in plants], 2
             )
-            status = kernels.loop_begin(F, G, I, R, D, k)
+            status = kernels.loop_begin(address, k)
             if status != kernels.LOOP_OK:
                 _diverged(status, k, t, Ts, R, bq, bv)
-        if isinstance(dynamics, AbaDynamics):  # pin.aba called here, nothing in between
-            model, data = dynamics.model, dynamics.data
+        if not isinstance(dynamics, AbaDynamics):
             for k in range(k, stop):  # noqa: B020 (k is the loop's period counter)
                 for s in stages:
-                    stage(F, G, I, aba(model, data, qs, vs, total, convention), s)
-                status = finish(F, G, I, R, D, aba(model, data, qs, vs, total, convention), k)
+                    kernels.loop_stage(address, dynamics(qs, vs, total), s)
+                status = kernels.loop_period(address, dynamics(qs, vs, total), k)
+                if status != kernels.LOOP_OK:
+                    _diverged(status, k, t, Ts, R, bq, bv, finishing=True)
+        elif substeps == 1:  # pin.aba and the compiled code, nothing else
+            model, data = dynamics.model, dynamics.data
+            for k in range(k, stop):  # noqa: B020
+                stage(address, aba(model, data, qs, vs, total, convention), 0)
+                stage(address, aba(model, data, qs, vs, total, convention), 1)
+                stage(address, aba(model, data, qs, vs, total, convention), 2)
+                status = finish(address, aba(model, data, qs, vs, total, convention), k)
                 if status != kernels.LOOP_OK:
                     _diverged(status, k, t, Ts, R, bq, bv, finishing=True)
         else:
+            model, data = dynamics.model, dynamics.data
             for k in range(k, stop):  # noqa: B020
                 for s in stages:
-                    stage(F, G, I, dynamics(qs, vs, total), s)
-                status = finish(F, G, I, R, D, dynamics(qs, vs, total), k)
+                    stage(address, aba(model, data, qs, vs, total, convention), s)
+                status = finish(address, aba(model, data, qs, vs, total, convention), k)
                 if status != kernels.LOOP_OK:
                     _diverged(status, k, t, Ts, R, bq, bv, finishing=True)
         k = stop
@@ -191,10 +199,7 @@ def run_robust_loop(
         progress(1.0)
     rows = [R[kernels.R_Q, :n]] + [R[row, :n, :bv] for row in range(1, kernels.R_Q_REF)]
     Q, V, TAU, CMD, QDD, VHAT, EHAT = (np.ascontiguousarray(x) for x in rows)
-    o = kernels.BASE + 3 * substeps
-    return LoopRecords(
-        Q, V, TAU, CMD, QDD, VHAT, EHAT, (F[o : o + kernels.ESTIMATOR_ROWS].copy(), G[2:].copy())
-    )
+    return LoopRecords(Q, V, TAU, CMD, QDD, VHAT, EHAT, loop.estimator)
 
 
 def _diverged(status, k, t, Ts, R, bq, bv, *, finishing=False):
