@@ -120,6 +120,14 @@ class ForestDynamics:
         ]
         self._nq, self._nv, self._batch = nq, nv, batch
 
+    @property
+    def dynamics(self) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """:meth:`acceleration`, or the one forest's ``pin.aba`` (the loop calls it directly).
+
+        With a single forest this is its :class:`~lumptrack.sim.plant.AbaDynamics`.
+        """
+        return self._dynamics[0] if len(self._dynamics) == 1 else self.acceleration
+
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """ABA of every case [rad/s²], ``(batch·nv,)``, from ``(batch·nq,)``, ``(batch·nv,)``."""
         if len(self._dynamics) == 1:
@@ -193,7 +201,7 @@ def simulate_batch(
         key = tuple(id(m) for m in models)
         if key not in forests:
             forests[key] = ForestDynamics(models, B, nq, nv)
-        return forests[key].acceleration
+        return forests[key].dynamics
 
     try:
         records = run_robust_loop(ctrls, plants, t, Ts, references, q, v, forest_at, progress)
