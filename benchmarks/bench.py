@@ -118,7 +118,13 @@ def single_run_setup(name: str):
         return s.robot, s.plant, s.robust(), s.reference, s.q0
     robot = load_robot(name)
     sc = arm_tracking_scenario(robot, substeps=SUBSTEPS, Ts=TS)
-    ctrl = RobustTrackingController(robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, TS)
+    ctrl = RobustTrackingController(
+        robot,
+        A_e=sc.A_e,
+        estimator_gains=sc.estimator_gains,
+        tracking_gains=sc.tracking_gains,
+        Ts=TS,
+    )
     return robot, sc.plant, ctrl, sc.reference, None
 
 
@@ -191,9 +197,12 @@ def rr_cases(indices, seed: int = 0) -> list[BatchCase]:
         rng = np.random.default_rng([seed, i])
         plant = rr_paper_plant(robot, rng.uniform(0.8, 1.4), rng.uniform(0.5, 1.5))
         ctrl = RobustTrackingController(
-            robot.model, sc.A_e, sc.estimator_gains.__class__(rng.uniform(300.0, 500.0)),
-            sc.tracking_gains, TS,
-        )  # fmt: skip
+            robot,
+            A_e=sc.A_e,
+            estimator_gains=sc.estimator_gains.__class__(rng.uniform(300.0, 500.0)),
+            tracking_gains=sc.tracking_gains,
+            Ts=TS,
+        )
         ref = SinusoidalJointReference(
             robot, [0.25, 0.15], [1.3, 2.9], phases=rng.uniform(0, np.pi, 2),
             center=robot.home_theta,
@@ -304,7 +313,11 @@ def bench_scaling(sizes, duration: float, repeats: int, batch: int) -> None:
                 disturbance=sc.plant.disturbance, substeps=SUBSTEPS,
             )  # fmt: skip
             ctrl = RobustTrackingController(
-                robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, TS
+                robot,
+                A_e=sc.A_e,
+                estimator_gains=sc.estimator_gains,
+                tracking_gains=sc.tracking_gains,
+                Ts=TS,
             )
 
             def single(plant=plant, ctrl=ctrl, ref=sc.reference):

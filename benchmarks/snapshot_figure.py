@@ -42,7 +42,7 @@ def main() -> None:
             sc.plant, controller, sc.reference, duration=args.duration, Ts=sc.Ts, A_e=sc.A_e
         )
         start = time.perf_counter()
-        html = write_snapshot(robot, result, out / f"{name}_snapshot.html")
+        html = write_snapshot(result, out / f"{name}_snapshot.html", robot=robot)
         elapsed = time.perf_counter() - start
         with HeadlessChromium(width=640, height=480) as browser:
             report = browser.load(html)

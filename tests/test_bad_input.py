@@ -291,7 +291,11 @@ def test_missing_file_and_unknown_name(tmp_path):
 def _controller(r, *, lam=300.0, A_scale=1.0, omega_c=10.0, Ts=TS):
     A_e = A_scale * nominal_diagonal_A_e(r.model, r.home())
     return RobustTrackingController(
-        r.model, A_e, EstimatorGains(lam), TrackingGains.from_bandwidth(omega_c), Ts
+        r,
+        A_e=A_e,
+        estimator_gains=EstimatorGains(lam),
+        tracking_gains=TrackingGains.from_bandwidth(omega_c),
+        Ts=Ts,
     )
 
 
@@ -522,11 +526,11 @@ def test_nan_in_one_joint_holds_that_joint_only():
 def test_dropout_of_a_continuous_joint_holds_both_of_its_coordinates():
     r = robot("kinova")
     ctrl = RobustTrackingController(
-        r.model,
-        nominal_diagonal_A_e(r.model, r.home()),
-        EstimatorGains(200.0),
-        TrackingGains.from_bandwidth(5.0),
-        TS,
+        r,
+        A_e=nominal_diagonal_A_e(r.model, r.home()),
+        estimator_gains=EstimatorGains(200.0),
+        tracking_gains=TrackingGains.from_bandwidth(5.0),
+        Ts=TS,
     )
     ref = SinusoidalJointReference(r, np.full(r.nv, 0.05), 1.0)
     res = simulate(

@@ -57,9 +57,13 @@ def _rr_cases():
             substeps=2,
         )
         ctrl = RobustTrackingController(
-            r.model, a_scale * sc.A_e, EstimatorGains(lam), TrackingGains.from_bandwidth(wc),
-            sc.Ts, use_eta=use_eta,
-        )  # fmt: skip
+            r,
+            A_e=a_scale * sc.A_e,
+            estimator_gains=EstimatorGains(lam),
+            tracking_gains=TrackingGains.from_bandwidth(wc),
+            Ts=sc.Ts,
+            use_eta=use_eta,
+        )
         ref = SinusoidalJointReference(r, [amp, 0.5 * amp], [1.3, 2.1 + 0.1 * i], center=[0.2, 0.3])
         v0 = None if i % 2 == 0 else np.array([0.1, -0.2])
         cases.append(BatchCase(plant, ctrl, ref, v0=v0))
@@ -67,13 +71,23 @@ def _rr_cases():
     M = pin.crba(r.model, r.model.createData(), r.home())
     full = np.linalg.inv(np.triu(M) + np.triu(M, 1).T)
     assert full[0, 1] != 0.0
-    ctrl = RobustTrackingController(r.model, full, EstimatorGains(400.0), sc.tracking_gains, sc.Ts)
+    ctrl = RobustTrackingController(
+        r,
+        A_e=full,
+        estimator_gains=EstimatorGains(400.0),
+        tracking_gains=sc.tracking_gains,
+        Ts=sc.Ts,
+    )
     cases.append(BatchCase(cases[0].plant, ctrl, cases[0].reference))
     # anti-peaking: bounds tight enough to clip the estimates the law uses
     clipped = RobustTrackingController(
-        r.model, sc.A_e, EstimatorGains(400.0), sc.tracking_gains, sc.Ts,
+        r,
+        A_e=sc.A_e,
+        estimator_gains=EstimatorGains(400.0),
+        tracking_gains=sc.tracking_gains,
+        Ts=sc.Ts,
         estimate_limits=EstimateLimits(velocity=[0.2, 0.2], eta=[20.0, 60.0]),
-    )  # fmt: skip
+    )
     cases.append(BatchCase(cases[1].plant, clipped, cases[1].reference, v0=np.array([0.5, -0.5])))
     return cases
 
@@ -134,7 +148,11 @@ def _kinova_cases():
         plant = Plant(r, model=model, friction=sc.plant.friction,
                       disturbance=sc.plant.disturbance, substeps=2, changes=changes)  # fmt: skip
         ctrl = RobustTrackingController(
-            r.model, sc.A_e, EstimatorGains(300.0 + 50 * i), sc.tracking_gains, sc.Ts
+            r,
+            A_e=sc.A_e,
+            estimator_gains=EstimatorGains(300.0 + 50 * i),
+            tracking_gains=sc.tracking_gains,
+            Ts=sc.Ts,
         )
         cases.append(BatchCase(plant, ctrl, sc.reference))
     return cases, sc.Ts
@@ -181,8 +199,11 @@ def test_batch_refuses_what_it_cannot_vectorize():
     cases = _rr_cases()
     with pytest.raises(SettingsError, match="at least one case"):
         simulate_batch([], duration=1.0, Ts=1e-3)
-    perfect = BatchCase(cases[0].plant, PerfectController(cases[0].plant, TrackingGains(1, 1)),
-                        cases[0].reference)  # fmt: skip
+    perfect = BatchCase(
+        cases[0].plant,
+        PerfectController(cases[0].plant, tracking_gains=TrackingGains(1, 1)),
+        cases[0].reference,
+    )
     with pytest.raises(SettingsError, match="RobustTrackingController only"):
         simulate_batch([cases[0], perfect], duration=1.0, Ts=1e-3)
     other = Plant(cases[0].plant.robot, substeps=3)
@@ -193,7 +214,11 @@ def test_batch_refuses_what_it_cannot_vectorize():
     ur5_case = BatchCase(
         ur5.plant,
         RobustTrackingController(
-            ur5.robot.model, ur5.A_e, ur5.estimator_gains, ur5.tracking_gains, ur5.Ts
+            ur5.robot,
+            A_e=ur5.A_e,
+            estimator_gains=ur5.estimator_gains,
+            tracking_gains=ur5.tracking_gains,
+            Ts=ur5.Ts,
         ),
         ur5.reference,
     )
@@ -204,8 +229,13 @@ def test_batch_refuses_what_it_cannot_vectorize():
 def test_a_diverging_case_is_named():
     cases = _rr_cases()
     r = robot("rr")
-    wild = RobustTrackingController(r.model, 0.02 * cases[1].controller.A_e, EstimatorGains(400.0),
-                                    TrackingGains.from_bandwidth(10.0), 1e-3)  # fmt: skip
+    wild = RobustTrackingController(
+        r,
+        A_e=0.02 * cases[1].controller.A_e,
+        estimator_gains=EstimatorGains(400.0),
+        tracking_gains=TrackingGains.from_bandwidth(10.0),
+        Ts=1e-3,
+    )
     cases[1] = BatchCase(cases[1].plant, wild, cases[1].reference)
     with pytest.raises(SimulationDivergedError, match="batch case 1"):
         simulate_batch(cases, duration=2.0, Ts=1e-3)

@@ -19,11 +19,11 @@ from conftest import robot
 
 def _controller(r, **kw):
     return RobustTrackingController(
-        r.model,
-        nominal_diagonal_A_e(r.model, r.home()),
-        EstimatorGains(300.0),
-        TrackingGains.from_bandwidth(10.0),
-        1e-3,
+        r,
+        A_e=nominal_diagonal_A_e(r.model, r.home()),
+        estimator_gains=EstimatorGains(300.0),
+        tracking_gains=TrackingGains.from_bandwidth(10.0),
+        Ts=1e-3,
         **kw,
     )
 
@@ -71,7 +71,7 @@ def test_eta_ablation_ignores_eta_hat():
 def test_perfect_controller_is_exact_inverse_dynamics():
     r = robot("rr")
     plant = Plant(r)
-    ctrl = PerfectController(plant, TrackingGains.from_bandwidth(10.0))
+    ctrl = PerfectController(plant, tracking_gains=TrackingGains.from_bandwidth(10.0))
     q, v = np.array([0.3, 0.5]), np.array([0.2, -0.1])
     ref = ReferenceSample(q, v, np.array([1.0, 2.0]))
     tau = ctrl.update(0.0, q, ref, true_state=(q, v))

@@ -6,6 +6,7 @@ the law with ``@``). The optimized plant step must give the same bits; the whole
 may differ only by rounding (the estimator sums in another order than BLAS).
 """
 
+import dataclasses
 import time
 
 import numpy as np
@@ -121,7 +122,11 @@ def test_closed_loop_matches_the_plain_loop(name, duration):
         sc = arm_tracking_scenario(robot(name))
         plant = sc.plant
     ctrl = RobustTrackingController(
-        plant.robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts
+        plant.robot,
+        A_e=sc.A_e,
+        estimator_gains=sc.estimator_gains,
+        tracking_gains=sc.tracking_gains,
+        Ts=sc.Ts,
     )
     res = simulate(plant, ctrl, sc.reference, duration=duration, Ts=sc.Ts)
     plain = reference_run(plant, ctrl, sc.reference, duration, sc.Ts)
@@ -150,7 +155,11 @@ def test_no_late_slowdown_from_numbers_decaying_to_zero(v0):
     plant = Plant(r, model=model, substeps=2)
     rest = SinusoidalJointReference(r, np.zeros(r.nv), 1.0, center=np.zeros(r.nv))
     ctrl = RobustTrackingController(
-        r.model, sc.A_e, sc.estimator_gains, TrackingGains.from_bandwidth(40.0), sc.Ts
+        r,
+        A_e=sc.A_e,
+        estimator_gains=sc.estimator_gains,
+        tracking_gains=TrackingGains.from_bandwidth(40.0),
+        Ts=sc.Ts,
     )
     marks = []
     res = simulate(
@@ -170,12 +179,14 @@ def test_no_late_slowdown_from_numbers_decaying_to_zero(v0):
     assert late < 1.5 * early
 
 
-def test_replacing_the_friction_after_construction_is_seen():
+def test_a_plant_is_immutable_and_replace_gives_a_consistent_copy():
     r = robot("rr")
     plant = Plant(r, substeps=2)
     q, v, tau = r.home(), np.array([0.5, -0.3]), np.zeros(2)
     plant.step(0.0, q, v, tau, 1e-3)
-    plant.friction = JointFriction.paper("sharp")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        plant.friction = JointFriction.paper("sharp")
+    plant = dataclasses.replace(plant, friction=JointFriction.paper("sharp"))
     assert np.array_equal(
         plant.step(0.0, q, v, tau, 1e-3)[2], reference_step(plant, 0.0, q, v, tau, 1e-3)[2]
     )

@@ -49,11 +49,11 @@ def rr_A_e():
 
 def robust(lam, omega_c, A_e=None, **kwargs):
     return RobustTrackingController(
-        robot("rr").model,
-        rr_A_e() if A_e is None else A_e,
-        EstimatorGains(lam),
-        TrackingGains.from_bandwidth(omega_c),
-        TS,
+        robot("rr"),
+        A_e=rr_A_e() if A_e is None else A_e,
+        estimator_gains=EstimatorGains(lam),
+        tracking_gains=TrackingGains.from_bandwidth(omega_c),
+        Ts=TS,
         **kwargs,
     )
 

@@ -30,7 +30,13 @@ EE_BOUND = 15e-3  # [m]
 def _run(name: str):
     r = robot(name)
     sc = arm_tracking_scenario(r, reference="duffing", duration=DURATION)
-    ctrl = RobustTrackingController(r.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts)
+    ctrl = RobustTrackingController(
+        r,
+        A_e=sc.A_e,
+        estimator_gains=sc.estimator_gains,
+        tracking_gains=sc.tracking_gains,
+        Ts=sc.Ts,
+    )
     result = simulate(sc.plant, ctrl, sc.reference, duration=DURATION, Ts=sc.Ts)
     return sc, result, tracking_metrics(result, r, transient=1.0)
 

@@ -156,7 +156,11 @@ def test_simulate_sees_the_delayed_noisy_measurement_and_replays_it():
 
     def run(sensor):
         controller = RobustTrackingController(
-            rr.model, A_e, EstimatorGains(300.0), TrackingGains.from_bandwidth(10.0), 1e-3
+            rr,
+            A_e=A_e,
+            estimator_gains=EstimatorGains(300.0),
+            tracking_gains=TrackingGains.from_bandwidth(10.0),
+            Ts=1e-3,
         )
         return simulate(plant, controller, reference, duration=0.1, Ts=1e-3, sensor=sensor)
 

@@ -21,7 +21,11 @@ def _setup(lam=300.0, A_scale=1.0):
     r = robot("rr")
     A_e = A_scale * nominal_diagonal_A_e(r.model, r.home())
     ctrl = RobustTrackingController(
-        r.model, A_e, EstimatorGains(lam), TrackingGains.from_bandwidth(10.0), 1e-3
+        r,
+        A_e=A_e,
+        estimator_gains=EstimatorGains(lam),
+        tracking_gains=TrackingGains.from_bandwidth(10.0),
+        Ts=1e-3,
     )
     ref = SinusoidalJointReference(r, [0.2, 0.1], [1.0, 2.0])
     return r, Plant(r), ctrl, ref

@@ -25,7 +25,13 @@ def _rms_error(name: str, lam: float) -> float:
     r = robot(name)
     sc = arm_tracking_scenario(r, lam=lam)
     assert np.all(np.diag(sc.A_e) > 0)
-    ctrl = RobustTrackingController(r.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts)
+    ctrl = RobustTrackingController(
+        r,
+        A_e=sc.A_e,
+        estimator_gains=sc.estimator_gains,
+        tracking_gains=sc.tracking_gains,
+        Ts=sc.Ts,
+    )
     res = simulate(sc.plant, ctrl, sc.reference, duration=3.0, Ts=sc.Ts)
     return float(tracking_metrics(res, r, transient=1.0).rms_joint_error.max())
 

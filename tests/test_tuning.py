@@ -40,7 +40,11 @@ def test_frozen_loop_reproduces_the_real_controller_on_a_linear_plant(delay):
     K2 = 2 * np.sqrt(K1)
     Phi = closed_loop_matrix(M_INV, A_e, lam, K1, K2, TS, delay=delay)
     controller = RobustTrackingController(
-        rr.model, A_e, EstimatorGains(lam), TrackingGains(K1, K2), TS
+        rr,
+        A_e=A_e,
+        estimator_gains=EstimatorGains(lam),
+        tracking_gains=TrackingGains(K1, K2),
+        Ts=TS,
     )
     q, v = np.array([0.01, -0.02]), np.array([0.1, 0.3])
     z = np.concatenate([q, v, *[q] * delay, q, np.zeros(4)])

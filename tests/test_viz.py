@@ -40,7 +40,11 @@ def run(name: str) -> SimulationResult:
     arm = robot(name)
     sc = arm_tracking_scenario(arm)
     controller = RobustTrackingController(
-        arm.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts
+        arm,
+        A_e=sc.A_e,
+        estimator_gains=sc.estimator_gains,
+        tracking_gains=sc.tracking_gains,
+        Ts=sc.Ts,
     )
     return simulate(
         sc.plant, controller, sc.reference, duration=DURATION[name], Ts=sc.Ts, A_e=sc.A_e
@@ -67,7 +71,8 @@ def kinematic_run(name: str, duration: float) -> SimulationResult:
 def snapshots(tmp_path_factory):
     folder = tmp_path_factory.mktemp("snapshots")
     return {
-        name: write_snapshot(robot(name), run(name), folder / f"{name}.html") for name in DURATION
+        name: write_snapshot(run(name), folder / f"{name}.html", robot=robot(name))
+        for name in DURATION
     }
 
 
@@ -123,7 +128,7 @@ def test_rr_snapshot_of_a_20_s_run_is_under_2_mb(snapshots):
 def test_the_largest_snapshot_is_under_the_limit(tmp_path, name):
     """At the default max_frames any longer run gives the same size: this bounds them all."""
     result = kinematic_run(name, LONG)
-    path = write_snapshot(robot(name), result, tmp_path / f"{name}.html")
+    path = write_snapshot(result, tmp_path / f"{name}.html", robot=robot(name))
     (animation,) = [c for c in commands(path.read_text()) if c["type"] == "set_animation"]
     assert len(animation["animations"][0]["clip"]["tracks"][0]["keys"]) == 900
     size = path.stat().st_size
@@ -176,7 +181,7 @@ def test_rr_animation_follows_the_closed_form_kinematics(snapshots):
 def test_long_runs_are_downsampled_to_max_frames(tmp_path):
     result = run("rr")
     settings = SnapshotSettings(fps=30.0, max_frames=101)
-    path = write_snapshot(robot("rr"), result, tmp_path / "short.html", settings=settings)
+    path = write_snapshot(result, tmp_path / "short.html", robot=robot("rr"), settings=settings)
     (animation,) = [c for c in commands(path.read_text()) if c["type"] == "set_animation"]
     clip = animation["animations"][0]["clip"]
     keys = clip["tracks"][0]["keys"]
@@ -187,7 +192,7 @@ def test_long_runs_are_downsampled_to_max_frames(tmp_path):
     assert keys[-1]["time"] / clip["fps"] == pytest.approx(result.t[-1] - result.t[0])
     assert (
         path.stat().st_size
-        < write_snapshot(robot("rr"), result, tmp_path / "full.html").stat().st_size
+        < write_snapshot(result, tmp_path / "full.html", robot=robot("rr")).stat().st_size
     )
 
 
@@ -267,7 +272,7 @@ def _servers_seen_while_building(monkeypatch) -> list:
 def test_no_server_outlives_a_snapshot(tmp_path, monkeypatch):
     seen = _servers_seen_while_building(monkeypatch)
     assert our_servers() == []
-    write_snapshot(robot("rr"), run("rr"), tmp_path / "rr.html")
+    write_snapshot(run("rr"), tmp_path / "rr.html", robot=robot("rr"))
     assert len(seen) == 1 and len(seen[0]) == 1  # a server did run during the call
     assert our_servers() == []
 
@@ -281,7 +286,7 @@ def test_no_server_outlives_a_failed_snapshot(tmp_path, monkeypatch):
 
     monkeypatch.setattr(snapshot_module, "build_scene", failing)
     with pytest.raises(RuntimeError, match="scene building failed"):
-        write_snapshot(robot("rr"), run("rr"), tmp_path / "rr.html")
+        write_snapshot(run("rr"), tmp_path / "rr.html", robot=robot("rr"))
     assert len(seen) == 1 and len(seen[0]) == 1
     assert our_servers() == []
     assert not (tmp_path / "rr.html").exists()
@@ -289,7 +294,9 @@ def test_no_server_outlives_a_failed_snapshot(tmp_path, monkeypatch):
 
 def test_a_running_server_is_used_and_left_running(tmp_path):
     with MeshcatServer() as server:
-        path = write_snapshot(robot("rr"), run("rr"), tmp_path / "rr.html", zmq_url=server.zmq_url)
+        path = write_snapshot(
+            run("rr"), tmp_path / "rr.html", robot=robot("rr"), zmq_url=server.zmq_url
+        )
         assert our_servers() == [server.pid]
         vis = connect(server.zmq_url)  # the scene stays in the live viewer
         paths = {c.get("path", "") for c in commands(vis.static_html())}
@@ -306,7 +313,7 @@ def test_nobody_at_the_address_is_a_clear_error():
 
 def test_result_of_another_robot_is_refused_before_any_server_starts(tmp_path):
     with pytest.raises(VisualizationError, match="another robot"):
-        write_snapshot(robot("ur5"), run("rr"), tmp_path / "x.html")
+        write_snapshot(run("rr"), tmp_path / "x.html", robot=robot("ur5"))
     assert our_servers() == []
 
 
@@ -370,6 +377,6 @@ def test_a_missing_mesh_fails_cleanly_after_the_server_started(tmp_path, monkeyp
     )  # fmt: skip
     seen = _servers_seen_while_building(monkeypatch)
     with pytest.raises(RobotModelError, match="missing_mesh.stl could not be found"):
-        write_snapshot(arm, result, tmp_path / "broken.html")
+        write_snapshot(result, tmp_path / "broken.html", robot=arm)
     assert len(seen) == 1 and len(seen[0]) == 1
     assert our_servers() == []

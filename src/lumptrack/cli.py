@@ -56,9 +56,12 @@ def _demo(args: argparse.Namespace) -> int:
     )
     A_e = nominal_diagonal_A_e(robot.model, robot.home())
     controller = RobustTrackingController(
-        robot.model, A_e, EstimatorGains(args.lam), TrackingGains.from_bandwidth(args.omega_c),
-        args.Ts,
-    )  # fmt: skip
+        robot,
+        A_e=A_e,
+        estimator_gains=EstimatorGains(args.lam),
+        tracking_gains=TrackingGains.from_bandwidth(args.omega_c),
+        Ts=args.Ts,
+    )
     reference = SinusoidalJointReference(robot, np.full(nv, 0.3), 1.5)
     result = simulate(
         plant, controller, reference, duration=args.duration, Ts=args.Ts,
@@ -138,7 +141,7 @@ def _paper(args: argparse.Namespace) -> int:
     from lumptrack.viz import write_snapshot
 
     snapshot = write_snapshot(
-        reproduction.scenario.robot, reproduction.results["robust"], out / SNAPSHOT_FILE
+        reproduction.results["robust"], out / SNAPSHOT_FILE, robot=reproduction.scenario.robot
     )
     s = metrics["scenario"]
     print(
@@ -184,7 +187,7 @@ def _snapshot(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path(args.result).with_suffix(".html")
     settings = SnapshotSettings(fps=args.fps, max_frames=args.max_frames, ghost=args.ghost)
     path = write_snapshot(
-        robot, result, out, settings=settings, zmq_url=args.zmq_url, timeout=args.timeout
+        result, out, robot=robot, settings=settings, zmq_url=args.zmq_url, timeout=args.timeout
     )
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, robot {robot.name})")
     return 0

@@ -28,9 +28,11 @@ import numpy as np
 import pinocchio as pin
 
 from lumptrack import _kernels as kernels
+from lumptrack._compat import deprecated, missing, positional_settings
 from lumptrack.control.estimator import EstimatorGains, HighGainEstimator, check_period
 from lumptrack.errors import SettingsError
 from lumptrack.model._configuration import ConfigurationSpace
+from lumptrack.model.robots import Robot
 
 
 class ReferenceSample(NamedTuple):
@@ -160,11 +162,21 @@ class Controller(ABC):
         name: Short name used in tables and file names.
         nv: Number of joints.
         requires_true_state: When true the simulator passes ``true_state``.
+        runs_compiled: When true the simulator may run the controller's law inside its
+            compiled loop instead of calling :meth:`update` (the robust law declares it).
+            A subclass that overrides :meth:`update` loses it automatically, unless it
+            sets it again itself.
     """
 
     name: str = "controller"
     requires_true_state: bool = False
+    runs_compiled: bool = False
     nv: int
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "update" in cls.__dict__ and "runs_compiled" not in cls.__dict__:
+            cls.runs_compiled = False  # a changed update is not the compiled law any more
 
     @abstractmethod
     def update(
@@ -287,8 +299,8 @@ class RobustTrackingController(Controller):
     """The paper's high-gain-estimator controller (DESIGN.md §4–§5).
 
     Args:
-        model: Any Pinocchio model of the robot; only its configuration space is used
-            (joint kinds), never its inertias.
+        robot: The robot; only its configuration space is used (joint kinds), never its
+            inertias.
         A_e: Constant estimate of M⁻¹, ``(nv, nv)`` or its diagonal ``(nv,)``.
         estimator_gains: λ per joint [rad/s] and κ.
         tracking_gains: K1 [1/s²], K2 [1/s].
@@ -303,19 +315,29 @@ class RobustTrackingController(Controller):
         name: Name in tables.
     """
 
+    runs_compiled = True
+
     def __init__(
         self,
-        model: pin.Model,
-        A_e: np.ndarray,
-        estimator_gains: EstimatorGains,
-        tracking_gains: TrackingGains,
-        Ts: float,
-        *,
+        robot: Robot,
+        *args,
+        A_e: np.ndarray | None = None,
+        estimator_gains: EstimatorGains | None = None,
+        tracking_gains: TrackingGains | None = None,
+        Ts: float | None = None,
         use_eta: bool = True,
         hold: str = "linear",
         estimate_limits: EstimateLimits | None = None,
         name: str = "robust",
     ):
+        settings = positional_settings(
+            "RobustTrackingController", args, ("A_e", "estimator_gains", "tracking_gains", "Ts"),
+            {"A_e": A_e, "estimator_gains": estimator_gains, "tracking_gains": tracking_gains,
+             "Ts": Ts},
+        )  # fmt: skip
+        missing("RobustTrackingController", settings)
+        A_e, estimator_gains, tracking_gains, Ts = settings.values()
+        model = robot_model("RobustTrackingController", robot)
         self.nv = nv = model.nv
         self.nq = model.nq
         self.Ts = check_period(Ts)
@@ -475,7 +497,14 @@ class PerfectController(Controller):
 
     requires_true_state = True
 
-    def __init__(self, plant, tracking_gains: TrackingGains, *, name: str = "perfect"):
+    def __init__(
+        self, plant, *args, tracking_gains: TrackingGains | None = None, name: str = "perfect"
+    ):
+        settings = positional_settings(
+            "PerfectController", args, ("tracking_gains",), {"tracking_gains": tracking_gains}
+        )
+        missing("PerfectController", settings)
+        (tracking_gains,) = settings.values()
         self.plant = plant
         self.nv = plant.nv
         self.K1, self.K2 = tracking_gains.for_joints(self.nv)
@@ -524,7 +553,8 @@ class ComputedTorqueController(Controller):
     unknown to it.
 
     Args:
-        model: The controller's nominal model (never the true plant).
+        model: The controller's nominal model (never the true plant): a ``pin.Model``
+            (typically the URDF's with a mass error) or a :class:`Robot` for its URDF model.
         tracking_gains: K1 [1/s²], K2 [1/s].
         Ts: Control period [s], the finite-difference step.
         name: Name in tables.
@@ -532,12 +562,24 @@ class ComputedTorqueController(Controller):
 
     def __init__(
         self,
-        model: pin.Model,
-        tracking_gains: TrackingGains,
-        Ts: float,
-        *,
+        model: pin.Model | Robot,
+        *args,
+        tracking_gains: TrackingGains | None = None,
+        Ts: float | None = None,
         name: str = "computed_torque",
     ):
+        settings = positional_settings(
+            "ComputedTorqueController", args, ("tracking_gains", "Ts"),
+            {"tracking_gains": tracking_gains, "Ts": Ts},
+        )  # fmt: skip
+        missing("ComputedTorqueController", settings)
+        tracking_gains, Ts = settings.values()
+        if isinstance(model, Robot):
+            model = model.model
+        elif not isinstance(model, pin.Model):
+            raise SettingsError(
+                f"ComputedTorqueController takes a pin.Model or a Robot, got {type(model).__name__}"
+            )
         self.model = model
         self.data = model.createData()
         self.nv, self.nq = model.nv, model.nq
@@ -581,3 +623,15 @@ class ComputedTorqueController(Controller):
         q_r, v_r, a_r = reference
         a_des = a_r - self.K1 * self.space.difference(q_r, y) - self.K2 * (self._v - v_r)
         return pin.rnea(self.model, self.data, y, self._v, a_des).copy()
+
+
+def robot_model(where: str, robot: Robot | pin.Model) -> pin.Model:
+    """The Pinocchio model of ``robot``; a bare ``pin.Model`` is the deprecated form."""
+    if isinstance(robot, Robot):
+        return robot.model
+    if isinstance(robot, pin.Model):
+        deprecated(
+            f"{where}(pin.Model, ...): pass the Robot (load_robot(...)) instead", stacklevel=4
+        )
+        return robot
+    raise SettingsError(f"{where} takes a Robot (load_robot(...)), got {type(robot).__name__}")

@@ -30,13 +30,20 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from lumptrack.control.controllers import RobustTrackingController, check_A_e
-from lumptrack.control.estimator import check_period
+from lumptrack.control.controllers import RobustTrackingController
 from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.references.trajectories import Reference
-from lumptrack.sim._robust_loop import DIVERGENCE_SPEED, Diverged, run_robust_loop
+from lumptrack.sim._preparation import (
+    first_bad,
+    prepare_run,
+    raise_diverged,
+    run_info,
+    run_period,
+    sample_times,
+)
+from lumptrack.sim._robust_loop import Diverged, run_robust_loop
 from lumptrack.sim.plant import Plant, forward_dynamics
-from lumptrack.sim.simulate import SimulationResult, _diverged
+from lumptrack.sim.simulate import SimulationResult
 
 FOREST_JOINTS = 128
 """Most joints in one forest model (one ``aba`` call per forest and RK4 stage)."""
@@ -137,7 +144,7 @@ def simulate_batch(
     cases: Sequence[BatchCase],
     *,
     duration: float,
-    Ts: float,
+    Ts: float | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> list[SimulationResult]:
     """Run every case's closed loop, all stepped together.
@@ -164,28 +171,21 @@ def simulate_batch(
         raise SettingsError("simulate_batch needs at least one case")
     robot = cases[0].plant.robot
     nq, nv, B = robot.nq, robot.nv, len(cases)
-    Ts = check_period(Ts)
-    duration = float(duration)
-    if not (np.isfinite(duration) and duration > 0):
-        raise SettingsError(f"duration must be finite and > 0 [s], got {duration}")
     _check_cases(cases)
+    Ts = run_period(cases[0].controller, Ts)
+    t = sample_times(duration, Ts)
+    n = t.size
+    runs = []
+    for c in cases:  # a loop, not a comprehension: its frame would shift the warnings' caller
+        runs.append(prepare_run(c.plant, c.controller, c.reference, t=t, Ts=Ts, q0=c.q0,
+                                v0=c.v0, A_e=c.A_e, stacklevel=2))  # fmt: skip
     plants = [c.plant for c in cases]
     ctrls = [c.controller for c in cases]
-    n = max(1, int(round(duration / Ts)))
-    t = np.arange(n) * Ts
 
     # every case's arrays stacked along one axis: case i holds entries i·nv … (i+1)·nv
-    refs = [_evaluate(c.reference, t, robot) for c in cases]
-    references = tuple(np.concatenate([r[j] for r in refs], axis=1) for j in range(3))
-    q = np.concatenate(
-        [
-            robot.check_configuration(r[0][0] if c.q0 is None else c.q0, "q0")
-            for c, r in zip(cases, refs, strict=True)
-        ]
-    )
-    v = np.concatenate(
-        [np.zeros(nv) if c.v0 is None else robot.check_velocity_vector(c.v0, "v0") for c in cases]
-    )
+    references = tuple(np.concatenate([r.references[j] for r in runs], axis=1) for j in range(3))
+    q = np.concatenate([r.q0 for r in runs])
+    v = np.concatenate([r.v0 for r in runs])
     forests: dict[tuple[int, ...], ForestDynamics] = {}
 
     def forest_at(time: float):
@@ -209,16 +209,16 @@ def simulate_batch(
 
     results = []
     for i, case in enumerate(cases):
-        A_rep = case.controller.A_e if case.A_e is None else check_A_e(case.A_e, nv)
+        A_rep, refs = runs[i].A_e, runs[i].references
         plant = case.plant
         results.append(
             SimulationResult(
                 t=t,
                 q=Q[i],
                 v=V[i],
-                q_ref=refs[i][0],
-                v_ref=refs[i][1],
-                a_ref=refs[i][2],
+                q_ref=refs[0],
+                v_ref=refs[1],
+                a_ref=refs[2],
                 tau=TAU[i],
                 tau_command=CMD[i],
                 v_hat=VHAT[i],
@@ -232,7 +232,7 @@ def simulate_batch(
                 robot=robot.name,
                 controller=case.controller.name,
                 joint_names=robot.joint_names,
-                info={"dropouts": 0, "batch_index": i},
+                info=run_info(nv, batch_index=i),
             )  # fmt: skip
         )
     return results
@@ -243,10 +243,11 @@ def _check_cases(cases: list[BatchCase]) -> None:
     model = first.robot.model
     structure = [j.shortname() for j in model.joints], list(model.parents)
     for i, case in enumerate(cases):
-        if type(case.controller) is not RobustTrackingController:
+        if not getattr(case.controller, "runs_compiled", False):
             raise SettingsError(
-                f"case {i}: the batch mode vectorizes RobustTrackingController only, got "
-                f"{type(case.controller).__name__}; run it with lumptrack.sim.simulate.simulate"
+                f"case {i}: the batch mode vectorizes RobustTrackingController only (a "
+                "controller with the compiled law), got "
+                f"{type(case.controller).__name__}; run it with lumptrack.simulate"
             )
         plant = case.plant
         m = plant.robot.model
@@ -255,7 +256,7 @@ def _check_cases(cases: list[BatchCase]) -> None:
                 f"case {i}: robot '{plant.robot.name}' differs from case 0's "
                 f"'{first.robot.name}'; a batch runs one robot (group the cases by robot)"
             )
-        if type(plant) is not Plant:
+        if not isinstance(plant, Plant) or not plant.runs_compiled:
             raise SettingsError(
                 f"case {i}: the batch mode steps lumptrack.Plant, got {type(plant).__name__}"
             )
@@ -268,17 +269,6 @@ def _check_cases(cases: list[BatchCase]) -> None:
             raise SettingsError(f"case {i}: the controller is for {case.controller.nv} joints")
 
 
-def _evaluate(reference: Reference, t: np.ndarray, robot) -> tuple[np.ndarray, ...]:
-    n = t.size
-    q_ref, v_ref, a_ref = reference.evaluate(t)
-    if q_ref.shape != (n, robot.nq) or v_ref.shape != (n, robot.nv) or a_ref.shape != (n, robot.nv):
-        raise SettingsError(
-            f"reference gives shapes {q_ref.shape}, {v_ref.shape}, {a_ref.shape}; robot "
-            f"'{robot.name}' needs ({n}, {robot.nq}), ({n}, {robot.nv}), ({n}, {robot.nv})"
-        )
-    return q_ref, v_ref, a_ref
-
-
 def _per_case(x: np.ndarray, batch: int) -> np.ndarray:
     """A flat ``(B·w,)`` array as ``(B, w)``."""
     return x.reshape(batch, -1)
@@ -289,11 +279,11 @@ def _batch_diverged(
     *, model_time: float | None = None,
 ) -> None:  # fmt: skip
     """Raise the single-run divergence error of the first diverging case, naming the case."""
-    bad = ~np.isfinite(values) | (np.abs(np.nan_to_num(values, nan=np.inf)) >= DIVERGENCE_SPEED)
+    bad = first_bad(values)
     i = int(np.flatnonzero(bad.any(axis=1))[0]) if np.any(bad) else 0
     case = cases[i]
     try:
-        _diverged(case.plant, case.controller, time, q_last[i], values[i], what,
+        raise_diverged(case.plant, case.controller, time, q_last[i], values[i], what,
                   model_time=model_time)  # fmt: skip
     except SimulationDivergedError as exc:
         raise SimulationDivergedError(

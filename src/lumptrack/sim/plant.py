@@ -144,7 +144,7 @@ class ModelChange:
             raise SettingsError(f"model change time must be finite and ≥ 0 [s], got {self.time}")
 
 
-@dataclass(eq=False)
+@dataclass(frozen=True, eq=False)
 class Plant:
     """The true robot: perturbed model, friction, disturbances and torque limits.
 
@@ -168,25 +168,37 @@ class Plant:
     changes: Sequence[ModelChange] = ()
     _space: ConfigurationSpace = field(init=False, repr=False)
 
+    runs_compiled = True
+    """The compiled loop may step this plant itself (a subclass that overrides
+    :meth:`step` or :meth:`acceleration` loses it unless it sets it again)."""
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        changed = {"step", "acceleration", "_advance"} & set(cls.__dict__)
+        if changed and "runs_compiled" not in cls.__dict__:
+            cls.runs_compiled = False
+
     def __post_init__(self):
+        # frozen: the checked and derived values are set once, here
+        put = object.__setattr__
         nv = self.robot.nv
         if self.model is None:
-            self.model = self.robot.model
+            put(self, "model", self.robot.model)
         if self.model.nq != self.robot.nq or self.model.nv != nv:
             raise SettingsError(
                 f"true model has nq = {self.model.nq}, nv = {self.model.nv}; robot "
                 f"'{self.robot.name}' has nq = {self.robot.nq}, nv = {nv}"
             )
         if self.friction is None:
-            self.friction = JointFriction.zero(nv)
-        self.friction = self.friction.for_joints(nv)
+            put(self, "friction", JointFriction.zero(nv))
+        put(self, "friction", self.friction.for_joints(nv))
         if self.disturbance is None:
-            self.disturbance = NoDisturbance(nv)
+            put(self, "disturbance", NoDisturbance(nv))
         probe = np.asarray(self.disturbance.torque(0.0))
         if probe.shape != (nv,):
             raise SettingsError(f"disturbance gives shape {probe.shape} at t = 0, expected ({nv},)")
         if self.torque_limits is None:
-            self.torque_limits = self.robot.effort_limits
+            put(self, "torque_limits", self.robot.effort_limits)
         limits = np.asarray(self.torque_limits, dtype=float)
         if limits.ndim == 0:
             limits = np.full(nv, float(limits))
@@ -194,15 +206,17 @@ class Plant:
             raise SettingsError(
                 f"torque_limits must be {nv} values > 0 [N·m] (inf for none), got {limits}"
             )
-        self.torque_limits = limits
+        limits = limits.copy()
+        limits.setflags(write=False)
+        put(self, "torque_limits", limits)
         if (
             not np.isfinite(self.substeps)
             or int(self.substeps) != self.substeps
             or self.substeps < 1
         ):
             raise SettingsError(f"substeps must be an integer ≥ 1, got {self.substeps}")
-        self.substeps = int(self.substeps)
-        self.changes = tuple(sorted(self.changes, key=lambda c: c.time))
+        put(self, "substeps", int(self.substeps))
+        put(self, "changes", tuple(sorted(self.changes, key=lambda c: c.time)))
         for change in self.changes:
             if change.model.nv != nv or change.model.nq != self.robot.nq:
                 raise SettingsError("a model change must keep the robot's joints")
@@ -210,11 +224,14 @@ class Plant:
             (f"model change at t = {c.time:g} s", c.model) for c in self.changes
         ]:
             validate_model(model, f"{self.robot.name} ({label})")
-        self._space = ConfigurationSpace(self.model)
-        self._datas = {id(m): m.createData() for m in self._models()}
-        self._dynamics = {id(m): forward_dynamics(m, self._datas[id(m)]) for m in self._models()}
-        self._rk4 = RK4Stepper.for_friction(self.friction, self.model, self.substeps)
-        self._rk4_friction = self.friction
+        put(self, "_space", ConfigurationSpace(self.model))
+        put(self, "_datas", {id(m): m.createData() for m in self._models()})
+        put(
+            self,
+            "_dynamics",
+            {id(m): forward_dynamics(m, self._datas[id(m)]) for m in self._models()},
+        )
+        put(self, "_rk4", RK4Stepper.for_friction(self.friction, self.model, self.substeps))
 
     def _models(self) -> list[pin.Model]:
         return [self.model, *(c.model for c in self.changes)]
@@ -227,11 +244,6 @@ class Plant:
     @property
     def stepper(self) -> RK4Stepper:
         """The RK4 integrator of one period, with this plant's friction and substeps."""
-        if self._rk4_friction is not self.friction or self._rk4.substeps != self.substeps:
-            self._rk4 = RK4Stepper.for_friction(
-                self.friction.for_joints(self.nv), self.model, self.substeps
-            )
-            self._rk4_friction = self.friction
         return self._rk4
 
     @property

@@ -20,7 +20,20 @@ from lumptrack.model.robots import Robot
 
 
 class Sensor(ABC):
-    """Measures the configuration once per control period."""
+    """Measures the configuration once per control period.
+
+    Attributes:
+        exact: The measurement is the true configuration itself, so the simulator may
+            skip calling :meth:`measure` (only :class:`IdealSensor`; a subclass that
+            overrides :meth:`measure` loses it unless it sets it again).
+    """
+
+    exact: bool = False
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "measure" in cls.__dict__ and "exact" not in cls.__dict__:
+            cls.exact = False
 
     def reset(self) -> None:  # noqa: B027 - optional hook
         """Restart (noise generators from their seed, delay lines emptied)."""
@@ -32,6 +45,8 @@ class Sensor(ABC):
 
 class IdealSensor(Sensor):
     """The true configuration, exactly."""
+
+    exact = True
 
     def measure(self, t: float, q: np.ndarray) -> np.ndarray:
         """A copy of ``q``."""

@@ -30,9 +30,9 @@ Faults the loop survives or reports:
 
 from __future__ import annotations
 
+import functools
 import json
 import os
-import warnings
 import zipfile
 import zlib
 from collections.abc import Callable
@@ -45,37 +45,30 @@ from lumptrack import _kernels as kernels
 from lumptrack.control.controllers import (
     Controller,
     ReferenceSample,
-    RobustTrackingController,
     TrueState,
-    check_A_e,
 )
-from lumptrack.control.estimator import check_period
 from lumptrack.errors import (
-    ReferenceJumpWarning,
-    ReferenceTrackingError,
     ResultFileError,
     SensorError,
     SettingsError,
-    SimulationDivergedError,
 )
 from lumptrack.references.trajectories import Reference
+from lumptrack.sim._preparation import (
+    prepare_run,
+    raise_diverged,
+    run_info,
+    run_period,
+    sample_times,
+)
 from lumptrack.sim._robust_loop import (
     DISTURBANCE_CHUNK,
     DIVERGENCE_SPEED,
     Diverged,
     run_robust_loop,
 )
-from lumptrack.sim.diagnosis import divergence_causes
 from lumptrack.sim.io import FORMAT_VERSION, atomic_write, check_version
 from lumptrack.sim.plant import Plant
 from lumptrack.sim.sensors import IdealSensor, Sensor
-
-REFERENCE_JUMP_POSITION = 0.2
-"""Initial |q0 ⊖ q_r(0)| [rad or m] on any joint above which a warning is given (11°: a
-start deliberately off the reference, like the paper scenario's 0.05 rad, stays quiet)."""
-
-LIMIT_TOLERANCE = 1e-9
-"""Slack [rad or m] allowed on the joint limits when checking a reference."""
 
 
 @dataclass(eq=False)
@@ -208,7 +201,7 @@ def simulate(
     reference: Reference,
     *,
     duration: float,
-    Ts: float,
+    Ts: float | None = None,
     q0: np.ndarray | None = None,
     v0: np.ndarray | None = None,
     A_e: np.ndarray | None = None,
@@ -223,7 +216,7 @@ def simulate(
             it declares ``requires_true_state``.
         reference: The reference, evaluated on the sample grid before the run.
         duration: Simulated time [s], > 0.
-        Ts: Control period [s], > 0.
+        Ts: Control period [s], > 0; default the controller's own (``controller.Ts``).
         q0: Initial configuration ``(nq,)``; default the reference at t = 0.
         v0: Initial velocity [rad/s] ``(nv,)``; default zero.
         A_e: The A_e used to report the true η = q̈ − A_e τ; default the controller's.
@@ -251,49 +244,21 @@ def simulate(
             the reference's start on some joint.
     """
     robot = plant.robot
-    nq, nv = robot.nq, robot.nv
-    Ts = check_period(Ts)
-    try:
-        duration = float(duration)
-    except (TypeError, ValueError):
-        raise SettingsError(f"duration must be a number [s], got {duration!r}") from None
-    if not (np.isfinite(duration) and duration > 0):
-        raise SettingsError(f"duration must be finite and > 0 [s], got {duration}")
-    if duration < Ts * (1 - 1e-9):
-        raise SettingsError(
-            f"duration {duration:g} s is shorter than one control period Ts = {Ts:g} s; "
-            "give a duration of at least Ts"
-        )
-    n = max(1, int(round(duration / Ts)))
-    t = np.arange(n) * Ts
-    q_ref, v_ref, a_ref = reference.evaluate(t)
-    if q_ref.shape != (n, nq) or v_ref.shape != (n, nv) or a_ref.shape != (n, nv):
-        raise SettingsError(
-            f"reference gives shapes {q_ref.shape}, {v_ref.shape}, {a_ref.shape}; robot "
-            f"'{robot.name}' needs ({n}, {nq}), ({n}, {nv}), ({n}, {nv})"
-        )
-    _check_reference_path(robot, t, q_ref, v_ref, a_ref)
-    _check_controller(controller, robot, Ts)
-    if A_e is None:
-        A_e = getattr(controller, "A_e", None)
-    A_e = None if A_e is None else check_A_e(A_e, nv)
-
-    q = robot.check_configuration(q_ref[0] if q0 is None else q0, "q0")
-    v = np.zeros(nv) if v0 is None else robot.check_velocity_vector(v0, "v0")
-    _warn_if_reference_jumps(robot, plant, q, q_ref[0])
+    nv = robot.nv
+    Ts = run_period(controller, Ts)
+    t = sample_times(duration, Ts)
+    n = t.size
+    run = prepare_run(plant, controller, reference, t=t, Ts=Ts, q0=q0, v0=v0, A_e=A_e, stacklevel=2)
+    A_e, (q_ref, v_ref, a_ref) = run.A_e, run.references
     controller.reset()
     sensor = IdealSensor() if sensor is None else sensor
     sensor.reset()
-    if (type(controller), type(plant), type(sensor)) == (
-        RobustTrackingController, Plant, IdealSensor
-    ):  # fmt: skip
-        records, measured, info = _robust_run(
-            plant, controller, t, Ts, (q_ref, v_ref, a_ref), q, v, progress
-        )
+    if compiled_loop_runs(plant, controller, sensor):
+        loop = _robust_run
     else:
-        records, measured, info = _general_loop(
-            plant, controller, sensor, t, Ts, (q_ref, v_ref, a_ref), q, v, progress
-        )
+        loop = functools.partial(_general_loop, sensor=sensor)
+    records, measured, info = loop(plant, controller, t, Ts, run.references, run.q0, run.v0,
+                                   progress)  # fmt: skip
     Q, V, TAU, CMD, QDD, VHAT, EHAT = records
     eta = QDD - TAU @ A_e.T if A_e is not None else np.full((n, nv), np.nan)
     return SimulationResult(
@@ -303,6 +268,20 @@ def simulate(
         y=measured, Ts=Ts, robot=robot.name, controller=controller.name,
         joint_names=robot.joint_names, info=info,
     )  # fmt: skip
+
+
+def compiled_loop_runs(plant, controller: Controller, sensor: Sensor | None) -> bool:
+    """Whether the compiled loop can run this plant, controller and sensor.
+
+    Each declares it (``runs_compiled``; an exact sensor has ``exact``): the robust law,
+    lumptrack's Pinocchio plant and exact measurements do, unless a subclass changes how
+    they behave (see :class:`~lumptrack.control.controllers.Controller`).
+    """
+    return (
+        getattr(controller, "runs_compiled", False)
+        and getattr(plant, "runs_compiled", False)
+        and (sensor is None or getattr(sensor, "exact", False))
+    )
 
 
 def _robust_run(plant, controller, t, Ts, references, q, v, progress):
@@ -318,17 +297,17 @@ def _robust_run(plant, controller, t, Ts, references, q, v, progress):
         )  # fmt: skip
     except Diverged as bad:
         what = "the controller's torque command" if bad.what == "command" else "the joint velocity"
-        _diverged(plant, controller, bad.time, bad.q_last, bad.values, what,
+        raise_diverged(plant, controller, bad.time, bad.q_last, bad.values, what,
                   model_time=bad.model_time)  # fmt: skip
     estimates, positions = records.estimator
     controller.load_state(estimates, positions, records.command[-1])
-    info = {"dropouts": 0, "dropouts_per_joint": [0] * plant.nv, "startup_samples": 0}
+    info = run_info(plant.nv)
     arrays = (records.q, records.v, records.tau, records.command, records.qdd, records.v_hat,
               records.eta_hat)  # fmt: skip
     return arrays, records.q.copy(), info
 
 
-def _general_loop(plant, controller, sensor, t, Ts, references, q, v, progress):
+def _general_loop(plant, controller, t, Ts, references, q, v, progress, *, sensor):
     """Any controller, plant and sensor: the loop of the module docstring, in Python."""
     robot, n = plant.robot, t.size
     nq, nv = robot.nq, robot.nv
@@ -338,7 +317,7 @@ def _general_loop(plant, controller, sensor, t, Ts, references, q, v, progress):
     Q[0], V[0] = q, v
     TAU, CMD, QDD = np.empty((n, nv)), np.empty((n, nv)), np.empty((n, nv))
     VHAT, EHAT = np.full((n, nv), np.nan), np.full((n, nv), np.nan)
-    ideal = type(sensor) is IdealSensor
+    ideal = sensor.exact
     measured = None if ideal else np.empty((n, nq))
     joint_of_q = _joint_of_each_coordinate(robot)
     last_good = np.full(nq, np.nan)
@@ -395,8 +374,9 @@ def _general_loop(plant, controller, sensor, t, Ts, references, q, v, progress):
             (Q[k + 1], V[k + 1], QDD[k]), applied, DIVERGENCE_SPEED,
         ):  # fmt: skip
             if not kernels.all_finite(CMD[k]):
-                _diverged(plant, controller, tk, q, command, "the controller's torque command")
-            _diverged(plant, controller, tk + Ts, q, V[k + 1], "the joint velocity", model_time=tk)
+                raise_diverged(plant, controller, tk, q, command, "the controller's torque command")
+            raise_diverged(plant, controller, tk + Ts, q, V[k + 1], "the joint velocity",
+                           model_time=tk)  # fmt: skip
         if progress is not None and k % report_every == 0:
             progress(k / n)
     if not started:
@@ -406,11 +386,8 @@ def _general_loop(plant, controller, sensor, t, Ts, references, q, v, progress):
         )
     if progress is not None:
         progress(1.0)
-    info = {
-        "dropouts": dropouts,
-        "dropouts_per_joint": dropouts_per_joint.tolist(),
-        "startup_samples": startup,
-    }
+    info = run_info(nv, dropouts=dropouts, dropouts_per_joint=dropouts_per_joint,
+                    startup_samples=startup)  # fmt: skip
     Q = Q[:n]
     return (Q, V[:n], TAU, CMD, QDD, VHAT, EHAT), Q.copy() if ideal else measured, info
 
@@ -432,86 +409,3 @@ def _joint_of_each_coordinate(robot) -> np.ndarray:
         width = 2 if joint.kind == "continuous" else 1
         owner[joint.idx_q : joint.idx_q + width] = index
     return owner
-
-
-def _check_reference_path(robot, t, q_ref, v_ref, a_ref) -> None:
-    """Refuse a reference that is non-finite or leaves the joint limits, with its first time."""
-    for name, values in (("q_r", q_ref), ("q̇_r", v_ref), ("q̈_r", a_ref)):
-        bad = ~np.isfinite(values)
-        if np.any(bad):
-            k, i = np.argwhere(bad)[0]
-            raise ReferenceTrackingError(
-                f"the reference is not finite: {name} = {values[k, i]} at t = {t[k]:.4f} s "
-                f"(coordinate {i}); fix the reference before running"
-            )
-    for joint in robot.joints:
-        if joint.kind == "continuous":
-            continue
-        theta = q_ref[:, joint.idx_q]
-        outside = (theta < joint.lower - LIMIT_TOLERANCE) | (theta > joint.upper + LIMIT_TOLERANCE)
-        if np.any(outside):
-            k = int(np.argmax(outside))
-            raise ReferenceTrackingError(
-                f"the reference leaves the workspace at t = {t[k]:.4f} s: joint '{joint.name}' "
-                f"at {theta[k]:.4g} is outside its limits [{joint.lower:.4g}, {joint.upper:.4g}]"
-                "; shrink the reference or move its centre"
-            )
-
-
-def _check_controller(controller: Controller, robot, Ts: float) -> None:
-    nv = getattr(controller, "nv", robot.nv)
-    if nv != robot.nv:
-        raise SettingsError(
-            f"controller '{controller.name}' is built for {nv} joints; robot '{robot.name}' "
-            f"has {robot.nv} ({', '.join(robot.joint_names)})"
-        )
-    period = getattr(controller, "Ts", None)
-    if period is not None and not np.isclose(period, Ts, rtol=1e-9, atol=0.0):
-        raise SettingsError(
-            f"controller '{controller.name}' was discretized for Ts = {period:g} s but the run "
-            f"uses Ts = {Ts:g} s; its estimator would be wrong: build it with Ts = {Ts:g}"
-        )
-
-
-def _warn_if_reference_jumps(robot, plant, q, q_r0) -> None:
-    offset = plant.space.difference(q_r0, q)
-    k = int(np.argmax(np.abs(offset)))
-    if abs(offset[k]) > REFERENCE_JUMP_POSITION:
-        warnings.warn(
-            f"the reference starts {abs(offset[k]):.4g} rad (or m) away from the initial "
-            f"state on joint '{robot.joint_names[k]}' (q0 ⊖ q_r(0) = "
-            f"{np.round(offset, 4).tolist()}, warning above {REFERENCE_JUMP_POSITION:g}); the "
-            "run starts with a step of that size: start the reference at q0, or blend into it",
-            ReferenceJumpWarning,
-            stacklevel=3,
-        )
-
-
-def _diverged(
-    plant, controller, time: float, q_last, values: np.ndarray, what: str, *, model_time=None
-) -> None:
-    robot = plant.robot
-    bad = ~np.isfinite(values) | (np.abs(np.nan_to_num(values, nan=np.inf)) >= DIVERGENCE_SPEED)
-    index = int(np.flatnonzero(bad)[0]) if np.any(bad) else 0
-    joint = robot.joint_names[index] if index < robot.nv else None
-    estimator = getattr(controller, "estimator", None)
-    gains = getattr(estimator, "gains", None)
-    causes = divergence_causes(
-        plant.model_at(time if model_time is None else model_time),
-        q_last,
-        robot.joint_names,
-        A_e=getattr(controller, "A_e", None),
-        lam=getattr(estimator, "lam", None),
-        Ts=getattr(controller, "Ts", None),
-        K1=getattr(controller, "K1", None),
-        K2=getattr(controller, "K2", None),
-        kappa=None if gains is None else tuple(gains.kappa),
-        hold=getattr(estimator, "hold", "linear"),
-    )
-    raise SimulationDivergedError(
-        f"simulation diverged at t = {time:.4f} s: {what} of joint '{joint}' is "
-        f"{values[index]:.4g}; likely cause: " + "; also ".join(causes),
-        time=time,
-        joint=joint,
-        causes=causes,
-    )

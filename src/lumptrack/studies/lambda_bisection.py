@@ -105,7 +105,12 @@ def simulated_lambda_limit(
 
     def stable(lam: float) -> bool:
         controller = RobustTrackingController(
-            robot.model, A_e, EstimatorGains(lam, kappa), tracking_gains, Ts, hold=hold
+            robot,
+            A_e=A_e,
+            estimator_gains=EstimatorGains(lam, kappa),
+            tracking_gains=tracking_gains,
+            Ts=Ts,
+            hold=hold,
         )
         try:
             result = simulate(

@@ -116,18 +116,25 @@ class PaperScenario:
         """The paper's controller (optionally another λ [rad/s] or the η̂ = 0 ablation)."""
         gains = self.estimator_gains if lam is None else EstimatorGains(lam)
         return RobustTrackingController(
-            self.robot.model, self.A_e, gains, self.tracking_gains, self.Ts,
-            use_eta=use_eta, name=name,
-        )  # fmt: skip
+            self.robot,
+            A_e=self.A_e,
+            estimator_gains=gains,
+            tracking_gains=self.tracking_gains,
+            Ts=self.Ts,
+            use_eta=use_eta,
+            name=name,
+        )
 
     def controllers(self) -> dict[str, Controller]:
         """Fresh instances of the robust controller and every baseline, by name."""
         ct_model = perturbed_model(self.robot, mass_scale=1.0 + self.ct_mass_error)
         return {
             "robust": self.robust(),
-            "perfect": PerfectController(self.plant, self.tracking_gains),
+            "perfect": PerfectController(self.plant, tracking_gains=self.tracking_gains),
             "no_eta": self.robust(use_eta=False, name="no_eta"),
-            "computed_torque": ComputedTorqueController(ct_model, self.tracking_gains, self.Ts),
+            "computed_torque": ComputedTorqueController(
+                ct_model, tracking_gains=self.tracking_gains, Ts=self.Ts
+            ),
         }
 
     def run(

@@ -201,7 +201,11 @@ def run_arm_case(case: Case) -> dict[str, float]:
     scenario_kwargs = {k: params[k] for k in SCENARIO_PARAMETERS if k in params}
     sc = arm_tracking_scenario(robot, duration=duration, **scenario_kwargs)
     controller = RobustTrackingController(
-        robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts
+        robot,
+        A_e=sc.A_e,
+        estimator_gains=sc.estimator_gains,
+        tracking_gains=sc.tracking_gains,
+        Ts=sc.Ts,
     )
     result = simulate(sc.plant, controller, sc.reference, duration=duration, Ts=sc.Ts)
     m = tracking_metrics(result, robot, transient=transient)

@@ -34,7 +34,7 @@ Interactive use in a notebook (keep one server open and watch it live)::
     server.stop()                             # or use ``with MeshcatServer() as server:``
 
 or from a terminal, ``meshcat-server`` (prints its ``zmq_url``), then
-``write_snapshot(robot, result, "run.html", zmq_url=...)`` renders into that viewer too.
+``write_snapshot(result, "run.html", zmq_url=...)`` renders into that viewer too.
 """
 
 from __future__ import annotations
@@ -59,6 +59,7 @@ from meshcat.animation import Animation
 from meshcat.visualizer import ViewerWindow
 from pinocchio.visualize import MeshcatVisualizer
 
+from lumptrack._compat import deprecated
 from lumptrack.errors import SettingsError, VisualizationError
 from lumptrack.model.robots import Robot, load_robot
 from lumptrack.sim.io import atomic_write
@@ -530,10 +531,10 @@ def snapshot_html(
 
 
 def write_snapshot(
-    robot: Robot | str,
     result: SimulationResult | str | os.PathLike[str],
     path: str | os.PathLike[str],
-    *,
+    *args,
+    robot: Robot | str | None = None,
     settings: SnapshotSettings | None = None,
     zmq_url: str | None = None,
     timeout: float = 60.0,
@@ -541,9 +542,10 @@ def write_snapshot(
     """Write an animated, self-contained HTML snapshot of a run (atomically).
 
     Args:
-        robot: The robot, or its registry name or URDF path.
         result: The run, or the path of a ``.npz`` written by ``SimulationResult.save``.
         path: Output ``.html`` file; folders are created.
+        *args: Deprecated: the old order ``(robot, result, path)`` (warns).
+        robot: The robot, or its registry name or URDF path; default the result's own.
         settings: Look and size options; defaults to :class:`SnapshotSettings`.
         zmq_url: A running meshcat server to use; ``None`` starts and stops a private one.
         timeout: Longest wait for any answer of the server [s].
@@ -551,8 +553,16 @@ def write_snapshot(
     Returns:
         The path written.
     """
+    if args:  # the old order, write_snapshot(robot, result, path)
+        if len(args) > 1 or robot is not None:
+            raise SettingsError("write_snapshot takes (result, path, robot=...)")
+        deprecated("write_snapshot(robot, result, path): call write_snapshot(result, path, "
+                   "robot=robot)")  # fmt: skip
+        robot, result, path = result, path, args[0]
     if not isinstance(result, SimulationResult):
         result = SimulationResult.load(result)
+    if robot is None:
+        robot = result.robot
     if not isinstance(robot, Robot):
         robot = load_robot(robot)
     html = snapshot_html(robot, result, settings=settings, zmq_url=zmq_url, timeout=timeout)
