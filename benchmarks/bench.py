@@ -10,7 +10,7 @@ a bare loop making the same ``pin.aba`` calls (same model, same frame convention
 ``lumptrack.sim.plant.ABA_CONVENTION``) and nothing else.
 Single-process figures are CPU time of this process (``time.process_time``): on a
 shared machine wall time mostly measures the neighbours; figures that use several
-processes are wall time. Targets of issue #7 are printed with each figure.
+processes are wall time. The targets are printed with each figure.
 """
 
 from __future__ import annotations

@@ -58,7 +58,7 @@ def test_sharp_and_payload_variants_and_bad_settings():
     sharp = scenario("sharp")
     assert np.allclose(sharp.plant.friction.coulomb_sharpness, 200.0)
     assert np.allclose(sharp.plant.friction.stribeck_sharpness, 400.0)
-    assert sharp.plant.friction.slope(np.zeros(2))[1] > 1e3  # the stiffness of DESIGN.md §2
+    assert sharp.plant.friction.slope(np.zeros(2))[1] > 1e3  # the stiffness of the sharp reading
     assert sharp.plant.substeps == paper.SUBSTEPS["sharp"]
     loaded = paper.paper_scenario(payload_mass=0.3, payload_time=1.5, horizon=5.0)
     (change,) = loaded.plant.changes
@@ -95,7 +95,7 @@ def test_every_baseline_is_built_under_identical_conditions():
 def test_robust_controller_meets_the_papers_targets_and_beats_every_baseline():
     m = runs()
     robust = m["robust"]["rms_workspace_error_mm"]
-    assert robust <= 0.5  # issue 3: ≤ 1.0 mm, aim 0.5 mm
+    assert robust <= 0.5  # the paper scenario's bound: ≤ 1.0 mm, aim 0.5 mm
     assert m["perfect"]["rms_workspace_error_mm"] <= 0.1
     assert m["no_eta"]["rms_workspace_error_mm"] >= 10 * robust
     assert m["computed_torque"]["rms_workspace_error_mm"] >= 10 * robust

@@ -129,7 +129,7 @@ def test_lambda_limit_is_the_spectral_radius_crossing():
 
 
 def test_gain_window_matches_design_md_and_narrows_with_sampling():
-    """DESIGN.md §3: ω_c = 40, λ = 500: ~0.1 < b/b̂ < 6 continuous, narrower at 1 ms."""
+    """ω_c = 40, λ = 500: ~0.1 < b/b̂ < 6 continuous, narrower at 1 ms (sampled-loop.md)."""
     lo_c, hi_c = gain_window(500.0, 1600.0, 80.0, 1e-6)
     lo_s, hi_s = gain_window(500.0, 1600.0, 80.0, TS)
     assert 0.05 < lo_c < 0.15 and 5.0 < hi_c < 8.0

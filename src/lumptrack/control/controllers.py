@@ -8,7 +8,7 @@ Every controller is called once per control period the way a real robot calls it
 at ``t`` and ``applied_torque`` the torque the actuators really applied over the previous
 period (after saturation), so the estimator is fed what the plant felt.
 
-The robust law (DESIGN.md §5, paper eq. 11 / 22–23) is
+The robust law (paper eq. 11 / 22–23; ``docs/theory/control-law.md``) is
 
 .. math::
 
@@ -215,7 +215,9 @@ def _check_reference(reference: ReferenceSample, nq: int, nv: int) -> None:
 
 @dataclass(frozen=True)
 class EstimateLimits:
-    """Bounds on the estimates the robust law uses (anti-peaking, DESIGN.md §4).
+    """Bounds on the estimates the robust law uses (anti-peaking).
+
+    See ``docs/theory/estimator.md``.
 
     The estimator itself runs unclipped; only the ẑ2 and η̂ fed to the law are
     saturated, so a high-gain transient (peaking) cannot reach the motors.
@@ -296,7 +298,10 @@ class EstimateLimits:
 
 
 class RobustTrackingController(Controller):
-    """The paper's high-gain-estimator controller (DESIGN.md §4–§5).
+    """The paper's high-gain-estimator controller.
+
+    The estimator and law are derived in ``docs/theory/estimator.md`` and
+    ``docs/theory/control-law.md``.
 
     Args:
         robot: The robot; only its configuration space is used (joint kinds), never its

@@ -1,4 +1,4 @@
-r"""The high-gain estimator of DESIGN.md §4 (paper eq. 10 / 21), for n joints.
+r"""The high-gain estimator (paper eq. 10 / 21; ``docs/theory/estimator.md``), for n joints.
 
 For joint k, with measured position :math:`y_k` and :math:`e_k = y_k - \hat z_{1,k}`:
 
@@ -94,7 +94,7 @@ def discretize(
 
     The torque is held over the period (it is: the actuator holds it). The measurement
     between two samples is either interpolated linearly (``hold="linear"``, the default)
-    or held at the first sample (``hold="zero"``, the literal reading of DESIGN.md §4).
+    or held at the first sample (``hold="zero"``, the literal reading of the paper).
 
     Returns:
         ``Phi`` ``(3, 3)`` and ``Gamma`` ``(3, 3)`` with

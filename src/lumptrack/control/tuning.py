@@ -1,7 +1,7 @@
 r"""Gain design and stability certificates for the sampled robust controller.
 
 Everything here is about one object, the *frozen, linearized, sampled closed loop*
-(DESIGN.md §3): the plant :math:`\ddot q = B\tau` with a constant input matrix
+(``docs/theory/sampled-loop.md``): the plant :math:`\ddot q = B\tau` with a constant input matrix
 :math:`B = M^{-1}(q)` at a frozen configuration (gravity, Coriolis, friction and the
 disturbance are exogenous and drop out of the stability question), the torque held over
 each period (zero-order hold), an optional delay of whole samples on the measurement,

@@ -1,6 +1,7 @@
 r"""The paper's planar RR arm: parameters, closed-form dynamics and kinematics.
 
-Two revolute links in a vertical plane, angles measured from the horizontal (DESIGN.md §6).
+Two revolute links in a vertical plane, angles measured from the horizontal
+(``docs/theory/paper-readings.md``).
 In the generated URDF the links lie along +x, both joint axes are (0, −1, 0) and gravity
 is −z, so the arm moves in the x–z plane and a positive angle raises the link.
 The Cartesian position of the tip is ``Y = (x, z)``.

@@ -1,4 +1,6 @@
-r"""The Duffing chaotic signal that drives the paper's references (DESIGN.md §6).
+r"""The Duffing chaotic signal that drives the paper's references.
+
+The reading of the damaged printed equation is in ``docs/theory/paper-readings.md``.
 
 .. math::
 

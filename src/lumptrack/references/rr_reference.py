@@ -1,4 +1,4 @@
-r"""The paper's Cartesian Duffing reference for the RR arm (DESIGN.md §6).
+r"""The paper's Cartesian Duffing reference for the RR arm (``docs/theory/paper-readings.md``).
 
 The chaotic Duffing state :math:`y(t) = (y_1, y_2)` is mapped into the arm's vertical
 x–z plane,
@@ -16,7 +16,7 @@ Jacobian, never from numerical differentiation:
     \dot q_r = J^{-1}(q_r)\,\dot Y_R, \qquad
     \ddot q_r = J^{-1}(q_r)\bigl(\ddot Y_R - \dot J(q_r, \dot q_r)\,\dot q_r\bigr).
 
-Defaults: ``c = (0.30, 0.25) m`` and ``S = 0.08 m`` (DESIGN.md's suggestion) keep the
+Defaults: ``c = (0.30, 0.25) m`` and ``S = 0.08 m`` keep the
 chaotic path (|y| < 2) between 0.26 m and 0.52 m from the shoulder, well inside the
 reachable annulus 0.05 m < |Y| < 0.65 m and away from both its singular boundaries.
 The elbow-up branch (``elbow=-1``, q2 < 0: the elbow above the line shoulder–tip) is the

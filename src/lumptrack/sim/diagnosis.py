@@ -1,12 +1,14 @@
 r"""Cheap checks that name the likely cause of a diverged closed-loop run.
 
 When a run blows up the simulator knows the last finite state, the true model in force
-and the controller's settings. Two checks cost almost nothing there (DESIGN.md §3, §6):
+and the controller's settings. Two checks cost almost nothing there
+(``docs/theory/sampled-loop.md``):
 
 - the *gain ratio* :math:`G = M^{-1}(q)\,A_e^{-1}` with the **true** inertia at the last
   finite state. The estimator closes a loop through G; for one joint the sampled loop
   (ω_c = 40 rad/s, λ = 500 rad/s, Ts = 1 ms) is stable for roughly
-  :data:`GAIN_RATIO_WINDOW` = 0.1 < g < 3 (DESIGN.md §3). An eigenvalue above the window
+  :data:`GAIN_RATIO_WINDOW` = 0.1 < g < 3
+  (``docs/theory/sampled-loop.md``). An eigenvalue above the window
   means A_e is too small for the real robot (the usual cause of a fast blow-up), below
   it A_e is far too large (a sluggish, drifting loop). This is a frozen,
   one-configuration version of the A_e certificate of ``lumptrack.control.tuning``;
@@ -106,7 +108,7 @@ def divergence_causes(
         source = "the stable window of the sampled per-joint loop with these gains"
     else:
         lo, hi = GAIN_RATIO_WINDOW
-        source = "the typical window of DESIGN.md §3"
+        source = "the typical window of a sampled loop (docs/theory/sampled-loop.md)"
     causes = []
     if A_e is not None and np.all(np.isfinite(q)):
         g = gain_ratio_eigenvalues(model, q, A_e)

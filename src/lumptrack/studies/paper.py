@@ -1,7 +1,7 @@
 r"""The paper's RR example (Section 4) as one experiment: scenario, baselines, λ study.
 
 :func:`paper_scenario` builds the experiment; every default below is our choice where
-the paper prints nothing, and the reason is given with it (DESIGN.md §6):
+the paper prints nothing, and the reason is given with it (``docs/theory/paper-readings.md``):
 
 - *Robot*: the generated RR URDF (``load_robot("rr")``), the paper's parameters. The
   controller is told nothing else about it except A_e.
@@ -71,7 +71,7 @@ SUBSTEPS = {"literal": 1, "sharp": 12}
 """Plant RK4 substeps per period for each friction reading (module docstring)."""
 
 TRANSIENT = 2.0
-"""Initial window skipped by the paper's metrics [s] (issue 3)."""
+"""Initial window skipped by the paper's metrics [s]: the start transient of every run."""
 
 INITIAL_OFFSET = (0.05, -0.05)
 """Initial joint offset from the reference [rad]."""
@@ -351,7 +351,7 @@ def substep_check(
 ) -> SubstepCheck:
     """Run the robust controller with the scenario's plant substeps and with twice as many.
 
-    The plant is accurate enough when the result barely moves (issue 3: < 1 % for the
+    The plant is accurate enough when the result barely moves (< 1 % for the
     sharp friction).
     """
     base = scenario.plant
