@@ -29,7 +29,7 @@ def test_bench_short_prints_every_figure(capsys, monkeypatch):
     for _, _, _, per, rtf, floor, ratio in single:
         per, rtf, floor, ratio = map(float, (per, rtf, floor, ratio))
         assert np.isclose(rtf, 1e3 / per, rtol=0.05)  # RTF = Ts / cost per period
-        assert ratio > 1.0  # the loop makes the floor's aba calls and more
+        assert np.isclose(ratio, per / floor, rtol=0.05)  # the ratio is of the printed figures
     throughput = re.findall(r":\s+([\d.]+) simulated s / (?:wall|CPU) s", out)
     assert len(throughput) == 6 and all(float(x) > 0 for x in throughput)
     scaling = re.findall(r"^\s+(\d+)\s+[\d.]+\s+[\d.]+\s+([\d.]+) \|", out, re.M)

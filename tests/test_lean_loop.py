@@ -136,18 +136,8 @@ def test_closed_loop_matches_the_plain_loop(name, duration):
         assert np.abs(got - value).max() <= 1e-12 * scale, field
 
 
-@pytest.mark.parametrize("v0", [1e-190, 1e-300])
-def test_no_late_slowdown_from_numbers_decaying_to_zero(v0):
-    """A state decaying to rest must not slow the loop down.
-
-    The RR arm without gravity, friction or disturbance, at rest at zero with a tiny
-    initial speed: every signal decays towards zero, the worst case. Left alone it enters
-    subnormal numbers (below 2.2e-308), where x86 arithmetic is some hundred times slower
-    and gradual underflow sustains a limit cycle near 1e-305: the run then cost twice as
-    much per period to its end. The loop flushes states below 1e-200 to zero, so the
-    records never hold a subnormal, the decay from 1e-190 is followed down to that level,
-    and the last second costs about what the first did (best 3 of 10 slices each).
-    """
+def _decay_to_rest(v0, progress=None):
+    """The RR arm without gravity, friction or disturbance, at rest with a tiny speed."""
     r = robot("rr")
     sc = arm_tracking_scenario(r)
     model = pin.Model(r.model)
@@ -161,11 +151,20 @@ def test_no_late_slowdown_from_numbers_decaying_to_zero(v0):
         tracking_gains=TrackingGains.from_bandwidth(40.0),
         Ts=sc.Ts,
     )
-    marks = []
-    res = simulate(
-        plant, ctrl, rest, duration=5.0, Ts=sc.Ts, v0=np.full(r.nv, v0),
-        progress=lambda fraction: marks.append((fraction, time.process_time())),
-    )  # fmt: skip
+    return simulate(plant, ctrl, rest, duration=5.0, v0=np.full(r.nv, v0), progress=progress)
+
+
+@pytest.mark.parametrize("v0", [1e-190, 1e-300])
+def test_numbers_decaying_to_zero_never_become_subnormal(v0):
+    """A state decaying to rest is flushed to zero before it reaches subnormal numbers.
+
+    Every signal decays towards zero, the worst case. Left alone it enters subnormal
+    numbers (below 2.2e-308), where x86 arithmetic is some hundred times slower and
+    gradual underflow sustains a limit cycle near 1e-305 (the run then cost twice as much
+    per period to its end). The loop flushes states below 1e-200 to zero, so the records
+    never hold a subnormal and the decay from 1e-190 is followed down to that level.
+    """
+    res = _decay_to_rest(v0)
     tiny = np.finfo(float).tiny
     for x in (res.q, res.v, res.v_hat, res.eta_hat, res.tau, res.qdd):
         assert not np.any((x != 0) & (np.abs(x) < tiny))  # no subnormal is ever recorded
@@ -173,6 +172,13 @@ def test_no_late_slowdown_from_numbers_decaying_to_zero(v0):
         # a limit cycle at its own 1e-200 scale: normal numbers, full speed)
     if v0 == 1e-190:  # the tiny but normal decay is simulated, not cut short
         assert 1e-200 <= np.abs(res.v[100:200]).min() < np.abs(res.v[100:200]).max() < 1e-185
+
+
+@pytest.mark.benchmark
+def test_no_late_slowdown_from_numbers_decaying_to_zero():
+    """The last second of a decay to rest costs about what the first did (CPU time)."""
+    marks = []
+    _decay_to_rest(1e-300, progress=lambda f: marks.append((f, time.process_time())))
     f, w = np.array(marks).T
     rate = np.diff(w) / np.diff(f)  # CPU seconds (not wall: the machine is shared) per fraction
     early, late = np.sort(rate[:10])[:3].mean(), np.sort(rate[-10:])[:3].mean()

@@ -287,11 +287,6 @@ def gain_window(
     return (ends[0], ends[1])
 
 
-@lru_cache(maxsize=1024)
-def _window(lam, K1, K2, Ts, kappa, delay, hold) -> tuple[float, float]:
-    return gain_window(lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold)
-
-
 # -- gain design ---------------------------------------------------------------------------
 
 

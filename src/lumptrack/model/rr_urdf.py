@@ -143,11 +143,3 @@ def rr_arm_urdf(p: RRArmParameters = PAPER_RR, *, name: str = "rr_arm") -> str:
     urdf = URDF(robot=robot, build_scene_graph=False, load_meshes=False)
     text = etree.tostring(urdf.write_xml(), pretty_print=True, encoding="unicode")
     return '<?xml version="1.0" encoding="utf-8"?>\n' + text
-
-
-def write_rr_arm_urdf(path: str | Path = REPO_URDF, p: RRArmParameters = PAPER_RR) -> Path:
-    """Write the generated URDF to ``path`` (default: ``urdf/rr_arm.urdf`` of the checkout)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(rr_arm_urdf(p))
-    return path
