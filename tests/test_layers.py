@@ -162,3 +162,16 @@ def test_the_checks_can_fail():
 )
 def test_imports_are_read_in_every_form(module, source, expected):
     assert imported_modules(module, source, set(package_sources())) == expected
+
+
+def test_the_public_api_is_listed_once_and_every_name_resolves():
+    import lumptrack
+
+    assert len(lumptrack.__all__) == len(set(lumptrack.__all__))
+    for name in lumptrack.__all__:
+        assert getattr(lumptrack, name) is not None
+    assert "paper_scenario" not in lumptrack.__all__  # studies are not the toolkit
+    with pytest.warns(DeprecationWarning, match="lumptrack.studies.paper"):
+        from lumptrack.studies.paper import paper_scenario
+
+        assert lumptrack.paper_scenario is paper_scenario

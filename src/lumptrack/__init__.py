@@ -3,6 +3,10 @@
 A high-gain estimator recovers, from joint positions alone, the velocities and one lumped
 state η holding everything the controller does not know; a linearizing-like law cancels
 η̂ using only a sign-consistent constant estimate ``A_e`` of the inverse inertia.
+
+The public API is the names in ``__all__`` below, listed once; the subpackages
+(``model``, ``control``, ``references``, ``sim``, ``studies``, ``viz``) hold the rest, and
+modules whose name starts with an underscore are internal.
 """
 
 from lumptrack.control.controllers import (
@@ -34,9 +38,30 @@ from lumptrack.sim.metrics import TrackingMetrics, tracking_metrics
 from lumptrack.sim.plant import ModelChange, Payload, Plant, perturbed_model
 from lumptrack.sim.sensors import DelayedSensor, NoisySensor, QuantizedSensor, SensorChain
 from lumptrack.sim.simulate import SimulationResult, simulate
-from lumptrack.studies.paper import PaperScenario, paper_scenario
 
 __version__ = "0.1.0"
+
+# Names that moved out of the public API; reachable here for one more release.
+_MOVED = {
+    "PaperScenario": "lumptrack.studies.paper",
+    "paper_scenario": "lumptrack.studies.paper",
+}
+
+
+def __getattr__(name: str):
+    if name in _MOVED:
+        import importlib
+        import warnings
+
+        warnings.warn(
+            f"lumptrack.{name} moved to {_MOVED[name]}.{name}; the old name will stop "
+            "working in the next release",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return getattr(importlib.import_module(_MOVED[name]), name)
+    raise AttributeError(f"module 'lumptrack' has no attribute {name!r}")
+
 
 __all__ = [
     "BatchCase",
@@ -52,7 +77,6 @@ __all__ = [
     "ModelChange",
     "NoDisturbance",
     "NoisySensor",
-    "PaperScenario",
     "Payload",
     "PerfectController",
     "Plant",
@@ -74,7 +98,6 @@ __all__ = [
     "design_gains",
     "load_robot",
     "nominal_diagonal_A_e",
-    "paper_scenario",
     "perturbed_model",
     "positive_diagonal_A_e",
     "propose_diagonal_A_e",
