@@ -9,14 +9,11 @@ the paper prints nothing, and the reason is given with it (``docs/theory/paper-r
   reading ``tanh(ω q̇)`` by default, the *sharp* reading ``tanh(q̇/ω)`` on request, and
   the 8 / 7 N·m sinusoidal disturbances at 1 rad/s. These are large for this arm: with
   P2 ≈ 0.011 kg·m², η on joint 2 is several hundred rad/s².
-- *Substeps* of the plant's RK4 per period: 1 for the literal friction (over a 10 s run
-  the RMS and max workspace errors change by 1.2e-11 relative from 1 to 2 substeps: the
-  torque is held, the friction smooth, and RK4 at 1 ms is far below the arm's time
-  scales) and 12 for the
-  sharp one, whose slope ∂B/∂q̇ ≈ 10³ N·m·s/rad on joint 2 makes it stiff at velocity
-  reversals: over a 10 s run, doubling 12 → 24 changes the RMS workspace error by 0.24 %
-  and its max by 0.43 % (8 → 16: 0.36 % and 1.1 %; 2 → 4: 3 % on the RMS;
-  :func:`substep_check` measures it).
+- *Substeps* of the plant's RK4 per period: 1 for the literal friction (the torque is
+  held, the friction smooth, and RK4 at 1 ms is far below the arm's time scales) and 12
+  for the sharp one, whose slope ∂B/∂q̇ ≈ 10³ N·m·s/rad on joint 2 makes it stiff at
+  velocity reversals. :func:`substep_check` (``lumptrack paper --check-substeps``)
+  measures how much doubling them moves the result.
 - *Reference*: :class:`~lumptrack.references.rr_reference.RRDuffingReference` with
   c = (0.30, 0.25) m, S = 0.08 m, elbow up.
 - *Initial state*: 0.05 rad above and 0.05 rad below the reference on joints 1 and 2,
@@ -26,11 +23,10 @@ the paper prints nothing, and the reason is given with it (``docs/theory/paper-r
   94.7) 1/(kg·m²)): positive and sign-consistent, no other model knowledge.
 - *Tracking gains*: ω_c = 40 rad/s (K1 = 1600 1/s², K2 = 80 1/s): the error falls as
   1/ω_c², and 40 rad/s is still 25 times below the sampling rate.
-- *Estimator*: λ = 1000 rad/s, κ = (3, 3, 1) (triple pole at −λ). The error falls as
-  1/λ (≥ 1.5× per doubling) up to λ ≈ 4000 rad/s, then flattens at the sampling floor;
-  λ·Ts = 1 reaches the 0.5 mm aim and leaves a factor of about ten to the sampled
-  stability limit (runs diverge at λ = 12000–16000 rad/s with the linear measurement
-  hold).
+- *Estimator*: λ = 1000 rad/s, κ = (3, 3, 1) (triple pole at −λ). The error falls
+  about as 1/λ until it flattens at the sampling floor; λ·Ts = 1 leaves a wide margin
+  to the sampled stability limit (the λ study of :func:`reproduce` and
+  ``benchmarks/lambda_limit.py`` measure both; the README gives the figures).
 - *Payload variant* (``payload_mass > 0``): a point mass at the tip, picked up at
   ``payload_time`` (a :class:`~lumptrack.sim.plant.ModelChange`), with nothing retuned.
 
