@@ -114,7 +114,7 @@ def rr_paper_plant(robot, mass_scale: float = 1.2, disturbance_scale: float = 1.
 def single_run_setup(name: str):
     """(robot, plant, controller, reference, q0): the paper scenario itself for ``"rr"``."""
     if name == "rr":
-        s = paper_scenario(horizon=65.0)
+        s = paper_scenario(duration=65.0)
         return s.robot, s.plant, s.robust(), s.reference, s.q0
     robot = load_robot(name)
     sc = arm_tracking_scenario(robot, substeps=SUBSTEPS, Ts=TS)

@@ -429,10 +429,10 @@ BAD_SETTINGS = {
         SettingsError,
         ("model change time", "-0.5"),
     ),
-    "Duffing horizon negative": (
-        lambda: DuffingSignal(horizon=-3.0),
+    "Duffing duration negative": (
+        lambda: DuffingSignal(duration=-3.0),
         SettingsError,
-        ("horizon", "-3.0"),
+        ("duration", "-3.0"),
     ),
     "transient longer than the run": (
         lambda: tracking_metrics(_run(), robot("rr"), transient=5.0),

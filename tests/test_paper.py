@@ -22,7 +22,7 @@ TRANSIENT = 1.0
 
 @cache
 def scenario(friction="literal"):
-    return paper.paper_scenario(friction=friction, horizon=DURATION + 1.0)
+    return paper.paper_scenario(friction_reading=friction, duration=DURATION + 1.0)
 
 
 @cache
@@ -36,7 +36,7 @@ def runs():
 
 def test_scenario_defaults_are_the_documented_ones():
     s = scenario()
-    assert s.robot.name == "rr" and s.Ts == 1e-3 and s.friction == "literal"
+    assert s.robot.name == "rr" and s.Ts == 1e-3 and s.friction_reading == "literal"
     literal = JointFriction.paper("literal")
     for field in ("viscous", "coulomb", "coulomb_sharpness", "stribeck", "stribeck_sharpness"):
         assert np.array_equal(getattr(s.plant.friction, field), getattr(literal, field))
@@ -60,7 +60,7 @@ def test_sharp_and_payload_variants_and_bad_settings():
     assert np.allclose(sharp.plant.friction.stribeck_sharpness, 400.0)
     assert sharp.plant.friction.slope(np.zeros(2))[1] > 1e3  # the stiffness of the sharp reading
     assert sharp.plant.substeps == paper.SUBSTEPS["sharp"]
-    loaded = paper.paper_scenario(payload_mass=0.3, payload_time=1.5, horizon=5.0)
+    loaded = paper.paper_scenario(payload_mass=0.3, payload_time=1.5, duration=5.0)
     (change,) = loaded.plant.changes
     assert change.time == 1.5
     assert loaded.plant.model_at(1.4) is loaded.robot.model
@@ -71,7 +71,7 @@ def test_sharp_and_payload_variants_and_bad_settings():
     assert np.allclose(np.triu(M1 - M0), np.triu(0.3 * tip.T @ tip), atol=1e-12)
     assert np.array_equal(loaded.A_e, scenario().A_e)  # nothing retuned
     with pytest.raises(SettingsError, match="friction"):
-        paper.paper_scenario(friction="coulomb")
+        paper.paper_scenario(friction_reading="coulomb")
     with pytest.raises(SettingsError, match="payload_mass"):
         paper.paper_scenario(payload_mass=-1.0)
 
@@ -107,7 +107,7 @@ def test_robust_controller_meets_the_papers_targets_and_beats_every_baseline():
 
 
 def test_payload_picked_up_mid_run_is_tolerated_without_retuning():
-    s = paper.paper_scenario(payload_mass=0.3, payload_time=1.5, horizon=DURATION + 1.0)
+    s = paper.paper_scenario(payload_mass=0.3, payload_time=1.5, duration=DURATION + 1.0)
     row = paper.summary(s.run(s.robust(), duration=DURATION), s.robot, transient=TRANSIENT)
     assert row["rms_workspace_error_mm"] < 0.5
     assert row["max_workspace_error_mm"] < 2.0
@@ -130,7 +130,7 @@ def test_sharp_friction_is_integrated_accurately_and_still_tracked():
     # 4.03 s), where the sharp friction is stiff; before them the friction is saturated
     # and smooth, and any substep count would pass. With 2 substeps instead of 8 the RMS
     # changes by 3 % when doubled, so this check can fail.
-    s = paper.paper_scenario(friction="sharp", horizon=5.0)
+    s = paper.paper_scenario(friction_reading="sharp", duration=5.0)
     check = paper.substep_check(s, duration=4.2, transient=2.5)
     assert check.rms_change < 0.01 and check.max_change < 0.01, check
     assert check.base["rms_workspace_error_mm"] < 1.0

@@ -177,3 +177,29 @@ def test_old_positional_settings_still_work_with_a_deprecation_warning():
     with pytest.raises(SettingsError, match="estimator_gains=..."):
         RobustTrackingController(r, A_e=[2.0, 5.0], Ts=1e-3,
                                  tracking_gains=TrackingGains(1.0, 1.0))  # fmt: skip
+
+
+def test_renamed_keywords_keep_working_for_one_release():
+    from lumptrack.references.duffing import DuffingSignal
+    from lumptrack.references.rr_reference import RRDuffingReference
+    from lumptrack.studies.paper import paper_scenario
+    from lumptrack.studies.scenarios import arm_tracking_scenario
+
+    with pytest.warns(DeprecationWarning, match="friction_reading"):
+        old = paper_scenario(friction="sharp")
+    assert old.friction_reading == "sharp"
+    with pytest.warns(DeprecationWarning, match="duration"):
+        assert paper_scenario(horizon=7.0).reference.signal.duration == 7.0
+    with pytest.warns(DeprecationWarning, match="duration"):
+        assert RRDuffingReference(horizon=8.0).signal.duration == 8.0
+    with pytest.warns(DeprecationWarning, match="duration"):
+        signal = DuffingSignal(horizon=9.0)
+    with pytest.warns(DeprecationWarning, match="duration"):
+        assert signal.horizon == signal.duration == 9.0
+    with pytest.warns(DeprecationWarning, match="mass_scale"):
+        heavy = arm_tracking_scenario(robot("rr"), mass_error=0.5)
+    assert heavy.plant.model.inertias[1].mass == pytest.approx(
+        1.5 * robot("rr").model.inertias[1].mass
+    )
+    with pytest.raises(SettingsError, match="only"):
+        paper_scenario(friction="sharp", friction_reading="sharp")  # both named

@@ -49,7 +49,7 @@ def test_joint_duffing_is_consistent_and_inside_the_limits(name):
 
 def test_joint_duffing_is_a_scaled_shifted_copy_of_the_signal():
     r = robot("ur5")
-    signal = DuffingSignal(horizon=40.0)
+    signal = DuffingSignal(duration=40.0)
     ref = DuffingJointReference(
         r, amplitude=0.2, duration=10.0, time_shift=np.arange(6.0), time_scale=1.5, signal=signal
     )
@@ -68,7 +68,7 @@ def test_joint_duffing_refuses_bad_input():
     with pytest.raises(SettingsError, match="time_shift"):
         DuffingJointReference(r, amplitude=0.1, time_shift=np.ones(3))
     with pytest.raises(ReferenceTrackingError, match="needs"):
-        DuffingJointReference(r, amplitude=0.1, duration=10.0, signal=DuffingSignal(horizon=5.0))
+        DuffingJointReference(r, amplitude=0.1, duration=10.0, signal=DuffingSignal(duration=5.0))
     ref = DuffingJointReference(r, amplitude=0.1, duration=2.0)
     with pytest.raises(ReferenceTrackingError, match="longer duration"):
         ref.evaluate(np.array([3.0]))
@@ -150,7 +150,7 @@ def test_out_of_reach_path_is_reported_with_its_time():
     reported = float(re.search(r"t = ([0-9.]+) s", str(info.value)).group(1))
     # The path leaves the disc of radius l1 + l2 about the shoulder near that time.
     t = np.linspace(0, 10, 10001)
-    y, _, _ = DuffingSignal(horizon=10.0).evaluate(t)
+    y, _, _ = DuffingSignal(duration=10.0).evaluate(t)
     Y = np.array(kwargs["center"]) + y @ np.array(kwargs["scale"]).T
     outside = t[np.linalg.norm(Y[:, [0, 2]], axis=1) > reach]
     assert outside.size and reported <= outside[0] + 0.05

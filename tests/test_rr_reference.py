@@ -8,7 +8,7 @@ from lumptrack.references.rr_reference import RRDuffingReference
 
 from conftest import robot
 
-SIGNAL = DuffingSignal(horizon=25.0)
+SIGNAL = DuffingSignal(duration=25.0)
 
 
 def test_forward_kinematics_of_the_joint_reference_reproduces_the_path():
@@ -71,7 +71,7 @@ def test_bad_settings_are_refused():
         RRDuffingReference(SIGNAL, scale=np.ones(3))
     with pytest.raises(SettingsError, match="elbow"):
         RRDuffingReference(SIGNAL, elbow=0)
-    with pytest.raises(ReferenceTrackingError, match="horizon"):
+    with pytest.raises(ReferenceTrackingError, match="duration"):
         RRDuffingReference(SIGNAL).evaluate(np.array([30.0]))
 
 

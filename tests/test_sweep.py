@@ -19,7 +19,7 @@ from lumptrack.studies.sweep import (
 
 # Cheap runs (the table is under test, not the physics): 200 samples of 2 ms, one RK4 step each.
 SHORT = {"duration": 0.4, "transient": 0.1, "Ts": 2e-3, "substeps": 1, "lam": 200.0}
-RANGES = {"mass_error": (-0.3, 0.5), "friction_scale": (0.5, 2.0)}
+RANGES = {"mass_scale": (0.7, 1.5), "friction_scale": (0.5, 2.0)}
 
 
 def _mc64():
@@ -37,9 +37,9 @@ def serial_table():
 def test_monte_carlo_64_cases_one_worker(serial_table):
     assert len(serial_table) == 64 and not serial_table.failed
     assert list(serial_table.column("index")) == list(range(64))
-    mass = serial_table.column("mass_error")
+    mass = serial_table.column("mass_scale")
     friction = serial_table.column("friction_scale")
-    assert mass.min() >= -0.3 and mass.max() <= 0.5 and mass.std() > 0.1
+    assert mass.min() >= 0.7 and mass.max() <= 1.5 and mass.std() > 0.1
     rms = serial_table.column("rms_workspace_error_mm")
     # The paper's claim, drawn 64 times: nothing retuned, masses −30 … +50 %, friction
     # ×0.5 … 2, and the tip stays within the 1 mm target, the draws barely moving it.
@@ -72,17 +72,17 @@ def test_rows_are_the_runner_results():
     ).rows
     direct = run_arm_case(case)
     assert {k: row[k] for k in direct} == direct
-    assert row["status"] == "ok" and row["mass_error"] == case.params["mass_error"]
+    assert row["status"] == "ok" and row["mass_scale"] == case.params["mass_scale"]
 
 
 def test_failures_are_recorded_and_the_rest_completes(capsys):
     cases = [
-        Case("rr", {**SHORT, "mass_error": 0.1}),
+        Case("rr", {**SHORT, "mass_scale": 1.1}),
         Case("rr", {**SHORT, "omega_c": 3000.0}),  # sampled PD loop far too fast: diverges
         Case("rr", {**SHORT, "bogus": 1.0}),
         Case("no_such_arm", SHORT),
-        Case("rr", {**SHORT, "mass_error": -2.0}),  # negative mass
-        Case("rr", {**SHORT, "mass_error": 0.2}),
+        Case("rr", {**SHORT, "mass_scale": -1.0}),  # negative mass
+        Case("rr", {**SHORT, "mass_scale": 1.2}),
     ]
     table = run_sweep(cases, max_workers=2)
     status = list(table.column("status"))
@@ -113,7 +113,7 @@ def test_draws_depend_only_on_seed_and_index():
     c = monte_carlo_cases("rr", 4, seed=6, ranges=RANGES)
     assert a[:4] == b and a[:4] != c
     with pytest.raises(SettingsError, match="low ≤ high"):
-        monte_carlo_cases("rr", 3, ranges={"mass_error": (1.0, 0.0)})
+        monte_carlo_cases("rr", 3, ranges={"mass_scale": (2.0, 1.0)})
 
 
 def test_grid_is_the_full_product_robots_slowest():
@@ -125,7 +125,7 @@ def test_grid_is_the_full_product_robots_slowest():
 
 def test_case_refuses_what_cannot_be_shipped_or_tabled():
     with pytest.raises(SettingsError, match="number, string or boolean"):
-        Case("rr", {"mass_error": [0.1, 0.2]})
+        Case("rr", {"mass_scale": [1.1, 1.2]})
     with pytest.raises(SettingsError, match="reserved"):
         Case("rr", {"status": 1.0})
     with pytest.raises(SettingsError, match="seed"):

@@ -51,3 +51,27 @@ def missing(where: str, given: dict[str, Any]) -> None:
     absent = [name for name, value in given.items() if value is None]
     if absent:
         raise SettingsError(f"{where} needs {', '.join(f'{n}=...' for n in absent)}")
+
+
+_UNSET = object()
+"""Default of a renamed keyword: tells "not given" from any value."""
+
+
+def renamed(where: str, old: str, new: str, old_value, new_value, default):
+    """The value of a keyword renamed from ``old`` to ``new``; the old name warns.
+
+    Args:
+        where: The callable, for messages.
+        old: The keyword's old name.
+        new: Its new name.
+        old_value: What was passed under the old name (``_UNSET`` when nothing).
+        new_value: What was passed under the new name (its default, or ``_UNSET``, when
+            nothing).
+        default: The new name's default.
+    """
+    if old_value is _UNSET:
+        return default if new_value is _UNSET else new_value
+    if new_value is not _UNSET and new_value != default:
+        raise SettingsError(f"{where}: give {new}=... only ({old}=... is its old name)")
+    deprecated(f"{where}({old}=...) is now {where}({new}=...)", stacklevel=4)
+    return old_value

@@ -31,45 +31,24 @@ def _progress_bar(label: str):
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from lumptrack.control.controllers import (
-        RobustTrackingController,
-        TrackingGains,
-        nominal_diagonal_A_e,
-    )
-    from lumptrack.control.estimator import EstimatorGains
     from lumptrack.model.robots import load_robot
-    from lumptrack.references.trajectories import SinusoidalJointReference
-    from lumptrack.sim.disturbances import SinusoidalDisturbance
-    from lumptrack.sim.friction import JointFriction
     from lumptrack.sim.metrics import tracking_metrics
-    from lumptrack.sim.plant import Plant, perturbed_model
     from lumptrack.sim.simulate import simulate
+    from lumptrack.studies.scenarios import arm_tracking_scenario
 
     robot = load_robot(args.robot)
     nv = robot.nv
-    plant = Plant(
-        robot,
-        model=perturbed_model(robot, mass_scale=1.0 + args.mass_error),
-        friction=JointFriction(0.45, 0.5, 0.005, 0.5, 0.0025),
-        disturbance=SinusoidalDisturbance(np.full(nv, args.disturbance), frequency=1.0),
-        substeps=2,
-    )
-    A_e = nominal_diagonal_A_e(robot.model, robot.home())
-    controller = RobustTrackingController(
-        robot,
-        A_e=A_e,
-        estimator_gains=EstimatorGains(args.lam),
-        tracking_gains=TrackingGains.from_bandwidth(args.omega_c),
-        Ts=args.Ts,
-    )
-    reference = SinusoidalJointReference(robot, np.full(nv, 0.3), 1.5)
+    sc = arm_tracking_scenario(
+        robot, mass_scale=args.mass_scale, friction_scale=args.friction_scale, lam=args.lam,
+        omega_c=args.omega_c, Ts=args.Ts, duration=args.duration,
+    )  # fmt: skip
     result = simulate(
-        plant, controller, reference, duration=args.duration, Ts=args.Ts,
+        sc.plant, sc.robust(), sc.reference, duration=args.duration,
         progress=_progress_bar(f"{robot.name} robust"),
     )  # fmt: skip
     m = tracking_metrics(result, robot, transient=min(1.0, args.duration / 2))
     print(
-        f"robot {robot.name}: {nv} joints, true masses ×{1 + args.mass_error:g}, "
+        f"robot {robot.name}: {nv} joints, true masses ×{args.mass_scale:g}, "
         f"λ = {args.lam:g} rad/s, ω_c = {args.omega_c:g} rad/s, Ts = {args.Ts * 1e3:g} ms"
     )
     print(f"RMS joint error [mrad]: {np.round(m.rms_joint_error * 1e3, 3).tolist()}")
@@ -108,7 +87,7 @@ def _paper(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     reproduction = reproduce(
-        friction=args.friction,
+        friction_reading=args.friction,
         duration=args.duration,
         lambdas=() if args.no_lambda_study else LAMBDAS,
         payload_mass=args.payload,
@@ -225,14 +204,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="rerun the robust controller with twice the plant substeps and report the change",
     )  # fmt: skip
     paper.set_defaults(run=_paper)
-    demo = sub.add_parser("demo", help="track sinusoids on any arm with the robust controller")
+    demo = sub.add_parser(
+        "demo", help="track a reference on any arm with the robust controller",
+        description="The standard arm scenario (lumptrack.studies.scenarios): a heavier true "
+        "plant, friction and a disturbance scaled to each joint, sinusoids about the home pose.",
+    )  # fmt: skip
     demo.add_argument("--robot", default="ur5", help="registry name or URDF path (default ur5)")
     demo.add_argument("--duration", type=float, default=5.0, help="simulated time [s]")
     demo.add_argument("--Ts", type=float, default=1e-3, help="control period [s]")
     demo.add_argument("--lam", type=float, default=200.0, help="estimator gain λ [rad/s]")
     demo.add_argument("--omega-c", type=float, default=20.0, help="tracking bandwidth [rad/s]")
-    demo.add_argument("--mass-error", type=float, default=0.2, help="true/nominal mass − 1")
-    demo.add_argument("--disturbance", type=float, default=2.0, help="amplitude [N·m]")
+    demo.add_argument("--mass-scale", type=float, default=1.2, help="true/nominal masses")
+    demo.add_argument("--friction-scale", type=float, default=1.0, help="factor on friction")
     demo.set_defaults(run=_demo)
     snap = sub.add_parser("snapshot", help="render a saved result (.npz) as animated HTML")
     snap.add_argument("result", help="result file written by SimulationResult.save")

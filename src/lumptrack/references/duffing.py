@@ -16,20 +16,21 @@ derivatives come from the ODE itself, never from numerical differentiation:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
 
 import numpy as np
 import scipy.integrate
 
+from lumptrack._compat import deprecated
 from lumptrack.errors import ReferenceTrackingError, SettingsError
 
 
 @dataclass(frozen=True, eq=False)
 class DuffingSignal:
-    """The Duffing state y(t) = (y1, y2) and its first two derivatives, on [0, horizon].
+    """The Duffing state y(t) = (y1, y2) and its first two derivatives, on [0, duration].
 
     Attributes:
-        horizon: Last time the signal is integrated to [s].
+        duration: Last time the signal is integrated to [s].
         y0: Initial state (y1, y2) at t = 0.
         alpha: Linear stiffness (−1: the double-well oscillator).
         beta: Cubic stiffness.
@@ -38,24 +39,28 @@ class DuffingSignal:
         omega: Forcing frequency [rad/s].
     """
 
-    horizon: float = 60.0
+    duration: float = 60.0
     y0: tuple[float, float] = (0.0, 0.0)
     alpha: float = -1.0
     beta: float = 1.0
     delta: float = 0.25
     gamma: float = 0.3
     omega: float = 1.0
+    horizon: InitVar[float | None] = None  # the old name of duration
     _solution: object = field(init=False, repr=False)
 
-    def __post_init__(self):
-        if not (np.isfinite(self.horizon) and self.horizon > 0):
-            raise SettingsError(f"Duffing horizon must be finite and > 0 [s], got {self.horizon}")
+    def __post_init__(self, horizon):
+        if horizon is not None:
+            deprecated("DuffingSignal(horizon=...) is now DuffingSignal(duration=...)")
+            object.__setattr__(self, "duration", horizon)
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise SettingsError(f"Duffing duration must be finite and > 0 [s], got {self.duration}")
         values = (*self.y0, self.alpha, self.beta, self.delta, self.gamma, self.omega)
         if not np.all(np.isfinite(values)):
             raise SettingsError(f"Duffing parameters must be finite, got {values}")
         solution = scipy.integrate.solve_ivp(
             lambda t, y: self.rate(t, y),
-            (0.0, float(self.horizon)),
+            (0.0, float(self.duration)),
             np.asarray(self.y0, dtype=float),
             method="DOP853",
             rtol=1e-12,
@@ -83,19 +88,19 @@ class DuffingSignal:
         """The signal on a time grid.
 
         Args:
-            t: Times [s] in ``[0, horizon]``, shape ``(N,)``.
+            t: Times [s] in ``[0, duration]``, shape ``(N,)``.
 
         Returns:
             ``(y, ẏ, ÿ)``, each of shape ``(N, 2)`` [units of y, per s, per s²].
 
         Raises:
-            ReferenceTrackingError: A time lies outside ``[0, horizon]``.
+            ReferenceTrackingError: A time lies outside ``[0, duration]``.
         """
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        if t.size and (t.min() < 0 or t.max() > self.horizon + 1e-9):
+        if t.size and (t.min() < 0 or t.max() > self.duration + 1e-9):
             raise ReferenceTrackingError(
                 f"Duffing signal asked at t in [{t.min():g}, {t.max():g}] s but integrated on "
-                f"[0, {self.horizon:g}] s; build DuffingSignal(horizon=...) long enough"
+                f"[0, {self.duration:g}] s; build DuffingSignal(duration=...) long enough"
             )
         y = self._solution(t)  # (2, N)
         dy = self.rate(t, y)
@@ -108,3 +113,11 @@ class DuffingSignal:
             - self.gamma * self.omega * np.sin(self.omega * t)
         )
         return y.T, dy.T, np.stack([ddy1, ddy2], axis=-1)
+
+
+def _horizon(self) -> float:
+    deprecated("DuffingSignal.horizon is now DuffingSignal.duration")
+    return self.duration
+
+
+DuffingSignal.horizon = property(_horizon, doc="Deprecated name of ``duration`` [s].")

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lumptrack._compat import _UNSET, renamed
 from lumptrack.errors import ReferenceTrackingError, SettingsError
 from lumptrack.model.rr_arm import (
     PAPER_RR,
@@ -50,8 +51,9 @@ class RRDuffingReference(Reference):
     r"""Joint reference of the RR arm whose tip follows :math:`Y_R = c + S\,y(t)`.
 
     Args:
-        signal: The Duffing signal; default ``DuffingSignal(horizon=horizon)``.
-        horizon: Horizon of the default signal [s] (ignored when ``signal`` is given).
+        signal: The Duffing signal; default ``DuffingSignal(duration=duration)``.
+        duration: Length of the default signal [s] (ignored when ``signal`` is given).
+        horizon: Deprecated name of ``duration``.
         center: c, the path's centre in the (x, z) plane [m], shape ``(2,)``.
         scale: S [m]: a scalar, per-axis ``(2,)`` or a full ``(2, 2)`` matrix.
         elbow: ``-1`` (q2 < 0, elbow up, default) or ``+1`` (q2 > 0), kept throughout.
@@ -68,13 +70,15 @@ class RRDuffingReference(Reference):
         self,
         signal: DuffingSignal | None = None,
         *,
-        horizon: float = 60.0,
+        duration: float = 60.0,
         center: tuple[float, float] | np.ndarray = DEFAULT_CENTER,
         scale: float | np.ndarray = DEFAULT_SCALE,
         elbow: int = -1,
         params: RRArmParameters = PAPER_RR,
+        horizon=_UNSET,
     ):
-        self.signal = DuffingSignal(horizon=horizon) if signal is None else signal
+        duration = renamed("RRDuffingReference", "horizon", "duration", horizon, duration, 60.0)
+        self.signal = DuffingSignal(duration=duration) if signal is None else signal
         center = np.asarray(center, dtype=float)
         if center.shape != (2,) or not np.all(np.isfinite(center)):
             raise SettingsError(f"center must be two finite numbers (x, z) [m], got {center}")
@@ -101,7 +105,7 @@ class RRDuffingReference(Reference):
 
         Raises:
             ReferenceTrackingError: The path leaves the reachable annulus (the message
-                names the first time), or ``t`` lies outside the signal's horizon.
+                names the first time), or ``t`` lies outside the signal's duration.
         """
         t = np.atleast_1d(np.asarray(t, dtype=float))
         Y, dY, ddY = self.cartesian(t)

@@ -198,10 +198,10 @@ class DuffingJointReference(Reference):
         self.time_shift = shift
         self.duration = float(duration)
         horizon = self.time_scale * self.duration + float(shift.max())
-        self.signal = DuffingSignal(horizon=horizon) if signal is None else signal
-        if self.signal.horizon < horizon - 1e-9:
+        self.signal = DuffingSignal(duration=horizon) if signal is None else signal
+        if self.signal.duration < horizon - 1e-9:
             raise ReferenceTrackingError(
-                f"the Duffing signal covers [0, {self.signal.horizon:g}] but this reference "
+                f"the Duffing signal covers [0, {self.signal.duration:g}] but this reference "
                 f"needs [0, {horizon:g}] (duration·time_scale + largest time_shift)"
             )
         peak = np.array(
@@ -380,10 +380,10 @@ class CartesianDuffingReference(Reference):
             raise SettingsError(f"scale S must be a finite (3, 2) matrix [m], got {S}")
         self.S = S
         horizon = self.time_scale * self.duration
-        self.signal = DuffingSignal(horizon=horizon) if signal is None else signal
-        if self.signal.horizon < horizon - 1e-9:
+        self.signal = DuffingSignal(duration=horizon) if signal is None else signal
+        if self.signal.duration < horizon - 1e-9:
             raise ReferenceTrackingError(
-                f"the Duffing signal covers [0, {self.signal.horizon:g}] but this path needs "
+                f"the Duffing signal covers [0, {self.signal.duration:g}] but this path needs "
                 f"[0, {horizon:g}] (duration · time_scale)"
             )
         self._data = robot.model.createData()

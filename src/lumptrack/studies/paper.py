@@ -44,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lumptrack._compat import _UNSET, renamed
 from lumptrack.control.controllers import (
     ComputedTorqueController,
     Controller,
@@ -91,20 +92,21 @@ class PaperScenario:
         Ts: Control period [s].
         q0: Initial configuration [rad], ``(2,)``.
         v0: Initial velocity [rad/s], ``(2,)``.
-        ct_mass_error: Mass error of the computed-torque baseline's model (0.3: +30 %).
+        ct_mass_scale: Masses of the computed-torque baseline's model relative to the URDF
+            (1.3: +30 %).
     """
 
     robot: Robot
     plant: Plant
     reference: RRDuffingReference
-    friction: str
+    friction_reading: str
     A_e: np.ndarray
     estimator_gains: EstimatorGains
     tracking_gains: TrackingGains
     Ts: float
     q0: np.ndarray
     v0: np.ndarray
-    ct_mass_error: float = 0.3
+    ct_mass_scale: float = 1.3
 
     def robust(
         self, *, lam: float | None = None, use_eta: bool = True, name: str = "robust"
@@ -123,7 +125,7 @@ class PaperScenario:
 
     def controllers(self) -> dict[str, Controller]:
         """Fresh instances of the robust controller and every baseline, by name."""
-        ct_model = perturbed_model(self.robot, mass_scale=1.0 + self.ct_mass_error)
+        ct_model = perturbed_model(self.robot, mass_scale=self.ct_mass_scale)
         return {
             "robust": self.robust(),
             "perfect": PerfectController(self.plant, tracking_gains=self.tracking_gains),
@@ -155,37 +157,45 @@ class PaperScenario:
 
 def paper_scenario(
     *,
-    friction: str = "literal",
+    friction_reading: str = "literal",
     lam: float = 1000.0,
     omega_c: float = 40.0,
     Ts: float = 1e-3,
-    horizon: float = 60.0,
+    duration: float = 60.0,
     substeps: int | None = None,
     payload_mass: float = 0.0,
     payload_time: float = 5.0,
     mass_scale: float = 1.0,
     friction_scale: float = 1.0,
+    friction=_UNSET,
+    horizon=_UNSET,
 ) -> PaperScenario:
     """The paper's RR experiment with the defaults of the module docstring.
 
     Args:
-        friction: ``"literal"`` (default) or ``"sharp"`` reading of the paper's friction.
+        friction_reading: ``"literal"`` (default) or ``"sharp"`` reading of the paper's
+            friction.
         lam: Estimator gain λ [rad/s].
         omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c).
         Ts: Control period [s].
-        horizon: Longest run the reference is prepared for [s].
+        duration: Longest run the reference is prepared for [s].
         substeps: Plant RK4 substeps per period; default :data:`SUBSTEPS` [friction].
         payload_mass: Mass picked up at the tip [kg]; 0 for none.
         payload_time: When it is picked up [s].
         mass_scale: True link masses and inertias relative to the URDF (Monte Carlo draws;
             the controller's A_e stays that of the URDF).
         friction_scale: Factor on every friction coefficient of the true plant.
+        friction: Deprecated name of ``friction_reading``.
+        horizon: Deprecated name of ``duration``.
 
     Raises:
         SettingsError: An unknown friction reading or a negative payload.
     """
+    friction = renamed("paper_scenario", "friction", "friction_reading", friction,
+                       friction_reading, "literal")  # fmt: skip
+    duration = renamed("paper_scenario", "horizon", "duration", horizon, duration, 60.0)
     if friction not in SUBSTEPS:
-        raise SettingsError(f"friction must be 'literal' or 'sharp', got {friction!r}")
+        raise SettingsError(f"friction_reading must be 'literal' or 'sharp', got {friction!r}")
     if not (np.isfinite(payload_mass) and payload_mass >= 0):
         raise SettingsError(f"payload_mass must be finite and ≥ 0 [kg], got {payload_mass}")
     if not (np.isfinite(payload_time) and payload_time >= 0):
@@ -208,14 +218,14 @@ def paper_scenario(
         substeps=SUBSTEPS[friction] if substeps is None else substeps,
         changes=changes,
     )
-    reference = RRDuffingReference(horizon=horizon)
+    reference = RRDuffingReference(duration=duration)
     q_mid = inverse_kinematics(np.asarray(DEFAULT_CENTER), PAPER_RR, elbow=reference.elbow)
     q0 = reference.sample(0.0).q + np.asarray(INITIAL_OFFSET)
     return PaperScenario(
         robot=robot,
         plant=plant,
         reference=reference,
-        friction=friction,
+        friction_reading=friction,
         A_e=nominal_diagonal_A_e(robot.model, q_mid),
         estimator_gains=EstimatorGains(lam),
         tracking_gains=TrackingGains.from_bandwidth(omega_c),
@@ -413,7 +423,7 @@ class Reproduction:
                 for p in self.lambda_points
             ],
             "scenario": {
-                "friction": s.friction,
+                "friction": s.friction_reading,
                 "substeps": s.plant.substeps,
                 "Ts_s": s.Ts,
                 "duration_s": duration,
@@ -455,7 +465,7 @@ class Reproduction:
 
 def reproduce(
     *,
-    friction: str = "literal",
+    friction_reading: str = "literal",
     duration: float = 10.0,
     lambdas: Sequence[float] = LAMBDAS,
     payload_mass: float = 0.3,
@@ -464,7 +474,7 @@ def reproduce(
     """Run the paper scenario with every controller, the payload variant and the λ study.
 
     Args:
-        friction: ``"literal"`` or ``"sharp"``.
+        friction_reading: ``"literal"`` or ``"sharp"``.
         duration: Simulated time of each main run [s]; the metrics skip
             ``min(2 s, duration / 2)``.
         lambdas: λ values of the study [rad/s] (each run :data:`LAMBDA_DURATION`, or
@@ -478,8 +488,8 @@ def reproduce(
         raise SettingsError(f"duration must be finite and > 0 [s], got {duration}")
     if not (np.isfinite(payload_mass) and payload_mass >= 0):
         raise SettingsError(f"payload_mass must be finite and ≥ 0 [kg], got {payload_mass}")
-    horizon = max(duration, LAMBDA_DURATION) + 1.0
-    scenario = paper_scenario(friction=friction, horizon=horizon)
+    longest = max(duration, LAMBDA_DURATION) + 1.0
+    scenario = paper_scenario(friction_reading=friction_reading, duration=longest)
 
     def reporter(label: str):
         return None if progress is None else (lambda f: progress(label, f))
@@ -491,7 +501,7 @@ def reproduce(
     payload_time = duration / 2
     if payload_mass > 0:
         loaded = paper_scenario(
-            friction=friction, horizon=horizon, payload_mass=payload_mass,
+            friction_reading=friction_reading, duration=longest, payload_mass=payload_mass,
             payload_time=payload_time,
         )  # fmt: skip
         results["robust_payload"] = loaded.run(
@@ -535,21 +545,15 @@ __all__ = [
 ]
 
 
-PAPER_CASE_PARAMETERS = (
-    "mass_error", "friction_scale", "lam", "omega_c", "duration", "transient", "friction",
-)  # fmt: skip
-"""Parameters :func:`run_paper_case` understands."""
-
-
 def run_paper_case(case) -> dict[str, float]:
     """Run the paper scenario for one sweep case (robot "rr").
 
     The case is a :class:`~lumptrack.studies.sweep.Case`.
 
-    Parameters understood (:data:`PAPER_CASE_PARAMETERS`): ``mass_error`` (true masses
-    ``1 + mass_error`` times the URDF's), ``friction_scale``, ``lam`` [rad/s], ``omega_c``
-    [rad/s], ``friction`` (reading), ``duration`` [s] (default 10) and ``transient`` [s]
-    (default 2). The robust controller keeps the scenario's A_e: nothing is retuned.
+    Parameters understood: the keywords of :func:`paper_scenario` (``mass_scale``,
+    ``friction_scale``, ``lam`` [rad/s], ``omega_c`` [rad/s], ``friction_reading``, ...),
+    and the run's ``duration`` [s] (default 10) and ``transient`` [s] (default 2).
+    The robust controller keeps the scenario's A_e: nothing is retuned.
 
     Returns:
         ``rms_workspace_error_mm``, ``max_workspace_error_mm`` and ``peak_torque_nm``
@@ -559,19 +563,16 @@ def run_paper_case(case) -> dict[str, float]:
         SettingsError: Another robot than "rr", or an unknown parameter.
         SimulationDivergedError: The run diverged.
     """
-    params = dict(case.params)
+    from lumptrack.studies.sweep import case_parameters
+
     if case.robot != "rr":
         raise SettingsError(f"run_paper_case runs the RR paper scenario, got robot {case.robot!r}")
-    unknown = set(params) - set(PAPER_CASE_PARAMETERS)
-    if unknown:
-        raise SettingsError(
-            f"unknown case parameters {sorted(unknown)}; run_paper_case understands "
-            f"{', '.join(PAPER_CASE_PARAMETERS)}"
-        )
-    duration = float(params.pop("duration", 10.0))
-    transient = float(params.pop("transient", TRANSIENT))
-    mass_scale = 1.0 + float(params.pop("mass_error", 0.0))
-    scenario = paper_scenario(horizon=duration + 1.0, mass_scale=mass_scale, **params)
+    kwargs, run = case_parameters(
+        case, paper_scenario, run={"duration": 10.0, "transient": TRANSIENT},
+        runner="run_paper_case",
+    )  # fmt: skip
+    duration, transient = run["duration"], run["transient"]
+    scenario = paper_scenario(duration=duration + 1.0, **kwargs)
     result = scenario.run(scenario.robust(), duration=duration)
     row = summary(result, scenario.robot, transient=transient)
     return {

@@ -26,7 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from lumptrack.control.controllers import TrackingGains, nominal_diagonal_A_e
+from lumptrack._compat import _UNSET, deprecated
+from lumptrack.control.controllers import (
+    RobustTrackingController,
+    TrackingGains,
+    nominal_diagonal_A_e,
+)
 from lumptrack.control.estimator import EstimatorGains
 from lumptrack.errors import SettingsError
 from lumptrack.model.robots import Robot
@@ -68,6 +73,17 @@ class ArmScenario:
     tracking_gains: TrackingGains
     Ts: float
 
+    def robust(self, *, name: str = "robust") -> RobustTrackingController:
+        """The robust controller with the scenario's settings."""
+        return RobustTrackingController(
+            self.robot,
+            A_e=self.A_e,
+            estimator_gains=self.estimator_gains,
+            tracking_gains=self.tracking_gains,
+            Ts=self.Ts,
+            name=name,
+        )
+
 
 def torque_scale(robot: Robot, q: np.ndarray | None = None) -> np.ndarray:
     """Per-joint torque scale ``|G(q)| + diag M(q) · 10 rad/s²`` of the nominal model [N·m]."""
@@ -82,7 +98,7 @@ def torque_scale(robot: Robot, q: np.ndarray | None = None) -> np.ndarray:
 def arm_tracking_scenario(
     robot: Robot,
     *,
-    mass_error: float = 0.2,
+    mass_scale: float = 1.2,
     lam: float = 400.0,
     omega_c: float = 10.0,
     Ts: float = 1e-3,
@@ -91,12 +107,13 @@ def arm_tracking_scenario(
     reference: str = "sinusoid",
     duration: float = 60.0,
     friction_scale: float = 1.0,
+    mass_error=_UNSET,
 ) -> ArmScenario:
     """The standard joint-space tracking experiment for any arm (see module docstring).
 
     Args:
         robot: The nominal robot.
-        mass_error: True masses and inertias are ``1 + mass_error`` times the nominal.
+        mass_scale: True masses and inertias relative to the nominal (1.2: 20 % heavier).
         lam: Estimator gain λ [rad/s], all joints.
         omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c).
         Ts: Control period [s].
@@ -105,7 +122,12 @@ def arm_tracking_scenario(
         reference: ``"sinusoid"`` or ``"duffing"`` (see module docstring).
         duration: Horizon the Duffing reference is built for [s].
         friction_scale: Factor on every friction coefficient of the true plant (≥ 0).
+        mass_error: Deprecated: ``mass_scale = 1 + mass_error``.
     """
+    if mass_error is not _UNSET:
+        deprecated("arm_tracking_scenario(mass_error=e) is now arm_tracking_scenario("
+                   "mass_scale=1 + e)")  # fmt: skip
+        mass_scale = 1.0 + float(mass_error)
     if reference not in REFERENCES:
         raise SettingsError(f"reference must be one of {REFERENCES}, got {reference!r}")
     if not (np.isfinite(friction_scale) and friction_scale >= 0):
@@ -126,7 +148,7 @@ def arm_tracking_scenario(
     disturbance = SinusoidalDisturbance(amplitude=0.5 * scale, frequency=1.0, phase=phases)
     plant = Plant(
         robot,
-        model=perturbed_model(robot, mass_scale=1.0 + mass_error),
+        model=perturbed_model(robot, mass_scale=mass_scale),
         friction=friction,
         disturbance=disturbance,
         substeps=substeps,

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import csv
+import inspect
 import math
 import os
 import sys
@@ -33,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lumptrack._compat import _UNSET
 from lumptrack.errors import SettingsError
 from lumptrack.sim.io import atomic_write, read_json, write_json
 
@@ -147,17 +149,39 @@ def grid_cases(
 
 # -- the default runner ----------------------------------------------------------------------
 
-SCENARIO_PARAMETERS = (
-    "mass_error",
-    "friction_scale",
-    "lam",
-    "omega_c",
-    "Ts",
-    "substeps",
-    "amplitude",
-    "reference",
-)
-RUN_PARAMETERS = ("duration", "transient")
+
+def case_parameters(
+    case: Case, scenario: Callable, *, run: Mapping[str, float], runner: str
+) -> tuple[dict, dict[str, float]]:
+    """Split a case's parameters into the scenario's keywords and the run's settings.
+
+    The scenario's keyword-only parameters are what a case may set, besides the run's own
+    (``run``, with their defaults); both runners of this package take their case
+    parameters this way, so what a case understands is read off the scenario itself.
+
+    Args:
+        case: The case.
+        scenario: The scenario function (e.g. ``arm_tracking_scenario``).
+        run: The run's settings and their defaults (``duration``, ``transient``).
+        runner: The runner's name, for messages.
+
+    Raises:
+        SettingsError: An unknown parameter (the message lists the known ones).
+    """
+    accepted = [
+        name
+        for name, p in inspect.signature(scenario).parameters.items()
+        if p.kind is inspect.Parameter.KEYWORD_ONLY and name not in run
+        and p.default is not _UNSET  # an old name kept for one release
+    ]  # fmt: skip
+    unknown = set(case.params) - set(accepted) - set(run)
+    if unknown:
+        raise SettingsError(
+            f"unknown case parameters {sorted(unknown)}; {runner} understands "
+            f"{', '.join([*accepted, *run])}"
+        )
+    settings = {k: float(case.params.get(k, default)) for k, default in run.items()}
+    return {k: v for k, v in case.params.items() if k in accepted}, settings
 
 
 @cache
@@ -170,7 +194,7 @@ def _robot(name: str):
 def run_arm_case(case: Case) -> dict[str, float]:
     """Run :func:`~lumptrack.studies.scenarios.arm_tracking_scenario` for one case.
 
-    Parameters understood: those of ``arm_tracking_scenario`` (``mass_error``,
+    Parameters understood: those of ``arm_tracking_scenario`` (``mass_scale``,
     ``friction_scale``, ``lam``, ``omega_c``, ``Ts``, ``substeps``, ``amplitude``,
     ``reference``) and ``duration`` [s] (default 3) and ``transient`` [s] (default 1) of
     the run.
@@ -183,31 +207,18 @@ def run_arm_case(case: Case) -> dict[str, float]:
         SettingsError: An unknown parameter (the message lists the known ones).
         SimulationDivergedError: The run diverged.
     """
-    from lumptrack.control.controllers import RobustTrackingController
     from lumptrack.sim.metrics import tracking_metrics
     from lumptrack.sim.simulate import simulate
     from lumptrack.studies.scenarios import arm_tracking_scenario
 
-    params = case.params
-    unknown = set(params) - set(SCENARIO_PARAMETERS) - set(RUN_PARAMETERS)
-    if unknown:
-        raise SettingsError(
-            f"unknown case parameters {sorted(unknown)}; run_arm_case understands "
-            f"{', '.join(SCENARIO_PARAMETERS + RUN_PARAMETERS)}"
-        )
-    duration = float(params.get("duration", 3.0))
-    transient = float(params.get("transient", 1.0))
+    kwargs, run = case_parameters(
+        case, arm_tracking_scenario, run={"duration": 3.0, "transient": 1.0},
+        runner="run_arm_case",
+    )  # fmt: skip
+    duration, transient = run["duration"], run["transient"]
     robot = _robot(case.robot)
-    scenario_kwargs = {k: params[k] for k in SCENARIO_PARAMETERS if k in params}
-    sc = arm_tracking_scenario(robot, duration=duration, **scenario_kwargs)
-    controller = RobustTrackingController(
-        robot,
-        A_e=sc.A_e,
-        estimator_gains=sc.estimator_gains,
-        tracking_gains=sc.tracking_gains,
-        Ts=sc.Ts,
-    )
-    result = simulate(sc.plant, controller, sc.reference, duration=duration, Ts=sc.Ts)
+    sc = arm_tracking_scenario(robot, duration=duration, **kwargs)
+    result = simulate(sc.plant, sc.robust(), sc.reference, duration=duration)
     m = tracking_metrics(result, robot, transient=transient)
     return {
         "rms_joint_error": float(m.rms_joint_error.max()),
