@@ -212,7 +212,10 @@ def peer_setup(name: str):
         return single_run_setup("rr")  # the paper scenario takes one substep
     robot = load_robot(name)
     sc = arm_tracking_scenario(robot, substeps=1, Ts=TS)
-    ctrl = RobustTrackingController(robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, TS)
+    ctrl = RobustTrackingController(
+        robot, A_e=sc.A_e, estimator_gains=sc.estimator_gains,
+        tracking_gains=sc.tracking_gains, Ts=TS,
+    )  # fmt: skip
     return robot, sc.plant, ctrl, sc.reference, None
 
 

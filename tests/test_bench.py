@@ -17,8 +17,20 @@ def test_bench_short_prints_every_figure(capsys, monkeypatch):
     spec.loader.exec_module(bench)
     bench.main(["--short"])
     out = capsys.readouterr().out
-    for title in ("single run", "controller update", "late slowdown", "Monte Carlo", "cost per"):
+    for title in (
+        "versus MuJoCo", "single run", "controller update", "late slowdown", "Monte Carlo",
+        "cost per",
+    ):  # fmt: skip
         assert f"== {title}" in out
+    peer = re.findall(
+        r"^\s+(rr|ur5)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)$", out, re.M
+    )
+    assert [row[0] for row in peer] == ["rr", "ur5"]
+    for _, ours, mujoco, ratio, floor, to_floor in peer:
+        ours, mujoco, ratio, floor, to_floor = map(float, (ours, mujoco, ratio, floor, to_floor))
+        assert np.isclose(ratio, ours / mujoco, rtol=0.02, atol=0.01)
+        assert np.isclose(to_floor, ours / floor, rtol=0.02, atol=0.01)
+        assert to_floor > 1.0  # lumptrack makes the floor's four aba calls and more
     single = re.findall(
         r"^\s+(rr|ur5|panda)\s+(\d+)\s+(\d+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)$",
         out, re.M,
@@ -34,3 +46,28 @@ def test_bench_short_prints_every_figure(capsys, monkeypatch):
     assert len(throughput) == 6 and all(float(x) > 0 for x in throughput)
     scaling = re.findall(r"^\s+(\d+)\s+[\d.]+\s+[\d.]+\s+([\d.]+) \|", out, re.M)
     assert [int(n) for n, _ in scaling] == [2, 5]
+
+
+def test_mujoco_peer_is_the_same_arm():
+    """The peer loop's MuJoCo model has lumptrack's dynamics: its q̈ is Pinocchio's ABA."""
+    import mujoco
+    import pinocchio as pin
+
+    spec = importlib.util.spec_from_file_location("bench_peer", BENCH)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    rng = np.random.default_rng(4)
+    for name in ("rr", "ur5"):
+        robot = bench.load_robot(name)
+        model = bench.mujoco_model(robot)
+        data = mujoco.MjData(model)
+        assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+        assert model.opt.timestep == bench.TS
+        pin_data = robot.model.createData()
+        for _ in range(3):
+            q = robot.home() + rng.uniform(-0.3, 0.3, robot.nv)
+            v, tau = rng.normal(size=robot.nv), rng.normal(size=robot.nv)
+            data.qpos[:], data.qvel[:], data.qfrc_applied[:] = q, v, tau
+            mujoco.mj_forward(model, data)
+            expected = pin.aba(robot.model, pin_data, q, v, tau)
+            assert np.allclose(data.qacc, expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
