@@ -450,14 +450,21 @@ def robust_update(E, Z, y, q_r, v_r, a_r, tau_applied, P, C, A_e, A_e_inv, layou
 # The velocity-sized buffer ``F`` ``(·, B·nv)`` holds, from row 0 on, the plant workspace
 # ``S``, the estimator workspace, the law parameters, the estimator coefficients (15 rows),
 # A_e and A_e⁻¹ (``nv`` rows each, ``(B, nv, nv)`` in C order), the torque limits, the
-# substep [s] (in column 0) and the divergence speed (column 0 of the last row); ``G``
-# ``(4, B·nq)`` holds the configuration workspace and the estimator's configurations.
+# rows of :data:`F_SCRATCH`, the substep [s] (in column 0) and the divergence speed
+# (column 0 of the last row); ``G`` ``(G_ROWS, B·nq)`` holds the configuration workspace,
+# the estimator's configurations and the reference configuration of the period.
 # Header of the int buffer (then the :func:`joint_layout`, ``(nv, 2)``):
 ARMS, JOINTS, COORDINATES, SUBSTEPS, PERIODS, CHUNK, F_ROWS = 0, 1, 2, 3, 4, 5, 6
 F_ADDRESS, G_ADDRESS, R_ADDRESS, D_ADDRESS = 7, 8, 9, 10
 HEADER = 11
-# Rows of the records ``R`` ``(RECORD_ROWS, N + 1, W)``, ``W = B·nq ≥ B·nv`` (velocity-
-# sized rows use the first ``B·nv`` columns; the references have N rows of use).
+# Scratch rows of ``F`` (offsets from the first) and of ``G``: the period's command,
+# applied torque and reference velocity and acceleration; its reference configuration.
+COMMAND_ROW, APPLIED_ROW, V_REF_ROW, A_REF_ROW = 0, 1, 2, 3
+F_SCRATCH = 4
+Q_REF_ROW, G_ROWS = 4, 5
+# Rows of the records ``R`` ``(RECORD_ROWS, B, N + 1, nq)``: arm-major, so that each arm's
+# record is one block (velocity-sized records use the first ``nv`` columns; the references
+# have N rows of use).
 R_Q, R_V, R_TAU, R_COMMAND, R_QDD, R_V_HAT, R_ETA_HAT, R_Q_REF, R_V_REF, R_A_REF = range(10)
 RECORD_ROWS = 10
 # What :func:`loop_begin` and :func:`loop_period` return.
@@ -484,8 +491,9 @@ class LoopBuffers:
     Attributes:
         F: Velocity-sized buffer (see above).
         G: Configuration-sized buffer.
-        R: Records ``(RECORD_ROWS, N + 1, B·nq)``; row ``k`` of ``R_Q`` and ``R_V`` is the
-            state at ``t_k``, rows ``R_Q_REF`` … the reference, to be filled by the caller.
+        R: Records ``(RECORD_ROWS, B, N + 1, nq)``; row ``k`` of ``R_Q`` and ``R_V`` is
+            the state at ``t_k``, rows ``R_Q_REF`` … the reference, to be filled by the
+            caller (and row 0 of ``R_Q`` and ``R_V``).
         D: τ_d at the stage times of ``chunk`` periods, period ``k`` in row ``k % chunk``,
             ``(chunk, 3 substeps, B·nv)``, to be filled by the caller.
         stage_inputs: ``(q_s, v_s, τ_total)``, views of the buffers to call ``aba`` with.
@@ -500,10 +508,11 @@ class LoopBuffers:
         scalars = np.zeros((2, bv))
         scalars[:, 0] = h, speed
         blocks = [S, np.zeros((ESTIMATOR_ROWS, bv)), law, C.reshape(15, bv)]
-        blocks += [A_e.reshape(nv, bv), A_e_inv.reshape(nv, bv), limits.reshape(1, bv), scalars]
+        blocks += [A_e.reshape(nv, bv), A_e_inv.reshape(nv, bv), limits.reshape(1, bv)]
+        blocks += [np.zeros((F_SCRATCH, bv)), scalars]
         self.F = np.ascontiguousarray(np.concatenate(blocks), dtype=float)
-        self.G = np.zeros((4, bq))
-        self.R = np.empty((RECORD_ROWS, periods + 1, bq))
+        self.G = np.zeros((G_ROWS, bq))
+        self.R = np.empty((RECORD_ROWS, B, periods + 1, nq))
         self.D = np.zeros((chunk, 3 * substeps, bv))
         header = [B, nv, nq, substeps, periods, chunk, self.F.shape[0]]
         header += [x.ctypes.data for x in (self.F, self.G, self.R, self.D)]
@@ -515,7 +524,7 @@ class LoopBuffers:
     def estimator(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the estimator workspace and its configurations ``(ẑ1, last y)``."""
         o = BASE + 3 * int(self._I[SUBSTEPS])
-        return self.F[o : o + ESTIMATOR_ROWS].copy(), self.G[2:].copy()
+        return self.F[o : o + ESTIMATOR_ROWS].copy(), self.G[2:4].copy()
 
 
 @intrinsic
@@ -538,19 +547,35 @@ def _int_pointer(typingctx, address):
 def _loop_arrays(address):
     """Views ``(F, G, R, D, layout, header)`` of a :class:`LoopBuffers`."""
     head = numba.carray(_int_pointer(address), (HEADER,))
-    bv, bq = head[ARMS] * head[JOINTS], head[ARMS] * head[COORDINATES]
-    F = numba.carray(_float_pointer(head[F_ADDRESS]), (head[F_ROWS], bv))
-    G = numba.carray(_float_pointer(head[G_ADDRESS]), (4, bq))
-    R = numba.carray(_float_pointer(head[R_ADDRESS]), (RECORD_ROWS, head[PERIODS] + 1, bq))
-    D = numba.carray(_float_pointer(head[D_ADDRESS]), (head[CHUNK], 3 * head[SUBSTEPS], bv))
-    layout = numba.carray(_int_pointer(address + 8 * HEADER), (head[JOINTS], 2))
+    B, nv, nq = head[ARMS], head[JOINTS], head[COORDINATES]
+    F = numba.carray(_float_pointer(head[F_ADDRESS]), (head[F_ROWS], B * nv))
+    G = numba.carray(_float_pointer(head[G_ADDRESS]), (G_ROWS, B * nq))
+    R = numba.carray(_float_pointer(head[R_ADDRESS]), (RECORD_ROWS, B, head[PERIODS] + 1, nq))
+    D = numba.carray(_float_pointer(head[D_ADDRESS]), (head[CHUNK], 3 * head[SUBSTEPS], B * nv))
+    layout = numba.carray(_int_pointer(address + 8 * HEADER), (nv, 2))
     return F, G, R, D, layout, head
 
 
 @_jit
+def _gather(R, row, k, x, width):
+    """``x`` (all arms, flat) ← ``R[row, b, k, :width]`` of every arm ``b``."""
+    for b in range(R.shape[1]):
+        for i in range(width):
+            x[b * width + i] = R[row, b, k, i]
+
+
+@_jit
+def _scatter(x, R, row, k, width):
+    """``R[row, b, k, :width]`` of every arm ``b`` ← ``x`` (all arms, flat)."""
+    for b in range(R.shape[1]):
+        for i in range(width):
+            R[row, b, k, i] = x[b * width + i]
+
+
+@_jit
 def _begin(F, G, R, D, layout, head, k):
-    B, nv = head[ARMS], head[JOINTS]
-    bv, bq = B * nv, B * head[COORDINATES]
+    B, nv, nq = head[ARMS], head[JOINTS], head[COORDINATES]
+    bv = B * nv
     o = BASE + 3 * head[SUBSTEPS]
     S, E = F[:o], F[o : o + ESTIMATOR_ROWS]
     o += ESTIMATOR_ROWS
@@ -561,19 +586,22 @@ def _begin(F, G, R, D, layout, head, k):
     A_e = F[o : o + nv].reshape((B, nv, nv))
     A_e_inv = F[o + nv : o + 2 * nv].reshape((B, nv, nv))
     limits = F[o + 2 * nv]
-    y = R[R_Q, k, :bq]
-    command = R[R_COMMAND, k, :bv]
-    previous = R[R_TAU, k - 1, :bv] if k > 0 else R[R_TAU, k, :bv]  # unread at k = 0
+    o += 2 * nv + 1
+    command, applied = F[o + COMMAND_ROW], F[o + APPLIED_ROW]
+    v_ref, a_ref, q_ref = F[o + V_REF_ROW], F[o + A_REF_ROW], G[Q_REF_ROW]
+    y = G[Q]  # the period's start state, where the last period (or the caller) left it
+    _gather(R, R_Q_REF, k, q_ref, nq)
+    _gather(R, R_V_REF, k, v_ref, nv)
+    _gather(R, R_A_REF, k, a_ref, nv)
     robust_update(
-        E, G[2:], y, R[R_Q_REF, k, :bq], R[R_V_REF, k, :bv], R[R_A_REF, k, :bv], previous,
-        law, C, A_e, A_e_inv, layout, k == 0, command,
+        E, G[2:4], y, q_ref, v_ref, a_ref, applied, law, C, A_e, A_e_inv, layout, k == 0,
+        command,
     )  # fmt: skip
-    for i in range(bv):
-        R[R_V_HAT, k, i] = E[Z2, i]
-        R[R_ETA_HAT, k, i] = E[ETA, i]
-    finite = rk4_begin(
-        S, G[:2], y, R[R_V, k, :bv], command, limits, D[k % D.shape[0]], R[R_TAU, k, :bv]
-    )
+    _scatter(command, R, R_COMMAND, k, nv)
+    _scatter(E[Z2], R, R_V_HAT, k, nv)
+    _scatter(E[ETA], R, R_ETA_HAT, k, nv)
+    finite = rk4_begin(S, G[:2], y, S[V], command, limits, D[k % D.shape[0]], applied)
+    _scatter(applied, R, R_TAU, k, nv)
     return LOOP_OK if finite else LOOP_BAD_COMMAND
 
 
@@ -581,8 +609,11 @@ def _begin(F, G, R, D, layout, head, k):
 def loop_begin(address, k):
     """Period ``k``'s controller update (recorded), then :func:`rk4_begin`.
 
+    The state at ``t_k`` is read from the plant workspace, where the last period left it
+    (before the first period the caller puts ``q0`` and ``v0`` there).
+
     Args:
-        address: :attr:`LoopBuffers.address`; row ``k`` of the state records is filled.
+        address: :attr:`LoopBuffers.address`.
         k: Period index.
 
     Returns:
@@ -601,7 +632,7 @@ def loop_stage(address, a, s):
 
 @_jit
 def loop_period(address, a, k):
-    """Finish period ``k`` (:func:`rk4_finish` into the records), then begin ``k + 1``.
+    """Finish period ``k`` (:func:`rk4_finish`, recorded), then begin ``k + 1``.
 
     Period ``k + 1`` is begun (:func:`loop_begin`) unless it is the end of the run or
     the first of a new chunk of disturbance samples; the caller begins those.
@@ -616,11 +647,14 @@ def loop_period(address, a, k):
         fast) or ``LOOP_BAD_COMMAND`` (period ``k + 1``'s command is not finite).
     """
     F, G, R, D, layout, head = _loop_arrays(address)
-    bv, bq = head[ARMS] * head[JOINTS], head[ARMS] * head[COORDINATES]
+    nv, nq = head[JOINTS], head[COORDINATES]
+    S = F[: BASE + 3 * head[SUBSTEPS]]
     sane = rk4_finish(
-        F[: BASE + 3 * head[SUBSTEPS]], G[:2], a, 4 * head[SUBSTEPS] - 1, F[-2, 0], layout,
-        R[R_Q, k + 1, :bq], R[R_V, k + 1, :bv], R[R_QDD, k, :bv], F[-1, 0],
-    )  # fmt: skip
+        S, G[:2], a, 4 * head[SUBSTEPS] - 1, F[-2, 0], layout, G[Q], S[V], S[A0], F[-1, 0]
+    )
+    _scatter(G[Q], R, R_Q, k + 1, nq)
+    _scatter(S[V], R, R_V, k + 1, nv)
+    _scatter(S[A0], R, R_QDD, k, nv)
     if not sane:
         return LOOP_BAD_STATE
     following = k + 1

@@ -36,16 +36,18 @@ Dynamics = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 @dataclass(frozen=True)
 class LoopRecords:
-    """What the loop recorded, time-major: row ``k`` holds every arm at ``t_k``.
+    """What the loop recorded, arm-major: ``x[b, k]`` is arm ``b`` at ``t_k``.
+
+    The arrays are views of one block (an arm's are contiguous unless ``nv < nq``).
 
     Attributes:
-        q: Configuration, ``(N, B·nq)``.
-        v: Velocity [rad/s], ``(N, B·nv)``.
-        tau: Applied (saturated) torque [N·m], ``(N, B·nv)``.
-        command: Torque command [N·m], ``(N, B·nv)``.
-        qdd: Acceleration at the sample [rad/s²], ``(N, B·nv)``.
-        v_hat: ẑ2 [rad/s], ``(N, B·nv)``.
-        eta_hat: η̂ [rad/s²], ``(N, B·nv)``.
+        q: Configuration, ``(B, N, nq)``.
+        v: Velocity [rad/s], ``(B, N, nv)``.
+        tau: Applied (saturated) torque [N·m], ``(B, N, nv)``.
+        command: Torque command [N·m], ``(B, N, nv)``.
+        qdd: Acceleration at the sample [rad/s²], ``(B, N, nv)``.
+        v_hat: ẑ2 [rad/s], ``(B, N, nv)``.
+        eta_hat: η̂ [rad/s²], ``(B, N, nv)``.
         estimator: Final estimator workspace (:data:`lumptrack._kernels.ESTIMATOR_ROWS`
             rows) and configurations ``(ẑ1, last y)``.
     """
@@ -82,7 +84,7 @@ def run_robust_loop(
     plants: Sequence[Plant],
     t: np.ndarray,
     Ts: float,
-    references: tuple[np.ndarray, np.ndarray, np.ndarray],
+    references: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
     q0: np.ndarray,
     v0: np.ndarray,
     dynamics_at: Callable[[float], Dynamics],
@@ -96,7 +98,7 @@ def run_robust_loop(
         plants: The true plant of each arm, same robot and substeps.
         t: Sample times [s], ``(N,)``.
         Ts: Control period [s] (the controllers' own).
-        references: ``(q_r, q̇_r, q̈_r)`` of all arms, ``(N, B·nq)``, ``(N, B·nv)``.
+        references: ``(q_r, q̇_r, q̈_r)`` of each arm, ``(N, nq)``, ``(N, nv)``, ``(N, nv)``.
         q0: Initial configurations, ``(B·nq,)``.
         v0: Initial velocities [rad/s], ``(B·nv,)``.
         dynamics_at: Time [s] → ``(q, v, τ) → q̈`` of all arms with the true models in
@@ -118,7 +120,7 @@ def run_robust_loop(
         np.concatenate([p.stepper.friction_sharpness for p in plants], axis=1),
         substeps,
     )
-    bq, bv = B * nq, B * nv
+    bv = B * nv
     loop = kernels.LoopBuffers(
         S,
         np.concatenate([law_parameters(c) for c in controllers], axis=1),
@@ -135,11 +137,13 @@ def run_robust_loop(
     )
     qs, vs, total = loop.stage_inputs
     R, D, address = loop.R, loop.D, loop.address
-    R[kernels.R_Q, 0], R[kernels.R_V, 0, :bv] = q0, v0
-    for row, values in zip(
-        (kernels.R_Q_REF, kernels.R_V_REF, kernels.R_A_REF), references, strict=True
-    ):
-        R[row, :n, : values.shape[1]] = values
+    R[kernels.R_Q, :, 0], R[kernels.R_V, :, 0, :nv] = q0.reshape(B, nq), v0.reshape(B, nv)
+    loop.G[kernels.Q], loop.F[kernels.V] = q0, v0  # where the first period starts
+    for b, arm in enumerate(references):
+        for row, values in zip(
+            (kernels.R_Q_REF, kernels.R_V_REF, kernels.R_A_REF), arm, strict=True
+        ):
+            R[row, b, :n, : values.shape[1]] = values
     switches = sorted({c.time for p in plants for c in p.changes if c.time > 0.0})
     switch_periods = sorted({int(np.searchsorted(t, time, side="left")) for time in switches})
     report_every = max(1, n // 50) if progress is not None else n
@@ -167,14 +171,14 @@ def run_robust_loop(
             )
             status = kernels.loop_begin(address, k)
             if status != kernels.LOOP_OK:
-                _diverged(status, k, t, Ts, R, bq, bv)
+                _diverged(status, k, t, Ts, R, nv)
         if not isinstance(dynamics, AbaDynamics):
             for k in range(k, stop):  # noqa: B020 (k is the loop's period counter)
                 for s in stages:
                     kernels.loop_stage(address, dynamics(qs, vs, total), s)
                 status = kernels.loop_period(address, dynamics(qs, vs, total), k)
                 if status != kernels.LOOP_OK:
-                    _diverged(status, k, t, Ts, R, bq, bv, finishing=True)
+                    _diverged(status, k, t, Ts, R, nv, finishing=True)
         elif substeps == 1:  # pin.aba and the compiled code, nothing else
             model, data = dynamics.model, dynamics.data
             for k in range(k, stop):  # noqa: B020
@@ -183,7 +187,7 @@ def run_robust_loop(
                 stage(address, aba(model, data, qs, vs, total, convention), 2)
                 status = finish(address, aba(model, data, qs, vs, total, convention), k)
                 if status != kernels.LOOP_OK:
-                    _diverged(status, k, t, Ts, R, bq, bv, finishing=True)
+                    _diverged(status, k, t, Ts, R, nv, finishing=True)
         else:
             model, data = dynamics.model, dynamics.data
             for k in range(k, stop):  # noqa: B020
@@ -191,24 +195,25 @@ def run_robust_loop(
                     stage(address, aba(model, data, qs, vs, total, convention), s)
                 status = finish(address, aba(model, data, qs, vs, total, convention), k)
                 if status != kernels.LOOP_OK:
-                    _diverged(status, k, t, Ts, R, bq, bv, finishing=True)
+                    _diverged(status, k, t, Ts, R, nv, finishing=True)
         k = stop
         if progress is not None and k < n and k % report_every == 0:
             progress(k / n)
     if progress is not None:
         progress(1.0)
-    rows = [R[kernels.R_Q, :n]] + [R[row, :n, :bv] for row in range(1, kernels.R_Q_REF)]
-    Q, V, TAU, CMD, QDD, VHAT, EHAT = (np.ascontiguousarray(x) for x in rows)
-    return LoopRecords(Q, V, TAU, CMD, QDD, VHAT, EHAT, loop.estimator)
+    rows = [R[kernels.R_Q, :, :n]] + [R[row, :, :n, :nv] for row in range(1, kernels.R_Q_REF)]
+    return LoopRecords(*rows, loop.estimator)
 
 
-def _diverged(status, k, t, Ts, R, bq, bv, *, finishing=False):
+def _diverged(status, k, t, Ts, R, nv, *, finishing=False):
     """Raise :class:`Diverged` for what a loop kernel reported at period ``k``.
 
     ``finishing``: the status is :func:`lumptrack._kernels.loop_period`'s, whose bad
     command is that of the next period.
     """
     if status == kernels.LOOP_BAD_STATE:
-        raise Diverged("state", t[k] + Ts, R[kernels.R_Q, k, :bq], R[kernels.R_V, k + 1, :bv], t[k])
+        q, v = R[kernels.R_Q, :, k].ravel(), R[kernels.R_V, :, k + 1, :nv].ravel()
+        raise Diverged("state", t[k] + Ts, q, v, t[k])
     j = k + 1 if finishing else k
-    raise Diverged("command", t[j], R[kernels.R_Q, j, :bq], R[kernels.R_COMMAND, j, :bv], t[j])
+    q, command = R[kernels.R_Q, :, j].ravel(), R[kernels.R_COMMAND, :, j, :nv].ravel()
+    raise Diverged("command", t[j], q, command, t[j])

@@ -182,7 +182,6 @@ def simulate_batch(
     _check_cases(cases)
     Ts = run_period(cases[0].controller, Ts)
     t = sample_times(duration, Ts)
-    n = t.size
     runs = []
     for c in cases:  # a loop, not a comprehension: its frame would shift the warnings' caller
         runs.append(prepare_run(c.plant, c.controller, c.reference, t=t, Ts=Ts, q0=c.q0,
@@ -190,8 +189,7 @@ def simulate_batch(
     plants = [c.plant for c in cases]
     ctrls = [c.controller for c in cases]
 
-    # every case's arrays stacked along one axis: case i holds entries i·nv … (i+1)·nv
-    references = tuple(np.concatenate([r.references[j] for r in runs], axis=1) for j in range(3))
+    # every case's state stacked along one axis: case i holds entries i·nv … (i+1)·nv
     q = np.concatenate([r.q0 for r in runs])
     v = np.concatenate([r.v0 for r in runs])
     forests: dict[tuple[int, ...], ForestDynamics] = {}
@@ -204,13 +202,15 @@ def simulate_batch(
         return forests[key].dynamics
 
     try:
-        records = run_robust_loop(ctrls, plants, t, Ts, references, q, v, forest_at, progress)
+        records = run_robust_loop(
+            ctrls, plants, t, Ts, [r.references for r in runs], q, v, forest_at, progress
+        )
     except Diverged as bad:
         what = "the controller's torque command" if bad.what == "command" else "the joint velocity"
         _batch_diverged(cases, bad.time, _per_case(bad.q_last, B), _per_case(bad.values, B),
                         what, model_time=bad.model_time)  # fmt: skip
     Q, V, TAU, CMD, QDD, VHAT, EHAT = (
-        np.ascontiguousarray(x.reshape(n, B, -1).transpose(1, 0, 2))
+        x if nv == nq else np.ascontiguousarray(x)  # an arm's rows are then strided
         for x in (records.q, records.v, records.tau, records.command, records.qdd,
                   records.v_hat, records.eta_hat)
     )  # fmt: skip

@@ -292,7 +292,7 @@ def _robust_run(plant, controller, t, Ts, references, q, v, progress):
     """
     try:
         records = run_robust_loop(
-            [controller], [plant], t, Ts, references, q, v,
+            [controller], [plant], t, Ts, [references], q, v,
             lambda time: plant._dynamics[id(plant.model_at(time))], progress,
         )  # fmt: skip
     except Diverged as bad:
@@ -300,11 +300,14 @@ def _robust_run(plant, controller, t, Ts, references, q, v, progress):
         raise_diverged(plant, controller, bad.time, bad.q_last, bad.values, what,
                   model_time=bad.model_time)  # fmt: skip
     estimates, positions = records.estimator
-    controller.load_state(estimates, positions, records.command[-1])
+    controller.load_state(estimates, positions, records.command[0, -1])
     info = run_info(plant.nv)
-    arrays = (records.q, records.v, records.tau, records.command, records.qdd, records.v_hat,
-              records.eta_hat)  # fmt: skip
-    return arrays, records.q.copy(), info
+    arrays = tuple(
+        np.ascontiguousarray(x[0])
+        for x in (records.q, records.v, records.tau, records.command, records.qdd,
+                  records.v_hat, records.eta_hat)
+    )  # fmt: skip
+    return arrays, arrays[0].copy(), info
 
 
 def _general_loop(plant, controller, t, Ts, references, q, v, progress, *, sensor):
