@@ -24,6 +24,7 @@ import argparse
 import multiprocessing
 import os
 import re
+import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -263,6 +264,7 @@ def bench_late_slowdown(duration: float, window: float) -> None:
     first = np.interp(window, t, w) - w[0]
     last = w[-1] - np.interp(duration - window, t, w)
     print(f"first {first:.3f} s, last {last:.3f} s of CPU time: ratio {last / first:.2f}")
+    FIGURES["late"] = last / first
     print("(a ratio near 1 means no slowdown; see tests/test_lean_loop.py for the subnormal case)")
 
 
@@ -284,6 +286,7 @@ def bench_update(names, calls: int, repeats: int) -> None:
 
         wall = best_of(repeats, loop)
         print(f"{name:>8} n = {robot.nv:>2}: {wall / calls * 1e6:6.2f} us/call")
+        FIGURES[f"update/{robot.nv}"] = wall / calls * 1e6
 
 
 # -- Monte Carlo -------------------------------------------------------------------------------
@@ -442,6 +445,12 @@ def bench_scaling(sizes, duration: float, repeats: int, batch: int) -> None:
                 warm=True,  # short measurements: the first after another workload is slow
             )
             per = 1e6 / periods
+            FIGURES[f"chain/{n}"] = (
+                wall * per,
+                floor * per,
+                bwall * per / batch,
+                bfloor * per / batch,
+            )
             print(
                 f"{n:>3} {wall * per:>10.1f} {floor * per:>9.1f} {wall / floor:>6.2f} | "
                 f"{bwall * per / batch:>13.2f} {bfloor * per / batch:>9.2f} {bwall / bfloor:>6.2f}"
@@ -460,34 +469,43 @@ TABLE_END = "<!-- bench.py --readme: end -->"
 
 
 def readme_table(repeats: int, load: str) -> str:
-    """The README's performance table from :data:`FIGURES` (what this run measured)."""
+    """The README's performance figures from :data:`FIGURES` (what this run measured)."""
     rows = [
-        f"Measured by `benchmarks/bench.py --repeats {repeats} --readme README.md` (best of "
-        f"{repeats}, CPU µs per 1 ms period, 20 s runs; machine load {load}).",
+        f"Measured by one `benchmarks/bench.py --repeats {repeats} --readme README.md` run "
+        f"(best of {repeats}; machine load {load}). CPU µs per 1 ms period of 20 s runs.",
         "",
-        "| 20 s run, Ts = 1 ms | RK4 steps / period | lumptrack `simulate` µs | MuJoCo "
-        "`mj_step` + lumptrack `update` µs | ratio (target ≤ 0.7) | four-`pin.aba` floor µs "
-        "| ratio to floor (target) |",
+        "| 20 s run, Ts = 1 ms | RK4 steps / period | lumptrack `simulate` | MuJoCo `mj_step` + "
+        "lumptrack `update` | ratio (target ≤ 0.7) | four-`pin.aba` floor | ratio to floor "
+        "(target) |",
         "|---|---|---|---|---|---|---|",
     ]
     titles = {"rr": "RR paper scenario (`paper_scenario()`)", "ur5": "UR5, `arm_tracking_scenario`"}
     for name, target in (("rr", 2.0), ("ur5", 1.5)):
-        if f"peer/{name}" not in FIGURES:
-            continue
-        ours, peer, floor = FIGURES[f"peer/{name}"]
-        rows.append(
-            f"| {titles[name]} | 1 | {ours:.2f} | {peer:.2f} | {ours / peer:.2f}× | "
-            f"{floor:.2f} | {ours / floor:.2f}× (≤ {target:g}×) |"
-        )
-    for name, (substeps, ours, floor) in (
-        (key.split("/")[1], value) for key, value in FIGURES.items() if key.startswith("single/")
-    ):
-        if name == "rr" or substeps == 1:
-            continue  # in the rows above
+        if f"peer/{name}" in FIGURES:
+            ours, peer, floor = FIGURES[f"peer/{name}"]
+            rows.append(
+                f"| {titles[name]} | 1 | {ours:.2f} | {peer:.2f} | {ours / peer:.2f}× | "
+                f"{floor:.2f} | {ours / floor:.2f}× (≤ {target:g}×) |"
+            )
+    singles = [(k.split("/")[1], v) for k, v in FIGURES.items() if k.startswith("single/")]
+    for name, (substeps, ours, floor) in singles:
+        if substeps == 1:
+            continue  # the rows above
         label = {"ur5": "UR5", "panda": "Panda (n = 7)"}.get(name, name)
         rows.append(
             f"| {label}, `arm_tracking_scenario` | {substeps} | {ours:.2f} | — | — | "
-            f"{floor * 1.0:.2f} (4 × {substeps} aba) | {ours / floor:.2f}× |"
+            f"{floor:.2f} ({4 * substeps} `aba`) | {ours / floor:.2f}× |"
+        )
+    updates = [(int(k.split("/")[1]), v) for k, v in FIGURES.items() if k.startswith("update/")]
+    if updates or "late" in FIGURES:
+        rows.append("")
+    if updates:
+        each = ", ".join(f"{us:.1f} µs for n = {n}" for n, us in updates)
+        rows.append(f"Controller `update` alone (estimator + law, one compiled call): {each}.")
+    if "late" in FIGURES:
+        rows.append(
+            f"Late slowdown: the last 10 s of a 60 s RR run cost {FIGURES['late']:.2f}× its "
+            "first 10 s."
         )
     if "mc/batched, 2 workers" in FIGURES:
         rows += [
@@ -498,12 +516,30 @@ def readme_table(repeats: int, load: str) -> str:
         ]
         for key, value in FIGURES.items():
             if key.startswith("mc/") and key not in ("mc/floor", "mc/cpu"):
-                target = " (target ≥ 700)" if key == "mc/batched, 2 workers" else ""
-                rows.append(f"| {key[3:]} | {value:.0f}{target} |")
+                label = key[3:]
+                if label == "batched, 2 workers":
+                    rows.append(f"| **{label}** (target ≥ 700) | **{value:.0f}** |")
+                else:
+                    rows.append(f"| {label} | {value:.0f} |")
         rows.append(f"| batched, 1 process, per CPU s | {FIGURES['mc/cpu']:.0f} |")
         rows.append(
             f"| floor: the batch's `aba` calls alone, per CPU s | {FIGURES['mc/floor']:.0f} |"
         )
+    chains = [(int(k.split("/")[1]), v) for k, v in FIGURES.items() if k.startswith("chain/")]
+    if chains:
+        rows += [
+            "",
+            "Cost per period on a hanging n-joint chain (2 s runs, two RK4 steps per period; "
+            "single run, and a batch of 16 per case; CPU µs):",
+            "",
+            "| n | single | floor | ratio | batch / case | floor | ratio |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for n, (single, floor, batch, bfloor) in chains:
+            rows.append(
+                f"| {n} | {single:.1f} | {floor:.1f} | {single / floor:.2f} | {batch:.2f} | "
+                f"{bfloor:.2f} | {batch / bfloor:.2f} |"
+            )
     return "\n".join(rows)
 
 
@@ -535,7 +571,11 @@ def main(argv=None) -> None:
         duration, repeats, runs, seq, mc, late, window = 20.0, args.repeats, 64, 8, 20.0, 60.0, 10.0
         sizes, scale_duration, scale_batch, calls = (2, 5, 10, 20, 35, 50), 2.0, 16, 2000
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-    print(f"pinocchio {pin.__version__}, numpy {np.__version__}; best of {repeats}; load {load}")
+    blas = os.environ.get("OPENBLAS_NUM_THREADS", "default")
+    print(
+        f"pinocchio {pin.__version__}, numpy {np.__version__}; best of {repeats}; load {load}; "
+        f"OPENBLAS_NUM_THREADS={blas}"
+    )
     warm_up()
     sections = {
         "peer": lambda: bench_peer(("rr", "ur5"), duration, repeats),
@@ -554,4 +594,11 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
+    if "OPENBLAS_NUM_THREADS" not in os.environ:
+        # One BLAS thread per process: the loop is sequential and the Monte Carlo scales
+        # over processes; a threaded OpenBLAS spins its threads on the estimator's 3×3
+        # matrix exponentials (building a controller took 10 ms instead of 1 ms on this
+        # shared machine). Set before numpy loads, so the script restarts itself.
+        os.execve(sys.executable, [sys.executable, *sys.argv],
+                  {**os.environ, "OPENBLAS_NUM_THREADS": "1"})  # fmt: skip
     main()
