@@ -5,6 +5,8 @@ And the compiled loop that both use for the robust law against the general loop 
 ``plant.step``'s kernels one by one.
 """
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -239,3 +241,49 @@ def test_a_diverging_case_is_named():
     cases[1] = BatchCase(cases[1].plant, wild, cases[1].reference)
     with pytest.raises(SimulationDivergedError, match="batch case 1"):
         simulate_batch(cases, duration=2.0, Ts=1e-3)
+
+
+def test_compiled_loop_bits_do_not_depend_on_where_python_steps_in():
+    """Chunk boundaries (every 1000 periods), progress reports and a switch of the true
+    model are where the compiled loop returns to Python; none of them changes a bit, and
+    over 2.5 s (three chunks) it still gives the general loop's bits."""
+    case = _rr_cases()[0]
+    r = case.plant.robot
+    payload = ModelChange(1.2345, perturbed_model(r, mass_scale=1.3))
+    plant = dataclasses.replace(case.plant, changes=(payload,))
+    runs = []
+    for sensor, progress in ((None, None), (None, lambda f: None), (ExactSensor(), None)):
+        runs.append(
+            simulate(
+                plant,
+                case.controller,
+                case.reference,
+                duration=2.5,
+                Ts=1e-3,
+                v0=case.v0,
+                sensor=sensor,
+                progress=progress,
+            )  # fmt: skip
+        )
+    for other in runs[1:]:
+        for name in FIELDS:
+            assert np.array_equal(getattr(runs[0], name), getattr(other, name)), name
+
+
+def test_compiled_and_general_loops_report_the_same_divergence():
+    case = _rr_cases()[1]
+    wild = RobustTrackingController(
+        case.plant.robot,
+        A_e=0.02 * case.controller.A_e,
+        estimator_gains=EstimatorGains(400.0),
+        tracking_gains=TrackingGains.from_bandwidth(10.0),
+        Ts=1e-3,
+    )
+    errors = []
+    for sensor in (None, ExactSensor()):
+        with pytest.raises(SimulationDivergedError) as caught:
+            simulate(case.plant, wild, case.reference, duration=2.0, Ts=1e-3, sensor=sensor)
+        errors.append(caught.value)
+    assert errors[0].time == errors[1].time
+    assert errors[0].joint == errors[1].joint
+    assert str(errors[0]) == str(errors[1])

@@ -1,15 +1,18 @@
 """The robust controller's closed loop on the compiled kernels, for one arm or a batch.
 
-:func:`~lumptrack.sim.simulate.simulate` runs this loop when the controller is the robust
-law (:class:`~lumptrack.control.controllers.RobustTrackingController`) and the sensor is exact,
-the common case; :func:`~lumptrack.sim.batch.simulate_batch` runs it for ``B`` cases at once.
-Each period makes one kernel call for the law (estimator, anti-peaking, A_e⁻¹), one to
-saturate the command and start the RK4 period, one between consecutive ``aba`` calls
-and one to finish and check the period; the interpreter runs nothing else but the loop.
-The kernels are those the controller's ``update`` and the plant's ``step`` call, so the
-general loop of :func:`~lumptrack.sim.simulate.simulate` gives the same bits (tested).
+:func:`~lumptrack.sim.simulate.simulate` runs this loop when the controller, the plant and
+the sensor declare that it may (the robust law, lumptrack's plant, an exact sensor);
+:func:`~lumptrack.sim.batch.simulate_batch` runs it for ``B`` cases at once. A period is
+its ``aba`` calls and one kernel call after each: the RK4 stages, then one call that
+finishes the period, checks and records it, and runs the next period's controller update
+and the start of its RK4 step (:mod:`lumptrack._kernels`, "the robust closed loop").
+Python runs only every :data:`DISTURBANCE_CHUNK` periods, at a progress report or at a
+switch of the true model. The kernels are those the controller's ``update`` and the
+plant's ``step`` call, so the general loop of :func:`~lumptrack.sim.simulate.simulate`
+gives the same bits (tested).
 
-Arrays of all arms are stacked along one axis (see :mod:`lumptrack._kernels`).
+Arrays of all arms are stacked along one axis (see :mod:`lumptrack._kernels`); the
+records are arm-major, one block per case.
 """
 
 from __future__ import annotations
