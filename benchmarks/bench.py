@@ -183,18 +183,29 @@ def mujoco_model(robot, Ts: float = TS):
     return model
 
 
-def mujoco_loop(robot, ctrl, reference, q0, periods: int):
-    """The loop a user writes around MuJoCo with lumptrack's controller: a function."""
+def mujoco_loop(robot, ctrl, reference, q0, periods: int, *, with_reference: bool = False):
+    """The loop a user writes around MuJoCo with lumptrack's controller: a function.
+
+    With ``with_reference`` the function also evaluates the reference on the sample grid
+    and builds the samples (work ``simulate`` does inside its own figure); otherwise they
+    are made once, before any timing.
+    """
     import mujoco
 
     model = mujoco_model(robot)
     data = mujoco.MjData(model)
-    q_r, v_r, a_r = reference.evaluate(np.arange(periods) * TS)
-    samples = [ReferenceSample(q_r[k], v_r[k], a_r[k]) for k in range(periods)]
-    start = q_r[0] if q0 is None else q0
+    times = np.arange(periods) * TS
+
+    def reference_samples():
+        q_r, v_r, a_r = reference.evaluate(times)
+        return [ReferenceSample(q_r[k], v_r[k], a_r[k]) for k in range(periods)]
+
+    prepared = reference_samples()
+    start = prepared[0].q if q0 is None else q0
     step = mujoco.mj_step
 
     def loop():
+        samples = reference_samples() if with_reference else prepared
         mujoco.mj_resetData(model, data)
         data.qpos[:] = start
         ctrl.reset()
@@ -223,6 +234,7 @@ def peer_setup(name: str):
 def bench_peer(names, duration: float, repeats: int) -> None:
     print(f"\n== versus MuJoCo: {duration:g} s runs at Ts = 1 ms, one RK4 step per period ==")
     print("target: lumptrack <= 0.7x the MuJoCo loop; <= 2x the four-aba floor (RR), 1.5x (UR5)")
+    print("(MuJoCo+ref: the MuJoCo loop also evaluating the reference, as simulate does)")
     try:
         import mujoco
     except ImportError:
@@ -230,7 +242,7 @@ def bench_peer(names, duration: float, repeats: int) -> None:
         mujoco = None
     print(
         f"{'robot':>8} {'lumptrack us':>12} {'MuJoCo us':>10} {'ratio':>6} {'floor us':>9} "
-        f"{'ratio':>6}  (CPU per period)"
+        f"{'ratio':>6} {'MuJoCo+ref':>10} {'ratio':>6}  (CPU per period)"
     )
     periods = int(round(duration / TS))
     for name in names:
@@ -242,13 +254,14 @@ def bench_peer(names, duration: float, repeats: int) -> None:
         ]
         if mujoco is not None:
             runs.append(mujoco_loop(robot, ctrl, ref, q0, periods))
-        times = best_of(repeats, *runs)
-        ours, floor = times[0] / periods * 1e6, times[1] / periods * 1e6
-        peer = times[2] / periods * 1e6 if mujoco is not None else float("nan")
-        FIGURES[f"peer/{name}"] = (ours, peer, floor)
+            runs.append(mujoco_loop(robot, ctrl, ref, q0, periods, with_reference=True))
+        times = [x / periods * 1e6 for x in best_of(repeats, *runs)]
+        ours, floor = times[:2]
+        peer, peer_ref = times[2:] if mujoco is not None else (float("nan"), float("nan"))
+        FIGURES[f"peer/{name}"] = (ours, peer, floor, peer_ref)
         print(
             f"{name:>8} {ours:>12.2f} {peer:>10.2f} {ours / peer:>6.2f} {floor:>9.2f} "
-            f"{ours / floor:>6.2f}"
+            f"{ours / floor:>6.2f} {peer_ref:>10.2f} {ours / peer_ref:>6.2f}"
         )
 
 
@@ -476,16 +489,17 @@ def readme_table(repeats: int, load: str) -> str:
         "",
         "| 20 s run, Ts = 1 ms | RK4 steps / period | lumptrack `simulate` | MuJoCo `mj_step` + "
         "lumptrack `update` | ratio (target ≤ 0.7) | four-`pin.aba` floor | ratio to floor "
-        "(target) |",
-        "|---|---|---|---|---|---|---|",
+        "(target) | MuJoCo loop + `reference.evaluate` | ratio |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     titles = {"rr": "RR paper scenario (`paper_scenario()`)", "ur5": "UR5, `arm_tracking_scenario`"}
     for name, target in (("rr", 2.0), ("ur5", 1.5)):
         if f"peer/{name}" in FIGURES:
-            ours, peer, floor = FIGURES[f"peer/{name}"]
+            ours, peer, floor, peer_ref = FIGURES[f"peer/{name}"]
             rows.append(
                 f"| {titles[name]} | 1 | {ours:.2f} | {peer:.2f} | {ours / peer:.2f}× | "
-                f"{floor:.2f} | {ours / floor:.2f}× (≤ {target:g}×) |"
+                f"{floor:.2f} | {ours / floor:.2f}× (≤ {target:g}×) | {peer_ref:.2f} | "
+                f"{ours / peer_ref:.2f}× |"
             )
     singles = [(k.split("/")[1], v) for k, v in FIGURES.items() if k.startswith("single/")]
     for name, (substeps, ours, floor) in singles:
@@ -494,7 +508,7 @@ def readme_table(repeats: int, load: str) -> str:
         label = {"ur5": "UR5", "panda": "Panda (n = 7)"}.get(name, name)
         rows.append(
             f"| {label}, `arm_tracking_scenario` | {substeps} | {ours:.2f} | — | — | "
-            f"{floor:.2f} ({4 * substeps} `aba`) | {ours / floor:.2f}× |"
+            f"{floor:.2f} ({4 * substeps} `aba`) | {ours / floor:.2f}× | — | — |"
         )
     updates = [(int(k.split("/")[1]), v) for k, v in FIGURES.items() if k.startswith("update/")]
     if updates or "late" in FIGURES:

@@ -22,15 +22,15 @@ def test_bench_short_prints_every_figure(capsys, monkeypatch):
         "cost per",
     ):  # fmt: skip
         assert f"== {title}" in out
-    peer = re.findall(
-        r"^\s+(rr|ur5)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)$", out, re.M
-    )
+    number = r"\s+([\d.]+)"
+    peer = re.findall(r"^\s+(rr|ur5)" + 7 * number + "$", out, re.M)
     assert [row[0] for row in peer] == ["rr", "ur5"]
-    for _, ours, mujoco, ratio, floor, to_floor in peer:
-        ours, mujoco, ratio, floor, to_floor = map(float, (ours, mujoco, ratio, floor, to_floor))
+    for row in peer:
+        ours, mujoco, ratio, floor, to_floor, with_ref, ratio_ref = map(float, row[1:])
         assert np.isclose(ratio, ours / mujoco, rtol=0.02, atol=0.01)
         assert np.isclose(to_floor, ours / floor, rtol=0.02, atol=0.01)
-        assert to_floor > 1.0  # lumptrack makes the floor's four aba calls and more
+        assert np.isclose(ratio_ref, ours / with_ref, rtol=0.02, atol=0.01)
+        assert min(ours, mujoco, floor, with_ref) > 0.0  # figures, not timing claims
     single = re.findall(
         r"^\s+(rr|ur5|panda)\s+(\d+)\s+(\d+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)$",
         out, re.M,

@@ -180,7 +180,7 @@ def run_robust_loop(
                 for s in stages:
                     kernels.loop_stage(address, dynamics(qs, vs, total), s)
                 status = kernels.loop_period(address, dynamics(qs, vs, total), k)
-                if status != kernels.LOOP_OK:
+                if status:  # not LOOP_OK (0)
                     _diverged(status, k, t, Ts, R, nv, finishing=True)
         elif substeps == 1:  # pin.aba and the compiled code, nothing else
             model, data = dynamics.model, dynamics.data
@@ -189,7 +189,7 @@ def run_robust_loop(
                 stage(address, aba(model, data, qs, vs, total, convention), 1)
                 stage(address, aba(model, data, qs, vs, total, convention), 2)
                 status = finish(address, aba(model, data, qs, vs, total, convention), k)
-                if status != kernels.LOOP_OK:
+                if status:  # not LOOP_OK (0)
                     _diverged(status, k, t, Ts, R, nv, finishing=True)
         else:
             model, data = dynamics.model, dynamics.data
@@ -197,7 +197,7 @@ def run_robust_loop(
                 for s in stages:
                     stage(address, aba(model, data, qs, vs, total, convention), s)
                 status = finish(address, aba(model, data, qs, vs, total, convention), k)
-                if status != kernels.LOOP_OK:
+                if status:  # not LOOP_OK (0)
                     _diverged(status, k, t, Ts, R, nv, finishing=True)
         k = stop
         if progress is not None and k < n and k % report_every == 0:
