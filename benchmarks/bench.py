@@ -33,9 +33,11 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from lumptrack import _kernels as kernels
 from lumptrack.control.controllers import ReferenceSample, RobustTrackingController
 from lumptrack.model.robots import load_robot
 from lumptrack.references.trajectories import SinusoidalJointReference
+from lumptrack.sim._robust_loop import prepare_loop
 from lumptrack.sim.batch import BatchCase, ForestDynamics, simulate_batch
 from lumptrack.sim.disturbances import SinusoidalDisturbance
 from lumptrack.sim.friction import JointFriction
@@ -262,6 +264,58 @@ def bench_peer(names, duration: float, repeats: int) -> None:
         print(
             f"{name:>8} {ours:>12.2f} {peer:>10.2f} {ours / peer:>6.2f} {floor:>9.2f} "
             f"{ours / floor:>6.2f} {peer_ref:>10.2f} {ours / peer_ref:>6.2f}"
+        )
+
+
+def kernel_calls(plant, ctrl, ref, q0, periods: int):
+    """A function making the compiled loop's kernel calls of ``periods`` periods, no ``aba``.
+
+    The same buffers and calls as the loop (three RK4 stages and the period's end), with
+    a fixed zero acceleration standing in for the one ``pin.aba`` leaves.
+    """
+    t = np.arange(periods) * TS
+    refs = ref.evaluate(t)
+    q = refs[0][0] if q0 is None else q0
+    loop = prepare_loop([ctrl], [plant], t, TS, [refs], q, np.zeros(plant.nv))
+    address = loop.address  # the kernels read q̈ from loop.acceleration: zeros
+    stage = kernels.compiled(kernels.loop_stage, address, 0)
+    finish = kernels.compiled(kernels.loop_period, address, 0)
+
+    def calls(loop=loop):  # the buffers live as long as this function
+        kernels.loop_begin(address, 0)
+        for k in range(periods):
+            stage(address, 0)
+            stage(address, 1)
+            stage(address, 2)
+            finish(address, k)
+
+    return calls
+
+
+def bench_breakdown(names, duration: float, repeats: int) -> None:
+    print(f"\n== where a period goes: {duration:g} s runs, one RK4 step per period ==")
+    print("(each part timed alone, in turns; rest = simulate minus the parts: checks, the")
+    print(" result arrays, the disturbance samples and the loop's own Python)")
+    print(
+        f"{'robot':>8} {'simulate':>9} {'4 aba':>7} {'kernels':>8} {'reference':>10} "
+        f"{'rest':>6}  (CPU us per period)"
+    )
+    periods = int(round(duration / TS))
+    for name in names:
+        robot, plant, ctrl, ref, q0 = peer_setup(name)
+        times = np.arange(periods) * TS
+        parts = best_of(
+            repeats,
+            lambda: simulate(plant, ctrl, ref, duration=duration, Ts=TS, q0=q0),  # noqa: B023
+            aba_floor(plant.model, robot.home(), periods * 4),
+            kernel_calls(plant, ctrl, ref, q0, periods),
+            lambda: ref.evaluate(times),  # noqa: B023
+        )
+        total, floor, calls, reference = (x / periods * 1e6 for x in parts)
+        rest = total - floor - calls - reference
+        FIGURES[f"breakdown/{name}"] = (total, floor, calls, reference, rest)
+        print(
+            f"{name:>8} {total:>9.2f} {floor:>7.2f} {calls:>8.2f} {reference:>10.2f} {rest:>6.2f}"
         )
 
 
@@ -501,6 +555,7 @@ def readme_table(repeats: int, load: str) -> str:
                 f"{floor:.2f} | {ours / floor:.2f}× (≤ {target:g}×) | {peer_ref:.2f} | "
                 f"{ours / peer_ref:.2f}× |"
             )
+    breakdown = [(k.split("/")[1], v) for k, v in FIGURES.items() if k.startswith("breakdown/")]
     singles = [(k.split("/")[1], v) for k, v in FIGURES.items() if k.startswith("single/")]
     for name, (substeps, ours, floor) in singles:
         if substeps == 1:
@@ -510,6 +565,23 @@ def readme_table(repeats: int, load: str) -> str:
             f"| {label}, `arm_tracking_scenario` | {substeps} | {ours:.2f} | — | — | "
             f"{floor:.2f} ({4 * substeps} `aba`) | {ours / floor:.2f}× | — | — |"
         )
+    if breakdown:
+        rows += [
+            "",
+            "Where a period of `simulate` goes (each part timed alone, in turns, CPU µs; the "
+            "kernel calls are the loop's own, with a fixed acceleration in place of "
+            "`pin.aba`'s; the rest is the checks, the result arrays, the disturbance samples "
+            "and the loop's own Python):",
+            "",
+            "| 20 s run, one RK4 step | `simulate` | four `pin.aba` | kernel calls | "
+            "`reference.evaluate` | rest |",
+            "|---|---|---|---|---|---|",
+        ]
+        for name, (total, floor, calls, reference, rest) in breakdown:
+            rows.append(
+                f"| {titles.get(name, name)} | {total:.2f} | {floor:.2f} | {calls:.2f} | "
+                f"{reference:.2f} | {rest:.2f} |"
+            )
     updates = [(int(k.split("/")[1]), v) for k, v in FIGURES.items() if k.startswith("update/")]
     if updates or "late" in FIGURES:
         rows.append("")
@@ -573,10 +645,8 @@ def main(argv=None) -> None:
     parser.add_argument("--short", action="store_true", help="short horizons, for a quick look")
     parser.add_argument("--repeats", type=int, default=3, help="best of this many")
     parser.add_argument("--readme", type=Path, help="rewrite the performance table of this file")
-    parser.add_argument(
-        "--only", choices=("peer", "single", "update", "late", "mc", "scaling"), nargs="*",
-        help="run only these sections",
-    )  # fmt: skip
+    names = ("peer", "breakdown", "single", "update", "late", "mc", "scaling")
+    parser.add_argument("--only", choices=names, nargs="*", help="run only these sections")
     args = parser.parse_args(argv)
     if args.short:
         duration, repeats, runs, seq, mc, late, window = 0.2, 1, 4, 1, 0.2, 0.5, 0.1
@@ -593,6 +663,7 @@ def main(argv=None) -> None:
     warm_up()
     sections = {
         "peer": lambda: bench_peer(("rr", "ur5"), duration, repeats),
+        "breakdown": lambda: bench_breakdown(("rr", "ur5"), duration, repeats),
         "single": lambda: bench_single(("rr", "ur5", "panda"), duration, repeats),
         "update": lambda: bench_update(("rr", "ur5", "panda"), calls, repeats),
         "late": lambda: bench_late_slowdown(late, window),

@@ -18,8 +18,8 @@ def test_bench_short_prints_every_figure(capsys, monkeypatch):
     bench.main(["--short"])
     out = capsys.readouterr().out
     for title in (
-        "versus MuJoCo", "single run", "controller update", "late slowdown", "Monte Carlo",
-        "cost per",
+        "versus MuJoCo", "where a period goes", "single run", "controller update",
+        "late slowdown", "Monte Carlo", "cost per",
     ):  # fmt: skip
         assert f"== {title}" in out
     number = r"\s+([\d.]+)"
@@ -42,6 +42,11 @@ def test_bench_short_prints_every_figure(capsys, monkeypatch):
         per, rtf, floor, ratio = map(float, (per, rtf, floor, ratio))
         assert np.isclose(rtf, 1e3 / per, rtol=0.05)  # RTF = Ts / cost per period
         assert np.isclose(ratio, per / floor, rtol=0.05)  # the ratio is of the printed figures
+    breakdown = re.findall(r"^\s+(rr|ur5)" + 5 * r"\s+(-?[\d.]+)" + "$", out, re.M)
+    assert [row[0] for row in breakdown] == ["rr", "ur5"]
+    for row in breakdown:
+        total, floor, calls, reference, rest = map(float, row[1:])
+        assert np.isclose(rest, total - floor - calls - reference, atol=0.02)
     throughput = re.findall(r":\s+([\d.]+) simulated s / (?:wall|CPU) s", out)
     assert len(throughput) == 6 and all(float(x) > 0 for x in throughput)
     scaling = re.findall(r"^\s+(\d+)\s+[\d.]+\s+[\d.]+\s+([\d.]+) \|", out, re.M)

@@ -446,6 +446,8 @@ def robust_update(E, Z, y, q_r, v_r, a_r, tau_applied, P, C, A_e, A_e_inv, layou
 # through one address: :class:`LoopBuffers` keeps them alive, and the header of its int
 # buffer holds their sizes and addresses; a kernel makes views of them that count no
 # references (``numba.carray``), then runs the same kernels as ``update`` and ``step``.
+# Even the stage's acceleration is read at an address: where ``aba`` leaves it (the
+# ``ddq`` of the Pinocchio data), so no array passes from Python per call.
 #
 # The velocity-sized buffer ``F`` ``(·, B·nv)`` holds, from row 0 on, the plant workspace
 # ``S``, the estimator workspace, the law parameters, the estimator coefficients (15 rows),
@@ -455,8 +457,8 @@ def robust_update(E, Z, y, q_r, v_r, a_r, tau_applied, P, C, A_e, A_e_inv, layou
 # the estimator's configurations and the reference configuration of the period.
 # Header of the int buffer (then the :func:`joint_layout`, ``(nv, 2)``):
 ARMS, JOINTS, COORDINATES, SUBSTEPS, PERIODS, CHUNK, F_ROWS = 0, 1, 2, 3, 4, 5, 6
-F_ADDRESS, G_ADDRESS, R_ADDRESS, D_ADDRESS = 7, 8, 9, 10
-HEADER = 11
+F_ADDRESS, G_ADDRESS, R_ADDRESS, D_ADDRESS, ACCELERATION_ADDRESS = 7, 8, 9, 10, 11
+HEADER = 12
 # Scratch rows of ``F`` (offsets from the first) and of ``G``: the period's command,
 # applied torque and reference velocity and acceleration; its reference configuration.
 COMMAND_ROW, APPLIED_ROW, V_REF_ROW, A_REF_ROW = 0, 1, 2, 3
@@ -497,6 +499,8 @@ class LoopBuffers:
         D: τ_d at the stage times of ``chunk`` periods, period ``k`` in row ``k % chunk``,
             ``(chunk, 3 substeps, B·nv)``, to be filled by the caller.
         stage_inputs: ``(q_s, v_s, τ_total)``, views of the buffers to call ``aba`` with.
+        acceleration: ``(B·nv,)``, where the kernels read q̈ of a stage unless
+            :meth:`read_acceleration_from` points them elsewhere.
         address: What the loop kernels take. Valid while this object lives; the arrays
             must not be replaced.
     """
@@ -514,11 +518,26 @@ class LoopBuffers:
         self.G = np.zeros((G_ROWS, bq))
         self.R = np.empty((RECORD_ROWS, B, periods + 1, nq))
         self.D = np.zeros((chunk, 3 * substeps, bv))
+        self.acceleration = np.zeros(bv)
+        self._source = self.acceleration
         header = [B, nv, nq, substeps, periods, chunk, self.F.shape[0]]
-        header += [x.ctypes.data for x in (self.F, self.G, self.R, self.D)]
+        header += [x.ctypes.data for x in (self.F, self.G, self.R, self.D, self.acceleration)]
         self._I = np.array(header + list(layout.ravel()), dtype=np.int64)
         self.address = self._I.ctypes.data
         self.stage_inputs = self.G[QS], self.F[VS], self.F[TOTAL]
+
+    def read_acceleration_from(self, source: np.ndarray) -> None:
+        """Have the kernels read each stage's q̈ from ``source``, ``(B·nv,)`` float64.
+
+        ``source`` is kept alive here; its memory must not move (the ``ddq`` of a
+        Pinocchio data, where ``pin.aba`` writes its result, or :attr:`acceleration`).
+        """
+        if source.dtype != np.float64 or source.shape != self.acceleration.shape:
+            raise ValueError(f"acceleration source must be {self.acceleration.shape} float64")
+        if not source.flags.c_contiguous:
+            raise ValueError("acceleration source must be contiguous")
+        self._source = source
+        self._I[ACCELERATION_ADDRESS] = source.ctypes.data
 
     @property
     def estimator(self) -> tuple[np.ndarray, np.ndarray]:
@@ -554,6 +573,12 @@ def _loop_arrays(address):
     D = numba.carray(_float_pointer(head[D_ADDRESS]), (head[CHUNK], 3 * head[SUBSTEPS], B * nv))
     layout = numba.carray(_int_pointer(address + 8 * HEADER), (nv, 2))
     return F, G, R, D, layout, head
+
+
+@_jit
+def _acceleration(head):
+    """The stage's q̈, where :meth:`LoopBuffers.read_acceleration_from` says."""
+    return numba.carray(_float_pointer(head[ACCELERATION_ADDRESS]), (head[ARMS] * head[JOINTS],))
 
 
 @_jit
@@ -624,22 +649,23 @@ def loop_begin(address, k):
 
 
 @_jit
-def loop_stage(address, a, s):
+def loop_stage(address, s):
     """:func:`rk4_stage` ``s`` (not the last) on the buffers at ``address``."""
     F, G, R, D, layout, head = _loop_arrays(address)
+    a = _acceleration(head)
     rk4_stage(F[: BASE + 3 * head[SUBSTEPS]], G[:2], a, s, F[-2, 0], layout)
 
 
 @_jit
-def loop_period(address, a, k):
+def loop_period(address, k):
     """Finish period ``k`` (:func:`rk4_finish`, recorded), then begin ``k + 1``.
 
     Period ``k + 1`` is begun (:func:`loop_begin`) unless it is the end of the run or
     the first of a new chunk of disturbance samples; the caller begins those.
 
     Args:
-        address: :attr:`LoopBuffers.address`.
-        a: q̈ [rad/s²] at the last stage's inputs, ``(B·nv,)``.
+        address: :attr:`LoopBuffers.address` (the last stage's q̈ at its acceleration
+            source).
         k: Period index.
 
     Returns:
@@ -648,6 +674,7 @@ def loop_period(address, a, k):
     """
     F, G, R, D, layout, head = _loop_arrays(address)
     nv, nq = head[JOINTS], head[COORDINATES]
+    a = _acceleration(head)
     S = F[: BASE + 3 * head[SUBSTEPS]]
     sane = rk4_finish(
         S, G[:2], a, 4 * head[SUBSTEPS] - 1, F[-2, 0], layout, G[Q], S[V], S[A0], F[-1, 0]

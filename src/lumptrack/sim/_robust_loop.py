@@ -114,6 +114,95 @@ def run_robust_loop(
     Raises:
         Diverged: A command was not finite, or a state was not finite or too fast.
     """
+    loop = prepare_loop(controllers, plants, t, Ts, references, q0, v0)
+    n, nv, substeps = t.size, v0.size // len(plants), plants[0].substeps
+    qs, vs, total = loop.stage_inputs
+    R, D, address = loop.R, loop.D, loop.address
+    switches = sorted({c.time for p in plants for c in p.changes if c.time > 0.0})
+    switch_periods = sorted({int(np.searchsorted(t, time, side="left")) for time in switches})
+    report_every = max(1, n // 50) if progress is not None else n
+    stages = range(4 * substeps - 1)
+    aba, convention = pin.aba, ABA_CONVENTION
+    dynamics = dynamics_at(t[0])
+    stage = kernels.compiled(kernels.loop_stage, address, 0)
+    finish = kernels.compiled(kernels.loop_period, address, 0)
+    acceleration = loop.acceleration
+    if progress is not None:
+        progress(0.0)
+    k = 0
+    while k < n:
+        stop = min(n, (k // DISTURBANCE_CHUNK + 1) * DISTURBANCE_CHUNK)
+        stop = min(stop, (k // report_every + 1) * report_every)
+        while switch_periods and switch_periods[0] <= k:
+            switch_periods.pop(0)
+            dynamics = dynamics_at(t[k])
+        if switch_periods:
+            stop = min(stop, switch_periods[0])
+        direct = isinstance(dynamics, AbaDynamics)  # pin.aba leaves q̈ in data.ddq
+        loop.read_acceleration_from(dynamics.data.ddq if direct else acceleration)
+        if k % DISTURBANCE_CHUNK == 0:  # a new chunk: the loop begins its first period here
+            times = t[k : k + DISTURBANCE_CHUNK]
+            D[: times.size] = np.concatenate(
+                [p.disturbance_at_stages(times, Ts) for p in plants], 2
+            )
+            status = kernels.loop_begin(address, k)
+            if status != kernels.LOOP_OK:
+                _diverged(status, k, t, Ts, R, nv)
+        if not direct:
+            for k in range(k, stop):  # noqa: B020 (k is the loop's period counter)
+                for s in stages:
+                    acceleration[:] = dynamics(qs, vs, total)
+                    stage(address, s)
+                acceleration[:] = dynamics(qs, vs, total)
+                status = finish(address, k)
+                if status:  # not LOOP_OK (0)
+                    _diverged(status, k, t, Ts, R, nv, finishing=True)
+        elif substeps == 1:  # pin.aba and the compiled code, nothing else
+            model, data = dynamics.model, dynamics.data
+            for k in range(k, stop):  # noqa: B020
+                aba(model, data, qs, vs, total, convention)
+                stage(address, 0)
+                aba(model, data, qs, vs, total, convention)
+                stage(address, 1)
+                aba(model, data, qs, vs, total, convention)
+                stage(address, 2)
+                aba(model, data, qs, vs, total, convention)
+                status = finish(address, k)
+                if status:  # not LOOP_OK (0)
+                    _diverged(status, k, t, Ts, R, nv, finishing=True)
+        else:
+            model, data = dynamics.model, dynamics.data
+            for k in range(k, stop):  # noqa: B020
+                for s in stages:
+                    aba(model, data, qs, vs, total, convention)
+                    stage(address, s)
+                aba(model, data, qs, vs, total, convention)
+                status = finish(address, k)
+                if status:  # not LOOP_OK (0)
+                    _diverged(status, k, t, Ts, R, nv, finishing=True)
+        k = stop
+        if progress is not None and k < n and k % report_every == 0:
+            progress(k / n)
+    if progress is not None:
+        progress(1.0)
+    rows = [R[kernels.R_Q, :, :n]] + [R[row, :, :n, :nv] for row in range(1, kernels.R_Q_REF)]
+    return LoopRecords(*rows, loop.estimator)
+
+
+def prepare_loop(
+    controllers: Sequence[RobustTrackingController],
+    plants: Sequence[Plant],
+    t: np.ndarray,
+    Ts: float,
+    references: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    q0: np.ndarray,
+    v0: np.ndarray,
+) -> kernels.LoopBuffers:
+    """The :class:`~lumptrack._kernels.LoopBuffers` of :func:`run_robust_loop`, loaded.
+
+    Settings, references and the initial state are in place; the disturbance samples
+    are not (the loop fills them a chunk at a time). Arguments as :func:`run_robust_loop`.
+    """
     B, n = len(plants), t.size
     nq, nv = q0.size // B, v0.size // B
     substeps = plants[0].substeps
@@ -123,7 +212,6 @@ def run_robust_loop(
         np.concatenate([p.stepper.friction_sharpness for p in plants], axis=1),
         substeps,
     )
-    bv = B * nv
     loop = kernels.LoopBuffers(
         S,
         np.concatenate([law_parameters(c) for c in controllers], axis=1),
@@ -138,8 +226,7 @@ def run_robust_loop(
         n,
         DISTURBANCE_CHUNK,
     )
-    qs, vs, total = loop.stage_inputs
-    R, D, address = loop.R, loop.D, loop.address
+    R = loop.R
     R[kernels.R_Q, :, 0], R[kernels.R_V, :, 0, :nv] = q0.reshape(B, nq), v0.reshape(B, nv)
     loop.G[kernels.Q], loop.F[kernels.V] = q0, v0  # where the first period starts
     for b, arm in enumerate(references):
@@ -147,65 +234,7 @@ def run_robust_loop(
             (kernels.R_Q_REF, kernels.R_V_REF, kernels.R_A_REF), arm, strict=True
         ):
             R[row, b, :n, : values.shape[1]] = values
-    switches = sorted({c.time for p in plants for c in p.changes if c.time > 0.0})
-    switch_periods = sorted({int(np.searchsorted(t, time, side="left")) for time in switches})
-    report_every = max(1, n // 50) if progress is not None else n
-    stages = range(4 * substeps - 1)
-    aba, convention = pin.aba, ABA_CONVENTION
-    dynamics = dynamics_at(t[0])
-    a = np.empty(bv)  # of the type pin.aba returns
-    stage = kernels.compiled(kernels.loop_stage, address, a, 0)
-    finish = kernels.compiled(kernels.loop_period, address, a, 0)
-    if progress is not None:
-        progress(0.0)
-    k = 0
-    while k < n:
-        stop = min(n, (k // DISTURBANCE_CHUNK + 1) * DISTURBANCE_CHUNK)
-        stop = min(stop, (k // report_every + 1) * report_every)
-        while switch_periods and switch_periods[0] <= k:
-            switch_periods.pop(0)
-            dynamics = dynamics_at(t[k])
-        if switch_periods:
-            stop = min(stop, switch_periods[0])
-        if k % DISTURBANCE_CHUNK == 0:  # a new chunk: the loop begins its first period here
-            times = t[k : k + DISTURBANCE_CHUNK]
-            D[: times.size] = np.concatenate(
-                [p.disturbance_at_stages(times, Ts) for p in plants], 2
-            )
-            status = kernels.loop_begin(address, k)
-            if status != kernels.LOOP_OK:
-                _diverged(status, k, t, Ts, R, nv)
-        if not isinstance(dynamics, AbaDynamics):
-            for k in range(k, stop):  # noqa: B020 (k is the loop's period counter)
-                for s in stages:
-                    kernels.loop_stage(address, dynamics(qs, vs, total), s)
-                status = kernels.loop_period(address, dynamics(qs, vs, total), k)
-                if status:  # not LOOP_OK (0)
-                    _diverged(status, k, t, Ts, R, nv, finishing=True)
-        elif substeps == 1:  # pin.aba and the compiled code, nothing else
-            model, data = dynamics.model, dynamics.data
-            for k in range(k, stop):  # noqa: B020
-                stage(address, aba(model, data, qs, vs, total, convention), 0)
-                stage(address, aba(model, data, qs, vs, total, convention), 1)
-                stage(address, aba(model, data, qs, vs, total, convention), 2)
-                status = finish(address, aba(model, data, qs, vs, total, convention), k)
-                if status:  # not LOOP_OK (0)
-                    _diverged(status, k, t, Ts, R, nv, finishing=True)
-        else:
-            model, data = dynamics.model, dynamics.data
-            for k in range(k, stop):  # noqa: B020
-                for s in stages:
-                    stage(address, aba(model, data, qs, vs, total, convention), s)
-                status = finish(address, aba(model, data, qs, vs, total, convention), k)
-                if status:  # not LOOP_OK (0)
-                    _diverged(status, k, t, Ts, R, nv, finishing=True)
-        k = stop
-        if progress is not None and k < n and k % report_every == 0:
-            progress(k / n)
-    if progress is not None:
-        progress(1.0)
-    rows = [R[kernels.R_Q, :, :n]] + [R[row, :, :n, :nv] for row in range(1, kernels.R_Q_REF)]
-    return LoopRecords(*rows, loop.estimator)
+    return loop
 
 
 def _diverged(status, k, t, Ts, R, nv, *, finishing=False):
