@@ -598,6 +598,13 @@ def _scatter(x, R, row, k, width):
 
 
 @_jit
+def _rows_as(head, row, shape):
+    """Rows ``row …`` of ``F`` viewed with ``shape`` (C order), as a reshape would."""
+    address = head[F_ADDRESS] + 8 * row * head[ARMS] * head[JOINTS]
+    return numba.carray(_float_pointer(address), shape)
+
+
+@_jit
 def _begin(F, G, R, D, layout, head, k):
     B, nv, nq = head[ARMS], head[JOINTS], head[COORDINATES]
     bv = B * nv
@@ -606,10 +613,10 @@ def _begin(F, G, R, D, layout, head, k):
     o += ESTIMATOR_ROWS
     law = F[o : o + LAW_ROWS]
     o += LAW_ROWS
-    C = F[o : o + 15].reshape((5, 3, bv))
+    C = _rows_as(head, o, (5, 3, bv))  # views without numba's reshape (a helper call)
     o += 15
-    A_e = F[o : o + nv].reshape((B, nv, nv))
-    A_e_inv = F[o + nv : o + 2 * nv].reshape((B, nv, nv))
+    A_e = _rows_as(head, o, (B, nv, nv))
+    A_e_inv = _rows_as(head, o + nv, (B, nv, nv))
     limits = F[o + 2 * nv]
     o += 2 * nv + 1
     command, applied = F[o + COMMAND_ROW], F[o + APPLIED_ROW]
