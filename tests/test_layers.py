@@ -1,8 +1,8 @@
 """The package's layers: nothing imports upward, and no modules import each other in a circle.
 
-From the ground up: ``errors`` and the compiled ``_kernels``; ``model``; ``control``;
-``references``; ``sim``; ``studies``; ``viz``; ``cli``. The package's ``__init__`` (the
-public API) sits on top. Every import counts, function-level ones included.
+From the ground up: ``errors``, the compiled ``_kernels`` and ``_progress`` (tqdm);
+``model``; ``control``; ``references``; ``sim``; ``studies``; ``viz``; ``cli``. The
+package's ``__init__`` (the public API) sits on top. Every import counts, function-level ones included.
 """
 
 import ast
@@ -13,7 +13,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "lumptrack"
 
 LAYERS = (
-    ("errors", "_kernels"),
+    ("errors", "_kernels", "_progress"),
     ("model",),
     ("control",),
     ("references",),

@@ -95,7 +95,7 @@ def test_failures_are_recorded_and_the_rest_completes(capsys):
     assert np.isnan(table.column("rms_joint_error")[1])
     assert np.isfinite(table.column("rms_joint_error")[[0, 5]]).all()
     err = capsys.readouterr().err
-    assert "6/6, 4 failed" in err
+    assert "sweep: 100% 6/6 [" in err and "4 failed]" in err
 
 
 def test_run_sweep_refuses_bad_arguments():

@@ -5,6 +5,9 @@ state η holding everything the controller does not know; a linearizing-like law
 η̂ using only a sign-consistent constant estimate ``A_e`` of the inverse inertia.
 """
 
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
+
 from lumptrack.control.controllers import (
     ComputedTorqueController,
     Controller,
@@ -36,7 +39,11 @@ from lumptrack.sim.sensors import DelayedSensor, NoisySensor, QuantizedSensor, S
 from lumptrack.sim.simulate import SimulationResult, simulate
 from lumptrack.studies.paper import PaperScenario, paper_scenario
 
-__version__ = "0.1.0"
+try:
+    __version__ = _version("lumptrack")
+    """The installed distribution's version (pyproject.toml is its one source)."""
+except PackageNotFoundError:  # pragma: no cover - source tree on sys.path, not installed
+    __version__ = "0+unknown"
 
 __all__ = [
     "BatchCase",

@@ -18,16 +18,27 @@ import numpy as np
 from lumptrack.errors import LumptrackError
 
 
-def _progress_bar(label: str):
-    def report(fraction: float) -> None:
-        width = 30
-        done = int(round(width * fraction))
-        sys.stderr.write(f"\r{label:<24} [{'#' * done}{'.' * (width - done)}] {fraction:4.0%}")
-        if fraction >= 1.0:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+class _RunProgress:
+    """One tqdm display per labelled run; a label change closes the previous one."""
 
-    return report
+    def __init__(self):
+        self.bar = None
+
+    def __call__(self, label: str, fraction: float) -> None:
+        from lumptrack._progress import Progress
+
+        if self.bar is not None and self.bar.label != label:
+            self.close()
+        if self.bar is None:
+            self.bar = Progress(label, 100, counts=False)
+        self.bar.fraction(fraction)
+        if fraction >= 1.0:
+            self.close()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close(stopped=self.bar.n < self.bar.total)  # a run that diverged
+            self.bar = None
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -60,10 +71,12 @@ def _demo(args: argparse.Namespace) -> int:
         args.Ts,
     )  # fmt: skip
     reference = SinusoidalJointReference(robot, np.full(nv, 0.3), 1.5)
+    progress = _RunProgress()
     result = simulate(
         plant, controller, reference, duration=args.duration, Ts=args.Ts,
-        progress=_progress_bar(f"{robot.name} robust"),
+        progress=lambda f: progress(f"{robot.name} robust", f),
     )  # fmt: skip
+    progress.close()
     m = tracking_metrics(result, robot, transient=min(1.0, args.duration / 2))
     print(
         f"robot {robot.name}: {nv} joints, true masses ×{1 + args.mass_error:g}, "
@@ -74,6 +87,9 @@ def _demo(args: argparse.Namespace) -> int:
         f"RMS end-effector error: {m.rms_ee_error * 1e3:.3f} mm, max {m.max_ee_error * 1e3:.3f} mm"
     )
     print(f"peak torque [N·m]: {np.round(m.peak_torque, 2).tolist()}")
+    if args.out:
+        path = result.save(args.out)
+        print(f"wrote {path}: `lumptrack plot {path}` draws it, `lumptrack snapshot` animates it")
     return 0
 
 
@@ -84,26 +100,30 @@ It is made by ``lumptrack.viz`` (meshcat, imported lazily: the core never import
 """
 
 
+def _warm_up(friction: str) -> None:
+    """Run every controller of the paper for a few periods, so the kernels are ready."""
+    from lumptrack.studies.paper import paper_scenario
+
+    scenario = paper_scenario(friction=friction, horizon=0.1)
+    for controller in scenario.controllers().values():
+        scenario.run(controller, duration=5 * scenario.Ts)
+
+
 def _paper(args: argparse.Namespace) -> int:
+    from lumptrack._progress import status
     from lumptrack.sim.io import write_json
     from lumptrack.studies.paper import LAMBDAS, reproduce, substep_check
     from lumptrack.studies.plots import save_paper_figures
 
-    bars: dict[str, object] = {}
-    open_bar: list[str] = []  # the label of a bar not yet at 100 % (a run that diverged)
-
-    def progress(label: str, fraction: float) -> None:
-        if open_bar and open_bar[0] != label:
-            sys.stderr.write("  (stopped)\n")
-        open_bar[:] = [] if fraction >= 1.0 else [label]
-        bars.setdefault(label, _progress_bar(label))(fraction)
-
+    progress = _RunProgress()
     out = Path(args.out)
     print(
         f"lumptrack paper: RR arm, {args.friction} friction, {args.duration:g} s per run, "
         f"results in {out}/",
         file=sys.stderr,
     )
+    with status("preparing the compiled kernels (built on the first run, about 10 s, then cached)"):
+        _warm_up(args.friction)
     reproduction = reproduce(
         friction=args.friction,
         duration=args.duration,
@@ -111,8 +131,7 @@ def _paper(args: argparse.Namespace) -> int:
         payload_mass=args.payload,
         progress=progress,
     )
-    if open_bar:
-        sys.stderr.write("  (stopped)\n")
+    progress.close()
     metrics = reproduction.metrics()
     if args.check_substeps:
         check = substep_check(
@@ -131,15 +150,18 @@ def _paper(args: argparse.Namespace) -> int:
             "max_change": check.max_change,
         }
     out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "metrics.json", metrics)
-    for name, result in reproduction.results.items():
-        result.save(out / f"{name}.npz")
-    figures = save_paper_figures(reproduction.results, reproduction.lambda_points or None, out)
+    with status(f"writing metrics.json and {len(reproduction.results)} results (.npz)"):
+        write_json(out / "metrics.json", metrics)
+        for name, result in reproduction.results.items():
+            result.save(out / f"{name}.npz")
+    with status("drawing the figures (PNG)"):
+        figures = save_paper_figures(reproduction.results, reproduction.lambda_points or None, out)
     from lumptrack.viz import write_snapshot
 
-    snapshot = write_snapshot(
-        reproduction.scenario.robot, reproduction.results["robust"], out / SNAPSHOT_FILE
-    )
+    with status(f"rendering the animated snapshot {SNAPSHOT_FILE} (meshcat)"):
+        snapshot = write_snapshot(
+            reproduction.scenario.robot, reproduction.results["robust"], out / SNAPSHOT_FILE
+        )
     s = metrics["scenario"]
     print(
         f"RR arm, {s['friction']} friction ({s['substeps']} substeps), "
@@ -190,26 +212,51 @@ def _snapshot(args: argparse.Namespace) -> int:
     return 0
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Show every option's default, except where there is none to show (flags, None)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.default is None or action.default is False or action.nargs == 0:
+            return action.help or ""
+        return super()._get_help_string(action)
+
+
+def _version() -> str:
+    from importlib.metadata import version
+
+    return version("lumptrack")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``lumptrack``."""
     parser = argparse.ArgumentParser(
         prog="lumptrack",
         description="Robust tracking control of robot manipulators from any URDF.",
+        formatter_class=_HelpFormatter,
     )
-    sub = parser.add_subparsers(dest="command", required=True)
-    paper = sub.add_parser(
-        "paper", help="reproduce the paper's RR example: all controllers, λ study, figures"
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.set_defaults(run=None)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def command(name: str, help: str, description: str) -> argparse.ArgumentParser:
+        return sub.add_parser(
+            name, help=help, description=description, formatter_class=_HelpFormatter
+        )
+
+    paper = command(
+        "paper",
+        "reproduce the paper's RR example: all controllers, λ study, figures",
+        "Reproduce Section 4 of the paper on its RR arm: the robust controller, the "
+        "perfect controller, the η̂ = 0 ablation, computed torque with a mass error, the "
+        "robust controller picking up a payload, and the λ study. Writes metrics.json, "
+        "one .npz per run, the figures and an animated HTML snapshot into --out.",
     )
-    paper.add_argument(
-        "--duration", type=float, default=10.0, help="simulated time per run [s] (default 10)"
-    )
+    paper.add_argument("--duration", type=float, default=10.0, help="simulated time per run [s]")
     paper.add_argument(
         "--friction", choices=("literal", "sharp"), default="literal",
-        help="reading of the paper's friction sharpness (default literal)",
+        help="reading of the paper's friction sharpness",
     )  # fmt: skip
-    paper.add_argument(
-        "--out", default="./lumptrack-results", help="output folder (default ./lumptrack-results)"
-    )
+    paper.add_argument("--out", default="./lumptrack-results", help="output folder")
     paper.add_argument(
         "--payload", type=float, default=0.3,
         help="tip payload picked up mid-run by the robust controller [kg] (0 skips it)",
@@ -222,16 +269,29 @@ def build_parser() -> argparse.ArgumentParser:
         help="rerun the robust controller with twice the plant substeps and report the change",
     )  # fmt: skip
     paper.set_defaults(run=_paper)
-    demo = sub.add_parser("demo", help="track sinusoids on any arm with the robust controller")
-    demo.add_argument("--robot", default="ur5", help="registry name or URDF path (default ur5)")
+    demo = command(
+        "demo",
+        "track sinusoids on any arm with the robust controller",
+        "Track a sum-of-sinusoids joint reference on any arm (registry name or URDF) with "
+        "the robust controller, against a plant with heavier links, friction and a "
+        "sinusoidal disturbance; print the tracking metrics. --out saves the run as .npz "
+        "for `lumptrack plot` and `lumptrack snapshot`.",
+    )
+    demo.add_argument("--robot", default="ur5", help="registry name or URDF path")
     demo.add_argument("--duration", type=float, default=5.0, help="simulated time [s]")
     demo.add_argument("--Ts", type=float, default=1e-3, help="control period [s]")
     demo.add_argument("--lam", type=float, default=200.0, help="estimator gain λ [rad/s]")
     demo.add_argument("--omega-c", type=float, default=20.0, help="tracking bandwidth [rad/s]")
     demo.add_argument("--mass-error", type=float, default=0.2, help="true/nominal mass − 1")
     demo.add_argument("--disturbance", type=float, default=2.0, help="amplitude [N·m]")
+    demo.add_argument("--out", help="save the run to this .npz file (default: not saved)")
     demo.set_defaults(run=_demo)
-    snap = sub.add_parser("snapshot", help="render a saved result (.npz) as animated HTML")
+    snap = command(
+        "snapshot",
+        "render a saved result (.npz) as animated HTML",
+        "Render a result saved by SimulationResult.save (or `lumptrack demo --out`) as a "
+        "self-contained animated HTML page (meshcat), with the reference as a ghost.",
+    )
     snap.add_argument("result", help="result file written by SimulationResult.save")
     snap.add_argument("--robot", help="registry name or URDF path (default: the result's)")
     snap.add_argument("--out", help="output .html (default: the result's name, .html)")
@@ -249,7 +309,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``lumptrack`` console script."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.run is None:  # bare `lumptrack`: say what it can do
+        parser.print_help()
+        return 0
     try:
         return args.run(args)
     except LumptrackError as exc:

@@ -23,7 +23,6 @@ import concurrent.futures
 import csv
 import math
 import os
-import sys
 import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -33,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lumptrack._progress import Progress
 from lumptrack.errors import SettingsError
 from lumptrack.sim.io import atomic_write, read_json, write_json
 
@@ -236,26 +236,6 @@ def _run_one(runner: Callable[[Case], Mapping[str, float]], index: int, case: Ca
     return row
 
 
-class _ProgressBar:
-    def __init__(self, total: int, label: str, stream):
-        self.total, self.label, self.stream = total, label, stream
-        self.done = self.failed = 0
-
-    def update(self, row: dict) -> None:
-        self.done += 1
-        self.failed += row["status"] != "ok"
-        width = 30
-        filled = int(round(width * self.done / max(self.total, 1)))
-        failed = f", {self.failed} failed" if self.failed else ""
-        self.stream.write(
-            f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] "
-            f"{self.done}/{self.total}{failed}"
-        )
-        if self.done == self.total:
-            self.stream.write("\n")
-        self.stream.flush()
-
-
 def run_sweep(
     cases: Iterable[Case],
     runner: Callable[[Case], Mapping[str, float]] = run_arm_case,
@@ -274,7 +254,8 @@ def run_sweep(
             down here. A Dask cluster: ``distributed.Client(...).get_executor()``. The
             executor passed is not shut down.
         max_workers: Size of the default process pool; default ``os.cpu_count()``.
-        progress: Draw a progress bar on stderr.
+        progress: Show progress on stderr (a tqdm bar on a terminal or in a notebook,
+            a few plain lines in a log).
         label: Text in front of the progress bar.
 
     Returns:
@@ -291,20 +272,24 @@ def run_sweep(
         )
     if max_workers is not None and (int(max_workers) != max_workers or max_workers < 1):
         raise SettingsError(f"max_workers must be an integer ≥ 1, got {max_workers}")
-    bar = _ProgressBar(len(cases), label, sys.stderr) if progress else None
+    bar = Progress(label, len(cases), unit="case") if progress else None
     own = executor is None
     pool = (
         concurrent.futures.ProcessPoolExecutor(max_workers or os.cpu_count()) if own else executor
     )
     rows: list[dict | None] = [None] * len(cases)
+    failed = 0
     try:
         futures = {pool.submit(_run_one, runner, i, case): i for i, case in enumerate(cases)}
         for future in concurrent.futures.as_completed(futures):
             row = future.result()
             rows[futures[future]] = row
             if bar is not None:
-                bar.update(row)
+                failed += row["status"] != "ok"
+                bar.update_to(bar.n + 1, postfix=f"{failed} failed" if failed else "")
     finally:
+        if bar is not None:
+            bar.close(stopped=bar.n < bar.total)
         if own:
             pool.shutdown(wait=True, cancel_futures=True)
     return SweepTable(rows=tuple(rows))

@@ -1,0 +1,143 @@
+"""Progress displays (tqdm) that suit where the output goes.
+
+- On a terminal: a tqdm bar, redrawn in place, with the time elapsed and remaining.
+- In a Jupyter notebook: tqdm's widget when ``ipywidgets`` is installed, otherwise the
+  text bar (the notebook renders its carriage returns in place).
+- Anywhere else (a file, a pipe, a CI log): no redrawing at all, but a few plain lines
+  (every quarter, and the end) in tqdm's format, so a log holds short lines only.
+
+:func:`status` does the same for a step that has no fraction (compiling, writing files):
+one line saying what is being done, then how long it took.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+from collections.abc import Iterator
+from typing import IO
+
+from tqdm import tqdm as _std_tqdm
+
+LOG_STEPS = 4
+"""Lines a progress display writes when the output is not a terminal (plus the last one)."""
+
+_BAR = "{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]"
+_LINE = "{desc}: {percentage:3.0f}% {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]"
+_BAR_FRACTION = "{desc}: {percentage:3.0f}%|{bar}| [{elapsed}<{remaining}{postfix}]"
+_LINE_FRACTION = "{desc}: {percentage:3.0f}% [{elapsed}<{remaining}{postfix}]"
+
+
+def _in_notebook(stream: IO) -> bool:
+    return type(stream).__module__.split(".")[0] == "ipykernel"
+
+
+def is_terminal(stream: IO) -> bool:
+    """Whether ``stream`` redraws in place: a terminal or a notebook."""
+    if _in_notebook(stream):
+        return True
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):
+        return False
+
+
+class Progress:
+    """A progress display of ``total`` steps on ``stream`` (default ``sys.stderr``).
+
+    Args:
+        label: What is running (shown in front of the bar).
+        total: Number of steps (a run's progress given as a fraction uses ``total=100``
+            through :meth:`fraction`).
+        stream: Where to write; default the current ``sys.stderr``.
+        unit: Name of one step.
+        counts: Show ``done/total`` (off for a run reported as a fraction).
+    """
+
+    def __init__(
+        self,
+        label: str,
+        total: int,
+        *,
+        stream: IO | None = None,
+        unit: str = "it",
+        counts: bool = True,
+    ):
+        self.label, self.total = label, int(total)
+        self._line = _LINE if counts else _LINE_FRACTION
+        self.stream = sys.stderr if stream is None else stream
+        self.n = 0
+        self.postfix = ""
+        self._start = time.monotonic()
+        self._logged = 0  # log lines written so far (not a terminal)
+        self._closed = False
+        self._bar = None
+        if is_terminal(self.stream):
+            cls = _std_tqdm
+            if _in_notebook(self.stream):
+                with contextlib.suppress(ImportError):
+                    import ipywidgets  # noqa: F401
+                    from tqdm.notebook import tqdm as cls
+            self._bar = cls(
+                total=self.total, desc=label, file=self.stream, unit=unit, leave=True,
+                dynamic_ncols=True, bar_format=_BAR if counts else _BAR_FRACTION, mininterval=0.1,
+            )  # fmt: skip
+
+    def update_to(self, n: int, *, postfix: str = "") -> None:
+        """Set the steps done to ``n`` (clipped to ``total``) and an optional note."""
+        n = max(self.n, min(int(n), self.total))
+        note = postfix
+        if self._bar is not None:
+            if note != self.postfix:
+                self._bar.set_postfix_str(note, refresh=False)
+            self._bar.update(n - self.n)
+        else:
+            step = self.total / LOG_STEPS
+            due = self.total > 0 and int(n / step) > self._logged
+            if due or (n == self.total and self._logged <= LOG_STEPS):
+                self._logged = LOG_STEPS + 1 if n == self.total else int(n / step)
+                self._write_line(n, note)
+        self.n, self.postfix = n, note
+
+    def fraction(self, fraction: float) -> None:
+        """Report progress as a fraction 0–1 of ``total``."""
+        self.update_to(round(fraction * self.total))
+
+    def _write_line(self, n: int, note: str) -> None:
+        line = _std_tqdm.format_meter(
+            n, self.total, time.monotonic() - self._start, prefix=self.label,
+            bar_format=self._line, postfix=note or None,
+        )  # fmt: skip
+        self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def close(self, *, stopped: bool = False) -> None:
+        """End the display; ``stopped`` marks a run that ended before its total."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._bar is not None:
+            if stopped:
+                self._bar.set_postfix_str("stopped", refresh=False)
+            self._bar.close()
+        elif stopped:
+            self._write_line(self.n, "stopped")
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(stopped=exc_type is not None or self.n < self.total)
+
+
+@contextlib.contextmanager
+def status(message: str, *, stream: IO | None = None) -> Iterator[None]:
+    """Say what a step without a fraction is doing, then how long it took (one line each)."""
+    stream = sys.stderr if stream is None else stream
+    stream.write(f"{message} ...\n")
+    stream.flush()
+    start = time.monotonic()
+    yield
+    stream.write(f"{message}: done in {time.monotonic() - start:.1f} s\n")
+    stream.flush()
