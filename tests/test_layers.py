@@ -2,7 +2,8 @@
 
 From the ground up: ``errors``, the compiled ``_kernels`` and ``_progress`` (tqdm);
 ``model``; ``control``; ``references``; ``sim``; ``studies``; ``viz``; ``cli``. The
-package's ``__init__`` (the public API) sits on top. Every import counts, function-level ones included.
+package's ``__init__`` (the public API) sits on top. Every import counts, function-level
+ones included.
 """
 
 import ast
