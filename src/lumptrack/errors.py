@@ -81,3 +81,7 @@ class SampledStabilityWarning(LumptrackWarning):
 
 class VisualizationError(LumptrackError):
     """A snapshot cannot be built: no meshcat server, an unreadable mesh, a bad result."""
+
+
+class MissingDependencyError(LumptrackError, ImportError):
+    """An optional package a feature needs is not installed; the message names the extra."""

@@ -134,6 +134,46 @@ class SimulationResult:
     def __len__(self) -> int:
         return self.t.size
 
+    def to_pandas(self, layout: str = "wide"):
+        """The result as a :class:`pandas.DataFrame` (needs the ``data`` extra).
+
+        Args:
+            layout: ``"wide"``: one row per sample, indexed by ``time`` [s], with
+                columns ``(quantity, joint)`` (a two-level index: ``df["tau"]`` is the
+                torque of every joint, ``df["tau", "elbow"]`` one joint's). ``"long"``
+                (tidy): one row per sample and joint, with columns ``time``, ``joint`` and
+                one per quantity, ready for ``groupby("joint")`` or seaborn. The
+                configuration-sized ``q``, ``q_ref`` and ``y`` are columns of the long
+                layout only when every joint has one coordinate (no continuous joint).
+
+        Returns:
+            The table; ``attrs`` holds ``units`` (by quantity), the robot, the
+            controller, ``Ts`` [s], the joint names and ``info``.
+
+        Raises:
+            MissingDependencyError: pandas is not installed.
+            SettingsError: ``layout`` is neither ``"wide"`` nor ``"long"``.
+        """
+        from lumptrack.sim import _tables
+
+        return _tables.to_pandas(self, layout)
+
+    def to_xarray(self):
+        """The result as an :class:`xarray.Dataset` (needs the ``data`` extra).
+
+        One variable per recorded quantity on dimensions ``(time, joint)`` (``q``,
+        ``q_ref`` and ``y`` on ``(time, coordinate)`` when continuous joints make
+        ``nq > nv``), each with ``units`` and ``long_name`` attributes. The robot, the
+        controller, ``Ts`` [s], the joint names and ``info`` (as JSON) are attributes of
+        the Dataset, all strings or numbers, so ``to_netcdf`` writes it as it is.
+
+        Raises:
+            MissingDependencyError: xarray is not installed.
+        """
+        from lumptrack.sim import _tables
+
+        return _tables.to_xarray(self)
+
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the result to a ``.npz`` file atomically (no half-written file is left)."""
         meta = {

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from lumptrack._progress import Progress
-from lumptrack.errors import SettingsError
+from lumptrack.errors import MissingDependencyError, SettingsError
 from lumptrack.sim.io import atomic_write, read_json, write_json
 
 Scalar = int | float | str | bool
@@ -365,6 +365,34 @@ class SweepTable:
             for row in self.rows:
                 writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
         return Path(path)
+
+    def to_pandas(self):
+        """The table as a :class:`pandas.DataFrame`, one row per case, in column order.
+
+        A failed case has ``NaN`` metrics; ``index`` is the frame's index. Needs pandas
+        (the ``data`` extra).
+
+        Raises:
+            MissingDependencyError: pandas is not installed.
+        """
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise MissingDependencyError(
+                "SweepTable.to_pandas needs pandas, which is not installed: "
+                "pip install 'lumptrack[data]'"
+            ) from exc
+        frame = pd.DataFrame(
+            [{c: row.get(c) for c in self.columns} for row in self.rows],
+            columns=list(self.columns),
+        )
+        for c in self.columns:
+            if c in _STATUS or c in ("robot",):
+                continue
+            values = frame[c]
+            if values.map(lambda v: v is None or isinstance(v, int | float)).all():
+                frame[c] = pd.to_numeric(values.astype(object).where(values.notna(), np.nan))
+        return frame.set_index("index")
 
     def to_markdown(self, columns: Sequence[str] | None = None, *, digits: int = 4) -> str:
         """A Markdown table of some columns (default all but ``error``)."""
