@@ -1,7 +1,7 @@
 """The package's layers: nothing imports upward, and no modules import each other in a circle.
 
 From the ground up: ``errors``, the compiled ``_kernels`` and ``_progress`` (tqdm);
-``model``; ``control``; ``references``; ``sim``; ``studies``; ``viz``; ``cli``. The
+``model``; ``control``; ``references``; ``sim``; ``studies``; ``plot``; ``viz``; ``cli``. The
 package's ``__init__`` (the public API) sits on top. Every import counts, function-level
 ones included.
 """
@@ -20,6 +20,7 @@ LAYERS = (
     ("references",),
     ("sim",),
     ("studies",),
+    ("plot",),
     ("viz",),
     ("cli", "__main__"),
 )

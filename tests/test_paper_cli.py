@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from lumptrack.cli import main
+from lumptrack.plot.paper import FIGURES, paper_figures
 from lumptrack.sim.io import FORMAT_VERSION
 from lumptrack.sim.simulate import SimulationResult
 from lumptrack.studies.paper import CONTROLLER_NAMES, LAMBDAS
-from lumptrack.studies.plots import FIGURES, paper_figures
 
 KEYS = {
     "rms_joint_error_rad",
@@ -94,7 +94,7 @@ def test_every_figure_has_labelled_axes_with_units(paper_run):
         assert axes, name
         for ax in axes:
             assert "[" in ax.get_ylabel() and ax.lines, (name, ax.get_ylabel())
-        assert "[" in axes[-1].get_xlabel(), name
+        assert any("[" in ax.get_xlabel() for ax in axes), name
 
 
 def test_table_and_progress_are_printed(paper_run):

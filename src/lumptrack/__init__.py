@@ -45,6 +45,16 @@ try:
 except PackageNotFoundError:  # pragma: no cover - source tree on sys.path, not installed
     __version__ = "0+unknown"
 
+
+def __getattr__(name: str):
+    """``lumptrack.plot`` on first use: matplotlib is imported only when plotting."""
+    if name == "plot":
+        import importlib
+
+        return importlib.import_module("lumptrack.plot")
+    raise AttributeError(f"module 'lumptrack' has no attribute {name!r}")
+
+
 __all__ = [
     "BatchCase",
     "CartesianDuffingReference",

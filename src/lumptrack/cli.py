@@ -3,6 +3,7 @@
 Commands:
     paper: Reproduce the paper's RR example: every controller, the λ study, figures.
     demo: Track a sum-of-sinusoids joint reference on any arm with the robust controller.
+    plot: Draw the figures of a saved result (.npz) for any arm.
     snapshot: Render a saved result as an animated, self-contained HTML file (meshcat).
 """
 
@@ -111,9 +112,9 @@ def _warm_up(friction: str) -> None:
 
 def _paper(args: argparse.Namespace) -> int:
     from lumptrack._progress import status
+    from lumptrack.plot.paper import save_paper_figures
     from lumptrack.sim.io import write_json
     from lumptrack.studies.paper import LAMBDAS, reproduce, substep_check
-    from lumptrack.studies.plots import save_paper_figures
 
     progress = _RunProgress()
     out = Path(args.out)
@@ -191,6 +192,19 @@ def _paper(args: argparse.Namespace) -> int:
         f"wrote metrics.json, {len(reproduction.results)} .npz files, "
         f"{len(figures)} figures and {snapshot.name} to {out}/"
     )
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from lumptrack._progress import status
+    from lumptrack.plot import save_result_figures
+    from lumptrack.sim.simulate import SimulationResult
+
+    result = SimulationResult.load(args.result)
+    out = Path(args.out) if args.out else Path(args.result).with_suffix("")
+    with status(f"drawing the figures of {args.result} (PNG)"):
+        paths = save_result_figures(result, out, robot=args.robot)
+    print(f"wrote {', '.join(p.name for p in paths)} to {out}/")
     return 0
 
 
@@ -286,6 +300,18 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--disturbance", type=float, default=2.0, help="amplitude [N·m]")
     demo.add_argument("--out", help="save the run to this .npz file (default: not saved)")
     demo.set_defaults(run=_demo)
+    plot = command(
+        "plot",
+        "draw the figures of a saved result (.npz), any arm",
+        "Draw a saved result (SimulationResult.save, `lumptrack demo --out`, `lumptrack "
+        "paper`) as PNG figures: joint tracking and error, end-effector path and error, "
+        "torques with their limits and saturated spans, and η̂ against η when the run "
+        "has an estimate.",
+    )
+    plot.add_argument("result", help="result file written by SimulationResult.save")
+    plot.add_argument("--robot", help="registry name or URDF path (default: the result's)")
+    plot.add_argument("--out", help="output folder (default: the result's path without .npz)")
+    plot.set_defaults(run=_plot)
     snap = command(
         "snapshot",
         "render a saved result (.npz) as animated HTML",

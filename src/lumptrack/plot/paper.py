@@ -1,0 +1,257 @@
+"""Figures of the paper's RR example, built on :mod:`lumptrack.plot`.
+
+The paper's Figures 1–5 (reference, Cartesian tracking, workspace error, friction and
+disturbance torques, control torques), η̂ against η and the λ study.
+:func:`save_paper_figures` writes them all under the names of :data:`FIGURES`.
+
+Curves that coincide are kept apart: each controller has its own line style and
+z-order (the robust controller, the subject, on top), and where two curves lie within a
+line width of each other a difference panel beneath shows how far apart they are.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from lumptrack.model.rr_arm import PAPER_RR, forward_kinematics
+from lumptrack.plot import TRUE_STYLE, eta_estimate, figure, lambda_study, save_figure
+from lumptrack.sim.simulate import SimulationResult
+from lumptrack.studies.paper import LambdaPoint, workspace_error
+
+LABELS = {
+    "robust": "robust, the paper's law",
+    "perfect": "perfect: full knowledge",
+    "no_eta": "η̂ = 0 ablation",
+    "computed_torque": "computed torque, 30 % mass error",
+    "robust_payload": "robust, payload picked up",
+}
+"""Legend label of each controller."""
+
+STYLES = {
+    "robust": {"color": "tab:blue", "ls": "-", "lw": 1.3, "zorder": 5},
+    "perfect": {"color": "tab:green", "ls": (0, (5, 3)), "lw": 1.2, "zorder": 4},
+    "no_eta": {"color": "tab:purple", "ls": "-.", "lw": 1.0, "zorder": 2},
+    "computed_torque": {"color": "tab:orange", "ls": ":", "lw": 1.4, "zorder": 3},
+    "robust_payload": {"color": "tab:red", "ls": (0, (2, 2)), "lw": 1.2, "zorder": 6},
+}
+"""Line style of each controller: colour, dash pattern, width and z-order."""
+
+JOINTS = ("joint 1", "joint 2")
+
+
+def _label(name: str) -> str:
+    return LABELS.get(name, name)
+
+
+def _style(name: str) -> dict:
+    return STYLES.get(name, {"lw": 1.0, "zorder": 2})
+
+
+def _joint(j: int) -> str:
+    return JOINTS[j] if j < len(JOINTS) else f"joint {j + 1}"
+
+
+def reference_figure(result: SimulationResult) -> Figure:
+    """Figure 1: the reference, Cartesian Y_R(t) [m] and joint q_r(t) [rad]."""
+    fig, axes = figure(2, 1, figsize=(8, 6), sharex=True)
+    ax_y, ax_q = axes[:, 0]
+    Y = forward_kinematics(result.q_ref, PAPER_RR)
+    ax_y.plot(result.t, Y[:, 0], label="x_R")
+    ax_y.plot(result.t, Y[:, 1], ls="--", label="z_R")
+    ax_y.set_ylabel("tip reference [m]")
+    ax_y.set_title("Fig. 1: Duffing reference")
+    ax_y.legend()
+    for j in range(result.q_ref.shape[1]):
+        ax_q.plot(result.t, result.q_ref[:, j], ls=("-", "--")[j % 2], label=f"q_r,{j + 1}")
+    ax_q.set_ylabel("joint reference [rad]")
+    ax_q.set_xlabel("time [s]")
+    ax_q.legend()
+    return fig
+
+
+def cartesian_tracking_figure(results: Mapping[str, SimulationResult]) -> Figure:
+    """Figure 2: tip path Y against Y_R in the arm's (x, z) plane [m], and |Y − Y_R| [mm].
+
+    At the scale of the path the robust and the perfect runs lie on the reference, so
+    the lower panel shows each run's distance from it against time.
+    """
+    fig, axes = figure(2, 1, figsize=(7, 8.5), height_ratios=(2.2, 1))
+    ax, ax_d = axes[:, 0]
+    first = next(iter(results.values()))
+    Y_R = forward_kinematics(first.q_ref, PAPER_RR)
+    ax.plot(Y_R[:, 0], Y_R[:, 1], **TRUE_STYLE, label="reference Y_R")
+    for name, result in results.items():
+        Y = forward_kinematics(result.q, PAPER_RR)
+        ax.plot(Y[:, 0], Y[:, 1], **_style(name), label=_label(name))
+        err = np.linalg.norm(workspace_error(result), axis=1) * 1e3
+        ax_d.semilogy(result.t, np.maximum(err, 1e-6), **_style(name), label=_label(name))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("z [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title("Fig. 2: Cartesian tracking")
+    ax.legend(fontsize="small")
+    ax_d.set_xlabel("time [s]")
+    ax_d.set_ylabel("|Y − Y_R| [mm]")
+    ax_d.grid(True, which="both", alpha=0.3)
+    ax_d.set_title("distance from the reference (the curves above coincide)", fontsize="small")
+    return fig
+
+
+def workspace_error_figure(results: Mapping[str, SimulationResult]) -> Figure:
+    """Figure 3: workspace error |Y − Y_R| [mm] against time, log scale.
+
+    With a payload run, a lower panel shows its difference from the robust run, which
+    it follows exactly until the payload is picked up.
+    """
+    loaded = "robust_payload" in results and "robust" in results
+    fig, axes = figure(
+        2 if loaded else 1, 1, figsize=(8, 7 if loaded else 4.5), sharex=True,
+        **({"height_ratios": (2, 1)} if loaded else {}),
+    )  # fmt: skip
+    ax = axes[0, 0]
+    errors = {}
+    for name, result in results.items():
+        errors[name] = np.linalg.norm(workspace_error(result), axis=1) * 1e3
+        ax.semilogy(result.t, np.maximum(errors[name], 1e-6), **_style(name), label=_label(name))
+    ax.set_ylabel("workspace error |Y − Y_R| [mm]")
+    ax.set_title("Fig. 3: workspace error")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small", ncols=2)
+    if loaded:
+        ax_d = axes[1, 0]
+        t = results["robust"].t
+        n = min(len(t), len(errors["robust_payload"]))
+        diff = errors["robust_payload"][:n] - errors["robust"][:n]
+        ax_d.plot(t[:n], diff, **_style("robust_payload"))
+        ax_d.axhline(0.0, color="k", lw=0.5)
+        ax_d.set_ylabel("payload − robust [mm]")
+        ax_d.set_title(
+            "payload run minus robust run (identical before the pick-up)", fontsize="small"
+        )
+    axes[-1, 0].set_xlabel("time [s]")
+    return fig
+
+
+def friction_disturbance_figure(result: SimulationResult) -> Figure:
+    """Figure 4: friction B(q̇) and disturbance τ_d per joint [N·m]."""
+    n = result.friction.shape[1]
+    fig, axes = figure(n, 1, figsize=(8, 2.6 * n), sharex=True)
+    for j, (ax,) in enumerate(axes):
+        ax.plot(result.t, result.friction[:, j], label="friction B(q̇)")
+        ax.plot(result.t, result.disturbance[:, j], ls="--", label="disturbance τ_d")
+        ax.set_ylabel(f"{_joint(j)} [N·m]")
+        ax.legend(fontsize="small")
+    axes[0, 0].set_title(f"Fig. 4: friction and disturbance torques, {_label(result.controller)}")
+    axes[-1, 0].set_xlabel("time [s]")
+    return fig
+
+
+def control_torque_figure(results: Mapping[str, SimulationResult]) -> Figure:
+    """Figure 5: applied control torques per joint [N·m], and their difference from robust.
+
+    The controllers need nearly the same torque (the arm's own dynamics dominate), so
+    the lower panel of each joint shows each one minus the robust controller's.
+    """
+    n = next(iter(results.values())).tau.shape[1]
+    others = [k for k in results if k != "robust"] if "robust" in results else []
+    rows = 2 * n if others else n
+    ratios = (2, 1) * n if others else None
+    fig, axes = figure(rows, 1, figsize=(8, 2.6 * n * (1.5 if others else 1)), sharex=True,
+                       **({"height_ratios": ratios} if ratios else {}))  # fmt: skip
+    for j in range(n):
+        ax = axes[2 * j if others else j, 0]
+        for name, result in results.items():
+            ax.plot(result.t, result.tau[:, j], **_style(name), label=_label(name))
+        ax.set_ylabel(f"τ {_joint(j)} [N·m]")
+        if others:
+            ax_d = axes[2 * j + 1, 0]
+            base = results["robust"].tau[:, j]
+            for name in others:
+                tau = results[name].tau[: len(base), j]
+                ax_d.plot(results[name].t[: len(tau)], tau - base[: len(tau)], **_style(name))
+            ax_d.axhline(0.0, color="k", lw=0.5)
+            ax_d.set_ylabel("− robust [N·m]")
+    axes[0, 0].legend(fontsize="small", ncols=2)
+    axes[0, 0].set_title("Fig. 5: control torques")
+    axes[-1, 0].set_xlabel("time [s]")
+    return fig
+
+
+def eta_figure(result: SimulationResult) -> Figure:
+    """η̂ against the true η = q̈ − A_e τ per joint [rad/s²], the error on a second axis."""
+    return eta_estimate(
+        result, title=f"lumped uncertainty η and its estimate η̂, {_label(result.controller)}"
+    )
+
+
+def lambda_study_figure(points: Sequence[LambdaPoint], *, Ts: float) -> Figure:
+    """RMS workspace error [mm] against λ [rad/s], log-log, with a 1/λ guide."""
+    return lambda_study(points, Ts=Ts)
+
+
+FIGURES = (
+    "fig1_reference.png",
+    "fig2_cartesian_tracking.png",
+    "fig3_workspace_error.png",
+    "fig4_friction_disturbance.png",
+    "fig5_control_torques.png",
+    "eta_estimate.png",
+    "lambda_study.png",
+)
+"""File names :func:`save_paper_figures` writes, in order."""
+
+
+def paper_figures(
+    results: Mapping[str, SimulationResult], points: Sequence[LambdaPoint] | None = None
+) -> dict[str, Figure]:
+    """All figures of the reproduction, by file name (:data:`FIGURES`).
+
+    Args:
+        results: Runs by controller name; ``"robust"`` must be among them.
+        points: The λ study; its figure is left out when ``None``.
+    """
+    robust = results["robust"]
+    compared = {k: v for k, v in results.items() if k in ("robust", "perfect", "computed_torque")}
+    figures = {
+        FIGURES[0]: reference_figure(robust),
+        FIGURES[1]: cartesian_tracking_figure(compared),
+        FIGURES[2]: workspace_error_figure(results),
+        FIGURES[3]: friction_disturbance_figure(robust),
+        FIGURES[4]: control_torque_figure(compared),
+        FIGURES[5]: eta_figure(robust),
+    }
+    if points is not None:
+        figures[FIGURES[6]] = lambda_study_figure(points, Ts=robust.Ts)
+    return figures
+
+
+def save_paper_figures(
+    results: Mapping[str, SimulationResult],
+    points: Sequence[LambdaPoint] | None,
+    out_dir: str | Path,
+) -> list[Path]:
+    """Write every figure of :func:`paper_figures` into ``out_dir``; returns the paths."""
+    out_dir = Path(out_dir)
+    return [
+        save_figure(fig, out_dir / name) for name, fig in paper_figures(results, points).items()
+    ]
+
+
+__all__ = [
+    "FIGURES",
+    "LABELS",
+    "STYLES",
+    "cartesian_tracking_figure",
+    "control_torque_figure",
+    "eta_figure",
+    "friction_disturbance_figure",
+    "lambda_study_figure",
+    "paper_figures",
+    "reference_figure",
+    "save_paper_figures",
+    "workspace_error_figure",
+]
