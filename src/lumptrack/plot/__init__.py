@@ -150,7 +150,7 @@ def end_effector(
     ax.set_title(f"path of {frame or robot.end_effector}")
     err = (p - p_ref) * 1e3
     norm = np.linalg.norm(err, axis=1)
-    floor = max(float(norm.max()) * 1e-9, 1e-9)
+    floor = max(float(norm.max()) * 1e-4, 1e-9)  # keep the log scale on what matters
     ax_e.semilogy(result.t, np.maximum(norm, floor), color="k", lw=1.2, label="|p − p_ref|")
     for i, style in zip(range(3), ("-", "--", ":"), strict=True):
         ax_e.semilogy(
