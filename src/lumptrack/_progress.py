@@ -13,6 +13,8 @@ one line saying what is being done, then how long it took.
 from __future__ import annotations
 
 import contextlib
+import io
+import os
 import sys
 import time
 from collections.abc import Iterator
@@ -41,6 +43,20 @@ def is_terminal(stream: IO) -> bool:
         return stream.isatty()
     except (AttributeError, ValueError):
         return False
+
+
+def _width(stream: IO) -> dict:
+    """Size arguments of tqdm: follow the terminal, or 100 × 24 if it reports no size.
+
+    A fresh pseudo-terminal reports 0 × 0, where tqdm would draw nothing.
+    """
+    try:
+        size = os.get_terminal_size(stream.fileno())
+        if size.columns > 0 and size.lines > 0:
+            return {"dynamic_ncols": True}
+    except (AttributeError, OSError, ValueError, io.UnsupportedOperation):
+        pass
+    return {"ncols": 100, "nrows": 24}
 
 
 class Progress:
@@ -81,7 +97,8 @@ class Progress:
                     from tqdm.notebook import tqdm as cls
             self._bar = cls(
                 total=self.total, desc=label, file=self.stream, unit=unit, leave=True,
-                dynamic_ncols=True, bar_format=_BAR if counts else _BAR_FRACTION, mininterval=0.1,
+                bar_format=_BAR if counts else _BAR_FRACTION, mininterval=0.1,
+                **_width(self.stream),
             )  # fmt: skip
 
     def update_to(self, n: int, *, postfix: str = "") -> None:
