@@ -1,6 +1,6 @@
 """The package's layers: nothing imports upward, and no modules import each other in a circle.
 
-From the ground up: ``errors``, the compiled ``_kernels`` and ``_progress`` (tqdm);
+From the ground up: ``errors``, the compiled ``_kernels``, ``_compat``, ``_progress``;
 ``model``; ``control``; ``references``; ``sim``; ``studies``; ``plot``; ``viz``; ``cli``. The
 package's ``__init__`` (the public API) sits on top. Every import counts, function-level
 ones included.
@@ -14,7 +14,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "lumptrack"
 
 LAYERS = (
-    ("errors", "_kernels", "_progress"),
+    ("errors", "_kernels", "_compat", "_progress"),
     ("model",),
     ("control",),
     ("references",),
@@ -164,3 +164,16 @@ def test_the_checks_can_fail():
 )
 def test_imports_are_read_in_every_form(module, source, expected):
     assert imported_modules(module, source, set(package_sources())) == expected
+
+
+def test_the_public_api_is_listed_once_and_every_name_resolves():
+    import lumptrack
+
+    assert len(lumptrack.__all__) == len(set(lumptrack.__all__))
+    for name in lumptrack.__all__:
+        assert getattr(lumptrack, name) is not None
+    assert "paper_scenario" not in lumptrack.__all__  # studies are not the toolkit
+    with pytest.warns(DeprecationWarning, match="lumptrack.studies.paper"):
+        from lumptrack.studies.paper import paper_scenario
+
+        assert lumptrack.paper_scenario is paper_scenario

@@ -6,6 +6,7 @@ the law with ``@``). The optimized plant step must give the same bits; the whole
 may differ only by rounding (the estimator sums in another order than BLAS).
 """
 
+import dataclasses
 import time
 
 import numpy as np
@@ -121,7 +122,11 @@ def test_closed_loop_matches_the_plain_loop(name, duration):
         sc = arm_tracking_scenario(robot(name))
         plant = sc.plant
     ctrl = RobustTrackingController(
-        plant.robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts
+        plant.robot,
+        A_e=sc.A_e,
+        estimator_gains=sc.estimator_gains,
+        tracking_gains=sc.tracking_gains,
+        Ts=sc.Ts,
     )
     res = simulate(plant, ctrl, sc.reference, duration=duration, Ts=sc.Ts)
     plain = reference_run(plant, ctrl, sc.reference, duration, sc.Ts)
@@ -131,18 +136,8 @@ def test_closed_loop_matches_the_plain_loop(name, duration):
         assert np.abs(got - value).max() <= 1e-12 * scale, field
 
 
-@pytest.mark.parametrize("v0", [1e-190, 1e-300])
-def test_no_late_slowdown_from_numbers_decaying_to_zero(v0):
-    """A state decaying to rest must not slow the loop down.
-
-    The RR arm without gravity, friction or disturbance, at rest at zero with a tiny
-    initial speed: every signal decays towards zero, the worst case. Left alone it enters
-    subnormal numbers (below 2.2e-308), where x86 arithmetic is some hundred times slower
-    and gradual underflow sustains a limit cycle near 1e-305: the run then cost twice as
-    much per period to its end. The loop flushes states below 1e-200 to zero, so the
-    records never hold a subnormal, the decay from 1e-190 is followed down to that level,
-    and the last second costs about what the first did (best 3 of 10 slices each).
-    """
+def _decay_to_rest(v0, progress=None):
+    """The RR arm without gravity, friction or disturbance, at rest with a tiny speed."""
     r = robot("rr")
     sc = arm_tracking_scenario(r)
     model = pin.Model(r.model)
@@ -150,13 +145,26 @@ def test_no_late_slowdown_from_numbers_decaying_to_zero(v0):
     plant = Plant(r, model=model, substeps=2)
     rest = SinusoidalJointReference(r, np.zeros(r.nv), 1.0, center=np.zeros(r.nv))
     ctrl = RobustTrackingController(
-        r.model, sc.A_e, sc.estimator_gains, TrackingGains.from_bandwidth(40.0), sc.Ts
+        r,
+        A_e=sc.A_e,
+        estimator_gains=sc.estimator_gains,
+        tracking_gains=TrackingGains.from_bandwidth(40.0),
+        Ts=sc.Ts,
     )
-    marks = []
-    res = simulate(
-        plant, ctrl, rest, duration=5.0, Ts=sc.Ts, v0=np.full(r.nv, v0),
-        progress=lambda fraction: marks.append((fraction, time.process_time())),
-    )  # fmt: skip
+    return simulate(plant, ctrl, rest, duration=5.0, v0=np.full(r.nv, v0), progress=progress)
+
+
+@pytest.mark.parametrize("v0", [1e-190, 1e-300])
+def test_numbers_decaying_to_zero_never_become_subnormal(v0):
+    """A state decaying to rest is flushed to zero before it reaches subnormal numbers.
+
+    Every signal decays towards zero, the worst case. Left alone it enters subnormal
+    numbers (below 2.2e-308), where x86 arithmetic is some hundred times slower and
+    gradual underflow sustains a limit cycle near 1e-305 (the run then cost twice as much
+    per period to its end). The loop flushes states below 1e-200 to zero, so the records
+    never hold a subnormal and the decay from 1e-190 is followed down to that level.
+    """
+    res = _decay_to_rest(v0)
     tiny = np.finfo(float).tiny
     for x in (res.q, res.v, res.v_hat, res.eta_hat, res.tau, res.qdd):
         assert not np.any((x != 0) & (np.abs(x) < tiny))  # no subnormal is ever recorded
@@ -164,18 +172,27 @@ def test_no_late_slowdown_from_numbers_decaying_to_zero(v0):
         # a limit cycle at its own 1e-200 scale: normal numbers, full speed)
     if v0 == 1e-190:  # the tiny but normal decay is simulated, not cut short
         assert 1e-200 <= np.abs(res.v[100:200]).min() < np.abs(res.v[100:200]).max() < 1e-185
+
+
+@pytest.mark.benchmark
+def test_no_late_slowdown_from_numbers_decaying_to_zero():
+    """The last second of a decay to rest costs about what the first did (CPU time)."""
+    marks = []
+    _decay_to_rest(1e-300, progress=lambda f: marks.append((f, time.process_time())))
     f, w = np.array(marks).T
     rate = np.diff(w) / np.diff(f)  # CPU seconds (not wall: the machine is shared) per fraction
     early, late = np.sort(rate[:10])[:3].mean(), np.sort(rate[-10:])[:3].mean()
     assert late < 1.5 * early
 
 
-def test_replacing_the_friction_after_construction_is_seen():
+def test_a_plant_is_immutable_and_replace_gives_a_consistent_copy():
     r = robot("rr")
     plant = Plant(r, substeps=2)
     q, v, tau = r.home(), np.array([0.5, -0.3]), np.zeros(2)
     plant.step(0.0, q, v, tau, 1e-3)
-    plant.friction = JointFriction.paper("sharp")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        plant.friction = JointFriction.paper("sharp")
+    plant = dataclasses.replace(plant, friction=JointFriction.paper("sharp"))
     assert np.array_equal(
         plant.step(0.0, q, v, tau, 1e-3)[2], reference_step(plant, 0.0, q, v, tau, 1e-3)[2]
     )

@@ -20,11 +20,11 @@ QUANTITIES = (*CONFIGURATION, *VELOCITY)
 def _run(name: str, duration: float = 0.05) -> lt.SimulationResult:
     r = robot(name)
     controller = lt.RobustTrackingController(
-        r.model,
-        lt.nominal_diagonal_A_e(r.model, r.home()),
-        lt.EstimatorGains(200.0),
-        lt.TrackingGains.from_bandwidth(10.0),
-        1e-3,
+        r,
+        A_e=lt.nominal_diagonal_A_e(r.model, r.home()),
+        estimator_gains=lt.EstimatorGains(200.0),
+        tracking_gains=lt.TrackingGains.from_bandwidth(10.0),
+        Ts=1e-3,
     )
     reference = lt.SinusoidalJointReference(r, np.full(r.nv, 0.1), 1.0)
     return lt.simulate(lt.Plant(r), controller, reference, duration=duration, Ts=1e-3)
