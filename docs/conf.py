@@ -37,19 +37,30 @@ html_theme = "alabaster"
 html_title = f"lumptrack {release}"
 
 _HERE = __import__("pathlib").Path(__file__).resolve().parent
-_THEORY_MARK = "% theory pages: filled in by conf.py"
+_PAGES_MARK = "% pages of "
 
 
-def _theory_pages() -> list[str]:
-    """Every Markdown page of ``docs/`` and ``docs/theory/`` but the index, as docnames."""
-    pages = [p for p in (*_HERE.glob("*.md"), *_HERE.glob("theory/*.md")) if p.stem != "index"]
-    return sorted(str(p.relative_to(_HERE).with_suffix("")) for p in pages)
+def _pages(folder: str) -> list[str]:
+    """Docnames of the Markdown pages in ``docs/<folder>`` (``.`` for docs/ itself)."""
+    found = sorted((_HERE / folder).glob("*.md"))
+    return [str(p.relative_to(_HERE).with_suffix("")) for p in found if p.stem != "index"]
 
 
-def _fill_theory_toctree(app, docname, source):
-    """List the theory pages in the index's toctree, so a page added appears by itself."""
-    if docname == "index":
-        source[0] = source[0].replace(_THEORY_MARK, "\n".join(_theory_pages()))
+def _fill_toctrees(app, docname, source):
+    """Fill each ``% pages of <folder>`` line of the index with that folder's pages.
+
+    A page the theory or design folders gain appears in the site by itself, and an empty
+    folder gives an empty table of contents rather than a warning.
+    """
+    if docname != "index":
+        return
+    lines = []
+    for line in source[0].splitlines():
+        if line.startswith(_PAGES_MARK):
+            lines.extend(_pages(line.removeprefix(_PAGES_MARK).strip()))
+        else:
+            lines.append(line)
+    source[0] = "\n".join(lines) + "\n"
 
 
 def _escape_bars(app, what, name, obj, options, lines):
@@ -62,5 +73,5 @@ def _escape_bars(app, what, name, obj, options, lines):
 
 
 def setup(app):
-    app.connect("source-read", _fill_theory_toctree)
+    app.connect("source-read", _fill_toctrees)
     app.connect("autodoc-process-docstring", _escape_bars)

@@ -49,15 +49,6 @@ except PackageNotFoundError:  # pragma: no cover - source tree on sys.path, not 
     __version__ = "0+unknown"
 
 
-def __getattr__(name: str):
-    """``lumptrack.plot`` on first use: matplotlib is imported only when plotting."""
-    if name == "plot":
-        import importlib
-
-        return importlib.import_module("lumptrack.plot")
-    raise AttributeError(f"module 'lumptrack' has no attribute {name!r}")
-
-
 # Names that moved out of the public API; reachable here for one more release.
 _MOVED = {
     "PaperScenario": "lumptrack.studies.paper",
@@ -66,6 +57,11 @@ _MOVED = {
 
 
 def __getattr__(name: str):
+    """``lumptrack.plot`` on first use (matplotlib only when plotting); moved names warn."""
+    if name == "plot":
+        import importlib
+
+        return importlib.import_module("lumptrack.plot")
     if name in _MOVED:
         import importlib
         import warnings

@@ -1,5 +1,8 @@
 """A :class:`~lumptrack.sim.simulate.SimulationResult` as a pandas table or xarray Dataset.
 
+Every function takes the result as its first argument (not imported here: the result's
+methods call this module).
+
 pandas and xarray are optional (the ``data`` extra): they are imported here, when a
 conversion is asked for, never when lumptrack is imported.
 
@@ -15,14 +18,9 @@ prismatic one; torques in N·m, or N on a prismatic joint):
 from __future__ import annotations
 
 import json
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from lumptrack.errors import MissingDependencyError, SettingsError
-
-if TYPE_CHECKING:  # pragma: no cover
-    from lumptrack.sim.simulate import SimulationResult
 
 CONFIGURATION = ("q", "q_ref", "y")
 """Quantities with one entry per configuration coordinate (``nq``)."""
@@ -81,7 +79,7 @@ def _require(module: str, feature: str):
         ) from exc
 
 
-def coordinate_names(result: SimulationResult) -> list[str]:
+def coordinate_names(result) -> list[str]:
     """Labels of the configuration coordinates: the joint names when ``nq == nv``."""
     nq = result.q.shape[1]
     if nq == len(result.joint_names):
@@ -89,7 +87,7 @@ def coordinate_names(result: SimulationResult) -> list[str]:
     return [f"q{i}" for i in range(nq)]
 
 
-def attributes(result: SimulationResult) -> dict[str, str | float | int]:
+def attributes(result) -> dict[str, str | float | int]:
     """Metadata of a result as netCDF-safe attributes (strings and numbers only)."""
     from importlib.metadata import version
 
@@ -104,7 +102,7 @@ def attributes(result: SimulationResult) -> dict[str, str | float | int]:
     }
 
 
-def to_pandas(result: SimulationResult, layout: str = "wide"):
+def to_pandas(result, layout: str = "wide"):
     """The result as a :class:`pandas.DataFrame` (see :meth:`SimulationResult.to_pandas`)."""
     pd = _require("pandas", "SimulationResult.to_pandas")
     t = np.asarray(result.t, dtype=float)
@@ -136,7 +134,7 @@ def to_pandas(result: SimulationResult, layout: str = "wide"):
     return frame
 
 
-def to_xarray(result: SimulationResult):
+def to_xarray(result):
     """The result as an :class:`xarray.Dataset` (see :meth:`SimulationResult.to_xarray`)."""
     xr = _require("xarray", "SimulationResult.to_xarray")
     joints = list(result.joint_names)
