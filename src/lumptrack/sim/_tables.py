@@ -18,6 +18,7 @@ prismatic one; torques in N·m, or N on a prismatic joint):
 from __future__ import annotations
 
 import json
+
 import numpy as np
 
 from lumptrack.errors import MissingDependencyError, SettingsError
