@@ -7,7 +7,7 @@ they are safe in scripts, servers and notebooks alike (a notebook shows a return
 
 - :func:`joint_tracking`: each joint against its reference, and the error ``q ⊖ q_r``;
 - :func:`end_effector`: the end-effector path against the reference's, and the error;
-- :func:`torques`: applied and commanded torques, effort limits, saturated spans;
+- :func:`torques`: applied and commanded torques, torque limits, saturated spans;
 - :func:`eta_estimate`: η̂ against the true η, with the error ``η̂ − η`` on a second axis;
 - :func:`lambda_study`: RMS error against the estimator gain λ;
 - :func:`result_figures` / :func:`save_result_figures`: the first four for one result
@@ -179,19 +179,42 @@ def saturated_spans(t: np.ndarray, saturated: np.ndarray, Ts: float) -> list[tup
     ]
 
 
-def torques(result: SimulationResult, robot: Robot | str | None = None) -> Figure:
-    """Applied and commanded torque per joint [N·m], effort limits and saturated spans.
+def saturated_samples(result: SimulationResult) -> np.ndarray:
+    """``(N, nv)`` bools: where the applied torque is not the commanded one (saturation)."""
+    command, applied = result.tau_command, result.tau
+    scale = np.maximum(1.0, np.abs(command))
+    with np.errstate(invalid="ignore"):
+        return np.abs(command - applied) > 1e-9 * scale
+
+
+def torques(
+    result: SimulationResult,
+    robot: Robot | str | None = None,
+    *,
+    limits: Sequence[float] | np.ndarray | None = None,
+) -> Figure:
+    """Applied and commanded torque per joint [N·m], torque limits and saturated spans.
 
     The commanded torque (dashed) leaves the applied one (solid) where the actuator
-    saturates; those spans are shaded and the limits ``± effort`` drawn as dotted lines.
+    saturates; those spans (read from the run: applied ≠ commanded) are shaded, and the
+    limits ``±limit`` drawn as dotted lines.
 
     Args:
         result: The run.
-        robot: As in :func:`joint_tracking` (its effort limits are drawn).
+        robot: As in :func:`joint_tracking`.
+        limits: Torque limits to draw [N·m], ``(nv,)``. Default: on a joint that
+            saturated, the torque it was held at; elsewhere the robot's effort limit
+            (none drawn where that is infinite).
     """
     robot = _robot(result, robot)
-    limits = robot.effort_limits
     nv = robot.nv
+    saturated = saturated_samples(result)
+    if limits is None:
+        limits = robot.effort_limits.astype(float)
+        for j in range(nv):
+            if saturated[:, j].any():
+                limits[j] = float(np.nanmax(np.abs(result.tau[saturated[:, j], j])))
+    limits = np.broadcast_to(np.asarray(limits, dtype=float), (nv,))
     fig, axes = figure(nv, 1, figsize=(9, 1.2 + PER_JOINT_HEIGHT * nv), sharex=True)
     for j, (ax,) in enumerate(axes):
         unit = "N" if robot.joints[j].kind == "prismatic" else "N·m"
@@ -202,13 +225,15 @@ def torques(result: SimulationResult, robot: Robot | str | None = None) -> Figur
         )  # fmt: skip
         if np.isfinite(limits[j]):
             for sign in (1, -1):
-                ax.axhline(sign * limits[j], color="k", ls=":", lw=0.8, zorder=1)
-            saturated = np.abs(result.tau_command[:, j]) > limits[j] * (1 - 1e-12)
-            for k, (start, end) in enumerate(saturated_spans(result.t, saturated, result.Ts)):
-                ax.axvspan(
-                    start, end, color=ERROR_COLOR, alpha=0.15, lw=0, zorder=0,
-                    label="saturated" if k == 0 else None,
+                ax.axhline(
+                    sign * limits[j], color="k", ls=":", lw=0.8, zorder=1,
+                    label="torque limit" if sign > 0 else None,
                 )  # fmt: skip
+        for k, (start, end) in enumerate(saturated_spans(result.t, saturated[:, j], result.Ts)):
+            ax.axvspan(
+                start, end, color=ERROR_COLOR, alpha=0.15, lw=0, zorder=0,
+                label="saturated" if k == 0 else None,
+            )  # fmt: skip
         ax.set_ylabel(f"{_joint_label(result, j)} [{unit}]")
     handles, labels = [], []
     for (ax,) in axes:  # one legend with every kind of line that appears anywhere
@@ -216,9 +241,6 @@ def torques(result: SimulationResult, robot: Robot | str | None = None) -> Figur
             if label not in labels:
                 handles.append(h)
                 labels.append(label)
-    axes[0, 0].plot([], [], color="k", ls=":", lw=0.8, label="effort limit")
-    handles.append(axes[0, 0].lines[-1])
-    labels.append("effort limit")
     axes[0, 0].legend(handles, labels, fontsize="small", ncols=4, loc="upper right")
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle(f"torques: {_title(result)}")
@@ -319,6 +341,7 @@ __all__ = [
     "result_figures",
     "save_figure",
     "save_result_figures",
+    "saturated_samples",
     "saturated_spans",
     "torques",
 ]
