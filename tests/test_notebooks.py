@@ -1,6 +1,7 @@
 """Every notebook runs, on a short horizon (LUMPTRACK_SHORT=1), in the venv's kernel."""
 
 import os
+import re
 from pathlib import Path
 
 import nbformat
@@ -33,3 +34,5 @@ def test_notebook_is_stored_without_outputs_and_runs(name, monkeypatch):
                for o in snapshots)  # fmt: skip
     text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
     assert "robust_payload" in text and "RMS ws [mm]" in text and "error ÷" in text
+    assert "np.float64" not in text and "None mm" not in text
+    assert not re.search(r"\d\.\d{9,}", text), "floats printed with too many digits"
