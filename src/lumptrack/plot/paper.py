@@ -32,13 +32,16 @@ LABELS = {
 """Legend label of each controller."""
 
 STYLES = {
-    "robust": {"color": "tab:blue", "ls": "-", "lw": 1.3, "zorder": 5},
-    "perfect": {"color": "tab:green", "ls": (0, (5, 3)), "lw": 1.2, "zorder": 4},
+    "robust": {"color": "tab:blue", "ls": "-", "lw": 1.6, "zorder": 4},
+    "perfect": {"color": "tab:green", "ls": (0, (5, 3)), "lw": 1.2, "zorder": 5},
     "no_eta": {"color": "tab:purple", "ls": "-.", "lw": 1.0, "zorder": 2},
     "computed_torque": {"color": "tab:orange", "ls": ":", "lw": 1.4, "zorder": 3},
     "robust_payload": {"color": "tab:red", "ls": (0, (2, 2)), "lw": 1.2, "zorder": 6},
 }
-"""Line style of each controller: colour, dash pattern, width and z-order."""
+"""Line style of each controller: colour, dash pattern, width and z-order.
+
+The robust run is a wide solid line; the runs that can lie on it (perfect, payload) are
+dashed and drawn above it, so it shows through their gaps wherever they coincide."""
 
 JOINTS = ("joint 1", "joint 2")
 
@@ -174,7 +177,7 @@ def control_torque_figure(results: Mapping[str, SimulationResult]) -> Figure:
                 tau = results[name].tau[: len(base), j]
                 ax_d.plot(results[name].t[: len(tau)], tau - base[: len(tau)], **_style(name))
             ax_d.axhline(0.0, color="k", lw=0.5)
-            ax_d.set_ylabel("− robust [N·m]")
+            ax_d.set_ylabel("minus robust [N·m]")
     axes[0, 0].legend(fontsize="small", ncols=2)
     axes[0, 0].set_title("Fig. 5: control torques")
     axes[-1, 0].set_xlabel("time [s]")
