@@ -77,7 +77,7 @@ def test_eta_figure_draws_the_error_on_a_second_axis(rr_saturating):
 
 
 def test_eta_figure_refuses_a_run_without_an_estimate():
-    s = paper_scenario(horizon=0.2)
+    s = paper_scenario(duration=0.2)
     perfect = s.run(s.controllers()["perfect"], duration=0.05)
     with pytest.raises(SettingsError, match="perfect"):
         plot.eta_estimate(perfect)
@@ -134,7 +134,7 @@ def test_lumptrack_plot_of_a_missing_file_is_a_clear_error(tmp_path, capsys):
 
 
 def test_paper_figures_keep_coinciding_curves_apart(rr_saturating):
-    s = paper_scenario(horizon=0.5)
+    s = paper_scenario(duration=0.5)
     controllers = s.controllers()
     results = {n: s.run(controllers[n], duration=0.3) for n in ("robust", "perfect")}
     results["robust_payload"] = dataclasses.replace(results["robust"], controller="robust_payload")

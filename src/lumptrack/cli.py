@@ -43,47 +43,26 @@ class _RunProgress:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from lumptrack.control.controllers import (
-        RobustTrackingController,
-        TrackingGains,
-        nominal_diagonal_A_e,
-    )
-    from lumptrack.control.estimator import EstimatorGains
     from lumptrack.model.robots import load_robot
-    from lumptrack.references.trajectories import SinusoidalJointReference
-    from lumptrack.sim.disturbances import SinusoidalDisturbance
-    from lumptrack.sim.friction import JointFriction
     from lumptrack.sim.metrics import tracking_metrics
-    from lumptrack.sim.plant import Plant, perturbed_model
     from lumptrack.sim.simulate import simulate
+    from lumptrack.studies.scenarios import arm_tracking_scenario
 
     robot = load_robot(args.robot)
     nv = robot.nv
-    plant = Plant(
-        robot,
-        model=perturbed_model(robot, mass_scale=1.0 + args.mass_error),
-        friction=JointFriction(0.45, 0.5, 0.005, 0.5, 0.0025),
-        disturbance=SinusoidalDisturbance(np.full(nv, args.disturbance), frequency=1.0),
-        substeps=2,
-    )
-    A_e = nominal_diagonal_A_e(robot.model, robot.home())
-    controller = RobustTrackingController(
-        robot,
-        A_e=A_e,
-        estimator_gains=EstimatorGains(args.lam),
-        tracking_gains=TrackingGains.from_bandwidth(args.omega_c),
-        Ts=args.Ts,
-    )
-    reference = SinusoidalJointReference(robot, np.full(nv, 0.3), 1.5)
+    sc = arm_tracking_scenario(
+        robot, mass_scale=args.mass_scale, friction_scale=args.friction_scale, lam=args.lam,
+        omega_c=args.omega_c, Ts=args.Ts, duration=args.duration,
+    )  # fmt: skip
     progress = _RunProgress()
     result = simulate(
-        plant, controller, reference, duration=args.duration, Ts=args.Ts,
+        sc.plant, sc.robust(), sc.reference, duration=args.duration,
         progress=lambda f: progress(f"{robot.name} robust", f),
     )  # fmt: skip
     progress.close()
     m = tracking_metrics(result, robot, transient=min(1.0, args.duration / 2))
     print(
-        f"robot {robot.name}: {nv} joints, true masses ×{1 + args.mass_error:g}, "
+        f"robot {robot.name}: {nv} joints, true masses ×{args.mass_scale:g}, "
         f"λ = {args.lam:g} rad/s, ω_c = {args.omega_c:g} rad/s, Ts = {args.Ts * 1e3:g} ms"
     )
     print(f"RMS joint error [mrad]: {np.round(m.rms_joint_error * 1e3, 3).tolist()}")
@@ -108,7 +87,7 @@ def _warm_up(friction: str) -> None:
     """Run every controller of the paper for a few periods, so the kernels are ready."""
     from lumptrack.studies.paper import paper_scenario
 
-    scenario = paper_scenario(friction=friction, horizon=0.1)
+    scenario = paper_scenario(friction_reading=friction, duration=0.1)
     for controller in scenario.controllers().values():
         scenario.run(controller, duration=5 * scenario.Ts)
 
@@ -129,7 +108,7 @@ def _paper(args: argparse.Namespace) -> int:
     with status("preparing the compiled kernels (built on the first run, about 10 s, then cached)"):
         _warm_up(args.friction)
     reproduction = reproduce(
-        friction=args.friction,
+        friction_reading=args.friction,
         duration=args.duration,
         lambdas=() if args.no_lambda_study else LAMBDAS,
         payload_mass=args.payload,
@@ -288,19 +267,20 @@ def build_parser() -> argparse.ArgumentParser:
     paper.set_defaults(run=_paper)
     demo = command(
         "demo",
-        "track sinusoids on any arm with the robust controller",
-        "Track a sum-of-sinusoids joint reference on any arm (registry name or URDF) with "
-        "the robust controller, against a plant with heavier links, friction and a "
-        "sinusoidal disturbance; print the tracking metrics. --out saves the run as .npz "
-        "for `lumptrack plot` and `lumptrack snapshot`.",
+        "track a reference on any arm with the robust controller",
+        "Track a reference on any arm (registry name or URDF) with the robust controller: "
+        "the standard arm scenario (lumptrack.studies.scenarios), a heavier true plant, "
+        "friction and a disturbance scaled to each joint, sinusoids about the home pose. "
+        "Prints the tracking metrics; --out saves the run as .npz for `lumptrack plot` and "
+        "`lumptrack snapshot`.",
     )
     demo.add_argument("--robot", default="ur5", help="registry name or URDF path")
     demo.add_argument("--duration", type=float, default=5.0, help="simulated time [s]")
     demo.add_argument("--Ts", type=float, default=1e-3, help="control period [s]")
     demo.add_argument("--lam", type=float, default=200.0, help="estimator gain λ [rad/s]")
     demo.add_argument("--omega-c", type=float, default=20.0, help="tracking bandwidth [rad/s]")
-    demo.add_argument("--mass-error", type=float, default=0.2, help="true/nominal mass − 1")
-    demo.add_argument("--disturbance", type=float, default=2.0, help="amplitude [N·m]")
+    demo.add_argument("--mass-scale", type=float, default=1.2, help="true/nominal masses")
+    demo.add_argument("--friction-scale", type=float, default=1.0, help="factor on friction")
     demo.add_argument("--out", help="save the run to this .npz file (default: not saved)")
     demo.set_defaults(run=_demo)
     plot = command(
