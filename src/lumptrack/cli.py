@@ -55,11 +55,13 @@ def _demo(args: argparse.Namespace) -> int:
         omega_c=args.omega_c, Ts=args.Ts, duration=args.duration,
     )  # fmt: skip
     progress = _RunProgress()
-    result = simulate(
-        sc.plant, sc.robust(), sc.reference, duration=args.duration,
-        progress=lambda f: progress(f"{robot.name} robust", f),
-    )  # fmt: skip
-    progress.close()
+    try:
+        result = simulate(
+            sc.plant, sc.robust(), sc.reference, duration=args.duration,
+            progress=lambda f: progress(f"{robot.name} robust", f),
+        )  # fmt: skip
+    finally:
+        progress.close()  # a diverged run's bar says it stopped before the error is printed
     m = tracking_metrics(result, robot, transient=min(1.0, args.duration / 2))
     print(
         f"robot {robot.name}: {nv} joints, true masses ×{args.mass_scale:g}, "
@@ -107,14 +109,16 @@ def _paper(args: argparse.Namespace) -> int:
     )
     with status("preparing the compiled kernels (built on the first run, about 10 s, then cached)"):
         _warm_up(args.friction)
-    reproduction = reproduce(
-        friction_reading=args.friction,
-        duration=args.duration,
-        lambdas=() if args.no_lambda_study else LAMBDAS,
-        payload_mass=args.payload,
-        progress=progress,
-    )
-    progress.close()
+    try:
+        reproduction = reproduce(
+            friction_reading=args.friction,
+            duration=args.duration,
+            lambdas=() if args.no_lambda_study else LAMBDAS,
+            payload_mass=args.payload,
+            progress=progress,
+        )
+    finally:
+        progress.close()
     metrics = reproduction.metrics()
     if args.check_substeps:
         check = substep_check(

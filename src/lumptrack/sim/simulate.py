@@ -133,7 +133,9 @@ class SimulationResult:
         Args:
             layout: ``"wide"``: one row per sample, indexed by ``time`` [s], with
                 columns ``(quantity, joint)`` (a two-level index: ``df["tau"]`` is the
-                torque of every joint, ``df["tau", "elbow"]`` one joint's). ``"long"``
+                torque of every joint, ``df["tau", "elbow"]`` one joint's; with
+                continuous joints, ``q``, ``q_ref`` and ``y`` are labelled by coordinate,
+                ``q0``, ``q1``, …). ``"long"``
                 (tidy): one row per sample and joint, with columns ``time``, ``joint`` and
                 one per quantity, ready for ``groupby("joint")`` or seaborn. The
                 configuration-sized ``q``, ``q_ref`` and ``y`` are columns of the long
