@@ -44,9 +44,14 @@ def main() -> None:
         verdict = "stable  " if stable else "UNSTABLE"
         print(f"  simulated λ = {lam:8.1f} rad/s: {verdict} growth {growth:.3g}")
     cert = certify_A_e(
-        robot, A_e, EstimatorGains(found.lam_limit), tracking, scenario.Ts,
-        friction=plant.friction, configurations=[robot.home()],
-    )  # fmt: skip
+        robot,
+        A_e=A_e,
+        estimator_gains=EstimatorGains(found.lam_limit),
+        tracking_gains=tracking,
+        Ts=scenario.Ts,
+        friction=plant.friction,
+        configurations=[robot.home()],
+    )
     print(
         f"per-joint design check:  λ_max = {predicted:.0f} rad/s "
         f"(λ·Ts = {predicted * scenario.Ts:.2f})"

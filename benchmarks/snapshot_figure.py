@@ -36,7 +36,11 @@ def main() -> None:
         robot = load_robot(name)
         sc = arm_tracking_scenario(robot)
         controller = RobustTrackingController(
-            robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts
+            robot,
+            A_e=sc.A_e,
+            estimator_gains=sc.estimator_gains,
+            tracking_gains=sc.tracking_gains,
+            Ts=sc.Ts,
         )
         result = simulate(
             sc.plant, controller, sc.reference, duration=args.duration, Ts=sc.Ts, A_e=sc.A_e

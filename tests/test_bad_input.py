@@ -289,7 +289,7 @@ def test_missing_file_and_unknown_name(tmp_path):
 
 
 def _controller(r, *, lam=300.0, A_scale=1.0, omega_c=10.0, Ts=TS):
-    A_e = A_scale * nominal_diagonal_A_e(r.model, r.home())
+    A_e = A_scale * nominal_diagonal_A_e(r)
     return RobustTrackingController(
         r,
         A_e=A_e,
@@ -527,7 +527,7 @@ def test_dropout_of_a_continuous_joint_holds_both_of_its_coordinates():
     r = robot("kinova")
     ctrl = RobustTrackingController(
         r,
-        A_e=nominal_diagonal_A_e(r.model, r.home()),
+        A_e=nominal_diagonal_A_e(r),
         estimator_gains=EstimatorGains(200.0),
         tracking_gains=TrackingGains.from_bandwidth(5.0),
         Ts=TS,

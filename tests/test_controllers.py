@@ -20,7 +20,7 @@ from conftest import robot
 def _controller(r, **kw):
     return RobustTrackingController(
         r,
-        A_e=nominal_diagonal_A_e(r.model, r.home()),
+        A_e=nominal_diagonal_A_e(r),
         estimator_gains=EstimatorGains(300.0),
         tracking_gains=TrackingGains.from_bandwidth(10.0),
         Ts=1e-3,
@@ -99,7 +99,7 @@ def test_diagonal_helpers():
     with pytest.raises(SettingsError, match="> 0"):
         positive_diagonal_A_e([1.0, -2.0])
     r = robot("ur5")
-    A_e = nominal_diagonal_A_e(r.model, r.home())
+    A_e = nominal_diagonal_A_e(r)
     assert np.all(np.diag(A_e) > 0) and np.allclose(A_e, np.diag(np.diag(A_e)))
 
 

@@ -44,7 +44,7 @@ def rr_reference():
 
 def rr_A_e():
     rr = robot("rr")
-    return nominal_diagonal_A_e(rr.model, rr.home())
+    return nominal_diagonal_A_e(rr)
 
 
 def robust(lam, omega_c, A_e=None, **kwargs):
@@ -124,7 +124,7 @@ def test_anti_peaking_lowers_the_first_50_ms_torque_peak():
     """Start far from the reference: at its position but moving at 4 rad/s (the estimator
     starts bumplessly at ẑ2 = 0, so its velocity error is the full 4 rad/s)."""
     rr = robot("rr")
-    limits = EstimateLimits.from_limits(rr.model, rr_A_e(), torque_limits=20.0, velocity_limits=5.0)
+    limits = EstimateLimits.from_limits(rr, rr_A_e(), torque_limits=20.0, velocity_limits=5.0)
     peaks = []
     for estimate_limits in (None, limits):
         r = simulate(
@@ -140,15 +140,15 @@ def test_anti_peaking_lowers_the_first_50_ms_torque_peak():
 def test_estimate_limits_defaults_and_errors():
     rr = robot("rr")
     A_e = rr_A_e()
-    limits = EstimateLimits.from_limits(rr.model, A_e, torque_limits=[10.0, 5.0])
+    limits = EstimateLimits.from_limits(rr, A_e, torque_limits=[10.0, 5.0])
     np.testing.assert_allclose(limits.eta, np.abs(A_e) @ [10.0, 5.0])
     assert np.all(np.isinf(limits.velocity))  # the RR URDF gives no velocity limit
-    none = EstimateLimits.from_limits(rr.model, A_e)  # no URDF limits at all: nothing clipped
+    none = EstimateLimits.from_limits(rr, A_e)  # no URDF limits at all: nothing clipped
     assert np.all(np.isinf(none.eta)) and np.all(np.isinf(none.velocity))
     with pytest.raises(SettingsError, match="estimate limit"):
         EstimateLimits(velocity=[1.0, -1.0], eta=[1.0, 1.0])
     with pytest.raises(SettingsError, match="margin"):
-        EstimateLimits.from_limits(rr.model, A_e, velocity_margin=0.5)
+        EstimateLimits.from_limits(rr, A_e, velocity_margin=0.5)
     with pytest.raises(SettingsError, match="entries"):
         robust(400.0, 20.0, estimate_limits=EstimateLimits(velocity=[1.0, 2, 3], eta=[1.0]))
     # with infinite limits the law is exactly the unclipped one
@@ -204,9 +204,14 @@ def test_certificate_predicts_which_scaled_A_e_runs_go_unstable(factor, expected
     A_e = factor * rr_A_e()
     q = rr_reference().evaluate(np.linspace(0.0, 2.0, 30))[0]
     cert = certify_A_e(
-        rr, A_e, EstimatorGains(400.0), TrackingGains.from_bandwidth(40.0), TS,
-        friction=rr_plant().friction, configurations=q,
-    )  # fmt: skip
+        rr,
+        A_e=A_e,
+        estimator_gains=EstimatorGains(400.0),
+        tracking_gains=TrackingGains.from_bandwidth(40.0),
+        Ts=TS,
+        friction=rr_plant().friction,
+        configurations=q,
+    )
     assert cert.sign_consistent
     assert cert.stable is expected
     assert stable_run(robust(400.0, 40.0, A_e=A_e)) is expected

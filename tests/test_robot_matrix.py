@@ -51,7 +51,7 @@ def test_arm_tracks_duffing_under_the_bound(name):
     sc, result, m = _run(name)
     # The experiment is the one documented: uncertain plant, nominal diagonal A_e.
     assert isinstance(sc.reference, DuffingJointReference)
-    assert np.array_equal(sc.A_e, nominal_diagonal_A_e(r.model, r.home()))
+    assert np.array_equal(sc.A_e, nominal_diagonal_A_e(r))
     assert np.all(np.diag(sc.A_e) > 0)
     true_minv = pin.computeMinverse(sc.plant.model, sc.plant.model.createData(), r.home())
     assert np.allclose(np.diag(true_minv), np.diag(sc.A_e) / 1.2, rtol=1e-6)  # 20 % heavier

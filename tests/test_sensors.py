@@ -152,7 +152,7 @@ def test_simulate_sees_the_delayed_noisy_measurement_and_replays_it():
     rr = robot("rr")
     plant = Plant(rr)
     reference = SinusoidalJointReference(rr, [0.2, 0.2], [2.0, 3.0])
-    A_e = nominal_diagonal_A_e(rr.model, rr.home())
+    A_e = nominal_diagonal_A_e(rr)
 
     def run(sensor):
         controller = RobustTrackingController(

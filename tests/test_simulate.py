@@ -19,7 +19,7 @@ from conftest import robot
 
 def _setup(lam=300.0, A_scale=1.0):
     r = robot("rr")
-    A_e = A_scale * nominal_diagonal_A_e(r.model, r.home())
+    A_e = A_scale * nominal_diagonal_A_e(r)
     ctrl = RobustTrackingController(
         r,
         A_e=A_e,

@@ -35,7 +35,7 @@ M_INV = np.array([[20.0, -41.7], [-41.7, 176.0]])  # M⁻¹ of the RR arm near h
 def test_frozen_loop_reproduces_the_real_controller_on_a_linear_plant(delay):
     """The transition matrix is the controller class itself, step for step."""
     rr = robot("rr")
-    A_e = nominal_diagonal_A_e(rr.model, rr.home())
+    A_e = nominal_diagonal_A_e(rr)
     lam, K1 = np.array([900.0, 700.0]), np.array([400.0, 900.0])
     K2 = 2 * np.sqrt(K1)
     Phi = closed_loop_matrix(M_INV, A_e, lam, K1, K2, TS, delay=delay)
@@ -177,9 +177,11 @@ def test_design_gains_refuses_a_bad_period():
 
 def test_certificate_of_the_nominal_diagonal_A_e_on_the_rr_arm():
     rr = robot("rr")
-    A_e = nominal_diagonal_A_e(rr.model, rr.home())
+    A_e = nominal_diagonal_A_e(rr)
     gains, tracking = EstimatorGains(400.0), TrackingGains.from_bandwidth(40.0)
-    cert = certify_A_e(rr, A_e, gains, tracking, TS, samples=40)
+    cert = certify_A_e(
+        rr, A_e=A_e, estimator_gains=gains, tracking_gains=tracking, Ts=TS, samples=40
+    )
     assert cert.stable and cert.sign_consistent and cert.samples == 40
     # positive diagonal A_e: G is similar to a symmetric positive definite matrix
     assert cert.g_min > 0
@@ -194,10 +196,12 @@ def test_certificate_of_the_nominal_diagonal_A_e_on_the_rr_arm():
 
 def test_certificate_detects_a_sign_violation():
     rr = robot("rr")
-    A_e = nominal_diagonal_A_e(rr.model, rr.home())
+    A_e = nominal_diagonal_A_e(rr)
     A_e[0, 1] = A_e[1, 0] = 5.0  # M⁻¹ has a negative off-diagonal near home
     gains, tracking = EstimatorGains(400.0), TrackingGains.from_bandwidth(40.0)
-    cert = certify_A_e(rr, A_e, gains, tracking, TS, samples=20)
+    cert = certify_A_e(
+        rr, A_e=A_e, estimator_gains=gains, tracking_gains=tracking, Ts=TS, samples=20
+    )
     assert not cert.sign_consistent and cert.sign_violations > 0
     assert cert.worst_sign_q is not None and "VIOLATED" in cert.summary()
 
@@ -205,11 +209,18 @@ def test_certificate_detects_a_sign_violation():
 def test_certificate_and_window_shrink_to_signs_only_at_both_ends():
     """Scaled far enough either way, the same-sign A_e is refused: signs are not enough."""
     rr = robot("rr")
-    A_e = nominal_diagonal_A_e(rr.model, rr.home())
+    A_e = nominal_diagonal_A_e(rr)
     gains, tracking = EstimatorGains(400.0), TrackingGains.from_bandwidth(40.0)
     q = sample_configurations(rr, 10, seed=1)
     for factor, stable in ((1 / 20, False), (1.0, True), (20.0, False)):
-        cert = certify_A_e(rr, factor * A_e, gains, tracking, TS, configurations=q)
+        cert = certify_A_e(
+            rr,
+            A_e=factor * A_e,
+            estimator_gains=gains,
+            tracking_gains=tracking,
+            Ts=TS,
+            configurations=q,
+        )
         assert cert.sign_consistent
         assert cert.stable is stable
 
@@ -229,15 +240,24 @@ def test_sample_configurations_stay_within_limits():
 def test_proposed_diagonal_A_e_has_at_least_the_nominal_margin():
     rr = robot("rr")
     gains, tracking = EstimatorGains(400.0), TrackingGains.from_bandwidth(40.0)
-    A_e, cert = propose_diagonal_A_e(rr, gains, tracking, TS, samples=15)
+    A_e, cert = propose_diagonal_A_e(
+        rr, estimator_gains=gains, tracking_gains=tracking, Ts=TS, samples=15
+    )
     assert np.all(np.diag(A_e) > 0) and np.count_nonzero(A_e - np.diag(np.diag(A_e))) == 0
     assert cert.stable
     q = sample_configurations(rr, 15, seed=0)
     nominal = certify_A_e(
-        rr, nominal_diagonal_A_e(rr.model, rr.home()), gains, tracking, TS, configurations=q
+        rr,
+        A_e=nominal_diagonal_A_e(rr),
+        estimator_gains=gains,
+        tracking_gains=tracking,
+        Ts=TS,
+        configurations=q,
     )
     assert cert.margin >= nominal.margin - 1e-9
-    scaled_away = certify_A_e(rr, 3.0 * A_e, gains, tracking, TS, configurations=q)
+    scaled_away = certify_A_e(
+        rr, A_e=3.0 * A_e, estimator_gains=gains, tracking_gains=tracking, Ts=TS, configurations=q
+    )
     assert cert.margin > scaled_away.margin
 
 

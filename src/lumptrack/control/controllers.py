@@ -142,13 +142,21 @@ def positive_diagonal_A_e(values: np.ndarray) -> np.ndarray:
     return np.diag(values)
 
 
-def nominal_diagonal_A_e(model: pin.Model, q: np.ndarray) -> np.ndarray:
+def nominal_diagonal_A_e(model: Robot | pin.Model, q: np.ndarray | None = None) -> np.ndarray:
     """Positive diagonal A_e = diag(M⁻¹(q)) of a *nominal* model at configuration ``q``.
 
     The diagonal of the inverse of a positive definite matrix is positive, so the result
     is always a valid positive diagonal A_e; it is sign-consistent with M⁻¹ on the
     diagonal. Use the nominal URDF, never the true plant, to stay honest.
+
+    Args:
+        model: The nominal model: a :class:`Robot` (its URDF model) or a ``pin.Model``.
+        q: Configuration ``(nq,)``; default the robot's home pose (a Robot only).
     """
+    if isinstance(model, Robot):
+        model, q = model.model, model.home() if q is None else q
+    elif q is None:
+        raise SettingsError("nominal_diagonal_A_e(pin.Model, q) needs the configuration q")
     data = model.createData()
     Minv = pin.computeMinverse(model, data, q)
     Minv = np.triu(Minv) + np.triu(Minv, 1).T
@@ -254,7 +262,7 @@ class EstimateLimits:
     @classmethod
     def from_limits(
         cls,
-        model: pin.Model,
+        robot: Robot,
         A_e: np.ndarray,
         *,
         torque_limits: np.ndarray | None = None,
@@ -269,7 +277,7 @@ class EstimateLimits:
         the whole torque range accounts for could only drive the law into saturation.
 
         Args:
-            model: Pinocchio model; its URDF velocity and effort limits are the defaults.
+            robot: The robot; its URDF velocity and effort limits are the defaults.
             A_e: The controller's A_e, ``(nv, nv)`` or ``(nv,)``.
             torque_limits: τ_max [N·m], ``(nv,)``; default the model's effort limits.
             velocity_limits: v_max [rad/s], ``(nv,)``; default the model's.
@@ -278,6 +286,7 @@ class EstimateLimits:
 
         A limit that is not given (0 or inf in the URDF) leaves that estimate unclipped.
         """
+        model = robot_model("EstimateLimits.from_limits", robot)
         nv = model.nv
         A_e = check_A_e(A_e, nv)
         if not (velocity_margin >= 1.0 and eta_margin > 0):

@@ -31,6 +31,7 @@ import pinocchio as pin
 import scipy.linalg
 import scipy.optimize
 
+from lumptrack._compat import missing, positional_settings
 from lumptrack.control.controllers import TrackingGains, check_A_e
 from lumptrack.control.estimator import (
     DEFAULT_KAPPA,
@@ -544,11 +545,11 @@ def _friction_damping(friction, nv: int) -> np.ndarray | None:
 
 def certify_A_e(
     robot: Robot,
-    A_e: np.ndarray,
-    estimator_gains: EstimatorGains,
-    tracking_gains: TrackingGains,
-    Ts: float,
-    *,
+    *args,
+    A_e: np.ndarray | None = None,
+    estimator_gains: EstimatorGains | None = None,
+    tracking_gains: TrackingGains | None = None,
+    Ts: float | None = None,
     model: pin.Model | None = None,
     friction=None,
     delay: int = 0,
@@ -561,6 +562,7 @@ def certify_A_e(
 
     Args:
         robot: The robot (joint limits, configuration space).
+        *args: Deprecated: the settings below in their old positional order (warns).
         A_e: Constant estimate of M⁻¹, ``(nv, nv)`` or ``(nv,)``.
         estimator_gains: λ per joint and κ.
         tracking_gains: K1, K2.
@@ -578,6 +580,24 @@ def certify_A_e(
     Returns:
         The :class:`AECertificate`, with the worst configuration of each test.
     """
+    settings = positional_settings(
+        "certify_A_e",
+        args,
+        ("A_e", "estimator_gains", "tracking_gains", "Ts"),
+        {
+            "A_e": A_e,
+            "estimator_gains": estimator_gains,
+            "tracking_gains": tracking_gains,
+            "Ts": Ts,
+        },
+    )
+    missing("certify_A_e", settings)
+    (
+        A_e,
+        estimator_gains,
+        tracking_gains,
+        Ts,
+    ) = settings.values()
     nv = robot.nv
     A_e = check_A_e(A_e, nv)
     Ts = check_period(Ts)
@@ -637,10 +657,10 @@ def certify_A_e(
 
 def propose_diagonal_A_e(
     robot: Robot,
-    estimator_gains: EstimatorGains,
-    tracking_gains: TrackingGains,
-    Ts: float,
-    *,
+    *args,
+    estimator_gains: EstimatorGains | None = None,
+    tracking_gains: TrackingGains | None = None,
+    Ts: float | None = None,
     model: pin.Model | None = None,
     friction=None,
     delay: int = 0,
@@ -658,6 +678,18 @@ def propose_diagonal_A_e(
         ``(A_e, certificate)``: the proposal ``(nv, nv)`` and its certificate on the
         same configurations.
     """
+    settings = positional_settings(
+        "propose_diagonal_A_e",
+        args,
+        ("estimator_gains", "tracking_gains", "Ts"),
+        {"estimator_gains": estimator_gains, "tracking_gains": tracking_gains, "Ts": Ts},
+    )
+    missing("propose_diagonal_A_e", settings)
+    (
+        estimator_gains,
+        tracking_gains,
+        Ts,
+    ) = settings.values()
     model = robot.model if model is None else model
     configurations = sample_configurations(robot, samples, seed=seed)
     data = model.createData()
@@ -666,10 +698,17 @@ def propose_diagonal_A_e(
 
     def certificate(log_scale: float) -> AECertificate:
         return certify_A_e(
-            robot, np.exp(log_scale) * shape, estimator_gains, tracking_gains, Ts,
-            model=model, friction=friction, delay=delay, hold=hold,
+            robot,
+            A_e=np.exp(log_scale) * shape,
+            estimator_gains=estimator_gains,
+            tracking_gains=tracking_gains,
+            Ts=Ts,
+            model=model,
+            friction=friction,
+            delay=delay,
+            hold=hold,
             configurations=configurations,
-        )  # fmt: skip
+        )
 
     grid = np.linspace(np.log(1 / 30), np.log(30), 25)
     radii = [certificate(s).spectral_radius for s in grid]
