@@ -22,7 +22,7 @@ def _run(name: str, *, duration: float = 0.3, limits=None) -> lt.SimulationResul
     r = robot(name)
     controller = lt.RobustTrackingController(
         r,
-        A_e=lt.nominal_diagonal_A_e(r.model, r.home()),
+        A_e=lt.nominal_diagonal_A_e(r),
         estimator_gains=lt.EstimatorGains(200.0),
         tracking_gains=lt.TrackingGains.from_bandwidth(15.0),
         Ts=1e-3,
