@@ -129,3 +129,14 @@ def test_a_missing_package_gives_a_clear_error(result, monkeypatch):
         result.to_xarray()
     with pytest.raises(MissingDependencyError, match="pandas"):
         SweepTable(rows=({"index": 0, "robot": "rr", "seed": 0, "status": "ok"},)).to_pandas()
+
+
+def test_pandas_and_xarray_are_imported_only_by_the_conversions():
+    import subprocess
+
+    code = (
+        "import sys, lumptrack, lumptrack.studies.sweep, lumptrack.sim._tables; "
+        "print(sorted({'pandas', 'xarray', 'matplotlib'} & set(sys.modules)))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
