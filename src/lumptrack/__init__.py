@@ -9,6 +9,9 @@ The public API is the names in ``__all__`` below, listed once; the subpackages
 modules whose name starts with an underscore are internal.
 """
 
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
+
 from lumptrack.control.controllers import (
     ComputedTorqueController,
     Controller,
@@ -39,7 +42,12 @@ from lumptrack.sim.plant import ModelChange, Payload, Plant, perturbed_model
 from lumptrack.sim.sensors import DelayedSensor, NoisySensor, QuantizedSensor, SensorChain
 from lumptrack.sim.simulate import SimulationResult, simulate
 
-__version__ = "0.1.0"
+try:
+    __version__ = _version("lumptrack")
+    """The installed distribution's version (pyproject.toml is its one source)."""
+except PackageNotFoundError:  # pragma: no cover - source tree on sys.path, not installed
+    __version__ = "0+unknown"
+
 
 # Names that moved out of the public API; reachable here for one more release.
 _MOVED = {
@@ -49,6 +57,11 @@ _MOVED = {
 
 
 def __getattr__(name: str):
+    """``lumptrack.plot`` on first use (matplotlib only when plotting); moved names warn."""
+    if name == "plot":
+        import importlib
+
+        return importlib.import_module("lumptrack.plot")
     if name in _MOVED:
         import importlib
         import warnings
