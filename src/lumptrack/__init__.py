@@ -38,6 +38,25 @@ from lumptrack.studies.paper import PaperScenario, paper_scenario
 
 __version__ = "0.1.0"
 
+_LAZY = {"MujocoPlant": "lumptrack.sim.mujoco_plant"}
+"""Names whose module needs an optional extra, imported on first use only."""
+
+
+def __getattr__(name: str):
+    """``lumptrack.MujocoPlant`` imports MuJoCo on first use: the core never does."""
+    if name in _LAZY:
+        import importlib
+
+        try:
+            module = importlib.import_module(_LAZY[name])
+        except ImportError as exc:
+            raise ImportError(
+                f"lumptrack.{name} needs MuJoCo: pip install 'lumptrack[mujoco]' ({exc})"
+            ) from exc
+        return getattr(module, name)
+    raise AttributeError(f"module 'lumptrack' has no attribute {name!r}")
+
+
 __all__ = [
     "BatchCase",
     "CartesianDuffingReference",
@@ -50,6 +69,7 @@ __all__ = [
     "HighGainEstimator",
     "JointFriction",
     "ModelChange",
+    "MujocoPlant",
     "NoDisturbance",
     "NoisySensor",
     "PaperScenario",

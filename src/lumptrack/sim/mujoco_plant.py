@@ -1,0 +1,773 @@
+r"""The true plant on MuJoCo: a physics engine lumptrack did not write.
+
+:class:`MujocoPlant` steps the same robot with MuJoCo instead of Pinocchio's ABA. It has
+what lumptrack's :class:`~lumptrack.sim.plant.Plant` has (a true model that may differ
+from the nominal one, payload changes, disturbances, torque limits) and the drive effects
+MuJoCo models natively: rotor inertia reflected through the gear (``armature``, added to
+the diagonal of M), viscous joint ``damping``, dry friction as a constraint
+(``frictionloss``), joint-limit constraints and contacts.
+
+It is built from a lumptrack :class:`~lumptrack.model.robots.Robot` (the same URDF,
+through MuJoCo's own URDF importer) or from an MJCF file (:meth:`MujocoPlant.from_mjcf`),
+and honours the plant contract of :func:`~lumptrack.sim.simulate.simulate`:
+``step(t, q, v, tau, dt)`` with lumptrack's configuration convention.
+
+What MuJoCo reads differently from Pinocchio, and what this module does about it:
+
+- *Meshes*: visual elements and mesh collision geometry are removed before the import
+  (the dynamics come from the ``<inertial>`` elements; MuJoCo would otherwise need the
+  mesh files). Collision primitives (box, cylinder, sphere) are kept for ``contacts``.
+- *Fixed joints*: MuJoCo merges bodies joined by fixed joints (``fusestatic``), as
+  Pinocchio merges their inertias into the parent joint; locked joints become fixed
+  joints at their locked position first.
+- *URDF ``<dynamics damping friction>``*: MuJoCo imports them as damping and
+  frictionloss, Pinocchio ignores them. They are zeroed unless ``urdf_dynamics=True``, so
+  that only the options given here act.
+- *Continuous joints*: Pinocchio's configuration holds ``(cos θ, sin θ)``, MuJoCo's an
+  unbounded hinge angle θ; the plant converts both ways (exactly: SO(2) is abelian).
+- *Inertias and axes*: after the import every moving body's mass, centre of mass and
+  rotational inertia, and every joint axis in the world at the neutral pose, are compared
+  with Pinocchio's. A mismatch is refused with the link or joint named (or, for
+  inertias, ``repair_inertias=True`` writes Pinocchio's values into MuJoCo).
+- *Time-varying disturbances*: MuJoCo holds an applied force over an integrator step, so
+  τ_d enters each substep as its Simpson mean over the substep (the RK4 quadrature of a
+  force that depends on time only); Pinocchio's plant samples it at the stage times.
+- *The recorded friction* (``result.friction``) is the viscous damping torque; the
+  frictionloss and limit forces are constraint forces MuJoCo solves for and are not in it.
+
+Joint order is mapped by name; the M(q) and bias-force agreement with Pinocchio is
+tested in ``tests/test_mujoco_plant.py`` and reported in the README.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from lumptrack import _kernels as kernels
+from lumptrack.errors import RobotModelError, SettingsError, UnsupportedJointError
+from lumptrack.model._configuration import ConfigurationSpace
+from lumptrack.model.robots import Robot
+from lumptrack.sim.disturbances import Disturbance, NoDisturbance
+from lumptrack.sim.friction import JointFriction
+from lumptrack.sim.plant import ModelChange, stage_times
+
+INTEGRATORS = {
+    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
+"""Integrators accepted by :class:`MujocoPlant` (RK4 compares like with like)."""
+
+INERTIA_TOLERANCE = 1e-9
+"""Relative mismatch of a body's mass, centre of mass or inertia between MuJoCo's import
+and Pinocchio's model above which the body is refused (or repaired)."""
+
+AXIS_TOLERANCE = 1e-9
+"""Mismatch of a joint axis in the world at the neutral pose [unit vector] above which
+the joint is refused."""
+
+_KIND_OF_MJ_JOINT = {
+    mujoco.mjtJoint.mjJNT_HINGE: "hinge",
+    mujoco.mjtJoint.mjJNT_SLIDE: "slide",
+    mujoco.mjtJoint.mjJNT_BALL: "ball",
+    mujoco.mjtJoint.mjJNT_FREE: "free",
+}
+
+
+# -- MuJoCo model from a lumptrack robot -------------------------------------------------------
+
+
+def mujoco_urdf(robot: Robot, *, keep_collision: bool = False) -> str:
+    """The robot's URDF prepared for MuJoCo's importer (see the module docstring).
+
+    Args:
+        robot: A robot loaded from a URDF.
+        keep_collision: Keep collision primitives (box, cylinder, sphere) for contacts.
+
+    Returns:
+        URDF text: visuals and meshes removed, locked joints fixed at their position, and
+        a ``<mujoco><compiler .../></mujoco>`` element.
+    """
+    root = ET.fromstring(robot.urdf_xml)
+    for old in root.findall("mujoco"):
+        root.remove(old)
+    for link in root.iter("link"):
+        for visual in link.findall("visual"):
+            link.remove(visual)
+        for collision in link.findall("collision"):
+            geometry = collision.find("geometry")
+            mesh = geometry is None or geometry.find("mesh") is not None
+            if mesh or not keep_collision:
+                link.remove(collision)
+    locked = _locked_positions(robot)
+    unlimited = {j.name for j in robot.joints if j.kind == "revolute" and j.lower == -np.inf}
+    for joint in root.iter("joint"):
+        name = joint.get("name")
+        if name in locked:
+            _fix_joint(joint, locked[name])
+        elif name in unlimited:  # limits lumptrack ignores (lower = upper): none for MuJoCo
+            joint.set("type", "continuous")
+    extension = ET.SubElement(root, "mujoco")
+    ET.SubElement(
+        extension,
+        "compiler",
+        discardvisual="true",
+        fusestatic="true",
+        balanceinertia="false",
+        strippath="true",
+    )
+    return ET.tostring(root, encoding="unicode")
+
+
+def _locked_positions(robot: Robot) -> dict[str, float]:
+    full = robot._full_model
+    if full is None or robot._locked_q is None:
+        return {name: 0.0 for name in robot.locked_joints}
+    return {
+        name: float(robot._locked_q[full.joints[full.getJointId(name)].idx_q])
+        for name in robot.locked_joints
+    }
+
+
+def _fix_joint(joint: ET.Element, position: float) -> None:
+    """Turn a 1-DOF URDF joint into a fixed one at ``position`` [rad or m]."""
+    kind = joint.get("type")
+    if position != 0.0:
+        origin = joint.find("origin")
+        xyz = np.zeros(3) if origin is None else _floats(origin.get("xyz"), 3)
+        rpy = np.zeros(3) if origin is None else _floats(origin.get("rpy"), 3)
+        axis_el = joint.find("axis")
+        axis = np.array([1.0, 0.0, 0.0]) if axis_el is None else _floats(axis_el.get("xyz"), 3)
+        axis = axis / np.linalg.norm(axis)
+        placement = pin.SE3(pin.rpy.rpyToMatrix(*rpy), xyz)
+        if kind == "prismatic":
+            motion = pin.SE3(np.eye(3), axis * position)
+        else:
+            motion = pin.SE3(pin.exp3(axis * position), np.zeros(3))
+        moved = placement * motion
+        if origin is None:
+            origin = ET.SubElement(joint, "origin")
+        origin.set("xyz", " ".join(repr(float(x)) for x in moved.translation))
+        origin.set("rpy", " ".join(repr(float(x)) for x in pin.rpy.matrixToRpy(moved.rotation)))
+    joint.set("type", "fixed")
+    for tag in ("axis", "limit", "dynamics", "mimic", "safety_controller", "calibration"):
+        for child in joint.findall(tag):
+            joint.remove(child)
+
+
+def _floats(text: str | None, n: int) -> np.ndarray:
+    if text is None:
+        return np.zeros(n)
+    return np.array([float(x) for x in text.split()])
+
+
+def _compile(xml: str, source: str) -> mujoco.MjModel:
+    try:
+        return mujoco.MjModel.from_xml_string(xml)
+    except ValueError as exc:
+        raise RobotModelError(
+            f"MuJoCo cannot compile '{source}': {exc}; fix the model or load it with a "
+            "Pinocchio plant (lumptrack.Plant)"
+        ) from exc
+
+
+# -- checks of what MuJoCo read ---------------------------------------------------------------
+
+
+def _refuse_unsupported(m: mujoco.MjModel, source: str) -> None:
+    """Refuse, by name, what lumptrack does not control.
+
+    Floating bases, ball joints, tendons, equality constraints and actuators other than
+    joint motors.
+    """
+    for j in range(m.njnt):
+        kind = _KIND_OF_MJ_JOINT.get(int(m.jnt_type[j]), str(m.jnt_type[j]))
+        if kind not in ("hinge", "slide"):
+            name = m.joint(j).name or f"#{j}"
+            hint = (
+                "a floating base: lumptrack controls fixed-base arms, remove the free joint"
+                if kind == "free"
+                else "lumptrack controls 1-DOF hinge and slide joints only"
+            )
+            raise UnsupportedJointError(f"'{source}': joint '{name}' is a {kind} joint; {hint}")
+    if m.ntendon:
+        names = [m.tendon(i).name or f"#{i}" for i in range(m.ntendon)]
+        raise RobotModelError(
+            f"'{source}' has tendon(s) {names}; lumptrack controls independent joints: remove "
+            "the <tendon> elements (and actuators or constraints that use them)"
+        )
+    if m.neq:
+        names = [m.eq(i).name or f"#{i}" for i in range(m.neq)]
+        raise RobotModelError(
+            f"'{source}' has equality constraint(s) {names} (closed chains or coupled joints); "
+            "lumptrack controls independent joints: remove the <equality> elements"
+        )
+    for a in range(m.nu):
+        name = m.actuator(a).name or f"#{a}"
+        motor = (
+            m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+            and m.actuator_dyntype[a] == mujoco.mjtDyn.mjDYN_NONE
+            and m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
+            and m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_NONE
+            and m.actuator_gainprm[a, 0] == 1.0
+        )
+        if not motor:
+            raise RobotModelError(
+                f"'{source}': actuator '{name}' is not a joint motor (a position or velocity "
+                "servo, a filtered or tendon actuator); lumptrack commands joint torques: "
+                "make it a <motor joint=...> or remove it"
+            )
+
+
+def _joint_map(m: mujoco.MjModel, robot: Robot, source: str) -> list[int]:
+    """MuJoCo joint id of each robot joint, in the robot's velocity order."""
+    ids = []
+    for joint in robot.joints:
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, joint.name)
+        if j < 0:
+            raise RobotModelError(
+                f"'{source}': MuJoCo's model has no joint '{joint.name}' (it has "
+                f"{[m.joint(i).name for i in range(m.njnt)]}); the two models must name "
+                "the same joints"
+            )
+        want = "slide" if joint.kind == "prismatic" else "hinge"
+        got = _KIND_OF_MJ_JOINT.get(int(m.jnt_type[j]))
+        if got != want:
+            raise UnsupportedJointError(
+                f"'{source}': joint '{joint.name}' is {joint.kind} for Pinocchio but a {got} "
+                "joint for MuJoCo"
+            )
+        ids.append(j)
+    extra = sorted(set(range(m.njnt)) - set(ids))
+    if extra:
+        raise RobotModelError(
+            f"'{source}': MuJoCo's model has joint(s) {[m.joint(i).name for i in extra]} that "
+            f"robot '{robot.name}' does not control; lock or remove them"
+        )
+    return ids
+
+
+def _body_inertia_in_mujoco(m: mujoco.MjModel, body: int) -> pin.Inertia:
+    """The body's inertia in its own frame, as a Pinocchio ``Inertia``."""
+    rot = np.empty(9)
+    mujoco.mju_quat2Mat(rot, m.body_iquat[body])
+    rot = rot.reshape(3, 3)
+    inertia = rot @ np.diag(m.body_inertia[body]) @ rot.T
+    return pin.Inertia(float(m.body_mass[body]), m.body_ipos[body].copy(), inertia)
+
+
+def _write_body_inertia(m: mujoco.MjModel, body: int, inertia: pin.Inertia) -> None:
+    m.body_mass[body] = inertia.mass
+    m.body_ipos[body] = inertia.lever
+    values, vectors = np.linalg.eigh(0.5 * (inertia.inertia + inertia.inertia.T))
+    if np.linalg.det(vectors) < 0:
+        vectors[:, 0] *= -1
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(vectors).reshape(-1))
+    m.body_iquat[body] = quat
+    m.body_inertia[body] = np.maximum(values, 0.0)
+
+
+def _joint_frame_in_body(m: mujoco.MjModel, j: int) -> pin.SE3:
+    """Pinocchio's joint frame seen from the MuJoCo body frame.
+
+    MuJoCo joints have a position in their body and no orientation.
+    """
+    return pin.SE3(np.eye(3), m.jnt_pos[j].copy())
+
+
+def _close(a: np.ndarray, b: np.ndarray, scale: float, tol: float) -> bool:
+    return bool(np.all(np.abs(np.asarray(a) - np.asarray(b)) <= tol * max(scale, 1e-12)))
+
+
+def _check_inertias(
+    m: mujoco.MjModel, robot: Robot, ids: Sequence[int], source: str, repair: bool
+) -> list[str]:
+    """Compare every moving body with Pinocchio's joint inertia; refuse or repair."""
+    repaired = []
+    model = robot.model
+    for joint, j in zip(robot.joints, ids, strict=True):
+        body = int(m.jnt_bodyid[j])
+        want = _joint_frame_in_body(m, j).act(model.inertias[model.getJointId(joint.name)])
+        got = _body_inertia_in_mujoco(m, body)
+        mass_ok = _close(got.mass, want.mass, want.mass, INERTIA_TOLERANCE)
+        com_ok = _close(got.lever, want.lever, max(np.linalg.norm(want.lever), 1e-3), 1e-9)
+        rot_ok = _close(got.inertia, want.inertia, np.abs(want.inertia).max(), INERTIA_TOLERANCE)
+        if mass_ok and com_ok and rot_ok:
+            continue
+        link = m.body(body).name
+        if not repair:
+            raise RobotModelError(
+                f"'{source}': MuJoCo reads the inertia of link '{link}' (moved by joint "
+                f"'{joint.name}') differently from Pinocchio: mass {got.mass:.6g} vs "
+                f"{want.mass:.6g} kg, com {np.round(got.lever, 6).tolist()} vs "
+                f"{np.round(want.lever, 6).tolist()} m, inertia diagonal "
+                f"{np.round(np.diag(got.inertia), 9).tolist()} vs "
+                f"{np.round(np.diag(want.inertia), 9).tolist()} kg·m² (MuJoCo clamps or "
+                "balances tiny or non-physical inertias); fix the URDF's <inertial>, or pass "
+                "repair_inertias=True to write Pinocchio's values into MuJoCo"
+            )
+        _write_body_inertia(m, body, want)
+        repaired.append(link)
+    return repaired
+
+
+def _check_axes(m: mujoco.MjModel, robot: Robot, ids: Sequence[int], source: str) -> None:
+    """Joint axes in the world at the neutral pose must be the same for both engines."""
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    model = robot.model
+    data = model.createData()
+    J = pin.computeJointJacobians(model, data, pin.neutral(model))
+    for joint, j in zip(robot.joints, ids, strict=True):
+        column = J[:, joint.idx_v]
+        want = column[:3] if joint.kind == "prismatic" else column[3:]
+        got = d.xaxis[j]
+        if not np.allclose(got, want, atol=AXIS_TOLERANCE, rtol=0.0):
+            raise RobotModelError(
+                f"'{source}': joint '{joint.name}' turns (or slides) about "
+                f"{np.round(got, 6).tolist()} in the world for MuJoCo but "
+                f"{np.round(want, 6).tolist()} for Pinocchio at the neutral pose; the URDF's "
+                "<axis> or <origin> is read differently: give a unit axis and a proper origin"
+            )
+
+
+# -- the plant ---------------------------------------------------------------------------------
+
+
+def _per_joint(value, nv: int, what: str, names: Sequence[str]) -> np.ndarray:
+    if isinstance(value, Mapping):
+        unknown = set(value) - set(names)
+        if unknown:
+            raise SettingsError(
+                f"{what} names unknown joints {sorted(unknown)}; joints are {names}"
+            )
+        out = np.array([float(value.get(n, 0.0)) for n in names])
+    else:
+        out = np.asarray(value, dtype=float)
+        if out.ndim == 0:
+            out = np.full(nv, float(out))
+    if out.shape != (nv,) or not np.all(np.isfinite(out)) or np.any(out < 0):
+        raise SettingsError(
+            f"{what} must be finite and ≥ 0, one value per joint ({', '.join(names)}) or a "
+            f"mapping joint → value, got {value!r}"
+        )
+    return out
+
+
+class MujocoPlant:
+    """The true robot stepped by MuJoCo (see the module docstring).
+
+    Args:
+        robot: Nominal robot (joint names, limits, configuration convention).
+        model: True rigid body as a Pinocchio model (as :class:`~lumptrack.sim.plant.Plant`,
+            e.g. from :func:`~lumptrack.sim.plant.perturbed_model`); its masses and
+            inertias are written into MuJoCo. Default: the robot's nominal model.
+        armature: Reflected rotor inertia per joint [kg·m² or kg], added to M's diagonal;
+            a number, ``(nv,)`` or a mapping joint → value.
+        damping: Viscous joint damping [N·m·s/rad], same forms.
+        frictionloss: Dry friction as a constraint [N·m], same forms.
+        joint_limits: Joint-limit constraints on (MuJoCo's soft limits) or off.
+        contacts: Contacts between collision primitives on or off (meshes are dropped).
+        integrator: One of :data:`INTEGRATORS`; RK4 by default.
+        substeps: MuJoCo steps per control period, ≥ 1.
+        disturbance: External torques τ_d(t) [N·m]; default none.
+        torque_limits: Symmetric actuator limits [N·m] (inf for none); default the URDF
+            effort limits, or the MJCF motors' ranges.
+        changes: Later switches of the true model (a payload picked up).
+        urdf_dynamics: Keep the damping and friction MuJoCo reads from the URDF's
+            ``<dynamics>`` (Pinocchio ignores them) instead of zeroing them.
+        repair_inertias: Write Pinocchio's inertia into a body MuJoCo reads differently
+            instead of refusing it (the repaired links are in :attr:`repaired_links`).
+        mjcf: MJCF text to compile instead of the robot's URDF (see :meth:`from_mjcf`).
+
+    Raises:
+        RobotModelError: MuJoCo cannot compile the model, reads an inertia or axis
+            differently (named), or the model has tendons, equality constraints or
+            non-motor actuators.
+        UnsupportedJointError: A free, ball or mismatched joint (named).
+        SettingsError: A bad option value.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        *,
+        model: pin.Model | None = None,
+        armature=0.0,
+        damping=0.0,
+        frictionloss=0.0,
+        joint_limits: bool = True,
+        contacts: bool = False,
+        integrator: str = "rk4",
+        substeps: int = 4,
+        disturbance: Disturbance | None = None,
+        torque_limits: np.ndarray | float | None = None,
+        changes: Sequence[ModelChange] = (),
+        urdf_dynamics: bool = False,
+        repair_inertias: bool = False,
+        mjcf: str | None = None,
+    ):
+        self.robot = robot
+        nv, names = robot.nv, robot.joint_names
+        self.model = robot.model if model is None else model
+        if self.model.nq != robot.nq or self.model.nv != nv:
+            raise SettingsError(
+                f"true model has nq = {self.model.nq}, nv = {self.model.nv}; robot "
+                f"'{robot.name}' has nq = {robot.nq}, nv = {nv}"
+            )
+        if integrator not in INTEGRATORS:
+            raise SettingsError(
+                f"integrator must be one of {sorted(INTEGRATORS)}, got {integrator!r}"
+            )
+        self.integrator = integrator
+        if not (np.isfinite(substeps) and int(substeps) == substeps and substeps >= 1):
+            raise SettingsError(f"substeps must be an integer ≥ 1, got {substeps}")
+        self.substeps = int(substeps)
+        self.armature = _per_joint(armature, nv, "armature", names)
+        self.damping = _per_joint(damping, nv, "damping", names)
+        self.frictionloss = _per_joint(frictionloss, nv, "frictionloss", names)
+        self.joint_limits = bool(joint_limits)
+        self.contacts = bool(contacts)
+        self.urdf_dynamics = bool(urdf_dynamics)
+        self.disturbance = NoDisturbance(nv) if disturbance is None else disturbance
+        probe = np.asarray(self.disturbance.torque(0.0))
+        if probe.shape != (nv,):
+            raise SettingsError(f"disturbance gives shape {probe.shape} at t = 0, expected ({nv},)")
+        self.changes = tuple(sorted(changes, key=lambda c: c.time))
+        for change in self.changes:
+            if change.model.nv != nv or change.model.nq != robot.nq:
+                raise SettingsError("a model change must keep the robot's joints")
+
+        source = robot.name
+        xml = mjcf if mjcf is not None else mujoco_urdf(robot, keep_collision=self.contacts)
+        base = _compile(xml, source)
+        _refuse_unsupported(base, source)
+        self._jids = _joint_map(base, robot, source)
+        self.repaired_links = _check_inertias(base, robot, self._jids, source, repair_inertias)
+        _check_axes(base, robot, self._jids, source)
+        self.mj_source = xml
+        self._qadr = np.array([base.jnt_qposadr[j] for j in self._jids])
+        self._dadr = np.array([base.jnt_dofadr[j] for j in self._jids])
+        self._continuous = np.array([j.kind == "continuous" for j in robot.joints])
+        self._pin_q = np.array([j.idx_q for j in robot.joints])
+        self._actuators = self._actuator_map(base)
+        self._gear = np.ones(nv)
+        motor_limits = np.full(nv, np.inf)
+        for i, a in enumerate(self._actuators):
+            if a >= 0:
+                self._gear[i] = base.actuator_gear[a, 0]
+                if base.actuator_ctrllimited[a]:
+                    lo, hi = base.actuator_ctrlrange[a]
+                    motor_limits[i] = min(abs(lo), abs(hi)) * abs(self._gear[i])
+        if torque_limits is None:
+            torque_limits = np.minimum(robot.effort_limits, motor_limits)
+        limits = np.asarray(torque_limits, dtype=float)
+        if limits.ndim == 0:
+            limits = np.full(nv, float(limits))
+        if limits.shape != (nv,) or np.any(np.isnan(limits)) or np.any(limits <= 0):
+            raise SettingsError(
+                f"torque_limits must be {nv} values > 0 [N·m] (inf for none), got {limits}"
+            )
+        self.torque_limits = limits
+        self._mj = {id(mdl): self._configured(base, mdl) for mdl in self._models()}
+        self._data = mujoco.MjData(base)
+        self._space = ConfigurationSpace(robot.model)
+        self.friction = JointFriction(
+            viscous=self.damping,
+            coulomb=np.zeros(nv),
+            coulomb_sharpness=1.0,
+            stribeck=np.zeros(nv),
+            stribeck_sharpness=1.0,
+        )
+
+    # -- construction helpers
+
+    @classmethod
+    def from_mjcf(cls, path, *, robot: Robot | None = None, **options) -> MujocoPlant:
+        """A plant compiled from an MJCF file; the controller's robot from the same file.
+
+        Args:
+            path: The MJCF file.
+            robot: The nominal robot; default Pinocchio's reading of the same MJCF
+                (:func:`robot_from_mjcf`).
+            **options: As :class:`MujocoPlant`. Armature, damping and frictionloss given
+                here replace the MJCF's; ``None`` (the default here) keeps them.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise RobotModelError(f"MJCF file '{path}' does not exist")
+        xml = path.read_text()
+        base = _compile(xml, str(path))
+        _refuse_unsupported(base, str(path))
+        if robot is None:
+            robot = robot_from_mjcf(path)
+        ids = _joint_map(base, robot, str(path))
+        for key, field in (("armature", "dof_armature"), ("damping", "dof_damping"),
+                           ("frictionloss", "dof_frictionloss")):  # fmt: skip
+            if options.get(key) is None:
+                options[key] = np.array([getattr(base, field)[base.jnt_dofadr[j]] for j in ids])
+        return cls(robot, mjcf=xml, urdf_dynamics=True, **options)
+
+    def _actuator_map(self, m: mujoco.MjModel) -> list[int]:
+        """Motor actuating each joint (−1: the torque goes to ``qfrc_applied``)."""
+        out = [-1] * self.nv
+        for a in range(m.nu):
+            j = int(m.actuator_trnid[a, 0])
+            i = self._jids.index(j) if j in self._jids else -1
+            if i < 0 or out[i] >= 0:
+                raise RobotModelError(
+                    f"actuator '{m.actuator(a).name}' drives a joint that is not one of the "
+                    "robot's or already has a motor; give one motor per joint at most"
+                )
+            if m.actuator_gear[a, 0] == 0:
+                raise RobotModelError(f"actuator '{m.actuator(a).name}' has gear 0")
+            out[i] = a
+        return out
+
+    def _configured(self, base: mujoco.MjModel, true_model: pin.Model) -> mujoco.MjModel:
+        m = mujoco.MjModel.from_xml_string(self.mj_source)
+        m.opt.integrator = INTEGRATORS[self.integrator]
+        m.opt.gravity[:] = self.robot.model.gravity.linear
+        for i, (joint, j) in enumerate(zip(self.robot.joints, self._jids, strict=True)):
+            dof = m.jnt_dofadr[j]
+            m.dof_armature[dof] = self.armature[i]
+            if not self.urdf_dynamics or self.damping[i] or self.frictionloss[i]:
+                m.dof_damping[dof] = self.damping[i]
+                m.dof_frictionloss[dof] = self.frictionloss[i]
+            body = int(m.jnt_bodyid[j])
+            jid = true_model.getJointId(joint.name)
+            _write_body_inertia(m, body, _joint_frame_in_body(m, j).act(true_model.inertias[jid]))
+        if not self.joint_limits:
+            m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_LIMIT
+        if not self.contacts:
+            m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        mujoco.mj_setConst(m, mujoco.MjData(m))
+        return m
+
+    def _models(self) -> list[pin.Model]:
+        return [self.model, *(c.model for c in self.changes)]
+
+    # -- the plant contract
+
+    @property
+    def nv(self) -> int:
+        """Number of joints."""
+        return self.robot.nv
+
+    @property
+    def space(self) -> ConfigurationSpace:
+        """Configuration-space arithmetic (lumptrack's convention)."""
+        return self._space
+
+    def model_at(self, t: float) -> pin.Model:
+        """The true rigid body in force at ``t`` [s], as a Pinocchio model."""
+        model = self.model
+        for change in self.changes:
+            if t >= change.time:
+                model = change.model
+        return model
+
+    def mujoco_model(self, t: float = 0.0) -> mujoco.MjModel:
+        """The configured MuJoCo model in force at ``t`` [s] (do not modify it)."""
+        return self._mj[id(self.model_at(t))]
+
+    def saturate(self, tau: np.ndarray) -> np.ndarray:
+        """Clip a commanded torque to the actuator limits [N·m] (any leading shape)."""
+        limits = self.torque_limits
+        return np.minimum(np.maximum(tau, -limits), limits)
+
+    def disturbance_at_stages(self, t: np.ndarray, dt: float) -> np.ndarray:
+        """τ_d [N·m] at the RK4 stage times of the periods starting at ``t`` [s].
+
+        Shape ``(N, 3 substeps, nv)``, the layout of :meth:`Plant.disturbance_at_stages`.
+        """
+        times = stage_times(t, dt / self.substeps, self.substeps)
+        return self.disturbance.torque(times.reshape(-1)).reshape(*times.shape, self.nv)
+
+    def to_mujoco(self, q: np.ndarray) -> np.ndarray:
+        """MuJoCo ``qpos`` of the robot's joints from a lumptrack configuration ``(nq,)``."""
+        qpos = q[self._pin_q].copy()
+        if np.any(self._continuous):
+            idx = self._pin_q[self._continuous]
+            qpos[self._continuous] = np.arctan2(q[idx + 1], q[idx])
+        return qpos
+
+    def from_mujoco(self, qpos: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Lumptrack configuration ``(nq,)`` from the robot joints' MuJoCo angles ``(nv,)``."""
+        out = np.empty(self.robot.nq) if out is None else out
+        out[self._pin_q] = qpos
+        if np.any(self._continuous):
+            idx = self._pin_q[self._continuous]
+            angle = qpos[self._continuous]
+            out[idx], out[idx + 1] = np.cos(angle), np.sin(angle)
+        return out
+
+    def mass_matrix(self, q: np.ndarray, t: float = 0.0) -> np.ndarray:
+        """MuJoCo's M(q) [kg·m²] in the robot's joint order (armature included), ``(nv, nv)``."""
+        m, d = self.mujoco_model(t), self._data
+        self._set_state(d, q, np.zeros(self.nv))
+        mujoco.mj_forward(m, d)
+        full = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, full)
+        return full[np.ix_(self._dadr, self._dadr)]
+
+    def bias_forces(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> np.ndarray:
+        """MuJoCo's C(q, q̇) q̇ + G(q) [N·m] in the robot's joint order, ``(nv,)``."""
+        m, d = self.mujoco_model(t), self._data
+        self._set_state(d, q, v)
+        mujoco.mj_forward(m, d)
+        return d.qfrc_bias[self._dadr].copy()
+
+    def _set_state(self, d: mujoco.MjData, q: np.ndarray, v: np.ndarray) -> None:
+        d.qpos[self._qadr] = self.to_mujoco(q)
+        d.qvel[self._dadr] = v
+        d.qacc_warmstart[:] = 0.0
+
+    def step(
+        self,
+        t: float,
+        q: np.ndarray,
+        v: np.ndarray,
+        tau: np.ndarray,
+        dt: float,
+        *,
+        disturbance: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance the state over one control period with ``tau`` held.
+
+        Args:
+            t: Start time [s].
+            q: Configuration at ``t``, ``(nq,)`` (``cos, sin`` for continuous joints).
+            v: Velocity at ``t`` [rad/s], ``(nv,)``.
+            tau: Torque command [N·m], ``(nv,)``, applied saturated to
+                :attr:`torque_limits` and held over the period.
+            dt: Control period [s].
+            disturbance: τ_d at this period's stage times [N·m], ``(3 substeps, nv)``,
+                from :meth:`disturbance_at_stages`; default evaluated here.
+
+        Returns:
+            ``(q, v, a0)``: the state at ``t + dt`` and the true acceleration at ``t``
+            [rad/s²] (constraint forces included).
+        """
+        nq, nv = self.robot.nq, self.nv
+        if not (np.isfinite(dt) and dt > 0):
+            raise SettingsError(f"dt must be finite and > 0 [s], got {dt}")
+        h = dt / self.substeps
+        if disturbance is None:
+            disturbance = self.disturbance.torque(stage_times(t, h, self.substeps))
+        disturbance = np.ascontiguousarray(disturbance, dtype=float)
+        if disturbance.shape != (3 * self.substeps, nv):
+            raise SettingsError(
+                f"disturbance must have shape ({3 * self.substeps}, {nv}): τ_d at the "
+                f"stage times of {self.substeps} substeps, got {disturbance.shape}"
+            )
+        out = np.empty(nq), np.empty(nv), np.empty(nv)
+        self._advance(
+            t,
+            kernels.vector(q, nq, "q"),
+            kernels.vector(v, nv, "v"),
+            kernels.vector(tau, nv, "tau"),
+            dt,
+            disturbance,
+            out,
+            np.empty(nv),
+        )
+        return out
+
+    def _advance(self, t, q, v, command, dt, disturbance, out, applied, speed=np.inf) -> bool:
+        """:meth:`step` on checked arguments (the closed loop's own arrays).
+
+        Writes ``out`` and the saturated torque into ``applied``; returns whether the
+        command and the end state are finite with every ``|v| < speed`` (the contract of
+        :meth:`RK4Stepper.period`).
+        """
+        finite = bool(np.all(np.isfinite(command)))
+        np.copyto(applied, self.saturate(np.nan_to_num(command, nan=0.0)))
+        m, d = self.mujoco_model(t), self._data
+        m.opt.timestep = dt / self.substeps
+        d.time = t
+        self._set_state(d, q, v)
+        d.ctrl[:] = 0.0
+        d.qfrc_applied[:] = 0.0
+        motors = [a for a in self._actuators if a >= 0]
+        q1, v1, a0 = out
+        weights = np.array([1.0, 4.0, 1.0]) / 6.0
+        rk4 = self.integrator == "rk4"
+        for i in range(self.substeps):
+            tau_d = weights @ disturbance[3 * i : 3 * i + 3]
+            total = applied + tau_d
+            if motors:
+                for k, a in enumerate(self._actuators):
+                    if a >= 0:
+                        d.ctrl[a] = applied[k] / self._gear[k]
+                        total[k] = tau_d[k]
+            d.qfrc_applied[self._dadr] = total
+            if i == 0:
+                mujoco.mj_forward(m, d)
+                a0[:] = d.qacc[self._dadr]
+                if rk4:
+                    mujoco.mj_RungeKutta(m, d, 4)
+                elif self.integrator == "euler":
+                    mujoco.mj_Euler(m, d)
+                else:
+                    mujoco.mj_implicit(m, d)
+            else:
+                mujoco.mj_step(m, d)
+        bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+        if bad:
+            d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 0
+            q1[:] = np.nan
+            v1[:] = np.nan
+            return False
+        self.from_mujoco(d.qpos[self._qadr], q1)
+        v1[:] = d.qvel[self._dadr]
+        ok = bool(np.all(np.isfinite(v1)) and np.all(np.abs(v1) < speed))
+        return ok and finite and bool(np.all(np.isfinite(q1)))
+
+
+# -- the controller's robot from an MJCF file --------------------------------------------------
+
+
+def robot_from_mjcf(path, *, end_effector: str | None = None) -> Robot:
+    """Pinocchio's reading of an MJCF arm as a lumptrack :class:`Robot`.
+
+    Uses :func:`lumptrack.load_robot` when it reads MJCF, else Pinocchio's MJCF parser.
+
+    Raises:
+        RobotModelError, UnsupportedJointError: As :func:`lumptrack.load_robot`.
+    """
+    from lumptrack.model import robots
+
+    path = Path(path)
+    base = _compile(path.read_text(), str(path))
+    _refuse_unsupported(base, str(path))
+    try:
+        return robots.load_robot(path, end_effector=end_effector)
+    except Exception:  # noqa: BLE001 - an older load_robot without MJCF: parse it below
+        pass
+    try:
+        model = pin.buildModelFromMJCF(str(path))
+    except (ValueError, RuntimeError) as exc:
+        raise RobotModelError(f"Pinocchio cannot parse MJCF '{path}': {exc}") from exc
+    robots._refuse_unsupported_joints(model, ())
+    robots.validate_model(model, path.stem)
+    joints = tuple(robots._joint_infos(model))
+    if end_effector is None:
+        end_effector = model.frames[len(model.frames) - 1].name
+    return Robot(
+        name=path.stem,
+        model=model,
+        joints=joints,
+        end_effector=end_effector,
+        urdf_xml=path.read_text(),
+        package_dirs=(str(path.parent),),
+        home_theta=robots._home(joints, None, model.nv, path.stem),
+    )
