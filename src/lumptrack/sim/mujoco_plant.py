@@ -41,6 +41,7 @@ tested in ``tests/test_mujoco_plant.py`` and reported in the README.
 
 from __future__ import annotations
 
+import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -121,6 +122,7 @@ def mujoco_urdf(robot: Robot, *, keep_collision: bool = False) -> str:
         discardvisual="true",
         fusestatic="true",
         balanceinertia="false",
+        inertiafromgeom="false",
         strippath="true",
     )
     return ET.tostring(root, encoding="unicode")
@@ -263,6 +265,41 @@ def _body_inertia_in_mujoco(m: mujoco.MjModel, body: int) -> pin.Inertia:
     return pin.Inertia(float(m.body_mass[body]), m.body_ipos[body].copy(), inertia)
 
 
+def _static_descendants(m: mujoco.MjModel, body: int) -> list[tuple[int, pin.SE3]]:
+    """Bodies welded to ``body`` (no joint on the way), with their placement in it."""
+    out = []
+    children = {b: [] for b in range(m.nbody)}
+    for b in range(1, m.nbody):
+        children[int(m.body_parentid[b])].append(b)
+    stack = [(c, pin.SE3.Identity()) for c in children[body]]
+    while stack:
+        b, parent = stack.pop()
+        if m.body_jntnum[b]:
+            continue
+        quat = m.body_quat[b]
+        local = pin.SE3(pin.Quaternion(quat[0], *quat[1:]).normalized().matrix(), m.body_pos[b])
+        placement = parent * local
+        out.append((b, placement))
+        stack.extend((c, placement) for c in children[b])
+    return out
+
+
+def _composite_inertia(m: mujoco.MjModel, body: int) -> pin.Inertia:
+    """The inertia of ``body`` and every body welded to it, in its frame."""
+    total = _body_inertia_in_mujoco(m, body)
+    for b, placement in _static_descendants(m, body):
+        total = total + placement.act(_body_inertia_in_mujoco(m, b))
+    return total
+
+
+def _write_composite_inertia(m: mujoco.MjModel, body: int, inertia: pin.Inertia) -> None:
+    """Give ``body`` the whole rigid inertia, and the bodies welded to it none."""
+    for b, _ in _static_descendants(m, body):
+        m.body_mass[b] = 0.0
+        m.body_inertia[b] = 0.0
+    _write_body_inertia(m, body, inertia)
+
+
 def _write_body_inertia(m: mujoco.MjModel, body: int, inertia: pin.Inertia) -> None:
     m.body_mass[body] = inertia.mass
     m.body_ipos[body] = inertia.lever
@@ -296,7 +333,7 @@ def _check_inertias(
     for joint, j in zip(robot.joints, ids, strict=True):
         body = int(m.jnt_bodyid[j])
         want = _joint_frame_in_body(m, j).act(model.inertias[model.getJointId(joint.name)])
-        got = _body_inertia_in_mujoco(m, body)
+        got = _composite_inertia(m, body)
         mass_ok = _close(got.mass, want.mass, want.mass, INERTIA_TOLERANCE)
         com_ok = _close(got.lever, want.lever, max(np.linalg.norm(want.lever), 1e-3), 1e-9)
         rot_ok = _close(got.inertia, want.inertia, np.abs(want.inertia).max(), INERTIA_TOLERANCE)
@@ -314,7 +351,7 @@ def _check_inertias(
                 "balances tiny or non-physical inertias); fix the URDF's <inertial>, or pass "
                 "repair_inertias=True to write Pinocchio's values into MuJoCo"
             )
-        _write_body_inertia(m, body, want)
+        _write_composite_inertia(m, body, want)
         repaired.append(link)
     return repaired
 
@@ -514,7 +551,7 @@ class MujocoPlant:
                            ("frictionloss", "dof_frictionloss")):  # fmt: skip
             if options.get(key) is None:
                 options[key] = np.array([getattr(base, field)[base.jnt_dofadr[j]] for j in ids])
-        return cls(robot, mjcf=xml, urdf_dynamics=True, **options)
+        return cls(robot, mjcf=xml, **options)
 
     def _actuator_map(self, m: mujoco.MjModel) -> list[int]:
         """Motor actuating each joint (−1: the torque goes to ``qfrc_applied``)."""
@@ -544,7 +581,9 @@ class MujocoPlant:
                 m.dof_frictionloss[dof] = self.frictionloss[i]
             body = int(m.jnt_bodyid[j])
             jid = true_model.getJointId(joint.name)
-            _write_body_inertia(m, body, _joint_frame_in_body(m, j).act(true_model.inertias[jid]))
+            _write_composite_inertia(
+                m, body, _joint_frame_in_body(m, j).act(true_model.inertias[jid])
+            )
         if not self.joint_limits:
             m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_LIMIT
         if not self.contacts:
@@ -736,6 +775,19 @@ class MujocoPlant:
 # -- the controller's robot from an MJCF file --------------------------------------------------
 
 
+def _massless_bodies_explicit(xml: str) -> str:
+    """MJCF text in which every body without ``<inertial>`` and geoms has a zero one.
+
+    MuJoCo reads such a body (a frame of a fused fixed link) as massless; Pinocchio's
+    parser needs the inertia spelled out.
+    """
+    root = ET.fromstring(xml)
+    for body in root.iter("body"):
+        if body.find("inertial") is None and body.find("geom") is None:
+            body.insert(0, ET.Element("inertial", pos="0 0 0", mass="0", diaginertia="0 0 0"))
+    return ET.tostring(root, encoding="unicode")
+
+
 def robot_from_mjcf(path, *, end_effector: str | None = None) -> Robot:
     """Pinocchio's reading of an MJCF arm as a lumptrack :class:`Robot`.
 
@@ -753,10 +805,14 @@ def robot_from_mjcf(path, *, end_effector: str | None = None) -> Robot:
         return robots.load_robot(path, end_effector=end_effector)
     except Exception:  # noqa: BLE001 - an older load_robot without MJCF: parse it below
         pass
-    try:
-        model = pin.buildModelFromMJCF(str(path))
-    except (ValueError, RuntimeError) as exc:
-        raise RobotModelError(f"Pinocchio cannot parse MJCF '{path}': {exc}") from exc
+    with tempfile.TemporaryDirectory() as folder:
+        prepared = Path(folder) / path.name
+        prepared.write_text(_massless_bodies_explicit(path.read_text()))
+        try:
+            model = pin.buildModelFromMJCF(str(prepared))
+        except (ValueError, RuntimeError) as exc:
+            reason = str(exc).strip().splitlines()[-1]
+            raise RobotModelError(f"Pinocchio cannot parse MJCF '{path}': {reason}") from exc
     robots._refuse_unsupported_joints(model, ())
     robots.validate_model(model, path.stem)
     joints = tuple(robots._joint_infos(model))
