@@ -57,8 +57,9 @@ def plant_steps(plant, periods: int, tau: np.ndarray) -> float:
 
 def closed_loop(plant, sc, duration: float) -> float:
     ctrl = RobustTrackingController(
-        sc.robot.model, sc.A_e, sc.estimator_gains, sc.tracking_gains, sc.Ts
-    )
+        sc.robot, A_e=sc.A_e, estimator_gains=sc.estimator_gains,
+        tracking_gains=sc.tracking_gains, Ts=sc.Ts,
+    )  # fmt: skip
     start = time.perf_counter()
     simulate(plant, ctrl, sc.reference, duration=duration, Ts=sc.Ts)
     return time.perf_counter() - start

@@ -284,8 +284,8 @@ def test_the_batch_mode_refuses_a_mujoco_plant_by_type():
 
     r = robot("rr")
     ctrl = RobustTrackingController(
-        r.model, nominal_diagonal_A_e(r.model, r.home()), EstimatorGains(400.0),
-        TrackingGains.from_bandwidth(10.0), 1e-3,
+        r, A_e=nominal_diagonal_A_e(r.model, r.home()), estimator_gains=EstimatorGains(400.0),
+        tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3,
     )  # fmt: skip
     ref = SinusoidalJointReference(r, [[0.1, 0.1]], [[1.0, 1.0]], center=r.home_theta)
     cases = [BatchCase(Plant(r), ctrl, ref), BatchCase(MujocoPlant(r), ctrl, ref)]
@@ -369,8 +369,9 @@ def test_mjcf_saved_by_mujoco_loads_in_lumptrack_and_runs_on_both_engines(name, 
     )
     for engine in engines:
         ctrl = RobustTrackingController(
-            r.model, A_e, EstimatorGains(400.0), TrackingGains.from_bandwidth(10.0), 1e-3
-        )
+            r, A_e=A_e, estimator_gains=EstimatorGains(400.0),
+            tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3,
+        )  # fmt: skip
         runs.append(simulate(engine, ctrl, ref, duration=1.5, Ts=1e-3, q0=r.configuration(home)))
     errors = [tracking_metrics(run, r, transient=1.0).rms_joint_error.max() for run in runs]
     assert max(errors) < 0.05, errors

@@ -402,6 +402,9 @@ def _per_joint(value, nv: int, what: str, names: Sequence[str]) -> np.ndarray:
 class MujocoPlant:
     """The true robot stepped by MuJoCo (see the module docstring).
 
+    It runs in :func:`~lumptrack.sim.simulate.simulate`'s general loop (``runs_compiled``
+    is false) and is refused by :func:`~lumptrack.sim.batch.simulate_batch`.
+
     Args:
         robot: Nominal robot (joint names, limits, configuration convention).
         model: True rigid body as a Pinocchio model (as :class:`~lumptrack.sim.plant.Plant`,
@@ -432,6 +435,9 @@ class MujocoPlant:
         UnsupportedJointError: A free, ball or mismatched joint (named).
         SettingsError: A bad option value.
     """
+
+    runs_compiled = False
+    """The compiled loop steps Pinocchio's ABA only."""
 
     def __init__(
         self,

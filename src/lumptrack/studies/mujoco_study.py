@@ -125,13 +125,20 @@ def arm_controller(scenario, which: str):
     """One of :data:`CONTROLLERS` for an arm scenario, from the nominal model only."""
     robot = scenario.robot
     if which == "computed_torque":
-        return ComputedTorqueController(robot.model, scenario.tracking_gains, scenario.Ts)
+        return ComputedTorqueController(
+            robot, tracking_gains=scenario.tracking_gains, Ts=scenario.Ts
+        )
     if which not in CONTROLLERS:
         raise SettingsError(f"controller must be one of {CONTROLLERS}, got {which!r}")
     return RobustTrackingController(
-        robot.model, scenario.A_e, scenario.estimator_gains, scenario.tracking_gains,
-        scenario.Ts, use_eta=which == "robust", name=which,
-    )  # fmt: skip
+        robot,
+        A_e=scenario.A_e,
+        estimator_gains=scenario.estimator_gains,
+        tracking_gains=scenario.tracking_gains,
+        Ts=scenario.Ts,
+        use_eta=which == "robust",
+        name=which,
+    )
 
 
 def run_arm_on_mujoco(case) -> dict[str, float]:
@@ -218,7 +225,9 @@ def mujoco_paper_plant(scenario, *, armature_ratio: float = ARMATURE_RATIO, join
 def paper_controller(scenario, which: str):
     """One of :data:`CONTROLLERS` for the paper scenario (computed torque: nominal URDF)."""
     if which == "computed_torque":
-        return ComputedTorqueController(scenario.robot.model, scenario.tracking_gains, scenario.Ts)
+        return ComputedTorqueController(
+            scenario.robot, tracking_gains=scenario.tracking_gains, Ts=scenario.Ts
+        )
     if which == "no_eta":
         return scenario.robust(use_eta=False, name="no_eta")
     if which == "robust":
