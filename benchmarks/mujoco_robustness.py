@@ -72,12 +72,43 @@ def _cell(row: dict, what: str, scale: float, fmt: str = ".2f") -> str:
     return format(scale * row[what], fmt)
 
 
+def _ratio(a: dict, b: dict) -> str:
+    if a.get("status") != "ok" or b.get("status") != "ok":
+        return "—"
+    return f"{a['rms_ee_error'] / b['rms_ee_error']:.2f}×"
+
+
+def breakdown(names, duration: float, workers: int) -> None:
+    """The robust law's EE error with one drive effect at a time, against none and all."""
+    from lumptrack.studies.mujoco_study import EFFECTS, run_arm_on_mujoco
+
+    variants = [("Pinocchio plant", {"engine": "pinocchio"})]
+    variants += [(f"MuJoCo, {e} only", {"only": e}) for e in EFFECTS]
+    variants += [("MuJoCo, all", {})]
+    cases = [Case(n, {"duration": duration, **p}) for n in names for _, p in variants]
+    table = run_sweep(cases, runner=run_arm_on_mujoco, max_workers=workers, label="effects")
+    print("\n| robust law, RMS joint [mrad] / EE [mm] | " + " | ".join(names) + " |")
+    print("|---|" + "---|" * len(names))
+    for k, (label, _) in enumerate(variants):
+        cells = []
+        for i in range(len(names)):
+            row = table.rows[i * len(variants) + k]
+            cells.append(
+                f"{_cell(row, 'rms_joint_error', 1e3)} / {_cell(row, 'rms_ee_error', 1e3)}"
+            )
+        print(f"| {label} | " + " | ".join(cells) + " |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=10.0, help="[s] per run")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--armature-ratio", type=float, default=ARMATURE_RATIO)
     parser.add_argument("--out", default=None, help="also save the rows (.json)")
+    parser.add_argument(
+        "--breakdown", nargs="*", default=["z1", "so101", "ur5"],
+        help="arms whose robust error is also shown one drive effect at a time",
+    )  # fmt: skip
     args = parser.parse_args()
     start = time.perf_counter()
     rows = paper_rows(args.duration, args.armature_ratio)
@@ -91,9 +122,9 @@ def main() -> None:
     print(
         "| arm | robust, Pinocchio: joint [mrad] / EE [mm] | robust, MuJoCo: joint [mrad] / "
         "EE [mm] | bound | η̂ = 0 EE [mm] Pin. / MuJoCo | computed torque EE [mm] Pin. / "
-        "MuJoCo | CT ÷ robust on MuJoCo |"
+        "MuJoCo | robust MuJoCo ÷ Pin. | CT MuJoCo ÷ Pin. | CT ÷ robust on MuJoCo |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name in ("rr (paper)", *ROBOT_MATRIX):
         r_pin, r_mj = rows[(name, "pinocchio", "robust")], rows[(name, "mujoco", "robust")]
         n_pin, n_mj = rows[(name, "pinocchio", "no_eta")], rows[(name, "mujoco", "no_eta")]
@@ -123,9 +154,13 @@ def main() -> None:
             f"{_cell(n_mj, 'rms_ee_error', 1e3, '.1f')}",
             f"{_cell(c_pin, 'rms_ee_error', 1e3, '.1f')} / "
             f"{_cell(c_mj, 'rms_ee_error', 1e3, '.1f')}",
+            _ratio(r_mj, r_pin),
+            _ratio(c_mj, c_pin),
             ct_factor,
         ]
         print(f"| {name} | " + " | ".join(cells) + " |")
+    if args.breakdown:
+        breakdown(args.breakdown, args.duration, args.workers)
     if args.out:
         with open(args.out, "w") as file:
             json.dump({" / ".join(k): v for k, v in rows.items()}, file, indent=1, default=str)

@@ -25,6 +25,7 @@ from lumptrack.sim.batch import BatchCase, simulate_batch  # noqa: E402
 from lumptrack.sim.disturbances import SinusoidalDisturbance  # noqa: E402
 from lumptrack.sim.mujoco_plant import mujoco_urdf, robot_from_mjcf  # noqa: E402
 from lumptrack.sim.plant import ModelChange, Payload, Plant, perturbed_model  # noqa: E402
+from lumptrack.studies.mujoco_study import dynamics_agreement, trajectory_agreement  # noqa: E402
 
 from conftest import robot  # noqa: E402
 
@@ -50,61 +51,19 @@ def _random_state(r, rng):
     return r.configuration(theta), rng.normal(scale=2.0, size=r.nv)
 
 
-def dynamics_agreement(name: str, states: int = 20) -> tuple[float, float]:
-    """Worst relative mismatch of M(q) and of C(q, q̇)q̇ + G(q) over random states."""
-    r, p = robot(name), plant(name)
-    data = r.model.createData()
-    rng = np.random.default_rng(7)
-    worst_M = worst_b = 0.0
-    for _ in range(states):
-        q, v = _random_state(r, rng)
-        M = _full(pin.crba(r.model, data, q))
-        b = pin.rnea(r.model, data, q, v, np.zeros(r.nv))
-        worst_M = max(worst_M, np.abs(p.mass_matrix(q) - M).max() / np.abs(M).max())
-        worst_b = max(worst_b, np.abs(p.bias_forces(q, v) - b).max() / np.abs(b).max())
-    return worst_M, worst_b
-
-
-def trajectory_agreement(name: str, duration: float = 2.0, Ts: float = 1e-3) -> float:
-    """Largest joint-angle gap [rad] between the engines replaying one torque sequence.
-
-    The sequence is recorded from an inverse-dynamics PD loop on the Pinocchio plant
-    (so the arm stays near a moving reference instead of falling chaotically), then
-    both engines integrate it open loop, RK4, one step per 1 ms period, friction off.
-    """
-    r, p = robot(name), plant(name)
-    pp = Plant(r, substeps=1, torque_limits=np.inf)
-    data = r.model.createData()
-    w = 1.0 + 2.0 * np.arange(1, r.nv + 1) / r.nv
-    q = r.home()
-    v = 0.3 * w
-    q_mj, v_mj = q.copy(), v.copy()
-    worst = 0.0
-    for k in range(int(round(duration / Ts))):
-        t = k * Ts
-        theta = r.home_theta + 0.3 * np.sin(w * t)
-        e = pin.difference(r.model, q, r.configuration(theta))
-        a = -0.3 * w**2 * np.sin(w * t) + 400.0 * e + 40.0 * (0.3 * w * np.cos(w * t) - v)
-        tau = pin.rnea(r.model, data, q, v, a)
-        q, v, _ = pp.step(t, q, v, tau, Ts)
-        q_mj, v_mj, _ = p.step(t, q_mj, v_mj, tau, Ts)
-        worst = max(worst, float(np.abs(pin.difference(r.model, q, q_mj)).max()))
-    return worst
-
-
 # -- cross-validation --------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("name", ARMS)
 def test_mass_matrix_and_bias_forces_agree_with_pinocchio(name):
-    worst_M, worst_b = dynamics_agreement(name)
+    worst_M, worst_b = dynamics_agreement(robot(name), plant(name))
     assert worst_M < DYNAMICS_TOLERANCE, worst_M
     assert worst_b < DYNAMICS_TOLERANCE, worst_b
 
 
 @pytest.mark.parametrize("name", ARMS)
 def test_both_engines_integrate_one_torque_sequence_alike(name):
-    assert trajectory_agreement(name) < TRAJECTORY_TOLERANCE
+    assert trajectory_agreement(robot(name), plant(name)) < TRAJECTORY_TOLERANCE
 
 
 def test_the_acceleration_at_the_sample_is_the_forward_dynamics():

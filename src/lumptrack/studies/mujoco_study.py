@@ -103,14 +103,42 @@ def drive_effects(
     )
 
 
-def mujoco_arm_plant(scenario, *, armature_ratio: float = ARMATURE_RATIO, joint_limits=True):
-    """The MuJoCo twin of an :class:`~lumptrack.studies.scenarios.ArmScenario`'s plant."""
+EFFECTS = ("armature", "damping", "frictionloss", "joint_limits")
+"""The drive effects a twin can be restricted to, one at a time (``only=``)."""
+
+
+def mujoco_arm_plant(
+    scenario,
+    *,
+    armature_ratio: float = ARMATURE_RATIO,
+    joint_limits: bool = True,
+    only: str | None = None,
+):
+    """The MuJoCo twin of an :class:`~lumptrack.studies.scenarios.ArmScenario`'s plant.
+
+    Args:
+        scenario: The arm scenario (its mass error and disturbance are kept).
+        armature_ratio: See :func:`drive_effects`.
+        joint_limits: Joint-limit constraints on.
+        only: Keep one of :data:`EFFECTS` and drop the others (to tell which one
+            matters); default all.
+    """
     from lumptrack.sim.mujoco_plant import MujocoPlant
 
     plant = scenario.plant
     effects = drive_effects(
         scenario.robot, plant.friction, armature_ratio=armature_ratio, joint_limits=joint_limits
     )
+    if only is not None:
+        if only not in EFFECTS:
+            raise SettingsError(f"only must be one of {EFFECTS}, got {only!r}")
+        zero = np.zeros(scenario.robot.nv)
+        effects = DriveEffects(
+            armature=effects.armature if only == "armature" else zero,
+            damping=effects.damping if only == "damping" else zero,
+            frictionloss=effects.frictionloss if only == "frictionloss" else zero,
+            joint_limits=only == "joint_limits",
+        )
     return MujocoPlant(
         scenario.robot,
         model=plant.model,
@@ -146,8 +174,8 @@ def run_arm_on_mujoco(case) -> dict[str, float]:
 
     Parameters understood: ``engine`` (``"mujoco"`` default, or ``"pinocchio"``),
     ``controller`` (one of :data:`CONTROLLERS`, default robust), ``armature_ratio``,
-    ``joint_limits``, ``duration`` [s] (default 3), ``transient`` [s] (default 1) and
-    ``reference`` (default ``"duffing"``).
+    ``joint_limits``, ``only`` (one of :data:`EFFECTS`), ``duration`` [s] (default 3),
+    ``transient`` [s] (default 1) and ``reference`` (default ``"duffing"``).
 
     Returns:
         ``rms_joint_error`` (worst joint) [rad or m], ``rms_ee_error`` [m],
@@ -157,7 +185,7 @@ def run_arm_on_mujoco(case) -> dict[str, float]:
     from lumptrack.studies.scenarios import arm_tracking_scenario
 
     params = dict(case.params)
-    known = {"engine", "controller", "armature_ratio", "joint_limits", "duration",
+    known = {"engine", "controller", "armature_ratio", "joint_limits", "only", "duration",
              "transient", "reference"}  # fmt: skip
     unknown = set(params) - known
     if unknown:
@@ -173,6 +201,7 @@ def run_arm_on_mujoco(case) -> dict[str, float]:
             sc,
             armature_ratio=float(params.get("armature_ratio", ARMATURE_RATIO)),
             joint_limits=bool(params.get("joint_limits", True)),
+            only=params.get("only"),
         )
     elif engine == "pinocchio":
         plant = sc.plant
@@ -251,3 +280,69 @@ def paper_on_both_engines(
                 paper_controller(scenario, which), duration=duration, plant=plant
             )
     return out
+
+
+# -- the two engines cross-checked -------------------------------------------------------------
+
+
+def dynamics_agreement(robot: Robot, plant, *, states: int = 20, seed: int = 7):
+    """Worst relative mismatch of M(q) and of C(q, q̇)q̇ + G(q), MuJoCo against Pinocchio.
+
+    Args:
+        robot: The robot (Pinocchio's nominal model).
+        plant: A :class:`~lumptrack.sim.mujoco_plant.MujocoPlant` of it without armature.
+        states: Random states: joint angles uniform in ±π, velocities normal, 2 rad/s.
+        seed: Seed of the draw.
+
+    Returns:
+        ``(worst_M, worst_bias)``, each ``max |MuJoCo − Pinocchio| / max |Pinocchio|``
+        over the states.
+    """
+    data = robot.model.createData()
+    rng = np.random.default_rng(seed)
+    worst_M = worst_b = 0.0
+    for _ in range(states):
+        q = robot.configuration(rng.uniform(-np.pi, np.pi, robot.nv))
+        v = rng.normal(scale=2.0, size=robot.nv)
+        M = pin.crba(robot.model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        b = pin.rnea(robot.model, data, q, v, np.zeros(robot.nv))
+        worst_M = max(worst_M, np.abs(plant.mass_matrix(q) - M).max() / np.abs(M).max())
+        worst_b = max(worst_b, np.abs(plant.bias_forces(q, v) - b).max() / np.abs(b).max())
+    return worst_M, worst_b
+
+
+def trajectory_agreement(robot: Robot, plant, *, duration: float = 2.0, Ts: float = 1e-3):
+    """Largest joint-angle gap [rad] between the engines replaying one torque sequence.
+
+    The sequence is recorded from an inverse-dynamics PD loop on lumptrack's Pinocchio
+    plant around a moving reference (so the arm does not fall chaotically, which would
+    amplify rounding), then both engines integrate it open loop with RK4, one step per
+    period, friction off.
+
+    Args:
+        robot: The robot.
+        plant: A :class:`~lumptrack.sim.mujoco_plant.MujocoPlant` of it, friction and
+            armature off, one substep per period.
+        duration: [s].
+        Ts: Period and RK4 step [s].
+    """
+    from lumptrack.sim.plant import Plant
+
+    reference_plant = Plant(robot, substeps=1, torque_limits=np.inf)
+    data = robot.model.createData()
+    w = 1.0 + 2.0 * np.arange(1, robot.nv + 1) / robot.nv
+    q = robot.home()
+    v = 0.3 * w
+    q_mj, v_mj = q.copy(), v.copy()
+    worst = 0.0
+    for k in range(int(round(duration / Ts))):
+        t = k * Ts
+        theta = robot.home_theta + 0.3 * np.sin(w * t)
+        e = pin.difference(robot.model, q, robot.configuration(theta))
+        a = -0.3 * w**2 * np.sin(w * t) + 400.0 * e + 40.0 * (0.3 * w * np.cos(w * t) - v)
+        tau = pin.rnea(robot.model, data, q, v, a)
+        q, v, _ = reference_plant.step(t, q, v, tau, Ts)
+        q_mj, v_mj, _ = plant.step(t, q_mj, v_mj, tau, Ts)
+        worst = max(worst, float(np.abs(pin.difference(robot.model, q, q_mj)).max()))
+    return worst
