@@ -520,6 +520,18 @@ class MujocoPlant:
                 f"torque_limits must be {nv} values > 0 [N·m] (inf for none), got {limits}"
             )
         self.torque_limits = limits
+        motors = [i for i, a in enumerate(self._actuators) if a >= 0]
+        self._motor_joints = np.array(motors, dtype=int)
+        self._motor_ids = np.array([self._actuators[i] for i in motors], dtype=int)
+        self._motor_gears = self._gear[self._motor_joints]
+        self._simpson = np.array([1.0, 4.0, 1.0]) / 6.0
+        self._direct = bool(
+            base.nq == nv
+            and base.nv == nv
+            and not np.any(self._continuous)
+            and np.array_equal(self._qadr, np.arange(nv))
+            and np.array_equal(self._dadr, np.arange(nv))
+        )
         self._mj = {id(mdl): self._configured(base, mdl) for mdl in self._models()}
         self._data = mujoco.MjData(base)
         self._space = ConfigurationSpace(robot.model)
@@ -734,48 +746,64 @@ class MujocoPlant:
         command and the end state are finite with every ``|v| < speed`` (the contract of
         :meth:`RK4Stepper.period`).
         """
-        finite = bool(np.all(np.isfinite(command)))
-        np.copyto(applied, self.saturate(np.nan_to_num(command, nan=0.0)))
+        finite = kernels.all_finite(command)
+        if not finite:
+            command = np.where(np.isfinite(command), command, 0.0)
+        limits = self.torque_limits
+        np.minimum(np.maximum(command, -limits, out=applied), limits, out=applied)
         m, d = self.mujoco_model(t), self._data
         m.opt.timestep = dt / self.substeps
         d.time = t
-        self._set_state(d, q, v)
-        d.ctrl[:] = 0.0
-        d.qfrc_applied[:] = 0.0
-        motors = [a for a in self._actuators if a >= 0]
+        direct = self._direct
+        if direct:
+            d.qpos[:] = q
+            d.qvel[:] = v
+        else:
+            self._set_state(d, q, v)
+        d.qacc_warmstart[:] = 0.0
         q1, v1, a0 = out
-        weights = np.array([1.0, 4.0, 1.0]) / 6.0
-        rk4 = self.integrator == "rk4"
+        forcing = self._simpson @ disturbance.reshape(self.substeps, 3, self.nv)
+        forcing += applied
+        motors = self._motor_joints
+        if motors.size:
+            d.ctrl[self._motor_ids] = applied[motors] / self._motor_gears
+            forcing[:, motors] -= applied[motors]
+        dadr = self._dadr
         for i in range(self.substeps):
-            tau_d = weights @ disturbance[3 * i : 3 * i + 3]
-            total = applied + tau_d
-            if motors:
-                for k, a in enumerate(self._actuators):
-                    if a >= 0:
-                        d.ctrl[a] = applied[k] / self._gear[k]
-                        total[k] = tau_d[k]
-            d.qfrc_applied[self._dadr] = total
+            if direct:
+                d.qfrc_applied[:] = forcing[i]
+            else:
+                d.qfrc_applied[dadr] = forcing[i]
             if i == 0:
                 mujoco.mj_forward(m, d)
-                a0[:] = d.qacc[self._dadr]
-                if rk4:
-                    mujoco.mj_RungeKutta(m, d, 4)
-                elif self.integrator == "euler":
-                    mujoco.mj_Euler(m, d)
-                else:
-                    mujoco.mj_implicit(m, d)
+                a0[:] = d.qacc if direct else d.qacc[dadr]
+                self._integrate(m, d)
             else:
                 mujoco.mj_step(m, d)
-        bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
-        if bad:
-            d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 0
+        warning = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
+        if warning.number:  # MuJoCo reset the state: the run diverged
+            warning.number = 0
             q1[:] = np.nan
             v1[:] = np.nan
             return False
-        self.from_mujoco(d.qpos[self._qadr], q1)
-        v1[:] = d.qvel[self._dadr]
-        ok = bool(np.all(np.isfinite(v1)) and np.all(np.abs(v1) < speed))
-        return ok and finite and bool(np.all(np.isfinite(q1)))
+        if direct:
+            q1[:] = d.qpos
+            v1[:] = d.qvel
+        else:
+            self.from_mujoco(d.qpos[self._qadr], q1)
+            v1[:] = d.qvel[dadr]
+        if not (kernels.all_finite(v1) and kernels.all_finite(q1)):
+            return False
+        return finite and (speed == np.inf or bool(np.abs(v1).max() < speed))
+
+    def _integrate(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """The integrator's step after ``mj_forward`` (what ``mj_step`` does next)."""
+        if self.integrator == "rk4":
+            mujoco.mj_RungeKutta(m, d, 4)
+        elif self.integrator == "euler":
+            mujoco.mj_Euler(m, d)
+        else:
+            mujoco.mj_implicit(m, d)
 
 
 # -- the controller's robot from an MJCF file --------------------------------------------------
