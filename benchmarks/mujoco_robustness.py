@@ -26,7 +26,7 @@ EE_BOUND = 15e-3  # [m]
 PAPER_RATIO_BOUND = 2.0  # MuJoCo / Pinocchio RMS workspace error of the robust law
 
 
-def arm_rows(duration: float, workers: int, armature_ratio: float) -> dict:
+def arm_rows(names, duration: float, workers: int, armature_ratio: float) -> dict:
     cases = [
         Case(
             name,
@@ -37,7 +37,7 @@ def arm_rows(duration: float, workers: int, armature_ratio: float) -> dict:
                 "armature_ratio": armature_ratio,
             },
         )  # fmt: skip
-        for name in ROBOT_MATRIX
+        for name in names
         for engine in ("pinocchio", "mujoco")
         for c in CONTROLLERS
     ]
@@ -99,20 +99,21 @@ def breakdown(names, duration: float, workers: int) -> None:
         print(f"| {label} | " + " | ".join(cells) + " |")
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=10.0, help="[s] per run")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--arms", nargs="+", default=list(ROBOT_MATRIX))
     parser.add_argument("--armature-ratio", type=float, default=ARMATURE_RATIO)
     parser.add_argument("--out", default=None, help="also save the rows (.json)")
     parser.add_argument(
         "--breakdown", nargs="*", default=["z1", "so101", "ur5"],
         help="arms whose robust error is also shown one drive effect at a time",
     )  # fmt: skip
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     start = time.perf_counter()
     rows = paper_rows(args.duration, args.armature_ratio)
-    rows.update(arm_rows(args.duration, args.workers, args.armature_ratio))
+    rows.update(arm_rows(args.arms, args.duration, args.workers, args.armature_ratio))
     wall = time.perf_counter() - start
     print(
         f"{args.duration:g} s per run, metrics after {TRANSIENT:g} s (paper) or 1 s (arms); "
@@ -125,7 +126,7 @@ def main() -> None:
         "MuJoCo | robust MuJoCo ÷ Pin. | CT MuJoCo ÷ Pin. | CT ÷ robust on MuJoCo |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
-    for name in ("rr (paper)", *ROBOT_MATRIX):
+    for name in ("rr (paper)", *args.arms):
         r_pin, r_mj = rows[(name, "pinocchio", "robust")], rows[(name, "mujoco", "robust")]
         n_pin, n_mj = rows[(name, "pinocchio", "no_eta")], rows[(name, "mujoco", "no_eta")]
         c_pin, c_mj = (

@@ -130,3 +130,27 @@ def test_mujoco_plant_is_a_plant_for_simulate():
     assert np.all(np.isfinite(result.q)) and np.allclose(
         result.friction, result.v * sc.plant.friction.viscous
     )
+
+
+def test_the_robustness_benchmark_prints_its_table(capsys):
+    bench = _module("mujoco_robustness")
+    bench.main(["--duration", "2.5", "--arms", "rr", "--workers", "1", "--breakdown"])
+    out = capsys.readouterr().out
+    paper_row = re.search(r"^\| rr \(paper\) \|.*\| ([\d.]+)× ≤ 2×: (met|NOT met) \|", out, re.M)
+    assert paper_row is not None, out
+    assert paper_row.group(2) == "met"
+    arm_row = re.search(
+        r"^\| rr \| ([\d.]+) / ([\d.]+) \| ([\d.]+) / ([\d.]+) \| met \|", out, re.M
+    )
+    assert arm_row is not None, out
+
+
+def test_the_agreement_benchmark_prints_its_table(capsys):
+    _module("mujoco_agreement").main(["--arms", "rr", "kinova", "--duration", "0.2"])
+    out = capsys.readouterr().out
+    rows = re.findall(
+        r"^\| (\w+) \(.*\) \| ([\d.e+-]+) \| ([\d.e+-]+) \| ([\d.e+-]+) \|$", out, re.M
+    )
+    assert [r[0] for r in rows] == ["rr", "kinova"], out
+    for _, m, b, gap in rows:
+        assert float(m) < 1e-8 and float(b) < 1e-8 and float(gap) < 1e-6
