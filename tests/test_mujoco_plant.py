@@ -185,6 +185,16 @@ def test_joint_limits_are_constraints_that_can_be_switched_off():
     assert ends[True] < upper + 0.02  # constrained: MuJoCo's soft limit stops it
 
 
+def test_contacts_keep_collision_primitives_without_changing_the_inertia():
+    r = robot("panda")
+    off, on = MujocoPlant(r), MujocoPlant(r, contacts=True)
+    flag = mujoco.mjtDisableBit.mjDSBL_CONTACT
+    assert off.mujoco_model().ngeom == 0 and off.mujoco_model().opt.disableflags & flag
+    assert on.mujoco_model().ngeom > 0 and not on.mujoco_model().opt.disableflags & flag
+    q, _ = _random_state(r, np.random.default_rng(4))
+    assert np.array_equal(on.mass_matrix(q), off.mass_matrix(q))  # geoms carry no inertia
+
+
 def test_torque_limits_saturate_the_command():
     r = robot("rr")
     p = MujocoPlant(r, torque_limits=[1.0, 0.5], joint_limits=False)
@@ -266,6 +276,30 @@ def test_an_inertia_mujoco_reads_differently_is_refused_by_link_or_repaired():
     q = r.configuration([0.3, -0.7])
     M = _full(pin.crba(r.model, r.model.createData(), q))
     assert np.allclose(repaired.mass_matrix(q), M, rtol=1e-12, atol=1e-15)
+
+
+def test_a_urdf_inertia_too_small_for_mujoco_is_refused_by_link_or_repaired(tmp_path):
+    # Pinocchio accepts a link inertia of 1e-18 kg·m²; MuJoCo's compiler refuses it.
+    import re
+
+    from lumptrack.model.robots import load_robot
+
+    xml = re.sub(
+        r'(<link name="link2".*?<inertia )[^/]*',
+        lambda m: m.group(1) + 'ixx="1e-18" iyy="1e-18" izz="1e-18" ixy="0" ixz="0" iyz="0"',
+        robot("rr").urdf_xml, count=1, flags=re.S,
+    )  # fmt: skip
+    path = tmp_path / "tiny.urdf"
+    path.write_text(xml)
+    r = load_robot(path)
+    with pytest.raises(RobotModelError, match="link2.*repair_inertias=True"):
+        MujocoPlant(r)
+    repaired = MujocoPlant(r, repair_inertias=True, joint_limits=False)
+    assert repaired.repaired_links == ["link2"]
+    q = r.configuration([0.3, -0.7])
+    M = _full(pin.crba(r.model, r.model.createData(), q))
+    assert np.allclose(repaired.mass_matrix(q), M, rtol=1e-12, atol=1e-15)
+    assert np.all(np.isfinite(repaired.step(0.0, q, np.zeros(2), np.zeros(2), 1e-3)[0]))
 
 
 def test_an_axis_mujoco_reads_differently_is_refused_by_joint():

@@ -170,14 +170,32 @@ def _floats(text: str | None, n: int) -> np.ndarray:
     return np.array([float(x) for x in text.split()])
 
 
-def _compile(xml: str, source: str) -> mujoco.MjModel:
+INERTIA_BOUND = 1e-12
+"""Lower bound [kg, kg·m²] MuJoCo's compiler gets with ``repair_inertias=True``: it
+refuses a body whose inertia has an eigenvalue below 1e-15 that Pinocchio accepts; the
+bound lets it compile, and Pinocchio's value is then written into the model."""
+
+
+def _with_inertia_bounds(xml: str) -> str:
+    root = ET.fromstring(xml)
+    for compiler in root.iter("compiler"):
+        compiler.set("boundmass", repr(INERTIA_BOUND))
+        compiler.set("boundinertia", repr(INERTIA_BOUND))
+    return ET.tostring(root, encoding="unicode")
+
+
+def _compile(xml: str, source: str, *, urdf: bool = False) -> mujoco.MjModel:
     try:
         return mujoco.MjModel.from_xml_string(xml)
     except ValueError as exc:
-        raise RobotModelError(
-            f"MuJoCo cannot compile '{source}': {exc}; fix the model or load it with a "
-            "Pinocchio plant (lumptrack.Plant)"
-        ) from exc
+        hint = "fix the model or load it with a Pinocchio plant (lumptrack.Plant)"
+        if urdf and "inertia" in str(exc):
+            hint = (
+                "MuJoCo refuses inertias Pinocchio accepts (an eigenvalue below 1e-15): fix "
+                "the link's <inertial>, or pass repair_inertias=True to use Pinocchio's values"
+            )
+        message = " ".join(str(exc).split())
+        raise RobotModelError(f"MuJoCo cannot compile '{source}': {message}; {hint}") from exc
 
 
 # -- checks of what MuJoCo read ---------------------------------------------------------------
@@ -491,7 +509,9 @@ class MujocoPlant:
 
         source = robot.name
         xml = mjcf if mjcf is not None else mujoco_urdf(robot, keep_collision=self.contacts)
-        base = _compile(xml, source)
+        if repair_inertias and mjcf is None:  # let MuJoCo compile inertias it would refuse
+            xml = _with_inertia_bounds(xml)
+        base = _compile(xml, source, urdf=mjcf is None)
         _refuse_unsupported(base, source)
         self._jids = _joint_map(base, robot, source)
         self.repaired_links = _check_inertias(base, robot, self._jids, source, repair_inertias)
@@ -588,7 +608,7 @@ class MujocoPlant:
         return out
 
     def _configured(self, base: mujoco.MjModel, true_model: pin.Model) -> mujoco.MjModel:
-        m = mujoco.MjModel.from_xml_string(self.mj_source)
+        m = _compile(self.mj_source, self.robot.name)
         m.opt.integrator = INTEGRATORS[self.integrator]
         m.opt.gravity[:] = self.robot.model.gravity.linear
         for i, (joint, j) in enumerate(zip(self.robot.joints, self._jids, strict=True)):
