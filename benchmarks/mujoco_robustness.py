@@ -52,7 +52,7 @@ def arm_rows(names, duration: float, workers: int, armature_ratio: float) -> dic
 
 
 def paper_rows(duration: float, armature_ratio: float) -> dict:
-    sc = paper_scenario(horizon=max(60.0, duration))
+    sc = paper_scenario(duration=max(60.0, duration))
     runs = paper_on_both_engines(sc, duration=duration, armature_ratio=armature_ratio)
     out = {}
     for engine, results in runs.items():

@@ -253,7 +253,7 @@ def test_the_batch_mode_refuses_a_mujoco_plant_by_type():
 
     r = robot("rr")
     ctrl = RobustTrackingController(
-        r, A_e=nominal_diagonal_A_e(r.model, r.home()), estimator_gains=EstimatorGains(400.0),
+        r, A_e=nominal_diagonal_A_e(r, r.home()), estimator_gains=EstimatorGains(400.0),
         tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3,
     )  # fmt: skip
     ref = SinusoidalJointReference(r, [[0.1, 0.1]], [[1.0, 1.0]], center=r.home_theta)
@@ -352,7 +352,7 @@ def test_mjcf_saved_by_mujoco_loads_in_lumptrack_and_runs_on_both_engines(name, 
     # The robust controller tracks on both engines alike.
     home = urdf_robot.home_theta  # the registry's pose (the MJCF has none)
     ref = SinusoidalJointReference(r, [np.full(r.nv, 0.1)], [np.full(r.nv, 1.5)], center=home)
-    A_e = nominal_diagonal_A_e(r.model, r.configuration(home))
+    A_e = nominal_diagonal_A_e(r, r.configuration(home))
     runs = []
     engines = (
         Plant(r, substeps=1),

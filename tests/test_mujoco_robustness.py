@@ -43,7 +43,7 @@ BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 @cache
 def paper_runs():
-    sc = paper_scenario(horizon=10.0)
+    sc = paper_scenario(duration=10.0)
     return sc, paper_on_both_engines(sc, duration=3.0, controllers=("robust", "computed_torque"))
 
 
