@@ -456,3 +456,30 @@ def test_a_missing_or_broken_mjcf_is_refused(tmp_path):
     path.write_text("<mujoco><worldbody><body><joint type='hinge'/></body></mujoco>")
     with pytest.raises(RobotModelError, match="MuJoCo cannot compile"):
         MujocoPlant.from_mjcf(path)
+
+
+def test_a_run_diverging_on_mujoco_is_reported_like_on_pinocchio():
+    import warnings
+
+    from lumptrack.control.controllers import (
+        RobustTrackingController,
+        TrackingGains,
+        nominal_diagonal_A_e,
+    )
+    from lumptrack.control.estimator import EstimatorGains
+    from lumptrack.errors import SimulationDivergedError
+    from lumptrack.references.trajectories import SinusoidalJointReference
+    from lumptrack.sim.simulate import simulate
+
+    r = robot("rr")
+    with warnings.catch_warnings():  # the design is unstable on purpose (A_e 20× too small)
+        warnings.simplefilter("ignore")
+        ctrl = RobustTrackingController(
+            r, A_e=0.05 * nominal_diagonal_A_e(r), estimator_gains=EstimatorGains(20000.0),
+            tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3,
+        )  # fmt: skip
+    ref = SinusoidalJointReference(r, [[0.1, 0.1]], [[1.0, 1.0]], center=r.home_theta)
+    plant = MujocoPlant(r, torque_limits=np.inf, joint_limits=False)
+    with pytest.raises(SimulationDivergedError, match="joint 'joint2'.*A_e") as info:
+        simulate(plant, ctrl, ref, duration=1.0)
+    assert 0 < info.value.time < 1.0
