@@ -218,6 +218,12 @@ def test_a_payload_change_switches_the_true_model():
         assert p.model_at(t) is model
 
 
+def test_the_plant_is_immutable():
+    p = MujocoPlant(robot("rr"))
+    with pytest.raises(SettingsError, match="immutable"):
+        p.damping = np.ones(2)
+
+
 def test_the_integrator_is_selectable_and_rk4_by_default():
     r = robot("rr")
     assert MujocoPlant(r).mujoco_model().opt.integrator == mujoco.mjtIntegrator.mjINT_RK4

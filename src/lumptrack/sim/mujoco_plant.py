@@ -539,7 +539,7 @@ class MujocoPlant:
             raise SettingsError(
                 f"torque_limits must be {nv} values > 0 [N·m] (inf for none), got {limits}"
             )
-        self.torque_limits = limits
+        self.torque_limits = np.minimum(limits, motor_limits)  # MuJoCo clamps ctrl to its range
         motors = [i for i, a in enumerate(self._actuators) if a >= 0]
         self._motor_joints = np.array(motors, dtype=int)
         self._motor_ids = np.array([self._actuators[i] for i in motors], dtype=int)
@@ -562,6 +562,15 @@ class MujocoPlant:
             stribeck=np.zeros(nv),
             stribeck_sharpness=1.0,
         )
+        self._frozen = True
+
+    def __setattr__(self, name, value):
+        if getattr(self, "_frozen", False) and not name.startswith("_"):
+            raise SettingsError(
+                f"MujocoPlant is immutable (its MuJoCo models are configured when it is "
+                f"built): build a new MujocoPlant instead of setting {name!r}"
+            )
+        object.__setattr__(self, name, value)
 
     # -- construction helpers
 
