@@ -9,6 +9,9 @@ The public API is the names in ``__all__`` below, listed once; the subpackages
 modules whose name starts with an underscore are internal.
 """
 
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
+
 from lumptrack.control.controllers import (
     ComputedTorqueController,
     Controller,
@@ -39,7 +42,12 @@ from lumptrack.sim.plant import ModelChange, Payload, Plant, perturbed_model
 from lumptrack.sim.sensors import DelayedSensor, NoisySensor, QuantizedSensor, SensorChain
 from lumptrack.sim.simulate import SimulationResult, simulate
 
-__version__ = "0.1.0"
+try:
+    __version__ = _version("lumptrack")
+    """The installed distribution's version (pyproject.toml is its one source)."""
+except PackageNotFoundError:  # pragma: no cover - source tree on sys.path, not installed
+    __version__ = "0+unknown"
+
 
 _LAZY = {"MujocoPlant": "lumptrack.sim.mujoco_plant"}
 """Names whose module needs an optional extra, imported on first use only."""
@@ -52,9 +60,12 @@ _MOVED = {
 
 
 def __getattr__(name: str):
-    """Lazy names: ``MujocoPlant`` imports MuJoCo on first use (the core never does)."""
+    """Lazy names: ``lumptrack.plot`` (matplotlib only when plotting) and ``MujocoPlant``
+    (MuJoCo on first use: the core never imports it); moved names warn."""
     import importlib
 
+    if name == "plot":
+        return importlib.import_module("lumptrack.plot")
     if name in _LAZY:
         try:
             module = importlib.import_module(_LAZY[name])

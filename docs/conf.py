@@ -1,0 +1,77 @@
+"""Sphinx configuration of the lumptrack documentation (the API reference and the theory pages).
+
+Sphinx rather than MkDocs: the docstrings already use Sphinx's roles (``:class:``,
+``:func:``, ``:data:``, ``:meth:``) and Google sections, which autodoc + napoleon read as
+they are, and ``-W`` makes every malformed docstring a build error the test suite sees.
+myst-parser makes the Markdown pages of ``docs/`` part of the same site.
+"""
+
+from importlib.metadata import version as _version
+
+project = "lumptrack"
+author = "lumptrack developers"
+copyright = "2026, lumptrack developers"
+release = _version("lumptrack")
+version = release
+
+extensions = [
+    "sphinx.ext.autodoc",
+    "sphinx.ext.napoleon",
+    "sphinx.ext.mathjax",
+    "myst_parser",
+]
+source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+exclude_patterns = ["_build"]
+
+myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
+myst_heading_anchors = 3
+
+autodoc_member_order = "bysource"
+autodoc_typehints = "description"
+autodoc_default_options = {"members": True, "show-inheritance": True}
+napoleon_google_docstring = True
+napoleon_numpy_docstring = False
+napoleon_use_ivar = True
+
+html_theme = "alabaster"
+html_title = f"lumptrack {release}"
+
+_HERE = __import__("pathlib").Path(__file__).resolve().parent
+_PAGES_MARK = "% pages of "
+
+
+def _pages(folder: str) -> list[str]:
+    """Docnames of the Markdown pages in ``docs/<folder>`` (``.`` for docs/ itself)."""
+    found = sorted((_HERE / folder).glob("*.md"))
+    return [str(p.relative_to(_HERE).with_suffix("")) for p in found if p.stem != "index"]
+
+
+def _fill_toctrees(app, docname, source):
+    """Fill each ``% pages of <folder>`` line of the index with that folder's pages.
+
+    A page the theory or design folders gain appears in the site by itself, and an empty
+    folder gives an empty table of contents rather than a warning.
+    """
+    if docname != "index":
+        return
+    lines = []
+    for line in source[0].splitlines():
+        if line.startswith(_PAGES_MARK):
+            lines.extend(_pages(line.removeprefix(_PAGES_MARK).strip()))
+        else:
+            lines.append(line)
+    source[0] = "\n".join(lines) + "\n"
+
+
+def _escape_bars(app, what, name, obj, options, lines):
+    """Docstrings write norms as ``|x|`` (plain-text readable); reST reads a substitution."""
+    for i, line in enumerate(lines):
+        if "|" in line:
+            parts = line.split("``")  # odd parts are literals: left as they are
+            parts[::2] = [p.replace("|", r"\|") for p in parts[::2]]
+            lines[i] = "``".join(parts)
+
+
+def setup(app):
+    app.connect("source-read", _fill_toctrees)
+    app.connect("autodoc-process-docstring", _escape_bars)
