@@ -60,8 +60,11 @@ _MOVED = {
 
 
 def __getattr__(name: str):
-    """Lazy names: ``lumptrack.plot`` (matplotlib only when plotting) and ``MujocoPlant``
-    (MuJoCo on first use: the core never imports it); moved names warn."""
+    """Lazy names, imported on first use; moved names warn.
+
+    ``lumptrack.plot`` (matplotlib only when plotting) and ``MujocoPlant`` (MuJoCo: the
+    core never imports it).
+    """
     import importlib
 
     if name == "plot":
