@@ -26,6 +26,8 @@ exclude_patterns = ["_build"]
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
 myst_heading_anchors = 3
 
+# The MuJoCo modules need the mujoco extra; without it autodoc documents them on a mock.
+autodoc_mock_imports = [] if __import__("importlib.util").util.find_spec("mujoco") else ["mujoco"]
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
 autodoc_default_options = {"members": True, "show-inheritance": True}
