@@ -409,12 +409,33 @@ def robust_update(E, Z, y, q_r, v_r, a_r, tau_applied, P, C, A_e, A_e_inv, layou
         return False
     if tau_applied.size != nv:
         return False
-    if first:
+    if not first:
+        matvec(A_e, tau_applied, E[INPUT])
+    _estimate_and_law(
+        E, Z, y, q_r, v_r, a_r, P, C, A_e_inv, layout, START if first else ADVANCE, out
+    )
+    return True
+
+
+# How :func:`_estimate_and_law` treats the estimator at this sample.
+ADVANCE, START, BUMPLESS = 0, 1, 2
+
+
+@_jit
+def _estimate_and_law(E, Z, y, q_r, v_r, a_r, P, C, A_e_inv, layout, mode, out):
+    """The estimator step and the law, ``E[INPUT]`` holding ``A_e τ`` of the last period.
+
+    ``mode`` is ``ADVANCE`` (one period with the coefficients ``C``), ``START`` (ẑ1 = y,
+    ẑ2 = η̂ = 0) or ``BUMPLESS`` (ẑ1 = y, ẑ2 as it is, and η̂ chosen so that the command
+    equals the torque whose ``A_e τ`` is in ``E[INPUT]``).
+    """
+    if mode == START:
         Z[Z1, :] = y
         E[Z2, :] = 0.0
         E[ETA, :] = 0.0
+    elif mode == BUMPLESS:
+        Z[Z1, :] = y
     else:
-        matvec(A_e, tau_applied, E[INPUT])
         estimator_advance(E, Z, Z[Y_PREVIOUS], y, C, layout)
     flush_tiny(E[Z2])
     flush_tiny(E[ETA])
@@ -425,10 +446,219 @@ def robust_update(E, Z, y, q_r, v_r, a_r, tau_applied, P, C, A_e, A_e_inv, layou
     for k in range(out.size):
         velocity = _clip(E[Z2, k], P[V_MAX, k])
         nu = -P[K1, k] * out[k] - P[K2, k] * (velocity - v_r[k])
+        if mode == BUMPLESS:  # the η̂ for which the law returns the applied torque
+            E[ETA, k] = (a_r[k] + nu) - demand[k]
         if P[USE_ETA, k] != 0.0:
             demand[k] = a_r[k] + nu - _clip(E[ETA, k], P[ETA_MAX, k])
         else:
             demand[k] = a_r[k] + nu
     matvec(A_e_inv, demand, out)
     flush_tiny(out)
-    return True
+
+
+# -- measured periods ---------------------------------------------------------------------
+
+TAYLOR_DEGREE = 14
+"""Degree of the Taylor polynomial of :func:`period_coefficients` (after scaling to ≤ 1/2)."""
+
+
+@_jit
+def _matmul6(A, B, out):
+    for i in range(6):
+        for j in range(6):
+            total = 0.0
+            for m in range(6):
+                total += A[i, m] * B[m, j]
+            out[i, j] = total
+
+
+@_jit
+def _expm6(G, out):
+    """``out = exp(G)`` for a 6 × 6 matrix: scaling and squaring of a Taylor polynomial.
+
+    ``G`` is scaled by 2⁻ˢ to a 1-norm ≤ 1/2, where the degree-14 Taylor remainder is
+    below 1e-19 relative, then squared ``s`` times.
+    """
+    norm = 0.0
+    for j in range(6):
+        column = 0.0
+        for i in range(6):
+            column += abs(G[i, j])
+        norm = max(norm, column)
+    s = 0
+    scale = 1.0
+    while norm * scale > 0.5:
+        scale *= 0.5
+        s += 1
+    X = np.empty((6, 6))
+    P = np.empty((6, 6))
+    T = np.empty((6, 6))
+    for i in range(6):
+        for j in range(6):
+            X[i, j] = G[i, j] * scale
+            P[i, j] = 1.0 if i == j else 0.0
+    for degree in range(TAYLOR_DEGREE, 0, -1):  # Horner: P ← I + X P / degree
+        _matmul6(X, P, T)
+        for i in range(6):
+            for j in range(6):
+                P[i, j] = T[i, j] / degree + (1.0 if i == j else 0.0)
+    for _ in range(s):
+        _matmul6(P, P, T)
+        P[:, :] = T
+    out[:, :] = P
+
+
+@_jit
+def _joint_coefficients(lam, kappa, dt, linear, C, k):
+    """``C[:, :, k]`` for gain λ [rad/s] over the period ``dt`` [s] (exact discretization).
+
+    The augmented system of :func:`~lumptrack.control.estimator.discretize` is
+    exponentiated in the dimensionless time λ t and the scaled states
+    ``(ẑ1, ẑ2/λ, η̂/λ², y, ẏ dt, u/λ²)``, where every entry is of order λ·dt, then scaled
+    back.
+    """
+    theta = lam * dt
+    G = np.zeros((6, 6))
+    for r in range(3):
+        G[r, 0] = -kappa[r] * theta
+        G[r, 3] = kappa[r] * theta
+    G[0, 1] = theta
+    G[1, 2] = theta
+    G[1, 5] = theta
+    G[3, 4] = 1.0
+    X = np.empty((6, 6))
+    _expm6(G, X)
+    # exp(F dt)[i, j] = X[i, j] S[j] / S[i], S = (1, 1/λ, 1/λ², 1, dt, 1/λ²)
+    S = np.array([1.0, 1.0 / lam, 1.0 / (lam * lam), 1.0, dt, 1.0 / (lam * lam)])
+    for r in range(3):
+        C[0, r, k] = X[r, 1] * S[1] / S[r]  # ẑ2 column of Phi
+        C[1, r, k] = X[r, 2] * S[2] / S[r]  # η̂ column of Phi
+        C[2, r, k] = X[r, 3] * S[3] / S[r]  # y_k
+        C[3, r, k] = (X[r, 4] * S[4] / S[r]) / dt if linear else 0.0  # y_{k+1} − y_k
+        C[4, r, k] = X[r, 5] * S[5] / S[r]  # u
+
+
+@_jit
+def period_coefficients(lam, kappa, dt, linear, C):
+    """The estimator coefficients ``(5, 3, nv)`` for a period of ``dt`` [s].
+
+    What :func:`~lumptrack.control.estimator.estimator_coefficients` computes with
+    ``scipy.linalg.expm`` at construction, for any period; joints with the same λ share
+    one exponential.
+
+    Args:
+        lam: λ per joint [rad/s], ``(nv,)``.
+        kappa: (κ1, κ2, κ3), ``(3,)``.
+        dt: Period [s], > 0.
+        linear: Linear measurement hold (else zero-order).
+        C: Out, ``(5, 3, nv)``.
+    """
+    for k in range(lam.size):
+        if k > 0 and lam[k] == lam[k - 1]:
+            C[:, :, k] = C[:, :, k - 1]
+        else:
+            _joint_coefficients(lam[k], kappa, dt, linear, C, k)
+
+
+# -- the guarded update of a controller on a robot ----------------------------------------
+
+# Rows of the sample guard's counters ``G`` (each ``(nv,)``).
+CONSECUTIVE_BAD, BAD_SAMPLES, SINCE_GOOD, TORQUE_FALLBACKS = 0, 1, 2, 3
+GUARD_ROWS = 4
+# What :func:`guarded_update` returns.
+UPDATED, WRONG_SIZE, BAD_REFERENCE, BAD_FIRST_SAMPLE = 0, 1, 2, 3
+
+
+@_jit
+def guarded_update(
+    E, Z, W, y, q_r, v_r, a_r, tau_applied, tau_last, P, C, C_period, A_e, A_e_inv, layout,
+    mode, dt, nominal, lam, kappa, linear, jump_speed, G, out,
+):  # fmt: skip
+    """:func:`robust_update` for a real robot: bad samples replaced, the period measured.
+
+    In order: a non-finite reference refuses the call with nothing touched; a non-finite
+    applied torque is replaced joint by joint by the last command; when advancing, the
+    estimator predicts each joint's sample, ``ŷ = ẑ1 ⊕ (ẑ2 dt + ½ (η̂ + A_e τ) dt²)``, and a
+    sample that is not finite or differs from ``ŷ`` by more than
+    ``jump_speed · (time since the joint's last good sample)`` is replaced by ``ŷ`` and
+    counted; the estimator advances over ``dt`` with the construction-time coefficients
+    ``C`` when ``nominal``, else with :func:`period_coefficients` written into
+    ``C_period``.
+
+    Args:
+        E: Estimator workspace (as :func:`robust_update`).
+        Z: ``(2, nq)``: ẑ1 and the previous sample used.
+        W: ``(2, nq)`` scratch; ``W[0]`` is left holding the sample used.
+        y: Measured configuration, ``(nq,)``.
+        q_r: Reference configuration, ``(nq,)``.
+        v_r: Reference velocity, ``(nv,)``.
+        a_r: Reference acceleration, ``(nv,)``.
+        tau_applied: Torque applied over the last period [N·m], ``(nv,)``.
+        tau_last: The last command [N·m], ``(nv,)``.
+        P: Law parameters ``(LAW_ROWS, nv)``.
+        C: Estimator coefficients for the nominal period ``(5, 3, nv)``.
+        C_period: Scratch ``(5, 3, nv)`` for another period's coefficients.
+        A_e: ``(1, nv, nv)``.
+        A_e_inv: ``(1, nv, nv)``.
+        layout: :func:`joint_layout`.
+        mode: ``ADVANCE``, ``START`` or ``BUMPLESS`` (see :func:`_estimate_and_law`).
+        dt: Period since the previous call [s] (used only when advancing).
+        nominal: Whether ``dt`` is the nominal period.
+        lam: λ per joint [rad/s], ``(nv,)``.
+        kappa: (κ1, κ2, κ3).
+        linear: Linear measurement hold (else zero-order).
+        jump_speed: [rad/s or m/s] per joint, ``(nv,)``; inf for no jump check.
+        G: Counters ``(GUARD_ROWS, nv)``, updated.
+        out: The torque command [N·m], ``(nv,)``.
+
+    Returns:
+        ``UPDATED``, or ``WRONG_SIZE``, ``BAD_REFERENCE``, ``BAD_FIRST_SAMPLE`` with the
+        state untouched.
+    """
+    nq, nv = Z.shape[1], out.size
+    if y.size != nq or q_r.size != nq or v_r.size != nv or a_r.size != nv:
+        return WRONG_SIZE
+    if tau_applied.size != nv:
+        return WRONG_SIZE
+    if not (all_finite(q_r) and all_finite(v_r) and all_finite(a_r)):
+        return BAD_REFERENCE
+    if mode != ADVANCE and not all_finite(y):
+        return BAD_FIRST_SAMPLE
+    for k in range(nv):  # the torque the estimator is fed, held in ``out`` for now
+        if math.isfinite(tau_applied[k]):
+            out[k] = tau_applied[k]
+        else:
+            out[k] = tau_last[k]
+            G[TORQUE_FALLBACKS, k] += 1.0
+    matvec(A_e, out, E[INPUT])
+    W[0, :] = y
+    if mode == ADVANCE:
+        step = E[DZ1]  # scratch until the estimator writes it
+        for k in range(nv):
+            step[k] = E[Z2, k] * dt + 0.5 * (E[ETA, k] + E[INPUT, k]) * (dt * dt)
+        integrate(Z[Z1], step, W[1], layout)  # the predicted sample ŷ
+        deviation = E[INNOVATION]  # scratch too
+        difference(W[1], y, deviation, layout)
+        for k in range(nv):
+            iq, width = layout[k, 0], 1 + layout[k, 1]
+            good = abs(deviation[k]) <= jump_speed[k] * (G[SINCE_GOOD, k] + dt)
+            for i in range(iq, iq + width):
+                good = good and math.isfinite(y[i])
+            if good:
+                G[CONSECUTIVE_BAD, k] = 0.0
+                G[SINCE_GOOD, k] = 0.0
+            else:
+                for i in range(iq, iq + width):
+                    W[0, i] = W[1, i]
+                G[CONSECUTIVE_BAD, k] += 1.0
+                G[BAD_SAMPLES, k] += 1.0
+                G[SINCE_GOOD, k] += dt
+        if not nominal:
+            period_coefficients(lam, kappa, dt, linear, C_period)
+            C = C_period
+    else:
+        for k in range(nv):
+            G[CONSECUTIVE_BAD, k] = 0.0
+            G[SINCE_GOOD, k] = 0.0
+    _estimate_and_law(E, Z, W[0], q_r, v_r, a_r, P, C, A_e_inv, layout, mode, out)
+    return UPDATED

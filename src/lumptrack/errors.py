@@ -63,6 +63,41 @@ class SensorError(LumptrackError):
     """A sensor gave measurements the closed loop cannot use (wrong shape, none at all)."""
 
 
+class MeasurementError(SensorError):
+    """The controller had too many consecutive bad samples of a joint: stop the robot.
+
+    Attributes:
+        joint: Name of the joint.
+        value: The last sample of that joint.
+        count: How many consecutive samples of it were bad.
+    """
+
+    def __init__(self, message: str, *, joint: str, value: float, count: int):
+        super().__init__(message)
+        self.joint, self.value, self.count = joint, value, count
+
+
+class BadReferenceError(ReferenceTrackingError, ValueError):
+    """A reference sample handed to a controller is not finite.
+
+    Attributes:
+        joint: Name of the joint.
+        value: The offending entry.
+    """
+
+    def __init__(self, message: str, *, joint: str, value: float):
+        super().__init__(message)
+        self.joint, self.value = joint, value
+
+
+class ControlTimingError(LumptrackError, ValueError):
+    """The time given to a controller does not move forward (a period ≤ 0 or not finite)."""
+
+
+class ControllerStateError(LumptrackError):
+    """A controller is used in the wrong lifecycle state (updated while deactivated)."""
+
+
 class ResultFileError(LumptrackError):
     """A saved result is missing, corrupt or of another format version."""
 
@@ -73,6 +108,10 @@ class LumptrackWarning(UserWarning):
 
 class ReferenceJumpWarning(LumptrackWarning):
     """The reference starts away from the robot's initial state: the run begins with a step."""
+
+
+class ControlPeriodWarning(LumptrackWarning):
+    """A measured control period is longer than the controller's documented window."""
 
 
 class SampledStabilityWarning(LumptrackWarning):

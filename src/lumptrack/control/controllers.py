@@ -20,6 +20,8 @@ with a constant estimate :math:`A_e` of :math:`M^{-1}`; no nominal model is used
 
 from __future__ import annotations
 
+import math
+import warnings
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -29,7 +31,14 @@ import pinocchio as pin
 
 from lumptrack import _kernels as kernels
 from lumptrack.control.estimator import EstimatorGains, HighGainEstimator, check_period
-from lumptrack.errors import SettingsError
+from lumptrack.errors import (
+    BadReferenceError,
+    ControllerStateError,
+    ControlPeriodWarning,
+    ControlTimingError,
+    MeasurementError,
+    SettingsError,
+)
 from lumptrack.model._configuration import ConfigurationSpace
 
 
@@ -283,6 +292,80 @@ class EstimateLimits:
         return cls(velocity=velocity_margin * vel, eta=eta_margin * eta)
 
 
+@dataclass(frozen=True)
+class SampleGuard:
+    """What the robust controller does with a measurement it cannot believe.
+
+    The rule, per joint and per sample: the estimator predicts the sample from its own
+    state, ``ŷ = ẑ1 ⊕ (ẑ2 dt + ½ (η̂ + A_e τ) dt²)``. A sample that is not finite, or
+    differs from ``ŷ`` by more than ``jump_speed · T`` (``T`` the time since that joint's
+    last good sample, at least one period) is a *bad sample*: no physical motion within
+    ``T`` can explain it when the joint's speed stays below ``jump_speed`` and the
+    estimate is good. A bad sample is replaced by ``ŷ`` (the estimator runs on its own
+    prediction) and counted; the first good sample ends the run of bad ones.
+    ``max_consecutive`` bad samples in a row on one joint raise
+    :class:`~lumptrack.errors.MeasurementError`: the robot should stop.
+
+    Attributes:
+        jump_speed: Per joint [rad/s or m/s], ``(nv,)`` or scalar; ``inf`` checks only
+            finiteness.
+        max_consecutive: Bad samples in a row that end in the error, ≥ 1.
+    """
+
+    jump_speed: np.ndarray = np.inf
+    max_consecutive: int = 20
+
+    def __post_init__(self):
+        speed = np.atleast_1d(np.asarray(self.jump_speed, dtype=float))
+        if speed.ndim != 1 or np.any(np.isnan(speed)) or np.any(speed <= 0):
+            raise SettingsError(
+                f"jump_speed must be > 0 per joint [rad/s] (inf for no jump check), got {speed}"
+            )
+        count = self.max_consecutive
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+            raise SettingsError(f"max_consecutive must be an integer ≥ 1, got {count!r}")
+        object.__setattr__(self, "jump_speed", speed)
+        object.__setattr__(self, "max_consecutive", int(count))
+
+    @classmethod
+    def from_model(
+        cls, model: pin.Model, *, margin: float = 2.0, max_consecutive: int = 20
+    ) -> SampleGuard:
+        """``jump_speed = margin ×`` the URDF velocity limits (no jump check without one).
+
+        Args:
+            model: Pinocchio model of the robot.
+            margin: Factor on the velocity limits, ≥ 1 (the estimate's own velocity error
+                and the joint's acceleration within the period need room).
+            max_consecutive: See the class.
+        """
+        if not (np.isfinite(margin) and margin >= 1.0):
+            raise SettingsError(f"margin must be finite and ≥ 1, got {margin}")
+        limit = np.asarray(model.velocityLimit, dtype=float)
+        speed = np.where(np.isfinite(limit) & (limit > 0), margin * limit, np.inf)
+        return cls(jump_speed=speed, max_consecutive=max_consecutive)
+
+    def for_joints(self, nv: int) -> np.ndarray:
+        """``jump_speed`` as ``(nv,)``."""
+        if self.jump_speed.size not in (1, nv):
+            raise SettingsError(f"jump_speed has {self.jump_speed.size} entries for {nv} joints")
+        return np.broadcast_to(self.jump_speed, (nv,)).copy()
+
+
+PERIOD_TOLERANCE = 1e-6
+"""Measured periods within this fraction of ``Ts`` use the construction-time coefficients."""
+
+MAX_PERIOD_RATIO = 5.0
+"""Default longest measured period, in periods ``Ts``, before a ControlPeriodWarning."""
+
+
+def _velocity_joint_names(model: pin.Model) -> list[str]:
+    names = []
+    for joint in model.joints[1:]:
+        names.extend([model.names[joint.id]] * joint.nv)
+    return names
+
+
 class RobustTrackingController(Controller):
     """The paper's high-gain-estimator controller (DESIGN.md §4–§5).
 
@@ -300,7 +383,30 @@ class RobustTrackingController(Controller):
         estimate_limits: Anti-peaking: saturate the ẑ2 and η̂ fed to the law
             (:class:`EstimateLimits`, e.g. ``EstimateLimits.from_limits(...)``); default
             none. The estimator is always fed the applied torque (anti-windup).
+        sample_guard: Bad-sample rule (:class:`SampleGuard`); default
+            ``SampleGuard.from_model(model)``.
+        max_period: Longest measured period [s] accepted without a
+            :class:`~lumptrack.errors.ControlPeriodWarning`; default
+            ``MAX_PERIOD_RATIO · Ts``.
         name: Name in tables.
+
+    On a robot, call :meth:`update` once per period with the time ``t`` of the sample
+    [s] from a monotonic clock. The estimator advances over the period that really
+    elapsed since the previous call, ``dt = t − t_prev``, with the exact discretization
+    for ``dt``: the construction-time coefficients when ``|dt − Ts| ≤ PERIOD_TOLERANCE ·
+    Ts``, otherwise one 6 × 6 matrix exponential per distinct λ, computed in the compiled
+    update (:func:`lumptrack._kernels.period_coefficients`; its cost per call is in the
+    README). A period ``dt ≤ 0`` (or a non-finite ``t``) is refused with
+    :class:`~lumptrack.errors.ControlTimingError`, state untouched; a period longer than
+    ``max_period`` is used as measured (the exact discretization is stable for any
+    period) with a :class:`~lumptrack.errors.ControlPeriodWarning`, as the estimate has
+    run without measurements for that long.
+
+    Lifecycle: a new or :meth:`reset` controller starts at its first :meth:`update`
+    (ẑ1 = y, ẑ2 = η̂ = 0, as in simulations). :meth:`activate` takes over a robot that is
+    moving and holding a torque without a jump; :meth:`deactivate` stops it until the
+    next :meth:`activate`. :attr:`state` and :meth:`set_state` read and write the whole
+    controller state as one vector.
     """
 
     def __init__(
@@ -314,11 +420,26 @@ class RobustTrackingController(Controller):
         use_eta: bool = True,
         hold: str = "linear",
         estimate_limits: EstimateLimits | None = None,
+        sample_guard: SampleGuard | None = None,
+        max_period: float | None = None,
         name: str = "robust",
     ):
         self.nv = nv = model.nv
         self.nq = model.nq
         self.Ts = check_period(Ts)
+        self.joint_names = _velocity_joint_names(model)
+        if sample_guard is None:
+            sample_guard = SampleGuard.from_model(model)
+        if not isinstance(sample_guard, SampleGuard):
+            raise SettingsError(f"sample_guard must be a SampleGuard, got {sample_guard!r}")
+        self._sample_guard = sample_guard
+        self._jump_speed = _frozen(sample_guard.for_joints(nv))
+        self.max_period = MAX_PERIOD_RATIO * self.Ts if max_period is None else max_period
+        if not (isinstance(self.max_period, (int, float)) and self.max_period >= self.Ts):
+            raise SettingsError(
+                f"max_period must be a number ≥ Ts = {self.Ts} [s], got {self.max_period!r}"
+            )
+        self.max_period = float(self.max_period)
         self._A_e = _frozen(check_A_e(A_e, nv))
         self._A_e_inv = _frozen(np.linalg.inv(self._A_e))
         self._K1, self._K2 = (_frozen(K) for K in tracking_gains.for_joints(nv))
@@ -336,8 +457,15 @@ class RobustTrackingController(Controller):
             self._A_e_inv[None],
             estimator.layout,
         )
-        self._started = False
+        self._kappa = _frozen(np.asarray(estimator_gains.kappa, dtype=float))
+        self._linear = hold == "linear"
+        self._C_period = np.empty_like(estimator.coefficients)
+        self._scratch = np.empty((2, self.nq))
+        self._guard = np.zeros((kernels.GUARD_ROWS, nv))
+        self._mode = _FRESH
+        self._t_prev: float | None = None
         self._tau_prev = np.zeros(nv)
+        self._velocity0 = np.zeros(nv)
 
     # The settings are fixed at construction (the compiled law holds them): build a new
     # controller to change one.
@@ -349,11 +477,144 @@ class RobustTrackingController(Controller):
     estimate_limits = property(
         lambda self: self._estimate_limits, doc="Anti-peaking bounds, or ``None``."
     )
+    sample_guard = property(lambda self: self._sample_guard, doc="The bad-sample rule.")
+
+    @property
+    def _started(self) -> bool:
+        return self._mode == _ACTIVE
+
+    @property
+    def active(self) -> bool:
+        """Whether :meth:`update` may be called (not deactivated)."""
+        return self._mode != _INACTIVE
+
+    @property
+    def bad_samples(self) -> np.ndarray:
+        """Bad measurements replaced by the prediction, per joint since the last start."""
+        return self._guard[kernels.BAD_SAMPLES].astype(int)
+
+    @property
+    def consecutive_bad_samples(self) -> np.ndarray:
+        """Length of the current run of bad measurements, per joint."""
+        return self._guard[kernels.CONSECUTIVE_BAD].astype(int)
+
+    @property
+    def torque_fallbacks(self) -> np.ndarray:
+        """Non-finite applied torques replaced by the last command, per joint."""
+        return self._guard[kernels.TORQUE_FALLBACKS].astype(int)
 
     def reset(self) -> None:
-        """Restart the estimator from the next measurement (bumpless)."""
-        self._started = False
+        """Restart the estimator from the next measurement (ẑ2 = η̂ = 0), counters zeroed."""
+        self._mode = _FRESH
+        self._t_prev = None
         self._tau_prev = np.zeros(self.nv)
+        self._guard[:] = 0.0
+
+    def deactivate(self) -> None:
+        """Stop: :meth:`update` is refused until the next :meth:`activate`."""
+        self._mode = _INACTIVE
+
+    def activate(
+        self,
+        t: float,
+        y: np.ndarray,
+        reference: ReferenceSample,
+        *,
+        applied_torque: np.ndarray,
+        velocity: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Take over a robot that moves and holds ``applied_torque``, without a jump.
+
+        This call is the controller's first sample: ẑ1 = ``y``, ẑ2 = ``velocity`` (zero
+        if not given: then the estimator's velocity error at the start is the joint
+        speed, which it removes within a few 1/λ), and η̂ is the estimate for which the
+        law returns ``applied_torque``. The returned command therefore equals
+        ``applied_torque`` (to rounding; exactly only while η̂ stays inside the
+        anti-peaking bound and ``use_eta`` is on). Later calls are :meth:`update`.
+
+        Args:
+            t: Time of the sample [s].
+            y: Measured configuration ``(nq,)``.
+            reference: The reference at ``t``.
+            applied_torque: The torque the actuators hold now [N·m], ``(nv,)``, finite.
+            velocity: The joint velocity if known [rad/s], ``(nv,)``.
+
+        Returns:
+            The first torque command [N·m], ``(nv,)``.
+        """
+        tau = kernels.vector(applied_torque, self.nv, "applied torque τ")
+        self._check_finite(tau, "applied torque τ", SettingsError)
+        if velocity is None:
+            velocity = np.zeros(self.nv)
+        velocity = kernels.vector(velocity, self.nv, "velocity")
+        self._check_finite(velocity, "velocity", SettingsError)
+        self.estimator.workspace[kernels.Z2] = velocity
+        mode, self._mode = self._mode, _BUMPLESS
+        try:
+            return self.update(t, y, reference, applied_torque=tau)
+        except BaseException:
+            self._mode = mode
+            raise
+
+    @property
+    def state_size(self) -> int:
+        """Length of :attr:`state`: ``2 nq + 3 nv + 1``."""
+        return 2 * self.nq + 3 * self.nv + 1
+
+    @property
+    def state(self) -> np.ndarray:
+        """The controller state as one vector (for logs and hot restarts).
+
+        ``(ẑ1 (nq), ẑ2 (nv), η̂ (nv), y_prev (nq), τ_last (nv), t_prev)``: the estimate,
+        the last sample used, the last command [N·m] and the time of the last sample [s].
+        Only an active controller that has taken a sample has a state.
+        """
+        if self._mode != _ACTIVE:
+            raise ControllerStateError("the controller has no state before its first sample")
+        E, Z = self.estimator.workspace, self.estimator.positions
+        t_prev = np.nan if self._t_prev is None else self._t_prev
+        return np.concatenate(
+            [Z[kernels.Z1], E[kernels.Z2], E[kernels.ETA], Z[kernels.Y_PREVIOUS],
+             self._tau_prev, [t_prev]]
+        )  # fmt: skip
+
+    def set_state(self, state: np.ndarray) -> None:
+        """Continue from a vector read from :attr:`state` (same robot and settings).
+
+        The next :meth:`update` advances from it. Counters of bad samples are zeroed.
+
+        Raises:
+            SettingsError: Wrong size or a non-finite entry (named).
+        """
+        x = kernels.vector(state, self.state_size, "controller state")
+        nq, nv = self.nq, self.nv
+        parts = np.split(x, np.cumsum([nq, nv, nv, nq, nv]))
+        names = ("ẑ1", "ẑ2", "η̂", "y_prev", "τ_last", "t_prev")
+        for part, name in zip(parts, names, strict=True):
+            self._check_finite(part, f"state {name}", SettingsError)
+        E, Z = self.estimator.workspace, self.estimator.positions
+        Z[kernels.Z1], E[kernels.Z2], E[kernels.ETA], Z[kernels.Y_PREVIOUS] = parts[:4]
+        self._tau_prev = parts[4].copy()
+        self._t_prev = float(parts[5][0])
+        self._guard[:] = 0.0
+        self.estimator._started = True
+        self._mode = _ACTIVE
+
+    def _check_finite(self, x: np.ndarray, what: str, error: type) -> None:
+        """Raise ``error`` naming the first non-finite entry of ``x`` and its joint."""
+        if np.all(np.isfinite(x)):
+            return
+        i = int(np.argmax(~np.isfinite(x)))
+        joint = self._joint_of(i, x.size)
+        raise error(f"{what} of joint '{joint}' is {x[i]} (entry {i}); it must be finite")
+
+    def _joint_of(self, i: int, size: int) -> str:
+        """Name of the joint of entry ``i`` of a configuration or velocity vector."""
+        if size == self.nv:
+            return self.joint_names[i]
+        layout = self.estimator.layout
+        k = int(np.searchsorted(layout[:, 0], i, side="right")) - 1
+        return self.joint_names[k]
 
     def _checked(self, vectors: tuple) -> tuple[np.ndarray, ...]:
         """``(y, q_r, q̇_r, q̈_r, τ)`` as float vectors of the right sizes, or SettingsError."""
@@ -367,7 +628,12 @@ class RobustTrackingController(Controller):
         )
 
     def load_state(
-        self, estimator_workspace: np.ndarray, positions: np.ndarray, last_command: np.ndarray
+        self,
+        estimator_workspace: np.ndarray,
+        positions: np.ndarray,
+        last_command: np.ndarray,
+        *,
+        time: float | None = None,
     ) -> None:
         """Take the state :meth:`update` would have reached, computed elsewhere.
 
@@ -378,10 +644,12 @@ class RobustTrackingController(Controller):
             estimator_workspace: The estimator's kernel workspace, ``(ESTIMATOR_ROWS, nv)``.
             positions: ẑ1 and the last measurement, ``(2, nq)``.
             last_command: The last torque returned [N·m], ``(nv,)``.
+            time: Time of the last sample [s]; ``None``: the next period is taken as ``Ts``.
         """
         self.estimator.load_state(estimator_workspace, positions)
         self._tau_prev = np.array(last_command, dtype=float)
-        self._started = True
+        self._mode = _ACTIVE
+        self._t_prev = None if time is None else float(time)
 
     @property
     def velocity_estimate(self) -> np.ndarray:
@@ -404,9 +672,25 @@ class RobustTrackingController(Controller):
     ) -> np.ndarray:
         """τ = A_e⁻¹(−η̂ + q̈_r + ν) [N·m] from the measured configuration ``y``.
 
-        One compiled call (:func:`lumptrack._kernels.robust_update`) advances the
-        estimator with the applied torque and evaluates the law.
+        One compiled call (:func:`lumptrack._kernels.guarded_update`) checks the sample
+        (the rule of :class:`SampleGuard`), advances the estimator over the measured
+        period with the applied torque and evaluates the law. The returned torque and
+        the state are always finite.
+
+        Raises:
+            BadReferenceError: A non-finite reference entry (state untouched).
+            MeasurementError: ``max_consecutive`` bad samples in a row on a joint, or a
+                non-finite first sample.
+            ControlTimingError: ``t`` not finite or not after the previous sample.
+            ControllerStateError: The controller is deactivated.
+            SettingsError: A vector of the wrong size.
         """
+        mode = self._mode
+        if mode == _INACTIVE:
+            raise ControllerStateError(
+                "the controller is deactivated: call activate(t, y, reference, "
+                "applied_torque=...) to take over again"
+            )
         if len(reference) != 3:
             raise SettingsError("the reference sample must be (q_r, q̇_r, q̈_r)")
         q_r, v_r, a_r = reference
@@ -414,18 +698,99 @@ class RobustTrackingController(Controller):
         vectors = (y, q_r, v_r, a_r, tau_in)
         if not _float_vectors(vectors):
             vectors = self._checked(vectors)  # lists, ints, matrices: convert or refuse
+        t, dt, nominal = self._period(t, mode)
         estimator = self.estimator
         tau = np.empty(self.nv)
-        first = not self._started
-        if not kernels.robust_update(
-            estimator.workspace, estimator.positions, *vectors, *self._law, first, tau
-        ):
-            self._checked(vectors)  # a vector of the wrong size: say which
-        if not self._started:
-            estimator.reset(y)  # what the kernel did: ẑ1 = y, ẑ2 = η̂ = 0
-            self._started = True
+        status = kernels.guarded_update(
+            estimator.workspace, estimator.positions, self._scratch, *vectors, self._tau_prev,
+            self.law_parameters, estimator.coefficients, self._C_period, self._A_e[None],
+            self._A_e_inv[None], estimator.layout, mode, dt, nominal, estimator.lam,
+            self._kappa, self._linear, self._jump_speed, self._guard, tau,
+        )  # fmt: skip
+        if status != kernels.UPDATED:
+            self._refuse(status, vectors)
+        self._t_prev = t
+        if mode != _ACTIVE:
+            estimator._started = True
+            self._mode = _ACTIVE
         self._tau_prev = tau
+        if self._guard[kernels.CONSECUTIVE_BAD].max() >= self._sample_guard.max_consecutive:
+            self._too_many_bad(vectors[0])
         return tau
+
+    def _period(self, t, mode) -> tuple[float, float, bool]:
+        """``t``, the measured period [s] and whether it is the nominal one; or refuse ``t``."""
+        if not isinstance(t, float):
+            try:
+                t = float(t)
+            except (TypeError, ValueError):
+                raise ControlTimingError(
+                    f"the sample time t must be a number [s], got {t!r}"
+                ) from None
+        if not math.isfinite(t):
+            raise ControlTimingError(f"the sample time t must be finite [s], got {t}")
+        if mode != _ACTIVE or self._t_prev is None:
+            return t, self.Ts, True
+        dt = t - self._t_prev
+        if not dt > 0.0:
+            raise ControlTimingError(
+                f"the sample time t = {t!r} s is not after the previous sample's "
+                f"{self._t_prev!r} s (period {dt:g} s): give t from a monotonic clock"
+            )
+        if dt > self.max_period:
+            warnings.warn(
+                f"measured control period {dt:g} s is longer than max_period = "
+                f"{self.max_period:g} s ({dt / self.Ts:.1f} Ts): the estimate ran without "
+                "measurements for that long",
+                ControlPeriodWarning,
+                stacklevel=3,
+            )
+        return t, dt, abs(dt - self.Ts) <= PERIOD_TOLERANCE * self.Ts
+
+    def _refuse(self, status: int, vectors: tuple) -> None:
+        """Raise the typed error of a refused update (the state is untouched)."""
+        if status == kernels.WRONG_SIZE:
+            self._checked(vectors)  # a vector of the wrong size: say which
+        y, q_r, v_r, a_r, _ = vectors
+        if status == kernels.BAD_REFERENCE:
+            for x, what in ((q_r, "reference q_r"), (v_r, "reference q̇_r"), (a_r, "reference q̈_r")):
+                if not np.all(np.isfinite(x)):
+                    i = int(np.argmax(~np.isfinite(x)))
+                    joint = self._joint_of(i, x.size)
+                    raise BadReferenceError(
+                        f"{what} of joint '{joint}' is {x[i]} (entry {i}): the reference "
+                        "must be finite; stop the robot and fix the trajectory generator",
+                        joint=joint,
+                        value=float(x[i]),
+                    )
+        i = int(np.argmax(~np.isfinite(y)))
+        joint = self._joint_of(i, y.size)
+        raise MeasurementError(
+            f"the first measurement of joint '{joint}' is {y[i]} (entry {i}): the "
+            "controller cannot start without a finite sample of every joint",
+            joint=joint,
+            value=float(y[i]),
+            count=1,
+        )
+
+    def _too_many_bad(self, y: np.ndarray) -> None:
+        count = self._guard[kernels.CONSECUTIVE_BAD]
+        k = int(np.argmax(count))
+        i = int(self.estimator.layout[k, 0])
+        joint = self.joint_names[k]
+        raise MeasurementError(
+            f"{int(count[k])} consecutive bad samples of joint '{joint}' (last value "
+            f"{y[i]!r}, jump limit {self._jump_speed[k]:g} per second since its last good "
+            "sample): the controller has run on its own prediction too long; stop the "
+            "robot, check the encoder and the link, then activate() again",
+            joint=joint,
+            value=float(y[i]),
+            count=int(count[k]),
+        )
+
+
+_FRESH, _ACTIVE, _INACTIVE = kernels.START, kernels.ADVANCE, -2
+_BUMPLESS = kernels.BUMPLESS
 
 
 _FLOAT = np.dtype(float)

@@ -321,7 +321,7 @@ def _robust_run(plant, controller, t, Ts, references, q, v, progress):
         _diverged(plant, controller, bad.time, bad.q_last, bad.values, what,
                   model_time=bad.model_time)  # fmt: skip
     estimates, positions = records.estimator
-    controller.load_state(estimates, positions, records.command[-1])
+    controller.load_state(estimates, positions, records.command[-1], time=float(t[-1]))
     info = {"dropouts": 0, "dropouts_per_joint": [0] * plant.nv, "startup_samples": 0}
     arrays = (records.q, records.v, records.tau, records.command, records.qdd, records.v_hat,
               records.eta_hat)  # fmt: skip
