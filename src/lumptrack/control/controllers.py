@@ -525,12 +525,15 @@ class RobustTrackingController(Controller):
     ) -> np.ndarray:
         """Take over a robot that moves and holds ``applied_torque``, without a jump.
 
-        This call is the controller's first sample: ẑ1 = ``y``, ẑ2 = ``velocity`` (zero
-        if not given: then the estimator's velocity error at the start is the joint
-        speed, which it removes within a few 1/λ), and η̂ is the estimate for which the
-        law returns ``applied_torque``. The returned command therefore equals
-        ``applied_torque`` (to rounding; exactly only while η̂ stays inside the
-        anti-peaking bound and ``use_eta`` is on). Later calls are :meth:`update`.
+        This call is the controller's first sample: ẑ1 = ``y``, ẑ2 = ``velocity``, and η̂
+        is the estimate for which the law returns ``applied_torque``. The returned
+        command therefore equals ``applied_torque`` (to rounding, while η̂ stays inside
+        the anti-peaking bound and ``use_eta`` is on). Later calls are :meth:`update`.
+
+        Without ``velocity`` the take-over spans two samples: the first :meth:`update`
+        after this one starts ẑ2 at the finite difference of the two samples and again
+        returns the torque applied then (the one this call returned), so a moving arm
+        never meets the high-gain estimator's peaking from a velocity error.
 
         Args:
             t: Time of the sample [s].
@@ -545,16 +548,21 @@ class RobustTrackingController(Controller):
         tau = kernels.vector(applied_torque, self.nv, "applied torque τ")
         self._check_finite(tau, "applied torque τ", SettingsError)
         if velocity is None:
-            velocity = np.zeros(self.nv)
-        velocity = kernels.vector(velocity, self.nv, "velocity")
-        self._check_finite(velocity, "velocity", SettingsError)
+            estimated, velocity = True, np.zeros(self.nv)
+        else:
+            estimated = False
+            velocity = kernels.vector(velocity, self.nv, "velocity")
+            self._check_finite(velocity, "velocity", SettingsError)
         self.estimator.workspace[kernels.Z2] = velocity
         mode, self._mode = self._mode, _BUMPLESS
         try:
-            return self.update(t, y, reference, applied_torque=tau)
+            command = self.update(t, y, reference, applied_torque=tau)
         except BaseException:
             self._mode = mode
             raise
+        if estimated:
+            self._mode = _BUMPLESS_AGAIN
+        return command
 
     @property
     def state_size(self) -> int:
@@ -566,10 +574,11 @@ class RobustTrackingController(Controller):
         """The controller state as one vector (for logs and hot restarts).
 
         ``(ẑ1 (nq), ẑ2 (nv), η̂ (nv), y_prev (nq), τ_last (nv), t_prev)``: the estimate,
-        the last sample used, the last command [N·m] and the time of the last sample [s].
-        Only an active controller that has taken a sample has a state.
+        the last sample used, the last command [N·m] and the time of the last sample [s]
+        (NaN if unknown: the next period is then taken as ``Ts``). Only an active
+        controller that has taken a sample has a state.
         """
-        if self._mode != _ACTIVE:
+        if self._mode not in (_ACTIVE, _BUMPLESS_AGAIN):
             raise ControllerStateError("the controller has no state before its first sample")
         E, Z = self.estimator.workspace, self.estimator.positions
         t_prev = np.nan if self._t_prev is None else self._t_prev
@@ -590,12 +599,14 @@ class RobustTrackingController(Controller):
         nq, nv = self.nq, self.nv
         parts = np.split(x, np.cumsum([nq, nv, nv, nq, nv]))
         names = ("ẑ1", "ẑ2", "η̂", "y_prev", "τ_last", "t_prev")
-        for part, name in zip(parts, names, strict=True):
+        for part, name in zip(parts[:5], names, strict=False):
             self._check_finite(part, f"state {name}", SettingsError)
+        if np.isinf(parts[5][0]):
+            raise SettingsError("state t_prev must be finite (or NaN: next period taken as Ts)")
         E, Z = self.estimator.workspace, self.estimator.positions
         Z[kernels.Z1], E[kernels.Z2], E[kernels.ETA], Z[kernels.Y_PREVIOUS] = parts[:4]
         self._tau_prev = parts[4].copy()
-        self._t_prev = float(parts[5][0])
+        self._t_prev = None if np.isnan(parts[5][0]) else float(parts[5][0])
         self._guard[:] = 0.0
         self.estimator._started = True
         self._mode = _ACTIVE
@@ -700,6 +711,8 @@ class RobustTrackingController(Controller):
             vectors = self._checked(vectors)  # lists, ints, matrices: convert or refuse
         t, dt, nominal = self._period(t, mode)
         estimator = self.estimator
+        if mode == _BUMPLESS_AGAIN:
+            mode = self._velocity_from_difference(vectors[0], dt)
         tau = np.empty(self.nv)
         status = kernels.guarded_update(
             estimator.workspace, estimator.positions, self._scratch, *vectors, self._tau_prev,
@@ -729,7 +742,7 @@ class RobustTrackingController(Controller):
                 ) from None
         if not math.isfinite(t):
             raise ControlTimingError(f"the sample time t must be finite [s], got {t}")
-        if mode != _ACTIVE or self._t_prev is None:
+        if mode in (_FRESH, _BUMPLESS) or self._t_prev is None:
             return t, self.Ts, True
         dt = t - self._t_prev
         if not dt > 0.0:
@@ -746,6 +759,16 @@ class RobustTrackingController(Controller):
                 stacklevel=3,
             )
         return t, dt, abs(dt - self.Ts) <= PERIOD_TOLERANCE * self.Ts
+
+    def _velocity_from_difference(self, y: np.ndarray, dt: float) -> int:
+        """ẑ2 = (y ⊖ y_prev) / dt for the second sample of a take-over; its mode."""
+        if not np.all(np.isfinite(y)):
+            return _BUMPLESS  # the kernel refuses it by name
+        estimator = self.estimator
+        step = np.empty(self.nv)
+        kernels.difference(estimator.positions[kernels.Y_PREVIOUS], y, step, estimator.layout)
+        estimator.workspace[kernels.Z2] = step / dt
+        return _BUMPLESS
 
     def _refuse(self, status: int, vectors: tuple) -> None:
         """Raise the typed error of a refused update (the state is untouched)."""
@@ -791,6 +814,7 @@ class RobustTrackingController(Controller):
 
 _FRESH, _ACTIVE, _INACTIVE = kernels.START, kernels.ADVANCE, -2
 _BUMPLESS = kernels.BUMPLESS
+_BUMPLESS_AGAIN = -3  # the second sample of a take-over without a velocity
 
 
 _FLOAT = np.dtype(float)
