@@ -130,6 +130,7 @@ class ActivationRun:
         tau_steady: Commands of a controller running since ``-warmup`` on the same
             motion [N·m], ``(N, 2)``.
         error: Joint tracking error of the take-over run [rad], ``(N, 2)``.
+        error_steady: Joint tracking error of the steady run [rad], ``(N, 2)``.
         first_command_error: ``max |τ_0 − τ_applied|`` [N·m].
     """
 
@@ -137,7 +138,20 @@ class ActivationRun:
     tau: np.ndarray
     tau_steady: np.ndarray
     error: np.ndarray
+    error_steady: np.ndarray
     first_command_error: float
+
+    def settling_time(self, tolerance: float = 1e-4) -> float:
+        """Time [s] after which the take-over's error stays near the steady run's.
+
+        Args:
+            tolerance: Allowed difference of the joint errors [rad].
+        """
+        off = np.abs(self.error - self.error_steady).max(axis=1) > tolerance
+        if not off.any():
+            return 0.0
+        last = int(np.flatnonzero(off)[-1])
+        return float(self.t[last + 1]) if last + 1 < self.t.size else float("inf")
 
     @property
     def peak_torque(self) -> float:
@@ -201,13 +215,13 @@ def activation_run(
     c = s.robust()
     m = int(round(warmup / Ts))
     q, v = q0 - speed * warmup, velocity.copy()
-    steady = np.empty((n, 2))
+    steady, steady_error = np.empty((n, 2)), np.empty((n, 2))
     applied_now = np.zeros(2)
     for k in range(-m, n):
         time = k * Ts
         tau = c.update(time, q, ramp(time), applied_torque=applied_now)
         if k >= 0:
-            steady[k] = tau
+            steady[k], steady_error[k] = tau, q - ramp(time).q
         applied_now = plant.saturate(tau)
         q, v, _ = plant.step(time, q, v, tau, Ts)
-    return ActivationRun(t, TAU, steady, ERR, first)
+    return ActivationRun(t, TAU, steady, ERR, steady_error, first)
