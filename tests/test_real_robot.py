@@ -37,7 +37,7 @@ ROBOTS = ["rr", "ur5", "kinova"]  # kinova has continuous joints
 
 def _controller(r, Ts=TS, **kw):
     return RobustTrackingController(
-        r.model,
+        r,
         A_e=nominal_diagonal_A_e(r.model, r.home()),
         estimator_gains=EstimatorGains(400.0),
         tracking_gains=TrackingGains.from_bandwidth(20.0),
@@ -176,7 +176,7 @@ def test_an_absurd_jump_is_a_bad_sample_and_the_rule_scales_with_the_gap():
 def _closed_loop(burst=(), duration=1.0, guard=None):
     s = paper_scenario()
     c = RobustTrackingController(
-        s.robot.model, A_e=s.A_e, estimator_gains=s.estimator_gains,
+        s.robot, A_e=s.A_e, estimator_gains=s.estimator_gains,
         tracking_gains=s.tracking_gains, Ts=s.Ts, sample_guard=guard,
     )  # fmt: skip
     n = int(round(duration / s.Ts))
@@ -229,7 +229,7 @@ def test_sample_guard_settings_are_checked():
     with pytest.raises(SettingsError, match="max_consecutive"):
         SampleGuard(max_consecutive=0)
     r = robot("rr")
-    guard = SampleGuard.from_model(r.model, margin=2.0)
+    guard = SampleGuard.from_robot(r, margin=2.0)
     limit = np.asarray(r.model.velocityLimit)
     expected = np.where(limit > 0, 2.0 * limit, np.inf)
     np.testing.assert_array_equal(guard.jump_speed, expected)
