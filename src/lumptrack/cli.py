@@ -4,6 +4,7 @@ Commands:
     paper: Reproduce the paper's RR example: every controller, the λ study, figures.
     demo: Track a sum-of-sinusoids joint reference on any arm with the robust controller.
     snapshot: Render a saved result as an animated, self-contained HTML file (meshcat).
+    export-c: Write one configured robust controller as dependency-free C99.
 """
 
 from __future__ import annotations
@@ -193,6 +194,50 @@ def _snapshot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export_c(args: argparse.Namespace) -> int:
+    from lumptrack.control.c_export import export_c
+    from lumptrack.control.controllers import (
+        RobustTrackingController,
+        TrackingGains,
+        nominal_diagonal_A_e,
+    )
+    from lumptrack.control.estimator import EstimatorGains
+    from lumptrack.model.robots import load_robot
+
+    if args.paper:
+        from lumptrack.studies.paper import paper_scenario
+
+        controller = paper_scenario(Ts=args.Ts).robust()
+    else:
+        robot = load_robot(args.robot)
+        controller = RobustTrackingController(
+            robot,
+            A_e=nominal_diagonal_A_e(robot.model, robot.home()),
+            estimator_gains=EstimatorGains(args.lam),
+            tracking_gains=TrackingGains.from_bandwidth(args.omega_c),
+            Ts=args.Ts,
+        )
+    header, source = export_c(controller, args.out, prefix=args.prefix)
+    print(f"wrote {header} and {source} ({controller.nv} joints, Ts = {controller.Ts:g} s)")
+    return 0
+
+
+def _add_export_c(sub) -> None:
+    export = sub.add_parser(
+        "export-c", help="write one configured robust controller as dependency-free C99"
+    )
+    export.add_argument("--robot", default="ur5", help="registry name or URDF path (default ur5)")
+    export.add_argument(
+        "--paper", action="store_true", help="the paper's RR controller (ignores --robot, gains)"
+    )
+    export.add_argument("--Ts", type=float, default=1e-3, help="control period [s]")
+    export.add_argument("--lam", type=float, default=200.0, help="estimator gain λ [rad/s]")
+    export.add_argument("--omega-c", type=float, default=20.0, help="tracking bandwidth [rad/s]")
+    export.add_argument("--out", default=".", help="output folder (default .)")
+    export.add_argument("--prefix", default="lumptrack", help="file and symbol prefix")
+    export.set_defaults(run=_export_c)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``lumptrack``."""
     parser = argparse.ArgumentParser(
@@ -247,6 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
     snap.add_argument("--zmq-url", help="use this running meshcat server (default: start one)")
     snap.add_argument("--timeout", type=float, default=60.0, help="server answer wait [s]")
     snap.set_defaults(run=_snapshot)
+    _add_export_c(sub)
     return parser
 
 

@@ -1,0 +1,530 @@
+"""Export one configured robust controller as dependency-free C99 (a header and a source).
+
+The exported update is :meth:`RobustTrackingController.update
+<lumptrack.control.controllers.RobustTrackingController.update>` operation for operation:
+the same sample guard (bad samples replaced by the estimator's prediction and counted,
+non-finite applied torques replaced by the last command, a non-finite reference refused),
+the same measured-period path (the construction-time coefficients within the period
+tolerance, else the exact discretization for the measured period by the same 6 × 6
+scaling-and-squaring exponential), the configuration-space arithmetic of continuous
+joints (``(cos θ, sin θ)`` pairs, as Pinocchio's SO(2)), and the same take-over. Every
+coefficient is baked in as a ``static const double`` printed to round trip exactly;
+arrays are of fixed size; nothing is allocated. It needs only ``<math.h>``.
+
+Compile without floating-point contraction (``-ffp-contract=off``, no ``-ffast-math``)
+to get Python's bits up to the rounding of ``atan2``/``cos``/``sin`` in the C library.
+
+The C interface (``PREFIX`` is the ``prefix`` argument, ``lumptrack`` by default)::
+
+    PREFIX_state s;  PREFIX_init(&s);
+    int status = PREFIX_update(&s, t, y, q_r, v_r, a_r, tau_applied, tau);
+    status = PREFIX_activate(&s, t, y, q_r, v_r, a_r, tau_applied, velocity_or_NULL, tau);
+    PREFIX_deactivate(&s);
+    PREFIX_get_state(&s, x);  PREFIX_set_state(&s, x);   /* x: PREFIX_STATE_SIZE doubles */
+
+Statuses: ``0`` done; ``1`` done, but the period was longer than ``max_period`` (the
+warning of the Python controller); negative values are refusals with the state untouched
+(``-1`` non-finite reference, ``-2`` non-finite first sample, ``-3`` time not after the
+previous sample, ``-5`` deactivated, ``-6`` non-finite applied torque or velocity given to
+activate or a non-finite state), except ``-4``: the command was computed but a joint has
+had ``max_consecutive`` bad samples in a row: stop the robot (the Python controller's
+:class:`~lumptrack.errors.MeasurementError`). ``PREFIX_bad_joint(&s)`` is then that joint.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from lumptrack import _kernels as kernels
+from lumptrack.control.controllers import PERIOD_TOLERANCE, RobustTrackingController
+from lumptrack.errors import SettingsError
+
+_C_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def _number(x: float) -> str:
+    x = float(x)
+    if np.isnan(x):
+        raise SettingsError("cannot export a NaN coefficient")
+    if np.isinf(x):
+        return "INFINITY" if x > 0 else "(-INFINITY)"
+    text = repr(x)
+    return text if ("." in text or "e" in text) else text + ".0"
+
+
+def _array(values) -> str:
+    flat = np.asarray(values, dtype=float)
+    if flat.ndim == 1:
+        return "{" + ", ".join(_number(v) for v in flat) + "}"
+    return "{" + ", ".join(_array(row) for row in flat) + "}"
+
+
+def _ints(values) -> str:
+    return "{" + ", ".join(str(int(v)) for v in values) + "}"
+
+
+def c_source(controller: RobustTrackingController, *, prefix: str = "lumptrack") -> tuple[str, str]:
+    """The C99 header and source of ``controller``'s update.
+
+    Args:
+        controller: A configured :class:`RobustTrackingController`.
+        prefix: Prefix of every exported name (a C identifier).
+
+    Returns:
+        ``(header, source)`` texts; the source includes ``"<prefix>.h"``.
+
+    Raises:
+        SettingsError: Not a robust controller, or a prefix that is not a C identifier.
+    """
+    if not isinstance(controller, RobustTrackingController):
+        raise SettingsError(
+            f"only a RobustTrackingController can be exported to C, got {type(controller).__name__}"
+        )
+    if not isinstance(prefix, str) or not _C_NAME.match(prefix):
+        raise SettingsError(f"prefix must be a C identifier (letters, digits, _), got {prefix!r}")
+    c = controller
+    est = c.estimator
+    P = c.law_parameters
+    names = ", ".join(c.joint_names)
+    header = _HEADER.format(
+        P=prefix, U=prefix.upper(), NQ=c.nq, NV=c.nv, name=c.name, joints=names,
+        Ts=_number(c.Ts),
+    )  # fmt: skip
+    source = _SOURCE.format(
+        P=prefix,
+        U=prefix.upper(),
+        layout_q=_ints(est.layout[:, 0]),
+        layout_c=_ints(est.layout[:, 1]),
+        K1=_array(P[kernels.K1]),
+        K2=_array(P[kernels.K2]),
+        VMAX=_array(P[kernels.V_MAX]),
+        ETAMAX=_array(P[kernels.ETA_MAX]),
+        USEETA=_array(P[kernels.USE_ETA]),
+        C=_array(est.coefficients),
+        AE=_array(c.A_e),
+        AEI=_array(c.A_e_inv),
+        LAM=_array(est.lam),
+        KAPPA=_array(c._kappa),
+        LINEAR=1 if c._linear else 0,
+        JUMP=_array(c._jump_speed),
+        MAXBAD=c.sample_guard.max_consecutive,
+        Ts=_number(c.Ts),
+        MAXPERIOD=_number(c.max_period),
+        TOL=_number(PERIOD_TOLERANCE),
+        FLUSH=_number(kernels.FLUSH_BELOW),
+        DEGREE=kernels.TAYLOR_DEGREE,
+    )
+    return header, source
+
+
+def export_c(
+    controller: RobustTrackingController, directory: str | Path, *, prefix: str = "lumptrack"
+) -> tuple[Path, Path]:
+    """Write ``<prefix>.h`` and ``<prefix>.c`` for ``controller`` into ``directory``.
+
+    Args:
+        controller: A configured :class:`RobustTrackingController`.
+        directory: Output folder (created if missing).
+        prefix: File and symbol prefix (a C identifier).
+
+    Returns:
+        The paths of the header and the source.
+    """
+    header, source = c_source(controller, prefix=prefix)
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    h, s = out / f"{prefix}.h", out / f"{prefix}.c"
+    h.write_text(header)
+    s.write_text(source)
+    return h, s
+
+
+_HEADER = """\
+/* The robust tracking controller "{name}" exported by lumptrack (C99, no allocation).
+ * Joints (velocity order): {joints}. Control period Ts = {Ts} s.
+ * Compile with -ffp-contract=off (no -ffast-math); link with -lm. */
+#ifndef {U}_H
+#define {U}_H
+
+#define {U}_NQ {NQ}
+#define {U}_NV {NV}
+#define {U}_STATE_SIZE (2 * {U}_NQ + 3 * {U}_NV + 1)
+
+enum {{
+    {U}_OK = 0,
+    {U}_LONG_PERIOD = 1,
+    {U}_BAD_REFERENCE = -1,
+    {U}_BAD_FIRST_SAMPLE = -2,
+    {U}_BAD_TIME = -3,
+    {U}_TOO_MANY_BAD = -4,
+    {U}_INACTIVE = -5,
+    {U}_BAD_ARGUMENT = -6
+}};
+
+typedef struct {{
+    double z1[{U}_NQ];        /* estimated configuration */
+    double z2[{U}_NV];        /* estimated velocity */
+    double eta[{U}_NV];       /* estimated lumped uncertainty */
+    double y_prev[{U}_NQ];    /* the last sample used */
+    double tau_last[{U}_NV];  /* the last command */
+    double t_prev;            /* time of the last sample, NAN if unknown */
+    int mode;
+    double consecutive_bad[{U}_NV];
+    double bad_samples[{U}_NV];
+    double since_good[{U}_NV];
+    double torque_fallbacks[{U}_NV];
+    double coefficients[5][3][{U}_NV]; /* scratch for a measured period */
+}} {P}_state;
+
+void {P}_init({P}_state *s);
+int {P}_update({P}_state *s, double t, const double y[{U}_NQ], const double q_r[{U}_NQ],
+    const double v_r[{U}_NV], const double a_r[{U}_NV], const double tau_applied[{U}_NV],
+    double tau[{U}_NV]);
+int {P}_activate({P}_state *s, double t, const double y[{U}_NQ], const double q_r[{U}_NQ],
+    const double v_r[{U}_NV], const double a_r[{U}_NV], const double tau_applied[{U}_NV],
+    const double *velocity, double tau[{U}_NV]);
+void {P}_deactivate({P}_state *s);
+int {P}_get_state(const {P}_state *s, double x[{U}_STATE_SIZE]);
+int {P}_set_state({P}_state *s, const double x[{U}_STATE_SIZE]);
+int {P}_bad_joint(const {P}_state *s);
+
+#endif
+"""
+
+_SOURCE = """\
+/* Generated by lumptrack: the robust controller's update, operation for operation. */
+#include <math.h>
+#include <string.h>
+#include "{P}.h"
+
+#define NQ {U}_NQ
+#define NV {U}_NV
+enum {{ ADVANCE = 0, START = 1, BUMPLESS = 2, INACTIVE = -2, BUMPLESS_AGAIN = -3 }};
+
+static const int layout_q[NV] = {layout_q};
+static const int layout_c[NV] = {layout_c};
+static const double K1[NV] = {K1};
+static const double K2[NV] = {K2};
+static const double V_MAX[NV] = {VMAX};
+static const double ETA_MAX[NV] = {ETAMAX};
+static const double USE_ETA[NV] = {USEETA};
+static const double C_NOMINAL[5][3][NV] = {C};
+static const double A_E[NV][NV] = {AE};
+static const double A_E_INV[NV][NV] = {AEI};
+static const double LAM[NV] = {LAM};
+static const double KAPPA[3] = {KAPPA};
+static const int LINEAR = {LINEAR};
+static const double JUMP_SPEED[NV] = {JUMP};
+static const double MAX_CONSECUTIVE = {MAXBAD};
+static const double TS = {Ts};
+static const double MAX_PERIOD = {MAXPERIOD};
+static const double PERIOD_TOLERANCE = {TOL};
+static const double FLUSH_BELOW = {FLUSH};
+#define TAYLOR_DEGREE {DEGREE}
+
+static int all_finite(const double *x, int n) {{
+    for (int i = 0; i < n; ++i) if (!isfinite(x[i])) return 0;
+    return 1;
+}}
+
+static void flush_tiny(double *x, int n) {{
+    for (int i = 0; i < n; ++i) if (fabs(x[i]) < FLUSH_BELOW) x[i] = 0.0;
+}}
+
+static void integrate(const double q[NQ], const double dq[NV], double out[NQ]) {{
+    for (int j = 0; j < NV; ++j) {{
+        int iq = layout_q[j];
+        double w = dq[j];
+        if (layout_c[j]) {{
+            double c = q[iq], s = q[iq + 1];
+            double cw = cos(w), sw = sin(w);
+            double x = cw * c - sw * s;
+            double y = sw * c + cw * s;
+            double renormalize = (3.0 - (x * x + y * y)) / 2.0;
+            out[iq] = x * renormalize;
+            out[iq + 1] = y * renormalize;
+        }} else {{
+            out[iq] = q[iq] + w;
+        }}
+    }}
+}}
+
+static void difference(const double q0[NQ], const double q1[NQ], double out[NV]) {{
+    for (int j = 0; j < NV; ++j) {{
+        int iq = layout_q[j];
+        if (layout_c[j]) {{
+            double c0 = q0[iq], s0 = q0[iq + 1], c1 = q1[iq], s1 = q1[iq + 1];
+            out[j] = atan2(c0 * s1 - s0 * c1, c0 * c1 + s0 * s1);
+        }} else {{
+            out[j] = q1[iq] - q0[iq];
+        }}
+    }}
+}}
+
+static void matvec(const double A[NV][NV], const double x[NV], double out[NV]) {{
+    for (int i = 0; i < NV; ++i) {{
+        double total = 0.0;
+        for (int j = 0; j < NV; ++j) total += A[i][j] * x[j];
+        out[i] = total;
+    }}
+}}
+
+static double clip(double x, double bound) {{
+    if (x > bound) return bound;
+    if (x < -bound) return -bound;
+    return x;
+}}
+
+/* -- the exact discretization for a measured period -- */
+
+static void matmul6(double A[6][6], double B[6][6], double out[6][6]) {{
+    for (int i = 0; i < 6; ++i)
+        for (int j = 0; j < 6; ++j) {{
+            double total = 0.0;
+            for (int m = 0; m < 6; ++m) total += A[i][m] * B[m][j];
+            out[i][j] = total;
+        }}
+}}
+
+static void expm6(double G[6][6], double out[6][6]) {{
+    double norm = 0.0, scale = 1.0;
+    int s = 0;
+    for (int j = 0; j < 6; ++j) {{
+        double column = 0.0;
+        for (int i = 0; i < 6; ++i) column += fabs(G[i][j]);
+        if (column > norm) norm = column;
+    }}
+    while (norm * scale > 0.5) {{ scale *= 0.5; ++s; }}
+    double X[6][6], P[6][6], T[6][6];
+    for (int i = 0; i < 6; ++i)
+        for (int j = 0; j < 6; ++j) {{
+            X[i][j] = G[i][j] * scale;
+            P[i][j] = i == j ? 1.0 : 0.0;
+        }}
+    for (int degree = TAYLOR_DEGREE; degree > 0; --degree) {{
+        matmul6(X, P, T);
+        for (int i = 0; i < 6; ++i)
+            for (int j = 0; j < 6; ++j) P[i][j] = T[i][j] / degree + (i == j ? 1.0 : 0.0);
+    }}
+    for (int k = 0; k < s; ++k) {{
+        matmul6(P, P, T);
+        memcpy(P, T, sizeof P);
+    }}
+    memcpy(out, P, sizeof P);
+}}
+
+static void joint_coefficients(double lam, double dt, double C[5][3][NV], int k) {{
+    double theta = lam * dt;
+    double G[6][6] = {{{{0.0}}}}, X[6][6];
+    for (int r = 0; r < 3; ++r) {{
+        G[r][0] = -KAPPA[r] * theta;
+        G[r][3] = KAPPA[r] * theta;
+    }}
+    G[0][1] = theta;
+    G[1][2] = theta;
+    G[1][5] = theta;
+    G[3][4] = 1.0;
+    expm6(G, X);
+    double S[6] = {{1.0, 1.0 / lam, 1.0 / (lam * lam), 1.0, dt, 1.0 / (lam * lam)}};
+    for (int r = 0; r < 3; ++r) {{
+        C[0][r][k] = X[r][1] * S[1] / S[r];
+        C[1][r][k] = X[r][2] * S[2] / S[r];
+        C[2][r][k] = X[r][3] * S[3] / S[r];
+        C[3][r][k] = LINEAR ? (X[r][4] * S[4] / S[r]) / dt : 0.0;
+        C[4][r][k] = X[r][5] * S[5] / S[r];
+    }}
+}}
+
+static void period_coefficients(double dt, double C[5][3][NV]) {{
+    for (int k = 0; k < NV; ++k) {{
+        if (k > 0 && LAM[k] == LAM[k - 1]) {{
+            for (int b = 0; b < 5; ++b)
+                for (int r = 0; r < 3; ++r) C[b][r][k] = C[b][r][k - 1];
+        }} else {{
+            joint_coefficients(LAM[k], dt, C, k);
+        }}
+    }}
+}}
+
+/* -- the estimator and the law -- */
+
+static void estimate_and_law({P}_state *s, const double y[NQ], const double q_r[NQ],
+                             const double v_r[NV], const double a_r[NV], double u[NV],
+                             const double C[5][3][NV], int mode, double out[NV]) {{
+    if (mode == START) {{
+        memcpy(s->z1, y, sizeof s->z1);
+        for (int k = 0; k < NV; ++k) {{ s->z2[k] = 0.0; s->eta[k] = 0.0; }}
+    }} else if (mode == BUMPLESS) {{
+        memcpy(s->z1, y, sizeof s->z1);
+    }} else {{
+        double innovation[NV], increment[NV], dz1[NV];
+        difference(s->z1, s->y_prev, innovation);
+        difference(s->y_prev, y, increment);
+        for (int k = 0; k < NV; ++k) {{
+            double x[5] = {{s->z2[k], s->eta[k], innovation[k], increment[k], u[k]}};
+            double next[3];
+            for (int r = 0; r < 3; ++r) {{
+                double total = C[0][r][k] * x[0];
+                total += C[1][r][k] * x[1];
+                total += C[2][r][k] * x[2];
+                total += C[3][r][k] * x[3];
+                next[r] = total + C[4][r][k] * x[4];
+            }}
+            dz1[k] = next[0];
+            s->z2[k] = next[1];
+            s->eta[k] = next[2];
+        }}
+        integrate(s->z1, dz1, s->z1);
+    }}
+    flush_tiny(s->z2, NV);
+    flush_tiny(s->eta, NV);
+    flush_tiny(s->z1, NQ);
+    memcpy(s->y_prev, y, sizeof s->y_prev);
+    difference(q_r, y, out);
+    for (int k = 0; k < NV; ++k) {{
+        double velocity = clip(s->z2[k], V_MAX[k]);
+        double nu = -K1[k] * out[k] - K2[k] * (velocity - v_r[k]);
+        if (mode == BUMPLESS) s->eta[k] = (a_r[k] + nu) - u[k];
+        if (USE_ETA[k] != 0.0)
+            u[k] = a_r[k] + nu - clip(s->eta[k], ETA_MAX[k]);
+        else
+            u[k] = a_r[k] + nu;
+    }}
+    matvec(A_E_INV, u, out);
+    flush_tiny(out, NV);
+}}
+
+void {P}_init({P}_state *s) {{
+    memset(s, 0, sizeof *s);
+    s->mode = START;
+    s->t_prev = NAN;
+}}
+
+void {P}_deactivate({P}_state *s) {{ s->mode = INACTIVE; }}
+
+int {P}_bad_joint(const {P}_state *s) {{
+    int worst = 0;
+    for (int k = 1; k < NV; ++k)
+        if (s->consecutive_bad[k] > s->consecutive_bad[worst]) worst = k;
+    return worst;
+}}
+
+int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
+    const double v_r[NV], const double a_r[NV], const double tau_applied[NV],
+    double tau[NV]) {{
+    int mode = s->mode, status = {U}_OK;
+    double dt = TS;
+    int nominal = 1;
+    if (mode == INACTIVE) return {U}_INACTIVE;
+    if (!isfinite(t)) return {U}_BAD_TIME;
+    if (mode != START && mode != BUMPLESS && !isnan(s->t_prev)) {{
+        dt = t - s->t_prev;
+        if (!(dt > 0.0)) return {U}_BAD_TIME;
+        if (dt > MAX_PERIOD) status = {U}_LONG_PERIOD;
+        nominal = fabs(dt - TS) <= PERIOD_TOLERANCE * TS;
+    }}
+    if (!(all_finite(q_r, NQ) && all_finite(v_r, NV) && all_finite(a_r, NV)))
+        return {U}_BAD_REFERENCE;
+    if (mode != ADVANCE && !all_finite(y, NQ)) return {U}_BAD_FIRST_SAMPLE;
+    if (mode == BUMPLESS_AGAIN) {{  /* second take-over sample: z2 from the difference */
+        double step[NV];
+        difference(s->y_prev, y, step);
+        for (int k = 0; k < NV; ++k) s->z2[k] = step[k] / dt;
+        mode = BUMPLESS;
+    }}
+    double applied[NV], u[NV], sample[NQ];
+    for (int k = 0; k < NV; ++k) {{
+        if (isfinite(tau_applied[k])) {{
+            applied[k] = tau_applied[k];
+        }} else {{
+            applied[k] = s->tau_last[k];
+            s->torque_fallbacks[k] += 1.0;
+        }}
+    }}
+    matvec(A_E, applied, u);
+    memcpy(sample, y, sizeof sample);
+    const double (*C)[3][NV] = C_NOMINAL;
+    if (mode == ADVANCE) {{
+        double step[NV], predicted[NQ], deviation[NV];
+        for (int k = 0; k < NV; ++k)
+            step[k] = s->z2[k] * dt + 0.5 * (s->eta[k] + u[k]) * (dt * dt);
+        integrate(s->z1, step, predicted);
+        difference(predicted, y, deviation);
+        for (int k = 0; k < NV; ++k) {{
+            int iq = layout_q[k], width = 1 + layout_c[k];
+            int good = fabs(deviation[k]) <= JUMP_SPEED[k] * (s->since_good[k] + dt);
+            for (int i = iq; i < iq + width; ++i) good = good && isfinite(y[i]);
+            if (good) {{
+                s->consecutive_bad[k] = 0.0;
+                s->since_good[k] = 0.0;
+            }} else {{
+                for (int i = iq; i < iq + width; ++i) sample[i] = predicted[i];
+                s->consecutive_bad[k] += 1.0;
+                s->bad_samples[k] += 1.0;
+                s->since_good[k] += dt;
+            }}
+        }}
+        if (!nominal) {{
+            period_coefficients(dt, s->coefficients);
+            C = (const double (*)[3][NV])s->coefficients;
+        }}
+    }} else {{
+        for (int k = 0; k < NV; ++k) {{ s->consecutive_bad[k] = 0.0; s->since_good[k] = 0.0; }}
+    }}
+    estimate_and_law(s, sample, q_r, v_r, a_r, u, C, mode, tau);
+    s->t_prev = t;
+    s->mode = ADVANCE;
+    memcpy(s->tau_last, tau, sizeof s->tau_last);
+    for (int k = 0; k < NV; ++k)
+        if (s->consecutive_bad[k] >= MAX_CONSECUTIVE) return {U}_TOO_MANY_BAD;
+    return status;
+}}
+
+int {P}_activate({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
+    const double v_r[NV], const double a_r[NV], const double tau_applied[NV],
+    const double *velocity, double tau[NV]) {{
+    if (!all_finite(tau_applied, NV)) return {U}_BAD_ARGUMENT;
+    if (velocity != NULL && !all_finite(velocity, NV)) return {U}_BAD_ARGUMENT;
+    if (!isfinite(t)) return {U}_BAD_TIME;
+    if (!(all_finite(q_r, NQ) && all_finite(v_r, NV) && all_finite(a_r, NV)))
+        return {U}_BAD_REFERENCE;
+    if (!all_finite(y, NQ)) return {U}_BAD_FIRST_SAMPLE;
+    for (int k = 0; k < NV; ++k) s->z2[k] = velocity != NULL ? velocity[k] : 0.0;
+    s->mode = BUMPLESS;
+    int status = {P}_update(s, t, y, q_r, v_r, a_r, tau_applied, tau);
+    if (velocity == NULL) s->mode = BUMPLESS_AGAIN;
+    return status;
+}}
+
+int {P}_get_state(const {P}_state *s, double x[{U}_STATE_SIZE]) {{
+    int i = 0;
+    for (int k = 0; k < NQ; ++k) x[i++] = s->z1[k];
+    for (int k = 0; k < NV; ++k) x[i++] = s->z2[k];
+    for (int k = 0; k < NV; ++k) x[i++] = s->eta[k];
+    for (int k = 0; k < NQ; ++k) x[i++] = s->y_prev[k];
+    for (int k = 0; k < NV; ++k) x[i++] = s->tau_last[k];
+    x[i] = s->t_prev;
+    return s->mode == ADVANCE || s->mode == BUMPLESS_AGAIN ? {U}_OK : {U}_INACTIVE;
+}}
+
+int {P}_set_state({P}_state *s, const double x[{U}_STATE_SIZE]) {{
+    if (!all_finite(x, {U}_STATE_SIZE - 1) || isinf(x[{U}_STATE_SIZE - 1]))
+        return {U}_BAD_ARGUMENT;
+    int i = 0;
+    for (int k = 0; k < NQ; ++k) s->z1[k] = x[i++];
+    for (int k = 0; k < NV; ++k) s->z2[k] = x[i++];
+    for (int k = 0; k < NV; ++k) s->eta[k] = x[i++];
+    for (int k = 0; k < NQ; ++k) s->y_prev[k] = x[i++];
+    for (int k = 0; k < NV; ++k) s->tau_last[k] = x[i++];
+    s->t_prev = x[i];
+    for (int k = 0; k < NV; ++k) {{
+        s->consecutive_bad[k] = s->bad_samples[k] = s->since_good[k] = 0.0;
+        s->torque_fallbacks[k] = 0.0;
+    }}
+    s->mode = ADVANCE;
+    return {U}_OK;
+}}
+"""

@@ -1,0 +1,264 @@
+"""The exported C99 controller against the Python one, compiled with the system C compiler.
+
+Each robot's controller is exported and compiled once per module with a small driver that
+reads a stream of calls (time, operation, sample, reference, applied torque) from a file
+and writes, per call, the status, the command and the state vector. The reference is the
+Python controller fed the same stream: a recorded 10 s closed-loop run (RR paper arm,
+UR5; 3 s of the Kinova arm, whose continuous joints exercise the SO(2) arithmetic), and a
+stream with jittered and long periods, NaN bursts, bad torques, a bad reference and a
+take-over. Agreement: ``|τ_C − τ_py| ≤ 1e-12 (|τ_py| + max |τ_py|)`` per entry (relative,
+with the run's torque scale as the floor for entries crossing zero).
+"""
+
+import shutil
+import subprocess
+import warnings
+
+import numpy as np
+import pytest
+
+from lumptrack.cli import main as cli_main
+from lumptrack.control.c_export import c_source, export_c
+from lumptrack.control.controllers import (
+    ReferenceSample,
+    RobustTrackingController,
+    TrackingGains,
+    nominal_diagonal_A_e,
+)
+from lumptrack.control.estimator import EstimatorGains
+from lumptrack.errors import (
+    BadReferenceError,
+    ControllerStateError,
+    ControlPeriodWarning,
+    ControlTimingError,
+    MeasurementError,
+    SettingsError,
+)
+from lumptrack.sim.simulate import simulate
+from lumptrack.studies.paper import paper_scenario
+from lumptrack.studies.scenarios import arm_tracking_scenario
+
+from conftest import robot
+
+CC = shutil.which("cc") or shutil.which("gcc")
+pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (.ci/run installs one)")
+
+UPDATE, ACTIVATE, DEACTIVATE = 0, 1, 2
+STATUS = {"ok": 0, "long": 1, "reference": -1, "first": -2, "time": -3, "bad": -4, "inactive": -5}
+
+DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "ctl.h"
+#define NQ CTL_NQ
+#define NV CTL_NV
+int main(int argc, char **argv) {
+    if (argc != 3) return 3;
+    FILE *in = fopen(argv[1], "rb"), *out = fopen(argv[2], "wb");
+    double n;
+    if (!in || !out || fread(&n, sizeof n, 1, in) != 1) return 1;
+    ctl_state s;
+    ctl_init(&s);
+    double row[2 + 2 * NQ + 3 * NV], tau[NV], state[CTL_STATE_SIZE], status;
+    for (long k = 0; k < (long)n; ++k) {
+        if (fread(row, sizeof row, 1, in) != 1) return 2;
+        double t = row[0];
+        int op = (int)row[1];
+        const double *y = row + 2, *q_r = y + NQ, *v_r = q_r + NQ, *a_r = v_r + NV;
+        const double *applied = a_r + NV;
+        for (int i = 0; i < NV; ++i) tau[i] = 0.0;
+        if (op == 0) status = ctl_update(&s, t, y, q_r, v_r, a_r, applied, tau);
+        else if (op == 1) status = ctl_activate(&s, t, y, q_r, v_r, a_r, applied, NULL, tau);
+        else { ctl_deactivate(&s); status = 0; }
+        ctl_get_state(&s, state);
+        fwrite(&status, sizeof status, 1, out);
+        fwrite(tau, sizeof tau, 1, out);
+        fwrite(state, sizeof state, 1, out);
+    }
+    fclose(out);
+    return 0;
+}
+"""
+
+
+def _scenario(name):
+    if name == "rr":
+        s = paper_scenario()
+        return s.plant, s.robust(), s.reference, 10.0
+    r = robot(name)
+    s = arm_tracking_scenario(r)
+    c = RobustTrackingController(
+        r, A_e=s.A_e, estimator_gains=s.estimator_gains, tracking_gains=s.tracking_gains,
+        Ts=s.Ts,
+    )  # fmt: skip
+    return s.plant, c, s.reference, 10.0 if name == "ur5" else 3.0
+
+
+class Compiled:
+    """One robot's controller compiled with the driver."""
+
+    def __init__(self, name, controller, folder):
+        self.controller, self.folder = controller, folder
+        export_c(controller, folder, prefix="ctl")
+        (folder / "driver.c").write_text(DRIVER)
+        self.exe = folder / "driver"
+        subprocess.run(
+            [CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror",
+             "-ffp-contract=off", "-o", str(self.exe), str(folder / "driver.c"),
+             str(folder / "ctl.c"), "-lm"],
+            check=True, capture_output=True, text=True,
+        )  # fmt: skip
+
+    def run(self, calls):
+        """``calls``: rows ``(t, op, y, q_r, v_r, a_r, τ)``; returns status, τ, state."""
+        c = self.controller
+        rows = np.array([np.concatenate([[t, op], *vectors]) for t, op, *vectors in calls])
+        data = np.concatenate([[len(rows)], rows.ravel()])
+        data.tofile(self.folder / "in.bin")
+        subprocess.run([str(self.exe), str(self.folder / "in.bin"), str(self.folder / "out.bin")],
+                       check=True)  # fmt: skip
+        out = np.fromfile(self.folder / "out.bin").reshape(len(rows), -1)
+        return out[:, 0].astype(int), out[:, 1 : 1 + c.nv], out[:, 1 + c.nv :]
+
+
+@pytest.fixture(scope="module", params=["rr", "ur5", "kinova"])
+def case(request, tmp_path_factory):
+    name = request.param
+    plant, controller, reference, duration = _scenario(name)
+    result = simulate(plant, controller, reference, duration=duration)
+    fresh = _scenario(name)[1]
+    compiled = Compiled(name, fresh, tmp_path_factory.mktemp(f"c_{name}"))
+    return name, result, compiled
+
+
+def _close(c, p):
+    scale = np.abs(p).max()
+    return np.all(np.abs(c - p) <= 1e-12 * (np.abs(p) + scale))
+
+
+def test_recorded_run_gives_pythons_torques(case):
+    name, result, compiled = case
+    n = result.t.size
+    applied = np.vstack([np.zeros(result.tau.shape[1]), result.tau[:-1]])
+    calls = [
+        (result.t[k], UPDATE, result.y[k], result.q_ref[k], result.v_ref[k], result.a_ref[k],
+         applied[k])
+        for k in range(n)
+    ]  # fmt: skip
+    status, tau, _ = compiled.run(calls)
+    assert np.all(status == 0)
+    assert _close(tau, result.tau_command), np.abs(tau - result.tau_command).max()
+
+
+def _python(controller, calls):
+    """The Python controller on a stream of calls: statuses, commands and states as C's."""
+    statuses, taus, states = [], [], []
+    for t, op, y, q_r, v_r, a_r, applied in calls:
+        tau, status = np.zeros(controller.nv), STATUS["ok"]
+        ref = ReferenceSample(q_r, v_r, a_r)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ControlPeriodWarning)
+            try:
+                if op == UPDATE:
+                    tau = controller.update(t, y, ref, applied_torque=applied)
+                elif op == ACTIVATE:
+                    tau = controller.activate(t, y, ref, applied_torque=applied)
+                else:
+                    controller.deactivate()
+            except BadReferenceError:
+                status = STATUS["reference"]
+            except MeasurementError as exc:
+                status = STATUS["bad"] if exc.count > 1 else STATUS["first"]
+                tau = controller._tau_prev if exc.count > 1 else tau
+            except ControlTimingError:
+                status = STATUS["time"]
+            except ControllerStateError:
+                status = STATUS["inactive"]
+        if status == STATUS["ok"] and any(w.category is ControlPeriodWarning for w in caught):
+            status = STATUS["long"]
+        statuses.append(status)
+        taus.append(np.array(tau, dtype=float))
+        try:
+            states.append(controller.state)
+        except ControllerStateError:
+            states.append(None)
+    return np.array(statuses), np.array(taus), states
+
+
+def test_a_stream_with_every_real_time_fault_gives_pythons_torques_and_states(case):
+    name, result, compiled = case
+    c = compiled.controller
+    rng = np.random.default_rng(1)
+    n = 1500
+    periods = c.Ts * (1 + rng.uniform(-0.2, 0.2, n))
+    periods[::10] = 4 * c.Ts  # three lost samples
+    periods[700] = 8 * c.Ts  # longer than max_period: the warning status
+    t = np.concatenate([[0.0], np.cumsum(periods[:-1])])
+    applied = np.vstack([np.zeros(c.nv), result.tau[: n - 1]])
+    calls = []
+    for k in range(n):
+        y, tau = result.y[k].copy(), applied[k].copy()
+        q_r, v_r, a_r = result.q_ref[k], result.v_ref[k], result.a_ref[k].copy()
+        op = UPDATE
+        if k == 0:
+            op = ACTIVATE  # a take-over without velocity: two bumpless samples
+            tau = np.linspace(-2.0, 2.0, c.nv)
+        if 200 <= k < 210 or k == 300:
+            y[:] = np.nan
+        if k == 400:
+            y[-1] = np.inf
+        if k == 450:
+            y[0] += 5.0  # an absurd jump
+        if k in (500, 501):
+            tau[0] = np.nan
+        if k == 600:
+            a_r[-1] = np.nan  # refused, state untouched
+        if k == 650:
+            t[k] = t[k - 1]  # refused: no time elapsed
+        if k == 900:
+            op = DEACTIVATE
+        if k == 901:
+            op = UPDATE  # refused while deactivated
+        if k == 902:
+            op = ACTIVATE
+        calls.append((t[k], op, y, q_r, v_r, a_r, tau))
+    for k in range(1000, 1030):  # a permanent dropout until the stop
+        calls[k][2][:] = np.nan
+    python = _scenario(name)[1]
+    p_status, p_tau, p_state = _python(python, calls)
+    status, tau, state = compiled.run(calls)
+    assert status.tolist() == p_status.tolist()
+    expected = {-1, -3, -5, 1, -4}
+    assert expected <= set(status.tolist())
+    assert _close(tau, p_tau), np.abs(tau - p_tau).max()
+    for k in range(n):
+        if p_state[k] is not None:
+            assert _close(state[k][:-1], p_state[k][:-1]), k
+            assert state[k][-1] == p_state[k][-1] or np.isnan(p_state[k][-1])
+    assert np.all(np.isfinite(tau))
+
+
+def test_export_refuses_what_it_cannot_write(tmp_path):
+    r = robot("rr")
+    c = RobustTrackingController(
+        r, A_e=nominal_diagonal_A_e(r.model, r.home()), estimator_gains=EstimatorGains(100.0),
+        tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3,
+    )  # fmt: skip
+    with pytest.raises(SettingsError, match="C identifier"):
+        c_source(c, prefix="1bad-name")
+    with pytest.raises(SettingsError, match="only a RobustTrackingController"):
+        c_source(object())
+    header, source = c_source(c)
+    assert "malloc" not in source and "#include <math.h>" in source
+    assert "LUMPTRACK_NV 2" in header
+
+
+def test_cli_export_c_writes_a_compilable_pair(tmp_path, capsys):
+    assert cli_main(["export-c", "--paper", "--out", str(tmp_path), "--prefix", "rr_paper"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    subprocess.run(
+        [CC, "-std=c99", "-pedantic", "-Wall", "-Werror", "-c", str(tmp_path / "rr_paper.c"),
+         "-o", str(tmp_path / "rr_paper.o")],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    assert cli_main(["export-c", "--robot", "no-such-robot", "--out", str(tmp_path)]) == 2
