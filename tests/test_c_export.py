@@ -41,7 +41,6 @@ from lumptrack.studies.scenarios import arm_tracking_scenario
 from conftest import robot
 
 CC = shutil.which("cc") or shutil.which("gcc")
-pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (.ci/run installs one)")
 
 UPDATE, ACTIVATE, DEACTIVATE = 0, 1, 2
 STATUS = {"ok": 0, "long": 1, "reference": -1, "first": -2, "time": -3, "bad": -4, "inactive": -5}
@@ -98,6 +97,7 @@ class Compiled:
     """One robot's controller compiled with the driver."""
 
     def __init__(self, name, controller, folder):
+        assert CC, "the C export tests need a C compiler on PATH (cc or gcc; .ci/run installs gcc)"
         self.controller, self.folder = controller, folder
         export_c(controller, folder, prefix="ctl")
         (folder / "driver.c").write_text(DRIVER)
