@@ -29,3 +29,4 @@ def test_ae_certificate_notebook_executes(monkeypatch, tmp_path):
     client.execute()
     text = "".join(o.get("text", "") for c in nb.cells for o in c.get("outputs", []))
     assert "agrees with the simulation on 4 of 4" in text
+    assert "gain margin at g = 1" in text and "phase margin" in text
