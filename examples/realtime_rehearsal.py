@@ -1,0 +1,316 @@
+"""Real-time rehearsal: the robust controller at 1 kHz against a plant in another process.
+
+The controller process runs a fixed-rate loop on the monotonic clock (``time.monotonic``,
+system-wide on Linux, so both processes stamp on the same clock). Each period it wakes at
+its deadline, takes the newest measurement the plant has sent, computes the torque with
+``update`` at the measurement's own time stamp, and sends it back. The plant process (the
+RR arm of the paper, friction and disturbance included) integrates its dynamics over the
+wall-clock time that really elapsed, holding the last torque it received, and answers each
+torque with a fresh measurement. They talk over UDP on the loopback interface
+(127.0.0.1 only). At ``--nan-at`` seconds the plant sends a burst of ``--nan-samples``
+measurements that are all NaN (an encoder glitch); the controller's sample guard replaces
+them by the estimator's prediction and the run goes on.
+
+The report gives the controller's compute time per update (and the whole work of a
+period: socket, reference, update, logging), the wake-up jitter against
+the deadlines, the deadline misses (an update finished after the next deadline),
+measurements lost or late, the bad samples replaced, and the RMS workspace tracking error
+seen by the controller.
+
+This is a rehearsal of the code path, not a real-time system: a general-purpose OS and a
+Python interpreter give no timing guarantee, so jitter and misses here are what this
+machine happened to do. Run::
+
+    python examples/realtime_rehearsal.py                 # 30 s
+    python examples/realtime_rehearsal.py --duration 2 --json report.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import struct
+import subprocess
+import sys
+import time
+import warnings
+
+import numpy as np
+
+HOST = "127.0.0.1"
+STOP, READY, START = -1.0, -2.0, -3.0
+
+
+TORQUE_LIMIT = 30.0
+"""The drives' limit [N·m] (the paper's run peaks near 8 N·m): a stalled loop cannot
+command the arm into a runaway."""
+
+
+def _scenario(duration: float):
+    """The paper's RR scenario with actuator limits, as both processes build it."""
+    import dataclasses
+
+    from lumptrack.studies.paper import paper_scenario
+
+    scenario = paper_scenario(horizon=duration + 1.0)
+    plant = dataclasses.replace(scenario.plant, torque_limits=np.full(2, TORQUE_LIMIT))
+    return dataclasses.replace(scenario, plant=plant)
+
+
+def _reference_table(reference, duration: float, Ts: float):
+    """The reference on a grid of ``Ts`` (evaluated once), for cheap interpolation."""
+    t = np.arange(int(duration / Ts) + 3) * Ts
+    return t, reference.evaluate(t)
+
+
+def _interpolate(table, t: float, Ts: float):
+    from lumptrack.control.controllers import ReferenceSample
+
+    times, (q, v, a) = table
+    i = min(max(int(t / Ts), 0), times.size - 2)
+    w = min(max((t - times[i]) / Ts, 0.0), 1.0)
+    return ReferenceSample(
+        (1 - w) * q[i] + w * q[i + 1], (1 - w) * v[i] + w * v[i + 1], (1 - w) * a[i] + w * a[i + 1]
+    )
+
+
+def _stats(seconds: np.ndarray) -> dict:
+    """Median, 99th percentile and maximum [µs]."""
+    return {
+        "median": float(np.median(seconds) * 1e6),
+        "p99": float(np.percentile(seconds, 99) * 1e6),
+        "max": float(seconds.max() * 1e6),
+    }
+
+
+# -- the plant process ------------------------------------------------------------------------
+
+
+def plant_main(args) -> int:
+    """The plant process: integrate over real elapsed time, answer torques with samples."""
+    scenario = _scenario(args.duration)
+    plant = scenario.plant
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((HOST, 0))
+    controller = (HOST, args.controller_port)
+    q, v = scenario.q0.copy(), scenario.v0.copy()
+    tau = np.zeros(2)
+    plant.step(0.0, q, v, tau, scenario.Ts)  # compile before the clock starts
+    sock.sendto(struct.pack("<3d", READY, 0.0, 0.0), controller)
+    sock.settimeout(30.0)
+    data, _ = sock.recvfrom(64)
+    seq, t0, _ = struct.unpack("<3d", data)
+    if seq != START:
+        return 1
+    sock.settimeout(2.0)  # no torque for 2 s: the controller is gone, stop
+    t_sim = 0.0  # plant time since t0 [s]
+    nan_first, nan_last = args.nan_at, None
+    sent = 0
+
+    def send(seq: float, stamp: float, y: np.ndarray) -> None:
+        sock.sendto(struct.pack("<4d", seq, stamp, *y), controller)
+
+    send(0.0, t0, q)  # the sample at the start, so the controller knows this address
+    while True:
+        try:
+            data, _ = sock.recvfrom(64)
+        except TimeoutError:
+            return 1
+        seq, *command = struct.unpack("<3d", data)
+        if seq == STOP:
+            return 0
+        now = time.monotonic() - t0
+        while t_sim < now - 1e-9:  # the torque held so far, over the real elapsed time
+            dt = min(now - t_sim, scenario.Ts)
+            q, v, _ = plant.step(t_sim, q, v, tau, dt)
+            t_sim += dt
+        tau = plant.saturate(np.asarray(command))
+        y = q.copy()
+        if nan_first is not None and t_sim >= nan_first:
+            if nan_last is None:
+                nan_last = sent + args.nan_samples
+            if sent < nan_last:
+                y[:] = np.nan
+        send(seq, t0 + t_sim, y)
+        sent += 1
+
+
+# -- the controller process -------------------------------------------------------------------
+
+
+def controller_main(args) -> dict:
+    """The controller process: the 1 kHz loop, then the report."""
+    from lumptrack.errors import ControlPeriodWarning, MeasurementError
+    from lumptrack.model.rr_arm import PAPER_RR, forward_kinematics
+
+    warnings.simplefilter("ignore", ControlPeriodWarning)  # counted in the report instead
+    scenario = _scenario(args.duration)
+    Ts = scenario.Ts
+    controller = scenario.robust()
+    table = _reference_table(scenario.reference, args.duration + 0.5, Ts)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((HOST, 0))
+    port = sock.getsockname()[1]
+    plant = subprocess.Popen(
+        [sys.executable, __file__, "--role", "plant", "--controller-port", str(port),
+         "--duration", repr(args.duration), "--nan-at", repr(args.nan_at),
+         "--nan-samples", str(args.nan_samples)],
+    )  # fmt: skip
+    report: dict = {"plant_pid": plant.pid}
+    try:
+        sock.settimeout(60.0)  # the plant imports lumptrack and compiles first
+        data, plant_address = sock.recvfrom(64)
+        if struct.unpack("<3d", data)[0] != READY:
+            raise RuntimeError("the plant process did not report ready")
+        warm = scenario.robust()  # warm the compiled update on a throwaway controller
+        for k in range(3):
+            warm.update(k * Ts, scenario.q0, _interpolate(table, 0.0, Ts))
+        start = time.monotonic() + 0.1  # the clock origin of both processes
+        sock.sendto(struct.pack("<3d", START, start, 0.0), plant_address)
+        sock.settimeout(5.0)
+        data = sock.recv(64)  # the plant's sample at the start
+        sock.setblocking(False)
+        n = int(round(args.duration / Ts))
+        compute, lateness, errors = np.zeros(n), np.zeros(n), []
+        update_time = np.full(n, np.nan)
+        misses = lost = long_periods = 0
+        stopped = None
+        tau = np.zeros(2)
+        _, stamp, *values = struct.unpack("<4d", data)  # the plant's sample at its start
+        y, last_stamp = np.array(values), None
+        k = m = 0
+        while k < n:
+            deadline = start + k * Ts
+            while True:  # sleep most of the way, spin the rest
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                if remaining > 2e-4:
+                    time.sleep(remaining - 1.5e-4)
+            lateness[m] = time.monotonic() - deadline
+            begin = time.perf_counter()
+            newest = None
+            while True:  # drain the socket: keep the newest measurement
+                try:
+                    newest = sock.recv(64)
+                except BlockingIOError:
+                    break
+            if newest is not None:
+                _, stamp, *values = struct.unpack("<4d", newest)
+                y = np.array(values)
+            if stamp == last_stamp:
+                lost += 1  # no new measurement this period: the command is held
+            else:
+                t = stamp - start
+                ref = _interpolate(table, t, Ts)
+                applied = scenario.plant.saturate(tau)
+                if last_stamp is not None and stamp - last_stamp > controller.max_period:
+                    long_periods += 1
+                tick = time.perf_counter()
+                try:
+                    if last_stamp is None:
+                        tau = controller.update(t, y, ref)
+                    else:
+                        tau = controller.update(t, y, ref, applied_torque=applied)
+                except MeasurementError as exc:  # the robot must stop: so does the rehearsal
+                    stopped = f"{exc} (at t = {t:.3f} s)"
+                    break
+                update_time[m] = time.perf_counter() - tick
+                if np.all(np.isfinite(y)) and t >= min(2.0, args.duration / 2):
+                    errors.append(
+                        forward_kinematics(y[None], PAPER_RR)[0]
+                        - forward_kinematics(ref.q[None], PAPER_RR)[0]
+                    )
+                last_stamp = stamp
+            if not np.all(np.isfinite(tau)):
+                raise RuntimeError(f"non-finite torque {tau} at period {k}")
+            sock.sendto(struct.pack("<3d", float(k + 1), *tau), plant_address)
+            compute[m] = time.perf_counter() - begin
+            m += 1
+            k += 1
+            behind = int((time.monotonic() - start) / Ts)  # the period we are in now
+            if behind >= k:  # finished after the next deadline: skip to the next one ahead
+                misses += 1
+                k = behind + 1
+        compute, lateness = compute[:m], lateness[:m]
+        update_time = update_time[:m][np.isfinite(update_time[:m])]
+        errors = np.array(errors).reshape(-1, 2)
+        report.update(
+            duration_s=args.duration,
+            periods=n,
+            update_us=_stats(update_time),
+            period_work_us=_stats(compute),
+            jitter_us=_stats(lateness),
+            updates=int(m),
+            stopped=stopped,
+            deadline_misses=int(misses),
+            periods_longer_than_max_period=int(long_periods),
+            periods_without_new_sample=int(lost),
+            bad_samples=controller.bad_samples.tolist(),
+            torques_finite=True,
+            rms_workspace_error_mm=(
+                float(np.sqrt(np.mean(np.sum(errors**2, axis=1))) * 1e3) if len(errors) else None
+            ),
+        )
+    finally:
+        try:
+            if "plant_address" in locals():
+                sock.sendto(struct.pack("<3d", STOP, 0.0, 0.0), plant_address)
+            plant.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            plant.kill()
+            plant.wait(timeout=5.0)
+        finally:
+            if plant.poll() is None:
+                plant.kill()
+                plant.wait()
+            sock.close()
+    report["plant_exit_code"] = plant.returncode
+    return report
+
+
+def main(argv=None) -> int:
+    """Command line: run the rehearsal, print (and optionally save) the report."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=30.0, help="run time [s] (default 30)")
+    parser.add_argument("--nan-at", type=float, default=None,
+                        help="plant time of the NaN burst [s] (default: half the run)")  # fmt: skip
+    parser.add_argument("--nan-samples", type=int, default=10, help="length of the NaN burst")
+    parser.add_argument("--json", help="also write the report to this file")
+    parser.add_argument("--role", default="controller", choices=("controller", "plant"),
+                        help=argparse.SUPPRESS)  # fmt: skip
+    parser.add_argument("--controller-port", type=int, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.role == "plant":
+        return plant_main(args)
+    if args.nan_at is None:
+        args.nan_at = args.duration / 2
+    report = controller_main(args)
+    print(f"{report['periods']} periods of 1 ms over {report['duration_s']:g} s, pid {os.getpid()}")
+    for key, label in (("update_us", "controller.update"), ("period_work_us", "work per period"),
+                       ("jitter_us", "wake-up lateness")):  # fmt: skip
+        x = report[key]
+        print(f"{label:<18} [us]: median {x['median']:8.1f}, p99 {x['p99']:8.1f}, "
+              f"max {x['max']:8.1f}")  # fmt: skip
+    print(f"{report['updates']} updates; deadline misses (finished after the next deadline, "
+          f"the missed periods skipped): {report['deadline_misses']}; periods without a new "
+          f"sample: {report['periods_without_new_sample']}; measured periods longer than "
+          f"max_period: {report['periods_longer_than_max_period']}")  # fmt: skip
+    if report["stopped"]:
+        print(f"STOPPED: {report['stopped']}")
+    print(f"bad samples replaced (NaN burst of {args.nan_samples}): {report['bad_samples']}")
+    if report["rms_workspace_error_mm"] is not None:
+        print(
+            f"RMS workspace error seen by the controller: {report['rms_workspace_error_mm']:.3f} mm"
+        )
+    print(f"plant process exited with code {report['plant_exit_code']}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(report, f, indent=2)
+    return 0 if report["plant_exit_code"] == 0 and not report["stopped"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
