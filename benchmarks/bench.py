@@ -10,7 +10,7 @@ a bare loop making the same ``pin.aba`` calls (same model, same frame convention
 ``lumptrack.sim.plant.ABA_CONVENTION``) and nothing else.
 Single-process figures are CPU time of this process (``time.process_time``): on a
 shared machine wall time mostly measures the neighbours; figures that use several
-processes are wall time. Targets of issue #7 are printed with each figure.
+processes are wall time. The targets are printed with each figure.
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ def rr_paper_plant(robot, mass_scale: float = 1.2, disturbance_scale: float = 1.
 def single_run_setup(name: str):
     """(robot, plant, controller, reference, q0): the paper scenario itself for ``"rr"``."""
     if name == "rr":
-        s = paper_scenario(horizon=65.0)
+        s = paper_scenario(duration=65.0)
         return s.robot, s.plant, s.robust(), s.reference, s.q0
     robot = load_robot(name)
     sc = arm_tracking_scenario(robot, substeps=SUBSTEPS, Ts=TS)

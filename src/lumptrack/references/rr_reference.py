@@ -1,4 +1,4 @@
-r"""The paper's Cartesian Duffing reference for the RR arm (DESIGN.md §6).
+r"""The paper's Cartesian Duffing reference for the RR arm (``docs/theory/paper-readings.md``).
 
 The chaotic Duffing state :math:`y(t) = (y_1, y_2)` is mapped into the arm's vertical
 x–z plane,
@@ -16,7 +16,7 @@ Jacobian, never from numerical differentiation:
     \dot q_r = J^{-1}(q_r)\,\dot Y_R, \qquad
     \ddot q_r = J^{-1}(q_r)\bigl(\ddot Y_R - \dot J(q_r, \dot q_r)\,\dot q_r\bigr).
 
-Defaults: ``c = (0.30, 0.25) m`` and ``S = 0.08 m`` (DESIGN.md's suggestion) keep the
+Defaults: ``c = (0.30, 0.25) m`` and ``S = 0.08 m`` keep the
 chaotic path (|y| < 2) between 0.26 m and 0.52 m from the shoulder, well inside the
 reachable annulus 0.05 m < |Y| < 0.65 m and away from both its singular boundaries.
 The elbow-up branch (``elbow=-1``, q2 < 0: the elbow above the line shoulder–tip) is the
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lumptrack._compat import _UNSET, renamed
 from lumptrack.errors import ReferenceTrackingError, SettingsError
 from lumptrack.model.rr_arm import (
     PAPER_RR,
@@ -50,8 +51,9 @@ class RRDuffingReference(Reference):
     r"""Joint reference of the RR arm whose tip follows :math:`Y_R = c + S\,y(t)`.
 
     Args:
-        signal: The Duffing signal; default ``DuffingSignal(horizon=horizon)``.
-        horizon: Horizon of the default signal [s] (ignored when ``signal`` is given).
+        signal: The Duffing signal; default ``DuffingSignal(duration=duration)``.
+        duration: Length of the default signal [s] (ignored when ``signal`` is given).
+        horizon: Deprecated name of ``duration``.
         center: c, the path's centre in the (x, z) plane [m], shape ``(2,)``.
         scale: S [m]: a scalar, per-axis ``(2,)`` or a full ``(2, 2)`` matrix.
         elbow: ``-1`` (q2 < 0, elbow up, default) or ``+1`` (q2 > 0), kept throughout.
@@ -68,13 +70,15 @@ class RRDuffingReference(Reference):
         self,
         signal: DuffingSignal | None = None,
         *,
-        horizon: float = 60.0,
+        duration: float = 60.0,
         center: tuple[float, float] | np.ndarray = DEFAULT_CENTER,
         scale: float | np.ndarray = DEFAULT_SCALE,
         elbow: int = -1,
         params: RRArmParameters = PAPER_RR,
+        horizon=_UNSET,
     ):
-        self.signal = DuffingSignal(horizon=horizon) if signal is None else signal
+        duration = renamed("RRDuffingReference", "horizon", "duration", horizon, duration, 60.0)
+        self.signal = DuffingSignal(duration=duration) if signal is None else signal
         center = np.asarray(center, dtype=float)
         if center.shape != (2,) or not np.all(np.isfinite(center)):
             raise SettingsError(f"center must be two finite numbers (x, z) [m], got {center}")
@@ -101,7 +105,7 @@ class RRDuffingReference(Reference):
 
         Raises:
             ReferenceTrackingError: The path leaves the reachable annulus (the message
-                names the first time), or ``t`` lies outside the signal's horizon.
+                names the first time), or ``t`` lies outside the signal's duration.
         """
         t = np.atleast_1d(np.asarray(t, dtype=float))
         Y, dY, ddY = self.cartesian(t)
