@@ -54,7 +54,7 @@ def _scenario(duration: float):
 
     from lumptrack.studies.paper import paper_scenario
 
-    scenario = paper_scenario(horizon=duration + 1.0)
+    scenario = paper_scenario(duration=duration + 1.0)
     plant = dataclasses.replace(scenario.plant, torque_limits=np.full(2, TORQUE_LIMIT))
     return dataclasses.replace(scenario, plant=plant)
 
