@@ -9,6 +9,7 @@ The public API is the names in ``__all__`` below, listed once; the subpackages
 modules whose name starts with an underscore are internal.
 """
 
+from lumptrack.control.c_export import export_c
 from lumptrack.control.controllers import (
     ComputedTorqueController,
     Controller,
@@ -16,6 +17,7 @@ from lumptrack.control.controllers import (
     PerfectController,
     ReferenceSample,
     RobustTrackingController,
+    SampleGuard,
     TrackingGains,
     nominal_diagonal_A_e,
     positive_diagonal_A_e,
@@ -88,6 +90,7 @@ __all__ = [
     "ReferenceSample",
     "Robot",
     "RobustTrackingController",
+    "SampleGuard",
     "SensorChain",
     "SimulationResult",
     "SinusoidalDisturbance",
@@ -96,6 +99,7 @@ __all__ = [
     "TrackingMetrics",
     "certify_A_e",
     "design_gains",
+    "export_c",
     "load_robot",
     "nominal_diagonal_A_e",
     "perturbed_model",
