@@ -464,11 +464,18 @@ TAYLOR_DEGREE = 14
 
 @_jit
 def _matmul6(A, B, out):
+    """``out = A B`` for 6 × 6 matrices whose lower-left 3 × 3 blocks are zero.
+
+    The sums skip only terms that are exact zeros, in the full product's order.
+    """
     for i in range(6):
         for j in range(6):
             total = 0.0
-            for m in range(6):
-                total += A[i, m] * B[m, j]
+            if i < 3 or j >= 3:
+                first = 0 if i < 3 else 3
+                last = 3 if j < 3 else 6
+                for m in range(first, last):
+                    total += A[i, m] * B[m, j]
             out[i, j] = total
 
 
@@ -477,7 +484,8 @@ def _expm6(G, out):
     """``out = exp(G)`` for a 6 × 6 matrix: scaling and squaring of a Taylor polynomial.
 
     ``G`` is scaled by 2⁻ˢ to a 1-norm ≤ 1/2, where the degree-14 Taylor remainder is
-    below 1e-19 relative, then squared ``s`` times.
+    below 1e-19 relative, then squared ``s`` times. ``G`` must be block upper triangular
+    (zero lower-left 3 × 3 block), as the estimator's augmented system is.
     """
     norm = 0.0
     for j in range(6):

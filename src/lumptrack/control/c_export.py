@@ -280,11 +280,15 @@ static double clip(double x, double bound) {{
 
 /* -- the exact discretization for a measured period -- */
 
+/* out = A B for 6 x 6 matrices with a zero lower-left 3 x 3 block (exact zeros skipped) */
 static void matmul6(double A[6][6], double B[6][6], double out[6][6]) {{
     for (int i = 0; i < 6; ++i)
         for (int j = 0; j < 6; ++j) {{
             double total = 0.0;
-            for (int m = 0; m < 6; ++m) total += A[i][m] * B[m][j];
+            if (i < 3 || j >= 3) {{
+                int first = i < 3 ? 0 : 3, last = j < 3 ? 3 : 6;
+                for (int m = first; m < last; ++m) total += A[i][m] * B[m][j];
+            }}
             out[i][j] = total;
         }}
 }}
