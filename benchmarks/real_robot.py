@@ -81,7 +81,7 @@ def activation_figures(duration: float) -> None:
 def _controller(name: str) -> RobustTrackingController:
     robot = load_robot(name)
     return RobustTrackingController(
-        robot, A_e=nominal_diagonal_A_e(robot.model, robot.home()),
+        robot, A_e=nominal_diagonal_A_e(robot),
         estimator_gains=EstimatorGains(400.0), tracking_gains=TrackingGains.from_bandwidth(20.0),
         Ts=TS,
     )  # fmt: skip

@@ -241,7 +241,7 @@ def test_a_stream_with_every_real_time_fault_gives_pythons_torques_and_states(ca
 def test_export_refuses_what_it_cannot_write(tmp_path):
     r = robot("rr")
     c = RobustTrackingController(
-        r, A_e=nominal_diagonal_A_e(r.model, r.home()), estimator_gains=EstimatorGains(100.0),
+        r, A_e=nominal_diagonal_A_e(r), estimator_gains=EstimatorGains(100.0),
         tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3,
     )  # fmt: skip
     with pytest.raises(SettingsError, match="C identifier"):

@@ -38,7 +38,7 @@ ROBOTS = ["rr", "ur5", "kinova"]  # kinova has continuous joints
 def _controller(r, Ts=TS, **kw):
     return RobustTrackingController(
         r,
-        A_e=nominal_diagonal_A_e(r.model, r.home()),
+        A_e=nominal_diagonal_A_e(r),
         estimator_gains=EstimatorGains(400.0),
         tracking_gains=TrackingGains.from_bandwidth(20.0),
         Ts=Ts,
@@ -57,7 +57,7 @@ def _moving_samples(r, n, Ts=TS, seed=0):
         y = _integrate(r, q, dq)
         ys.append(y)
         refs.append(ReferenceSample(_integrate(r, q, dq * 0.99), v.copy(), np.zeros(r.nv)))
-    A_e = np.diag(nominal_diagonal_A_e(r.model, r.home()))
+    A_e = np.diag(nominal_diagonal_A_e(r))
     taus = [0.5 * np.sin(0.05 * k + np.arange(r.nv)) / A_e for k in range(n)]  # ~0.5 rad/s²
     return ys, refs, taus
 

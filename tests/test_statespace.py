@@ -86,7 +86,7 @@ def test_frozen_loop_statespace_has_the_closed_loop_matrix_spectral_radius(name)
 
     M_inv = pin.computeMinverse(r.model, data, r.home())
     M_inv = np.triu(M_inv) + np.triu(M_inv, 1).T
-    A_e = nominal_diagonal_A_e(r.model, r.home())
+    A_e = nominal_diagonal_A_e(r)
     n = r.nv
     args = (M_inv, A_e, np.full(n, 400.0), np.full(n, 400.0), np.full(n, 40.0), TS)
     F = frozen_loop_statespace(*args, damping=np.full(n, 0.5))

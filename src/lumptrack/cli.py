@@ -191,7 +191,7 @@ def _export_c(args: argparse.Namespace) -> int:
         robot = load_robot(args.robot)
         controller = RobustTrackingController(
             robot,
-            A_e=nominal_diagonal_A_e(robot.model, robot.home()),
+            A_e=nominal_diagonal_A_e(robot),
             estimator_gains=EstimatorGains(args.lam),
             tracking_gains=TrackingGains.from_bandwidth(args.omega_c),
             Ts=args.Ts,
