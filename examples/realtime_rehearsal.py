@@ -206,12 +206,15 @@ def controller_main(args) -> dict:
                 t = stamp - start
                 ref = _interpolate(table, t, Ts)
                 applied = scenario.plant.saturate(tau)
-                if last_stamp is not None and stamp - last_stamp > controller.max_period:
-                    long_periods += 1
+                gap = last_stamp is not None and stamp - last_stamp > controller.max_period
+                long_periods += gap
                 tick = time.perf_counter()
                 try:
                     if last_stamp is None:
                         tau = controller.update(t, y, ref)
+                    elif gap and args.after_gap == "activate" and np.all(np.isfinite(y)):
+                        # the estimate is stale: take over again from this sample, bumplessly
+                        tau = controller.activate(t, y, ref, applied_torque=applied)
                     else:
                         tau = controller.update(t, y, ref, applied_torque=applied)
                 except MeasurementError as exc:  # the robot must stop: so does the rehearsal
@@ -247,6 +250,7 @@ def controller_main(args) -> dict:
             stopped=stopped,
             deadline_misses=int(misses),
             periods_longer_than_max_period=int(long_periods),
+            after_gap=args.after_gap,
             periods_without_new_sample=int(lost),
             bad_samples=controller.bad_samples.tolist(),
             torques_finite=True,
@@ -279,6 +283,11 @@ def main(argv=None) -> int:
                         help="plant time of the NaN burst [s] (default: half the run)")  # fmt: skip
     parser.add_argument("--nan-samples", type=int, default=10, help="length of the NaN burst")
     parser.add_argument("--json", help="also write the report to this file")
+    parser.add_argument(
+        "--after-gap", choices=("update", "activate"), default="update",
+        help="after a measured period longer than max_period: advance the estimate through "
+        "the gap (default) or take over again bumplessly from the new sample",
+    )  # fmt: skip
     parser.add_argument("--role", default="controller", choices=("controller", "plant"),
                         help=argparse.SUPPRESS)  # fmt: skip
     parser.add_argument("--controller-port", type=int, help=argparse.SUPPRESS)
