@@ -516,10 +516,6 @@ class RobustTrackingController(Controller):
     sample_guard = property(lambda self: self._sample_guard, doc="The bad-sample rule.")
 
     @property
-    def _started(self) -> bool:
-        return self._mode == _ACTIVE
-
-    @property
     def active(self) -> bool:
         """Whether :meth:`update` may be called (not deactivated)."""
         return self._mode != _INACTIVE
