@@ -185,11 +185,10 @@ def _python(controller, calls):
     return np.array(statuses), np.array(taus), states
 
 
-def test_a_stream_with_every_real_time_fault_gives_pythons_torques_and_states(case):
-    name, result, compiled = case
-    c = compiled.controller
+def _fault_stream(c, result, n=1500):
+    """Calls with jitter, lost samples, NaN bursts, a NaN torque, a bad reference, a stalled
+    clock, a take-over, a deactivation and a permanent dropout."""
     rng = np.random.default_rng(1)
-    n = 1500
     periods = c.Ts * (1 + rng.uniform(-0.2, 0.2, n))
     periods[::10] = 4 * c.Ts  # three lost samples
     periods[700] = 8 * c.Ts  # longer than max_period: the warning status
@@ -224,18 +223,70 @@ def test_a_stream_with_every_real_time_fault_gives_pythons_torques_and_states(ca
         calls.append((t[k], op, y, q_r, v_r, a_r, tau))
     for k in range(1000, 1030):  # a permanent dropout until the stop
         calls[k][2][:] = np.nan
-    python = _scenario(name)[1]
+    return calls
+
+
+def _compare(python, compiled, calls):
     p_status, p_tau, p_state = _python(python, calls)
     status, tau, state = compiled.run(calls)
     assert status.tolist() == p_status.tolist()
-    expected = {-1, -3, -5, 1, -4}
-    assert expected <= set(status.tolist())
+    assert {-1, -3, -5, 1, -4} <= set(status.tolist())
     assert _close(tau, p_tau), np.abs(tau - p_tau).max()
-    for k in range(n):
+    for k in range(len(calls)):
         if p_state[k] is not None:
             assert _close(state[k][:-1], p_state[k][:-1]), k
             assert state[k][-1] == p_state[k][-1] or np.isnan(p_state[k][-1])
     assert np.all(np.isfinite(tau))
+
+
+def test_a_stream_with_every_real_time_fault_gives_pythons_torques_and_states(case):
+    name, result, compiled = case
+    calls = _fault_stream(compiled.controller, result)
+    _compare(_scenario(name)[1], compiled, calls)
+
+
+VARIANTS = {
+    "estimate limits": dict(estimate_limits="tight"),
+    "no η̂, zero hold": dict(use_eta=False, hold="zero"),
+    "full A_e, distinct λ, jump check": dict(A_e="full", lam="distinct", guard=True),
+}
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_every_setting_of_the_law_is_exported(variant, tmp_path):
+    """UR5 controllers with the options the scenario's does not use, on the fault stream."""
+    import pinocchio as pin
+
+    from lumptrack.control.controllers import EstimateLimits, SampleGuard
+
+    r = robot("ur5")
+    plant, base, reference, _ = _scenario("ur5")
+    result = simulate(plant, base, reference, duration=1.6)
+    options = VARIANTS[variant]
+
+    def build():
+        kw = {}
+        A_e = nominal_diagonal_A_e(r)
+        lam = EstimatorGains(400.0)
+        if options.get("A_e") == "full":
+            M_inv = pin.computeMinverse(r.model, r.model.createData(), r.home())
+            A_e = np.triu(M_inv) + np.triu(M_inv, 1).T
+        if options.get("lam") == "distinct":
+            lam = EstimatorGains(np.array([300.0, 300.0, 400.0, 500.0, 500.0, 600.0]))
+        if options.get("estimate_limits") == "tight":
+            kw["estimate_limits"] = EstimateLimits(velocity=0.05, eta=2.0)
+        if options.get("guard"):
+            kw["sample_guard"] = SampleGuard(jump_speed=3.0, max_consecutive=12)
+        for key in ("use_eta", "hold"):
+            if key in options:
+                kw[key] = options[key]
+        return RobustTrackingController(
+            r, A_e=A_e, estimator_gains=lam, tracking_gains=TrackingGains.from_bandwidth(10.0),
+            Ts=1e-3, **kw,
+        )  # fmt: skip
+
+    compiled = Compiled("ur5", build(), tmp_path)
+    _compare(build(), compiled, _fault_stream(compiled.controller, result))
 
 
 def test_export_refuses_what_it_cannot_write(tmp_path):
