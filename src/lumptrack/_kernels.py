@@ -468,14 +468,24 @@ def _matmul6(A, B, out):
 
     The sums skip only terms that are exact zeros, in the full product's order.
     """
-    for i in range(6):
-        for j in range(6):
+    for i in range(3):
+        for j in range(3):
             total = 0.0
-            if i < 3 or j >= 3:
-                first = 0 if i < 3 else 3
-                last = 3 if j < 3 else 6
-                for m in range(first, last):
-                    total += A[i, m] * B[m, j]
+            for m in range(3):
+                total += A[i, m] * B[m, j]
+            out[i, j] = total
+        for j in range(3, 6):
+            total = 0.0
+            for m in range(6):
+                total += A[i, m] * B[m, j]
+            out[i, j] = total
+    for i in range(3, 6):
+        for j in range(3):
+            out[i, j] = 0.0
+        for j in range(3, 6):
+            total = 0.0
+            for m in range(3, 6):
+                total += A[i, m] * B[m, j]
             out[i, j] = total
 
 

@@ -282,15 +282,26 @@ static double clip(double x, double bound) {{
 
 /* out = A B for 6 x 6 matrices with a zero lower-left 3 x 3 block (exact zeros skipped) */
 static void matmul6(double A[6][6], double B[6][6], double out[6][6]) {{
-    for (int i = 0; i < 6; ++i)
-        for (int j = 0; j < 6; ++j) {{
+    for (int i = 0; i < 3; ++i) {{
+        for (int j = 0; j < 3; ++j) {{
             double total = 0.0;
-            if (i < 3 || j >= 3) {{
-                int first = i < 3 ? 0 : 3, last = j < 3 ? 3 : 6;
-                for (int m = first; m < last; ++m) total += A[i][m] * B[m][j];
-            }}
+            for (int m = 0; m < 3; ++m) total += A[i][m] * B[m][j];
             out[i][j] = total;
         }}
+        for (int j = 3; j < 6; ++j) {{
+            double total = 0.0;
+            for (int m = 0; m < 6; ++m) total += A[i][m] * B[m][j];
+            out[i][j] = total;
+        }}
+    }}
+    for (int i = 3; i < 6; ++i) {{
+        for (int j = 0; j < 3; ++j) out[i][j] = 0.0;
+        for (int j = 3; j < 6; ++j) {{
+            double total = 0.0;
+            for (int m = 3; m < 6; ++m) total += A[i][m] * B[m][j];
+            out[i][j] = total;
+        }}
+    }}
 }}
 
 static void expm6(double G[6][6], double out[6][6]) {{
