@@ -561,8 +561,8 @@ def period_coefficients(lam, kappa, dt, linear, C):
     """The estimator coefficients ``(5, 3, nv)`` for a period of ``dt`` [s].
 
     What :func:`~lumptrack.control.estimator.estimator_coefficients` computes with
-    ``scipy.linalg.expm`` at construction, for any period; joints with the same λ share
-    one exponential.
+    ``scipy.linalg.expm`` at construction, for any period; a joint with the λ of the joint
+    before it reuses that joint's exponential.
 
     Args:
         lam: λ per joint [rad/s], ``(nv,)``.

@@ -421,7 +421,7 @@ class RobustTrackingController(Controller):
     [s] from a monotonic clock. The estimator advances over the period that really
     elapsed since the previous call, ``dt = t − t_prev``, with the exact discretization
     for ``dt``: the construction-time coefficients when ``|dt − Ts| ≤ PERIOD_TOLERANCE ·
-    Ts``, otherwise one 6 × 6 matrix exponential per distinct λ, computed in the compiled
+    Ts``, otherwise one 6 × 6 matrix exponential per run of equal λ, computed in the compiled
     update (:func:`lumptrack._kernels.period_coefficients`; its cost per call is in the
     README). A period ``dt ≤ 0`` (or a non-finite ``t``) is refused with
     :class:`~lumptrack.errors.ControlTimingError`, state untouched; a period longer than
