@@ -16,14 +16,17 @@ def _ruff() -> list[str]:
 
 def test_ruff_check():
     done = subprocess.run(
-        [*_ruff(), "check", "src", "tests", "benchmarks"], cwd=ROOT, capture_output=True, text=True
+        [*_ruff(), "check", "src", "tests", "benchmarks", "examples"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
     )
     assert done.returncode == 0, done.stdout + done.stderr
 
 
 def test_ruff_format():
     done = subprocess.run(
-        [*_ruff(), "format", "--check", "src", "tests", "benchmarks"],
+        [*_ruff(), "format", "--check", "src", "tests", "benchmarks", "examples"],
         cwd=ROOT, capture_output=True, text=True,
     )  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
