@@ -390,3 +390,23 @@ def test_state_vector_round_trip_is_a_hot_restart(name):
         b.set_state(state[:-1])
     with pytest.raises(ControllerStateError):
         _controller(r).state  # noqa: B018
+
+
+def test_a_refused_take_over_leaves_the_controller_as_it_was():
+    r = robot("rr")
+    ys, refs, taus = _moving_samples(r, 12)
+    c = _controller(r)
+    _run(c, ys[:10], refs[:10], taus[:10])
+    before = c.state.copy()
+    bad = ReferenceSample(refs[10].q, refs[10].v, np.array([np.nan, 0.0]))
+    with pytest.raises(BadReferenceError):
+        c.activate(10 * TS, ys[10], bad, applied_torque=np.ones(2), velocity=np.ones(2))
+    np.testing.assert_array_equal(c.state, before)
+    # the second sample of a take-over without velocity, refused, keeps the first's state
+    c.activate(10 * TS, ys[10], refs[10], applied_torque=np.ones(2))
+    before = c.state.copy()
+    with pytest.raises(BadReferenceError):
+        c.update(11 * TS, ys[11], bad, applied_torque=np.ones(2))
+    np.testing.assert_array_equal(c.state, before)
+    tau = c.update(11 * TS, ys[11], refs[11], applied_torque=np.ones(2))
+    np.testing.assert_allclose(tau, np.ones(2), rtol=0, atol=1e-9)

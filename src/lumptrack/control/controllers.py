@@ -585,12 +585,15 @@ class RobustTrackingController(Controller):
             estimated = False
             velocity = kernels.vector(velocity, self.nv, "velocity")
             self._check_finite(velocity, "velocity", SettingsError)
-        self.estimator.workspace[kernels.Z2] = velocity
+        z2 = self.estimator.workspace[kernels.Z2]
+        before = z2.copy()
+        z2[:] = velocity
         mode, self._mode = self._mode, _BUMPLESS
         try:
             command = self.update(t, y, reference, applied_torque=tau)
-        except BaseException:
+        except BaseException:  # refused: leave the controller as it was
             self._mode = mode
+            z2[:] = before
             raise
         if estimated:
             self._mode = _BUMPLESS_AGAIN
@@ -744,6 +747,7 @@ class RobustTrackingController(Controller):
         t, dt, nominal = self._period(t, mode)
         estimator = self.estimator
         if mode == _BUMPLESS_AGAIN:
+            z2_before = estimator.workspace[kernels.Z2].copy()
             mode = self._velocity_from_difference(vectors[0], dt)
         tau = np.empty(self.nv)
         status = kernels.guarded_update(
@@ -753,6 +757,8 @@ class RobustTrackingController(Controller):
             self._kappa, self._linear, self._jump_speed, self._guard, tau,
         )  # fmt: skip
         if status != kernels.UPDATED:
+            if self._mode == _BUMPLESS_AGAIN:
+                estimator.workspace[kernels.Z2] = z2_before
             self._refuse(status, vectors)
         self._t_prev = t
         if mode != _ACTIVE:
