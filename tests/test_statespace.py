@@ -104,3 +104,20 @@ def test_plant_and_controller_views_refuse_bad_numbers():
         controller_statespace(1.0, 400.0, 0.0, 80.0, TS)
     with pytest.raises(SettingsError, match="period"):
         estimator_statespace(400.0, -1.0)
+
+
+def test_control_is_imported_only_by_the_views(monkeypatch):
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, lumptrack, lumptrack.control.statespace, lumptrack.control.c_export; "
+        "print('control' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    from lumptrack.errors import MissingDependencyError
+
+    monkeypatch.setitem(sys.modules, "control", None)  # as if the extra were not installed
+    with pytest.raises(MissingDependencyError, match=r"lumptrack\[control\]"):
+        estimator_statespace(400.0, TS)

@@ -32,15 +32,15 @@ import numpy as np
 
 from lumptrack.control.estimator import DEFAULT_KAPPA, check_period, discretize
 from lumptrack.control.tuning import _plant_step, closed_loop_matrix
-from lumptrack.errors import SettingsError
+from lumptrack.errors import MissingDependencyError, SettingsError
 
 
 def _control():
     try:
         return importlib.import_module("control")
-    except ImportError:  # pragma: no cover - the extra is installed in CI
-        raise ImportError(
-            "the python-control views need the optional extra: pip install 'lumptrack[control]'"
+    except ImportError:
+        raise MissingDependencyError(
+            "the python-control views need the package 'control': pip install 'lumptrack[control]'"
         ) from None
 
 
