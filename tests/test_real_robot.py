@@ -79,7 +79,7 @@ def _run(c, ys, refs, taus, t=None):
 # -- bad samples -----------------------------------------------------------------------------
 
 
-def test_the_issue_reproduction_recovers():
+def test_one_nan_sample_gives_finite_torques_and_recovers():
     r = robot("rr")
     c = _controller(r)
     q = r.home()
