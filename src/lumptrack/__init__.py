@@ -12,6 +12,7 @@ modules whose name starts with an underscore are internal.
 from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as _version
 
+from lumptrack.control.c_export import export_c
 from lumptrack.control.controllers import (
     ComputedTorqueController,
     Controller,
@@ -19,6 +20,7 @@ from lumptrack.control.controllers import (
     PerfectController,
     ReferenceSample,
     RobustTrackingController,
+    SampleGuard,
     TrackingGains,
     nominal_diagonal_A_e,
     positive_diagonal_A_e,
@@ -49,6 +51,9 @@ except PackageNotFoundError:  # pragma: no cover - source tree on sys.path, not 
     __version__ = "0+unknown"
 
 
+_LAZY = {"MujocoPlant": "lumptrack.sim.mujoco_plant"}
+"""Names whose module needs an optional extra, imported on first use only."""
+
 # Names that moved out of the public API; reachable here for one more release.
 _MOVED = {
     "PaperScenario": "lumptrack.studies.paper",
@@ -57,13 +62,24 @@ _MOVED = {
 
 
 def __getattr__(name: str):
-    """``lumptrack.plot`` on first use (matplotlib only when plotting); moved names warn."""
-    if name == "plot":
-        import importlib
+    """Lazy names, imported on first use; moved names warn.
 
+    ``lumptrack.plot`` (matplotlib only when plotting) and ``MujocoPlant`` (MuJoCo: the
+    core never imports it).
+    """
+    import importlib
+
+    if name == "plot":
         return importlib.import_module("lumptrack.plot")
+    if name in _LAZY:
+        try:
+            module = importlib.import_module(_LAZY[name])
+        except ImportError as exc:
+            raise ImportError(
+                f"lumptrack.{name} needs MuJoCo: pip install 'lumptrack[mujoco]' ({exc})"
+            ) from exc
+        return getattr(module, name)
     if name in _MOVED:
-        import importlib
         import warnings
 
         warnings.warn(
@@ -88,6 +104,7 @@ __all__ = [
     "HighGainEstimator",
     "JointFriction",
     "ModelChange",
+    "MujocoPlant",
     "NoDisturbance",
     "NoisySensor",
     "Payload",
@@ -101,6 +118,7 @@ __all__ = [
     "ReferenceSample",
     "Robot",
     "RobustTrackingController",
+    "SampleGuard",
     "SensorChain",
     "SimulationResult",
     "SinusoidalDisturbance",
@@ -109,6 +127,7 @@ __all__ = [
     "TrackingMetrics",
     "certify_A_e",
     "design_gains",
+    "export_c",
     "load_robot",
     "nominal_diagonal_A_e",
     "perturbed_model",
