@@ -20,6 +20,7 @@ point a sweep at another experiment by passing another top-level runner.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import csv
 import math
 import os
@@ -33,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lumptrack._lifetime import Interrupted
 from lumptrack.errors import SettingsError
 from lumptrack.sim.io import atomic_write, read_json, write_json
 
@@ -217,11 +219,36 @@ def run_arm_case(case: Case) -> dict[str, float]:
 # -- running ---------------------------------------------------------------------------------
 
 
+_STARTED = None  # in a worker of the default pool: the queue that hears which case starts
+
+
+def _init_worker(started) -> None:
+    """Initializer of the default pool's workers.
+
+    A worker ignores SIGINT (the parent handles Ctrl-C and stops the workers itself),
+    dies with the parent even on SIGKILL, and reports each case it starts on ``started``.
+    """
+    import signal
+
+    from lumptrack._lifetime import die_with_parent
+
+    global _STARTED
+    _STARTED = started
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(signal.SIGKILL)
+
+
 def _run_one(runner: Callable[[Case], Mapping[str, float]], index: int, case: Case) -> dict:
-    """One row of the table; a failure is recorded, never raised."""
+    """One row of the table; a failure is recorded, never raised.
+
+    A runner that raises, returns no mapping, or returns a metric that is not a real
+    number (a string, a complex, an array) gives a failed row naming the problem.
+    """
+    if _STARTED is not None:
+        _STARTED.put(index)
     row: dict = {"index": index, "robot": case.robot, "seed": case.seed, **case.params}
     try:
-        metrics = dict(runner(case))
+        metrics = {str(name): _metric(name, value) for name, value in dict(runner(case)).items()}
     except Exception as exc:  # noqa: BLE001 - recorded in the row, with its type and place
         where = traceback.extract_tb(exc.__traceback__)[-1]
         row.update(
@@ -230,10 +257,23 @@ def _run_one(runner: Callable[[Case], Mapping[str, float]], index: int, case: Ca
         )
         return row
     row.update(status="ok", error="")
-    for name, value in metrics.items():
-        value = float(value)
-        row[name] = value if math.isfinite(value) else None
+    row.update(metrics)
     return row
+
+
+def _metric(name, value) -> float | None:
+    """A metric as a float (``None`` for a non-finite one); anything else is refused."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, bool | np.bool_) or not isinstance(
+        value, int | float | np.integer | np.floating
+    ):
+        raise SettingsError(
+            f"the runner returned metric {name!r} = {value!r} ({type(value).__name__}); "
+            "every metric must be a real number"
+        )
+    value = float(value)
+    return value if math.isfinite(value) else None
 
 
 class _ProgressBar:
@@ -256,6 +296,28 @@ class _ProgressBar:
         self.stream.flush()
 
 
+class SweepInterrupted(KeyboardInterrupt):  # noqa: N818 - it is a KeyboardInterrupt
+    """Ctrl-C (or SIGTERM) stopped :func:`run_sweep`; the completed rows are in ``table``.
+
+    It is a :class:`KeyboardInterrupt`, so a script still stops; catch it to keep the work:
+    ``except SweepInterrupted as stop: stop.table.to_json(...)``.
+
+    Attributes:
+        table: Every case's row: completed ones as usual, the others with ``status =
+            "interrupted"`` and no metrics.
+    """
+
+    def __init__(self, table: SweepTable):
+        done = sum(row["status"] != "interrupted" for row in table.rows)
+        super().__init__(f"sweep interrupted after {done} of {len(table)} cases")
+        self.table = table
+
+
+WORKER_DIED = "worker process died while running this case"
+"""Start of the error of a case whose worker process ended abruptly (``os._exit``, a
+segmentation fault, the out-of-memory killer)."""
+
+
 def run_sweep(
     cases: Iterable[Case],
     runner: Callable[[Case], Mapping[str, float]] = run_arm_case,
@@ -265,20 +327,35 @@ def run_sweep(
     progress: bool = True,
     label: str = "sweep",
 ) -> SweepTable:
-    """Run every case and gather one row per case.
+    """Run every case and gather one row per case; every completed row is kept.
+
+    A case whose runner raises or returns a metric that is not a real number becomes a
+    failed row. On the default process pool, a worker that dies (``os._exit``, a crash,
+    the out-of-memory killer) fails the case it was running, with :data:`WORKER_DIED`,
+    and the other cases go on on a fresh pool; the pool's workers ignore Ctrl-C and die
+    with the caller, even on SIGKILL. The runner and every case are pickled before
+    anything starts (except on a thread pool), so an unpicklable one is refused at once.
 
     Args:
         cases: The cases; row ``i`` of the table is case ``i``.
         runner: Top-level (picklable) function ``runner(case) -> {metric: value}``.
         executor: Where to run. Default: a process pool of ``max_workers`` made and shut
             down here. A Dask cluster: ``distributed.Client(...).get_executor()``. The
-            executor passed is not shut down.
+            executor passed is not shut down; if it breaks (a process pool whose worker
+            died), the cases it lost fail with :data:`WORKER_DIED` and the rest run on a
+            default pool.
         max_workers: Size of the default process pool; default ``os.cpu_count()``.
         progress: Draw a progress bar on stderr.
         label: Text in front of the progress bar.
 
     Returns:
         The :class:`SweepTable`, ordered by case index.
+
+    Raises:
+        SettingsError: A case is not a :class:`Case`, or the runner or a case cannot be
+            pickled for the worker processes.
+        SweepInterrupted: Ctrl-C or SIGTERM; its ``table`` holds every completed row (the
+            workers of the default pool are stopped before it is raised).
     """
     cases = list(cases)
     for case in cases:
@@ -289,25 +366,150 @@ def run_sweep(
             "max_workers sizes the default process pool; with an executor given, size that "
             "executor instead (e.g. LocalCluster(n_workers=...))"
         )
-    if max_workers is not None and (int(max_workers) != max_workers or max_workers < 1):
+    if max_workers is not None and (
+        isinstance(max_workers, bool) or int(max_workers) != max_workers or max_workers < 1
+    ):
         raise SettingsError(f"max_workers must be an integer ≥ 1, got {max_workers}")
+    if not callable(runner):
+        raise SettingsError(f"runner must be a function case -> metrics, got {runner!r}")
+    if not isinstance(executor, concurrent.futures.ThreadPoolExecutor):
+        _check_picklable(runner, cases)
     bar = _ProgressBar(len(cases), label, sys.stderr) if progress else None
-    own = executor is None
-    pool = (
-        concurrent.futures.ProcessPoolExecutor(max_workers or os.cpu_count()) if own else executor
-    )
+    workers = int(max_workers or os.cpu_count() or 1)
     rows: list[dict | None] = [None] * len(cases)
+
+    def record(index: int, row: dict) -> None:
+        rows[index] = row
+        if bar is not None:
+            bar.update(row)
+
     try:
-        futures = {pool.submit(_run_one, runner, i, case): i for i, case in enumerate(cases)}
-        for future in concurrent.futures.as_completed(futures):
-            row = future.result()
-            rows[futures[future]] = row
-            if bar is not None:
-                bar.update(row)
-    finally:
-        if own:
-            pool.shutdown(wait=True, cancel_futures=True)
+        pending = list(range(len(cases)))
+        if executor is not None:
+            pending = _run_on(executor, runner, cases, pending, record, None)
+        while pending:  # the default pool, fresh after every worker death
+            pending = _run_isolating_deaths(runner, cases, pending, record, workers)
+    except (KeyboardInterrupt, Interrupted) as stop:  # Ctrl-C, or SIGTERM made an exception
+        table = SweepTable(rows=tuple(_interrupted_rows(rows, cases)))
+        raise SweepInterrupted(table) from stop
     return SweepTable(rows=tuple(rows))
+
+
+def _check_picklable(runner, cases: list[Case]) -> None:
+    import pickle
+
+    for what, value in [("runner", runner), *((f"case {i}", c) for i, c in enumerate(cases))]:
+        try:
+            pickle.dumps(value)
+        except Exception as exc:  # noqa: BLE001 - any pickling failure means the same
+            raise SettingsError(
+                f"the {what} ({value!r}) cannot be sent to worker processes: "
+                f"{type(exc).__name__}: {exc}; use a top-level function and plain values "
+                "(or a ThreadPoolExecutor)"
+            ) from None
+
+
+def _interrupted_rows(rows: list[dict | None], cases: list[Case]) -> list[dict]:
+    return [
+        row
+        if row is not None
+        else {
+            "index": i,
+            "robot": c.robot,
+            "seed": c.seed,
+            **c.params,
+            "status": "interrupted",
+            "error": "the sweep was interrupted",
+        }  # fmt: skip
+        for i, (row, c) in enumerate(zip(rows, cases, strict=True))
+    ]
+
+
+def _died_row(index: int, case: Case) -> dict:
+    return {
+        "index": index, "robot": case.robot, "seed": case.seed, **case.params,
+        "status": "failed",
+        "error": f"{WORKER_DIED} (BrokenProcessPool: the process ended without a result)",
+    }  # fmt: skip
+
+
+def _run_on(pool, runner, cases, pending, record, started) -> list[int]:
+    """Run ``pending`` on ``pool``; returns the cases lost to a broken pool.
+
+    Without ``started`` (a user's executor, whose running cases are unknown) the lost
+    cases are recorded as failed here and none is returned.
+    """
+    futures = {pool.submit(_run_one, runner, i, cases[i]): i for i in pending}
+    lost = []
+    try:
+        for future in concurrent.futures.as_completed(futures):
+            index = futures[future]
+            try:
+                row = future.result()
+            except concurrent.futures.BrokenExecutor:
+                lost.append(index)
+                continue
+            record(index, row)
+    finally:
+        for future in futures:
+            future.cancel()
+    if lost and started is None:  # a user's executor broke: its running cases are unknown
+        for index in sorted(lost):
+            record(index, _died_row(index, cases[index]))
+        return []
+    return sorted(lost)
+
+
+def _run_isolating_deaths(runner, cases, pending, record, workers) -> list[int]:
+    """One default pool over ``pending``; after a worker death, the cases it lost.
+
+    The cases that had started when the pool broke are each rerun alone on a one-worker
+    pool: the one that kills its worker again is the culprit and fails; the others
+    complete. Cases that had not started are returned, for a fresh pool.
+    """
+    import multiprocessing
+
+    context = multiprocessing.get_context()
+    started = context.SimpleQueue()
+    lost = _with_pool(workers, started, lambda pool: _run_on(pool, runner, cases, pending,
+                                                               record, started))  # fmt: skip
+    if not lost:
+        return []
+    began = set()
+    while not started.empty():
+        began.add(started.get())
+    suspects = [i for i in lost if i in began] or lost[:1]
+    for index in suspects:
+        alone = _with_pool(1, started, lambda pool, index=index: _run_on(
+            pool, runner, cases, [index], record, started))  # fmt: skip
+        if alone:
+            record(index, _died_row(index, cases[index]))
+    return [i for i in lost if i not in suspects]
+
+
+def _with_pool(workers: int, started, work):
+    pool = concurrent.futures.ProcessPoolExecutor(
+        workers, initializer=_init_worker, initargs=(started,)
+    )
+    try:
+        return work(pool)
+    except BaseException:
+        _stop_workers(pool)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _stop_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:
+    """Kill the pool's workers now (an interrupted sweep must not wait for its cases)."""
+    processes = dict(getattr(pool, "_processes", None) or {})
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes.values():
+        with contextlib.suppress(Exception):
+            process.kill()
+    for process in processes.values():
+        with contextlib.suppress(Exception):
+            process.join(5.0)
 
 
 # -- the table -------------------------------------------------------------------------------
