@@ -4,6 +4,21 @@ Commands:
     paper: Reproduce the paper's RR example: every controller, the λ study, figures.
     demo: Track a sum-of-sinusoids joint reference on any arm with the robust controller.
     snapshot: Render a saved result as an animated, self-contained HTML file (meshcat).
+
+Every output is checked before any work (never the input, never anything but a regular
+file, its folder writable), written to a temporary sibling and moved into place; the
+``paper`` folder is built whole beside the old one and swapped in, under a lock (see
+:mod:`lumptrack.sim.io`). Errors are one line, ``lumptrack: error: ...``, never a
+traceback.
+
+Exit codes:
+    0: Success.
+    1: The work failed: a run diverged, a file could not be written or read (disk full,
+        permission denied), the meshcat server failed, memory ran out.
+    2: Misuse: a bad option or setting, an unknown robot, a corrupt or foreign result
+        file, an output refused before any work.
+    128 + N: Ended by signal N, after cleaning up (130 for Ctrl-C/SIGINT, 143 for
+        SIGTERM, 129 for SIGHUP).
 """
 
 from __future__ import annotations
@@ -15,7 +30,21 @@ from pathlib import Path
 
 import numpy as np
 
-from lumptrack.errors import LumptrackError
+from lumptrack._lifetime import Interrupted, raise_on_termination
+from lumptrack.errors import (
+    LumptrackError,
+    ResultFileError,
+    RobotModelError,
+    SettingsError,
+    SimulationDivergedError,
+)
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+"""The work failed (a diverged run, an I/O error, a server that failed, no memory)."""
+EXIT_USAGE = 2
+"""Misuse: bad options or settings, unknown robot, bad result file, refused output."""
+_USAGE_ERRORS = (SettingsError, RobotModelError, ResultFileError)
 
 
 def _progress_bar(label: str):
@@ -23,8 +52,10 @@ def _progress_bar(label: str):
         width = 30
         done = int(round(width * fraction))
         sys.stderr.write(f"\r{label:<24} [{'#' * done}{'.' * (width - done)}] {fraction:4.0%}")
+        _OPEN_LINE[:] = [True]
         if fraction >= 1.0:
             sys.stderr.write("\n")
+            _OPEN_LINE.clear()
         sys.stderr.flush()
 
     return report
@@ -85,7 +116,7 @@ It is made by ``lumptrack.viz`` (meshcat, imported lazily: the core never import
 
 
 def _paper(args: argparse.Namespace) -> int:
-    from lumptrack.sim.io import write_json
+    from lumptrack.sim.io import atomic_folder, check_output_folder, write_json
     from lumptrack.studies.paper import LAMBDAS, reproduce, substep_check
     from lumptrack.studies.plots import save_paper_figures
 
@@ -95,10 +126,11 @@ def _paper(args: argparse.Namespace) -> int:
     def progress(label: str, fraction: float) -> None:
         if open_bar and open_bar[0] != label:
             sys.stderr.write("  (stopped)\n")
+            _OPEN_LINE.clear()
         open_bar[:] = [] if fraction >= 1.0 else [label]
         bars.setdefault(label, _progress_bar(label))(fraction)
 
-    out = Path(args.out)
+    out = check_output_folder(Path(args.out))  # before any work
     print(
         f"lumptrack paper: RR arm, {args.friction} friction, {args.duration:g} s per run, "
         f"results in {out}/",
@@ -113,6 +145,7 @@ def _paper(args: argparse.Namespace) -> int:
     )
     if open_bar:
         sys.stderr.write("  (stopped)\n")
+        _OPEN_LINE.clear()
     metrics = reproduction.metrics()
     if args.check_substeps:
         check = substep_check(
@@ -130,16 +163,18 @@ def _paper(args: argparse.Namespace) -> int:
             "rms_change": check.rms_change,
             "max_change": check.max_change,
         }
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "metrics.json", metrics)
-    for name, result in reproduction.results.items():
-        result.save(out / f"{name}.npz")
-    figures = save_paper_figures(reproduction.results, reproduction.lambda_points or None, out)
-    from lumptrack.viz import write_snapshot
+    with atomic_folder(out) as folder:  # the whole run appears at once, or nothing
+        write_json(folder / "metrics.json", metrics)
+        for name, result in reproduction.results.items():
+            result.save(folder / f"{name}.npz")
+        figures = save_paper_figures(
+            reproduction.results, reproduction.lambda_points or None, folder
+        )
+        from lumptrack.viz import write_snapshot
 
-    snapshot = write_snapshot(
-        reproduction.scenario.robot, reproduction.results["robust"], out / SNAPSHOT_FILE
-    )
+        snapshot = write_snapshot(
+            reproduction.scenario.robot, reproduction.results["robust"], folder / SNAPSHOT_FILE
+        )
     s = metrics["scenario"]
     print(
         f"RR arm, {s['friction']} friction ({s['substeps']} substeps), "
@@ -176,12 +211,14 @@ def _snapshot(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from lumptrack.model.robots import load_robot
+    from lumptrack.sim.io import check_output_file
     from lumptrack.sim.simulate import SimulationResult
     from lumptrack.viz import SnapshotSettings, write_snapshot
 
+    out = Path(args.out) if args.out else Path(args.result).with_suffix(".html")
+    check_output_file(out, inputs=[args.result])  # before any work
     result = SimulationResult.load(args.result)
     robot = load_robot(args.robot or result.robot)
-    out = Path(args.out) if args.out else Path(args.result).with_suffix(".html")
     settings = SnapshotSettings(fps=args.fps, max_frames=args.max_frames, ghost=args.ghost)
     path = write_snapshot(
         robot, result, out, settings=settings, zmq_url=args.zmq_url, timeout=args.timeout
@@ -248,13 +285,58 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``lumptrack`` console script."""
+    """Entry point of the ``lumptrack`` console script; returns the exit code.
+
+    See the module docstring for the exit codes. SIGINT, SIGTERM and SIGHUP end the
+    command cleanly (child processes stopped, partial files removed) with one line.
+    """
     args = build_parser().parse_args(argv)
     try:
-        return args.run(args)
+        with raise_on_termination():
+            return args.run(args)
+    except KeyboardInterrupt:
+        return _stopped("SIGINT", 130)
+    except Interrupted as stop:
+        return _stopped(stop.name, 128 + stop.signum)
+    except _USAGE_ERRORS as exc:
+        return _error(exc, EXIT_USAGE)
+    except SimulationDivergedError as exc:
+        return _error(exc, EXIT_FAILURE)
     except LumptrackError as exc:
-        print(f"lumptrack: error: {exc}", file=sys.stderr)
-        return 2
+        from lumptrack.errors import OutputPathError
+
+        return _error(exc, EXIT_USAGE if isinstance(exc, OutputPathError) else EXIT_FAILURE)
+    except OSError as exc:
+        where = f"'{exc.filename}'" if exc.filename is not None else "a file"
+        reason = exc.strerror or str(exc) or type(exc).__name__
+        return _error(f"cannot access {where}: {reason}", EXIT_FAILURE)
+    except MemoryError as exc:
+        return _error(f"out of memory ({exc or 'no detail'}); try a shorter run", EXIT_FAILURE)
+
+
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())
+
+
+def _error(exc: object, code: int) -> int:
+    lead = "\n" if _line_open() else ""
+    sys.stderr.write(f"{lead}lumptrack: error: {_one_line(exc)}\n")
+    sys.stderr.flush()
+    return code
+
+
+def _stopped(name: str, code: int) -> int:
+    lead = "\n" if _line_open() else ""
+    sys.stderr.write(f"{lead}lumptrack: stopped by {name}; partial outputs were removed\n")
+    sys.stderr.flush()
+    return code
+
+
+def _line_open() -> bool:
+    return bool(_OPEN_LINE)
+
+
+_OPEN_LINE: list[bool] = []  # a progress bar line is drawn and not ended
 
 
 if __name__ == "__main__":  # pragma: no cover

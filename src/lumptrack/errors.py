@@ -67,6 +67,14 @@ class ResultFileError(LumptrackError):
     """A saved result is missing, corrupt or of another format version."""
 
 
+class OutputPathError(LumptrackError):
+    """An output path is refused before any work.
+
+    It is an input, not a regular file, a folder of something else, under a file, not
+    writable, or locked by another run.
+    """
+
+
 class LumptrackWarning(UserWarning):
     """Base class of the warnings lumptrack issues: the run goes on, but look at this."""
 

@@ -59,6 +59,7 @@ from lumptrack.errors import (
     SimulationDivergedError,
 )
 from lumptrack.references.trajectories import Reference
+from lumptrack.sim._memory import check_fits
 from lumptrack.sim._robust_loop import (
     DISTURBANCE_CHUNK,
     DIVERGENCE_SPEED,
@@ -153,51 +154,156 @@ class SimulationResult:
     def load(cls, path: str | os.PathLike[str]) -> SimulationResult:
         """Read a result written by :meth:`save`.
 
+        The headers of every array are read first (a few bytes each): shapes that do not
+        fit together, or a size the file's directory contradicts, are refused before any
+        array is decompressed, so a small hostile file cannot take gigabytes of memory.
+        The metadata is checked field by field.
+
         Raises:
             ResultFileError: Missing, truncated, corrupt, written by another format
-                version, or with arrays whose shapes do not fit together.
+                version, with arrays whose shapes do not fit together, or with metadata
+                of the wrong type (the message names the field).
         """
         path = Path(path)
         if not path.is_file():
             raise ResultFileError(f"result file '{path}' does not exist")
         try:
-            with open(path, "rb") as file, np.load(file, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                arrays = {name: np.array(data[name]) for name in cls._ARRAYS}
+            with zipfile.ZipFile(path) as archive:
+                headers = _npz_headers(archive, path)
+                meta_shape, meta_dtype = headers["meta"][:2]
+                if meta_shape != () or meta_dtype.kind != "U" or meta_dtype.itemsize > META_BYTES:
+                    raise ResultFileError(
+                        f"result file '{path}': meta is {meta_dtype} of shape {meta_shape}, "
+                        "expected one JSON string"
+                    )
+                meta = _check_meta(json.loads(str(_npz_array(archive, "meta"))), path)
+                _check_loaded_shapes(
+                    {}, meta, path, shapes={name: headers[name][:2] for name in cls._ARRAYS}
+                )
+                check_fits(
+                    sum(headers[name][2] for name in cls._ARRAYS),
+                    f"reading result file '{path}'",
+                    "read it on a machine with more memory",
+                    error=ResultFileError,
+                )
+                arrays = {name: _npz_array(archive, name) for name in cls._ARRAYS}
+        except ResultFileError:
+            raise
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
             raise ResultFileError(
                 f"result file '{path}' is corrupt, truncated or not a lumptrack result "
                 f"({type(exc).__name__}: {exc}); re-run the command that made it"
             ) from exc
-        check_version(meta, path)
+        _check_loaded_shapes(arrays, meta, path)
         names = {f.name for f in fields(cls)}
         kwargs = {k: v for k, v in meta.items() if k in names}
-        _check_loaded_shapes(arrays, kwargs, path)
         return cls(**arrays, **kwargs)
 
 
-def _check_loaded_shapes(arrays: dict[str, np.ndarray], meta: dict, path: Path) -> None:
-    """Refuse a result whose arrays do not fit together (a foreign or tampered file)."""
-    t = arrays["t"]
+META_BYTES = 64 * 2**20
+"""Largest metadata string a result file may hold [bytes of its NumPy dtype]."""
+
+
+def _npz_headers(archive: zipfile.ZipFile, path: Path) -> dict[str, tuple]:
+    """``name -> (shape, dtype, data bytes)`` of every ``.npy`` member, from the headers only.
+
+    A member whose uncompressed size in the zip directory differs from its header's
+    shape × item size is refused (a tampered or truncated file).
+    """
+    headers = {}
+    for info in archive.infolist():
+        if not info.filename.endswith(".npy"):
+            continue
+        with archive.open(info) as member:
+            version = np.lib.format.read_magic(member)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(member)
+            elif version == (2, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(member)
+            else:
+                raise ResultFileError(f"result file '{path}': {info.filename} has npy {version}")
+            offset = member.tell()
+        if dtype.hasobject:
+            raise ResultFileError(f"result file '{path}': {info.filename} holds Python objects")
+        nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+        if info.file_size != offset + nbytes:
+            raise ResultFileError(
+                f"result file '{path}': {info.filename} declares shape {shape} of {dtype} "
+                f"({nbytes} bytes) but holds {info.file_size - offset} bytes; the file is "
+                "tampered with or truncated"
+            )
+        headers[info.filename.removesuffix(".npy")] = (tuple(shape), dtype, nbytes)
+    missing = [name for name in ("meta", *SimulationResult._ARRAYS) if name not in headers]
+    if missing:
+        raise ResultFileError(
+            f"result file '{path}' lacks the arrays {missing}: not a lumptrack result"
+        )
+    return headers
+
+
+def _npz_array(archive: zipfile.ZipFile, name: str) -> np.ndarray:
+    with archive.open(f"{name}.npy") as member:
+        return np.lib.format.read_array(member, allow_pickle=False)
+
+
+def _check_meta(meta: object, path: Path) -> dict:
+    """The metadata, field by field: a tampered one is refused naming the field."""
+    if not isinstance(meta, dict):
+        raise ResultFileError(f"result file '{path}': meta is {type(meta).__name__}, not a dict")
+    check_version(meta, path)
+    expected = {"Ts": (int, float), "robot": str, "controller": str, "joint_names": list,
+                "info": dict}  # fmt: skip
+    for key, kind in expected.items():
+        value = meta.get(key)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise ResultFileError(
+                f"result file '{path}': meta field {key!r} is {value!r} "
+                f"({type(value).__name__}); the file is tampered with or foreign"
+            )
+    names = meta["joint_names"]
+    if not all(isinstance(n, str) and n for n in names) or len(set(names)) != len(names):
+        raise ResultFileError(
+            f"result file '{path}': joint_names {names!r} must be distinct non-empty strings"
+        )
+    return meta
+
+
+def _check_loaded_shapes(
+    arrays: dict[str, np.ndarray], meta: dict, path: Path, *, shapes: dict | None = None
+) -> None:
+    """Refuse a result whose arrays do not fit together (a foreign or tampered file).
+
+    With ``shapes`` (``name -> (shape, dtype)`` from the headers) the check runs on the
+    headers, before any array is read.
+    """
+    if shapes is None:
+        shapes = {name: (value.shape, value.dtype) for name, value in arrays.items()}
+    t_shape = shapes["t"][0]
     nv = len(meta.get("joint_names", ()))
     Ts = meta.get("Ts")
-    if not (isinstance(Ts, int | float) and np.isfinite(Ts) and Ts > 0):
+    if not (
+        isinstance(Ts, int | float) and not isinstance(Ts, bool) and np.isfinite(Ts) and Ts > 0
+    ):
         raise ResultFileError(f"result file '{path}' has an invalid period Ts = {Ts!r}")
-    if t.ndim != 1 or nv == 0:
+    if len(t_shape) != 1 or nv == 0:
         raise ResultFileError(
-            f"result file '{path}' has t of shape {t.shape} and {nv} joint names; expected "
+            f"result file '{path}' has t of shape {t_shape} and {nv} joint names; expected "
             "t of shape (N,) and at least one joint"
         )
-    n = t.size
-    nq = arrays["q"].shape[1] if arrays["q"].ndim == 2 else -1
-    for name, value in arrays.items():
+    n = t_shape[0]
+    q_shape = shapes["q"][0]
+    nq = q_shape[1] if len(q_shape) == 2 else -1
+    for name, (shape, dtype) in shapes.items():
+        kind_ok = np.dtype(dtype).kind == "f"
         if name == "t":
+            if not kind_ok:
+                raise ResultFileError(f"result file '{path}': t has dtype {dtype}, not floats")
             continue
         width = nq if name in ("q", "q_ref", "y") else nv
-        if value.shape != (n, width) or value.dtype.kind != "f":
+        if tuple(shape) != (n, width) or not kind_ok:
             raise ResultFileError(
-                f"result file '{path}': array '{name}' has shape {value.shape} and dtype "
-                f"{value.dtype}, expected ({n}, {width}) floats for {n} samples, nq = {nq}, "
+                f"result file '{path}': array '{name}' has shape {tuple(shape)} and dtype "
+                f"{dtype}, expected ({n}, {width}) floats for {n} samples, nq = {nq}, "
                 f"nv = {nv}"
             )
 

@@ -81,28 +81,59 @@ _FIELD_OF_VIEW = math.radians(75.0)  # meshcat's default perspective camera [rad
 # -- server --------------------------------------------------------------------------------
 
 
+LIFETIME_TIES = ("pdeathsig", "pipe")
+"""Ways a started server is tied to the process that started it (both by default):
+``"pdeathsig"``, the kernel's parent-death signal (``prctl(PR_SET_PDEATHSIG)``, Linux; it
+fires when the *thread* that started the server ends, so start it from a thread that
+lives as long as the server), and ``"pipe"``, a watchdog pipe the server reads until the
+parent's end closes. Either alone ends the server when the parent is killed, SIGKILL
+included."""
+
+
 class MeshcatServer:
     """A meshcat zmq/web server in its own process group, stopped with the whole group.
 
     Use it as a context manager, or call :meth:`start` and :meth:`stop` (a notebook that
     keeps the viewer open). :meth:`stop` kills the process group and waits until the
-    process is gone; it is safe to call twice.
+    process is gone; it is safe to call twice. The server dies with the process that
+    started it, even one killed with SIGKILL (see :data:`LIFETIME_TIES`), and listens on
+    the loopback interface only unless ``host`` says otherwise.
 
     Attributes:
         zmq_url: Address clients connect to (``tcp://127.0.0.1:6000``), once started.
         web_url: Page of the live viewer, once started.
     """
 
-    def __init__(self, *, startup_timeout: float = 30.0):
+    def __init__(
+        self,
+        *,
+        startup_timeout: float = 30.0,
+        host: str = "127.0.0.1",
+        lifetime: tuple[str, ...] = LIFETIME_TIES,
+    ):
         """Prepare a server (not started).
 
         Args:
             startup_timeout: Longest wait for the server to print its addresses [s].
+            host: Interface both the zmq socket and the web viewer listen on; default
+                loopback only. ``"0.0.0.0"`` opens the viewer to the network.
+            lifetime: Which of :data:`LIFETIME_TIES` tie the server to this process (at
+                least one).
         """
         if not startup_timeout > 0:
             raise SettingsError(f"startup_timeout must be > 0 s, got {startup_timeout}")
+        lifetime = tuple(lifetime)
+        if not lifetime or set(lifetime) - set(LIFETIME_TIES):
+            raise SettingsError(
+                f"lifetime must be a non-empty subset of {LIFETIME_TIES}, got {lifetime}"
+            )
+        if not isinstance(host, str) or not host or any(c in host for c in " /:"):
+            raise SettingsError(f"host must be an interface address like 127.0.0.1, got {host!r}")
         self._startup_timeout = float(startup_timeout)
+        self._host = host
+        self._lifetime = lifetime
         self._proc: subprocess.Popen | None = None
+        self._watchdog: int | None = None
         self._pending = b""
         self.zmq_url: str | None = None
         self.web_url: str | None = None
@@ -117,15 +148,32 @@ class MeshcatServer:
         if self._proc is not None:
             raise VisualizationError("this MeshcatServer is already started")
         env = dict(os.environ, **{OWNER_ENV: str(os.getpid())})
-        self._proc = subprocess.Popen(
-            [sys.executable, "-u", "-m", "meshcat.servers.zmqserver"],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            bufsize=0,
-            env=env,
-            start_new_session=True,  # its own process group, killed as a whole in stop()
-        )
+        command = [sys.executable, "-u", "-m", "lumptrack.viz._meshcat_server"]
+        command += ["--host", self._host, "--parent", str(os.getpid())]
+        pass_fds: tuple[int, ...] = ()
+        if "pdeathsig" in self._lifetime:
+            command.append("--pdeathsig")
+        if "pipe" in self._lifetime:
+            read_end, self._watchdog = os.pipe()  # both ends non-inheritable
+            command += ["--watchdog-fd", str(read_end)]
+            pass_fds = (read_end,)
+        try:
+            self._proc = subprocess.Popen(
+                command,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                bufsize=0,
+                env=env,
+                pass_fds=pass_fds,
+                start_new_session=True,  # its own process group, killed as a whole in stop()
+            )
+        except BaseException:
+            self._close_watchdog()
+            raise
+        finally:
+            for fd in pass_fds:
+                os.close(fd)  # only the server holds the read end
         try:
             self.zmq_url = self._read_address("zmq_url=")
             self.web_url = self._read_address("web_url=")
@@ -133,6 +181,11 @@ class MeshcatServer:
             self.stop()
             raise
         return self
+
+    def _close_watchdog(self) -> None:
+        fd, self._watchdog = self._watchdog, None
+        if fd is not None:
+            os.close(fd)
 
     def _read_address(self, prefix: str) -> str:
         """The rest of the first line of the server's output that starts with ``prefix``."""
@@ -167,10 +220,14 @@ class MeshcatServer:
         """Kill the server's process group and wait until the server process is gone."""
         proc, self._proc = self._proc, None
         if proc is None:
+            self._close_watchdog()
             return
-        kill_process_group(proc)
-        if proc.stdout is not None:
-            proc.stdout.close()
+        try:
+            kill_process_group(proc)
+        finally:
+            self._close_watchdog()
+            if proc.stdout is not None:
+                proc.stdout.close()
 
     def __enter__(self) -> MeshcatServer:
         return self.start()
@@ -293,6 +350,16 @@ def _frames(result: SimulationResult, settings: SnapshotSettings) -> AnimationFr
 
 
 def _check_result(robot: Robot, result: SimulationResult) -> None:
+    names = list(result.joint_names or ())
+    if names and names != list(robot.joint_names):
+        differ = [
+            f"{a!r} ≠ {b!r}" for a, b in zip(names, robot.joint_names, strict=False) if a != b
+        ]
+        raise VisualizationError(
+            f"the result's joints {names} are not those of robot '{robot.name}' "
+            f"{list(robot.joint_names)} ({', '.join(differ) or 'another count'}): a result "
+            f"of another robot ('{result.robot}'); draw it on that robot"
+        )
     t = np.asarray(result.t)
     if t.ndim != 1 or t.size < 2:
         raise VisualizationError(f"a snapshot needs at least 2 samples, the result has {t.size}")

@@ -1,0 +1,58 @@
+"""The meshcat server process started by :class:`lumptrack.viz.meshcat.MeshcatServer`.
+
+``python -m lumptrack.viz._meshcat_server [--host H] [--pdeathsig] [--watchdog-fd FD]``
+runs meshcat's zmq/web bridge with both its zmq socket and its web server bound to
+``H`` (default ``127.0.0.1``: meshcat's own web server listens on every interface), and
+ties its life to the starting process (see :mod:`lumptrack._lifetime`):
+
+- ``--pdeathsig``: the kernel sends SIGTERM when the parent dies;
+- ``--watchdog-fd FD``: the process exits when the pipe ``FD`` (whose write end only the
+  parent holds) reaches end-of-file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import signal
+import sys
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m lumptrack.viz._meshcat_server")
+    parser.add_argument("--host", default="127.0.0.1")
+    parser.add_argument("--pdeathsig", action="store_true")
+    parser.add_argument("--parent", type=int, default=None)
+    parser.add_argument("--watchdog-fd", type=int, default=None)
+    args = parser.parse_args(argv)
+
+    from lumptrack._lifetime import die_with_parent, watch_parent_pipe
+
+    if args.pdeathsig:
+        die_with_parent(signal.SIGTERM, parent=args.parent)
+    if args.watchdog_fd is not None:
+        watch_parent_pipe(args.watchdog_fd)
+    signal.signal(signal.SIGTERM, lambda *_: os._exit(0))
+    signal.signal(signal.SIGHUP, lambda *_: os._exit(0))
+
+    from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+    class Bridge(ZMQWebSocketBridge):
+        def make_app(self):
+            app = super().make_app()
+            app.listen = functools.partial(type(app).listen, app, address=args.host)
+            return app
+
+    bridge = Bridge(host=args.host)
+    print(f"zmq_url={bridge.zmq_url}", flush=True)
+    print(f"web_url={bridge.web_url}", flush=True)
+    try:
+        bridge.run()
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
