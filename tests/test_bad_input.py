@@ -639,8 +639,10 @@ def test_divergence_without_a_cheap_cause_says_so():
         r.model, r.home(), r.joint_names, A_e=Minv, lam=np.full(2, 400.0), Ts=1e-3,
         K1=np.full(2, 100.0), K2=np.full(2, 20.0), kappa=(3.0, 3.0, 1.0),
     )  # fmt: skip
-    assert len(causes) == 1 and causes[0].startswith("neither cheap check flags a cause")
-    assert "K1, K2" in causes[0]
+    assert len(causes) == 1 and causes[0].startswith(
+        "no check found a cause (ran: λ limit, A_e signs and definiteness, gain ratio M⁻¹A_e⁻¹;"
+    )
+    assert "not run: disturbance (no disturbance given)" in causes[0] and "K1, K2" in causes[0]
 
 
 # -- results on disk -----------------------------------------------------------------------

@@ -1,34 +1,42 @@
-r"""Cheap checks that name the likely cause of a diverged closed-loop run.
+r"""Cheap checks that name the likely cause of a diverged closed-loop run, by evidence.
 
-When a run blows up the simulator knows the last finite state, the true model in force
-and the controller's settings. Two checks cost almost nothing there (DESIGN.md §3, §6):
+When a run blows up the simulator knows the last finite state, the true model in force,
+the disturbance it applied, the dropouts it held and the controller's settings. The checks
+run in this order, each named in its sentence, and a cause is reported only by a check
+that ran and found it:
 
-- the *gain ratio* :math:`G = M^{-1}(q)\,A_e^{-1}` with the **true** inertia at the last
-  finite state. The estimator closes a loop through G; for one joint the sampled loop
-  (ω_c = 40 rad/s, λ = 500 rad/s, Ts = 1 ms) is stable for roughly
-  :data:`GAIN_RATIO_WINDOW` = 0.1 < g < 3 (DESIGN.md §3). An eigenvalue above the window
-  means A_e is too small for the real robot (the usual cause of a fast blow-up), below
-  it A_e is far too large (a sluggish, drifting loop). This is a frozen,
-  one-configuration version of the A_e certificate of ``lumptrack.control.tuning``;
-- the *sampling ratio* λ·Ts per joint against the largest stable λ of the frozen sampled
-  per-joint loop with the controller's own gains (:func:`lumptrack.control.tuning.lambda_limit`);
-  without the gains, against :data:`LAMBDA_TS_LIMIT`.
-
-With the controller's gains known, the window of the gain ratio is that of the frozen
-sampled loop with those gains (:func:`lumptrack.control.tuning.gain_window`) instead of the
-generic one.
+1. *disturbance*: a non-finite τ_d near the failure (the plant was fed NaN or inf);
+2. *λ limit*: λ against the largest stable λ of the frozen sampled per-joint loop with
+   the controller's own gains (:func:`lumptrack.control.tuning.lambda_limit`); tracking
+   gains with no stable λ at all at this Ts; without the gains, λ·Ts against
+   :data:`LAMBDA_TS_LIMIT`;
+3. *dropouts*: joints whose measurement was held (non-finite samples) often;
+4. *A_e signs and definiteness*: A_e must estimate M⁻¹, which is symmetric positive
+   definite; a negative diagonal entry or an indefinite symmetric part is named as such;
+5. *gain ratio*: the eigenvalues g of :math:`G = M^{-1}(q)\,A_e^{-1}` with the **true**
+   inertia at the last finite state, against the stable window of the sampled loop with
+   these gains (:func:`lumptrack.control.tuning.gain_window`), or the generic
+   :data:`GAIN_RATIO_WINDOW` without them. Above the window A_e is too small for the real
+   robot; below, far too large. The test is skipped, and says so, when the window is
+   empty (λ beyond its limit: no g is stable);
+6. *RK4 step*: the plant's substep h against the stiffest friction slope seen through
+   the lightest inertia, k = max eig(M⁻¹ ∂B/∂q̇); classic RK4 is unstable on a decaying
+   mode when h·k > :data:`RK4_STABILITY_LIMIT`.
 
 Measured on the RR arm (ω_c = 10 rad/s, Ts = 1 ms, 1 s runs; ``diag M⁻¹(home)`` has
 g = 0.30 and 1.70 at home): A_e three times too small (largest g = 5.1) still tracks to
 0.7 mrad at λ = 300 rad/s; five times (8.5) survives with errors near 1 rad for
 λ·Ts = 0.3 to 1 but diverges within 30 ms at λ·Ts = 2; eight times (13.6) diverges at
 every λ tried. The window is therefore a conservative indicator at lower bandwidths.
-With the nominal diagonal A_e alone, λ·Ts up to 3 stayed stable.
 
-Neither check is a proof; both are stated with their numbers so the user can act.
+No check is a proof; each is stated with its numbers so the user can act. The checks
+are guarded against overflow (λ = 1e200, Ts = 1e300): a check that cannot be evaluated
+is reported as not run.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -37,10 +45,19 @@ from lumptrack.control.tuning import gain_window, lambda_limit
 from lumptrack.errors import SettingsError
 
 GAIN_RATIO_WINDOW = (0.1, 3.0)
-"""Eigenvalues g of M⁻¹(q) A_e⁻¹ inside which the sampled loop is expected stable."""
+"""Eigenvalues g of M⁻¹(q) A_e⁻¹ inside which the sampled loop is expected stable
+(ω_c = 40 rad/s, λ = 500 rad/s, Ts = 1 ms, one joint), used without the gains."""
 
 LAMBDA_TS_LIMIT = 1.0
 """λ·Ts above which the sampled loop's tolerance of A_e errors shrinks quickly."""
+
+RK4_STABILITY_LIMIT = 2.785
+"""h·k beyond which classic RK4 amplifies the mode ẋ = −k x (its real stability bound)."""
+
+DROPOUT_SHARE = 0.01
+"""Share of samples with a held measurement on a joint above which dropouts are named."""
+
+_CHECK_ERRORS = (ArithmeticError, ValueError, np.linalg.LinAlgError, SettingsError)
 
 
 def gain_ratio_eigenvalues(model: pin.Model, q: np.ndarray, A_e: np.ndarray) -> np.ndarray:
@@ -54,13 +71,16 @@ def gain_ratio_eigenvalues(model: pin.Model, q: np.ndarray, A_e: np.ndarray) -> 
     Returns:
         Eigenvalues, shape ``(nv,)``; real and positive for a positive diagonal A_e.
     """
-    data = model.createData()
-    M = pin.crba(model, data, q)
-    M = np.triu(M) + np.triu(M, 1).T
+    M = _inertia(model, q)
     G = np.linalg.solve(M, np.linalg.inv(A_e))
     eig = np.linalg.eigvals(G)
     eig = np.real_if_close(eig, tol=1e6)
     return eig[np.argsort(np.real(eig))]
+
+
+def _inertia(model: pin.Model, q: np.ndarray) -> np.ndarray:
+    M = pin.crba(model, model.createData(), q)
+    return np.triu(M) + np.triu(M, 1).T
 
 
 def divergence_causes(
@@ -75,13 +95,12 @@ def divergence_causes(
     K2: np.ndarray | None = None,
     kappa: tuple[float, float, float] | None = None,
     hold: str = "linear",
+    disturbance: tuple[np.ndarray, np.ndarray] | None = None,
+    dropouts: tuple[np.ndarray, int] | None = None,
+    friction_slope: np.ndarray | None = None,
+    substep: float | None = None,
 ) -> tuple[str, ...]:
-    """Likely causes of a divergence from the cheap checks, most likely first.
-
-    With the controller's gains (λ, K1, K2, κ, Ts) the window of the gain ratio is the
-    stable window of the frozen sampled per-joint loop for *those* gains, and λ is compared
-    with that loop's largest stable λ (:mod:`lumptrack.control.tuning`); without them the generic
-    :data:`GAIN_RATIO_WINDOW` and :data:`LAMBDA_TS_LIMIT` stand in.
+    """Likely causes of a divergence, most likely first, by the checks of the module.
 
     Args:
         model: True model in force at the failure.
@@ -94,84 +113,227 @@ def divergence_causes(
         K2: Velocity gains [1/s], ``(nv,)``.
         kappa: Estimator polynomial (κ1, κ2, κ3).
         hold: The estimator's measurement hold.
+        disturbance: ``(times [s] (N,), τ_d [N·m] (N, nv))`` near the failure.
+        dropouts: ``(held samples per joint (nv,), samples run)``.
+        friction_slope: Largest ∂B/∂q̇ per joint [N·m·s/rad], ``(nv,)``.
+        substep: The plant's RK4 step h [s].
 
     Returns:
-        One sentence per cause found; a single fallback sentence when no check flags.
+        One sentence per cause found; when no check flags, one sentence naming the
+        checks that ran and those that could not.
     """
-    windows, limits = _sampled_windows(lam, Ts, K1, K2, kappa, hold)
-    if windows is not None:
-        K1, K2 = np.asarray(K1, dtype=float), np.asarray(K2, dtype=float)
-    if windows is not None and np.all(limits > 0):
-        lo, hi = float(np.max(windows[:, 0])), float(np.min(windows[:, 1]))
-        source = "the stable window of the sampled per-joint loop with these gains"
-    else:
-        lo, hi = GAIN_RATIO_WINDOW
-        source = "the typical window of DESIGN.md §3"
-    causes = []
-    if A_e is not None and np.all(np.isfinite(q)):
-        g = gain_ratio_eigenvalues(model, q, A_e)
-        if np.any(np.iscomplex(g)) or np.any(np.real(g) > hi) or np.any(np.real(g) < lo):
-            side = (
-                "A_e is too small for the real robot"
-                if np.max(np.real(g)) > hi
-                else "A_e is far too large or of the wrong sign"
-            )
-            causes.append(
-                f"A_e certificate violated: the eigenvalues of M⁻¹(q)A_e⁻¹ at the last finite "
-                f"state are {_fmt(g)}, outside {lo:.3g} < g < {hi:.3g} ({source}; {side}); "
-                "bring A_e closer to M⁻¹ of the real robot (e.g. nominal_diagonal_A_e of a "
-                "heavier model) and check it with lumptrack.control.tuning.certify_A_e"
-            )
-    if lam is not None and Ts is not None:
-        lam = np.asarray(lam, dtype=float)
-        if limits is not None and np.any(limits == 0.0):
-            worst = int(np.argmin(limits))
-            causes.insert(
-                0,
-                f"tracking gains K1 = {K1[worst]:.4g}, K2 = {K2[worst]:.4g} on joint "
-                f"'{joint_names[worst]}' are too high for Ts = {Ts:g} s: its sampled loop is "
-                "unstable for every λ; lower the bandwidth ω_c or the period",
-            )
-        elif limits is not None:
-            over = lam / limits
-            worst = int(np.argmax(over))
-            if over[worst] >= 1.0:
-                causes.append(
-                    f"λ = {lam[worst]:.4g} rad/s (λ·Ts = {lam[worst] * Ts:.3g}) on joint "
-                    f"'{joint_names[worst]}' is beyond the largest stable λ of its sampled "
-                    f"loop, {limits[worst]:.4g} rad/s: lower λ or the period Ts"
-                )
-        elif lam.max() * Ts > LAMBDA_TS_LIMIT:
-            worst = int(np.argmax(lam))
-            causes.append(
-                f"λ·Ts = {lam[worst] * Ts:.3g} on joint '{joint_names[worst]}' is above "
-                f"{LAMBDA_TS_LIMIT:g}, where the sampled loop tolerates little error in A_e: "
-                f"lower λ below {LAMBDA_TS_LIMIT / Ts:.4g} rad/s or the period Ts"
-            )
+    causes: list[str] = []
+    ran: list[str] = []
+    skipped: list[str] = []
+
+    def attempt(name: str, check) -> None:
+        try:
+            with np.errstate(all="ignore"):
+                found = check()
+        except _CHECK_ERRORS as exc:
+            skipped.append(f"{name} (could not be evaluated: {type(exc).__name__})")
+            return
+        if isinstance(found, str) and found.startswith("skip:"):
+            skipped.append(f"{name} ({found[5:].strip()})")
+            return
+        ran.append(name)
+        if found:
+            causes.append(found)
+
+    q_ok = q is not None and bool(np.all(np.isfinite(q)))
+    # 1. the disturbance fed to the plant
+    attempt("disturbance", lambda: _disturbance_cause(disturbance, joint_names))
+    # 2. λ against the sampled limit, and gains with no stable λ
+    limits: list[np.ndarray | None] = [None]
+    attempt("λ limit", lambda: _lambda_cause(lam, Ts, K1, K2, kappa, hold, joint_names, limits))
+    # 3. held measurements
+    attempt("dropouts", lambda: _dropout_cause(dropouts, joint_names))
+    # 4. A_e signs and definiteness
+    attempt("A_e signs and definiteness", lambda: _definiteness_cause(A_e, joint_names))
+    # 5. gain ratio, in the window of the sampled loop (skipped when it is empty)
+    attempt(
+        "gain ratio M⁻¹A_e⁻¹",
+        lambda: _gain_ratio_cause(
+            model, q if q_ok else None, A_e, lam, Ts, K1, K2, kappa, hold, limits[0]
+        ),  # fmt: skip
+    )
+    # 6. RK4 step against the stiffest friction through the lightest inertia
+    attempt(
+        "RK4 step",
+        lambda: _rk4_cause(model, q if q_ok else None, friction_slope, substep, joint_names),
+    )
     if not causes:
+        could_not = f"; not run: {', '.join(skipped)}" if skipped else ""
         causes.append(
-            f"neither cheap check flags a cause (gain ratio inside {lo:.3g} < g < {hi:.3g}, "
-            "λ within the sampled limit): suspect tracking gains K1, K2 too high for Ts, "
-            "torque saturation, or a true plant far from the model the gains were chosen for"
+            f"no check found a cause (ran: {', '.join(ran) or 'none'}{could_not}): suspect "
+            "tracking gains K1, K2 too high for Ts, torque saturation, or a true plant far "
+            "from the model the gains were chosen for"
         )
     return tuple(causes)
 
 
-def _sampled_windows(lam, Ts, K1, K2, kappa, hold):
-    """Per-joint stable windows ``(nv, 2)`` and λ limits ``(nv,)``, or ``(None, None)``."""
-    if lam is None or Ts is None or K1 is None or K2 is None or kappa is None:
-        return None, None
+def _disturbance_cause(disturbance, joint_names) -> str | None:
+    if disturbance is None:
+        return "skip: no disturbance given"
+    times, values = (np.asarray(x, dtype=float) for x in disturbance)
+    bad = ~np.isfinite(values)
+    if not np.any(bad):
+        return None
+    k, j = np.argwhere(bad)[0]
+    return (
+        f"the disturbance is not finite: τ_d = {values[k, j]} on joint '{joint_names[j]}' at "
+        f"t = {times[k]:.4f} s; fix the disturbance model (a NaN or inf torque poisons the "
+        "state whatever the controller does)"
+    )
 
-    lam, K1, K2 = (np.asarray(x, dtype=float) for x in (lam, K1, K2))
-    windows, limits = [], []
+
+def _lambda_cause(lam, Ts, K1, K2, kappa, hold, joint_names, limits_out) -> str | None:
+    if lam is None or Ts is None:
+        return "skip: the controller has no estimator λ or period"
+    lam = np.asarray(lam, dtype=float)
+    Ts = float(Ts)
+    if K1 is None or K2 is None or kappa is None:
+        product = lam * Ts
+        worst = int(np.argmax(product))
+        if not product[worst] > LAMBDA_TS_LIMIT:
+            return None
+        return (
+            f"λ limit: λ·Ts = {product[worst]:.3g} on joint '{joint_names[worst]}' is above "
+            f"{LAMBDA_TS_LIMIT:g}, where the sampled loop tolerates little error in A_e: lower "
+            f"λ below {LAMBDA_TS_LIMIT / Ts:.4g} rad/s or the period Ts"
+        )
+    K1, K2 = np.asarray(K1, dtype=float), np.asarray(K2, dtype=float)
+    limits = np.empty(lam.size)
     for k in range(lam.size):
-        window = gain_window(lam[k], K1[k], K2[k], Ts, kappa=kappa, hold=hold)
-        windows.append((0.0, 0.0) if np.isnan(window[0]) else window)  # unstable even at g=1
         try:
-            limits.append(lambda_limit(Ts, K1=K1[k], K2=K2[k], kappa=kappa, hold=hold))
+            limits[k] = lambda_limit(Ts, K1=K1[k], K2=K2[k], kappa=kappa, hold=hold)
         except SettingsError:  # the PD loop is unstable whatever λ
-            limits.append(0.0)
-    return np.array(windows), np.array(limits)
+            limits[k] = 0.0
+    limits_out[0] = limits
+    if np.any(limits == 0.0):
+        worst = int(np.argmin(limits))
+        return (
+            f"tracking gains K1 = {K1[worst]:.4g}, K2 = {K2[worst]:.4g} on joint "
+            f"'{joint_names[worst]}' are too high for Ts = {Ts:g} s: its sampled loop is "
+            "unstable for every λ; lower the bandwidth ω_c or the period"
+        )
+    over = lam / limits
+    worst = int(np.argmax(over))
+    if not over[worst] >= 1.0:
+        return None
+    return (
+        f"λ limit: λ = {lam[worst]:.4g} rad/s (λ·Ts = {lam[worst] * Ts:.3g}) on joint "
+        f"'{joint_names[worst]}' is beyond the largest stable λ of its sampled loop, "
+        f"{limits[worst]:.4g} rad/s: lower λ below it, or the period Ts"
+    )
+
+
+def _dropout_cause(dropouts, joint_names) -> str | None:
+    if dropouts is None:
+        return "skip: no sensor dropout count"
+    held, samples = dropouts
+    held = np.asarray(held, dtype=int)
+    if samples <= 0:
+        return None
+    share = held / samples
+    flagged = [j for j in range(held.size) if share[j] >= DROPOUT_SHARE]
+    if not flagged:
+        return None
+    parts = ", ".join(
+        f"'{joint_names[j]}' {held[j]} of {samples} ({share[j]:.0%})" for j in flagged
+    )
+    return (
+        f"sensor dropouts: the measurement was held on joints {parts}; the controller "
+        "acted on stale positions: fix the sensor, or lower the gains for a sparse one"
+    )
+
+
+def _definiteness_cause(A_e, joint_names) -> str | None:
+    if A_e is None:
+        return "skip: the controller has no A_e"
+    A = np.asarray(A_e, dtype=float)
+    diagonal = np.diag(A)
+    negative = [joint_names[j] for j in range(diagonal.size) if not diagonal[j] > 0]
+    eig = np.linalg.eigvalsh(0.5 * (A + A.T))
+    if not negative and eig[0] > 0:
+        return None
+    if negative:
+        what = f"its diagonal is not positive on joints {negative} ({_fmt(diagonal)})"
+    else:
+        what = f"its symmetric part is indefinite (eigenvalues {_fmt(eig)})"
+    return (
+        f"A_e signs: {what}; A_e estimates M⁻¹, which is symmetric positive definite: flip "
+        "the sign or use nominal_diagonal_A_e"
+    )
+
+
+def _gain_ratio_cause(model, q, A_e, lam, Ts, K1, K2, kappa, hold, limits) -> str | None:
+    if A_e is None:
+        return "skip: the controller has no A_e"
+    if q is None:
+        return "skip: no finite configuration"
+    have_gains = not (lam is None or Ts is None or K1 is None or K2 is None or kappa is None)
+    if have_gains:
+        lam_ = np.asarray(lam, dtype=float)
+        if limits is not None and np.any(lam_ >= limits):
+            return "skip: λ beyond its limit leaves no stable window"
+        windows = []
+        for k in range(lam_.size):
+            window = gain_window(lam_[k], K1[k], K2[k], float(Ts), kappa=kappa, hold=hold)
+            if math.isnan(window[0]):
+                return "skip: the sampled loop is unstable even at g = 1, no stable window"
+            windows.append(window)
+        windows = np.array(windows)
+        lo, hi = float(np.max(windows[:, 0])), float(np.min(windows[:, 1]))
+        if not lo < hi:
+            return "skip: the stable windows of the joints do not overlap"
+        source = "the stable window of the sampled per-joint loop with these gains"
+    else:
+        lo, hi = GAIN_RATIO_WINDOW
+        source = "a typical window; give the controller's gains for its own"
+    g = gain_ratio_eigenvalues(model, q, A_e)
+    real = np.real(g)
+    if not (np.any(np.iscomplex(g)) or np.any(real > hi) or np.any(real < lo)):
+        return None
+    if np.any(np.iscomplex(g)) or np.any(real <= 0):
+        side = "A_e is of the wrong sign or shape for the real robot"
+    elif np.max(real) > hi:
+        side = "A_e is too small for the real robot"
+    else:
+        side = "A_e is far too large for the real robot"
+    return (
+        f"A_e certificate violated: the eigenvalues of M⁻¹(q)A_e⁻¹ at the last finite state "
+        f"are {_fmt(g)}, outside {lo:.3g} < g < {hi:.3g} ({source}; {side}); bring A_e "
+        "closer to M⁻¹ of the real robot (e.g. nominal_diagonal_A_e of a heavier model) and "
+        "check it with lumptrack.control.tuning.certify_A_e"
+    )
+
+
+def _rk4_cause(model, q, slope, h, joint_names) -> str | None:
+    if slope is None or h is None:
+        return "skip: no friction slope or RK4 step given"
+    if q is None:
+        return "skip: no finite configuration"
+    slope = np.abs(np.asarray(slope, dtype=float))
+    if not np.any(slope > 0):
+        return None
+    Minv = np.linalg.inv(_inertia(model, q))
+    root = np.sqrt(slope)
+    k = float(np.max(np.linalg.eigvalsh(root[:, None] * Minv * root[None, :])))
+    if not h * k > RK4_STABILITY_LIMIT:
+        return None
+    stiff = int(np.argmax(slope))
+    light = int(np.argmax(np.diag(Minv)))
+    needed = h * k / (0.5 * RK4_STABILITY_LIMIT)
+    needed = f"{math.ceil(needed)}" if needed < 1e6 else f"{needed:.3g}"
+    return (
+        f"RK4 step too long: h = {h:.3g} s against the fastest friction mode k = "
+        f"max eig(M⁻¹ ∂B/∂q̇) = {k:.4g} 1/s gives h·k = {h * k:.3g} > "
+        f"{RK4_STABILITY_LIMIT:g}, where RK4 is unstable (stiffest friction slope "
+        f"{slope[stiff]:.4g} N·m·s/rad on joint '{joint_names[stiff]}', lightest joint "
+        f"'{joint_names[light]}' with M⁻¹ = {Minv[light, light]:.4g}); use about {needed}× "
+        "the plant's substeps, or a smoother friction"
+    )
 
 
 def _fmt(values: np.ndarray) -> str:

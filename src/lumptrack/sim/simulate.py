@@ -68,7 +68,7 @@ from lumptrack.sim._robust_loop import (
 )
 from lumptrack.sim.diagnosis import divergence_causes
 from lumptrack.sim.io import FORMAT_VERSION, atomic_write, check_version
-from lumptrack.sim.plant import Plant
+from lumptrack.sim.plant import Plant, stage_times
 from lumptrack.sim.sensors import IdealSensor, Sensor
 
 REFERENCE_JUMP_POSITION = 0.2
@@ -425,7 +425,8 @@ def _robust_run(plant, controller, t, Ts, references, q, v, progress):
     except Diverged as bad:
         what = "the controller's torque command" if bad.what == "command" else "the joint velocity"
         _diverged(plant, controller, bad.time, bad.q_last, bad.values, what,
-                  model_time=bad.model_time)  # fmt: skip
+                  model_time=bad.model_time, Ts=Ts,
+                  dropouts=(np.zeros(plant.nv, dtype=int), 1 + round(bad.time / Ts)))  # fmt: skip
     estimates, positions = records.estimator
     controller.load_state(estimates, positions, records.command[-1])
     info = {"dropouts": 0, "dropouts_per_joint": [0] * plant.nv, "startup_samples": 0}
@@ -500,9 +501,12 @@ def _general_loop(plant, controller, sensor, t, Ts, references, q, v, progress):
             tk, q, v, CMD[k], Ts, disturbance[k % DISTURBANCE_CHUNK],
             (Q[k + 1], V[k + 1], QDD[k]), applied, DIVERGENCE_SPEED,
         ):  # fmt: skip
+            held = (dropouts_per_joint, k + 1)
             if not kernels.all_finite(CMD[k]):
-                _diverged(plant, controller, tk, q, command, "the controller's torque command")
-            _diverged(plant, controller, tk + Ts, q, V[k + 1], "the joint velocity", model_time=tk)
+                _diverged(plant, controller, tk, q, command, "the controller's torque command",
+                          Ts=Ts, dropouts=held)  # fmt: skip
+            _diverged(plant, controller, tk + Ts, q, V[k + 1], "the joint velocity",
+                      model_time=tk, Ts=Ts, dropouts=held)  # fmt: skip
         if progress is not None and k % report_every == 0:
             progress(k / n)
     if not started:
@@ -594,7 +598,16 @@ def _warn_if_reference_jumps(robot, plant, q, q_r0) -> None:
 
 
 def _diverged(
-    plant, controller, time: float, q_last, values: np.ndarray, what: str, *, model_time=None
+    plant,
+    controller,
+    time: float,
+    q_last,
+    values: np.ndarray,
+    what: str,
+    *,
+    model_time=None,
+    Ts: float,
+    dropouts=None,
 ) -> None:
     robot = plant.robot
     bad = ~np.isfinite(values) | (np.abs(np.nan_to_num(values, nan=np.inf)) >= DIVERGENCE_SPEED)
@@ -602,6 +615,10 @@ def _diverged(
     joint = robot.joint_names[index] if index < robot.nv else None
     estimator = getattr(controller, "estimator", None)
     gains = getattr(estimator, "gains", None)
+    start = time if model_time is None else model_time
+    recent = np.arange(max(0, round(start / Ts) - 4), round(start / Ts) + 1) * Ts
+    stages = stage_times(recent, Ts / plant.substeps, plant.substeps).reshape(-1)
+    slope = np.abs(plant.friction.slope(np.zeros(plant.nv)))  # the tanh terms peak at rest
     causes = divergence_causes(
         plant.model_at(time if model_time is None else model_time),
         q_last,
@@ -613,6 +630,10 @@ def _diverged(
         K2=getattr(controller, "K2", None),
         kappa=None if gains is None else tuple(gains.kappa),
         hold=getattr(estimator, "hold", "linear"),
+        disturbance=(stages, np.asarray(plant.disturbance.torque(stages), dtype=float)),
+        dropouts=dropouts,
+        friction_slope=slope,
+        substep=Ts / plant.substeps,
     )
     raise SimulationDivergedError(
         f"simulation diverged at t = {time:.4f} s: {what} of joint '{joint}' is "
