@@ -23,6 +23,8 @@ that ran and found it:
    the lightest inertia, k = max eig(M⁻¹ ∂B/∂q̇); classic RK4 is unstable on a decaying
    mode when h·k > :data:`RK4_STABILITY_LIMIT`.
 
+The sampled loop behind checks 2 and 5 is described in ``docs/theory/sampled-loop.md``.
+
 Measured on the RR arm (ω_c = 10 rad/s, Ts = 1 ms, 1 s runs; ``diag M⁻¹(home)`` has
 g = 0.30 and 1.70 at home): A_e three times too small (largest g = 5.1) still tracks to
 0.7 mrad at λ = 300 rad/s; five times (8.5) survives with errors near 1 rad for

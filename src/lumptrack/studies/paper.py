@@ -1,7 +1,7 @@
 r"""The paper's RR example (Section 4) as one experiment: scenario, baselines, λ study.
 
 :func:`paper_scenario` builds the experiment; every default below is our choice where
-the paper prints nothing, and the reason is given with it (DESIGN.md §6):
+the paper prints nothing, and the reason is given with it (``docs/theory/paper-readings.md``):
 
 - *Robot*: the generated RR URDF (``load_robot("rr")``), the paper's parameters. The
   controller is told nothing else about it except A_e.
@@ -9,14 +9,11 @@ the paper prints nothing, and the reason is given with it (DESIGN.md §6):
   reading ``tanh(ω q̇)`` by default, the *sharp* reading ``tanh(q̇/ω)`` on request, and
   the 8 / 7 N·m sinusoidal disturbances at 1 rad/s. These are large for this arm: with
   P2 ≈ 0.011 kg·m², η on joint 2 is several hundred rad/s².
-- *Substeps* of the plant's RK4 per period: 1 for the literal friction (over a 10 s run
-  the RMS and max workspace errors change by 1.2e-11 relative from 1 to 2 substeps: the
-  torque is held, the friction smooth, and RK4 at 1 ms is far below the arm's time
-  scales) and 12 for the
-  sharp one, whose slope ∂B/∂q̇ ≈ 10³ N·m·s/rad on joint 2 makes it stiff at velocity
-  reversals: over a 10 s run, doubling 12 → 24 changes the RMS workspace error by 0.24 %
-  and its max by 0.43 % (8 → 16: 0.36 % and 1.1 %; 2 → 4: 3 % on the RMS;
-  :func:`substep_check` measures it).
+- *Substeps* of the plant's RK4 per period: 1 for the literal friction (the torque is
+  held, the friction smooth, and RK4 at 1 ms is far below the arm's time scales) and 12
+  for the sharp one, whose slope ∂B/∂q̇ ≈ 10³ N·m·s/rad on joint 2 makes it stiff at
+  velocity reversals. :func:`substep_check` (``lumptrack paper --check-substeps``)
+  measures how much doubling them moves the result.
 - *Reference*: :class:`~lumptrack.references.rr_reference.RRDuffingReference` with
   c = (0.30, 0.25) m, S = 0.08 m, elbow up.
 - *Initial state*: 0.05 rad above and 0.05 rad below the reference on joints 1 and 2,
@@ -26,11 +23,10 @@ the paper prints nothing, and the reason is given with it (DESIGN.md §6):
   94.7) 1/(kg·m²)): positive and sign-consistent, no other model knowledge.
 - *Tracking gains*: ω_c = 40 rad/s (K1 = 1600 1/s², K2 = 80 1/s): the error falls as
   1/ω_c², and 40 rad/s is still 25 times below the sampling rate.
-- *Estimator*: λ = 1000 rad/s, κ = (3, 3, 1) (triple pole at −λ). The error falls as
-  1/λ (≥ 1.5× per doubling) up to λ ≈ 4000 rad/s, then flattens at the sampling floor;
-  λ·Ts = 1 reaches the 0.5 mm aim and leaves a factor of about ten to the sampled
-  stability limit (runs diverge at λ = 12000–16000 rad/s with the linear measurement
-  hold).
+- *Estimator*: λ = 1000 rad/s, κ = (3, 3, 1) (triple pole at −λ). The error falls
+  about as 1/λ until it flattens at the sampling floor; λ·Ts = 1 leaves a wide margin
+  to the sampled stability limit (the λ study of :func:`reproduce` and
+  ``benchmarks/lambda_limit.py`` measure both; the README gives the figures).
 - *Payload variant* (``payload_mass > 0``): a point mass at the tip, picked up at
   ``payload_time`` (a :class:`~lumptrack.sim.plant.ModelChange`), with nothing retuned.
 
@@ -71,7 +67,7 @@ SUBSTEPS = {"literal": 1, "sharp": 12}
 """Plant RK4 substeps per period for each friction reading (module docstring)."""
 
 TRANSIENT = 2.0
-"""Initial window skipped by the paper's metrics [s] (issue 3)."""
+"""Initial window skipped by the paper's metrics [s]: the start transient of every run."""
 
 INITIAL_OFFSET = (0.05, -0.05)
 """Initial joint offset from the reference [rad]."""
@@ -116,18 +112,25 @@ class PaperScenario:
         """The paper's controller (optionally another λ [rad/s] or the η̂ = 0 ablation)."""
         gains = self.estimator_gains if lam is None else EstimatorGains(lam)
         return RobustTrackingController(
-            self.robot.model, self.A_e, gains, self.tracking_gains, self.Ts,
-            use_eta=use_eta, name=name,
-        )  # fmt: skip
+            self.robot,
+            A_e=self.A_e,
+            estimator_gains=gains,
+            tracking_gains=self.tracking_gains,
+            Ts=self.Ts,
+            use_eta=use_eta,
+            name=name,
+        )
 
     def controllers(self) -> dict[str, Controller]:
         """Fresh instances of the robust controller and every baseline, by name."""
         ct_model = perturbed_model(self.robot, mass_scale=1.0 + self.ct_mass_error)
         return {
             "robust": self.robust(),
-            "perfect": PerfectController(self.plant, self.tracking_gains),
+            "perfect": PerfectController(self.plant, tracking_gains=self.tracking_gains),
             "no_eta": self.robust(use_eta=False, name="no_eta"),
-            "computed_torque": ComputedTorqueController(ct_model, self.tracking_gains, self.Ts),
+            "computed_torque": ComputedTorqueController(
+                ct_model, tracking_gains=self.tracking_gains, Ts=self.Ts
+            ),
         }
 
     def run(
@@ -344,7 +347,7 @@ def substep_check(
 ) -> SubstepCheck:
     """Run the robust controller with the scenario's plant substeps and with twice as many.
 
-    The plant is accurate enough when the result barely moves (issue 3: < 1 % for the
+    The plant is accurate enough when the result barely moves (< 1 % for the
     sharp friction).
     """
     base = scenario.plant
