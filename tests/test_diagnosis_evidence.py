@@ -36,8 +36,9 @@ def rr():
 def _robust(r, *, lam=300.0, A_e=None, omega_c=10.0):
     A_e = nominal_diagonal_A_e(r.model, r.home()) if A_e is None else A_e
     return RobustTrackingController(
-        r.model, A_e, EstimatorGains(lam), TrackingGains.from_bandwidth(omega_c), TS
-    )
+        r, A_e=A_e, estimator_gains=EstimatorGains(lam),
+        tracking_gains=TrackingGains.from_bandwidth(omega_c), Ts=TS,
+    )  # fmt: skip
 
 
 def _diverge(r, controller, *, plant=None, sensor=None, duration=1.0):

@@ -110,7 +110,10 @@ def test_ctrl_c_keeps_completed_rows_and_leaves_no_worker():
         stdout=subprocess.PIPE, text=True, start_new_session=True,
     )  # fmt: skip
     try:
-        assert proc.stdout.readline().startswith("slow")  # cases 0 and 1 are done by now
+        # both workers are in slow cases: cases 0 and 1 were returned before they began
+        assert proc.stdout.readline().startswith("slow")
+        assert proc.stdout.readline().startswith("slow")
+        time.sleep(1.0)  # for the parent to collect those two results
         children = _children(proc.pid)
         assert children
         proc.send_signal(signal.SIGINT)
