@@ -13,7 +13,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "lumptrack"
 
 LAYERS = (
-    ("errors", "_kernels", "_compat", "_lifetime"),
+    ("errors", "_kernels", "_compat", "_lifetime", "_numbers"),
     ("model",),
     ("control",),
     ("references",),

@@ -29,6 +29,7 @@ import pinocchio as pin
 
 from lumptrack import _kernels as kernels
 from lumptrack._compat import deprecated, missing, positional_settings
+from lumptrack._numbers import real_array
 from lumptrack.control.estimator import EstimatorGains, HighGainEstimator, check_period
 from lumptrack.errors import SettingsError
 from lumptrack.model._configuration import ConfigurationSpace
@@ -70,7 +71,7 @@ class TrackingGains:
 
     def __post_init__(self):
         for name in ("K1", "K2"):
-            value = np.atleast_1d(np.asarray(getattr(self, name), dtype=float))
+            value = np.atleast_1d(real_array(getattr(self, name), f"tracking gain {name}"))
             if value.ndim != 1 or not np.all(np.isfinite(value)) or np.any(value <= 0):
                 raise SettingsError(f"tracking gain {name} must be finite and > 0, got {value}")
             object.__setattr__(self, name, value)
@@ -78,7 +79,7 @@ class TrackingGains:
     @classmethod
     def from_bandwidth(cls, omega_c: float | np.ndarray) -> TrackingGains:
         """Critically damped gains K1 = ω_c², K2 = 2 ω_c for bandwidth ω_c [rad/s]."""
-        omega = np.atleast_1d(np.asarray(omega_c, dtype=float))
+        omega = np.atleast_1d(real_array(omega_c, "closed-loop bandwidth ω_c"))
         if not np.all(np.isfinite(omega)) or np.any(omega <= 0):
             raise SettingsError(f"closed-loop bandwidth ω_c must be > 0 [rad/s], got {omega}")
         return cls(K1=omega**2, K2=2.0 * omega)
@@ -108,7 +109,7 @@ def check_A_e(A_e: np.ndarray, nv: int) -> np.ndarray:
     Raises:
         SettingsError: Wrong shape, non-finite, or (numerically) singular.
     """
-    A_e = np.asarray(A_e, dtype=float)
+    A_e = real_array(A_e, "A_e")
     if A_e.shape == (nv,):
         A_e = np.diag(A_e)
     if A_e.shape != (nv, nv):

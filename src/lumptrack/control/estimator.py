@@ -35,6 +35,7 @@ import pinocchio as pin
 import scipy.linalg
 
 from lumptrack import _kernels as kernels
+from lumptrack._numbers import real_array, real_number
 from lumptrack.errors import SettingsError
 
 DEFAULT_KAPPA = (3.0, 3.0, 1.0)
@@ -42,7 +43,7 @@ DEFAULT_KAPPA = (3.0, 3.0, 1.0)
 
 def check_kappa(kappa: tuple[float, float, float] | np.ndarray) -> np.ndarray:
     """Return κ as an array or raise :class:`SettingsError` if it is not Hurwitz."""
-    kappa = np.asarray(kappa, dtype=float)
+    kappa = real_array(kappa, "kappa")
     if kappa.shape != (3,) or not np.all(np.isfinite(kappa)):
         raise SettingsError(f"kappa must be three finite numbers (κ1, κ2, κ3), got {kappa}")
     k1, k2, k3 = kappa
@@ -57,10 +58,7 @@ def check_kappa(kappa: tuple[float, float, float] | np.ndarray) -> np.ndarray:
 
 def check_period(Ts: float) -> float:
     """Return the control period [s] or raise :class:`SettingsError`."""
-    try:
-        Ts = float(Ts)
-    except (TypeError, ValueError):
-        raise SettingsError(f"the control period Ts must be a number [s], got {Ts!r}") from None
+    Ts = real_number(Ts, "the control period Ts [s]")
     if not (np.isfinite(Ts) and Ts > 0):
         raise SettingsError(f"the control period Ts must be finite and > 0 [s], got {Ts}")
     return Ts
@@ -130,7 +128,7 @@ class EstimatorGains:
     kappa: tuple[float, float, float] = DEFAULT_KAPPA
 
     def __post_init__(self):
-        lam = np.atleast_1d(np.asarray(self.lam, dtype=float))
+        lam = np.atleast_1d(real_array(self.lam, "estimator gain λ"))
         if lam.ndim != 1 or not np.all(np.isfinite(lam)) or np.any(lam <= 0):
             raise SettingsError(f"estimator gain λ must be finite and > 0 [rad/s], got {lam}")
         object.__setattr__(self, "lam", lam)

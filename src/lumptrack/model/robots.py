@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from lumptrack._numbers import real_array
 from lumptrack.errors import (
     RobotModelError,
     SettingsError,
@@ -192,7 +193,10 @@ class JointInfo:
         kind: ``"revolute"``, ``"continuous"`` or ``"prismatic"``.
         idx_q: First index of the joint in the configuration vector.
         idx_v: Index of the joint in the velocity (tangent) vector.
-        lower: Lower position limit [rad or m]; ``-inf`` when none is given.
+        lower: Lower position limit [rad or m]; ``-inf`` when none is given. A URDF's
+            ``lower = upper = 0`` is what a missing ``<limit>`` pair gives, and means
+            none; any other ``lower = upper`` (a joint that cannot move) is refused by
+            :func:`load_robot` with the advice to lock it.
         upper: Upper position limit [rad or m]; ``+inf`` when none is given.
         velocity_limit: [rad/s or m/s]; ``inf`` when none is given.
         effort_limit: [N·m or N]; ``inf`` when none is given (a URDF 0 means none).
@@ -298,7 +302,7 @@ class Robot:
 
     def check_configuration(self, q: Sequence[float] | np.ndarray, what: str = "q") -> np.ndarray:
         """Return ``q`` as a float array of shape ``(nq,)`` or raise :class:`SettingsError`."""
-        q = np.asarray(q, dtype=float)
+        q = real_array(q, what)
         if q.shape != (self.nq,):
             raise SettingsError(
                 f"{what} must have shape ({self.nq},) for robot '{self.name}' (nq = {self.nq}), "
@@ -318,7 +322,7 @@ class Robot:
             what: Name used in the error message.
             broadcast: Accept a scalar and repeat it for every joint.
         """
-        x = np.asarray(x, dtype=float)
+        x = real_array(x, what)
         if broadcast and x.ndim == 0:
             x = np.full(self.nv, float(x))
         if x.shape != (self.nv,):
@@ -429,6 +433,11 @@ def load_robot(
         RobotModelError: The URDF cannot be parsed or is physically invalid.
         UnsupportedJointError: A joint is not 1-DOF, or is a mimic joint.
     """
+    if isinstance(robot, bytes) or not isinstance(robot, str | os.PathLike):
+        raise UnknownRobotError(
+            f"robot must be a registry name or the path of a URDF file, got "
+            f"{type(robot).__name__} {robot!r}; registry names: {', '.join(robot_names())}"
+        )
     spec, xml, path = _resolve(robot)
     dirs = [str(Path(p)) for p in package_dirs]
     if spec is not None and spec.urdf:
@@ -598,6 +607,13 @@ def _joint_infos(model: pin.Model) -> Iterable[JointInfo]:
         lower, upper = -np.inf, np.inf
         if kind != "continuous":
             lo, hi = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
+            if lo == hi and lo != 0.0:
+                raise RobotModelError(
+                    f"joint '{model.names[jid]}' has lower = upper = {lo:g} limits: it cannot "
+                    f"move. Lock it (locked_joints=['{model.names[jid]}'], locked_positions="
+                    f"{{'{model.names[jid]}': {lo:g}}}), make it a fixed joint in the URDF, or "
+                    "widen its limits"
+                )
             if not (lo == 0.0 and hi == 0.0) and np.isfinite(lo) and np.isfinite(hi) and lo < hi:
                 lower, upper = lo, hi
         vel = float(model.velocityLimit[iv])

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lumptrack._numbers import real_number
 from lumptrack.control.controllers import Controller, check_A_e
 from lumptrack.control.estimator import check_period
 from lumptrack.errors import (
@@ -22,6 +23,7 @@ from lumptrack.errors import (
     SimulationDivergedError,
 )
 from lumptrack.references.trajectories import Reference
+from lumptrack.sim._memory import check_fits
 from lumptrack.sim._robust_loop import DIVERGENCE_SPEED
 from lumptrack.sim.diagnosis import divergence_causes
 from lumptrack.sim.plant import stage_times
@@ -66,14 +68,27 @@ def run_period(controller: Controller, Ts: float | None) -> float:
     return check_period(Ts)
 
 
-def sample_times(duration, Ts: float) -> np.ndarray:
-    """The sample grid ``k·Ts`` of a run of ``duration`` [s], checked."""
-    if isinstance(duration, bool):
-        raise SettingsError(f"duration must be a number [s], got {duration!r}")
-    try:
-        duration = float(duration)
-    except (TypeError, ValueError):
-        raise SettingsError(f"duration must be a number [s], got {duration!r}") from None
+def bytes_per_sample(nq: int, nv: int, arms: int = 1) -> int:
+    """Memory a run needs per sample [bytes].
+
+    The result's 15 arrays, the loop's records and the temporaries of evaluating the
+    reference, friction and disturbance on the grid: about twice the result itself
+    (``tests/test_up_front_checks.py`` measures it against this figure).
+    """
+    return 8 * arms * (2 + 6 * nq + 24 * nv)
+
+
+def sample_times(duration, Ts: float, *, sample_bytes: int = 0) -> np.ndarray:
+    """The sample grid ``k·Ts`` of a run of ``duration`` [s], checked.
+
+    Args:
+        duration: Simulated time [s].
+        Ts: Control period [s].
+        sample_bytes: Memory the run needs per sample (:func:`bytes_per_sample`); a run
+            that cannot fit in the available memory is refused before anything is
+            allocated, with the figure.
+    """
+    duration = real_number(duration, "duration [s]")
     if not (np.isfinite(duration) and duration > 0):
         raise SettingsError(f"duration must be finite and > 0 [s], got {duration}")
     if duration < Ts * (1 - 1e-9):
@@ -81,7 +96,14 @@ def sample_times(duration, Ts: float) -> np.ndarray:
             f"duration {duration:g} s is shorter than one control period Ts = {Ts:g} s; "
             "give a duration of at least Ts"
         )
-    return np.arange(max(1, int(round(duration / Ts)))) * Ts
+    n = max(1, round(duration / Ts))
+    check_fits(
+        float(n) * max(sample_bytes, 8),
+        f"a run of {duration:g} s at Ts = {Ts:g} s ({n:.4g} samples)",
+        "shorten the run or lengthen Ts, or run it in pieces (the end state of one is the "
+        "q0, v0 of the next)",
+    )
+    return np.arange(n) * Ts
 
 
 def prepare_run(

@@ -34,6 +34,7 @@ from lumptrack.control.controllers import RobustTrackingController
 from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.references.trajectories import Reference
 from lumptrack.sim._preparation import (
+    bytes_per_sample,
     first_bad,
     prepare_run,
     raise_diverged,
@@ -173,7 +174,7 @@ def simulate_batch(
     nq, nv, B = robot.nq, robot.nv, len(cases)
     _check_cases(cases)
     Ts = run_period(cases[0].controller, Ts)
-    t = sample_times(duration, Ts)
+    t = sample_times(duration, Ts, sample_bytes=bytes_per_sample(nq, nv, arms=B))
     n = t.size
     runs = []
     for c in cases:  # a loop, not a comprehension: its frame would shift the warnings' caller

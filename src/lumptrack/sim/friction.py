@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lumptrack._numbers import real_array
 from lumptrack.errors import SettingsError
 
 PAPER_VISCOUS = (0.45, 0.45)  # [N·m·s/rad]
@@ -48,7 +49,7 @@ class JointFriction:
     def __post_init__(self):
         arrays = {}
         for name in _FIELDS:
-            value = np.atleast_1d(np.asarray(getattr(self, name), dtype=float))
+            value = np.atleast_1d(real_array(getattr(self, name), f"friction {name}"))
             if not np.all(np.isfinite(value)) or np.any(value < 0):
                 raise SettingsError(f"friction {name} must be finite and ≥ 0, got {value}")
             arrays[name] = value

@@ -55,6 +55,7 @@ from lumptrack.errors import (
 from lumptrack.references.trajectories import Reference
 from lumptrack.sim._memory import check_fits
 from lumptrack.sim._preparation import (
+    bytes_per_sample,
     prepare_run,
     raise_diverged,
     run_info,
@@ -352,7 +353,7 @@ def simulate(
     robot = plant.robot
     nv = robot.nv
     Ts = run_period(controller, Ts)
-    t = sample_times(duration, Ts)
+    t = sample_times(duration, Ts, sample_bytes=bytes_per_sample(plant.robot.nq, plant.nv))
     n = t.size
     run = prepare_run(plant, controller, reference, t=t, Ts=Ts, q0=q0, v0=v0, A_e=A_e, stacklevel=2)
     A_e, (q_ref, v_ref, a_ref) = run.A_e, run.references
