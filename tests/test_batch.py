@@ -120,6 +120,7 @@ def test_forest_aba_is_the_aba_of_each_tree_to_the_bit():
             assert np.array_equal(a.reshape(3, -1)[i], single)
 
 
+@pytest.mark.filterwarnings("ignore::lumptrack.errors.JointLimitWarning")  # case 3 falls
 def test_rr_batch_matches_single_runs():
     cases = _rr_cases()
     batch = simulate_batch(cases, duration=1.0, Ts=1e-3)
@@ -128,6 +129,7 @@ def test_rr_batch_matches_single_runs():
     _assert_identical(cases, batch, 1.0, 1e-3)
 
 
+@pytest.mark.filterwarnings("ignore::lumptrack.errors.JointLimitWarning")  # case 3 falls
 def test_batch_split_over_several_forests_matches_too(monkeypatch):
     monkeypatch.setattr(batch, "FOREST_JOINTS", 4)  # two RR arms per forest
     cases = _rr_cases()

@@ -83,6 +83,14 @@ class ReferenceJumpWarning(LumptrackWarning):
     """The reference starts away from the robot's initial state: the run begins with a step."""
 
 
+class JointLimitWarning(LumptrackWarning):
+    """The true state left a joint's limits by more than a margin (the plant has no stops)."""
+
+
+class TorqueLimitWarning(LumptrackWarning):
+    """A torque limit cannot hold the arm against gravity at the start: it will fall."""
+
+
 class SampledStabilityWarning(LumptrackWarning):
     """Gains beyond the sampled stability limit were accepted with ``on_unstable="warn"``."""
 

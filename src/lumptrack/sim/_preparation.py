@@ -17,10 +17,12 @@ from lumptrack._numbers import real_number
 from lumptrack.control.controllers import Controller, check_A_e
 from lumptrack.control.estimator import check_period
 from lumptrack.errors import (
+    JointLimitWarning,
     ReferenceJumpWarning,
     ReferenceTrackingError,
     SettingsError,
     SimulationDivergedError,
+    TorqueLimitWarning,
 )
 from lumptrack.references.trajectories import Reference
 from lumptrack.sim._memory import check_fits
@@ -34,6 +36,10 @@ start deliberately off the reference, like the paper scenario's 0.05 rad, stays 
 
 LIMIT_TOLERANCE = 1e-9
 """Slack [rad or m] allowed on the joint limits when checking a reference."""
+
+LIMIT_WARNING_MARGIN = 0.05
+"""How far [rad or m] the true state may leave a joint's limits before a
+:class:`~lumptrack.errors.JointLimitWarning` (a tracking overshoot stays quiet)."""
 
 
 @dataclass(frozen=True)
@@ -145,6 +151,7 @@ def prepare_run(
     q = robot.check_configuration(q_ref[0] if q0 is None else q0, "q0")
     v = np.zeros(nv) if v0 is None else robot.check_velocity_vector(v0, "v0")
     _warn_if_reference_jumps(robot, plant, q, q_ref[0], stacklevel + 1)
+    _warn_if_torque_cannot_hold(plant, q, stacklevel + 1)
     return PreparedRun(Ts, t, (q_ref, v_ref, a_ref), q, v, A_e)
 
 
@@ -281,3 +288,53 @@ def _warn_if_reference_jumps(robot, plant, q, q_r0, stacklevel: int) -> None:
             ReferenceJumpWarning,
             stacklevel=stacklevel + 1,
         )
+
+
+def _warn_if_torque_cannot_hold(plant, q, stacklevel: int) -> None:
+    """Warn when a torque limit is below the gravity torque at the start (the arm falls)."""
+    import pinocchio as pin
+
+    limits = np.asarray(plant.torque_limits, dtype=float)
+    if np.all(np.isinf(limits)):
+        return
+    model = plant.model_at(0.0)
+    gravity = pin.computeGeneralizedGravity(model, model.createData(), q)
+    short = np.abs(gravity) > limits
+    if np.any(short):
+        k = int(np.flatnonzero(short)[np.argmax(np.abs(gravity[short]) / limits[short])])
+        warnings.warn(
+            f"the torque limit of joint '{plant.robot.joint_names[k]}', {limits[k]:.4g} N·m "
+            f"(or N), cannot hold the arm against gravity at the start, which needs "
+            f"{abs(gravity[k]):.4g}: the arm will fall whatever the controller does; raise "
+            "torque_limits or start where gravity is within them",
+            TorqueLimitWarning,
+            stacklevel=stacklevel + 1,
+        )
+
+
+def warn_if_limits_left(robot, t: np.ndarray, Q: np.ndarray, stacklevel: int) -> None:
+    """Warn when the true configurations ``Q`` ``(N, nq)`` leave a joint's limits.
+
+    Checked once after the run (not in the loop), with :data:`LIMIT_WARNING_MARGIN`; the
+    warning names the joint, the first time and the farthest excursion.
+    """
+    for joint in robot.joints:
+        if not (np.isfinite(joint.lower) and np.isfinite(joint.upper)):
+            continue
+        theta = Q[:, joint.idx_q]
+        excess = np.maximum(joint.lower - theta, theta - joint.upper)
+        outside = excess > LIMIT_WARNING_MARGIN
+        if not np.any(outside):
+            continue
+        k = int(np.argmax(outside))
+        worst = int(np.nanargmax(excess))
+        warnings.warn(
+            f"joint '{joint.name}' left its limits [{joint.lower:.4g}, {joint.upper:.4g}] by "
+            f"more than {LIMIT_WARNING_MARGIN:g} at t = {t[k]:.4f} s (q = {theta[k]:.4g}; "
+            f"farthest {theta[worst]:.4g} at t = {t[worst]:.4f} s): the plant has no end "
+            "stops unless Plant(hard_stops=True); the run is not physical past a real arm's "
+            "stops",
+            JointLimitWarning,
+            stacklevel=stacklevel + 1,
+        )
+        return

@@ -41,6 +41,7 @@ from lumptrack.sim._preparation import (
     run_info,
     run_period,
     sample_times,
+    warn_if_limits_left,
 )
 from lumptrack.sim._robust_loop import Diverged, run_robust_loop
 from lumptrack.sim.plant import Plant, forward_dynamics
@@ -212,6 +213,7 @@ def simulate_batch(
     for i, case in enumerate(cases):
         A_rep, refs = runs[i].A_e, runs[i].references
         plant = case.plant
+        warn_if_limits_left(plant.robot, t, Q[i], stacklevel=2)
         results.append(
             SimulationResult(
                 t=t,

@@ -157,6 +157,15 @@ class Plant:
             none. Default: the URDF effort limits (a URDF 0 means none).
         substeps: RK4 steps per control period, ≥ 1.
         changes: Later switches of the true model, sorted by time.
+        hard_stops: Rigid end stops at the joint limits (default off: the joints move
+            freely, and a run that leaves the limits warns, see
+            :class:`~lumptrack.errors.JointLimitWarning`). A joint that crosses a limit
+            during a period is put back on it and hits it in a *plastic impact*
+            (restitution 0): the impulse through M⁻¹ that stops its velocity into the
+            stop, which also changes the other joints' velocities as momentum requires.
+            That is what a stiff, well-damped mechanical stop does within one period;
+            a stop's bounce and compliance are not modelled. A plant with stops runs in
+            the general (Python) loop.
     """
 
     robot: Robot
@@ -166,6 +175,7 @@ class Plant:
     torque_limits: np.ndarray | None = None
     substeps: int = 4
     changes: Sequence[ModelChange] = ()
+    hard_stops: bool = False
     _space: ConfigurationSpace = field(init=False, repr=False)
 
     runs_compiled = True
@@ -232,6 +242,11 @@ class Plant:
             {id(m): forward_dynamics(m, self._datas[id(m)]) for m in self._models()},
         )
         put(self, "_rk4", RK4Stepper.for_friction(self.friction, self.model, self.substeps))
+        if not isinstance(self.hard_stops, bool | np.bool_):
+            raise SettingsError(f"hard_stops must be True or False, got {self.hard_stops!r}")
+        put(self, "_stops", _stop_table(self.robot) if self.hard_stops else None)
+        if self.hard_stops:
+            put(self, "runs_compiled", False)  # the stops act between periods, in Python
 
     def _models(self) -> list[pin.Model]:
         return [self.model, *(c.model for c in self.changes)]
@@ -344,11 +359,33 @@ class Plant:
         Writes the result into ``out`` and the saturated torque into ``applied``; returns
         what :meth:`RK4Stepper.period` returns.
         """
-        return self.stepper.period(
+        ok = self.stepper.period(
             self._dynamics[id(self.model_at(t))],
             q, v, command, self.torque_limits, disturbance, dt / self.substeps, out, applied,
             speed,
         )  # fmt: skip
+        if self._stops is not None and ok:
+            self._stop_at_limits(out[0], out[1], self.model_at(t + dt))
+        return ok
+
+    def _stop_at_limits(self, q: np.ndarray, v: np.ndarray, model: pin.Model) -> None:
+        """Put joints past a limit back on it, with a plastic impact (in place)."""
+        iq, iv, lower, upper = self._stops
+        theta = q[iq]
+        below, above = theta < lower, theta > upper
+        if not (below.any() or above.any()):
+            return
+        q[iq] = np.clip(theta, lower, upper)
+        into = (below & (v[iv] < 0)) | (above & (v[iv] > 0))
+        if not into.any():
+            return
+        hit = iv[into]
+        Minv = pin.computeMinverse(model, self._datas[id(model)], q)
+        Minv = np.triu(Minv) + np.triu(Minv, 1).T
+        # impulse p on the hit joints that zeroes their velocity: (J M⁻¹ Jᵀ) p = J v
+        impulse = np.linalg.solve(Minv[np.ix_(hit, hit)], v[hit])
+        v -= Minv[:, hit] @ impulse
+        v[hit] = 0.0  # exactly on the stop, not 1e-17 into it
 
     def energy(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> float:
         """Kinetic plus potential energy of the true model [J]."""
@@ -357,6 +394,17 @@ class Plant:
         return float(
             pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
         )
+
+
+def _stop_table(robot: Robot) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(q index, v index, lower, upper) of every joint with finite limits."""
+    joints = [j for j in robot.joints if np.isfinite(j.lower) and np.isfinite(j.upper)]
+    return (
+        np.array([j.idx_q for j in joints], dtype=int),
+        np.array([j.idx_v for j in joints], dtype=int),
+        np.array([j.lower for j in joints]),
+        np.array([j.upper for j in joints]),
+    )
 
 
 # -- the RK4 stepper, shared with lumptrack.sim.batch -------------------------------------------

@@ -61,6 +61,7 @@ from lumptrack.sim._preparation import (
     run_info,
     run_period,
     sample_times,
+    warn_if_limits_left,
 )
 from lumptrack.sim._robust_loop import (
     DISTURBANCE_CHUNK,
@@ -367,6 +368,7 @@ def simulate(
     records, measured, info = loop(plant, controller, t, Ts, run.references, run.q0, run.v0,
                                    progress)  # fmt: skip
     Q, V, TAU, CMD, QDD, VHAT, EHAT = records
+    warn_if_limits_left(plant.robot, t, Q, stacklevel=2)
     eta = QDD - TAU @ A_e.T if A_e is not None else np.full((n, nv), np.nan)
     return SimulationResult(
         t=t, q=Q, v=V, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, tau=TAU, tau_command=CMD,
