@@ -170,6 +170,7 @@ class ExactSensor(IdealSensor):
     """The ideal sensor under another type, so that simulate takes its general loop."""
 
 
+@pytest.mark.filterwarnings("ignore::lumptrack.errors.JointLimitWarning")  # rr case 3 falls
 @pytest.mark.parametrize("arm", ["rr", "kinova"])
 def test_compiled_robust_loop_gives_the_bits_of_the_general_loop(arm):
     cases, Ts, duration = (_rr_cases(), 1e-3, 0.5) if arm == "rr" else (*_kinova_cases(), 0.2)
