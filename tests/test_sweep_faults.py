@@ -154,3 +154,25 @@ def _alive(pid: int) -> bool:
     except OSError:
         return False
     return stat[stat.rindex(")") + 2 :].split()[0] != "Z"
+
+
+def test_killing_the_caller_leaves_no_worker():
+    tests = os.path.dirname(__file__)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SCRIPT.format(tests=tests)],
+        stdout=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    try:
+        assert proc.stdout.readline().startswith("slow")
+        children = _children(proc.pid)
+        assert children
+        proc.kill()  # SIGKILL: no cleanup runs in the caller
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.stdout.close()
+    deadline = time.monotonic() + 10
+    while any(_alive(pid) for pid in children) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(pid) for pid in children)  # the parent-death signal ended them

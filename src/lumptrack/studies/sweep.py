@@ -237,7 +237,7 @@ def run_arm_case(case: Case) -> dict[str, float]:
 _STARTED = None  # in a worker of the default pool: the queue that hears which case starts
 
 
-def _init_worker(started) -> None:
+def _init_worker(started, parent: int) -> None:
     """Initializer of the default pool's workers.
 
     A worker ignores SIGINT (the parent handles Ctrl-C and stops the workers itself),
@@ -250,7 +250,7 @@ def _init_worker(started) -> None:
     global _STARTED
     _STARTED = started
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    die_with_parent(signal.SIGKILL)
+    die_with_parent(signal.SIGKILL, parent=parent)  # exits now if the caller is gone
 
 
 def _run_one(runner: Callable[[Case], Mapping[str, float]], index: int, case: Case) -> dict:
@@ -349,7 +349,8 @@ def run_sweep(
     the out-of-memory killer) fails the case it was running, with :data:`WORKER_DIED`,
     and the other cases go on on a fresh pool; the pool's workers ignore Ctrl-C and die
     with the caller, even on SIGKILL. The runner and every case are pickled before
-    anything starts (except on a thread pool), so an unpicklable one is refused at once.
+    anything starts when they go to a process pool, so an unpicklable one is refused at
+    once (other executors, Dask's cloudpickle, serialize their own way).
 
     Args:
         cases: The cases; row ``i`` of the table is case ``i``.
@@ -357,8 +358,8 @@ def run_sweep(
         executor: Where to run. Default: a process pool of ``max_workers`` made and shut
             down here. A Dask cluster: ``distributed.Client(...).get_executor()``. The
             executor passed is not shut down; if it breaks (a process pool whose worker
-            died), the cases it lost fail with :data:`WORKER_DIED` and the rest run on a
-            default pool.
+            died), every case it lost fails with :data:`WORKER_DIED` (which case killed
+            the worker is unknown there; the default pool finds it).
         max_workers: Size of the default process pool; default ``os.cpu_count()``.
         progress: Draw a progress bar on stderr.
         label: Text in front of the progress bar.
@@ -387,8 +388,8 @@ def run_sweep(
         raise SettingsError(f"max_workers must be an integer ≥ 1, got {max_workers}")
     if not callable(runner):
         raise SettingsError(f"runner must be a function case -> metrics, got {runner!r}")
-    if not isinstance(executor, concurrent.futures.ThreadPoolExecutor):
-        _check_picklable(runner, cases)
+    if executor is None or isinstance(executor, concurrent.futures.ProcessPoolExecutor):
+        _check_picklable(runner, cases)  # others (Dask: cloudpickle) serialize their own way
     bar = _ProgressBar(len(cases), label, sys.stderr) if progress else None
     workers = int(max_workers or os.cpu_count() or 1)
     rows: list[dict | None] = [None] * len(cases)
@@ -504,7 +505,7 @@ def _run_isolating_deaths(runner, cases, pending, record, workers) -> list[int]:
 
 def _with_pool(workers: int, started, work):
     pool = concurrent.futures.ProcessPoolExecutor(
-        workers, initializer=_init_worker, initargs=(started,)
+        workers, initializer=_init_worker, initargs=(started, os.getpid())
     )
     try:
         return work(pool)
