@@ -212,3 +212,12 @@ def test_corrupt_and_foreign_result_files(capsys, result_file, tmp_path):
     code, lines = run_cli(capsys, "snapshot", result_file, "--robot", "ur5",
                           "--out", tmp_path / "u.html")  # fmt: skip
     assert code == EXIT_FAILURE and "not those of robot 'ur5'" in lines[0]
+
+
+def test_help_documents_the_exit_codes(capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["--help"])
+    assert stop.value.code == 0
+    out = " ".join(capsys.readouterr().out.split())
+    for text in ("0 success", "1 the work failed", "2 misuse", "143 SIGTERM"):
+        assert text in out

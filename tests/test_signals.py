@@ -214,3 +214,49 @@ def test_control_an_untied_server_does_survive_so_the_checks_above_can_fail():
         if server is not None:
             os.killpg(server, signal.SIGKILL)  # its own group: the orphan we made
             assert _gone(server, set())
+
+
+STALLED_PAPER = textwrap.dedent(
+    """
+    import signal, sys, time
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    import lumptrack.studies.plots as plots
+    def stalled(results, points, folder):  # metrics.json and the npz files are written
+        print("writing", sorted(p.name for p in folder.iterdir()), flush=True)
+        time.sleep(120)
+    plots.save_paper_figures = stalled
+    from lumptrack.cli import main
+    sys.exit(main(["paper", "--duration", "0.05", "--no-lambda-study", "--payload", "0",
+                   "--out", sys.argv[1]]))
+    """
+)
+
+
+@pytest.mark.parametrize("previous", [False, True])
+def test_sigterm_while_paper_writes_leaves_the_previous_folder_or_none(tmp_path, previous):
+    from lumptrack.sim.io import FOLDER_MARKER
+
+    out = tmp_path / "results"
+    if previous:  # a complete earlier run
+        out.mkdir()
+        (out / FOLDER_MARKER).write_text("")
+        (out / "metrics.json").write_text("the previous run")
+    proc = subprocess.Popen(
+        [sys.executable, "-c", STALLED_PAPER, str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("writing") and "metrics.json" in line and ".npz" in line, line
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        _stop(proc)
+    assert proc.returncode == 143 and "Traceback" not in err
+    left = sorted(p.name for p in tmp_path.iterdir())
+    if previous:
+        assert left == ["results"]
+        assert (out / "metrics.json").read_text() == "the previous run"
+        assert sorted(p.name for p in out.iterdir()) == [FOLDER_MARKER, "metrics.json"]
+    else:
+        assert left == []  # no metrics.json without its npz files, no hidden partial folder

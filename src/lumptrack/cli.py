@@ -215,6 +215,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="lumptrack",
         description="Robust tracking control of robot manipulators from any URDF.",
+        epilog=(
+            "exit codes: 0 success; 1 the work failed (a run diverged, a file could not be "
+            "written, the meshcat server failed); 2 misuse (bad option or setting, unknown "
+            "robot, bad result file, output refused before any work); 128+N ended by "
+            "signal N (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP) after removing partial outputs"
+        ),
     )
     sub = parser.add_subparsers(dest="command", required=True)
     paper = sub.add_parser(
