@@ -34,7 +34,7 @@ def rr():
 
 
 def _robust(r, *, lam=300.0, A_e=None, omega_c=10.0):
-    A_e = nominal_diagonal_A_e(r.model, r.home()) if A_e is None else A_e
+    A_e = nominal_diagonal_A_e(r) if A_e is None else A_e
     return RobustTrackingController(
         r, A_e=A_e, estimator_gains=EstimatorGains(lam),
         tracking_gains=TrackingGains.from_bandwidth(omega_c), Ts=TS,
@@ -79,7 +79,7 @@ def test_nan_disturbance_is_named_not_the_gains(rr):
 
 
 def test_indefinite_A_e_is_named_by_its_signs_not_as_too_small(rr):
-    d = nominal_diagonal_A_e(rr.model, rr.home())
+    d = nominal_diagonal_A_e(rr)
     # positive diagonal, indefinite (off-diagonal larger than the diagonal)
     A_e = np.array([[d[0, 0], 3.0 * d[0, 0]], [3.0 * d[0, 0], d[1, 1] * 0.2]])
     causes = _diverge(rr, _robust(rr, A_e=A_e))
@@ -136,11 +136,11 @@ def test_permanent_dropout_is_counted_and_named(rr):
     )
     assert causes[0].startswith("sensor dropouts: the measurement was held on joints "
                                 "'joint1' 300 of 400 (75%)")  # fmt: skip
-    try:  # a real run with joint 1 lost after 50 ms: if it diverges, dropouts are named
-        causes = _diverge(rr, _robust(rr, omega_c=30.0), sensor=DropsAfter(), duration=2.0)
-    except pytest.fail.Exception:
-        return  # it did not diverge: nothing to blame
-    assert any(c.startswith("sensor dropouts") for c in causes), causes
+    # a real run with joint 1's encoder lost for good after 50 ms: the held position
+    # lets the true joint drift until the run diverges; the dropouts are named, first
+    causes = _diverge(rr, _robust(rr), sensor=DropsAfter(), duration=3.0)
+    assert causes[0].startswith("sensor dropouts: the measurement was held on joints 'joint1'")
+    assert not any("tracking gains" in c for c in causes)
 
 
 class Bang(Controller):
@@ -167,7 +167,7 @@ def test_custom_controller_message_claims_no_check_it_did_not_run(rr):
 
 @pytest.mark.parametrize(("lam", "Ts"), [(1e200, 1e-3), (300.0, 1e300), (1e200, 1e300)])
 def test_diagnosis_survives_overflowing_settings(rr, lam, Ts):
-    A_e = nominal_diagonal_A_e(rr.model, rr.home())
+    A_e = nominal_diagonal_A_e(rr)
     causes = divergence_causes(
         rr.model, rr.home(), rr.joint_names, A_e=A_e, lam=np.full(2, lam), Ts=Ts,
         K1=np.full(2, 100.0), K2=np.full(2, 20.0), kappa=(3.0, 3.0, 1.0),
