@@ -221,3 +221,12 @@ def test_help_documents_the_exit_codes(capsys):
     out = " ".join(capsys.readouterr().out.split())
     for text in ("0 success", "1 the work failed", "2 misuse", "143 SIGTERM"):
         assert text in out
+
+
+def test_write_snapshot_refuses_to_overwrite_its_input_before_rendering(result_file):
+    from lumptrack.viz import write_snapshot
+
+    before = result_file.read_bytes()
+    with pytest.raises(OutputPathError, match="is the input file"):
+        write_snapshot(result_file, result_file)
+    assert result_file.read_bytes() == before

@@ -62,7 +62,7 @@ from pinocchio.visualize import MeshcatVisualizer
 from lumptrack._compat import deprecated
 from lumptrack.errors import SettingsError, VisualizationError
 from lumptrack.model.robots import Robot, load_robot
-from lumptrack.sim.io import atomic_write
+from lumptrack.sim.io import atomic_write, check_output_file
 from lumptrack.sim.simulate import SimulationResult
 from lumptrack.viz._processes import kill_process_group
 
@@ -626,6 +626,8 @@ def write_snapshot(
         deprecated("write_snapshot(robot, result, path): call write_snapshot(result, path, "
                    "robot=robot)")  # fmt: skip
         robot, result, path = result, path, args[0]
+    # the output is checked before any work: never the input, never a non-regular file
+    check_output_file(path, inputs=() if isinstance(result, SimulationResult) else [result])
     if not isinstance(result, SimulationResult):
         result = SimulationResult.load(result)
     if robot is None:
