@@ -3,6 +3,7 @@
 Commands:
     paper: Reproduce the paper's RR example: every controller, the λ study, figures.
     demo: Track a sum-of-sinusoids joint reference on any arm with the robust controller.
+    plot: Draw the figures of a saved result (.npz) for any arm.
     snapshot: Render a saved result as an animated, self-contained HTML file (meshcat).
 
 Every output is checked before any work (never the input, never anything but a regular
@@ -33,10 +34,10 @@ import numpy as np
 from lumptrack._lifetime import Interrupted, raise_on_termination
 from lumptrack.errors import (
     LumptrackError,
+    OutputPathError,
     ResultFileError,
     RobotModelError,
     SettingsError,
-    SimulationDivergedError,
 )
 
 EXIT_OK = 0
@@ -44,21 +45,30 @@ EXIT_FAILURE = 1
 """The work failed (a diverged run, an I/O error, a server that failed, no memory)."""
 EXIT_USAGE = 2
 """Misuse: bad options or settings, unknown robot, bad result file, refused output."""
-_USAGE_ERRORS = (SettingsError, RobotModelError, ResultFileError)
+_USAGE_ERRORS = (SettingsError, RobotModelError, ResultFileError, OutputPathError)
 
 
-def _progress_bar(label: str):
-    def report(fraction: float) -> None:
-        width = 30
-        done = int(round(width * fraction))
-        sys.stderr.write(f"\r{label:<24} [{'#' * done}{'.' * (width - done)}] {fraction:4.0%}")
-        _OPEN_LINE[:] = [True]
+class _RunProgress:
+    """One tqdm display per labelled run; a label change closes the previous one."""
+
+    def __init__(self):
+        self.bar = None
+
+    def __call__(self, label: str, fraction: float) -> None:
+        from lumptrack._progress import Progress
+
+        if self.bar is not None and self.bar.label != label:
+            self.close()
+        if self.bar is None:
+            self.bar = Progress(label, 100, counts=False)
+        self.bar.fraction(fraction)
         if fraction >= 1.0:
-            sys.stderr.write("\n")
-            _OPEN_LINE.clear()
-        sys.stderr.flush()
+            self.close()
 
-    return report
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close(stopped=self.bar.n < self.bar.total)  # a run that diverged
+            self.bar = None
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -67,16 +77,24 @@ def _demo(args: argparse.Namespace) -> int:
     from lumptrack.sim.simulate import simulate
     from lumptrack.studies.scenarios import arm_tracking_scenario
 
+    if args.out:
+        from lumptrack.sim.io import check_output_file
+
+        check_output_file(args.out)  # before any work
     robot = load_robot(args.robot)
     nv = robot.nv
     sc = arm_tracking_scenario(
         robot, mass_scale=args.mass_scale, friction_scale=args.friction_scale, lam=args.lam,
         omega_c=args.omega_c, Ts=args.Ts, duration=args.duration,
     )  # fmt: skip
-    result = simulate(
-        sc.plant, sc.robust(), sc.reference, duration=args.duration,
-        progress=_progress_bar(f"{robot.name} robust"),
-    )  # fmt: skip
+    progress = _RunProgress()
+    try:
+        result = simulate(
+            sc.plant, sc.robust(), sc.reference, duration=args.duration,
+            progress=lambda f: progress(f"{robot.name} robust", f),
+        )  # fmt: skip
+    finally:
+        progress.close()  # a diverged run's bar says it stopped before the error is printed
     m = tracking_metrics(result, robot, transient=min(1.0, args.duration / 2))
     print(
         f"robot {robot.name}: {nv} joints, true masses ×{args.mass_scale:g}, "
@@ -87,6 +105,9 @@ def _demo(args: argparse.Namespace) -> int:
         f"RMS end-effector error: {m.rms_ee_error * 1e3:.3f} mm, max {m.max_ee_error * 1e3:.3f} mm"
     )
     print(f"peak torque [N·m]: {np.round(m.peak_torque, 2).tolist()}")
+    if args.out:
+        path = result.save(args.out)
+        print(f"wrote {path}: `lumptrack plot {path}` draws it, `lumptrack snapshot` animates it")
     return 0
 
 
@@ -97,37 +118,40 @@ It is made by ``lumptrack.viz`` (meshcat, imported lazily: the core never import
 """
 
 
+def _warm_up(friction: str) -> None:
+    """Run every controller of the paper for a few periods, so the kernels are ready."""
+    from lumptrack.studies.paper import paper_scenario
+
+    scenario = paper_scenario(friction_reading=friction, duration=0.1)
+    for controller in scenario.controllers().values():
+        scenario.run(controller, duration=5 * scenario.Ts)
+
+
 def _paper(args: argparse.Namespace) -> int:
+    from lumptrack._progress import status
+    from lumptrack.plot.paper import save_paper_figures
     from lumptrack.sim.io import atomic_folder, check_output_folder, write_json
     from lumptrack.studies.paper import LAMBDAS, reproduce, substep_check
-    from lumptrack.studies.plots import save_paper_figures
 
-    bars: dict[str, object] = {}
-    open_bar: list[str] = []  # the label of a bar not yet at 100 % (a run that diverged)
-
-    def progress(label: str, fraction: float) -> None:
-        if open_bar and open_bar[0] != label:
-            sys.stderr.write("  (stopped)\n")
-            _OPEN_LINE.clear()
-        open_bar[:] = [] if fraction >= 1.0 else [label]
-        bars.setdefault(label, _progress_bar(label))(fraction)
-
+    progress = _RunProgress()
     out = check_output_folder(Path(args.out))  # before any work
     print(
         f"lumptrack paper: RR arm, {args.friction} friction, {args.duration:g} s per run, "
         f"results in {out}/",
         file=sys.stderr,
     )
-    reproduction = reproduce(
-        friction_reading=args.friction,
-        duration=args.duration,
-        lambdas=() if args.no_lambda_study else LAMBDAS,
-        payload_mass=args.payload,
-        progress=progress,
-    )
-    if open_bar:
-        sys.stderr.write("  (stopped)\n")
-        _OPEN_LINE.clear()
+    with status("preparing the compiled kernels (built on the first run, about 10 s, then cached)"):
+        _warm_up(args.friction)
+    try:
+        reproduction = reproduce(
+            friction_reading=args.friction,
+            duration=args.duration,
+            lambdas=() if args.no_lambda_study else LAMBDAS,
+            payload_mass=args.payload,
+            progress=progress,
+        )
+    finally:
+        progress.close()
     metrics = reproduction.metrics()
     if args.check_substeps:
         check = substep_check(
@@ -145,19 +169,22 @@ def _paper(args: argparse.Namespace) -> int:
             "rms_change": check.rms_change,
             "max_change": check.max_change,
         }
-    with atomic_folder(out) as folder:  # the whole run appears at once, or nothing
-        write_json(folder / "metrics.json", metrics)
-        for name, result in reproduction.results.items():
-            result.save(folder / f"{name}.npz")
-        figures = save_paper_figures(
-            reproduction.results, reproduction.lambda_points or None, folder
-        )
-        from lumptrack.viz import write_snapshot
+    from lumptrack.viz import write_snapshot
 
-        snapshot = write_snapshot(
-            reproduction.results["robust"], folder / SNAPSHOT_FILE,
-            robot=reproduction.scenario.robot,
-        )  # fmt: skip
+    with atomic_folder(out) as folder:  # the whole run appears at once, or nothing
+        with status(f"writing metrics.json and {len(reproduction.results)} results (.npz)"):
+            write_json(folder / "metrics.json", metrics)
+            for name, result in reproduction.results.items():
+                result.save(folder / f"{name}.npz")
+        with status("drawing the figures (PNG)"):
+            figures = save_paper_figures(
+                reproduction.results, reproduction.lambda_points or None, folder
+            )
+        with status(f"rendering the animated snapshot {SNAPSHOT_FILE} (meshcat)"):
+            snapshot = write_snapshot(
+                reproduction.results["robust"], folder / SNAPSHOT_FILE,
+                robot=reproduction.scenario.robot,
+            )  # fmt: skip
     s = metrics["scenario"]
     print(
         f"RR arm, {s['friction']} friction ({s['substeps']} substeps), "
@@ -190,6 +217,21 @@ def _paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def _plot(args: argparse.Namespace) -> int:
+    from lumptrack._progress import status
+    from lumptrack.plot import save_result_figures
+    from lumptrack.sim.io import check_output_folder
+    from lumptrack.sim.simulate import SimulationResult
+
+    out = Path(args.out) if args.out else Path(args.result).with_suffix("")
+    check_output_folder(out, replace=False)  # before any work
+    result = SimulationResult.load(args.result)
+    with status(f"drawing the figures of {args.result} (PNG)"):
+        paths = save_result_figures(result, out, robot=args.robot)
+    print(f"wrote {', '.join(p.name for p in paths)} to {out}/")
+    return 0
+
+
 def _snapshot(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -210,11 +252,27 @@ def _snapshot(args: argparse.Namespace) -> int:
     return 0
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Show every option's default, except where there is none to show (flags, None)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.default is None or action.default is False or action.nargs == 0:
+            return action.help or ""
+        return super()._get_help_string(action)
+
+
+def _version() -> str:
+    from importlib.metadata import version
+
+    return version("lumptrack")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``lumptrack``."""
     parser = argparse.ArgumentParser(
         prog="lumptrack",
         description="Robust tracking control of robot manipulators from any URDF.",
+        formatter_class=_HelpFormatter,
         epilog=(
             "exit codes: 0 success; 1 the work failed (a run diverged, a file could not be "
             "written, the meshcat server failed); 2 misuse (bad option or setting, unknown "
@@ -222,20 +280,29 @@ def build_parser() -> argparse.ArgumentParser:
             "signal N (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP) after removing partial outputs"
         ),
     )
-    sub = parser.add_subparsers(dest="command", required=True)
-    paper = sub.add_parser(
-        "paper", help="reproduce the paper's RR example: all controllers, λ study, figures"
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.set_defaults(run=None)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def command(name: str, help: str, description: str) -> argparse.ArgumentParser:
+        return sub.add_parser(
+            name, help=help, description=description, formatter_class=_HelpFormatter
+        )
+
+    paper = command(
+        "paper",
+        "reproduce the paper's RR example: all controllers, λ study, figures",
+        "Reproduce Section 4 of the paper on its RR arm: the robust controller, the "
+        "perfect controller, the η̂ = 0 ablation, computed torque with a mass error, the "
+        "robust controller picking up a payload, and the λ study. Writes metrics.json, "
+        "one .npz per run, the figures and an animated HTML snapshot into --out.",
     )
-    paper.add_argument(
-        "--duration", type=float, default=10.0, help="simulated time per run [s] (default 10)"
-    )
+    paper.add_argument("--duration", type=float, default=10.0, help="simulated time per run [s]")
     paper.add_argument(
         "--friction", choices=("literal", "sharp"), default="literal",
-        help="reading of the paper's friction sharpness (default literal)",
+        help="reading of the paper's friction sharpness",
     )  # fmt: skip
-    paper.add_argument(
-        "--out", default="./lumptrack-results", help="output folder (default ./lumptrack-results)"
-    )
+    paper.add_argument("--out", default="./lumptrack-results", help="output folder")
     paper.add_argument(
         "--payload", type=float, default=0.3,
         help="tip payload picked up mid-run by the robust controller [kg] (0 skips it)",
@@ -248,20 +315,42 @@ def build_parser() -> argparse.ArgumentParser:
         help="rerun the robust controller with twice the plant substeps and report the change",
     )  # fmt: skip
     paper.set_defaults(run=_paper)
-    demo = sub.add_parser(
-        "demo", help="track a reference on any arm with the robust controller",
-        description="The standard arm scenario (lumptrack.studies.scenarios): a heavier true "
-        "plant, friction and a disturbance scaled to each joint, sinusoids about the home pose.",
-    )  # fmt: skip
-    demo.add_argument("--robot", default="ur5", help="registry name or URDF path (default ur5)")
+    demo = command(
+        "demo",
+        "track a reference on any arm with the robust controller",
+        "Track a reference on any arm (registry name or URDF) with the robust controller: "
+        "the standard arm scenario (lumptrack.studies.scenarios), a heavier true plant, "
+        "friction and a disturbance scaled to each joint, sinusoids about the home pose. "
+        "Prints the tracking metrics; --out saves the run as .npz for `lumptrack plot` and "
+        "`lumptrack snapshot`.",
+    )
+    demo.add_argument("--robot", default="ur5", help="registry name or URDF path")
     demo.add_argument("--duration", type=float, default=5.0, help="simulated time [s]")
     demo.add_argument("--Ts", type=float, default=1e-3, help="control period [s]")
     demo.add_argument("--lam", type=float, default=200.0, help="estimator gain λ [rad/s]")
     demo.add_argument("--omega-c", type=float, default=20.0, help="tracking bandwidth [rad/s]")
     demo.add_argument("--mass-scale", type=float, default=1.2, help="true/nominal masses")
     demo.add_argument("--friction-scale", type=float, default=1.0, help="factor on friction")
+    demo.add_argument("--out", help="save the run to this .npz file (default: not saved)")
     demo.set_defaults(run=_demo)
-    snap = sub.add_parser("snapshot", help="render a saved result (.npz) as animated HTML")
+    plot = command(
+        "plot",
+        "draw the figures of a saved result (.npz), any arm",
+        "Draw a saved result (SimulationResult.save, `lumptrack demo --out`, `lumptrack "
+        "paper`) as PNG figures: joint tracking and error, end-effector path and error, "
+        "torques with their limits and saturated spans, and η̂ against η when the run "
+        "has an estimate.",
+    )
+    plot.add_argument("result", help="result file written by SimulationResult.save")
+    plot.add_argument("--robot", help="registry name or URDF path (default: the result's)")
+    plot.add_argument("--out", help="output folder (default: the result's path without .npz)")
+    plot.set_defaults(run=_plot)
+    snap = command(
+        "snapshot",
+        "render a saved result (.npz) as animated HTML",
+        "Render a result saved by SimulationResult.save (or `lumptrack demo --out`) as a "
+        "self-contained animated HTML page (meshcat), with the reference as a ghost.",
+    )
     snap.add_argument("result", help="result file written by SimulationResult.save")
     snap.add_argument("--robot", help="registry name or URDF path (default: the result's)")
     snap.add_argument("--out", help="output .html (default: the result's name, .html)")
@@ -283,7 +372,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     See the module docstring for the exit codes. SIGINT, SIGTERM and SIGHUP end the
     command cleanly (child processes stopped, partial files removed) with one line.
     """
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.run is None:  # bare `lumptrack`: say what it can do
+        parser.print_help()
+        return 0
     try:
         with raise_on_termination():
             return args.run(args)
@@ -293,12 +386,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _stopped(stop.name, 128 + stop.signum)
     except _USAGE_ERRORS as exc:
         return _error(exc, EXIT_USAGE)
-    except SimulationDivergedError as exc:
+    except LumptrackError as exc:  # a diverged run, a failed server
         return _error(exc, EXIT_FAILURE)
-    except LumptrackError as exc:
-        from lumptrack.errors import OutputPathError
-
-        return _error(exc, EXIT_USAGE if isinstance(exc, OutputPathError) else EXIT_FAILURE)
     except OSError as exc:
         where = f"'{exc.filename}'" if exc.filename is not None else "a file"
         reason = exc.strerror or str(exc) or type(exc).__name__
@@ -307,29 +396,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _error(f"out of memory ({exc or 'no detail'}); try a shorter run", EXIT_FAILURE)
 
 
-def _one_line(text: object) -> str:
-    return " ".join(str(text).split())
-
-
 def _error(exc: object, code: int) -> int:
-    lead = "\n" if _line_open() else ""
-    sys.stderr.write(f"{lead}lumptrack: error: {_one_line(exc)}\n")
+    sys.stderr.write(f"lumptrack: error: {' '.join(str(exc).split())}\n")
     sys.stderr.flush()
     return code
 
 
 def _stopped(name: str, code: int) -> int:
-    lead = "\n" if _line_open() else ""
-    sys.stderr.write(f"{lead}lumptrack: stopped by {name}; partial outputs were removed\n")
+    sys.stderr.write(f"lumptrack: stopped by {name}; partial outputs were removed\n")
     sys.stderr.flush()
     return code
-
-
-def _line_open() -> bool:
-    return bool(_OPEN_LINE)
-
-
-_OPEN_LINE: list[bool] = []  # a progress bar line is drawn and not ended
 
 
 if __name__ == "__main__":  # pragma: no cover

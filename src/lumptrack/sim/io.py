@@ -133,12 +133,13 @@ def check_output_file(
     return path
 
 
-def check_output_folder(path: str | os.PathLike[str]) -> Path:
+def check_output_folder(path: str | os.PathLike[str], *, replace: bool = True) -> Path:
     """Refuse an output folder before any work is done.
 
-    It may be absent, empty, or a folder written before by :func:`atomic_folder` (which
-    is then replaced as a whole); anything else is refused, so that a run never replaces
-    a folder of the user's.
+    With ``replace`` (a folder :func:`atomic_folder` swaps in whole) it may be absent,
+    empty, or a folder written before by :func:`atomic_folder`; anything else is refused,
+    so that a run never replaces a folder of the user's. Without, any existing folder
+    will do (files are added to it one by one, each atomically).
 
     Raises:
         OutputPathError: It is a file, a folder of something else, under a file, or its
@@ -153,7 +154,7 @@ def check_output_folder(path: str | os.PathLike[str]) -> Path:
             entries = os.listdir(path)
         except OSError as exc:
             raise OutputPathError(f"output folder '{path}': {exc.strerror or exc}") from None
-        if entries and FOLDER_MARKER not in entries:
+        if replace and entries and FOLDER_MARKER not in entries:
             raise OutputPathError(
                 f"output folder '{path}' exists and holds files lumptrack did not write "
                 f"({len(entries)} entries, no {FOLDER_MARKER}); give a new or empty folder"

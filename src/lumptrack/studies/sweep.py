@@ -25,7 +25,6 @@ import csv
 import inspect
 import math
 import os
-import sys
 import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -37,7 +36,8 @@ import numpy as np
 
 from lumptrack._compat import _UNSET
 from lumptrack._lifetime import Interrupted
-from lumptrack.errors import SettingsError
+from lumptrack._progress import Progress
+from lumptrack.errors import MissingDependencyError, SettingsError
 from lumptrack.sim.io import atomic_write, read_json, write_json
 
 Scalar = int | float | str | bool
@@ -291,26 +291,6 @@ def _metric(name, value) -> float | None:
     return value if math.isfinite(value) else None
 
 
-class _ProgressBar:
-    def __init__(self, total: int, label: str, stream):
-        self.total, self.label, self.stream = total, label, stream
-        self.done = self.failed = 0
-
-    def update(self, row: dict) -> None:
-        self.done += 1
-        self.failed += row["status"] != "ok"
-        width = 30
-        filled = int(round(width * self.done / max(self.total, 1)))
-        failed = f", {self.failed} failed" if self.failed else ""
-        self.stream.write(
-            f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] "
-            f"{self.done}/{self.total}{failed}"
-        )
-        if self.done == self.total:
-            self.stream.write("\n")
-        self.stream.flush()
-
-
 class SweepInterrupted(KeyboardInterrupt):  # noqa: N818 - it is a KeyboardInterrupt
     """Ctrl-C (or SIGTERM) stopped :func:`run_sweep`; the completed rows are in ``table``.
 
@@ -361,7 +341,8 @@ def run_sweep(
             died), every case it lost fails with :data:`WORKER_DIED` (which case killed
             the worker is unknown there; the default pool finds it).
         max_workers: Size of the default process pool; default ``os.cpu_count()``.
-        progress: Draw a progress bar on stderr.
+        progress: Show progress on stderr (a tqdm bar on a terminal or in a notebook,
+            a few plain lines in a log).
         label: Text in front of the progress bar.
 
     Returns:
@@ -390,14 +371,16 @@ def run_sweep(
         raise SettingsError(f"runner must be a function case -> metrics, got {runner!r}")
     if executor is None or isinstance(executor, concurrent.futures.ProcessPoolExecutor):
         _check_picklable(runner, cases)  # others (Dask: cloudpickle) serialize their own way
-    bar = _ProgressBar(len(cases), label, sys.stderr) if progress else None
+    bar = Progress(label, len(cases), unit="case") if progress else None
+    failed = [0]
     workers = int(max_workers or os.cpu_count() or 1)
     rows: list[dict | None] = [None] * len(cases)
 
     def record(index: int, row: dict) -> None:
         rows[index] = row
         if bar is not None:
-            bar.update(row)
+            failed[0] += row["status"] != "ok"
+            bar.update_to(bar.n + 1, postfix=f"{failed[0]} failed" if failed[0] else "")
 
     try:
         pending = list(range(len(cases)))
@@ -408,6 +391,9 @@ def run_sweep(
     except (KeyboardInterrupt, Interrupted) as stop:  # Ctrl-C, or SIGTERM made an exception
         table = SweepTable(rows=tuple(_interrupted_rows(rows, cases)))
         raise SweepInterrupted(table) from stop
+    finally:
+        if bar is not None:
+            bar.close(stopped=bar.n < bar.total)
     return SweepTable(rows=tuple(rows))
 
 
@@ -598,6 +584,34 @@ class SweepTable:
             for row in self.rows:
                 writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
         return Path(path)
+
+    def to_pandas(self):
+        """The table as a :class:`pandas.DataFrame`, one row per case, in column order.
+
+        A failed case has ``NaN`` metrics; ``index`` is the frame's index. Needs pandas
+        (the ``data`` extra).
+
+        Raises:
+            MissingDependencyError: pandas is not installed.
+        """
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise MissingDependencyError(
+                "SweepTable.to_pandas needs pandas, which is not installed: "
+                "pip install 'lumptrack[data]'"
+            ) from exc
+        frame = pd.DataFrame(
+            [{c: row.get(c) for c in self.columns} for row in self.rows],
+            columns=list(self.columns),
+        )
+        for c in self.columns:
+            if c in _STATUS or c in ("robot",):
+                continue
+            values = frame[c]
+            if values.map(lambda v: v is None or isinstance(v, int | float)).all():
+                frame[c] = pd.to_numeric(values.astype(object).where(values.notna(), np.nan))
+        return frame.set_index("index")
 
     def to_markdown(self, columns: Sequence[str] | None = None, *, digits: int = 4) -> str:
         """A Markdown table of some columns (default all but ``error``)."""
