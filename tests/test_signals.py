@@ -220,7 +220,7 @@ STALLED_PAPER = textwrap.dedent(
     """
     import signal, sys, time
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    import lumptrack.studies.plots as plots
+    import lumptrack.plot.paper as plots
     def stalled(results, points, folder):  # metrics.json and the npz files are written
         print("writing", sorted(p.name for p in folder.iterdir()), flush=True)
         time.sleep(120)
