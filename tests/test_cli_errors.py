@@ -230,3 +230,13 @@ def test_write_snapshot_refuses_to_overwrite_its_input_before_rendering(result_f
     with pytest.raises(OutputPathError, match="is the input file"):
         write_snapshot(result_file, result_file)
     assert result_file.read_bytes() == before
+
+
+def test_demo_and_plot_outputs_are_checked_before_any_work(capsys, result_file, tmp_path):
+    (tmp_path / "plain").write_text("x")
+    code, lines = run_cli(capsys, "demo", "--duration", "0.01", "--out", "/dev/full")
+    assert code == EXIT_USAGE and "not a regular file" in lines[0]
+    code, lines = run_cli(capsys, "plot", result_file, "--out", tmp_path / "plain")
+    assert code == EXIT_USAGE and "not a folder" in lines[0]
+    code, lines = run_cli(capsys, "plot", result_file, "--out", tmp_path / "plain" / "figs")
+    assert code == EXIT_USAGE and "which is a file" in lines[0]
