@@ -175,5 +175,7 @@ def test_diagnosis_survives_overflowing_settings(rr, lam, Ts):
     )  # fmt: skip
     assert causes and all(isinstance(c, str) and c for c in causes)
     assert all(len(c) < 600 for c in causes)  # no 300-digit integers
-    if lam > 1e100 and Ts < 1:
+    if Ts < 1:  # the sampled loop's own limit
         assert causes[0].startswith("λ limit: λ = 1e+200 rad/s (λ·Ts = 1e+197)")
+    else:  # the sampled loop overflows: the generic λ·Ts test stands in, and says so
+        assert causes[0].startswith("λ limit: λ·Ts = ")

@@ -27,7 +27,7 @@ from lumptrack.errors import (
 from lumptrack.references.trajectories import Reference
 from lumptrack.sim._memory import check_fits
 from lumptrack.sim._robust_loop import DIVERGENCE_SPEED
-from lumptrack.sim.diagnosis import divergence_causes
+from lumptrack.sim.diagnosis import divergence_causes, seconds
 from lumptrack.sim.plant import stage_times
 
 REFERENCE_JUMP_POSITION = 0.2
@@ -229,7 +229,7 @@ def raise_diverged(
         substep=Ts / plant.substeps,
     )
     raise SimulationDivergedError(
-        f"simulation diverged at t = {time:.4f} s: {what} of joint '{joint}' is "
+        f"simulation diverged at t = {seconds(time)} s: {what} of joint '{joint}' is "
         f"{values[index]:.4g}; likely cause: " + "; also ".join(causes),
         time=time,
         joint=joint,

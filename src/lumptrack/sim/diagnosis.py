@@ -184,7 +184,7 @@ def _disturbance_cause(disturbance, joint_names) -> str | None:
     k, j = np.argwhere(bad)[0]
     return (
         f"the disturbance is not finite: τ_d = {values[k, j]} on joint '{joint_names[j]}' at "
-        f"t = {times[k]:.4f} s; fix the disturbance model (a NaN or inf torque poisons the "
+        f"t = {seconds(times[k])} s; fix the disturbance model (a NaN or inf torque poisons the "
         "state whatever the controller does)"
     )
 
@@ -211,6 +211,8 @@ def _lambda_cause(lam, Ts, K1, K2, kappa, hold, joint_names, limits_out) -> str 
             limits[k] = lambda_limit(Ts, K1=K1[k], K2=K2[k], kappa=kappa, hold=hold)
         except SettingsError:  # the PD loop is unstable whatever λ
             limits[k] = 0.0
+        except ArithmeticError:  # the sampled loop overflows (Ts = 1e300): the generic test
+            return _lambda_cause(lam, Ts, None, None, None, hold, joint_names, limits_out)
     limits_out[0] = limits
     if np.any(limits == 0.0):
         worst = int(np.argmin(limits))
@@ -336,6 +338,11 @@ def _rk4_cause(model, q, slope, h, joint_names) -> str | None:
         f"'{joint_names[light]}' with M⁻¹ = {Minv[light, light]:.4g}); use about {needed}× "
         "the plant's substeps, or a smoother friction"
     )
+
+
+def seconds(t: float) -> str:
+    """A time [s] for a message: 4 decimals, or 4 digits when it is huge (Ts = 1e300)."""
+    return f"{t:.4f}" if abs(t) < 1e9 else f"{t:.4g}"
 
 
 def _fmt(values: np.ndarray) -> str:
