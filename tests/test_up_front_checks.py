@@ -19,6 +19,7 @@ from lumptrack.model.robots import load_robot
 from lumptrack.sim._memory import available_memory
 from lumptrack.sim._preparation import bytes_per_sample
 from lumptrack.sim.friction import JointFriction
+from lumptrack.sim.plant import Plant, perturbed_model
 from lumptrack.sim.simulate import SimulationResult, simulate
 from lumptrack.studies.scenarios import arm_tracking_scenario
 
@@ -75,6 +76,9 @@ def test_the_memory_estimate_covers_what_a_run_takes(scenario, rr):
         (lambda: TrackingGains(K1=np.array([100.0, 100.0 + 0j]), K2=20.0), "K1 .* complex"),
         (lambda: TrackingGains.from_bandwidth("10"), "ω_c .* string"),
         (lambda: JointFriction(np.array([0.1 + 0.1j]), 0.0, 1.0, 0.0, 1.0), "viscous .* complex"),
+        (lambda: Plant(load_robot("rr"), torque_limits=[1 + 1j, 2.0]), "torque_limits .* complex"),
+        (lambda: perturbed_model(load_robot("rr"), mass_scale=True), "mass_scale .* boolean"),
+        (lambda: perturbed_model(load_robot("rr"), mass_scale="1.2"), "mass_scale .* string"),
     ],
 )
 def test_bool_string_and_complex_numbers_are_refused_by_name(make, what):

@@ -19,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from lumptrack import _kernels as kernels
+from lumptrack._numbers import real_array, real_number
 from lumptrack.errors import RobotModelError, SettingsError
 from lumptrack.model._configuration import ConfigurationSpace
 from lumptrack.model._validation import check_inertia, validate_model
@@ -59,7 +60,7 @@ class Payload:
     inertia: tuple[tuple[float, ...], ...] | None = None
 
     def __post_init__(self):
-        mass = float(self.mass)
+        mass = real_number(self.mass, "payload mass")
         if not (np.isfinite(mass) and mass > 0):
             raise SettingsError(f"payload mass must be finite and > 0 [kg], got {self.mass}")
         com = np.asarray(self.com, dtype=float)
@@ -121,9 +122,9 @@ def _factor(scale: float | Mapping[str, float], joint: str, robot: Robot, what: 
             raise SettingsError(
                 f"{what} names unknown joints {sorted(unknown)}; joints are {robot.joint_names}"
             )
-        value = float(scale.get(joint, 1.0))
+        value = real_number(scale.get(joint, 1.0), what)
     else:
-        value = float(scale)
+        value = real_number(scale, what)
     if not (np.isfinite(value) and value > 0):
         raise SettingsError(f"{what} must be finite and > 0, got {value} for joint '{joint}'")
     return value
@@ -209,7 +210,7 @@ class Plant:
             raise SettingsError(f"disturbance gives shape {probe.shape} at t = 0, expected ({nv},)")
         if self.torque_limits is None:
             put(self, "torque_limits", self.robot.effort_limits)
-        limits = np.asarray(self.torque_limits, dtype=float)
+        limits = real_array(self.torque_limits, "torque_limits")
         if limits.ndim == 0:
             limits = np.full(nv, float(limits))
         if limits.shape != (nv,) or np.any(np.isnan(limits)) or np.any(limits <= 0):
