@@ -49,6 +49,9 @@ except PackageNotFoundError:  # pragma: no cover - source tree on sys.path, not 
     __version__ = "0+unknown"
 
 
+_LAZY = {"MujocoPlant": "lumptrack.sim.mujoco_plant"}
+"""Names whose module needs an optional extra, imported on first use only."""
+
 # Names that moved out of the public API; reachable here for one more release.
 _MOVED = {
     "PaperScenario": "lumptrack.studies.paper",
@@ -57,13 +60,24 @@ _MOVED = {
 
 
 def __getattr__(name: str):
-    """``lumptrack.plot`` on first use (matplotlib only when plotting); moved names warn."""
-    if name == "plot":
-        import importlib
+    """Lazy names, imported on first use; moved names warn.
 
+    ``lumptrack.plot`` (matplotlib only when plotting) and ``MujocoPlant`` (MuJoCo: the
+    core never imports it).
+    """
+    import importlib
+
+    if name == "plot":
         return importlib.import_module("lumptrack.plot")
+    if name in _LAZY:
+        try:
+            module = importlib.import_module(_LAZY[name])
+        except ImportError as exc:
+            raise ImportError(
+                f"lumptrack.{name} needs MuJoCo: pip install 'lumptrack[mujoco]' ({exc})"
+            ) from exc
+        return getattr(module, name)
     if name in _MOVED:
-        import importlib
         import warnings
 
         warnings.warn(
@@ -88,6 +102,7 @@ __all__ = [
     "HighGainEstimator",
     "JointFriction",
     "ModelChange",
+    "MujocoPlant",
     "NoDisturbance",
     "NoisySensor",
     "Payload",
