@@ -486,6 +486,10 @@ def test_a_run_diverging_on_mujoco_is_reported_like_on_pinocchio():
         )  # fmt: skip
     ref = SinusoidalJointReference(r, [[0.1, 0.1]], [[1.0, 1.0]], center=r.home_theta)
     plant = MujocoPlant(r, torque_limits=np.inf, joint_limits=False)
-    with pytest.raises(SimulationDivergedError, match="joint 'joint2'.*A_e") as info:
+    # λ·Ts = 20 is beyond the sampled limit: λ is named first, and no gain-ratio window
+    # exists to blame A_e against (the diagnosis orders its evidence, see sim.diagnosis)
+    with pytest.raises(
+        SimulationDivergedError, match="joint 'joint2'.*likely cause: λ limit"
+    ) as info:
         simulate(plant, ctrl, ref, duration=1.0)
     assert 0 < info.value.time < 1.0
