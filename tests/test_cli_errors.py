@@ -240,3 +240,23 @@ def test_demo_and_plot_outputs_are_checked_before_any_work(capsys, result_file, 
     assert code == EXIT_USAGE and "not a folder" in lines[0]
     code, lines = run_cli(capsys, "plot", result_file, "--out", tmp_path / "plain" / "figs")
     assert code == EXIT_USAGE and "which is a file" in lines[0]
+
+
+def test_symlinked_outputs_are_written_through_and_the_links_kept(tmp_path):
+    real = tmp_path / "real.json"
+    real.write_text("old")
+    link = tmp_path / "link.json"
+    link.symlink_to(real)
+    with atomic_write(link, "w") as file:
+        file.write("new")
+    assert link.is_symlink() and real.read_text() == "new"
+    folder = tmp_path / "runs"
+    with atomic_folder(folder) as tmp:
+        (tmp / "a").write_text("1")
+    alias = tmp_path / "latest"
+    alias.symlink_to(folder)
+    with atomic_folder(alias) as tmp:
+        (tmp / "a").write_text("2")
+    assert alias.is_symlink() and (folder / "a").read_text() == "2"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["latest", "link.json", "real.json",
+                                                          "runs"]  # fmt: skip

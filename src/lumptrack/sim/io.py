@@ -186,6 +186,8 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]
             temporary file is removed.
     """
     path = Path(path)
+    if path.is_symlink():  # write through to the file it names, keep the link
+        path = path.resolve()
     _refuse_non_regular(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -240,6 +242,8 @@ def atomic_folder(path: str | os.PathLike[str]) -> Iterator[Path]:
         OutputPathError: See :func:`check_output_folder`; or another run holds the lock.
     """
     path = Path(path)
+    if path.is_symlink():  # swap the folder it names, keep the link
+        path = path.resolve()
     check_output_folder(path)
     parent = path.parent
     try:
