@@ -5,6 +5,7 @@ Commands:
     demo: Track a sum-of-sinusoids joint reference on any arm with the robust controller.
     plot: Draw the figures of a saved result (.npz) for any arm.
     snapshot: Render a saved result as an animated, self-contained HTML file (meshcat).
+    export-c: Write one configured robust controller as dependency-free C99.
 
 Every output is checked before any work (never the input, never anything but a regular
 file, its folder writable), written to a temporary sibling and moved into place; the
@@ -267,6 +268,60 @@ def _version() -> str:
     return version("lumptrack")
 
 
+def _export_c(args: argparse.Namespace) -> int:
+    from lumptrack.control.c_export import export_c
+    from lumptrack.control.controllers import (
+        RobustTrackingController,
+        TrackingGains,
+        nominal_diagonal_A_e,
+    )
+    from lumptrack.control.estimator import EstimatorGains
+    from lumptrack.model.robots import load_robot
+    from lumptrack.sim.io import check_output_file, check_output_folder
+
+    check_output_folder(args.out, replace=False)  # before any work
+    for suffix in (".h", ".c"):
+        check_output_file(Path(args.out) / f"{args.prefix}{suffix}")
+    if args.paper:
+        from lumptrack.studies.paper import paper_scenario
+
+        controller = paper_scenario(Ts=args.Ts).robust()
+    else:
+        robot = load_robot(args.robot)
+        controller = RobustTrackingController(
+            robot,
+            A_e=nominal_diagonal_A_e(robot),
+            estimator_gains=EstimatorGains(args.lam),
+            tracking_gains=TrackingGains.from_bandwidth(args.omega_c),
+            Ts=args.Ts,
+        )
+    header, source = export_c(controller, args.out, prefix=args.prefix)
+    print(f"wrote {header} and {source} ({controller.nv} joints, Ts = {controller.Ts:g} s)")
+    return 0
+
+
+def _add_export_c(command) -> None:
+    """The ``export-c`` subcommand, added with ``build_parser``'s ``command`` helper."""
+    export = command(
+        "export-c",
+        "write one configured robust controller as dependency-free C99",
+        "Write <prefix>.h and <prefix>.c: the robust controller's update in C99 (only "
+        "math.h, no allocation, coefficients baked in) with its bad-sample rules, measured "
+        "periods and take-over; compile with -ffp-contract=off. --paper exports the "
+        "paper's RR controller, otherwise --robot with A_e = diag M⁻¹(home) and the gains.",
+    )
+    export.add_argument("--robot", default="ur5", help="registry name or URDF path")
+    export.add_argument(
+        "--paper", action="store_true", help="the paper's RR controller (ignores --robot, gains)"
+    )
+    export.add_argument("--Ts", type=float, default=1e-3, help="control period [s]")
+    export.add_argument("--lam", type=float, default=200.0, help="estimator gain λ [rad/s]")
+    export.add_argument("--omega-c", type=float, default=20.0, help="tracking bandwidth [rad/s]")
+    export.add_argument("--out", default=".", help="output folder")
+    export.add_argument("--prefix", default="lumptrack", help="file and symbol prefix")
+    export.set_defaults(run=_export_c)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``lumptrack``."""
     parser = argparse.ArgumentParser(
@@ -363,6 +418,7 @@ def build_parser() -> argparse.ArgumentParser:
     snap.add_argument("--zmq-url", help="use this running meshcat server (default: start one)")
     snap.add_argument("--timeout", type=float, default=60.0, help="server answer wait [s]")
     snap.set_defaults(run=_snapshot)
+    _add_export_c(command)
     return parser
 
 

@@ -452,7 +452,7 @@ def _robust_run(plant, controller, t, Ts, references, q, v, progress):
                   model_time=bad.model_time, Ts=Ts,
                   dropouts=(np.zeros(plant.nv, dtype=int), 1 + round(bad.time / Ts)))  # fmt: skip
     estimates, positions = records.estimator
-    controller.load_state(estimates, positions, records.command[-1])
+    controller.load_state(estimates, positions, records.command[-1], time=float(t[-1]))
     info = run_info(plant.nv)
     arrays = (records.q, records.v, records.tau, records.command, records.qdd, records.v_hat,
               records.eta_hat)  # fmt: skip
