@@ -25,11 +25,8 @@ that ran and found it:
 
 The sampled loop behind checks 2 and 5 is described in ``docs/theory/sampled-loop.md``.
 
-Measured on the RR arm (ω_c = 10 rad/s, Ts = 1 ms, 1 s runs; ``diag M⁻¹(home)`` has
-g = 0.30 and 1.70 at home): A_e three times too small (largest g = 5.1) still tracks to
-0.7 mrad at λ = 300 rad/s; five times (8.5) survives with errors near 1 rad for
-λ·Ts = 0.3 to 1 but diverges within 30 ms at λ·Ts = 2; eight times (13.6) diverges at
-every λ tried. The window is therefore a conservative indicator at lower bandwidths.
+The window is a conservative indicator at low tracking bandwidths, where an A_e several
+times too small can still track (``docs/theory/sampled-loop.md``).
 
 No check is a proof; each is stated with its numbers so the user can act. The checks
 are guarded against overflow (λ = 1e200, Ts = 1e300): a check that cannot be evaluated
