@@ -17,7 +17,9 @@ CORE_ROBOTS = ("rr", "double_pendulum", "ur5", "panda", "kinova", "z1", "xarm7",
 def robot(name: str) -> Robot:
     """Load each robot once per test session (``panda_with_finger``: one prismatic joint)."""
     if name == "panda_with_finger":
-        return load_robot("panda", locked_joints=["panda_finger_joint2"])
+        return load_robot(
+            "panda", locked_joints=["panda_finger_joint2"], lock_grippers=False, mimic="independent"
+        )
     return load_robot(name)
 
 

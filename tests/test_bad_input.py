@@ -24,6 +24,7 @@ from lumptrack.control.controllers import (
 )
 from lumptrack.control.estimator import EstimatorGains
 from lumptrack.errors import (
+    EndEffectorWarning,
     LumptrackWarning,
     ReferenceJumpWarning,
     ReferenceTrackingError,
@@ -226,14 +227,15 @@ def test_the_unbroken_text_loads(tmp_path):
     """The edits above break a URDF that is otherwise valid."""
     path = tmp_path / "arm.urdf"
     path.write_text(RR_XML)
-    assert load_robot(path).nv == 2
+    with pytest.warns(EndEffectorWarning, match="frame 'tip' on the body of joint 'joint2'"):
+        assert load_robot(path).nv == 2
 
 
 def test_a_massless_link_between_joints_is_legitimate(tmp_path):
     """Link 1 without inertial: joint 1 still moves link 2, M stays positive definite."""
     path = tmp_path / "arm.urdf"
     path.write_text(_without_link1_inertial())
-    r = load_robot(path)
+    r = load_robot(path, end_effector="tip")
     data = r.model.createData()
     for q2 in (0.0, 1.0, 2.5):
         M = pin.crba(r.model, data, np.array([0.3, q2]))

@@ -10,13 +10,14 @@ never another exception, never a model that gives NaN later.
 from __future__ import annotations
 
 import re
+import warnings
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack.errors import LumptrackError
+from lumptrack.errors import LumptrackError, RobotLoadWarning
 from lumptrack.model.robots import example_robot_data_share, load_robot
 from lumptrack.model.rr_urdf import rr_arm_urdf
 
@@ -97,7 +98,9 @@ def test_corrupted_urdfs_load_validly_or_raise_a_lumptrack_error(name, tmp_path)
         text = corrupt(xml, rng)
         path.write_text(text)
         try:
-            robot = load_robot(path)
+            with warnings.catch_warnings():  # a chosen end effector, a repair: said, fine
+                warnings.simplefilter("ignore", RobotLoadWarning)
+                robot = load_robot(path)
         except LumptrackError as exc:
             # the message names the culprit: 'link1' (ours) or [joint1] (the parser's)
             assert re.search(r"'[^']+'|\[[^\]]+\]", str(exc)), f"case {case}: {exc}"

@@ -43,9 +43,17 @@ def test_panda_fingers_are_locked():
     r = robot("panda")
     assert r.nv == 7
     assert not any("finger" in name for name in r.joint_names)
+    assert load_robot("panda", locked_joints=()).nv == 7  # the gripper rule locks them
     with pytest.raises(UnsupportedJointError, match="panda_finger_joint2.*mimic"):
-        load_robot("panda", locked_joints=())
-    assert load_robot("panda", locked_joints=["panda_finger_joint2"]).nv == 8
+        load_robot("panda", locked_joints=(), lock_grippers=False)
+    # locking the follower locks its leader with it, and says so
+    pair = load_robot("panda", locked_joints=["panda_finger_joint2"], lock_grippers=False)
+    assert pair.nv == 7 and "mimic" in pair.locked_reasons["panda_finger_joint1"]
+    # the mimic tags ignored, the leader is a joint of its own
+    one = load_robot(
+        "panda", locked_joints=["panda_finger_joint2"], lock_grippers=False, mimic="independent"
+    )
+    assert one.nv == 8 and one.joint_names[-1] == "panda_finger_joint1"
 
 
 def test_continuous_joints_move_on_the_circle():
@@ -72,6 +80,6 @@ def test_urdf_path_loads_like_the_name(tmp_path):
         example_robot_data_share() / "example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"
     )
     by_path = load_robot(path, end_effector="tool0")
-    assert by_path.nv == 6 and by_path.name == "ur5_robot"
+    assert by_path.nv == 6 and by_path.name == "ur5"  # <robot name="ur5">
     q = robot("ur5").home()
     assert np.allclose(by_path.frame_position(q), robot("ur5").frame_position(q))

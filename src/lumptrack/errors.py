@@ -81,3 +81,27 @@ class SampledStabilityWarning(LumptrackWarning):
 
 class VisualizationError(LumptrackError):
     """A snapshot cannot be built: no meshcat server, an unreadable mesh, a bad result."""
+
+
+class UnsupportedModelError(RobotModelError):
+    """A description uses a feature lumptrack cannot simulate (tendons, equality constraints)."""
+
+
+class RobotLoadWarning(LumptrackWarning):
+    """Loading a robot changed or chose something the description did not say: read it."""
+
+
+class MissingMeshWarning(RobotLoadWarning):
+    """A mesh file of the description was not found; that part is drawn by a stand-in."""
+
+
+class InertiaRepairWarning(RobotLoadWarning):
+    """An inertial was repaired (a tiny violation) or computed from the link's geometry."""
+
+
+class EndEffectorWarning(RobotLoadWarning):
+    """No end effector was given: the warning names the frame lumptrack chose."""
+
+
+class SaturationWarning(LumptrackWarning):
+    """The applied torque was clipped at the effort limits on a large share of the samples."""

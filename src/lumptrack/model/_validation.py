@@ -262,8 +262,9 @@ def validate_model(model: pin.Model, name: str = "robot") -> None:
         if mass == 0 and not _has_massive_descendant(model, jid):
             raise RobotModelError(
                 f"robot '{name}': joint '{joint_name}' moves nothing with mass (mass 0 kg); "
-                "its acceleration is undefined: give the child link an <inertial> or fix the "
-                "joint"
+                "its acceleration is undefined: give the child link an <inertial>, load with "
+                'inertia="geometry" to compute it from the link\'s geometry, or lock the '
+                "joint (locked_joints=[...])"
             )
     for jid in range(1, model.njoints):
         joint = model.joints[jid]

@@ -1,13 +1,18 @@
-"""Robots: a URDF file or a registry name becomes a validated, fixed-base Pinocchio model.
+"""Robots: a registry name, a URDF or MJCF file, or a ``pin.Model`` becomes a validated arm.
 
 A :class:`Robot` holds one Pinocchio ``Model`` that lumptrack never mutates, the joint
-information a controller needs (names, kinds, limits) and what is needed to build its
-visual geometry later. Arms shipped by ``example-robot-data`` are found through
-``importlib.metadata`` (its version 6 has no Python loader); nothing is fetched.
+information a controller needs (names, kinds, limits), what is needed to build its
+visual geometry later, and its :class:`RobotSource`: where it came from and every loading
+option, so that a saved result can rebuild it (:func:`robot_from_source`). Arms shipped by
+``example-robot-data`` are found through ``importlib.metadata`` (its version 6 has no
+Python loader); nothing is fetched.
 
-Only 1-DOF joints are accepted: revolute, continuous (``nq = 2``, ``nv = 1``) and
-prismatic. Joints the user wants frozen (a gripper's fingers) are *locked*: a reduced
-model is built with them held at a given position.
+Only 1-DOF joints are controlled: revolute, continuous (``nq = 2``, ``nv = 1``) and
+prismatic. Joints the user wants frozen, gripper joints and mimic joints are *locked*: a
+reduced model is built with them held at a given position (see :func:`load_robot`).
+Meshes are resolved as ROS does (:mod:`lumptrack.model._packages`); tiny inertia
+violations are repaired and missing inertials can be computed from the geometry
+(:mod:`lumptrack.model._inertia`). Each of these is said by a warning, never silently.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import contextlib
 import importlib.metadata
 import os
 import tempfile
+import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -26,11 +32,26 @@ import numpy as np
 import pinocchio as pin
 
 from lumptrack.errors import (
+    EndEffectorWarning,
+    InertiaRepairWarning,
+    MissingMeshWarning,
     RobotModelError,
     SettingsError,
     UnknownRobotError,
     UnsupportedJointError,
+    UnsupportedModelError,
 )
+from lumptrack.model._inertia import (
+    INERTIA_MODES,
+    REPAIR_ABSOLUTE,
+    REPAIR_RELATIVE,
+    InertiaFill,
+    InertiaRepair,
+    fill_from_geometry,
+    fill_table,
+    repair_tiny_violations,
+)
+from lumptrack.model._packages import MeshLookup, MissingMesh, resolve_meshes
 from lumptrack.model._validation import validate_model, validate_urdf_xml
 
 # -- example-robot-data --------------------------------------------------------------------
@@ -208,19 +229,69 @@ class JointInfo:
     effort_limit: float
 
 
+@dataclass(frozen=True)
+class RobotSource:
+    """Where a robot came from and how it was loaded: enough to build it again.
+
+    Attributes:
+        kind: ``"registry"``, ``"urdf"``, ``"mjcf"`` or ``"model"`` (a ``pin.Model``).
+        location: Registry name, or the absolute path of the file; ``""`` for a model.
+        text: The description text as read (URDF or MJCF), or the serialized
+            ``pin.Model``; empty for registry robots (the registry rebuilds them).
+        options: Every loading option given to :func:`load_robot` (JSON-serializable).
+    """
+
+    kind: str
+    location: str
+    text: str = ""
+    options: Mapping = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """A JSON-serializable form (stored in ``SimulationResult.info["robot_source"]``)."""
+        return {
+            "kind": self.kind,
+            "location": self.location,
+            "text": self.text,
+            "options": dict(self.options),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> RobotSource:
+        """Inverse of :meth:`to_dict`; :class:`RobotModelError` when it is not one."""
+        try:
+            return cls(
+                str(data["kind"]), str(data["location"]), str(data.get("text", "")),
+                dict(data.get("options", {})),
+            )  # fmt: skip
+        except (KeyError, TypeError) as exc:
+            raise RobotModelError(f"not a robot source record ({exc}): {data!r:.200}") from exc
+
+
 @dataclass(frozen=True, eq=False)
 class Robot:
     """A validated fixed-base arm.
 
     Attributes:
-        name: Registry name or URDF file stem.
+        name: Registry name, else ``<robot name>`` of the URDF (``model`` of an MJCF, the
+            model's name for a ``pin.Model``), else the file stem.
         model: The nominal Pinocchio model (reduced if joints are locked). Never mutated.
         joints: One :class:`JointInfo` per actuated joint, in velocity order.
         end_effector: Frame used for Cartesian metrics and references.
-        urdf_xml: The URDF text the model was built from.
+        urdf_xml: The URDF text the model was built from, after mesh resolution
+            (absolute paths; geometry whose mesh is missing removed) and inertia repair
+            or filling; empty for MJCF and ``pin.Model`` sources.
         package_dirs: Folders searched for ``package://`` meshes.
         locked_joints: Names of the joints frozen in :attr:`model`.
         home_theta: Home joint coordinates [rad or m], shape ``(nv,)``.
+        source: Where the robot came from and every loading option.
+        locked_reasons: Why each locked joint is locked (``"given"``, ``"gripper: ..."``,
+            ``"mimic: ..."``, ``"not in free_joints"``).
+        mimic: ``follower -> (leader, multiplier, offset)`` for the description's mimic
+            joints (followers are locked with their leaders).
+        missing_meshes: Meshes that were not found (drawn as stand-ins).
+        guessed_meshes: Meshes found only by their file name below the package root.
+        inertia_repairs: Tiny inertia violations repaired at load time.
+        inertia_fills: Links given an inertial from their geometry.
     """
 
     name: str
@@ -231,9 +302,58 @@ class Robot:
     package_dirs: tuple[str, ...]
     locked_joints: tuple[str, ...] = ()
     home_theta: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    source: RobotSource | None = None
+    locked_reasons: Mapping[str, str] = field(default_factory=dict)
+    mimic: Mapping[str, tuple[str, float, float]] = field(default_factory=dict)
+    missing_meshes: tuple[MissingMesh, ...] = ()
+    guessed_meshes: tuple[MeshLookup, ...] = ()
+    inertia_repairs: tuple[InertiaRepair, ...] = ()
+    inertia_fills: tuple[InertiaFill, ...] = ()
     _full_model: pin.Model | None = None
     _locked_ids: tuple[int, ...] = ()
     _locked_q: np.ndarray | None = None
+    _geometry: Mapping[str, pin.GeometryModel] = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        kinds = sorted({j.kind for j in self.joints})
+        where = "" if self.source is None else f", from {self.source.kind}"
+        locked = f", {len(self.locked_joints)} locked" if self.locked_joints else ""
+        return (
+            f"Robot({self.name!r}, {self.nv} joints ({', '.join(kinds)}){locked}, "
+            f"end effector {self.end_effector!r}{where})"
+        )
+
+    def describe(self) -> str:
+        """A readable summary: source, joints with limits, masses, and what was repaired."""
+        lines = [repr(self)]
+        if self.source is not None:
+            lines.append(f"source: {self.source.kind} {self.source.location}".rstrip())
+        model = self.model
+        total = sum(float(model.inertias[j].mass) for j in range(model.njoints))
+        lines.append(f"moving mass {total:.4g} kg (bodies carried by the joints)")
+        lines.append(
+            f"{'joint':<28} {'kind':<10} {'lower':>9} {'upper':>9} {'effort':>9} "
+            f"{'velocity':>9} {'body mass [kg]':>14}"
+        )
+        for j in self.joints:
+            jid = model.getJointId(j.name)
+            lines.append(
+                f"{j.name:<28} {j.kind:<10} {j.lower:>9.4g} {j.upper:>9.4g} "
+                f"{j.effort_limit:>9.4g} {j.velocity_limit:>9.4g} "
+                f"{float(model.inertias[jid].mass):>14.4g}"
+            )
+        for joint, reason in self.locked_reasons.items():
+            lines.append(f"locked {joint}: {reason}")
+        for repair in self.inertia_repairs:
+            lines.append(f"inertia repaired: {repair}")
+        if self.inertia_fills:
+            lines.append("inertia from geometry:")
+            lines.append(fill_table(list(self.inertia_fills)))
+        for miss in self.missing_meshes:
+            lines.append(f"missing {miss.kind} mesh of link '{miss.link}': {miss.uri}")
+        for guess in self.guessed_meshes:
+            lines.append(f"mesh {guess.uri} found only by name: {guess.path}")
+        return "\n".join(lines)
 
     @property
     def nq(self) -> int:
@@ -333,6 +453,9 @@ class Robot:
     def geometry(self, kind: str = "visual") -> pin.GeometryModel:
         """Build the visual or collision geometry of the (reduced) model.
 
+        Geometry whose mesh file is missing is left out (see :attr:`missing_meshes`;
+        a snapshot draws a stand-in for it).
+
         Args:
             kind: ``"visual"`` or ``"collision"``.
         """
@@ -340,16 +463,23 @@ class Robot:
         if kind not in gtype:
             raise SettingsError(f"geometry kind must be 'visual' or 'collision', got {kind!r}")
         full = self._full_model if self._full_model is not None else self.model
-        with _captured_stderr() as captured:
-            try:
-                geom = pin.buildGeomFromUrdfString(
-                    full, self.urdf_xml, gtype[kind], package_dirs=list(self.package_dirs)
-                )
-            except (ValueError, RuntimeError) as exc:
-                raise RobotModelError(
-                    f"cannot build the {kind} geometry of '{self.name}': {exc} "
-                    f"{captured.text().strip()}"
-                ) from exc
+        if kind in self._geometry:
+            geom = self._geometry[kind].copy()
+        elif self.source is not None and self.source.kind == "mjcf":
+            geom = _mjcf_geometry(full, self.source, gtype[kind], self.name)
+        elif not self.urdf_xml:
+            geom = pin.GeometryModel()
+        else:
+            with _captured_stderr() as captured:
+                try:
+                    geom = pin.buildGeomFromUrdfString(
+                        full, self.urdf_xml, gtype[kind], package_dirs=list(self.package_dirs)
+                    )
+                except (ValueError, RuntimeError) as exc:
+                    raise RobotModelError(
+                        f"cannot build the {kind} geometry of '{self.name}': {exc} "
+                        f"{captured.text().strip()}"
+                    ) from exc
         if self._locked_ids:
             _, geom = pin.buildReducedModel(full, geom, list(self._locked_ids), self._locked_q)
         return geom
@@ -400,103 +530,208 @@ def _captured_stderr():
             os.close(saved)
 
 
+MIMIC_MODES = ("lock", "independent")
+
+GRIPPER_WORDS = ("finger", "gripper", "grasp", "jaw", "knuckle", "claw", "thumb")
+"""A joint is a gripper joint when its name or its child link's name contains one of these."""
+
+
 def load_robot(
-    robot: str | os.PathLike[str],
+    robot: str | os.PathLike[str] | pin.Model,
     *,
     locked_joints: Iterable[str] | None = None,
     locked_positions: Mapping[str, float] | None = None,
+    free_joints: Iterable[str] | None = None,
+    lock_grippers: bool = True,
+    mimic: str = "lock",
     end_effector: str | None = None,
     package_dirs: Iterable[str | os.PathLike[str]] = (),
+    inertia: str = "urdf",
+    density: float | None = None,
+    total_mass: float | None = None,
+    geometry: pin.GeometryModel | None = None,
+    name: str | None = None,
 ) -> Robot:
-    """Load a fixed-base arm from a registry name or a URDF file.
+    """Load a fixed-base arm from a registry name, a URDF or MJCF file, or a ``pin.Model``.
+
+    Which joints move. Every 1-DOF joint moves unless it is locked: the joints in
+    ``locked_joints`` (default: the registry's, e.g. the Panda's fingers), every joint not
+    in ``free_joints`` when that is given, and with ``lock_grippers`` every *gripper
+    joint*: one whose name or child link's name contains a word of
+    :data:`GRIPPER_WORDS`, and every movable joint below it. A mimic joint of the URDF is
+    locked together with its leader (both, at ``multiplier · leader + offset``); lumptrack
+    does not move a follower with its leader, so a mimic pair that is left free is refused.
 
     Args:
-        robot: A name from :func:`robot_names` (``"ur5"``, ``"panda"``, ``"rr"``, ...) or
-            the path of a URDF file.
-        locked_joints: Joints to freeze; ``None`` takes the registry's default (the
-            Panda's fingers), ``()`` locks nothing.
+        robot: A name from :func:`robot_names`, the path of a ``.urdf`` or MJCF (``.xml``
+            with a ``<mujoco>`` root) file, or a fixed-base ``pin.Model``.
+        locked_joints: Joints to freeze, any joint of the description (mimic or not);
+            ``None`` takes the registry's default, ``()`` adds none.
         locked_positions: Position of each locked joint [rad or m]; default 0 (or the
-            limit nearest to 0).
-        end_effector: Frame followed by Cartesian metrics; default from the registry, or
-            the last frame of the URDF.
-        package_dirs: Extra folders searched for ``package://`` meshes.
+            limit nearest to 0); a mimic follower follows its leader's.
+        free_joints: When given, exactly these joints move (all others are locked); e.g.
+            one arm of a two-armed robot.
+        lock_grippers: Lock gripper and finger joints (see above).
+        mimic: ``"lock"`` locks each mimic pair together (see above); ``"independent"``
+            ignores the ``<mimic>`` tags: every follower is a joint of its own.
+        end_effector: Frame followed by Cartesian metrics; default from the registry, else
+            a frame on the last moving body of the longest chain (an
+            :class:`~lumptrack.errors.EndEffectorWarning` names it).
+        package_dirs: Extra folders searched for ``package://`` meshes (see
+            :mod:`lumptrack.model._packages` for the whole search).
+        inertia: ``"urdf"`` keeps the description's inertials (repairing tiny violations,
+            see :mod:`lumptrack.model._inertia`); ``"geometry"`` also computes an inertial
+            for every link without a usable one from its collision (else visual) geometry.
+        density: Density of the filled links [kg/m³] (``inertia="geometry"``; default
+            1000).
+        total_mass: Instead of ``density``: the robot's total mass [kg] (a datasheet's).
+        geometry: Visual geometry of a ``pin.Model`` source.
+        name: Name of the robot (default from the description).
 
     Returns:
         The validated :class:`Robot`.
 
     Raises:
         UnknownRobotError: ``robot`` is neither a known name nor an existing file.
-        RobotModelError: The URDF cannot be parsed or is physically invalid.
-        UnsupportedJointError: A joint is not 1-DOF, or is a mimic joint.
+        RobotModelError: The description cannot be parsed or is physically invalid.
+        UnsupportedJointError: A joint is not 1-DOF, a floating base, or a free mimic joint.
+        UnsupportedModelError: An MJCF with tendons or equality constraints.
     """
-    spec, xml, path = _resolve(robot)
-    dirs = [str(Path(p)) for p in package_dirs]
-    if spec is not None and spec.urdf:
-        dirs.append(str(example_robot_data_share()))
-    elif path is not None:
-        dirs.append(str(path.parent))
+    options = _options(
+        locked_joints=locked_joints, locked_positions=locked_positions, free_joints=free_joints,
+        lock_grippers=lock_grippers, mimic=mimic, end_effector=end_effector, inertia=inertia,
+        density=density, total_mass=total_mass, name=name,
+    )  # fmt: skip
+    dirs = tuple(dict.fromkeys(str(Path(p).resolve()) for p in package_dirs))
+    if mimic not in MIMIC_MODES:
+        raise SettingsError(f"mimic must be one of {MIMIC_MODES}, got {mimic!r}")
+    if inertia not in INERTIA_MODES:
+        raise SettingsError(f"inertia must be one of {INERTIA_MODES}, got {inertia!r}")
+    if inertia != "geometry" and (density is not None or total_mass is not None):
+        raise SettingsError("density and total_mass apply to inertia='geometry' only")
+    if isinstance(robot, pin.Model):
+        return _from_model(robot, geometry, options, dirs)
+    if geometry is not None:
+        raise SettingsError("geometry= applies to a pin.Model source only")
+    spec, text, path = _resolve(robot)
+    if path is not None and spec is None and _is_mjcf(text, path):
+        return _from_mjcf(text, path, options, dirs)
+    if spec is not None:
+        source = RobotSource("registry", spec.name, "", options)
+    else:
+        source = RobotSource("urdf", str(path), text, options)
+    return _from_urdf(text, path.parent if path is not None else None, spec, source, dirs)
+
+
+def _options(**options) -> dict:
+    """The loading options in a JSON-serializable form (``None`` for the defaults)."""
+    out = {}
+    for key, value in options.items():
+        if isinstance(value, Mapping):
+            value = {str(k): float(v) for k, v in value.items()}
+        elif value is not None and not isinstance(value, str | bool | int | float):
+            value = [str(v) for v in value]
+        out[key] = value
+    return out
+
+
+def _from_urdf(
+    text: str, urdf_dir: Path | None, spec: RobotSpec | None, source: RobotSource,
+    dirs: tuple[str, ...],
+) -> Robot:  # fmt: skip
+    options = source.options
+    label = source.location if source.kind != "registry" else source.location
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise RobotModelError(f"'{label}' is not well-formed XML: {exc}") from exc
+    if root.tag != "robot":
+        raise RobotModelError(f"'{label}' is not a URDF: its root element is <{root.tag}>")
+    name = options.get("name") or (
+        spec.name
+        if spec is not None
+        else root.get("name") or (Path(source.location).stem if source.location else "robot")
+    )
+    extra: list[str] = []
+    if spec is not None and spec.urdf or source.kind == "urdf":
         with contextlib.suppress(RobotModelError):
-            dirs.append(str(example_robot_data_share()))
-    name = spec.name if spec is not None else (path.stem if path is not None else "robot")
-    locked = tuple(
-        spec.locked_joints if spec is not None and locked_joints is None else locked_joints or ()
+            extra.append(str(example_robot_data_share()))
+    mode = options.get("inertia") or "urdf"
+    repairs = repair_tiny_violations(root, label, mode=mode)
+    missing, guessed = resolve_meshes(
+        root, urdf_dir=urdf_dir, package_dirs=dirs, extra_roots=tuple(extra)
     )
-    full = build_model_from_xml(xml, source=str(path or name))
-    _refuse_mimic_joints(xml, locked)
-    _refuse_unsupported_joints(full, locked)
-    model, locked_ids, locked_q = _lock(full, locked, dict(locked_positions or {}), name)
-    validate_model(model, name)
-    joints = tuple(_joint_infos(model))
-    if end_effector is None:
-        end_effector = (
-            spec.end_effector if spec is not None else model.frames[len(model.frames) - 1].name
+    fills = []
+    if mode == "geometry":
+        fills = fill_from_geometry(
+            root, name, density=options.get("density"), total_mass=options.get("total_mass")
         )
-    if not model.existFrame(end_effector):
-        frames = sorted({f.name for f in model.frames})
-        raise SettingsError(
-            f"robot '{name}' has no frame '{end_effector}' to use as end effector; "
-            f"frames are: {', '.join(frames)}"
+    validate_urdf_xml(root, label)
+    xml = ET.tostring(root, encoding="unicode")
+    full = _parse_urdf(xml, label)
+    mimic = _mimic_joints(root) if options.get("mimic", "lock") == "lock" else {}
+    child_links = {j.get("name"): _child(j) for j in root.iter("joint")}
+    _warn_load(name, missing, guessed, repairs, fills)
+    return _finish(
+        full, name, spec, source, xml, dirs, mimic, child_links,
+        missing=tuple(missing), guessed=tuple(guessed), repairs=tuple(repairs),
+        fills=tuple(fills),
+    )  # fmt: skip
+
+
+def _child(joint: ET.Element) -> str:
+    child = joint.find("child")
+    return "" if child is None else str(child.get("link", ""))
+
+
+def _warn_load(name, missing, guessed, repairs, fills) -> None:
+    if missing:
+        where = "; ".join(
+            f"{m.kind} mesh of link '{m.link}' ({m.uri}; looked in "
+            f"{', '.join(m.searched[:4]) or 'nowhere'}{', ...' if len(m.searched) > 4 else ''})"
+            for m in missing
         )
-    home = _home(joints, spec.home if spec is not None else None, model.nv, name)
-    return Robot(
-        name=name,
-        model=model,
-        joints=joints,
-        end_effector=end_effector,
-        urdf_xml=xml,
-        package_dirs=tuple(dict.fromkeys(dirs)),
-        locked_joints=locked,
-        home_theta=home,
-        _full_model=full if locked_ids else None,
-        _locked_ids=locked_ids,
-        _locked_q=locked_q,
-    )
+        warnings.warn(
+            f"robot '{name}': {len(missing)} mesh file(s) not found, drawn as stand-ins: "
+            f"{where}; pass package_dirs=[...] (or --package-dir) to point at the package",
+            MissingMeshWarning,
+            stacklevel=4,
+        )
+    if guessed:
+        warnings.warn(
+            f"robot '{name}': {len(guessed)} mesh(es) found only by file name, not where "
+            "the description says: " + "; ".join(f"{g.uri} -> {g.path}" for g in guessed),
+            MissingMeshWarning,
+            stacklevel=4,
+        )
+    if repairs:
+        warnings.warn(
+            f"robot '{name}': repaired {len(repairs)} tiny inertia violation(s) (at most "
+            f"{REPAIR_RELATIVE:g} of the link's largest moment or {REPAIR_ABSOLUTE:g} kg·m²): "
+            + "; ".join(str(r) for r in repairs),
+            InertiaRepairWarning,
+            stacklevel=4,
+        )
+    if fills:
+        warnings.warn(
+            f"robot '{name}': {len(fills)} link(s) given an inertial from their geometry "
+            f"(total {sum(f.mass for f in fills):.4g} kg; robot.describe() shows the table):\n"
+            + fill_table(fills),
+            InertiaRepairWarning,
+            stacklevel=4,
+        )
 
 
-def _resolve(robot: str | os.PathLike[str]) -> tuple[RobotSpec | None, str, Path | None]:
-    if isinstance(robot, str) and robot in ROBOTS:
-        spec = ROBOTS[robot]
-        if not spec.urdf:
-            from lumptrack.model.rr_urdf import rr_arm_urdf
-
-            return spec, rr_arm_urdf(), None
-        path = example_robot_data_share() / "example-robot-data" / "robots" / spec.urdf
-        return spec, path.read_text(), path
-    path = Path(robot)
-    if path.suffix.lower() in (".urdf", ".xml") or path.exists() or os.sep in str(robot):
-        if not path.is_file():
-            raise UnknownRobotError(
-                f"URDF file '{path}' does not exist; give an existing .urdf path or one of the "
-                f"registry names: {', '.join(robot_names())}"
-            )
+def _parse_urdf(xml: str, label: str) -> pin.Model:
+    with _captured_stderr() as captured:
         try:
-            return None, path.read_text(), path.resolve()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise RobotModelError(f"cannot read URDF file '{path}': {exc}") from exc
-    raise UnknownRobotError(
-        f"unknown robot '{robot}'; known names are: {', '.join(robot_names())} "
-        "(or give the path of a .urdf file)"
-    )
+            return pin.buildModelFromXML(xml)
+        except (ValueError, RuntimeError, IndexError) as exc:
+            reason = _parser_reason(captured.text())
+            raise RobotModelError(
+                f"Pinocchio cannot parse '{label}': "
+                + (f"{reason} ({exc})" if reason else f"{exc} (the parser printed no reason)")
+            ) from exc
 
 
 def build_model_from_xml(xml: str, *, source: str = "URDF") -> pin.Model:
@@ -511,16 +746,7 @@ def build_model_from_xml(xml: str, *, source: str = "URDF") -> pin.Model:
     except ET.ParseError as exc:
         raise RobotModelError(f"'{source}' is not well-formed XML: {exc}") from exc
     validate_urdf_xml(root, source)
-    with _captured_stderr() as captured:
-        try:
-            model = pin.buildModelFromXML(xml)
-        except (ValueError, RuntimeError, IndexError) as exc:
-            reason = _parser_reason(captured.text())
-            raise RobotModelError(
-                f"Pinocchio cannot parse '{source}': "
-                + (f"{reason} ({exc})" if reason else f"{exc} (the parser printed no reason)")
-            ) from exc
-    return model
+    return _parse_urdf(xml, source)
 
 
 def _parser_reason(printed: str) -> str:
@@ -536,41 +762,353 @@ def _parser_reason(printed: str) -> str:
     return "; ".join(reasons)
 
 
-def _refuse_mimic_joints(xml: str, locked: Sequence[str]) -> None:
-    root = ET.fromstring(xml)
+def _mimic_joints(root: ET.Element) -> dict[str, tuple[str, float, float]]:
+    mimic = {}
     for joint in root.iter("joint"):
-        if joint.find("mimic") is not None and joint.get("name") not in locked:
-            raise UnsupportedJointError(
-                f"joint '{joint.get('name')}' is a mimic joint (it copies "
-                f"'{joint.find('mimic').get('joint')}'); lumptrack controls independent "
-                "1-DOF joints only: lock it with locked_joints=[...] or remove the <mimic> tag"
+        tag = joint.find("mimic")
+        if tag is not None:
+            mimic[joint.get("name")] = (
+                str(tag.get("joint")),
+                float(tag.get("multiplier", 1.0)),
+                float(tag.get("offset", 0.0)),
             )
+    return mimic
+
+
+def _is_mjcf(text: str, path: Path) -> bool:
+    if path.suffix.lower() == ".urdf":
+        return False
+    head = text[:4096]
+    return "<mujoco" in head and "<robot" not in head
+
+
+def _from_mjcf(text: str, path: Path, options: Mapping, dirs: tuple[str, ...]) -> Robot:
+    """An MJCF file through Pinocchio's parser; tendons, equality and free joints refused."""
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise RobotModelError(f"'{path}' is not well-formed XML: {exc}") from exc
+    for section, what in (("tendon", "tendon"), ("equality", "equality constraint")):
+        for element in root.iter(section):
+            items = [
+                f"<{child.tag}> '{_mjcf_label(child)}'"
+                for child in element
+                if isinstance(child.tag, str)
+            ]
+            if items:
+                raise UnsupportedModelError(
+                    f"MJCF '{path}' has {what}(s) {', '.join(items)}: lumptrack simulates "
+                    f"trees of independent 1-DOF joints only; remove the <{section}> section "
+                    "(lock the joints it couples with locked_joints=[...])"
+                )
+    for free in root.iter("freejoint"):
+        raise UnsupportedJointError(
+            f"MJCF '{path}': body joint '{free.get('name') or '(unnamed freejoint)'}' is a "
+            "floating base: lumptrack controls fixed-base arms, remove the <freejoint>"
+        )
+    for body in root.findall("worldbody/body"):
+        placed = any(body.get(a) for a in ("quat", "euler", "axisangle", "xyaxes", "zaxis"))
+        pos = [float(v) for v in (body.get("pos") or "0 0 0").split()]
+        jointless = body.find("joint") is None and body.find("freejoint") is None
+        if jointless and (placed or any(pos)):
+            raise UnsupportedModelError(
+                f"MJCF '{path}': body '{body.get('name')}' is fixed to the world away from its "
+                "origin, and Pinocchio's MJCF parser drops that placement (the arm would be "
+                'simulated in the wrong place): wrap it in <body name="root"> at the origin '
+                "inside <worldbody>, or move its pos/orientation into its child bodies"
+            )
+    with _captured_stderr() as captured:
+        try:
+            full = pin.buildModelFromMJCF(str(path))
+        except (ValueError, RuntimeError, IndexError) as exc:
+            raise RobotModelError(
+                f"Pinocchio cannot parse MJCF '{path}': {exc} {captured.text().strip()}"
+            ) from exc
+    _mjcf_effort_limits(root, full)
+    name = options.get("name") or root.get("model") or path.stem
+    source = RobotSource("mjcf", str(path), text, dict(options))
+    child_links = {}
+    for frame in full.frames:
+        if frame.type == pin.FrameType.BODY and frame.parentJoint > 0:
+            child_links.setdefault(full.names[frame.parentJoint], frame.name)
+    return _finish(full, name, None, source, "", dirs, {}, child_links)
+
+
+def _mjcf_label(element: ET.Element) -> str:
+    for attribute in ("name", "joint1", "body1", "site1"):
+        if element.get(attribute):
+            return str(element.get(attribute))
+    return "(unnamed)"
+
+
+def _mjcf_effort_limits(root: ET.Element, model: pin.Model) -> None:
+    """Effort limits from the actuators' ``ctrlrange`` × ``gear`` or ``forcerange``."""
+    for actuators in root.iter("actuator"):
+        for act in actuators:
+            joint = act.get("joint")
+            if not isinstance(act.tag, str) or joint is None or not model.existJointName(joint):
+                continue
+            limit = None
+            for attribute, gain in (("forcerange", 1.0), ("ctrlrange", None)):
+                text = act.get(attribute)
+                if text:
+                    values = [abs(float(v)) for v in text.split()]
+                    gear = abs(float((act.get("gear") or "1").split()[0]))
+                    limit = max(values) * (gear if gain is None else gain)
+                    break
+            if limit is not None and limit > 0:
+                model.effortLimit[model.joints[model.getJointId(joint)].idx_v] = limit
+
+
+def _mjcf_geometry(full: pin.Model, source: RobotSource, kind, name: str) -> pin.GeometryModel:
+    path = Path(source.location)
+    with _captured_stderr():
+        try:
+            if path.is_file():
+                return pin.buildGeomFromMJCF(full, str(path), kind)
+        except (ValueError, RuntimeError) as exc:
+            warnings.warn(
+                f"robot '{name}': Pinocchio cannot build the geometry of MJCF '{path}' "
+                f"({exc}); every body is drawn as a stand-in",
+                MissingMeshWarning,
+                stacklevel=3,
+            )
+    return pin.GeometryModel()
+
+
+def _from_model(
+    model: pin.Model, geometry: pin.GeometryModel | None, options: Mapping, dirs: tuple[str, ...]
+) -> Robot:
+    name = options.get("name") or model.name or "robot"
+    try:
+        text = model.saveToString()
+    except (RuntimeError, AttributeError):  # pragma: no cover - serialization missing
+        text = ""
+    source = RobotSource("model", "", text, dict(options))
+    full = model.copy()
+    child_links = {}
+    for frame in full.frames:
+        if frame.type == pin.FrameType.BODY and frame.parentJoint > 0:
+            child_links.setdefault(full.names[frame.parentJoint], frame.name)
+    geom = {} if geometry is None else {"visual": geometry.copy(), "collision": geometry.copy()}
+    return _finish(full, name, None, source, "", dirs, {}, child_links, geometry=geom)
+
+
+def _finish(
+    full: pin.Model, name: str, spec: RobotSpec | None, source: RobotSource, xml: str,
+    dirs: tuple[str, ...], mimic: dict, child_links: dict, *, missing=(), guessed=(),
+    repairs=(), fills=(), geometry=None,
+) -> Robot:  # fmt: skip
+    options = source.options
+    locked, reasons = _locked_set(full, spec, options, mimic, child_links, name)
+    _refuse_unsupported_joints(full, locked)
+    positions = dict(options.get("locked_positions") or {})
+    model, locked_ids, locked_q = _lock(full, locked, positions, mimic, name)
+    validate_model(model, name)
+    joints = tuple(_joint_infos(model))
+    end_effector = options.get("end_effector")
+    if end_effector is None and spec is not None and not _arm_changed(spec, options):
+        end_effector = spec.end_effector
+    if end_effector is None:
+        end_effector = _choose_end_effector(model, name)
+    if not model.existFrame(end_effector):
+        frames = sorted({f.name for f in model.frames})
+        raise SettingsError(
+            f"robot '{name}' has no frame '{end_effector}' to use as end effector; "
+            f"frames are: {', '.join(frames)}"
+        )
+    home = _home(joints, spec.home if spec is not None else None, model.nv, name)
+    return Robot(
+        name=name,
+        model=model,
+        joints=joints,
+        end_effector=end_effector,
+        urdf_xml=xml,
+        package_dirs=dirs,
+        locked_joints=locked,
+        home_theta=home,
+        source=source,
+        locked_reasons=reasons,
+        mimic=mimic,
+        missing_meshes=tuple(missing),
+        guessed_meshes=tuple(guessed),
+        inertia_repairs=tuple(repairs),
+        inertia_fills=tuple(fills),
+        _full_model=full if locked_ids else None,
+        _locked_ids=locked_ids,
+        _locked_q=locked_q,
+        _geometry=geometry or {},
+    )
+
+
+def _arm_changed(spec: RobotSpec, options: Mapping) -> bool:
+    """True when the options free or lock joints in a way the registry entry did not foresee."""
+    return options.get("free_joints") is not None
+
+
+def _movable(model: pin.Model) -> list[str]:
+    return [model.names[j] for j in range(1, model.njoints) if model.joints[j].nv > 0]
+
+
+def _locked_set(
+    full: pin.Model, spec: RobotSpec | None, options: Mapping, mimic: dict, child_links: dict,
+    name: str,
+) -> tuple[tuple[str, ...], dict[str, str]]:  # fmt: skip
+    names = list(full.names)[1:]
+    given = options.get("locked_joints")
+    reasons: dict[str, str] = {}
+    if given is None:
+        for joint in spec.locked_joints if spec is not None else ():
+            reasons[joint] = "registry default"
+    else:
+        for joint in given:
+            reasons[joint] = "given"
+    unknown = [j for j in reasons if j not in names]
+    free = options.get("free_joints")
+    if free is not None:
+        unknown += [j for j in free if j not in names]
+    if unknown:
+        raise SettingsError(
+            f"robot '{name}': cannot lock or free unknown joint(s) {', '.join(unknown)}; "
+            f"joints are: {', '.join(names)}"
+        )
+    free_set = set(free) if free is not None else None
+    if free_set is not None:
+        for joint in _movable(full):
+            if joint not in free_set:
+                reasons.setdefault(joint, "not in free_joints")
+    if options.get("lock_grippers", True):
+        for joint, why in _gripper_joints(full, child_links).items():
+            if free_set is None or joint not in free_set:
+                reasons.setdefault(joint, why)
+    changed = True
+    while changed:  # a mimic pair is locked together
+        changed = False
+        for follower, (leader, _, _) in mimic.items():
+            if not (full.existJointName(follower) and full.existJointName(leader)):
+                continue
+            if (follower in reasons) != (leader in reasons):
+                other, locked = (leader, follower) if follower in reasons else (follower, leader)
+                reasons[other] = f"mimic: locked together with '{locked}'"
+                changed = True
+    for follower, (leader, _, _) in mimic.items():
+        if follower not in reasons and full.existJointName(follower):
+            raise UnsupportedJointError(
+                f"robot '{name}': joint '{follower}' is a mimic joint (it copies '{leader}'), "
+                "and lumptrack controls independent 1-DOF joints only: lock the pair with "
+                f"locked_joints=['{leader}'] (the follower is locked with it), or remove the "
+                "<mimic> tag to control it as an independent joint"
+            )
+    order = {n: i for i, n in enumerate(names)}
+    locked = tuple(sorted(reasons, key=order.__getitem__))
+    if locked and all(j in reasons for j in _movable(full)):
+        automatic = {j: r for j, r in reasons.items() if r.startswith(("gripper", "mimic"))}
+        if automatic:
+            raise UnsupportedJointError(
+                f"robot '{name}': every movable joint is locked, "
+                + "; ".join(f"'{j}' ({r})" for j, r in automatic.items())
+                + ": load with lock_grippers=False and free joints with free_joints=[...], "
+                "or remove the <mimic> tags"
+            )
+    return locked, {j: reasons[j] for j in locked}
+
+
+def _gripper_joints(model: pin.Model, child_links: Mapping[str, str]) -> dict[str, str]:
+    """Gripper joints (see :func:`load_robot`) and every movable joint below them."""
+    found: dict[str, str] = {}
+    for jid in range(1, model.njoints):
+        if model.joints[jid].nv == 0:
+            continue
+        joint = model.names[jid]
+        parent = model.parents[jid]
+        if parent > 0 and model.names[parent] in found:
+            found[joint] = f"gripper: below gripper joint '{model.names[parent]}'"
+            continue
+        for label in (joint, child_links.get(joint, "")):
+            word = next((w for w in GRIPPER_WORDS if w in label.lower()), None)
+            if word is not None:
+                found[joint] = (
+                    f"gripper: '{label}' contains '{word}' (lock_grippers=False frees it)"
+                )
+                break
+    return found
+
+
+def _choose_end_effector(model: pin.Model, name: str) -> str:
+    """A frame on the last moving body of the longest chain (most joints, then farthest)."""
+    depth = np.zeros(model.njoints, dtype=int)
+    for jid in range(1, model.njoints):
+        depth[jid] = depth[model.parents[jid]] + 1
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, pin.neutral(model))
+    best = None
+    for fid, frame in enumerate(model.frames):
+        if frame.parentJoint == 0:
+            continue
+        reach = float(np.linalg.norm(data.oMf[fid].translation))
+        key = (depth[frame.parentJoint], reach, fid)
+        if best is None or key > best[0]:
+            best = (key, fid)
+    if best is None:  # pragma: no cover - validate_model refuses a model without joints
+        raise RobotModelError(f"robot '{name}' has no frame on a moving body")
+    frame = model.frames[best[1]]
+    warnings.warn(
+        f"robot '{name}': no end_effector given, using frame '{frame.name}' on the body of "
+        f"joint '{model.names[frame.parentJoint]}', the last moving body of the longest chain "
+        f"({depth[frame.parentJoint]} joints); pass end_effector='...' to choose another",
+        EndEffectorWarning,
+        stacklevel=5,
+    )
+    return frame.name
+
+
+def _resolve(robot: str | os.PathLike[str]) -> tuple[RobotSpec | None, str, Path | None]:
+    if isinstance(robot, str) and robot in ROBOTS:
+        spec = ROBOTS[robot]
+        if not spec.urdf:
+            from lumptrack.model.rr_urdf import rr_arm_urdf
+
+            return spec, rr_arm_urdf(), None
+        path = example_robot_data_share() / "example-robot-data" / "robots" / spec.urdf
+        return spec, path.read_text(), path
+    path = Path(robot)
+    suffixes = (".urdf", ".xml", ".mjcf")
+    if path.suffix.lower() in suffixes or path.exists() or os.sep in str(robot):
+        if not path.is_file():
+            raise UnknownRobotError(
+                f"robot file '{path}' does not exist; give an existing .urdf or MJCF path or "
+                f"one of the registry names: {', '.join(robot_names())}"
+            )
+        try:
+            return None, path.read_text(), path.resolve()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise RobotModelError(f"cannot read robot file '{path}': {exc}") from exc
+    raise UnknownRobotError(
+        f"unknown robot '{robot}'; known names are: {', '.join(robot_names())} "
+        "(or give the path of a .urdf or MJCF file)"
+    )
 
 
 def _refuse_unsupported_joints(model: pin.Model, locked: Sequence[str]) -> None:
     for jid in range(1, model.njoints):
         joint = model.joints[jid]
         name = model.names[jid]
-        if joint.shortname() not in _KIND_BY_SHORTNAME:
-            kind = joint.shortname().removeprefix("JointModel")
-            hint = (
-                "a floating base: lumptrack controls fixed-base arms, remove the floating joint"
-                if kind == "FreeFlyer"
-                else "lumptrack supports revolute, continuous and prismatic joints only"
-            )
+        kind = joint.shortname().removeprefix("JointModel")
+        if kind == "FreeFlyer":
             raise UnsupportedJointError(
-                f"joint '{name}' is of type {kind} (nq = {joint.nq}, nv = {joint.nv}); {hint}"
+                f"joint '{name}' is of type {kind} (nq = {joint.nq}, nv = {joint.nv}); a "
+                "floating base: lumptrack controls fixed-base arms, remove the floating joint"
             )
-    unknown = [name for name in locked if not model.existJointName(name)]
-    if unknown:
-        raise SettingsError(
-            f"cannot lock unknown joint(s) {', '.join(unknown)}; joints are: "
-            f"{', '.join(list(model.names)[1:])}"
-        )
+        if joint.shortname() not in _KIND_BY_SHORTNAME and name not in locked:
+            raise UnsupportedJointError(
+                f"joint '{name}' is of type {kind} (nq = {joint.nq}, nv = {joint.nv}); "
+                "lumptrack supports revolute, continuous and prismatic joints only: lock it "
+                f"with locked_joints=['{name}'] or change its type"
+            )
 
 
 def _lock(
-    full: pin.Model, locked: Sequence[str], positions: dict[str, float], name: str
+    full: pin.Model, locked: Sequence[str], positions: dict[str, float], mimic: dict, name: str
 ) -> tuple[pin.Model, tuple[int, ...], np.ndarray | None]:
     unknown = [j for j in positions if j not in locked]
     if unknown:
@@ -578,14 +1116,28 @@ def _lock(
     if not locked:
         return full, (), None
     q = pin.neutral(full)
-    for joint_name in locked:
-        jid = full.getJointId(joint_name)
-        joint = full.joints[jid]
+
+    def default(joint_name: str) -> float:
+        if joint_name in positions:
+            return float(positions[joint_name])
+        if joint_name in mimic and mimic[joint_name][0] in locked:
+            leader, multiplier, offset = mimic[joint_name]
+            return multiplier * default(leader) + offset
+        joint = full.joints[full.getJointId(joint_name)]
         if joint.nq != 1:
-            raise SettingsError(f"joint '{joint_name}' of '{name}' can only be locked at neutral")
+            return 0.0
         lo, hi = full.lowerPositionLimit[joint.idx_q], full.upperPositionLimit[joint.idx_q]
-        value = positions.get(joint_name, float(np.clip(0.0, lo, hi)) if lo <= hi else 0.0)
-        q[joint.idx_q] = value
+        return float(np.clip(0.0, lo, hi)) if lo <= hi else 0.0
+
+    for joint_name in locked:
+        joint = full.joints[full.getJointId(joint_name)]
+        value = default(joint_name)
+        if joint.nq == 1:
+            q[joint.idx_q] = value
+        elif joint.shortname() in _KIND_BY_SHORTNAME:  # continuous: (cos, sin)
+            q[joint.idx_q : joint.idx_q + 2] = (np.cos(value), np.sin(value))
+        elif joint_name in positions:
+            raise SettingsError(f"joint '{joint_name}' of '{name}' can only be locked at neutral")
     ids = tuple(full.getJointId(j) for j in locked)
     return pin.buildReducedModel(full, list(ids), q), ids, q
 
@@ -610,7 +1162,7 @@ def _joint_infos(model: pin.Model) -> Iterable[JointInfo]:
             lower=lower,
             upper=upper,
             velocity_limit=vel if vel > 0 else np.inf,
-            effort_limit=eff if eff > 0 else np.inf,
+            effort_limit=eff if eff > 0 and np.isfinite(eff) else np.inf,
         )
 
 
@@ -626,3 +1178,64 @@ def _home(
     lower = np.array([j.lower for j in joints])
     upper = np.array([j.upper for j in joints])
     return np.clip(theta, lower, upper)
+
+
+# -- rebuilding from a saved result --------------------------------------------------------
+
+
+def robot_from_source(
+    source: RobotSource | Mapping,
+    *,
+    package_dirs: Iterable[str | os.PathLike[str]] = (),
+) -> tuple[Robot, str]:
+    """Build the robot a saved result was simulated on, from its source record.
+
+    A registry robot is loaded by name; a file is loaded from its path when it still holds
+    the same text, else from the text embedded in the record (meshes are then looked for
+    beside the original path and in ``package_dirs``); a ``pin.Model`` from its serialized
+    form (without meshes: stand-ins are drawn).
+
+    Args:
+        source: A :class:`RobotSource` or its :meth:`~RobotSource.to_dict` form.
+        package_dirs: Extra folders searched for ``package://`` meshes.
+
+    Returns:
+        The robot, and one sentence saying where it was built from.
+    """
+    if not isinstance(source, RobotSource):
+        source = RobotSource.from_dict(source)
+    options = {k: v for k, v in source.options.items() if v is not None}
+    dirs = [*package_dirs]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", EndEffectorWarning)  # the record names no choice
+        if source.kind == "registry":
+            return load_robot(source.location, package_dirs=dirs, **options), (
+                f"registry robot '{source.location}'"
+            )
+        if source.kind == "model":
+            if not source.text:
+                raise RobotModelError("the result's pin.Model was not serialized: give --robot")
+            model = pin.Model()
+            model.loadFromString(source.text)
+            return load_robot(model, package_dirs=dirs, **options), (
+                "the pin.Model serialized in the result (no meshes: stand-ins drawn)"
+            )
+        path = Path(source.location)
+        if path.is_file():
+            with contextlib.suppress(OSError, UnicodeDecodeError):
+                if path.read_text() == source.text or not source.text:
+                    return load_robot(path, package_dirs=dirs, **options), f"file {path}"
+        if not source.text:
+            raise RobotModelError(
+                f"the result's robot file '{path}' is gone and no text was embedded: give --robot"
+            )
+        if source.kind == "mjcf":
+            raise RobotModelError(
+                f"the result's MJCF file '{path}' is gone or changed: give --robot"
+            )
+        spec_source = RobotSource("urdf", str(path), source.text, source.options)
+        robot = _from_urdf(source.text, path.parent, None, spec_source, tuple(
+            str(Path(p).resolve()) for p in dirs
+        ))  # fmt: skip
+        why = "changed" if path.is_file() else "gone"
+        return robot, f"the URDF text embedded in the result ({path} is {why})"
