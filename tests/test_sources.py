@@ -99,13 +99,8 @@ def test_mjcf_couplings_are_refused_by_name(tmp_path, extra, error, fragments):
 
 
 def test_mjcf_floating_base_and_ball_joint_are_refused(tmp_path):
-    free = (
-        MJCF.replace("EXTRA", "")
-        .replace('pos="0 0 0.1"', "")
-        .replace(
-            '<body name="base" pos="0 0 0.1">',
-            '<body name="base"><freejoint name="fly"/>',
-        )
+    free = MJCF.replace("EXTRA", "").replace(
+        '<body name="base" pos="0 0 0.1">', '<body name="base"><freejoint name="fly"/>'
     )
     with pytest.raises(UnsupportedJointError, match="'fly'.*floating base"):
         load_robot(_write(tmp_path, free, "free.xml"))
