@@ -199,6 +199,33 @@ def resolve_mesh(
     return MeshLookup(uri, None, tuple(searched))
 
 
+_LOOKUPS: dict[tuple, MeshLookup] = {}
+
+
+def _cached_lookup(
+    uri: str, urdf_dir: Path | None, package_dirs: tuple[str, ...], extra_roots: tuple[str, ...]
+) -> MeshLookup:
+    """:func:`resolve_mesh`, remembered while the file found still exists.
+
+    A found file is checked again (one ``stat``) at each use; a missing one is searched
+    again, so a mesh put in place later is found. The environment is part of the key.
+    """
+    key = (
+        uri, urdf_dir, package_dirs, extra_roots,
+        os.environ.get("ROS_PACKAGE_PATH", ""), os.environ.get("AMENT_PREFIX_PATH", ""),
+    )  # fmt: skip
+    hit = _LOOKUPS.get(key)
+    if hit is not None and hit.path is not None and os.path.isfile(hit.path):
+        return hit
+    lookup = resolve_mesh(
+        uri, urdf_dir=urdf_dir, package_dirs=package_dirs, extra_roots=extra_roots
+    )
+    if len(_LOOKUPS) > 20000:
+        _LOOKUPS.clear()
+    _LOOKUPS[key] = lookup
+    return lookup
+
+
 @dataclass(frozen=True)
 class MissingMesh:
     """A mesh of the description that no search found.
@@ -242,9 +269,7 @@ def resolve_meshes(
                     continue
                 uri = mesh.get("filename")
                 if uri not in cache:
-                    cache[uri] = resolve_mesh(
-                        uri, urdf_dir=urdf_dir, package_dirs=package_dirs, extra_roots=extra_roots
-                    )
+                    cache[uri] = _cached_lookup(uri, urdf_dir, package_dirs, extra_roots)
                 lookup = cache[uri]
                 if lookup.path is None:
                     missing.append(MissingMesh(link.get("name"), kind, uri, lookup.searched))

@@ -298,7 +298,7 @@ class Robot:
     model: pin.Model
     joints: tuple[JointInfo, ...]
     end_effector: str
-    urdf_xml: str
+    urdf_xml: str | ET.Element
     package_dirs: tuple[str, ...]
     locked_joints: tuple[str, ...] = ()
     home_theta: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -313,6 +313,18 @@ class Robot:
     _locked_ids: tuple[int, ...] = ()
     _locked_q: np.ndarray | None = None
     _geometry: Mapping[str, pin.GeometryModel] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if isinstance(self.urdf_xml, ET.Element):  # serialized on first use (load is faster)
+            object.__setattr__(self, "_root", self.urdf_xml)
+            object.__setattr__(self, "urdf_xml", _LazyText(self.urdf_xml))
+
+    def __getattribute__(self, attribute: str):
+        value = object.__getattribute__(self, attribute)
+        if attribute == "urdf_xml" and type(value) is _LazyText:
+            value = ET.tostring(object.__getattribute__(self, "_root"), encoding="unicode")
+            object.__setattr__(self, "urdf_xml", value)
+        return value
 
     def __repr__(self) -> str:
         kinds = sorted({j.kind for j in self.joints})
@@ -504,6 +516,10 @@ class Robot:
 # -- loading -------------------------------------------------------------------------------
 
 
+class _LazyText(str):
+    """Placeholder replaced by the serialized URDF on first access (see Robot.__getattribute__)."""
+
+
 class _CapturedStderr:
     """What C++ code printed on file descriptor 2 while the context was open."""
 
@@ -667,8 +683,9 @@ def _from_urdf(
             root, name, density=options.get("density"), total_mass=options.get("total_mass")
         )
     validate_urdf_xml(root, label)
-    xml = ET.tostring(root, encoding="unicode")
-    full = _parse_urdf(xml, label)
+    # the model depends on the inertials only: parse the text as read unless they changed
+    full = _parse_urdf(ET.tostring(root, encoding="unicode") if repairs or fills else text, label)
+    xml = root
     mimic = _mimic_joints(root) if options.get("mimic", "lock") == "lock" else {}
     child_links = {j.get("name"): _child(j) for j in root.iter("joint")}
     _warn_load(name, missing, guessed, repairs, fills)
