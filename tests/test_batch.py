@@ -16,7 +16,7 @@ from lumptrack.control.controllers import (
     TrackingGains,
 )
 from lumptrack.control.estimator import EstimatorGains
-from lumptrack.errors import SettingsError, SimulationDivergedError
+from lumptrack.errors import SaturationWarning, SettingsError, SimulationDivergedError
 from lumptrack.references.trajectories import SinusoidalJointReference
 from lumptrack.sim import batch
 from lumptrack.sim.batch import BatchCase, forest_model, simulate_batch
@@ -108,12 +108,16 @@ def test_forest_aba_is_the_aba_of_each_tree_to_the_bit():
 
 def test_rr_batch_matches_single_runs():
     cases = _rr_cases()
-    batch = simulate_batch(cases, duration=1.0, Ts=1e-3)
+    with pytest.warns(SaturationWarning, match="'joint"):
+        batch = simulate_batch(cases, duration=1.0, Ts=1e-3)
+    assert max(batch[3].info["saturated_fraction"]) > 0.05
     assert np.any(np.abs(batch[3].tau) == 3.0)  # the saturating case saturates
     assert np.any(np.abs(batch[5].v_hat) > 0.2) or np.any(np.abs(batch[5].eta_hat) > 20.0)
-    _assert_identical(cases, batch, 1.0, 1e-3)
+    with pytest.warns(SaturationWarning):
+        _assert_identical(cases, batch, 1.0, 1e-3)
 
 
+@pytest.mark.filterwarnings("ignore::lumptrack.errors.SaturationWarning")  # case 3 saturates
 def test_batch_split_over_several_forests_matches_too(monkeypatch):
     monkeypatch.setattr(batch, "FOREST_JOINTS", 4)  # two RR arms per forest
     cases = _rr_cases()
@@ -150,6 +154,7 @@ class ExactSensor(IdealSensor):
     """The ideal sensor under another type, so that simulate takes its general loop."""
 
 
+@pytest.mark.filterwarnings("ignore::lumptrack.errors.SaturationWarning")
 @pytest.mark.parametrize("arm", ["rr", "kinova"])
 def test_compiled_robust_loop_gives_the_bits_of_the_general_loop(arm):
     cases, Ts, duration = (_rr_cases(), 1e-3, 0.5) if arm == "rr" else (*_kinova_cases(), 0.2)

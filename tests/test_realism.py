@@ -20,7 +20,7 @@ from lumptrack import (
 )
 from lumptrack.control.controllers import Controller, EstimateLimits
 from lumptrack.control.tuning import certify_A_e, design_gains
-from lumptrack.errors import SettingsError, SimulationDivergedError
+from lumptrack.errors import SaturationWarning, SettingsError, SimulationDivergedError
 from lumptrack.sim.sensors import NoisySensor, QuantizedSensor, SensorChain
 from lumptrack.studies.lambda_bisection import run_growth
 
@@ -84,7 +84,17 @@ LIMITS = np.array([7.5, 6.5])  # [N·m], below the 8 and 7 N·m disturbance ampl
 
 @pytest.fixture(scope="module")
 def saturated_run():
-    return simulate(rr_plant(LIMITS), robust(400.0, 20.0), rr_reference(), duration=3.3, Ts=TS)
+    with pytest.warns(SaturationWarning, match="clipped at the effort limits") as caught:
+        result = simulate(
+            rr_plant(LIMITS), robust(400.0, 20.0), rr_reference(), duration=3.3, Ts=TS
+        )
+    # the warning and the info give the share of clipped samples, per joint
+    clipped = np.abs(result.tau_command - result.tau) > 1e-9 * np.maximum(
+        1.0, np.abs(result.tau_command)
+    )
+    assert np.allclose(result.info["saturated_fraction"], clipped.mean(axis=0))
+    assert f"{max(result.info['saturated_fraction']):.0%}" in str(caught[0].message)
+    return result
 
 
 def window(result, start, stop):
@@ -110,10 +120,11 @@ def test_saturated_run_saturates_recovers_and_never_nans(saturated_run):
 def test_anti_windup_the_estimator_sees_the_applied_torque(saturated_run):
     """η̂ stays an estimate of η = q̈ − A_e τ_applied during saturation; fed the command
     instead, it winds up by orders of magnitude."""
-    windup = simulate(
-        rr_plant(LIMITS), IgnoresAppliedTorque(robust(400.0, 20.0)), rr_reference(),
-        duration=1.5, Ts=TS,
-    )  # fmt: skip
+    with pytest.warns(SaturationWarning):
+        windup = simulate(
+            rr_plant(LIMITS), IgnoresAppliedTorque(robust(400.0, 20.0)), rr_reference(),
+            duration=1.5, Ts=TS,
+        )  # fmt: skip
     w = window(windup, 1.05, 1.5)  # saturated in both runs
     good = np.abs(saturated_run.eta_hat[w] - saturated_run.eta[w]).max()
     bad = np.abs(windup.eta_hat[w] - windup.eta[w]).max()

@@ -36,7 +36,7 @@ from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.references.trajectories import Reference
 from lumptrack.sim._robust_loop import DIVERGENCE_SPEED, Diverged, run_robust_loop
 from lumptrack.sim.plant import Plant, forward_dynamics
-from lumptrack.sim.simulate import SimulationResult, _diverged
+from lumptrack.sim.simulate import SimulationResult, _diverged, run_info
 
 FOREST_JOINTS = 128
 """Most joints in one forest model (one ``aba`` call per forest and RK4 stage)."""
@@ -232,7 +232,11 @@ def simulate_batch(
                 robot=robot.name,
                 controller=case.controller.name,
                 joint_names=robot.joint_names,
-                info={"dropouts": 0, "batch_index": i},
+                info={
+                    "dropouts": 0,
+                    "batch_index": i,
+                    **run_info(robot, TAU[i], CMD[i], plant.torque_limits),
+                },
             )  # fmt: skip
         )
     return results

@@ -54,6 +54,7 @@ from lumptrack.errors import (
     ReferenceJumpWarning,
     ReferenceTrackingError,
     ResultFileError,
+    SaturationWarning,
     SensorError,
     SettingsError,
     SimulationDivergedError,
@@ -295,6 +296,7 @@ def simulate(
             plant, controller, sensor, t, Ts, (q_ref, v_ref, a_ref), q, v, progress
         )
     Q, V, TAU, CMD, QDD, VHAT, EHAT = records
+    info.update(run_info(robot, TAU, CMD, plant.torque_limits))
     eta = QDD - TAU @ A_e.T if A_e is not None else np.full((n, nv), np.nan)
     return SimulationResult(
         t=t, q=Q, v=V, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, tau=TAU, tau_command=CMD,
@@ -303,6 +305,49 @@ def simulate(
         y=measured, Ts=Ts, robot=robot.name, controller=controller.name,
         joint_names=robot.joint_names, info=info,
     )  # fmt: skip
+
+
+SATURATION_WARN_FRACTION = 0.05
+"""Share of saturated samples on a joint above which a run warns (SaturationWarning)."""
+
+
+def run_info(
+    robot, tau: np.ndarray, command: np.ndarray, limits: np.ndarray, *, warn: bool = True
+) -> dict:
+    """What a result's info says about its robot and its torque saturation.
+
+    ``saturated_fraction`` is, per joint, the share of samples whose applied torque differs
+    from the command (clipped at the effort limit); ``robot_source`` is the robot's
+    :class:`~lumptrack.model.robots.RobotSource` record, from which it can be rebuilt.
+
+    Args:
+        robot: The nominal robot.
+        tau: Applied torque [N·m], ``(N, nv)``.
+        command: Commanded torque [N·m], ``(N, nv)``.
+        limits: The plant's torque limits [N·m], ``(nv,)``.
+        warn: Issue a :class:`~lumptrack.errors.SaturationWarning` when a joint saturates
+            on more than :data:`SATURATION_WARN_FRACTION` of the samples.
+    """
+    clipped = np.abs(command - tau) > 1e-9 * np.maximum(1.0, np.abs(command))
+    fraction = clipped.mean(axis=0) if len(tau) else np.zeros(robot.nv)
+    info = {"saturated_fraction": [float(f) for f in fraction]}
+    source = getattr(robot, "source", None)
+    if source is not None:
+        info["robot_source"] = source.to_dict()
+    bad = [k for k in np.argsort(-fraction) if fraction[k] > SATURATION_WARN_FRACTION]
+    if warn and bad:
+        worst = ", ".join(
+            f"'{robot.joint_names[k]}' {fraction[k]:.0%} (limit {limits[k]:.4g})" for k in bad[:5]
+        )
+        warnings.warn(
+            f"robot '{robot.name}': the torque was clipped at the effort limits on a large "
+            f"share of the samples: {worst}; the tracking errors come from the limits, not the "
+            "controller: lower the gains or the reference's speed, or raise torque_limits "
+            "(result.info['saturated_fraction'] has every joint)",
+            SaturationWarning,
+            stacklevel=3,
+        )
+    return info
 
 
 def _robust_run(plant, controller, t, Ts, references, q, v, progress):
