@@ -178,12 +178,16 @@ def _paper(args: argparse.Namespace) -> int:
 def _snapshot(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from lumptrack.model.robots import load_robot
+    from lumptrack.model.robots import robot_for_result
     from lumptrack.sim.simulate import SimulationResult
     from lumptrack.viz import SnapshotSettings, write_snapshot
 
     result = SimulationResult.load(args.result)
-    robot = load_robot(args.robot or result.robot)
+    robot, how = robot_for_result(
+        result.info, result.robot, result.joint_names, robot=args.robot,
+        package_dirs=args.package_dir or (),
+    )  # fmt: skip
+    print(f"robot {robot.name} from {how}", file=sys.stderr)
     out = Path(args.out) if args.out else Path(args.result).with_suffix(".html")
     settings = SnapshotSettings(fps=args.fps, max_frames=args.max_frames, ghost=args.ghost)
     path = write_snapshot(
@@ -236,7 +240,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(run=_demo)
     snap = sub.add_parser("snapshot", help="render a saved result (.npz) as animated HTML")
     snap.add_argument("result", help="result file written by SimulationResult.save")
-    snap.add_argument("--robot", help="registry name or URDF path (default: the result's)")
+    snap.add_argument(
+        "--robot", help="registry name, URDF or MJCF path (default: rebuilt from the result)"
+    )
+    snap.add_argument(
+        "--package-dir", action="append", metavar="DIR",
+        help="folder searched for package:// meshes (repeatable)",
+    )  # fmt: skip
     snap.add_argument("--out", help="output .html (default: the result's name, .html)")
     snap.add_argument("--fps", type=float, default=30.0, help="animation frame rate [1/s]")
     snap.add_argument("--max-frames", type=int, default=900, help="frames at most")

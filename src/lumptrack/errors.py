@@ -105,3 +105,7 @@ class EndEffectorWarning(RobotLoadWarning):
 
 class SaturationWarning(LumptrackWarning):
     """The applied torque was clipped at the effort limits on a large share of the samples."""
+
+
+class RobotMismatchError(RobotModelError, ValueError):
+    """A robot does not fit a saved result: its joint names differ (the message names them)."""

@@ -10,6 +10,9 @@ less than 0.1 %, or by the inertia of a 10 g part 3 mm away, which no arm's beha
 show. A tiny violation is repaired by the smallest change of the principal moments (each
 negative moment raised to 0, then the two smaller moments raised equally until
 ``I1 + I2 = I3``), with a warning naming the link and the change; a larger one is refused.
+A link fixed to the world (the root link and what is fixed to it) never moves, so its
+inertia does not enter the dynamics: a violation there of any size is repaired the same
+way, and the warning says why.
 
 **Filling** (``inertia="geometry"``). Every link without a usable ``<inertial>`` (none, a
 mass ≤ 0, or values no body can have) gets the mass, centre of mass and inertia of a solid
@@ -58,12 +61,13 @@ class InertiaRepair:
     link: str
     before: tuple[float, float, float]
     after: tuple[float, float, float]
+    note: str = ""
 
     def __str__(self) -> str:
         change = float(np.max(np.abs(np.subtract(self.after, self.before))))
         return (
             f"link '{self.link}': principal moments {_fmt(self.before)} -> {_fmt(self.after)} "
-            f"kg·m² (largest change {change:.3g})"
+            f"kg·m² (largest change {change:.3g}{'; ' + self.note if self.note else ''})"
         )
 
 
@@ -135,6 +139,7 @@ def repair_tiny_violations(root: ET.Element, source: str, *, mode: str) -> list[
             moments and both remedies.
     """
     repairs: list[InertiaRepair] = []
+    world_fixed = _fixed_to_world(root)
     for link in root.findall("link"):
         inertial = link.find("inertial")
         tag = inertial.find("inertia") if inertial is not None else None
@@ -152,7 +157,8 @@ def repair_tiny_violations(root: ET.Element, source: str, *, mode: str) -> list[
         if excess <= _tolerance(moments):
             continue
         tiny = excess <= max(REPAIR_RELATIVE * max(float(moments[-1]), 0.0), REPAIR_ABSOLUTE)
-        if not tiny:
+        inert = link.get("name") in world_fixed
+        if not tiny and not inert:
             if mode == "geometry":
                 continue
             kind = (
@@ -175,10 +181,32 @@ def repair_tiny_violations(root: ET.Element, source: str, *, mode: str) -> list[
         new = axes @ np.diag(fixed) @ axes.T
         for name, (i, j) in zip(_NAMES, _INDEX, strict=True):
             tag.set(name, repr(float(new[i, j])))
+        note = "" if tiny else "fixed to the world: its inertia never enters the dynamics"
         repairs.append(
-            InertiaRepair(link.get("name"), tuple(map(float, moments)), tuple(map(float, fixed)))
+            InertiaRepair(
+                link.get("name"), tuple(map(float, moments)), tuple(map(float, fixed)), note
+            )
         )
     return repairs
+
+
+def _fixed_to_world(root: ET.Element) -> set[str]:
+    """Links joined to the root link by fixed joints only (they never move)."""
+    children = {
+        j.find("child").get("link") for j in root.findall("joint") if j.find("child") is not None
+    }
+    fixed: set[str] = {l.get("name") for l in root.findall("link")} - children
+    grew = True
+    while grew:
+        grew = False
+        for joint in root.findall("joint"):
+            parent, child = joint.find("parent"), joint.find("child")
+            if parent is None or child is None or joint.get("type") != "fixed":
+                continue
+            if parent.get("link") in fixed and child.get("link") not in fixed:
+                fixed.add(child.get("link"))
+                grew = True
+    return fixed
 
 
 # -- geometry ------------------------------------------------------------------------------

@@ -35,6 +35,7 @@ from lumptrack.errors import (
     EndEffectorWarning,
     InertiaRepairWarning,
     MissingMeshWarning,
+    RobotMismatchError,
     RobotModelError,
     SettingsError,
     UnknownRobotError,
@@ -995,8 +996,13 @@ def _locked_set(
             if joint not in free_set:
                 reasons.setdefault(joint, "not in free_joints")
     if options.get("lock_grippers", True):
-        for joint, why in _gripper_joints(full, child_links).items():
-            if free_set is None or joint not in free_set:
+        grippers = {
+            j: why
+            for j, why in _gripper_joints(full, child_links).items()
+            if free_set is None or j not in free_set
+        }
+        if any(j not in reasons and j not in grippers for j in _movable(full)):
+            for joint, why in grippers.items():  # not when the robot is all gripper
                 reasons.setdefault(joint, why)
     changed = True
     while changed:  # a mimic pair is locked together
@@ -1156,7 +1162,22 @@ def _lock(
         elif joint_name in positions:
             raise SettingsError(f"joint '{joint_name}' of '{name}' can only be locked at neutral")
     ids = tuple(full.getJointId(j) for j in locked)
-    return pin.buildReducedModel(full, list(ids), q), ids, q
+    # Pinocchio's reduction cannot tell apart frames of one name (a joint and a link both
+    # called "gripper"): the non-joint ones are renamed for the reduction, then restored.
+    names = [f.name for f in full.frames]
+    renamed = {}
+    for index, frame in enumerate(full.frames):
+        if names.count(frame.name) > 1 and frame.type != pin.FrameType.JOINT:
+            renamed[f"{frame.name}\x1f{index}"] = frame.name
+            frame.name = f"{frame.name}\x1f{index}"
+    try:
+        reduced = pin.buildReducedModel(full, list(ids), q)
+    finally:
+        for frame in full.frames:
+            frame.name = renamed.get(frame.name, frame.name)
+    for frame in reduced.frames:
+        frame.name = renamed.get(frame.name, frame.name)
+    return reduced, ids, q
 
 
 def _joint_infos(model: pin.Model) -> Iterable[JointInfo]:
@@ -1256,3 +1277,61 @@ def robot_from_source(
         ))  # fmt: skip
         why = "changed" if path.is_file() else "gone"
         return robot, f"the URDF text embedded in the result ({path} is {why})"
+
+
+def robot_for_result(
+    info: Mapping,
+    robot_name: str,
+    joint_names: Sequence[str],
+    *,
+    robot: Robot | str | os.PathLike[str] | None = None,
+    package_dirs: Iterable[str | os.PathLike[str]] = (),
+) -> tuple[Robot, str]:
+    """The robot to draw or analyse a saved result with, checked against the result.
+
+    Args:
+        info: The result's ``info`` (its ``robot_source`` record rebuilds the robot).
+        robot_name: The result's robot name (used when the record is missing: a registry
+            name).
+        joint_names: The result's joint names.
+        robot: A robot, registry name or file to use instead of the record.
+        package_dirs: Extra folders searched for ``package://`` meshes.
+
+    Returns:
+        The robot and one sentence saying where it came from.
+
+    Raises:
+        RobotMismatchError: The robot's joint names differ from the result's (named).
+    """
+    dirs = list(package_dirs)
+    if isinstance(robot, Robot):
+        chosen, how = robot, f"the robot given ({robot.name})"
+    elif robot is not None:
+        chosen, how = load_robot(robot, package_dirs=dirs), f"{robot}"
+    elif info.get("robot_source"):
+        chosen, how = robot_from_source(info["robot_source"], package_dirs=dirs)
+    else:
+        try:
+            chosen = load_robot(robot_name, package_dirs=dirs)
+        except UnknownRobotError as exc:
+            raise UnknownRobotError(
+                f"the result names robot '{robot_name}' and records no source to rebuild it "
+                f"from (saved by an older lumptrack?): give the robot (--robot PATH) ({exc})"
+            ) from exc
+        how = f"registry robot '{robot_name}' (the result records no source)"
+    names = list(joint_names)
+    if list(chosen.joint_names) != names:
+        extra = [n for n in chosen.joint_names if n not in names]
+        lacking = [n for n in names if n not in chosen.joint_names]
+        detail = (
+            f"the robot has {', '.join(map(repr, extra)) or 'no other joint'}, the result "
+            f"has {', '.join(map(repr, lacking)) or 'no other joint'}"
+            if extra or lacking
+            else "the same joints in another order"
+        )
+        raise RobotMismatchError(
+            f"robot '{chosen.name}' ({how}) does not match the result: its joints "
+            f"{chosen.joint_names} differ from the result's {names} ({detail}); give the "
+            "robot the result was simulated on, with the same locked joints"
+        )
+    return chosen, how

@@ -60,10 +60,16 @@ from meshcat.visualizer import ViewerWindow
 from pinocchio.visualize import MeshcatVisualizer
 
 from lumptrack._compat import deprecated
-from lumptrack.errors import SettingsError, VisualizationError
-from lumptrack.model.robots import Robot, load_robot
+from lumptrack.errors import (
+    LumptrackError,
+    MissingMeshWarning,
+    SettingsError,
+    VisualizationError,
+)
+from lumptrack.model.robots import Robot, robot_for_result
 from lumptrack.sim.io import atomic_write
 from lumptrack.sim.simulate import SimulationResult
+from lumptrack.viz import _meshes
 from lumptrack.viz._processes import kill_process_group
 
 ROOT = "lumptrack"
@@ -75,6 +81,7 @@ OWNER_ENV = "LUMPTRACK_MESHCAT_OWNER"
 GHOST_MODES = ("auto", "full", "skeleton", "none")
 
 _GHOST_RGBA = (0.2, 0.85, 0.35, 0.35)
+_PAGE_BYTES = 1.5e6  # the viewer's JavaScript and the scene besides meshes and animation [B]
 _PATH_COLOR = 0x22CC55
 _FIELD_OF_VIEW = math.radians(75.0)  # meshcat's default perspective camera [rad]
 
@@ -250,6 +257,8 @@ class SnapshotSettings:
             ones), ``"full"``, ``"skeleton"`` or ``"none"``.
         reference_path: Draw the end-effector reference path as a line.
         loop: Play the animation in a loop (else once).
+        max_bytes: Size the file aims at [B]: meshes (fixed and locked parts included)
+            are simplified when they would not fit beside the page and the animation.
     """
 
     fps: float = 30.0
@@ -257,6 +266,7 @@ class SnapshotSettings:
     ghost: str = "auto"
     reference_path: bool = True
     loop: bool = True
+    max_bytes: float = 15e6
 
     def __post_init__(self):
         if not (math.isfinite(self.fps) and self.fps > 0):
@@ -265,6 +275,8 @@ class SnapshotSettings:
             raise SettingsError(f"max_frames must be an integer ≥ 2, got {self.max_frames}")
         if self.ghost not in GHOST_MODES:
             raise SettingsError(f"ghost must be one of {GHOST_MODES}, got {self.ghost!r}")
+        if not (math.isfinite(self.max_bytes) and self.max_bytes >= 3e6):
+            raise SettingsError(f"max_bytes must be at least 3e6 B, got {self.max_bytes}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -327,23 +339,123 @@ def _has_meshes(geom: pin.GeometryModel) -> bool:
     return any(obj.meshPath for obj in geom.geometryObjects)
 
 
-def _load_geometry(vis, robot: Robot, geom: pin.GeometryModel, root: str, rgba) -> None:
-    """Load each geometry object below ``root/<joint>/<name>`` at its joint placement."""
+def _load_geometry(
+    vis, robot: Robot, geom: pin.GeometryModel, root: str, rgba, targets=None
+) -> list[tuple[pin.GeometryObject, str]]:
+    """Load each geometry object below ``root/<joint>/<name>`` at its joint placement.
+
+    Args:
+        vis: The connected visualizer.
+        robot: The robot (its reduced model places the joints).
+        geom: The geometry to draw.
+        root: Scene path below which the joint groups are made.
+        rgba: Colour forced on every object, or ``None`` for their own.
+        targets: Triangles each mesh (by index) may keep (see :mod:`lumptrack.viz._meshes`);
+            a mesh with a target is simplified and embedded as a triangle buffer.
+
+    Returns:
+        The objects that could not be drawn, each with the reason (for stand-ins).
+    """
     viz = _JointGroupedVisualizer(robot.model, geom, root)
     viz.viewer = vis
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        for obj in geom.geometryObjects:
-            if rgba is not None:
-                obj.overrideMaterial = True
+    failed = []
+    for index, obj in enumerate(geom.geometryObjects):
+        if rgba is not None:
+            obj.overrideMaterial = True
+        node = vis[viz.getViewerNodeName(obj, pin.GeometryType.VISUAL)]
+        placement = obj.placement.homogeneous @ np.diag([*obj.meshScale, 1.0])
+        if targets and index in targets:
+            try:
+                vertices, faces, color = _meshes.load_triangles(obj.meshPath)
+                vertices, faces = _meshes.simplify(vertices, faces, targets[index])
+            except Exception as exc:  # noqa: BLE001 - any reader failure: a stand-in
+                failed.append((obj, f"unreadable ({type(exc).__name__}: {exc})"))
+                continue
+            rgb = tuple(rgba[:3]) if rgba is not None else (
+                color if color is not None and not obj.overrideMaterial else obj.meshColor[:3]
+            )  # fmt: skip
+            opacity = float(rgba[3]) if rgba is not None else 1.0
+            node.set_object(
+                mg.TriangularMeshGeometry(vertices.astype(np.float32), faces.astype(np.uint32)),
+                mg.MeshLambertMaterial(
+                    color=_rgb_int(rgb), transparent=opacity < 1, opacity=opacity
+                ),
+            )
+            node.set_transform(placement)
+            continue
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
             viz.loadViewerGeometryObject(obj, pin.GeometryType.VISUAL, rgba)
-            placement = obj.placement.homogeneous @ np.diag([*obj.meshScale, 1.0])
-            vis[viz.getViewerNodeName(obj, pin.GeometryType.VISUAL)].set_transform(placement)
-    problems = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
-    if problems:
-        raise VisualizationError(
-            f"cannot draw the visual geometry of '{robot.name}': " + "; ".join(problems)
+        problems = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
+        if problems:
+            failed.append((obj, "; ".join(problems).replace("\n", " ")))
+            continue
+        node.set_transform(placement)
+    return failed
+
+
+def _rgb_int(rgb) -> int:
+    r, g, b = (int(round(255 * min(max(float(c), 0.0), 1.0))) for c in rgb[:3])
+    return r << 16 | g << 8 | b
+
+
+_STAND_IN_RGBA = (0.95, 0.55, 0.1, 0.8)
+
+
+def _load_stand_ins(vis, robot: Robot, root: str, parts: list[tuple[str, str]]) -> None:
+    """Draw each ``(link, reason)`` part as its collision geometry or a capsule, and warn."""
+    if not parts:
+        return
+    model = robot.model
+    collision = None
+    drawn = []
+    for k, (link, reason) in enumerate(dict.fromkeys(parts)):
+        if not model.existFrame(link):
+            drawn.append(f"'{link}' not drawn ({reason}; the link is not in the model)")
+            continue
+        frame_id = model.getFrameId(link)
+        joint = model.frames[frame_id].parentJoint
+        if collision is None:
+            try:
+                collision = robot.geometry("collision")
+            except LumptrackError:
+                collision = pin.GeometryModel()
+        shapes = [
+            o for o in collision.geometryObjects if o.parentFrame == frame_id and not (
+                o.meshPath and not os.path.isfile(o.meshPath)
+            )
+        ]  # fmt: skip
+        node = vis[f"{root}/{model.names[joint]}/stand_in_{k}_{link}"]
+        if shapes:
+            sub = pin.GeometryModel()
+            for shape in shapes:
+                copy = shape.copy()
+                copy.name = f"stand_in_{k}_{shape.name}"
+                sub.addGeometryObject(copy)
+            still = _load_geometry(vis, robot, sub, root, _STAND_IN_RGBA)
+            if len(still) < len(shapes):
+                drawn.append(f"'{link}' as its collision geometry ({reason})")
+                continue
+        material = mg.MeshLambertMaterial(
+            color=_rgb_int(_STAND_IN_RGBA), transparent=True, opacity=_STAND_IN_RGBA[3]
         )
+        start, end = _meshes.capsule_ends(model, frame_id)
+        radius = 0.02 * max(_reach(robot), 0.2)
+        node["a"].set_object(mg.Sphere(radius), material)
+        node["a"].set_transform(pin.SE3(np.eye(3), start).homogeneous)
+        T = _segment(start, end)
+        if T is not None:
+            length = float(np.linalg.norm(end - start))
+            node["b"].set_object(mg.Sphere(radius), material)
+            node["b"].set_transform(pin.SE3(np.eye(3), end).homogeneous)
+            node["c"].set_object(mg.Cylinder(1.0, radius), material)
+            node["c"].set_transform(T @ np.diag([1.0, length, 1.0, 1.0]))
+        drawn.append(f"'{link}' as a capsule along the link ({reason})")
+    warnings.warn(
+        f"robot '{robot.name}': {len(drawn)} part(s) drawn as stand-ins: " + "; ".join(drawn),
+        MissingMeshWarning,
+        stacklevel=4,
+    )
 
 
 def _segment(start: np.ndarray, end: np.ndarray) -> np.ndarray | None:
@@ -448,7 +560,21 @@ def build_scene(
 
     scene = vis[ROOT]
     scene.delete()
-    _load_geometry(vis, robot, geom, f"{ROOT}/robot", None)
+    groups = 1 if ghost in ("none", "skeleton") else 2
+    animation_bytes = 110.0 * len(frames.index) * robot.model.njoints * groups
+    budget = max(1e6, settings.max_bytes - _PAGE_BYTES - animation_bytes)
+    failed = _load_geometry(
+        vis, robot, geom, f"{ROOT}/robot", None, _meshes.face_targets(geom, budget)
+    )
+    parts = [
+        (m.link, f"mesh {m.uri} not found") for m in robot.missing_meshes if m.kind == "visual"
+    ]
+    for obj, reason in failed:
+        frame = robot.model.frames[obj.parentFrame].name if obj.parentFrame < len(
+            robot.model.frames
+        ) else obj.name  # fmt: skip
+        parts.append((frame, f"{obj.name}: {reason}"))
+    _load_stand_ins(vis, robot, f"{ROOT}/robot", parts)
     poses = {"robot": _joint_poses(robot, q)}
     if ghost == "full":
         _load_geometry(vis, robot, robot.geometry("visual"), f"{ROOT}/ghost", _GHOST_RGBA)
@@ -561,10 +687,7 @@ def write_snapshot(
         robot, result, path = result, path, args[0]
     if not isinstance(result, SimulationResult):
         result = SimulationResult.load(result)
-    if robot is None:
-        robot = result.robot
-    if not isinstance(robot, Robot):
-        robot = load_robot(robot)
+    robot, _ = robot_for_result(result.info, result.robot, result.joint_names, robot=robot)
     html = snapshot_html(robot, result, settings=settings, zmq_url=zmq_url, timeout=timeout)
     with atomic_write(path, "w") as file:
         file.write(html)
