@@ -23,9 +23,9 @@ import pinocchio as pin
 BASE64 = 4.0 / 3.0
 """Size of base64 text per byte embedded."""
 
-BYTES_PER_FACE = 30.0
-"""Embedded bytes per triangle of a simplified mesh (12 B indices + about 0.6 vertex of
-12 B, as base64) [B]."""
+BYTES_PER_FACE = 45.0
+"""Embedded bytes per triangle of a simplified mesh [B]: 12 B of indices and about one
+vertex of 12 B, as base64 (34 B measured on Baxter's meshes), with a margin."""
 
 _EMBEDDED_SUFFIXES = (".dae", ".stl", ".obj")  # meshcat embeds these files as they are
 
