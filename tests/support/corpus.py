@@ -52,20 +52,37 @@ def strip_inertials(xml: str) -> str:
 
 
 def tiny_violation(xml: str, link: str | None = None) -> tuple[str, str]:
-    """One link's moments broken by CAD-like rounding: a moment of −3.5e-8 kg·m².
+    """One link's inertia broken as CAD rounding breaks it: a slightly negative moment.
 
-    Returns the text and the link's name (the first link with an inertia, by default).
+    The smallest principal moment becomes −3.5e-8 kg·m² (or −2e-5 of the middle one) and
+    the largest equals the middle one, so the triangle inequality is missed by as much.
+
+    Returns the text and the link's name (by default the first moving link with mass).
     """
+    import numpy as np
+
     root = ET.fromstring(xml)
+    moving = {
+        j.find("child").get("link") for j in root.findall("joint") if j.get("type") != "fixed"
+    }
+    names = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
     for element in root.findall("link"):
         tag = element.find("inertial/inertia")
         if tag is None or (link is not None and element.get("name") != link):
             continue
+        if link is None and element.get("name") not in moving:
+            continue  # a link that moves: its inertia matters
         if float(element.find("inertial/mass").get("value")) <= 0:
             continue
-        tag.set("ixx", "-3.5e-8")
-        tag.set("ixy", "0")
-        tag.set("ixz", "0")
+        xx, xy, xz, yy, yz, zz = (float(tag.get(n)) for n in names)
+        moments, axes = np.linalg.eigh(np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]))
+        # −3.5e-8 kg·m², or 2e-5 of the link's moments when that is more (beyond the
+        # slack of printed digits, within the repair's threshold)
+        moments = np.array([-max(3.5e-8, 2e-5 * moments[1]), moments[1], moments[1]])
+        new = axes @ np.diag(moments) @ axes.T
+        index = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+        for n, (i, j) in zip(names, index, strict=True):
+            tag.set(n, repr(float(new[i, j])))
         return ET.tostring(root, encoding="unicode"), element.get("name")
     raise ValueError("no link with an inertia")
 

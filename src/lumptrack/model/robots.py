@@ -549,7 +549,7 @@ def _captured_stderr():
 
 MIMIC_MODES = ("lock", "independent")
 
-GRIPPER_WORDS = ("finger", "gripper", "grasp", "jaw", "knuckle", "claw", "thumb")
+GRIPPER_WORDS = ("finger", "gripper", "grasp", "jaw", "knuckle", "claw", "thumb", "hand")
 """A joint is a gripper joint when its name or its child link's name contains one of these."""
 
 
