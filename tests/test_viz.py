@@ -16,7 +16,12 @@ from PIL import Image
 
 from lumptrack.cli import main
 from lumptrack.control.controllers import RobustTrackingController
-from lumptrack.errors import RobotModelError, SettingsError, VisualizationError
+from lumptrack.errors import (
+    MissingMeshWarning,
+    RobotMismatchError,
+    SettingsError,
+    VisualizationError,
+)
 from lumptrack.model.robots import load_robot
 from lumptrack.model.rr_arm import RRArmParameters
 from lumptrack.sim.simulate import SimulationResult, simulate
@@ -312,7 +317,7 @@ def test_nobody_at_the_address_is_a_clear_error():
 
 
 def test_result_of_another_robot_is_refused_before_any_server_starts(tmp_path):
-    with pytest.raises(VisualizationError, match="another robot"):
+    with pytest.raises(RobotMismatchError, match="differ from the result's.*'joint1'"):
         write_snapshot(run("rr"), tmp_path / "x.html", robot=robot("ur5"))
     assert our_servers() == []
 
@@ -362,21 +367,34 @@ BROKEN_URDF = """<robot name="broken_mesh">
 """
 
 
-def test_a_missing_mesh_fails_cleanly_after_the_server_started(tmp_path, monkeypatch):
-    """A real failure inside scene building: the mesh file is gone. No server survives."""
+def test_a_missing_mesh_never_stops_a_snapshot_and_a_failure_leaves_no_server(
+    tmp_path, monkeypatch
+):
+    """The mesh file is gone: a stand-in is drawn. A real failure inside scene building
+    (the stand-in drawing made to raise) leaves no server behind."""
     urdf = tmp_path / "broken_mesh.urdf"
     urdf.write_text(BROKEN_URDF)
-    arm = load_robot(urdf, end_effector="tip")
+    with pytest.warns(MissingMeshWarning, match="missing_mesh.stl"):
+        arm = load_robot(urdf, end_effector="tip")
     t = np.linspace(0.0, 1.0, 11)
     q = np.sin(t)[:, None]
     zeros = np.zeros_like(q)
     result = SimulationResult(
         t=t, q=q, v=zeros, q_ref=q, v_ref=zeros, a_ref=zeros, tau=zeros, tau_command=zeros,
         v_hat=zeros, eta_hat=zeros, eta=zeros, qdd=zeros, friction=zeros, disturbance=zeros,
-        y=q, Ts=0.1, robot=arm.name, controller="none",
+        y=q, Ts=0.1, robot=arm.name, controller="none", joint_names=arm.joint_names,
     )  # fmt: skip
+    with pytest.warns(MissingMeshWarning, match="'l1' as a capsule along the link"):
+        out = write_snapshot(result, tmp_path / "stand_in.html", robot=arm)
+    paths = [str(c.get("path", "")) for c in commands(out.read_text())]
+    assert any("/j1/stand_in_0_l1" in p for p in paths), paths
     seen = _servers_seen_while_building(monkeypatch)
-    with pytest.raises(RobotModelError, match="missing_mesh.stl could not be found"):
+
+    def fail(*args, **kwargs):
+        raise VisualizationError("drawing failed")
+
+    monkeypatch.setattr(snapshot_module, "_load_stand_ins", fail)
+    with pytest.raises(VisualizationError, match="drawing failed"):
         write_snapshot(result, tmp_path / "broken.html", robot=arm)
     assert len(seen) == 1 and len(seen[0]) == 1
     assert our_servers() == []
