@@ -293,7 +293,7 @@ def test_baxter_left_arm_gets_an_end_effector_on_that_arm_and_saturation_is_said
     assert robot.end_effector in str(caught[0].message)
     assert robot.end_effector != "sonar_ring"
     # a fast reference with stiff gains: the URDF effort limits clip it, and it is said
-    A_e = nominal_diagonal_A_e(robot.model, robot.home())
+    A_e = nominal_diagonal_A_e(robot)
     controller = RobustTrackingController(
         robot, A_e=A_e, estimator_gains=EstimatorGains(100.0),
         tracking_gains=TrackingGains.from_bandwidth(20.0), Ts=2e-3,
