@@ -29,6 +29,7 @@ joint that moves no mass at all has an undefined acceleration and is refused.
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -143,15 +144,18 @@ def _numbers(element: ET.Element, attribute: str, count: int, culprit: str) -> n
     text = element.get(attribute)
     if text is None:
         return None
-    tag = f'<{element.tag} {attribute}="{text}">'
-    wanted = "a finite number" if count == 1 else f"{count} finite numbers separated by spaces"
     try:
-        values = np.array([float(word) for word in text.split()])
+        values = [float(word) for word in text.split()]
+        good = len(values) == count and all(map(math.isfinite, values))
     except ValueError:
-        raise RobotModelError(f"{culprit}: {tag} is not a number; give {wanted}") from None
-    if values.size != count or not np.all(np.isfinite(values)):
+        values, good = None, False
+    if not good:  # the message is built only for a bad value (loading stays fast)
+        tag = f'<{element.tag} {attribute}="{text}">'
+        wanted = "a finite number" if count == 1 else f"{count} finite numbers separated by spaces"
+        if values is None:
+            raise RobotModelError(f"{culprit}: {tag} is not a number; give {wanted}")
         raise RobotModelError(f"{culprit}: {tag} must be {wanted}")
-    return values
+    return np.array(values)
 
 
 def _check_origin(element: ET.Element, culprit: str) -> None:

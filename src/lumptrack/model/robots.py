@@ -23,6 +23,7 @@ import os
 import tempfile
 import warnings
 import xml.etree.ElementTree as ET
+from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache
@@ -1164,19 +1165,21 @@ def _lock(
     ids = tuple(full.getJointId(j) for j in locked)
     # Pinocchio's reduction cannot tell apart frames of one name (a joint and a link both
     # called "gripper"): the non-joint ones are renamed for the reduction, then restored.
-    names = [f.name for f in full.frames]
+    counts = Counter(f.name for f in full.frames)
     renamed = {}
     for index, frame in enumerate(full.frames):
-        if names.count(frame.name) > 1 and frame.type != pin.FrameType.JOINT:
+        if counts[frame.name] > 1 and frame.type != pin.FrameType.JOINT:
             renamed[f"{frame.name}\x1f{index}"] = frame.name
             frame.name = f"{frame.name}\x1f{index}"
     try:
         reduced = pin.buildReducedModel(full, list(ids), q)
     finally:
-        for frame in full.frames:
+        if renamed:
+            for frame in full.frames:
+                frame.name = renamed.get(frame.name, frame.name)
+    if renamed:
+        for frame in reduced.frames:
             frame.name = renamed.get(frame.name, frame.name)
-    for frame in reduced.frames:
-        frame.name = renamed.get(frame.name, frame.name)
     return reduced, ids, q
 
 
