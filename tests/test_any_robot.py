@@ -35,23 +35,15 @@ from lumptrack.sim.plant import Plant
 from lumptrack.sim.simulate import SimulationResult, simulate
 from lumptrack.viz import SnapshotSettings, write_snapshot
 from support.browser import HeadlessChromium, find_chromium
-from support.corpus import add_mimic_gripper, erd_robots, ros_package, strip_inertials
+from support.corpus import (
+    add_mimic_gripper,
+    erd_robots,
+    ros_package,
+    strip_inertials,
+)
+from support.corpus import kinematic_result as kinematic
 
 UR5 = "ur_description/urdf/ur5_robot.urdf"
-
-
-def kinematic(robot, duration=1.0, Ts=1 / 30) -> SimulationResult:
-    """A result that moves every joint (no dynamics: for drawing)."""
-    t = np.arange(0.0, duration + 1e-9, Ts)
-    theta = robot.home_theta[None, :] + 0.3 * np.sin(2 * np.pi * t)[:, None]
-    q = np.array([robot.configuration(x) for x in theta])
-    z = np.zeros((t.size, robot.nv))
-    return SimulationResult(
-        t=t, q=q, v=z, q_ref=q, v_ref=z, a_ref=z, tau=z, tau_command=z, v_hat=z,
-        eta_hat=z, eta=z, qdd=z, friction=z, disturbance=z, y=q, Ts=Ts, robot=robot.name,
-        controller="kinematic", joint_names=robot.joint_names,
-        info={"robot_source": robot.source.to_dict()},
-    )  # fmt: skip
 
 
 def quiet_load(*args, **kwargs):

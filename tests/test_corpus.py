@@ -12,6 +12,7 @@ of :data:`REFUSALS`. The counts by outcome are the README's table, checked here.
 
 from __future__ import annotations
 
+import io
 import re
 import warnings
 from collections import Counter
@@ -21,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from PIL import Image
 
 from lumptrack.control.controllers import RobustTrackingController, TrackingGains
 from lumptrack.control.estimator import EstimatorGains
@@ -35,10 +37,13 @@ from lumptrack.model.robots import load_robot
 from lumptrack.references.trajectories import SinusoidalJointReference
 from lumptrack.sim.plant import Plant
 from lumptrack.sim.simulate import simulate
+from lumptrack.viz import write_snapshot
+from support.browser import HeadlessChromium, find_chromium
 from support.corpus import (
     add_mimic_gripper,
     erd_robots,
     erd_urdfs,
+    kinematic_result,
     label,
     ros_package,
     strip_inertials,
@@ -211,3 +216,48 @@ def test_mesh_missing_variant_names_the_mesh(tmp_path):
     path, _ = variants(str(tmp_path))["ur5: mesh missing"]
     with pytest.warns(MissingMeshWarning, match="forearm.dae"):
         load_robot(path, end_effector="tool0")
+
+
+SNAPSHOT_CASES = (
+    "so101: upper-case extensions",
+    "panda: mimic gripper",
+    "ur5: mesh missing",
+    "erd: talos_data/robots/talos_left_arm.urdf",
+)
+
+
+@pytest.mark.browser
+@pytest.mark.slow
+def test_a_subset_gives_snapshots_that_draw_in_chromium(tmp_path):
+    if find_chromium() is None:
+        pytest.skip("headless Chromium not found")
+    cases = {f"erd: {label(p)}": (p, {}) for p in erd_urdfs()}
+    cases.update(variants(str(tmp_path / "variants")))
+    with HeadlessChromium(width=320, height=240) as browser:
+        for name in SNAPSHOT_CASES:
+            path, options = cases[name]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", LumptrackWarning)  # the load says what it did
+                robot = load_robot(path, **options)
+                html = write_snapshot(
+                    kinematic_result(robot), tmp_path / f"{len(name)}.html", robot=robot
+                )
+            report = browser.load(html, settle=0.5)
+            assert report.errors == [], (name, report.errors)
+            browser.wait_for("window.viewer && viewer.animator.actions.length > 0")
+            browser.show_snapshot_time(0.0)
+            shown = _pixels(browser.screenshot())
+            browser.evaluate(
+                "viewer.scene_tree.find(['meshcat','lumptrack','robot']).object.visible = false;"
+                " true"
+            )
+            browser.show_snapshot_time(0.0)
+            hidden = _pixels(browser.screenshot())
+            share = float(np.mean(np.max(np.abs(shown - hidden), axis=-1) > 24))
+            print(f"{name}: the robot covers {share:.1%} of the view")
+            assert share > 0.01, name
+            assert html.stat().st_size <= 15e6, name
+
+
+def _pixels(png: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)

@@ -176,3 +176,21 @@ def ros_package(
     path = root / "urdf" / urdf.name
     path.write_text(xml)
     return path
+
+
+def kinematic_result(robot, duration: float = 1.0, Ts: float = 1 / 30):
+    """A result that moves every joint by 0.3 rad around home (no dynamics: for drawing)."""
+    import numpy as np
+
+    from lumptrack.sim.simulate import SimulationResult
+
+    t = np.arange(0.0, duration + 1e-9, Ts)
+    theta = robot.home_theta[None, :] + 0.3 * np.sin(2 * np.pi * t)[:, None]
+    q = np.array([robot.configuration(x) for x in theta])
+    z = np.zeros((t.size, robot.nv))
+    return SimulationResult(
+        t=t, q=q, v=z, q_ref=q, v_ref=z, a_ref=z, tau=z, tau_command=z, v_hat=z,
+        eta_hat=z, eta=z, qdd=z, friction=z, disturbance=z, y=q, Ts=Ts, robot=robot.name,
+        controller="kinematic", joint_names=robot.joint_names,
+        info={"robot_source": robot.source.to_dict()},
+    )  # fmt: skip
