@@ -22,6 +22,7 @@ from lumptrack.errors import (
     EndEffectorWarning,
     InertiaRepairWarning,
     MissingMeshWarning,
+    RobotLoadWarning,
     RobotMismatchError,
     RobotModelError,
     SaturationWarning,
@@ -268,9 +269,11 @@ def test_an_arm_with_a_mimic_gripper_loads_with_the_gripper_locked(tmp_path):
     with pytest.raises(RobotModelError, match="'grip_finger_right_joint' is a mimic joint"):
         load_robot(path, end_effector="tool0", lock_grippers=False)
     # any joint may be named, the follower too: its leader is locked with it
-    pair = load_robot(
-        path, end_effector="tool0", lock_grippers=False, locked_joints=["grip_finger_right_joint"]
-    )
+    with pytest.warns(RobotLoadWarning, match="'grip_finger_left_joint' is locked too"):
+        pair = load_robot(
+            path, end_effector="tool0", lock_grippers=False,
+            locked_joints=["grip_finger_right_joint"],
+        )  # fmt: skip
     assert pair.nv == 6 and "locked together" in pair.locked_reasons["grip_finger_left_joint"]
 
 

@@ -2,7 +2,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack.errors import UnsupportedJointError
+from lumptrack.errors import RobotLoadWarning, UnsupportedJointError
 from lumptrack.model.robots import ROBOTS, example_robot_data_share, load_robot, robot_names
 
 from conftest import CORE_ROBOTS, robot
@@ -47,7 +47,8 @@ def test_panda_fingers_are_locked():
     with pytest.raises(UnsupportedJointError, match="panda_finger_joint2.*mimic"):
         load_robot("panda", locked_joints=(), lock_grippers=False)
     # locking the follower locks its leader with it, and says so
-    pair = load_robot("panda", locked_joints=["panda_finger_joint2"], lock_grippers=False)
+    with pytest.warns(RobotLoadWarning, match="'panda_finger_joint1' is locked too"):
+        pair = load_robot("panda", locked_joints=["panda_finger_joint2"], lock_grippers=False)
     assert pair.nv == 7 and "mimic" in pair.locked_reasons["panda_finger_joint1"]
     # the mimic tags ignored, the leader is a joint of its own
     one = load_robot(

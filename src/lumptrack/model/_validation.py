@@ -244,7 +244,10 @@ def validate_model(model: pin.Model, name: str = "robot") -> None:
         RobotModelError: Naming the joint or body and the offending value.
     """
     if model.nv == 0:
-        raise RobotModelError(f"robot '{name}' has no movable joint; nothing to control")
+        raise RobotModelError(
+            f"robot '{name}' has no movable joint; nothing to control: give the joints to "
+            "move a revolute, continuous or prismatic type, or lock fewer of them"
+        )
     for jid in range(1, model.njoints):
         joint_name = model.names[jid]
         placement = model.jointPlacements[jid]

@@ -36,6 +36,7 @@ from lumptrack.errors import (
     EndEffectorWarning,
     InertiaRepairWarning,
     MissingMeshWarning,
+    RobotLoadWarning,
     RobotMismatchError,
     RobotModelError,
     SettingsError,
@@ -1015,6 +1016,14 @@ def _locked_set(
                 other, locked = (leader, follower) if follower in reasons else (follower, leader)
                 reasons[other] = f"mimic: locked together with '{locked}'"
                 changed = True
+                if reasons[locked] == "given" or (free_set is not None and other in free_set):
+                    warnings.warn(
+                        f"robot '{name}': joint '{other}' is locked too, together with "
+                        f"'{locked}' (a mimic pair moves or stays together); pass "
+                        "mimic='independent' to lock only one of them",
+                        RobotLoadWarning,
+                        stacklevel=6,
+                    )
     for follower, (leader, _, _) in mimic.items():
         if follower not in reasons and full.existJointName(follower):
             raise UnsupportedJointError(
