@@ -109,3 +109,7 @@ class SaturationWarning(LumptrackWarning):
 
 class RobotMismatchError(RobotModelError, ValueError):
     """A robot does not fit a saved result: its joint names differ (the message names them)."""
+
+
+class MissingDependencyError(LumptrackError, ImportError):
+    """An optional package a feature needs is not installed; the message names the extra."""
