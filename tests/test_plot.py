@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 import lumptrack as lt
 from lumptrack import plot
 from lumptrack.cli import main
-from lumptrack.errors import SettingsError
+from lumptrack.errors import SaturationWarning, SettingsError
 from lumptrack.plot import paper as paper_plots
 from lumptrack.sim.metrics import frame_positions, joint_errors
 from lumptrack.studies.paper import paper_scenario
@@ -35,7 +35,8 @@ def _run(name: str, *, duration: float = 0.3, limits=None) -> lt.SimulationResul
 
 @pytest.fixture(scope="module")
 def rr_saturating():
-    return _run("rr", limits=np.array([2.0, 0.2]))
+    with pytest.warns(SaturationWarning, match="'joint1'"):  # the run says it saturates
+        return _run("rr", limits=np.array([2.0, 0.2]))
 
 
 def test_saturated_spans_cover_the_held_periods():
