@@ -301,7 +301,6 @@ class Robot:
     model: pin.Model
     joints: tuple[JointInfo, ...]
     end_effector: str
-    urdf_xml: str | ET.Element
     package_dirs: tuple[str, ...]
     locked_joints: tuple[str, ...] = ()
     home_theta: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -316,18 +315,14 @@ class Robot:
     _locked_ids: tuple[int, ...] = ()
     _locked_q: np.ndarray | None = None
     _geometry: Mapping[str, pin.GeometryModel] = field(default_factory=dict)
+    _urdf: str | ET.Element = ""
 
-    def __post_init__(self):
-        if isinstance(self.urdf_xml, ET.Element):  # serialized on first use (load is faster)
-            object.__setattr__(self, "_root", self.urdf_xml)
-            object.__setattr__(self, "urdf_xml", _LazyText(self.urdf_xml))
-
-    def __getattribute__(self, attribute: str):
-        value = object.__getattribute__(self, attribute)
-        if attribute == "urdf_xml" and type(value) is _LazyText:
-            value = ET.tostring(object.__getattribute__(self, "_root"), encoding="unicode")
-            object.__setattr__(self, "urdf_xml", value)
-        return value
+    @property
+    def urdf_xml(self) -> str:
+        """The URDF text the model was built from (see the class docstring); ``""`` if none."""
+        if isinstance(self._urdf, ET.Element):  # serialized on first use: loading is faster
+            object.__setattr__(self, "_urdf", ET.tostring(self._urdf, encoding="unicode"))
+        return self._urdf
 
     def __repr__(self) -> str:
         kinds = sorted({j.kind for j in self.joints})
@@ -517,10 +512,6 @@ class Robot:
 
 
 # -- loading -------------------------------------------------------------------------------
-
-
-class _LazyText(str):
-    """Placeholder replaced by the serialized URDF on first access (see Robot.__getattribute__)."""
 
 
 class _CapturedStderr:
@@ -943,7 +934,7 @@ def _finish(
         model=model,
         joints=joints,
         end_effector=end_effector,
-        urdf_xml=xml,
+        _urdf=xml,
         package_dirs=dirs,
         locked_joints=locked,
         home_theta=home,
