@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import importlib.metadata
 import os
+import re
 import tempfile
 import warnings
 import xml.etree.ElementTree as ET
@@ -1058,8 +1059,15 @@ def _gripper_joints(model: pin.Model, child_links: Mapping[str, str]) -> dict[st
     return found
 
 
+_EE_NAME = re.compile(r"tcp|tool|eef|ee_link|end_?effector|flange|gripper|hand")
+
+
 def _choose_end_effector(model: pin.Model, name: str) -> str:
-    """A frame on the last moving body of the longest chain (most joints, then farthest)."""
+    """A frame on the last moving body of the longest chain.
+
+    Most joints first; on that body, a frame named like a tool (tcp, tool, eef, flange,
+    gripper, hand; not a finger) before any other, then the farthest from the base.
+    """
     depth = np.zeros(model.njoints, dtype=int)
     for jid in range(1, model.njoints):
         depth[jid] = depth[model.parents[jid]] + 1
@@ -1070,7 +1078,11 @@ def _choose_end_effector(model: pin.Model, name: str) -> str:
         if frame.parentJoint == 0:
             continue
         reach = float(np.linalg.norm(data.oMf[fid].translation))
-        key = (depth[frame.parentJoint], reach, fid)
+        lowered = frame.name.lower()
+        named = bool(_EE_NAME.search(lowered)) and not any(
+            w in lowered for w in ("finger", "jaw", "knuckle", "thumb", "claw")
+        )
+        key = (depth[frame.parentJoint], named, reach, fid)
         if best is None or key > best[0]:
             best = (key, fid)
     if best is None:  # pragma: no cover - validate_model refuses a model without joints
