@@ -15,6 +15,12 @@ Scene layout (meshcat paths below ``/meshcat/lumptrack``):
   between joint origins otherwise (a second copy of an arm's meshes would double the file).
 - ``reference_path``: the end-effector reference path as a line.
 
+Meshes (see :mod:`lumptrack.viz._meshes`): a part whose mesh is missing or unreadable is
+drawn as a stand-in (its collision geometry, else a capsule along the link) with a
+:class:`~lumptrack.errors.MissingMeshWarning` naming it; the meshes of the whole robot,
+fixed and locked parts included, are simplified when they would not fit
+``SnapshotSettings.max_bytes`` (15 MB) beside the page and the animation.
+
 The whole scene is shifted so that the centre of the motion sits at the origin, where the
 viewer's orbit controls look; the camera is placed per arm from the extent of the motion
 (looking along the normal of a planar motion, such as the RR arm's).
