@@ -297,7 +297,7 @@ def test_a_urdf_inertia_too_small_for_mujoco_is_refused_by_link_or_repaired(tmp_
     )  # fmt: skip
     path = tmp_path / "tiny.urdf"
     path.write_text(xml)
-    r = load_robot(path)
+    r = load_robot(path, end_effector="tip")
     with pytest.raises(RobotModelError, match="link2.*repair_inertias=True"):
         MujocoPlant(r)
     repaired = MujocoPlant(r, repair_inertias=True, joint_limits=False)
@@ -330,6 +330,7 @@ def save_mjcf_from_urdf(name: str, folder: Path) -> Path:
     return path
 
 
+@pytest.mark.filterwarnings("ignore::lumptrack.errors.EndEffectorWarning")  # chosen, said
 @pytest.mark.parametrize("name", ["rr", "ur5", "kinova", "panda", "xarm7"])
 def test_mjcf_saved_by_mujoco_loads_in_lumptrack_and_runs_on_both_engines(name, tmp_path):
     from lumptrack.control.controllers import (
@@ -377,6 +378,7 @@ def test_mjcf_saved_by_mujoco_loads_in_lumptrack_and_runs_on_both_engines(name, 
     assert np.abs(runs[0].q - runs[1].q).max() < 1e-6
 
 
+@pytest.mark.filterwarnings("ignore::lumptrack.errors.EndEffectorWarning")  # chosen, said
 def test_a_hand_written_mjcf_arm_with_geared_motors_and_armature():
     path = DATA / "geared_arm.xml"
     r = robot_from_mjcf(path)

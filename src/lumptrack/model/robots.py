@@ -829,9 +829,9 @@ def _from_mjcf(text: str, path: Path, options: Mapping, dirs: tuple[str, ...]) -
                 'simulated in the wrong place): wrap it in <body name="root"> at the origin '
                 "inside <worldbody>, or move its pos/orientation into its child bodies"
             )
-    with _captured_stderr() as captured:
+    with _mjcf_for_pinocchio(root, path) as prepared, _captured_stderr() as captured:
         try:
-            full = pin.buildModelFromMJCF(str(path))
+            full = pin.buildModelFromMJCF(str(prepared))
         except (ValueError, RuntimeError, IndexError) as exc:
             raise RobotModelError(
                 f"Pinocchio cannot parse MJCF '{path}': {exc} {captured.text().strip()}"
@@ -844,6 +844,35 @@ def _from_mjcf(text: str, path: Path, options: Mapping, dirs: tuple[str, ...]) -
         if frame.type == pin.FrameType.BODY and frame.parentJoint > 0:
             child_links.setdefault(full.names[frame.parentJoint], frame.name)
     return _finish(full, name, None, source, "", dirs, {}, child_links)
+
+
+@contextlib.contextmanager
+def _mjcf_for_pinocchio(root: ET.Element, path: Path):
+    """The MJCF file Pinocchio should parse: ``path``, or a copy beside it.
+
+    In the copy every body without ``<inertial>`` and geoms has an explicit zero one
+    (MuJoCo reads such a body as massless; Pinocchio's parser needs it spelled out). The
+    copy is removed afterwards.
+    """
+    bare = [b for b in root.iter("body") if b.find("inertial") is None and b.find("geom") is None]
+    if not bare:
+        yield path
+        return
+    for body in bare:
+        body.insert(0, ET.Element("inertial", pos="0 0 0", mass="0", diaginertia="0 0 0"))
+    text = ET.tostring(root, encoding="unicode")
+    try:  # beside the original, so that relative mesh and include paths still hold
+        handle = tempfile.NamedTemporaryFile(
+            "w", suffix=".xml", prefix=".lumptrack-", dir=path.parent, delete=False
+        )
+    except OSError:  # a read-only folder: meshes given by relative paths may not be found
+        handle = tempfile.NamedTemporaryFile("w", suffix=".xml", delete=False)
+    try:
+        with handle:
+            handle.write(text)
+        yield Path(handle.name)
+    finally:
+        os.unlink(handle.name)
 
 
 def _mjcf_label(element: ET.Element) -> str:

@@ -866,8 +866,8 @@ def robot_from_mjcf(path, *, end_effector: str | None = None) -> Robot:
     _refuse_unsupported(base, str(path))
     try:
         return robots.load_robot(path, end_effector=end_effector)
-    except Exception:  # noqa: BLE001 - an older load_robot without MJCF: parse it below
-        pass
+    except TypeError:  # an older load_robot without MJCF: parse it below (its refusals,
+        pass  # typed errors naming the culprit, are the user's answer and propagate)
     with tempfile.TemporaryDirectory() as folder:
         prepared = Path(folder) / path.name
         prepared.write_text(_massless_bodies_explicit(path.read_text()))
@@ -886,7 +886,7 @@ def robot_from_mjcf(path, *, end_effector: str | None = None) -> Robot:
         model=model,
         joints=joints,
         end_effector=end_effector,
-        urdf_xml=path.read_text(),
+        _urdf=path.read_text(),
         package_dirs=(str(path.parent),),
         home_theta=robots._home(joints, None, model.nv, path.stem),
     )
