@@ -12,6 +12,7 @@ modules whose name starts with an underscore are internal.
 from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as _version
 
+from lumptrack.control.c_export import export_c
 from lumptrack.control.controllers import (
     ComputedTorqueController,
     Controller,
@@ -19,6 +20,7 @@ from lumptrack.control.controllers import (
     PerfectController,
     ReferenceSample,
     RobustTrackingController,
+    SampleGuard,
     TrackingGains,
     nominal_diagonal_A_e,
     positive_diagonal_A_e,
@@ -116,6 +118,7 @@ __all__ = [
     "ReferenceSample",
     "Robot",
     "RobustTrackingController",
+    "SampleGuard",
     "SensorChain",
     "SimulationResult",
     "SinusoidalDisturbance",
@@ -124,6 +127,7 @@ __all__ = [
     "TrackingMetrics",
     "certify_A_e",
     "design_gains",
+    "export_c",
     "load_robot",
     "nominal_diagonal_A_e",
     "perturbed_model",
