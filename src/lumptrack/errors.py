@@ -138,5 +138,33 @@ class VisualizationError(LumptrackError):
     """A snapshot cannot be built: no meshcat server, an unreadable mesh, a bad result."""
 
 
+class UnsupportedModelError(RobotModelError):
+    """A description uses a feature lumptrack cannot simulate (tendons, equality constraints)."""
+
+
+class RobotLoadWarning(LumptrackWarning):
+    """Loading a robot changed or chose something the description did not say: read it."""
+
+
+class MissingMeshWarning(RobotLoadWarning):
+    """A mesh file of the description was not found; that part is drawn by a stand-in."""
+
+
+class InertiaRepairWarning(RobotLoadWarning):
+    """An inertial was repaired (a tiny violation) or computed from the link's geometry."""
+
+
+class EndEffectorWarning(RobotLoadWarning):
+    """No end effector was given: the warning names the frame lumptrack chose."""
+
+
+class SaturationWarning(LumptrackWarning):
+    """The applied torque was clipped at the effort limits on a large share of the samples."""
+
+
+class RobotMismatchError(RobotModelError, ValueError):
+    """A robot does not fit a saved result: its joint names differ (the message names them)."""
+
+
 class MissingDependencyError(LumptrackError, ImportError):
     """An optional package a feature needs is not installed; the message names the extra."""

@@ -45,7 +45,7 @@ from lumptrack.sim._preparation import (
 )
 from lumptrack.sim._robust_loop import Diverged, run_robust_loop
 from lumptrack.sim.plant import Plant, forward_dynamics
-from lumptrack.sim.simulate import SimulationResult
+from lumptrack.sim.simulate import SimulationResult, torque_info
 
 FOREST_JOINTS = 128
 """Most joints in one forest model (one ``aba`` call per forest and RK4 stage)."""
@@ -235,7 +235,10 @@ def simulate_batch(
                 robot=robot.name,
                 controller=case.controller.name,
                 joint_names=robot.joint_names,
-                info=run_info(nv, batch_index=i),
+                info={
+                    **run_info(nv, batch_index=i),
+                    **torque_info(robot, TAU[i], CMD[i], plant.torque_limits),
+                },
             )  # fmt: skip
         )
     return results
