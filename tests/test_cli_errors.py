@@ -211,7 +211,8 @@ def test_corrupt_and_foreign_result_files(capsys, result_file, tmp_path):
     assert code == EXIT_USAGE and "corrupt" in lines[0]
     code, lines = run_cli(capsys, "snapshot", result_file, "--robot", "ur5",
                           "--out", tmp_path / "u.html")  # fmt: skip
-    assert code == EXIT_FAILURE and "not those of robot 'ur5'" in lines[0]
+    # the wrong robot for the result is a misuse, named with both sets of joints
+    assert code == EXIT_USAGE and "does not match the result" in lines[0] and "'ur5'" in lines[0]
 
 
 def test_help_documents_the_exit_codes(capsys):

@@ -12,6 +12,9 @@ from lumptrack.references.trajectories import Reference
 from lumptrack.sim.plant import Plant
 from lumptrack.sim.simulate import simulate
 
+# their small URDFs give no end effector: the automatic choice is announced, and fine here
+pytestmark = pytest.mark.filterwarnings("ignore::lumptrack.errors.EndEffectorWarning")
+
 SLIDER = """<robot name="slider">
   <link name="base"/>
   <link name="carriage"><inertial><mass value="1"/>

@@ -23,6 +23,9 @@ from lumptrack.sim.plant import Plant, perturbed_model
 from lumptrack.sim.simulate import SimulationResult, simulate
 from lumptrack.studies.scenarios import arm_tracking_scenario
 
+# their small URDFs give no end effector: the automatic choice is announced, and fine here
+pytestmark = pytest.mark.filterwarnings("ignore::lumptrack.errors.EndEffectorWarning")
+
 
 @pytest.fixture(scope="module")
 def rr():
@@ -102,7 +105,7 @@ def test_complex_q0_and_boolean_duration_are_refused(scenario, rr):
 
 @pytest.mark.parametrize("robot", [None, 3, b"rr", 1.5])
 def test_load_robot_of_a_non_name_is_a_typed_error(robot):
-    with pytest.raises(UnknownRobotError, match="registry name or the path of a URDF"):
+    with pytest.raises(UnknownRobotError, match="registry name, the path of a URDF"):
         load_robot(robot)
 
 
