@@ -14,7 +14,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "lumptrack"
 
 LAYERS = (
-    ("errors", "_kernels", "_compat", "_progress"),
+    ("errors", "_kernels", "_compat", "_progress", "_lifetime", "_numbers"),
     ("model",),
     ("control",),
     ("references",),

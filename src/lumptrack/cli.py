@@ -6,6 +6,21 @@ Commands:
     plot: Draw the figures of a saved result (.npz) for any arm.
     snapshot: Render a saved result as an animated, self-contained HTML file (meshcat).
     export-c: Write one configured robust controller as dependency-free C99.
+
+Every output is checked before any work (never the input, never anything but a regular
+file, its folder writable), written to a temporary sibling and moved into place; the
+``paper`` folder is built whole beside the old one and swapped in, under a lock (see
+:mod:`lumptrack.sim.io`). Errors are one line, ``lumptrack: error: ...``, never a
+traceback.
+
+Exit codes:
+    0: Success.
+    1: The work failed: a run diverged, a file could not be written or read (disk full,
+        permission denied), the meshcat server failed, memory ran out.
+    2: Misuse: a bad option or setting, an unknown robot, a corrupt or foreign result
+        file, an output refused before any work.
+    128 + N: Ended by signal N, after cleaning up (130 for Ctrl-C/SIGINT, 143 for
+        SIGTERM, 129 for SIGHUP).
 """
 
 from __future__ import annotations
@@ -17,7 +32,21 @@ from pathlib import Path
 
 import numpy as np
 
-from lumptrack.errors import LumptrackError
+from lumptrack._lifetime import Interrupted, raise_on_termination
+from lumptrack.errors import (
+    LumptrackError,
+    OutputPathError,
+    ResultFileError,
+    RobotModelError,
+    SettingsError,
+)
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+"""The work failed (a diverged run, an I/O error, a server that failed, no memory)."""
+EXIT_USAGE = 2
+"""Misuse: bad options or settings, unknown robot, bad result file, refused output."""
+_USAGE_ERRORS = (SettingsError, RobotModelError, ResultFileError, OutputPathError)
 
 
 class _RunProgress:
@@ -49,6 +78,10 @@ def _demo(args: argparse.Namespace) -> int:
     from lumptrack.sim.simulate import simulate
     from lumptrack.studies.scenarios import arm_tracking_scenario
 
+    if args.out:
+        from lumptrack.sim.io import check_output_file
+
+        check_output_file(args.out)  # before any work
     robot = load_robot(args.robot)
     nv = robot.nv
     sc = arm_tracking_scenario(
@@ -98,11 +131,11 @@ def _warm_up(friction: str) -> None:
 def _paper(args: argparse.Namespace) -> int:
     from lumptrack._progress import status
     from lumptrack.plot.paper import save_paper_figures
-    from lumptrack.sim.io import write_json
+    from lumptrack.sim.io import atomic_folder, check_output_folder, write_json
     from lumptrack.studies.paper import LAMBDAS, reproduce, substep_check
 
     progress = _RunProgress()
-    out = Path(args.out)
+    out = check_output_folder(Path(args.out))  # before any work
     print(
         f"lumptrack paper: RR arm, {args.friction} friction, {args.duration:g} s per run, "
         f"results in {out}/",
@@ -137,19 +170,22 @@ def _paper(args: argparse.Namespace) -> int:
             "rms_change": check.rms_change,
             "max_change": check.max_change,
         }
-    out.mkdir(parents=True, exist_ok=True)
-    with status(f"writing metrics.json and {len(reproduction.results)} results (.npz)"):
-        write_json(out / "metrics.json", metrics)
-        for name, result in reproduction.results.items():
-            result.save(out / f"{name}.npz")
-    with status("drawing the figures (PNG)"):
-        figures = save_paper_figures(reproduction.results, reproduction.lambda_points or None, out)
     from lumptrack.viz import write_snapshot
 
-    with status(f"rendering the animated snapshot {SNAPSHOT_FILE} (meshcat)"):
-        snapshot = write_snapshot(
-            reproduction.results["robust"], out / SNAPSHOT_FILE, robot=reproduction.scenario.robot
-        )
+    with atomic_folder(out) as folder:  # the whole run appears at once, or nothing
+        with status(f"writing metrics.json and {len(reproduction.results)} results (.npz)"):
+            write_json(folder / "metrics.json", metrics)
+            for name, result in reproduction.results.items():
+                result.save(folder / f"{name}.npz")
+        with status("drawing the figures (PNG)"):
+            figures = save_paper_figures(
+                reproduction.results, reproduction.lambda_points or None, folder
+            )
+        with status(f"rendering the animated snapshot {SNAPSHOT_FILE} (meshcat)"):
+            snapshot = write_snapshot(
+                reproduction.results["robust"], folder / SNAPSHOT_FILE,
+                robot=reproduction.scenario.robot,
+            )  # fmt: skip
     s = metrics["scenario"]
     print(
         f"RR arm, {s['friction']} friction ({s['substeps']} substeps), "
@@ -185,10 +221,12 @@ def _paper(args: argparse.Namespace) -> int:
 def _plot(args: argparse.Namespace) -> int:
     from lumptrack._progress import status
     from lumptrack.plot import save_result_figures
+    from lumptrack.sim.io import check_output_folder
     from lumptrack.sim.simulate import SimulationResult
 
-    result = SimulationResult.load(args.result)
     out = Path(args.out) if args.out else Path(args.result).with_suffix("")
+    check_output_folder(out, replace=False)  # before any work
+    result = SimulationResult.load(args.result)
     with status(f"drawing the figures of {args.result} (PNG)"):
         paths = save_result_figures(result, out, robot=args.robot)
     print(f"wrote {', '.join(p.name for p in paths)} to {out}/")
@@ -198,13 +236,19 @@ def _plot(args: argparse.Namespace) -> int:
 def _snapshot(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from lumptrack.model.robots import load_robot
+    from lumptrack.model.robots import robot_for_result
+    from lumptrack.sim.io import check_output_file
     from lumptrack.sim.simulate import SimulationResult
     from lumptrack.viz import SnapshotSettings, write_snapshot
 
-    result = SimulationResult.load(args.result)
-    robot = load_robot(args.robot or result.robot)
     out = Path(args.out) if args.out else Path(args.result).with_suffix(".html")
+    check_output_file(out, inputs=[args.result])  # before any work
+    result = SimulationResult.load(args.result)
+    robot, how = robot_for_result(
+        result.info, result.robot, result.joint_names, robot=args.robot,
+        package_dirs=args.package_dir or (),
+    )  # fmt: skip
+    print(f"robot {robot.name} from {how}", file=sys.stderr)
     settings = SnapshotSettings(fps=args.fps, max_frames=args.max_frames, ghost=args.ghost)
     path = write_snapshot(
         result, out, robot=robot, settings=settings, zmq_url=args.zmq_url, timeout=args.timeout
@@ -237,7 +281,11 @@ def _export_c(args: argparse.Namespace) -> int:
     )
     from lumptrack.control.estimator import EstimatorGains
     from lumptrack.model.robots import load_robot
+    from lumptrack.sim.io import check_output_file, check_output_folder
 
+    check_output_folder(args.out, replace=False)  # before any work
+    for suffix in (".h", ".c"):
+        check_output_file(Path(args.out) / f"{args.prefix}{suffix}")
     if args.paper:
         from lumptrack.studies.paper import paper_scenario
 
@@ -284,6 +332,12 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lumptrack",
         description="Robust tracking control of robot manipulators from any URDF.",
         formatter_class=_HelpFormatter,
+        epilog=(
+            "exit codes: 0 success; 1 the work failed (a run diverged, a file could not be "
+            "written, the meshcat server failed); 2 misuse (bad option or setting, unknown "
+            "robot, bad result file, output refused before any work); 128+N ended by "
+            "signal N (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP) after removing partial outputs"
+        ),
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     parser.set_defaults(run=None)
@@ -357,7 +411,13 @@ def build_parser() -> argparse.ArgumentParser:
         "self-contained animated HTML page (meshcat), with the reference as a ghost.",
     )
     snap.add_argument("result", help="result file written by SimulationResult.save")
-    snap.add_argument("--robot", help="registry name or URDF path (default: the result's)")
+    snap.add_argument(
+        "--robot", help="registry name, URDF or MJCF path (default: rebuilt from the result)"
+    )
+    snap.add_argument(
+        "--package-dir", action="append", metavar="DIR",
+        help="folder searched for package:// meshes (repeatable)",
+    )  # fmt: skip
     snap.add_argument("--out", help="output .html (default: the result's name, .html)")
     snap.add_argument("--fps", type=float, default=30.0, help="animation frame rate [1/s]")
     snap.add_argument("--max-frames", type=int, default=900, help="frames at most")
@@ -373,17 +433,45 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``lumptrack`` console script."""
+    """Entry point of the ``lumptrack`` console script; returns the exit code.
+
+    See the module docstring for the exit codes. SIGINT, SIGTERM and SIGHUP end the
+    command cleanly (child processes stopped, partial files removed) with one line.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.run is None:  # bare `lumptrack`: say what it can do
         parser.print_help()
         return 0
     try:
-        return args.run(args)
-    except LumptrackError as exc:
-        print(f"lumptrack: error: {exc}", file=sys.stderr)
-        return 2
+        with raise_on_termination():
+            return args.run(args)
+    except KeyboardInterrupt:
+        return _stopped("SIGINT", 130)
+    except Interrupted as stop:
+        return _stopped(stop.name, 128 + stop.signum)
+    except _USAGE_ERRORS as exc:
+        return _error(exc, EXIT_USAGE)
+    except LumptrackError as exc:  # a diverged run, a failed server
+        return _error(exc, EXIT_FAILURE)
+    except OSError as exc:
+        where = f"'{exc.filename}'" if exc.filename is not None else "a file"
+        reason = exc.strerror or str(exc) or type(exc).__name__
+        return _error(f"cannot access {where}: {reason}", EXIT_FAILURE)
+    except MemoryError as exc:
+        return _error(f"out of memory ({exc or 'no detail'}); try a shorter run", EXIT_FAILURE)
+
+
+def _error(exc: object, code: int) -> int:
+    sys.stderr.write(f"lumptrack: error: {' '.join(str(exc).split())}\n")
+    sys.stderr.flush()
+    return code
+
+
+def _stopped(name: str, code: int) -> int:
+    sys.stderr.write(f"lumptrack: stopped by {name}; partial outputs were removed\n")
+    sys.stderr.flush()
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -102,12 +102,28 @@ class ResultFileError(LumptrackError):
     """A saved result is missing, corrupt or of another format version."""
 
 
+class OutputPathError(LumptrackError):
+    """An output path is refused before any work.
+
+    It is an input, not a regular file, a folder of something else, under a file, not
+    writable, or locked by another run.
+    """
+
+
 class LumptrackWarning(UserWarning):
     """Base class of the warnings lumptrack issues: the run goes on, but look at this."""
 
 
 class ReferenceJumpWarning(LumptrackWarning):
     """The reference starts away from the robot's initial state: the run begins with a step."""
+
+
+class JointLimitWarning(LumptrackWarning):
+    """The true state left a joint's limits by more than a margin (the plant has no stops)."""
+
+
+class TorqueLimitWarning(LumptrackWarning):
+    """A torque limit cannot hold the arm against gravity at the start: it will fall."""
 
 
 class ControlPeriodWarning(LumptrackWarning):
@@ -120,6 +136,34 @@ class SampledStabilityWarning(LumptrackWarning):
 
 class VisualizationError(LumptrackError):
     """A snapshot cannot be built: no meshcat server, an unreadable mesh, a bad result."""
+
+
+class UnsupportedModelError(RobotModelError):
+    """A description uses a feature lumptrack cannot simulate (tendons, equality constraints)."""
+
+
+class RobotLoadWarning(LumptrackWarning):
+    """Loading a robot changed or chose something the description did not say: read it."""
+
+
+class MissingMeshWarning(RobotLoadWarning):
+    """A mesh file of the description was not found; that part is drawn by a stand-in."""
+
+
+class InertiaRepairWarning(RobotLoadWarning):
+    """An inertial was repaired (a tiny violation) or computed from the link's geometry."""
+
+
+class EndEffectorWarning(RobotLoadWarning):
+    """No end effector was given: the warning names the frame lumptrack chose."""
+
+
+class SaturationWarning(LumptrackWarning):
+    """The applied torque was clipped at the effort limits on a large share of the samples."""
+
+
+class RobotMismatchError(RobotModelError, ValueError):
+    """A robot does not fit a saved result: its joint names differ (the message names them)."""
 
 
 class MissingDependencyError(LumptrackError, ImportError):

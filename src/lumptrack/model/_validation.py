@@ -29,6 +29,7 @@ joint that moves no mass at all has an undefined acceleration and is refused.
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -143,15 +144,18 @@ def _numbers(element: ET.Element, attribute: str, count: int, culprit: str) -> n
     text = element.get(attribute)
     if text is None:
         return None
-    tag = f'<{element.tag} {attribute}="{text}">'
-    wanted = "a finite number" if count == 1 else f"{count} finite numbers separated by spaces"
     try:
-        values = np.array([float(word) for word in text.split()])
+        values = [float(word) for word in text.split()]
+        good = len(values) == count and all(map(math.isfinite, values))
     except ValueError:
-        raise RobotModelError(f"{culprit}: {tag} is not a number; give {wanted}") from None
-    if values.size != count or not np.all(np.isfinite(values)):
+        values, good = None, False
+    if not good:  # the message is built only for a bad value (loading stays fast)
+        tag = f'<{element.tag} {attribute}="{text}">'
+        wanted = "a finite number" if count == 1 else f"{count} finite numbers separated by spaces"
+        if values is None:
+            raise RobotModelError(f"{culprit}: {tag} is not a number; give {wanted}")
         raise RobotModelError(f"{culprit}: {tag} must be {wanted}")
-    return values
+    return np.array(values)
 
 
 def _check_origin(element: ET.Element, culprit: str) -> None:
@@ -240,7 +244,10 @@ def validate_model(model: pin.Model, name: str = "robot") -> None:
         RobotModelError: Naming the joint or body and the offending value.
     """
     if model.nv == 0:
-        raise RobotModelError(f"robot '{name}' has no movable joint; nothing to control")
+        raise RobotModelError(
+            f"robot '{name}' has no movable joint; nothing to control: give the joints to "
+            "move a revolute, continuous or prismatic type, or lock fewer of them"
+        )
     for jid in range(1, model.njoints):
         joint_name = model.names[jid]
         placement = model.jointPlacements[jid]
@@ -262,8 +269,9 @@ def validate_model(model: pin.Model, name: str = "robot") -> None:
         if mass == 0 and not _has_massive_descendant(model, jid):
             raise RobotModelError(
                 f"robot '{name}': joint '{joint_name}' moves nothing with mass (mass 0 kg); "
-                "its acceleration is undefined: give the child link an <inertial> or fix the "
-                "joint"
+                "its acceleration is undefined: give the child link an <inertial>, load with "
+                'inertia="geometry" to compute it from the link\'s geometry, or lock the '
+                "joint (locked_joints=[...])"
             )
     for jid in range(1, model.njoints):
         joint = model.joints[jid]

@@ -13,17 +13,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lumptrack._numbers import real_number
 from lumptrack.control.controllers import Controller, check_A_e
 from lumptrack.control.estimator import check_period
 from lumptrack.errors import (
+    JointLimitWarning,
     ReferenceJumpWarning,
     ReferenceTrackingError,
     SettingsError,
     SimulationDivergedError,
+    TorqueLimitWarning,
 )
 from lumptrack.references.trajectories import Reference
+from lumptrack.sim._memory import check_fits
 from lumptrack.sim._robust_loop import DIVERGENCE_SPEED
-from lumptrack.sim.diagnosis import divergence_causes
+from lumptrack.sim.diagnosis import divergence_causes, seconds
+from lumptrack.sim.plant import stage_times
 
 REFERENCE_JUMP_POSITION = 0.2
 """Initial |q0 ⊖ q_r(0)| [rad or m] on any joint above which a warning is given (11°: a
@@ -31,6 +36,10 @@ start deliberately off the reference, like the paper scenario's 0.05 rad, stays 
 
 LIMIT_TOLERANCE = 1e-9
 """Slack [rad or m] allowed on the joint limits when checking a reference."""
+
+LIMIT_WARNING_MARGIN = 0.05
+"""How far [rad or m] the true state may leave a joint's limits before a
+:class:`~lumptrack.errors.JointLimitWarning` (a tracking overshoot stays quiet)."""
 
 
 @dataclass(frozen=True)
@@ -65,14 +74,27 @@ def run_period(controller: Controller, Ts: float | None) -> float:
     return check_period(Ts)
 
 
-def sample_times(duration, Ts: float) -> np.ndarray:
-    """The sample grid ``k·Ts`` of a run of ``duration`` [s], checked."""
-    if isinstance(duration, bool):
-        raise SettingsError(f"duration must be a number [s], got {duration!r}")
-    try:
-        duration = float(duration)
-    except (TypeError, ValueError):
-        raise SettingsError(f"duration must be a number [s], got {duration!r}") from None
+def bytes_per_sample(nq: int, nv: int, arms: int = 1) -> int:
+    """Memory a run needs per sample [bytes].
+
+    The result's 15 arrays, the loop's records and the temporaries of evaluating the
+    reference, friction and disturbance on the grid: about twice the result itself
+    (``tests/test_up_front_checks.py`` measures it against this figure).
+    """
+    return 8 * arms * (2 + 6 * nq + 24 * nv)
+
+
+def sample_times(duration, Ts: float, *, sample_bytes: int = 0) -> np.ndarray:
+    """The sample grid ``k·Ts`` of a run of ``duration`` [s], checked.
+
+    Args:
+        duration: Simulated time [s].
+        Ts: Control period [s].
+        sample_bytes: Memory the run needs per sample (:func:`bytes_per_sample`); a run
+            that cannot fit in the available memory is refused before anything is
+            allocated, with the figure.
+    """
+    duration = real_number(duration, "duration [s]")
     if not (np.isfinite(duration) and duration > 0):
         raise SettingsError(f"duration must be finite and > 0 [s], got {duration}")
     if duration < Ts * (1 - 1e-9):
@@ -80,7 +102,14 @@ def sample_times(duration, Ts: float) -> np.ndarray:
             f"duration {duration:g} s is shorter than one control period Ts = {Ts:g} s; "
             "give a duration of at least Ts"
         )
-    return np.arange(max(1, int(round(duration / Ts)))) * Ts
+    n = max(1, round(duration / Ts))
+    check_fits(
+        float(n) * max(sample_bytes, 8),
+        f"a run of {duration:g} s at Ts = {Ts:g} s ({n:.4g} samples)",
+        "shorten the run or lengthen Ts, or run it in pieces (the end state of one is the "
+        "q0, v0 of the next)",
+    )
+    return np.arange(n) * Ts
 
 
 def prepare_run(
@@ -122,6 +151,7 @@ def prepare_run(
     q = robot.check_configuration(q_ref[0] if q0 is None else q0, "q0")
     v = np.zeros(nv) if v0 is None else robot.check_velocity_vector(v0, "v0")
     _warn_if_reference_jumps(robot, plant, q, q_ref[0], stacklevel + 1)
+    _warn_if_torque_cannot_hold(plant, q, stacklevel + 1)
     return PreparedRun(Ts, t, (q_ref, v_ref, a_ref), q, v, A_e)
 
 
@@ -148,7 +178,16 @@ def first_bad(values: np.ndarray) -> np.ndarray:
 
 
 def raise_diverged(
-    plant, controller, time: float, q_last, values: np.ndarray, what: str, *, model_time=None
+    plant,
+    controller,
+    time: float,
+    q_last,
+    values: np.ndarray,
+    what: str,
+    *,
+    model_time=None,
+    Ts: float,
+    dropouts: tuple[np.ndarray, int] | None = None,
 ) -> None:
     """Raise the :class:`SimulationDivergedError` of a run, with its time, joint and causes.
 
@@ -160,6 +199,8 @@ def raise_diverged(
         values: The vector that went bad (torque [N·m] or velocity [rad/s]), ``(nv,)``.
         what: What ``values`` is, for the message.
         model_time: When to read the true model; default ``time``.
+        Ts: The run's control period [s].
+        dropouts: Held samples per joint ``(nv,)`` and samples run, for the diagnosis.
     """
     robot = plant.robot
     bad = first_bad(values)
@@ -167,6 +208,10 @@ def raise_diverged(
     joint = robot.joint_names[index] if index < robot.nv else None
     estimator = getattr(controller, "estimator", None)
     gains = getattr(estimator, "gains", None)
+    start = time if model_time is None else model_time
+    recent = np.arange(max(0, round(start / Ts) - 4), round(start / Ts) + 1) * Ts
+    stages = stage_times(recent, Ts / plant.substeps, plant.substeps).reshape(-1)
+    slope = np.abs(plant.friction.slope(np.zeros(plant.nv)))  # the tanh terms peak at rest
     causes = divergence_causes(
         plant.model_at(time if model_time is None else model_time),
         q_last,
@@ -178,9 +223,13 @@ def raise_diverged(
         K2=getattr(controller, "K2", None),
         kappa=None if gains is None else tuple(gains.kappa),
         hold=getattr(estimator, "hold", "linear"),
+        disturbance=(stages, np.asarray(plant.disturbance.torque(stages), dtype=float)),
+        dropouts=dropouts,
+        friction_slope=slope,
+        substep=Ts / plant.substeps,
     )
     raise SimulationDivergedError(
-        f"simulation diverged at t = {time:.4f} s: {what} of joint '{joint}' is "
+        f"simulation diverged at t = {seconds(time)} s: {what} of joint '{joint}' is "
         f"{values[index]:.4g}; likely cause: " + "; also ".join(causes),
         time=time,
         joint=joint,
@@ -239,3 +288,53 @@ def _warn_if_reference_jumps(robot, plant, q, q_r0, stacklevel: int) -> None:
             ReferenceJumpWarning,
             stacklevel=stacklevel + 1,
         )
+
+
+def _warn_if_torque_cannot_hold(plant, q, stacklevel: int) -> None:
+    """Warn when a torque limit is below the gravity torque at the start (the arm falls)."""
+    import pinocchio as pin
+
+    limits = np.asarray(plant.torque_limits, dtype=float)
+    if np.all(np.isinf(limits)):
+        return
+    model = plant.model_at(0.0)
+    gravity = pin.computeGeneralizedGravity(model, model.createData(), q)
+    short = np.abs(gravity) > limits
+    if np.any(short):
+        k = int(np.flatnonzero(short)[np.argmax(np.abs(gravity[short]) / limits[short])])
+        warnings.warn(
+            f"the torque limit of joint '{plant.robot.joint_names[k]}', {limits[k]:.4g} N·m "
+            f"(or N), cannot hold the arm against gravity at the start, which needs "
+            f"{abs(gravity[k]):.4g}: the arm will fall whatever the controller does; raise "
+            "torque_limits or start where gravity is within them",
+            TorqueLimitWarning,
+            stacklevel=stacklevel + 1,
+        )
+
+
+def warn_if_limits_left(robot, t: np.ndarray, Q: np.ndarray, stacklevel: int) -> None:
+    """Warn when the true configurations ``Q`` ``(N, nq)`` leave a joint's limits.
+
+    Checked once after the run (not in the loop), with :data:`LIMIT_WARNING_MARGIN`; the
+    warning names the joint, the first time and the farthest excursion.
+    """
+    for joint in robot.joints:
+        if not (np.isfinite(joint.lower) and np.isfinite(joint.upper)):
+            continue
+        theta = Q[:, joint.idx_q]
+        excess = np.maximum(joint.lower - theta, theta - joint.upper)
+        outside = excess > LIMIT_WARNING_MARGIN
+        if not np.any(outside):
+            continue
+        k = int(np.argmax(outside))
+        worst = int(np.nanargmax(excess))
+        warnings.warn(
+            f"joint '{joint.name}' left its limits [{joint.lower:.4g}, {joint.upper:.4g}] by "
+            f"more than {LIMIT_WARNING_MARGIN:g} at t = {t[k]:.4f} s (q = {theta[k]:.4g}; "
+            f"farthest {theta[worst]:.4g} at t = {t[worst]:.4f} s): the plant has no end "
+            "stops unless Plant(hard_stops=True); the run is not physical past a real arm's "
+            "stops",
+            JointLimitWarning,
+            stacklevel=stacklevel + 1,
+        )
+        return

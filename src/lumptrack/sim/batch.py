@@ -34,16 +34,18 @@ from lumptrack.control.controllers import RobustTrackingController
 from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.references.trajectories import Reference
 from lumptrack.sim._preparation import (
+    bytes_per_sample,
     first_bad,
     prepare_run,
     raise_diverged,
     run_info,
     run_period,
     sample_times,
+    warn_if_limits_left,
 )
 from lumptrack.sim._robust_loop import Diverged, run_robust_loop
 from lumptrack.sim.plant import Plant, forward_dynamics
-from lumptrack.sim.simulate import SimulationResult
+from lumptrack.sim.simulate import SimulationResult, torque_info
 
 FOREST_JOINTS = 128
 """Most joints in one forest model (one ``aba`` call per forest and RK4 stage)."""
@@ -181,7 +183,7 @@ def simulate_batch(
     nq, nv, B = robot.nq, robot.nv, len(cases)
     _check_cases(cases)
     Ts = run_period(cases[0].controller, Ts)
-    t = sample_times(duration, Ts)
+    t = sample_times(duration, Ts, sample_bytes=bytes_per_sample(nq, nv, arms=B))
     runs = []
     for c in cases:  # a loop, not a comprehension: its frame would shift the warnings' caller
         runs.append(prepare_run(c.plant, c.controller, c.reference, t=t, Ts=Ts, q0=c.q0,
@@ -208,7 +210,7 @@ def simulate_batch(
     except Diverged as bad:
         what = "the controller's torque command" if bad.what == "command" else "the joint velocity"
         _batch_diverged(cases, bad.time, _per_case(bad.q_last, B), _per_case(bad.values, B),
-                        what, model_time=bad.model_time)  # fmt: skip
+                        what, model_time=bad.model_time, Ts=Ts)  # fmt: skip
     Q, V, TAU, CMD, QDD, VHAT, EHAT = (
         x if nv == nq else np.ascontiguousarray(x)  # an arm's rows are then strided
         for x in (records.q, records.v, records.tau, records.command, records.qdd,
@@ -219,6 +221,7 @@ def simulate_batch(
     for i, case in enumerate(cases):
         A_rep, refs = runs[i].A_e, runs[i].references
         plant = case.plant
+        warn_if_limits_left(plant.robot, t, Q[i], stacklevel=2)
         results.append(
             SimulationResult(
                 t=t,
@@ -240,7 +243,10 @@ def simulate_batch(
                 robot=robot.name,
                 controller=case.controller.name,
                 joint_names=robot.joint_names,
-                info=run_info(nv, batch_index=i),
+                info={
+                    **run_info(nv, batch_index=i),
+                    **torque_info(robot, TAU[i], CMD[i], plant.torque_limits),
+                },
             )  # fmt: skip
         )
     return results
@@ -284,7 +290,7 @@ def _per_case(x: np.ndarray, batch: int) -> np.ndarray:
 
 def _batch_diverged(
     cases: list[BatchCase], time: float, q_last: np.ndarray, values: np.ndarray, what: str,
-    *, model_time: float | None = None,
+    *, model_time: float | None = None, Ts: float,
 ) -> None:  # fmt: skip
     """Raise the single-run divergence error of the first diverging case, naming the case."""
     bad = first_bad(values)
@@ -292,7 +298,7 @@ def _batch_diverged(
     case = cases[i]
     try:
         raise_diverged(case.plant, case.controller, time, q_last[i], values[i], what,
-                  model_time=model_time)  # fmt: skip
+                       model_time=model_time, Ts=Ts)  # fmt: skip
     except SimulationDivergedError as exc:
         raise SimulationDivergedError(
             f"batch case {i}: {exc}", time=exc.time, joint=exc.joint, causes=exc.causes

@@ -19,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from lumptrack import _kernels as kernels
+from lumptrack._numbers import real_array, real_number
 from lumptrack.errors import RobotModelError, SettingsError
 from lumptrack.model._configuration import ConfigurationSpace
 from lumptrack.model._validation import check_inertia, validate_model
@@ -79,7 +80,7 @@ class Payload:
     inertia: tuple[tuple[float, ...], ...] | None = None
 
     def __post_init__(self):
-        mass = float(self.mass)
+        mass = real_number(self.mass, "payload mass")
         if not (np.isfinite(mass) and mass > 0):
             raise SettingsError(f"payload mass must be finite and > 0 [kg], got {self.mass}")
         com = np.asarray(self.com, dtype=float)
@@ -141,9 +142,9 @@ def _factor(scale: float | Mapping[str, float], joint: str, robot: Robot, what: 
             raise SettingsError(
                 f"{what} names unknown joints {sorted(unknown)}; joints are {robot.joint_names}"
             )
-        value = float(scale.get(joint, 1.0))
+        value = real_number(scale.get(joint, 1.0), what)
     else:
-        value = float(scale)
+        value = real_number(scale, what)
     if not (np.isfinite(value) and value > 0):
         raise SettingsError(f"{what} must be finite and > 0, got {value} for joint '{joint}'")
     return value
@@ -177,6 +178,15 @@ class Plant:
             none. Default: the URDF effort limits (a URDF 0 means none).
         substeps: RK4 steps per control period, ≥ 1.
         changes: Later switches of the true model, sorted by time.
+        hard_stops: Rigid end stops at the joint limits (default off: the joints move
+            freely, and a run that leaves the limits warns, see
+            :class:`~lumptrack.errors.JointLimitWarning`). A joint that crosses a limit
+            during a period is put back on it and hits it in a *plastic impact*
+            (restitution 0): the impulse through M⁻¹ that stops its velocity into the
+            stop, which also changes the other joints' velocities as momentum requires.
+            That is what a stiff, well-damped mechanical stop does within one period;
+            a stop's bounce and compliance are not modelled. A plant with stops runs in
+            the general (Python) loop.
     """
 
     robot: Robot
@@ -186,6 +196,7 @@ class Plant:
     torque_limits: np.ndarray | None = None
     substeps: int = 4
     changes: Sequence[ModelChange] = ()
+    hard_stops: bool = False
     _space: ConfigurationSpace = field(init=False, repr=False)
 
     runs_compiled = True
@@ -219,7 +230,7 @@ class Plant:
             raise SettingsError(f"disturbance gives shape {probe.shape} at t = 0, expected ({nv},)")
         if self.torque_limits is None:
             put(self, "torque_limits", self.robot.effort_limits)
-        limits = np.asarray(self.torque_limits, dtype=float)
+        limits = real_array(self.torque_limits, "torque_limits")
         if limits.ndim == 0:
             limits = np.full(nv, float(limits))
         if limits.shape != (nv,) or np.any(np.isnan(limits)) or np.any(limits <= 0):
@@ -252,6 +263,11 @@ class Plant:
             {id(m): forward_dynamics(m, self._datas[id(m)]) for m in self._models()},
         )
         put(self, "_rk4", RK4Stepper.for_friction(self.friction, self.model, self.substeps))
+        if not isinstance(self.hard_stops, bool | np.bool_):
+            raise SettingsError(f"hard_stops must be True or False, got {self.hard_stops!r}")
+        put(self, "_stops", _stop_table(self.robot) if self.hard_stops else None)
+        if self.hard_stops:
+            put(self, "runs_compiled", False)  # the stops act between periods, in Python
 
     def _models(self) -> list[pin.Model]:
         return [self.model, *(c.model for c in self.changes)]
@@ -364,11 +380,33 @@ class Plant:
         Writes the result into ``out`` and the saturated torque into ``applied``; returns
         what :meth:`RK4Stepper.period` returns.
         """
-        return self.stepper.period(
+        ok = self.stepper.period(
             self._dynamics[id(self.model_at(t))],
             q, v, command, self.torque_limits, disturbance, dt / self.substeps, out, applied,
             speed,
         )  # fmt: skip
+        if self._stops is not None and ok:
+            self._stop_at_limits(out[0], out[1], self.model_at(t + dt))
+        return ok
+
+    def _stop_at_limits(self, q: np.ndarray, v: np.ndarray, model: pin.Model) -> None:
+        """Put joints past a limit back on it, with a plastic impact (in place)."""
+        iq, iv, lower, upper = self._stops
+        theta = q[iq]
+        below, above = theta < lower, theta > upper
+        if not (below.any() or above.any()):
+            return
+        q[iq] = np.clip(theta, lower, upper)
+        into = (below & (v[iv] < 0)) | (above & (v[iv] > 0))
+        if not into.any():
+            return
+        hit = iv[into]
+        Minv = pin.computeMinverse(model, self._datas[id(model)], q)
+        Minv = np.triu(Minv) + np.triu(Minv, 1).T
+        # impulse p on the hit joints that zeroes their velocity: (J M⁻¹ Jᵀ) p = J v
+        impulse = np.linalg.solve(Minv[np.ix_(hit, hit)], v[hit])
+        v -= Minv[:, hit] @ impulse
+        v[hit] = 0.0  # exactly on the stop, not 1e-17 into it
 
     def energy(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> float:
         """Kinetic plus potential energy of the true model [J]."""
@@ -377,6 +415,17 @@ class Plant:
         return float(
             pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
         )
+
+
+def _stop_table(robot: Robot) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(q index, v index, lower, upper) of every joint with finite limits."""
+    joints = [j for j in robot.joints if np.isfinite(j.lower) and np.isfinite(j.upper)]
+    return (
+        np.array([j.idx_q for j in joints], dtype=int),
+        np.array([j.idx_v for j in joints], dtype=int),
+        np.array([j.lower for j in joints]),
+        np.array([j.upper for j in joints]),
+    )
 
 
 # -- the RK4 stepper, shared with lumptrack.sim.batch -------------------------------------------

@@ -33,6 +33,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import warnings
 import zipfile
 import zlib
 from collections.abc import Callable
@@ -49,16 +50,20 @@ from lumptrack.control.controllers import (
 )
 from lumptrack.errors import (
     ResultFileError,
+    SaturationWarning,
     SensorError,
     SettingsError,
 )
 from lumptrack.references.trajectories import Reference
+from lumptrack.sim._memory import check_fits
 from lumptrack.sim._preparation import (
+    bytes_per_sample,
     prepare_run,
     raise_diverged,
     run_info,
     run_period,
     sample_times,
+    warn_if_limits_left,
 )
 from lumptrack.sim._robust_loop import (
     DISTURBANCE_CHUNK,
@@ -188,51 +193,156 @@ class SimulationResult:
     def load(cls, path: str | os.PathLike[str]) -> SimulationResult:
         """Read a result written by :meth:`save`.
 
+        The headers of every array are read first (a few bytes each): shapes that do not
+        fit together, or a size the file's directory contradicts, are refused before any
+        array is decompressed, so a small hostile file cannot take gigabytes of memory.
+        The metadata is checked field by field.
+
         Raises:
             ResultFileError: Missing, truncated, corrupt, written by another format
-                version, or with arrays whose shapes do not fit together.
+                version, with arrays whose shapes do not fit together, or with metadata
+                of the wrong type (the message names the field).
         """
         path = Path(path)
         if not path.is_file():
             raise ResultFileError(f"result file '{path}' does not exist")
         try:
-            with open(path, "rb") as file, np.load(file, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                arrays = {name: np.array(data[name]) for name in cls._ARRAYS}
+            with zipfile.ZipFile(path) as archive:
+                headers = _npz_headers(archive, path)
+                meta_shape, meta_dtype = headers["meta"][:2]
+                if meta_shape != () or meta_dtype.kind != "U" or meta_dtype.itemsize > META_BYTES:
+                    raise ResultFileError(
+                        f"result file '{path}': meta is {meta_dtype} of shape {meta_shape}, "
+                        "expected one JSON string"
+                    )
+                meta = _check_meta(json.loads(str(_npz_array(archive, "meta"))), path)
+                _check_loaded_shapes(
+                    {}, meta, path, shapes={name: headers[name][:2] for name in cls._ARRAYS}
+                )
+                check_fits(
+                    sum(headers[name][2] for name in cls._ARRAYS),
+                    f"reading result file '{path}'",
+                    "read it on a machine with more memory",
+                    error=ResultFileError,
+                )
+                arrays = {name: _npz_array(archive, name) for name in cls._ARRAYS}
+        except ResultFileError:
+            raise
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
             raise ResultFileError(
                 f"result file '{path}' is corrupt, truncated or not a lumptrack result "
                 f"({type(exc).__name__}: {exc}); re-run the command that made it"
             ) from exc
-        check_version(meta, path)
+        _check_loaded_shapes(arrays, meta, path)
         names = {f.name for f in fields(cls)}
         kwargs = {k: v for k, v in meta.items() if k in names}
-        _check_loaded_shapes(arrays, kwargs, path)
         return cls(**arrays, **kwargs)
 
 
-def _check_loaded_shapes(arrays: dict[str, np.ndarray], meta: dict, path: Path) -> None:
-    """Refuse a result whose arrays do not fit together (a foreign or tampered file)."""
-    t = arrays["t"]
+META_BYTES = 64 * 2**20
+"""Largest metadata string a result file may hold [bytes of its NumPy dtype]."""
+
+
+def _npz_headers(archive: zipfile.ZipFile, path: Path) -> dict[str, tuple]:
+    """``name -> (shape, dtype, data bytes)`` of every ``.npy`` member, from the headers only.
+
+    A member whose uncompressed size in the zip directory differs from its header's
+    shape × item size is refused (a tampered or truncated file).
+    """
+    headers = {}
+    for info in archive.infolist():
+        if not info.filename.endswith(".npy"):
+            continue
+        with archive.open(info) as member:
+            version = np.lib.format.read_magic(member)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(member)
+            elif version == (2, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(member)
+            else:
+                raise ResultFileError(f"result file '{path}': {info.filename} has npy {version}")
+            offset = member.tell()
+        if dtype.hasobject:
+            raise ResultFileError(f"result file '{path}': {info.filename} holds Python objects")
+        nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+        if info.file_size != offset + nbytes:
+            raise ResultFileError(
+                f"result file '{path}': {info.filename} declares shape {shape} of {dtype} "
+                f"({nbytes} bytes) but holds {info.file_size - offset} bytes; the file is "
+                "tampered with or truncated"
+            )
+        headers[info.filename.removesuffix(".npy")] = (tuple(shape), dtype, nbytes)
+    missing = [name for name in ("meta", *SimulationResult._ARRAYS) if name not in headers]
+    if missing:
+        raise ResultFileError(
+            f"result file '{path}' lacks the arrays {missing}: not a lumptrack result"
+        )
+    return headers
+
+
+def _npz_array(archive: zipfile.ZipFile, name: str) -> np.ndarray:
+    with archive.open(f"{name}.npy") as member:
+        return np.lib.format.read_array(member, allow_pickle=False)
+
+
+def _check_meta(meta: object, path: Path) -> dict:
+    """The metadata, field by field: a tampered one is refused naming the field."""
+    if not isinstance(meta, dict):
+        raise ResultFileError(f"result file '{path}': meta is {type(meta).__name__}, not a dict")
+    check_version(meta, path)
+    expected = {"Ts": (int, float), "robot": str, "controller": str, "joint_names": list,
+                "info": dict}  # fmt: skip
+    for key, kind in expected.items():
+        value = meta.get(key)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise ResultFileError(
+                f"result file '{path}': meta field {key!r} is {value!r} "
+                f"({type(value).__name__}); the file is tampered with or foreign"
+            )
+    names = meta["joint_names"]
+    if not all(isinstance(n, str) and n for n in names) or len(set(names)) != len(names):
+        raise ResultFileError(
+            f"result file '{path}': joint_names {names!r} must be distinct non-empty strings"
+        )
+    return meta
+
+
+def _check_loaded_shapes(
+    arrays: dict[str, np.ndarray], meta: dict, path: Path, *, shapes: dict | None = None
+) -> None:
+    """Refuse a result whose arrays do not fit together (a foreign or tampered file).
+
+    With ``shapes`` (``name -> (shape, dtype)`` from the headers) the check runs on the
+    headers, before any array is read.
+    """
+    if shapes is None:
+        shapes = {name: (value.shape, value.dtype) for name, value in arrays.items()}
+    t_shape = shapes["t"][0]
     nv = len(meta.get("joint_names", ()))
     Ts = meta.get("Ts")
-    if not (isinstance(Ts, int | float) and np.isfinite(Ts) and Ts > 0):
+    if not (
+        isinstance(Ts, int | float) and not isinstance(Ts, bool) and np.isfinite(Ts) and Ts > 0
+    ):
         raise ResultFileError(f"result file '{path}' has an invalid period Ts = {Ts!r}")
-    if t.ndim != 1 or nv == 0:
+    if len(t_shape) != 1 or nv == 0:
         raise ResultFileError(
-            f"result file '{path}' has t of shape {t.shape} and {nv} joint names; expected "
+            f"result file '{path}' has t of shape {t_shape} and {nv} joint names; expected "
             "t of shape (N,) and at least one joint"
         )
-    n = t.size
-    nq = arrays["q"].shape[1] if arrays["q"].ndim == 2 else -1
-    for name, value in arrays.items():
+    n = t_shape[0]
+    q_shape = shapes["q"][0]
+    nq = q_shape[1] if len(q_shape) == 2 else -1
+    for name, (shape, dtype) in shapes.items():
+        kind_ok = np.dtype(dtype).kind == "f"
         if name == "t":
+            if not kind_ok:
+                raise ResultFileError(f"result file '{path}': t has dtype {dtype}, not floats")
             continue
         width = nq if name in ("q", "q_ref", "y") else nv
-        if value.shape != (n, width) or value.dtype.kind != "f":
+        if tuple(shape) != (n, width) or not kind_ok:
             raise ResultFileError(
-                f"result file '{path}': array '{name}' has shape {value.shape} and dtype "
-                f"{value.dtype}, expected ({n}, {width}) floats for {n} samples, nq = {nq}, "
+                f"result file '{path}': array '{name}' has shape {tuple(shape)} and dtype "
+                f"{dtype}, expected ({n}, {width}) floats for {n} samples, nq = {nq}, "
                 f"nv = {nv}"
             )
 
@@ -288,7 +398,7 @@ def simulate(
     robot = plant.robot
     nv = robot.nv
     Ts = run_period(controller, Ts)
-    t = sample_times(duration, Ts)
+    t = sample_times(duration, Ts, sample_bytes=bytes_per_sample(plant.robot.nq, plant.nv))
     n = t.size
     run = prepare_run(plant, controller, reference, t=t, Ts=Ts, q0=q0, v0=v0, A_e=A_e, stacklevel=2)
     A_e, (q_ref, v_ref, a_ref) = run.A_e, run.references
@@ -302,6 +412,8 @@ def simulate(
     records, measured, info = loop(plant, controller, t, Ts, run.references, run.q0, run.v0,
                                    progress)  # fmt: skip
     Q, V, TAU, CMD, QDD, VHAT, EHAT = records
+    warn_if_limits_left(plant.robot, t, Q, stacklevel=2)
+    info.update(torque_info(robot, TAU, CMD, plant.torque_limits))
     eta = QDD - TAU @ A_e.T if A_e is not None else np.full((n, nv), np.nan)
     return SimulationResult(
         t=t, q=Q, v=V, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, tau=TAU, tau_command=CMD,
@@ -310,6 +422,49 @@ def simulate(
         y=measured, Ts=Ts, robot=robot.name, controller=controller.name,
         joint_names=robot.joint_names, info=info,
     )  # fmt: skip
+
+
+SATURATION_WARN_FRACTION = 0.05
+"""Share of saturated samples on a joint above which a run warns (SaturationWarning)."""
+
+
+def torque_info(
+    robot, tau: np.ndarray, command: np.ndarray, limits: np.ndarray, *, warn: bool = True
+) -> dict:
+    """What a result's info says about its robot and its torque saturation.
+
+    ``saturated_fraction`` is, per joint, the share of samples whose applied torque differs
+    from the command (clipped at the effort limit); ``robot_source`` is the robot's
+    :class:`~lumptrack.model.robots.RobotSource` record, from which it can be rebuilt.
+
+    Args:
+        robot: The nominal robot.
+        tau: Applied torque [N·m], ``(N, nv)``.
+        command: Commanded torque [N·m], ``(N, nv)``.
+        limits: The plant's torque limits [N·m], ``(nv,)``.
+        warn: Issue a :class:`~lumptrack.errors.SaturationWarning` when a joint saturates
+            on more than :data:`SATURATION_WARN_FRACTION` of the samples.
+    """
+    clipped = np.abs(command - tau) > 1e-9 * np.maximum(1.0, np.abs(command))
+    fraction = clipped.mean(axis=0) if len(tau) else np.zeros(robot.nv)
+    info = {"saturated_fraction": [float(f) for f in fraction]}
+    source = getattr(robot, "source", None)
+    if source is not None:
+        info["robot_source"] = source.to_dict()
+    bad = [k for k in np.argsort(-fraction) if fraction[k] > SATURATION_WARN_FRACTION]
+    if warn and bad:
+        worst = ", ".join(
+            f"'{robot.joint_names[k]}' {fraction[k]:.0%} (limit {limits[k]:.4g})" for k in bad[:5]
+        )
+        warnings.warn(
+            f"robot '{robot.name}': the torque was clipped at the effort limits on a large "
+            f"share of the samples: {worst}; the tracking errors come from the limits, not the "
+            "controller: lower the gains or the reference's speed, or raise torque_limits "
+            "(result.info['saturated_fraction'] has every joint)",
+            SaturationWarning,
+            stacklevel=3,
+        )
+    return info
 
 
 def compiled_loop_runs(plant, controller: Controller, sensor: Sensor | None) -> bool:
@@ -340,7 +495,8 @@ def _robust_run(plant, controller, t, Ts, references, q, v, progress):
     except Diverged as bad:
         what = "the controller's torque command" if bad.what == "command" else "the joint velocity"
         raise_diverged(plant, controller, bad.time, bad.q_last, bad.values, what,
-                  model_time=bad.model_time)  # fmt: skip
+                  model_time=bad.model_time, Ts=Ts,
+                  dropouts=(np.zeros(plant.nv, dtype=int), 1 + round(bad.time / Ts)))  # fmt: skip
     estimates, positions = records.estimator
     controller.load_state(estimates, positions, records.command[0, -1], time=float(t[-1]))
     info = run_info(plant.nv)
@@ -418,10 +574,12 @@ def _general_loop(plant, controller, t, Ts, references, q, v, progress, *, senso
             tk, q, v, CMD[k], Ts, disturbance[k % DISTURBANCE_CHUNK],
             (Q[k + 1], V[k + 1], QDD[k]), applied, DIVERGENCE_SPEED,
         ):  # fmt: skip
+            held = (dropouts_per_joint, k + 1)
             if not kernels.all_finite(CMD[k]):
-                raise_diverged(plant, controller, tk, q, command, "the controller's torque command")
+                raise_diverged(plant, controller, tk, q, command, "the controller's torque command",
+                          Ts=Ts, dropouts=held)  # fmt: skip
             raise_diverged(plant, controller, tk + Ts, q, V[k + 1], "the joint velocity",
-                           model_time=tk)  # fmt: skip
+                      model_time=tk, Ts=Ts, dropouts=held)  # fmt: skip
         if progress is not None and k % report_every == 0:
             progress(k / n)
     if not started:
