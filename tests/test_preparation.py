@@ -64,6 +64,7 @@ def _bad_inputs():
         "v0 not finite": (dict(v0=[np.nan, 0.0]), dict(duration=0.05)),
         "A_e of the wrong size": (dict(A_e=np.ones(3)), dict(duration=0.05)),
         "reference of the wrong width": (dict(reference=_Constant([0.0], 1)), dict(duration=0.05)),
+        "not a plant": (dict(plant=object()), dict(duration=0.05)),
     }  # fmt: skip
 
 

@@ -28,7 +28,7 @@ from lumptrack.references.trajectories import Reference
 from lumptrack.sim._memory import check_fits
 from lumptrack.sim._robust_loop import DIVERGENCE_SPEED
 from lumptrack.sim.diagnosis import divergence_causes, seconds
-from lumptrack.sim.plant import stage_times
+from lumptrack.sim.plant import SampledPlant, stage_times
 
 REFERENCE_JUMP_POSITION = 0.2
 """Initial |q0 ⊖ q_r(0)| [rad or m] on any joint above which a warning is given (11°: a
@@ -61,6 +61,16 @@ class PreparedRun:
     q0: np.ndarray
     v0: np.ndarray
     A_e: np.ndarray | None
+
+
+def check_plant(plant) -> None:
+    """Refuse anything that is not a lumptrack plant, by type."""
+    if not isinstance(plant, SampledPlant):
+        raise SettingsError(
+            f"the plant must be a lumptrack plant (Plant, MujocoPlant, or a subclass of "
+            f"lumptrack.sim.plant.SampledPlant that implements _advance), got "
+            f"{type(plant).__name__}"
+        )
 
 
 def run_period(controller: Controller, Ts: float | None) -> float:
@@ -135,6 +145,7 @@ def prepare_run(
         ReferenceJumpWarning: ``q0`` is more than :data:`REFERENCE_JUMP_POSITION` from the
             reference's start on some joint.
     """
+    check_plant(plant)
     robot = plant.robot
     n, nq, nv = t.size, robot.nq, robot.nv
     q_ref, v_ref, a_ref = reference.evaluate(t)

@@ -35,6 +35,7 @@ from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.references.trajectories import Reference
 from lumptrack.sim._preparation import (
     bytes_per_sample,
+    check_plant,
     first_bad,
     prepare_run,
     raise_diverged,
@@ -179,6 +180,8 @@ def simulate_batch(
     cases = list(cases)
     if not cases:
         raise SettingsError("simulate_batch needs at least one case")
+    for case in cases:
+        check_plant(case.plant)
     robot = cases[0].plant.robot
     nq, nv, B = robot.nq, robot.nv, len(cases)
     _check_cases(cases)

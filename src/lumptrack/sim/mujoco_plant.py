@@ -56,7 +56,7 @@ from lumptrack.model._configuration import ConfigurationSpace
 from lumptrack.model.robots import Robot
 from lumptrack.sim.disturbances import Disturbance, NoDisturbance
 from lumptrack.sim.friction import JointFriction
-from lumptrack.sim.plant import ModelChange, stage_times
+from lumptrack.sim.plant import ModelChange, SampledPlant
 
 INTEGRATORS = {
     "rk4": mujoco.mjtIntegrator.mjINT_RK4,
@@ -417,7 +417,7 @@ def _per_joint(value, nv: int, what: str, names: Sequence[str]) -> np.ndarray:
     return out
 
 
-class MujocoPlant:
+class MujocoPlant(SampledPlant):
     """The true robot stepped by MuJoCo (see the module docstring).
 
     It runs in :func:`~lumptrack.sim.simulate.simulate`'s general loop (``runs_compiled``
@@ -641,42 +641,12 @@ class MujocoPlant:
     def _models(self) -> list[pin.Model]:
         return [self.model, *(c.model for c in self.changes)]
 
-    # -- the plant contract
-
-    @property
-    def nv(self) -> int:
-        """Number of joints."""
-        return self.robot.nv
-
-    @property
-    def space(self) -> ConfigurationSpace:
-        """Configuration-space arithmetic (lumptrack's convention)."""
-        return self._space
-
-    def model_at(self, t: float) -> pin.Model:
-        """The true rigid body in force at ``t`` [s], as a Pinocchio model."""
-        model = self.model
-        for change in self.changes:
-            if t >= change.time:
-                model = change.model
-        return model
+    # -- the plant contract: nv, space, model_at, saturate, step (SampledPlant) and
+    # _advance below
 
     def mujoco_model(self, t: float = 0.0) -> mujoco.MjModel:
         """The configured MuJoCo model in force at ``t`` [s] (do not modify it)."""
         return self._mj[id(self.model_at(t))]
-
-    def saturate(self, tau: np.ndarray) -> np.ndarray:
-        """Clip a commanded torque to the actuator limits [N·m] (any leading shape)."""
-        limits = self.torque_limits
-        return np.minimum(np.maximum(tau, -limits), limits)
-
-    def disturbance_at_stages(self, t: np.ndarray, dt: float) -> np.ndarray:
-        """τ_d [N·m] at the RK4 stage times of the periods starting at ``t`` [s].
-
-        Shape ``(N, 3 substeps, nv)``, the layout of :meth:`Plant.disturbance_at_stages`.
-        """
-        times = stage_times(t, dt / self.substeps, self.substeps)
-        return self.disturbance.torque(times.reshape(-1)).reshape(*times.shape, self.nv)
 
     def to_mujoco(self, q: np.ndarray) -> np.ndarray:
         """MuJoCo ``qpos`` of the robot's joints from a lumptrack configuration ``(nq,)``."""
@@ -716,57 +686,6 @@ class MujocoPlant:
         d.qpos[self._qadr] = self.to_mujoco(q)
         d.qvel[self._dadr] = v
         d.qacc_warmstart[:] = 0.0
-
-    def step(
-        self,
-        t: float,
-        q: np.ndarray,
-        v: np.ndarray,
-        tau: np.ndarray,
-        dt: float,
-        *,
-        disturbance: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Advance the state over one control period with ``tau`` held.
-
-        Args:
-            t: Start time [s].
-            q: Configuration at ``t``, ``(nq,)`` (``cos, sin`` for continuous joints).
-            v: Velocity at ``t`` [rad/s], ``(nv,)``.
-            tau: Torque command [N·m], ``(nv,)``, applied saturated to
-                :attr:`torque_limits` and held over the period.
-            dt: Control period [s].
-            disturbance: τ_d at this period's stage times [N·m], ``(3 substeps, nv)``,
-                from :meth:`disturbance_at_stages`; default evaluated here.
-
-        Returns:
-            ``(q, v, a0)``: the state at ``t + dt`` and the true acceleration at ``t``
-            [rad/s²] (constraint forces included).
-        """
-        nq, nv = self.robot.nq, self.nv
-        if not (np.isfinite(dt) and dt > 0):
-            raise SettingsError(f"dt must be finite and > 0 [s], got {dt}")
-        h = dt / self.substeps
-        if disturbance is None:
-            disturbance = self.disturbance.torque(stage_times(t, h, self.substeps))
-        disturbance = np.ascontiguousarray(disturbance, dtype=float)
-        if disturbance.shape != (3 * self.substeps, nv):
-            raise SettingsError(
-                f"disturbance must have shape ({3 * self.substeps}, {nv}): τ_d at the "
-                f"stage times of {self.substeps} substeps, got {disturbance.shape}"
-            )
-        out = np.empty(nq), np.empty(nv), np.empty(nv)
-        self._advance(
-            t,
-            kernels.vector(q, nq, "q"),
-            kernels.vector(v, nv, "v"),
-            kernels.vector(tau, nv, "tau"),
-            dt,
-            disturbance,
-            out,
-            np.empty(nv),
-        )
-        return out
 
     def _advance(self, t, q, v, command, dt, disturbance, out, applied, speed=np.inf) -> bool:
         """:meth:`step` on checked arguments (the closed loop's own arrays).

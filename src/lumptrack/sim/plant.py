@@ -165,8 +165,108 @@ class ModelChange:
             raise SettingsError(f"model change time must be finite and ≥ 0 [s], got {self.time}")
 
 
+class SampledPlant:
+    """What every true plant shares: the period contract the closed loop drives.
+
+    A subclass holds ``robot``, ``model``, ``changes``, ``disturbance``, ``torque_limits``,
+    ``substeps`` and a configuration space ``_space``, and implements :meth:`_advance`,
+    one period on checked arguments; :meth:`step` does the checking once for every plant
+    (lumptrack's :class:`Plant` and the MuJoCo plant alike).
+    """
+
+    @property
+    def nv(self) -> int:
+        """Number of joints."""
+        return self.robot.nv
+
+    @property
+    def space(self) -> ConfigurationSpace:
+        """Configuration-space arithmetic of the plant."""
+        return self._space
+
+    def model_at(self, t: float) -> pin.Model:
+        """The true model in force at time ``t`` [s]."""
+        model = self.model
+        for change in self.changes:
+            if t >= change.time:
+                model = change.model
+        return model
+
+    def saturate(self, tau: np.ndarray) -> np.ndarray:
+        """Clip a commanded torque to the actuator limits [N·m] (any leading shape)."""
+        limits = self.torque_limits
+        return np.minimum(np.maximum(tau, -limits), limits)
+
+    def disturbance_at_stages(self, t: np.ndarray, dt: float) -> np.ndarray:
+        """τ_d [N·m] at the RK4 stage times of the periods starting at ``t`` [s].
+
+        One call for many periods (the closed loop asks for a thousand at a time).
+
+        Returns:
+            Shape ``(N, 3 substeps, nv)`` for ``t`` of shape ``(N,)``; row ``k`` is what
+            :meth:`step` at ``t[k]`` would evaluate, to the bit.
+        """
+        times = stage_times(t, dt / self.substeps, self.substeps)
+        return self.disturbance.torque(times.reshape(-1)).reshape(*times.shape, self.nv)
+
+    def step(
+        self,
+        t: float,
+        q: np.ndarray,
+        v: np.ndarray,
+        tau: np.ndarray,
+        dt: float,
+        *,
+        disturbance: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance the state over one control period with ``tau`` held.
+
+        Args:
+            t: Start time [s].
+            q: Configuration at ``t``, shape ``(nq,)`` (``cos, sin`` for continuous joints).
+            v: Velocity at ``t`` [rad/s], shape ``(nv,)``.
+            tau: Torque command [N·m], ``(nv,)``; the plant applies it saturated to
+                :attr:`torque_limits` (as :meth:`saturate`), held over the period.
+            dt: Control period [s].
+            disturbance: τ_d at this period's stage times [N·m], ``(3 substeps, nv)``,
+                from :meth:`disturbance_at_stages`; default evaluated here.
+
+        Returns:
+            ``(q, v, a0)``: the state at ``t + dt`` and the acceleration at ``t``
+            [rad/s²] (the first RK4 stage, so the true η at the sample costs nothing).
+        """
+        nq, nv = self.robot.nq, self.nv
+        if not (np.isfinite(dt) and dt > 0):
+            raise SettingsError(f"dt must be finite and > 0 [s], got {dt}")
+        h = dt / self.substeps
+        if disturbance is None:
+            disturbance = self.disturbance.torque(stage_times(t, h, self.substeps))
+        disturbance = np.ascontiguousarray(disturbance, dtype=float)
+        if disturbance.shape != (3 * self.substeps, nv):
+            raise SettingsError(
+                f"disturbance must have shape ({3 * self.substeps}, {nv}): τ_d at the "
+                f"stage times of {self.substeps} substeps, got {disturbance.shape}"
+            )
+        out = np.empty(nq), np.empty(nv), np.empty(nv)
+        self._advance(
+            t,
+            kernels.vector(q, nq, "q"),
+            kernels.vector(v, nv, "v"),
+            kernels.vector(tau, nv, "tau"),
+            dt,
+            disturbance,
+            out,
+            np.empty(nv),
+        )
+        return out
+
+    def _advance(self, t, q, v, command, dt, disturbance, out, applied, speed=np.inf) -> bool:
+        """One period on checked arguments; writes ``out`` and ``applied``, returns sanity."""
+        raise NotImplementedError
+
+
 @dataclass(frozen=True, eq=False)
-class Plant:
+class Plant(SampledPlant):
     """The true robot: perturbed model, friction, disturbances and torque limits.
 
     Attributes:
@@ -273,32 +373,9 @@ class Plant:
         return [self.model, *(c.model for c in self.changes)]
 
     @property
-    def nv(self) -> int:
-        """Number of joints."""
-        return self.robot.nv
-
-    @property
     def stepper(self) -> RK4Stepper:
         """The RK4 integrator of one period, with this plant's friction and substeps."""
         return self._rk4
-
-    @property
-    def space(self) -> ConfigurationSpace:
-        """Configuration-space arithmetic of the plant."""
-        return self._space
-
-    def model_at(self, t: float) -> pin.Model:
-        """The true model in force at time ``t`` [s]."""
-        model = self.model
-        for change in self.changes:
-            if t >= change.time:
-                model = change.model
-        return model
-
-    def saturate(self, tau: np.ndarray) -> np.ndarray:
-        """Clip a commanded torque to the actuator limits [N·m] (any leading shape)."""
-        limits = self.torque_limits
-        return np.minimum(np.maximum(tau, -limits), limits)
 
     def acceleration(
         self,
@@ -312,67 +389,6 @@ class Plant:
         model = self.model_at(t) if model is None else model
         total = tau + self.disturbance.torque(t) - self.friction.torque(v)
         return self._dynamics[id(model)](q, v, total)
-
-    def disturbance_at_stages(self, t: np.ndarray, dt: float) -> np.ndarray:
-        """τ_d [N·m] at the RK4 stage times of the periods starting at ``t`` [s].
-
-        One call for many periods (the closed loop asks for a thousand at a time).
-
-        Returns:
-            Shape ``(N, 3 substeps, nv)`` for ``t`` of shape ``(N,)``; row ``k`` is what
-            :meth:`step` at ``t[k]`` would evaluate, to the bit.
-        """
-        times = stage_times(t, dt / self.substeps, self.substeps)
-        return self.disturbance.torque(times.reshape(-1)).reshape(*times.shape, self.nv)
-
-    def step(
-        self,
-        t: float,
-        q: np.ndarray,
-        v: np.ndarray,
-        tau: np.ndarray,
-        dt: float,
-        *,
-        disturbance: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Advance the state over one control period with ``tau`` held.
-
-        Args:
-            t: Start time [s].
-            q: Configuration at ``t``, shape ``(nq,)``.
-            v: Velocity at ``t`` [rad/s], shape ``(nv,)``.
-            tau: Torque command [N·m], ``(nv,)``; the plant applies it saturated to
-                :attr:`torque_limits` (as :meth:`saturate`), held over the period.
-            dt: Control period [s].
-            disturbance: τ_d at this period's stage times [N·m], ``(3 substeps, nv)``,
-                from :meth:`disturbance_at_stages`; default evaluated here.
-
-        Returns:
-            ``(q, v, a0)``: the state at ``t + dt`` and the acceleration at ``t``
-            [rad/s²] (the first RK4 stage, so the true η at the sample costs nothing).
-        """
-        nq, nv = self.robot.nq, self.nv
-        h = dt / self.substeps
-        if disturbance is None:
-            disturbance = self.disturbance.torque(stage_times(t, h, self.substeps))
-        disturbance = np.ascontiguousarray(disturbance, dtype=float)
-        if disturbance.shape != (3 * self.substeps, nv):
-            raise SettingsError(
-                f"disturbance must have shape ({3 * self.substeps}, {nv}): τ_d at the "
-                f"stage times of {self.substeps} substeps, got {disturbance.shape}"
-            )
-        out = np.empty(nq), np.empty(nv), np.empty(nv)
-        self._advance(
-            t,
-            kernels.vector(q, nq, "q"),
-            kernels.vector(v, nv, "v"),
-            kernels.vector(tau, nv, "tau"),
-            dt,
-            disturbance,
-            out,
-            np.empty(nv),
-        )
-        return out
 
     def _advance(self, t, q, v, command, dt, disturbance, out, applied, speed=np.inf) -> bool:
         """:meth:`step` on arguments already checked (the closed loop's own arrays).

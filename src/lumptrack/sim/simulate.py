@@ -58,6 +58,7 @@ from lumptrack.references.trajectories import Reference
 from lumptrack.sim._memory import check_fits
 from lumptrack.sim._preparation import (
     bytes_per_sample,
+    check_plant,
     prepare_run,
     raise_diverged,
     run_info,
@@ -395,6 +396,7 @@ def simulate(
         ReferenceJumpWarning: ``q0`` is more than :data:`REFERENCE_JUMP_POSITION` from
             the reference's start on some joint.
     """
+    check_plant(plant)
     robot = plant.robot
     nv = robot.nv
     Ts = run_period(controller, Ts)
