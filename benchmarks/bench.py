@@ -30,6 +30,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import numba
 import numpy as np
 import pinocchio as pin
 
@@ -37,6 +38,9 @@ from lumptrack import _kernels as kernels
 from lumptrack.control.controllers import ReferenceSample, RobustTrackingController
 from lumptrack.model.robots import load_robot
 from lumptrack.references.trajectories import SinusoidalJointReference
+from lumptrack.sim import _native
+from lumptrack.sim._native import library as native_library
+from lumptrack.sim._native import status as native_status
 from lumptrack.sim._robust_loop import prepare_loop
 from lumptrack.sim.batch import BatchCase, ForestDynamics, simulate_batch
 from lumptrack.sim.disturbances import SinusoidalDisturbance
@@ -267,21 +271,32 @@ def bench_peer(names, duration: float, repeats: int) -> None:
         )
 
 
-def kernel_calls(plant, ctrl, ref, q0, periods: int):
-    """A function making the compiled loop's kernel calls of ``periods`` periods, no ``aba``.
+def kernel_calls(plant, ctrl, ref, q0, periods: int, *, native: bool = False):
+    """A function running the compiled loop's periods on its own buffers.
 
-    The same buffers and calls as the loop (three RK4 stages and the period's end), with
-    a fixed zero acceleration standing in for the one ``pin.aba`` leaves.
+    Without ``native``: the kernel calls the Python loop makes (three RK4 stages and the
+    period's end), no ``aba``, a fixed zero acceleration standing in for the one
+    ``pin.aba`` leaves. With ``native``: :func:`lumptrack._kernels.loop_run`, the periods
+    with the native ``aba`` called from compiled code (what the loop runs where it can).
     """
     t = np.arange(periods) * TS
     refs = ref.evaluate(t)
     q = refs[0][0] if q0 is None else q0
     loop = prepare_loop([ctrl], [plant], t, TS, [refs], q, np.zeros(plant.nv))
-    address = loop.address  # the kernels read q̈ from loop.acceleration: zeros
+    address = loop.address  # the kernels read q̈ from loop.acceleration
     stage = kernels.compiled(kernels.loop_stage, address, 0)
     finish = kernels.compiled(kernels.loop_period, address, 0)
+    if native:
+        segments = plant._dynamics[id(plant.model)].native_segments()
+        function = native_library().aba_address
+        chunk = loop.D.shape[0]
 
     def calls(loop=loop):  # the buffers live as long as this function
+        if native:
+            for k in range(0, periods, chunk):
+                kernels.loop_begin(address, k)
+                kernels.loop_run(address, k, min(periods, k + chunk), function, segments)
+            return
         kernels.loop_begin(address, 0)
         for k in range(periods):
             stage(address, 0)
@@ -292,30 +307,56 @@ def kernel_calls(plant, ctrl, ref, q0, periods: int):
     return calls
 
 
+@numba.njit
+def _native_aba_calls(function, handle, q, v, tau, out, calls):
+    for _ in range(calls):
+        kernels._call_dynamics(function, handle, q, v, tau, out)
+
+
+def native_aba_floor(model: pin.Model, q: np.ndarray, calls: int):
+    """``calls`` native ``aba`` calls from compiled code (the floor of the native loop)."""
+    native = _native.native_model(model)
+    function = native_library().aba_address
+    v, tau, out = np.full(model.nv, 0.1), np.ones(model.nv), np.empty(model.nv)
+    q = np.ascontiguousarray(q)
+    addresses = [x.ctypes.data for x in (q, v, tau, out)]
+
+    def loop(keep=(native, q, v, tau, out)):
+        _native_aba_calls(function, native.handle, *addresses, calls)
+
+    return loop
+
+
 def bench_breakdown(names, duration: float, repeats: int) -> None:
+    native = native_library() is not None
     print(f"\n== where a period goes: {duration:g} s runs, one RK4 step per period ==")
-    print("(each part timed alone, in turns; rest = simulate minus the parts: checks, the")
-    print(" result arrays, the disturbance samples and the loop's own Python)")
+    print("(each part timed alone, in turns; rest = simulate minus the compiled periods and")
+    print(" the reference: checks, the result arrays, the disturbance samples, the Python)")
+    periods_label = "periods" if native else "kernels"
     print(
-        f"{'robot':>8} {'simulate':>9} {'4 aba':>7} {'kernels':>8} {'reference':>10} "
-        f"{'rest':>6}  (CPU us per period)"
+        f"{'robot':>8} {'simulate':>9} {'4 pin.aba':>9} {'4 native':>9} {periods_label:>8} "
+        f"{'reference':>10} {'rest':>6}  (CPU us per period)"
     )
     periods = int(round(duration / TS))
     for name in names:
         robot, plant, ctrl, ref, q0 = peer_setup(name)
         times = np.arange(periods) * TS
-        parts = best_of(
-            repeats,
+        runs = [
             lambda: simulate(plant, ctrl, ref, duration=duration, Ts=TS, q0=q0),  # noqa: B023
             aba_floor(plant.model, robot.home(), periods * 4),
-            kernel_calls(plant, ctrl, ref, q0, periods),
+            kernel_calls(plant, ctrl, ref, q0, periods, native=native),
             lambda: ref.evaluate(times),  # noqa: B023
-        )
-        total, floor, calls, reference = (x / periods * 1e6 for x in parts)
-        rest = total - floor - calls - reference
-        FIGURES[f"breakdown/{name}"] = (total, floor, calls, reference, rest)
+        ]
+        if native:
+            runs.append(native_aba_floor(plant.model, robot.home(), periods * 4))
+        parts = [x / periods * 1e6 for x in best_of(repeats, *runs)]
+        total, floor, calls, reference = parts[:4]
+        native_floor = parts[4] if native else float("nan")
+        rest = total - calls - reference - (0.0 if native else floor)
+        FIGURES[f"breakdown/{name}"] = (total, floor, native_floor, calls, reference, rest)
         print(
-            f"{name:>8} {total:>9.2f} {floor:>7.2f} {calls:>8.2f} {reference:>10.2f} {rest:>6.2f}"
+            f"{name:>8} {total:>9.2f} {floor:>9.2f} {native_floor:>9.2f} {calls:>8.2f} "
+            f"{reference:>10.2f} {rest:>6.2f}"
         )
 
 
@@ -568,19 +609,19 @@ def readme_table(repeats: int, load: str) -> str:
     if breakdown:
         rows += [
             "",
-            "Where a period of `simulate` goes (each part timed alone, in turns, CPU µs; the "
-            "kernel calls are the loop's own, with a fixed acceleration in place of "
-            "`pin.aba`'s; the rest is the checks, the result arrays, the disturbance samples "
-            "and the loop's own Python):",
+            "Where a period of `simulate` goes (each part timed alone, in turns, CPU µs; "
+            "the compiled periods are `loop_run` on the loop's own buffers, the native `aba` "
+            "calls included; the rest is the checks, the result arrays, the disturbance "
+            "samples and the loop's own Python):",
             "",
-            "| 20 s run, one RK4 step | `simulate` | four `pin.aba` | kernel calls | "
-            "`reference.evaluate` | rest |",
-            "|---|---|---|---|---|---|",
+            "| 20 s run, one RK4 step | `simulate` | four `pin.aba` from Python | four native "
+            "`aba` from compiled code | compiled periods | `reference.evaluate` | rest |",
+            "|---|---|---|---|---|---|---|",
         ]
-        for name, (total, floor, calls, reference, rest) in breakdown:
+        for name, (total, floor, native_floor, calls, reference, rest) in breakdown:
             rows.append(
-                f"| {titles.get(name, name)} | {total:.2f} | {floor:.2f} | {calls:.2f} | "
-                f"{reference:.2f} | {rest:.2f} |"
+                f"| {titles.get(name, name)} | {total:.2f} | {floor:.2f} | {native_floor:.2f} "
+                f"| {calls:.2f} | {reference:.2f} | {rest:.2f} |"
             )
     updates = [(int(k.split("/")[1]), v) for k, v in FIGURES.items() if k.startswith("update/")]
     if updates or "late" in FIGURES:
@@ -660,6 +701,7 @@ def main(argv=None) -> None:
         f"pinocchio {pin.__version__}, numpy {np.__version__}; best of {repeats}; load {load}; "
         f"OPENBLAS_NUM_THREADS={blas}"
     )
+    print(f"native dynamics: {native_status()} (LUMPTRACK_NATIVE=off to time the fallback)")
     warm_up()
     sections = {
         "peer": lambda: bench_peer(("rr", "ur5"), duration, repeats),

@@ -26,3 +26,15 @@ def robot(name: str) -> Robot:
 @pytest.fixture(params=CORE_ROBOTS)
 def any_robot(request) -> Robot:
     return robot(request.param)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def native_dynamics():
+    """Build the native dynamics (if this machine can) before any test runs a loop.
+
+    A first build takes about a minute; done here, it is not charged to whichever test
+    (or command-line subprocess) happens to simulate first.
+    """
+    from lumptrack.sim import _native
+
+    return _native.library()

@@ -42,11 +42,15 @@ def test_bench_short_prints_every_figure(capsys, monkeypatch):
         per, rtf, floor, ratio = map(float, (per, rtf, floor, ratio))
         assert np.isclose(rtf, 1e3 / per, rtol=0.05)  # RTF = Ts / cost per period
         assert np.isclose(ratio, per / floor, rtol=0.05)  # the ratio is of the printed figures
-    breakdown = re.findall(r"^\s+(rr|ur5)" + 5 * r"\s+(-?[\d.]+)" + "$", out, re.M)
+    section = out.split("== where a period goes")[1].split("\n==")[0]
+    breakdown = re.findall(r"^\s+(rr|ur5)" + 6 * r"\s+(-?[\d.]+|nan)" + "$", section, re.M)
     assert [row[0] for row in breakdown] == ["rr", "ur5"]
+    native = "native dynamics: in use" in out
     for row in breakdown:
-        total, floor, calls, reference, rest = map(float, row[1:])
-        assert np.isclose(rest, total - floor - calls - reference, atol=0.02)
+        total, floor, native_floor, calls, reference, rest = map(float, row[1:])
+        dynamics = 0.0 if native else floor  # the native periods include their aba calls
+        assert np.isclose(rest, total - dynamics - calls - reference, atol=0.02)
+        assert np.isnan(native_floor) != native
     throughput = re.findall(r":\s+([\d.]+) simulated s / (?:wall|CPU) s", out)
     assert len(throughput) == 6 and all(float(x) > 0 for x in throughput)
     scaling = re.findall(r"^\s+(\d+)\s+[\d.]+\s+[\d.]+\s+([\d.]+) \|", out, re.M)

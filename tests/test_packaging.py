@@ -84,6 +84,7 @@ def test_the_wheel_and_the_sdist_carry_the_license(tmp_path):
         text = archive.read(metadata).decode()
         assert "License-Expression: BSD-3-Clause" in text and "License-File: LICENSE" in text
         assert f"Version: {version('lumptrack')}" in text
+        assert "lumptrack/sim/_native_aba.cpp" in names  # the native dynamics' source
     (sdist,) = (tmp_path / "dist").glob("*.tar.gz")
     import tarfile
 

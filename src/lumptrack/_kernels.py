@@ -30,6 +30,7 @@ import math
 
 import numba
 import numpy as np
+from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
@@ -717,8 +718,8 @@ Q_REF_ROW, G_ROWS = 4, 5
 # have N rows of use).
 R_Q, R_V, R_TAU, R_COMMAND, R_QDD, R_V_HAT, R_ETA_HAT, R_Q_REF, R_V_REF, R_A_REF = range(10)
 RECORD_ROWS = 10
-# What :func:`loop_begin` and :func:`loop_period` return.
-LOOP_OK, LOOP_BAD_COMMAND, LOOP_BAD_STATE = 0, 1, 2
+# What :func:`loop_begin`, :func:`loop_period` and :func:`loop_run` return.
+LOOP_OK, LOOP_BAD_COMMAND, LOOP_BAD_STATE, LOOP_DYNAMICS_FAILED = 0, 1, 2, 3
 
 
 class LoopBuffers:
@@ -907,6 +908,11 @@ def loop_begin(address, k):
 def loop_stage(address, s):
     """:func:`rk4_stage` ``s`` (not the last) on the buffers at ``address``."""
     F, G, R, D, layout, head = _loop_arrays(address)
+    _stage(F, G, layout, head, s)
+
+
+@_jit
+def _stage(F, G, layout, head, s):
     a = _acceleration(head)
     rk4_stage(F[: BASE + 3 * head[SUBSTEPS]], G[:2], a, s, F[-2, 0], layout)
 
@@ -928,6 +934,11 @@ def loop_period(address, k):
         fast) or ``LOOP_BAD_COMMAND`` (period ``k + 1``'s command is not finite).
     """
     F, G, R, D, layout, head = _loop_arrays(address)
+    return _finish(F, G, R, D, layout, head, k)
+
+
+@_jit
+def _finish(F, G, R, D, layout, head, k):
     nv, nq = head[JOINTS], head[COORDINATES]
     a = _acceleration(head)
     S = F[: BASE + 3 * head[SUBSTEPS]]
@@ -943,6 +954,63 @@ def loop_period(address, k):
     if following >= head[PERIODS] or following % head[CHUNK] == 0:
         return LOOP_OK
     return _begin(F, G, R, D, layout, head, following)
+
+
+@intrinsic
+def _call_dynamics(typingctx, function, handle, q, v, tau, out):
+    """``function(handle, q, v, tau, out)``: a C function at an address.
+
+    Its signature is ``int f(void *, const double *, const double *, const double *,
+    double *)``; every argument is an address.
+    """
+
+    def codegen(context, builder, signature, args):
+        pointer = ir.IntType(8).as_pointer()
+        kind = ir.FunctionType(ir.IntType(32), [pointer] * 5)
+        callee = builder.inttoptr(args[0], kind.as_pointer())
+        return builder.call(callee, [builder.inttoptr(x, pointer) for x in args[1:]])
+
+    return types.int32(*[types.intp] * 6), codegen
+
+
+@_jit
+def loop_run(address, k, stop, function, segments):
+    """Periods ``k`` … ``stop - 1`` of the loop with the dynamics called from here.
+
+    The loop the caller would run with :func:`loop_stage` and :func:`loop_period`,
+    calling instead of ``pin.aba`` the C function ``function`` (``int f(handle, q, v,
+    τ, q̈)``, 0 on success) once per segment at each stage: a segment is the rows
+    ``(handle, first configuration index, first velocity index)`` of ``segments``
+    ``(m, 3)``, one model of the stacked arms (the whole of them, or one forest of a
+    batch). Its q̈ goes where :meth:`LoopBuffers.read_acceleration_from` says, which must
+    be :attr:`LoopBuffers.acceleration`.
+
+    Returns:
+        ``(status, period)``: ``LOOP_OK`` and ``stop``, or the status of the period
+        that stopped the run, as :func:`loop_period` gives it, or
+        ``LOOP_DYNAMICS_FAILED`` (``function`` returned non-zero).
+    """
+    F, G, R, D, layout, head = _loop_arrays(address)
+    bq, bv = head[ARMS] * head[COORDINATES], head[ARMS] * head[JOINTS]
+    qs = head[G_ADDRESS] + 8 * QS * bq
+    vs, total = head[F_ADDRESS] + 8 * VS * bv, head[F_ADDRESS] + 8 * TOTAL * bv
+    a = head[ACCELERATION_ADDRESS]
+    stages = 4 * head[SUBSTEPS] - 1
+    for period in range(k, stop):
+        for s in range(stages + 1):
+            for m in range(segments.shape[0]):
+                iq, iv = 8 * segments[m, 1], 8 * segments[m, 2]
+                failed = _call_dynamics(
+                    function, segments[m, 0], qs + iq, vs + iv, total + iv, a + iv
+                )
+                if failed != 0:
+                    return LOOP_DYNAMICS_FAILED, period
+            if s < stages:
+                _stage(F, G, layout, head, s)
+        status = _finish(F, G, R, D, layout, head, period)
+        if status != LOOP_OK:
+            return status, period
+    return LOOP_OK, stop
 
 
 def compiled(kernel, *examples):

@@ -168,3 +168,12 @@ class RobotMismatchError(RobotModelError, ValueError):
 
 class MissingDependencyError(LumptrackError, ImportError):
     """An optional package a feature needs is not installed; the message names the extra."""
+
+
+class NativeBuildError(LumptrackError):
+    """The native dynamics library cannot be built or loaded here.
+
+    The message says what is missing (a C++ compiler, Eigen's headers, Pinocchio's
+    headers) or carries the compiler's output. Outside ``LUMPTRACK_NATIVE=require`` the
+    loop falls back to ``pin.aba`` from Python instead of raising this.
+    """

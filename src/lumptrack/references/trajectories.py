@@ -105,9 +105,10 @@ class SinusoidalJointReference(Reference):
         t = np.asarray(t, dtype=float)[:, None, None]
         arg = self.frequencies * t + self.phases
         A, w = self.amplitudes, self.frequencies
-        theta = self.center + np.sum(A * np.sin(arg), axis=1)
+        sine = np.sin(arg)
+        theta = self.center + np.sum(A * sine, axis=1)
         dtheta = np.sum(A * w * np.cos(arg), axis=1)
-        ddtheta = -np.sum(A * w**2 * np.sin(arg), axis=1)
+        ddtheta = -np.sum(A * w**2 * sine, axis=1)
         return theta, dtheta, ddtheta
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

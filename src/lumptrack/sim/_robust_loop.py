@@ -25,6 +25,8 @@ import pinocchio as pin
 
 from lumptrack import _kernels as kernels
 from lumptrack.control.controllers import RobustTrackingController, law_parameters
+from lumptrack.errors import NativeBuildError
+from lumptrack.sim import _native
 from lumptrack.sim.plant import ABA_CONVENTION, AbaDynamics, Plant
 
 DISTURBANCE_CHUNK = 1000
@@ -127,6 +129,8 @@ def run_robust_loop(
     stage = kernels.compiled(kernels.loop_stage, address, 0)
     finish = kernels.compiled(kernels.loop_period, address, 0)
     acceleration = loop.acceleration
+    library = _native.library()
+    aba_native = 0 if library is None else library.aba_address
     if progress is not None:
         progress(0.0)
     k = 0
@@ -139,7 +143,10 @@ def run_robust_loop(
         if switch_periods:
             stop = min(stop, switch_periods[0])
         direct = isinstance(dynamics, AbaDynamics)  # pin.aba leaves q̈ in data.ddq
-        loop.read_acceleration_from(dynamics.data.ddq if direct else acceleration)
+        native = getattr(dynamics, "native_segments", _none)()
+        loop.read_acceleration_from(
+            dynamics.data.ddq if direct and native is None else acceleration
+        )
         if k % DISTURBANCE_CHUNK == 0:  # a new chunk: the loop begins its first period here
             times = t[k : k + DISTURBANCE_CHUNK]
             D[: times.size] = np.concatenate(
@@ -148,7 +155,16 @@ def run_robust_loop(
             status = kernels.loop_begin(address, k)
             if status != kernels.LOOP_OK:
                 _diverged(status, k, t, Ts, R, nv)
-        if not direct:
+        if native is not None:  # the dynamics called from the compiled code
+            status, k = kernels.loop_run(address, k, stop, aba_native, native)
+            if status == kernels.LOOP_DYNAMICS_FAILED:
+                raise NativeBuildError(
+                    f"the native dynamics failed at t = {t[k]:g} s; run with "
+                    "LUMPTRACK_NATIVE=off (pin.aba from Python) and report it"
+                )
+            if status:
+                _diverged(status, k, t, Ts, R, nv, finishing=True)
+        elif not direct:
             for k in range(k, stop):  # noqa: B020 (k is the loop's period counter)
                 for s in stages:
                     acceleration[:] = dynamics(qs, vs, total)
@@ -235,6 +251,10 @@ def prepare_loop(
         ):
             R[row, b, :n, : values.shape[1]] = values
     return loop
+
+
+def _none():
+    return None
 
 
 def _diverged(status, k, t, Ts, R, nv, *, finishing=False):

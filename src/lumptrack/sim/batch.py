@@ -132,11 +132,30 @@ class ForestDynamics:
 
     @property
     def dynamics(self) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-        """:meth:`acceleration`, or the one forest's ``pin.aba`` (the loop calls it directly).
+        """The dynamics of all cases, for the loop.
 
-        With a single forest this is its :class:`~lumptrack.sim.plant.AbaDynamics`.
+        With a single forest, its :class:`~lumptrack.sim.plant.AbaDynamics` (the loop
+        calls ``pin.aba`` on it directly); otherwise this object.
         """
-        return self._dynamics[0] if len(self._dynamics) == 1 else self.acceleration
+        return self._dynamics[0] if len(self._dynamics) == 1 else self
+
+    def __call__(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """:meth:`acceleration`."""
+        return self.acceleration(q, v, tau)
+
+    def native_segments(self) -> np.ndarray | None:
+        """Every forest in the native library, as :func:`lumptrack._kernels.loop_run` takes it.
+
+        ``None`` where the native dynamics is off or unavailable for some forest.
+        """
+        natives = [d.native_model() for d in self._dynamics]
+        if any(n is None for n in natives):
+            return None
+        rows = [
+            (n.handle, i * self._nq, i * self._nv)
+            for n, (i, _) in zip(natives, self.groups, strict=True)
+        ]
+        return np.array(rows, dtype=np.int64)
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """ABA of every case [rad/s²], ``(batch·nv,)``, from ``(batch·nq,)``, ``(batch·nv,)``."""

@@ -24,6 +24,7 @@ from lumptrack.errors import RobotModelError, SettingsError
 from lumptrack.model._configuration import ConfigurationSpace
 from lumptrack.model._validation import check_inertia, validate_model
 from lumptrack.model.robots import Robot
+from lumptrack.sim import _native
 from lumptrack.sim.disturbances import Disturbance, NoDisturbance
 from lumptrack.sim.friction import JointFriction
 
@@ -44,14 +45,32 @@ class AbaDynamics:
         data: Its data (the workspace ``aba`` writes into).
     """
 
-    __slots__ = ("model", "data")
+    __slots__ = ("model", "data", "_native")
 
     def __init__(self, model: pin.Model, data: pin.Data):
         self.model, self.data = model, data
+        self._native = None
 
     def __call__(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """q̈ [rad/s²] at ``(q, v)`` under the total torque ``tau`` [N·m]."""
         return pin.aba(self.model, self.data, q, v, tau, ABA_CONVENTION)
+
+    def native_segments(self) -> np.ndarray | None:
+        """The model in the native library, as :func:`lumptrack._kernels.loop_run` takes it.
+
+        ``None`` where the native dynamics is off or unavailable
+        (:mod:`lumptrack.sim._native`); the model is opened there on the first call.
+        """
+        native = self.native_model()
+        return None if native is None else np.array([[native.handle, 0, 0]], dtype=np.int64)
+
+    def native_model(self) -> _native.NativeModel | None:
+        """:func:`lumptrack.sim._native.native_model` of :attr:`model`, kept."""
+        if ABA_CONVENTION != _native.CONVENTION or _native.mode() == "off":
+            return None
+        if self._native is None:
+            self._native = _native.native_model(self.model) or False
+        return self._native or None
 
 
 def forward_dynamics(model: pin.Model, data: pin.Data) -> AbaDynamics:

@@ -1,0 +1,382 @@
+"""Pinocchio's ABA called from compiled code, without a return to Python in between.
+
+The compiled closed loop (:mod:`lumptrack.sim._robust_loop`) otherwise leaves its
+kernels four times a period to call ``pin.aba`` from Python, and on a six-joint arm that
+call's Python binding costs about as much as the loop's own arithmetic. This module
+builds a small C++ library (``_native_aba.cpp``, next to this file) against the
+Pinocchio the environment has installed, its headers and its ``libpinocchio_default``,
+and hands the loop the address of its ``lt_aba`` function.
+
+The library is built once per Pinocchio installation and compiler, on first use, into
+the user's cache (``$LUMPTRACK_CACHE_DIR``, else ``$XDG_CACHE_HOME/lumptrack``, else
+``~/.cache/lumptrack``); a build takes about a minute. It needs a C++17 compiler
+(``$CXX``, else ``c++``, ``g++`` or ``clang++``) and Eigen's headers (the ``native``
+extra installs them as the ``cmeel-eigen`` wheel; ``$EIGEN3_INCLUDE_DIR`` or a system
+``eigen3`` also do).
+
+Every model the loop hands to the library is checked first: the library's ``aba`` must
+give ``pin.aba``'s bits at a few random states, or the loop keeps calling ``pin.aba``.
+So the native path changes the speed of a run and nothing else, and wherever it is not
+available (no compiler, no Eigen, another platform, ``LUMPTRACK_NATIVE=off``) the loop
+runs as before.
+
+``LUMPTRACK_NATIVE``: ``auto`` (default: build if needed, fall back quietly), ``off``
+(never), ``require`` (a run that cannot use it is an error, for CI and benchmarks).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import weakref
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from lumptrack.errors import NativeBuildError, SettingsError
+
+SOURCE = Path(__file__).with_name("_native_aba.cpp")
+"""The C++ source of the library."""
+
+MODES = ("auto", "off", "require")
+
+CONVENTION = pin.Convention.WORLD
+"""The frames the library's ``aba`` works in (fixed in its source)."""
+
+CHECK_STATES = 3
+"""Random states at which a model's native ``aba`` must match ``pin.aba`` bit for bit."""
+
+# Compile definitions Pinocchio's CMake package gives its users (read from it when it
+# is installed; these are its values for Pinocchio 3 and 4).
+_DEFAULT_DEFINITIONS = (
+    "BOOST_MPL_LIMIT_LIST_SIZE=30",
+    "BOOST_MPL_LIMIT_VECTOR_SIZE=30",
+    "BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS",
+    "BOOST_FUSION_INVOKE_MAX_ARITY=12",
+    "PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
+)
+
+
+def mode() -> str:
+    """The ``LUMPTRACK_NATIVE`` setting: ``auto``, ``off`` or ``require``."""
+    value = os.environ.get("LUMPTRACK_NATIVE", "auto").strip().lower() or "auto"
+    if value not in MODES:
+        raise SettingsError(f"LUMPTRACK_NATIVE must be one of {', '.join(MODES)}, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class Toolchain:
+    """What a build uses, found in this environment.
+
+    Attributes:
+        compiler: The C++ compiler.
+        prefix: Pinocchio's installation prefix (``include/pinocchio``, ``lib``).
+        library: ``libpinocchio_default``.
+        includes: Include directories (Pinocchio's prefix, Eigen's).
+        definitions: Preprocessor definitions Pinocchio's headers need.
+    """
+
+    compiler: str
+    prefix: Path
+    library: Path
+    includes: tuple[Path, ...]
+    definitions: tuple[str, ...]
+
+    def command(self, output: Path) -> list[str]:
+        """The compiler's command line building the library into ``output``."""
+        lib = self.library.parent
+        return [
+            self.compiler, "-O3", "-std=c++17", "-shared", "-fPIC", "-DNDEBUG",
+            *(f"-D{d}" for d in self.definitions),
+            *(f"-I{p}" for p in self.includes),
+            str(SOURCE), "-o", str(output),
+            f"-L{lib}", f"-Wl,-rpath,{lib}", f"-l:{self.library.name}",
+            "-lboost_serialization",
+        ]  # fmt: skip
+
+    def key(self) -> str:
+        """A digest of everything the built library depends on."""
+        version = subprocess.run(
+            [self.compiler, "--version"], capture_output=True, text=True, timeout=30
+        ).stdout
+        stat = self.library.stat()
+        parts = [
+            SOURCE.read_text(),
+            pin.__version__,
+            str(self.library),
+            str(stat.st_size),
+            str(stat.st_mtime_ns),
+            version,
+            " ".join(self.command(Path("out"))),
+        ]
+        return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
+
+
+def find_toolchain() -> Toolchain:
+    """The compiler, Pinocchio and Eigen of this environment.
+
+    Raises:
+        NativeBuildError: One of them is missing (the message says which and how to get
+            it).
+    """
+    if os.name != "posix":
+        raise NativeBuildError(f"the native dynamics builds on Linux and macOS, not {os.name}")
+    compiler = os.environ.get("CXX") or next(
+        (c for c in ("c++", "g++", "clang++") if shutil.which(c)), None
+    )
+    if compiler is None or shutil.which(compiler) is None:
+        raise NativeBuildError(
+            "no C++ compiler found (set CXX, or install one: apt-get install g++)"
+        )
+    prefix = _pinocchio_prefix()
+    names = ("libpinocchio_default.so", "libpinocchio_default.dylib")
+    library = next((prefix / "lib" / n for n in names if (prefix / "lib" / n).exists()), None)
+    if library is None:
+        raise NativeBuildError(f"Pinocchio's libpinocchio_default is not in {prefix / 'lib'}")
+    eigen = _eigen_include(prefix)
+    includes = tuple(dict.fromkeys((prefix / "include", eigen)))
+    return Toolchain(compiler, prefix, library, includes, _definitions(prefix))
+
+
+def _pinocchio_prefix() -> Path:
+    """The prefix above the ``pinocchio`` package holding ``include/pinocchio``."""
+    for parent in Path(pin.__file__).resolve().parents:
+        if (parent / "include" / "pinocchio" / "config.hpp").exists():
+            return parent
+    raise NativeBuildError(
+        f"Pinocchio's C++ headers are not installed with {pin.__file__} "
+        "(the pin wheel ships them; reinstall pin)"
+    )
+
+
+def _eigen_include(prefix: Path) -> Path:
+    candidates = [os.environ.get("EIGEN3_INCLUDE_DIR"), prefix / "include" / "eigen3"]
+    candidates += [Path(sys.prefix) / "include" / "eigen3", "/usr/include/eigen3"]
+    candidates += ["/usr/local/include/eigen3", "/opt/homebrew/include/eigen3"]
+    for c in candidates:
+        if c and (Path(c) / "Eigen" / "Core").exists():
+            return Path(c)
+    raise NativeBuildError(
+        "Eigen's headers are not installed: pip install 'lumptrack[native]' "
+        "(the cmeel-eigen wheel), or set EIGEN3_INCLUDE_DIR"
+    )
+
+
+def _definitions(prefix: Path) -> tuple[str, ...]:
+    """Pinocchio's interface compile definitions, from its CMake package if it has one."""
+    found = []
+    for f in sorted((prefix / "lib" / "cmake" / "pinocchio").glob("*Targets.cmake")):
+        for line in re.findall(r'INTERFACE_COMPILE_DEFINITIONS "([^"]*)"', f.read_text()):
+            found += [d for d in line.split(";") if d and "$" not in d and "WITH" not in d]
+    return tuple(dict.fromkeys(found)) or _DEFAULT_DEFINITIONS
+
+
+def cache_dir() -> Path:
+    """Where built libraries are kept."""
+    if os.environ.get("LUMPTRACK_CACHE_DIR"):
+        return Path(os.environ["LUMPTRACK_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "lumptrack"
+
+
+def build(*, quiet: bool = False) -> Path:
+    """The built library for this environment, building it if the cache has none.
+
+    Concurrent builds (several processes, e.g. the workers of a batch) wait for one
+    another: one compiles, the others load its result.
+
+    Args:
+        quiet: Do not announce a build on standard error.
+
+    Returns:
+        The library's path.
+
+    Raises:
+        NativeBuildError: No toolchain, or the compiler failed (its output is in the
+            message).
+    """
+    tools = find_toolchain()
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise NativeBuildError(
+            f"cannot create the cache folder {folder} ({exc}); set LUMPTRACK_CACHE_DIR"
+        ) from None
+    target = folder / f"native-aba-{tools.key()}{_suffix()}"
+    if target.exists():
+        return target
+    import fcntl
+
+    with open(folder / "native-aba.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if target.exists():  # built by another process while this one waited
+            return target
+        if not quiet:
+            print(
+                f"lumptrack: building the native dynamics against pin {pin.__version__} "
+                f"(once, about a minute) into {folder}",
+                file=sys.stderr,
+                flush=True,
+            )
+        with tempfile.TemporaryDirectory(dir=folder) as scratch:
+            partial = Path(scratch) / target.name
+            try:
+                done = subprocess.run(
+                    tools.command(partial), capture_output=True, text=True, timeout=1800
+                )
+            except (OSError, subprocess.TimeoutExpired) as exc:
+                raise NativeBuildError(f"the C++ compiler could not run: {exc}") from None
+            if done.returncode != 0:
+                tail = "\n".join((done.stderr or done.stdout).strip().splitlines()[-30:])
+                raise NativeBuildError(
+                    f"building the native dynamics failed ({' '.join(tools.command(partial))}):"
+                    f"\n{tail}"
+                )
+            os.replace(partial, target)
+    return target
+
+
+def _suffix() -> str:
+    return ".dylib" if platform.system() == "Darwin" else ".so"
+
+
+class NativeLibrary:
+    """The loaded library: model handles and the address of its ``aba``.
+
+    Attributes:
+        path: The library file.
+        aba_address: Address of ``int lt_aba(handle, q, v, tau, ddq)``.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        lib = ctypes.CDLL(str(path))
+        lib.lt_open.restype = ctypes.c_void_p
+        lib.lt_open.argtypes = [ctypes.c_char_p, ctypes.c_long]
+        lib.lt_close.argtypes = [ctypes.c_void_p]
+        lib.lt_close.restype = None
+        for name in ("lt_nq", "lt_nv"):
+            getattr(lib, name).argtypes = [ctypes.c_void_p]
+            getattr(lib, name).restype = ctypes.c_long
+        lib.lt_aba.restype = ctypes.c_int
+        lib.lt_aba.argtypes = [ctypes.c_void_p] * 5
+        self._lib = lib
+        self.aba_address = ctypes.cast(lib.lt_aba, ctypes.c_void_p).value
+
+    def open(self, model: pin.Model) -> NativeModel | None:
+        """``model`` in the library, or ``None`` if its ``aba`` does not give ``pin.aba``'s bits."""
+        text = model.saveToString().encode()
+        handle = self._lib.lt_open(text, len(text))
+        if not handle:
+            return None
+        native = NativeModel(self, handle, model.nq, model.nv)
+        if (self._lib.lt_nq(handle), self._lib.lt_nv(handle)) != (model.nq, model.nv):
+            return None
+        return native if _same_bits(self._lib, native, model) else None
+
+    def aba(self, native: NativeModel, q, v, tau) -> tuple[int, np.ndarray]:
+        """(status, q̈) from the library (for checks; the loop calls it from compiled code)."""
+        q, v, tau = (np.ascontiguousarray(x, dtype=float) for x in (q, v, tau))
+        out = np.empty(native.nv)
+        status = self._lib.lt_aba(
+            native.handle, q.ctypes.data, v.ctypes.data, tau.ctypes.data, out.ctypes.data
+        )
+        return status, out
+
+
+class NativeModel:
+    """A model held by the library; freed when this object is.
+
+    Attributes:
+        handle: The library's handle (an address).
+        nq: Configuration size.
+        nv: Velocity size.
+    """
+
+    def __init__(self, library: NativeLibrary, handle: int, nq: int, nv: int):
+        self.library, self.handle, self.nq, self.nv = library, handle, nq, nv
+        weakref.finalize(self, library._lib.lt_close, ctypes.c_void_p(handle))
+
+
+def _same_bits(lib, native: NativeModel, model: pin.Model) -> bool:
+    """Whether the library's ``aba`` gives ``pin.aba``'s bits at random states."""
+    rng = np.random.default_rng(0)
+    data = model.createData()
+    out = np.empty(model.nv)
+    for _ in range(CHECK_STATES):
+        q = pin.integrate(model, pin.neutral(model), rng.uniform(-1.0, 1.0, model.nv))
+        v, tau = rng.uniform(-2.0, 2.0, model.nv), rng.uniform(-5.0, 5.0, model.nv)
+        expected = pin.aba(model, data, q, v, tau, CONVENTION)
+        status = lib.lt_aba(native.handle, q.ctypes.data, v.ctypes.data, tau.ctypes.data,
+                            out.ctypes.data)  # fmt: skip
+        if status != 0 or not np.array_equal(expected, out, equal_nan=True):
+            return False
+    return True
+
+
+_loaded: dict[str, NativeLibrary | str] = {}
+
+
+def library() -> NativeLibrary | None:
+    """The native library, built if needed; ``None`` where it is off or unavailable.
+
+    The outcome is kept for the process (see :func:`status` for the reason of a
+    ``None``).
+
+    Raises:
+        NativeBuildError: ``LUMPTRACK_NATIVE=require`` and it is unavailable.
+    """
+    setting = mode()
+    if setting == "off":
+        return None
+    if "result" not in _loaded:
+        try:
+            _loaded["result"] = NativeLibrary(build())
+        except NativeBuildError as exc:
+            _loaded["result"] = str(exc)
+        except OSError as exc:  # the built file does not load
+            _loaded["result"] = f"the native dynamics library does not load: {exc}"
+    result = _loaded["result"]
+    if isinstance(result, str):
+        if setting == "require":
+            raise NativeBuildError(f"LUMPTRACK_NATIVE=require: {result}")
+        return None
+    return result
+
+
+def status() -> str:
+    """Why the native dynamics is or is not in use, in one line."""
+    if mode() == "off":
+        return "off (LUMPTRACK_NATIVE=off)"
+    lib = library()
+    return f"in use: {lib.path}" if lib is not None else f"unavailable: {_loaded['result']}"
+
+
+def native_model(model: pin.Model) -> NativeModel | None:
+    """``model`` opened in the library; ``None`` where the library is off or unusable.
+
+    Raises:
+        NativeBuildError: ``LUMPTRACK_NATIVE=require`` and the library is unavailable or
+            its ``aba`` does not give ``pin.aba``'s bits on ``model``.
+    """
+    lib = library()
+    if lib is None:
+        return None
+    native = lib.open(model)
+    if native is None and mode() == "require":
+        raise NativeBuildError(
+            "LUMPTRACK_NATIVE=require: the native aba does not give pin.aba's bits on "
+            f"the model {model.name!r}"
+        )
+    return native

@@ -1,0 +1,199 @@
+"""The native dynamics: Pinocchio's ABA called from the compiled loop.
+
+It must give ``pin.aba``'s bits on every model, make the compiled loop give the bits of
+the numba loop that calls ``pin.aba`` from Python (and so of the general loop), and step
+aside cleanly wherever it cannot be built.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from lumptrack import _kernels as kernels
+from lumptrack.errors import NativeBuildError, SettingsError, SimulationDivergedError
+from lumptrack.sim import _native, batch
+from lumptrack.sim.batch import BatchCase, simulate_batch
+from lumptrack.sim.plant import ABA_CONVENTION, ModelChange, perturbed_model
+from lumptrack.sim.simulate import simulate
+from lumptrack.studies.paper import paper_scenario
+from lumptrack.studies.scenarios import arm_tracking_scenario
+
+from conftest import CORE_ROBOTS, robot
+
+FIELDS = ("q", "v", "q_ref", "v_ref", "a_ref", "tau", "tau_command", "v_hat", "eta_hat", "eta",
+          "qdd", "friction", "disturbance", "y")  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def library():
+    """The library of this environment (built into the user's cache on first use)."""
+    lib = _native.library()
+    if lib is None and os.environ.get("LUMPTRACK_REQUIRE_NATIVE") != "1":
+        # Where no toolchain is installed the fallback is what runs; its tests below
+        # still run. CI installs the toolchain and requires the library.
+        pytest.skip(f"native dynamics {_native.status()}")
+    assert lib is not None, _native.status()
+    return lib
+
+
+def test_the_library_builds_where_ci_requires_it():
+    """CI installs a compiler and Eigen (the `native` extra) and sets this variable."""
+    if os.environ.get("LUMPTRACK_REQUIRE_NATIVE") == "1":
+        assert _native.library() is not None, _native.status()
+    else:  # a developer's machine: the outcome is either a library or a stated reason
+        status = _native.status()
+        assert status.startswith(("in use:", "unavailable:", "off")), status
+
+
+@pytest.mark.parametrize("name", CORE_ROBOTS)
+def test_native_aba_gives_pin_aba_bits(library, name):
+    model = robot(name).model
+    native = _native.native_model(model)
+    assert native is not None, f"{name}: the native aba differs from pin.aba"
+    data = model.createData()
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        q = pin.integrate(model, pin.neutral(model), rng.uniform(-3.0, 3.0, model.nv))
+        v, tau = rng.normal(0.0, 3.0, model.nv), rng.normal(0.0, 20.0, model.nv)
+        status, ddq = library.aba(native, q, v, tau)
+        assert status == 0
+        assert np.array_equal(ddq, pin.aba(model, data, q, v, tau, ABA_CONVENTION))
+
+
+def _run(mode, monkeypatch, fn):
+    """``fn()`` with ``LUMPTRACK_NATIVE=mode``; also how many times :func:`loop_run` ran."""
+    calls = []
+    run = kernels.loop_run
+
+    def counted(*args):
+        calls.append(args[1:3])
+        return run(*args)
+
+    with monkeypatch.context() as patch:
+        patch.setenv("LUMPTRACK_NATIVE", mode)
+        patch.setattr(kernels, "loop_run", counted)
+        return fn(), len(calls)
+
+
+def _same(a, b):
+    for name in FIELDS:
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+@pytest.mark.filterwarnings("ignore::lumptrack.errors.SaturationWarning")
+@pytest.mark.parametrize("name", ["rr", "ur5", "kinova"])
+def test_the_native_loop_gives_the_bits_of_the_python_one(library, monkeypatch, name):
+    if name == "rr":
+        s = paper_scenario()
+        plant, ctrl, ref, duration = s.plant, s.robust(), s.reference, 1.5
+    else:
+        s = arm_tracking_scenario(robot(name), substeps=2)
+        plant, ctrl, ref, duration = s.plant, s.robust(), s.reference, 1.2
+    payload = ModelChange(0.7, perturbed_model(plant.robot, mass_scale=1.3))
+    plant = dataclasses.replace(plant, changes=(payload,))  # a switch of the true model
+    off, used_off = _run("off", monkeypatch, lambda: simulate(plant, ctrl, ref, duration=duration))
+    on, used_on = _run("auto", monkeypatch, lambda: simulate(plant, ctrl, ref, duration=duration))
+    assert used_off == 0 and used_on >= 2  # chunks of 1000 periods, and the switch
+    _same(off, on)
+
+
+def test_a_batch_over_several_forests_runs_native(library, monkeypatch):
+    monkeypatch.setattr(batch, "FOREST_JOINTS", 12)  # the UR5 has 6 joints: 2 per forest
+    s = arm_tracking_scenario(robot("ur5"))
+    cases = [
+        BatchCase(dataclasses.replace(s.plant, model=perturbed_model(s.robot, mass_scale=m)),
+                  s.robust(), s.reference)
+        for m in (0.8, 1.0, 1.1, 1.3, 1.5)
+    ]  # fmt: skip
+    off, used_off = _run("off", monkeypatch, lambda: simulate_batch(cases, duration=0.3))
+    on, used_on = _run("auto", monkeypatch, lambda: simulate_batch(cases, duration=0.3))
+    assert used_off == 0 and used_on == 1
+    for a, b in zip(off, on, strict=True):
+        _same(a, b)
+    for case, result in zip(cases, on, strict=True):  # and each case as if run alone
+        alone = simulate(case.plant, case.controller, case.reference, duration=0.3)
+        _same(alone, result)
+
+
+def test_the_native_loop_reports_a_divergence_as_the_python_one(library, monkeypatch):
+    from lumptrack.control.controllers import RobustTrackingController
+    from lumptrack.control.estimator import EstimatorGains
+    from lumptrack.control.tuning import TrackingGains
+
+    s = paper_scenario()
+    wild = RobustTrackingController(
+        s.robot, A_e=0.02 * s.A_e, estimator_gains=EstimatorGains(400.0),
+        tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3,
+    )  # fmt: skip
+    messages = []
+    for mode in ("off", "auto"):
+        with pytest.raises(SimulationDivergedError) as caught:
+            _run(mode, monkeypatch, lambda: simulate(s.plant, wild, s.reference, duration=2.0))
+        messages.append((str(caught.value), caught.value.time))
+    assert messages[0] == messages[1]
+
+
+def test_without_a_compiler_the_loop_falls_back(monkeypatch, tmp_path):
+    monkeypatch.setattr(_native, "_loaded", {})
+    monkeypatch.setenv("LUMPTRACK_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("CXX", str(tmp_path / "no-such-compiler"))
+    assert _native.library() is None
+    assert "no C++ compiler" in _native.status() and "CXX" in _native.status()
+    s = paper_scenario()
+    result, used = _run("auto", monkeypatch, lambda: simulate(s.plant, s.robust(), s.reference,
+                                                               duration=0.3))  # fmt: skip
+    assert used == 0 and np.all(np.isfinite(result.q))
+    monkeypatch.setenv("LUMPTRACK_NATIVE", "require")
+    with pytest.raises(NativeBuildError, match="LUMPTRACK_NATIVE=require: no C\\+\\+ compiler"):
+        simulate(s.plant, s.robust(), s.reference, duration=0.3)
+    assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").iterdir())
+
+
+def test_a_failing_compiler_is_reported_with_its_output(monkeypatch, tmp_path):
+    fake = tmp_path / "fake-c++"
+    fake.write_text("#!/bin/sh\necho 'fake-c++: error: out of ideas' >&2\nexit 1\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(_native, "_loaded", {})
+    monkeypatch.setenv("LUMPTRACK_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("CXX", str(fake))
+    with pytest.raises(NativeBuildError, match="out of ideas"):
+        _native.build(quiet=True)
+    assert list((tmp_path / "cache").glob("native-aba-*")) == []  # no half-built library
+    assert _native.library() is None and "failed" in _native.status()
+
+
+def test_a_model_whose_native_bits_differ_is_left_to_pin_aba(library, monkeypatch):
+    monkeypatch.setattr(_native, "_same_bits", lambda *args: False)
+    s = paper_scenario()
+    plant = dataclasses.replace(s.plant, model=perturbed_model(s.robot, mass_scale=1.1))
+    _, used = _run("auto", monkeypatch, lambda: simulate(plant, s.robust(), s.reference,
+                                                          duration=0.2))  # fmt: skip
+    assert used == 0
+    monkeypatch.setenv("LUMPTRACK_NATIVE", "require")
+    fresh = dataclasses.replace(s.plant, model=perturbed_model(s.robot, mass_scale=1.2))
+    with pytest.raises(NativeBuildError, match="bits"):
+        simulate(fresh, s.robust(), s.reference, duration=0.2)
+
+
+def test_a_bad_setting_is_refused(monkeypatch):
+    monkeypatch.setenv("LUMPTRACK_NATIVE", "sometimes")
+    with pytest.raises(SettingsError, match="LUMPTRACK_NATIVE must be one of auto, off, require"):
+        _native.mode()
+
+
+def test_the_build_command_uses_pinocchio_s_own_definitions():
+    try:
+        tools = _native.find_toolchain()
+    except NativeBuildError as exc:  # no toolchain here: the reason names what is missing
+        assert any(w in str(exc) for w in ("compiler", "Eigen", "Pinocchio", "Linux"))
+        return
+    command = tools.command(_native.cache_dir() / "x.so")
+    assert "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION" in command
+    assert "-DBOOST_MPL_LIMIT_LIST_SIZE=30" in command
+    assert str(_native.SOURCE) in command and _native.SOURCE.exists()
+    assert any(a.startswith("-Wl,-rpath,") for a in command)  # loads without LD_LIBRARY_PATH
