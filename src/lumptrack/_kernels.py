@@ -684,6 +684,98 @@ def guarded_update(
     return UPDATED
 
 
+# A controller's :func:`guarded_update` through one address (what ``update`` calls per
+# sample): the int table :func:`update_table` builds holds the sizes, two settings and the
+# addresses of the arrays that stay fixed for the controller's life, so a call passes
+# only the sample's vectors (each array argument costs the interpreter more than the
+# arithmetic of a joint) and the kernel's views of the fixed arrays count no references.
+U_JOINTS, U_COORDINATES, U_LINEAR, U_MAX_BAD = 0, 1, 2, 3
+U_E, U_Z, U_W, U_P, U_C, U_C_PERIOD, U_A_E, U_A_E_INV = 4, 5, 6, 7, 8, 9, 10, 11
+U_LAYOUT, U_LAM, U_KAPPA, U_JUMP, U_G = 12, 13, 14, 15, 16
+UPDATE_TABLE = 17
+# What :func:`guarded_update_at` returns beyond :func:`guarded_update`'s statuses: the
+# update is done (state advanced, ``out`` written) and a joint's run of bad samples has
+# reached ``max_consecutive``.
+TOO_MANY_BAD = 4
+
+
+def update_table(E, Z, W, P, C, C_period, A_e, A_e_inv, layout, lam, kappa, jump_speed, G,
+                 linear, max_consecutive):  # fmt: skip
+    """The int64 table :func:`guarded_update_at` reads, and the arrays it points into.
+
+    Args: as :func:`guarded_update` (``A_e`` and ``A_e_inv`` ``(nv, nv)``), plus
+    ``max_consecutive``, the run of bad samples on one joint that ends the update in
+    ``TOO_MANY_BAD``.
+
+    Returns:
+        ``(table, arrays)``: the table ``(UPDATE_TABLE,)``, valid while ``arrays`` (the
+        same arrays, C-contiguous) live and none is replaced; the address to pass is
+        ``table.ctypes.data``.
+
+    Raises:
+        ValueError: An array that is not C-contiguous of the kernel's dtype.
+    """
+    floats = (E, Z, W, P, C, C_period, A_e, A_e_inv)
+    for x in (*floats, lam, kappa, jump_speed, G):
+        if x.dtype != np.float64 or not x.flags.c_contiguous:
+            raise ValueError("the controller's arrays must be C-contiguous float64")
+    if layout.dtype != np.int64 or not layout.flags.c_contiguous:
+        raise ValueError("the joint layout must be C-contiguous int64")
+    arrays = (*floats, layout, lam, kappa, jump_speed, G)
+    table = np.zeros(UPDATE_TABLE, dtype=np.int64)
+    table[U_JOINTS], table[U_COORDINATES] = layout.shape[0], Z.shape[1]
+    table[U_LINEAR], table[U_MAX_BAD] = 1 if linear else 0, max_consecutive
+    table[U_E : U_G + 1] = [x.ctypes.data for x in arrays]
+    return table, arrays
+
+
+@_jit
+def guarded_update_at(address, y, q_r, v_r, a_r, tau_applied, tau_last, mode, dt, nominal, out):
+    """:func:`guarded_update` on the fixed arrays of an :func:`update_table` at ``address``.
+
+    Args:
+        address: ``table.ctypes.data`` of :func:`update_table`.
+        y: Measured configuration, ``(nq,)``.
+        q_r: Reference configuration, ``(nq,)``.
+        v_r: Reference velocity [rad/s], ``(nv,)``.
+        a_r: Reference acceleration [rad/s²], ``(nv,)``.
+        tau_applied: Torque applied over the last period [N·m], ``(nv,)``.
+        tau_last: The last command [N·m], ``(nv,)``.
+        mode: ``ADVANCE``, ``START`` or ``BUMPLESS``.
+        dt: Period since the previous call [s] (used only when advancing).
+        nominal: Whether ``dt`` is the nominal period.
+        out: The torque command [N·m], ``(nv,)``.
+
+    Returns:
+        :func:`guarded_update`'s status; ``TOO_MANY_BAD`` instead of ``UPDATED`` when,
+        after the update, a joint has ``max_consecutive`` bad samples in a row.
+    """
+    head = numba.carray(_int_pointer(address), (UPDATE_TABLE,))
+    nv, nq = head[U_JOINTS], head[U_COORDINATES]
+    E = numba.carray(_float_pointer(head[U_E]), (ESTIMATOR_ROWS, nv))
+    Z = numba.carray(_float_pointer(head[U_Z]), (2, nq))
+    W = numba.carray(_float_pointer(head[U_W]), (2, nq))
+    P = numba.carray(_float_pointer(head[U_P]), (LAW_ROWS, nv))
+    C = numba.carray(_float_pointer(head[U_C]), (5, 3, nv))
+    C_period = numba.carray(_float_pointer(head[U_C_PERIOD]), (5, 3, nv))
+    A_e = numba.carray(_float_pointer(head[U_A_E]), (1, nv, nv))
+    A_e_inv = numba.carray(_float_pointer(head[U_A_E_INV]), (1, nv, nv))
+    layout = numba.carray(_int_pointer(head[U_LAYOUT]), (nv, 2))
+    lam = numba.carray(_float_pointer(head[U_LAM]), (nv,))
+    kappa = numba.carray(_float_pointer(head[U_KAPPA]), (3,))
+    jump_speed = numba.carray(_float_pointer(head[U_JUMP]), (nv,))
+    G = numba.carray(_float_pointer(head[U_G]), (GUARD_ROWS, nv))
+    status = guarded_update(
+        E, Z, W, y, q_r, v_r, a_r, tau_applied, tau_last, P, C, C_period, A_e, A_e_inv, layout,
+        mode, dt, nominal, lam, kappa, head[U_LINEAR] != 0, jump_speed, G, out,
+    )  # fmt: skip
+    if status == UPDATED:
+        for k in range(nv):
+            if G[CONSECUTIVE_BAD, k] >= head[U_MAX_BAD]:
+                return TOO_MANY_BAD
+    return status
+
+
 # -- the robust closed loop, a whole period between two aba calls ----------------------------
 
 # Between two ``aba`` calls the loop makes one kernel call, and what that call costs

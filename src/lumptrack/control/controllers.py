@@ -503,6 +503,33 @@ class RobustTrackingController(Controller):
         self._mode = _FRESH
         self._t_prev: float | None = None
         self._tau_prev = np.zeros(nv)
+        self._period_tolerance = PERIOD_TOLERANCE * self.Ts
+        self._point_kernel_at_arrays()
+
+    def _point_kernel_at_arrays(self) -> None:
+        """Build the table through which the compiled update reaches the fixed arrays.
+
+        The arrays are allocated once and only written in place, so the table stays
+        valid for the controller's life; a copy (pickle, deepcopy) builds its own.
+        """
+        estimator = self.estimator
+        self._table, self._table_arrays = kernels.update_table(
+            estimator.workspace, estimator.positions, self._scratch, self.law_parameters,
+            estimator.coefficients, self._C_period, self._A_e, self._A_e_inv,
+            estimator.layout, estimator.lam, self._kappa, self._jump_speed, self._guard,
+            self._linear, self._sample_guard.max_consecutive,
+        )  # fmt: skip
+        self._address = int(self._table.ctypes.data)
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        for name in ("_table", "_table_arrays", "_address"):  # addresses of this process
+            del state[name]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._point_kernel_at_arrays()
 
     # The settings are fixed at construction (the compiled law holds them): build a new
     # controller to change one.
@@ -741,33 +768,43 @@ class RobustTrackingController(Controller):
         if len(reference) != 3:
             raise SettingsError("the reference sample must be (q_r, q̇_r, q̈_r)")
         q_r, v_r, a_r = reference
-        tau_in = self._tau_prev if applied_torque is None else applied_torque
-        vectors = (y, q_r, v_r, a_r, tau_in)
-        if not _float_vectors(vectors):
-            vectors = self._checked(vectors)  # lists, ints, matrices: convert or refuse
-        t, dt, nominal = self._period(t, mode)
-        estimator = self.estimator
+        tau_last = self._tau_prev
+        tau_in = tau_last if applied_torque is None else applied_torque
+        if not (
+            type(y) is _ARRAY and y.dtype is _FLOAT and y.ndim == 1
+            and type(q_r) is _ARRAY and q_r.dtype is _FLOAT and q_r.ndim == 1
+            and type(v_r) is _ARRAY and v_r.dtype is _FLOAT and v_r.ndim == 1
+            and type(a_r) is _ARRAY and a_r.dtype is _FLOAT and a_r.ndim == 1
+            and type(tau_in) is _ARRAY and tau_in.dtype is _FLOAT and tau_in.ndim == 1
+        ):  # fmt: skip
+            # lists, ints, matrices: convert or refuse
+            y, q_r, v_r, a_r, tau_in = self._checked((y, q_r, v_r, a_r, tau_in))
+        t_prev = self._t_prev
+        if mode == _ACTIVE and t_prev is not None and isinstance(t, float):
+            dt = t - t_prev  # the common case inline: a nominal period
+            nominal = abs(dt - self.Ts) <= self._period_tolerance and dt <= self.max_period
+            if not nominal:
+                t, dt, nominal = self._period(t, mode)
+        else:
+            t, dt, nominal = self._period(t, mode)
         if mode == _BUMPLESS_AGAIN:
-            z2_before = estimator.workspace[kernels.Z2].copy()
-            mode = self._velocity_from_difference(vectors[0], dt)
+            z2_before = self.estimator.workspace[kernels.Z2].copy()
+            mode = self._velocity_from_difference(y, dt)
         tau = np.empty(self.nv)
-        status = kernels.guarded_update(
-            estimator.workspace, estimator.positions, self._scratch, *vectors, self._tau_prev,
-            self.law_parameters, estimator.coefficients, self._C_period, self._A_e[None],
-            self._A_e_inv[None], estimator.layout, mode, dt, nominal, estimator.lam,
-            self._kappa, self._linear, self._jump_speed, self._guard, tau,
-        )  # fmt: skip
-        if status != kernels.UPDATED:
+        status = (_UPDATE or _update_kernel())(
+            self._address, y, q_r, v_r, a_r, tau_in, tau_last, mode, dt, nominal, tau
+        )
+        if status != kernels.UPDATED and status != kernels.TOO_MANY_BAD:
             if self._mode == _BUMPLESS_AGAIN:
-                estimator.workspace[kernels.Z2] = z2_before
-            self._refuse(status, vectors)
+                self.estimator.workspace[kernels.Z2] = z2_before
+            self._refuse(status, (y, q_r, v_r, a_r, tau_in))
         self._t_prev = t
         if mode != _ACTIVE:
-            estimator._started = True
+            self.estimator._started = True
             self._mode = _ACTIVE
         self._tau_prev = tau
-        if self._guard[kernels.CONSECUTIVE_BAD].max() >= self._sample_guard.max_consecutive:
-            self._too_many_bad(vectors[0])
+        if status == kernels.TOO_MANY_BAD:
+            self._too_many_bad(y)
         return tau
 
     def _period(self, t, mode) -> tuple[float, float, bool]:
@@ -857,6 +894,28 @@ _BUMPLESS_AGAIN = -3  # the second sample of a take-over without a velocity
 
 
 _FLOAT = np.dtype(float)
+_ARRAY = np.ndarray
+_UPDATE = None  # guarded_update_at's machine code for the types update passes
+
+
+def _update_kernel():
+    """:func:`lumptrack._kernels.guarded_update_at` for any 1-D float64 sample vectors.
+
+    Compiled once for strided read-only vectors, numba's most general 1-D float64 array
+    type, so any 1-D float64 ndarray (contiguous or not, writeable or not) is a valid
+    argument (the kernel only reads them), and called without numba's dispatch; the
+    dispatcher itself if numba cannot hand the machine code out. The caller checks the
+    type, the dtype and ``ndim`` (what the machine code cannot check) of each vector.
+    """
+    global _UPDATE
+    if _UPDATE is None:
+        any_vector = np.zeros(4)[::2]
+        any_vector.flags.writeable = False
+        vectors = (any_vector,) * 6
+        _UPDATE = kernels.compiled(
+            kernels.guarded_update_at, 0, *vectors, kernels.ADVANCE, 1.0, True, np.empty(1)
+        )
+    return _UPDATE
 
 
 def _float_vectors(arrays: tuple) -> bool:
