@@ -720,8 +720,9 @@ class RobustTrackingController(Controller):
             last_command: The last torque returned [N·m], ``(nv,)``.
             time: Time of the last sample [s]; ``None``: the next period is taken as ``Ts``.
         """
+        tau_last = kernels.vector(np.array(last_command, dtype=float), self.nv, "last command")
         self.estimator.load_state(estimator_workspace, positions)
-        self._tau_prev = np.array(last_command, dtype=float)
+        self._tau_prev = tau_last
         self._mode = _ACTIVE
         self._t_prev = None if time is None else float(time)
 
