@@ -747,10 +747,13 @@ class RobustTrackingController(Controller):
     ) -> np.ndarray:
         """τ = A_e⁻¹(−η̂ + q̈_r + ν) [N·m] from the measured configuration ``y``.
 
-        One compiled call (:func:`lumptrack._kernels.guarded_update`) checks the sample
-        (the rule of :class:`SampleGuard`), advances the estimator over the measured
-        period with the applied torque and evaluates the law. The returned torque and
-        the state are always finite.
+        One compiled call (:func:`lumptrack._kernels.guarded_update`, reached through
+        :func:`lumptrack._kernels.guarded_update_at` without numba's dispatch) checks
+        the sample (the rule of :class:`SampleGuard`), advances the estimator over the
+        measured period with the applied torque, evaluates the law and reports a run of
+        bad samples that is too long. The returned torque (a new array) and the state
+        are always finite. Vectors that are not 1-D float64 ndarrays (lists, ints,
+        another dtype) are converted first, at some cost per call.
 
         Raises:
             BadReferenceError: A non-finite reference entry (state untouched).
@@ -917,14 +920,6 @@ def _update_kernel():
             kernels.guarded_update_at, 0, *vectors, kernels.ADVANCE, 1.0, True, np.empty(1)
         )
     return _UPDATE
-
-
-def _float_vectors(arrays: tuple) -> bool:
-    """Whether every entry is a 1-D float64 array (what the kernel was compiled for)."""
-    for x in arrays:
-        if type(x) is not np.ndarray or x.dtype is not _FLOAT or x.ndim != 1:
-            return False
-    return True
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
