@@ -323,3 +323,18 @@ def test_a_copied_controller_runs_on_its_own_arrays(how):
             c.update(k * TS, ys[k], refs[k], applied_torque=taus[k]), out[k - 15]
         )
     np.testing.assert_array_equal(c.state, d.state)
+
+
+def test_the_dispatcher_fallback_gives_the_same_bits(monkeypatch):
+    """Where numba cannot hand out the machine code, update calls the dispatcher: same bits."""
+    from lumptrack.control import controllers
+
+    r = robot("kinova")
+    a, b = _controller(r), _controller(r)
+    ys, refs, taus = _samples(r, 12)
+    fast = [a.update(k * TS, ys[k], refs[k], applied_torque=taus[k]) for k in range(12)]
+    monkeypatch.setattr(controllers, "_UPDATE", kernels.guarded_update_at)
+    for k in range(12):
+        y = ys[k][::-1].copy()[::-1] if k % 2 else ys[k]
+        np.testing.assert_array_equal(b.update(k * TS, y, refs[k], applied_torque=taus[k]), fast[k])
+    assert controllers._UPDATE is kernels.guarded_update_at
