@@ -772,7 +772,7 @@ class RobustTrackingController(Controller):
         if len(reference) != 3:
             raise SettingsError("the reference sample must be (q_r, q̇_r, q̈_r)")
         q_r, v_r, a_r = reference
-        tau_last = self._tau_prev
+        tau_last = self._tau_prev  # always a 1-D float64 ndarray: every writer makes one
         tau_in = tau_last if applied_torque is None else applied_torque
         if not (
             type(y) is _ARRAY and y.dtype is _FLOAT and y.ndim == 1
