@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import time
 
 import numpy as np
 import pinocchio as pin
@@ -197,3 +198,30 @@ def test_the_build_command_uses_pinocchio_s_own_definitions():
     assert "-DBOOST_MPL_LIMIT_LIST_SIZE=30" in command
     assert str(_native.SOURCE) in command and _native.SOURCE.exists()
     assert any(a.startswith("-Wl,-rpath,") for a in command)  # loads without LD_LIBRARY_PATH
+
+
+def test_a_stopped_build_leaves_no_compiler_behind(monkeypatch, tmp_path):
+    """The compiler driver's children run in its process group, killed with it."""
+    pid_file = tmp_path / "child.pid"
+    fake = tmp_path / "slow-c++"
+    fake.write_text(
+        '#!/bin/sh\nif [ "$1" = --version ]; then echo slow 1.0; exit 0; fi\n'
+        f"sleep 60 &\necho $! > {pid_file}\nwait\n"
+    )
+    fake.chmod(0o755)
+    monkeypatch.setattr(_native, "_loaded", {})
+    monkeypatch.setattr(_native, "BUILD_TIMEOUT", 1.0)
+    monkeypatch.setenv("LUMPTRACK_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("CXX", str(fake))
+    with pytest.raises(NativeBuildError, match="took over 1 s"):
+        _native.build(quiet=True)
+    child = int(pid_file.read_text())
+    for _ in range(50):  # the kill is immediate; give the kernel a moment to reap it
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    else:
+        pytest.fail(f"the compiler's child {child} still runs")
+    assert list((tmp_path / "cache").glob("native-aba-*")) == []

@@ -106,10 +106,12 @@ class SinusoidalJointReference(Reference):
         arg = self.frequencies * t + self.phases
         A, w = self.amplitudes, self.frequencies
         sine = np.sin(arg)
-        theta = self.center + np.sum(A * sine, axis=1)
-        dtheta = np.sum(A * w * np.cos(arg), axis=1)
-        ddtheta = -np.sum(A * w**2 * sine, axis=1)
-        return theta, dtheta, ddtheta
+        terms = (A * sine, A * w * np.cos(arg), A * w**2 * sine)
+        if A.shape[0] == 1:  # one component: the sum over components is that component
+            theta, dtheta, ddtheta = (x[:, 0] for x in terms)
+        else:
+            theta, dtheta, ddtheta = (np.sum(x, axis=1) for x in terms)
+        return self.center + theta, dtheta, -ddtheta
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q_r ``(N, nq)``, q̇_r ``(N, nv)``, q̈_r ``(N, nv)`` at times ``t`` [s]."""

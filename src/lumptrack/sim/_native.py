@@ -26,12 +26,14 @@ runs as before.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import os
 import platform
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -51,6 +53,9 @@ MODES = ("auto", "off", "require")
 
 CONVENTION = pin.Convention.WORLD
 """The frames the library's ``aba`` works in (fixed in its source)."""
+
+BUILD_TIMEOUT = 1800.0
+"""Longest a build may take [s]."""
 
 CHECK_STATES = 3
 """Random states at which a model's native ``aba`` must match ``pin.aba`` bit for bit."""
@@ -106,9 +111,14 @@ class Toolchain:
 
     def key(self) -> str:
         """A digest of everything the built library depends on."""
-        version = subprocess.run(
-            [self.compiler, "--version"], capture_output=True, text=True, timeout=30
-        ).stdout
+        try:
+            version = subprocess.run(
+                [self.compiler, "--version"], capture_output=True, text=True, timeout=30
+            ).stdout
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            raise NativeBuildError(
+                f"the C++ compiler {self.compiler} does not run: {exc}"
+            ) from None
         stat = self.library.stat()
         parts = [
             SOURCE.read_text(),
@@ -231,20 +241,44 @@ def build(*, quiet: bool = False) -> Path:
             )
         with tempfile.TemporaryDirectory(dir=folder) as scratch:
             partial = Path(scratch) / target.name
-            try:
-                done = subprocess.run(
-                    tools.command(partial), capture_output=True, text=True, timeout=1800
-                )
-            except (OSError, subprocess.TimeoutExpired) as exc:
-                raise NativeBuildError(f"the C++ compiler could not run: {exc}") from None
-            if done.returncode != 0:
-                tail = "\n".join((done.stderr or done.stdout).strip().splitlines()[-30:])
+            command = tools.command(partial)
+            returncode, output = _compile(command)
+            if returncode != 0:
+                tail = "\n".join(output.strip().splitlines()[-30:])
                 raise NativeBuildError(
-                    f"building the native dynamics failed ({' '.join(tools.command(partial))}):"
-                    f"\n{tail}"
+                    f"building the native dynamics failed ({' '.join(command)}):\n{tail}"
                 )
             os.replace(partial, target)
     return target
+
+
+def _compile(command: list[str]) -> tuple[int, str]:
+    """Run the compiler; (return code, its output).
+
+    The compiler runs in a process group of its own, killed whole if this process stops
+    waiting (an interrupt, :data:`BUILD_TIMEOUT`): the driver's own children (``cc1plus``)
+    must not outlive it.
+    """
+    try:
+        process = subprocess.Popen(
+            command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            start_new_session=True,
+        )  # fmt: skip
+    except OSError as exc:
+        raise NativeBuildError(f"the C++ compiler could not run: {exc}") from None
+    with process:
+        try:
+            output, _ = process.communicate(timeout=BUILD_TIMEOUT)
+        except BaseException as exc:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+            if isinstance(exc, subprocess.TimeoutExpired):
+                raise NativeBuildError(
+                    f"building the native dynamics took over {BUILD_TIMEOUT:g} s; stopped"
+                ) from None
+            raise
+    return process.returncode, output
 
 
 def _suffix() -> str:
