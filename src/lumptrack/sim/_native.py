@@ -308,8 +308,12 @@ class NativeLibrary:
         self._lib = lib
         self.aba_address = ctypes.cast(lib.lt_aba, ctypes.c_void_p).value
 
-    def open(self, model: pin.Model) -> NativeModel | None:
-        """``model`` in the library, or ``None`` if its ``aba`` does not give ``pin.aba``'s bits."""
+    def open(self, model: pin.Model, data: pin.Data | None = None) -> NativeModel | None:
+        """``model`` in the library, or ``None`` if its ``aba`` does not give ``pin.aba``'s bits.
+
+        ``data``: a data of ``model`` the check may use (a large model's data is slow to
+        create); default a new one.
+        """
         text = model.saveToString().encode()
         handle = self._lib.lt_open(text, len(text))
         if not handle:
@@ -317,7 +321,8 @@ class NativeLibrary:
         native = NativeModel(self, handle, model.nq, model.nv)
         if (self._lib.lt_nq(handle), self._lib.lt_nv(handle)) != (model.nq, model.nv):
             return None
-        return native if _same_bits(self._lib, native, model) else None
+        data = model.createData() if data is None else data
+        return native if _same_bits(self._lib, native, model, data) else None
 
     def aba(self, native: NativeModel, q, v, tau) -> tuple[int, np.ndarray]:
         """(status, q̈) from the library (for checks; the loop calls it from compiled code)."""
@@ -343,10 +348,9 @@ class NativeModel:
         weakref.finalize(self, library._lib.lt_close, ctypes.c_void_p(handle))
 
 
-def _same_bits(lib, native: NativeModel, model: pin.Model) -> bool:
+def _same_bits(lib, native: NativeModel, model: pin.Model, data: pin.Data) -> bool:
     """Whether the library's ``aba`` gives ``pin.aba``'s bits at random states."""
     rng = np.random.default_rng(0)
-    data = model.createData()
     out = np.empty(model.nv)
     for _ in range(CHECK_STATES):
         q = pin.integrate(model, pin.neutral(model), rng.uniform(-1.0, 1.0, model.nv))
@@ -397,8 +401,10 @@ def status() -> str:
     return f"in use: {lib.path}" if lib is not None else f"unavailable: {_loaded['result']}"
 
 
-def native_model(model: pin.Model) -> NativeModel | None:
+def native_model(model: pin.Model, data: pin.Data | None = None) -> NativeModel | None:
     """``model`` opened in the library; ``None`` where the library is off or unusable.
+
+    ``data``: as :meth:`NativeLibrary.open`.
 
     Raises:
         NativeBuildError: ``LUMPTRACK_NATIVE=require`` and the library is unavailable or
@@ -407,7 +413,7 @@ def native_model(model: pin.Model) -> NativeModel | None:
     lib = library()
     if lib is None:
         return None
-    native = lib.open(model)
+    native = lib.open(model, data)
     if native is None and mode() == "require":
         raise NativeBuildError(
             "LUMPTRACK_NATIVE=require: the native aba does not give pin.aba's bits on "

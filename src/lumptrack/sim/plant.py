@@ -69,7 +69,7 @@ class AbaDynamics:
         if ABA_CONVENTION != _native.CONVENTION or _native.mode() == "off":
             return None
         if self._native is None:
-            self._native = _native.native_model(self.model) or False
+            self._native = _native.native_model(self.model, self.data) or False
         return self._native or None
 
 
