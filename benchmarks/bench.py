@@ -21,6 +21,7 @@ processes are wall time. The targets are printed with each figure.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import multiprocessing
 import os
 import re
@@ -224,8 +225,19 @@ def mujoco_loop(robot, ctrl, reference, q0, periods: int, *, with_reference: boo
     return loop
 
 
+RIGID = "-rigid"
+"""Suffix of a peer case whose true plant has the MuJoCo model's physics: the arm's
+rigid-body dynamics alone, without the scenario's friction and disturbance."""
+
+
 def peer_setup(name: str):
-    """(robot, plant, controller, reference, q0) with one RK4 step per period, as MuJoCo's."""
+    """(robot, plant, controller, reference, q0) with one RK4 step per period, as MuJoCo's.
+
+    ``name + RIGID``: the same, the plant without friction and disturbance.
+    """
+    if name.endswith(RIGID):
+        robot, plant, ctrl, ref, q0 = peer_setup(name.removesuffix(RIGID))
+        return robot, dataclasses.replace(plant, friction=None, disturbance=None), ctrl, ref, q0
     if name == "rr":
         return single_run_setup("rr")  # the paper scenario takes one substep
     robot = load_robot(name)
@@ -247,7 +259,7 @@ def bench_peer(names, duration: float, repeats: int) -> None:
         print("MuJoCo is not installed (pip install -e '.[bench]'): peer loop skipped")
         mujoco = None
     print(
-        f"{'robot':>8} {'lumptrack us':>12} {'MuJoCo us':>10} {'ratio':>6} {'floor us':>9} "
+        f"{'robot':>9} {'lumptrack':>11} {'MuJoCo us':>10} {'ratio':>6} {'floor us':>9} "
         f"{'ratio':>6} {'MuJoCo+ref':>10} {'ratio':>6}  (CPU per period)"
     )
     periods = int(round(duration / TS))
@@ -266,7 +278,7 @@ def bench_peer(names, duration: float, repeats: int) -> None:
         peer, peer_ref = times[2:] if mujoco is not None else (float("nan"), float("nan"))
         FIGURES[f"peer/{name}"] = (ours, peer, floor, peer_ref)
         print(
-            f"{name:>8} {ours:>12.2f} {peer:>10.2f} {ours / peer:>6.2f} {floor:>9.2f} "
+            f"{name:>9} {ours:>11.2f} {peer:>10.2f} {ours / peer:>6.2f} {floor:>9.2f} "
             f"{ours / floor:>6.2f} {peer_ref:>10.2f} {ours / peer_ref:>6.2f}"
         )
 
@@ -587,8 +599,13 @@ def readme_table(repeats: int, load: str) -> str:
         "(target) | MuJoCo loop + `reference.evaluate` | ratio |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    titles = {"rr": "RR paper scenario (`paper_scenario()`)", "ur5": "UR5, `arm_tracking_scenario`"}
-    for name, target in (("rr", 2.0), ("ur5", 1.5)):
+    titles = {
+        "rr": "RR paper scenario (`paper_scenario()`)",
+        "ur5": "UR5, `arm_tracking_scenario`",
+        "ur5" + RIGID: "UR5, the same without friction and disturbance (the MuJoCo model's "
+        "physics)",
+    }
+    for name, target in (("rr", 2.0), ("ur5", 1.5), ("ur5" + RIGID, 1.5)):
         if f"peer/{name}" in FIGURES:
             ours, peer, floor, peer_ref = FIGURES[f"peer/{name}"]
             rows.append(
@@ -704,7 +721,7 @@ def main(argv=None) -> None:
     print(f"native dynamics: {native_status()} (LUMPTRACK_NATIVE=off to time the fallback)")
     warm_up()
     sections = {
-        "peer": lambda: bench_peer(("rr", "ur5"), duration, repeats),
+        "peer": lambda: bench_peer(("rr", "ur5", "ur5" + RIGID), duration, repeats),
         "breakdown": lambda: bench_breakdown(("rr", "ur5"), duration, repeats),
         "single": lambda: bench_single(("rr", "ur5", "panda"), duration, repeats),
         "update": lambda: bench_update(("rr", "ur5", "panda"), calls, repeats),

@@ -23,8 +23,8 @@ def test_bench_short_prints_every_figure(capsys, monkeypatch):
     ):  # fmt: skip
         assert f"== {title}" in out
     number = r"\s+([\d.]+)"
-    peer = re.findall(r"^\s+(rr|ur5)" + 7 * number + "$", out, re.M)
-    assert [row[0] for row in peer] == ["rr", "ur5"]
+    peer = re.findall(r"^\s*(rr|ur5|ur5-rigid)" + 7 * number + "$", out, re.M)
+    assert [row[0] for row in peer] == ["rr", "ur5", "ur5-rigid"]
     for row in peer:
         ours, mujoco, ratio, floor, to_floor, with_ref, ratio_ref = map(float, row[1:])
         assert np.isclose(ratio, ours / mujoco, rtol=0.02, atol=0.01)

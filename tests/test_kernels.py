@@ -64,3 +64,29 @@ def test_vector_refuses_a_wrong_size_and_converts_the_rest():
     assert kernels.vector(strided, 3, "x").flags.c_contiguous
     with pytest.raises(SettingsError, match=r"x must have shape \(3,\), got \(2,\)"):
         kernels.vector([1.0, 2.0], 3, "x")
+
+
+@pytest.mark.parametrize(
+    "coefficients",
+    [(0.45, 0.1, 0.27), (0.45, 0.0, 0.27), (0.45, 0.1, 0.0), (0.45, 0.0, 0.0), (0.0, 0.0, 0.0)],
+)
+def test_friction_kernel_is_joint_friction_to_the_bit(coefficients):
+    """Terms with a zero coefficient are skipped in the kernel; not a bit (nor a zero's
+    sign) of B(q̇) changes against JointFriction.torque."""
+    from lumptrack.sim.friction import JointFriction
+
+    v = np.array([0.0, -0.0, 1e-310, -1e-310, 1e-3, -2.5, 40.0, np.inf, -np.inf, np.nan])
+    friction = JointFriction(
+        viscous=coefficients[0], coulomb=coefficients[1], stribeck=coefficients[2],
+        coulomb_sharpness=200.0, stribeck_sharpness=400.0,
+    ).for_joints(v.size)  # fmt: skip
+    S = kernels.plant_workspace(
+        np.stack([friction.viscous, friction.coulomb, friction.stribeck]),
+        np.stack([friction.coulomb_sharpness, friction.stribeck_sharpness]),
+        1,
+    )
+    got = np.array([kernels._friction(S, i, x) for i, x in enumerate(v)])
+    with np.errstate(invalid="ignore"):  # 0 · inf: NaN in both
+        expected = friction.torque(v)
+    assert np.array_equal(got, expected, equal_nan=True)
+    assert np.array_equal(np.signbit(got), np.signbit(expected))

@@ -171,3 +171,28 @@ def test_singular_jacobian_is_reported_as_such():
     # The RR's position Jacobian has singular values below l1 + l2 = 0.65 m everywhere.
     with pytest.raises(ReferenceTrackingError, match=r"t = 0\.000 s \(J is singular there\)"):
         CartesianDuffingReference(robot("rr"), duration=1.0, min_singular_value=0.7, **RR_PATH)
+
+
+@pytest.mark.parametrize("components", [1, 2, 5])
+def test_sinusoids_are_the_textbook_sums_to_the_bit(components):
+    """The sum over components skips numpy's strided reduction; not a bit changes, nor
+    the sign of a zero (zero amplitudes make ``-0`` terms, whose numpy sum is ``+0``)."""
+    r = robot("ur5")
+    rng = np.random.default_rng(components)
+    amplitudes = rng.uniform(-1.0, 1.0, (components, r.nv))
+    amplitudes[:, 1] = 0.0  # a joint held still: every term ±0
+    amplitudes[0, 2] = -0.0
+    ref = SinusoidalJointReference(
+        r, amplitudes, rng.uniform(0.1, 3.0, amplitudes.shape), rng.uniform(-3, 3, amplitudes.shape)
+    )
+    t = np.arange(5000) * 1e-3
+    arg = ref.frequencies * t[:, None, None] + ref.phases
+    A, w = ref.amplitudes, ref.frequencies
+    expected = (
+        ref.center + np.sum(A * np.sin(arg), axis=1),
+        np.sum(A * w * np.cos(arg), axis=1),
+        -np.sum(A * w**2 * np.sin(arg), axis=1),
+    )
+    for got, want in zip(ref.joint_coordinates(t), expected, strict=True):
+        assert np.array_equal(got, want)
+        assert np.array_equal(np.signbit(got), np.signbit(want))

@@ -145,12 +145,18 @@ def plant_workspace(
 
 @_jit
 def _friction(S, i, v):
-    """B_i(q̇) [N·m] in the order of JointFriction.torque."""
-    return (
-        S[COEFFICIENTS, i] * v
-        + S[COEFFICIENTS + 1, i] * math.tanh(S[SHARPNESS, i] * v)
-        + S[COEFFICIENTS + 2, i] * math.tanh(S[SHARPNESS + 1, i] * v)
-    )
+    """B_i(q̇) [N·m] in the order of JointFriction.torque.
+
+    A term whose coefficient is zero is left out: adding the ``±0`` it would give changes
+    no bit of the sum (its sign is that of the viscous term's), and it saves the
+    ``tanh``, the larger part of a stage's arithmetic.
+    """
+    f = S[COEFFICIENTS, i] * v
+    if S[COEFFICIENTS + 1, i] != 0.0:
+        f = f + S[COEFFICIENTS + 1, i] * math.tanh(S[SHARPNESS, i] * v)
+    if S[COEFFICIENTS + 2, i] != 0.0:
+        f = f + S[COEFFICIENTS + 2, i] * math.tanh(S[SHARPNESS + 1, i] * v)
+    return f
 
 
 @_jit

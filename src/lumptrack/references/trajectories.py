@@ -107,16 +107,26 @@ class SinusoidalJointReference(Reference):
         A, w = self.amplitudes, self.frequencies
         sine = np.sin(arg)
         terms = (A * sine, A * w * np.cos(arg), A * w**2 * sine)
-        if A.shape[0] == 1:  # one component: the sum over components is that component
-            theta, dtheta, ddtheta = (x[:, 0] for x in terms)
-        else:
-            theta, dtheta, ddtheta = (np.sum(x, axis=1) for x in terms)
+        theta, dtheta, ddtheta = (_sum_components(x) for x in terms)
         return self.center + theta, dtheta, -ddtheta
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q_r ``(N, nq)``, q̇_r ``(N, nv)``, q̈_r ``(N, nv)`` at times ``t`` [s]."""
         theta, dtheta, ddtheta = self.joint_coordinates(t)
         return configurations(self.robot, theta), dtheta, ddtheta
+
+
+def _sum_components(x: np.ndarray) -> np.ndarray:
+    """``np.sum(x, axis=1)`` of ``(N, K, nv)``, to the bit, at a fraction of its cost.
+
+    numpy reduces that axis in order from its identity, ``0 + x_0 + x_1 + …``
+    (so a sum of ``-0`` is ``+0``); the same additions on whole rows skip its
+    strided reduction.
+    """
+    total = 0.0 + x[:, 0]
+    for k in range(1, x.shape[1]):
+        total += x[:, k]
+    return total
 
 
 def configurations(robot: Robot, theta: np.ndarray) -> np.ndarray:
