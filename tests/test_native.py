@@ -225,3 +225,20 @@ def test_a_stopped_build_leaves_no_compiler_behind(monkeypatch, tmp_path):
     else:
         pytest.fail(f"the compiler's child {child} still runs")
     assert list((tmp_path / "cache").glob("native-aba-*")) == []
+
+
+def test_a_plant_that_ran_native_still_pickles_and_copies(library, monkeypatch):
+    """Sweeps send plants to other processes: the handle stays behind, the copy opens
+    its own and gives the same bits."""
+    import copy
+    import pickle
+
+    s = paper_scenario()
+    first, used = _run("auto", monkeypatch, lambda: simulate(s.plant, s.robust(), s.reference,
+                                                              duration=0.3))  # fmt: skip
+    assert used >= 1
+    for twin in (pickle.loads(pickle.dumps(s.plant)), copy.deepcopy(s.plant)):
+        again, used = _run("auto", monkeypatch, lambda twin=twin: simulate(
+            twin, s.robust(), s.reference, duration=0.3))  # fmt: skip
+        assert used >= 1
+        _same(first, again)

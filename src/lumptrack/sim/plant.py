@@ -12,6 +12,7 @@ effort fields. Positions move on the configuration manifold with a fixed-step RK
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -55,6 +56,10 @@ class AbaDynamics:
         """q̈ [rad/s²] at ``(q, v)`` under the total torque ``tau`` [N·m]."""
         return pin.aba(self.model, self.data, q, v, tau, ABA_CONVENTION)
 
+    def __reduce__(self):
+        """Pickle and copy the model and data; the native handle is this process's own."""
+        return (AbaDynamics, (self.model, self.data))
+
     def native_segments(self) -> np.ndarray | None:
         """The model in the native library, as :func:`lumptrack._kernels.loop_run` takes it.
 
@@ -71,6 +76,10 @@ class AbaDynamics:
         if self._native is None:
             self._native = _native.native_model(self.model, self.data) or False
         return self._native or None
+
+
+def _plant_from_fields(cls, fields):
+    return cls(**fields)
 
 
 def forward_dynamics(model: pin.Model, data: pin.Data) -> AbaDynamics:
@@ -387,6 +396,15 @@ class Plant(SampledPlant):
         put(self, "_stops", _stop_table(self.robot) if self.hard_stops else None)
         if self.hard_stops:
             put(self, "runs_compiled", False)  # the stops act between periods, in Python
+
+    def __reduce__(self):
+        """Pickle and copy by the fields; what ``__post_init__`` derives is made anew.
+
+        (The derived tables are keyed by the identity of the models, which a copy does
+        not keep.)
+        """
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.init}
+        return (_plant_from_fields, (type(self), fields))
 
     def _models(self) -> list[pin.Model]:
         return [self.model, *(c.model for c in self.changes)]
