@@ -155,16 +155,24 @@ def test_without_a_compiler_the_loop_falls_back(monkeypatch, tmp_path):
     assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").iterdir())
 
 
-def test_a_failing_compiler_is_reported_with_its_output(monkeypatch, tmp_path):
+def test_a_failing_compiler_is_reported_with_its_output_once(monkeypatch, tmp_path):
+    runs = tmp_path / "runs"
     fake = tmp_path / "fake-c++"
-    fake.write_text("#!/bin/sh\necho 'fake-c++: error: out of ideas' >&2\nexit 1\n")
+    fake.write_text(
+        '#!/bin/sh\nif [ "$1" = --version ]; then echo fake 1.0; exit 0; fi\n'
+        f"echo run >> {runs}\necho 'fake-c++: error: out of ideas' >&2\nexit 1\n"
+    )
     fake.chmod(0o755)
     monkeypatch.setattr(_native, "_loaded", {})
     monkeypatch.setenv("LUMPTRACK_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setenv("CXX", str(fake))
     with pytest.raises(NativeBuildError, match="out of ideas"):
         _native.build(quiet=True)
-    assert list((tmp_path / "cache").glob("native-aba-*")) == []  # no half-built library
+    assert [p.suffix for p in (tmp_path / "cache").glob("native-aba-*")] == [".failed"]
+    # the next process does not compile again: it falls back at once, saying why
+    with pytest.raises(NativeBuildError, match="(?s)out of ideas.*delete .*failed to try"):
+        _native.build(quiet=True)
+    assert runs.read_text().count("run") == 1
     assert _native.library() is None and "failed" in _native.status()
 
 
@@ -224,7 +232,7 @@ def test_a_stopped_build_leaves_no_compiler_behind(monkeypatch, tmp_path):
         time.sleep(0.05)
     else:
         pytest.fail(f"the compiler's child {child} still runs")
-    assert list((tmp_path / "cache").glob("native-aba-*")) == []
+    assert [p.suffix for p in (tmp_path / "cache").glob("native-aba-*")] == [".failed"]
 
 
 def test_a_plant_that_ran_native_still_pickles_and_copies(library, monkeypatch):

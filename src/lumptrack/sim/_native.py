@@ -105,8 +105,7 @@ class Toolchain:
             *(f"-D{d}" for d in self.definitions),
             *(f"-I{p}" for p in self.includes),
             str(SOURCE), "-o", str(output),
-            f"-L{lib}", f"-Wl,-rpath,{lib}", f"-l:{self.library.name}",
-            "-lboost_serialization",
+            str(self.library), f"-L{lib}", "-lboost_serialization", f"-Wl,-rpath,{lib}",
         ]  # fmt: skip
 
     def key(self) -> str:
@@ -203,7 +202,9 @@ def build(*, quiet: bool = False) -> Path:
     """The built library for this environment, building it if the cache has none.
 
     Concurrent builds (several processes, e.g. the workers of a batch) wait for one
-    another: one compiles, the others load its result.
+    another: one compiles, the others load its result. A failed build is remembered
+    (a ``.failed`` file beside the library, holding the compiler's output), so that
+    later runs fall back at once instead of compiling again.
 
     Args:
         quiet: Do not announce a build on standard error.
@@ -224,6 +225,7 @@ def build(*, quiet: bool = False) -> Path:
             f"cannot create the cache folder {folder} ({exc}); set LUMPTRACK_CACHE_DIR"
         ) from None
     target = folder / f"native-aba-{tools.key()}{_suffix()}"
+    failed = target.with_suffix(".failed")
     if target.exists():
         return target
     import fcntl
@@ -232,6 +234,11 @@ def build(*, quiet: bool = False) -> Path:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if target.exists():  # built by another process while this one waited
             return target
+        if failed.exists():  # this toolchain failed before: do not pay for it each run
+            raise NativeBuildError(
+                f"{failed.read_text().strip()}\n(an earlier build with this toolchain; "
+                f"delete {failed} to try again)"
+            )
         if not quiet:
             print(
                 f"lumptrack: building the native dynamics against pin {pin.__version__} "
@@ -242,12 +249,16 @@ def build(*, quiet: bool = False) -> Path:
         with tempfile.TemporaryDirectory(dir=folder) as scratch:
             partial = Path(scratch) / target.name
             command = tools.command(partial)
-            returncode, output = _compile(command)
+            try:
+                returncode, output = _compile(command)
+            except NativeBuildError as exc:  # the build ran out of time
+                failed.write_text(str(exc))
+                raise
             if returncode != 0:
                 tail = "\n".join(output.strip().splitlines()[-30:])
-                raise NativeBuildError(
-                    f"building the native dynamics failed ({' '.join(command)}):\n{tail}"
-                )
+                message = f"building the native dynamics failed ({' '.join(command)}):\n{tail}"
+                failed.write_text(message)
+                raise NativeBuildError(message)
             os.replace(partial, target)
     return target
 
