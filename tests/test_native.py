@@ -155,17 +155,20 @@ def test_without_a_compiler_the_loop_falls_back(monkeypatch, tmp_path):
     assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").iterdir())
 
 
-def test_a_failing_compiler_is_reported_with_its_output_once(monkeypatch, tmp_path):
-    runs = tmp_path / "runs"
+def _fake_compiler(monkeypatch, tmp_path, script: str) -> None:
+    """Builds in a fresh cache use ``CXX``: a shell ``script`` (``--version`` answered)."""
     fake = tmp_path / "fake-c++"
-    fake.write_text(
-        '#!/bin/sh\nif [ "$1" = --version ]; then echo fake 1.0; exit 0; fi\n'
-        f"echo run >> {runs}\necho 'fake-c++: error: out of ideas' >&2\nexit 1\n"
-    )
+    fake.write_text(f'#!/bin/sh\nif [ "$1" = --version ]; then echo fake 1.0; exit 0; fi\n{script}')
     fake.chmod(0o755)
     monkeypatch.setattr(_native, "_loaded", {})
     monkeypatch.setenv("LUMPTRACK_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setenv("CXX", str(fake))
+
+
+def test_a_failing_compiler_is_reported_with_its_output_once(monkeypatch, tmp_path):
+    runs = tmp_path / "runs"
+    script = f"echo run >> {runs}\necho 'fake-c++: error: out of ideas' >&2\nexit 1\n"
+    _fake_compiler(monkeypatch, tmp_path, script)
     with pytest.raises(NativeBuildError, match="out of ideas"):
         _native.build(quiet=True)
     assert [p.suffix for p in (tmp_path / "cache").glob("native-aba-*")] == [".failed"]
@@ -211,16 +214,8 @@ def test_the_build_command_uses_pinocchio_s_own_definitions():
 def test_a_stopped_build_leaves_no_compiler_behind(monkeypatch, tmp_path):
     """The compiler driver's children run in its process group, killed with it."""
     pid_file = tmp_path / "child.pid"
-    fake = tmp_path / "slow-c++"
-    fake.write_text(
-        '#!/bin/sh\nif [ "$1" = --version ]; then echo slow 1.0; exit 0; fi\n'
-        f"sleep 60 &\necho $! > {pid_file}\nwait\n"
-    )
-    fake.chmod(0o755)
-    monkeypatch.setattr(_native, "_loaded", {})
+    _fake_compiler(monkeypatch, tmp_path, f"sleep 60 &\necho $! > {pid_file}\nwait\n")
     monkeypatch.setattr(_native, "BUILD_TIMEOUT", 1.0)
-    monkeypatch.setenv("LUMPTRACK_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setenv("CXX", str(fake))
     with pytest.raises(NativeBuildError, match="took over 1 s"):
         _native.build(quiet=True)
     child = int(pid_file.read_text())
