@@ -6,8 +6,10 @@ the sensor declare that it may (the robust law, lumptrack's plant, an exact sens
 its ``aba`` calls and one kernel call after each: the RK4 stages, then one call that
 finishes the period, checks and records it, and runs the next period's controller update
 and the start of its RK4 step (:mod:`lumptrack._kernels`, "the robust closed loop").
-Python runs only every :data:`DISTURBANCE_CHUNK` periods, at a progress report or at a
-switch of the true model. The kernels are those the controller's ``update`` and the
+Where the native dynamics is available (:mod:`lumptrack.sim._native`), one kernel call,
+:func:`lumptrack._kernels.loop_run`, runs all those periods, calling Pinocchio's ``aba``
+itself. Python runs only every :data:`DISTURBANCE_CHUNK` periods, at a progress report
+or at a switch of the true model. The kernels are those the controller's ``update`` and the
 plant's ``step`` call, so the general loop of :func:`~lumptrack.sim.simulate.simulate`
 gives the same bits (tested).
 
