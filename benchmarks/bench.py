@@ -590,9 +590,15 @@ TABLE_END = "<!-- bench.py --readme: end -->"
 
 def readme_table(repeats: int, load: str) -> str:
     """The README's performance figures from :data:`FIGURES` (what this run measured)."""
+    dynamics = (
+        "the native dynamics in use"
+        if FIGURES.get("native")
+        else "without the native dynamics (`pin.aba` called from Python)"
+    )
     rows = [
-        f"Measured by one `benchmarks/bench.py --repeats {repeats} --readme README.md` run "
-        f"(best of {repeats}; machine load {load}). CPU µs per 1 ms period of 20 s runs.",
+        f"Measured by one `benchmarks/bench.py --repeats {repeats} --readme README.md` run, "
+        f"{dynamics} (best of {repeats}; machine load {load}). CPU µs per 1 ms period of "
+        "20 s runs.",
         "",
         "| 20 s run, Ts = 1 ms | RK4 steps / period | lumptrack `simulate` | MuJoCo `mj_step` + "
         "lumptrack `update` | ratio (target ≤ 0.7) | four-`pin.aba` floor | ratio to floor "
@@ -627,17 +633,26 @@ def readme_table(repeats: int, load: str) -> str:
         rows += [
             "",
             "Where a period of `simulate` goes (each part timed alone, in turns, CPU µs; "
-            "the compiled periods are `loop_run` on the loop's own buffers, the native `aba` "
-            "calls included; the rest is the checks, the result arrays, the disturbance "
-            "samples and the loop's own Python):",
+            + (
+                "the compiled periods are `loop_run` on the loop's own buffers, the native "
+                "`aba` calls included"
+                if FIGURES.get("native")
+                else "the kernel calls are the loop's own, a fixed acceleration in place of "
+                "`pin.aba`'s"
+            )
+            + "; the rest is the checks, the result arrays, the disturbance samples and the "
+            "loop's own Python):",
             "",
             "| 20 s run, one RK4 step | `simulate` | four `pin.aba` from Python | four native "
-            "`aba` from compiled code | compiled periods | `reference.evaluate` | rest |",
+            "`aba` from compiled code | "
+            + ("compiled periods" if FIGURES.get("native") else "kernel calls")
+            + " | `reference.evaluate` | rest |",
             "|---|---|---|---|---|---|---|",
         ]
         for name, (total, floor, native_floor, calls, reference, rest) in breakdown:
             rows.append(
-                f"| {titles.get(name, name)} | {total:.2f} | {floor:.2f} | {native_floor:.2f} "
+                f"| {titles.get(name, name)} | {total:.2f} | {floor:.2f} | "
+                f"{'—' if np.isnan(native_floor) else f'{native_floor:.2f}'} "
                 f"| {calls:.2f} | {reference:.2f} | {rest:.2f} |"
             )
     updates = [(int(k.split("/")[1]), v) for k, v in FIGURES.items() if k.startswith("update/")]
@@ -719,6 +734,7 @@ def main(argv=None) -> None:
         f"OPENBLAS_NUM_THREADS={blas}"
     )
     print(f"native dynamics: {native_status()} (LUMPTRACK_NATIVE=off to time the fallback)")
+    FIGURES["native"] = native_library() is not None
     warm_up()
     sections = {
         "peer": lambda: bench_peer(("rr", "ur5", "ur5" + RIGID), duration, repeats),
