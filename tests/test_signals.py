@@ -30,7 +30,8 @@ STALLED_SNAPSHOT = textwrap.dedent(
     import lumptrack.viz.meshcat as m
     def stalled(*args, **kwargs):
         print("server up", flush=True)
-        time.sleep(120)
+        for _ in range(1200):  # short sleeps: a signal taken by another thread (OpenBLAS's
+            time.sleep(0.1)    # workers) does not wake a long sleep; its handler runs next
     m.build_scene = stalled
     from lumptrack.cli import main
     sys.exit(main(["snapshot", sys.argv[1], "--out", sys.argv[2]]))
@@ -223,7 +224,8 @@ STALLED_PAPER = textwrap.dedent(
     import lumptrack.plot.paper as plots
     def stalled(results, points, folder):  # metrics.json and the npz files are written
         print("writing", sorted(p.name for p in folder.iterdir()), flush=True)
-        time.sleep(120)
+        for _ in range(1200):  # short sleeps, as in STALLED_SNAPSHOT
+            time.sleep(0.1)
     plots.save_paper_figures = stalled
     from lumptrack.cli import main
     sys.exit(main(["paper", "--duration", "0.05", "--no-lambda-study", "--payload", "0",
