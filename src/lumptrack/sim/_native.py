@@ -333,7 +333,7 @@ class NativeLibrary:
         if (self._lib.lt_nq(handle), self._lib.lt_nv(handle)) != (model.nq, model.nv):
             return None
         data = model.createData() if data is None else data
-        return native if _same_bits(self._lib, native, model, data) else None
+        return native if _same_bits(self, native, model, data) else None
 
     def aba(self, native: NativeModel, q, v, tau) -> tuple[int, np.ndarray]:
         """(status, q̈) from the library (for checks; the loop calls it from compiled code)."""
@@ -359,16 +359,16 @@ class NativeModel:
         weakref.finalize(self, library._lib.lt_close, ctypes.c_void_p(handle))
 
 
-def _same_bits(lib, native: NativeModel, model: pin.Model, data: pin.Data) -> bool:
+def _same_bits(
+    library: NativeLibrary, native: NativeModel, model: pin.Model, data: pin.Data
+) -> bool:
     """Whether the library's ``aba`` gives ``pin.aba``'s bits at random states."""
     rng = np.random.default_rng(0)
-    out = np.empty(model.nv)
     for _ in range(CHECK_STATES):
         q = pin.integrate(model, pin.neutral(model), rng.uniform(-1.0, 1.0, model.nv))
         v, tau = rng.uniform(-2.0, 2.0, model.nv), rng.uniform(-5.0, 5.0, model.nv)
         expected = pin.aba(model, data, q, v, tau, CONVENTION)
-        status = lib.lt_aba(native.handle, q.ctypes.data, v.ctypes.data, tau.ctypes.data,
-                            out.ctypes.data)  # fmt: skip
+        status, out = library.aba(native, q, v, tau)
         if status != 0 or not np.array_equal(expected, out, equal_nan=True):
             return False
     return True

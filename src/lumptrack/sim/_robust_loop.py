@@ -128,6 +128,7 @@ def run_robust_loop(
     stages = range(4 * substeps - 1)
     aba, convention = pin.aba, ABA_CONVENTION
     dynamics = dynamics_at(t[0])
+    direct, native = _take(dynamics, loop)
     stage = kernels.compiled(kernels.loop_stage, address, 0)
     finish = kernels.compiled(kernels.loop_period, address, 0)
     acceleration = loop.acceleration
@@ -142,13 +143,9 @@ def run_robust_loop(
         while switch_periods and switch_periods[0] <= k:
             switch_periods.pop(0)
             dynamics = dynamics_at(t[k])
+            direct, native = _take(dynamics, loop)
         if switch_periods:
             stop = min(stop, switch_periods[0])
-        direct = isinstance(dynamics, AbaDynamics)  # pin.aba leaves q̈ in data.ddq
-        native = getattr(dynamics, "native_segments", _none)()
-        loop.read_acceleration_from(
-            dynamics.data.ddq if direct and native is None else acceleration
-        )
         if k % DISTURBANCE_CHUNK == 0:  # a new chunk: the loop begins its first period here
             times = t[k : k + DISTURBANCE_CHUNK]
             D[: times.size] = np.concatenate(
@@ -255,8 +252,19 @@ def prepare_loop(
     return loop
 
 
-def _none():
-    return None
+def _take(dynamics: Dynamics, loop: kernels.LoopBuffers) -> tuple[bool, np.ndarray | None]:
+    """Point ``loop`` at where ``dynamics`` leaves q̈; (calls ``pin.aba`` directly, segments).
+
+    The segments are those of :func:`lumptrack._kernels.loop_run` where the native
+    dynamics takes ``dynamics``, else ``None``.
+    """
+    direct = isinstance(dynamics, AbaDynamics)  # pin.aba leaves q̈ in data.ddq
+    segments = getattr(dynamics, "native_segments", None)
+    native = None if segments is None else segments()
+    loop.read_acceleration_from(
+        dynamics.data.ddq if direct and native is None else loop.acceleration
+    )
+    return direct, native
 
 
 def _diverged(status, k, t, Ts, R, nv, *, finishing=False):
