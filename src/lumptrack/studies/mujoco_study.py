@@ -123,8 +123,6 @@ def mujoco_arm_plant(
         only: Keep one of :data:`EFFECTS` and drop the others (to tell which one
             matters); default all.
     """
-    from lumptrack.sim.mujoco_plant import MujocoPlant
-
     plant = scenario.plant
     effects = drive_effects(
         scenario.robot, plant.friction, armature_ratio=armature_ratio, joint_limits=joint_limits
@@ -139,12 +137,23 @@ def mujoco_arm_plant(
             frictionloss=effects.frictionloss if only == "frictionloss" else zero,
             joint_limits=only == "joint_limits",
         )
+    return _twin(scenario.robot, plant, effects)
+
+
+def _twin(robot, plant, effects: DriveEffects):
+    """The MuJoCo twin of ``plant``, with ``effects`` in place of its friction.
+
+    The true model, disturbance, torque limits, substeps and model changes are kept.
+    """
+    from lumptrack.sim.mujoco_plant import MujocoPlant
+
     return MujocoPlant(
-        scenario.robot,
+        robot,
         model=plant.model,
         disturbance=plant.disturbance,
         torque_limits=plant.torque_limits,
         substeps=plant.substeps,
+        changes=plant.changes,
         **effects.options(),
     )
 
@@ -229,7 +238,6 @@ def mujoco_paper_plant(scenario, *, armature_ratio: float = ARMATURE_RATIO, join
     """
     from lumptrack.model.rr_arm import PAPER_RR, inverse_kinematics
     from lumptrack.references.rr_reference import DEFAULT_CENTER
-    from lumptrack.sim.mujoco_plant import MujocoPlant
 
     plant = scenario.plant
     q_mid = inverse_kinematics(np.asarray(DEFAULT_CENTER), PAPER_RR, elbow=scenario.reference.elbow)
@@ -240,15 +248,7 @@ def mujoco_paper_plant(scenario, *, armature_ratio: float = ARMATURE_RATIO, join
         armature_ratio=armature_ratio,
         joint_limits=joint_limits,
     )
-    return MujocoPlant(
-        scenario.robot,
-        model=plant.model,
-        disturbance=plant.disturbance,
-        torque_limits=plant.torque_limits,
-        substeps=plant.substeps,
-        changes=plant.changes,
-        **effects.options(),
-    )
+    return _twin(scenario.robot, plant, effects)
 
 
 def paper_controller(scenario, which: str):
