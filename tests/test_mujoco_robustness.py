@@ -59,6 +59,20 @@ def test_paper_rr_on_mujoco_stays_within_twice_its_pinocchio_error():
     assert ct_mm > 20 * mj_mm, (ct_mm, mj_mm)
 
 
+def test_the_arm_twin_keeps_the_plant_s_model_changes():
+    import dataclasses
+
+    from lumptrack.sim.plant import ModelChange, perturbed_model
+
+    r = robot("ur5")
+    sc = arm_tracking_scenario(r, duration=DURATION)
+    payload = ModelChange(0.5, perturbed_model(r, mass_scale=1.4))
+    sc = dataclasses.replace(sc, plant=dataclasses.replace(sc.plant, changes=(payload,)))
+    twin = mujoco_arm_plant(sc)
+    assert [(c.time, c.model) for c in twin.changes] == [(0.5, payload.model)]
+    assert twin.model is sc.plant.model
+
+
 def test_the_twin_has_the_drive_effects_and_the_controller_none_of_them():
     r = robot("ur5")
     sc = arm_tracking_scenario(r, reference="duffing", duration=DURATION)
