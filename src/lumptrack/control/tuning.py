@@ -193,15 +193,26 @@ def joint_spectral_radius(
     )
 
 
-def _boundary(stable, lo: float, hi: float, *, rel_tol: float = 2e-3) -> float:
-    """Bisect (geometrically) between a stable ``lo`` and an unstable ``hi``."""
+def geometric_bisection(
+    stable, lo: float, hi: float, *, rel_tol: float = 2e-3
+) -> tuple[float, float]:
+    """Bisect geometrically between a stable ``lo`` and an unstable ``hi`` (both > 0).
+
+    Returns:
+        The last stable and unstable values, within a factor ``1 + rel_tol``.
+    """
     while hi / lo > 1.0 + rel_tol:
         mid = np.sqrt(lo * hi)
         if stable(mid):
             lo = mid
         else:
             hi = mid
-    return lo
+    return lo, hi
+
+
+def _boundary(stable, lo: float, hi: float) -> float:
+    """The last stable value of :func:`geometric_bisection`."""
+    return geometric_bisection(stable, lo, hi)[0]
 
 
 def lambda_limit(

@@ -13,6 +13,7 @@ import numpy as np
 
 from lumptrack.control.controllers import RobustTrackingController, TrackingGains
 from lumptrack.control.estimator import DEFAULT_KAPPA, EstimatorGains
+from lumptrack.control.tuning import geometric_bisection
 from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.sim.simulate import simulate
 
@@ -127,11 +128,5 @@ def simulated_lambda_limit(
         raise SettingsError(f"lam_low = {lam_low:g} rad/s is already unstable: lower it")
     if stable(lam_high):
         raise SettingsError(f"lam_high = {lam_high:g} rad/s is still stable: raise it")
-    lo, hi = float(lam_low), float(lam_high)
-    while hi / lo > 1.0 + rel_tol:
-        mid = np.sqrt(lo * hi)
-        if stable(mid):
-            lo = mid
-        else:
-            hi = mid
+    lo, hi = geometric_bisection(stable, float(lam_low), float(lam_high), rel_tol=rel_tol)
     return SimulatedLambdaLimit(lo, hi, tuple(runs))
