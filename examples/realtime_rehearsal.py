@@ -7,7 +7,10 @@ its deadline, takes the newest measurement the plant has sent, computes the torq
 RR arm of the paper, friction and disturbance included) integrates its dynamics over the
 wall-clock time that really elapsed, holding the last torque it received, and answers each
 torque with a fresh measurement. They talk over UDP on the loopback interface
-(127.0.0.1 only). At ``--nan-at`` seconds the plant sends a burst of ``--nan-samples``
+(127.0.0.1 only). The controller reads every packet that arrived since its last period,
+in order, and updates on each new one: a bad sample is never skipped unseen. The plant
+watches its parent and ends within a tenth of a second of the controller's death
+(``PARENT_POLL``), even a SIGKILL. At ``--nan-at`` seconds the plant sends a burst of ``--nan-samples``
 measurements that are all NaN (an encoder glitch); the controller's sample guard replaces
 them by the estimator's prediction and the run goes on.
 
@@ -15,7 +18,10 @@ The report gives the controller's compute time per update (and the whole work of
 period: socket, reference, update, logging), the wake-up jitter against
 the deadlines, the deadline misses (an update finished after the next deadline),
 measurements lost or late, the bad samples replaced, and the RMS workspace tracking error
-seen by the controller.
+seen by the controller. It ends with a verdict against stated bounds (``--max-rms-mm``,
+``--max-miss-fraction``): ``PASS`` and exit 0, or ``FAIL`` with each bound that was broken
+and exit 1. A run that stopped (a measurement the guard refused), a plant that did not end
+cleanly or a non-finite torque always fails.
 
 This is a rehearsal of the code path, not a real-time system: a general-purpose OS and a
 Python interpreter give no timing guarantee, so jitter and misses here are what this
@@ -42,6 +48,16 @@ import numpy as np
 HOST = "127.0.0.1"
 STOP, READY, START = -1.0, -2.0, -3.0
 
+
+PARENT_POLL = 0.1
+"""How often the plant checks that its controller still runs [s]."""
+PLANT_SILENCE = 2.0
+"""No torque for this long and the plant stops [s]."""
+MAX_RMS_MM = 20.0
+"""Default bound on the RMS workspace error seen by the controller [mm]. The paper's RR run
+tracks at a few mm when the periods are kept; a stalled or diverging loop is far above."""
+MAX_MISS_FRACTION = 0.05
+"""Default bound on the fraction of periods whose deadline was missed."""
 
 TORQUE_LIMIT = 30.0
 """The drives' limit [N·m] (the paper's run peaks near 8 N·m): a stalled loop cannot
@@ -77,7 +93,9 @@ def _interpolate(table, t: float, Ts: float):
 
 
 def _stats(seconds: np.ndarray) -> dict:
-    """Median, 99th percentile and maximum [µs]."""
+    """Median, 99th percentile and maximum [µs] (NaN for no sample)."""
+    if seconds.size == 0:
+        return dict.fromkeys(("median", "p99", "max"), float("nan"))
     return {
         "median": float(np.median(seconds) * 1e6),
         "p99": float(np.percentile(seconds, 99) * 1e6),
@@ -88,8 +106,23 @@ def _stats(seconds: np.ndarray) -> dict:
 # -- the plant process ------------------------------------------------------------------------
 
 
+def _receive_while_parent_lives(sock, parent: int, patience: float) -> bytes | None:
+    """The next datagram, or None once the parent is gone or after ``patience`` [s]."""
+    sock.settimeout(PARENT_POLL)
+    waited = 0.0
+    while waited < patience:
+        try:
+            return sock.recv(64)
+        except TimeoutError:
+            if os.getppid() != parent:  # reparented: the controller died
+                return None
+            waited += PARENT_POLL
+    return None
+
+
 def plant_main(args) -> int:
     """The plant process: integrate over real elapsed time, answer torques with samples."""
+    parent = os.getppid()
     scenario = _scenario(args.duration)
     plant = scenario.plant
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -99,12 +132,12 @@ def plant_main(args) -> int:
     tau = np.zeros(2)
     plant.step(0.0, q, v, tau, scenario.Ts)  # compile before the clock starts
     sock.sendto(struct.pack("<3d", READY, 0.0, 0.0), controller)
-    sock.settimeout(30.0)
-    data, _ = sock.recvfrom(64)
+    data = _receive_while_parent_lives(sock, parent, 60.0)
+    if data is None:
+        return 1
     seq, t0, _ = struct.unpack("<3d", data)
     if seq != START:
         return 1
-    sock.settimeout(2.0)  # no torque for 2 s: the controller is gone, stop
     t_sim = 0.0  # plant time since t0 [s]
     nan_first, nan_last = args.nan_at, None
     sent = 0
@@ -114,9 +147,8 @@ def plant_main(args) -> int:
 
     send(0.0, t0, q)  # the sample at the start, so the controller knows this address
     while True:
-        try:
-            data, _ = sock.recvfrom(64)
-        except TimeoutError:
+        data = _receive_while_parent_lives(sock, parent, PLANT_SILENCE)
+        if data is None:  # the controller died or fell silent: stop
             return 1
         seq, *command = struct.unpack("<3d", data)
         if seq == STOP:
@@ -159,6 +191,7 @@ def controller_main(args) -> dict:
          "--nan-samples", str(args.nan_samples)],
     )  # fmt: skip
     report: dict = {"plant_pid": plant.pid}
+    print(f"controller pid {os.getpid()}, plant pid {plant.pid}", flush=True)
     try:
         sock.settimeout(60.0)  # the plant imports lumptrack and compiles first
         data, plant_address = sock.recvfrom(64)
@@ -170,16 +203,15 @@ def controller_main(args) -> dict:
         start = time.monotonic() + 0.1  # the clock origin of both processes
         sock.sendto(struct.pack("<3d", START, start, 0.0), plant_address)
         sock.settimeout(5.0)
-        data = sock.recv(64)  # the plant's sample at the start
+        pending = [sock.recv(64)]  # the plant's sample at the start
         sock.setblocking(False)
         n = int(round(args.duration / Ts))
         compute, lateness, errors = np.zeros(n), np.zeros(n), []
-        update_time = np.full(n, np.nan)
-        misses = lost = long_periods = 0
+        update_time = []  # per update [s]
+        misses = lost = long_periods = stale = samples = 0
         stopped = None
         tau = np.zeros(2)
-        _, stamp, *values = struct.unpack("<4d", data)  # the plant's sample at its start
-        y, last_stamp = np.array(values), None
+        last_stamp = None
         k = m = 0
         while k < n:
             deadline = start + k * Ts
@@ -191,18 +223,21 @@ def controller_main(args) -> dict:
                     time.sleep(remaining - 1.5e-4)
             lateness[m] = time.monotonic() - deadline
             begin = time.perf_counter()
-            newest = None
-            while True:  # drain the socket: keep the newest measurement
+            packets = pending
+            pending = []
+            while True:  # drain the socket: every measurement since the last period, in order
                 try:
-                    newest = sock.recv(64)
+                    packets.append(sock.recv(64))
                 except BlockingIOError:
                     break
-            if newest is not None:
-                _, stamp, *values = struct.unpack("<4d", newest)
+            fresh = 0
+            for packet in packets:
+                _, stamp, *values = struct.unpack("<4d", packet)
+                if last_stamp is not None and stamp <= last_stamp:
+                    stale += 1  # a duplicate or out-of-order sample: not fed to the estimator
+                    continue
+                fresh += 1
                 y = np.array(values)
-            if stamp == last_stamp:
-                lost += 1  # no new measurement this period: the command is held
-            else:
                 t = stamp - start
                 ref = _interpolate(table, t, Ts)
                 applied = scenario.plant.saturate(tau)
@@ -220,13 +255,17 @@ def controller_main(args) -> dict:
                 except MeasurementError as exc:  # the robot must stop: so does the rehearsal
                     stopped = f"{exc} (at t = {t:.3f} s)"
                     break
-                update_time[m] = time.perf_counter() - tick
+                update_time.append(time.perf_counter() - tick)
                 if np.all(np.isfinite(y)) and t >= min(2.0, args.duration / 2):
                     errors.append(
                         forward_kinematics(y[None], PAPER_RR)[0]
                         - forward_kinematics(ref.q[None], PAPER_RR)[0]
                     )
                 last_stamp = stamp
+            if stopped:
+                break
+            samples += fresh
+            lost += fresh == 0  # no new measurement this period: the command is held
             if not np.all(np.isfinite(tau)):
                 raise RuntimeError(f"non-finite torque {tau} at period {k}")
             sock.sendto(struct.pack("<3d", float(k + 1), *tau), plant_address)
@@ -238,7 +277,7 @@ def controller_main(args) -> dict:
                 misses += 1
                 k = behind + 1
         compute, lateness = compute[:m], lateness[:m]
-        update_time = update_time[:m][np.isfinite(update_time[:m])]
+        update_time = np.array(update_time)
         errors = np.array(errors).reshape(-1, 2)
         report.update(
             duration_s=args.duration,
@@ -252,6 +291,8 @@ def controller_main(args) -> dict:
             periods_longer_than_max_period=int(long_periods),
             after_gap=args.after_gap,
             periods_without_new_sample=int(lost),
+            samples_received=int(samples),
+            stale_samples=int(stale),
             bad_samples=controller.bad_samples.tolist(),
             torques_finite=True,
             rms_workspace_error_mm=(
@@ -275,6 +316,31 @@ def controller_main(args) -> dict:
     return report
 
 
+def verdict(report: dict, max_rms_mm: float, max_miss_fraction: float) -> list[str]:
+    """Each pass criterion the run broke, in words; an empty list is a pass.
+
+    Args:
+        report: The controller's report.
+        max_rms_mm: Bound on the RMS workspace error seen by the controller [mm].
+        max_miss_fraction: Bound on the fraction of periods whose deadline was missed.
+    """
+    failures = []
+    if report["stopped"]:
+        failures.append(f"stopped: {report['stopped']}")
+    if report["plant_exit_code"] != 0:
+        failures.append(f"the plant process exited with code {report['plant_exit_code']}")
+    rms = report["rms_workspace_error_mm"]
+    if rms is None or not rms <= max_rms_mm:
+        failures.append(f"RMS workspace error {rms} mm above the bound {max_rms_mm:g} mm")
+    misses = report["deadline_misses"] / report["periods"]
+    if not misses <= max_miss_fraction:
+        failures.append(
+            f"{report['deadline_misses']} deadline misses ({misses:.1%} of the periods) above "
+            f"the bound {max_miss_fraction:.1%}"
+        )
+    return failures
+
+
 def main(argv=None) -> int:
     """Command line: run the rehearsal, print (and optionally save) the report."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -283,6 +349,11 @@ def main(argv=None) -> int:
                         help="plant time of the NaN burst [s] (default: half the run)")  # fmt: skip
     parser.add_argument("--nan-samples", type=int, default=10, help="length of the NaN burst")
     parser.add_argument("--json", help="also write the report to this file")
+    parser.add_argument("--max-rms-mm", type=float, default=MAX_RMS_MM,
+                        help=f"pass bound on the RMS workspace error [mm] (default {MAX_RMS_MM:g})")
+    parser.add_argument("--max-miss-fraction", type=float, default=MAX_MISS_FRACTION,
+                        help="pass bound on the fraction of missed deadlines "
+                        f"(default {MAX_MISS_FRACTION:g})")  # fmt: skip
     parser.add_argument(
         "--after-gap", choices=("update", "activate"), default="update",
         help="after a measured period longer than max_period: advance the estimate through "
@@ -309,16 +380,26 @@ def main(argv=None) -> int:
           f"max_period: {report['periods_longer_than_max_period']}")  # fmt: skip
     if report["stopped"]:
         print(f"STOPPED: {report['stopped']}")
-    print(f"bad samples replaced (NaN burst of {args.nan_samples}): {report['bad_samples']}")
+    print(f"samples received: {report['samples_received']} (stale, not fed: "
+          f"{report['stale_samples']}); bad samples replaced (NaN burst of "
+          f"{args.nan_samples}): {report['bad_samples']}")  # fmt: skip
     if report["rms_workspace_error_mm"] is not None:
         print(
             f"RMS workspace error seen by the controller: {report['rms_workspace_error_mm']:.3f} mm"
         )
     print(f"plant process exited with code {report['plant_exit_code']}")
+    failures = verdict(report, args.max_rms_mm, args.max_miss_fraction)
+    report.update(passed=not failures, failures=failures)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(report, f, indent=2)
-    return 0 if report["plant_exit_code"] == 0 and not report["stopped"] else 1
+    if failures:
+        for failure in failures:
+            print(f"FAIL: {failure}")
+        return 1
+    print(f"PASS: RMS error within {args.max_rms_mm:g} mm, deadline misses within "
+          f"{args.max_miss_fraction:.1%}")  # fmt: skip
+    return 0
 
 
 if __name__ == "__main__":
