@@ -10,9 +10,9 @@ torque with a fresh measurement. They talk over UDP on the loopback interface
 (127.0.0.1 only). The controller reads every packet that arrived since its last period,
 in order, and updates on each new one: a bad sample is never skipped unseen. The plant
 watches its parent and ends within a tenth of a second of the controller's death
-(``PARENT_POLL``), even a SIGKILL. At ``--nan-at`` seconds the plant sends a burst of ``--nan-samples``
-measurements that are all NaN (an encoder glitch); the controller's sample guard replaces
-them by the estimator's prediction and the run goes on.
+(``PARENT_POLL``), even a SIGKILL. At ``--nan-at`` seconds the plant sends a burst of
+``--nan-samples`` measurements that are all NaN (an encoder glitch); the controller's
+sample guard replaces them by the estimator's prediction and the run goes on.
 
 The report gives the controller's compute time per update (and the whole work of a
 period: socket, reference, update, logging), the wake-up jitter against
@@ -349,8 +349,12 @@ def main(argv=None) -> int:
                         help="plant time of the NaN burst [s] (default: half the run)")  # fmt: skip
     parser.add_argument("--nan-samples", type=int, default=10, help="length of the NaN burst")
     parser.add_argument("--json", help="also write the report to this file")
-    parser.add_argument("--max-rms-mm", type=float, default=MAX_RMS_MM,
-                        help=f"pass bound on the RMS workspace error [mm] (default {MAX_RMS_MM:g})")
+    parser.add_argument(
+        "--max-rms-mm",
+        type=float,
+        default=MAX_RMS_MM,
+        help=f"pass bound on the RMS workspace error [mm] (default {MAX_RMS_MM:g})",
+    )
     parser.add_argument("--max-miss-fraction", type=float, default=MAX_MISS_FRACTION,
                         help="pass bound on the fraction of missed deadlines "
                         f"(default {MAX_MISS_FRACTION:g})")  # fmt: skip

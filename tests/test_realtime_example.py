@@ -56,7 +56,8 @@ def test_rehearsal_short_horizon_survives_a_nan_burst_and_leaves_no_process(tmp_
     for key in ("update_us", "period_work_us", "jitter_us"):
         assert set(report[key]) == {"median", "p99", "max"}
     assert report["rms_workspace_error_mm"] is not None
-    for label in ("controller.update", "wake-up lateness", "deadline misses", "bad samples", "PASS"):
+    labels = ("controller.update", "wake-up lateness", "deadline misses", "bad samples", "PASS")
+    for label in labels:
         assert label in run.stdout
     assert _gone(report["plant_pid"])
 
