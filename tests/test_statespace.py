@@ -121,3 +121,81 @@ def test_control_is_imported_only_by_the_views(monkeypatch):
     monkeypatch.setitem(sys.modules, "control", None)  # as if the extra were not installed
     with pytest.raises(MissingDependencyError, match=r"lumptrack\[control\]"):
         estimator_statespace(400.0, TS)
+
+
+def _frozen_rr_loop():
+    """The RR arm frozen at home: M⁻¹, the controller's settings, the linear plant step."""
+    import pinocchio as pin
+
+    r = robot("rr")
+    M_inv = pin.computeMinverse(r.model, r.model.createData(), r.home())
+    M_inv = np.triu(M_inv) + np.triu(M_inv, 1).T
+    lam, omega_c = 400.0, 20.0
+    return r, M_inv, nominal_diagonal_A_e(r), lam, omega_c
+
+
+def _run_controller_on_frozen_plant(disturbance, steps: int) -> np.ndarray:
+    """The real controller on q̈ = M⁻¹(τ + w) (exact zero-order hold), zero reference.
+
+    Returns the joint positions q_k [rad], ``(steps, n)``.
+    """
+    from lumptrack.control.controllers import (
+        ReferenceSample,
+        RobustTrackingController,
+        TrackingGains,
+    )
+    from lumptrack.control.estimator import EstimatorGains
+
+    r, M_inv, A_e, lam, omega_c = _frozen_rr_loop()
+    n = r.nv
+    controller = RobustTrackingController(
+        r, A_e=A_e, estimator_gains=EstimatorGains(lam),
+        tracking_gains=TrackingGains.from_bandwidth(omega_c), Ts=TS,
+    )  # fmt: skip
+    zero = ReferenceSample(np.zeros(n), np.zeros(n), np.zeros(n))
+    q, v = np.zeros(n), np.zeros(n)
+    out = np.empty((steps, n))
+    for k in range(steps):
+        out[k] = q
+        tau = controller.update(k * TS, q, zero) + disturbance(k)
+        q, v = (q + TS * v + 0.5 * TS**2 * M_inv @ tau, v + TS * M_inv @ tau)
+    return out
+
+
+def _rr_frozen_loop_statespace():
+    r, M_inv, A_e, lam, omega_c = _frozen_rr_loop()
+    n = r.nv
+    return frozen_loop_statespace(
+        M_inv, A_e, np.full(n, lam), np.full(n, omega_c**2), np.full(n, 2 * omega_c), TS
+    )
+
+
+def _frequency_response(F, omega: float) -> np.ndarray:
+    z = np.exp(1j * omega * TS)
+    return F.C @ np.linalg.solve(z * np.eye(F.nstates) - F.A, F.B) + F.D
+
+
+def test_frozen_loop_statespace_static_gain_to_a_disturbance_is_the_loops():
+    """η̂ takes up a constant disturbance: the static gain is zero, as the controller's."""
+    F = _rr_frozen_loop_statespace()
+    static = _frequency_response(F, 0.0).real
+    simulated = _run_controller_on_frozen_plant(lambda k: np.array([1.0, 0.0]), 3000)[-1]
+    assert np.abs(simulated).max() < 1e-9  # [rad] per N·m
+    assert np.abs(static).max() < 1e-9
+    # the disturbance reaches the plant rows strongly: the zero is a cancellation
+    assert np.abs(_frequency_response(F, 5.0)).max() > 1e-5
+
+
+@pytest.mark.parametrize("omega", [1.0, 10.0, 60.0])
+def test_frozen_loop_statespace_frequency_response_matches_the_controller(omega):
+    """Steady sinusoidal response of the real controller = H(e^{jωTs}) of the model."""
+    F = _rr_frozen_loop_statespace()
+    period = int(round(2 * np.pi / omega / TS))
+    steps = 2000 + 2 * period
+    q = _run_controller_on_frozen_plant(lambda k: np.array([np.sin(omega * k * TS), 0.0]), steps)
+    k = np.arange(steps - 2 * period, steps)
+    basis = np.column_stack([np.sin(omega * k * TS), np.cos(omega * k * TS)])
+    coefficients, *_ = np.linalg.lstsq(basis, q[k], rcond=None)
+    simulated = coefficients[0] + 1j * coefficients[1]  # per joint
+    expected = _frequency_response(F, omega)[:, 0]
+    np.testing.assert_allclose(simulated, expected, rtol=1e-6, atol=1e-12 * np.abs(expected).max())

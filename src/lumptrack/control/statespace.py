@@ -18,7 +18,8 @@ is imported when one of these functions is called, never when lumptrack is impor
   :func:`lumptrack.control.tuning.closed_loop_matrix`.
 - :func:`frozen_loop_statespace`: the ``n``-joint frozen loop of
   :func:`~lumptrack.control.tuning.closed_loop_matrix`, input a torque disturbance at
-  the plant [N·m], output the joint positions [rad].
+  the plant [N·m] (through the plant and, by the measurement, into the estimator),
+  output the joint positions [rad].
 
 All are discrete with ``dt = Ts``; the reference is zero (the loop's stability and
 margins do not depend on it).
@@ -30,7 +31,7 @@ import importlib
 
 import numpy as np
 
-from lumptrack.control.estimator import DEFAULT_KAPPA, check_period, discretize
+from lumptrack.control.estimator import DEFAULT_KAPPA, check_kappa, check_period, discretize
 from lumptrack.control.tuning import _plant_step, closed_loop_matrix
 from lumptrack.errors import MissingDependencyError, SettingsError
 
@@ -187,8 +188,11 @@ def frozen_loop_statespace(
 ):
     """The frozen sampled loop of :func:`~lumptrack.control.tuning.closed_loop_matrix`.
 
-    Input: a torque disturbance at the plant [N·m], ``(n,)`` (it reaches the plant but
-    not the estimator, which is fed the command); output: the joint positions [rad].
+    Input: a torque disturbance at the plant [N·m], ``(n,)``, held over the period. It
+    moves the plant; the estimator is fed the command, not the disturbance, and sees the
+    disturbance only through the measurement: with no measurement delay its update at
+    sample k reads ``y_{k+1}`` (the linear hold's increment), which the disturbance of
+    period k has already moved. Output: the joint positions [rad].
 
     Args:
         B: Frozen M⁻¹(q) [1/(kg·m²)], ``(n, n)``.
@@ -201,7 +205,8 @@ def frozen_loop_statespace(
 
     Returns:
         ``control.StateSpace`` with ``dt = Ts``; its poles' largest modulus is the
-        loop's spectral radius.
+        loop's spectral radius. A constant disturbance has a zero static gain (η̂ takes
+        it up), as in the controller itself.
     """
     control = _control()
     A = closed_loop_matrix(B, A_e, lam, K1, K2, Ts, **options)
@@ -209,7 +214,14 @@ def frozen_loop_statespace(
     n = B.shape[0]
     P = _plant_step(B, options.get("damping"), Ts)
     Bd = np.zeros((A.shape[0], n))
-    Bd[: 2 * n] = P[:, 2 * n :]
+    Bd[: 2 * n] = P[:, 2 * n :]  # q_{k+1}, v_{k+1}
+    if options.get("delay", 0) == 0:  # the estimator's y_{k+1} − y_k includes the disturbance
+        lam = np.broadcast_to(np.asarray(lam, dtype=float), (n,))
+        kappa = check_kappa(options.get("kappa", DEFAULT_KAPPA))
+        hold = options.get("hold", "linear")
+        increment = np.array([discretize(float(x), kappa, Ts, hold)[1][:, 1] for x in lam])
+        estimator = Bd[2 * n :].reshape(3, n, n)  # rows (ẑ1, ẑ2, η̂) × joint
+        estimator += increment.T[:, :, None] * P[None, :n, 2 * n :]
     C = np.zeros((n, A.shape[0]))
     C[:, :n] = np.eye(n)
     return control.ss(A, Bd, C, np.zeros((n, n)), dt=Ts)
