@@ -39,3 +39,17 @@ def test_an_unknown_attribute_is_still_an_attribute_error():
         "import lumptrack\ntry:\n    lumptrack.NoSuchThing\nexcept AttributeError:\n    print('ok')"
     )
     assert done.stdout.strip() == "ok", done.stderr
+
+
+def test_star_import_works_without_mujoco():
+    done = _run(
+        "import sys\n"
+        "sys.modules['mujoco'] = None  # as if it were not installed\n"
+        "from lumptrack import *\n"
+        "import lumptrack\n"
+        "assert 'MujocoPlant' not in lumptrack.__all__\n"
+        "robot = load_robot('rr')\n"
+        "print(type(robot).__name__)\n"
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "Robot"

@@ -11,6 +11,7 @@ modules whose name starts with an underscore are internal.
 
 from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as _version
+from importlib.util import find_spec as _find_spec
 
 from lumptrack.control.c_export import export_c
 from lumptrack.control.controllers import (
@@ -138,3 +139,6 @@ __all__ = [
     "simulate_batch",
     "tracking_metrics",
 ]
+
+if _find_spec("mujoco") is None:  # so that `from lumptrack import *` works without the extra
+    __all__.remove("MujocoPlant")
