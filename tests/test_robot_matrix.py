@@ -41,8 +41,15 @@ def _run(name: str):
     return sc, result, tracking_metrics(result, r, transient=1.0)
 
 
-def test_the_matrix_has_at_least_eight_arms():
-    assert len(set(ROBOT_MATRIX)) >= 8 and "rr" in ROBOT_MATRIX
+def test_the_matrix_names_distinct_registry_arms_of_several_families():
+    from lumptrack.model.robots import ROBOTS
+
+    assert len(set(ROBOT_MATRIX)) == len(ROBOT_MATRIX)
+    unknown = [name for name in ROBOT_MATRIX if name not in ROBOTS]
+    assert not unknown, f"not registry names: {unknown}"
+    # the generated arm, and arms of different joint counts (6, 7, a continuous-joint arm)
+    joints = {robot(name).nv for name in ROBOT_MATRIX}
+    assert "rr" in ROBOT_MATRIX and {2, 6, 7} <= joints
 
 
 @pytest.mark.parametrize("name", ROBOT_MATRIX)
