@@ -487,14 +487,6 @@ class RobustTrackingController(Controller):
         self.name = name
         self.law_parameters = _frozen(law_parameters(self))
         estimator = self.estimator
-        # what robust_update takes after the run's vectors, fixed at construction
-        self._law = (
-            self.law_parameters,
-            estimator.coefficients,
-            self._A_e[None],
-            self._A_e_inv[None],
-            estimator.layout,
-        )
         self._kappa = _frozen(np.asarray(estimator_gains.kappa, dtype=float))
         self._linear = hold == "linear"
         self._C_period = np.empty_like(estimator.coefficients)

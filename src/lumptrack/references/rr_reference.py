@@ -32,7 +32,6 @@ from lumptrack.errors import ReferenceTrackingError, SettingsError
 from lumptrack.model.rr_arm import (
     PAPER_RR,
     RRArmParameters,
-    forward_kinematics,
     inverse_kinematics,
     jacobian,
     jacobian_derivative,
@@ -122,7 +121,3 @@ class RRDuffingReference(Reference):
         Jdot = jacobian_derivative(q, v, self.params)
         a = np.linalg.solve(J, (ddY - np.einsum("nij,nj->ni", Jdot, v))[..., None])[..., 0]
         return q, v, a
-
-    def tip_path(self, q: np.ndarray) -> np.ndarray:
-        """Tip positions (x, z) [m] of joint angles ``q`` ``(N, 2)``, shape ``(N, 2)``."""
-        return forward_kinematics(q, self.params)
