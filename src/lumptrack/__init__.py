@@ -26,6 +26,7 @@ from lumptrack.control.controllers import (
     positive_diagonal_A_e,
 )
 from lumptrack.control.estimator import EstimatorGains, HighGainEstimator
+from lumptrack.control.tuner import TunedSettings, tune
 from lumptrack.control.tuning import certify_A_e, design_gains, propose_diagonal_A_e
 from lumptrack.model.robots import ROBOTS, Robot, load_robot, robot_names
 from lumptrack.references.rr_reference import RRDuffingReference
@@ -125,6 +126,7 @@ __all__ = [
     "SinusoidalJointReference",
     "TrackingGains",
     "TrackingMetrics",
+    "TunedSettings",
     "certify_A_e",
     "design_gains",
     "export_c",
@@ -137,4 +139,5 @@ __all__ = [
     "simulate",
     "simulate_batch",
     "tracking_metrics",
+    "tune",
 ]

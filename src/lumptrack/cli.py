@@ -19,6 +19,9 @@ Exit codes:
         permission denied), the meshcat server failed, memory ran out.
     2: Misuse: a bad option or setting, an unknown robot, a corrupt or foreign result
         file, an output refused before any work.
+    3: ``demo`` ran to the end but the arm did not track its reference (the printed
+        verdict names the cause); ``export-c`` refused a controller its certificate finds
+        unstable is a misuse (2).
     128 + N: Ended by signal N, after cleaning up (130 for Ctrl-C/SIGINT, 143 for
         SIGTERM, 129 for SIGHUP).
 """
@@ -46,6 +49,8 @@ EXIT_FAILURE = 1
 """The work failed (a diverged run, an I/O error, a server that failed, no memory)."""
 EXIT_USAGE = 2
 """Misuse: bad options or settings, unknown robot, bad result file, refused output."""
+EXIT_NOT_TRACKED = 3
+"""``demo``: the run finished but the arm did not track (the printed verdict says why)."""
 _USAGE_ERRORS = (SettingsError, RobotModelError, ResultFileError, OutputPathError)
 
 
@@ -72,6 +77,31 @@ class _RunProgress:
             self.bar = None
 
 
+def _explicit_gains_warning(sc, robot) -> None:
+    """Warn when given gains are not certified on the scenario's region (and by how much)."""
+    import warnings
+
+    from lumptrack.control.tuning import certify_A_e
+    from lumptrack.errors import SampledStabilityWarning
+
+    tuning = sc.tuning
+    cert = certify_A_e(
+        robot, A_e=sc.A_e, estimator_gains=sc.estimator_gains,
+        tracking_gains=sc.tracking_gains, Ts=sc.Ts, region=tuning.region,
+    )  # fmt: skip
+    if cert.stable:
+        return
+    theta = np.round(robot.joint_coordinates(cert.worst_q), 3).tolist()
+    warnings.warn(
+        f"the gains given are outside the certified region: the frozen sampled loop on "
+        f"{cert.region} has spectral radius {cert.spectral_radius:.4f} (1 − ρ = "
+        f"{cert.margin:.3g} < 0), mostly in joint '{robot.joint_names[cert.worst_joint]}' at "
+        f"θ = {theta}; the tuner would choose {tuning.describe()}",
+        SampledStabilityWarning,
+        stacklevel=2,
+    )
+
+
 def _demo(args: argparse.Namespace) -> int:
     from lumptrack.model.robots import load_robot
     from lumptrack.sim.metrics import tracking_metrics
@@ -86,30 +116,54 @@ def _demo(args: argparse.Namespace) -> int:
     nv = robot.nv
     sc = arm_tracking_scenario(
         robot, mass_scale=args.mass_scale, friction_scale=args.friction_scale, lam=args.lam,
-        omega_c=args.omega_c, Ts=args.Ts, duration=args.duration,
+        omega_c=args.omega_c, Ts=args.Ts, duration=args.duration, tuned=True,
+        home=args.home,
     )  # fmt: skip
+    given = args.lam is not None or args.omega_c is not None
+    if given:
+        _explicit_gains_warning(sc, robot)
+    controller = sc.robust()
     progress = _RunProgress()
     try:
         result = simulate(
-            sc.plant, sc.robust(), sc.reference, duration=args.duration,
+            sc.plant, controller, sc.reference, duration=args.duration,
             progress=lambda f: progress(f"{robot.name} robust", f),
         )  # fmt: skip
     finally:
         progress.close()  # a diverged run's bar says it stopped before the error is printed
-    m = tracking_metrics(result, robot, transient=min(1.0, args.duration / 2))
+    m = tracking_metrics(
+        result, robot, transient=min(1.0, args.duration / 2), controller=controller,
+        joint_tolerance=args.joint_tolerance * 1e-3, ee_tolerance=args.ee_tolerance * 1e-3,
+    )  # fmt: skip
+    lam = float(sc.estimator_gains.lam[0])
+    omega = float(np.sqrt(sc.tracking_gains.K1[0]))
+    source = "given" if given else "tuned"
     print(
         f"robot {robot.name}: {nv} joints, true masses ×{args.mass_scale:g}, "
-        f"λ = {args.lam:g} rad/s, ω_c = {args.omega_c:g} rad/s, Ts = {args.Ts * 1e3:g} ms"
+        f"λ = {lam:.4g} rad/s, ω_c = {omega:.4g} rad/s ({source}), Ts = {args.Ts * 1e3:g} ms"
     )
+    if not given:
+        cert = sc.tuning.certificate
+        print(
+            f"certificate on {cert.region}: stable, margin 1 − ρ = {cert.margin:.3g}, "
+            f"inertia may be off ×{sc.tuning.inertia_margin:g} (tuned in "
+            f"{sc.tuning.seconds:.2f} s)"
+        )
     print(f"RMS joint error [mrad]: {np.round(m.rms_joint_error * 1e3, 3).tolist()}")
     print(
-        f"RMS end-effector error: {m.rms_ee_error * 1e3:.3f} mm, max {m.max_ee_error * 1e3:.3f} mm"
+        f"RMS joint error after {m.transient:g} s: {np.max(m.rms_joint_error) * 1e3:.3f} mrad "
+        f"(worst joint; tolerance {args.joint_tolerance:g} mrad)"
+    )
+    print(
+        f"RMS end-effector error: {m.rms_ee_error * 1e3:.3f} mm, max {m.max_ee_error * 1e3:.3f} mm "
+        f"(tolerance {args.ee_tolerance:g} mm)"
     )
     print(f"peak torque [N·m]: {np.round(m.peak_torque, 2).tolist()}")
+    print(m.verdict.summary())
     if args.out:
         path = result.save(args.out)
         print(f"wrote {path}: `lumptrack plot {path}` draws it, `lumptrack snapshot` animates it")
-    return 0
+    return EXIT_OK if m.verdict.tracked else EXIT_NOT_TRACKED
 
 
 SNAPSHOT_FILE = "rr_paper.html"
@@ -335,7 +389,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=(
             "exit codes: 0 success; 1 the work failed (a run diverged, a file could not be "
             "written, the meshcat server failed); 2 misuse (bad option or setting, unknown "
-            "robot, bad result file, output refused before any work); 128+N ended by "
+            "robot, bad result file, output refused before any work); 3 demo: the arm did "
+            "not track (the verdict says why); 128+N ended by "
             "signal N (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP) after removing partial outputs"
         ),
     )
@@ -379,15 +434,34 @@ def build_parser() -> argparse.ArgumentParser:
         "track a reference on any arm with the robust controller",
         "Track a reference on any arm (registry name or URDF) with the robust controller: "
         "the standard arm scenario (lumptrack.studies.scenarios), a heavier true plant, "
-        "friction and a disturbance scaled to each joint, sinusoids about the home pose. "
-        "Prints the tracking metrics; --out saves the run as .npz for `lumptrack plot` and "
-        "`lumptrack snapshot`.",
+        "friction and a disturbance scaled to each joint, sinusoids about the home pose "
+        "(or a well-conditioned start pose when home is singular or at a limit). A_e, λ "
+        "and ω_c come from the tuner (lumptrack.tune) unless --lam/--omega-c are given. "
+        "Prints the tracking metrics and the verdict, and exits 3 when the arm did not "
+        "track; --out saves the run as .npz for `lumptrack plot` and `lumptrack snapshot`.",
     )
     demo.add_argument("--robot", default="ur5", help="registry name or URDF path")
     demo.add_argument("--duration", type=float, default=5.0, help="simulated time [s]")
     demo.add_argument("--Ts", type=float, default=1e-3, help="control period [s]")
-    demo.add_argument("--lam", type=float, default=200.0, help="estimator gain λ [rad/s]")
-    demo.add_argument("--omega-c", type=float, default=20.0, help="tracking bandwidth [rad/s]")
+    demo.add_argument(
+        "--lam", type=float, default=None, help="estimator gain λ [rad/s] (default: tuned)"
+    )
+    demo.add_argument(
+        "--omega-c", type=float, default=None, help="tracking bandwidth [rad/s] (default: tuned)"
+    )
+    demo.add_argument(
+        "--home", type=float, nargs="+", metavar="THETA",
+        help="start pose, one value per joint [rad or m] (default: home, or a "
+        "well-conditioned pose near it)",
+    )  # fmt: skip
+    demo.add_argument(
+        "--joint-tolerance", type=float, default=10.0,
+        help="largest RMS joint error after the transient that counts as tracking [mrad]",
+    )  # fmt: skip
+    demo.add_argument(
+        "--ee-tolerance", type=float, default=5.0,
+        help="largest RMS end-effector error that counts as tracking [mm]",
+    )  # fmt: skip
     demo.add_argument("--mass-scale", type=float, default=1.2, help="true/nominal masses")
     demo.add_argument("--friction-scale", type=float, default=1.0, help="factor on friction")
     demo.add_argument("--out", help="save the run to this .npz file (default: not saved)")

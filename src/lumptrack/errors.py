@@ -31,6 +31,20 @@ class SettingsError(LumptrackError, ValueError):
     """A number or array given by the user has the wrong shape, sign or value."""
 
 
+class TuningError(SettingsError):
+    """No controller settings are stable on the task's region (:func:`lumptrack.tune`).
+
+    Attributes:
+        joint: Name of the joint that moves most in the loop's unstable mode, or ``None``.
+        configuration: The configuration where it is unstable, ``(nq,)``, or ``None``.
+    """
+
+    def __init__(self, message: str, *, joint=None, configuration=None):
+        super().__init__(message)
+        self.joint = joint
+        self.configuration = configuration
+
+
 class ReferenceTrackingError(LumptrackError):
     """A reference trajectory cannot be produced (out of reach, singular, wrong size)."""
 
@@ -156,6 +170,10 @@ class InertiaRepairWarning(RobotLoadWarning):
 
 class EndEffectorWarning(RobotLoadWarning):
     """No end effector was given: the warning names the frame lumptrack chose."""
+
+
+class StartPoseWarning(LumptrackWarning):
+    """The description's home pose is singular or at a joint limit; another start pose is used."""
 
 
 class SaturationWarning(LumptrackWarning):

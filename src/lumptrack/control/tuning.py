@@ -136,6 +136,50 @@ def closed_loop_matrix(
     return np.vstack([q_next, v_next, *hist_next, x_next.reshape(3 * n, dim)])
 
 
+def frozen_loops(
+    B: np.ndarray,
+    A_e: np.ndarray,
+    lam: np.ndarray,
+    K1: np.ndarray,
+    K2: np.ndarray,
+    Ts: float,
+    *,
+    kappa: tuple[float, float, float] | np.ndarray = DEFAULT_KAPPA,
+    delay: int = 0,
+    hold: str = "linear",
+    damping: np.ndarray | None = None,
+) -> np.ndarray:
+    """:func:`closed_loop_matrix` for many frozen input matrices ``B`` ``(N, n, n)`` at once.
+
+    Without damping the loop is affine in B (the torque enters the plant step through B
+    only, and the plant step feeds the estimator linearly): ``A(B) = A(0) + C B T`` with T
+    the law's map from the state to τ, so two evaluations give every loop.
+
+    Returns:
+        The transition matrices, ``(N, (5 + d) n, (5 + d) n)``.
+    """
+    B = np.asarray(B, dtype=float)
+    if B.ndim == 2:
+        B = B[None]
+    options = {"kappa": kappa, "delay": delay, "hold": hold}
+    if damping is not None:
+        return np.array(
+            [closed_loop_matrix(b, A_e, lam, K1, K2, Ts, damping=damping, **options) for b in B]
+        )
+    n = B.shape[1]
+    zero = closed_loop_matrix(np.zeros((n, n)), A_e, lam, K1, K2, Ts, **options)
+    unit = closed_loop_matrix(np.eye(n), A_e, lam, K1, K2, Ts, **options)
+    # τ = T x (the law, read off the first plant row block: q⁺ − q⁰⁺ = ½Ts² B τ at B = I)
+    T = (unit[:n] - zero[:n]) / (0.5 * Ts**2)
+    C = np.zeros((zero.shape[0], n))
+    for j in range(n):  # the response of the loop to a unit B e_j eᵀ_j… column by column
+        Bj = np.zeros((n, n))
+        Bj[j, j] = 1.0
+        Cj = closed_loop_matrix(Bj, A_e, lam, K1, K2, Ts, **options) - zero
+        C[:, j] = Cj @ np.linalg.pinv(T[j : j + 1]).ravel()
+    return zero[None] + np.einsum("an,knm,mb->kab", C, B, T, optimize=True)
+
+
 @lru_cache(maxsize=4096)
 def _discretized(lam: float, kappa: tuple, Ts: float, hold: str) -> tuple[np.ndarray, np.ndarray]:
     """:func:`~lumptrack.control.estimator.discretize`, memoized for the many searches here."""
@@ -469,6 +513,148 @@ def sample_configurations(
     return np.array([robot.configuration(row) for row in theta])
 
 
+GLOBAL_REGION = "the whole joint space (global)"
+"""How a certificate over uniformly sampled joint limits names its region."""
+
+
+@dataclass(frozen=True, eq=False)
+class TaskRegion:
+    """The configurations a certificate is taken over, and what they stand for.
+
+    Attributes:
+        configurations: The configurations checked, ``(N, nq)``.
+        description: What they are (``"the reference's 400 samples widened by ±0.05 rad"``,
+            ``"the box …"``, :data:`GLOBAL_REGION`).
+    """
+
+    configurations: np.ndarray
+    description: str
+
+    @property
+    def is_global(self) -> bool:
+        """The region is the whole joint space (sampled uniformly within the limits)."""
+        return self.description == GLOBAL_REGION
+
+
+def global_region(robot: Robot, samples: int = 200, *, seed: int = 0) -> TaskRegion:
+    """The whole joint space: :func:`sample_configurations` within the joint limits."""
+    return TaskRegion(sample_configurations(robot, samples, seed=seed), GLOBAL_REGION)
+
+
+def _clip_to_limits(robot: Robot, theta: np.ndarray) -> np.ndarray:
+    lower = np.where(np.isfinite(robot.lower_limits), robot.lower_limits, -np.inf)
+    upper = np.where(np.isfinite(robot.upper_limits), robot.upper_limits, np.inf)
+    return np.clip(theta, lower, upper)
+
+
+def _joint_coordinates(robot: Robot, configurations: np.ndarray) -> np.ndarray:
+    """Joint coordinates θ of configurations ``(N, nq)`` (from the neutral pose)."""
+    neutral = pin.neutral(robot.model)
+    return np.array([pin.difference(robot.model, neutral, q) for q in configurations])
+
+
+def _as_configurations(robot: Robot, points, what: str) -> np.ndarray:
+    """Configurations ``(N, nq)`` from configurations or joint coordinates ``(N, nv)``."""
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    if points.ndim != 2 or points.shape[1] not in (robot.nq, robot.nv) or not len(points):
+        raise SettingsError(
+            f"{what} must be configurations (N, {robot.nq}) or joint coordinates "
+            f"(N, {robot.nv}), got shape {points.shape}"
+        )
+    if not np.all(np.isfinite(points)):
+        raise SettingsError(f"{what} must be finite")
+    if points.shape[1] == robot.nq:
+        return points
+    return np.array([robot.configuration(row) for row in points])
+
+
+def reference_region(
+    robot: Robot,
+    reference,
+    *,
+    allowance: float | np.ndarray = 0.05,
+    samples: int = 80,
+    duration: float = 10.0,
+    seed: int = 0,
+) -> TaskRegion:
+    """The configurations a task visits: the reference's samples widened by an error allowance.
+
+    Args:
+        robot: The robot.
+        reference: A :class:`~lumptrack.references.trajectories.Reference` (sampled over
+            ``duration``), or its configurations ``(N, nq)`` or joint coordinates ``(N, nv)``.
+        allowance: Tracking-error allowance per joint [rad or m]: each sample is also
+            checked displaced by up to ± this (uniformly, within the joint limits).
+        samples: Reference samples kept (evenly spread); as many displaced copies again.
+        duration: Horizon over which a ``Reference`` is sampled [s].
+        seed: Seed of the displacements.
+
+    Returns:
+        The :class:`TaskRegion` (the undisplaced samples first).
+    """
+    if int(samples) != samples or samples < 1:
+        raise SettingsError(f"samples must be a whole number ≥ 1, got {samples}")
+    if hasattr(reference, "joint_coordinates"):
+        horizon = float(getattr(reference, "duration", duration) or duration)
+        t = np.linspace(0.0, min(horizon, duration), int(samples))
+        theta = np.asarray(reference.joint_coordinates(t)[0], dtype=float)
+        source = f"the reference's {len(t)} samples over {t[-1]:g} s"
+    else:
+        q = _as_configurations(robot, reference, "the reference")
+        picks = np.unique(np.linspace(0, len(q) - 1, min(int(samples), len(q))).astype(int))
+        theta = _joint_coordinates(robot, q[picks])
+        source = f"{len(picks)} of the reference's {len(q)} samples"
+    width = np.broadcast_to(np.asarray(allowance, dtype=float), (robot.nv,))
+    if not (np.all(np.isfinite(width)) and np.all(width >= 0)):
+        raise SettingsError(f"allowance must be finite and ≥ 0 [rad or m], got {allowance}")
+    rng = np.random.default_rng(seed)
+    displaced = _clip_to_limits(robot, theta + rng.uniform(-1, 1, theta.shape) * width)
+    points = np.vstack([theta, displaced]) if np.any(width > 0) else theta
+    configurations = np.array([robot.configuration(row) for row in points])
+    widened = f" widened by ±{float(np.max(width)):.3g} rad" if np.any(width > 0) else ""
+    return TaskRegion(configurations, source + widened)
+
+
+def box_region(robot: Robot, lower, upper, *, samples: int = 200, seed: int = 0) -> TaskRegion:
+    """A box of joint ranges [rad or m], ``(nv,)`` each: its corners' centre and uniform samples."""
+    lower = np.broadcast_to(np.asarray(lower, dtype=float), (robot.nv,))
+    upper = np.broadcast_to(np.asarray(upper, dtype=float), (robot.nv,))
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower <= upper)):
+        raise SettingsError(f"a joint box needs finite lower ≤ upper, got {lower} and {upper}")
+    if int(samples) != samples or samples < 1:
+        raise SettingsError(f"samples must be a whole number ≥ 1, got {samples}")
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(lower, upper, size=(int(samples), robot.nv))
+    theta[0] = 0.5 * (lower + upper)
+    configurations = np.array([robot.configuration(row) for row in theta])
+    return TaskRegion(
+        configurations,
+        f"the joint box {np.round(lower, 3).tolist()} … {np.round(upper, 3).tolist()}",
+    )
+
+
+def as_region(robot: Robot, region, *, samples: int = 200, seed: int = 0) -> TaskRegion:
+    """A :class:`TaskRegion` from what a user gives.
+
+    Args:
+        robot: The robot.
+        region: A ``TaskRegion``; ``"global"``; a joint box ``(lower, upper)`` [rad or m];
+            or configurations ``(N, nq)`` / joint coordinates ``(N, nv)``.
+        samples: Samples drawn for ``"global"`` and a box.
+        seed: Their seed.
+    """
+    if isinstance(region, TaskRegion):
+        return region
+    if isinstance(region, str):
+        if region != "global":
+            raise SettingsError(f"region must be 'global', a box or configurations, got {region!r}")
+        return global_region(robot, samples, seed=seed)
+    if isinstance(region, tuple) and len(region) == 2:
+        return box_region(robot, region[0], region[1], samples=samples, seed=seed)
+    q = _as_configurations(robot, region, "region")
+    return TaskRegion(q, f"{len(q)} given configurations")
+
+
 @dataclass(frozen=True)
 class AECertificate:
     """What the sampled configurations say about one A_e.
@@ -489,6 +675,10 @@ class AECertificate:
         g_max_q: Its configuration, ``(nq,)``.
         spectral_radius: Largest spectral radius of the frozen sampled loop found.
         worst_q: Its configuration, ``(nq,)``.
+        region: What the configurations stand for (:data:`GLOBAL_REGION` for the whole
+            joint space).
+        worst_joint: The joint that moves most in the loop's slowest (or unstable) mode at
+            ``worst_q`` (velocity index).
     """
 
     A_e: np.ndarray
@@ -505,6 +695,29 @@ class AECertificate:
     g_max_q: np.ndarray
     spectral_radius: float
     worst_q: np.ndarray
+    region: str = GLOBAL_REGION
+    worst_joint: int = 0
+
+    @property
+    def is_global(self) -> bool:
+        """The certificate is over the whole joint space, not a task's region."""
+        return self.region == GLOBAL_REGION
+
+    @property
+    def g_margin(self) -> float:
+        """Factor by which every M⁻¹(q) may be off and G still lie in the window [-].
+
+        ``min(g_min / g_lo, g_hi / g_max)``: above 1 the eigenvalues of G are inside
+        the per-joint window, 2 means the inertia may be twice or half the model's.
+        """
+        lo, hi = self.g_window
+        if not (self.g_min > 0 and np.isfinite(lo) and np.isfinite(hi)):
+            return 0.0
+        return float(min(self.g_min / lo, hi / self.g_max))
+
+    def decay_rate(self) -> float:
+        """Slowest decay rate of the frozen loop, −ln ρ / Ts [1/s] (< 0: it grows)."""
+        return float(-np.log(max(self.spectral_radius, 1e-300)) / self.Ts)
 
     @property
     def stable(self) -> bool:
@@ -534,15 +747,18 @@ class AECertificate:
         )
         return "\n".join(
             [
-                f"A_e certificate: {verdict} over {self.samples} configurations "
-                f"(Ts = {self.Ts:g} s, delay {self.delay})",
+                f"A_e certificate: {verdict} over {self.samples} configurations of "
+                f"{self.region} (Ts = {self.Ts:g} s, delay {self.delay})",
                 f"  A_e = {np.round(self.A_e, 4).tolist()}",
                 f"  signs of A_e vs M⁻¹(q): {sign}",
                 f"  eigenvalues of G = M⁻¹A_e⁻¹: {self.g_min:.4g} … {self.g_max:.4g}; "
                 f"per-joint stable window {lo:.3g} … {hi:.3g} "
                 f"({'inside' if self.in_window else 'OUTSIDE'})",
                 f"  worst spectral radius of the frozen sampled loop {self.spectral_radius:.5f} "
-                f"at q = {np.round(self.worst_q, 3).tolist()}",
+                f"(margin 1 − ρ = {self.margin:.3g}, decay rate {self.decay_rate():.3g} 1/s) "
+                f"at q = {np.round(self.worst_q, 3).tolist()}, mostly joint {self.worst_joint}",
+                f"  inertia margin: G stays in the window if M⁻¹ is off by up to "
+                f"×{self.g_margin:.3g}",
             ]
         )
 
@@ -568,8 +784,16 @@ def certify_A_e(
     samples: int = 200,
     seed: int = 0,
     configurations: np.ndarray | None = None,
+    region=None,
+    inertia_scale: float = 1.0,
 ) -> AECertificate:
-    """Check an A_e for a whole arm over configurations within the joint limits.
+    """Check an A_e for a whole arm over a task's region, or over the whole joint space.
+
+    Without ``region`` or ``configurations`` the configurations are drawn uniformly within
+    the joint limits and the certificate says it is global (:attr:`AECertificate.is_global`):
+    it then answers for poses the task may never visit, and is rarely stable for a whole
+    arm. A task's region (:func:`reference_region`, :func:`box_region`, configurations)
+    answers for the task.
 
     Args:
         robot: The robot (joint limits, configuration space).
@@ -587,9 +811,15 @@ def certify_A_e(
         samples: Random configurations to check (the home pose is the first).
         seed: Seed of the configuration sampler.
         configurations: Explicit configurations ``(N, nq)`` instead of random ones.
+        region: The task's region: a :class:`TaskRegion`, ``"global"``, a joint box
+            ``(lower, upper)`` or configurations (see :func:`as_region`); exclusive with
+            ``configurations``.
+        inertia_scale: Factor on the model's inertia M(q) [-] (e.g. 1.2: the true arm is
+            20 % heavier), to check the loop with a mistaken model.
 
     Returns:
-        The :class:`AECertificate`, with the worst configuration of each test.
+        The :class:`AECertificate`, with the worst configuration of each test, its margin
+        and its region.
     """
     settings = positional_settings(
         "certify_A_e",
@@ -616,8 +846,17 @@ def certify_A_e(
     model = robot.model if model is None else model
     if model.nv != nv or model.nq != robot.nq:
         raise SettingsError(f"model has nv = {model.nv}; robot '{robot.name}' has nv = {nv}")
-    if configurations is None:
-        configurations = sample_configurations(robot, samples, seed=seed)
+    if configurations is not None and region is not None:
+        raise SettingsError("give either configurations or region, not both")
+    if configurations is not None:
+        described = f"{len(np.atleast_2d(configurations))} given configurations"
+    else:
+        task = as_region(robot, "global" if region is None else region, samples=samples,
+                         seed=seed)  # fmt: skip
+        configurations, described = task.configurations, task.description
+    scale = float(inertia_scale)
+    if not (np.isfinite(scale) and scale > 0):
+        raise SettingsError(f"inertia_scale must be finite and > 0, got {inertia_scale}")
     configurations = np.atleast_2d(np.asarray(configurations, dtype=float))
     if configurations.shape[1] != robot.nq:
         raise SettingsError(
@@ -638,32 +877,38 @@ def certify_A_e(
     sign_of = np.sign(A_e)
     checked = sign_of != 0
     data = model.createData()
-    violations, sign_q = 0, None
-    g_min, g_max, rho_max = np.inf, -np.inf, -np.inf
-    g_min_q = g_max_q = worst_q = configurations[0]
-    for q in configurations:
-        Minv = _inverse_inertia(model, data, q)
-        if np.any(np.sign(Minv)[checked] != sign_of[checked]):
-            violations += 1
-            sign_q = q if sign_q is None else sign_q
-        eig = np.linalg.eigvals(Minv @ A_e_inv)
-        if np.min(eig.real) < g_min:
-            g_min, g_min_q = float(np.min(eig.real)), q
-        if np.max(np.abs(eig)) > g_max:
-            g_max, g_max_q = float(np.max(np.abs(eig))), q
-        rho = spectral_radius(
-            closed_loop_matrix(
-                Minv, A_e, lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold, damping=damping
-            )
-        )
-        if rho > rho_max:
-            rho_max, worst_q = rho, q
+    minv = np.array([_inverse_inertia(model, data, q) for q in configurations]) / scale
+    signs = np.sign(minv)[:, checked] != sign_of[checked]
+    bad_sign = np.flatnonzero(np.any(signs, axis=1))
+    violations = int(bad_sign.size)
+    sign_q = configurations[bad_sign[0]] if violations else None
+    eig = np.linalg.eigvals(minv @ A_e_inv)
+    low, high = eig.real.min(axis=1), np.abs(eig).max(axis=1)
+    i_min, i_max = int(np.argmin(low)), int(np.argmax(high))
+    g_min, g_min_q = float(low[i_min]), configurations[i_min]
+    g_max, g_max_q = float(high[i_max]), configurations[i_max]
+    loops = frozen_loops(
+        minv, A_e, lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold, damping=damping
+    )
+    radii = np.max(np.abs(np.linalg.eigvals(loops)), axis=1)
+    worst = int(np.argmax(radii))
+    rho_max, worst_q, worst_loop = float(radii[worst]), configurations[worst], loops[worst]
     return AECertificate(
         A_e=A_e, Ts=Ts, delay=delay, samples=len(configurations),
         sign_consistent=violations == 0, sign_violations=violations, worst_sign_q=sign_q,
         g_window=window, g_min=g_min, g_min_q=g_min_q, g_max=g_max, g_max_q=g_max_q,
-        spectral_radius=rho_max, worst_q=worst_q,
+        spectral_radius=rho_max, worst_q=worst_q, region=described,
+        worst_joint=_mode_joint(worst_loop, nv),
     )  # fmt: skip
+
+
+def _mode_joint(loop: np.ndarray | None, nv: int) -> int:
+    """The joint whose position moves most in the loop's largest-modulus mode."""
+    if loop is None:
+        return 0
+    values, vectors = np.linalg.eig(loop)
+    mode = vectors[:, int(np.argmax(np.abs(values)))]
+    return int(np.argmax(np.abs(mode[:nv])))
 
 
 def propose_diagonal_A_e(

@@ -36,6 +36,7 @@ is reported as not run.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -344,3 +345,209 @@ def seconds(t: float) -> str:
 
 def _fmt(values: np.ndarray) -> str:
     return "[" + ", ".join(f"{v:.3g}" for v in values) + "]"
+
+
+# -- evidence in time order, for runs that finish --------------------------------------------
+
+RELATIVE_TOLERANCE = 0.1
+"""RMS joint error over the reference's own amplitude above which an arm did not track [-]."""
+
+AMPLITUDE_FLOOR = 1e-2
+"""Smallest reference amplitude the relative error is taken against [rad or m]."""
+
+ENVELOPE_WINDOW = 0.2
+"""Length of the windows over which the error envelope is taken [s]."""
+
+GROWTH_FACTOR = 3.0
+"""Rise of the error envelope over its earlier minimum that counts as a growing error [-]."""
+
+
+def saturation_onset(t: np.ndarray, tau: np.ndarray, command: np.ndarray) -> float | None:
+    """First time [s] at which the applied torque differs from the command (clipped).
+
+    Args:
+        t: Sample times [s], ``(N,)``.
+        tau: Applied torque [N·m], ``(N, nv)``.
+        command: Commanded torque [N·m], ``(N, nv)``.
+
+    Returns:
+        The time of the first clipped sample, or ``None`` when none was clipped.
+    """
+    clipped = np.abs(command - tau) > 1e-9 * np.maximum(1.0, np.abs(command))
+    rows = np.flatnonzero(np.any(clipped, axis=1))
+    return float(t[rows[0]]) if rows.size else None
+
+
+@dataclass(frozen=True)
+class ErrorEnvelope:
+    """The tracking error's envelope in windows, relative to the reference's own amplitude.
+
+    Attributes:
+        times: Start of each window [s], ``(W,)``.
+        envelope: Largest |q ⊖ q_r| / amplitude over the joints in each window [-], ``(W,)``.
+        exceeded_at: Start of the first window whose envelope exceeds the tolerance [s],
+            or ``None``.
+        growth: Envelope at its largest over its smallest before it [-] (1 for none).
+        growth_onset: Start of the first window whose envelope is ``GROWTH_FACTOR``
+            times an earlier one and above the tolerance [s], or ``None``.
+    """
+
+    times: np.ndarray
+    envelope: np.ndarray
+    exceeded_at: float | None
+    growth: float
+    growth_onset: float | None
+
+    @property
+    def growing(self) -> bool:
+        """The error rose by at least ``GROWTH_FACTOR`` to above the tolerance."""
+        return self.growth_onset is not None
+
+
+def error_envelope(
+    t: np.ndarray, errors: np.ndarray, amplitude: np.ndarray, *, tolerance: float
+) -> ErrorEnvelope:
+    """The envelope of the relative tracking error, and when it grew or became too large.
+
+    Args:
+        t: Sample times [s], ``(N,)``.
+        errors: Joint errors q ⊖ q_r [rad or m], ``(N, nv)``.
+        amplitude: The reference's own amplitude per joint [rad or m], ``(nv,)``, > 0.
+        tolerance: Relative error that counts as not tracking [-].
+
+    Returns:
+        The :class:`ErrorEnvelope`.
+    """
+    t = np.asarray(t, dtype=float)
+    rel = np.max(np.abs(np.asarray(errors, dtype=float)) / amplitude, axis=1)
+    rel = np.where(np.isfinite(rel), rel, np.inf)
+    dt = float(t[1] - t[0]) if t.size > 1 else 1.0
+    width = max(1, int(round(ENVELOPE_WINDOW / dt)))
+    starts = np.arange(0, t.size, width)
+    env = np.array([np.max(rel[s : s + width]) for s in starts])
+    times = t[starts]
+    over = np.flatnonzero(env > tolerance)
+    exceeded = float(times[over[0]]) if over.size else None
+    running_min = np.minimum.accumulate(np.maximum(env, 1e-12))
+    ratio = np.ones_like(env)
+    ratio[1:] = env[1:] / running_min[:-1]
+    grown = np.flatnonzero((ratio >= GROWTH_FACTOR) & (env > tolerance))
+    onset = float(times[grown[0]]) if grown.size else None
+    growth = float(np.max(ratio)) if ratio.size else 1.0
+    return ErrorEnvelope(times, env, exceeded, growth, onset)
+
+
+def lambda_beyond_limit(
+    lam: np.ndarray, Ts: float, K1: np.ndarray, K2: np.ndarray, kappa, hold: str = "linear"
+) -> tuple[int, float] | None:
+    """The first joint whose λ is at or beyond the largest stable λ of its sampled loop.
+
+    Returns:
+        ``(joint index, largest stable λ [rad/s])``, the limit 0 when the tracking gains
+        have no stable λ at all; ``None`` when every λ is below its limit.
+    """
+    lam = np.asarray(lam, dtype=float)
+    for k in range(lam.size):
+        try:
+            limit = lambda_limit(Ts, K1=float(K1[k]), K2=float(K2[k]), kappa=kappa, hold=hold)
+        except SettingsError:
+            return k, 0.0
+        if lam[k] >= limit:
+            return k, float(limit)
+    return None
+
+
+def saturation_evidence(
+    t: np.ndarray,
+    errors: np.ndarray | None,
+    amplitude: np.ndarray | None,
+    tau: np.ndarray,
+    command: np.ndarray,
+    *,
+    tolerance: float,
+    lam_limit: tuple[str, float, float] | None = None,
+) -> str:
+    """Who is at fault in a saturated run, by evidence in time order (one sentence).
+
+    Args:
+        t: Sample times [s].
+        errors: Joint errors [rad or m], ``(N, nv)``, or ``None`` if unknown.
+        amplitude: The reference's amplitude per joint [rad or m], or ``None``.
+        tau: Applied torque [N·m].
+        command: Commanded torque [N·m].
+        tolerance: Relative error that counts as not tracking [-].
+        lam_limit: ``(joint name, λ, largest stable λ)`` when λ is beyond its limit.
+
+    Returns:
+        The sentence: λ beyond its limit; an error that grew before the first clipping
+        (the gains); or the clipping came first (the limits); or, without the errors, a
+        pointer to the run's verdict.
+    """
+    onset = saturation_onset(t, tau, command)
+    if lam_limit is not None:
+        name, lam, limit = lam_limit
+        return (
+            f"λ = {lam:.4g} rad/s on joint '{name}' is beyond the largest stable λ of its "
+            f"sampled loop ({limit:.4g} rad/s): the controller is unstable and the clipping "
+            "follows from it, not the limits; lower λ (lumptrack.tune chooses one)"
+        )
+    if errors is None or amplitude is None or onset is None:
+        return (
+            "the run's verdict (tracking_metrics(...).verdict) says whether the limits are at "
+            "fault; if they are: lower the reference's speed, or raise torque_limits"
+        )
+    env = error_envelope(t, errors, amplitude, tolerance=tolerance)
+    if env.growth_onset is not None and env.growth_onset < onset:
+        return (
+            f"the tracking error was already growing from t = {seconds(env.growth_onset)} s "
+            f"(×{env.growth:.3g}), before the first clipping at t = {seconds(onset)} s: the "
+            "gains are unstable for this arm, not the limits; lumptrack.tune chooses gains "
+            "that are certified for it"
+        )
+    return (
+        f"the clipping began at t = {seconds(onset)} s and the tracking error did not grow "
+        "before it: the limits are the likely cause of any tracking error: lower the "
+        "reference's speed, or raise torque_limits"
+    )
+
+
+def run_saturation_evidence(
+    robot, t: np.ndarray, q: np.ndarray, q_ref: np.ndarray, tau, command, controller=None
+) -> str:
+    """:func:`saturation_evidence` for a finished run (its configurations and controller).
+
+    Args:
+        robot: The nominal robot.
+        t: Sample times [s], ``(N,)``.
+        q: Configurations ``(N, nq)``.
+        q_ref: Reference configurations ``(N, nq)``.
+        tau: Applied torque [N·m], ``(N, nv)``.
+        command: Commanded torque [N·m], ``(N, nv)``.
+        controller: The run's controller (its λ and gains are tested), if known.
+    """
+    from lumptrack.model._configuration import ConfigurationSpace
+
+    space = ConfigurationSpace(robot.model)
+    if space.is_vector_space:
+        errors, offsets = q - q_ref, q_ref - q_ref[0]
+    else:
+        errors = np.array([space.difference(r, x) for x, r in zip(q, q_ref, strict=True)])
+        offsets = np.array([space.difference(q_ref[0], r) for r in q_ref])
+    amplitude = np.maximum(0.5 * np.ptp(offsets, axis=0), AMPLITUDE_FLOOR)
+    beyond = None
+    estimator = getattr(controller, "estimator", None)
+    if estimator is not None and getattr(controller, "K1", None) is not None:
+        try:
+            found = lambda_beyond_limit(
+                estimator.lam, float(controller.Ts), controller.K1, controller.K2,
+                tuple(estimator.gains.kappa), estimator.hold,
+            )  # fmt: skip
+        except _CHECK_ERRORS:
+            found = None
+        if found is not None:
+            k, limit = found
+            beyond = (robot.joint_names[k], float(estimator.lam[k]), limit)
+    with np.errstate(all="ignore"):
+        return saturation_evidence(
+            t, errors, amplitude, tau, command, tolerance=RELATIVE_TOLERANCE, lam_limit=beyond
+        )

@@ -1,12 +1,14 @@
 """Tracking, estimation and effort metrics of a :class:`~lumptrack.sim.simulate.SimulationResult`.
 
 All metrics except the peaks skip an initial transient window; the estimation metrics
-are ``None`` for controllers that keep no estimate.
+are ``None`` for controllers that keep no estimate. Every metrics record carries a
+:class:`TrackingVerdict`: whether the arm tracked and, if not, why, from the run's own
+evidence taken in time order (:func:`tracking_verdict`).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -14,7 +16,54 @@ import pinocchio as pin
 from lumptrack.errors import SettingsError
 from lumptrack.model._configuration import ConfigurationSpace
 from lumptrack.model.robots import Robot
+from lumptrack.sim.diagnosis import (
+    AMPLITUDE_FLOOR,
+    RELATIVE_TOLERANCE,
+    error_envelope,
+    lambda_beyond_limit,
+    saturation_onset,
+    seconds,
+)
 from lumptrack.sim.simulate import SimulationResult
+
+VERDICT_CAUSES = ("tracked", "lambda", "gains", "saturation", "error")
+"""What a verdict can name: tracked; λ beyond the largest stable λ of the sampled loop;
+gains unstable for the arm (an error growing before any clipping, or a frozen loop that
+the region's certificate finds unstable); the torque limits (the clipping came first);
+a steady error above the tolerance (too low a bandwidth for the disturbance)."""
+
+
+@dataclass(frozen=True)
+class TrackingVerdict:
+    """Whether the arm tracked its reference, and the reason, from the run's evidence.
+
+    Attributes:
+        tracked: The error stayed within the tolerances and did not grow.
+        cause: One of :data:`VERDICT_CAUSES`.
+        reason: One or two sentences with the numbers behind the verdict.
+        relative_error: Worst joint's RMS error after the transient over its reference
+            amplitude [-].
+        growth: Rise of the error envelope over its earlier minimum [-].
+        growth_onset: When the error started to grow above the tolerance [s], or ``None``.
+        saturation_onset: First clipped torque sample [s], or ``None``.
+        suggestion: What to change (the tuner's settings when the gains are at fault), or
+            ``None``.
+    """
+
+    tracked: bool
+    cause: str
+    reason: str
+    relative_error: float
+    growth: float
+    growth_onset: float | None
+    saturation_onset: float | None
+    suggestion: str | None = None
+
+    def summary(self) -> str:
+        """One line: ``tracked`` or ``NOT TRACKED (cause)``, then the reason."""
+        head = "tracked" if self.tracked else f"NOT TRACKED ({self.cause})"
+        tail = f" Suggestion: {self.suggestion}" if self.suggestion else ""
+        return f"verdict: {head}: {self.reason}{tail}"
 
 
 @dataclass(frozen=True)
@@ -31,6 +80,7 @@ class TrackingMetrics:
         rms_torque: RMS applied torque per joint [N·m], ``(nv,)``.
         peak_torque: Max |τ| per joint over the whole run [N·m], ``(nv,)``.
         transient: Window skipped [s].
+        verdict: Whether the arm tracked, and why (:func:`tracking_verdict`).
     """
 
     rms_joint_error: np.ndarray
@@ -42,6 +92,7 @@ class TrackingMetrics:
     rms_torque: np.ndarray
     peak_torque: np.ndarray
     transient: float
+    verdict: TrackingVerdict | None = None
 
     def as_dict(self) -> dict:
         """JSON-friendly dictionary (arrays as lists)."""
@@ -74,10 +125,32 @@ def _rms(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(np.square(x), axis=0))
 
 
+def reference_amplitude(result: SimulationResult, robot: Robot) -> np.ndarray:
+    """Half the peak-to-peak excursion of the reference per joint [rad or m], ``(nv,)``.
+
+    Measured from the reference's first sample on the manifold, floored at
+    :data:`AMPLITUDE_FLOOR` (a reference that holds still is judged against the floor).
+    """
+    space = ConfigurationSpace(robot.model)
+    start = result.q_ref[0]
+    if space.is_vector_space:
+        offsets = result.q_ref - start
+    else:
+        offsets = np.array([space.difference(start, r) for r in result.q_ref])
+    return np.maximum(0.5 * np.ptp(offsets, axis=0), AMPLITUDE_FLOOR)
+
+
 def tracking_metrics(
-    result: SimulationResult, robot: Robot, *, transient: float = 2.0, frame: str | None = None
+    result: SimulationResult,
+    robot: Robot,
+    *,
+    transient: float = 2.0,
+    frame: str | None = None,
+    controller=None,
+    joint_tolerance: float | None = None,
+    ee_tolerance: float | None = None,
 ) -> TrackingMetrics:
-    """Metrics of a run.
+    """Metrics of a run, with its verdict.
 
     Args:
         result: The run.
@@ -85,6 +158,12 @@ def tracking_metrics(
         transient: Initial window skipped by the RMS and max errors [s], ≥ 0 and shorter
             than the run.
         frame: Frame for the Cartesian error; default the robot's end effector.
+        controller: The run's controller, if known: its settings let the verdict test λ
+            against its limit and the frozen loop on the visited configurations.
+        joint_tolerance: Largest RMS joint error after the transient that counts as
+            tracking [rad or m]; default none (only the relative tolerance).
+        ee_tolerance: Largest RMS end-effector error that counts as tracking [m];
+            default none.
     """
     if not (np.isfinite(transient) and 0 <= transient < result.t[-1] + result.Ts):
         raise SettingsError(
@@ -92,14 +171,15 @@ def tracking_metrics(
             f"got {transient}"
         )
     keep = result.t >= transient - 1e-12
-    err = joint_errors(result, robot)[keep]
+    all_errors = joint_errors(result, robot)
+    err = all_errors[keep]
     ee = frame_positions(robot, result.q[keep], frame) - frame_positions(
         robot, result.q_ref[keep], frame
     )
     ee_norm = np.linalg.norm(ee, axis=1)
     has_v = np.all(np.isfinite(result.v_hat[keep]))
     has_eta = np.all(np.isfinite(result.eta_hat[keep])) and np.all(np.isfinite(result.eta[keep]))
-    return TrackingMetrics(
+    metrics = TrackingMetrics(
         rms_joint_error=_rms(err),
         max_joint_error=np.max(np.abs(err), axis=0),
         rms_ee_error=float(np.sqrt(np.mean(ee_norm**2))),
@@ -110,3 +190,176 @@ def tracking_metrics(
         peak_torque=np.max(np.abs(result.tau), axis=0),
         transient=float(transient),
     )
+    verdict = tracking_verdict(
+        result, robot, metrics, errors=all_errors, controller=controller,
+        joint_tolerance=joint_tolerance, ee_tolerance=ee_tolerance,
+    )  # fmt: skip
+    return replace(metrics, verdict=verdict)
+
+
+def _controller_settings(controller):
+    """``(λ, K1, K2, κ, hold, A_e, Ts)`` of a robust controller, or ``None``."""
+    estimator = getattr(controller, "estimator", None)
+    if estimator is None or getattr(controller, "A_e", None) is None:
+        return None
+    try:
+        return (
+            np.asarray(estimator.lam, dtype=float), np.asarray(controller.K1, dtype=float),
+            np.asarray(controller.K2, dtype=float), tuple(estimator.gains.kappa),
+            estimator.hold, np.asarray(controller.A_e, dtype=float), float(controller.Ts),
+        )  # fmt: skip
+    except AttributeError:
+        return None
+
+
+def tracking_verdict(
+    result: SimulationResult,
+    robot: Robot,
+    metrics: TrackingMetrics,
+    *,
+    errors: np.ndarray | None = None,
+    controller=None,
+    joint_tolerance: float | None = None,
+    ee_tolerance: float | None = None,
+) -> TrackingVerdict:
+    """Whether the arm tracked, by evidence in time order.
+
+    The run tracked when, after the transient, every joint's RMS error is within
+    :data:`RELATIVE_TOLERANCE` of the reference's own amplitude (and within the absolute
+    tolerances, if given) and the error envelope did not grow. When it did not track, the
+    cause is named by the first of these that holds:
+
+    1. ``lambda``: λ is beyond the largest stable λ of the sampled loop with the
+       controller's gains (needs ``controller``);
+    2. ``gains``: the error grew (by :data:`~lumptrack.sim.diagnosis.GROWTH_FACTOR` to
+       above the tolerance) before any torque was clipped, or no torque was clipped and
+       the frozen loop is unstable on a configuration the run visited;
+    3. ``saturation``: the clipping began before the error grew: the limits;
+    4. ``error``: a steady error above the tolerance, with no growth and no clipping.
+
+    Args:
+        result: The run.
+        robot: The nominal robot.
+        metrics: The run's metrics (the RMS errors after the transient).
+        errors: The joint errors of the whole run, ``(N, nv)`` (computed if not given).
+        controller: The run's controller, if known.
+        joint_tolerance: Absolute RMS joint tolerance [rad or m], or ``None``.
+        ee_tolerance: Absolute RMS end-effector tolerance [m], or ``None``.
+    """
+    errors = joint_errors(result, robot) if errors is None else errors
+    amplitude = reference_amplitude(result, robot)
+    relative = metrics.rms_joint_error / amplitude
+    worst = int(np.argmax(relative))
+    names = robot.joint_names
+    env = error_envelope(result.t, errors, amplitude, tolerance=RELATIVE_TOLERANCE)
+    sat = saturation_onset(result.t, result.tau, result.tau_command)
+    figures = (
+        f"RMS joint error {1e3 * metrics.rms_joint_error[worst]:.3g} mrad on '{names[worst]}' "
+        f"({relative[worst]:.1%} of its reference amplitude {amplitude[worst]:.3g}), "
+        f"end effector {1e3 * metrics.rms_ee_error:.3g} mm after {metrics.transient:g} s"
+    )
+    failures = []
+    if relative[worst] > RELATIVE_TOLERANCE:
+        failures.append(f"above {RELATIVE_TOLERANCE:.0%} of the reference amplitude")
+    if joint_tolerance is not None and np.max(metrics.rms_joint_error) > joint_tolerance:
+        failures.append(f"joint error above {1e3 * joint_tolerance:g} mrad")
+    if ee_tolerance is not None and metrics.rms_ee_error > ee_tolerance:
+        failures.append(f"end-effector error above {1e3 * ee_tolerance:g} mm")
+    growing_late = env.growth_onset is not None and env.growth_onset >= metrics.transient
+    if growing_late:
+        failures.append(f"the error grows from t = {seconds(env.growth_onset)} s")
+
+    def verdict(tracked, cause, reason, suggestion=None):
+        return TrackingVerdict(
+            tracked=tracked, cause=cause, reason=reason, relative_error=float(relative[worst]),
+            growth=env.growth, growth_onset=env.growth_onset, saturation_onset=sat,
+            suggestion=suggestion,
+        )  # fmt: skip
+
+    if not failures:
+        return verdict(True, "tracked", figures)
+    figures = f"{figures}: {'; '.join(failures)}"
+    settings = _controller_settings(controller)
+    if settings is not None:
+        lam, K1, K2, kappa, hold, A_e, Ts = settings
+        beyond = lambda_beyond_limit(lam, Ts, K1, K2, kappa, hold)
+        if beyond is not None:
+            k, limit = beyond
+            what = (
+                f"λ = {lam[k]:.4g} rad/s on joint '{names[k]}' is beyond the largest stable λ "
+                f"of its sampled loop, {limit:.4g} rad/s (Ts = {Ts:g} s)"
+                if limit > 0
+                else f"the tracking gains on joint '{names[k]}' have no stable λ at Ts = {Ts:g} s"
+            )
+            return verdict(False, "lambda", f"{what}. {figures}", _suggest(robot, result, Ts))
+    if env.growth_onset is not None and (sat is None or env.growth_onset < sat):
+        before = (
+            f"before the first clipped torque at t = {seconds(sat)} s"
+            if sat is not None
+            else "with no torque clipped"
+        )
+        reason = (
+            f"the error grew ×{env.growth:.3g} from t = {seconds(env.growth_onset)} s, "
+            f"{before}: the gains are unstable for this arm, not the limits. {figures}"
+        )
+        return verdict(False, "gains", reason, _suggest(robot, result, _period(result)))
+    if sat is not None:
+        share = max(result.info.get("saturated_fraction", [0.0]) or [0.0])
+        reason = (
+            f"the torque was clipped from t = {seconds(sat)} s (up to {share:.0%} of the "
+            f"samples on a joint), before the error grew: the limits. {figures}"
+        )
+        return verdict(
+            False, "saturation", reason,
+            "lower the reference's speed or amplitude, or raise the torque limits",
+        )  # fmt: skip
+    if settings is not None:
+        unstable = _unstable_on_visited(robot, result, settings)
+        if unstable is not None:
+            return verdict(False, "gains", f"{unstable}. {figures}", _suggest(robot, result, Ts))
+    reason = (
+        f"a steady error, neither growing nor from clipping: the tracking bandwidth is too "
+        f"low for the disturbance or the model error. {figures}"
+    )
+    return verdict(False, "error", reason, _suggest(robot, result, _period(result)))
+
+
+def _period(result: SimulationResult) -> float:
+    """The run's control period [s]."""
+    return float(result.Ts)
+
+
+def _unstable_on_visited(robot: Robot, result: SimulationResult, settings) -> str | None:
+    """A sentence when the frozen loop is unstable on a configuration the run visited."""
+    from lumptrack.control.controllers import TrackingGains
+    from lumptrack.control.estimator import EstimatorGains
+    from lumptrack.control.tuning import certify_A_e
+
+    lam, K1, K2, kappa, hold, A_e, Ts = settings
+    picks = result.q_ref[:: max(1, len(result.q_ref) // 24)]
+    cert = certify_A_e(
+        robot, A_e=A_e, estimator_gains=EstimatorGains(lam, kappa),
+        tracking_gains=TrackingGains(K1, K2), Ts=Ts, hold=hold, configurations=picks,
+    )  # fmt: skip
+    if cert.stable:
+        return None
+    return (
+        f"the frozen sampled loop is unstable on the reference's configurations (spectral "
+        f"radius {cert.spectral_radius:.4f} at q = {np.round(cert.worst_q, 3).tolist()}): "
+        "the gains do not suit this arm"
+    )
+
+
+def _suggest(robot: Robot, result: SimulationResult, Ts: float) -> str | None:
+    """The tuner's settings for this arm and reference, as a sentence (or ``None``)."""
+    from lumptrack.errors import LumptrackError
+
+    try:
+        from lumptrack.control.tuner import tune
+    except ImportError:  # pragma: no cover - the tuner ships with the core
+        return None
+    try:
+        settings = tune(robot, result.q_ref, Ts=Ts)
+    except LumptrackError as exc:
+        return f"the tuner finds no certified settings: {exc}"
+    return f"the tuner chooses {settings.describe()}"

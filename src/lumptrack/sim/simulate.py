@@ -72,6 +72,7 @@ from lumptrack.sim._robust_loop import (
     Diverged,
     run_robust_loop,
 )
+from lumptrack.sim.diagnosis import run_saturation_evidence
 from lumptrack.sim.io import FORMAT_VERSION, atomic_write, check_version
 from lumptrack.sim.plant import Plant
 from lumptrack.sim.sensors import IdealSensor, Sensor
@@ -415,7 +416,14 @@ def simulate(
                                    progress)  # fmt: skip
     Q, V, TAU, CMD, QDD, VHAT, EHAT = records
     warn_if_limits_left(plant.robot, t, Q, stacklevel=2)
-    info.update(torque_info(robot, TAU, CMD, plant.torque_limits))
+    info.update(
+        torque_info(
+            robot, TAU, CMD, plant.torque_limits,
+            evidence=lambda: run_saturation_evidence(
+                robot, t, Q[: t.size], q_ref, TAU, CMD, controller
+            ),
+        )
+    )  # fmt: skip
     eta = QDD - TAU @ A_e.T if A_e is not None else np.full((n, nv), np.nan)
     return SimulationResult(
         t=t, q=Q, v=V, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, tau=TAU, tau_command=CMD,
@@ -431,7 +439,13 @@ SATURATION_WARN_FRACTION = 0.05
 
 
 def torque_info(
-    robot, tau: np.ndarray, command: np.ndarray, limits: np.ndarray, *, warn: bool = True
+    robot,
+    tau: np.ndarray,
+    command: np.ndarray,
+    limits: np.ndarray,
+    *,
+    warn: bool = True,
+    evidence=None,
 ) -> dict:
     """What a result's info says about its robot and its torque saturation.
 
@@ -446,6 +460,10 @@ def torque_info(
         limits: The plant's torque limits [N·m], ``(nv,)``.
         warn: Issue a :class:`~lumptrack.errors.SaturationWarning` when a joint saturates
             on more than :data:`SATURATION_WARN_FRACTION` of the samples.
+        evidence: Called (no arguments) when the warning is issued, it returns the sentence
+            saying, from the run's evidence in time order, whether the limits or the
+            controller are at fault (:func:`lumptrack.sim.diagnosis.run_saturation_evidence`);
+            without it the warning does not blame either.
     """
     clipped = np.abs(command - tau) > 1e-9 * np.maximum(1.0, np.abs(command))
     fraction = clipped.mean(axis=0) if len(tau) else np.zeros(robot.nv)
@@ -458,11 +476,16 @@ def torque_info(
         worst = ", ".join(
             f"'{robot.joint_names[k]}' {fraction[k]:.0%} (limit {limits[k]:.4g})" for k in bad[:5]
         )
+        cause = (
+            evidence()
+            if evidence is not None
+            else "tracking_metrics(...).verdict says whether the limits or the gains are at "
+            "fault; if the limits: lower the reference's speed, or raise torque_limits"
+        )
         warnings.warn(
             f"robot '{robot.name}': the torque was clipped at the effort limits on a large "
-            f"share of the samples: {worst}; the tracking errors come from the limits, not the "
-            "controller: lower the gains or the reference's speed, or raise torque_limits "
-            "(result.info['saturated_fraction'] has every joint)",
+            f"share of the samples: {worst}; {cause} (result.info['saturated_fraction'] has "
+            "every joint)",
             SaturationWarning,
             stacklevel=3,
         )

@@ -16,11 +16,16 @@ comparable trouble. The numbers and their reasons:
   as fast (time scale 2), shifted in time by 2π i / n and scaled so its largest excursion
   is the same amplitude (at most 90 % of the room to the nearer limit)
   (:class:`~lumptrack.references.trajectories.DuffingJointReference`);
-- A_e: ``diag(M⁻¹(home))`` of the *nominal* URDF — the true plant is never consulted.
+- A_e: ``diag(M⁻¹(home))`` of the *nominal* URDF — the true plant is never consulted;
+  with ``tuned=True`` the A_e, λ and ω_c of :func:`lumptrack.tune` for this reference
+  (also from the nominal model only).
+- start pose: the description's home unless it is singular or at a joint limit
+  (:func:`start_pose`); ``home=`` overrides it.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +38,7 @@ from lumptrack.control.controllers import (
     nominal_diagonal_A_e,
 )
 from lumptrack.control.estimator import EstimatorGains
-from lumptrack.errors import SettingsError
+from lumptrack.errors import SettingsError, StartPoseWarning
 from lumptrack.model.robots import Robot
 from lumptrack.references.trajectories import (
     DuffingJointReference,
@@ -51,6 +56,93 @@ ROBOT_MATRIX = ("rr", "ur3", "ur5", "ur10", "panda", "kinova", "xarm7", "z1", "s
 """The arms every scaling study runs on: the paper's RR and eight from example-robot-data."""
 
 
+SINGULAR_CONDITION = 0.02
+"""Smallest singular value over the largest of the end effector's Jacobian below which a
+pose counts as singular [-] (two collinear axes give 0)."""
+
+LIMIT_ROOM = 0.05
+"""Share of a joint's range a start pose keeps from each limit [-]."""
+
+START_STEPS = (0.2, 0.4, 0.8)
+"""Distances from the home pose at which other start poses are tried [rad or m]."""
+
+START_CANDIDATES = 24
+"""Seeded directions tried at each distance."""
+
+
+def pose_condition(robot: Robot, theta: np.ndarray) -> float:
+    """Smallest over largest singular value of the end effector's 6×nv Jacobian at θ [-].
+
+    The Jacobian is taken in the world-aligned frame of the end effector; its
+    ``min(6, nv)``-th singular value is 0 where two joint axes line up.
+    """
+    model = robot.model
+    data = model.createData()
+    q = robot.configuration(theta)
+    frame = robot.frame_id(robot.end_effector)
+    J = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)
+    sigma = np.linalg.svd(J, compute_uv=False)
+    k = min(6, robot.nv)
+    return float(sigma[k - 1] / sigma[0]) if sigma[0] > 0 else 0.0
+
+
+def _at_limit(robot: Robot, theta: np.ndarray) -> list[int]:
+    lower, upper = robot.lower_limits, robot.upper_limits
+    span = np.where(np.isfinite(upper - lower), upper - lower, np.inf)
+    room = np.minimum(theta - lower, upper - theta)
+    return [k for k in range(robot.nv) if np.isfinite(span[k]) and room[k] < LIMIT_ROOM * span[k]]
+
+
+def start_pose(robot: Robot, *, warn: bool = True) -> np.ndarray:
+    """The scenario's start pose θ [rad or m]: the home pose, unless it is singular or at a limit.
+
+    When the home pose (``robot.home_theta``) has a Jacobian condition below
+    :data:`SINGULAR_CONDITION` or a joint within :data:`LIMIT_ROOM` of its range from a
+    limit, the start pose is the best-conditioned of :data:`START_CANDIDATES` seeded
+    poses at the nearest of the distances :data:`START_STEPS` from home (each joint moved
+    by up to that much, kept inside the limits by the same room) that is well conditioned,
+    with a :class:`~lumptrack.errors.StartPoseWarning` naming both poses. ``robot.home()``
+    itself is never changed.
+    """
+    home = np.asarray(robot.home_theta, dtype=float)
+    condition = pose_condition(robot, home)
+    at_limit = _at_limit(robot, home)
+    if condition >= SINGULAR_CONDITION and not at_limit:
+        return home
+    lower, upper = robot.lower_limits, robot.upper_limits
+    span = np.where(np.isfinite(upper - lower), upper - lower, 0.0)
+    inner_lo = np.where(np.isfinite(lower), lower + LIMIT_ROOM * span, -np.inf)
+    inner_hi = np.where(np.isfinite(upper), upper - LIMIT_ROOM * span, np.inf)
+    rng = np.random.default_rng(0)
+    best, best_condition = None, condition
+    for step in START_STEPS:
+        for _ in range(START_CANDIDATES):
+            theta = np.clip(home + step * rng.uniform(-1, 1, robot.nv), inner_lo, inner_hi)
+            c = pose_condition(robot, theta)
+            if c > best_condition:
+                best, best_condition = theta, c
+        if best is not None and best_condition >= SINGULAR_CONDITION:
+            break
+    if best is None:
+        best = np.clip(home, inner_lo, inner_hi)
+        best_condition = pose_condition(robot, best)
+    if warn:
+        why = []
+        if condition < SINGULAR_CONDITION:
+            why.append(f"singular (Jacobian condition {condition:.2g} < {SINGULAR_CONDITION:g})")
+        if at_limit:
+            why.append(f"at the limit of joints {[robot.joint_names[k] for k in at_limit]}")
+        warnings.warn(
+            f"robot '{robot.name}': the home pose {np.round(home, 3).tolist()} is "
+            f"{' and '.join(why)}; the scenario starts from {np.round(best, 3).tolist()} "
+            f"(Jacobian condition {best_condition:.2g}), the best-conditioned of the seeded "
+            "poses nearest home inside the limits; give home=... to choose another",
+            StartPoseWarning,
+            stacklevel=3,
+        )
+    return best
+
+
 @dataclass(frozen=True, eq=False)
 class ArmScenario:
     """A tracking experiment on one arm.
@@ -63,6 +155,8 @@ class ArmScenario:
         estimator_gains: λ and κ.
         tracking_gains: K1, K2.
         Ts: Control period [s].
+        home: The start pose θ the reference moves about [rad or m], ``(nv,)``.
+        tuning: The tuner's settings when the scenario is tuned, else ``None``.
     """
 
     robot: Robot
@@ -72,6 +166,8 @@ class ArmScenario:
     estimator_gains: EstimatorGains
     tracking_gains: TrackingGains
     Ts: float
+    home: np.ndarray | None = None
+    tuning: object | None = None
 
     def robust(self, *, name: str = "robust") -> RobustTrackingController:
         """The robust controller with the scenario's settings."""
@@ -99,8 +195,8 @@ def arm_tracking_scenario(
     robot: Robot,
     *,
     mass_scale: float = 1.2,
-    lam: float = 400.0,
-    omega_c: float = 10.0,
+    lam: float | None = None,
+    omega_c: float | None = None,
     Ts: float = 1e-3,
     substeps: int = 2,
     amplitude: float = 0.3,
@@ -108,14 +204,17 @@ def arm_tracking_scenario(
     duration: float = 60.0,
     friction_scale: float = 1.0,
     mass_error=_UNSET,
+    tuned: bool = False,
+    home=None,
 ) -> ArmScenario:
     """The standard joint-space tracking experiment for any arm (see module docstring).
 
     Args:
         robot: The nominal robot.
         mass_scale: True masses and inertias relative to the nominal (1.2: 20 % heavier).
-        lam: Estimator gain λ [rad/s], all joints.
-        omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c).
+        lam: Estimator gain λ [rad/s], all joints (default 400, or the tuner's).
+        omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c; default 10, or
+            the tuner's).
         Ts: Control period [s].
         substeps: Plant RK4 steps per period.
         amplitude: Reference amplitude of revolute joints [rad].
@@ -123,6 +222,11 @@ def arm_tracking_scenario(
         duration: Horizon the Duffing reference is built for [s].
         friction_scale: Factor on every friction coefficient of the true plant (≥ 0).
         mass_error: Deprecated: ``mass_scale = 1 + mass_error``.
+        tuned: Take A_e, λ and ω_c from :func:`lumptrack.tune` for this reference and
+            period (a λ or ω_c given overrides the tuner's, with the nominal diagonal A_e
+            kept only when both are given).
+        home: Start pose θ [rad or m], ``(nv,)``; default :func:`start_pose` (the home
+            pose unless it is singular or at a limit).
     """
     if mass_error is not _UNSET:
         deprecated("arm_tracking_scenario(mass_error=e) is now arm_tracking_scenario("
@@ -132,7 +236,11 @@ def arm_tracking_scenario(
         raise SettingsError(f"reference must be one of {REFERENCES}, got {reference!r}")
     if not (np.isfinite(friction_scale) and friction_scale >= 0):
         raise SettingsError(f"friction_scale must be finite and ≥ 0, got {friction_scale}")
-    q_home = robot.home()
+    if home is None:
+        theta_home = start_pose(robot)
+    else:
+        theta_home = robot.check_velocity_vector(home, "home")
+    q_home = robot.configuration(theta_home)
     model = robot.model
     M = pin.crba(model, model.createData(), q_home)
     scale = torque_scale(robot, q_home)
@@ -155,14 +263,14 @@ def arm_tracking_scenario(
     )
     prismatic = np.array([j.kind == "prismatic" for j in robot.joints])
     amp = np.where(prismatic, 0.02, amplitude)
-    room = np.minimum(robot.home_theta - robot.lower_limits, robot.upper_limits - robot.home_theta)
+    room = np.minimum(theta_home - robot.lower_limits, robot.upper_limits - theta_home)
     if reference == "duffing":
         path: Reference = DuffingJointReference(
             robot,
             amplitude=amp,
             duration=duration,
             time_scale=DUFFING_TIME_SCALE,
-            center=robot.home_theta,
+            center=theta_home,
         )
     else:
         amp = np.minimum(amp, 0.45 * room)  # two components, each below half the room
@@ -171,14 +279,25 @@ def arm_tracking_scenario(
             np.stack([0.6 * amp, 0.4 * amp]),
             np.stack([np.full(nv, 1.3), np.full(nv, 2.9)]),
             phases=np.stack([phases, 2 * phases]),
-            center=robot.home_theta,
+            center=theta_home,
         )
+    A_e, tuning = nominal_diagonal_A_e(model, q_home), None
+    if tuned:
+        from lumptrack.control.tuner import tune
+
+        tuning = tune(robot, path, Ts=Ts)
+        if lam is None or omega_c is None:
+            A_e = tuning.A_e
+        lam = tuning.lam if lam is None else lam
+        omega_c = tuning.omega_c if omega_c is None else omega_c
     return ArmScenario(
         robot=robot,
         plant=plant,
         reference=path,
-        A_e=nominal_diagonal_A_e(model, q_home),
-        estimator_gains=EstimatorGains(lam),
-        tracking_gains=TrackingGains.from_bandwidth(omega_c),
+        A_e=A_e,
+        estimator_gains=EstimatorGains(400.0 if lam is None else lam),
+        tracking_gains=TrackingGains.from_bandwidth(10.0 if omega_c is None else omega_c),
         Ts=Ts,
+        home=theta_home,
+        tuning=tuning,
     )
