@@ -162,7 +162,7 @@ def frozen_loops(
     if B.ndim == 2:
         B = B[None]
     options = {"kappa": kappa, "delay": delay, "hold": hold}
-    if damping is not None:
+    if damping is not None or len(B) <= B.shape[1] + 2:  # damped, or fewer than it costs
         return np.array(
             [closed_loop_matrix(b, A_e, lam, K1, K2, Ts, damping=damping, **options) for b in B]
         )
@@ -594,16 +594,18 @@ def reference_region(
     """
     if int(samples) != samples or samples < 1:
         raise SettingsError(f"samples must be a whole number ≥ 1, got {samples}")
-    if hasattr(reference, "joint_coordinates"):
-        horizon = float(getattr(reference, "duration", duration) or duration)
-        t = np.linspace(0.0, min(horizon, duration), int(samples))
-        theta = np.asarray(reference.joint_coordinates(t)[0], dtype=float)
+    if hasattr(reference, "evaluate"):
+        horizon = getattr(reference, "duration", None)
+        horizon = duration if horizon is None else min(float(horizon), duration)
+        t = np.linspace(0.0, horizon, int(samples))
+        q = np.asarray(reference.evaluate(t)[0], dtype=float)
         source = f"the reference's {len(t)} samples over {t[-1]:g} s"
     else:
         q = _as_configurations(robot, reference, "the reference")
         picks = np.unique(np.linspace(0, len(q) - 1, min(int(samples), len(q))).astype(int))
-        theta = _joint_coordinates(robot, q[picks])
-        source = f"{len(picks)} of the reference's {len(q)} samples"
+        q = q[picks]
+        source = f"{len(picks)} of the reference's samples"
+    theta = _joint_coordinates(robot, q)
     width = np.broadcast_to(np.asarray(allowance, dtype=float), (robot.nv,))
     if not (np.all(np.isfinite(width)) and np.all(width >= 0)):
         raise SettingsError(f"allowance must be finite and ≥ 0 [rad or m], got {allowance}")
@@ -786,6 +788,7 @@ def certify_A_e(
     configurations: np.ndarray | None = None,
     region=None,
     inertia_scale: float = 1.0,
+    window: bool = True,
 ) -> AECertificate:
     """Check an A_e for a whole arm over a task's region, or over the whole joint space.
 
@@ -816,6 +819,8 @@ def certify_A_e(
             ``configurations``.
         inertia_scale: Factor on the model's inertia M(q) [-] (e.g. 1.2: the true arm is
             20 % heavier), to check the loop with a mistaken model.
+        window: Also find the per-joint stable window of g (``g_window``, ``g_margin``,
+            ``in_window``); ``False`` skips that search (``g_window`` is then NaN).
 
     Returns:
         The :class:`AECertificate`, with the worst configuration of each test, its margin
@@ -866,13 +871,16 @@ def certify_A_e(
     kappa = estimator_gains.kappa
     K1, K2 = tracking_gains.for_joints(nv)
     damping = _friction_damping(friction, nv)
-    windows = np.array(
-        [
-            gain_window(lam[k], K1[k], K2[k], Ts, kappa=kappa, delay=delay, hold=hold)
-            for k in range(nv)
-        ]
-    )
-    window = (float(np.max(windows[:, 0])), float(np.min(windows[:, 1])))
+    unique = {}  # joints with the same gains share one window
+    for k in range(nv if window else 0):
+        key = (float(lam[k]), float(K1[k]), float(K2[k]))
+        if key not in unique:
+            unique[key] = gain_window(*key, Ts, kappa=kappa, delay=delay, hold=hold)
+    if window:
+        windows = np.array([unique[(float(lam[k]), float(K1[k]), float(K2[k]))] for k in range(nv)])
+        g_window = (float(np.max(windows[:, 0])), float(np.min(windows[:, 1])))
+    else:
+        g_window = (np.nan, np.nan)
     A_e_inv = np.linalg.inv(A_e)
     sign_of = np.sign(A_e)
     checked = sign_of != 0
@@ -896,7 +904,7 @@ def certify_A_e(
     return AECertificate(
         A_e=A_e, Ts=Ts, delay=delay, samples=len(configurations),
         sign_consistent=violations == 0, sign_violations=violations, worst_sign_q=sign_q,
-        g_window=window, g_min=g_min, g_min_q=g_min_q, g_max=g_max, g_max_q=g_max_q,
+        g_window=g_window, g_min=g_min, g_min_q=g_min_q, g_max=g_max, g_max_q=g_max_q,
         spectral_radius=rho_max, worst_q=worst_q, region=described,
         worst_joint=_mode_joint(worst_loop, nv),
     )  # fmt: skip
