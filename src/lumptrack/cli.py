@@ -334,6 +334,7 @@ def _export_c(args: argparse.Namespace) -> int:
         nominal_diagonal_A_e,
     )
     from lumptrack.control.estimator import EstimatorGains
+    from lumptrack.control.tuning import certify_A_e, reference_region
     from lumptrack.model.robots import load_robot
     from lumptrack.sim.io import check_output_file, check_output_folder
 
@@ -343,18 +344,69 @@ def _export_c(args: argparse.Namespace) -> int:
     if args.paper:
         from lumptrack.studies.paper import paper_scenario
 
-        controller = paper_scenario(Ts=args.Ts).robust()
+        scenario = paper_scenario(Ts=args.Ts)
+        controller = scenario.robust()
+        robot, reference, source = scenario.robot, scenario.reference, "the paper's"
     else:
+        from lumptrack.studies.scenarios import arm_tracking_scenario
+
         robot = load_robot(args.robot)
-        controller = RobustTrackingController(
-            robot,
-            A_e=nominal_diagonal_A_e(robot),
-            estimator_gains=EstimatorGains(args.lam),
-            tracking_gains=TrackingGains.from_bandwidth(args.omega_c),
-            Ts=args.Ts,
+        given = args.lam is not None or args.omega_c is not None
+        sc = arm_tracking_scenario(
+            robot, Ts=args.Ts, tuned=not given, lam=args.lam, omega_c=args.omega_c
         )
-    header, source = export_c(controller, args.out, prefix=args.prefix)
-    print(f"wrote {header} and {source} ({controller.nv} joints, Ts = {controller.Ts:g} s)")
+        reference = sc.reference
+        if given:
+            controller = RobustTrackingController(
+                robot,
+                A_e=nominal_diagonal_A_e(robot),
+                estimator_gains=EstimatorGains(400.0 if args.lam is None else args.lam),
+                tracking_gains=TrackingGains.from_bandwidth(
+                    10.0 if args.omega_c is None else args.omega_c
+                ),
+                Ts=args.Ts,
+            )
+            source = "given"
+        else:
+            controller, source = sc.robust(), "tuned"
+    cert = certify_A_e(
+        robot, A_e=controller.A_e, estimator_gains=controller.estimator.gains,
+        tracking_gains=TrackingGains(controller.K1, controller.K2), Ts=controller.Ts,
+        region=reference_region(robot, reference),
+    )  # fmt: skip
+    if not cert.stable:
+        theta = np.round(robot.joint_coordinates(cert.worst_q), 3).tolist()
+        problem = (
+            f"the controller's frozen sampled loop is UNSTABLE on {cert.region} of the standard "
+            f"scenario (spectral radius {cert.spectral_radius:.4f} > 1, mostly joint "
+            f"'{robot.joint_names[cert.worst_joint]}', at θ = {theta})"
+        )
+        from lumptrack.sim.diagnosis import lambda_beyond_limit
+
+        beyond = lambda_beyond_limit(
+            controller.estimator.lam, controller.Ts, controller.K1, controller.K2,
+            controller.estimator.gains.kappa, controller.estimator.hold,
+        )  # fmt: skip
+        if beyond is not None and beyond[1] > 0:
+            problem += (
+                f"; λ is beyond the largest stable λ of the sampled loop, {beyond[1]:.4g} rad/s"
+            )
+        if not args.force:
+            raise SettingsError(
+                f"export-c refused: {problem}; drop --lam/--omega-c to export the tuned "
+                "controller, or give --force to write it anyway"
+            )
+        sys.stderr.write(
+            f"lumptrack: WARNING: writing an UNSTABLE controller (--force): {problem}\n"
+        )
+    header, source_file = export_c(controller, args.out, prefix=args.prefix)
+    lam = float(controller.estimator.lam[0])
+    print(
+        f"wrote {header} and {source_file} ({controller.nv} joints, Ts = {controller.Ts:g} s, "
+        f"{source} λ = {lam:.4g} rad/s, ω_c = {np.sqrt(controller.K1[0]):.4g} rad/s; "
+        f"certificate on the task region: {'stable' if cert.stable else 'UNSTABLE'}, "
+        f"margin 1 − ρ = {cert.margin:.3g})"
+    )
     return 0
 
 
@@ -366,15 +418,26 @@ def _add_export_c(command) -> None:
         "Write <prefix>.h and <prefix>.c: the robust controller's update in C99 (only "
         "math.h, no allocation, coefficients baked in) with its bad-sample rules, measured "
         "periods and take-over; compile with -ffp-contract=off. --paper exports the "
-        "paper's RR controller, otherwise --robot with A_e = diag M⁻¹(home) and the gains.",
+        "paper's RR controller, otherwise --robot with the tuner's A_e, λ and ω_c for the "
+        "standard scenario (lumptrack.tune), or A_e = diag M⁻¹(home) with the gains given. "
+        "A controller whose certificate on the task region is unstable is refused (exit 2) "
+        "unless --force, which writes it with a warning.",
     )
     export.add_argument("--robot", default="ur5", help="registry name or URDF path")
     export.add_argument(
         "--paper", action="store_true", help="the paper's RR controller (ignores --robot, gains)"
     )
     export.add_argument("--Ts", type=float, default=1e-3, help="control period [s]")
-    export.add_argument("--lam", type=float, default=200.0, help="estimator gain λ [rad/s]")
-    export.add_argument("--omega-c", type=float, default=20.0, help="tracking bandwidth [rad/s]")
+    export.add_argument(
+        "--lam", type=float, default=None, help="estimator gain λ [rad/s] (default: tuned)"
+    )
+    export.add_argument(
+        "--omega-c", type=float, default=None, help="tracking bandwidth [rad/s] (default: tuned)"
+    )
+    export.add_argument(
+        "--force", action="store_true",
+        help="write the controller even when its certificate finds it unstable (warns)",
+    )  # fmt: skip
     export.add_argument("--out", default=".", help="output folder")
     export.add_argument("--prefix", default="lumptrack", help="file and symbol prefix")
     export.set_defaults(run=_export_c)

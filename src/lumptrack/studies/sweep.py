@@ -199,7 +199,8 @@ def run_arm_case(case: Case) -> dict[str, float]:
     Parameters understood: those of ``arm_tracking_scenario`` (``mass_scale``,
     ``friction_scale``, ``lam``, ``omega_c``, ``Ts``, ``substeps``, ``amplitude``,
     ``reference``) and ``duration`` [s] (default 3) and ``transient`` [s] (default 1) of
-    the run.
+    the run. Without ``lam`` and ``omega_c`` the settings are the tuner's
+    (:func:`lumptrack.tune`, ``tuned=True``); with either, the scenario's.
 
     Returns:
         Scalar metrics: ``rms_joint_error`` and ``max_joint_error`` (worst joint) [rad
@@ -219,7 +220,9 @@ def run_arm_case(case: Case) -> dict[str, float]:
     )  # fmt: skip
     duration, transient = run["duration"], run["transient"]
     robot = _robot(case.robot)
-    sc = arm_tracking_scenario(robot, duration=duration, **kwargs)
+    no_gains = "lam" not in kwargs and "omega_c" not in kwargs  # none given: the tuner's
+    tuned = bool(kwargs.pop("tuned", no_gains))
+    sc = arm_tracking_scenario(robot, duration=duration, tuned=tuned, **kwargs)
     result = simulate(sc.plant, sc.robust(), sc.reference, duration=duration)
     m = tracking_metrics(result, robot, transient=transient)
     return {

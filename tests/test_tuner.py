@@ -1,0 +1,215 @@
+"""The tuner, the tuned defaults of the scenario and export-c, and the start pose.
+
+The tuner's settings are certified on the task's region (checked again here with the
+certificate itself, also with the inertia off by the stated factor); what it maximizes is
+the bandwidth, bounded by what it says; it refuses with the joint and the configuration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+from lumptrack import cli, tune
+from lumptrack.control.tuner import MAX_OMEGA_TS, TunedSettings
+from lumptrack.control.tuning import certify_A_e
+from lumptrack.errors import SettingsError, StartPoseWarning, TuningError
+from lumptrack.model.robots import load_robot
+from lumptrack.sim.metrics import tracking_metrics
+from lumptrack.sim.simulate import simulate
+from lumptrack.studies.scenarios import (
+    SINGULAR_CONDITION,
+    arm_tracking_scenario,
+    pose_condition,
+    start_pose,
+)
+
+from conftest import robot
+
+TS = 1e-3
+
+
+def _certify(r, settings: TunedSettings, **options):
+    return certify_A_e(
+        r, A_e=settings.A_e, estimator_gains=settings.estimator_gains,
+        tracking_gains=settings.tracking_gains, Ts=settings.Ts, region=settings.region,
+        **options,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("name", ["rr", "ur5", "panda"])
+def test_tuned_settings_are_certified_on_the_task_region_with_the_inertia_off(name):
+    r = robot(name)
+    reference = arm_tracking_scenario(r).reference
+    settings = tune(r, reference, Ts=TS)
+    assert settings.certificate.stable and not settings.certificate.is_global
+    assert settings.region.description.startswith("the reference's 80 samples")
+    for scale in (1.0, settings.inertia_margin, 1.0 / settings.inertia_margin):
+        assert _certify(r, settings, inertia_scale=scale, window=False).stable, scale
+    # the gains are the critically damped ones of the bandwidth chosen
+    np.testing.assert_allclose(settings.tracking_gains.K1, settings.omega_c**2)
+    np.testing.assert_allclose(settings.tracking_gains.K2, 2 * settings.omega_c)
+    assert settings.lam == pytest.approx(float(settings.estimator_gains.lam[0]))
+    assert "maximized the largest tracking bandwidth" in settings.summary()
+    assert settings.controller(r).A_e.shape == (r.nv, r.nv)
+
+
+def test_the_bandwidth_is_the_largest_allowed_and_says_what_bounds_it():
+    rr = robot("rr")
+    free = tune(rr, Ts=TS)  # the RR has no effort limits: the period bounds it
+    assert free.limited_by == "period" and free.omega_c == pytest.approx(MAX_OMEGA_TS / TS)
+    capped = tune(rr, Ts=TS, omega_max=12.0)
+    assert capped.limited_by == "omega_max" and capped.omega_c <= 12.0 + 1e-9
+    ur5 = robot("ur5")
+    limited = tune(ur5, arm_tracking_scenario(ur5).reference, Ts=TS)
+    assert limited.limited_by.startswith("torque limit of joint '")
+    assert limited.omega_c < MAX_OMEGA_TS / TS
+
+
+def test_the_tuner_takes_a_box_or_configurations_and_refuses_both_a_reference_and_a_region():
+    rr = robot("rr")
+    box = tune(rr, Ts=TS, region=(rr.home_theta - 0.2, rr.home_theta + 0.2))
+    assert box.certificate.stable and "joint box" in box.region.description
+    poses = np.array([rr.home_theta, rr.home_theta + 0.1])
+    given = tune(rr, Ts=TS, region=poses)
+    assert given.certificate.samples == 2
+    with pytest.raises(SettingsError, match="either a reference or a region"):
+        tune(rr, poses, Ts=TS, region=poses)
+    with pytest.raises(SettingsError, match="inertia_margin"):
+        tune(rr, Ts=TS, inertia_margin=0.5)
+
+
+def test_the_tuner_refuses_with_the_joint_and_the_configuration():
+    rr = robot("rr")
+    with pytest.raises(TuningError) as info:
+        tune(rr, Ts=TS, inertia_margin=1e3)  # no loop stands an inertia off ×1000
+    error = info.value
+    assert error.joint in rr.joint_names and error.configuration.shape == (rr.nq,)
+    assert f"mostly in joint '{error.joint}'" in str(error) and "θ = [" in str(error)
+    assert isinstance(error, SettingsError)  # the CLI maps it to a usage error
+
+
+def test_tuned_scenario_tracks_with_its_certificate():
+    ur5 = robot("ur5")
+    sc = arm_tracking_scenario(ur5, tuned=True, duration=2.0)
+    assert sc.tuning is not None and np.array_equal(sc.A_e, sc.tuning.A_e)
+    result = simulate(sc.plant, sc.robust(), sc.reference, duration=2.0)
+    m = tracking_metrics(result, ur5, transient=1.0, controller=sc.robust())
+    assert m.verdict.tracked and m.rms_joint_error.max() < 10e-3 and m.rms_ee_error < 5e-3
+    # gains given keep the nominal diagonal A_e; only the missing one comes from the tuner
+    both = arm_tracking_scenario(ur5, tuned=True, lam=400.0, omega_c=10.0)
+    assert np.array_equal(both.A_e, arm_tracking_scenario(ur5).A_e)
+
+
+def test_export_c_refuses_an_unstable_controller_unless_forced(tmp_path, capsys):
+    args = ["export-c", "--robot", "rr", "--lam", "20000", "--out", str(tmp_path)]
+    assert cli.main(args) == cli.EXIT_USAGE
+    err = capsys.readouterr().err
+    assert "export-c refused" in err and "beyond the largest stable λ" in err
+    assert not list(tmp_path.iterdir())
+    assert cli.main([*args, "--force"]) == 0
+    captured = capsys.readouterr()
+    assert "WARNING: writing an UNSTABLE controller" in captured.err
+    assert (tmp_path / "lumptrack.c").is_file()
+    assert cli.main(["export-c", "--robot", "rr", "--out", str(tmp_path), "--prefix", "t"]) == 0
+    assert "tuned λ" in capsys.readouterr().out
+
+
+COLLINEAR_URDF = """<?xml version="1.0"?>
+<robot name="collinear4">
+  <link name="base"/>
+  <link name="l1"><inertial><origin xyz="0 0 0.15"/><mass value="2.0"/>
+    <inertia ixx="0.02" iyy="0.02" izz="0.005" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="l2"><inertial><origin xyz="0 0 0.15"/><mass value="1.5"/>
+    <inertia ixx="0.015" iyy="0.015" izz="0.004" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="l3"><inertial><origin xyz="0.1 0 0"/><mass value="1.0"/>
+    <inertia ixx="0.003" iyy="0.008" izz="0.008" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="l4"><inertial><origin xyz="0 0 0.1"/><mass value="0.5"/>
+    <inertia ixx="0.002" iyy="0.002" izz="0.001" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="tip"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <axis xyz="0 0 1"/><limit lower="-2.8" upper="2.8" effort="80" velocity="2"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0 0 0.3"/><axis xyz="0 1 0"/>
+    <limit lower="-1.7" upper="1.7" effort="80" velocity="2"/></joint>
+  <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/>
+    <origin xyz="0 0 0.3"/><axis xyz="0 0 1"/>
+    <limit lower="-2.8" upper="2.8" effort="40" velocity="2"/></joint>
+  <joint name="j4" type="revolute"><parent link="l3"/><child link="l4"/>
+    <origin xyz="0.2 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-2.0" upper="2.0" effort="20" velocity="2"/></joint>
+  <joint name="tip_joint" type="fixed"><parent link="l4"/><child link="tip"/>
+    <origin xyz="0 0 0.2"/></joint>
+</robot>
+"""
+
+
+def _collinear(tmp_path):
+    path = tmp_path / "collinear.urdf"
+    path.write_text(COLLINEAR_URDF)
+    return load_robot(str(path), end_effector="tip")
+
+
+def _run(sc, r):
+    controller = sc.robust()
+    result = simulate(sc.plant, controller, sc.reference, duration=3.0)
+    return result, tracking_metrics(result, r, transient=1.0, controller=controller)
+
+
+def test_a_singular_home_gets_a_warning_and_a_start_pose_that_works(tmp_path):
+    """Joints 1 and 3 of the generated arm are collinear at its zero (home) pose."""
+    r = _collinear(tmp_path)
+    np.testing.assert_array_equal(r.home_theta, np.zeros(4))
+    assert pose_condition(r, r.home_theta) < 1e-10  # two equal Jacobian columns
+    with pytest.warns(StartPoseWarning) as caught:
+        sc = arm_tracking_scenario(r, tuned=True, duration=3.0)
+    message = str(caught[0].message)
+    assert "is singular (Jacobian condition" in message
+    assert "[0.0, 0.0, 0.0, 0.0]" in message  # names both poses
+    assert str(np.round(sc.home, 3).tolist()) in message
+    # the start pose: well conditioned, inside the limits with room, near home
+    assert pose_condition(r, sc.home) >= SINGULAR_CONDITION
+    assert np.all(sc.home > r.lower_limits) and np.all(sc.home < r.upper_limits)
+    assert np.max(np.abs(sc.home)) <= 0.8 + 1e-12
+    np.testing.assert_array_equal(r.home_theta, np.zeros(4))  # robot.home() unchanged
+    np.testing.assert_array_equal(start_pose(r, warn=False), sc.home)
+    # with it, every joint moves and the arm tracks
+    result, with_start = _run(sc, r)
+    theta_ref = np.array([r.joint_coordinates(q) for q in result.q_ref])
+    assert np.all(np.ptp(theta_ref, axis=0) > 0.01)
+    assert with_start.verdict.tracked
+    assert with_start.rms_joint_error.max() < 10e-3 and with_start.rms_ee_error < 5e-3
+    # home= overrides it without a warning; the error about the singular pose, for the record
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", StartPoseWarning)
+        at_zero = arm_tracking_scenario(r, tuned=True, duration=3.0, home=np.zeros(4))
+    np.testing.assert_array_equal(at_zero.home, np.zeros(4))
+    _, without = _run(at_zero, r)
+    print(
+        f"RMS joint error about the start pose {1e3 * with_start.rms_joint_error.max():.3f} "
+        f"mrad, about the singular zero pose {1e3 * without.rms_joint_error.max():.3f} mrad"
+    )
+
+
+def test_a_home_at_a_joint_limit_is_moved_inside(tmp_path):
+    r = _collinear(tmp_path)
+    at_limit = dataclasses.replace(r, home_theta=np.array([0.5, 0.4, 0.3, -2.0]))
+    with pytest.warns(StartPoseWarning, match=r"at the limit of joints \['j4'\]"):
+        theta = start_pose(at_limit)
+    span = r.upper_limits - r.lower_limits
+    assert np.all(theta - r.lower_limits >= 0.05 * span - 1e-12)
+    assert pose_condition(r, theta) >= SINGULAR_CONDITION
+    sc = arm_tracking_scenario(at_limit, home=theta, duration=1.0)
+    theta_ref = sc.reference.joint_coordinates(np.linspace(0, 1, 50))[0]
+    assert np.ptp(theta_ref[:, 3]) > 0.01  # the joint has room to move
+
+
+def test_registry_homes_are_kept():
+    for name in ("ur5", "panda", "so101"):
+        r = robot(name)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", StartPoseWarning)
+            np.testing.assert_array_equal(start_pose(r), r.home_theta)
