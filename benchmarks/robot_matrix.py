@@ -28,7 +28,7 @@ def main() -> None:
     wall = time.perf_counter() - start
     print(
         f"Joint-space Duffing reference, {args.duration:g} s per arm, metrics after "
-        f"{args.transient:g} s; λ = 400 rad/s, ω_c = 10 rad/s, Ts = 1 ms ({wall:.0f} s wall)\n"
+        f"{args.transient:g} s; tuned settings (lumptrack.tune), Ts = 1 ms ({wall:.0f} s wall)\n"
     )
     print(
         "| arm | joints | RMS joint error (worst joint) [mrad] | RMS end-effector error [mm] "

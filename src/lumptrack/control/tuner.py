@@ -70,6 +70,9 @@ INERTIA_MARGIN = 1.5
 ERROR_ALLOWANCE = 0.05
 """Default tracking-error allowance that widens the reference's samples [rad or m]."""
 
+SCREEN_TOLERANCE = 0.03
+"""Relative accuracy of the window ends the screen ranks candidates by [-]."""
+
 SCREENED = 2
 """Diagonal candidates per bandwidth given the decisive check (the best by the window screen)."""
 
@@ -271,7 +274,9 @@ def tune(
             lam = ratio * omega
             if lam * Ts > MAX_LAMBDA_TS:
                 continue
-            window = gain_window(lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold)
+            window = gain_window(
+                lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold, rel_tol=SCREEN_TOLERANCE
+            )
             if np.isnan(window[0]):
                 continue
             for structure in (np.diag(shape), mean):

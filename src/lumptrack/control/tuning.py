@@ -313,11 +313,13 @@ def gain_window(
     kappa: tuple[float, float, float] | np.ndarray = DEFAULT_KAPPA,
     delay: int = 0,
     hold: str = "linear",
+    rel_tol: float = 2e-3,
 ) -> tuple[float, float]:
     """Stable window ``(g_lo, g_hi)`` of the gain ratio g = b/b̂ around g = 1 for one joint.
 
     Returns ``(nan, nan)`` when the loop is unstable even at g = 1; an end that is not
-    reached within 10⁻⁴ … 10⁴ is reported as that bound.
+    reached within 10⁻⁴ … 10⁴ is reported as that bound. ``rel_tol`` is the relative
+    accuracy of each end (the last stable value is returned, so the window is inner).
     """
 
     def stable(g: float) -> bool:
@@ -334,9 +336,11 @@ def gain_window(
         for g in np.geomspace(1.0, end, 41)[1:]:
             if not stable(g):
                 if direction > 0:
-                    end = _boundary(stable, prev, g)
+                    end = geometric_bisection(stable, prev, g, rel_tol=rel_tol)[0]
                 else:  # bisect in 1/g so that the stable side is the lower one
-                    end = 1.0 / _boundary(lambda r: stable(1.0 / r), 1.0 / prev, 1.0 / g)
+                    end = 1.0 / geometric_bisection(
+                        lambda r: stable(1.0 / r), 1.0 / prev, 1.0 / g, rel_tol=rel_tol
+                    )[0]
                 break
             prev = g
         ends.append(end)
