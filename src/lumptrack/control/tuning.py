@@ -338,9 +338,10 @@ def gain_window(
                 if direction > 0:
                     end = geometric_bisection(stable, prev, g, rel_tol=rel_tol)[0]
                 else:  # bisect in 1/g so that the stable side is the lower one
-                    end = 1.0 / geometric_bisection(
+                    inverse = geometric_bisection(
                         lambda r: stable(1.0 / r), 1.0 / prev, 1.0 / g, rel_tol=rel_tol
                     )[0]
+                    end = 1.0 / inverse
                 break
             prev = g
         ends.append(end)
