@@ -291,7 +291,9 @@ def tracking_verdict(
                 if limit > 0
                 else f"the tracking gains on joint '{names[k]}' have no stable λ at Ts = {Ts:g} s"
             )
-            return verdict(False, "lambda", f"{what}. {figures}", _suggest(robot, result, Ts))
+            return verdict(
+                False, "lambda", f"{what}. {figures}", _suggest(robot, result, controller)
+            )
     if env.growth_onset is not None and (sat is None or env.growth_onset < sat):
         before = (
             f"before the first clipped torque at t = {seconds(sat)} s"
@@ -302,7 +304,7 @@ def tracking_verdict(
             f"the error grew ×{env.growth:.3g} from t = {seconds(env.growth_onset)} s, "
             f"{before}: the gains are unstable for this arm, not the limits. {figures}"
         )
-        return verdict(False, "gains", reason, _suggest(robot, result, _period(result)))
+        return verdict(False, "gains", reason, _suggest(robot, result, controller))
     if sat is not None:
         share = max(result.info.get("saturated_fraction", [0.0]) or [0.0])
         reason = (
@@ -316,12 +318,14 @@ def tracking_verdict(
     if settings is not None:
         unstable = _unstable_on_visited(robot, result, settings)
         if unstable is not None:
-            return verdict(False, "gains", f"{unstable}. {figures}", _suggest(robot, result, Ts))
+            return verdict(
+                False, "gains", f"{unstable}. {figures}", _suggest(robot, result, controller)
+            )
     reason = (
         f"a steady error, neither growing nor from clipping: the tracking bandwidth is too "
         f"low for the disturbance or the model error. {figures}"
     )
-    return verdict(False, "error", reason, _suggest(robot, result, _period(result)))
+    return verdict(False, "error", reason, _suggest(robot, result, controller))
 
 
 def _period(result: SimulationResult) -> float:
@@ -350,8 +354,14 @@ def _unstable_on_visited(robot: Robot, result: SimulationResult, settings) -> st
     )
 
 
-def _suggest(robot: Robot, result: SimulationResult, Ts: float) -> str | None:
-    """The tuner's settings for this arm and reference, as a sentence (or ``None``)."""
+def _suggest(robot: Robot, result: SimulationResult, controller) -> str | None:
+    """The tuner's settings for this arm and reference, as a sentence.
+
+    ``None`` without the run's controller: the tuner is run only for a verdict that knows
+    the settings it would replace.
+    """
+    if controller is None:
+        return None
     from lumptrack.errors import LumptrackError
 
     try:
@@ -359,7 +369,7 @@ def _suggest(robot: Robot, result: SimulationResult, Ts: float) -> str | None:
     except ImportError:  # pragma: no cover - the tuner ships with the core
         return None
     try:
-        settings = tune(robot, result.q_ref, Ts=Ts)
+        settings = tune(robot, result.q_ref, Ts=_period(result))
     except LumptrackError as exc:
         return f"the tuner finds no certified settings: {exc}"
     return f"the tuner chooses {settings.describe()}"
