@@ -27,9 +27,10 @@ from lumptrack.control.tuning import (
     reference_region,
 )
 from lumptrack.errors import SettingsError
+from lumptrack.model.robots import robot_names
 from lumptrack.studies.scenarios import arm_tracking_scenario
 
-from conftest import CORE_ROBOTS, robot
+from conftest import robot
 
 TS = 1e-3
 GAIN_SETS = 20
@@ -141,7 +142,7 @@ def _simulate_frozen(B, A_e, lam, omega, steps=1000, seed=0):
     return norms[1] < norms[0]
 
 
-@pytest.mark.parametrize("name", CORE_ROBOTS)
+@pytest.mark.parametrize("name", robot_names())
 def test_certificate_prediction_agrees_with_the_simulated_frozen_loop(name):
     """Stable ⇔ the frozen-pose loop converges, for random gains and A_e about home."""
     r = robot(name)

@@ -323,9 +323,23 @@ def tracking_verdict(
             )
     reason = (
         f"a steady error, neither growing nor from clipping: the tracking bandwidth is too "
-        f"low for the disturbance or the model error. {figures}"
+        f"low for the disturbance or the model error{_estimate_note(result, metrics)}. {figures}"
     )
     return verdict(False, "error", reason, _suggest(robot, result, controller))
+
+
+def _estimate_note(result: SimulationResult, metrics: TrackingMetrics) -> str:
+    """How well η̂ followed η after the transient, for the reason of a steady error."""
+    if metrics.rms_eta_error is None:
+        return ""
+    keep = result.t >= metrics.transient - 1e-12
+    scale = np.sqrt(np.mean(np.square(result.eta[keep]), axis=0))
+    share = metrics.rms_eta_error / np.maximum(scale, 1e-12)
+    k = int(np.argmax(share))
+    return (
+        f" (the estimate η̂ misses η by {share[k]:.0%} of its RMS on joint "
+        f"'{result.joint_names[k]}': a faster estimator, larger λ, follows it closer)"
+    )
 
 
 def _period(result: SimulationResult) -> float:
