@@ -528,7 +528,10 @@ def bench_scaling(sizes, duration: float, repeats: int, batch: int) -> None:
             path = Path(folder) / f"chain{n}.urdf"
             path.write_text(chain_urdf(n))
             robot = load_robot(path, end_effector=f"l{n - 1}")
-            sc = arm_tracking_scenario(robot, substeps=SUBSTEPS, Ts=TS, amplitude=0.05)
+            # about the chain's own (straight, singular) home: a cost figure, not a task
+            sc = arm_tracking_scenario(
+                robot, substeps=SUBSTEPS, Ts=TS, amplitude=0.05, home=robot.home_theta
+            )
             # the scenario's viscous friction 2 M_ii/s is stiff for RK4 on a long chain (its
             # light distal modes see the base's large coefficient): a plain 0.1 N·m·s/rad
             f = sc.plant.friction

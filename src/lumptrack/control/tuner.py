@@ -11,8 +11,10 @@ down; the first that passes is kept. The fastest is bounded by the period (ω_c�
 :data:`MAX_OMEGA_TS`), by the user's ``omega_max``, and by the torque limits: the
 feedback torque of an error the size of the allowance, ``K1 e / a_e``, stays within half
 of each joint's effort limit. For each ω_c, λ is tried as ``ratio · ω_c`` for the ratios
-of :data:`LAMBDA_RATIOS`, the faster estimators first; the kept λ is the one with the
-largest inertia margin.
+of :data:`LAMBDA_RATIOS` (with λ·Ts ≤ :data:`MAX_LAMBDA_TS`); the candidates are ranked by
+the inertia margin the per-joint window gives them (the screen below), and the
+:data:`SCREENED` best diagonal ones, then the best full symmetric one, go to the decisive
+check; the first that passes is kept.
 
 How A_e is chosen: diagonal by default, each entry the geometric middle of the joint's
 diag M⁻¹(q) over the region, then one common scale puts the spread of the eigenvalues
@@ -20,10 +22,12 @@ of G(q) = M⁻¹(q) A_e⁻¹ at the log-centre of the stable window of g of the 
 (:func:`~lumptrack.control.tuning.gain_window`). Where the inertia coupling leaves no
 diagonal choice, a full symmetric A_e, the mean of M⁻¹ over the region, is tried.
 
-A candidate passes when the window holds G with the margin ``inertia_margin`` on every
-configuration (a quick screen), and the full coupled frozen loop is stable on every
-configuration with the model's inertia, and with it scaled by ``inertia_margin`` and by
-its inverse (the decisive check, :func:`~lumptrack.control.tuning.certify_A_e`).
+The screen is ``min(g_min / g_lo, g_hi / g_max)``: how far the eigenvalues of G over the
+region stay inside the window ``(g_lo, g_hi)``. It only ranks (the window is conservative
+for coupled arms). A candidate passes the decisive check when the full coupled frozen loop
+is stable on every configuration of the region with the model's inertia, and with it
+scaled by ``inertia_margin`` and by its inverse (the loop of
+:func:`~lumptrack.control.tuning.certify_A_e`).
 
 What it refuses: when no candidate passes, :class:`~lumptrack.errors.TuningError`
 names the joint and the configuration that prevent the slowest candidate.

@@ -28,6 +28,12 @@ The sampled loop behind checks 2 and 5 is described in ``docs/theory/sampled-loo
 The window is a conservative indicator at low tracking bandwidths, where an A_e several
 times too small can still track (``docs/theory/sampled-loop.md``).
 
+For runs that finish, the evidence helpers at the end (:func:`error_envelope`,
+:func:`saturation_onset`, :func:`saturation_evidence`) take the run in time order: an
+error that grows before any torque is clipped is the gains, not the limits. The verdict
+of :func:`lumptrack.sim.metrics.tracking_verdict` and the
+:class:`~lumptrack.errors.SaturationWarning` are built on them.
+
 No check is a proof; each is stated with its numbers so the user can act. The checks
 are guarded against overflow (λ = 1e200, Ts = 1e300): a check that cannot be evaluated
 is reported as not run.
