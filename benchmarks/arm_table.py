@@ -108,6 +108,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--duration", type=float, default=3.0, help="[s] per arm")
     parser.add_argument("--short", action="store_true", help="registry arms only, 2 s each")
     parser.add_argument("--out", help="also save the rows as JSON")
+    parser.add_argument("--start-at", help="resume at this case name (e.g. 'erd: …')")
     args = parser.parse_args(argv)
     duration = 2.0 if args.short else args.duration
     cases = {f"registry: {name}": (lambda name=name: load_robot(name)) for name in robot_names()}
@@ -127,8 +128,15 @@ def main(argv=None) -> dict:
     print("|---|---:|---:|---:|---:|---:|---:|---:|---|")
     rows = {}
     start = time.perf_counter()
-    for name, load in cases.items():
-        rows[name] = run_one(load, duration)
+    names = list(cases)
+    if args.start_at:
+        names = names[names.index(args.start_at) :]
+    for name in names:
+        load = cases[name]
+        try:
+            rows[name] = run_one(load, duration)
+        except Exception as exc:  # a bug of lumptrack's on this description: say so, go on
+            rows[name] = {"status": "error", "detail": f"{type(exc).__name__}: {exc}"[:160]}
         print(f"| {name} {_fmt(rows[name])}", flush=True)
     wall = time.perf_counter() - start
     print()
@@ -136,7 +144,7 @@ def main(argv=None) -> dict:
         mine = {k: r for k, r in rows.items() if k.startswith(group + ":")}
         if not mine:
             continue
-        loaded = [r for r in mine.values() if r["status"] != "not loadable"]
+        loaded = [r for r in mine.values() if r["status"] not in ("not loadable", "error")]
         tracked = [r for r in loaded if r["status"] == "tracked"]
         flagged = [r for r in loaded if r["status"].startswith("not tracked")]
         other = len(loaded) - len(tracked) - len(flagged)
@@ -144,7 +152,8 @@ def main(argv=None) -> dict:
         print(
             f"{group}: {len(mine)} descriptions, {len(loaded)} load, {len(tracked)} track "
             f"({100 * len(tracked) / max(1, len(loaded)):.0f} %), {len(flagged)} flagged by "
-            f"the verdict, {other} refused or diverged; tuner "
+            f"the verdict, {other} refused or diverged, "
+            f"{sum(r['status'] == 'error' for r in mine.values())} errors; tuner "
             f"{np.median(times) if times else float('nan'):.2f} s median, "
             f"{max(times) if times else float('nan'):.2f} s max"
         )

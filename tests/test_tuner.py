@@ -213,3 +213,19 @@ def test_registry_homes_are_kept():
         with warnings.catch_warnings():
             warnings.simplefilter("error", StartPoseWarning)
             np.testing.assert_array_equal(start_pose(r), r.home_theta)
+
+
+def test_an_end_effector_named_like_a_joint_still_has_its_link_frame():
+    """so100's chosen end effector 'gripper' is a link and a joint: the link's frame is used."""
+    from lumptrack.model.robots import example_robot_data_share
+    from lumptrack.sim.metrics import frame_positions
+
+    path = (
+        example_robot_data_share() / "example-robot-data/robots/so_arm_description/urdf/so100.urdf"
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        so100 = load_robot(path)
+    assert pose_condition(so100, so100.home_theta) > 0
+    positions = frame_positions(so100, np.array([so100.home()]))
+    assert positions.shape == (1, 3) and np.all(np.isfinite(positions))
