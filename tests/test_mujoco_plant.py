@@ -410,13 +410,13 @@ MJCF_BAD = {
         '<body name="b"><freejoint name="float"/><inertial pos="0 0 0" mass="1" '
         'diaginertia="0.1 0.1 0.1"/></body>',
         UnsupportedJointError,
-        "joint 'float' is a free joint",
+        "joint 'float' of body 'b' is a free joint",
     ),
     "ball joint": (
         '<body name="b"><joint name="shoulder_ball" type="ball"/><inertial pos="0 0 0" '
         'mass="1" diaginertia="0.1 0.1 0.1"/></body>',
         UnsupportedJointError,
-        "joint 'shoulder_ball' is a ball joint",
+        "joint 'shoulder_ball' is of type Spherical.*lock it",
     ),
     "tendon": (
         '<body name="b"><joint name="j1" axis="0 1 0"/><inertial pos="0 0 0" mass="1" '
@@ -434,14 +434,7 @@ MJCF_BAD = {
         '</worldbody><equality><joint name="mimic" joint1="j1" joint2="j2"/></equality>'
         "<worldbody>",
         RobotModelError,
-        "equality constraint.*mimic",
-    ),
-    "position servo": (
-        '<body name="b"><joint name="j1" axis="0 1 0"/><inertial pos="0 0 0" mass="1" '
-        'diaginertia="0.1 0.1 0.1"/></body></worldbody><actuator><position name="servo" '
-        'joint="j1" kp="10"/></actuator><worldbody>',
-        RobotModelError,
-        "actuator 'servo' is not a joint motor",
+        "equality.*mimic",
     ),
 }
 

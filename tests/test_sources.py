@@ -69,10 +69,11 @@ def test_mjcf_loads_as_an_arm_with_its_actuator_limits(tmp_path):
     assert {o.name for o in geom.geometryObjects} >= {"g1", "g2"}
 
 
-def test_mjcf_world_body_away_from_the_origin_is_refused(tmp_path):
-    """Pinocchio's parser drops the placement of a joint-less body under <worldbody>."""
-    with pytest.raises(UnsupportedModelError, match="body 'base'.*wrap it"):
-        load_robot(_write(tmp_path, MJCF.replace("EXTRA", "")))
+def test_mjcf_world_body_away_from_the_origin_is_kept_where_it_is(tmp_path):
+    """MuJoCo's compiler places a joint-less body under <worldbody>: so does lumptrack."""
+    with pytest.warns(EndEffectorWarning):
+        robot = load_robot(_write(tmp_path, MJCF.replace("EXTRA", "")))
+    assert np.allclose(robot.frame_position(robot.configuration([0, 0]), "tip"), [0, 0, 0.7])
 
 
 @pytest.mark.parametrize(
@@ -81,12 +82,12 @@ def test_mjcf_world_body_away_from_the_origin_is_refused(tmp_path):
         (
             '<tendon><fixed name="coupling"><joint joint="shoulder" coef="1"/></fixed></tendon>',
             UnsupportedModelError,
-            ("tendon", "'coupling'", "remove the <tendon>"),
+            ("tendon 'coupling'", "['shoulder']", "locked_joints=['shoulder']"),
         ),
         (
             '<equality><joint name="pair" joint1="shoulder" joint2="elbow"/></equality>',
             UnsupportedModelError,
-            ("equality constraint", "'pair'", "remove the <equality>"),
+            ("equality 'pair'", "['shoulder', 'elbow']", "locked_joints=['elbow', 'shoulder']"),
         ),
     ],
 )

@@ -44,7 +44,6 @@ from lumptrack.errors import (
     SettingsError,
     UnknownRobotError,
     UnsupportedJointError,
-    UnsupportedModelError,
 )
 from lumptrack.model._inertia import (
     INERTIA_MODES,
@@ -300,6 +299,7 @@ class Robot:
         guessed_meshes: Meshes found only by their file name below the package root.
         inertia_repairs: Tiny inertia violations repaired at load time.
         inertia_fills: Links given an inertial from their geometry.
+        limit_sources: Joint → how its torque limit was found (MJCF actuators).
     """
 
     name: str
@@ -316,6 +316,7 @@ class Robot:
     guessed_meshes: tuple[MeshLookup, ...] = ()
     inertia_repairs: tuple[InertiaRepair, ...] = ()
     inertia_fills: tuple[InertiaFill, ...] = ()
+    limit_sources: Mapping[str, str] = field(default_factory=dict)
     _full_model: pin.Model | None = None
     _locked_ids: tuple[int, ...] = ()
     _locked_q: np.ndarray | None = None
@@ -359,6 +360,9 @@ class Robot:
             )
         for joint, reason in self.locked_reasons.items():
             lines.append(f"locked {joint}: {reason}")
+        for joint, why in self.limit_sources.items():
+            if joint in self.joint_names:
+                lines.append(f"torque limit of {joint}: {why}")
         for repair in self.inertia_repairs:
             lines.append(f"inertia repaired: {repair}")
         if self.inertia_fills:
@@ -610,7 +614,9 @@ def load_robot(
         UnknownRobotError: ``robot`` is neither a known name nor an existing file.
         RobotModelError: The description cannot be parsed or is physically invalid.
         UnsupportedJointError: A joint is not 1-DOF, a floating base, or a free mimic joint.
-        UnsupportedModelError: An MJCF with tendons or equality constraints.
+        UnsupportedModelError: An MJCF whose tendons or equality constraints couple moving
+            joints (named, with the joints to lock).
+        MissingDependencyError: An MJCF file without the ``mujoco`` extra.
     """
     if isinstance(robot, bytes) or not isinstance(robot, str | os.PathLike | pin.Model):
         raise UnknownRobotError(
@@ -804,110 +810,43 @@ def _is_mjcf(text: str, path: Path) -> bool:
 
 
 def _from_mjcf(text: str, path: Path, options: Mapping, dirs: tuple[str, ...]) -> Robot:
-    """An MJCF file through Pinocchio's parser; tendons, equality and free joints refused."""
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise RobotModelError(f"'{path}' is not well-formed XML: {exc}") from exc
-    for section, what in (("tendon", "tendon"), ("equality", "equality constraint")):
-        for element in root.iter(section):
-            items = [
-                f"<{child.tag}> '{_mjcf_label(child)}'"
-                for child in element
-                if isinstance(child.tag, str)
-            ]
-            if items:
-                raise UnsupportedModelError(
-                    f"MJCF '{path}' has {what}(s) {', '.join(items)}: lumptrack simulates "
-                    f"trees of independent 1-DOF joints only; remove the <{section}> section "
-                    "(lock the joints it couples with locked_joints=[...])"
-                )
-    for free in root.iter("freejoint"):
-        raise UnsupportedJointError(
-            f"MJCF '{path}': body joint '{free.get('name') or '(unnamed freejoint)'}' is a "
-            "floating base: lumptrack controls fixed-base arms, remove the <freejoint>"
-        )
-    for body in root.findall("worldbody/body"):
-        placed = any(body.get(a) for a in ("quat", "euler", "axisangle", "xyaxes", "zaxis"))
-        pos = [float(v) for v in (body.get("pos") or "0 0 0").split()]
-        jointless = body.find("joint") is None and body.find("freejoint") is None
-        if jointless and (placed or any(pos)):
-            raise UnsupportedModelError(
-                f"MJCF '{path}': body '{body.get('name')}' is fixed to the world away from its "
-                "origin, and Pinocchio's MJCF parser drops that placement (the arm would be "
-                'simulated in the wrong place): wrap it in <body name="root"> at the origin '
-                "inside <worldbody>, or move its pos/orientation into its child bodies"
-            )
-    with _mjcf_for_pinocchio(root, path) as prepared, _captured_stderr() as captured:
-        try:
-            full = pin.buildModelFromMJCF(str(prepared))
-        except (ValueError, RuntimeError, IndexError) as exc:
-            raise RobotModelError(
-                f"Pinocchio cannot parse MJCF '{path}': {exc} {captured.text().strip()}"
-            ) from exc
-    _mjcf_effort_limits(root, full)
-    name = options.get("name") or root.get("model") or path.stem
+    """An MJCF file through MuJoCo's compiler (:mod:`lumptrack.model.mjcf`)."""
+    from lumptrack.model import mjcf
+
+    compiled = mjcf.compile_mjcf(path)
+    reading = mjcf.model_from_mujoco(compiled, str(path))
+    full = reading.model
+    name = options.get("name") or full.name or path.stem
     source = RobotSource("mjcf", str(path), text, dict(options))
-    child_links = {}
-    for frame in full.frames:
-        if frame.type == pin.FrameType.BODY and frame.parentJoint > 0:
-            child_links.setdefault(full.names[frame.parentJoint], frame.name)
-    return _finish(full, name, None, source, "", dirs, {}, child_links)
+
+    def check(locked: Sequence[str]) -> None:
+        mjcf.refuse_free_couplings(reading.couplings, locked, str(path))
+
+    robot = _finish(
+        full, name, None, source, "", dirs, {}, dict(reading.child_links), check=check,
+        limit_sources=reading.limit_sources,
+    )  # fmt: skip
+    _warn_servo_limits(robot)
+    return robot
 
 
-@contextlib.contextmanager
-def _mjcf_for_pinocchio(root: ET.Element, path: Path):
-    """The MJCF file Pinocchio should parse: ``path``, or a copy beside it.
-
-    In the copy every body without ``<inertial>`` and geoms has an explicit zero one
-    (MuJoCo reads such a body as massless; Pinocchio's parser needs it spelled out). The
-    copy is removed afterwards.
-    """
-    bare = [b for b in root.iter("body") if b.find("inertial") is None and b.find("geom") is None]
-    if not bare:
-        yield path
-        return
-    for body in bare:
-        body.insert(0, ET.Element("inertial", pos="0 0 0", mass="0", diaginertia="0 0 0"))
-    text = ET.tostring(root, encoding="unicode")
-    try:  # beside the original, so that relative mesh and include paths still hold
-        handle = tempfile.NamedTemporaryFile(
-            "w", suffix=".xml", prefix=".lumptrack-", dir=path.parent, delete=False
+def _warn_servo_limits(robot: Robot) -> None:
+    """Say which joints take their torque limit from a servo (not a motor), and how."""
+    servo = {
+        j: why
+        for j, why in robot.limit_sources.items()
+        if j in robot.joint_names and "servo" in why
+    }
+    if servo:
+        warnings.warn(
+            f"robot '{robot.name}': {len(servo)} joint(s) are driven by position or velocity "
+            "servos; lumptrack commands their torque directly, limited by the servo's force "
+            "range × gear (a servo's ctrlrange is a position, not a torque): "
+            + "; ".join(f"'{j}': {why}" for j, why in servo.items())
+            + " (pass torque_limits= to the plant to choose others)",
+            RobotLoadWarning,
+            stacklevel=4,
         )
-    except OSError:  # a read-only folder: meshes given by relative paths may not be found
-        handle = tempfile.NamedTemporaryFile("w", suffix=".xml", delete=False)
-    try:
-        with handle:
-            handle.write(text)
-        yield Path(handle.name)
-    finally:
-        os.unlink(handle.name)
-
-
-def _mjcf_label(element: ET.Element) -> str:
-    for attribute in ("name", "joint1", "body1", "site1"):
-        if element.get(attribute):
-            return str(element.get(attribute))
-    return "(unnamed)"
-
-
-def _mjcf_effort_limits(root: ET.Element, model: pin.Model) -> None:
-    """Effort limits from the actuators' ``ctrlrange`` × ``gear`` or ``forcerange``."""
-    for actuators in root.iter("actuator"):
-        for act in actuators:
-            joint = act.get("joint")
-            if not isinstance(act.tag, str) or joint is None or not model.existJointName(joint):
-                continue
-            limit = None
-            for attribute, gain in (("forcerange", 1.0), ("ctrlrange", None)):
-                text = act.get(attribute)
-                if text:
-                    values = [abs(float(v)) for v in text.split()]
-                    gear = abs(float((act.get("gear") or "1").split()[0]))
-                    limit = max(values) * (gear if gain is None else gain)
-                    break
-            if limit is not None and limit > 0:
-                model.effortLimit[model.joints[model.getJointId(joint)].idx_v] = limit
 
 
 def _mjcf_geometry(full: pin.Model, source: RobotSource, kind, name: str) -> pin.GeometryModel:
@@ -947,10 +886,12 @@ def _from_model(
 def _finish(
     full: pin.Model, name: str, spec: RobotSpec | None, source: RobotSource, xml: str,
     dirs: tuple[str, ...], mimic: dict, child_links: dict, *, missing=(), guessed=(),
-    repairs=(), fills=(), geometry=None,
+    repairs=(), fills=(), geometry=None, check=None, limit_sources=None,
 ) -> Robot:  # fmt: skip
     options = source.options
     locked, reasons = _locked_set(full, spec, options, mimic, child_links, name)
+    if check is not None:
+        check(locked)
     _refuse_unsupported_joints(full, locked)
     positions = dict(options.get("locked_positions") or {})
     model, locked_ids, locked_q = _lock(full, locked, positions, mimic, name)
@@ -988,6 +929,7 @@ def _finish(
         _locked_ids=locked_ids,
         _locked_q=locked_q,
         _geometry=geometry or {},
+        limit_sources=dict(limit_sources or {}),
     )
 
 
@@ -1145,7 +1087,7 @@ def _resolve(robot: str | os.PathLike[str]) -> tuple[RobotSpec | None, str, Path
             return spec, rr_arm_urdf(), None
         path = example_robot_data_share() / "example-robot-data" / "robots" / spec.urdf
         return spec, path.read_text(), path
-    path = Path(robot)
+    path = Path(robot).expanduser()
     suffixes = (".urdf", ".xml", ".mjcf")
     if path.suffix.lower() in suffixes or path.exists() or os.sep in str(robot):
         if not path.is_file():

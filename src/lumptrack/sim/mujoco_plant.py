@@ -41,7 +41,7 @@ tested in ``tests/test_mujoco_plant.py`` and reported in the README.
 
 from __future__ import annotations
 
-import tempfile
+import copy
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -53,6 +53,7 @@ import pinocchio as pin
 from lumptrack import _kernels as kernels
 from lumptrack.errors import RobotModelError, SettingsError, UnsupportedJointError
 from lumptrack.model._configuration import ConfigurationSpace
+from lumptrack.model.mjcf import compile_mjcf, couplings, joint_torque_limits
 from lumptrack.model.robots import Robot
 from lumptrack.sim.disturbances import Disturbance, NoDisturbance
 from lumptrack.sim.friction import JointFriction
@@ -132,10 +133,17 @@ def _locked_positions(robot: Robot) -> dict[str, float]:
     full = robot._full_model
     if full is None or robot._locked_q is None:
         return {name: 0.0 for name in robot.locked_joints}
-    return {
-        name: float(robot._locked_q[full.joints[full.getJointId(name)].idx_q])
-        for name in robot.locked_joints
-    }
+    out = {}
+    for name in robot.locked_joints:
+        joint = full.joints[full.getJointId(name)]
+        value = robot._locked_q[joint.idx_q : joint.idx_q + joint.nq]
+        if joint.nq == 1:
+            out[name] = float(value[0])
+        elif joint.nq == 2 and joint.nv == 1:  # continuous: (cos, sin)
+            out[name] = float(np.arctan2(value[1], value[0]))
+        else:  # a ball joint, locked at its neutral
+            out[name] = 0.0
+    return out
 
 
 def _fix_joint(joint: ET.Element, position: float) -> None:
@@ -204,8 +212,10 @@ def _compile(xml: str, source: str, *, urdf: bool = False) -> mujoco.MjModel:
 def _refuse_unsupported(m: mujoco.MjModel, source: str) -> None:
     """Refuse, by name, what lumptrack does not control.
 
-    Floating bases, ball joints, tendons, equality constraints and actuators other than
-    joint motors.
+    Floating bases, ball joints, tendons, equality constraints (those of locked joints
+    are removed before, see :func:`mjcf_plant_model`) and actuators on anything but a
+    joint. Servos (position, velocity, general) on a joint are accepted: lumptrack turns
+    them off and applies its torque itself (see :class:`MujocoPlant`).
     """
     for j in range(m.njnt):
         kind = _KIND_OF_MJ_JOINT.get(int(m.jnt_type[j]), str(m.jnt_type[j]))
@@ -231,19 +241,22 @@ def _refuse_unsupported(m: mujoco.MjModel, source: str) -> None:
         )
     for a in range(m.nu):
         name = m.actuator(a).name or f"#{a}"
-        motor = (
-            m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
-            and m.actuator_dyntype[a] == mujoco.mjtDyn.mjDYN_NONE
-            and m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
-            and m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_NONE
-            and m.actuator_gainprm[a, 0] == 1.0
-        )
-        if not motor:
+        if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
             raise RobotModelError(
-                f"'{source}': actuator '{name}' is not a joint motor (a position or velocity "
-                "servo, a filtered or tendon actuator); lumptrack commands joint torques: "
-                "make it a <motor joint=...> or remove it"
+                f"'{source}': actuator '{name}' drives a tendon, site or body, not a joint; "
+                "lumptrack commands joint torques: make it act on a joint or remove it"
             )
+
+
+def _is_motor(m: mujoco.MjModel, a: int) -> bool:
+    """A joint motor MuJoCo can be commanded through: ``ctrl = τ / gear``."""
+    return bool(
+        m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+        and m.actuator_dyntype[a] == mujoco.mjtDyn.mjDYN_NONE
+        and m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
+        and m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_NONE
+        and m.actuator_gainprm[a, 0] == 1.0
+    )
 
 
 def _joint_map(m: mujoco.MjModel, robot: Robot, source: str) -> list[int]:
@@ -330,12 +343,24 @@ def _write_body_inertia(m: mujoco.MjModel, body: int, inertia: pin.Inertia) -> N
     m.body_inertia[body] = np.maximum(values, 0.0)
 
 
-def _joint_frame_in_body(m: mujoco.MjModel, j: int) -> pin.SE3:
-    """Pinocchio's joint frame seen from the MuJoCo body frame.
+def _joint_frames_in_bodies(m: mujoco.MjModel, robot: Robot, ids: Sequence[int]) -> list[pin.SE3]:
+    """Pinocchio's frame of each robot joint seen from its MuJoCo body frame.
 
-    MuJoCo joints have a position in their body and no orientation.
+    Both at every joint coordinate 0 (for a URDF it is the joint's position in its body:
+    MuJoCo joints have no orientation; an MJCF reading may turn a joint frame).
     """
-    return pin.SE3(np.eye(3), m.jnt_pos[j].copy())
+    d = mujoco.MjData(m)
+    d.qpos[:] = 0.0
+    mujoco.mj_kinematics(m, d)
+    model = robot.model
+    data = model.createData()
+    pin.forwardKinematics(model, data, pin.neutral(model))
+    frames = []
+    for joint, j in zip(robot.joints, ids, strict=True):
+        b = int(m.jnt_bodyid[j])
+        body = pin.SE3(d.xmat[b].reshape(3, 3).copy(), d.xpos[b].copy())
+        frames.append(body.actInv(data.oMi[model.getJointId(joint.name)]))
+    return frames
 
 
 def _close(a: np.ndarray, b: np.ndarray, scale: float, tol: float) -> bool:
@@ -348,9 +373,10 @@ def _check_inertias(
     """Compare every moving body with Pinocchio's joint inertia; refuse or repair."""
     repaired = []
     model = robot.model
-    for joint, j in zip(robot.joints, ids, strict=True):
+    frames = _joint_frames_in_bodies(m, robot, ids)
+    for joint, j, frame in zip(robot.joints, ids, frames, strict=True):
         body = int(m.jnt_bodyid[j])
-        want = _joint_frame_in_body(m, j).act(model.inertias[model.getJointId(joint.name)])
+        want = frame.act(model.inertias[model.getJointId(joint.name)])
         got = _composite_inertia(m, body)
         mass_ok = _close(got.mass, want.mass, want.mass, INERTIA_TOLERANCE)
         com_ok = _close(got.lever, want.lever, max(np.linalg.norm(want.lever), 1e-3), 1e-9)
@@ -377,6 +403,7 @@ def _check_inertias(
 def _check_axes(m: mujoco.MjModel, robot: Robot, ids: Sequence[int], source: str) -> None:
     """Joint axes in the world at the neutral pose must be the same for both engines."""
     d = mujoco.MjData(m)
+    d.qpos[:] = 0.0  # Pinocchio's neutral: every joint coordinate 0 (not MuJoCo's ref)
     mujoco.mj_kinematics(m, d)
     model = robot.model
     data = model.createData()
@@ -429,9 +456,10 @@ class MujocoPlant(SampledPlant):
             e.g. from :func:`~lumptrack.sim.plant.perturbed_model`); its masses and
             inertias are written into MuJoCo. Default: the robot's nominal model.
         armature: Reflected rotor inertia per joint [kg·m² or kg], added to M's diagonal;
-            a number, ``(nv,)`` or a mapping joint → value.
-        damping: Viscous joint damping [N·m·s/rad], same forms.
-        frictionloss: Dry friction as a constraint [N·m], same forms.
+            a number, ``(nv,)`` or a mapping joint → value. Default (``None``): an MJCF's
+            own, else 0.
+        damping: Viscous joint damping [N·m·s/rad], same forms and default.
+        frictionloss: Dry friction as a constraint [N·m], same forms and default.
         joint_limits: Joint-limit constraints on (MuJoCo's soft limits) or off.
         contacts: Contacts between collision primitives on or off (meshes are dropped).
         integrator: One of :data:`INTEGRATORS`; RK4 by default.
@@ -462,9 +490,9 @@ class MujocoPlant(SampledPlant):
         robot: Robot,
         *,
         model: pin.Model | None = None,
-        armature=0.0,
-        damping=0.0,
-        frictionloss=0.0,
+        armature=None,
+        damping=None,
+        frictionloss=None,
         joint_limits: bool = True,
         contacts: bool = False,
         integrator: str = "rk4",
@@ -475,6 +503,7 @@ class MujocoPlant(SampledPlant):
         urdf_dynamics: bool = False,
         repair_inertias: bool = False,
         mjcf: str | None = None,
+        mjcf_path: str | Path | None = None,
     ):
         self.robot = robot
         nv, names = robot.nv, robot.joint_names
@@ -492,9 +521,6 @@ class MujocoPlant(SampledPlant):
         if not (np.isfinite(substeps) and int(substeps) == substeps and substeps >= 1):
             raise SettingsError(f"substeps must be an integer ≥ 1, got {substeps}")
         self.substeps = int(substeps)
-        self.armature = _per_joint(armature, nv, "armature", names)
-        self.damping = _per_joint(damping, nv, "damping", names)
-        self.frictionloss = _per_joint(frictionloss, nv, "frictionloss", names)
         self.joint_limits = bool(joint_limits)
         self.contacts = bool(contacts)
         self.urdf_dynamics = bool(urdf_dynamics)
@@ -508,28 +534,44 @@ class MujocoPlant(SampledPlant):
                 raise SettingsError("a model change must keep the robot's joints")
 
         source = robot.name
-        xml = mjcf if mjcf is not None else mujoco_urdf(robot, keep_collision=self.contacts)
-        if repair_inertias and mjcf is None:  # let MuJoCo compile inertias it would refuse
-            xml = _with_inertia_bounds(xml)
-        base = _compile(xml, source, urdf=mjcf is None)
+        if mjcf is None and mjcf_path is None and robot.source is not None:
+            if robot.source.kind == "mjcf":
+                mjcf_path = robot.source.location
+        if mjcf_path is not None:
+            xml = ""
+            base = mjcf_plant_model(mjcf_path, robot)
+            source = str(mjcf_path)
+        else:
+            xml = mjcf if mjcf is not None else mujoco_urdf(robot, keep_collision=self.contacts)
+            if repair_inertias and mjcf is None:  # let MuJoCo compile inertias it would refuse
+                xml = _with_inertia_bounds(xml)
+            base = _compile(xml, source, urdf=mjcf is None)
         _refuse_unsupported(base, source)
         self._jids = _joint_map(base, robot, source)
+        own = mjcf is not None or mjcf_path is not None
+        for key, value, field in (("armature", armature, "dof_armature"),
+                                  ("damping", damping, "dof_damping"),
+                                  ("frictionloss", frictionloss, "dof_frictionloss")):  # fmt: skip
+            if value is None:
+                value = [float(getattr(base, field)[base.jnt_dofadr[j]]) for j in self._jids]
+                value = value if own else 0.0
+            object.__setattr__(self, key, _per_joint(value, nv, key, names))
         self.repaired_links = _check_inertias(base, robot, self._jids, source, repair_inertias)
         _check_axes(base, robot, self._jids, source)
         self.mj_source = xml
+        self._frames = _joint_frames_in_bodies(base, robot, self._jids)
+        self._template = copy.deepcopy(base)
         self._qadr = np.array([base.jnt_qposadr[j] for j in self._jids])
         self._dadr = np.array([base.jnt_dofadr[j] for j in self._jids])
         self._continuous = np.array([j.kind == "continuous" for j in robot.joints])
         self._pin_q = np.array([j.idx_q for j in robot.joints])
-        self._actuators = self._actuator_map(base)
+        self._actuators, self._servos = self._actuator_map(base)
         self._gear = np.ones(nv)
-        motor_limits = np.full(nv, np.inf)
+        by_actuators, _ = joint_torque_limits(base)
+        motor_limits = np.array([by_actuators.get(j, np.inf) for j in self._jids])
         for i, a in enumerate(self._actuators):
             if a >= 0:
                 self._gear[i] = base.actuator_gear[a, 0]
-                if base.actuator_ctrllimited[a]:
-                    lo, hi = base.actuator_ctrlrange[a]
-                    motor_limits[i] = min(abs(lo), abs(hi)) * abs(self._gear[i])
         if torque_limits is None:
             torque_limits = np.minimum(robot.effort_limits, motor_limits)
         limits = np.asarray(torque_limits, dtype=float)
@@ -585,39 +627,54 @@ class MujocoPlant(SampledPlant):
             **options: As :class:`MujocoPlant`. Armature, damping and frictionloss given
                 here replace the MJCF's; ``None`` (the default here) keeps them.
         """
-        path = Path(path)
+        path = Path(path).expanduser()
         if not path.is_file():
             raise RobotModelError(f"MJCF file '{path}' does not exist")
-        xml = path.read_text()
-        base = _compile(xml, str(path))
-        _refuse_unsupported(base, str(path))
         if robot is None:
             robot = robot_from_mjcf(path)
+        base = mjcf_plant_model(path, robot)
+        _refuse_unsupported(base, str(path))
         ids = _joint_map(base, robot, str(path))
         for key, field in (("armature", "dof_armature"), ("damping", "dof_damping"),
                            ("frictionloss", "dof_frictionloss")):  # fmt: skip
             if options.get(key) is None:
                 options[key] = np.array([getattr(base, field)[base.jnt_dofadr[j]] for j in ids])
-        return cls(robot, mjcf=xml, **options)
+        return cls(robot, mjcf_path=path, **options)
 
-    def _actuator_map(self, m: mujoco.MjModel) -> list[int]:
-        """Motor actuating each joint (−1: the torque goes to ``qfrc_applied``)."""
+    def _actuator_map(self, m: mujoco.MjModel) -> tuple[list[int], list[int]]:
+        """The motor commanding each joint, and the servos lumptrack turns off.
+
+        A joint without a motor (−1), or with a servo, gets its torque in ``qfrc_applied``.
+        """
         out = [-1] * self.nv
+        servos = []
+        driven = set()
         for a in range(m.nu):
             j = int(m.actuator_trnid[a, 0])
             i = self._jids.index(j) if j in self._jids else -1
-            if i < 0 or out[i] >= 0:
+            if i < 0:
                 raise RobotModelError(
                     f"actuator '{m.actuator(a).name}' drives a joint that is not one of the "
-                    "robot's or already has a motor; give one motor per joint at most"
+                    f"robot's; lock the robot's joints in the same file (or remove it)"
                 )
             if m.actuator_gear[a, 0] == 0:
                 raise RobotModelError(f"actuator '{m.actuator(a).name}' has gear 0")
-            out[i] = a
-        return out
+            if _is_motor(m, a) and i not in driven:
+                out[i] = a
+            else:
+                servos.append(a)
+            driven.add(i)
+        for i, a in enumerate(out):  # a joint with a servo too: everything goes to qfrc
+            if a >= 0 and any(int(m.actuator_trnid[s, 0]) == self._jids[i] for s in servos):
+                servos.append(a)
+                out[i] = -1
+        return out, servos
 
     def _configured(self, base: mujoco.MjModel, true_model: pin.Model) -> mujoco.MjModel:
-        m = _compile(self.mj_source, self.robot.name)
+        m = copy.deepcopy(self._template)
+        for a in self._servos:  # lumptrack applies the joint torque itself
+            m.actuator_gainprm[a] = 0.0
+            m.actuator_biasprm[a] = 0.0
         m.opt.integrator = INTEGRATORS[self.integrator]
         m.opt.gravity[:] = self.robot.model.gravity.linear
         for i, (joint, j) in enumerate(zip(self.robot.joints, self._jids, strict=True)):
@@ -628,9 +685,7 @@ class MujocoPlant(SampledPlant):
                 m.dof_frictionloss[dof] = self.frictionloss[i]
             body = int(m.jnt_bodyid[j])
             jid = true_model.getJointId(joint.name)
-            _write_composite_inertia(
-                m, body, _joint_frame_in_body(m, j).act(true_model.inertias[jid])
-            )
+            _write_composite_inertia(m, body, self._frames[i].act(true_model.inertias[jid]))
         if not self.joint_limits:
             m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_LIMIT
         if not self.contacts:
@@ -754,58 +809,109 @@ class MujocoPlant(SampledPlant):
             mujoco.mj_implicit(m, d)
 
 
-# -- the controller's robot from an MJCF file --------------------------------------------------
+# -- MJCF: the plant's model, the controller's robot --------------------------------------------
 
 
-def _massless_bodies_explicit(xml: str) -> str:
-    """MJCF text in which every body without ``<inertial>`` and geoms has a zero one.
+def mjcf_plant_model(path: str | Path, robot: Robot) -> mujoco.MjModel:
+    """MuJoCo's model of an MJCF file with the robot's locked joints welded in place.
 
-    MuJoCo reads such a body (a frame of a fused fixed link) as massless; Pinocchio's
-    parser needs the inertia spelled out.
+    The file is compiled from its path (includes, assets and ``meshdir`` resolved beside
+    it, whatever the working directory). Each joint the robot locks becomes part of its
+    body, placed at the locked position; tendons and equality constraints that couple
+    locked joints only, actuators on them, sensors and keyframes are removed.
+
+    Raises:
+        RobotModelError: MuJoCo cannot compile the file, or a locked joint shares its body
+            with another joint.
     """
-    root = ET.fromstring(xml)
-    for body in root.iter("body"):
-        if body.find("inertial") is None and body.find("geom") is None:
-            body.insert(0, ET.Element("inertial", pos="0 0 0", mass="0", diaginertia="0 0 0"))
-    return ET.tostring(root, encoding="unicode")
+    path = Path(path).expanduser()
+    compiled = compile_mjcf(path)
+    locked = _locked_positions(robot)
+    if not locked:
+        return compiled
+    names = {compiled.joint(j).name: j for j in range(compiled.njnt)}
+    unknown = [n for n in locked if n not in names]
+    if unknown:
+        raise RobotModelError(
+            f"'{path}' has no joint(s) {unknown} that robot '{robot.name}' locks; give the "
+            "file the robot was loaded from"
+        )
+    spec = mujoco.MjSpec.from_file(str(path.resolve()))
+    gone_tendons = set()
+    for label, joints in couplings(compiled).items():
+        if all(j in locked for j in joints):
+            kind, name = label.split(" ", 1)
+            index = {"tendon": mujoco.mjtObj.mjOBJ_TENDON, "equality": mujoco.mjtObj.mjOBJ_EQUALITY}
+            element = _spec_element(spec, compiled, index[kind], name.strip("'"))
+            if element is not None:
+                spec.delete(element)
+            if kind == "tendon":
+                gone_tendons.add(mujoco.mj_name2id(compiled, index[kind], name.strip("'")))
+    for a in range(compiled.nu):
+        trn, target = int(compiled.actuator_trntype[a]), int(compiled.actuator_trnid[a, 0])
+        on_locked = trn == mujoco.mjtTrn.mjTRN_JOINT and compiled.joint(target).name in locked
+        on_gone = trn == mujoco.mjtTrn.mjTRN_TENDON and target in gone_tendons
+        if on_locked or on_gone:
+            spec.delete(spec.actuators[a])
+    for sensor in list(spec.sensors):
+        spec.delete(sensor)
+    for key in list(spec.keys):
+        spec.delete(key)
+    for name, position in locked.items():
+        j = names[name]
+        b = int(compiled.jnt_bodyid[j])
+        if compiled.body_jntnum[b] != 1:
+            raise RobotModelError(
+                f"'{path}': locked joint '{name}' shares body '{compiled.body(b).name}' with "
+                "other joints; give it a body of its own"
+            )
+        anchor, axis = compiled.jnt_pos[j].copy(), compiled.jnt_axis[j].copy()
+        move = float(position) - float(compiled.qpos0[compiled.jnt_qposadr[j]])
+        if compiled.jnt_type[j] == mujoco.mjtJoint.mjJNT_BALL:  # locked at neutral only
+            motion = pin.SE3.Identity()
+        elif compiled.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE:
+            motion = pin.SE3(np.eye(3), axis * move)
+        else:
+            motion = pin.SE3(pin.exp3(axis * move), np.zeros(3))
+        quat = compiled.body_quat[b]
+        local = pin.SE3(pin.Quaternion(*quat).normalized().matrix(), compiled.body_pos[b])
+        shift = pin.SE3(np.eye(3), anchor)
+        placed = local * shift * motion * shift.inverse()
+        body = spec.body(compiled.body(b).name)
+        body.pos = placed.translation
+        q = pin.Quaternion(placed.rotation)
+        body.quat = [q.w, q.x, q.y, q.z]
+        body.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
+        spec.delete(spec.joint(name))
+    try:
+        model = spec.compile()
+    except ValueError as exc:
+        raise RobotModelError(
+            f"MuJoCo cannot compile '{path}' with joints {sorted(locked)} locked: "
+            + " ".join(str(exc).split())
+        ) from exc
+    return model
 
 
-def robot_from_mjcf(path, *, end_effector: str | None = None) -> Robot:
-    """Pinocchio's reading of an MJCF arm as a lumptrack :class:`Robot`.
+def _spec_element(spec, compiled: mujoco.MjModel, kind, name: str):
+    if kind == mujoco.mjtObj.mjOBJ_TENDON:
+        items = spec.tendons
+        index = mujoco.mj_name2id(compiled, kind, name) if not name.startswith("#") else -1
+        index = int(name[1:]) if name.startswith("#") else index
+    else:
+        items = spec.equalities
+        index = int(name[1:]) if name.startswith("#") else mujoco.mj_name2id(compiled, kind, name)
+    return items[index] if 0 <= index < len(items) else None
 
-    Uses :func:`lumptrack.load_robot` when it reads MJCF, else Pinocchio's MJCF parser.
+
+def robot_from_mjcf(path, *, end_effector: str | None = None, **options) -> Robot:
+    """The controller's robot from an MJCF file: :func:`lumptrack.load_robot` on it.
+
+    The robot is read from MuJoCo's compiled model (:mod:`lumptrack.model.mjcf`).
 
     Raises:
         RobotModelError, UnsupportedJointError: As :func:`lumptrack.load_robot`.
     """
     from lumptrack.model import robots
 
-    path = Path(path)
-    base = _compile(path.read_text(), str(path))
-    _refuse_unsupported(base, str(path))
-    try:
-        return robots.load_robot(path, end_effector=end_effector)
-    except TypeError:  # an older load_robot without MJCF: parse it below (its refusals,
-        pass  # typed errors naming the culprit, are the user's answer and propagate)
-    with tempfile.TemporaryDirectory() as folder:
-        prepared = Path(folder) / path.name
-        prepared.write_text(_massless_bodies_explicit(path.read_text()))
-        try:
-            model = pin.buildModelFromMJCF(str(prepared))
-        except (ValueError, RuntimeError) as exc:
-            reason = str(exc).strip().splitlines()[-1]
-            raise RobotModelError(f"Pinocchio cannot parse MJCF '{path}': {reason}") from exc
-    robots._refuse_unsupported_joints(model, ())
-    robots.validate_model(model, path.stem)
-    joints = tuple(robots._joint_infos(model))
-    if end_effector is None:
-        end_effector = model.frames[len(model.frames) - 1].name
-    return Robot(
-        name=path.stem,
-        model=model,
-        joints=joints,
-        end_effector=end_effector,
-        _urdf=path.read_text(),
-        package_dirs=(str(path.parent),),
-        home_theta=robots._home(joints, None, model.nv, path.stem),
-    )
+    return robots.load_robot(Path(path).expanduser(), end_effector=end_effector, **options)
