@@ -183,3 +183,37 @@ def test_mjcf_without_the_mujoco_extra_names_it(corpus, monkeypatch):
     monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now fails
     with pytest.raises(MissingDependencyError, match=r"pip install lumptrack\[mujoco\]"):
         load_robot(corpus["motor_arm"][0])
+
+
+def test_every_geom_mujoco_compiles_is_drawn_and_a_saved_run_renders(corpus, tmp_path):
+    from lumptrack.errors import MissingMeshWarning
+    from lumptrack.sim.plant import Plant
+    from lumptrack.sim.simulate import SimulationResult, simulate
+    from lumptrack.viz import write_snapshot
+
+    path, _ = corpus["scene"]
+    robot = _load(path, end_effector="tcp")
+    m = mujoco.MjModel.from_xml_path(str(path))
+    robot_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0]
+    visual = robot.geometry("visual")
+    assert visual.ngeoms == len(robot_geoms)  # the mesh, the fingers, both of the scene's
+    assert any(type(o.geometry).__name__.startswith("BVH") for o in visual.geometryObjects)
+    two = _load(corpus["two_arms"][0])
+    assert {o.parentJoint for o in two.geometry("visual").geometryObjects} == {1, 2, 3, 4}
+    from lumptrack.control.controllers import ComputedTorqueController, TrackingGains
+    from lumptrack.references.trajectories import SinusoidalJointReference
+
+    ref = SinusoidalJointReference(robot, [np.full(4, 0.1)], [np.full(4, 1.0)])
+    run = simulate(
+        Plant(robot),
+        ComputedTorqueController(robot, tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3),
+        ref,
+        duration=0.2,
+        Ts=1e-3,
+    )
+    saved = run.save(tmp_path / "run.npz")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RobotLoadWarning)  # the servos' limits, said again
+        warnings.simplefilter("error", MissingMeshWarning)  # nothing drawn as a stand-in
+        out = write_snapshot(SimulationResult.load(saved), tmp_path / "scene.html")
+    assert out.stat().st_size > 10_000

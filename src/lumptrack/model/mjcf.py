@@ -395,3 +395,68 @@ def refuse_free_couplings(
         + "; lumptrack controls independent joints: lock them with locked_joints="
         f"{moving!r} (a gripper's are locked by default), or remove the coupling"
     )
+
+
+_GEOM_PLANE, _GEOM_SPHERE, _GEOM_CAPSULE, _GEOM_ELLIPSOID = 0, 2, 3, 4
+_GEOM_CYLINDER, _GEOM_BOX, _GEOM_MESH = 5, 6, 7
+
+
+def _shape(m, g: int):
+    """The coal shape of geom ``g`` [m], or ``None`` for a plane or height field."""
+    import coal
+
+    kind, size = int(m.geom_type[g]), m.geom_size[g].astype(float)
+    if kind == _GEOM_SPHERE:
+        return coal.Sphere(size[0])
+    if kind == _GEOM_CAPSULE:
+        return coal.Capsule(size[0], 2.0 * size[1])
+    if kind == _GEOM_ELLIPSOID:
+        return coal.Ellipsoid(*size)
+    if kind == _GEOM_CYLINDER:
+        return coal.Cylinder(size[0], 2.0 * size[1])
+    if kind == _GEOM_BOX:
+        return coal.Box(*(2.0 * size))
+    if kind == _GEOM_MESH:
+        mesh = int(m.geom_dataid[g])
+        v0, nv = int(m.mesh_vertadr[mesh]), int(m.mesh_vertnum[mesh])
+        f0, nf = int(m.mesh_faceadr[mesh]), int(m.mesh_facenum[mesh])
+        if nf == 0:
+            return None
+        bvh = coal.BVHModelOBBRSS()
+        bvh.beginModel(nf, nv)
+        bvh.addVertices(m.mesh_vert[v0 : v0 + nv].astype(float))
+        bvh.addTriangles(m.mesh_face[f0 : f0 + nf].astype(np.int64))
+        bvh.endModel()
+        return bvh
+    return None
+
+
+def geometry_from_mujoco(m, model: pin.Model, visual: bool) -> pin.GeometryModel:
+    """The robot's geometry as MuJoCo compiled it: every geom of every body but the world.
+
+    Args:
+        m: The compiled ``mujoco.MjModel`` the model was built from.
+        model: The full Pinocchio model (:func:`model_from_mujoco`): its body frames.
+        visual: Every geom (drawn); else only those that collide (``contype`` or
+            ``conaffinity`` set).
+    """
+    geom = pin.GeometryModel()
+    for g in range(m.ngeom):
+        b = int(m.geom_bodyid[g])
+        if b == 0:
+            continue
+        if not visual and not (m.geom_contype[g] or m.geom_conaffinity[g]):
+            continue
+        shape = _shape(m, g)
+        body = _name(m, "body", b)
+        if shape is None or not model.existFrame(body, pin.FrameType.BODY):
+            continue
+        frame_id = model.getFrameId(body, pin.FrameType.BODY)
+        frame = model.frames[frame_id]
+        placement = frame.placement * _se3(m.geom_pos[g], m.geom_quat[g])
+        obj = pin.GeometryObject(
+            m.geom(g).name or f"{body}_geom{g}", frame.parentJoint, frame_id, placement, shape
+        )
+        obj.meshColor = np.array(m.geom_rgba[g], dtype=float)
+        geom.addGeometryObject(obj)
+    return geom

@@ -850,19 +850,21 @@ def _warn_servo_limits(robot: Robot) -> None:
 
 
 def _mjcf_geometry(full: pin.Model, source: RobotSource, kind, name: str) -> pin.GeometryModel:
+    """The geometry MuJoCo compiles from the MJCF file (stand-ins if it is gone)."""
+    from lumptrack.model import mjcf
+
     path = Path(source.location)
-    with _captured_stderr():
-        try:
-            if path.is_file():
-                return pin.buildGeomFromMJCF(full, str(path), kind)
-        except (ValueError, RuntimeError) as exc:
-            warnings.warn(
-                f"robot '{name}': Pinocchio cannot build the geometry of MJCF '{path}' "
-                f"({exc}); every body is drawn as a stand-in",
-                MissingMeshWarning,
-                stacklevel=3,
-            )
-    return pin.GeometryModel()
+    try:
+        compiled = mjcf.compile_mjcf(path)
+    except RobotModelError as exc:
+        warnings.warn(
+            f"robot '{name}': cannot compile MJCF '{path}' for its geometry ({exc}); every "
+            "body is drawn as a stand-in",
+            MissingMeshWarning,
+            stacklevel=3,
+        )
+        return pin.GeometryModel()
+    return mjcf.geometry_from_mujoco(compiled, full, kind == pin.GeometryType.VISUAL)
 
 
 def _from_model(
