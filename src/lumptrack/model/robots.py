@@ -245,7 +245,9 @@ class RobotSource:
         location: Registry name, or the absolute path of the file; ``""`` for a model.
         text: The description text as read (URDF or MJCF), or the serialized
             ``pin.Model``; empty for registry robots (the registry rebuilds them).
-        options: Every loading option given to :func:`load_robot` (JSON-serializable).
+        options: Every loading option given to :func:`load_robot` (JSON-serializable:
+            numbers, strings, lists of strings, ``locked_positions`` a dict of str →
+            number; ``package_dirs`` the absolute folders, when any were given).
     """
 
     kind: str
@@ -411,8 +413,8 @@ class Robot:
 
     @property
     def end_effector_id(self) -> int:
-        """Pinocchio frame index of :attr:`end_effector`."""
-        return self.model.getFrameId(self.end_effector)
+        """Pinocchio frame index of :attr:`end_effector` (a link's first: :func:`frame_index`)."""
+        return frame_index(self.model, self.end_effector)
 
     def configuration(self, theta: Sequence[float] | np.ndarray) -> np.ndarray:
         """Configuration vector from joint coordinates.
@@ -511,13 +513,46 @@ class Robot:
         return data.oMf[frame_id].translation.copy()
 
     def frame_id(self, frame: str) -> int:
-        """Frame index, or :class:`SettingsError` listing the frames of the model."""
+        """Frame index, or :class:`SettingsError` listing the frames of the model.
+
+        Where a link and a joint (or a fixed joint) share the name, the link's frame is
+        meant (see :func:`frame_index`).
+        """
         if not self.model.existFrame(frame):
             names = sorted({f.name for f in self.model.frames})
             raise SettingsError(
                 f"robot '{self.name}' has no frame '{frame}'; frames are: {', '.join(names)}"
             )
-        return self.model.getFrameId(frame)
+        return frame_index(self.model, frame)
+
+
+FRAME_PREFERENCE = (
+    pin.FrameType.BODY,
+    pin.FrameType.OP_FRAME,
+    pin.FrameType.FIXED_JOINT,
+    pin.FrameType.JOINT,
+    pin.FrameType.SENSOR,
+)
+"""Which frame a name means when several frames have it: a link (body) first, then an
+operational frame (an MJCF site), a fixed joint, a moving joint, a sensor."""
+
+
+def frame_index(model: pin.Model, name: str) -> int:
+    """Index of the frame called ``name``; a link's first (:data:`FRAME_PREFERENCE`).
+
+    A description may name a link and a joint alike (a link ``gripper`` below a fixed
+    joint ``gripper``); Pinocchio's own look-up then refuses to choose.
+
+    Raises:
+        SettingsError: No frame has the name.
+    """
+    matches = [i for i, f in enumerate(model.frames) if f.name == name]
+    if not matches:
+        raise SettingsError(f"no frame '{name}' in model '{model.name}'")
+    if len(matches) == 1:
+        return matches[0]
+    rank = {kind: k for k, kind in enumerate(FRAME_PREFERENCE)}
+    return min(matches, key=lambda i: (rank.get(model.frames[i].type, len(rank)), i))
 
 
 # -- loading -------------------------------------------------------------------------------
@@ -628,7 +663,9 @@ def load_robot(
         lock_grippers=lock_grippers, mimic=mimic, end_effector=end_effector, inertia=inertia,
         density=density, total_mass=total_mass, name=name,
     )  # fmt: skip
-    dirs = tuple(dict.fromkeys(str(Path(p).resolve()) for p in package_dirs))
+    dirs = tuple(dict.fromkeys(str(Path(p).expanduser().resolve()) for p in package_dirs))
+    if dirs:  # kept by a result, so that its robot is rebuilt with its meshes
+        options["package_dirs"] = list(dirs)
     if mimic not in MIMIC_MODES:
         raise SettingsError(f"mimic must be one of {MIMIC_MODES}, got {mimic!r}")
     if inertia not in INERTIA_MODES:
@@ -667,10 +704,7 @@ def _from_urdf(
 ) -> Robot:  # fmt: skip
     options = source.options
     label = source.location if source.kind != "registry" else source.location
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise RobotModelError(f"'{label}' is not well-formed XML: {exc}") from exc
+    root = _parse_xml(text, label)
     if root.tag != "robot":
         raise RobotModelError(f"'{label}' is not a URDF: its root element is <{root.tag}>")
     name = options.get("name") or (
@@ -706,28 +740,68 @@ def _from_urdf(
     )  # fmt: skip
 
 
+_PREFIX = re.compile(r"[<\s/]([A-Za-z_][\w.-]*):[A-Za-z_]")
+
+
+def _parse_xml(text: str, label: str) -> ET.Element:
+    """The XML tree of a description; undeclared prefixes accepted, as urdfdom does.
+
+    A ``<gazebo>`` block often uses ``xacro:`` or ``sensor:`` prefixes without declaring
+    them; urdfdom (TinyXML) ignores namespaces, so lumptrack declares them for its parse.
+    """
+    try:
+        return ET.fromstring(text)
+    except ET.ParseError as exc:
+        if "unbound prefix" not in str(exc):
+            raise RobotModelError(f"'{label}' is not well-formed XML: {exc}") from exc
+        first = exc
+    prefixes = sorted(set(_PREFIX.findall(text)) - {"xmlns", "xml"})
+    head = re.search(r"<robot\b", text)
+    if head is None or not prefixes:
+        raise RobotModelError(f"'{label}' is not well-formed XML: {first}") from first
+    declared = "".join(
+        f' xmlns:{p}="urn:lumptrack:undeclared:{p}"' for p in prefixes
+        if f"xmlns:{p}=" not in text
+    )  # fmt: skip
+    try:
+        return ET.fromstring(text[: head.end()] + declared + text[head.end() :])
+    except ET.ParseError as exc:
+        raise RobotModelError(f"'{label}' is not well-formed XML: {first}") from exc
+
+
 def _child(joint: ET.Element) -> str:
     child = joint.find("child")
     return "" if child is None else str(child.get("link", ""))
 
 
+MISSING_MESHES_NAMED = 3
+"""How many missing meshes the load warning names (it counts the others)."""
+
+
 def _warn_load(name, missing, guessed, repairs, fills) -> None:
     if missing:
-        where = "; ".join(
-            f"{m.kind} mesh of link '{m.link}' ({m.uri}; looked in "
-            f"{', '.join(m.searched[:4]) or 'nowhere'}{', ...' if len(m.searched) > 4 else ''})"
-            for m in missing
-        )
+        shown = missing[:MISSING_MESHES_NAMED]
+        where = "; ".join(f"{m.kind} mesh of link '{m.link}' ({m.uri})" for m in shown)
+        if len(missing) > len(shown):
+            where += f" and {len(missing) - len(shown)} more (robot.describe() lists them)"
+        first = missing[0]
+        looked = ", ".join(first.searched[:3]) or "nowhere"
+        if len(first.searched) > 3:
+            looked += f" and {len(first.searched) - 3} other place(s)"
         warnings.warn(
             f"robot '{name}': {len(missing)} mesh file(s) not found, drawn as stand-ins: "
-            f"{where}; pass package_dirs=[...] (or --package-dir) to point at the package",
+            f"{where}; the first was looked for in {looked}; pass package_dirs=[...] (or "
+            "--package-dir) to point at the package",
             MissingMeshWarning,
             stacklevel=4,
         )
     if guessed:
+        named = "; ".join(f"{g.uri} -> {g.path}" for g in guessed[:MISSING_MESHES_NAMED])
+        if len(guessed) > MISSING_MESHES_NAMED:
+            named += f" and {len(guessed) - MISSING_MESHES_NAMED} more (robot.describe())"
         warnings.warn(
             f"robot '{name}': {len(guessed)} mesh(es) found only by file name, not where "
-            "the description says: " + "; ".join(f"{g.uri} -> {g.path}" for g in guessed),
+            "the description says: " + named,
             MissingMeshWarning,
             stacklevel=4,
         )
@@ -1247,7 +1321,10 @@ def robot_from_source(
     if not isinstance(source, RobotSource):
         source = RobotSource.from_dict(source)
     options = {k: v for k, v in source.options.items() if v is not None}
-    dirs = [*package_dirs]
+    recorded = options.pop("package_dirs", None) or []
+    if isinstance(recorded, str) or not all(isinstance(d, str) for d in recorded):
+        raise RobotModelError(f"the result's package_dirs are not a list of folders: {recorded!r}")
+    dirs = [*package_dirs, *(d for d in recorded if Path(d).is_dir())]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", EndEffectorWarning)  # the record names no choice
         if source.kind == "registry":

@@ -26,7 +26,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from lumptrack.errors import SettingsError
-from lumptrack.model.robots import Robot, load_robot
+from lumptrack.model.robots import Robot, robot_for_result
 from lumptrack.sim.io import atomic_write
 from lumptrack.sim.metrics import frame_positions, joint_errors
 from lumptrack.sim.simulate import SimulationResult
@@ -64,7 +64,10 @@ def _robot(result: SimulationResult, robot: Robot | str | None) -> Robot:
                 f"{list(result.joint_names)}: pass the robot the result was run on"
             )
         return robot
-    return _robot(result, load_robot(robot or result.robot))
+    # as a snapshot does: the robot rebuilt from the result's record (or the one given),
+    # refused when its joints differ from the result's
+    chosen, _ = robot_for_result(result.info, result.robot, result.joint_names, robot=robot)
+    return chosen
 
 
 def _joint_label(result: SimulationResult, j: int) -> str:

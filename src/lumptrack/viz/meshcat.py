@@ -72,7 +72,7 @@ from lumptrack.errors import (
     SettingsError,
     VisualizationError,
 )
-from lumptrack.model.robots import Robot, robot_for_result
+from lumptrack.model.robots import Robot, frame_index, robot_for_result
 from lumptrack.sim.io import atomic_write, check_output_file
 from lumptrack.sim.simulate import SimulationResult
 from lumptrack.viz import _meshes
@@ -486,7 +486,7 @@ def _load_stand_ins(vis, robot: Robot, root: str, parts: list[tuple[str, str]]) 
         if not model.existFrame(link):
             drawn.append(f"'{link}' not drawn ({reason}; the link is not in the model)")
             continue
-        frame_id = model.getFrameId(link)
+        frame_id = frame_index(model, link)  # the link's frame, not a joint's of its name
         joint = model.frames[frame_id].parentJoint
         if collision is None:
             try:
