@@ -279,3 +279,31 @@ def resolve_meshes(
                     guessed.append(lookup)
                 mesh.set("filename", lookup.path)
     return missing, guessed
+
+
+def find_package(
+    name: str,
+    *,
+    description_dir: Path | None,
+    package_dirs: tuple[str, ...] = (),
+    extra_roots: tuple[str, ...] = (),
+) -> Path | None:
+    """The folder of ROS package ``name`` (what xacro's ``$(find name)`` means), or ``None``.
+
+    Searched as ``package://name`` roots are (see the module docstring): the user's
+    folders, ``ROS_PACKAGE_PATH`` and ``AMENT_PREFIX_PATH``, the folders above the
+    description, then ``extra_roots``; a folder is the package when it is called ``name``
+    or its ``package.xml`` says so.
+    """
+    candidates: list[Path] = []
+    for entry in package_dirs:
+        candidates.extend(_packages_in(Path(entry), name, depth=2))
+    candidates.extend(_env_roots(name))
+    if description_dir is not None:
+        for folder in (description_dir, *description_dir.parents):
+            if folder.name == name or _package_name(str(folder)) == name:
+                candidates.append(folder)
+                break
+    for entry in extra_roots:
+        candidates.extend(_packages_in(Path(entry), name, depth=3))
+    return candidates[0].resolve() if candidates else None

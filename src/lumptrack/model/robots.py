@@ -605,6 +605,7 @@ def load_robot(
     total_mass: float | None = None,
     geometry: pin.GeometryModel | None = None,
     name: str | None = None,
+    xacro_args: Mapping[str, str] | None = None,
 ) -> Robot:
     """Load a fixed-base arm from a registry name, a URDF or MJCF file, or a ``pin.Model``.
 
@@ -641,6 +642,9 @@ def load_robot(
         total_mass: Instead of ``density``: the robot's total mass [kg] (a datasheet's).
         geometry: Visual geometry of a ``pin.Model`` source.
         name: Name of the robot (default from the description).
+        xacro_args: Arguments of a ``.xacro`` file (``name:=value`` for xacro); the file
+            is expanded by the ``xacro`` package (an extra) with lumptrack's own
+            ``$(find pkg)``, no ROS needed (see :mod:`lumptrack.model.xacro`).
 
     Returns:
         The validated :class:`Robot`.
@@ -663,6 +667,10 @@ def load_robot(
         lock_grippers=lock_grippers, mimic=mimic, end_effector=end_effector, inertia=inertia,
         density=density, total_mass=total_mass, name=name,
     )  # fmt: skip
+    if xacro_args is not None:
+        if not isinstance(xacro_args, Mapping):
+            raise SettingsError(f"xacro_args must be a mapping name → value, got {xacro_args!r}")
+        options["xacro_args"] = {str(k): str(v) for k, v in xacro_args.items()}
     dirs = tuple(dict.fromkeys(str(Path(p).expanduser().resolve()) for p in package_dirs))
     if dirs:  # kept by a result, so that its robot is rebuilt with its meshes
         options["package_dirs"] = list(dirs)
@@ -677,6 +685,17 @@ def load_robot(
     if geometry is not None:
         raise SettingsError("geometry= applies to a pin.Model source only")
     spec, text, path = _resolve(robot)
+    from lumptrack.model import xacro
+
+    if path is not None and spec is None and xacro.is_xacro(path):
+        extra = ()
+        with contextlib.suppress(RobotModelError):
+            extra = (str(example_robot_data_share()),)
+        text = xacro.expand_xacro(
+            path, options.get("xacro_args"), package_dirs=dirs, extra_roots=extra
+        )
+    elif xacro_args is not None:
+        raise SettingsError("xacro_args apply to a .xacro file only")
     if path is not None and spec is None and _is_mjcf(text, path):
         return _from_mjcf(text, path, options, dirs)
     if spec is not None:
@@ -1164,7 +1183,7 @@ def _resolve(robot: str | os.PathLike[str]) -> tuple[RobotSpec | None, str, Path
         path = example_robot_data_share() / "example-robot-data" / "robots" / spec.urdf
         return spec, path.read_text(), path
     path = Path(robot).expanduser()
-    suffixes = (".urdf", ".xml", ".mjcf")
+    suffixes = (".urdf", ".xml", ".mjcf", ".xacro")
     if path.suffix.lower() in suffixes or path.exists() or os.sep in str(robot):
         if not path.is_file():
             raise UnknownRobotError(
@@ -1340,7 +1359,12 @@ def robot_from_source(
                 "the pin.Model serialized in the result (no meshes: stand-ins drawn)"
             )
         path = Path(source.location)
-        if path.is_file():
+        if path.is_file() and path.name.lower().endswith(".xacro"):
+            with contextlib.suppress(RobotModelError):  # expanded again with its arguments
+                robot = load_robot(path, package_dirs=dirs, **options)
+                if not source.text or robot.source.text == source.text:
+                    return robot, f"xacro file {path} (expanded with the recorded arguments)"
+        elif path.is_file():
             with contextlib.suppress(OSError, UnicodeDecodeError):
                 if path.read_text() == source.text or not source.text:
                     return load_robot(path, package_dirs=dirs, **options), f"file {path}"
