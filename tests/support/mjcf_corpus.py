@@ -31,7 +31,8 @@ def box_stl(path: Path, lower, upper) -> None:
     for tri in triangles:
         p = corners[list(tri)]
         normal = np.cross(p[1] - p[0], p[2] - p[0])
-        normal /= np.linalg.norm(normal)
+        length = np.linalg.norm(normal)
+        normal = normal / length if length > 0 else normal  # a flat box: no normal
         out += struct.pack("<12fH", *normal, *p.ravel(), 0)
     path.write_bytes(bytes(out))
 

@@ -125,6 +125,17 @@ def _usable(link: ET.Element) -> bool:
     return _violation(moments) <= _tolerance(moments)
 
 
+def _invalid_massive(link: ET.Element) -> bool:
+    """True when the link's inertial is unusable and not simply massless (mass 0)."""
+    inertial = link.find("inertial")
+    if inertial is None:
+        return False
+    try:
+        return float(inertial.find("mass").get("value")) != 0.0
+    except (AttributeError, TypeError, ValueError):
+        return True
+
+
 def _tolerance(moments: np.ndarray) -> float:
     return INERTIA_TOLERANCE * max(float(moments[-1]), 0.0) + 1e-300
 
@@ -289,16 +300,21 @@ class _Unreadable(Exception):
 
 def _link_solid(link: ET.Element) -> tuple[str, float, np.ndarray, np.ndarray, str] | None:
     """Unit-density solid of a link: source, volume, centre, inertia about it, note."""
+    notes: list[str] = []
     for kind in ("collision", "visual"):
-        parts, names, notes = [], [], []
+        parts, names = [], []
         for element in link.findall(kind):
             geometry = element.find("geometry")
             if geometry is None:
                 continue
             try:
                 name, vol, com, inertia, note = _shape(geometry)
-            except (_Unreadable, TypeError, ValueError, AttributeError) as exc:
-                notes.append(f"skipped a {kind} shape ({exc})")
+                if not (np.isfinite(vol) and vol > 0 and np.all(np.isfinite(inertia))):
+                    raise _Unreadable(f"{name} has volume {vol:g} m³")
+                if not np.all(np.isfinite(com)):
+                    raise _Unreadable(f"{name} has no finite centre")
+            except Exception as exc:  # noqa: BLE001 - empty, garbage, flat, NaN: skip it
+                notes.append(f"skipped a {kind} shape ({type(exc).__name__}: {exc})")
                 continue
             T = _origin(element)
             R = T[:3, :3]
@@ -314,7 +330,13 @@ def _link_solid(link: ET.Element) -> tuple[str, float, np.ndarray, np.ndarray, s
                 d = c - com
                 inertia += inertia_c + vol * (d @ d * np.eye(3) - np.outer(d, d))
             return f"{kind}: {', '.join(names)}", volume, com, inertia, "; ".join(notes)
+    if notes:
+        raise _NoSolid("; ".join(notes))
     return None
+
+
+class _NoSolid(Exception):
+    """A link has geometry, and none of it gives a solid (the reasons are the message)."""
 
 
 def fill_from_geometry(
@@ -344,11 +366,27 @@ def fill_from_geometry(
             raise SettingsError(f"{label} must be a finite number > 0, got {value}")
     solids: list[tuple[ET.Element, tuple]] = []
     kept_mass = 0.0
+    world_fixed = _fixed_to_world(root)
     for link in root.findall("link"):
         if _usable(link):
             kept_mass += float(link.find("inertial/mass").get("value"))
             continue
-        solid = _link_solid(link)
+        try:
+            solid = _link_solid(link)
+        except _NoSolid as exc:
+            if link.get("name") in world_fixed:  # never moves: its inertia does not matter
+                continue
+            raise RobotModelError(
+                f"{source}: inertia='geometry' cannot give link '{link.get('name')}' a mass: "
+                f"none of its geometry is a solid ({exc}); give the link an <inertial>, or a "
+                "collision box, cylinder or sphere of its size"
+            ) from exc
+        if solid is None and _invalid_massive(link) and link.get("name") not in world_fixed:
+            raise RobotModelError(
+                f"{source}: link '{link.get('name')}' has an unusable <inertial> and no "
+                "geometry for inertia='geometry' to replace it from; correct its <inertial>, "
+                "or give it a collision box, cylinder or sphere of its size"
+            )
         if solid is not None:
             solids.append((link, solid))
     if total_mass is not None:
