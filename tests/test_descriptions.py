@@ -149,3 +149,27 @@ def test_plot_rebuilds_the_results_robot_and_refuses_other_joints(tmp_path):
     assert figure is not None
     with pytest.raises(RobotMismatchError, match="does not match the result"):
         plot.end_effector(result, "ur5")
+
+
+def test_an_unreadable_mesh_is_drawn_as_a_stand_in(tmp_path):
+    from lumptrack.control.controllers import ComputedTorqueController, TrackingGains
+    from lumptrack.references.trajectories import SinusoidalJointReference
+    from lumptrack.sim.plant import Plant
+    from lumptrack.sim.simulate import simulate
+    from lumptrack.viz import write_snapshot
+
+    (tmp_path / "m0.stl").write_bytes(b"solid \x00\xff not a mesh" * 9)
+    path = tmp_path / "garbage.urdf"
+    path.write_text(arm_urdf(visual=str(tmp_path / "m"), n_meshes=1))
+    robot = _load(path, end_effector="tool")
+    with pytest.warns(MissingMeshWarning, match="cannot be read.*'upper'"):
+        geom = robot.geometry("visual")
+    assert geom.ngeoms == 0 and [m.link for m in robot.missing_meshes] == ["upper"]
+    ref = SinusoidalJointReference(robot, [[0.1, 0.1]], [[1.0, 1.0]])
+    ctrl = ComputedTorqueController(
+        robot, tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3
+    )
+    run = simulate(Plant(robot), ctrl, ref, duration=0.1, Ts=1e-3)
+    with pytest.warns(MissingMeshWarning, match="stand-in"):
+        out = write_snapshot(run, tmp_path / "garbage.html", robot=robot)
+    assert out.stat().st_size > 10_000

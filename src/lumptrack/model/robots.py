@@ -491,18 +491,44 @@ class Robot:
         elif not self.urdf_xml:
             geom = pin.GeometryModel()
         else:
-            with _captured_stderr() as captured:
-                try:
-                    geom = pin.buildGeomFromUrdfString(
-                        full, self.urdf_xml, gtype[kind], package_dirs=list(self.package_dirs)
-                    )
-                except (ValueError, RuntimeError) as exc:
-                    raise RobotModelError(
-                        f"cannot build the {kind} geometry of '{self.name}': {exc} "
-                        f"{captured.text().strip()}"
-                    ) from exc
+            geom = self._urdf_geometry(full, kind, gtype[kind])
         if self._locked_ids:
             _, geom = pin.buildReducedModel(full, geom, list(self._locked_ids), self._locked_q)
+        return geom
+
+    def _urdf_geometry(self, full: pin.Model, kind: str, gtype) -> pin.GeometryModel:
+        """The URDF's geometry; an unreadable mesh is left out and drawn as a stand-in."""
+        xml = self.urdf_xml
+        try:
+            return _build_geometry(full, xml, gtype, self.package_dirs)
+        except RobotModelError as exc:
+            first = exc
+        root = ET.fromstring(xml)
+        unreadable = []
+        for link in root.iter("link"):
+            for element in link.findall(kind):
+                mesh = element.find("geometry/mesh")
+                reason = None if mesh is None else _unreadable_mesh(mesh.get("filename", ""))
+                if reason is not None:
+                    link.remove(element)
+                    unreadable.append(
+                        MissingMesh(link.get("name"), kind, mesh.get("filename", ""), (reason,))
+                    )
+        if not unreadable:
+            raise first
+        geom = _build_geometry(
+            full, ET.tostring(root, encoding="unicode"), gtype, self.package_dirs
+        )
+        object.__setattr__(self, "missing_meshes", (*self.missing_meshes, *unreadable))
+        self._geometry[kind] = geom.copy()  # type: ignore[index] - the full model's, kept
+        warnings.warn(
+            f"robot '{self.name}': {len(unreadable)} {kind} mesh file(s) cannot be read, drawn "
+            "as stand-ins: "
+            + "; ".join(f"'{m.link}' ({m.uri}: {m.searched[0]})" for m in unreadable[:3])
+            + (f" and {len(unreadable) - 3} more" if len(unreadable) > 3 else ""),
+            MissingMeshWarning,
+            stacklevel=4,
+        )
         return geom
 
     def frame_position(self, q: np.ndarray, frame: str | None = None) -> np.ndarray:
@@ -553,6 +579,31 @@ def frame_index(model: pin.Model, name: str) -> int:
         return matches[0]
     rank = {kind: k for k, kind in enumerate(FRAME_PREFERENCE)}
     return min(matches, key=lambda i: (rank.get(model.frames[i].type, len(rank)), i))
+
+
+def _build_geometry(full: pin.Model, xml: str, gtype, package_dirs) -> pin.GeometryModel:
+    with _captured_stderr() as captured:
+        try:
+            return pin.buildGeomFromUrdfString(full, xml, gtype, package_dirs=list(package_dirs))
+        except (ValueError, RuntimeError) as exc:
+            raise RobotModelError(
+                f"cannot build the geometry of '{full.name}': {exc} {captured.text().strip()}"
+            ) from exc
+
+
+def _unreadable_mesh(path: str) -> str | None:
+    """Why the mesh reader Pinocchio uses cannot read ``path``, or ``None`` if it can."""
+    if not path or not os.path.isfile(path):
+        return None  # missing meshes are removed at load time
+    import coal
+
+    try:
+        mesh = coal.MeshLoader().load(path, np.ones(3))
+    except Exception as exc:  # noqa: BLE001 - assimp's errors: the reason, whatever it is
+        return f"unreadable ({' '.join(str(exc).split())[:160]})"
+    if getattr(mesh, "num_tris", 1) == 0:
+        return "unreadable (no triangles)"
+    return None
 
 
 # -- loading -------------------------------------------------------------------------------
