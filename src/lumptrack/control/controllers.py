@@ -42,6 +42,7 @@ from lumptrack.errors import (
     SettingsError,
 )
 from lumptrack.model._configuration import ConfigurationSpace
+from lumptrack.model.mimic import inverse_mass_matrix
 from lumptrack.model.robots import Robot
 
 
@@ -168,8 +169,7 @@ def nominal_diagonal_A_e(model: Robot | pin.Model, q: np.ndarray | None = None) 
     elif q is None:
         raise SettingsError("nominal_diagonal_A_e(pin.Model, q) needs the configuration q")
     data = model.createData()
-    Minv = pin.computeMinverse(model, data, q)
-    Minv = np.triu(Minv) + np.triu(Minv, 1).T
+    Minv = inverse_mass_matrix(model, data, q)  # also for a model with mimic joints
     return np.diag(np.diag(Minv).copy())
 
 

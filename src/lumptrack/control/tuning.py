@@ -446,8 +446,9 @@ def design_gains(
 
 
 def _inverse_inertia(model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
-    Minv = pin.computeMinverse(model, data, q)
-    return np.triu(Minv) + np.triu(Minv, 1).T
+    from lumptrack.model.mimic import inverse_mass_matrix  # mimic joints too
+
+    return inverse_mass_matrix(model, data, q)
 
 
 def sample_configurations(

@@ -635,7 +635,7 @@ def _captured_stderr():
             os.close(saved)
 
 
-MIMIC_MODES = ("lock", "independent")
+MIMIC_MODES = ("lock", "follow", "independent")
 
 GRIPPER_WORDS = ("finger", "gripper", "grasp", "jaw", "knuckle", "claw", "thumb", "hand")
 """A joint is a gripper joint when its name or its child link's name contains one of these."""
@@ -678,8 +678,11 @@ def load_robot(
         free_joints: When given, exactly these joints move (all others are locked); e.g.
             one arm of a two-armed robot.
         lock_grippers: Lock gripper and finger joints (see above).
-        mimic: ``"lock"`` locks each mimic pair together (see above); ``"independent"``
-            ignores the ``<mimic>`` tags: every follower is a joint of its own.
+        mimic: ``"lock"`` locks each mimic pair together (see above); ``"follow"`` moves
+            each free follower with its leader (``multiplier · leader + offset``; the
+            robot's joints are the independent ones, see :mod:`lumptrack.model.mimic`);
+            ``"independent"`` ignores the ``<mimic>`` tags: every follower is a joint of
+            its own.
         end_effector: Frame followed by Cartesian metrics; default from the registry, else
             a frame on the last moving body of the longest chain (an
             :class:`~lumptrack.errors.EndEffectorWarning` names it).
@@ -800,7 +803,7 @@ def _from_urdf(
     # the model depends on the inertials only: parse the text as read unless they changed
     full = _parse_urdf(ET.tostring(root, encoding="unicode") if repairs or fills else text, label)
     xml = root
-    mimic = _mimic_joints(root) if options.get("mimic", "lock") == "lock" else {}
+    mimic = _mimic_joints(root) if options.get("mimic", "lock") != "independent" else {}
     child_links = {j.get("name"): _child(j) for j in root.iter("joint")}
     _warn_load(name, missing, guessed, repairs, fills)
     return _finish(
@@ -1041,6 +1044,10 @@ def _finish(
     _refuse_unsupported_joints(full, locked)
     positions = dict(options.get("locked_positions") or {})
     model, locked_ids, locked_q = _lock(full, locked, positions, mimic, name)
+    following = [f for f in mimic if f not in locked and full.existJointName(f)]
+    if options.get("mimic") == "follow" and following and isinstance(xml, ET.Element):
+        model, xml = _following_model(full, xml, locked, locked_q, name)
+        locked_ids, locked_q = (), None
     validate_model(model, name)
     joints = tuple(_joint_infos(model))
     end_effector = options.get("end_effector")
@@ -1077,6 +1084,36 @@ def _finish(
         _geometry=geometry or {},
         limit_sources=dict(limit_sources or {}),
     )
+
+
+def _following_model(
+    full: pin.Model, root: ET.Element, locked: Sequence[str], locked_q, name: str
+) -> tuple[pin.Model, ET.Element]:
+    """The model whose mimic followers move with their leaders (Pinocchio's mimic joints).
+
+    The locked joints become fixed joints at their locked position in a copy of the
+    description first (Pinocchio cannot reduce a model with mimic joints).
+    """
+    from lumptrack.model.mimic import fix_joint
+
+    copy = ET.fromstring(ET.tostring(root, encoding="unicode"))
+    for joint in copy.iter("joint"):
+        joint_name = joint.get("name")
+        if joint_name in locked:
+            jm = full.joints[full.getJointId(joint_name)]
+            value = locked_q[jm.idx_q : jm.idx_q + jm.nq]
+            position = float(np.arctan2(value[1], value[0])) if jm.nq == 2 else float(value[0])
+            fix_joint(joint, position if jm.nq <= 2 else 0.0)
+    text = ET.tostring(copy, encoding="unicode")
+    with _captured_stderr() as captured:
+        try:
+            model = pin.buildModelFromXML(text, mimic=True)
+        except (ValueError, RuntimeError, IndexError) as exc:
+            raise RobotModelError(
+                f"robot '{name}': Pinocchio cannot build its mimic joints: {exc} "
+                f"{_parser_reason(captured.text())}; load with mimic='lock' or 'independent'"
+            ) from exc
+    return model, copy
 
 
 def _arm_changed(spec: RobotSpec, options: Mapping) -> bool:
@@ -1143,6 +1180,8 @@ def _locked_set(
                         stacklevel=6,
                     )
     for follower, (leader, _, _) in mimic.items():
+        if options.get("mimic") == "follow":
+            break  # the followers move with their leaders (see lumptrack.model.mimic)
         if follower not in reasons and full.existJointName(follower):
             raise UnsupportedJointError(
                 f"robot '{name}': joint '{follower}' is a mimic joint (it copies '{leader}'), "
@@ -1324,6 +1363,8 @@ def _lock(
 def _joint_infos(model: pin.Model) -> Iterable[JointInfo]:
     for jid in range(1, model.njoints):
         joint = model.joints[jid]
+        if joint.shortname() == "JointModelMimic":
+            continue  # moves with its leader: not a joint of the controller
         kind = _KIND_BY_SHORTNAME[joint.shortname()]
         iq, iv = joint.idx_q, joint.idx_v
         lower, upper = -np.inf, np.inf

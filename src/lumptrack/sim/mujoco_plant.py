@@ -53,6 +53,8 @@ import pinocchio as pin
 from lumptrack import _kernels as kernels
 from lumptrack.errors import RobotModelError, SettingsError, UnsupportedJointError
 from lumptrack.model._configuration import ConfigurationSpace
+from lumptrack.model.mimic import fix_joint as _fix_joint
+from lumptrack.model.mimic import has_mimic
 from lumptrack.model.mjcf import compile_mjcf, couplings, joint_torque_limits
 from lumptrack.model.robots import Robot
 from lumptrack.sim.disturbances import Disturbance, NoDisturbance
@@ -144,32 +146,6 @@ def _locked_positions(robot: Robot) -> dict[str, float]:
         else:  # a ball joint, locked at its neutral
             out[name] = 0.0
     return out
-
-
-def _fix_joint(joint: ET.Element, position: float) -> None:
-    """Turn a 1-DOF URDF joint into a fixed one at ``position`` [rad or m]."""
-    kind = joint.get("type")
-    if position != 0.0:
-        origin = joint.find("origin")
-        xyz = np.zeros(3) if origin is None else _floats(origin.get("xyz"), 3)
-        rpy = np.zeros(3) if origin is None else _floats(origin.get("rpy"), 3)
-        axis_el = joint.find("axis")
-        axis = np.array([1.0, 0.0, 0.0]) if axis_el is None else _floats(axis_el.get("xyz"), 3)
-        axis = axis / np.linalg.norm(axis)
-        placement = pin.SE3(pin.rpy.rpyToMatrix(*rpy), xyz)
-        if kind == "prismatic":
-            motion = pin.SE3(np.eye(3), axis * position)
-        else:
-            motion = pin.SE3(pin.exp3(axis * position), np.zeros(3))
-        moved = placement * motion
-        if origin is None:
-            origin = ET.SubElement(joint, "origin")
-        origin.set("xyz", " ".join(repr(float(x)) for x in moved.translation))
-        origin.set("rpy", " ".join(repr(float(x)) for x in pin.rpy.matrixToRpy(moved.rotation)))
-    joint.set("type", "fixed")
-    for tag in ("axis", "limit", "dynamics", "mimic", "safety_controller", "calibration"):
-        for child in joint.findall(tag):
-            joint.remove(child)
 
 
 def _floats(text: str | None, n: int) -> np.ndarray:
@@ -506,6 +482,11 @@ class MujocoPlant(SampledPlant):
         mjcf_path: str | Path | None = None,
     ):
         self.robot = robot
+        if has_mimic(robot.model):
+            raise SettingsError(
+                f"robot '{robot.name}' has mimic joints that follow their leader: the MuJoCo "
+                "twin does not build them yet; simulate it on lumptrack.Plant"
+            )
         nv, names = robot.nv, robot.joint_names
         self.model = robot.model if model is None else model
         if self.model.nq != robot.nq or self.model.nv != nv:

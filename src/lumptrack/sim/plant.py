@@ -22,6 +22,7 @@ import pinocchio as pin
 from lumptrack import _kernels as kernels
 from lumptrack._numbers import real_array, real_number
 from lumptrack.errors import RobotModelError, SettingsError
+from lumptrack.model import mimic
 from lumptrack.model._configuration import ConfigurationSpace
 from lumptrack.model._validation import check_inertia, validate_model
 from lumptrack.model.robots import Robot
@@ -82,8 +83,41 @@ def _plant_from_fields(cls, fields):
     return cls(**fields)
 
 
-def forward_dynamics(model: pin.Model, data: pin.Data) -> AbaDynamics:
-    """``(q, v, τ) → q̈`` [rad/s²]: Pinocchio's ABA on ``model`` in :data:`ABA_CONVENTION`."""
+class MimicDynamics:
+    """``(q, v, τ) → q̈`` [rad/s²] of a model with mimic joints: ``M q̈ = τ − b``.
+
+    Pinocchio's ``aba`` does not take mimic joints; its ``crba`` and ``rnea`` give the
+    constrained mechanism's M and bias forces exactly (see :mod:`lumptrack.model.mimic`).
+    No native or compiled form: a plant of such a model runs in the general loop.
+    """
+
+    __slots__ = ("model", "data")
+
+    def __init__(self, model: pin.Model, data: pin.Data):
+        self.model, self.data = model, data
+
+    def __call__(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """q̈ [rad/s²] at ``(q, v)`` under the total torque ``tau`` [N·m]."""
+        M = mimic.mass_matrix(self.model, self.data, q)
+        b = pin.rnea(self.model, self.data, q, v, np.zeros(self.model.nv))
+        return np.linalg.solve(M, tau - b)
+
+    def __reduce__(self):
+        return (MimicDynamics, (self.model, self.data))
+
+    def native_segments(self) -> None:
+        """No native form (the loop calls this object)."""
+        return None
+
+    def native_model(self) -> None:
+        """No native form."""
+        return None
+
+
+def forward_dynamics(model: pin.Model, data: pin.Data) -> AbaDynamics | MimicDynamics:
+    """``(q, v, τ) → q̈`` [rad/s²]: ABA in :data:`ABA_CONVENTION`, or :class:`MimicDynamics`."""
+    if mimic.has_mimic(model):
+        return MimicDynamics(model, data)
     return AbaDynamics(model, data)
 
 
@@ -396,6 +430,8 @@ class Plant(SampledPlant):
         put(self, "_stops", _stop_table(self.robot) if self.hard_stops else None)
         if self.hard_stops:
             put(self, "runs_compiled", False)  # the stops act between periods, in Python
+        if any(mimic.has_mimic(m) for m in self._models()):
+            put(self, "runs_compiled", False)  # no compiled aba for mimic joints
 
     def __reduce__(self):
         """Pickle and copy by the fields; what ``__post_init__`` derives is made anew.
@@ -454,8 +490,7 @@ class Plant(SampledPlant):
         if not into.any():
             return
         hit = iv[into]
-        Minv = pin.computeMinverse(model, self._datas[id(model)], q)
-        Minv = np.triu(Minv) + np.triu(Minv, 1).T
+        Minv = mimic.inverse_mass_matrix(model, self._datas[id(model)], q)
         # impulse p on the hit joints that zeroes their velocity: (J M⁻¹ Jᵀ) p = J v
         impulse = np.linalg.solve(Minv[np.ix_(hit, hit)], v[hit])
         v -= Minv[:, hit] @ impulse
