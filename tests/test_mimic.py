@@ -177,3 +177,5 @@ def test_the_controller_tracks_on_the_parallelogram_arm(tmp_path):
     run = simulate(Plant(robot), ctrl, ref, duration=1.5, Ts=1e-3, q0=robot.configuration(home))
     error = tracking_metrics(run, robot, transient=1.0).rms_joint_error.max()
     assert error < 0.01, error
+    assert "mimic joints" in run.info["loop"]
+    assert robot.geometry("visual").ngeoms == 0  # the description draws nothing: no crash

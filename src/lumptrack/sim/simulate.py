@@ -54,6 +54,7 @@ from lumptrack.errors import (
     SensorError,
     SettingsError,
 )
+from lumptrack.model.mimic import has_mimic
 from lumptrack.references.trajectories import Reference
 from lumptrack.sim._memory import check_fits
 from lumptrack.sim._preparation import (
@@ -416,6 +417,11 @@ def simulate(
     Q, V, TAU, CMD, QDD, VHAT, EHAT = records
     warn_if_limits_left(plant.robot, t, Q, stacklevel=2)
     info.update(torque_info(robot, TAU, CMD, plant.torque_limits))
+    if loop is not _robust_run and has_mimic(robot.model):
+        info["loop"] = (
+            "general: the robot has mimic joints, whose dynamics (M q̈ = τ − b) have no "
+            "compiled form"
+        )
     eta = QDD - TAU @ A_e.T if A_e is not None else np.full((n, nv), np.nan)
     return SimulationResult(
         t=t, q=Q, v=V, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, tau=TAU, tau_command=CMD,
