@@ -44,7 +44,6 @@ from lumptrack.errors import (
     SettingsError,
     UnknownRobotError,
     UnsupportedJointError,
-    UnsupportedModelError,
 )
 from lumptrack.model._inertia import (
     INERTIA_MODES,
@@ -246,7 +245,9 @@ class RobotSource:
         location: Registry name, or the absolute path of the file; ``""`` for a model.
         text: The description text as read (URDF or MJCF), or the serialized
             ``pin.Model``; empty for registry robots (the registry rebuilds them).
-        options: Every loading option given to :func:`load_robot` (JSON-serializable).
+        options: Every loading option given to :func:`load_robot` (JSON-serializable:
+            numbers, strings, lists of strings, ``locked_positions`` a dict of str →
+            number; ``package_dirs`` the absolute folders, when any were given).
     """
 
     kind: str
@@ -300,6 +301,7 @@ class Robot:
         guessed_meshes: Meshes found only by their file name below the package root.
         inertia_repairs: Tiny inertia violations repaired at load time.
         inertia_fills: Links given an inertial from their geometry.
+        limit_sources: Joint → how its torque limit was found (MJCF actuators).
     """
 
     name: str
@@ -316,6 +318,7 @@ class Robot:
     guessed_meshes: tuple[MeshLookup, ...] = ()
     inertia_repairs: tuple[InertiaRepair, ...] = ()
     inertia_fills: tuple[InertiaFill, ...] = ()
+    limit_sources: Mapping[str, str] = field(default_factory=dict)
     _full_model: pin.Model | None = None
     _locked_ids: tuple[int, ...] = ()
     _locked_q: np.ndarray | None = None
@@ -359,6 +362,9 @@ class Robot:
             )
         for joint, reason in self.locked_reasons.items():
             lines.append(f"locked {joint}: {reason}")
+        for joint, why in self.limit_sources.items():
+            if joint in self.joint_names:
+                lines.append(f"torque limit of {joint}: {why}")
         for repair in self.inertia_repairs:
             lines.append(f"inertia repaired: {repair}")
         if self.inertia_fills:
@@ -407,8 +413,8 @@ class Robot:
 
     @property
     def end_effector_id(self) -> int:
-        """Pinocchio frame index of :attr:`end_effector`."""
-        return self.model.getFrameId(self.end_effector)
+        """Pinocchio frame index of :attr:`end_effector` (a link's first: :func:`frame_index`)."""
+        return frame_index(self.model, self.end_effector)
 
     def configuration(self, theta: Sequence[float] | np.ndarray) -> np.ndarray:
         """Configuration vector from joint coordinates.
@@ -485,18 +491,44 @@ class Robot:
         elif not self.urdf_xml:
             geom = pin.GeometryModel()
         else:
-            with _captured_stderr() as captured:
-                try:
-                    geom = pin.buildGeomFromUrdfString(
-                        full, self.urdf_xml, gtype[kind], package_dirs=list(self.package_dirs)
-                    )
-                except (ValueError, RuntimeError) as exc:
-                    raise RobotModelError(
-                        f"cannot build the {kind} geometry of '{self.name}': {exc} "
-                        f"{captured.text().strip()}"
-                    ) from exc
+            geom = self._urdf_geometry(full, kind, gtype[kind])
         if self._locked_ids:
             _, geom = pin.buildReducedModel(full, geom, list(self._locked_ids), self._locked_q)
+        return geom
+
+    def _urdf_geometry(self, full: pin.Model, kind: str, gtype) -> pin.GeometryModel:
+        """The URDF's geometry; an unreadable mesh is left out and drawn as a stand-in."""
+        xml = self.urdf_xml
+        try:
+            return _build_geometry(full, xml, gtype, self.package_dirs)
+        except RobotModelError as exc:
+            first = exc
+        root = ET.fromstring(xml)
+        unreadable = []
+        for link in root.iter("link"):
+            for element in link.findall(kind):
+                mesh = element.find("geometry/mesh")
+                reason = None if mesh is None else _unreadable_mesh(mesh.get("filename", ""))
+                if reason is not None:
+                    link.remove(element)
+                    unreadable.append(
+                        MissingMesh(link.get("name"), kind, mesh.get("filename", ""), (reason,))
+                    )
+        if not unreadable:
+            raise first
+        geom = _build_geometry(
+            full, ET.tostring(root, encoding="unicode"), gtype, self.package_dirs
+        )
+        object.__setattr__(self, "missing_meshes", (*self.missing_meshes, *unreadable))
+        self._geometry[kind] = geom.copy()  # type: ignore[index] - the full model's, kept
+        warnings.warn(
+            f"robot '{self.name}': {len(unreadable)} {kind} mesh file(s) cannot be read, drawn "
+            "as stand-ins: "
+            + "; ".join(f"'{m.link}' ({m.uri}: {m.searched[0]})" for m in unreadable[:3])
+            + (f" and {len(unreadable) - 3} more" if len(unreadable) > 3 else ""),
+            MissingMeshWarning,
+            stacklevel=4,
+        )
         return geom
 
     def frame_position(self, q: np.ndarray, frame: str | None = None) -> np.ndarray:
@@ -507,13 +539,71 @@ class Robot:
         return data.oMf[frame_id].translation.copy()
 
     def frame_id(self, frame: str) -> int:
-        """Frame index, or :class:`SettingsError` listing the frames of the model."""
+        """Frame index, or :class:`SettingsError` listing the frames of the model.
+
+        Where a link and a joint (or a fixed joint) share the name, the link's frame is
+        meant (see :func:`frame_index`).
+        """
         if not self.model.existFrame(frame):
             names = sorted({f.name for f in self.model.frames})
             raise SettingsError(
                 f"robot '{self.name}' has no frame '{frame}'; frames are: {', '.join(names)}"
             )
-        return self.model.getFrameId(frame)
+        return frame_index(self.model, frame)
+
+
+FRAME_PREFERENCE = (
+    pin.FrameType.BODY,
+    pin.FrameType.OP_FRAME,
+    pin.FrameType.FIXED_JOINT,
+    pin.FrameType.JOINT,
+    pin.FrameType.SENSOR,
+)
+"""Which frame a name means when several frames have it: a link (body) first, then an
+operational frame (an MJCF site), a fixed joint, a moving joint, a sensor."""
+
+
+def frame_index(model: pin.Model, name: str) -> int:
+    """Index of the frame called ``name``; a link's first (:data:`FRAME_PREFERENCE`).
+
+    A description may name a link and a joint alike (a link ``gripper`` below a fixed
+    joint ``gripper``); Pinocchio's own look-up then refuses to choose.
+
+    Raises:
+        SettingsError: No frame has the name.
+    """
+    matches = [i for i, f in enumerate(model.frames) if f.name == name]
+    if not matches:
+        raise SettingsError(f"no frame '{name}' in model '{model.name}'")
+    if len(matches) == 1:
+        return matches[0]
+    rank = {kind: k for k, kind in enumerate(FRAME_PREFERENCE)}
+    return min(matches, key=lambda i: (rank.get(model.frames[i].type, len(rank)), i))
+
+
+def _build_geometry(full: pin.Model, xml: str, gtype, package_dirs) -> pin.GeometryModel:
+    with _captured_stderr() as captured:
+        try:
+            return pin.buildGeomFromUrdfString(full, xml, gtype, package_dirs=list(package_dirs))
+        except (ValueError, RuntimeError) as exc:
+            raise RobotModelError(
+                f"cannot build the geometry of '{full.name}': {exc} {captured.text().strip()}"
+            ) from exc
+
+
+def _unreadable_mesh(path: str) -> str | None:
+    """Why the mesh reader Pinocchio uses cannot read ``path``, or ``None`` if it can."""
+    if not path or not os.path.isfile(path):
+        return None  # missing meshes are removed at load time
+    import coal
+
+    try:
+        mesh = coal.MeshLoader().load(path, np.ones(3))
+    except Exception as exc:  # noqa: BLE001 - assimp's errors: the reason, whatever it is
+        return f"unreadable ({' '.join(str(exc).split())[:160]})"
+    if getattr(mesh, "num_tris", 1) == 0:
+        return "unreadable (no triangles)"
+    return None
 
 
 # -- loading -------------------------------------------------------------------------------
@@ -545,7 +635,7 @@ def _captured_stderr():
             os.close(saved)
 
 
-MIMIC_MODES = ("lock", "independent")
+MIMIC_MODES = ("lock", "follow", "independent")
 
 GRIPPER_WORDS = ("finger", "gripper", "grasp", "jaw", "knuckle", "claw", "thumb", "hand")
 """A joint is a gripper joint when its name or its child link's name contains one of these."""
@@ -566,6 +656,7 @@ def load_robot(
     total_mass: float | None = None,
     geometry: pin.GeometryModel | None = None,
     name: str | None = None,
+    xacro_args: Mapping[str, str] | None = None,
 ) -> Robot:
     """Load a fixed-base arm from a registry name, a URDF or MJCF file, or a ``pin.Model``.
 
@@ -587,8 +678,11 @@ def load_robot(
         free_joints: When given, exactly these joints move (all others are locked); e.g.
             one arm of a two-armed robot.
         lock_grippers: Lock gripper and finger joints (see above).
-        mimic: ``"lock"`` locks each mimic pair together (see above); ``"independent"``
-            ignores the ``<mimic>`` tags: every follower is a joint of its own.
+        mimic: ``"lock"`` locks each mimic pair together (see above); ``"follow"`` moves
+            each free follower with its leader (``multiplier · leader + offset``; the
+            robot's joints are the independent ones, see :mod:`lumptrack.model.mimic`);
+            ``"independent"`` ignores the ``<mimic>`` tags: every follower is a joint of
+            its own.
         end_effector: Frame followed by Cartesian metrics; default from the registry, else
             a frame on the last moving body of the longest chain (an
             :class:`~lumptrack.errors.EndEffectorWarning` names it).
@@ -602,6 +696,9 @@ def load_robot(
         total_mass: Instead of ``density``: the robot's total mass [kg] (a datasheet's).
         geometry: Visual geometry of a ``pin.Model`` source.
         name: Name of the robot (default from the description).
+        xacro_args: Arguments of a ``.xacro`` file (``name:=value`` for xacro); the file
+            is expanded by the ``xacro`` package (an extra) with lumptrack's own
+            ``$(find pkg)``, no ROS needed (see :mod:`lumptrack.model.xacro`).
 
     Returns:
         The validated :class:`Robot`.
@@ -610,7 +707,9 @@ def load_robot(
         UnknownRobotError: ``robot`` is neither a known name nor an existing file.
         RobotModelError: The description cannot be parsed or is physically invalid.
         UnsupportedJointError: A joint is not 1-DOF, a floating base, or a free mimic joint.
-        UnsupportedModelError: An MJCF with tendons or equality constraints.
+        UnsupportedModelError: An MJCF whose tendons or equality constraints couple moving
+            joints (named, with the joints to lock).
+        MissingDependencyError: An MJCF file without the ``mujoco`` extra.
     """
     if isinstance(robot, bytes) or not isinstance(robot, str | os.PathLike | pin.Model):
         raise UnknownRobotError(
@@ -622,7 +721,13 @@ def load_robot(
         lock_grippers=lock_grippers, mimic=mimic, end_effector=end_effector, inertia=inertia,
         density=density, total_mass=total_mass, name=name,
     )  # fmt: skip
-    dirs = tuple(dict.fromkeys(str(Path(p).resolve()) for p in package_dirs))
+    if xacro_args is not None:
+        if not isinstance(xacro_args, Mapping):
+            raise SettingsError(f"xacro_args must be a mapping name → value, got {xacro_args!r}")
+        options["xacro_args"] = {str(k): str(v) for k, v in xacro_args.items()}
+    dirs = tuple(dict.fromkeys(str(Path(p).expanduser().resolve()) for p in package_dirs))
+    if dirs:  # kept by a result, so that its robot is rebuilt with its meshes
+        options["package_dirs"] = list(dirs)
     if mimic not in MIMIC_MODES:
         raise SettingsError(f"mimic must be one of {MIMIC_MODES}, got {mimic!r}")
     if inertia not in INERTIA_MODES:
@@ -634,6 +739,17 @@ def load_robot(
     if geometry is not None:
         raise SettingsError("geometry= applies to a pin.Model source only")
     spec, text, path = _resolve(robot)
+    from lumptrack.model import xacro
+
+    if path is not None and spec is None and xacro.is_xacro(path):
+        extra = ()
+        with contextlib.suppress(RobotModelError):
+            extra = (str(example_robot_data_share()),)
+        text = xacro.expand_xacro(
+            path, options.get("xacro_args"), package_dirs=dirs, extra_roots=extra
+        )
+    elif xacro_args is not None:
+        raise SettingsError("xacro_args apply to a .xacro file only")
     if path is not None and spec is None and _is_mjcf(text, path):
         return _from_mjcf(text, path, options, dirs)
     if spec is not None:
@@ -661,10 +777,7 @@ def _from_urdf(
 ) -> Robot:  # fmt: skip
     options = source.options
     label = source.location if source.kind != "registry" else source.location
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise RobotModelError(f"'{label}' is not well-formed XML: {exc}") from exc
+    root = _parse_xml(text, label)
     if root.tag != "robot":
         raise RobotModelError(f"'{label}' is not a URDF: its root element is <{root.tag}>")
     name = options.get("name") or (
@@ -690,7 +803,7 @@ def _from_urdf(
     # the model depends on the inertials only: parse the text as read unless they changed
     full = _parse_urdf(ET.tostring(root, encoding="unicode") if repairs or fills else text, label)
     xml = root
-    mimic = _mimic_joints(root) if options.get("mimic", "lock") == "lock" else {}
+    mimic = _mimic_joints(root) if options.get("mimic", "lock") != "independent" else {}
     child_links = {j.get("name"): _child(j) for j in root.iter("joint")}
     _warn_load(name, missing, guessed, repairs, fills)
     return _finish(
@@ -700,28 +813,68 @@ def _from_urdf(
     )  # fmt: skip
 
 
+_PREFIX = re.compile(r"[<\s/]([A-Za-z_][\w.-]*):[A-Za-z_]")
+
+
+def _parse_xml(text: str, label: str) -> ET.Element:
+    """The XML tree of a description; undeclared prefixes accepted, as urdfdom does.
+
+    A ``<gazebo>`` block often uses ``xacro:`` or ``sensor:`` prefixes without declaring
+    them; urdfdom (TinyXML) ignores namespaces, so lumptrack declares them for its parse.
+    """
+    try:
+        return ET.fromstring(text)
+    except ET.ParseError as exc:
+        if "unbound prefix" not in str(exc):
+            raise RobotModelError(f"'{label}' is not well-formed XML: {exc}") from exc
+        first = exc
+    prefixes = sorted(set(_PREFIX.findall(text)) - {"xmlns", "xml"})
+    head = re.search(r"<robot\b", text)
+    if head is None or not prefixes:
+        raise RobotModelError(f"'{label}' is not well-formed XML: {first}") from first
+    declared = "".join(
+        f' xmlns:{p}="urn:lumptrack:undeclared:{p}"' for p in prefixes
+        if f"xmlns:{p}=" not in text
+    )  # fmt: skip
+    try:
+        return ET.fromstring(text[: head.end()] + declared + text[head.end() :])
+    except ET.ParseError as exc:
+        raise RobotModelError(f"'{label}' is not well-formed XML: {first}") from exc
+
+
 def _child(joint: ET.Element) -> str:
     child = joint.find("child")
     return "" if child is None else str(child.get("link", ""))
 
 
+MISSING_MESHES_NAMED = 3
+"""How many missing meshes the load warning names (it counts the others)."""
+
+
 def _warn_load(name, missing, guessed, repairs, fills) -> None:
     if missing:
-        where = "; ".join(
-            f"{m.kind} mesh of link '{m.link}' ({m.uri}; looked in "
-            f"{', '.join(m.searched[:4]) or 'nowhere'}{', ...' if len(m.searched) > 4 else ''})"
-            for m in missing
-        )
+        shown = missing[:MISSING_MESHES_NAMED]
+        where = "; ".join(f"{m.kind} mesh of link '{m.link}' ({m.uri})" for m in shown)
+        if len(missing) > len(shown):
+            where += f" and {len(missing) - len(shown)} more (robot.describe() lists them)"
+        first = missing[0]
+        looked = ", ".join(first.searched[:3]) or "nowhere"
+        if len(first.searched) > 3:
+            looked += f" and {len(first.searched) - 3} other place(s)"
         warnings.warn(
             f"robot '{name}': {len(missing)} mesh file(s) not found, drawn as stand-ins: "
-            f"{where}; pass package_dirs=[...] (or --package-dir) to point at the package",
+            f"{where}; the first was looked for in {looked}; pass package_dirs=[...] (or "
+            "--package-dir) to point at the package",
             MissingMeshWarning,
             stacklevel=4,
         )
     if guessed:
+        named = "; ".join(f"{g.uri} -> {g.path}" for g in guessed[:MISSING_MESHES_NAMED])
+        if len(guessed) > MISSING_MESHES_NAMED:
+            named += f" and {len(guessed) - MISSING_MESHES_NAMED} more (robot.describe())"
         warnings.warn(
             f"robot '{name}': {len(guessed)} mesh(es) found only by file name, not where "
-            "the description says: " + "; ".join(f"{g.uri} -> {g.path}" for g in guessed),
+            "the description says: " + named,
             MissingMeshWarning,
             stacklevel=4,
         )
@@ -804,126 +957,61 @@ def _is_mjcf(text: str, path: Path) -> bool:
 
 
 def _from_mjcf(text: str, path: Path, options: Mapping, dirs: tuple[str, ...]) -> Robot:
-    """An MJCF file through Pinocchio's parser; tendons, equality and free joints refused."""
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise RobotModelError(f"'{path}' is not well-formed XML: {exc}") from exc
-    for section, what in (("tendon", "tendon"), ("equality", "equality constraint")):
-        for element in root.iter(section):
-            items = [
-                f"<{child.tag}> '{_mjcf_label(child)}'"
-                for child in element
-                if isinstance(child.tag, str)
-            ]
-            if items:
-                raise UnsupportedModelError(
-                    f"MJCF '{path}' has {what}(s) {', '.join(items)}: lumptrack simulates "
-                    f"trees of independent 1-DOF joints only; remove the <{section}> section "
-                    "(lock the joints it couples with locked_joints=[...])"
-                )
-    for free in root.iter("freejoint"):
-        raise UnsupportedJointError(
-            f"MJCF '{path}': body joint '{free.get('name') or '(unnamed freejoint)'}' is a "
-            "floating base: lumptrack controls fixed-base arms, remove the <freejoint>"
-        )
-    for body in root.findall("worldbody/body"):
-        placed = any(body.get(a) for a in ("quat", "euler", "axisangle", "xyaxes", "zaxis"))
-        pos = [float(v) for v in (body.get("pos") or "0 0 0").split()]
-        jointless = body.find("joint") is None and body.find("freejoint") is None
-        if jointless and (placed or any(pos)):
-            raise UnsupportedModelError(
-                f"MJCF '{path}': body '{body.get('name')}' is fixed to the world away from its "
-                "origin, and Pinocchio's MJCF parser drops that placement (the arm would be "
-                'simulated in the wrong place): wrap it in <body name="root"> at the origin '
-                "inside <worldbody>, or move its pos/orientation into its child bodies"
-            )
-    with _mjcf_for_pinocchio(root, path) as prepared, _captured_stderr() as captured:
-        try:
-            full = pin.buildModelFromMJCF(str(prepared))
-        except (ValueError, RuntimeError, IndexError) as exc:
-            raise RobotModelError(
-                f"Pinocchio cannot parse MJCF '{path}': {exc} {captured.text().strip()}"
-            ) from exc
-    _mjcf_effort_limits(root, full)
-    name = options.get("name") or root.get("model") or path.stem
+    """An MJCF file through MuJoCo's compiler (:mod:`lumptrack.model.mjcf`)."""
+    from lumptrack.model import mjcf
+
+    compiled = mjcf.compile_mjcf(path)
+    reading = mjcf.model_from_mujoco(compiled, str(path))
+    full = reading.model
+    name = options.get("name") or full.name or path.stem
     source = RobotSource("mjcf", str(path), text, dict(options))
-    child_links = {}
-    for frame in full.frames:
-        if frame.type == pin.FrameType.BODY and frame.parentJoint > 0:
-            child_links.setdefault(full.names[frame.parentJoint], frame.name)
-    return _finish(full, name, None, source, "", dirs, {}, child_links)
+
+    def check(locked: Sequence[str]) -> None:
+        mjcf.refuse_free_couplings(reading.couplings, locked, str(path))
+
+    robot = _finish(
+        full, name, None, source, "", dirs, {}, dict(reading.child_links), check=check,
+        limit_sources=reading.limit_sources,
+    )  # fmt: skip
+    _warn_servo_limits(robot)
+    return robot
 
 
-@contextlib.contextmanager
-def _mjcf_for_pinocchio(root: ET.Element, path: Path):
-    """The MJCF file Pinocchio should parse: ``path``, or a copy beside it.
-
-    In the copy every body without ``<inertial>`` and geoms has an explicit zero one
-    (MuJoCo reads such a body as massless; Pinocchio's parser needs it spelled out). The
-    copy is removed afterwards.
-    """
-    bare = [b for b in root.iter("body") if b.find("inertial") is None and b.find("geom") is None]
-    if not bare:
-        yield path
-        return
-    for body in bare:
-        body.insert(0, ET.Element("inertial", pos="0 0 0", mass="0", diaginertia="0 0 0"))
-    text = ET.tostring(root, encoding="unicode")
-    try:  # beside the original, so that relative mesh and include paths still hold
-        handle = tempfile.NamedTemporaryFile(
-            "w", suffix=".xml", prefix=".lumptrack-", dir=path.parent, delete=False
+def _warn_servo_limits(robot: Robot) -> None:
+    """Say which joints take their torque limit from a servo (not a motor), and how."""
+    servo = {
+        j: why
+        for j, why in robot.limit_sources.items()
+        if j in robot.joint_names and "servo" in why
+    }
+    if servo:
+        warnings.warn(
+            f"robot '{robot.name}': {len(servo)} joint(s) are driven by position or velocity "
+            "servos; lumptrack commands their torque directly, limited by the servo's force "
+            "range × gear (a servo's ctrlrange is a position, not a torque): "
+            + "; ".join(f"'{j}': {why}" for j, why in servo.items())
+            + " (pass torque_limits= to the plant to choose others)",
+            RobotLoadWarning,
+            stacklevel=4,
         )
-    except OSError:  # a read-only folder: meshes given by relative paths may not be found
-        handle = tempfile.NamedTemporaryFile("w", suffix=".xml", delete=False)
-    try:
-        with handle:
-            handle.write(text)
-        yield Path(handle.name)
-    finally:
-        os.unlink(handle.name)
-
-
-def _mjcf_label(element: ET.Element) -> str:
-    for attribute in ("name", "joint1", "body1", "site1"):
-        if element.get(attribute):
-            return str(element.get(attribute))
-    return "(unnamed)"
-
-
-def _mjcf_effort_limits(root: ET.Element, model: pin.Model) -> None:
-    """Effort limits from the actuators' ``ctrlrange`` × ``gear`` or ``forcerange``."""
-    for actuators in root.iter("actuator"):
-        for act in actuators:
-            joint = act.get("joint")
-            if not isinstance(act.tag, str) or joint is None or not model.existJointName(joint):
-                continue
-            limit = None
-            for attribute, gain in (("forcerange", 1.0), ("ctrlrange", None)):
-                text = act.get(attribute)
-                if text:
-                    values = [abs(float(v)) for v in text.split()]
-                    gear = abs(float((act.get("gear") or "1").split()[0]))
-                    limit = max(values) * (gear if gain is None else gain)
-                    break
-            if limit is not None and limit > 0:
-                model.effortLimit[model.joints[model.getJointId(joint)].idx_v] = limit
 
 
 def _mjcf_geometry(full: pin.Model, source: RobotSource, kind, name: str) -> pin.GeometryModel:
+    """The geometry MuJoCo compiles from the MJCF file (stand-ins if it is gone)."""
+    from lumptrack.model import mjcf
+
     path = Path(source.location)
-    with _captured_stderr():
-        try:
-            if path.is_file():
-                return pin.buildGeomFromMJCF(full, str(path), kind)
-        except (ValueError, RuntimeError) as exc:
-            warnings.warn(
-                f"robot '{name}': Pinocchio cannot build the geometry of MJCF '{path}' "
-                f"({exc}); every body is drawn as a stand-in",
-                MissingMeshWarning,
-                stacklevel=3,
-            )
-    return pin.GeometryModel()
+    try:
+        compiled = mjcf.compile_mjcf(path)
+    except RobotModelError as exc:
+        warnings.warn(
+            f"robot '{name}': cannot compile MJCF '{path}' for its geometry ({exc}); every "
+            "body is drawn as a stand-in",
+            MissingMeshWarning,
+            stacklevel=3,
+        )
+        return pin.GeometryModel()
+    return mjcf.geometry_from_mujoco(compiled, full, kind == pin.GeometryType.VISUAL)
 
 
 def _from_model(
@@ -947,13 +1035,19 @@ def _from_model(
 def _finish(
     full: pin.Model, name: str, spec: RobotSpec | None, source: RobotSource, xml: str,
     dirs: tuple[str, ...], mimic: dict, child_links: dict, *, missing=(), guessed=(),
-    repairs=(), fills=(), geometry=None,
+    repairs=(), fills=(), geometry=None, check=None, limit_sources=None,
 ) -> Robot:  # fmt: skip
     options = source.options
     locked, reasons = _locked_set(full, spec, options, mimic, child_links, name)
+    if check is not None:
+        check(locked)
     _refuse_unsupported_joints(full, locked)
     positions = dict(options.get("locked_positions") or {})
     model, locked_ids, locked_q = _lock(full, locked, positions, mimic, name)
+    following = [f for f in mimic if f not in locked and full.existJointName(f)]
+    if options.get("mimic") == "follow" and following and isinstance(xml, ET.Element):
+        model, xml = _following_model(full, xml, locked, locked_q, name)
+        locked_ids, locked_q = (), None
     validate_model(model, name)
     joints = tuple(_joint_infos(model))
     end_effector = options.get("end_effector")
@@ -988,7 +1082,38 @@ def _finish(
         _locked_ids=locked_ids,
         _locked_q=locked_q,
         _geometry=geometry or {},
+        limit_sources=dict(limit_sources or {}),
     )
+
+
+def _following_model(
+    full: pin.Model, root: ET.Element, locked: Sequence[str], locked_q, name: str
+) -> tuple[pin.Model, ET.Element]:
+    """The model whose mimic followers move with their leaders (Pinocchio's mimic joints).
+
+    The locked joints become fixed joints at their locked position in a copy of the
+    description first (Pinocchio cannot reduce a model with mimic joints).
+    """
+    from lumptrack.model.mimic import fix_joint
+
+    copy = ET.fromstring(ET.tostring(root, encoding="unicode"))
+    for joint in copy.iter("joint"):
+        joint_name = joint.get("name")
+        if joint_name in locked:
+            jm = full.joints[full.getJointId(joint_name)]
+            value = locked_q[jm.idx_q : jm.idx_q + jm.nq]
+            position = float(np.arctan2(value[1], value[0])) if jm.nq == 2 else float(value[0])
+            fix_joint(joint, position if jm.nq <= 2 else 0.0)
+    text = ET.tostring(copy, encoding="unicode")
+    with _captured_stderr() as captured:
+        try:
+            model = pin.buildModelFromXML(text, mimic=True)
+        except (ValueError, RuntimeError, IndexError) as exc:
+            raise RobotModelError(
+                f"robot '{name}': Pinocchio cannot build its mimic joints: {exc} "
+                f"{_parser_reason(captured.text())}; load with mimic='lock' or 'independent'"
+            ) from exc
+    return model, copy
 
 
 def _arm_changed(spec: RobotSpec, options: Mapping) -> bool:
@@ -1055,6 +1180,8 @@ def _locked_set(
                         stacklevel=6,
                     )
     for follower, (leader, _, _) in mimic.items():
+        if options.get("mimic") == "follow":
+            break  # the followers move with their leaders (see lumptrack.model.mimic)
         if follower not in reasons and full.existJointName(follower):
             raise UnsupportedJointError(
                 f"robot '{name}': joint '{follower}' is a mimic joint (it copies '{leader}'), "
@@ -1145,8 +1272,8 @@ def _resolve(robot: str | os.PathLike[str]) -> tuple[RobotSpec | None, str, Path
             return spec, rr_arm_urdf(), None
         path = example_robot_data_share() / "example-robot-data" / "robots" / spec.urdf
         return spec, path.read_text(), path
-    path = Path(robot)
-    suffixes = (".urdf", ".xml", ".mjcf")
+    path = Path(robot).expanduser()
+    suffixes = (".urdf", ".xml", ".mjcf", ".xacro")
     if path.suffix.lower() in suffixes or path.exists() or os.sep in str(robot):
         if not path.is_file():
             raise UnknownRobotError(
@@ -1236,6 +1363,8 @@ def _lock(
 def _joint_infos(model: pin.Model) -> Iterable[JointInfo]:
     for jid in range(1, model.njoints):
         joint = model.joints[jid]
+        if joint.shortname() == "JointModelMimic":
+            continue  # moves with its leader: not a joint of the controller
         kind = _KIND_BY_SHORTNAME[joint.shortname()]
         iq, iv = joint.idx_q, joint.idx_v
         lower, upper = -np.inf, np.inf
@@ -1303,7 +1432,10 @@ def robot_from_source(
     if not isinstance(source, RobotSource):
         source = RobotSource.from_dict(source)
     options = {k: v for k, v in source.options.items() if v is not None}
-    dirs = [*package_dirs]
+    recorded = options.pop("package_dirs", None) or []
+    if isinstance(recorded, str) or not all(isinstance(d, str) for d in recorded):
+        raise RobotModelError(f"the result's package_dirs are not a list of folders: {recorded!r}")
+    dirs = [*package_dirs, *(d for d in recorded if Path(d).is_dir())]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", EndEffectorWarning)  # the record names no choice
         if source.kind == "registry":
@@ -1319,7 +1451,12 @@ def robot_from_source(
                 "the pin.Model serialized in the result (no meshes: stand-ins drawn)"
             )
         path = Path(source.location)
-        if path.is_file():
+        if path.is_file() and path.name.lower().endswith(".xacro"):
+            with contextlib.suppress(RobotModelError):  # expanded again with its arguments
+                robot = load_robot(path, package_dirs=dirs, **options)
+                if not source.text or robot.source.text == source.text:
+                    return robot, f"xacro file {path} (expanded with the recorded arguments)"
+        elif path.is_file():
             with contextlib.suppress(OSError, UnicodeDecodeError):
                 if path.read_text() == source.text or not source.text:
                     return load_robot(path, package_dirs=dirs, **options), f"file {path}"
