@@ -113,11 +113,7 @@ def frame_positions(robot: Robot, q: np.ndarray, frame: str | None = None) -> np
     """World positions [m] of a frame along a path of configurations ``(N, nq)`` → ``(N, 3)``."""
     model = robot.model
     data = model.createData()
-    name = frame or robot.end_effector
-    try:
-        frame_id = robot.frame_id(name)
-    except ValueError:  # a link and a joint of the same name: the link's frame
-        frame_id = model.getFrameId(name, pin.FrameType.BODY)
+    frame_id = robot.frame_id(frame or robot.end_effector)
     out = np.empty((len(q), 3))
     for i, qi in enumerate(q):
         pin.forwardKinematics(model, data, qi)

@@ -79,10 +79,7 @@ def pose_condition(robot: Robot, theta: np.ndarray) -> float:
     model = robot.model
     data = model.createData()
     q = robot.configuration(theta)
-    try:
-        frame = robot.frame_id(robot.end_effector)
-    except ValueError:  # a link and a joint of the same name: the link's frame
-        frame = model.getFrameId(robot.end_effector, pin.FrameType.BODY)
+    frame = robot.frame_id(robot.end_effector)
     J = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)
     sigma = np.linalg.svd(J, compute_uv=False)
     k = min(6, robot.nv)
