@@ -6,6 +6,8 @@ Commands:
     plot: Draw the figures of a saved result (.npz) for any arm.
     snapshot: Render a saved result as an animated, self-contained HTML file (meshcat).
     export-c: Write one configured robust controller as dependency-free C99.
+    ros2: Run the controller node or a simulated robot over ROS 2 (extra ``ros``).
+    replay: Run the estimator over a rosbag2 file and write a result (.npz).
 
 Every output is checked before any work (never the input, never anything but a regular
 file, its folder writable), written to a temporary sibling and moved into place; the
@@ -326,6 +328,140 @@ def _add_export_c(command) -> None:
     export.set_defaults(run=_export_c)
 
 
+def _settings_overrides(pairs) -> dict:
+    """``NAME=VALUE`` pairs of ``--set`` as a mapping (values read as YAML)."""
+    import yaml
+
+    values = {}
+    for pair in pairs or ():
+        name, sep, text = pair.partition("=")
+        if not sep or not name:
+            raise SettingsError(f"--set takes NAME=VALUE, got {pair!r}")
+        try:
+            values[name.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise SettingsError(f"--set {pair!r}: the value is not valid YAML: {exc}") from None
+    return values
+
+
+def _ros_arguments(args: argparse.Namespace) -> list[str]:
+    """``--remap FROM:=TO`` options as ROS arguments."""
+    remaps = []
+    for remap in args.remap or ():
+        if ":=" not in remap:
+            raise SettingsError(f"--remap takes FROM:=TO, got {remap!r}")
+        remaps += ["-r", remap]
+    return ["--ros-args", *remaps] if remaps else []
+
+
+def _ros2(args: argparse.Namespace) -> int:
+    from lumptrack.ros2 import require_rclpy
+    from lumptrack.ros2.settings import (
+        ControllerSettings,
+        SimSettings,
+        read_yaml,
+        settings_from,
+    )
+
+    require_rclpy()
+    values = read_yaml(args.params) if args.params else {}
+    values.update(_settings_overrides(args.set))
+    if args.robot:
+        values["robot"] = args.robot
+    if args.role == "controller":
+        from lumptrack.ros2.controller_node import run_controller
+
+        if args.out:
+            values["out"] = args.out
+        settings = settings_from(ControllerSettings, values, where="controller settings")
+        info = run_controller(
+            values, ros_args=_ros_arguments(args), autostart=not args.managed,
+            duration=args.duration, out=settings.out or None,
+        )  # fmt: skip
+        print(f"controller stopped: {info}")
+        if info.get("tripped"):
+            return _error(f"the controller tripped: {info['tripped']}", EXIT_FAILURE)
+        return 0
+    from lumptrack.ros2.sim_node import run_sim
+
+    settings = settings_from(SimSettings, values, where="sim settings")
+    counts = run_sim(settings, ros_args=_ros_arguments(args), duration=args.duration,
+                     report=args.report)  # fmt: skip
+    print(f"simulated robot stopped: {counts}")
+    return 0
+
+
+def _add_ros2(command) -> None:
+    """The ``ros2`` subcommand (``controller`` and ``sim``)."""
+    ros2 = command(
+        "ros2",
+        "run the controller node or a simulated robot over ROS 2 (extra 'ros')",
+        "ROS 2 nodes with ros2_control's topics: `controller` subscribes /joint_states and "
+        "publishes efforts on /<controller_name>/commands (a managed node; it configures and "
+        "activates at once unless --managed); `sim` is a simulated robot behind the same "
+        "topics. Each runs until SIGINT or SIGTERM and then leaves the DDS graph cleanly.",
+    )
+    ros2.add_argument("role", choices=("controller", "sim"), help="which node to run")
+    ros2.add_argument("--robot", help="registry name or URDF path (overrides the params file)")
+    ros2.add_argument("--params", help="YAML settings (flat, or node: {ros__parameters: ...})")
+    ros2.add_argument(
+        "--set", action="append", metavar="NAME=VALUE", help="one setting (repeatable)"
+    )
+    ros2.add_argument(
+        "--remap", action="append", metavar="FROM:=TO", help="a ROS topic remapping (repeatable)"
+    )
+    ros2.add_argument("--duration", type=float, help="stop after this time [s] (default: a signal)")
+    ros2.add_argument("--out", help="controller: write its log as a result .npz when it stops")
+    ros2.add_argument("--report", help="sim: write its counters as JSON when it stops")
+    ros2.add_argument(
+        "--managed", action="store_true",
+        help="controller: wait for a life-cycle manager to configure and activate it",
+    )  # fmt: skip
+    ros2.set_defaults(run=_ros2)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from lumptrack.ros2.bag import replay_bag
+    from lumptrack.ros2.settings import read_yaml
+    from lumptrack.sim.io import check_output_file
+
+    out = Path(args.out) if args.out else Path(str(args.bag).rstrip("/")).with_suffix(".npz")
+    check_output_file(out, inputs=[args.bag])  # before any work
+    values = read_yaml(args.params) if args.params else {}
+    values.update(_settings_overrides(args.set))
+    if args.robot:
+        values["robot"] = args.robot
+    result = replay_bag(args.bag, values)
+    result.save(out)
+    info = result.info
+    print(
+        f"replayed {len(result)} samples of {args.bag} ({info['replay']}); wrote {out}: "
+        f"`lumptrack plot {out}` draws it"
+    )
+    return 0
+
+
+def _add_replay(command) -> None:
+    """The ``replay`` subcommand."""
+    replay = command(
+        "replay",
+        "run the estimator over a rosbag2 file's joint states; write a result .npz",
+        "Read a rosbag2 file's /joint_states (and the lumptrack controller's state topic if "
+        "it was recorded), run the robust controller's estimator over the recorded samples "
+        "and stamps, and write a result (.npz, the format of simulate's results) with the "
+        "estimated velocities and η̂. A bag of the lumptrack controller replays its run "
+        "exactly (same take-over, same references).",
+    )
+    replay.add_argument("bag", help="rosbag2 folder (MCAP or SQLite storage)")
+    replay.add_argument("--robot", help="registry name or URDF path")
+    replay.add_argument("--params", help="the controller's YAML settings")
+    replay.add_argument(
+        "--set", action="append", metavar="NAME=VALUE", help="one setting (repeatable)"
+    )
+    replay.add_argument("--out", help="output .npz (default: the bag's name, .npz)")
+    replay.set_defaults(run=_replay)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``lumptrack``."""
     parser = argparse.ArgumentParser(
@@ -429,6 +565,8 @@ def build_parser() -> argparse.ArgumentParser:
     snap.add_argument("--timeout", type=float, default=60.0, help="server answer wait [s]")
     snap.set_defaults(run=_snapshot)
     _add_export_c(command)
+    _add_ros2(command)
+    _add_replay(command)
     return parser
 
 

@@ -1,0 +1,288 @@
+"""Settings of the ROS 2 controller and of the simulated robot, from YAML and parameters.
+
+Both nodes take their settings three ways, later ones winning: the defaults here, a
+YAML file (``--params FILE``: either a flat mapping of the names below, or the ROS
+parameter-file form ``node_name: {ros__parameters: {...}}``), and ROS parameters of the
+same names (``--ros-args -p lam:=150.0``). Every value is checked when the node is
+configured; a wrong one is a :class:`~lumptrack.errors.SettingsError` naming it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from lumptrack.errors import SettingsError
+
+REFERENCES = ("builtin", "topic")
+TAKEOVER_VELOCITIES = ("measured", "estimate")
+AFTER_GAP = ("update", "activate")
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """What the controller node needs.
+
+    Attributes:
+        robot: Registry name or URDF path.
+        joints: Joint names in the order of the effort controller's command vector;
+            empty: the robot's order. Each of the robot's joints exactly once.
+        controller_name: Name of the ros2_control effort group controller: commands go
+            to ``/<controller_name>/commands``.
+        joint_states_topic: Where ``sensor_msgs/JointState`` comes from.
+        Ts: Nominal control period [s]: the rate at which joint states arrive.
+        A_e: ``"nominal"`` (diag M⁻¹ at home of the URDF), ``"tune"`` (the certified
+            proposal of :func:`~lumptrack.control.tuning.propose_diagonal_A_e`), or
+            numbers: ``nv`` diagonal entries or an ``nv × nv`` matrix [1/(kg·m²)].
+        lam: Estimator gain λ [rad/s].
+        omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c).
+        torque_limits: Command limits [N·m], ``nv`` numbers or empty for the URDF's.
+        velocity_margin: Anti-peaking bound on ẑ2, as a factor on the velocity limits.
+        eta_margin: Anti-peaking bound on η̂, as a factor on |A_e| τ_max.
+        jump_margin: Sample guard: a jump faster than this factor times the velocity
+            limit is a bad sample.
+        max_consecutive: Sample guard: this many bad samples in a row trip the node.
+        max_period_ratio: A measured period longer than this many ``Ts`` is a gap.
+        after_gap: After a gap: ``"update"`` (advance through it) or ``"activate"``
+            (take over again from the new sample, bumplessly).
+        reference: ``"topic"`` (a ``JointTrajectory`` on ``trajectory_topic``) or
+            ``"builtin"`` (the standard sinusoid about the home pose of
+            :func:`~lumptrack.studies.scenarios.arm_tracking_scenario`, from the take-over).
+        amplitude: Amplitude of the built-in reference [rad].
+        trajectory_topic: Topic of ``trajectory_msgs/JointTrajectory``; empty:
+            ``/<controller_name>/joint_trajectory``.
+        takeover_velocity: ``"measured"``: start ẑ2 at ``JointState.velocity``;
+            ``"estimate"``: take over over two samples, from their difference.
+        out: When set, the node writes its log as a result ``.npz`` there when it stops.
+    """
+
+    robot: str = "ur5"
+    joints: tuple[str, ...] = ()
+    controller_name: str = "effort_controller"
+    joint_states_topic: str = "/joint_states"
+    Ts: float = 0.005
+    A_e: object = "nominal"
+    lam: float = 100.0
+    omega_c: float = 8.0
+    torque_limits: tuple[float, ...] = ()
+    velocity_margin: float = 1.5
+    eta_margin: float = 1.0
+    jump_margin: float = 2.0
+    max_consecutive: int = 20
+    max_period_ratio: float = 5.0
+    after_gap: str = "update"
+    reference: str = "builtin"
+    amplitude: float = 0.3
+    trajectory_topic: str = ""
+    takeover_velocity: str = "measured"
+    out: str = ""
+
+    def __post_init__(self):
+        _check_choice(self.reference, REFERENCES, "reference")
+        _check_choice(self.takeover_velocity, TAKEOVER_VELOCITIES, "takeover_velocity")
+        _check_choice(self.after_gap, AFTER_GAP, "after_gap")
+        for name in ("Ts", "lam", "omega_c", "amplitude", "max_period_ratio"):
+            _positive(getattr(self, name), name)
+        for name in ("velocity_margin", "jump_margin"):
+            if not _positive(getattr(self, name), name) >= 1.0:
+                raise SettingsError(f"{name} must be ≥ 1, got {getattr(self, name)}")
+        _positive(self.eta_margin, "eta_margin")
+        if (
+            isinstance(self.max_consecutive, bool)
+            or int(self.max_consecutive) != self.max_consecutive
+        ):
+            raise SettingsError(
+                f"max_consecutive must be a whole number, got {self.max_consecutive!r}"
+            )
+        if not self.controller_name or "/" in self.controller_name.strip("/"):
+            raise SettingsError(
+                f"controller_name must be a plain name (the effort controller's), got "
+                f"{self.controller_name!r}"
+            )
+
+    @property
+    def command_topic(self) -> str:
+        """``/<controller_name>/commands`` (ros2_control's forward command controller)."""
+        return f"/{self.controller_name.strip('/')}/commands"
+
+    @property
+    def state_topic(self) -> str:
+        """``/<controller_name>/lumptrack_state``: one row of numbers per update."""
+        return f"/{self.controller_name.strip('/')}/lumptrack_state"
+
+    @property
+    def status_topic(self) -> str:
+        """``/<controller_name>/lumptrack_status``: JSON events (take-over, trips, gaps)."""
+        return f"/{self.controller_name.strip('/')}/lumptrack_status"
+
+    @property
+    def reference_topic(self) -> str:
+        """The ``JointTrajectory`` topic."""
+        return self.trajectory_topic or f"/{self.controller_name.strip('/')}/joint_trajectory"
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """What the simulated robot node needs.
+
+    Attributes:
+        robot: Registry name or URDF path.
+        rate: Joint-state publishing rate [Hz].
+        controller_name: Commands are read from ``/<controller_name>/commands``.
+        joint_states_topic: Where the joint states go.
+        mass_scale: True masses relative to the URDF's (the controller does not know).
+        friction_scale: Factor on the standard scenario's friction.
+        amplitude: Amplitude of the standard reference [rad]: the arm starts at rest at
+            its start, so the built-in reference of the controller begins where it is.
+        latency: Delay before a received command is applied [s].
+        drop_rate: Probability that a joint-state sample is not published.
+        nan_at: Time of a burst of NaN positions [s] after the first command applied;
+            negative for none.
+        nan_samples: Samples in that burst.
+        stall_at: Time at which publishing stalls [s] after the first command applied;
+            negative for none.
+        stall_duration: Length of the stall [s] (the plant runs on, holding the command).
+        seed: Seed of the drops.
+    """
+
+    robot: str = "ur5"
+    rate: float = 200.0
+    controller_name: str = "effort_controller"
+    joint_states_topic: str = "/joint_states"
+    mass_scale: float = 1.2
+    friction_scale: float = 1.0
+    amplitude: float = 0.3
+    latency: float = 0.0
+    drop_rate: float = 0.0
+    nan_at: float = -1.0
+    nan_samples: int = 10
+    stall_at: float = -1.0
+    stall_duration: float = 0.1
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ("rate", "mass_scale", "amplitude", "stall_duration"):
+            _positive(getattr(self, name), name)
+        if not (np.isfinite(self.latency) and self.latency >= 0):
+            raise SettingsError(f"latency must be ≥ 0 [s], got {self.latency}")
+        if not (0.0 <= self.drop_rate < 1.0):
+            raise SettingsError(f"drop_rate must be in [0, 1), got {self.drop_rate}")
+        if not (np.isfinite(self.friction_scale) and self.friction_scale >= 0):
+            raise SettingsError(f"friction_scale must be ≥ 0, got {self.friction_scale}")
+        if int(self.nan_samples) != self.nan_samples or self.nan_samples < 0:
+            raise SettingsError(f"nan_samples must be a whole number ≥ 0, got {self.nan_samples}")
+
+    @property
+    def command_topic(self) -> str:
+        """``/<controller_name>/commands``."""
+        return f"/{self.controller_name.strip('/')}/commands"
+
+
+def _check_choice(value, choices, name):
+    if value not in choices:
+        raise SettingsError(f"{name} must be one of {list(choices)}, got {value!r}")
+
+
+def _positive(value, name) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise SettingsError(f"{name} must be a number, got {value!r}") from None
+    if not (np.isfinite(number) and number > 0):
+        raise SettingsError(f"{name} must be finite and > 0, got {value!r}")
+    return number
+
+
+def read_yaml(path: str | os.PathLike[str]) -> dict:
+    """The settings mapping of a YAML file (flat, or ROS's ``ros__parameters`` form).
+
+    Raises:
+        SettingsError: The file is missing, not YAML, or not a mapping.
+    """
+    import yaml
+
+    try:
+        with open(path) as file:
+            document = yaml.safe_load(file)
+    except OSError as exc:
+        raise SettingsError(f"params file '{path}': {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise SettingsError(f"params file '{path}' is not valid YAML: {exc}") from None
+    if document is None:
+        return {}
+    if not isinstance(document, dict):
+        raise SettingsError(
+            f"params file '{path}' must hold a mapping, got {type(document).__name__}"
+        )
+    nested = [v for v in document.values() if isinstance(v, dict) and "ros__parameters" in v]
+    if nested:
+        merged: dict = {}
+        for block in nested:
+            merged.update(block["ros__parameters"] or {})
+        return merged
+    return document
+
+
+def settings_from(cls, values: Mapping, *, where: str = "settings"):
+    """An instance of ``cls`` from a mapping; an unknown name is refused by name.
+
+    Tuples and numbers are converted to the fields' types; ``None`` keeps the default.
+    """
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise SettingsError(
+            f"{where}: unknown setting(s) {unknown}; the known ones are {sorted(known)}"
+        )
+    kwargs = {}
+    for name, value in values.items():
+        if value is None:
+            continue
+        default = known[name].default
+        if isinstance(default, tuple):
+            if isinstance(value, str):
+                value = [part for part in value.replace(",", " ").split() if part]
+            value = tuple(value)
+        elif isinstance(default, bool):
+            value = bool(value)
+        elif isinstance(default, int):
+            try:
+                value = int(value) if float(value) == int(float(value)) else value
+            except (TypeError, ValueError):
+                raise SettingsError(
+                    f"{where}: {name} must be a whole number, got {value!r}"
+                ) from None
+        elif isinstance(default, float):
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise SettingsError(f"{where}: {name} must be a number, got {value!r}") from None
+        elif isinstance(default, str) and not isinstance(value, str):
+            if name != "A_e":
+                raise SettingsError(f"{where}: {name} must be a string, got {value!r}")
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def defaults(cls) -> dict:
+    """The default of every setting of ``cls``, by name."""
+    return {f.name: f.default for f in fields(cls)}
+
+
+def replace(settings, **changes):
+    """``settings`` with some fields changed (checked again)."""
+    return dataclasses.replace(settings, **changes)
+
+
+__all__ = [
+    "ControllerSettings",
+    "SimSettings",
+    "read_yaml",
+    "settings_from",
+    "defaults",
+    "replace",
+]

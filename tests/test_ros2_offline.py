@@ -1,0 +1,180 @@
+"""The ROS 2 package's logic without DDS: joints, settings, trajectories, the loop, replay.
+
+The loop runs against lumptrack's plant in simulated time here, and a bag is written
+with rosbags' writer from the very samples the loop took, so the replay can be compared
+with the loop to the bit without any middleware.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lumptrack.errors import SettingsError
+from lumptrack.model.robots import load_robot
+from lumptrack.ros2.joints import JointMap, check_joints
+from lumptrack.ros2.loop import TAKEOVER, TrackingLoop, unpack_row
+from lumptrack.ros2.settings import ControllerSettings, read_yaml, settings_from
+from lumptrack.ros2.trajectory import TrajectoryReference
+from lumptrack.studies.scenarios import arm_tracking_scenario
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    return load_robot("ur5")
+
+
+def test_a_missing_extra_or_repeated_joint_is_named(ur5):
+    names = list(ur5.joint_names)
+    assert check_joints(ur5, names[::-1]) == names[::-1]
+    with pytest.raises(SettingsError, match=r"missing \['wrist_3_joint'\]"):
+        check_joints(ur5, names[:-1])
+    with pytest.raises(SettingsError, match=r"not joints of the robot \['gripper'\]"):
+        check_joints(ur5, [*names, "gripper"])
+    with pytest.raises(SettingsError, match="repeated"):
+        check_joints(ur5, [*names[:-1], names[0]])
+    with pytest.raises(SettingsError, match="missing"):
+        TrackingLoop(ur5, ControllerSettings(robot="ur5", joints=tuple(names[:2])))
+
+
+def test_joint_states_are_read_by_name_and_commands_written_in_joint_order(ur5):
+    order = list(ur5.joint_names)[::-1]
+    joints = JointMap(ur5, order)
+    theta = np.arange(ur5.nv, dtype=float) / 10
+    message_names = ["gripper", *order]  # another joint first, any order
+    position = [9.0, *theta[::-1]]
+    y, v, tau = joints.read(message_names, position, [], [0.0, *range(ur5.nv)])
+    np.testing.assert_array_equal(y, theta)
+    assert np.all(np.isnan(v))  # ROS allows empty velocity arrays
+    np.testing.assert_array_equal(tau, np.arange(ur5.nv)[::-1])
+    y, _, _ = joints.read(message_names[:-1], position[:-1])  # a joint missing: NaN there
+    assert np.isnan(y[0]) and np.all(np.isfinite(y[1:]))
+    command = np.arange(ur5.nv, dtype=float)
+    assert joints.to_message(command) == command[::-1].tolist()
+    np.testing.assert_array_equal(joints.from_message(joints.to_message(command)), command)
+
+
+def test_settings_from_a_ros_parameter_file_and_unknown_names(tmp_path):
+    path = tmp_path / "params.yaml"
+    path.write_text("lumptrack_controller:\n  ros__parameters:\n    robot: rr\n    lam: 80.0\n"
+                    "    joints: [joint1, joint2]\n")  # fmt: skip
+    settings = settings_from(ControllerSettings, read_yaml(path))
+    assert (settings.robot, settings.lam, settings.joints) == ("rr", 80.0, ("joint1", "joint2"))
+    assert settings.command_topic == "/effort_controller/commands"
+    with pytest.raises(SettingsError, match="unknown setting"):
+        settings_from(ControllerSettings, {"lamda": 3})
+    with pytest.raises(SettingsError, match="reference must be one of"):
+        ControllerSettings(reference="file")
+
+
+@pytest.mark.parametrize("given", ["positions", "velocities", "accelerations"])
+def test_trajectory_interpolation_meets_its_points_and_is_consistent(ur5, given):
+    joints = JointMap(ur5)
+    nv = ur5.nv
+    reference = TrajectoryReference(joints, hold=ur5.home_theta)
+    points = [ur5.home_theta + 0.2, ur5.home_theta - 0.1]
+    velocities = [np.full(nv, 0.3), np.zeros(nv)] if given != "positions" else [(), ()]
+    accelerations = [np.full(nv, -0.5), np.zeros(nv)] if given == "accelerations" else [(), ()]
+    reference.set_trajectory(1.0, list(ur5.joint_names), [0.5, 1.5], points, velocities,
+                             accelerations)  # fmt: skip
+    p, v, a = reference.sample_coordinates(1.5)
+    np.testing.assert_allclose(p, points[0], atol=1e-12)
+    if given != "positions":
+        np.testing.assert_allclose(v, velocities[0], atol=1e-12)
+    if given == "accelerations":
+        np.testing.assert_allclose(a, accelerations[0], atol=1e-9)
+    np.testing.assert_allclose(reference.sample_coordinates(0.5)[0], ur5.home_theta)
+    np.testing.assert_allclose(reference.sample_coordinates(9.0)[0], points[1], atol=1e-12)
+    h = 1e-6  # the velocity and acceleration are the derivatives of the path
+    for t in (1.2, 1.8, 2.2):
+        p1, v1, a1 = reference.sample_coordinates(t)
+        p2, v2, _ = reference.sample_coordinates(t + h)
+        np.testing.assert_allclose((p2 - p1) / h, v1, atol=1e-4)
+        if given != "positions":
+            np.testing.assert_allclose((v2 - v1) / h, a1, atol=1e-3)
+    with pytest.raises(SettingsError, match="does not name the joints"):
+        reference.set_trajectory(0.0, ["shoulder_pan_joint"], [1.0], [[0.0]])
+
+
+def _run_loop(robot, settings, *, seconds, nan_from=None, nan_count=0):
+    """The loop against the scenario's plant in simulated time; the samples it took."""
+    plant = arm_tracking_scenario(robot, duration=1.0).plant
+    loop = TrackingLoop(robot, settings)
+    q = np.array(loop.reference.sample(0.0).q)
+    v = np.zeros(robot.nv)
+    tau = np.array(plant.saturate(np.full(robot.nv, 0.5)))  # what the previous controller held
+    loop.arm()
+    samples, stamp0, commands = [], 1_700_000_000_000_000_000, []
+    rng = np.random.default_rng(0)
+    t = 0.0
+    for k in range(int(seconds / settings.Ts)):
+        stamp = stamp0 + round(t * 1e9)
+        y = q.copy()
+        if nan_from is not None and nan_from <= k < nan_from + nan_count:
+            y[:] = np.nan
+        samples.append((stamp, y, v.copy(), tau.copy()))
+        row = loop.step(stamp, y, v.copy(), tau.copy())
+        if row is not None:
+            tau = np.array(plant.saturate(row.command))
+            commands.append(row.command)
+        dt = settings.Ts * (1.0 + 0.3 * rng.random())  # jittery periods: the measured path
+        q, v, _ = plant.step(t, q, v, tau, dt)
+        t += dt
+    return loop, samples, commands
+
+
+def test_take_over_is_bumpless_and_a_long_nan_run_trips_without_a_bad_command():
+    robot = load_robot("rr")
+    settings = ControllerSettings(robot="rr", Ts=0.005, lam=100.0, omega_c=8.0)
+    loop, samples, commands = _run_loop(robot, settings, seconds=1.0, nan_from=100, nan_count=30)
+    first = loop.rows[0]
+    assert first.kind == TAKEOVER
+    np.testing.assert_allclose(first.command, samples[0][3], rtol=1e-9, atol=1e-9)
+    assert loop.tripped is not None and "20 consecutive bad samples" in loop.tripped
+    assert len(loop.rows) == 100 + 19  # the 20th bad sample in a row trips: no command
+    assert all(np.all(np.isfinite(c)) for c in commands)
+    assert loop.step(samples[-1][0] + 10**9, *samples[-1][1:]) is None  # tripped: silent
+
+
+def test_a_bag_of_the_loop_replays_its_estimates_to_the_bit(tmp_path):
+    pytest.importorskip("rosbags", reason="bag replay needs the 'ros' extra")
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from lumptrack.ros2.bag import FLOAT64_ARRAY, JOINT_STATE, replay_bag
+
+    robot = load_robot("rr")
+    values = {"robot": "rr", "Ts": 0.005, "lam": 100.0, "omega_c": 8.0}
+    settings = settings_from(ControllerSettings, values)
+    loop, samples, _ = _run_loop(robot, settings, seconds=1.5, nan_from=150, nan_count=5)
+    assert loop.tripped is None and loop.rows[-1].bad_samples.sum() == 10
+    store = get_typestore(Stores.LATEST)
+    types = store.types
+    Time, Header = types["builtin_interfaces/msg/Time"], types["std_msgs/msg/Header"]
+    Layout, Array = types["std_msgs/msg/MultiArrayLayout"], types[FLOAT64_ARRAY]
+    with Writer(tmp_path / "bag", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        states = writer.add_connection("/joint_states", JOINT_STATE, typestore=store)
+        rows = writer.add_connection(settings.state_topic, FLOAT64_ARRAY, typestore=store)
+        for stamp, y, v, tau in samples:
+            sec, nsec = divmod(stamp, 10**9)
+            message = types[JOINT_STATE](
+                header=Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=""),
+                name=list(robot.joint_names), position=y, velocity=v, effort=tau,
+            )  # fmt: skip
+            writer.write(states, stamp, store.serialize_cdr(message, JOINT_STATE))
+        for row in loop.rows:
+            message = Array(layout=Layout(dim=[], data_offset=0), data=np.array(row.pack()))
+            writer.write(rows, row.stamp_ns + 1, store.serialize_cdr(message, FLOAT64_ARRAY))
+    unpacked = unpack_row(loop.rows[3].pack(), robot.nq, robot.nv)
+    np.testing.assert_array_equal(unpacked.eta_hat, loop.rows[3].eta_hat)
+    online = loop.result(source="test")
+    replayed = replay_bag(tmp_path / "bag", values)
+    assert replayed.info["replay"] == "controller"
+    for name in ("t", "v_hat", "eta_hat", "tau_command", "q_ref"):
+        np.testing.assert_array_equal(getattr(replayed, name), getattr(online, name))
+    # without the controller's state the estimator starts fresh and meets the same η̂
+    fresh = replay_bag(tmp_path / "bag", {**values, "controller_name": "another"})
+    assert fresh.info["replay"] == "estimator"
+    np.testing.assert_allclose(fresh.eta_hat[-50:], online.eta_hat[-50:], rtol=1e-6, atol=1e-6)
+    path = fresh.save(tmp_path / "fresh.npz")
+    assert len(type(fresh).load(path)) == len(fresh)
