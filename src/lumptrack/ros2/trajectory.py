@@ -1,11 +1,12 @@
 """A ``trajectory_msgs/JointTrajectory`` as a reference, interpolated like a JTC.
 
-ros2_control's joint trajectory controller (JTC) is the model. Between two points the reference is a quintic when both give velocities and
-accelerations, a cubic when both give velocities, and a straight line otherwise. A new
-trajectory replaces the old one from the instant it starts (its header stamp, or now when
-the stamp is zero): the first segment runs from the reference's state at that instant
-to the first point, so a new goal never makes the reference jump. Before any
-trajectory, and after the last point, the reference holds still.
+ros2_control's joint trajectory controller (JTC) is the model. Between two points the
+reference is a quintic when both give velocities and accelerations, a cubic when both
+give velocities, and a straight line otherwise. A new trajectory replaces the old one
+from the instant it starts (its header stamp, or now when the stamp is zero): the first
+segment runs from the reference's state at that instant to the first point, so a new
+goal never makes the reference jump. Before any trajectory, and after the last point,
+the reference holds still.
 """
 
 from __future__ import annotations
