@@ -120,3 +120,23 @@ def test_a_nan_burst_and_a_stall_never_give_a_non_finite_command(tmp_path):
     assert min(online.info["bad_samples"]) >= 1
     assert online.info["gaps"] >= 1  # the 100 ms stall is longer than 5 Ts
     assert online.t[-1] > 2.0 and _rms(online, 2.2) < 0.5  # tracking goes on after both
+
+
+def test_a_joint_missing_from_the_joints_parameter_fails_configuration_with_exit_2(tmp_path):
+    import subprocess
+    import sys
+
+    from support.ros2_runs import domain_id, ros_environment
+
+    run = subprocess.run(
+        [sys.executable, "-m", "lumptrack", "ros2", "controller", "--robot", "rr",
+         "--set", "joints=[joint1]"],
+        env=ros_environment(domain_id()), capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert run.returncode == 2, run.stderr
+    assert "lumptrack: error:" in run.stderr and "missing ['joint2']" in run.stderr
+    replay = subprocess.run(
+        [sys.executable, "-m", "lumptrack", "replay", str(tmp_path / "no_bag"), "--robot", "rr"],
+        env=ros_environment(domain_id()), capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert replay.returncode == 2 and "not a readable rosbag2 folder" in replay.stderr

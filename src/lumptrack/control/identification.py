@@ -49,13 +49,13 @@ class DitheredController(Controller):
     """Another controller's command plus a random torque dither (the excitation).
 
     Args:
-        base: The controller that tracks the reference.
+        base: The controller that tracks the reference (a :class:`~lumptrack.Controller`).
         amplitude: Dither amplitude per joint [N·m], ``(nv,)`` or scalar: each sample
             adds ``± amplitude`` (equally likely, independent across joints and samples).
         seed: Seed of the dither.
     """
 
-    def __init__(self, base: Controller, amplitude, *, seed: int = 0):
+    def __init__(self, base, amplitude, *, seed: int = 0):
         self.base = base
         self.nv = base.nv
         self.name = f"{base.name}+dither"
