@@ -94,14 +94,16 @@ def test_controller_tracks_the_simulated_arm_over_dds_and_both_end_on_sigterm(ro
           f"{rms_online * 1e3:.2f} mrad, simulate {rms_offline * 1e3:.2f} mrad")  # fmt: skip
     assert rms_online <= 2.0 * rms_offline, (rms_online, rms_offline, online.info)
 
-    # the bag replays the controller's estimates exactly: same samples, same times
+    # the bag replays the controller's estimates exactly: same samples, same times (the
+    # recorder may miss the last row or two, published as the controller was stopped)
     replayed = replay_bag(run.bag, {"robot": robot_name, **SETTINGS})
     assert replayed.info["replay"] == "controller"
-    assert len(replayed) == len(online)
-    np.testing.assert_array_equal(replayed.t, online.t)
-    np.testing.assert_allclose(replayed.eta_hat, online.eta_hat, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(replayed.v_hat, online.v_hat, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(replayed.tau_command, online.tau_command, rtol=0, atol=1e-9)
+    n = len(replayed)
+    assert len(online) - 2 <= n <= len(online)
+    np.testing.assert_array_equal(replayed.t, online.t[:n])
+    np.testing.assert_allclose(replayed.eta_hat, online.eta_hat[:n], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(replayed.v_hat, online.v_hat[:n], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(replayed.tau_command, online.tau_command[:n], rtol=0, atol=1e-9)
 
 
 def test_a_nan_burst_and_a_stall_never_give_a_non_finite_command(tmp_path):

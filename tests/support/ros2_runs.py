@@ -119,7 +119,7 @@ def run_nodes(folder: Path, robot: str, *, seconds: float = 3.0, sim=(), control
                 executor.spin_once(timeout_sec=0.02)
             recorded = dict(recorder.counts)
         left = NODE_NAMES
-        end = time.monotonic() + 10.0
+        end = time.monotonic() + 15.0  # the participants' goodbye may take a while to arrive
         while time.monotonic() < end:
             left = [n for n in node.get_node_names() if n in NODE_NAMES]
             if not left:

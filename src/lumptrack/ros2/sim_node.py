@@ -162,7 +162,8 @@ def run_sim(settings: SimSettings, *, ros_args=(), duration: float | None = None
     period = 1.0 / settings.rate
     with ros_context(ros_args) as context:
         node = Node("lumptrack_sim", context=context)
-        publisher = node.create_publisher(JointState, settings.joint_states_topic, 100)
+        # a deep history: a reliable recorder that falls behind for a while still gets all
+        publisher = node.create_publisher(JointState, settings.joint_states_topic, 1000)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         clock = {"t0": monotonic()}
