@@ -6,8 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from lumptrack.control.identification import DitheredController
-from lumptrack.control.tuning import identify_A_e
+from lumptrack.control.identification import DitheredController, identify_A_e
 from lumptrack.errors import SettingsError
 from lumptrack.model.robots import load_robot
 from lumptrack.sim.simulate import simulate
@@ -25,8 +24,9 @@ def test_identify_A_e_recovers_inverse_inertia_and_its_certificate_agrees(name, 
     scenario = arm_tracking_scenario(robot, duration=3.0)  # the true arm is 20 % heavier
     dithered = DitheredController(scenario.robust(), 0.1 * torque_scale(robot), seed=1)
     run = simulate(scenario.plant, dithered, scenario.reference, duration=3.0)
+    saved = type(run).load(run.save(tmp_path / "run.npz"))
     found = identify_A_e(
-        run.save(tmp_path / "run.npz"), robot, estimator_gains=scenario.estimator_gains,
+        saved, robot, estimator_gains=scenario.estimator_gains,
         tracking_gains=scenario.tracking_gains, Ts=scenario.Ts, model=scenario.plant.model,
     )  # fmt: skip
     true = _true_inverse_inertia(scenario.plant, found.mean_q)

@@ -1,9 +1,9 @@
 """The package's layers: nothing imports upward, and no modules import each other in a circle.
 
 From the ground up: ``errors``, the compiled ``_kernels``, ``_compat``, ``_progress``;
-``model``; ``control``; ``references``; ``sim``; ``studies``; ``plot``; ``viz``; ``cli``. The
-package's ``__init__`` (the public API) sits on top. Every import counts, function-level
-ones included.
+``model``; ``control``; ``references``; ``sim``; ``studies``; ``plot``; ``viz``; ``ros2``;
+``cli``. The package's ``__init__`` (the public API) sits on top. Every import counts,
+function-level ones included.
 """
 
 import ast
@@ -22,6 +22,7 @@ LAYERS = (
     ("studies",),
     ("plot",),
     ("viz",),
+    ("ros2",),
     ("cli", "__main__"),
 )
 TOP = len(LAYERS)  # the package's own __init__: the public API

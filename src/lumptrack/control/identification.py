@@ -32,7 +32,6 @@ error above ``max_relative_error``, is refused.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -184,14 +183,15 @@ def identify_A_e(
     tracking_gains=None,
     Ts: float | None = None,
     model=None,
-    replay_settings: dict | None = None,
     certificate_samples: int = 50,
 ) -> AEIdentification:
     """Estimate M⁻¹ (diagonal, and full when the data allow) from a recorded run.
 
     Args:
-        data: A :class:`~lumptrack.sim.simulate.SimulationResult`, a result ``.npz``,
-            or a rosbag2 folder (replayed with ``replay_settings``). Its applied torques
+        data: A :class:`~lumptrack.sim.simulate.SimulationResult` (of a simulation, a
+            file read with ``SimulationResult.load``, or a bag replayed with
+            :func:`lumptrack.ros2.bag.replay_bag`, or both at once with
+            :func:`lumptrack.ros2.bag.identify_A_e_from_bag`). Its applied torques
             (``tau``) must be known, and its velocities ``v`` or positions ``q``.
         robot: The robot the run is of.
         window: Width of the high-pass's moving average [s]: longer than a few samples,
@@ -204,8 +204,6 @@ def identify_A_e(
         Ts: The controller's period [s].
         model: The model whose M(q) the certificate uses (the true one if known, as in
             :func:`~lumptrack.control.tuning.certify_A_e`); default the robot's.
-        replay_settings: Controller settings for replaying a bag (see
-            :func:`lumptrack.ros2.bag.replay_bag`).
         certificate_samples: Configurations of the run the certificate checks.
 
     Returns:
@@ -215,7 +213,7 @@ def identify_A_e(
         SettingsError: Too short a run, unknown torques, a non-positive diagonal, or too
             little excitation (the message gives the relative errors and the remedy).
     """
-    result = _as_result(data, replay_settings)
+    result = _as_result(data)
     t, tau = np.asarray(result.t, float), np.asarray(result.tau, float)
     if tau.shape[1:] != (robot.nv,) or not np.all(np.isfinite(tau)):
         raise SettingsError(
@@ -334,23 +332,12 @@ def _mean_configuration(robot: Robot, q: np.ndarray) -> np.ndarray:
     return robot.configuration(theta.mean(axis=0))
 
 
-def _as_result(data, replay_settings):
-    from lumptrack.sim.simulate import SimulationResult
-
-    if isinstance(data, SimulationResult):
+def _as_result(data):
+    """``data`` if it has what the fit needs (a SimulationResult or alike)."""
+    if all(hasattr(data, name) for name in ("t", "q", "v", "tau")):
         return data
-    if isinstance(data, str | os.PathLike):
-        path = os.fspath(data)
-        if os.path.isdir(path):
-            from lumptrack.ros2.bag import replay_bag
-
-            if replay_settings is None:
-                raise SettingsError(
-                    "identifying A_e from a bag needs replay_settings (at least the robot)"
-                )
-            return replay_bag(path, replay_settings)
-        return SimulationResult.load(path)
     raise SettingsError(
-        f"identify_A_e takes a SimulationResult, a result .npz or a bag folder, got "
+        f"identify_A_e takes a run with t, q, v and tau (a SimulationResult: load a file with "
+        f"SimulationResult.load, replay a bag with lumptrack.ros2.bag.replay_bag), got "
         f"{type(data).__name__}"
     )

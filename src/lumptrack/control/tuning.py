@@ -732,6 +732,3 @@ def propose_diagonal_A_e(
     scale = result.x if result.fun <= radii[best] else grid[best]
     cert = certificate(scale)
     return cert.A_e, cert
-
-
-from lumptrack.control.identification import identify_A_e  # noqa: E402, F401 - A_e from data

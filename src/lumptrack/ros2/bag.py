@@ -243,3 +243,21 @@ class _HeldReference:
         if self._sample is None:
             raise SettingsError("the replay's reference holds nothing yet")
         return self._sample
+
+
+def identify_A_e_from_bag(path: str | os.PathLike[str], settings: dict, **options):
+    """:func:`~lumptrack.control.identification.identify_A_e` on a bag's replayed run.
+
+    Args:
+        path: The rosbag2 folder of a run with a torque dither (see the identification's
+            excitation).
+        settings: The controller's settings by name (the robot at least).
+        **options: Passed to ``identify_A_e`` (``estimator_gains``, ``tracking_gains``,
+            ``Ts`` to certify the estimate, ``window``, ...).
+    """
+    from lumptrack.control.identification import identify_A_e
+    from lumptrack.model.robots import load_robot
+    from lumptrack.ros2.settings import ControllerSettings, settings_from
+
+    robot = load_robot(settings_from(ControllerSettings, settings).robot)
+    return identify_A_e(replay_bag(path, settings), robot, **options)
