@@ -49,6 +49,16 @@ def _rms(result, start: float) -> float:
     return float(np.sqrt(np.mean(np.sum(error**2, axis=1))))
 
 
+def _simulated_rms(robot_name: str, online, start: float = TRANSIENT) -> float:
+    """RMS error of ``simulate`` with the run's settings at the period it achieved."""
+    period = float(np.mean(np.diff(online.t)))
+    robot = load_robot(robot_name)
+    settings = replace(ControllerSettings(robot=robot_name, **SETTINGS), Ts=period)
+    plant = arm_tracking_scenario(robot, duration=1.0).plant  # the simulated robot's plant
+    controller, reference = build_controller(robot, settings), builtin_reference(robot, settings)
+    return _rms(simulate(plant, controller, reference, duration=float(online.t[-1])), start)
+
+
 def _gone(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -84,12 +94,7 @@ def test_controller_tracks_the_simulated_arm_over_dds_and_both_end_on_sigterm(ro
     assert run.sim_report["non_finite_commands"] == 0 and run.sim_report["commands"] > 100
 
     period = float(np.mean(np.diff(online.t)))
-    robot = load_robot(robot_name)
-    settings = replace(ControllerSettings(robot=robot_name, **SETTINGS), Ts=period)
-    plant = arm_tracking_scenario(robot, duration=1.0).plant  # the simulated robot's plant
-    controller, reference = build_controller(robot, settings), builtin_reference(robot, settings)
-    offline = simulate(plant, controller, reference, duration=float(online.t[-1]))
-    rms_online, rms_offline = _rms(online, TRANSIENT), _rms(offline, TRANSIENT)
+    rms_online, rms_offline = _rms(online, TRANSIENT), _simulated_rms(robot_name, online)
     print(f"{robot_name}: achieved period {period * 1e3:.2f} ms, RMS joint error over DDS "
           f"{rms_online * 1e3:.2f} mrad, simulate {rms_offline * 1e3:.2f} mrad")  # fmt: skip
     assert rms_online <= 2.0 * rms_offline, (rms_online, rms_offline, online.info)
@@ -121,7 +126,13 @@ def test_a_nan_burst_and_a_stall_never_give_a_non_finite_command(tmp_path):
     assert online.info["tripped"] is None
     assert min(online.info["bad_samples"]) >= 1
     assert online.info["gaps"] >= 1  # the 100 ms stall is longer than 5 Ts
-    assert online.t[-1] > 2.0 and _rms(online, 2.2) < 0.5  # tracking goes on after both
+    # the controller goes on commanding after both, and the arm does not run away: its
+    # error stays within a few times the fault-free simulation's
+    after, baseline = _rms(online, 2.2), _simulated_rms("rr", online, 2.2)
+    print(f"faults: RMS error after them {after * 1e3:.1f} mrad, fault-free simulate "
+          f"{baseline * 1e3:.1f} mrad")  # fmt: skip
+    assert online.t[-1] > 2.0 and np.sum(online.t > 2.2) > 20
+    assert after <= 4.0 * baseline
 
 
 def test_a_joint_missing_from_the_joints_parameter_fails_configuration_with_exit_2(tmp_path):

@@ -55,6 +55,7 @@ def test_joint_states_are_read_by_name_and_commands_written_in_joint_order(ur5):
 
 
 def test_settings_from_a_ros_parameter_file_and_unknown_names(tmp_path):
+    pytest.importorskip("yaml", reason="YAML settings need the 'ros' extra (pyyaml)")
     path = tmp_path / "params.yaml"
     path.write_text("lumptrack_controller:\n  ros__parameters:\n    robot: rr\n    lam: 80.0\n"
                     "    joints: [joint1, joint2]\n")  # fmt: skip

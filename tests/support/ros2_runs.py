@@ -94,7 +94,7 @@ def run_nodes(folder: Path, robot: str, *, seconds: float = 3.0, sim=(), control
                   "/effort_controller/commands": FLOAT64_ARRAY,
                   "/effort_controller/lumptrack_state": FLOAT64_ARRAY,
                   "/effort_controller/lumptrack_status": STRING}  # fmt: skip
-        with BagRecorder(node, bag, topics) as recorder:
+        with BagRecorder(node, bag, topics, late_joining=["/joint_states"]) as recorder:
             deadline = time.monotonic() + startup_timeout
             state = "/effort_controller/lumptrack_state"
             while recorder.counts[state] == 0:

@@ -31,6 +31,42 @@ def ros_context(args: Sequence[str] = ()) -> Iterator[object]:
             rclpy.shutdown(context=context)
 
 
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[dict]:
+    """Within the block, SIGINT, SIGTERM and SIGHUP only ask to stop (``state["signal"]``).
+
+    An exception raised by a signal handler in the middle of rclpy's C++ code (taking a
+    message, say) would come out as a RuntimeError; so the loop polls the request and
+    stops between two callbacks. After the block the request is raised as
+    :class:`~lumptrack._lifetime.Interrupted` (KeyboardInterrupt for SIGINT), so the
+    command ends with the usual code.
+    """
+    import signal
+    import threading
+
+    from lumptrack._lifetime import Interrupted
+
+    state: dict = {"signal": None}
+    if threading.current_thread() is not threading.main_thread():
+        yield state
+        return
+
+    def request(signum, frame):
+        state["signal"] = signum
+
+    wanted = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    previous = {sig: signal.signal(sig, request) for sig in wanted}
+    try:
+        yield state
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if state["signal"] == signal.SIGINT:
+        raise KeyboardInterrupt
+    if state["signal"] is not None:
+        raise Interrupted(state["signal"])
+
+
 def spin(executor, *, until=None, period: float = 0.05) -> None:
     """Spin ``executor`` in the main thread until ``until()`` is true (or forever).
 

@@ -57,14 +57,17 @@ class BagRecorder:
         path: The bag folder to create (it must not exist).
         topics: ``{topic: message type}``, types as ``"sensor_msgs/msg/JointState"``.
         storage: ``"mcap"`` (rosbag2's default) or ``"sqlite3"``.
+        late_joining: Topics whose publishers keep a transient-local history: the
+            recorder asks for it, so samples published before it matched are recorded
+            too (a publisher without one would not match such a subscription).
 
     Use it as a context manager: the bag is closed (and complete) at the end.
     """
 
     def __init__(self, node, path: str | os.PathLike[str], topics: dict[str, str], *,
-                 storage: str = "mcap"):  # fmt: skip
+                 storage: str = "mcap", late_joining=()):  # fmt: skip
         require_rosbags()
-        from rclpy.qos import QoSProfile
+        from rclpy.qos import DurabilityPolicy, QoSProfile
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         plugins = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
@@ -77,8 +80,10 @@ class BagRecorder:
         self._writer.open()
         self._node = node
         self._subscriptions = []
-        qos = QoSProfile(depth=1000)
         for topic, msgtype in topics.items():
+            durability = (DurabilityPolicy.TRANSIENT_LOCAL if topic in late_joining
+                          else DurabilityPolicy.VOLATILE)  # fmt: skip
+            qos = QoSProfile(depth=1000, durability=durability)
             connection = self._writer.add_connection(topic, msgtype, typestore=typestore)
             self._subscriptions.append(node.create_subscription(
                 _message_class(msgtype), topic, self._writer_of(topic, connection), qos, raw=True

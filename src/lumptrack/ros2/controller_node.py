@@ -261,13 +261,13 @@ def run_controller(settings: dict, *, ros_args=(), autostart: bool = True,
     """
     from rclpy.executors import SingleThreadedExecutor
 
-    from lumptrack.ros2._runtime import ros_context, spin
+    from lumptrack.ros2._runtime import ros_context, spin, stop_on_signals
 
     if out:
         from lumptrack.sim.io import check_output_file
 
         check_output_file(out)
-    with ros_context(ros_args) as context:
+    with stop_on_signals() as stop, ros_context(ros_args) as context:
         node = ControllerNode(settings, context=context)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
@@ -279,6 +279,8 @@ def run_controller(settings: dict, *, ros_args=(), autostart: bool = True,
                 node.trigger_activate()
 
             def done() -> bool:
+                if stop["signal"] is not None:
+                    return True
                 loop = node.loop
                 if loop is None or duration is None or not loop.rows:
                     return False

@@ -154,16 +154,20 @@ def run_sim(settings: SimSettings, *, ros_args=(), duration: float | None = None
     """
     from rclpy.executors import SingleThreadedExecutor
 
-    from lumptrack.ros2._runtime import ros_context
+    from lumptrack.ros2._runtime import ros_context, stop_on_signals
     from lumptrack.sim.io import atomic_write
 
     sim = SimulatedRobot(settings)
     names = list(sim.robot.joint_names)
     period = 1.0 / settings.rate
-    with ros_context(ros_args) as context:
+    with stop_on_signals() as stop, ros_context(ros_args) as context:
         node = Node("lumptrack_sim", context=context)
-        # a deep history: a reliable recorder that falls behind for a while still gets all
-        publisher = node.create_publisher(JointState, settings.joint_states_topic, 1000)
+        # a deep, transient-local history: a reliable recorder that joins late or falls
+        # behind for a while still gets every sample (a controller takes the newest only)
+        from rclpy.qos import DurabilityPolicy, QoSProfile
+
+        history = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        publisher = node.create_publisher(JointState, settings.joint_states_topic, history)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         clock = {"t0": monotonic()}
@@ -176,10 +180,10 @@ def run_sim(settings: SimSettings, *, ros_args=(), duration: float | None = None
             origin_ns = node.get_clock().now().nanoseconds
             clock["t0"] = t0 = monotonic()
             k = 0
-            while duration is None or sim.t < duration:
+            while (duration is None or sim.t < duration) and stop["signal"] is None:
                 k += 1
                 deadline = t0 + k * period
-                while (remaining := deadline - monotonic()) > 0:
+                while (remaining := deadline - monotonic()) > 0 and stop["signal"] is None:
                     executor.spin_once(timeout_sec=min(remaining, 0.002))
                 for _ in range(10):  # late or not, take every command that has arrived
                     before = sim.counts["commands"]
