@@ -200,11 +200,6 @@ BAD_URDFS = {
         RobotModelError,
         ("not a URDF", "<sdf>"),
     ),
-    "mimic joint": (
-        _edit('<child link="link2"/>', '<child link="link2"/><mimic joint="joint1"/>'),
-        UnsupportedJointError,
-        ("joint 'joint2'", "mimic", "'joint1'"),
-    ),
     "floating joint": (
         _edit('type="revolute"', 'type="floating"'),
         UnsupportedJointError,

@@ -122,9 +122,9 @@ def test_followers_move_with_their_leader_with_exact_dynamics(which, tmp_path):
     text = parallelogram_arm() if which == "parallelogram" else robotiq_like()
     path = tmp_path / f"{which}.urdf"
     path.write_text(text)
-    with pytest.raises(UnsupportedJointError, match="mimic"):
-        _load(path)  # the default still locks or refuses
-    robot = _load(path, mimic="follow", end_effector="tool0" if which == "parallelogram" else None)
+    with pytest.raises(UnsupportedJointError, match="mimic='follow'"):
+        _load(path, mimic="lock")  # refuses a free pair, naming the remedy
+    robot = _load(path, end_effector="tool0" if which == "parallelogram" else None)  # follows
     expected = (
         ["joint_1", "joint_2", "joint_3", "joint_4"]
         if which == "parallelogram"

@@ -77,13 +77,17 @@ def test_the_lock_remedies_work(tmp_path):
         'type="revolute"><mimic joint="shoulder" multiplier="1"/><parent link="upper"',
     )
     path.write_text(text)
+    assert _load(path).nv == 1  # by default the follower moves with its leader
     with pytest.raises(RobotModelError, match="locked_joints") as info:
-        _load(path)
-    options = _remedy(str(info.value))
-    assert options["locked_joints"] == ["shoulder"]
+        _load(path, mimic="lock")
+    message = str(info.value)
+    named = re.findall(r"(\w+)=(\"[^\"]*\"|'[^']*'|\[[^\]]*\])", message)
+    assert named[1:] == [("mimic", "'follow'"), ("locked_joints", "['shoulder']"),
+                     ("mimic", "'independent'")]  # fmt: skip
+    assert _load(path, mimic="follow").joint_names == ["shoulder"]  # each remedy it names
     with pytest.raises(RobotModelError, match="every movable joint is locked"):
-        _load(path, **options)  # a different, documented refusal: nothing is left to move
-    robot = _load(path, mimic="independent")  # the other remedy it names
+        _load(path, mimic="lock", locked_joints=["shoulder"])  # a different, documented refusal
+    robot = _load(path, mimic="independent")
     assert robot.nv == 2
     stuck = path.read_text().replace('lower="-2" upper="2"', 'lower="0.5" upper="0.5"', 1)
     path.write_text(stuck.replace('<mimic joint="shoulder" multiplier="1"/>', ""))

@@ -45,7 +45,10 @@ def test_panda_fingers_are_locked():
     assert not any("finger" in name for name in r.joint_names)
     assert load_robot("panda", locked_joints=()).nv == 7  # the gripper rule locks them
     with pytest.raises(UnsupportedJointError, match="panda_finger_joint2.*mimic"):
-        load_robot("panda", locked_joints=(), lock_grippers=False)
+        load_robot("panda", locked_joints=(), lock_grippers=False, mimic="lock")
+    # fingers left free: the follower moves with its leader, one joint more
+    fingers = load_robot("panda", locked_joints=(), lock_grippers=False)
+    assert fingers.nv == 8 and fingers.joint_names[-1] == "panda_finger_joint1"
     # locking the follower locks its leader with it, and says so
     with pytest.warns(RobotLoadWarning, match="'panda_finger_joint1' is locked too"):
         pair = load_robot("panda", locked_joints=["panda_finger_joint2"], lock_grippers=False)

@@ -648,7 +648,7 @@ def load_robot(
     locked_positions: Mapping[str, float] | None = None,
     free_joints: Iterable[str] | None = None,
     lock_grippers: bool = True,
-    mimic: str = "lock",
+    mimic: str = "follow",
     end_effector: str | None = None,
     package_dirs: Iterable[str | os.PathLike[str]] = (),
     inertia: str = "urdf",
@@ -664,9 +664,10 @@ def load_robot(
     ``locked_joints`` (default: the registry's, e.g. the Panda's fingers), every joint not
     in ``free_joints`` when that is given, and with ``lock_grippers`` every *gripper
     joint*: one whose name or child link's name contains a word of
-    :data:`GRIPPER_WORDS`, and every movable joint below it. A mimic joint of the URDF is
-    locked together with its leader (both, at ``multiplier · leader + offset``); lumptrack
-    does not move a follower with its leader, so a mimic pair that is left free is refused.
+    :data:`GRIPPER_WORDS`, and every movable joint below it. A mimic pair (a URDF follower
+    at ``multiplier · leader + offset``) moves or stays together: locked with its leader
+    when either is locked (a gripper's fingers), otherwise the follower moves with its
+    leader and the robot's joints are the independent ones (a parallelogram arm).
 
     Args:
         robot: A name from :func:`robot_names`, the path of a ``.urdf`` or MJCF (``.xml``
@@ -678,11 +679,12 @@ def load_robot(
         free_joints: When given, exactly these joints move (all others are locked); e.g.
             one arm of a two-armed robot.
         lock_grippers: Lock gripper and finger joints (see above).
-        mimic: ``"lock"`` locks each mimic pair together (see above); ``"follow"`` moves
-            each free follower with its leader (``multiplier · leader + offset``; the
-            robot's joints are the independent ones, see :mod:`lumptrack.model.mimic`);
-            ``"independent"`` ignores the ``<mimic>`` tags: every follower is a joint of
-            its own.
+        mimic: ``"follow"`` (default) moves each free follower with its leader
+            (``multiplier · leader + offset``; the robot's joints are the independent
+            ones, see :mod:`lumptrack.model.mimic`); ``"lock"`` refuses a free mimic pair
+            (lock it with ``locked_joints``); ``"independent"`` ignores the ``<mimic>``
+            tags: every follower is a joint of its own. Either way a pair with a locked
+            joint is locked together.
         end_effector: Frame followed by Cartesian metrics; default from the registry, else
             a frame on the last moving body of the longest chain (an
             :class:`~lumptrack.errors.EndEffectorWarning` names it).
@@ -803,7 +805,7 @@ def _from_urdf(
     # the model depends on the inertials only: parse the text as read unless they changed
     full = _parse_urdf(ET.tostring(root, encoding="unicode") if repairs or fills else text, label)
     xml = root
-    mimic = _mimic_joints(root) if options.get("mimic", "lock") != "independent" else {}
+    mimic = _mimic_joints(root) if options.get("mimic", "follow") != "independent" else {}
     child_links = {j.get("name"): _child(j) for j in root.iter("joint")}
     _warn_load(name, missing, guessed, repairs, fills)
     return _finish(
@@ -1045,7 +1047,7 @@ def _finish(
     positions = dict(options.get("locked_positions") or {})
     model, locked_ids, locked_q = _lock(full, locked, positions, mimic, name)
     following = [f for f in mimic if f not in locked and full.existJointName(f)]
-    if options.get("mimic") == "follow" and following and isinstance(xml, ET.Element):
+    if options.get("mimic", "follow") == "follow" and following and isinstance(xml, ET.Element):
         model, xml = _following_model(full, xml, locked, locked_q, name)
         locked_ids, locked_q = (), None
     validate_model(model, name)
@@ -1180,14 +1182,15 @@ def _locked_set(
                         stacklevel=6,
                     )
     for follower, (leader, _, _) in mimic.items():
-        if options.get("mimic") == "follow":
+        if options.get("mimic", "follow") == "follow":
             break  # the followers move with their leaders (see lumptrack.model.mimic)
         if follower not in reasons and full.existJointName(follower):
             raise UnsupportedJointError(
                 f"robot '{name}': joint '{follower}' is a mimic joint (it copies '{leader}'), "
-                "and lumptrack controls independent 1-DOF joints only: lock the pair with "
-                f"locked_joints=['{leader}'] (the follower is locked with it), or remove the "
-                "<mimic> tag to control it as an independent joint"
+                "and mimic='lock' refuses a free pair: load with mimic='follow' to move it "
+                f"with its leader, lock the pair with locked_joints=['{leader}'] (the "
+                "follower is locked with it), or load with mimic='independent' to control it "
+                "as an independent joint"
             )
     order = {n: i for i, n in enumerate(names)}
     locked = tuple(sorted(reasons, key=order.__getitem__))
