@@ -10,6 +10,7 @@ take-over. Agreement: ``|τ_C − τ_py| ≤ 1e-12 (|τ_py| + max |τ_py|)`` per
 with the run's torque scale as the floor for entries crossing zero).
 """
 
+import re
 import shutil
 import subprocess
 import warnings
@@ -18,7 +19,7 @@ import numpy as np
 import pytest
 
 from lumptrack.cli import main as cli_main
-from lumptrack.control.c_export import c_source, export_c
+from lumptrack.control.c_export import c_identifier, c_source, check_prefix, export_c
 from lumptrack.control.controllers import (
     ReferenceSample,
     RobustTrackingController,
@@ -48,11 +49,12 @@ STATUS = {"ok": 0, "long": 1, "reference": -1, "first": -2, "time": -3, "bad": -
 DRIVER = r"""
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include "ctl.h"
 #define NQ CTL_NQ
 #define NV CTL_NV
 int main(int argc, char **argv) {
-    if (argc != 3) return 3;
+    if (argc != 3 && argc != 4) return 3;
     FILE *in = fopen(argv[1], "rb"), *out = fopen(argv[2], "wb");
     double n;
     if (!in || !out || fread(&n, sizeof n, 1, in) != 1) return 1;
@@ -75,6 +77,15 @@ int main(int argc, char **argv) {
         fwrite(state, sizeof state, 1, out);
     }
     fclose(out);
+    if (argc == 4) {  /* the names, each ended by a NUL */
+        FILE *names = fopen(argv[3], "wb");
+        if (!names) return 1;
+        fwrite(ctl_name(), 1, strlen(ctl_name()) + 1, names);
+        for (int k = 0; k < NV; ++k)
+            fwrite(ctl_joint_name(k), 1, strlen(ctl_joint_name(k)) + 1, names);
+        if (ctl_joint_name(NV) != NULL || ctl_joint_name(-1) != NULL) return 4;
+        fclose(names);
+    }
     return 0;
 }
 """
@@ -96,18 +107,23 @@ def _scenario(name):
 class Compiled:
     """One robot's controller compiled with the driver."""
 
-    def __init__(self, name, controller, folder):
+    def __init__(self, name, controller, folder, checks=""):
         assert CC, "the C export tests need a C compiler on PATH (cc or gcc; .ci/run installs gcc)"
         self.controller, self.folder = controller, folder
         export_c(controller, folder, prefix="ctl")
-        (folder / "driver.c").write_text(DRIVER)
+        (folder / "driver.c").write_text(DRIVER + checks)
         self.exe = folder / "driver"
-        subprocess.run(
+        built = subprocess.run(
             [CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror",
              "-ffp-contract=off", "-o", str(self.exe), str(folder / "driver.c"),
              str(folder / "ctl.c"), "-lm"],
-            check=True, capture_output=True, text=True,
+            capture_output=True, text=True,
         )  # fmt: skip
+        assert built.returncode == 0, built.stderr
+
+    def names(self) -> list[str]:
+        """What ``ctl_name()`` and ``ctl_joint_name(k)`` returned in the last run."""
+        return (self.folder / "names.bin").read_bytes().decode().split("\0")[:-1]
 
     def run(self, calls):
         """``calls``: rows ``(t, op, y, q_r, v_r, a_r, τ)``; returns status, τ, state."""
@@ -115,8 +131,8 @@ class Compiled:
         rows = np.array([np.concatenate([[t, op], *vectors]) for t, op, *vectors in calls])
         data = np.concatenate([[len(rows)], rows.ravel()])
         data.tofile(self.folder / "in.bin")
-        subprocess.run([str(self.exe), str(self.folder / "in.bin"), str(self.folder / "out.bin")],
-                       check=True)  # fmt: skip
+        subprocess.run([str(self.exe), str(self.folder / "in.bin"), str(self.folder / "out.bin"),
+                        str(self.folder / "names.bin")], check=True)  # fmt: skip
         out = np.fromfile(self.folder / "out.bin").reshape(len(rows), -1)
         return out[:, 0].astype(int), out[:, 1 : 1 + c.nv], out[:, 1 + c.nv :]
 
@@ -313,3 +329,158 @@ def test_cli_export_c_writes_a_compilable_pair(tmp_path, capsys):
         check=True, capture_output=True,
     )  # fmt: skip
     assert cli_main(["export-c", "--robot", "no-such-robot", "--out", str(tmp_path)]) == 2
+
+
+# -- names from the description never reach the C text as they are --------------------------
+
+INJECTION = "shoulder\n*/\n#define memcpy(a, b, c) ((void)(a), (void)(b), (void)(c))\n/*"
+SHORT_INJECTION = "s\n*/\n#define memcpy(a,b,c) 0\n/*"  # its C name fits in 63 characters
+
+HOSTILE = {  # (joint 1, joint 2, controller name): compiled, run, compared
+    "the #define memcpy injection": (SHORT_INJECTION, "elbow", INJECTION),
+    "comment terminators": ("a*/b", "/*c//d", "*/"),
+    "newlines and a line splice": ("a\nb\r", "trailing\\", "x\\\n#error boom"),
+    "quotes and backslashes": ('say "hi"', "it's \\\" \\n", '"); int x = ("'),
+    "trigraphs": ("??/", "??=??'??(", "??/\n#error"),
+    "bidi and control characters": ("\u202eevil\u2066", "\x01\x1b[31m\t\x7f", "\u200b\ufeff"),
+    "C keywords": ("int", "while", "return"),
+    "macro names": ("_MATH", "memcpy", "NULL"),
+    "internal names": ("NQ", "__LINE__", "ctl_state"),
+    "format and template text": ("{U}", "%s%n{P}", "{name}"),
+    "non-ASCII letters": ("épaule", "肘", "контроллер"),
+    "long names": ("j" * 40, "k" * 44, "n" * 4095),
+}
+
+REFUSED = {  # (joint 1, joint 2): the export refuses them, naming why
+    "names equal after mapping": (("a-b", "a b"), "both map to the C name"),
+    "a very long name": (("j" * 5000, "elbow"), "longer than 63"),
+    "an empty name": (("", "elbow"), "non-empty"),
+    "a NUL character": (("sh\x00oulder", "elbow"), "NUL"),
+}
+
+
+def _renamed_controller(joint_names, name="ctl"):
+    """The RR arm's controller with the joints of its model renamed."""
+    from lumptrack.model.robots import load_robot
+
+    model = robot("rr").model.copy()
+    for k, joint in enumerate(joint_names, start=1):
+        model.names[k] = joint
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = load_robot(model)
+    return RobustTrackingController(
+        r, A_e=nominal_diagonal_A_e(r), estimator_gains=EstimatorGains(100.0),
+        tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3, name=name,
+    )  # fmt: skip
+
+
+def _stream(n=300, Ts=1e-3):
+    rng = np.random.default_rng(3)
+    calls = []
+    for k in range(n):
+        t = k * Ts
+        q_r = np.array([0.3 * np.sin(2 * t), -0.2 * np.cos(3 * t)])
+        v_r = np.array([0.6 * np.cos(2 * t), 0.6 * np.sin(3 * t)])
+        a_r = np.array([-1.2 * np.sin(2 * t), 1.8 * np.cos(3 * t)])
+        y = q_r + rng.normal(0.0, 1e-3, 2)
+        calls.append((t, ACTIVATE if k == 0 else UPDATE, y, q_r, v_r, a_r, rng.normal(0, 2, 2)))
+    return calls
+
+
+_STRING = r'"(?:[ !#-\[\]-~]|\\[0-7]{3})*"'
+_NAME_LINES = {  # the lines a name may change, and the only form each may take
+    "#define CTL_JOINT_": r"#define CTL_JOINT_\w+ \d+  /\* [^*/\\?]* \*/",
+    "/* The robust": r'/\* The robust tracking controller "[^*/\\?]*" exported by .*',
+    " * Joints": r" \* Joints \(velocity order\): [^*/\\?]*\. Control period .*",
+    "static const char *const NAME": rf"static const char \*const NAME = {_STRING};",
+    "static const char *const JOINT_NAMES": (
+        rf"static const char \*const JOINT_NAMES\[NV\] = \{{{_STRING}(, {_STRING})*\}};"
+    ),
+}
+
+
+def _only_escaped_names(text, baseline):
+    """Every line that differs from the C of plain names is a name line, of its form."""
+    lines, plain = text.splitlines(), set(baseline.splitlines())
+    assert len(lines) == len(baseline.splitlines())  # no line break got through
+    for line in lines:
+        assert line.isascii() and "??" not in line, line
+        if line in plain:
+            continue
+        start = next((s for s in _NAME_LINES if line.startswith(s)), None)
+        assert start is not None, f"a name changed the line {line!r}"
+        assert re.fullmatch(_NAME_LINES[start], line), line
+
+
+@pytest.mark.parametrize("case", list(HOSTILE))
+def test_hostile_names_compile_with_werror_and_give_pythons_torques(case, tmp_path):
+    *joints, name = HOSTILE[case]
+    controller = _renamed_controller(joints, name)
+    header, source = c_source(controller, prefix="ctl")
+    _only_escaped_names(header + source, "".join(c_source(_renamed_controller(["a", "b"], "c"),
+                                                          prefix="ctl")))  # fmt: skip
+    checks = "".join(  # each joint's macro is its velocity index
+        f"typedef char joint_{k}_index[CTL_JOINT_{c_identifier(j)} == {k} ? 1 : -1];\n"
+        for k, j in enumerate(joints)
+    )
+    compiled = Compiled("rr", controller, tmp_path, checks=checks)
+    calls = _stream()
+    _, p_tau, _ = _python(_renamed_controller(joints, name), calls)
+    status, tau, _ = compiled.run(calls)
+    assert np.all(status == 0)
+    assert _close(tau, p_tau), np.abs(tau - p_tau).max()
+    assert compiled.names() == [name, *joints]  # the exact names, byte for byte
+
+
+def test_the_memcpy_injection_is_neutralized(tmp_path):
+    """The attack: a joint name that closes the comment and redefines memcpy.
+
+    As a joint name its C name is too long, so the export refuses it; a shorter one, and
+    the same text as the controller's name, are escaped: the C gives Python's torques.
+    """
+    with pytest.raises(SettingsError, match="longer than 63"):
+        c_source(_renamed_controller([INJECTION, "elbow"]), prefix="ctl")
+    joints = [SHORT_INJECTION, "elbow"]
+    header, source = c_source(_renamed_controller(joints, INJECTION), prefix="ctl")
+    plain = "".join(c_source(_renamed_controller(["a", "b"], "c"), prefix="ctl"))
+    _only_escaped_names(header + source, plain)  # the text stays inside its comment
+    assert not any(line.startswith("#define memcpy") for line in (header + source).splitlines())
+    compiled = Compiled("rr", _renamed_controller(joints, INJECTION), tmp_path)
+    calls = _stream(50)
+    _, p_tau, _ = _python(_renamed_controller(joints, INJECTION), calls)
+    _, tau, _ = compiled.run(calls)
+    assert np.abs(p_tau).max() > 0.1 and _close(tau, p_tau)  # not the injected 0 N·m
+
+
+@pytest.mark.parametrize("case", list(REFUSED))
+def test_names_the_mapping_cannot_keep_apart_are_refused(case):
+    joints, message = REFUSED[case]
+    with pytest.raises(SettingsError, match=message):
+        c_source(_renamed_controller(joints), prefix="ctl")
+
+
+def test_a_controller_name_longer_than_a_c_string_is_refused():
+    with pytest.raises(SettingsError, match="longer than 4095 bytes"):
+        c_source(_renamed_controller(["a", "b"], "n" * 10_000), prefix="ctl")
+
+
+@pytest.mark.parametrize(
+    "prefix",
+    ["_MATH", "__x", "memcpy", "math", "String", "int", "strx", "memo", "fp", "FP_x",
+     "a" * 21, "ctl\n", "ctl*/", "ctlé", "", "1ctl", "NULL"],
+)  # fmt: skip
+def test_a_prefix_that_could_clash_with_c_is_refused(prefix):
+    with pytest.raises(SettingsError, match="prefix"):
+        check_prefix(prefix)
+
+
+@pytest.mark.parametrize("prefix", ["ctl", "robot_ctl", "lumptrack", "str", "FPx", "a" * 20])
+def test_an_ordinary_prefix_is_kept(prefix):
+    assert check_prefix(prefix) == prefix
+
+
+def test_the_name_mapping_is_the_documented_one():
+    assert c_identifier("shoulder_pan_joint") == "shoulder_pan_joint"
+    assert c_identifier("elbow-joint 2") == "elbow_joint_2"
+    assert c_identifier("épaule\u202e*/") == "_paule___"

@@ -22,6 +22,16 @@ The C interface (``PREFIX`` is the ``prefix`` argument, ``lumptrack`` by default
     PREFIX_deactivate(&s);
     PREFIX_get_state(&s, x);  PREFIX_set_state(&s, x);   /* x: PREFIX_STATE_SIZE doubles */
 
+    const char *name = PREFIX_joint_name(k);  /* joint k's name (UTF-8), NULL past NV */
+    const char *controller = PREFIX_name();
+    int k = PREFIX_JOINT_shoulder_pan_joint;  /* a joint's velocity index, by name */
+
+Names from the description never reach the C text as they are (see
+:func:`c_identifier` and :func:`comment_text`): a joint's macro is its name mapped to a
+C identifier (collisions refused), the comments carry an escaped form, and the exact
+names are C string literals of escaped bytes. The prefix is checked by
+:func:`check_prefix`.
+
 Statuses: ``0`` done; ``1`` done, but the period was longer than ``max_period`` (the
 warning of the Python controller); negative values are refusals with the state untouched
 (``-1`` non-finite reference, ``-2`` non-finite first sample, ``-3`` time not after the
@@ -43,6 +53,164 @@ from lumptrack.control.controllers import PERIOD_TOLERANCE, RobustTrackingContro
 from lumptrack.errors import SettingsError
 
 _C_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+PREFIX_LENGTH = 20
+"""Longest prefix [characters]: every external name (``PREFIX_joint_name``, 11 characters
+after the prefix) then stays within the 31 significant characters C99 guarantees."""
+
+MACRO_LENGTH = 63
+"""Longest joint macro (``PREFIX_JOINT_<name>``) [characters]: the significant initial
+characters C99 guarantees for a macro name."""
+
+STRING_LENGTH = 4095
+"""Longest name [bytes of UTF-8]: the longest string literal C99 guarantees."""
+
+_C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto "
+    "if inline int long register restrict return short signed sizeof static struct switch "
+    "typedef union unsigned void volatile while alignas alignof bool constexpr false "
+    "nullptr static_assert thread_local true typeof typeof_unqual".split()
+)
+
+_STANDARD_HEADERS = frozenset(
+    "assert complex ctype errno fenv float inttypes iso646 limits locale math setjmp signal "
+    "stdalign stdarg stdatomic stdbool stddef stdint stdio stdlib stdnoreturn string tgmath "
+    "threads time uchar wchar wctype".split()
+)
+
+_LIBRARY_NAMES = frozenset(
+    "memcpy memset memmove memcmp cos sin atan2 fabs isfinite isnan isinf NAN INFINITY NULL "
+    "main errno assert".split()
+)
+
+# Names C99 (7.26) reserves for the headers the source includes: <string.h> (str, mem,
+# wcs + a lowercase letter) and <math.h> (FP_ + an uppercase letter, for the macros):
+# tested on the names the prefix starts, PREFIX_init and PREFIX_NQ.
+_RESERVED_NAMES = re.compile(r"^(str|mem|wcs)[a-z]|^FP_[A-Z]")
+
+_COMMENT_SAFE = frozenset(
+    "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789 _-.,:;()[]{}+=#!%&|^~@$'\""
+)
+
+
+def check_prefix(prefix: str) -> str:
+    """Refuse a prefix that could clash with C or its library.
+
+    A prefix is an ASCII C identifier of at most :data:`PREFIX_LENGTH` characters that
+    does not start with ``_`` (reserved to the implementation: ``_MATH_H`` is glibc's
+    guard), is not a C keyword, a name of the C library the source uses (``memcpy``) or
+    of a standard header (``math`` would write a ``math.h`` that hides the system's), and
+    does not start with a prefix C99 reserves for ``<string.h>``/``<math.h>``
+    (``str``/``mem``/``wcs`` + a lowercase letter, ``FP_`` + an uppercase letter).
+
+    Returns:
+        The prefix.
+
+    Raises:
+        SettingsError: The prefix breaks one of these rules (the message says which).
+    """
+    if not isinstance(prefix, str) or not _C_NAME.fullmatch(prefix) or not prefix.isascii():
+        raise SettingsError(
+            f"prefix must be a C identifier (ASCII letters, digits, _), got {prefix!r}"
+        )
+    why = None
+    if prefix.startswith("_"):
+        why = "starts with _, which C reserves for the compiler and its library"
+    elif len(prefix) > PREFIX_LENGTH:
+        why = f"is longer than {PREFIX_LENGTH} characters"
+    elif prefix in _C_KEYWORDS or prefix.lower() in _STANDARD_HEADERS:
+        why = "is a C keyword or the name of a standard header"
+    elif prefix in _LIBRARY_NAMES or any(
+        _RESERVED_NAMES.match(name) for name in (f"{prefix}_init", f"{prefix.upper()}_NQ")
+    ):
+        why = "is, or starts like, a name of the C library"
+    if why is not None:
+        raise SettingsError(
+            f"prefix {prefix!r} {why}; choose another C identifier, e.g. 'robot_ctl'"
+        )
+    return prefix
+
+
+def c_identifier(name: str) -> str:
+    """The C identifier part a name maps to: ``PREFIX_JOINT_<c_identifier(name)>``.
+
+    Every ASCII letter, digit and ``_`` is kept; every other character (space,
+    punctuation, a control or bidi character, any non-ASCII letter) becomes ``_``. So
+    ``"shoulder_pan_joint"`` stays as it is and ``"elbow-joint 2"`` becomes
+    ``"elbow_joint_2"``. Two names that map to the same identifier are refused by the
+    export.
+
+    Raises:
+        SettingsError: ``name`` is not a non-empty string.
+    """
+    if not isinstance(name, str) or not name:
+        raise SettingsError(f"a joint name must be a non-empty string, got {name!r}")
+    return "".join(ch if ch.isascii() and (ch.isalnum() or ch == "_") else "_" for ch in name)
+
+
+def comment_text(text: str) -> str:
+    r"""``text`` in a form safe inside a C comment (and a Python-readable one).
+
+    ASCII letters, digits, space and the punctuation ``_-.,:;()[]{}+=#!%&|^~@$'"`` are
+    kept; every other character (``*``, ``/``, ``?``, ``\``, ``<``, ``>``, newlines, control,
+    bidi and non-ASCII characters) is written ``<U+XXXX>``, its Unicode code point. So no
+    comment can end early (``*/``), start a line splice or a trigraph, or hold a
+    character an editor shows otherwise than a compiler reads it.
+    """
+    return "".join(ch if ch in _COMMENT_SAFE else f"<U+{ord(ch):04X}>" for ch in str(text))
+
+
+def c_string(text: str) -> str:
+    r"""``text`` as a C string literal of its UTF-8 bytes.
+
+    Printable ASCII is kept except ``\``, ``"`` and ``?`` (no trigraph); every other byte
+    is a three-digit octal escape, which cannot run into the next character.
+
+    Raises:
+        SettingsError: ``text`` holds a NUL character (a C string would end there), or is
+            longer than the :data:`STRING_LENGTH` bytes C99 guarantees in a literal.
+    """
+    if "\0" in str(text):
+        raise SettingsError(
+            f"the name {comment_text(text)[:80]!r} holds a NUL character, which no C string "
+            "can hold; rename it in the description"
+        )
+    if len(str(text).encode("utf-8", "surrogatepass")) > STRING_LENGTH:
+        raise SettingsError(
+            f"the name {comment_text(text)[:40]!r}... is longer than {STRING_LENGTH} bytes "
+            "(the longest string a C99 compiler must accept); give a shorter name"
+        )
+    out = []
+    for byte in str(text).encode("utf-8", "surrogatepass"):
+        ch = chr(byte)
+        if 0x20 <= byte < 0x7F and ch not in '\\"?':
+            out.append(ch)
+        else:
+            out.append(f"\\{byte:03o}")
+    return '"' + "".join(out) + '"'
+
+
+def _joint_macros(prefix: str, joint_names) -> list[tuple[str, str]]:
+    """``(macro, joint)`` per joint; refuses collisions and over-long macros."""
+    upper = prefix.upper()
+    seen: dict[str, str] = {}
+    macros = []
+    for joint in joint_names:
+        macro = f"{upper}_JOINT_{c_identifier(joint)}"
+        if macro in seen:
+            raise SettingsError(
+                f"joints {seen[macro]!r} and {joint!r} both map to the C name {macro}; "
+                "rename one of them in the description (names keep ASCII letters, digits "
+                "and _; every other character becomes _)"
+            )
+        if len(macro) > MACRO_LENGTH:
+            raise SettingsError(
+                f"joint {comment_text(joint[:80])!r}: its C name {macro[:40]}... is longer "
+                f"than {MACRO_LENGTH} characters; rename the joint or use a shorter prefix"
+            )
+        seen[macro] = joint
+        macros.append((macro, joint))
+    return macros
 
 
 def _number(x: float) -> str:
@@ -77,21 +245,26 @@ def c_source(controller: RobustTrackingController, *, prefix: str = "lumptrack")
         ``(header, source)`` texts; the source includes ``"<prefix>.h"``.
 
     Raises:
-        SettingsError: Not a robust controller, or a prefix that is not a C identifier.
+        SettingsError: Not a robust controller, a prefix :func:`check_prefix` refuses,
+            or joint names that collide (or are too long) once mapped to C names.
     """
     if not isinstance(controller, RobustTrackingController):
         raise SettingsError(
             f"only a RobustTrackingController can be exported to C, got {type(controller).__name__}"
         )
-    if not isinstance(prefix, str) or not _C_NAME.match(prefix):
-        raise SettingsError(f"prefix must be a C identifier (letters, digits, _), got {prefix!r}")
+    check_prefix(prefix)
     c = controller
     est = c.estimator
     P = c.law_parameters
-    names = ", ".join(c.joint_names)
+    macros = _joint_macros(prefix, c.joint_names)
+    joints = "".join(
+        f"#define {macro} {k}  /* {comment_text(joint)} */\n"
+        for k, (macro, joint) in enumerate(macros)
+    )
     header = _HEADER.format(
-        P=prefix, U=prefix.upper(), NQ=c.nq, NV=c.nv, name=c.name, joints=names,
-        Ts=_number(c.Ts),
+        P=prefix, U=prefix.upper(), NQ=c.nq, NV=c.nv, name=comment_text(c.name),
+        joints=", ".join(comment_text(j) for j in c.joint_names), Ts=_number(c.Ts),
+        joint_macros=joints,
     )  # fmt: skip
     source = _SOURCE.format(
         P=prefix,
@@ -116,6 +289,8 @@ def c_source(controller: RobustTrackingController, *, prefix: str = "lumptrack")
         TOL=_number(PERIOD_TOLERANCE),
         FLUSH=_number(kernels.FLUSH_BELOW),
         DEGREE=kernels.TAYLOR_DEGREE,
+        NAME=c_string(c.name),
+        JOINT_NAMES="{" + ", ".join(c_string(j) for j in c.joint_names) + "}",
     )
     return header, source
 
@@ -153,6 +328,9 @@ _HEADER = """\
 #define {U}_NV {NV}
 #define {U}_STATE_SIZE (2 * {U}_NQ + 3 * {U}_NV + 1)
 
+/* Velocity index of each joint (names mapped to C identifiers; see lumptrack's
+ * c_export.c_identifier). */
+{joint_macros}
 enum {{
     {U}_OK = 0,
     {U}_LONG_PERIOD = 1,
@@ -190,6 +368,8 @@ void {P}_deactivate({P}_state *s);
 int {P}_get_state(const {P}_state *s, double x[{U}_STATE_SIZE]);
 int {P}_set_state({P}_state *s, const double x[{U}_STATE_SIZE]);
 int {P}_bad_joint(const {P}_state *s);
+const char *{P}_joint_name(int k);
+const char *{P}_name(void);
 
 #endif
 """
@@ -224,6 +404,12 @@ static const double MAX_PERIOD = {MAXPERIOD};
 static const double PERIOD_TOLERANCE = {TOL};
 static const double FLUSH_BELOW = {FLUSH};
 #define TAYLOR_DEGREE {DEGREE}
+static const char *const NAME = {NAME};
+static const char *const JOINT_NAMES[NV] = {JOINT_NAMES};
+
+const char *{P}_joint_name(int k) {{ return k >= 0 && k < NV ? JOINT_NAMES[k] : NULL; }}
+
+const char *{P}_name(void) {{ return NAME; }}
 
 static int all_finite(const double *x, int n) {{
     for (int i = 0; i < n; ++i) if (!isfinite(x[i])) return 0;
