@@ -484,3 +484,36 @@ def test_the_name_mapping_is_the_documented_one():
     assert c_identifier("shoulder_pan_joint") == "shoulder_pan_joint"
     assert c_identifier("elbow-joint 2") == "elbow_joint_2"
     assert c_identifier("épaule\u202e*/") == "_paule___"
+
+
+def test_a_full_disk_leaves_the_earlier_export_intact(tmp_path, monkeypatch, capsys):
+    import errno
+    import os
+
+    from lumptrack.sim import io
+
+    assert cli_main(["export-c", "--paper", "--out", str(tmp_path), "--prefix", "ctl"]) == 0
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    real_fsync = os.fsync
+    written = []
+
+    def full_disk(fd):  # the second file (the source) does not fit
+        written.append(fd)
+        if len(written) == 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real_fsync(fd)
+
+    monkeypatch.setattr(io.os, "fsync", full_disk)
+    capsys.readouterr()
+    code = cli_main(["export-c", "--paper", "--Ts", "2e-3", "--out", str(tmp_path),
+                     "--prefix", "ctl"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 1
+    assert f"'{tmp_path / 'ctl.c'}'" in err and "No space left on device" in err
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before  # no temporaries
+
+
+def test_the_cli_refuses_a_prefix_that_is_a_path(tmp_path, capsys):
+    assert cli_main(["export-c", "--paper", "--out", str(tmp_path), "--prefix", "../up"]) == 2
+    assert "prefix must be a C identifier" in capsys.readouterr().err
+    assert not any(tmp_path.parent.glob("up.*")) and not any(tmp_path.iterdir())

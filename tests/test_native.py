@@ -245,3 +245,193 @@ def test_a_plant_that_ran_native_still_pickles_and_copies(library, monkeypatch):
             twin, s.robust(), s.reference, duration=0.3))  # fmt: skip
         assert used >= 1
         _same(first, again)
+
+
+# -- the cache: nothing in it is loaded unless it is the library this user built ---------------
+
+
+def _copying_compiler(monkeypatch, tmp_path, library_file) -> None:
+    """A fake compiler that "builds" by copying ``library_file`` to its ``-o`` output."""
+    script = f'while [ "$1" != -o ]; do shift; done\ncp "{library_file}" "$2"\n'
+    _fake_compiler(monkeypatch, tmp_path, script)
+
+
+def _fresh(monkeypatch):
+    monkeypatch.setattr(_native, "_loaded", {})
+    return _native.library()
+
+
+def _other_library(tmp_path):
+    """A shared library that is not lumptrack's."""
+    import shutil
+    import subprocess
+
+    source = tmp_path / "other.c"
+    source.write_text("int lt_other(void) { return 1; }\n")
+    out = tmp_path / "other.so"
+    compiler = shutil.which("cc") or shutil.which("gcc")
+    assert compiler, "the cache tests need a C compiler (CI installs gcc)"
+    subprocess.run([compiler, "-shared", "-fPIC", str(source), "-o", str(out)], check=True)
+    return out
+
+
+def _rewrite(target, data: bytes) -> None:
+    """Put ``data`` under the library's name as a new file: the loaded one is still mapped
+    in this process, and shrinking a mapped file in place is a bus error of its own."""
+    fresh = target.with_name(target.name + ".new")
+    fresh.write_bytes(data)
+    fresh.chmod(target.stat().st_mode)
+    os.replace(fresh, target)
+
+
+def _cached(tmp_path):
+    [target] = (tmp_path / "cache").glob("native-aba-*.so")
+    return target
+
+
+def test_a_corrupt_or_foreign_cached_library_is_rebuilt_never_loaded(
+    library, monkeypatch, tmp_path, capsys
+):
+    _copying_compiler(monkeypatch, tmp_path, library.path)
+    assert _fresh(monkeypatch) is not None
+    target = _cached(tmp_path)
+    assert _native._verify(target) is None
+    assert (tmp_path / "cache" / (target.name + ".sha256")).read_text().split()[1] == str(
+        target.stat().st_size
+    )
+    other = _other_library(tmp_path)
+    damages = {
+        "truncated": lambda: _rewrite(target, target.read_bytes()[: target.stat().st_size // 2]),
+        "another library": lambda: _rewrite(target, other.read_bytes()),
+        "one flipped byte": lambda: _rewrite(
+            target, target.read_bytes()[:-1] + bytes([target.read_bytes()[-1] ^ 1])
+        ),
+        "no digest": lambda: (tmp_path / "cache" / (target.name + ".sha256")).unlink(),
+        "writable by others": lambda: target.chmod(0o757),
+        "a link elsewhere": lambda: (target.unlink(), target.symlink_to(library.path)),
+    }
+    for what, damage in damages.items():
+        capsys.readouterr()
+        damage()
+        assert _native._verify(target) is not None, what
+        lib = _fresh(monkeypatch)
+        err = capsys.readouterr().err
+        assert lib is not None, (what, _native.status())
+        assert "removing and rebuilding it" in err and len(err.strip().splitlines()) <= 2, err
+        assert _native._verify(target) is None and not target.is_symlink(), what
+
+
+def test_a_library_with_a_forged_digest_is_refused_by_its_symbols(library, monkeypatch, tmp_path):
+    _copying_compiler(monkeypatch, tmp_path, _other_library(tmp_path))
+    assert _fresh(monkeypatch) is None
+    assert "not lumptrack's native dynamics (no lt_open)" in _native.status()
+
+
+def test_a_truncated_library_never_gives_a_bus_error(library, monkeypatch, tmp_path):
+    """Mapped by the loader, a truncated library is a SIGBUS: it must be found before."""
+    import subprocess
+    import sys
+
+    _copying_compiler(monkeypatch, tmp_path, library.path)
+    assert _fresh(monkeypatch) is not None
+    target = _cached(tmp_path)
+    _rewrite(target, target.read_bytes()[: target.stat().st_size // 3])
+    code = "from lumptrack.sim import _native; print(_native.status())"
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith("in use:")
+    assert "does not match the digest recorded when it was built" in run.stderr
+
+
+def _simulates_without_native(monkeypatch):
+    s = paper_scenario()
+    result, used = _run("auto", monkeypatch, lambda: simulate(s.plant, s.robust(), s.reference,
+                                                               duration=0.2))  # fmt: skip
+    assert used == 0 and np.all(np.isfinite(result.q))
+
+
+def test_a_cache_folder_of_another_user_is_refused(library, monkeypatch, tmp_path, capsys):
+    _copying_compiler(monkeypatch, tmp_path, library.path)
+    assert _fresh(monkeypatch) is not None
+    monkeypatch.setattr(_native, "_user_id", lambda: os.getuid() + 4242)  # play another user
+    assert _fresh(monkeypatch) is None
+    assert "is owned by user" in _native.status() and "LUMPTRACK_CACHE_DIR" in _native.status()
+    assert "native dynamics off" in capsys.readouterr().err
+    _simulates_without_native(monkeypatch)
+
+
+def test_a_world_writable_cache_folder_is_refused(library, monkeypatch, tmp_path, capsys):
+    _copying_compiler(monkeypatch, tmp_path, library.path)
+    assert _fresh(monkeypatch) is not None
+    (tmp_path / "cache").chmod(0o777)
+    assert _fresh(monkeypatch) is None
+    assert "writable by every user" in _native.status() and "chmod o-w" in _native.status()
+    _simulates_without_native(monkeypatch)
+    monkeypatch.setenv("LUMPTRACK_NATIVE", "require")
+    with pytest.raises(NativeBuildError, match="writable by every user"):
+        _fresh(monkeypatch)
+
+
+def test_a_cached_library_of_another_user_is_rebuilt(library, monkeypatch, tmp_path, capsys):
+    _copying_compiler(monkeypatch, tmp_path, library.path)
+    assert _fresh(monkeypatch) is not None
+    target = _cached(tmp_path)
+    if os.geteuid() == 0:  # root can give the file away for real
+        os.chown(target, 4242, -1)
+    else:  # another user's file, as the check sees it
+        real = _native._unsafe
+        monkeypatch.setattr(_native, "_unsafe", lambda st, what: real(st, what) or (
+            "is owned by user 4242" if st.st_ino == target.stat().st_ino else None))  # fmt: skip
+    assert "owned by user 4242" in _native._verify(target)
+    capsys.readouterr()
+    monkeypatch.setattr(_native, "_unsafe", _native._unsafe)
+    assert _fresh(monkeypatch) is not None
+    assert "owned by user 4242" in capsys.readouterr().err
+    assert target.stat().st_uid == os.geteuid()
+
+
+def test_a_sigkilled_build_leaves_no_compiler_and_no_scratch_folder(monkeypatch, tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    pid_file = tmp_path / "child.pid"
+    _fake_compiler(monkeypatch, tmp_path, f"sleep 60 &\necho $! > {pid_file}\nwait\n")
+    code = "from lumptrack.sim import _native; _native.build(quiet=True)"
+    builder = subprocess.Popen([sys.executable, "-c", code])
+    try:
+        for _ in range(1200):
+            if pid_file.exists() and pid_file.read_text().strip():
+                break
+            assert builder.poll() is None, "the build ended early"
+            time.sleep(0.05)
+        child = int(pid_file.read_text())
+        assert list((tmp_path / "cache").glob(".native-build-*"))  # the build's scratch
+        builder.send_signal(signal.SIGKILL)
+        builder.wait()
+    finally:
+        builder.kill()
+    for _ in range(100):
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.02)
+    else:
+        pytest.fail(f"the compiler's child {child} outlived the killed builder by 2 s")
+    for _ in range(100):  # the guard removes the scratch folder as it goes
+        if not list((tmp_path / "cache").glob(".native-build-*")):
+            break
+        time.sleep(0.02)
+    assert not list((tmp_path / "cache").glob(".native-build-*"))
+
+
+def test_the_next_build_removes_a_scratch_folder_left_behind(monkeypatch, tmp_path):
+    _fake_compiler(monkeypatch, tmp_path, "exit 1\n")
+    left = tmp_path / "cache" / ".native-build-left"
+    left.mkdir(parents=True)
+    (left / "native-aba.so").write_bytes(b"half")
+    with pytest.raises(NativeBuildError):
+        _native.build(quiet=True)
+    assert not left.exists() and not list((tmp_path / "cache").glob(".native-build-*"))

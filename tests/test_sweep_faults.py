@@ -18,9 +18,20 @@ from lumptrack.studies.sweep import (
 )
 
 
+class CaseStop(BaseException):  # noqa: N818 - a BaseException of the user's own
+    """A BaseException that is neither SystemExit nor KeyboardInterrupt."""
+
+
 def hostile_runner(case: Case) -> dict:
-    """Case 'kind' decides: a string metric, a dead worker, a divergence, or a good row."""
+    """Case 'kind' decides: a string metric, a dead worker, a divergence, an exit of the
+    whole process, a Ctrl-C of its own, another BaseException, or a good row."""
     kind = case.params["kind"]
+    if kind == "sys.exit":
+        sys.exit(4)
+    if kind == "keyboard":
+        raise KeyboardInterrupt
+    if kind == "base":
+        raise CaseStop("the case stopped itself")
     if kind == "string":
         return {"error_mm": "1.5 mm"}
     if kind == "exit":
@@ -176,3 +187,79 @@ def test_killing_the_caller_leaves_no_worker():
     while any(_alive(pid) for pid in children) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not any(_alive(pid) for pid in children)  # the parent-death signal ended them
+
+
+BASE_EXITS = ["ok", "sys.exit", "ok", "keyboard", "ok", "base", "ok"]
+
+
+def _check_base_exits(table):
+    status = [row["status"] for row in table.rows]
+    assert status == ["ok" if k == "ok" else "failed" for k in BASE_EXITS], table.rows
+    assert table.rows[1]["error"].startswith("SystemExit: 4")
+    assert table.rows[3]["error"].startswith("KeyboardInterrupt")
+    assert table.rows[5]["error"].startswith("CaseStop: the case stopped itself")
+    assert [table.rows[i]["error_mm"] for i in (0, 2, 4, 6)] == [0.0, 2.0, 4.0, 6.0]
+
+
+def test_a_case_s_exit_ctrl_c_or_base_exception_fails_its_row_only():
+    """A worker's sys.exit or KeyboardInterrupt is not the user's: the sweep goes on."""
+    _check_base_exits(run_sweep(_cases(BASE_EXITS), hostile_runner, max_workers=2,
+                                progress=False))  # fmt: skip
+
+
+def test_the_same_on_threads_where_the_case_runs_in_the_caller():
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(2) as pool:
+        table = run_sweep(_cases(BASE_EXITS), hostile_runner, executor=pool, progress=False)
+    _check_base_exits(table)
+
+
+_STOPPING = {}
+
+
+def stalling_runner(case: Case) -> dict:
+    """Case 'stall' tells the test to shut the cluster down, then waits for it."""
+    if case.params["kind"] == "stall":
+        _STOPPING["event"].set()
+        time.sleep(3.0)
+    return {"error_mm": float(case.seed)}
+
+
+def test_a_dask_cluster_shut_down_mid_sweep_gives_the_completed_rows():
+    import threading
+
+    distributed = pytest.importorskip("distributed")  # the optional extra 'dask'
+    from lumptrack.errors import SweepExecutorError
+
+    _STOPPING["event"] = threading.Event()
+    kinds = ["ok", "ok", "ok", "stall", *["ok"] * 6]
+    cluster = distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+    )
+    client = distributed.Client(cluster)
+
+    def shut_down():
+        _STOPPING["event"].wait(60)
+        client.close()
+        cluster.close()
+
+    stopper = threading.Thread(target=shut_down)
+    stopper.start()
+    try:
+        with pytest.raises(SweepExecutorError, match="executor was lost after") as lost:
+            run_sweep(_cases(kinds), stalling_runner, executor=client.get_executor(),
+                      progress=False)  # fmt: skip
+    finally:
+        stopper.join(60)
+        client.close()
+        cluster.close()
+    table = lost.value.table
+    assert len(table) == len(kinds)
+    status = [row["status"] for row in table.rows]
+    assert set(status) <= {"ok", "lost"} and status[3] == "lost", status  # Dask's own order
+    assert all(row["error_mm"] == row["seed"] for row in table.rows if row["status"] == "ok")
+    done = status.count("ok")
+    assert f"after {done} of {len(kinds)} cases" in str(lost.value)
+    lost_rows = [row for row in table.rows if row["status"] == "lost"]
+    assert all("the executor was lost" in row["error"] for row in lost_rows)

@@ -273,7 +273,7 @@ def _version() -> str:
 
 
 def _export_c(args: argparse.Namespace) -> int:
-    from lumptrack.control.c_export import export_c
+    from lumptrack.control.c_export import check_prefix, export_c
     from lumptrack.control.controllers import (
         RobustTrackingController,
         TrackingGains,
@@ -283,6 +283,7 @@ def _export_c(args: argparse.Namespace) -> int:
     from lumptrack.model.robots import load_robot
     from lumptrack.sim.io import check_output_file, check_output_folder
 
+    check_prefix(args.prefix)  # a file name too: no path of its own
     check_output_folder(args.out, replace=False)  # before any work
     for suffix in (".h", ".c"):
         check_output_file(Path(args.out) / f"{args.prefix}{suffix}")

@@ -177,3 +177,16 @@ class NativeBuildError(LumptrackError):
     headers) or carries the compiler's output. Outside ``LUMPTRACK_NATIVE=require`` the
     loop falls back to ``pin.aba`` from Python instead of raising this.
     """
+
+
+class SweepExecutorError(LumptrackError):
+    """The executor of a sweep was lost (a Dask scheduler or cluster that went away).
+
+    Attributes:
+        table: The sweep's :class:`~lumptrack.studies.sweep.SweepTable`: every completed
+            row as usual, the others with ``status = "lost"`` and no metrics.
+    """
+
+    def __init__(self, message: str, *, table):
+        super().__init__(message)
+        self.table = table

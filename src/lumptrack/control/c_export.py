@@ -300,20 +300,26 @@ def export_c(
 ) -> tuple[Path, Path]:
     """Write ``<prefix>.h`` and ``<prefix>.c`` for ``controller`` into ``directory``.
 
+    Both files are written whole to temporaries beside them and moved into place only
+    then (:func:`lumptrack.sim.io.atomic_files`): a failure (a full disk) leaves an
+    earlier export as it was, and its error names the file.
+
     Args:
         controller: A configured :class:`RobustTrackingController`.
         directory: Output folder (created if missing).
-        prefix: File and symbol prefix (a C identifier).
+        prefix: File and symbol prefix (see :func:`check_prefix`).
 
     Returns:
         The paths of the header and the source.
+
+    Raises:
+        SettingsError: See :func:`c_source`.
+        OSError: Writing failed (it names the file); nothing was replaced.
     """
+    from lumptrack.sim.io import atomic_files
+
     header, source = c_source(controller, prefix=prefix)
-    out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
-    h, s = out / f"{prefix}.h", out / f"{prefix}.c"
-    h.write_text(header)
-    s.write_text(source)
+    h, s = atomic_files(directory, {f"{prefix}.h": header, f"{prefix}.c": source})
     return h, s
 
 

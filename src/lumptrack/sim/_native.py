@@ -20,6 +20,16 @@ So the native path changes the speed of a run and nothing else, and wherever it 
 available (no compiler, no Eigen, another platform, ``LUMPTRACK_NATIVE=off``) the loop
 runs as before.
 
+The cache is checked before anything in it is loaded (a library runs its code as it
+loads): the folder must be the user's own and not writable by others (else the build is
+refused, saying what to do, and the loop falls back); each library is loaded only if
+its SHA-256, recorded beside it (``.sha256``) when it was built, still matches, and the
+file is the user's own, not writable by others; a truncated, corrupt or foreign file is
+removed and rebuilt, with a one-line message, never loaded. The compiler runs under a
+small guard process that kills the compiler's whole process group and removes the
+scratch folder when the caller dies, even by SIGKILL; a scratch folder left by a machine
+crash is removed by the next build.
+
 ``LUMPTRACK_NATIVE``: ``auto`` (default: build if needed, fall back quietly), ``off``
 (never), ``require`` (a run that cannot use it is an error, for CI and benchmarks).
 """
@@ -34,6 +44,7 @@ import platform
 import re
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import tempfile
@@ -198,11 +209,101 @@ def cache_dir() -> Path:
     return Path(base) / "lumptrack"
 
 
+def _user_id() -> int:
+    """The user whose cache this is (a function, so that tests can play another user)."""
+    return os.getuid()
+
+
+def _unsafe(st: os.stat_result, what: str) -> str | None:
+    """Why a cache entry of status ``st`` cannot be trusted, or ``None``."""
+    if st.st_uid != _user_id():
+        return f"{what} is owned by user {st.st_uid}, not by you ({_user_id()})"
+    if st.st_mode & stat.S_IWOTH:
+        return f"{what} is writable by every user"
+    return None
+
+
+def _prepare_folder(folder: Path) -> None:
+    """Create the cache folder (private), or refuse one another user could write into.
+
+    Raises:
+        NativeBuildError: It cannot be created, or it is not the user's own or is
+            writable by others (the message says what to do).
+    """
+    try:
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        st = os.stat(folder)
+    except OSError as exc:
+        raise NativeBuildError(
+            f"cannot create the cache folder {folder} ({exc}); set LUMPTRACK_CACHE_DIR"
+        ) from None
+    problem = _unsafe(st, f"the cache folder {folder}")
+    if problem is None and not stat.S_ISDIR(st.st_mode):
+        problem = f"the cache folder {folder} is not a folder"
+    if problem is not None:
+        raise NativeBuildError(
+            f"{problem}: lumptrack will not load a library from it (another user could "
+            f"have put code there); remove it, or `chmod o-w {folder}` if it is yours, or "
+            "set LUMPTRACK_CACHE_DIR to a folder of your own"
+        )
+
+
+def _digest_file(target: Path) -> Path:
+    return target.with_name(target.name + ".sha256")
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        while chunk := file.read(1 << 20):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _verify(target: Path) -> str | None:
+    """Why the cached ``target`` must not be loaded, or ``None`` if it is the one built.
+
+    Reads the whole file (its digest) before anything maps it: a truncated library is
+    found here, not by a bus error in the loader.
+    """
+    record = _digest_file(target)
+    try:
+        st, st_record = os.lstat(target), os.lstat(record)
+    except FileNotFoundError:
+        return "has no recorded digest (not built by this lumptrack)"
+    for entry, what in ((st, "it"), (st_record, "its digest file")):
+        if not stat.S_ISREG(entry.st_mode):
+            return f"is not a regular file ({what})"
+        problem = _unsafe(entry, what)
+        if problem is not None:
+            return problem
+    try:
+        expected = record.read_text().split()
+        actual = _sha256(target)
+    except (OSError, UnicodeDecodeError) as exc:
+        return f"cannot be read ({exc})"
+    if expected[:2] != [actual, str(st.st_size)]:
+        return (
+            "does not match the digest recorded when it was built (truncated, corrupt or foreign)"
+        )
+    return None
+
+
+def _scratch_folders(folder: Path) -> list[Path]:
+    return sorted(folder.glob(f"{SCRATCH_PREFIX}*"))
+
+
+SCRATCH_PREFIX = ".native-build-"
+"""Start of the name of a build's scratch folder in the cache."""
+
+
 def build(*, quiet: bool = False) -> Path:
     """The built library for this environment, building it if the cache has none.
 
     Concurrent builds (several processes, e.g. the workers of a batch) wait for one
-    another: one compiles, the others load its result. A failed build is remembered
+    another: one compiles, the others load its result. A cached library is returned only
+    if it passes the checks of the module's description; one that fails them is removed
+    and rebuilt, with a one-line message on standard error. A failed build is remembered
     (a ``.failed`` file beside the library, holding the compiler's output), so that
     later runs fall back at once instead of compiling again.
 
@@ -213,27 +314,39 @@ def build(*, quiet: bool = False) -> Path:
         The library's path.
 
     Raises:
-        NativeBuildError: No toolchain, or the compiler failed (its output is in the
-            message).
+        NativeBuildError: No toolchain, a cache folder that is not the user's own or is
+            writable by others, or the compiler failed (its output is in the message).
     """
     tools = find_toolchain()
     folder = cache_dir()
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise NativeBuildError(
-            f"cannot create the cache folder {folder} ({exc}); set LUMPTRACK_CACHE_DIR"
-        ) from None
+        _prepare_folder(folder)
+    except NativeBuildError as exc:
+        print(f"lumptrack: native dynamics off: {exc}", file=sys.stderr, flush=True)
+        raise
     target = folder / f"native-aba-{tools.key()}{_suffix()}"
     failed = target.with_suffix(".failed")
-    if target.exists():
+    if os.path.lexists(target) and _verify(target) is None:
         return target
     import fcntl
 
-    with open(folder / "native-aba.lock", "w") as lock:
+    with open(folder / "native-aba.lock", "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if target.exists():  # built by another process while this one waited
-            return target
+        if os.path.lexists(target):
+            problem = _verify(target)
+            if problem is None:  # built by another process while this one waited
+                return target
+            print(
+                f"lumptrack: the cached native library {target} {problem}; removing and "
+                "rebuilding it",
+                file=sys.stderr,
+                flush=True,
+            )
+            for stale in (target, _digest_file(target)):
+                with contextlib.suppress(FileNotFoundError):
+                    stale.unlink()
+        for stale in _scratch_folders(folder):  # left by a build that was killed
+            shutil.rmtree(stale, ignore_errors=True)
         if failed.exists():  # this toolchain failed before: do not pay for it each run
             raise NativeBuildError(
                 f"{failed.read_text().strip()}\n(an earlier build with this toolchain; "
@@ -246,11 +359,11 @@ def build(*, quiet: bool = False) -> Path:
                 file=sys.stderr,
                 flush=True,
             )
-        with tempfile.TemporaryDirectory(dir=folder) as scratch:
+        with tempfile.TemporaryDirectory(dir=folder, prefix=SCRATCH_PREFIX) as scratch:
             partial = Path(scratch) / target.name
             command = tools.command(partial)
             try:
-                returncode, output = _compile(command)
+                returncode, output = _compile(command, Path(scratch))
             except NativeBuildError as exc:  # the build ran out of time
                 failed.write_text(str(exc))
                 raise
@@ -259,20 +372,56 @@ def build(*, quiet: bool = False) -> Path:
                 message = f"building the native dynamics failed ({' '.join(command)}):\n{tail}"
                 failed.write_text(message)
                 raise NativeBuildError(message)
+            os.chmod(partial, 0o755)
+            record = Path(scratch) / _digest_file(target).name
+            record.write_text(f"{_sha256(partial)} {partial.stat().st_size}\n")
+            os.replace(record, _digest_file(target))
             os.replace(partial, target)
     return target
 
 
-def _compile(command: list[str]) -> tuple[int, str]:
+_GUARD = """\
+import ctypes, os, shutil, signal, sys
+parent, scratch, command = int(sys.argv[1]), sys.argv[2], sys.argv[3:]
+def stop(*_):
+    shutil.rmtree(scratch, ignore_errors=True)
+    os.killpg(0, signal.SIGKILL)
+signal.signal(signal.SIGTERM, stop)
+ctypes.CDLL(None).prctl(1, signal.SIGTERM, 0, 0, 0)
+if os.getppid() != parent:
+    stop()
+pid = os.fork()
+if pid == 0:
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        os.execvp(command[0], command)
+    except OSError as exc:
+        print(f"the C++ compiler could not run: {exc}", flush=True)
+        os._exit(127)
+_, status = os.waitpid(pid, 0)
+sys.exit(os.waitstatus_to_exitcode(status) if os.WIFEXITED(status) else 1)
+"""
+"""The guard the compiler runs under (Linux): the leader of the build's process group, it
+gets SIGTERM when the caller dies (``PR_SET_PDEATHSIG``, SIGKILL included), then removes
+the scratch folder and kills the whole group (the driver, ``cc1plus``, the linker)."""
+
+
+def _guarded(command: list[str], scratch: Path) -> list[str]:
+    if not sys.platform.startswith("linux"):  # pragma: no cover
+        return command
+    return [sys.executable, "-I", "-S", "-c", _GUARD, str(os.getpid()), str(scratch), *command]
+
+
+def _compile(command: list[str], scratch: Path) -> tuple[int, str]:
     """Run the compiler; (return code, its output).
 
     The compiler runs in a process group of its own, killed whole if this process stops
-    waiting (an interrupt, :data:`BUILD_TIMEOUT`): the driver's own children (``cc1plus``)
-    must not outlive it.
+    waiting (an interrupt, :data:`BUILD_TIMEOUT`), or dies (the guard, see
+    :data:`_GUARD`): the driver's own children (``cc1plus``) must not outlive it.
     """
     try:
         process = subprocess.Popen(
-            command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            _guarded(command, scratch), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             start_new_session=True,
         )  # fmt: skip
     except OSError as exc:
@@ -307,6 +456,13 @@ class NativeLibrary:
     def __init__(self, path: Path):
         self.path = path
         lib = ctypes.CDLL(str(path))
+        missing = [n for n in ("lt_open", "lt_close", "lt_nq", "lt_nv", "lt_aba")
+                   if not hasattr(lib, n)]  # fmt: skip
+        if missing:
+            raise NativeBuildError(
+                f"the library {path} is not lumptrack's native dynamics (no {missing[0]}); "
+                "delete it"
+            )
         lib.lt_open.restype = ctypes.c_void_p
         lib.lt_open.argtypes = [ctypes.c_char_p, ctypes.c_long]
         lib.lt_close.argtypes = [ctypes.c_void_p]

@@ -25,6 +25,7 @@ import csv
 import inspect
 import math
 import os
+import threading
 import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -37,7 +38,7 @@ import numpy as np
 from lumptrack._compat import _UNSET
 from lumptrack._lifetime import Interrupted
 from lumptrack._progress import Progress
-from lumptrack.errors import MissingDependencyError, SettingsError
+from lumptrack.errors import MissingDependencyError, SettingsError, SweepExecutorError
 from lumptrack.sim.io import atomic_write, read_json, write_json
 
 Scalar = int | float | str | bool
@@ -253,18 +254,40 @@ def _init_worker(started, parent: int) -> None:
     die_with_parent(signal.SIGKILL, parent=parent)  # exits now if the caller is gone
 
 
+_CALLER: int | None = None
+"""Pid of the process whose main thread runs :func:`run_sweep` (set while it runs)."""
+
+
+def _is_the_users_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` is the user's own Ctrl-C or SIGTERM, not a case's.
+
+    Only the main thread of the process running the sweep receives the user's signals;
+    a case runs there only on an executor that runs cases inline.
+    """
+    return (
+        isinstance(exc, KeyboardInterrupt | Interrupted)
+        and os.getpid() == _CALLER
+        and threading.current_thread() is threading.main_thread()
+    )
+
+
 def _run_one(runner: Callable[[Case], Mapping[str, float]], index: int, case: Case) -> dict:
     """One row of the table; a failure is recorded, never raised.
 
-    A runner that raises, returns no mapping, or returns a metric that is not a real
-    number (a string, a complex, an array) gives a failed row naming the problem.
+    A runner that raises (any :class:`BaseException`: ``sys.exit``, a
+    ``KeyboardInterrupt`` of its own), returns no mapping, or returns a metric that is
+    not a real number (a string, a complex, an array) gives a failed row naming the
+    problem. Only the user's own interrupt goes through (see
+    :func:`_is_the_users_interrupt`).
     """
     if _STARTED is not None:
         _STARTED.put(index)
     row: dict = {"index": index, "robot": case.robot, "seed": case.seed, **case.params}
     try:
         metrics = {str(name): _metric(name, value) for name, value in dict(runner(case)).items()}
-    except Exception as exc:  # noqa: BLE001 - recorded in the row, with its type and place
+    except BaseException as exc:  # noqa: BLE001 - recorded in the row, with its type and place
+        if _is_the_users_interrupt(exc):
+            raise
         where = traceback.extract_tb(exc.__traceback__)[-1]
         row.update(
             status="failed",
@@ -353,6 +376,8 @@ def run_sweep(
             pickled for the worker processes.
         SweepInterrupted: Ctrl-C or SIGTERM; its ``table`` holds every completed row (the
             workers of the default pool are stopped before it is raised).
+        SweepExecutorError: The executor given was lost (a Dask scheduler or cluster
+            shut down): its ``table`` holds every completed row, the others ``"lost"``.
     """
     cases = list(cases)
     for case in cases:
@@ -382,6 +407,8 @@ def run_sweep(
             failed[0] += row["status"] != "ok"
             bar.update_to(bar.n + 1, postfix=f"{failed[0]} failed" if failed[0] else "")
 
+    global _CALLER
+    caller, _CALLER = _CALLER, os.getpid()
     try:
         pending = list(range(len(cases)))
         if executor is not None:
@@ -391,10 +418,28 @@ def run_sweep(
     except (KeyboardInterrupt, Interrupted) as stop:  # Ctrl-C, or SIGTERM made an exception
         table = SweepTable(rows=tuple(_interrupted_rows(rows, cases)))
         raise SweepInterrupted(table) from stop
+    except _ExecutorLost as lost:
+        error = f"the executor was lost: {lost.reason}"
+        table = SweepTable(rows=tuple(_interrupted_rows(rows, cases, status="lost", error=error)))
+        done = sum(row["status"] != "lost" for row in table.rows)
+        raise SweepExecutorError(
+            f"the sweep's executor was lost after {done} of {len(table)} cases "
+            f"({lost.reason}); the completed rows are in this error's table "
+            "(except SweepExecutorError as e: e.table.to_json(...)); start the cluster "
+            "again and run the lost cases",
+            table=table,
+        ) from lost.__cause__
     finally:
+        _CALLER = caller
         if bar is not None:
             bar.close(stopped=bar.n < bar.total)
     return SweepTable(rows=tuple(rows))
+
+
+class _ExecutorLost(Exception):  # noqa: N818 - internal signal, turned into SweepExecutorError
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
 
 
 def _check_picklable(runner, cases: list[Case]) -> None:
@@ -411,7 +456,13 @@ def _check_picklable(runner, cases: list[Case]) -> None:
             ) from None
 
 
-def _interrupted_rows(rows: list[dict | None], cases: list[Case]) -> list[dict]:
+def _interrupted_rows(
+    rows: list[dict | None],
+    cases: list[Case],
+    *,
+    status: str = "interrupted",
+    error: str = "the sweep was interrupted",
+) -> list[dict]:
     return [
         row
         if row is not None
@@ -420,8 +471,8 @@ def _interrupted_rows(rows: list[dict | None], cases: list[Case]) -> list[dict]:
             "robot": c.robot,
             "seed": c.seed,
             **c.params,
-            "status": "interrupted",
-            "error": "the sweep was interrupted",
+            "status": status,
+            "error": error,
         }  # fmt: skip
         for i, (row, c) in enumerate(zip(rows, cases, strict=True))
     ]
@@ -441,9 +492,18 @@ def _run_on(pool, runner, cases, pending, record, started) -> list[int]:
     Without ``started`` (a user's executor, whose running cases are unknown) the lost
     cases are recorded as failed here and none is returned.
     """
-    futures = {pool.submit(_run_one, runner, i, cases[i]): i for i in pending}
+    futures = {}
     lost = []
     try:
+        for i in pending:
+            try:
+                futures[pool.submit(_run_one, runner, i, cases[i])] = i
+            except concurrent.futures.BrokenExecutor:
+                lost.append(i)
+            except Exception as exc:  # a user's executor that is shut down or gone
+                if started is not None:
+                    raise
+                raise _ExecutorLost(f"{type(exc).__name__}: {exc}") from exc
         for future in concurrent.futures.as_completed(futures):
             index = futures[future]
             try:
@@ -451,6 +511,13 @@ def _run_on(pool, runner, cases, pending, record, started) -> list[int]:
             except concurrent.futures.BrokenExecutor:
                 lost.append(index)
                 continue
+            except BaseException as exc:
+                # _run_one never raises: this is the executor's own failure (a Dask
+                # scheduler gone: CancelledError, a closed connection)
+                if started is not None or isinstance(exc, KeyboardInterrupt | Interrupted):
+                    raise
+                reason = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+                raise _ExecutorLost(reason) from exc
             record(index, row)
     finally:
         for future in futures:
