@@ -7,6 +7,7 @@ be gone and its listening sockets closed. Each of the two ties of a server to it
 (the parent-death signal and the watchdog pipe) is then tested alone.
 """
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -262,3 +263,44 @@ def test_sigterm_while_paper_writes_leaves_the_previous_folder_or_none(tmp_path,
         assert sorted(p.name for p in out.iterdir()) == [FOLDER_MARKER, "metrics.json"]
     else:
         assert left == []  # no metrics.json without its npz files, no hidden partial folder
+
+
+KILLED_IN_START_UP = textwrap.dedent(
+    """
+    import os, signal, subprocess, sys
+    from lumptrack.viz import meshcat
+    real = subprocess.Popen
+    def popen(*args, **kwargs):  # the server is starting: the parent dies now
+        server = real(*args, **kwargs)
+        print(server.pid, flush=True)
+        os.kill(os.getpid(), signal.SIGKILL)
+    meshcat.subprocess.Popen = popen
+    meshcat.MeshcatServer(lifetime=tuple(sys.argv[1].split(","))).start()
+    """
+)
+
+
+@pytest.mark.parametrize("tie", ["pdeathsig", "pipe", "pdeathsig,pipe"])
+def test_a_server_whose_parent_dies_during_its_start_up_ends_at_once(tie):
+    """The ties are set before the server imports anything (which takes seconds)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", KILLED_IN_START_UP, tie], stdout=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    server = None
+    try:
+        server = int(proc.stdout.readline())
+        proc.wait(30)
+        died = time.monotonic()
+        assert _gone(server, set(), timeout=30.0), f"server {server} outlived its parent"
+        outlived = time.monotonic() - died
+        print(f"the server outlived its parent by {outlived:.2f} s ({tie})")
+        # the ties hold as soon as the interpreter runs the bootstrap's first lines; the
+        # bound leaves room for a loaded machine, and is far below the seconds that
+        # importing lumptrack takes
+        assert outlived < 2.0, outlived
+    finally:
+        _stop(proc)
+        if server is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(server, signal.SIGKILL)

@@ -100,6 +100,32 @@ def _roots_above(urdf_dir: Path, name: str) -> list[Path]:
     return roots
 
 
+def leaves_its_folder(relative: str, *, up: int = 0) -> bool:
+    """Whether the relative path ``relative`` climbs more than ``up`` folders above its start.
+
+    ``package://NAME/REST`` may not leave its package (``up=0``: ``package://p/../../x``
+    is refused); a relative mesh path may climb one folder above its description's
+    (``up=1``: ``../meshes/x.stl`` beside a ``urdf/`` folder is fine, ``../../x`` is
+    not). An absolute ``REST`` counts as leaving. A path that leaves is never read: a
+    received result cannot make lumptrack embed a file from elsewhere.
+    """
+    if relative.startswith(("/", "\\")) or (len(relative) > 1 and relative[1] == ":"):
+        return True
+    depth = 0
+    for part in relative.replace("\\", "/").split("/"):
+        if part == "..":
+            depth -= 1
+            if depth < -up:
+                return True
+        elif part not in ("", "."):
+            depth += 1
+    return False
+
+
+def _refused(uri: str, why: str) -> MeshLookup:
+    return MeshLookup(uri, None, (f"not searched: the path {why}",))
+
+
 def _find_any_case(folder: Path, parts: list[str]) -> Path | None:
     """``folder/parts...``, each part matched exactly first, then ignoring case."""
     current = folder
@@ -159,6 +185,8 @@ def resolve_mesh(
         return MeshLookup(uri, str(found) if found else None, (uri_path,))
     if uri.startswith("package://"):
         name, _, rest = uri.removeprefix("package://").partition("/")
+        if leaves_its_folder(rest) or name in ("", ".", ".."):
+            return _refused(uri, f"leaves the package '{name}'")
         rest_parts = rest.split("/")
         roots: list[Path] = []
         packages: list[Path] = []  # real package roots: searched by file name as a last resort
@@ -189,6 +217,8 @@ def resolve_mesh(
     if path.is_absolute():
         found = _find_any_case(Path("/"), path.parts[1:])
         return MeshLookup(uri, str(found) if found else None, (uri,))
+    if leaves_its_folder(uri, up=1):
+        return _refused(uri, "climbs more than one folder above the description's")
     for root in ([urdf_dir, urdf_dir.parent] if urdf_dir is not None else []) + [
         Path(r) for r in package_dirs
     ]:

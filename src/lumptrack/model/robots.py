@@ -1148,6 +1148,11 @@ def _resolve(robot: str | os.PathLike[str]) -> tuple[RobotSpec | None, str, Path
     path = Path(robot)
     suffixes = (".urdf", ".xml", ".mjcf")
     if path.suffix.lower() in suffixes or path.exists() or os.sep in str(robot):
+        if path.exists() and not path.is_file():
+            what = "a folder" if path.is_dir() else "not a regular file (a device, a pipe)"
+            raise UnknownRobotError(
+                f"robot file '{path}' exists but is {what}; give a .urdf or MJCF file"
+            )
         if not path.is_file():
             raise UnknownRobotError(
                 f"robot file '{path}' does not exist; give an existing .urdf or MJCF path or "
@@ -1314,7 +1319,14 @@ def robot_from_source(
             if not source.text:
                 raise RobotModelError("the result's pin.Model was not serialized: give --robot")
             model = pin.Model()
-            model.loadFromString(source.text)
+            try:
+                model.loadFromString(source.text)
+            except (RuntimeError, ValueError) as exc:
+                raise RobotModelError(
+                    "the result's serialized pin.Model cannot be read "
+                    f"({' '.join(str(exc).split())[:120]}); the file is tampered with or "
+                    "foreign: give --robot"
+                ) from None
             return load_robot(model, package_dirs=dirs, **options), (
                 "the pin.Model serialized in the result (no meshes: stand-ins drawn)"
             )

@@ -14,7 +14,8 @@ MEMORY_FRACTION = 0.8
 def available_memory() -> int | None:
     """Memory available to new allocations [bytes] (``MemAvailable``), or ``None`` if unknown.
 
-    A cgroup limit (containers) counts when it is lower.
+    A cgroup limit (containers) and the address-space limit of this process
+    (``RLIMIT_AS``, ``ulimit -v``, less what the process already maps) count when lower.
     """
     available = None
     try:
@@ -45,7 +46,28 @@ def available_memory() -> int | None:
             room = max(int(limit) - usage, 0)
             available = room if available is None else min(available, room)
         break
+    room = _address_space_room()
+    if room is not None:
+        available = room if available is None else min(available, room)
     return available
+
+
+def _address_space_room() -> int | None:
+    """``RLIMIT_AS`` less this process's virtual size [bytes], or ``None`` if unlimited."""
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    except (ImportError, OSError, ValueError):  # pragma: no cover - not POSIX
+        return None
+    if soft == resource.RLIM_INFINITY or soft < 0:
+        return None
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[0])
+        used = pages * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        used = 0
+    return max(int(soft) - used, 0)
 
 
 def format_bytes(n: float) -> str:

@@ -294,7 +294,8 @@ def atomic_folder(path: str | os.PathLike[str]) -> Iterator[Path]:
     at once (an atomic exchange on Linux) and the previous run is removed; on any error
     or interruption the temporary folder is removed and ``path`` is left as it was. A
     lock file beside the folder (``.NAME.lock``) refuses a second run into the same
-    folder while one is writing.
+    folder while one is writing; the ``.partial`` folders a killed run left (SIGKILL
+    gives no chance to clean) are removed by the next run, under that lock.
 
     Raises:
         OutputPathError: See :func:`check_output_folder`; or another run holds the lock.
@@ -310,6 +311,7 @@ def atomic_folder(path: str | os.PathLike[str]) -> Iterator[Path]:
         raise _with_path(exc, path) from exc
     lock = _lock(parent / f".{path.name}.lock", path)
     try:
+        _remove_stale(parent, path.name)
         try:
             tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{path.name}.", suffix=".partial"))
         except OSError as exc:
@@ -334,6 +336,18 @@ def atomic_folder(path: str | os.PathLike[str]) -> Iterator[Path]:
         with contextlib.suppress(OSError):
             os.unlink(lock.name)  # still held: a waiting run sees a stale inode and retries
         lock.close()
+
+
+def _remove_stale(parent: Path, name: str) -> None:
+    """Remove what a run killed outright (SIGKILL, a crash) left beside ``name``.
+
+    Called under the folder's lock, so no other run is writing them: the ``.partial``
+    folders of unfinished runs and the ``.old`` folders of an unfinished swap.
+    """
+    for pattern in (f".{name}.*.partial", f".{name}.old*"):
+        for stale in parent.glob(pattern):
+            if stale.is_dir() and not stale.is_symlink():
+                shutil.rmtree(stale, ignore_errors=True)
 
 
 def _lock(name: Path, path: Path) -> IO:
@@ -395,4 +409,152 @@ def check_version(document: dict, path: str | os.PathLike[str]) -> None:
         raise ResultFileError(
             f"file '{path}' has format version {version}; this lumptrack reads version "
             f"{FORMAT_VERSION}: re-run the command that made it"
+        )
+
+
+# -- a received result file is untrusted input -----------------------------------------------
+
+MAX_DEPTH = 32
+"""Deepest nesting of lists and dictionaries a result's ``info`` may hold."""
+
+MAX_ITEMS = 100_000
+"""Most entries of one list or dictionary of a result's ``info``."""
+
+SOURCE_KINDS = ("registry", "urdf", "mjcf", "model")
+"""What a stored robot description (``info["robot_source"]``) may be."""
+
+_TEXT = 4096  # longest name or path of a stored option [characters]
+
+
+def _strings(value) -> bool:
+    return isinstance(value, list) and all(isinstance(v, str) and len(v) <= _TEXT for v in value)
+
+
+def _number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _mapping_of(check):
+    return lambda value: (
+        isinstance(value, dict)
+        and all(isinstance(k, str) and len(k) <= _TEXT and check(v) for k, v in value.items())
+    )
+
+
+def _text(value) -> bool:
+    return isinstance(value, str) and len(value) <= _TEXT
+
+
+LOADING_OPTIONS = {
+    "locked_joints": ("a list of joint names", _strings),
+    "free_joints": ("a list of joint names", _strings),
+    "locked_positions": ("a mapping joint name -> number", _mapping_of(_number)),
+    "lock_grippers": ("true or false", lambda v: isinstance(v, bool)),
+    "mimic": ("a string", _text),
+    "end_effector": ("a frame name", _text),
+    "inertia": ("a string", _text),
+    "density": ("a number", _number),
+    "total_mass": ("a number", _number),
+    "name": ("a string", _text),
+    "package_dirs": ("a list of folders", _strings),
+    "xacro_args": ("a mapping name -> string", _mapping_of(_text)),
+}
+"""The loading options a stored robot description may hold: name -> (what it must be,
+its check). Each may also be ``null`` (the default)."""
+
+
+def check_nesting(value, path: str | os.PathLike[str], what: str = "info") -> None:
+    """Refuse lists and dictionaries nested too deep or too long.
+
+    The bounds are :data:`MAX_DEPTH` and :data:`MAX_ITEMS`; the walk does not recurse.
+
+    Raises:
+        ResultFileError: Naming the bound.
+    """
+    stack = [(value, 0)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, dict | list):
+            if depth >= MAX_DEPTH:
+                raise ResultFileError(
+                    f"result file '{path}': {what} is nested deeper than {MAX_DEPTH} levels; "
+                    "the file is tampered with or foreign"
+                )
+            if len(item) > MAX_ITEMS:
+                raise ResultFileError(
+                    f"result file '{path}': {what} holds a collection of {len(item)} entries "
+                    f"(at most {MAX_ITEMS}); the file is tampered with or foreign"
+                )
+            stack.extend(
+                (v, depth + 1) for v in (item.values() if isinstance(item, dict) else item)
+            )
+
+
+def check_robot_source(record, path: str | os.PathLike[str]) -> None:
+    """Refuse a stored robot description (``info["robot_source"]``) of the wrong form.
+
+    It must be a mapping of ``kind`` (one of :data:`SOURCE_KINDS`), ``location`` and
+    ``text`` (strings) and ``options`` (a mapping of :data:`LOADING_OPTIONS`, each of its
+    type or ``null``); no other key.
+
+    Raises:
+        ResultFileError: The first field that is wrong, named with what it must be.
+    """
+
+    def refuse(field: str, value, must: str):
+        raise ResultFileError(
+            f"result file '{path}': robot_source {field} is {value!r:.80} "
+            f"({type(value).__name__}), it must be {must}; the file is tampered with or "
+            "foreign (give --robot to draw it on a robot of yours)"
+        )
+
+    if not isinstance(record, dict):
+        refuse("record", record, "a mapping")
+    fields = {
+        "kind": "one of " + ", ".join(SOURCE_KINDS),
+        "location": "a path or name",
+        "text": "the description's text",
+        "options": "a mapping of loading options",
+    }
+    for key in record:
+        if key not in fields:
+            refuse(f"key {key!r}", record[key], f"absent (the keys are {', '.join(fields)})")
+    if record.get("kind") not in SOURCE_KINDS:
+        refuse("kind", record.get("kind"), fields["kind"])
+    if not _text(record.get("location", "")):
+        refuse("location", record.get("location"), "a string of at most 4096 characters")
+    if not isinstance(record.get("text", ""), str):
+        refuse("text", record.get("text"), "a string")
+    options = record.get("options", {})
+    if not isinstance(options, dict):
+        refuse("options", options, fields["options"])
+    for key, value in options.items():
+        if key not in LOADING_OPTIONS:
+            refuse(
+                f"option {key!r}", value, f"absent (the options are {', '.join(LOADING_OPTIONS)})"
+            )
+        must, check = LOADING_OPTIONS[key]
+        if value is not None and not check(value):
+            refuse(f"option {key!r}", value, must)
+
+
+def check_time_axis(t, path: str | os.PathLike[str]) -> None:
+    """Refuse a result with no sample, or whose time is not finite and increasing.
+
+    Raises:
+        ResultFileError: Saying which.
+    """
+    import numpy as np
+
+    t = np.asarray(t)
+    if t.size == 0:
+        raise ResultFileError(f"result file '{path}' holds no samples: nothing to draw")
+    if not np.all(np.isfinite(t)):
+        raise ResultFileError(f"result file '{path}': its time holds non-finite values")
+    steps = np.diff(t)
+    if np.any(steps <= 0):
+        k = int(np.argmax(steps <= 0)) + 1
+        raise ResultFileError(
+            f"result file '{path}': its time does not increase at sample {k} "
+            f"(t = {t[k - 1]!r} then {t[k]!r} s); the file is tampered with or foreign"
         )

@@ -72,7 +72,14 @@ from lumptrack.sim._robust_loop import (
     Diverged,
     run_robust_loop,
 )
-from lumptrack.sim.io import FORMAT_VERSION, atomic_write, check_version
+from lumptrack.sim.io import (
+    FORMAT_VERSION,
+    atomic_write,
+    check_nesting,
+    check_robot_source,
+    check_time_axis,
+    check_version,
+)
 from lumptrack.sim.plant import Plant
 from lumptrack.sim.sensors import IdealSensor, Sensor
 
@@ -201,8 +208,10 @@ class SimulationResult:
 
         Raises:
             ResultFileError: Missing, truncated, corrupt, written by another format
-                version, with arrays whose shapes do not fit together, or with metadata
-                of the wrong type (the message names the field).
+                version, with arrays whose shapes do not fit together, no sample, a time
+                that does not increase, or metadata of the wrong type, nested too deep or
+                a stored robot description of the wrong form (the message names the
+                field; see :func:`lumptrack.sim.io.check_robot_source`).
         """
         path = Path(path)
         if not path.is_file():
@@ -216,7 +225,14 @@ class SimulationResult:
                         f"result file '{path}': meta is {meta_dtype} of shape {meta_shape}, "
                         "expected one JSON string"
                     )
-                meta = _check_meta(json.loads(str(_npz_array(archive, "meta"))), path)
+                try:
+                    meta = json.loads(str(_npz_array(archive, "meta")))
+                except RecursionError:
+                    raise ResultFileError(
+                        f"result file '{path}': its metadata is nested too deeply to read; "
+                        "the file is tampered with or foreign"
+                    ) from None
+                meta = _check_meta(meta, path)
                 _check_loaded_shapes(
                     {}, meta, path, shapes={name: headers[name][:2] for name in cls._ARRAYS}
                 )
@@ -235,6 +251,7 @@ class SimulationResult:
                 f"({type(exc).__name__}: {exc}); re-run the command that made it"
             ) from exc
         _check_loaded_shapes(arrays, meta, path)
+        check_time_axis(arrays["t"], path)
         names = {f.name for f in fields(cls)}
         kwargs = {k: v for k, v in meta.items() if k in names}
         return cls(**arrays, **kwargs)
@@ -300,6 +317,9 @@ def _check_meta(meta: object, path: Path) -> dict:
                 f"result file '{path}': meta field {key!r} is {value!r} "
                 f"({type(value).__name__}); the file is tampered with or foreign"
             )
+    check_nesting(meta["info"], path)
+    if "robot_source" in meta["info"]:
+        check_robot_source(meta["info"]["robot_source"], path)
     names = meta["joint_names"]
     if not all(isinstance(n, str) and n for n in names) or len(set(names)) != len(names):
         raise ResultFileError(

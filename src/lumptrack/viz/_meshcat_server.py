@@ -8,6 +8,10 @@ ties its life to the starting process (see :mod:`lumptrack._lifetime`):
 - ``--pdeathsig``: the kernel sends SIGTERM when the parent dies;
 - ``--watchdog-fd FD``: the process exits when the pipe ``FD`` (whose write end only the
   parent holds) reaches end-of-file.
+
+:class:`~lumptrack.viz.meshcat.MeshcatServer` starts it through :data:`BOOTSTRAP`, which
+sets both ties before anything is imported: importing lumptrack takes seconds, and a
+parent killed meanwhile must not leave a server behind.
 """
 
 from __future__ import annotations
@@ -17,6 +21,33 @@ import functools
 import os
 import signal
 import sys
+
+BOOTSTRAP = """\
+import ctypes, os, signal, sys, threading
+argv = sys.argv[1:]
+parent = int(argv[argv.index("--parent") + 1]) if "--parent" in argv else None
+if "--pdeathsig" in argv and sys.platform.startswith("linux"):
+    argv.remove("--pdeathsig")
+    ctypes.CDLL(None).prctl(1, signal.SIGTERM, 0, 0, 0)
+if "--watchdog-fd" in argv:
+    at = argv.index("--watchdog-fd")
+    fd = int(argv[at + 1])
+    del argv[at : at + 2]
+    def watch():
+        try:
+            while os.read(fd, 1):
+                pass
+        except OSError:
+            pass
+        os._exit(0)
+    threading.Thread(target=watch, daemon=True).start()
+if parent is not None and os.getppid() != parent:
+    os._exit(0)
+from lumptrack.viz._meshcat_server import main
+sys.exit(main(argv))
+"""
+"""``python -c BOOTSTRAP ARGS``: the server with its ties to the parent set first (see the
+module's description)."""
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -162,7 +162,9 @@ class MeshcatServer:
         if self._proc is not None:
             raise VisualizationError("this MeshcatServer is already started")
         env = dict(os.environ, **{OWNER_ENV: str(os.getpid())})
-        command = [sys.executable, "-u", "-m", "lumptrack.viz._meshcat_server"]
+        from lumptrack.viz._meshcat_server import BOOTSTRAP
+
+        command = [sys.executable, "-u", "-c", BOOTSTRAP]  # the ties first, then the imports
         command += ["--host", self._host, "--parent", str(os.getpid())]
         pass_fds: tuple[int, ...] = ()
         if "pdeathsig" in self._lifetime:
