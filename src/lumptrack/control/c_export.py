@@ -43,7 +43,9 @@ had ``max_consecutive`` bad samples in a row: stop the robot (the Python control
 
 from __future__ import annotations
 
+import os
 import re
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -301,7 +303,7 @@ def export_c(
     """Write ``<prefix>.h`` and ``<prefix>.c`` for ``controller`` into ``directory``.
 
     Both files are written whole to temporaries beside them and moved into place only
-    then (:func:`lumptrack.sim.io.atomic_files`): a failure (a full disk) leaves an
+    then: a failure (a full disk) leaves an
     earlier export as it was, and its error names the file.
 
     Args:
@@ -316,11 +318,77 @@ def export_c(
         SettingsError: See :func:`c_source`.
         OSError: Writing failed (it names the file); nothing was replaced.
     """
-    from lumptrack.sim.io import atomic_files
-
     header, source = c_source(controller, prefix=prefix)
-    h, s = atomic_files(directory, {f"{prefix}.h": header, f"{prefix}.c": source})
+    h, s = _write_together(directory, {f"{prefix}.h": header, f"{prefix}.c": source})
     return h, s
+
+
+def _write_together(folder: str | os.PathLike[str], texts: dict[str, str]) -> list[Path]:
+    """Write several text files into ``folder`` so that either all of them or none change.
+
+    Every file is first written whole to a temporary sibling (flushed to disk); only when
+    all are written are they moved into place, one :func:`os.replace` each. A failure
+    while writing (a full disk) removes the temporaries and leaves every earlier file as
+    it was. The folder is not swapped whole: it may hold the user's other files (a C
+    export goes into a source tree).
+
+    Args:
+        folder: The folder (created if missing).
+        texts: File name → text.
+
+    Returns:
+        The paths written, in the order of ``texts``.
+
+    Raises:
+        SettingsError: A target exists and is not a regular file.
+        OSError: Writing failed; it names the file. Nothing was replaced.
+    """
+    folder = Path(folder)
+    targets = []
+    for name in texts:
+        path = folder / name
+        if path.is_symlink():
+            path = path.resolve()
+        if path.exists() and not path.is_file():
+            raise SettingsError(f"'{path}' exists and is not a regular file: give another folder")
+        targets.append(path)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _naming(exc, folder) from exc
+    written: list[tuple[str, Path]] = []
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        for path, text in zip(targets, texts.values(), strict=True):
+            try:
+                fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+                written.append((tmp, path))
+                os.chmod(tmp, 0o666 & ~umask)
+                with os.fdopen(fd, "w") as file:
+                    file.write(text)
+                    file.flush()
+                    os.fsync(file.fileno())
+            except OSError as exc:
+                raise _naming(exc, path) from exc
+        for tmp, path in written:
+            try:
+                os.replace(tmp, path)
+            except OSError as exc:
+                raise _naming(exc, path) from exc
+    finally:
+        for tmp, _ in written:
+            Path(tmp).unlink(missing_ok=True)
+    return targets
+
+
+def _naming(exc: OSError, path: Path) -> OSError:
+    """The same error, naming ``path`` if it named no file."""
+    if exc.filename is None:
+        new = type(exc)(exc.errno, exc.strerror or str(exc), str(path))
+        new.__cause__ = exc
+        return new
+    return exc
 
 
 _HEADER = """\

@@ -211,64 +211,6 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]
         raise
 
 
-def atomic_files(folder: str | os.PathLike[str], texts: dict[str, str]) -> list[Path]:
-    """Write several text files into ``folder`` so that either all of them or none change.
-
-    Every file is first written whole to a temporary sibling (flushed to disk); only when
-    all are written are they moved into place, one :func:`os.replace` each. A failure
-    while writing (a full disk) removes the temporaries and leaves every earlier file as
-    it was. The folder is not swapped whole: it may hold the user's other files (a C
-    export goes into a source tree).
-
-    Args:
-        folder: The folder (created if missing).
-        texts: File name → text.
-
-    Returns:
-        The paths written, in the order of ``texts``.
-
-    Raises:
-        OutputPathError: A target exists and is not a regular file.
-        OSError: Writing failed; it names the file. Nothing was replaced.
-    """
-    folder = Path(folder)
-    targets = []
-    for name in texts:
-        path = folder / name
-        if path.is_symlink():
-            path = path.resolve()
-        _refuse_non_regular(path)
-        targets.append(path)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise _with_path(exc, folder) from exc
-    written: list[tuple[str, Path]] = []
-    try:
-        umask = os.umask(0)
-        os.umask(umask)
-        for path, text in zip(targets, texts.values(), strict=True):
-            try:
-                fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-                written.append((tmp, path))
-                os.chmod(tmp, 0o666 & ~umask)
-                with os.fdopen(fd, "w") as file:
-                    file.write(text)
-                    file.flush()
-                    os.fsync(file.fileno())
-            except OSError as exc:
-                raise _with_path(exc, path) from exc
-        for tmp, path in written:
-            try:
-                os.replace(tmp, path)
-            except OSError as exc:
-                raise _with_path(exc, path) from exc
-    finally:
-        for tmp, _ in written:
-            Path(tmp).unlink(missing_ok=True)
-    return targets
-
-
 def _exchange(a: Path, b: Path) -> bool:
     """Swap two paths atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False if unsupported."""
     if not sys.platform.startswith("linux"):  # pragma: no cover
