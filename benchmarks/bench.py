@@ -4,7 +4,7 @@ Usage::
 
     PYTHONPATH=src python benchmarks/bench.py            # the full figures (a few minutes)
     PYTHONPATH=src python benchmarks/bench.py --short    # quick look (used by the tests)
-    PYTHONPATH=src python benchmarks/bench.py --readme README.md   # and rewrite its table
+    PYTHONPATH=src python benchmarks/bench.py --page docs/guide/performance.md  # and its table
 
 The peer loop (a user's MuJoCo ``mj_step`` plus lumptrack's ``update``) needs the
 optional ``bench`` extra (``pip install -e ".[bench]"``); without MuJoCo its section says
@@ -55,7 +55,7 @@ from lumptrack.studies.scenarios import arm_tracking_scenario
 TS = 1e-3  # [s]
 SUBSTEPS = 2
 FIGURES: dict[str, object] = {}
-"""What the run measured, for :func:`readme_table`."""
+"""What the run measured, for :func:`page_table`."""
 
 
 def best_of(
@@ -584,21 +584,49 @@ def warm_up() -> None:
     simulate_batch(rr_cases(range(2)), duration=0.01, Ts=TS)
 
 
-TABLE_START = "<!-- bench.py --readme: start -->"
-TABLE_END = "<!-- bench.py --readme: end -->"
+def today() -> str:
+    """The date of the run, UTC (the page says when its figures were measured)."""
+    return time.strftime("%Y-%m-%d", time.gmtime())
 
 
-def readme_table(repeats: int, load: str) -> str:
-    """The README's performance figures from :data:`FIGURES` (what this run measured)."""
+def machine() -> str:
+    """The machine the figures were measured on: processor, cores, memory, Python."""
+    import platform
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+        memory_text = f", {memory:.0f} GiB"
+    except (ValueError, OSError, AttributeError):
+        memory_text = ""
+    return (
+        f"{cpu} ({os.cpu_count()} cores{memory_text}), {platform.system()}, "
+        f"Python {platform.python_version()}"
+    )
+
+
+TABLE_START = "<!-- bench.py --page: start -->"
+TABLE_END = "<!-- bench.py --page: end -->"
+
+
+def page_table(repeats: int, load: str, when: str, machine: str) -> str:
+    """The guide's performance figures from :data:`FIGURES` (what this run measured)."""
     dynamics = (
         "the native dynamics in use"
         if FIGURES.get("native")
         else "without the native dynamics (`pin.aba` called from Python)"
     )
     rows = [
-        f"Measured by one `benchmarks/bench.py --repeats {repeats} --readme README.md` run, "
-        f"{dynamics} (best of {repeats}; machine load {load}). CPU µs per 1 ms period of "
-        "20 s runs.",
+        f"Measured on {when} by one `benchmarks/bench.py --repeats {repeats} --page "
+        f"docs/guide/performance.md` run on {machine}, {dynamics} (best of {repeats}; "
+        f"machine load {load}). CPU µs per 1 ms period of 20 s runs.",
         "",
         "| 20 s run, Ts = 1 ms | RK4 steps / period | lumptrack `simulate` | MuJoCo `mj_step` + "
         "lumptrack `update` | ratio (target ≤ 0.7) | four-`pin.aba` floor | ratio to floor "
@@ -702,7 +730,7 @@ def readme_table(repeats: int, load: str) -> str:
     return "\n".join(rows)
 
 
-def write_readme(path: Path, table: str) -> None:
+def write_page(path: Path, table: str) -> None:
     """Replace the text between the table markers of ``path`` with ``table``."""
     text = path.read_text()
     if TABLE_START not in text or TABLE_END not in text:
@@ -717,7 +745,10 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--short", action="store_true", help="short horizons, for a quick look")
     parser.add_argument("--repeats", type=int, default=3, help="best of this many")
-    parser.add_argument("--readme", type=Path, help="rewrite the performance table of this file")
+    parser.add_argument(
+        "--page", type=Path, help="rewrite the performance table of this page "
+        "(docs/guide/performance.md)",
+    )  # fmt: skip
     names = ("peer", "breakdown", "single", "update", "late", "mc", "scaling")
     parser.add_argument("--only", choices=names, nargs="*", help="run only these sections")
     args = parser.parse_args(argv)
@@ -748,9 +779,10 @@ def main(argv=None) -> None:
     for name, section in sections.items():
         if args.only is None or name in args.only:
             section()
-    if args.readme is not None:
+    if args.page is not None:
         load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-        write_readme(args.readme, readme_table(repeats, f"{load} at the end (1, 5, 15 min)"))
+        table = page_table(repeats, f"{load} at the end (1, 5, 15 min)", today(), machine())
+        write_page(args.page, table)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Regenerate the README's engine-agreement table: MuJoCo against Pinocchio on seven arms.
+"""Regenerate the user guide's engine-agreement table: MuJoCo against Pinocchio on seven arms.
 
 Per arm: the worst relative mismatch of M(q) and of the bias forces C(q, q̇)q̇ + G(q)
 over 20 random states, and the largest joint-angle gap when both engines replay one

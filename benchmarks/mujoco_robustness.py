@@ -1,4 +1,4 @@
-"""Regenerate the README's MuJoCo robustness table: the same controllers on a foreign plant.
+"""Regenerate the user guide's MuJoCo robustness table: the same controllers on a foreign plant.
 
 Every arm of the robot matrix (Duffing joint reference, 20 % mass error, disturbances)
 and the paper's RR scenario, each on its Pinocchio plant and on its MuJoCo twin with

@@ -1,4 +1,4 @@
-"""Regenerate the README's robot-matrix table: every arm tracking the joint-space Duffing
+"""Regenerate the user guide's robot-matrix table: every arm tracking the joint-space Duffing
 reference (the scenario of tests/test_robot_matrix.py, run longer).
 
     PYTHONPATH=src python benchmarks/robot_matrix.py [--duration 10] [--workers 2] [--out m.json]

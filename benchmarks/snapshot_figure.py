@@ -1,7 +1,7 @@
 """Snapshots of the RR arm and the UR5 (20 s robust runs): file sizes, build times, PNGs.
 
 Writes ``rr_snapshot.html`` / ``ur5_snapshot.html`` into ``--out`` (default a temporary
-folder) and the README's pictures ``notebooks/figures/{rr,ur5}_snapshot.png``, taken in
+folder) and the user guide's pictures ``notebooks/figures/{rr,ur5}_snapshot.png``, taken in
 headless Chromium at t = 1 s::
 
     PYTHONPATH=src python benchmarks/snapshot_figure.py [--duration 20] [--out DIR]

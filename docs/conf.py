@@ -38,7 +38,9 @@ napoleon_use_ivar = True
 html_theme = "alabaster"
 html_title = f"lumptrack {release}"
 
-_HERE = __import__("pathlib").Path(__file__).resolve().parent
+from pathlib import Path  # noqa: E402
+
+_HERE = Path(__file__).resolve().parent
 _PAGES_MARK = "% pages of "
 
 
@@ -49,20 +51,29 @@ def _pages(folder: str) -> list[str]:
 
 
 def _fill_toctrees(app, docname, source):
-    """Fill each ``% pages of <folder>`` line of the index with that folder's pages.
+    """Fill each ``% pages of <folder>`` line of an index with that folder's other pages.
 
-    A page the theory or design folders gain appears in the site by itself, and an empty
-    folder gives an empty table of contents rather than a warning.
+    A page the guide, theory or design folders gain appears in the site by itself (after
+    the pages a toctree lists by name, in the order it lists them), and an empty folder
+    gives an empty table of contents rather than a warning. Names are relative to the
+    index's own folder.
     """
-    if docname != "index":
+    if docname != "index" and not docname.endswith("/index"):
         return
-    lines = []
-    for line in source[0].splitlines():
+    here = docname.rpartition("/")[0]
+    lines = source[0].splitlines()
+    listed = {line.strip() for line in lines}
+    out = []
+    for line in lines:
         if line.startswith(_PAGES_MARK):
-            lines.extend(_pages(line.removeprefix(_PAGES_MARK).strip()))
+            folder = str(Path(here) / line.removeprefix(_PAGES_MARK).strip())
+            for page in _pages(folder):
+                name = str(Path(page).relative_to(here)) if here else page
+                if name not in listed:
+                    out.append(name)
         else:
-            lines.append(line)
-    source[0] = "\n".join(lines) + "\n"
+            out.append(line)
+    source[0] = "\n".join(out) + "\n"
 
 
 def _escape_bars(app, what, name, obj, options, lines):

@@ -80,3 +80,25 @@ def test_mujoco_peer_is_the_same_arm():
             mujoco.mj_forward(model, data)
             expected = pin.aba(robot.model, pin_data, q, v, tau)
             assert np.allclose(data.qacc, expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
+
+
+def test_the_page_block_is_rewritten_with_the_date_and_the_machine(tmp_path, monkeypatch, capsys):
+    """``--page`` rewrites only the block between the markers of the guide's page."""
+    spec = importlib.util.spec_from_file_location("bench_page", BENCH)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    guide = Path(__file__).resolve().parents[1] / "docs" / "guide" / "performance.md"
+    assert bench.TABLE_START in guide.read_text() and bench.TABLE_END in guide.read_text()
+    page = tmp_path / "performance.md"
+    page.write_text(f"before\n{bench.TABLE_START}\nold figures\n{bench.TABLE_END}\nafter\n")
+    monkeypatch.setattr(bench, "FIGURES", {"native": True, "update/6": 1.8, "late": 0.97})
+    table = bench.page_table(3, "1.0, 0.5, 0.2", bench.today(), bench.machine())
+    bench.write_page(page, table)
+    text = page.read_text()
+    assert text.startswith("before\n") and text.endswith("after\n")
+    assert "old figures" not in text and "1.8 µs for n = 6" in text and "0.97×" in text
+    assert re.search(r"Measured on \d{4}-\d\d-\d\d by one", text)
+    assert f"({__import__('os').cpu_count()} cores" in text
+    page.write_text("no markers\n")
+    with __import__("pytest").raises(SystemExit, match="no"):
+        bench.write_page(page, table)

@@ -7,7 +7,8 @@ Ts = 2 ms, on the nominal plant without torque limits (the URDF's would make it 
 test of actuator sizing; a fixed-base humanoid cannot hold its legs up), tracking sinusoids
 of 0.15 rad (or 1 cm, within the joint limits) around home. A description that is not
 run is refused with a :class:`~lumptrack.errors.LumptrackError` whose message matches one
-of :data:`REFUSALS`. The counts by outcome are the README's table, checked here.
+of :data:`REFUSALS`. The counts by outcome are the user guide's table
+(docs/guide/any-arm.md), checked here.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ from support.corpus import (
     tiny_violation,
 )
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+GUIDE_PAGE = Path(__file__).resolve().parent.parent / "docs" / "guide" / "any-arm.md"
 
 REFUSALS = {
     "floating base": r"floating base",
@@ -165,7 +166,7 @@ def corpus(tmp_path_factory) -> dict[str, tuple[str, str, list[str]]]:
 
 
 def table(results: dict) -> str:
-    """The README table: counts by outcome, for the shipped URDFs and the variants."""
+    """The guide's table: counts by outcome, for the shipped URDFs and the variants."""
     kinds = sorted({r[0] for r in results.values()})
     rows = ["| outcome | example-robot-data URDFs | generated variants |", "|---|---:|---:|"]
     erd = Counter(r[0] for n, r in results.items() if n.startswith("erd: "))
@@ -205,8 +206,8 @@ def test_the_variants_run_and_say_what_was_done(corpus):
 
 
 @pytest.mark.slow
-def test_readme_table_is_the_measured_one(corpus):
-    text = README.read_text()
+def test_the_guide_table_is_the_measured_one(corpus):
+    text = GUIDE_PAGE.read_text()
     start = text.index("<!-- corpus table -->")
     end = text.index("<!-- /corpus table -->")
     assert text[start:end].split("\n", 1)[1].strip() == table(corpus), table(corpus)

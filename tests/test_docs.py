@@ -27,6 +27,11 @@ def test_the_docs_build_with_warnings_as_errors(tmp_path):
         assert name in api, name
     assert "joint_tracking" in (tmp_path / "html" / "api" / "plot.html").read_text()
     assert "API reference" in (tmp_path / "html" / "index.html").read_text()
+    # every page of the user guide is reached from its index, also those listed by no name
+    guide = (tmp_path / "html" / "guide" / "index.html").read_text()
+    for page in (DOCS / "guide").glob("*.md"):
+        if page.stem != "index":
+            assert f'href="{page.stem}.html"' in guide, page.stem
 
 
 def test_a_broken_docstring_fails_the_build(tmp_path):
@@ -56,3 +61,34 @@ def test_a_broken_docstring_fails_the_build(tmp_path):
     )
     build = _sphinx(tmp_path / "src", tmp_path / "html")
     assert build.returncode != 0 and "broken_module" in build.stderr
+
+
+ROOT = DOCS.parent
+README = ROOT / "README.md"
+
+
+def test_the_readme_is_a_landing_page_whose_links_exist():
+    text = README.read_text()
+    assert len(text.splitlines()) <= 250
+    # the two set-up commands, exactly as CI and new users run them
+    assert (
+        '```bash\npython3 -m venv .venv && . .venv/bin/activate && pip install -e ".[all]" '
+        "&& lumptrack paper\npython -m pytest -q\n```"
+    ) in text
+    assert "python -m pytest -q" in (ROOT / ".ci" / "run").read_text()
+    import re
+
+    links = re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", text)
+    assert any(link.startswith("docs/guide/") for link in links)
+    for link in links:
+        assert (ROOT / link).exists(), link
+
+
+def test_the_readme_first_result_runs(capsys):
+    import re
+
+    block = re.search(r"## A first result\n\n```python\n(.*?)```", README.read_text(), re.S)
+    assert block is not None and len(block.group(1).strip().splitlines()) <= 6
+    exec(compile(block.group(1), "README.md", "exec"), {})
+    error = float(capsys.readouterr().out.strip())
+    assert 1e-3 < error < 3e-3  # [m]: the README says about 2 mm

@@ -1,4 +1,4 @@
-"""The robustness claim on MuJoCo plants, on a short horizon (the README table runs longer:
+"""The robustness claim on MuJoCo plants, on a short horizon (the guide's table runs longer:
 benchmarks/mujoco_robustness.py).
 
 The robust law keeps A_e = diag(M⁻¹) of the nominal Pinocchio model and nothing else; the

@@ -16,7 +16,7 @@ from lumptrack.model import rr_arm
 from lumptrack.sim.friction import JointFriction
 from lumptrack.studies import paper
 
-DURATION = 3.0  # [s] short runs; the 10 s figures are in the README (lumptrack paper)
+DURATION = 3.0  # [s] short runs; the 10 s figures are in docs/guide/paper.md (lumptrack paper)
 TRANSIENT = 1.0
 
 

@@ -301,7 +301,7 @@ def test_a_period_longer_than_the_window_warns_and_is_used():
 
 
 def test_measured_periods_cut_the_timing_penalty_on_a_short_paper_run():
-    """Direction and bound of the README's timing figures on 3 s (seeded, deterministic)."""
+    """Direction and bound of the guide's timing figures on 3 s (seeded, deterministic)."""
     from lumptrack.studies.timing import sample_times, timing_run
 
     fixed = timing_run(sample_times("fixed", 3.0, TS)).rms_workspace_error_mm

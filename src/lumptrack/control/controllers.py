@@ -424,7 +424,7 @@ class RobustTrackingController(Controller):
     for ``dt``: the construction-time coefficients when ``|dt − Ts| ≤ PERIOD_TOLERANCE ·
     Ts``, otherwise one 6 × 6 matrix exponential per run of equal λ, computed in the compiled
     update (:func:`lumptrack._kernels.period_coefficients`; its cost per call is in the
-    README). A period ``dt ≤ 0`` (or a non-finite ``t``) is refused with
+    user guide's real-robot page). A period ``dt ≤ 0`` (or a non-finite ``t``) is refused with
     :class:`~lumptrack.errors.ControlTimingError`, state untouched; a period longer than
     ``max_period`` is used as measured (the exact discretization is stable for any
     period) with a :class:`~lumptrack.errors.ControlPeriodWarning`, as the estimate has

@@ -36,7 +36,7 @@ What MuJoCo reads differently from Pinocchio, and what this module does about it
   frictionloss and limit forces are constraint forces MuJoCo solves for and are not in it.
 
 Joint order is mapped by name; the M(q) and bias-force agreement with Pinocchio is
-tested in ``tests/test_mujoco_plant.py`` and reported in the README.
+tested in ``tests/test_mujoco_plant.py`` and reported in the user guide (docs/guide/mujoco.md).
 """
 
 from __future__ import annotations

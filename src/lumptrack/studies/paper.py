@@ -26,7 +26,7 @@ the paper prints nothing, and the reason is given with it (``docs/theory/paper-r
 - *Estimator*: λ = 1000 rad/s, κ = (3, 3, 1) (triple pole at −λ). The error falls
   about as 1/λ until it flattens at the sampling floor; λ·Ts = 1 leaves a wide margin
   to the sampled stability limit (the λ study of :func:`reproduce` and
-  ``benchmarks/lambda_limit.py`` measure both; the README gives the figures).
+  ``benchmarks/lambda_limit.py`` measure both; docs/guide/controllers.md gives the figures).
 - *Payload variant* (``payload_mass > 0``): a point mass at the tip, picked up at
   ``payload_time`` (a :class:`~lumptrack.sim.plant.ModelChange`), with nothing retuned.
 
