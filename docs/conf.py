@@ -18,12 +18,16 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.napoleon",
     "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",
     "myst_parser",
 ]
+# MathJax is served from the built site itself (sphinx-mathjax-offline copies its MathJax 3
+# into _static/mathjax): the math renders offline, and no page loads a script from a CDN.
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 exclude_patterns = ["_build"]
 
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
+myst_dmath_double_inline = True
 myst_heading_anchors = 3
 
 # The MuJoCo modules need the mujoco extra; without it autodoc documents them on a mock.
@@ -85,6 +89,56 @@ def _escape_bars(app, what, name, obj, options, lines):
             lines[i] = "``".join(parts)
 
 
+_PUBLIC_MODULE = ".. public-module:: "
+
+
+def public_names(module) -> list[str]:
+    """The public names of a module: its ``__all__``, else the classes and functions it
+    defines whose name does not start with an underscore (the API pages document these;
+    ``tests/test_docs.py`` checks that each one is in the built reference).
+    """
+    import inspect
+
+    if hasattr(module, "__all__"):
+        return list(module.__all__)
+    return [
+        name for name, obj in vars(module).items()
+        if not name.startswith("_") and (inspect.isclass(obj) or inspect.isfunction(obj))
+        and getattr(obj, "__module__", None) == module.__name__
+    ]  # fmt: skip
+
+
+def _public_modules(app, docname, source):
+    """Expand each ``.. public-module:: NAME`` line into an ``automodule`` of its members.
+
+    Names that ``lumptrack`` itself exports are documented once, on the page of the
+    ``lumptrack`` package (``api/lumptrack``), and left out of their module's page, so no
+    object is described twice.
+    """
+    if _PUBLIC_MODULE not in source[0]:
+        return
+    import importlib
+
+    import lumptrack
+
+    # the lazy names (MujocoPlant) are not members of the package: documented in their module
+    top = {id(vars(lumptrack)[name]) for name in lumptrack.__all__ if name in vars(lumptrack)}
+    lines = []
+    for line in source[0].splitlines():
+        if not line.startswith(_PUBLIC_MODULE):
+            lines.append(line)
+            continue
+        name = line.removeprefix(_PUBLIC_MODULE).strip()
+        module = importlib.import_module(name)
+        exported = [n for n in vars(module) if not n.startswith("_") and id(vars(module)[n]) in top]
+        lines.append(f".. automodule:: {name}")
+        lines.append("   :members:")
+        if exported:
+            lines.append(f"   :exclude-members: {', '.join(exported)}")
+    source[0] = "\n".join(lines) + "\n"
+
+
 def setup(app):
     app.connect("source-read", _fill_toctrees)
+    app.connect("source-read", _public_modules)
     app.connect("autodoc-process-docstring", _escape_bars)

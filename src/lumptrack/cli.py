@@ -14,13 +14,14 @@ file, its folder writable), written to a temporary sibling and moved into place;
 traceback.
 
 Exit codes:
-    0: Success.
-    1: The work failed: a run diverged, a file could not be written or read (disk full,
-        permission denied), the meshcat server failed, memory ran out.
-    2: Misuse: a bad option or setting, an unknown robot, a corrupt or foreign result
-        file, an output refused before any work.
-    128 + N: Ended by signal N, after cleaning up (130 for Ctrl-C/SIGINT, 143 for
-        SIGTERM, 129 for SIGHUP).
+
+- 0: success.
+- 1: the work failed: a run diverged, a file could not be written or read (disk full,
+  permission denied), the meshcat server failed, memory ran out.
+- 2: misuse: a bad option or setting, an unknown robot, a corrupt or foreign result
+  file, an output refused before any work.
+- 128 + N: ended by signal N, after cleaning up (130 for Ctrl-C/SIGINT, 143 for
+  SIGTERM, 129 for SIGHUP).
 """
 
 from __future__ import annotations
