@@ -93,9 +93,11 @@ _PUBLIC_MODULE = ".. public-module:: "
 
 
 def public_names(module) -> list[str]:
-    """The public names of a module: its ``__all__``, else the classes and functions it
-    defines whose name does not start with an underscore (the API pages document these;
-    ``tests/test_docs.py`` checks that each one is in the built reference).
+    """The public names of a module.
+
+    Its ``__all__``, else the classes and functions it defines whose name does not start
+    with an underscore (the API pages document these; ``tests/test_docs.py`` checks that
+    each one is in the built reference).
     """
     import inspect
 
