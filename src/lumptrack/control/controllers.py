@@ -435,6 +435,21 @@ class RobustTrackingController(Controller):
     moving and holding a torque without a jump; :meth:`deactivate` stops it until the
     next :meth:`activate`. :attr:`state` and :meth:`set_state` read and write the whole
     controller state as one vector.
+
+    Examples:
+        One period of a real loop: the measured positions in, the torque out [N·m].
+
+        >>> import numpy as np
+        >>> import lumptrack as lt
+        >>> robot = lt.load_robot("rr")
+        >>> controller = lt.RobustTrackingController(
+        ...     robot, A_e=lt.nominal_diagonal_A_e(robot),
+        ...     estimator_gains=lt.EstimatorGains(lam=400.0),
+        ...     tracking_gains=lt.TrackingGains.from_bandwidth(10.0), Ts=1e-3)
+        >>> q = robot.home()
+        >>> tau = controller.update(0.0, q, lt.ReferenceSample(q, np.zeros(2), np.zeros(2)))
+        >>> tau.shape, bool(np.all(np.isfinite(tau)))
+        ((2,), True)
     """
 
     runs_compiled = True

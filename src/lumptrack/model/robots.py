@@ -344,7 +344,7 @@ class Robot:
         if self.source is not None:
             lines.append(f"source: {self.source.kind} {self.source.location}".rstrip())
         model = self.model
-        total = sum(float(model.inertias[j].mass) for j in range(model.njoints))
+        total = sum(float(model.inertias[j].mass) for j in range(1, model.njoints))
         lines.append(f"moving mass {total:.4g} kg (bodies carried by the joints)")
         lines.append(
             f"{'joint':<28} {'kind':<10} {'lower':>9} {'upper':>9} {'effort':>9} "
@@ -611,6 +611,12 @@ def load_robot(
         RobotModelError: The description cannot be parsed or is physically invalid.
         UnsupportedJointError: A joint is not 1-DOF, a floating base, or a free mimic joint.
         UnsupportedModelError: An MJCF with tendons or equality constraints.
+
+    Examples:
+        >>> import lumptrack as lt
+        >>> robot = lt.load_robot("ur5")
+        >>> robot.nv, robot.joint_names[0]
+        (6, 'shoulder_pan_joint')
     """
     if isinstance(robot, bytes) or not isinstance(robot, str | os.PathLike | pin.Model):
         raise UnknownRobotError(

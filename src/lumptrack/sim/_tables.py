@@ -6,8 +6,9 @@ methods call this module).
 pandas and xarray are optional (the ``data`` extra): they are imported here, when a
 conversion is asked for, never when lumptrack is imported.
 
-Quantities and their units (the joint's own unit: rad for a revolute joint, m for a
-prismatic one; torques in N·m, or N on a prismatic joint):
+Quantities and their units (:data:`UNITS`: one unit per variable, that of a revolute
+joint, rad and N m; a prismatic joint's entries are in m and N, the units given by each
+variable's ``units_prismatic`` attribute, :data:`PRISMATIC_UNITS`):
 
 - configuration-sized ``q``, ``q_ref``, ``y`` (``nq`` entries; ``nq > nv`` only when the
   arm has continuous joints, stored as ``(cos θ, sin θ)``);
@@ -34,22 +35,46 @@ VELOCITY = (
 
 UNITS = {
     "time": "s",
-    "q": "rad (m on a prismatic joint)",
-    "q_ref": "rad (m on a prismatic joint)",
-    "y": "rad (m on a prismatic joint)",
-    "v": "rad/s (m/s)",
-    "v_ref": "rad/s (m/s)",
-    "v_hat": "rad/s (m/s)",
-    "a_ref": "rad/s^2 (m/s^2)",
-    "qdd": "rad/s^2 (m/s^2)",
-    "eta": "rad/s^2 (m/s^2)",
-    "eta_hat": "rad/s^2 (m/s^2)",
-    "tau": "N m (N on a prismatic joint)",
-    "tau_command": "N m (N on a prismatic joint)",
-    "friction": "N m (N on a prismatic joint)",
-    "disturbance": "N m (N on a prismatic joint)",
+    "q": "rad",
+    "q_ref": "rad",
+    "y": "rad",
+    "v": "rad/s",
+    "v_ref": "rad/s",
+    "v_hat": "rad/s",
+    "a_ref": "rad/s^2",
+    "qdd": "rad/s^2",
+    "eta": "rad/s^2",
+    "eta_hat": "rad/s^2",
+    "tau": "N m",
+    "tau_command": "N m",
+    "friction": "N m",
+    "disturbance": "N m",
 }
-"""Unit of each quantity (the ``units`` attribute in xarray, ``attrs["units"]`` in pandas)."""
+"""Unit of each quantity on a revolute joint: one unit per variable, written so that pint and
+UDUNITS (CF tools) parse it (the ``units`` attribute in xarray, ``attrs["units"]`` in
+pandas)."""
+
+PRISMATIC_UNITS = {
+    "time": "s",
+    "q": "m",
+    "q_ref": "m",
+    "y": "m",
+    "v": "m/s",
+    "v_ref": "m/s",
+    "v_hat": "m/s",
+    "a_ref": "m/s^2",
+    "qdd": "m/s^2",
+    "eta": "m/s^2",
+    "eta_hat": "m/s^2",
+    "tau": "N",
+    "tau_command": "N",
+    "friction": "N",
+    "disturbance": "N",
+}
+"""Unit of each quantity on a prismatic joint (the ``units_prismatic`` attribute)."""
+
+CONVENTIONS = "CF-1.10"
+"""The metadata conventions the Dataset follows (its ``Conventions`` attribute)."""
 
 DESCRIPTIONS = {
     "q": "true configuration",
@@ -144,7 +169,11 @@ def to_xarray(result):
     data_vars = {}
     for name in (*CONFIGURATION, *VELOCITY):
         dim = "joint" if (name in VELOCITY or same) else "coordinate"
-        attrs = {"units": UNITS[name], "long_name": DESCRIPTIONS[name]}
+        attrs = {
+            "units": UNITS[name],
+            "units_prismatic": PRISMATIC_UNITS[name],
+            "long_name": DESCRIPTIONS[name],
+        }
         data_vars[name] = (("time", dim), np.asarray(getattr(result, name), dtype=float), attrs)
     coordinates = {
         "time": ("time", np.asarray(result.t, dtype=float), {"units": "s", "long_name": "time"}),
@@ -156,4 +185,6 @@ def to_xarray(result):
             np.array(coords, dtype=str),
             {"long_name": "configuration coordinate (continuous joints take two)"},
         )
-    return xr.Dataset(data_vars, coords=coordinates, attrs=attributes(result))
+    return xr.Dataset(
+        data_vars, coords=coordinates, attrs={"Conventions": CONVENTIONS, **attributes(result)}
+    )

@@ -25,6 +25,8 @@ PAPER_COULOMB = (0.1, 1.0)  # Bf1 [N·m]
 PAPER_STRIBECK = (0.27, 2.7)  # Bf2 [N·m]
 PAPER_OMEGA1 = 0.005
 PAPER_OMEGA2 = 0.0025
+DEFAULT_SHARPNESS = 10.0
+"""Default sharpness of the smoothed Coulomb and Stribeck steps [s/rad]."""
 _FIELDS = ("viscous", "coulomb", "coulomb_sharpness", "stribeck", "stribeck_sharpness")
 
 
@@ -32,19 +34,33 @@ _FIELDS = ("viscous", "coulomb", "coulomb_sharpness", "stribeck", "stribeck_shar
 class JointFriction:
     """Viscous plus two smoothed Coulomb terms per joint.
 
+    Every coefficient defaults to no friction, so plain viscous or Coulomb friction is
+    one argument; a number applies to every joint (:meth:`for_joints`). The sharpness
+    defaults to :data:`DEFAULT_SHARPNESS` (10 s/rad: the smoothed step reaches 76 % of
+    its height at 0.1 rad/s), which one RK4 step per millisecond resolves on the
+    registry's arms; a sharper step makes the plant stiff (see
+    :meth:`slope` and the ``substeps`` of :func:`lumptrack.simulate`).
+
     Attributes:
         viscous: Bν [N·m·s/rad], shape ``(nv,)``.
         coulomb: Bf1 [N·m], shape ``(nv,)``.
         coulomb_sharpness: s1 [s/rad], shape ``(nv,)``.
         stribeck: Bf2 [N·m], shape ``(nv,)``.
         stribeck_sharpness: s2 [s/rad], shape ``(nv,)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from lumptrack import JointFriction
+        >>> friction = JointFriction(viscous=0.5, coulomb=1.0)  # [N·m·s/rad], [N·m]
+        >>> friction.torque(np.array([0.0, 1.0])).round(3)  # at 0 and 1 rad/s [N·m]
+        array([0. , 1.5])
     """
 
-    viscous: np.ndarray
-    coulomb: np.ndarray
-    coulomb_sharpness: np.ndarray
-    stribeck: np.ndarray
-    stribeck_sharpness: np.ndarray
+    viscous: np.ndarray = 0.0
+    coulomb: np.ndarray = 0.0
+    coulomb_sharpness: np.ndarray = DEFAULT_SHARPNESS
+    stribeck: np.ndarray = 0.0
+    stribeck_sharpness: np.ndarray = DEFAULT_SHARPNESS
 
     def __post_init__(self):
         arrays = {}

@@ -85,6 +85,15 @@ def tracking_metrics(
         transient: Initial window skipped by the RMS and max errors [s], ≥ 0 and shorter
             than the run.
         frame: Frame for the Cartesian error; default the robot's end effector.
+
+    Examples:
+        >>> import lumptrack as lt
+        >>> from lumptrack.studies.scenarios import arm_tracking_scenario
+        >>> s = arm_tracking_scenario(lt.load_robot("rr"))
+        >>> result = lt.simulate(s.plant, s.robust(), s.reference, duration=0.5, Ts=s.Ts)
+        >>> metrics = lt.tracking_metrics(result, s.robot, transient=0.2)
+        >>> bool(metrics.rms_ee_error < 0.01)  # [m]
+        True
     """
     if not (np.isfinite(transient) and 0 <= transient < result.t[-1] + result.Ts):
         raise SettingsError(

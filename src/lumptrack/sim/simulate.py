@@ -33,6 +33,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import textwrap
 import warnings
 import zipfile
 import zlib
@@ -132,6 +133,26 @@ class SimulationResult:
 
     def __len__(self) -> int:
         return self.t.size
+
+    def __repr__(self) -> str:
+        """A short summary, like an xarray ``Dataset``'s: what ran, how long, which arrays."""
+        n = self.t.size
+        span = f"{self.t[0]:.4g}–{self.t[-1]:.4g} s" if n else "empty"
+        joints = list(self.joint_names)
+        shown = ", ".join(joints if len(joints) <= 8 else [*joints[:3], "…", *joints[-3:]])
+        arrays = ", ".join(
+            f"{name}[{'×'.join(map(str, np.shape(getattr(self, name))))}]"
+            for name in self._ARRAYS[1:]
+        )
+        lines = [
+            f"<SimulationResult: {self.controller} on {self.robot}, {n} samples ({span}, "
+            f"Ts = {self.Ts * 1e3:.4g} ms)>",
+            f"  joints ({len(joints)}): {shown}",
+            *textwrap.wrap(f"arrays: {arrays}", 88, initial_indent="  ",
+                           subsequent_indent="    "),
+            f"  info: {', '.join(self.info) or '-'}",
+        ]  # fmt: skip
+        return "\n".join(lines)
 
     def to_pandas(self, layout: str = "wide"):
         """The result as a :class:`pandas.DataFrame` (needs the ``data`` extra).
@@ -395,6 +416,17 @@ def simulate(
     Warns:
         ReferenceJumpWarning: ``q0`` is more than :data:`REFERENCE_JUMP_POSITION` from
             the reference's start on some joint.
+
+    Examples:
+        The standard scenario on the RR arm: a true plant 20 % heavier than its URDF,
+        friction and a disturbance, half a second of closed loop at Ts = 1 ms.
+
+        >>> import lumptrack as lt
+        >>> from lumptrack.studies.scenarios import arm_tracking_scenario
+        >>> s = arm_tracking_scenario(lt.load_robot("rr"))
+        >>> result = lt.simulate(s.plant, s.robust(), s.reference, duration=0.5, Ts=s.Ts)
+        >>> result.q.shape  # one row per period, one column per joint [rad]
+        (500, 2)
     """
     check_plant(plant)
     robot = plant.robot
