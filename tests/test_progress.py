@@ -9,6 +9,7 @@ import sys
 
 import pytest
 
+from lumptrack import _progress
 from lumptrack._progress import LOG_STEPS, Progress, status
 
 
@@ -17,7 +18,8 @@ class _Terminal(io.StringIO):
         return True
 
 
-def test_a_log_gets_a_few_short_lines_and_no_carriage_returns():
+def test_a_log_gets_a_few_short_lines_and_no_carriage_returns(monkeypatch):
+    monkeypatch.setattr(_progress, "LOG_QUIET_SECONDS", 0.0)  # a run long enough to report
     log = io.StringIO()
     with Progress("robust", 100, stream=log, counts=False) as bar:
         for i in range(10_001):
@@ -27,6 +29,36 @@ def test_a_log_gets_a_few_short_lines_and_no_carriage_returns():
     assert len(lines) == LOG_STEPS
     assert [line.split()[1] for line in lines] == ["25%", "50%", "75%", "100%"]
     assert all(line.startswith("robust:") and len(line) < 80 for line in lines)
+
+
+def test_a_short_run_takes_one_line_in_a_log():
+    log = io.StringIO()
+    with Progress("robust", 100, stream=log, counts=False) as bar:
+        for i in range(1001):
+            bar.fraction(i / 1000)
+    (line,) = log.getvalue().splitlines()
+    assert line.startswith("robust: 100%")
+
+
+@pytest.mark.parametrize("where", ["log", "terminal"])
+@pytest.mark.parametrize("switch", ["env", "quiet"])
+def test_tqdm_disable_and_quiet_silence_progress_and_status(monkeypatch, where, switch):
+    stream = io.StringIO() if where == "log" else _Terminal()
+    if switch == "env":
+        monkeypatch.setenv("TQDM_DISABLE", "1")
+    with _progress.quiet(switch == "quiet"):
+        with Progress("robust", 100, stream=stream, counts=False) as bar:
+            for i in range(101):
+                bar.fraction(i / 100)
+        with status("writing figures", stream=stream):
+            pass
+        with Progress("λ", 100, stream=stream, counts=False) as bar:
+            bar.fraction(0.3)  # stopped: says nothing either
+    assert stream.getvalue() == ""
+    monkeypatch.setenv("TQDM_DISABLE", "0")  # tqdm's "off" spellings keep it on
+    with status("writing figures", stream=stream):
+        pass
+    assert stream.getvalue().startswith("writing figures ...")
 
 
 def test_a_stopped_run_says_so_in_a_log():
@@ -72,6 +104,8 @@ def test_paper_into_a_log_writes_only_short_lines(tmp_path):
     for step in ("compiled kernels", "robust: 100%", "robust_payload: 100%", "figures", "snapshot"):
         assert any(step in line for line in lines), step
     assert sum("done in" in line for line in lines) == 4
+    # a few lines per run: these 0.3 s runs take one each (5 runs, 4 steps of two lines)
+    assert len(lines) <= 16, text
 
 
 @pytest.mark.slow

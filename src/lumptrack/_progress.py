@@ -3,8 +3,12 @@
 - On a terminal: a tqdm bar, redrawn in place, with the time elapsed and remaining.
 - In a Jupyter notebook: tqdm's widget when ``ipywidgets`` is installed, otherwise the
   text bar (the notebook renders its carriage returns in place).
-- Anywhere else (a file, a pipe, a CI log): no redrawing at all, but a few plain lines
-  (every quarter, and the end) in tqdm's format, so a log holds short lines only.
+- Anywhere else (a file, a pipe, a CI log): no redrawing at all, but plain lines in
+  tqdm's format: one when the display ends, and the quarters before it only for a
+  display that has lasted :data:`LOG_QUIET_SECONDS` (a long run says it is alive, a
+  short one takes one line).
+- ``TQDM_DISABLE`` set to anything but ``""``, ``0`` or ``false`` (tqdm's own switch), or
+  :func:`quiet` (``lumptrack -q``): nothing at all, on a terminal or not.
 
 :func:`status` does the same for a step that has no fraction (compiling, writing files):
 one line saying what is being done, then how long it took.
@@ -24,6 +28,27 @@ from tqdm import tqdm as _std_tqdm
 
 LOG_STEPS = 4
 """Lines a progress display writes when the output is not a terminal (plus the last one)."""
+
+LOG_QUIET_SECONDS = 2.0
+"""A display shorter than this [s] writes only its last line when the output is a log."""
+
+_QUIET = [False]
+
+
+def disabled() -> bool:
+    """Whether progress and status lines are switched off (``TQDM_DISABLE`` or :func:`quiet`)."""
+    flag = os.environ.get("TQDM_DISABLE", "").strip().lower()
+    return _QUIET[0] or flag not in ("", "0", "false")
+
+
+@contextlib.contextmanager
+def quiet(on: bool = True) -> Iterator[None]:
+    """Switch every progress display and status line off (or on) within the block."""
+    before, _QUIET[0] = _QUIET[0], on
+    try:
+        yield
+    finally:
+        _QUIET[0] = before
 
 _BAR = "{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]"
 _LINE = "{desc}: {percentage:3.0f}% {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]"
@@ -89,7 +114,8 @@ class Progress:
         self._logged = 0  # log lines written so far (not a terminal)
         self._closed = False
         self._bar = None
-        if is_terminal(self.stream):
+        self._off = disabled()
+        if not self._off and is_terminal(self.stream):
             cls = _std_tqdm
             if _in_notebook(self.stream):
                 with contextlib.suppress(ImportError):
@@ -105,13 +131,17 @@ class Progress:
         """Set the steps done to ``n`` (clipped to ``total``) and an optional note."""
         n = max(self.n, min(int(n), self.total))
         note = postfix
-        if self._bar is not None:
+        if self._off:
+            pass
+        elif self._bar is not None:
             if note != self.postfix:
                 self._bar.set_postfix_str(note, refresh=False)
             self._bar.update(n - self.n)
         else:
             step = self.total / LOG_STEPS
             due = self.total > 0 and int(n / step) > self._logged
+            if due and time.monotonic() - self._start < LOG_QUIET_SECONDS and n < self.total:
+                due = False  # a short display: its last line says it all
             if due or (n == self.total and self._logged <= LOG_STEPS):
                 self._logged = LOG_STEPS + 1 if n == self.total else int(n / step)
                 self._write_line(n, note)
@@ -134,6 +164,8 @@ class Progress:
         if self._closed:
             return
         self._closed = True
+        if self._off:
+            return
         if self._bar is not None:
             if stopped:
                 self._bar.set_postfix_str("stopped", refresh=False)
@@ -151,6 +183,9 @@ class Progress:
 @contextlib.contextmanager
 def status(message: str, *, stream: IO | None = None) -> Iterator[None]:
     """Say what a step without a fraction is doing, then how long it took (one line each)."""
+    if disabled():
+        yield
+        return
     stream = sys.stderr if stream is None else stream
     stream.write(f"{message} ...\n")
     stream.flush()

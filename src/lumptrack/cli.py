@@ -98,6 +98,10 @@ def _demo(args: argparse.Namespace) -> int:
     finally:
         progress.close()  # a diverged run's bar says it stopped before the error is printed
     m = tracking_metrics(result, robot, transient=min(1.0, args.duration / 2))
+    if getattr(args, "json", False):
+        path = result.save(args.out) if args.out else None
+        _print_json(_demo_summary(robot, args, m, path))
+        return 0
     print(
         f"robot {robot.name}: {nv} joints, true masses ×{args.mass_scale:g}, "
         f"λ = {args.lam:g} rad/s, ω_c = {args.omega_c:g} rad/s, Ts = {args.Ts * 1e3:g} ms"
@@ -187,6 +191,11 @@ def _paper(args: argparse.Namespace) -> int:
                 reproduction.results["robust"], folder / SNAPSHOT_FILE,
                 robot=reproduction.scenario.robot,
             )  # fmt: skip
+    if getattr(args, "json", False):  # what metrics.json holds, as written
+        import json
+
+        _print_json(json.loads((out / "metrics.json").read_text()))
+        return 0
     s = metrics["scenario"]
     print(
         f"RR arm, {s['friction']} friction ({s['substeps']} substeps), "
@@ -344,10 +353,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.set_defaults(run=None)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
+    _add_verbosity(parser, top=True)
+
     def command(name: str, help: str, description: str) -> argparse.ArgumentParser:
-        return sub.add_parser(
+        child = sub.add_parser(
             name, help=help, description=description, formatter_class=_HelpFormatter
         )
+        _add_verbosity(child, top=False)  # after the command too: `demo -q`
+        return child
 
     paper = command(
         "paper",
@@ -374,6 +387,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--check-substeps", action="store_true",
         help="rerun the robust controller with twice the plant substeps and report the change",
     )  # fmt: skip
+    paper.add_argument(
+        "--json", action="store_true",
+        help="print metrics.json's content on standard output instead of the tables",
+    )  # fmt: skip
     paper.set_defaults(run=_paper)
     demo = command(
         "demo",
@@ -392,6 +409,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--mass-scale", type=float, default=1.2, help="true/nominal masses")
     demo.add_argument("--friction-scale", type=float, default=1.0, help="factor on friction")
     demo.add_argument("--out", help="save the run to this .npz file (default: not saved)")
+    demo.add_argument(
+        "--json", action="store_true", help="print the metrics as one JSON object instead"
+    )
     demo.set_defaults(run=_demo)
     plot = command(
         "plot",
@@ -433,20 +453,140 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _add_verbosity(parser: argparse.ArgumentParser, *, top: bool) -> None:
+    """``-q`` and ``-v``, on ``lumptrack`` itself (``top``) and after any command.
+
+    A command's own flags default to "not given" (``SUPPRESS``), so that
+    ``lumptrack -q demo`` keeps the ``-q`` given before the command.
+    """
+    default = False if top else argparse.SUPPRESS
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "-q", "--quiet", action="store_true", default=default,
+        help="print results and errors only: no progress, status lines or warnings",
+    )  # fmt: skip
+    group.add_argument(
+        "-v", "--verbose", action="store_true", default=default,
+        help="more detail: each warning's category and origin, a traceback with an error",
+    )  # fmt: skip
+
+
+def _print_json(data) -> None:
+    """One JSON document on standard output (NaN and infinities written as null)."""
+    import json
+
+    def clean(value):
+        if isinstance(value, dict):
+            return {str(k): clean(v) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [clean(v) for v in value]
+        if isinstance(value, np.ndarray):
+            return clean(value.tolist())
+        if isinstance(value, np.generic):
+            value = value.item()
+        if isinstance(value, float) and not np.isfinite(value):
+            return None
+        return value
+
+    print(json.dumps(clean(data), indent=2, allow_nan=False))
+
+
+def _demo_summary(robot, args: argparse.Namespace, m, path) -> dict:
+    """What ``lumptrack demo --json`` prints: the settings and the metrics, in SI units."""
+    return {
+        "robot": robot.name,
+        "joints": list(robot.joint_names),
+        "settings": {
+            "duration_s": args.duration, "Ts_s": args.Ts, "lambda_rad_s": args.lam,
+            "omega_c_rad_s": args.omega_c, "mass_scale": args.mass_scale,
+            "friction_scale": args.friction_scale,
+        },
+        "transient_s": m.transient,
+        "rms_joint_error_rad": m.rms_joint_error,
+        "rms_ee_error_m": m.rms_ee_error,
+        "max_ee_error_m": m.max_ee_error,
+        "peak_torque_Nm": m.peak_torque,
+        "result_file": None if path is None else str(path),
+    }  # fmt: skip
+
+
+_OUTPUT_SUFFIXES = {"demo": (".npz",), "snapshot": (".html",)}
+"""The file formats a command writes with ``--out``, by extension."""
+
+
+def _check_output_suffix(args: argparse.Namespace) -> None:
+    """Refuse an ``--out`` whose extension names another format (``demo --out x.csv``)."""
+    suffixes = _OUTPUT_SUFFIXES.get(getattr(args, "command", None))
+    out = getattr(args, "out", None)
+    if not suffixes or not out or not Path(out).suffix:
+        return  # no extension (a device, a bare name): the output checks decide
+    given = getattr(args, "result", None)
+    if given and Path(out).resolve() == Path(given).resolve():
+        return  # the input itself: refused as such by the command's own check
+    if Path(out).suffix.lower() not in suffixes:
+        wanted = " or ".join(suffixes)
+        raise OutputPathError(
+            f"--out {out}: `lumptrack {args.command}` writes {wanted}, not "
+            f"{Path(out).suffix}; give --out {Path(out).with_suffix(suffixes[0])}"
+        )
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Print a warning as ``lumptrack: warning: ...`` on one line (``-v``: with its origin)."""
+    text = " ".join(str(message).split())
+    if _VERBOSE[0]:
+        text += f" [{category.__name__}, {Path(filename).name}:{lineno}]"
+    stream = sys.stderr if file is None else file
+    try:
+        stream.write(f"lumptrack: warning: {text}\n")
+    except OSError:
+        pass
+
+
+_VERBOSE = [False]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``lumptrack`` console script; returns the exit code.
 
     See the module docstring for the exit codes. SIGINT, SIGTERM and SIGHUP end the
     command cleanly (child processes stopped, partial files removed) with one line.
+    ``-q`` keeps only results and errors, ``-v`` adds each warning's origin and an
+    error's traceback; warnings print as one line each (``lumptrack: warning: ...``). A
+    reader that goes away (``lumptrack demo | head -1``) ends the command quietly, with
+    exit code 0 once the work is done.
     """
+    import warnings
+
+    from lumptrack import _progress
+
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.run is None:  # bare `lumptrack`: say what it can do
         parser.print_help()
         return 0
+    verbose_before = _VERBOSE[0]
+    _VERBOSE[0] = bool(args.verbose)
+    try:
+        with warnings.catch_warnings(), _progress.quiet(bool(args.quiet)):
+            warnings.showwarning = _one_line_warning
+            if args.quiet:
+                warnings.simplefilter("ignore", UserWarning)
+            return _run(args)
+    finally:
+        _VERBOSE[0] = verbose_before
+
+
+def _run(args: argparse.Namespace) -> int:
+    """Run the chosen command; every failure becomes one line and an exit code."""
     try:
         with raise_on_termination():
-            return args.run(args)
+            _check_output_suffix(args)
+            code = args.run(args)
+            sys.stdout.flush()  # a reader that went away is seen here, not at exit
+            return code
+    except BrokenPipeError:
+        return _reader_gone()
     except KeyboardInterrupt:
         return _stopped("SIGINT", 130)
     except Interrupted as stop:
@@ -464,9 +604,26 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _error(exc: object, code: int) -> int:
+    if _VERBOSE[0] and isinstance(exc, BaseException):
+        import traceback
+
+        traceback.print_exception(exc, file=sys.stderr)
     sys.stderr.write(f"lumptrack: error: {' '.join(str(exc).split())}\n")
     sys.stderr.flush()
     return code
+
+
+def _reader_gone() -> int:
+    """Standard output's reader closed it (``| head``): stop writing, quietly, exit 0."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's last flush goes nowhere
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+    return EXIT_OK
 
 
 def _stopped(name: str, code: int) -> int:
