@@ -62,12 +62,10 @@ def test_changelog_and_license_are_there():
 @pytest.mark.slow
 def test_the_wheel_and_the_sdist_carry_the_license(tmp_path):
     source = tmp_path / "source"
-    source.mkdir()
-    for name in ("pyproject.toml", "README.md", "LICENSE"):
+    tracked = _tracked_files()
+    for name in tracked:  # a fresh checkout: the tracked files, nothing built or cached
+        (source / name).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(ROOT / name, source / name)
-    shutil.copytree(
-        ROOT / "src", source / "src", ignore=shutil.ignore_patterns("__pycache__", "*.egg-info")
-    )
     build = subprocess.run(
         [sys.executable, "-m", "build", "--no-isolation", "--wheel", "--sdist",
          "--outdir", str(tmp_path / "dist"), str(source)],
@@ -90,3 +88,26 @@ def test_the_wheel_and_the_sdist_carry_the_license(tmp_path):
 
     with tarfile.open(sdist) as archive:
         assert any(n.endswith("/LICENSE") for n in archive.getnames())
+        inside = {n.split("/", 1)[1] for n in archive.getnames() if "/" in n}
+    # the tests and every file they read travel with the sdist
+    for name in tracked:
+        if name.startswith(("tests/", "urdf/", "docs/", "benchmarks/", "examples/", "src/")):
+            assert name in inside, name
+    assert "classifier: operating system :: posix :: linux" in text.lower()
+    assert "Requires-Dist: trimesh" in text
+    assert not any("__pycache__" in n for n in inside)
+
+
+def _tracked_files() -> list[str]:
+    """The repository's tracked files (``git ls-files``), or the tree less caches without git."""
+    try:
+        listed = subprocess.run(
+            ["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True, timeout=60
+        ).stdout.split()
+    except (OSError, subprocess.CalledProcessError):
+        listed = [
+            str(p.relative_to(ROOT)) for p in ROOT.rglob("*")
+            if p.is_file() and not {"__pycache__", ".git", "venv", "_build"} & set(p.parts)
+            and ".egg-info" not in str(p)
+        ]  # fmt: skip
+    return [name for name in listed if (ROOT / name).is_file()]
