@@ -157,3 +157,84 @@ def test_paper_figures_keep_coinciding_curves_apart(rr_saturating):
     assert robust.get_linestyle() != payload.get_linestyle()
     perfect = styles[paper_plots.LABELS["perfect"]]
     assert perfect.get_linestyle() != robust.get_linestyle()
+
+
+def test_runs_overlay_on_the_axes_of_an_earlier_figure():
+    first, second = _run("rr"), dataclasses.replace(_run("rr", duration=0.2), controller="other")
+    for kind, panels in (("joint_tracking", 4), ("end_effector", 2), ("torques", 2)):
+        fig = first.plot(kind)
+        counts = [len(ax.lines) for ax in fig.axes]
+        again = second.plot(kind, ax=fig.axes)
+        assert again is fig and len(fig.axes) == panels, kind
+        assert all(len(ax.lines) > n for ax, n in zip(fig.axes, counts, strict=True)), kind
+        labels = [t.get_text() for legend in fig.legends for t in legend.get_texts()]
+        assert len(fig.legends) == 1 and any("other" in label for label in labels), (kind, labels)
+    fig = first.plot("eta_estimate")
+    assert second.plot("eta_estimate", ax=fig.axes) is fig
+    with pytest.raises(SettingsError, match="kind must be one of"):
+        first.plot("bode")
+    with pytest.raises(SettingsError, match="ax= holds 1"):
+        plot.joint_tracking(first, ax=fig.axes[:1])
+
+
+def test_legends_sit_outside_the_data():
+    result = _run("rr")
+    for fig in (*plot.result_figures(result).values(), plot.eta_estimate(result)):
+        assert all(ax.get_legend() is None for ax in fig.axes)
+        assert len(fig.legends) == 1 and fig.legends[0]._outside_loc == "lower"
+
+
+def test_torque_panels_are_scaled_to_their_data_and_far_limits_left_out():
+    result = _run("ur5", duration=0.3)
+    fig = plot.torques(result)
+    for j, ax in enumerate(fig.axes):
+        peak = float(np.abs(np.r_[result.tau[:, j], result.tau_command[:, j]]).max())
+        low, high = ax.get_ylim()
+        limit = robot("ur5").effort_limits[j]
+        drawn = any(line.get_linestyle() == ":" for line in ax.lines)
+        assert drawn == (limit <= 1.5 * peak), j
+        if not drawn:
+            assert high - low < 3 * peak, (j, ax.get_ylim(), peak)  # not ±limit
+
+
+def test_the_eta_error_has_its_own_panel_scaled_to_it_with_its_rms_window():
+    scenario = paper_scenario(duration=1.0)
+    result = scenario.run(scenario.robust(), duration=1.0)
+    fig = plot.eta_estimate(result, transient=0.5)
+    errors = [ax for ax in fig.axes if ax.get_ylabel() == "η̂ − η [rad/s²]"]
+    assert len(errors) == 2
+    for j, ax in enumerate(errors):
+        err = result.eta_hat[:, j] - result.eta[:, j]
+        late = np.abs(err[result.t >= 0.5]).max()
+        low, high = ax.get_ylim()
+        assert high - low < 3 * late < np.abs(err).max()  # the t = 0 spike is off the scale
+        rms = np.sqrt(np.mean(err[result.t >= 0.5] ** 2))
+        text = ax.texts[0].get_text()
+        assert f"RMS {rms:.3g} rad/s²" in text and "(0.5–" in text
+    metrics = lt.tracking_metrics(result, robot("rr"), transient=0.5)
+    assert f"RMS {metrics.rms_eta_error[0]:.3g}" in errors[0].texts[0].get_text()
+
+
+def _deuteranopia(rgb: np.ndarray) -> np.ndarray:
+    """Machado, Oliveira and Fernandes (2009), full-severity deuteranopia, on linear RGB."""
+    m = np.array([[0.367, 0.861, -0.228], [0.280, 0.673, 0.047], [-0.012, 0.043, 0.969]])
+    linear = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+    return np.clip(linear @ m.T, 0, 1)
+
+
+def test_the_palette_stays_distinct_under_deuteranopia_and_in_styles():
+    from matplotlib.colors import to_rgb
+
+    colors = np.array([to_rgb(c) for c in plot.PALETTE[:6]])
+    seen = _deuteranopia(colors)
+    gaps = [np.linalg.norm(seen[i] - seen[k]) for i in range(6) for k in range(i + 1, 6)]
+    assert min(gaps) > 0.05, min(gaps)
+    assert len({str(plot.style(k)["ls"]) for k in range(6)}) == 6
+
+
+def test_sizes_for_a_column_and_a_slide():
+    result = _run("rr")
+    assert tuple(plot.eta_estimate(result, size="column").get_size_inches())[0] == 3.5
+    assert tuple(plot.joint_tracking(result, size="slide").get_size_inches())[0] == 10.0
+    with pytest.raises(SettingsError, match="size must be one of"):
+        plot.torques(result, size="poster")

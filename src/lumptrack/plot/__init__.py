@@ -35,17 +35,111 @@ from lumptrack.studies.paper import LambdaPoint
 TRUE_STYLE = {"color": "0.55", "lw": 2.6, "alpha": 0.6, "zorder": 1}
 """Style of a reference or true signal: a thick grey line drawn under the others."""
 
-ERROR_COLOR = "tab:red"
-"""Colour of an error trace on a second axis."""
+PALETTE = (
+    "#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#F0E442", "#000000",
+)  # fmt: skip
+"""Okabe and Ito's colour-blind-safe palette: blue, orange, bluish green, reddish purple,
+sky blue, vermilion, yellow, black. Curves that share a panel also differ by line style
+(:data:`LINESTYLES`), so they stay apart under any colour-vision deficiency or in grey."""
+
+LINESTYLES = ("-", "--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1, 1, 1)))
+"""Line styles cycled with :data:`PALETTE`."""
+
+ERROR_COLOR = "#D55E00"
+"""Colour of an error trace (vermilion, from :data:`PALETTE`)."""
+
+SIZES = {"column": (3.5, 2.6), "page": (7.0, 4.5), "slide": (10.0, 5.6)}
+"""Figure sizes [in] (width, height of a one-row figure): a paper column, a page width, a
+16:9 slide. Rows beyond the first add :data:`PER_JOINT_HEIGHT` scaled to the width."""
+
+
+def style(k: int) -> dict:
+    """Colour and line style of a panel's ``k``-th curve (:data:`PALETTE`, :data:`LINESTYLES`)."""
+    return {"color": PALETTE[k % len(PALETTE)], "ls": LINESTYLES[k % len(LINESTYLES)]}
+
 
 PER_JOINT_HEIGHT = 2.1
 """Height of one joint's row [in]."""
+
+
+def legend_outside(fig, handles, labels) -> None:
+    """One legend for the figure, below its panels, outside the data (none hides a curve).
+
+    A legend drawn before (an overlaid run's) is replaced by this one.
+    """
+    for old in list(fig.legends):
+        old.remove()
+    seen = {}
+    for handle, label in zip(handles, labels, strict=True):
+        if label and not label.startswith("_"):
+            seen.setdefault(label, handle)
+    fig.legend(
+        list(seen.values()), list(seen), loc="outside lower center", fontsize="small",
+        ncols=min(len(seen), 4) or 1, frameon=False,
+    )  # fmt: skip
+
+
+def _handles(axes) -> tuple[list, list]:
+    """Every labelled line of ``axes``, once per label."""
+    handles, labels = [], []
+    for ax in np.ravel(axes):
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if label not in labels:
+                handles.append(h)
+                labels.append(label)
+    return handles, labels
 
 
 def figure(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float], **kwargs):
     """A constrained-layout :class:`Figure` and its axes (``Figure.subplots`` arguments)."""
     fig = Figure(figsize=figsize, layout="constrained")
     return fig, fig.subplots(nrows, ncols, squeeze=False, **kwargs)
+
+
+def _size(size: str | tuple[float, float] | None, default: tuple[float, float], rows: int):
+    """The size [in] for ``rows`` rows: a name of :data:`SIZES`, (width, height), or the default."""
+    if size is None:
+        return default
+    if isinstance(size, str):
+        if size not in SIZES:
+            raise SettingsError(
+                f"size must be one of {sorted(SIZES)} or (width, height), got {size!r}"
+            )
+        width, height = SIZES[size]
+        return (width, height + (rows - 1) * PER_JOINT_HEIGHT * width / 10.0)
+    return tuple(size)
+
+
+def _axes(ax, nrows: int, ncols: int, *, figsize, what: str, **kwargs):
+    """``(figure, axes[nrows, ncols])``: a new figure, or the axes given as ``ax=``.
+
+    Axes given by the caller are drawn into as they are (another run's curves stay), so
+    runs can be overlaid: ``ax=`` takes the axes of a figure this function made before
+    (``fig.axes``) or any ``nrows × ncols`` axes of the caller's own.
+    """
+    if ax is None:
+        return figure(nrows, ncols, figsize=figsize, **kwargs)
+    flat = list(np.ravel(np.asarray(ax, dtype=object)))
+    if len(flat) < nrows * ncols:
+        raise SettingsError(
+            f"{what} draws {nrows * ncols} panels ({nrows} × {ncols}); ax= holds {len(flat)}"
+        )
+    axes = np.empty((nrows, ncols), dtype=object)
+    for k, a in enumerate(flat[: nrows * ncols]):
+        axes[k // ncols, k % ncols] = a
+    return axes[0, 0].figure, axes
+
+
+def _fit(ax, *series, limits=(), margin: float = 0.08) -> None:
+    """Scale ``ax``'s y axis to the data (finite values), and to ``limits`` drawn near it."""
+    values = np.concatenate([np.ravel(s)[np.isfinite(np.ravel(s))] for s in series] or [[0.0]])
+    if values.size == 0:
+        return
+    low, high = float(values.min()), float(values.max())
+    for limit in limits:
+        low, high = min(low, limit), max(high, limit)
+    pad = margin * (high - low) or max(abs(high), 1e-12) * margin
+    ax.set_ylim(low - pad, high + pad)
 
 
 def save_figure(fig: Figure, path: str | Path, *, dpi: int = 120) -> Path:
@@ -76,7 +170,14 @@ def _title(result: SimulationResult) -> str:
     return f"{result.robot}, {result.controller} controller"
 
 
-def joint_tracking(result: SimulationResult, robot: Robot | str | None = None) -> Figure:
+def joint_tracking(
+    result: SimulationResult,
+    robot: Robot | str | None = None,
+    *,
+    ax=None,
+    label: str | None = None,
+    size: str | tuple[float, float] | None = None,
+) -> Figure:
     """Each joint against its reference (left) and the tracking error ``q ⊖ q_r`` (right).
 
     Args:
@@ -84,6 +185,11 @@ def joint_tracking(result: SimulationResult, robot: Robot | str | None = None) -
         robot: The arm it ran on (a :class:`Robot` or a registry name / URDF path);
             default the registry robot named in the result. Continuous joints are
             drawn as angles, and their error taken on the circle.
+        ax: Axes to draw into, ``nv × 2`` (``fig.axes`` of an earlier call overlays
+            this run on it); default a new figure.
+        label: Legend label of this run's curves; default ``"joint"`` on a new figure,
+            the controller's name when overlaid.
+        size: A name of :data:`SIZES` or (width, height) [in]; default 10 in wide.
 
     Returns:
         One row per joint: position [rad or m] and error [mrad or mm].
@@ -93,17 +199,28 @@ def joint_tracking(result: SimulationResult, robot: Robot | str | None = None) -
     theta_ref = theta - joint_errors(result, robot)
     err = joint_errors(result, robot) * 1e3
     nv = robot.nv
-    fig, axes = figure(nv, 2, figsize=(10, 1.2 + PER_JOINT_HEIGHT * nv), sharex=True)
+    overlay = ax is not None
+    fig, axes = _axes(
+        ax, nv, 2, figsize=_size(size, (10, 1.2 + PER_JOINT_HEIGHT * nv), nv),
+        what="joint_tracking", sharex=True,
+    )  # fmt: skip
+    k = len(axes[0, 1].lines) if overlay else 0  # curves already there: the next style
+    name = label or (result.controller if overlay else "joint")
     for j in range(nv):
         unit = "m" if robot.joints[j].kind == "prismatic" else "rad"
         ax, ax_e = axes[j]
-        ax.plot(result.t, theta_ref[:, j], **TRUE_STYLE, label="reference")
-        ax.plot(result.t, theta[:, j], lw=1.0, zorder=2, label="joint")
+        if not overlay:
+            ax.plot(result.t, theta_ref[:, j], **TRUE_STYLE, label="reference")
+        ax.plot(result.t, theta[:, j], lw=1.0, zorder=2, label=name, **style(k))
         ax.set_ylabel(f"{_joint_label(result, j)} [{unit}]")
-        ax_e.plot(result.t, err[:, j], color=ERROR_COLOR, lw=0.9)
-        ax_e.axhline(0.0, color="k", lw=0.5)
+        ax_e.plot(
+            result.t, err[:, j], lw=0.9, label=name,
+            **({"color": ERROR_COLOR, "ls": "-"} if not overlay else style(k)),
+        )  # fmt: skip
+        if not overlay:
+            ax_e.axhline(0.0, color="k", lw=0.5)
         ax_e.set_ylabel(f"error [m{unit}]")
-    axes[0, 0].legend(fontsize="small", loc="best")
+    legend_outside(fig, *_handles(axes))
     axes[0, 0].set_title("joint and reference")
     axes[0, 1].set_title("tracking error q ⊖ q_r")
     for ax in axes[-1]:
@@ -120,7 +237,13 @@ def _path_axes(reference: np.ndarray) -> tuple[int, int]:
 
 
 def end_effector(
-    result: SimulationResult, robot: Robot | str | None = None, *, frame: str | None = None
+    result: SimulationResult,
+    robot: Robot | str | None = None,
+    *,
+    frame: str | None = None,
+    ax=None,
+    label: str | None = None,
+    size: str | tuple[float, float] | None = None,
 ) -> Figure:
     """The end-effector path against the reference's (left) and its error (right).
 
@@ -132,36 +255,51 @@ def end_effector(
         result: The run.
         robot: As in :func:`joint_tracking`.
         frame: Frame to follow; default the robot's end effector.
+        ax: Two axes to draw into (path, error); an earlier call's ``fig.axes`` overlays
+            this run (its path and the distance only); default a new figure.
+        label: Legend label of this run; default ``"end effector"``, or the
+            controller's name when overlaid.
+        size: A name of :data:`SIZES` or (width, height) [in]; default 11 × 4.6 in.
     """
     robot = _robot(result, robot)
     p = frame_positions(robot, result.q, frame)
     p_ref = frame_positions(robot, result.q_ref, frame)
     a, b = _path_axes(p_ref)
     names = "xyz"
-    fig, axes = figure(1, 2, figsize=(11, 4.6), width_ratios=(1, 1.4))
+    overlay = ax is not None
+    fig, axes = _axes(
+        ax, 1, 2, figsize=_size(size, (11, 4.6), 1), what="end_effector",
+        **({} if overlay else {"width_ratios": (1, 1.4)}),
+    )  # fmt: skip
     ax, ax_e = axes[0]
-    ax.plot(p_ref[:, a], p_ref[:, b], **TRUE_STYLE, label="reference")
-    ax.plot(p[:, a], p[:, b], lw=0.9, zorder=2, label="end effector")
-    ax.plot(p[0, a], p[0, b], "o", ms=5, color="k", zorder=3, label="start")
-    ax.set_xlabel(f"{names[a]} [m]")
-    ax.set_ylabel(f"{names[b]} [m]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize="small")
-    ax.set_title(f"path of {frame or robot.end_effector}")
+    k = len(ax.lines) - 2 if overlay else 0  # reference and start are there already
+    name = label or (result.controller if overlay else "end effector")
     err = (p - p_ref) * 1e3
     norm = np.linalg.norm(err, axis=1)
     floor = max(float(norm.max()) * 1e-4, 1e-9)  # keep the log scale on what matters
-    ax_e.semilogy(result.t, np.maximum(norm, floor), color="k", lw=1.2, label="|p − p_ref|")
-    for i, style in zip(range(3), ("-", "--", ":"), strict=True):
-        ax_e.semilogy(
-            result.t, np.maximum(np.abs(err[:, i]), floor), ls=style, lw=0.7, alpha=0.8,
-            label=f"|{names[i]} − {names[i]}_ref|",
-        )  # fmt: skip
+    if not overlay:
+        ax.plot(p_ref[:, a], p_ref[:, b], **TRUE_STYLE, label="reference")
+        ax.plot(p[0, a], p[0, b], "o", ms=5, color="k", zorder=3, label="start")
+    ax.plot(p[:, a], p[:, b], lw=0.9, zorder=2, label=name, **style(k))
+    ax.set_xlabel(f"{names[a]} [m]")
+    ax.set_ylabel(f"{names[b]} [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(f"path of {frame or robot.end_effector}")
+    ax_e.semilogy(
+        result.t, np.maximum(norm, floor), lw=1.2, label=f"|p − p_ref|, {name}",
+        **({"color": "k", "ls": "-"} if not overlay else style(k)),
+    )  # fmt: skip
+    if not overlay:
+        for i, ls in zip(range(3), ("-", "--", ":"), strict=True):
+            ax_e.semilogy(
+                result.t, np.maximum(np.abs(err[:, i]), floor), ls=ls, lw=0.7,
+                color=PALETTE[i], label=f"|{names[i]} − {names[i]}_ref|",
+            )  # fmt: skip
     ax_e.set_xlabel("time [s]")
     ax_e.set_ylabel("end-effector error [mm]")
     ax_e.grid(True, which="both", alpha=0.3)
-    ax_e.legend(fontsize="small", ncols=2)
     ax_e.set_title("end-effector error")
+    legend_outside(fig, *_handles(axes))
     fig.suptitle(_title(result))
     return fig
 
@@ -192,12 +330,16 @@ def torques(
     robot: Robot | str | None = None,
     *,
     limits: Sequence[float] | np.ndarray | None = None,
+    ax=None,
+    size: str | tuple[float, float] | None = None,
 ) -> Figure:
     """Applied and commanded torque per joint [N·m], torque limits and saturated spans.
 
     The commanded torque (dashed) leaves the applied one (solid) where the actuator
-    saturates; those spans (read from the run: applied ≠ commanded) are shaded, and the
-    limits ``±limit`` drawn as dotted lines.
+    saturates; those spans (read from the run: applied ≠ commanded) are shaded. Each
+    panel is scaled to its joint's torques, so a small wrist torque is not a flat line;
+    the limits ``±limit`` are drawn (dotted) when they are near the data, within
+    1.5 times its largest magnitude.
 
     Args:
         result: The run.
@@ -205,6 +347,8 @@ def torques(
         limits: Torque limits to draw [N·m], ``(nv,)``. Default: on a joint that
             saturated, the torque it was held at; elsewhere the robot's effort limit
             (none drawn where that is infinite).
+        ax: ``nv`` axes to draw into (overlays this run); default a new figure.
+        size: A name of :data:`SIZES` or (width, height) [in]; default 9 in wide.
     """
     robot = _robot(result, robot)
     nv = robot.nv
@@ -215,44 +359,69 @@ def torques(
             if saturated[:, j].any():
                 limits[j] = float(np.nanmax(np.abs(result.tau[saturated[:, j], j])))
     limits = np.broadcast_to(np.asarray(limits, dtype=float), (nv,))
-    fig, axes = figure(nv, 1, figsize=(9, 1.2 + PER_JOINT_HEIGHT * nv), sharex=True)
+    overlay = ax is not None
+    fig, axes = _axes(
+        ax, nv, 1, figsize=_size(size, (9, 1.2 + PER_JOINT_HEIGHT * nv), nv),
+        what="torques", sharex=True,
+    )  # fmt: skip
+    k = len([x for x in axes[0, 0].lines if x.get_label().startswith("applied")]) if overlay else 0
+    suffix = f" ({result.controller})" if overlay else ""
     for j, (ax,) in enumerate(axes):
         unit = "N" if robot.joints[j].kind == "prismatic" else "N·m"
-        ax.plot(result.t, result.tau[:, j], lw=1.0, zorder=3, label="applied τ")
+        color = PALETTE[(2 * k) % len(PALETTE)]
         ax.plot(
-            result.t, result.tau_command[:, j], ls="--", lw=0.8, color="tab:orange", zorder=2,
-            label="commanded",
+            result.t, result.tau[:, j], lw=1.0, zorder=3, color=color, ls="-",
+            label=f"applied τ{suffix}",
         )  # fmt: skip
-        if np.isfinite(limits[j]):
+        ax.plot(
+            result.t, result.tau_command[:, j], ls="--", lw=0.8, zorder=2,
+            color=PALETTE[(2 * k + 1) % len(PALETTE)], label=f"commanded{suffix}",
+        )  # fmt: skip
+        peak = float(np.nanmax(np.abs(np.r_[result.tau[:, j], result.tau_command[:, j], 0.0])))
+        near = np.isfinite(limits[j]) and limits[j] <= 1.5 * max(peak, 1e-12)
+        if near:
             for sign in (1, -1):
                 ax.axhline(
                     sign * limits[j], color="k", ls=":", lw=0.8, zorder=1,
                     label="torque limit" if sign > 0 else None,
                 )  # fmt: skip
-        for k, (start, end) in enumerate(saturated_spans(result.t, saturated[:, j], result.Ts)):
+        for n, (start, end) in enumerate(saturated_spans(result.t, saturated[:, j], result.Ts)):
             ax.axvspan(
                 start, end, color=ERROR_COLOR, alpha=0.15, lw=0, zorder=0,
-                label="saturated" if k == 0 else None,
+                label="saturated" if n == 0 else None,
             )  # fmt: skip
+        drawn = [line.get_ydata() for line in ax.lines if len(np.shape(line.get_ydata())) and
+                 np.size(line.get_ydata()) > 2]  # fmt: skip
+        _fit(ax, *drawn, limits=(limits[j], -limits[j]) if near else ())
         ax.set_ylabel(f"{_joint_label(result, j)} [{unit}]")
-    handles, labels = [], []
-    for (ax,) in axes:  # one legend with every kind of line that appears anywhere
-        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
-            if label not in labels:
-                handles.append(h)
-                labels.append(label)
-    axes[0, 0].legend(handles, labels, fontsize="small", ncols=4, loc="upper right")
+    legend_outside(fig, *_handles(axes))
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle(f"torques: {_title(result)}")
     return fig
 
 
-def eta_estimate(result: SimulationResult, *, title: str | None = None) -> Figure:
-    """η̂ against the true η per joint [rad/s²], with the error ``η̂ − η`` on a second axis.
+def eta_estimate(
+    result: SimulationResult,
+    *,
+    title: str | None = None,
+    transient: float = 0.0,
+    ax=None,
+    size: str | tuple[float, float] | None = None,
+) -> Figure:
+    """η̂ against the true η per joint [rad/s²] (left), and the error ``η̂ − η`` (right).
 
-    η (thick grey) and η̂ (thin) are on the left axis; they coincide to the eye when the
-    estimate is good, so the error is drawn in red against the right axis, on its own
-    scale, with its RMS in the legend.
+    η (thick grey) and η̂ (thin) coincide to the eye when the estimate is good, so the
+    error has its own panel, scaled to the error after ``transient`` and the first tenth
+    of the run (the start-up spike of a high-gain estimator would squash it), with its
+    RMS from ``transient`` on written in the panel: ``transient`` equal to the metrics'
+    (``lumptrack paper``: 2 s) gives ``metrics.json``'s figure.
+
+    Args:
+        result: The run.
+        title: Figure title; default one naming the run.
+        transient: Start of the RMS window and of the error panel's scale [s].
+        ax: ``nv × 2`` axes to draw into; default a new figure.
+        size: A name of :data:`SIZES` or (width, height) [in]; default 10 in wide.
 
     Raises:
         SettingsError: The result holds no estimate (a controller without η̂) or no η.
@@ -263,23 +432,38 @@ def eta_estimate(result: SimulationResult, *, title: str | None = None) -> Figur
             "controller keeps no estimate, or the run had no A_e): nothing to compare"
         )
     nv = result.eta.shape[1]
-    fig, axes = figure(nv, 1, figsize=(9, 1.2 + PER_JOINT_HEIGHT * nv), sharex=True)
-    for j, (ax,) in enumerate(axes):
+    fig, axes = _axes(
+        ax, nv, 2, figsize=_size(size, (10, 1.2 + PER_JOINT_HEIGHT * nv), nv),
+        what="eta_estimate", sharex=True,
+    )  # fmt: skip
+    window = result.t >= transient
+    if not window.any():
+        raise SettingsError(f"transient {transient} s leaves no sample of the run")
+    span = f"{result.t[window][0]:.3g}–{result.t[-1]:.3g} s"
+    for j in range(nv):
+        ax, ax_e = axes[j]
         err = result.eta_hat[:, j] - result.eta[:, j]
         ax.plot(result.t, result.eta[:, j], **TRUE_STYLE, label="true η")
-        ax.plot(result.t, result.eta_hat[:, j], lw=0.8, color="tab:blue", zorder=2, label="η̂")
+        ax.plot(result.t, result.eta_hat[:, j], lw=0.8, color=PALETTE[0], zorder=2, label="η̂")
         ax.set_ylabel(f"{_joint_label(result, j)} η [rad/s²]")
-        ax_e = ax.twinx()
-        rms = float(np.sqrt(np.nanmean(err**2)))
+        rms = float(np.sqrt(np.nanmean(err[window] ** 2)))
         ax_e.plot(
-            result.t, err, color=ERROR_COLOR, lw=0.6, alpha=0.85, zorder=3,
-            label=f"η̂ − η (RMS {rms:.3g})",
+            result.t, err, color=ERROR_COLOR, lw=0.6, zorder=3,
+            label=f"η̂ − η, RMS over {span}",
         )  # fmt: skip
-        ax_e.set_ylabel("η̂ − η [rad/s²]", color=ERROR_COLOR)
-        ax_e.tick_params(axis="y", colors=ERROR_COLOR)
-        lines = ax.get_lines() + ax_e.get_lines()
-        ax.legend(lines, [line.get_label() for line in lines], fontsize="small", ncols=3)
+        ax_e.text(
+            0.99, 0.95, f"RMS {rms:.3g} rad/s² ({span})", transform=ax_e.transAxes,
+            ha="right", va="top", fontsize="small",
+        )  # fmt: skip
+        ax_e.axhline(0.0, color="k", lw=0.5)
+        ax_e.set_ylabel("η̂ − η [rad/s²]")
+        settled = err[window & (result.t >= max(transient, 0.1 * result.t[-1]))]
+        _fit(ax_e, settled if settled.size else err[window])
+    axes[0, 0].set_title("η and its estimate η̂")
+    axes[0, 1].set_title(f"estimation error (scaled after {result.t[window][0]:.3g} s)")
+    legend_outside(fig, *_handles(axes))
     axes[-1, 0].set_xlabel("time [s]")
+    axes[-1, 1].set_xlabel("time [s]")
     fig.suptitle(title or f"lumped uncertainty η and its estimate η̂: {_title(result)}")
     return fig
 

@@ -185,10 +185,16 @@ def control_torque_figure(results: Mapping[str, SimulationResult]) -> Figure:
 
 
 def eta_figure(result: SimulationResult) -> Figure:
-    """η̂ against the true η = q̈ − A_e τ per joint [rad/s²], the error on a second axis."""
+    """η̂ against the true η = q̈ − A_e τ per joint [rad/s²], the error on its own panel.
+
+    The error's RMS is taken over metrics.json's window (after the paper's transient).
+    """
+    from lumptrack.studies.paper import TRANSIENT
+
     return eta_estimate(
-        result, title=f"lumped uncertainty η and its estimate η̂, {_label(result.controller)}"
-    )
+        result, title=f"lumped uncertainty η and its estimate η̂, {_label(result.controller)}",
+        transient=min(TRANSIENT, float(result.t[-1]) / 2),  # metrics.json's RMS window
+    )  # fmt: skip
 
 
 def lambda_study_figure(points: Sequence[LambdaPoint], *, Ts: float) -> Figure:
