@@ -440,6 +440,7 @@ def eta_estimate(
     if not window.any():
         raise SettingsError(f"transient {transient} s leaves no sample of the run")
     span = f"{result.t[window][0]:.3g}–{result.t[-1]:.3g} s"
+    scale_from = max(transient, 0.1 * float(result.t[-1]))
     for j in range(nv):
         ax, ax_e = axes[j]
         err = result.eta_hat[:, j] - result.eta[:, j]
@@ -457,10 +458,10 @@ def eta_estimate(
         )  # fmt: skip
         ax_e.axhline(0.0, color="k", lw=0.5)
         ax_e.set_ylabel("η̂ − η [rad/s²]")
-        settled = err[window & (result.t >= max(transient, 0.1 * result.t[-1]))]
+        settled = err[window & (result.t >= scale_from)]
         _fit(ax_e, settled if settled.size else err[window])
     axes[0, 0].set_title("η and its estimate η̂")
-    axes[0, 1].set_title(f"estimation error (scaled after {result.t[window][0]:.3g} s)")
+    axes[0, 1].set_title(f"estimation error (axis scaled to t ≥ {scale_from:.3g} s)")
     legend_outside(fig, *_handles(axes))
     axes[-1, 0].set_xlabel("time [s]")
     axes[-1, 1].set_xlabel("time [s]")
