@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import time
 
 import numpy as np
@@ -245,3 +246,39 @@ def test_a_plant_that_ran_native_still_pickles_and_copies(library, monkeypatch):
             twin, s.robust(), s.reference, duration=0.3))  # fmt: skip
         assert used >= 1
         _same(first, again)
+
+
+_WRITES_OUTPUT = (
+    'out=""; prev=""; for a in "$@"; do [ "$prev" = -o ] && out="$a"; prev="$a"; done\n'
+    'echo built > "$out"\n'
+)
+
+
+def test_a_build_says_what_it_does_and_how_long_it_took(monkeypatch, tmp_path, capsys):
+    _fake_compiler(monkeypatch, tmp_path, _WRITES_OUTPUT)
+    target = _native.build()
+    assert target.read_text().strip() == "built"
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("lumptrack: building the native dynamics against pin ")
+    assert "1-7 min on 2 cores" in err[0]
+    assert re.fullmatch(r"lumptrack: native dynamics built in \d+ s", err[1]), err
+
+
+def test_a_build_waiting_on_another_process_says_so(monkeypatch, tmp_path, capsys):
+    import fcntl
+    import threading
+
+    _fake_compiler(monkeypatch, tmp_path, _WRITES_OUTPUT)
+    (tmp_path / "cache").mkdir()
+    with open(tmp_path / "cache" / "native-aba.lock", "w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)  # another open file: as another process would
+        done = []
+        worker = threading.Thread(target=lambda: done.append(_native.build()))
+        worker.start()
+        worker.join(timeout=1.0)
+        assert not done  # it waits for the lock
+        fcntl.flock(held, fcntl.LOCK_UN)
+    worker.join(timeout=60)
+    assert done and done[0].exists()
+    err = capsys.readouterr().err
+    assert "lumptrack: waiting for another process building the native dynamics" in err

@@ -146,7 +146,10 @@ def _paper(args: argparse.Namespace) -> int:
         f"results in {out}/",
         file=sys.stderr,
     )
-    with status("preparing the compiled kernels (built on the first run, about 10 s, then cached)"):
+    with status(
+        "preparing the compiled kernels (compiled on the first run: 10 s to a few minutes "
+        "on 2 cores, by the load; then loaded from the cache)"
+    ):
         _warm_up(args.friction)
     try:
         reproduction = reproduce(

@@ -9,7 +9,8 @@ and hands the loop the address of its ``lt_aba`` function.
 
 The library is built once per Pinocchio installation and compiler, on first use, into
 the user's cache (``$LUMPTRACK_CACHE_DIR``, else ``$XDG_CACHE_HOME/lumptrack``, else
-``~/.cache/lumptrack``); a build takes about a minute. It needs a C++17 compiler
+``~/.cache/lumptrack``); a build takes 1–7 minutes on 2 cores, by the load. It needs a
+C++17 compiler
 (``$CXX``, else ``c++``, ``g++`` or ``clang++``) and Eigen's headers (the ``native``
 extra installs them as the ``cmeel-eigen`` wheel; ``$EIGEN3_INCLUDE_DIR`` or a system
 ``eigen3`` also do).
@@ -37,6 +38,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 import weakref
 from dataclasses import dataclass
 from pathlib import Path
@@ -231,7 +233,16 @@ def build(*, quiet: bool = False) -> Path:
     import fcntl
 
     with open(folder / "native-aba.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:  # another process is building it: say why this one waits
+            if not quiet:
+                print(
+                    f"lumptrack: waiting for another process building the native dynamics "
+                    f"into {folder}",
+                    file=sys.stderr, flush=True,
+                )  # fmt: skip
+            fcntl.flock(lock, fcntl.LOCK_EX)
         if target.exists():  # built by another process while this one waited
             return target
         if failed.exists():  # this toolchain failed before: do not pay for it each run
@@ -242,10 +253,11 @@ def build(*, quiet: bool = False) -> Path:
         if not quiet:
             print(
                 f"lumptrack: building the native dynamics against pin {pin.__version__} "
-                f"(once, about a minute) into {folder}",
+                f"into {folder} (once; 1-7 min on 2 cores, by the load)",
                 file=sys.stderr,
                 flush=True,
             )
+        started = time.monotonic()
         with tempfile.TemporaryDirectory(dir=folder) as scratch:
             partial = Path(scratch) / target.name
             command = tools.command(partial)
@@ -260,6 +272,11 @@ def build(*, quiet: bool = False) -> Path:
                 failed.write_text(message)
                 raise NativeBuildError(message)
             os.replace(partial, target)
+        if not quiet:
+            print(
+                f"lumptrack: native dynamics built in {time.monotonic() - started:.0f} s",
+                file=sys.stderr, flush=True,
+            )  # fmt: skip
     return target
 
 
