@@ -70,7 +70,7 @@ def test_torques_show_the_limits_and_shade_exactly_the_saturated_periods(rr_satu
         assert np.abs(applied).max() <= limit + 1e-12
 
 
-def test_eta_figure_draws_the_error_on_a_second_axis(rr_saturating):
+def test_eta_figure_draws_the_error_on_its_own_panel(rr_saturating):
     result = rr_saturating
     fig = plot.eta_estimate(result)
     main_axes = [ax for ax in fig.axes if ax.get_ylabel().startswith("joint")]
