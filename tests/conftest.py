@@ -32,7 +32,7 @@ def any_robot(request) -> Robot:
 def native_dynamics():
     """Build the native dynamics (if this machine can) before any test runs a loop.
 
-    A first build takes 1–7 minutes on 2 cores; done here, it is not charged to whichever test
+    A first build takes 1–10 minutes on 2 cores; done here, it is not charged to whichever test
     (or command-line subprocess) happens to simulate first.
     """
     from lumptrack.sim import _native

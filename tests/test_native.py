@@ -260,7 +260,7 @@ def test_a_build_says_what_it_does_and_how_long_it_took(monkeypatch, tmp_path, c
     assert target.read_text().strip() == "built"
     err = capsys.readouterr().err.splitlines()
     assert err[0].startswith("lumptrack: building the native dynamics against pin ")
-    assert "1-7 min on 2 cores" in err[0]
+    assert "1-10 min on 2 cores" in err[0]
     assert re.fullmatch(r"lumptrack: native dynamics built in \d+ s", err[1]), err
 
 

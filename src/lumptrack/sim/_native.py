@@ -9,7 +9,7 @@ and hands the loop the address of its ``lt_aba`` function.
 
 The library is built once per Pinocchio installation and compiler, on first use, into
 the user's cache (``$LUMPTRACK_CACHE_DIR``, else ``$XDG_CACHE_HOME/lumptrack``, else
-``~/.cache/lumptrack``); a build takes 1–7 minutes on 2 cores, by the load. It needs a
+``~/.cache/lumptrack``); a build takes 1–10 minutes on 2 cores, by the load. It needs a
 C++17 compiler
 (``$CXX``, else ``c++``, ``g++`` or ``clang++``) and Eigen's headers (the ``native``
 extra installs them as the ``cmeel-eigen`` wheel; ``$EIGEN3_INCLUDE_DIR`` or a system
@@ -253,7 +253,7 @@ def build(*, quiet: bool = False) -> Path:
         if not quiet:
             print(
                 f"lumptrack: building the native dynamics against pin {pin.__version__} "
-                f"into {folder} (once; 1-7 min on 2 cores, by the load)",
+                f"into {folder} (once; 1-10 min on 2 cores, by the load)",
                 file=sys.stderr,
                 flush=True,
             )
