@@ -293,7 +293,7 @@ def end_effector(
         for i, ls in zip(range(3), ("-", "--", ":"), strict=True):
             ax_e.semilogy(
                 result.t, np.maximum(np.abs(err[:, i]), floor), ls=ls, lw=0.7,
-                color=PALETTE[i], label=f"|{names[i]} − {names[i]}_ref|",
+                color=PALETTE[i + 1], label=f"|{names[i]} − {names[i]}_ref|",
             )  # fmt: skip
     ax_e.set_xlabel("time [s]")
     ax_e.set_ylabel("end-effector error [mm]")
