@@ -162,17 +162,17 @@ def test_paper_figures_keep_coinciding_curves_apart(rr_saturating):
 def test_runs_overlay_on_the_axes_of_an_earlier_figure():
     first, second = _run("rr"), dataclasses.replace(_run("rr", duration=0.2), controller="other")
     for kind, panels in (("joint_tracking", 4), ("end_effector", 2), ("torques", 2)):
-        fig = first.plot(kind)
+        fig = plot.plot(first, kind)
         counts = [len(ax.lines) for ax in fig.axes]
-        again = second.plot(kind, ax=fig.axes)
+        again = plot.plot(second, kind, ax=fig.axes)
         assert again is fig and len(fig.axes) == panels, kind
         assert all(len(ax.lines) > n for ax, n in zip(fig.axes, counts, strict=True)), kind
         labels = [t.get_text() for legend in fig.legends for t in legend.get_texts()]
         assert len(fig.legends) == 1 and any("other" in label for label in labels), (kind, labels)
-    fig = first.plot("eta_estimate")
-    assert second.plot("eta_estimate", ax=fig.axes) is fig
+    fig = plot.plot(first, "eta_estimate")
+    assert plot.plot(second, "eta_estimate", ax=fig.axes) is fig
     with pytest.raises(SettingsError, match="kind must be one of"):
-        first.plot("bode")
+        plot.plot(first, "bode")
     with pytest.raises(SettingsError, match="ax= holds 1"):
         plot.joint_tracking(first, ax=fig.axes[:1])
 

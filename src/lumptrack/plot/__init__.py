@@ -492,6 +492,37 @@ def lambda_study(points: Sequence[LambdaPoint], *, Ts: float) -> Figure:
     return fig
 
 
+KINDS = ("joint_tracking", "end_effector", "torques", "eta_estimate")
+"""The figures of one run that :func:`plot` draws, by name."""
+
+
+def plot(result: SimulationResult, kind: str = "joint_tracking", *, ax=None, robot=None, **options):
+    """Draw one figure of a run by name, into new axes or into ``ax`` (overlays).
+
+    ``plot(second, "torques", ax=plot(first, "torques").axes)`` draws two runs on the same
+    axes, as python-control's ``response.plot(ax=...)`` does.
+
+    Args:
+        result: The run.
+        kind: One of :data:`KINDS`.
+        ax: Axes to draw into (``fig.axes`` of an earlier figure of the same kind);
+            default a new figure.
+        robot: As in :func:`joint_tracking` (not used by ``"eta_estimate"``).
+        **options: Passed to the figure function (``size=``, ``label=``, ...).
+
+    Returns:
+        The :class:`~matplotlib.figure.Figure` drawn into.
+
+    Raises:
+        SettingsError: ``kind`` names no figure.
+    """
+    if kind not in KINDS:
+        raise SettingsError(f"kind must be one of {KINDS}, got {kind!r}")
+    if kind == "eta_estimate":
+        return eta_estimate(result, ax=ax, **options)
+    return globals()[kind](result, robot, ax=ax, **options)
+
+
 RESULT_FIGURES = ("joint_tracking.png", "end_effector.png", "torques.png", "eta_estimate.png")
 """File names :func:`save_result_figures` writes (the η̂ one only when the run has η̂)."""
 
@@ -518,15 +549,21 @@ def save_result_figures(
 
 
 __all__ = [
+    "KINDS",
+    "PALETTE",
+    "SIZES",
     "end_effector",
     "eta_estimate",
     "figure",
     "joint_tracking",
     "lambda_study",
+    "legend_outside",
+    "plot",
     "result_figures",
     "save_figure",
     "save_result_figures",
     "saturated_samples",
     "saturated_spans",
+    "style",
     "torques",
 ]

@@ -154,32 +154,6 @@ class SimulationResult:
         ]  # fmt: skip
         return "\n".join(lines)
 
-    def plot(self, kind: str = "joint_tracking", *, ax=None, robot=None, **options):
-        """Draw this run (matplotlib, imported only now): one of :mod:`lumptrack.plot`'s figures.
-
-        Args:
-            kind: ``"joint_tracking"``, ``"end_effector"``, ``"torques"`` or
-                ``"eta_estimate"``.
-            ax: Axes to draw into (``fig.axes`` of an earlier plot of the same kind
-                overlays this run on it); default a new figure.
-            robot: The arm the run is drawn on; default the one named in the result.
-            **options: Passed to the figure function (``size=``, ``label=``, ...).
-
-        Returns:
-            The :class:`matplotlib.figure.Figure` drawn into.
-
-        Raises:
-            SettingsError: ``kind`` names no figure.
-        """
-        from lumptrack import plot as figures
-
-        kinds = ("joint_tracking", "end_effector", "torques", "eta_estimate")
-        if kind not in kinds:
-            raise SettingsError(f"kind must be one of {kinds}, got {kind!r}")
-        if kind == "eta_estimate":
-            return figures.eta_estimate(self, ax=ax, **options)
-        return getattr(figures, kind)(self, robot, ax=ax, **options)
-
     def to_pandas(self, layout: str = "wide"):
         """The result as a :class:`pandas.DataFrame` (needs the ``data`` extra).
 
