@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import time
 
 import numpy as np
@@ -435,3 +436,39 @@ def test_the_next_build_removes_a_scratch_folder_left_behind(monkeypatch, tmp_pa
     with pytest.raises(NativeBuildError):
         _native.build(quiet=True)
     assert not left.exists() and not list((tmp_path / "cache").glob(".native-build-*"))
+
+
+_WRITES_OUTPUT = (
+    'out=""; prev=""; for a in "$@"; do [ "$prev" = -o ] && out="$a"; prev="$a"; done\n'
+    'echo built > "$out"\n'
+)
+
+
+def test_a_build_says_what_it_does_and_how_long_it_took(monkeypatch, tmp_path, capsys):
+    _fake_compiler(monkeypatch, tmp_path, _WRITES_OUTPUT)
+    target = _native.build()
+    assert target.read_text().strip() == "built"
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("lumptrack: building the native dynamics against pin ")
+    assert "1-10 min on 2 cores" in err[0]
+    assert re.fullmatch(r"lumptrack: native dynamics built in \d+ s", err[1]), err
+
+
+def test_a_build_waiting_on_another_process_says_so(monkeypatch, tmp_path, capsys):
+    import fcntl
+    import threading
+
+    _fake_compiler(monkeypatch, tmp_path, _WRITES_OUTPUT)
+    (tmp_path / "cache").mkdir()
+    with open(tmp_path / "cache" / "native-aba.lock", "w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)  # another open file: as another process would
+        done = []
+        worker = threading.Thread(target=lambda: done.append(_native.build()))
+        worker.start()
+        worker.join(timeout=1.0)
+        assert not done  # it waits for the lock
+        fcntl.flock(held, fcntl.LOCK_UN)
+    worker.join(timeout=60)
+    assert done and done[0].exists()
+    err = capsys.readouterr().err
+    assert "lumptrack: waiting for another process building the native dynamics" in err

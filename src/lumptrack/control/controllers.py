@@ -424,7 +424,7 @@ class RobustTrackingController(Controller):
     for ``dt``: the construction-time coefficients when ``|dt − Ts| ≤ PERIOD_TOLERANCE ·
     Ts``, otherwise one 6 × 6 matrix exponential per run of equal λ, computed in the compiled
     update (:func:`lumptrack._kernels.period_coefficients`; its cost per call is in the
-    README). A period ``dt ≤ 0`` (or a non-finite ``t``) is refused with
+    user guide's real-robot page). A period ``dt ≤ 0`` (or a non-finite ``t``) is refused with
     :class:`~lumptrack.errors.ControlTimingError`, state untouched; a period longer than
     ``max_period`` is used as measured (the exact discretization is stable for any
     period) with a :class:`~lumptrack.errors.ControlPeriodWarning`, as the estimate has
@@ -435,6 +435,21 @@ class RobustTrackingController(Controller):
     moving and holding a torque without a jump; :meth:`deactivate` stops it until the
     next :meth:`activate`. :attr:`state` and :meth:`set_state` read and write the whole
     controller state as one vector.
+
+    Examples:
+        One period of a real loop: the measured positions in, the torque out [N·m].
+
+        >>> import numpy as np
+        >>> import lumptrack as lt
+        >>> robot = lt.load_robot("rr")
+        >>> controller = lt.RobustTrackingController(
+        ...     robot, A_e=lt.nominal_diagonal_A_e(robot),
+        ...     estimator_gains=lt.EstimatorGains(lam=400.0),
+        ...     tracking_gains=lt.TrackingGains.from_bandwidth(10.0), Ts=1e-3)
+        >>> q = robot.home()
+        >>> tau = controller.update(0.0, q, lt.ReferenceSample(q, np.zeros(2), np.zeros(2)))
+        >>> tau.shape, bool(np.all(np.isfinite(tau)))
+        ((2,), True)
     """
 
     runs_compiled = True

@@ -347,7 +347,7 @@ class Robot:
         if self.source is not None:
             lines.append(f"source: {self.source.kind} {self.source.location}".rstrip())
         model = self.model
-        total = sum(float(model.inertias[j].mass) for j in range(model.njoints))
+        total = sum(float(model.inertias[j].mass) for j in range(1, model.njoints))
         lines.append(f"moving mass {total:.4g} kg (bodies carried by the joints)")
         lines.append(
             f"{'joint':<28} {'kind':<10} {'lower':>9} {'upper':>9} {'effort':>9} "
@@ -712,6 +712,12 @@ def load_robot(
         UnsupportedModelError: An MJCF whose tendons or equality constraints couple moving
             joints (named, with the joints to lock).
         MissingDependencyError: An MJCF file without the ``mujoco`` extra.
+
+    Examples:
+        >>> import lumptrack as lt
+        >>> robot = lt.load_robot("ur5")
+        >>> robot.nv, robot.joint_names[0]
+        (6, 'shoulder_pan_joint')
     """
     if isinstance(robot, bytes) or not isinstance(robot, str | os.PathLike | pin.Model):
         raise UnknownRobotError(
