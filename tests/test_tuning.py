@@ -128,12 +128,37 @@ def test_lambda_limit_is_the_spectral_radius_crossing():
     assert lambda_limit(TS, K1=400.0, K2=40.0, delay=1) < lam_max
 
 
-def test_gain_window_matches_design_md_and_narrows_with_sampling():
-    """ω_c = 40, λ = 500: ~0.1 < b/b̂ < 6 continuous, narrower at 1 ms (sampled-loop.md)."""
+def _continuous_window(lam, K1, K2, kappa=(3.0, 3.0, 1.0)):
+    """Ends of the stable g of the continuous-time joint loop, by an eigenvalue scan.
+
+    States (q, v, ẑ1, ẑ2, η̂), b̂ = 1: v' = g u, u = −η̂ − K1 q − K2 ẑ2, and the estimator of
+    the theory page fed u.
+    """
+    k1, k2, k3 = kappa
+    u = np.array([-K1, 0.0, 0.0, -K2, -1.0])
+
+    def stable(g):
+        A = np.zeros((5, 5))
+        A[0, 1] = 1.0
+        A[1] = g * u
+        A[2] = [k1 * lam, 0.0, -k1 * lam, 1.0, 0.0]
+        A[3] = u + np.array([k2 * lam**2, 0.0, -k2 * lam**2, 0.0, 1.0])
+        A[4] = [k3 * lam**3, 0.0, -k3 * lam**3, 0.0, 0.0]
+        return np.linalg.eigvals(A).real.max() < 0
+
+    g = np.geomspace(0.01, 100.0, 4001)
+    inside = g[[stable(x) for x in g]]
+    return inside.min(), inside.max()
+
+
+def test_gain_window_matches_the_theory_page_and_narrows_with_sampling():
+    """ω_c = 40, λ = 500: 0.093 < b/b̂ < 6.6 continuous, 0.101 < b/b̂ < 4.41 at 1 ms."""
     lo_c, hi_c = gain_window(500.0, 1600.0, 80.0, 1e-6)
     lo_s, hi_s = gain_window(500.0, 1600.0, 80.0, TS)
-    assert 0.05 < lo_c < 0.15 and 5.0 < hi_c < 8.0
-    assert hi_s < hi_c and 3.0 < hi_s < 5.0
+    scan_lo, scan_hi = _continuous_window(500.0, 1600.0, 80.0)  # an independent reference
+    assert lo_c == pytest.approx(scan_lo, rel=5e-3) and hi_c == pytest.approx(scan_hi, rel=5e-3)
+    assert lo_c == pytest.approx(0.093, abs=1e-3) and hi_c == pytest.approx(6.63, abs=1e-2)
+    assert lo_s == pytest.approx(0.101, abs=1e-3) and hi_s == pytest.approx(4.41, abs=1e-2)
     cases = ((0.9 * lo_s, False), (1.1 * lo_s, True), (0.98 * hi_s, True), (1.02 * hi_s, False))
     for g, inside in cases:
         assert (joint_spectral_radius(g, 500.0, 1600.0, 80.0, TS) < 1.0) is inside
