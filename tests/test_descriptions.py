@@ -173,3 +173,39 @@ def test_an_unreadable_mesh_is_drawn_as_a_stand_in(tmp_path):
     with pytest.warns(MissingMeshWarning, match="stand-in"):
         out = write_snapshot(run, tmp_path / "garbage.html", robot=robot)
     assert out.stat().st_size > 10_000
+
+
+def test_a_mesh_under_a_wrong_package_name_is_found_in_the_descriptions_package(tmp_path):
+    """ROS-Industrial layout: ``package://visual/x.stl`` for ``meshes/irb2400/visual/x.stl``."""
+    import trimesh
+
+    package = tmp_path / "abb_irb2400_support"
+    (package / "urdf").mkdir(parents=True)
+    (package / "meshes" / "irb2400" / "visual").mkdir(parents=True)
+    (package / "package.xml").write_text(
+        "<package format='2'><name>abb_irb2400_support</name><version>0.0.0</version>"
+        "<description>x</description><maintainer email='a@b.c'>a</maintainer>"
+        "<license>BSD</license></package>"
+    )
+    mesh = package / "meshes" / "irb2400" / "visual" / "link_1.stl"
+    trimesh.creation.box((0.1, 0.1, 0.3)).export(mesh)
+    shape = '<geometry><mesh filename="package://visual/link_1.stl"/></geometry>'
+    urdf = package / "urdf" / "irb2400.urdf"
+    urdf.write_text(f"""<robot name="irb"><link name="base_link"/>
+<link name="link_1"><visual>{shape}</visual><collision>{shape}</collision></link>
+<link name="link_2"><inertial><mass value="1"/>
+<inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+<joint name="joint_1" type="revolute"><parent link="base_link"/><child link="link_1"/>
+<axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
+<joint name="joint_2" type="revolute"><parent link="link_1"/><child link="link_2"/>
+<origin xyz="0 0 0.3"/><axis xyz="0 1 0"/>
+<limit lower="-3" upper="3" effort="100" velocity="2"/></joint></robot>""")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        robot = load_robot(urdf, inertia="geometry", end_effector="link_2")
+    said = [str(w.message) for w in caught if issubclass(w.category, RobotLoadWarning)]
+    assert any("found only by file name" in m and str(mesh) in m for m in said), said
+    assert robot.missing_meshes == ()
+    assert [lookup.path for lookup in robot.guessed_meshes] == [str(mesh.resolve())]
+    (fill,) = robot.inertia_fills  # the link without an <inertial> is filled from that mesh
+    assert fill.link == "link_1" and np.isclose(fill.mass, 1000 * 0.1 * 0.1 * 0.3)
