@@ -141,13 +141,16 @@ URDF = """<robot name="evil">
 """
 
 
-@pytest.mark.parametrize("how", ["package", "relative"])
+@pytest.mark.parametrize("how", ["package", "relative", "absolute", "file"])
 def test_a_mesh_path_that_leaves_its_package_is_never_read(how, tmp_path):
     secret = tmp_path / "x" / "secret.stl"
     secret.parent.mkdir()
     secret.write_text("solid secret\nendsolid secret\n")
     climb = "../" * 40 + str(secret).lstrip("/")
-    uri = f"package://evil/{climb}" if how == "package" else climb
+    uri = {
+        "package": f"package://evil/{climb}", "relative": climb, "absolute": str(secret),
+        "file": f"file://{secret}",
+    }[how]  # fmt: skip
     (tmp_path / "evil" / "urdf").mkdir(parents=True)
     info = {"robot_source": {"kind": "urdf", "location": str(tmp_path / "evil/urdf/gone.urdf"),
                              "text": URDF.format(uri=uri), "options": {}}}  # fmt: skip
@@ -160,3 +163,21 @@ def test_a_mesh_path_that_leaves_its_package_is_never_read(how, tmp_path):
         str(w.message) for w in caught
     ]
     assert str(secret) not in robot.urdf_xml and "secret" not in robot.urdf_xml
+
+
+def test_an_absolute_mesh_path_is_read_below_a_folder_the_user_allows(tmp_path):
+    """The remedy the refusal names: the folder passed as a package dir is allowed."""
+    mesh = tmp_path / "meshes" / "arm.stl"
+    mesh.parent.mkdir()
+    import trimesh
+
+    trimesh.creation.box((0.05, 0.05, 0.2)).export(mesh)
+    (tmp_path / "evil" / "urdf").mkdir(parents=True)
+    info = {"robot_source": {"kind": "urdf", "location": str(tmp_path / "evil/urdf/gone.urdf"),
+                             "text": URDF.format(uri=str(mesh)), "options": {}}}  # fmt: skip
+    with pytest.warns(MissingMeshWarning, match="outside the description's folders"):
+        robot_for_result(info, "evil", ["j"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MissingMeshWarning)
+        robot, _ = robot_for_result(info, "evil", ["j"], package_dirs=[str(tmp_path / "meshes")])
+    assert str(mesh.resolve()) in robot.urdf_xml

@@ -20,13 +20,21 @@ Below a root, ``REST`` is tried as written, then with ``NAME/`` kept (a broken
 extensions are matched in any case (``.STL`` for ``.stl``). A mesh found only by its file
 name somewhere below the package root is a *guess*: it is reported (a warning names it),
 never taken silently.
+
+A description that comes from elsewhere (the text a received result embeds) is read
+:func:`confined_to` its own folders: an absolute or ``file://`` mesh path outside them is
+not read and is drawn as a stand-in, as a missing one, so a received file cannot make
+lumptrack embed a file from elsewhere on this machine.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Iterator
+from contextvars import ContextVar
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -120,6 +128,34 @@ def leaves_its_folder(relative: str, *, up: int = 0) -> bool:
         elif part not in ("", "."):
             depth += 1
     return False
+
+
+_CONFINED: ContextVar[tuple[Path, ...] | None] = ContextVar("confined", default=None)
+"""The folders an absolute mesh path may lie in, while a description from elsewhere is read."""
+
+
+@contextlib.contextmanager
+def confined_to(folders: Iterable[str | os.PathLike[str]]) -> Iterator[None]:
+    """Read descriptions in this block as untrusted: absolute mesh paths only below ``folders``.
+
+    ``package://`` and relative paths are confined already (:func:`leaves_its_folder`);
+    this adds absolute and ``file://`` paths, which must resolve below one of ``folders``
+    (or the search's own ``package_dirs`` and ``extra_roots``).
+    """
+    token = _CONFINED.set(tuple(Path(f).resolve() for f in folders))
+    try:
+        yield
+    finally:
+        _CONFINED.reset(token)
+
+
+def _outside(lookup: MeshLookup, allowed: tuple[Path, ...]) -> bool:
+    """Whether an absolute or ``file://`` lookup found a file outside every ``allowed``."""
+    absolute = lookup.uri.startswith("file://") or Path(lookup.uri).is_absolute()
+    if not absolute or lookup.path is None:
+        return False
+    found = Path(lookup.path).resolve()
+    return not any(found.is_relative_to(folder) for folder in allowed)
 
 
 def _refused(uri: str, why: str) -> MeshLookup:
@@ -291,6 +327,9 @@ def resolve_meshes(
     missing: list[MissingMesh] = []
     guessed: list[MeshLookup] = []
     cache: dict[str, MeshLookup] = {}
+    confined = _CONFINED.get()
+    if confined is not None:
+        confined += tuple(Path(f).resolve() for f in (*package_dirs, *extra_roots))
     for link in root.findall("link"):
         for kind in ("visual", "collision"):
             for element in link.findall(kind):
@@ -300,6 +339,12 @@ def resolve_meshes(
                 uri = mesh.get("filename")
                 if uri not in cache:
                     cache[uri] = _cached_lookup(uri, urdf_dir, package_dirs, extra_roots)
+                    if confined is not None and _outside(cache[uri], confined):
+                        cache[uri] = _refused(
+                            uri,
+                            "is absolute and outside the description's folders (a "
+                            "received description: pass its folder as a package dir to allow)",
+                        )
                 lookup = cache[uri]
                 if lookup.path is None:
                     missing.append(MissingMesh(link.get("name"), kind, uri, lookup.searched))

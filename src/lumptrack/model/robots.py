@@ -55,7 +55,7 @@ from lumptrack.model._inertia import (
     fill_table,
     repair_tiny_violations,
 )
-from lumptrack.model._packages import MeshLookup, MissingMesh, resolve_meshes
+from lumptrack.model._packages import MeshLookup, MissingMesh, confined_to, resolve_meshes
 from lumptrack.model._validation import validate_model, validate_urdf_xml
 
 # -- example-robot-data --------------------------------------------------------------------
@@ -1490,9 +1490,10 @@ def robot_from_source(
                 f"the result's MJCF file '{path}' is gone or changed: give --robot"
             )
         spec_source = RobotSource("urdf", str(path), source.text, source.options)
-        robot = _from_urdf(source.text, path.parent, None, spec_source, tuple(
-            str(Path(p).resolve()) for p in dirs
-        ))  # fmt: skip
+        with confined_to((path.parent, path.parent.parent)):  # text from elsewhere
+            robot = _from_urdf(source.text, path.parent, None, spec_source, tuple(
+                str(Path(p).resolve()) for p in dirs
+            ))  # fmt: skip
         why = "changed" if path.is_file() else "gone"
         return robot, f"the URDF text embedded in the result ({path} is {why})"
 
