@@ -267,7 +267,9 @@ def test_an_arm_with_a_mimic_gripper_loads_with_the_gripper_locked(tmp_path):
     assert robot.model.inertias[wrist].mass == pytest.approx(plain.model.inertias[wrist].mass + 0.4)
     # free the gripper: the mimic follower is refused by name, with the remedy
     with pytest.raises(RobotModelError, match="'grip_finger_right_joint' is a mimic joint"):
-        load_robot(path, end_effector="tool0", lock_grippers=False)
+        load_robot(path, end_effector="tool0", lock_grippers=False, mimic="lock")
+    free = load_robot(path, end_effector="tool0", lock_grippers=False)  # the follower follows
+    assert free.nv == 7 and free.joint_names[-1] == "grip_finger_left_joint"
     # any joint may be named, the follower too: its leader is locked with it
     with pytest.warns(RobotLoadWarning, match="'grip_finger_left_joint' is locked too"):
         pair = load_robot(

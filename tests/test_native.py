@@ -318,7 +318,9 @@ def test_a_corrupt_or_foreign_cached_library_is_rebuilt_never_loaded(
         lib = _fresh(monkeypatch)
         err = capsys.readouterr().err
         assert lib is not None, (what, _native.status())
-        assert "removing and rebuilding it" in err and len(err.strip().splitlines()) <= 2, err
+        # one line says what was wrong; the rebuild then announces itself (start and end)
+        said = err.strip().splitlines()
+        assert "removing and rebuilding it" in said[0] and len(said) <= 3, err
         assert _native._verify(target) is None and not target.is_symlink(), what
 
 

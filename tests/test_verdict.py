@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from lumptrack import cli
-from lumptrack.errors import SampledStabilityWarning, SaturationWarning
+from lumptrack.errors import SaturationWarning
 from lumptrack.sim.diagnosis import GROWTH_FACTOR, error_envelope, saturation_onset
 from lumptrack.sim.metrics import VERDICT_CAUSES, tracking_metrics
 from lumptrack.sim.plant import Plant
@@ -128,20 +128,20 @@ def test_absolute_tolerances_are_part_of_the_verdict():
 
 
 def test_demo_prints_the_verdict_and_exits_3_when_the_arm_does_not_track(capsys):
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")  # as on a command line: printed, not raised
         code = cli.main(
             ["demo", "--robot", "panda", "--duration", "3", "--lam", "200", "--omega-c", "20"]
         )
-    out = capsys.readouterr().out
-    kinds = {w.category for w in caught}
-    assert SaturationWarning in kinds
+    captured = capsys.readouterr()
+    out = captured.out
+    warned = [line for line in captured.err.splitlines() if line.startswith("lumptrack: warning:")]
+    # the clipping is reported, with the evidence that the gains came first
+    (clipped,) = [line for line in warned if "clipped at the effort limits" in line]
+    assert "already growing" in clipped and "before the first clipping" in clipped
     # the gains given are outside the certified region: by how much, and the tuner's choice
-    (outside,) = [w for w in caught if w.category is SampledStabilityWarning]
-    assert "outside the certified region" in str(outside.message)
-    assert "spectral radius 1.0" in str(outside.message) and "the tuner would choose" in str(
-        outside.message
-    )
+    (outside,) = [line for line in warned if "outside the certified region" in line]
+    assert "spectral radius 1.0" in outside and "the tuner would choose" in outside
     assert code == cli.EXIT_NOT_TRACKED == 3
     assert "verdict: NOT TRACKED (gains)" in out and "the tuner chooses" in out
 

@@ -250,8 +250,8 @@ def joint_torque_limits(m) -> tuple[dict[int, float], dict[int, str]]:
     (or speed), not a force, and is never used. Symmetric limits: the smaller side.
 
     Returns:
-        ``{joint id: limit}`` (``inf`` where nothing limits it) and ``{joint id:
-        sentence}`` for every actuated or range-limited joint.
+        ``{joint id: limit}`` (``inf`` where nothing limits it) and
+        ``{joint id: sentence}`` for every actuated or range-limited joint.
     """
     limits: dict[int, float] = {}
     sources: dict[int, list[str]] = {}
