@@ -35,6 +35,7 @@ from lumptrack.studies.scenarios import arm_tracking_scenario  # noqa: E402
 from support.ros2_runs import run_nodes  # noqa: E402
 
 SETTINGS = {"Ts": 0.01, "lam": 60.0, "omega_c": 6.0}
+RECORDED = {**SETTINGS, "state_subscribers": 1}  # the take-over waits for the test's recorder
 RATE = 100.0
 TRANSIENT = 1.0  # [s] after the take-over, left out of the RMS errors
 
@@ -83,7 +84,7 @@ def _recorded_commands(run) -> np.ndarray:
 @pytest.mark.parametrize("robot_name", ["rr", "ur5"])
 def test_controller_tracks_the_simulated_arm_over_dds_and_both_end_on_sigterm(robot_name, tmp_path):
     run = run_nodes(tmp_path / robot_name, robot_name, seconds=3.0,
-                    sim=["--set", f"rate={RATE}"], controller=_options(SETTINGS))  # fmt: skip
+                    sim=["--set", f"rate={RATE}"], controller=_options(RECORDED))  # fmt: skip
     _check_clean_end(run)
     online = SimulationResult.load(run.result)
     assert online.t[-1] > 2.0, f"only {online.t[-1]:.2f} s of control: {online.info}"

@@ -127,6 +127,7 @@ class ControllerNode(LifecycleNode):
         qos = qos_profile_sensor_data  # best effort, the newest few: never a backlog
         self._commands = self.create_publisher(Float64MultiArray, settings.command_topic, 10)
         self._state = self.create_publisher(Float64MultiArray, settings.state_topic, 100)
+        self._state_subscribers = int(settings.state_subscribers)
         self._status = self.create_publisher(String, settings.status_topic, 10)
         self._joint_states = self.create_subscription(
             JointState, settings.joint_states_topic, self._on_joint_state, qos
@@ -191,8 +192,11 @@ class ControllerNode(LifecycleNode):
         if (isinstance(reference, TrajectoryReference) and loop.origin_ns is None
                 and np.all(np.isfinite(y))):  # fmt: skip
             reference.hold(loop.joints.coordinates(y), 0.0)
-        if loop.origin_ns is None and self._commands.get_subscription_count() == 0:
-            return  # nobody takes the commands yet: no take-over into the void
+        if loop.origin_ns is None and (
+            self._commands.get_subscription_count() == 0
+            or self._state.get_subscription_count() < self._state_subscribers
+        ):
+            return  # nobody takes the commands (or records) yet: no take-over into the void
         row = loop.step(stamp, y, v, effort)
         if row is not None:
             self._publish(row)

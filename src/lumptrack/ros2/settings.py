@@ -58,6 +58,9 @@ class ControllerSettings:
         takeover_velocity: ``"measured"``: start ẑ2 at ``JointState.velocity``;
             ``"estimate"``: take over over two samples, from their difference.
         out: When set, the node writes its log as a result ``.npz`` there when it stops.
+        state_subscribers: The take-over also waits until this many subscribers listen
+            on the state topic (a recorder), so that a recording holds the run from its
+            first update; default 0.
     """
 
     robot: str = "ur5"
@@ -80,6 +83,7 @@ class ControllerSettings:
     trajectory_topic: str = ""
     takeover_velocity: str = "measured"
     out: str = ""
+    state_subscribers: int = 0
 
     def __post_init__(self):
         _check_choice(self.reference, REFERENCES, "reference")
@@ -91,13 +95,10 @@ class ControllerSettings:
             if not _positive(getattr(self, name), name) >= 1.0:
                 raise SettingsError(f"{name} must be ≥ 1, got {getattr(self, name)}")
         _positive(self.eta_margin, "eta_margin")
-        if (
-            isinstance(self.max_consecutive, bool)
-            or int(self.max_consecutive) != self.max_consecutive
-        ):
-            raise SettingsError(
-                f"max_consecutive must be a whole number, got {self.max_consecutive!r}"
-            )
+        for name in ("max_consecutive", "state_subscribers"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 0:
+                raise SettingsError(f"{name} must be a whole number ≥ 0, got {value!r}")
         if not self.controller_name or "/" in self.controller_name.strip("/"):
             raise SettingsError(
                 f"controller_name must be a plain name (the effort controller's), got "
