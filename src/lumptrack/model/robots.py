@@ -916,21 +916,6 @@ def _parse_urdf(xml: str, label: str) -> pin.Model:
             ) from exc
 
 
-def build_model_from_xml(xml: str, *, source: str = "URDF") -> pin.Model:
-    """Parse URDF text into a fixed-base Pinocchio model, with the parser's real reason on failure.
-
-    Args:
-        xml: URDF text.
-        source: File or robot name used in messages.
-    """
-    try:
-        root = ET.fromstring(xml)
-    except ET.ParseError as exc:
-        raise RobotModelError(f"'{source}' is not well-formed XML: {exc}") from exc
-    validate_urdf_xml(root, source)
-    return _parse_urdf(xml, source)
-
-
 def _parser_reason(printed: str) -> str:
     """The reasons urdfdom printed, one sentence each, without its source-file locations."""
     reasons = []

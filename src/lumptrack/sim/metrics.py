@@ -8,7 +8,7 @@ evidence taken in time order (:func:`tracking_verdict`).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -93,12 +93,6 @@ class TrackingMetrics:
     peak_torque: np.ndarray
     transient: float
     verdict: TrackingVerdict | None = None
-
-    def as_dict(self) -> dict:
-        """JSON-friendly dictionary (arrays as lists)."""
-        return {
-            k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(self).items()
-        }
 
 
 def joint_errors(result: SimulationResult, robot: Robot) -> np.ndarray:
