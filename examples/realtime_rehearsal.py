@@ -9,8 +9,9 @@ wall-clock time that really elapsed, holding the last torque it received, and an
 torque with a fresh measurement. They talk over UDP on the loopback interface
 (127.0.0.1 only). The controller reads every packet that arrived since its last period,
 in order, and updates on each new one: a bad sample is never skipped unseen. The plant
-watches its parent and ends within a tenth of a second of the controller's death
-(``PARENT_POLL``), even a SIGKILL. At ``--nan-at`` seconds the plant sends a burst of
+ends with its controller, even on a SIGKILL: on Linux the kernel signals it when its parent
+dies (set before the plant even starts importing), and it also watches its parent every
+``PARENT_POLL``. At ``--nan-at`` seconds the plant sends a burst of
 ``--nan-samples`` measurements that are all NaN (an encoder glitch); the controller's
 sample guard replaces them by the estimator's prediction and the run goes on.
 
@@ -34,8 +35,10 @@ machine happened to do. Run::
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
+import signal
 import socket
 import struct
 import subprocess
@@ -106,6 +109,17 @@ def _stats(seconds: np.ndarray) -> dict:
 # -- the plant process ------------------------------------------------------------------------
 
 
+def _end_with_parent() -> None:
+    """Ask the kernel to end this (forked, not yet exec'd) plant when its parent dies.
+
+    Linux's ``PR_SET_PDEATHSIG`` survives the exec, so it covers the plant's start-up too
+    (importing and compiling take seconds on a loaded machine), before its own parent
+    check runs; elsewhere the plant's parent check alone ends it.
+    """
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1: PR_SET_PDEATHSIG
+
+
 def _receive_while_parent_lives(sock, parent: int, patience: float) -> bytes | None:
     """The next datagram, or None once the parent is gone or after ``patience`` [s]."""
     sock.settimeout(PARENT_POLL)
@@ -122,7 +136,9 @@ def _receive_while_parent_lives(sock, parent: int, patience: float) -> bytes | N
 
 def plant_main(args) -> int:
     """The plant process: integrate over real elapsed time, answer torques with samples."""
-    parent = os.getppid()
+    parent = args.controller_pid or os.getppid()  # not getppid alone: it may have died already
+    if os.getppid() != parent:
+        return 1
     scenario = _scenario(args.duration)
     plant = scenario.plant
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -187,8 +203,10 @@ def controller_main(args) -> dict:
     port = sock.getsockname()[1]
     plant = subprocess.Popen(
         [sys.executable, __file__, "--role", "plant", "--controller-port", str(port),
+         "--controller-pid", str(os.getpid()),
          "--duration", repr(args.duration), "--nan-at", repr(args.nan_at),
          "--nan-samples", str(args.nan_samples)],
+        preexec_fn=_end_with_parent,
     )  # fmt: skip
     report: dict = {"plant_pid": plant.pid}
     print(f"controller pid {os.getpid()}, plant pid {plant.pid}", flush=True)
@@ -303,7 +321,7 @@ def controller_main(args) -> dict:
         try:
             if "plant_address" in locals():
                 sock.sendto(struct.pack("<3d", STOP, 0.0, 0.0), plant_address)
-            plant.wait(timeout=5.0)
+            plant.wait(timeout=30.0)  # a plant behind on a loaded machine reads its queue first
         except subprocess.TimeoutExpired:
             plant.kill()
             plant.wait(timeout=5.0)
@@ -366,6 +384,7 @@ def main(argv=None) -> int:
     parser.add_argument("--role", default="controller", choices=("controller", "plant"),
                         help=argparse.SUPPRESS)  # fmt: skip
     parser.add_argument("--controller-port", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--controller-pid", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.role == "plant":
         return plant_main(args)
