@@ -75,9 +75,9 @@ def test_the_readme_is_a_landing_page_whose_links_exist():
     # the two set-up commands, exactly as CI and new users run them
     assert (
         '```bash\npython3 -m venv .venv && . .venv/bin/activate && pip install -e ".[all]" '
-        "&& lumptrack paper\npython -m pytest -q\n```"
+        "&& lumptrack paper\npython -m pytest -q -n 2\n```"
     ) in text
-    assert "python -m pytest -q" in (ROOT / ".ci" / "run").read_text()
+    assert "\npython -m pytest -q -n 2\n" in (ROOT / ".ci" / "run").read_text()
     import re
 
     links = re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", text)
