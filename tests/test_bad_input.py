@@ -36,9 +36,9 @@ from lumptrack.errors import (
     UnknownRobotError,
     UnsupportedJointError,
 )
-from lumptrack.model._validation import check_inertia, pseudo_inertia
 from lumptrack.model.robots import load_robot
 from lumptrack.model.rr_urdf import rr_arm_urdf
+from lumptrack.model.validation import check_inertia, pseudo_inertia
 from lumptrack.references.duffing import DuffingSignal
 from lumptrack.references.trajectories import Reference, SinusoidalJointReference
 from lumptrack.sim.diagnosis import GAIN_RATIO_WINDOW, gain_ratio_eigenvalues

@@ -3,7 +3,9 @@
 From the ground up: ``errors``, the compiled ``_kernels``, ``_compat``, ``_progress``;
 ``model``; ``control``; ``references``; ``sim``; ``studies``; ``plot``; ``viz``; ``ros2``;
 ``cli``. The package's ``__init__`` (the public API) sits on top. Every import counts,
-function-level ones included.
+function-level ones included. A private name (a module or a name that starts with one
+underscore) is private to the package that holds it: ``lumptrack.model._inertia`` may be
+imported inside ``lumptrack.model`` only, ``lumptrack._kernels`` anywhere in the package.
 """
 
 import ast
@@ -41,26 +43,34 @@ def layer_of(module: str) -> int:
     raise AssertionError(f"{module} is in no layer: add it to LAYERS in {Path(__file__).name}")
 
 
-def imported_modules(module: str, source: str, known: set[str]) -> set[str]:
-    """Every package module that ``source`` imports, at any depth of the code."""
-    package = module if module in _packages(known) else module.rsplit(".", 1)[0]
+def imported_names(module: str, source: str, known: set[str]) -> set[str]:
+    """Every dotted name ``source`` imports (``lumptrack.sim.plant.Plant``), at any depth."""
+    package = _package_of(module, known)
     found: set[str] = set()
     for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Import):
-            names = [alias.name for alias in node.names]
+            found.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
                 anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
                 base = ".".join([*anchor, base] if base else anchor)
-            names = [f"{base}.{alias.name}" for alias in node.names]
-        else:
-            continue
-        for name in names:
-            while name and name not in known:  # `from module import function` -> module
-                name = name.rpartition(".")[0]
-            if name and name != module:
-                found.add(name)
+            found.update(f"{base}.{alias.name}" for alias in node.names)
+    return found
+
+
+def _package_of(module: str, known: set[str]) -> str:
+    return module if module in _packages(known) else module.rsplit(".", 1)[0]
+
+
+def imported_modules(module: str, source: str, known: set[str]) -> set[str]:
+    """Every package module that ``source`` imports, at any depth of the code."""
+    found: set[str] = set()
+    for name in imported_names(module, source, known):
+        while name and name not in known:  # `from module import function` -> module
+            name = name.rpartition(".")[0]
+        if name and name != module:
+            found.add(name)
     return found
 
 
@@ -80,6 +90,28 @@ def upward_imports(graph: dict[str, set[str]]) -> list[str]:
         for d in deps
         if layer_of(d) > layer_of(m)
     )
+
+
+def private_imports(sources: dict[str, str]) -> list[str]:
+    """Imports of a private name from outside the package it is private to."""
+    known = set(sources)
+    found = []
+    for module, source in sources.items():
+        package = _package_of(module, known)
+        for name in imported_names(module, source, known):
+            owner = _private_to(name, known)
+            if owner is not None and not (package == owner or package.startswith(owner + ".")):
+                found.append(f"{module} imports {name}, private to {owner}")
+    return sorted(found)
+
+
+def _private_to(name: str, known: set[str]) -> str | None:
+    """The package a dotted name is private to (its first ``_part``'s holder), or None."""
+    parts = name.split(".")
+    for i, part in enumerate(parts):
+        if part.startswith("_") and not part.startswith("__"):
+            return _package_of(".".join(parts[:i]), known)
+    return None
 
 
 def circles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -137,6 +169,10 @@ def test_no_import_circles():
     assert circles(import_graph(package_sources())) == []
 
 
+def test_no_private_name_is_imported_across_packages():
+    assert private_imports(package_sources()) == []
+
+
 def test_the_checks_can_fail():
     sources = package_sources()
     sources["lumptrack.model.robots"] += "\nfrom lumptrack.sim.plant import Plant\n"
@@ -147,6 +183,13 @@ def test_the_checks_can_fail():
     ]
     circle = {"lumptrack.sim.io", "lumptrack.sim.metrics", "lumptrack.sim.simulate"}
     assert any(circle <= set(c) for c in circles(graph))
+    sources["lumptrack.control.tuning"] += "\nfrom lumptrack.model._inertia import x\n"
+    sources["lumptrack.sim.plant"] += "\ndef g():\n    from ..model.robots import _home\n"
+    sources["lumptrack.model.robots"] += "\nfrom lumptrack import _kernels\n"  # allowed
+    assert private_imports(sources) == [
+        "lumptrack.control.tuning imports lumptrack.model._inertia.x, private to lumptrack.model",
+        "lumptrack.sim.plant imports lumptrack.model.robots._home, private to lumptrack.model",
+    ]
 
 
 @pytest.mark.parametrize(

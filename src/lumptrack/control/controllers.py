@@ -41,7 +41,7 @@ from lumptrack.errors import (
     MeasurementError,
     SettingsError,
 )
-from lumptrack.model._configuration import ConfigurationSpace
+from lumptrack.model.configuration import ConfigurationSpace
 from lumptrack.model.mimic import inverse_mass_matrix
 from lumptrack.model.robots import Robot
 

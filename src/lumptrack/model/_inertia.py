@@ -2,7 +2,7 @@ r"""Inertia of a robot description: repair of tiny violations, and filling from 
 
 **Repair** (``inertia="urdf"``, the default). A link's principal moments about its centre
 of mass must be ≥ 0 and obey the triangle inequalities (see
-:mod:`lumptrack.model._validation`). CAD exporters print moments with 4 to 6 significant
+:mod:`lumptrack.model.validation`). CAD exporters print moments with 4 to 6 significant
 digits and round small off-diagonal terms, so a tiny violation is a rounding artefact. A
 violation is *tiny* when it is at most :data:`REPAIR_RELATIVE` of the link's largest moment
 or at most :data:`REPAIR_ABSOLUTE`: a change of that size alters the link's dynamics by
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lumptrack.errors import RobotModelError, SettingsError
-from lumptrack.model._validation import INERTIA_TOLERANCE
+from lumptrack.model.validation import INERTIA_TOLERANCE
 
 REPAIR_RELATIVE = 1e-3
 """A violation up to this fraction of the link's largest principal moment is repaired."""

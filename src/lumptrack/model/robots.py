@@ -56,7 +56,7 @@ from lumptrack.model._inertia import (
     repair_tiny_violations,
 )
 from lumptrack.model._packages import MeshLookup, MissingMesh, confined_to, resolve_meshes
-from lumptrack.model._validation import validate_model, validate_urdf_xml
+from lumptrack.model.validation import validate_model, validate_urdf_xml
 
 # -- example-robot-data --------------------------------------------------------------------
 
@@ -432,6 +432,27 @@ class Robot:
     def joint_coordinates(self, q: np.ndarray) -> np.ndarray:
         """Inverse of :meth:`configuration`: joint coordinates [rad or m], ``(nv,)``."""
         return pin.difference(self.model, pin.neutral(self.model), self.check_configuration(q))
+
+    def locked_positions(self) -> dict[str, float]:
+        """Where each locked joint is held [rad or m]: its angle, or 0 for a ball joint.
+
+        A continuous joint's (cos, sin) pair is given as its angle; joints locked without a
+        recorded configuration are held at 0.
+        """
+        full = self._full_model
+        if full is None or self._locked_q is None:
+            return {name: 0.0 for name in self.locked_joints}
+        out = {}
+        for name in self.locked_joints:
+            joint = full.joints[full.getJointId(name)]
+            value = self._locked_q[joint.idx_q : joint.idx_q + joint.nq]
+            if joint.nq == 1:
+                out[name] = float(value[0])
+            elif joint.nq == 2 and joint.nv == 1:  # continuous: (cos, sin)
+                out[name] = float(np.arctan2(value[1], value[0]))
+            else:  # a ball joint, locked at its neutral
+                out[name] = 0.0
+        return out
 
     def home(self) -> np.ndarray:
         """Home configuration ``q``, shape ``(nq,)``."""

@@ -531,7 +531,7 @@ def run_saturation_evidence(
         command: Commanded torque [N·m], ``(N, nv)``.
         controller: The run's controller (its λ and gains are tested), if known.
     """
-    from lumptrack.model._configuration import ConfigurationSpace
+    from lumptrack.model.configuration import ConfigurationSpace
 
     space = ConfigurationSpace(robot.model)
     if space.is_vector_space:

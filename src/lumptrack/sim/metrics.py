@@ -14,7 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from lumptrack.errors import SettingsError
-from lumptrack.model._configuration import ConfigurationSpace
+from lumptrack.model.configuration import ConfigurationSpace
 from lumptrack.model.robots import Robot
 from lumptrack.sim.diagnosis import (
     AMPLITUDE_FLOOR,

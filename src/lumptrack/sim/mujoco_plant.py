@@ -52,7 +52,7 @@ import pinocchio as pin
 
 from lumptrack import _kernels as kernels
 from lumptrack.errors import RobotModelError, SettingsError, UnsupportedJointError
-from lumptrack.model._configuration import ConfigurationSpace
+from lumptrack.model.configuration import ConfigurationSpace
 from lumptrack.model.mimic import fix_joint as _fix_joint
 from lumptrack.model.mimic import has_mimic
 from lumptrack.model.mjcf import compile_mjcf, couplings, joint_torque_limits
@@ -110,7 +110,7 @@ def mujoco_urdf(robot: Robot, *, keep_collision: bool = False) -> str:
             mesh = geometry is None or geometry.find("mesh") is not None
             if mesh or not keep_collision:
                 link.remove(collision)
-    locked = _locked_positions(robot)
+    locked = robot.locked_positions()
     unlimited = {j.name for j in robot.joints if j.kind == "revolute" and j.lower == -np.inf}
     for joint in root.iter("joint"):
         name = joint.get("name")
@@ -129,23 +129,6 @@ def mujoco_urdf(robot: Robot, *, keep_collision: bool = False) -> str:
         strippath="true",
     )
     return ET.tostring(root, encoding="unicode")
-
-
-def _locked_positions(robot: Robot) -> dict[str, float]:
-    full = robot._full_model
-    if full is None or robot._locked_q is None:
-        return {name: 0.0 for name in robot.locked_joints}
-    out = {}
-    for name in robot.locked_joints:
-        joint = full.joints[full.getJointId(name)]
-        value = robot._locked_q[joint.idx_q : joint.idx_q + joint.nq]
-        if joint.nq == 1:
-            out[name] = float(value[0])
-        elif joint.nq == 2 and joint.nv == 1:  # continuous: (cos, sin)
-            out[name] = float(np.arctan2(value[1], value[0]))
-        else:  # a ball joint, locked at its neutral
-            out[name] = 0.0
-    return out
 
 
 def _floats(text: str | None, n: int) -> np.ndarray:
@@ -807,7 +790,7 @@ def mjcf_plant_model(path: str | Path, robot: Robot) -> mujoco.MjModel:
     """
     path = Path(path).expanduser()
     compiled = compile_mjcf(path)
-    locked = _locked_positions(robot)
+    locked = robot.locked_positions()
     if not locked:
         return compiled
     names = {compiled.joint(j).name: j for j in range(compiled.njnt)}

@@ -23,9 +23,9 @@ from lumptrack import _kernels as kernels
 from lumptrack._numbers import real_array, real_number
 from lumptrack.errors import RobotModelError, SettingsError
 from lumptrack.model import mimic
-from lumptrack.model._configuration import ConfigurationSpace
-from lumptrack.model._validation import check_inertia, validate_model
+from lumptrack.model.configuration import ConfigurationSpace
 from lumptrack.model.robots import Robot
+from lumptrack.model.validation import check_inertia, validate_model
 from lumptrack.sim import _native
 from lumptrack.sim.disturbances import Disturbance, NoDisturbance
 from lumptrack.sim.friction import JointFriction

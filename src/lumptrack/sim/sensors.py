@@ -15,7 +15,7 @@ from collections import deque
 import numpy as np
 
 from lumptrack.errors import SettingsError
-from lumptrack.model._configuration import ConfigurationSpace
+from lumptrack.model.configuration import ConfigurationSpace
 from lumptrack.model.robots import Robot
 
 
