@@ -1,7 +1,7 @@
 """Every writer of lumptrack, on a full disk: the earlier file is intact, the error names it.
 
 The full disk is simulated where every writer ends: the flush to disk (``os.fsync`` in
-:mod:`lumptrack.sim.io`) fails with ``ENOSPC``, after the data was written to the
+:mod:`lumptrack.files`) fails with ``ENOSPC``, after the data was written to the
 temporary file.
 """
 
@@ -11,8 +11,9 @@ import os
 import numpy as np
 import pytest
 
-from lumptrack.sim import io
-from lumptrack.sim.io import atomic_folder, write_json
+from lumptrack import files
+from lumptrack.files import atomic_folder
+from lumptrack.sim.io import write_json
 from lumptrack.studies.sweep import SweepTable
 
 ROWS = (
@@ -62,7 +63,7 @@ def _full_disk(monkeypatch):
     def fsync(fd):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(io.os, "fsync", fsync)
+    monkeypatch.setattr(files.os, "fsync", fsync)
 
 
 @pytest.mark.parametrize("writer", list(WRITERS))

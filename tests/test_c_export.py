@@ -490,7 +490,7 @@ def test_a_full_disk_leaves_the_earlier_export_intact(tmp_path, monkeypatch, cap
     import errno
     import os
 
-    from lumptrack.sim import io
+    from lumptrack import files
 
     assert cli_main(["export-c", "--paper", "--out", str(tmp_path), "--prefix", "ctl"]) == 0
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
@@ -503,7 +503,7 @@ def test_a_full_disk_leaves_the_earlier_export_intact(tmp_path, monkeypatch, cap
             raise OSError(errno.ENOSPC, "No space left on device")
         real_fsync(fd)
 
-    monkeypatch.setattr(io.os, "fsync", full_disk)
+    monkeypatch.setattr(files.os, "fsync", full_disk)
     capsys.readouterr()
     code = cli_main(["export-c", "--paper", "--Ts", "2e-3", "--out", str(tmp_path),
                      "--prefix", "ctl"])  # fmt: skip

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import lumptrack.sim.io as io_module
+import lumptrack.files as files_module
 from lumptrack.cli import EXIT_FAILURE, EXIT_USAGE, main
 from lumptrack.errors import OutputPathError
+from lumptrack.files import FOLDER_MARKER, atomic_folder, atomic_write, check_output_file
 from lumptrack.model.robots import load_robot
-from lumptrack.sim.io import FOLDER_MARKER, atomic_folder, atomic_write, check_output_file
 from lumptrack.sim.simulate import SimulationResult
 
 
@@ -81,7 +81,7 @@ def test_permission_denied_is_a_one_line_error_naming_the_path(
     def denied(*args, **kwargs):
         raise PermissionError(errno.EACCES, "Permission denied", str(kwargs.get("dir")))
 
-    monkeypatch.setattr(io_module.tempfile, "mkstemp", denied)
+    monkeypatch.setattr(files_module.tempfile, "mkstemp", denied)
     code, lines = run_cli(capsys, "snapshot", result_file, "--out", tmp_path / "x.html")
     assert code == EXIT_USAGE
     assert "cannot write in" in lines[0] and "Permission denied" in lines[0]
@@ -112,7 +112,7 @@ def test_a_full_disk_is_a_one_line_failure_and_leaves_no_temporary_file(
     def full(fd):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(io_module.os, "fsync", full)
+    monkeypatch.setattr(files_module.os, "fsync", full)
     code, lines = run_cli(capsys, "snapshot", result_file, "--out", out)
     assert code == EXIT_FAILURE and len(lines) == 1
     assert "No space left on device" in lines[0] and str(out) in lines[0]

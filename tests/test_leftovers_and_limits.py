@@ -10,9 +10,10 @@ import pytest
 
 from lumptrack.cli import main as cli_main
 from lumptrack.errors import UnknownRobotError
+from lumptrack.files import atomic_folder
 from lumptrack.model.robots import load_robot
 from lumptrack.sim import _memory
-from lumptrack.sim.io import atomic_folder, write_json
+from lumptrack.sim.io import write_json
 
 
 def test_the_memory_check_reads_the_address_space_limit():
@@ -68,7 +69,7 @@ def test_a_partial_folder_of_a_killed_run_is_removed_by_the_next(tmp_path):
     code = textwrap.dedent(
         f"""
         import os, signal
-        from lumptrack.sim.io import atomic_folder
+        from lumptrack.files import atomic_folder
         with atomic_folder({str(out)!r}) as folder:
             (folder / "half.npz").write_bytes(b"half")
             os.kill(os.getpid(), signal.SIGKILL)

@@ -237,7 +237,7 @@ STALLED_PAPER = textwrap.dedent(
 
 @pytest.mark.parametrize("previous", [False, True])
 def test_sigterm_while_paper_writes_leaves_the_previous_folder_or_none(tmp_path, previous):
-    from lumptrack.sim.io import FOLDER_MARKER
+    from lumptrack.files import FOLDER_MARKER
 
     out = tmp_path / "results"
     if previous:  # a complete earlier run

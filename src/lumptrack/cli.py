@@ -112,7 +112,7 @@ def _demo(args: argparse.Namespace) -> int:
     from lumptrack.studies.scenarios import arm_tracking_scenario
 
     if args.out:
-        from lumptrack.sim.io import check_output_file
+        from lumptrack.files import check_output_file
 
         check_output_file(args.out)  # before any work
     robot = load_robot(args.robot)
@@ -191,8 +191,9 @@ def _warm_up(friction: str) -> None:
 
 def _paper(args: argparse.Namespace) -> int:
     from lumptrack._progress import status
+    from lumptrack.files import atomic_folder, check_output_folder
     from lumptrack.plot.paper import save_paper_figures
-    from lumptrack.sim.io import atomic_folder, check_output_folder, write_json
+    from lumptrack.sim.io import write_json
     from lumptrack.studies.paper import LAMBDAS, reproduce, substep_check
 
     progress = _RunProgress()
@@ -289,8 +290,8 @@ def _paper(args: argparse.Namespace) -> int:
 
 def _plot(args: argparse.Namespace) -> int:
     from lumptrack._progress import status
+    from lumptrack.files import check_output_folder
     from lumptrack.plot import save_result_figures
-    from lumptrack.sim.io import check_output_folder
     from lumptrack.sim.simulate import SimulationResult
 
     out = Path(args.out) if args.out else Path(args.result).with_suffix("")
@@ -305,8 +306,8 @@ def _plot(args: argparse.Namespace) -> int:
 def _snapshot(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from lumptrack.files import check_output_file
     from lumptrack.model.robots import robot_for_result
-    from lumptrack.sim.io import check_output_file
     from lumptrack.sim.simulate import SimulationResult
     from lumptrack.viz import SnapshotSettings, write_snapshot
 
@@ -350,8 +351,8 @@ def _export_c(args: argparse.Namespace) -> int:
     )
     from lumptrack.control.estimator import EstimatorGains
     from lumptrack.control.tuning import certify_A_e, reference_region
+    from lumptrack.files import check_output_file, check_output_folder
     from lumptrack.model.robots import load_robot
-    from lumptrack.sim.io import check_output_file, check_output_folder
 
     check_prefix(args.prefix)  # a file name too: no path of its own
     check_output_folder(args.out, replace=False)  # before any work
@@ -552,9 +553,9 @@ def _add_ros2(command) -> None:
 
 
 def _replay(args: argparse.Namespace) -> int:
+    from lumptrack.files import check_output_file
     from lumptrack.ros2.bag import replay_bag
     from lumptrack.ros2.settings import read_yaml
-    from lumptrack.sim.io import check_output_file
 
     out = Path(args.out) if args.out else Path(str(args.bag).rstrip("/")).with_suffix(".npz")
     check_output_file(out, inputs=[args.bag])  # before any work

@@ -26,8 +26,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from lumptrack.errors import SettingsError
+from lumptrack.files import atomic_write
 from lumptrack.model.robots import Robot, robot_for_result
-from lumptrack.sim.io import atomic_write
 from lumptrack.sim.metrics import frame_positions, joint_errors
 from lumptrack.sim.simulate import SimulationResult
 from lumptrack.studies.paper import LambdaPoint

@@ -268,7 +268,7 @@ def run_controller(settings: dict, *, ros_args=(), autostart: bool = True,
     from lumptrack.ros2._runtime import ros_context, spin, stop_on_signals
 
     if out:
-        from lumptrack.sim.io import check_output_file
+        from lumptrack.files import check_output_file
 
         check_output_file(out)
     with stop_on_signals() as stop, ros_context(ros_args) as context:

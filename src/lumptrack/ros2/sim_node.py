@@ -154,8 +154,8 @@ def run_sim(settings: SimSettings, *, ros_args=(), duration: float | None = None
     """
     from rclpy.executors import SingleThreadedExecutor
 
+    from lumptrack.files import atomic_write
     from lumptrack.ros2._runtime import ros_context, stop_on_signals
-    from lumptrack.sim.io import atomic_write
 
     sim = SimulatedRobot(settings)
     names = list(sim.robot.joint_names)

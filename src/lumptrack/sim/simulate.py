@@ -55,6 +55,7 @@ from lumptrack.errors import (
     SensorError,
     SettingsError,
 )
+from lumptrack.files import atomic_write
 from lumptrack.model.mimic import has_mimic
 from lumptrack.references.trajectories import Reference
 from lumptrack.sim._memory import check_fits
@@ -77,7 +78,6 @@ from lumptrack.sim._robust_loop import (
 from lumptrack.sim.diagnosis import run_saturation_evidence
 from lumptrack.sim.io import (
     FORMAT_VERSION,
-    atomic_write,
     check_nesting,
     check_robot_source,
     check_time_axis,

@@ -39,7 +39,8 @@ from lumptrack._compat import _UNSET
 from lumptrack._lifetime import Interrupted
 from lumptrack._progress import Progress
 from lumptrack.errors import MissingDependencyError, SettingsError, SweepExecutorError
-from lumptrack.sim.io import atomic_write, read_json, write_json
+from lumptrack.files import atomic_write
+from lumptrack.sim.io import read_json, write_json
 
 Scalar = int | float | str | bool
 

@@ -72,8 +72,8 @@ from lumptrack.errors import (
     SettingsError,
     VisualizationError,
 )
+from lumptrack.files import atomic_write, check_output_file
 from lumptrack.model.robots import Robot, frame_index, robot_for_result
-from lumptrack.sim.io import atomic_write, check_output_file
 from lumptrack.sim.simulate import SimulationResult
 from lumptrack.viz import _meshes
 from lumptrack.viz._processes import kill_process_group
