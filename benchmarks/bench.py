@@ -58,27 +58,52 @@ FIGURES: dict[str, object] = {}
 """What the run measured, for :func:`page_table`."""
 
 
-def best_of(
-    repeats: int, *fns, clock=time.process_time, warm: bool = False
-) -> float | tuple[float, ...]:
-    """Smallest time [s] on ``clock`` of ``repeats`` calls of each of ``fns``.
+def timings(repeats: int, *fns, clock=time.process_time, warm: bool = False) -> list[list[float]]:
+    """Times [s] on ``clock`` of ``repeats`` calls of each of ``fns``, one list per function.
 
-    The functions take turns, so a run and its floor see the same state of a shared
-    machine. With ``warm`` each timed call follows an untimed one of the same function:
-    a bare ``aba`` loop on a 20-joint chain right after a simulation was seen to run at
-    half its speed for a whole 0.15 s measurement. One function gives one time, several
-    a tuple.
+    The functions take turns (A B A B …), so a run and its floor see the same state of
+    a shared machine. A function may be a pair ``(prepare, run)``: ``prepare()`` runs
+    untimed before every timed ``run(prepared)`` (a fresh controller for each repeat).
+    With ``warm`` each timed call follows an untimed one of the same function: a bare
+    ``aba`` loop on a 20-joint chain right after a simulation was seen to run at half
+    its speed for a whole 0.15 s measurement.
     """
     times = [[] for _ in fns]
     for _ in range(repeats):
         for fn, spent in zip(fns, times, strict=True):
+            prepare, run = fn if isinstance(fn, tuple) else (None, fn)
             if warm:
-                fn()
-            start = clock()
-            fn()
+                run() if prepare is None else run(prepare())
+            if prepare is None:
+                start = clock()
+                run()
+            else:
+                prepared = prepare()
+                start = clock()
+                run(prepared)
             spent.append(clock() - start)
-    best = tuple(min(spent) for spent in times)
+    return times
+
+
+def best_of(
+    repeats: int, *fns, clock=time.process_time, warm: bool = False
+) -> float | tuple[float, ...]:
+    """Smallest time [s] of ``repeats`` calls of each of ``fns``, taken in turns (:func:`timings`).
+
+    One function gives one time, several a tuple.
+    """
+    best = tuple(min(spent) for spent in timings(repeats, *fns, clock=clock, warm=warm))
     return best[0] if len(fns) == 1 else best
+
+
+def best_and_median(repeats: int, *fns, clock=time.process_time) -> list[tuple[float, float]]:
+    """``(best, median)`` time [s] of each of ``fns`` over ``repeats`` calls in turns."""
+    return [(min(spent), float(np.median(spent))) for spent in timings(repeats, *fns, clock=clock)]
+
+
+def load_average() -> str:
+    """The machine's load average over 1, 5 and 15 min (what shares the cores)."""
+    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def aba_floor(model: pin.Model, q: np.ndarray, calls: int):
@@ -190,16 +215,19 @@ def mujoco_model(robot, Ts: float = TS):
     return model
 
 
-def mujoco_loop(robot, ctrl, reference, q0, periods: int, *, with_reference: bool = False):
-    """The loop a user writes around MuJoCo with lumptrack's controller: a function.
+def mujoco_loop(robot, make_controller, reference, q0, periods: int, *,
+                with_reference: bool = False, model=None):  # fmt: skip
+    """The loop a user writes around MuJoCo with lumptrack's controller.
 
-    With ``with_reference`` the function also evaluates the reference on the sample grid
-    and builds the samples (work ``simulate`` does inside its own figure); otherwise they
-    are made once, before any timing.
+    Returns ``(prepare, run)`` for :func:`timings`: ``prepare()`` builds a fresh
+    controller (untimed), ``run(controller)`` the loop. With ``with_reference`` the run
+    also evaluates the reference on the sample grid and builds the samples (work
+    ``simulate`` does inside its own figure); otherwise they are made once, before any
+    timing. ``model``: the MuJoCo model to step (default :func:`mujoco_model`).
     """
     import mujoco
 
-    model = mujoco_model(robot)
+    model = mujoco_model(robot) if model is None else model
     data = mujoco.MjData(model)
     times = np.arange(periods) * TS
 
@@ -211,7 +239,7 @@ def mujoco_loop(robot, ctrl, reference, q0, periods: int, *, with_reference: boo
     start = prepared[0].q if q0 is None else q0
     step = mujoco.mj_step
 
-    def loop():
+    def run(ctrl):
         samples = reference_samples() if with_reference else prepared
         mujoco.mj_resetData(model, data)
         data.qpos[:] = start
@@ -222,7 +250,7 @@ def mujoco_loop(robot, ctrl, reference, q0, periods: int, *, with_reference: boo
             data.qfrc_applied[:] = tau
             step(model, data)
 
-    return loop
+    return make_controller, run
 
 
 RIGID = "-rigid"
@@ -231,55 +259,116 @@ rigid-body dynamics alone, without the scenario's friction and disturbance."""
 
 
 def peer_setup(name: str):
-    """(robot, plant, controller, reference, q0) with one RK4 step per period, as MuJoCo's.
+    """(robot, plant, make_controller, reference, q0), one RK4 step per period as MuJoCo's.
 
-    ``name + RIGID``: the same, the plant without friction and disturbance.
+    ``make_controller()`` builds a fresh controller. ``name + RIGID``: the same, the
+    plant without friction and disturbance.
     """
     if name.endswith(RIGID):
-        robot, plant, ctrl, ref, q0 = peer_setup(name.removesuffix(RIGID))
-        return robot, dataclasses.replace(plant, friction=None, disturbance=None), ctrl, ref, q0
+        robot, plant, make, ref, q0 = peer_setup(name.removesuffix(RIGID))
+        return robot, dataclasses.replace(plant, friction=None, disturbance=None), make, ref, q0
     if name == "rr":
-        return single_run_setup("rr")  # the paper scenario takes one substep
+        s = paper_scenario(duration=65.0)  # the paper scenario takes one substep
+        return s.robot, s.plant, s.robust, s.reference, s.q0
     robot = load_robot(name)
     sc = arm_tracking_scenario(robot, substeps=1, Ts=TS)
-    ctrl = RobustTrackingController(
-        robot, A_e=sc.A_e, estimator_gains=sc.estimator_gains,
-        tracking_gains=sc.tracking_gains, Ts=TS,
-    )  # fmt: skip
-    return robot, sc.plant, ctrl, sc.reference, None
+
+    def make():
+        return RobustTrackingController(
+            robot, A_e=sc.A_e, estimator_gains=sc.estimator_gains,
+            tracking_gains=sc.tracking_gains, Ts=TS,
+        )  # fmt: skip
+
+    return robot, sc.plant, make, sc.reference, None
+
+
+def simulation(plant, make_controller, reference, q0, duration: float):
+    """``(prepare, run)`` for :func:`timings`: ``simulate`` with a fresh controller."""
+
+    def run(ctrl):
+        simulate(plant, ctrl, reference, duration=duration, Ts=TS, q0=q0)
+
+    return make_controller, run
 
 
 def bench_peer(names, duration: float, repeats: int) -> None:
     print(f"\n== versus MuJoCo: {duration:g} s runs at Ts = 1 ms, one RK4 step per period ==")
-    print("target: lumptrack <= 0.7x the MuJoCo loop; <= 2x the four-aba floor (RR), 1.5x (UR5)")
-    print("(MuJoCo+ref: the MuJoCo loop also evaluating the reference, as simulate does)")
+    print("target: strict ratio <= 0.8x (UR5), 0.7x (RR); <= 2x the four-aba floor (RR), 1.5x")
+    print("(taken in turns, a fresh controller per repeat; best and median of the repeats;")
+    print(" MuJoCo: the reference precomputed; MuJoCo+ref: evaluated inside, as simulate does;")
+    print(" strict = median of lumptrack / median of MuJoCo+ref)")
     try:
         import mujoco
     except ImportError:
         print("MuJoCo is not installed (pip install -e '.[bench]'): peer loop skipped")
         mujoco = None
+    print(f"load {load_average()}")
     print(
-        f"{'robot':>9} {'lumptrack':>11} {'MuJoCo us':>10} {'ratio':>6} {'floor us':>9} "
-        f"{'ratio':>6} {'MuJoCo+ref':>10} {'ratio':>6}  (CPU per period)"
+        f"{'robot':>9} {'lumptrack':>9} {'median':>7} {'MuJoCo':>7} {'median':>7} {'ratio':>6} "
+        f"{'floor':>7} {'ratio':>6} {'MuJoCo+ref':>10} {'median':>7} {'strict':>6}"
+        "  (CPU us per period)"
     )
     periods = int(round(duration / TS))
+    nan = (float("nan"), float("nan"))
     for name in names:
-        robot, plant, ctrl, ref, q0 = peer_setup(name)
+        robot, plant, make, ref, q0 = peer_setup(name)
         assert plant.substeps == 1
         runs = [
-            lambda: simulate(plant, ctrl, ref, duration=duration, Ts=TS, q0=q0),  # noqa: B023
+            simulation(plant, make, ref, q0, duration),
             aba_floor(plant.model, robot.home(), periods * 4),
         ]
         if mujoco is not None:
-            runs.append(mujoco_loop(robot, ctrl, ref, q0, periods))
-            runs.append(mujoco_loop(robot, ctrl, ref, q0, periods, with_reference=True))
-        times = [x / periods * 1e6 for x in best_of(repeats, *runs)]
+            runs.append(mujoco_loop(robot, make, ref, q0, periods))
+            runs.append(mujoco_loop(robot, make, ref, q0, periods, with_reference=True))
+        times = [(b / periods * 1e6, m / periods * 1e6) for b, m in best_and_median(repeats, *runs)]
         ours, floor = times[:2]
-        peer, peer_ref = times[2:] if mujoco is not None else (float("nan"), float("nan"))
+        peer, peer_ref = times[2:] if mujoco is not None else (nan, nan)
         FIGURES[f"peer/{name}"] = (ours, peer, floor, peer_ref)
         print(
-            f"{name:>9} {ours:>11.2f} {peer:>10.2f} {ours / peer:>6.2f} {floor:>9.2f} "
-            f"{ours / floor:>6.2f} {peer_ref:>10.2f} {ours / peer_ref:>6.2f}"
+            f"{name:>9} {ours[0]:>9.2f} {ours[1]:>7.2f} {peer[0]:>7.2f} {peer[1]:>7.2f} "
+            f"{ours[0] / peer[0]:>6.2f} {floor[0]:>7.2f} {ours[0] / floor[0]:>6.2f} "
+            f"{peer_ref[0]:>10.2f} {peer_ref[1]:>7.2f} {ours[1] / peer_ref[1]:>6.2f}"
+        )
+
+
+def bench_mujoco_plant(names, duration: float, repeats: int) -> None:
+    print(f"\n== MuJoCo plant: {duration:g} s simulate on MujocoPlant(robot, joint_limits=False,"
+          " substeps=1) ==")  # fmt: skip
+    print("target: <= 0.8x the Python loop of mj_step and update on the plant's own MuJoCo model")
+    print("(in turns, a fresh controller per repeat; best and median; strict = median of")
+    print(" simulate / median of the loop evaluating the reference, as simulate does)")
+    try:
+        import copy
+
+        from lumptrack.sim.mujoco_plant import MujocoPlant
+    except ImportError:
+        print("MuJoCo is not installed (pip install -e '.[bench]'): section skipped")
+        return
+    print(f"load {load_average()}")
+    print(
+        f"{'robot':>9} {'simulate':>9} {'median':>7} {'loop':>7} {'median':>7} {'ratio':>6} "
+        f"{'loop+ref':>8} {'median':>7} {'strict':>6}  loop run  (CPU us per period)"
+    )
+    periods = int(round(duration / TS))
+    for name in names:
+        robot, _, make, ref, q0 = peer_setup(name)
+        plant = MujocoPlant(robot, joint_limits=False, substeps=1)
+        model = copy.deepcopy(plant.mujoco_model())
+        model.opt.timestep = TS
+        probe = simulate(plant, make(), ref, duration=0.01, Ts=TS, q0=q0)
+        kind = probe.info.get("loop", "general").split(":")[0]  # which loop simulate runs
+        runs = [
+            simulation(plant, make, ref, q0, duration),
+            mujoco_loop(robot, make, ref, q0, periods, model=model),
+            mujoco_loop(robot, make, ref, q0, periods, with_reference=True, model=model),
+        ]
+        times = [(b / periods * 1e6, m / periods * 1e6) for b, m in best_and_median(repeats, *runs)]
+        ours, loop, loop_ref = times
+        FIGURES[f"mjplant/{name}"] = (ours, loop, loop_ref)
+        print(
+            f"{name:>9} {ours[0]:>9.2f} {ours[1]:>7.2f} {loop[0]:>7.2f} {loop[1]:>7.2f} "
+            f"{ours[0] / loop[0]:>6.2f} {loop_ref[0]:>8.2f} {loop_ref[1]:>7.2f} "
+            f"{ours[1] / loop_ref[1]:>6.2f}  {kind}"
         )
 
 
@@ -351,7 +440,8 @@ def bench_breakdown(names, duration: float, repeats: int) -> None:
     )
     periods = int(round(duration / TS))
     for name in names:
-        robot, plant, ctrl, ref, q0 = peer_setup(name)
+        robot, plant, make, ref, q0 = peer_setup(name)
+        ctrl = make()
         times = np.arange(periods) * TS
         runs = [
             lambda: simulate(plant, ctrl, ref, duration=duration, Ts=TS, q0=q0),  # noqa: B023
@@ -631,9 +721,10 @@ def page_table(repeats: int, load: str, when: str, machine: str) -> str:
         f"docs/guide/performance.md` run on {machine}, {dynamics} (best of {repeats}; "
         f"machine load {load}). CPU µs per 1 ms period of 20 s runs.",
         "",
-        "| 20 s run, Ts = 1 ms | RK4 steps / period | lumptrack `simulate` | MuJoCo `mj_step` + "
-        "lumptrack `update` | ratio (target ≤ 0.7) | four-`pin.aba` floor | ratio to floor "
-        "(target) | MuJoCo loop + `reference.evaluate` | ratio |",
+        "| 20 s run, Ts = 1 ms | RK4 steps / period | lumptrack `simulate` (median) | MuJoCo "
+        "`mj_step` + lumptrack `update` (median) | ratio of bests | four-`pin.aba` floor | "
+        "ratio to floor (target) | MuJoCo loop + `reference.evaluate` (median) | **strict "
+        "ratio** (medians, reference charged to both) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     titles = {
@@ -646,9 +737,10 @@ def page_table(repeats: int, load: str, when: str, machine: str) -> str:
         if f"peer/{name}" in FIGURES:
             ours, peer, floor, peer_ref = FIGURES[f"peer/{name}"]
             rows.append(
-                f"| {titles[name]} | 1 | {ours:.2f} | {peer:.2f} | {ours / peer:.2f}× | "
-                f"{floor:.2f} | {ours / floor:.2f}× (≤ {target:g}×) | {peer_ref:.2f} | "
-                f"{ours / peer_ref:.2f}× |"
+                f"| {titles[name]} | 1 | {ours[0]:.2f} ({ours[1]:.2f}) | {peer[0]:.2f} "
+                f"({peer[1]:.2f}) | {ours[0] / peer[0]:.2f}× | {floor[0]:.2f} | "
+                f"{ours[0] / floor[0]:.2f}× (≤ {target:g}×) | {peer_ref[0]:.2f} "
+                f"({peer_ref[1]:.2f}) | **{ours[1] / peer_ref[1]:.2f}×** |"
             )
     breakdown = [(k.split("/")[1], v) for k, v in FIGURES.items() if k.startswith("breakdown/")]
     singles = [(k.split("/")[1], v) for k, v in FIGURES.items() if k.startswith("single/")]
@@ -660,6 +752,24 @@ def page_table(repeats: int, load: str, when: str, machine: str) -> str:
             f"| {label}, `arm_tracking_scenario` | {substeps} | {ours:.2f} | — | — | "
             f"{floor:.2f} ({4 * substeps} `aba`) | {ours / floor:.2f}× | — | — |"
         )
+    plants = [(k.split("/")[1], v) for k, v in FIGURES.items() if k.startswith("mjplant/")]
+    if plants:
+        rows += [
+            "",
+            "`simulate` on `MujocoPlant(robot, joint_limits=False, substeps=1)` against the "
+            "Python loop of `mj_step` and `update` on the plant's own MuJoCo model (CPU µs "
+            "per period, best and median):",
+            "",
+            "| 20 s run | `simulate` | loop | ratio of bests (target ≤ 0.8) | loop + "
+            "`reference.evaluate` | strict ratio (medians) |",
+            "|---|---|---|---|---|---|",
+        ]
+        for name, (ours, loop, loop_ref) in plants:
+            rows.append(
+                f"| {titles.get(name, name)} | {ours[0]:.2f} ({ours[1]:.2f}) | {loop[0]:.2f} "
+                f"({loop[1]:.2f}) | {ours[0] / loop[0]:.2f}× | {loop_ref[0]:.2f} "
+                f"({loop_ref[1]:.2f}) | {ours[1] / loop_ref[1]:.2f}× |"
+            )
     if breakdown:
         rows += [
             "",
@@ -752,7 +862,7 @@ def main(argv=None) -> None:
         "--page", type=Path, help="rewrite the performance table of this page "
         "(docs/guide/performance.md)",
     )  # fmt: skip
-    names = ("peer", "breakdown", "single", "update", "late", "mc", "scaling")
+    names = ("peer", "mujoco-plant", "breakdown", "single", "update", "late", "mc", "scaling")
     parser.add_argument("--only", choices=names, nargs="*", help="run only these sections")
     args = parser.parse_args(argv)
     if args.short:
@@ -761,17 +871,18 @@ def main(argv=None) -> None:
     else:
         duration, repeats, runs, seq, mc, late, window = 20.0, args.repeats, 64, 8, 20.0, 60.0, 10.0
         sizes, scale_duration, scale_batch, calls = (2, 5, 10, 20, 35, 50), 2.0, 16, 2000
-    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     blas = os.environ.get("OPENBLAS_NUM_THREADS", "default")
+    print(f"machine: {machine()}")
     print(
-        f"pinocchio {pin.__version__}, numpy {np.__version__}; best of {repeats}; load {load}; "
-        f"OPENBLAS_NUM_THREADS={blas}"
+        f"pinocchio {pin.__version__}, numpy {np.__version__}; {repeats} repeats in turns; "
+        f"load {load_average()} (1, 5, 15 min); OPENBLAS_NUM_THREADS={blas}"
     )
     print(f"native dynamics: {native_status()} (LUMPTRACK_NATIVE=off to time the fallback)")
     FIGURES["native"] = native_library() is not None
     warm_up()
     sections = {
         "peer": lambda: bench_peer(("rr", "ur5", "ur5" + RIGID), duration, repeats),
+        "mujoco-plant": lambda: bench_mujoco_plant(("rr", "ur5"), duration, repeats),
         "breakdown": lambda: bench_breakdown(("rr", "ur5"), duration, repeats),
         "single": lambda: bench_single(("rr", "ur5", "panda"), duration, repeats),
         "update": lambda: bench_update(("rr", "ur5", "panda"), calls, repeats),

@@ -18,19 +18,32 @@ def test_bench_short_prints_every_figure(capsys, monkeypatch):
     bench.main(["--short"])
     out = capsys.readouterr().out
     for title in (
-        "versus MuJoCo", "where a period goes", "single run", "controller update",
-        "late slowdown", "Monte Carlo", "cost per",
+        "versus MuJoCo", "MuJoCo plant", "where a period goes", "single run",
+        "controller update", "late slowdown", "Monte Carlo", "cost per",
     ):  # fmt: skip
         assert f"== {title}" in out
+    assert "machine: " in out and re.search(r"load [\d.]+, [\d.]+, [\d.]+", out)
     number = r"\s+([\d.]+)"
-    peer = re.findall(r"^\s*(rr|ur5|ur5-rigid)" + 7 * number + "$", out, re.M)
+    section = out.split("== versus MuJoCo")[1].split("\n==")[0]
+    peer = re.findall(r"^\s*(rr|ur5|ur5-rigid)" + 10 * number + "$", section, re.M)
     assert [row[0] for row in peer] == ["rr", "ur5", "ur5-rigid"]
     for row in peer:
-        ours, mujoco, ratio, floor, to_floor, with_ref, ratio_ref = map(float, row[1:])
-        assert np.isclose(ratio, ours / mujoco, rtol=0.02, atol=0.01)
+        ours, ours_med, mj, mj_med, ratio, floor, to_floor, ref, ref_med, strict = map(
+            float, row[1:]
+        )
+        assert np.isclose(ratio, ours / mj, rtol=0.02, atol=0.01)
         assert np.isclose(to_floor, ours / floor, rtol=0.02, atol=0.01)
-        assert np.isclose(ratio_ref, ours / with_ref, rtol=0.02, atol=0.01)
-        assert min(ours, mujoco, floor, with_ref) > 0.0  # figures, not timing claims
+        assert np.isclose(strict, ours_med / ref_med, rtol=0.02, atol=0.01)
+        assert ours <= ours_med and mj <= mj_med and ref <= ref_med  # best ≤ median
+        assert min(ours, mj, floor, ref) > 0.0  # figures, not timing claims
+    section = out.split("== MuJoCo plant")[1].split("\n==")[0]
+    plant = re.findall(r"^\s*(rr|ur5)" + 8 * number + r"\s+(\w+)$", section, re.M)
+    assert [row[0] for row in plant] == ["rr", "ur5"]
+    for row in plant:
+        ours, ours_med, loop, loop_med, ratio, ref, ref_med, strict = map(float, row[1:9])
+        assert np.isclose(ratio, ours / loop, rtol=0.02, atol=0.01)
+        assert np.isclose(strict, ours_med / ref_med, rtol=0.02, atol=0.01)
+        assert row[9] in ("compiled", "general")  # which loop simulate ran
     single = re.findall(
         r"^\s+(rr|ur5|panda)\s+(\d+)\s+(\d+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)$",
         out, re.M,
