@@ -59,6 +59,7 @@ from lumptrack.model.mjcf import compile_mjcf, couplings, joint_torque_limits
 from lumptrack.model.robots import Robot
 from lumptrack.sim.disturbances import Disturbance, NoDisturbance
 from lumptrack.sim.friction import JointFriction
+from lumptrack.sim.mujoco_loop import simpson_forcing
 from lumptrack.sim.plant import ModelChange, SampledPlant
 
 INTEGRATORS = {
@@ -423,8 +424,11 @@ def _per_joint(value, nv: int, what: str, names: Sequence[str]) -> np.ndarray:
 class MujocoPlant(SampledPlant):
     """The true robot stepped by MuJoCo (see the module docstring).
 
-    It runs in :func:`~lumptrack.sim.simulate.simulate`'s general loop (``runs_compiled``
-    is false) and is refused by :func:`~lumptrack.sim.batch.simulate_batch`.
+    With the robust law and exact measurements :func:`~lumptrack.sim.simulate.simulate`
+    runs it in a compiled loop of its own that calls MuJoCo's C API
+    (:mod:`lumptrack.sim.mujoco_loop`, the same bits as the general loop); otherwise, or
+    where that loop cannot run (``result.info["loop"]`` says why), in the general loop.
+    It is refused by :func:`~lumptrack.sim.batch.simulate_batch`.
 
     Args:
         robot: Nominal robot (joint names, limits, configuration convention).
@@ -567,7 +571,6 @@ class MujocoPlant(SampledPlant):
         self._motor_joints = np.array(motors, dtype=int)
         self._motor_ids = np.array([self._actuators[i] for i in motors], dtype=int)
         self._motor_gears = self._gear[self._motor_joints]
-        self._simpson = np.array([1.0, 4.0, 1.0]) / 6.0
         self._direct = bool(
             base.nq == nv
             and base.nv == nv
@@ -746,12 +749,11 @@ class MujocoPlant(SampledPlant):
             self._set_state(d, q, v)
         d.qacc_warmstart[:] = 0.0
         q1, v1, a0 = out
-        forcing = self._simpson @ disturbance.reshape(self.substeps, 3, self.nv)
-        forcing += applied
+        forcing = np.empty((self.substeps, self.nv))
+        simpson_forcing(disturbance, applied, self._motor_joints, forcing)
         motors = self._motor_joints
         if motors.size:
             d.ctrl[self._motor_ids] = applied[motors] / self._motor_gears
-            forcing[:, motors] -= applied[motors]
         dadr = self._dadr
         for i in range(self.substeps):
             if direct:
@@ -779,6 +781,23 @@ class MujocoPlant(SampledPlant):
         if not (kernels.all_finite(v1) and kernels.all_finite(q1)):
             return False
         return finite and (speed == np.inf or bool(np.abs(v1).max() < speed))
+
+    def _compiled_loop(self, controller, sensor) -> str | None:
+        """Why :func:`~lumptrack.sim.simulate.simulate` cannot run this plant compiled.
+
+        ``None`` where it can (:mod:`lumptrack.sim.mujoco_loop`, run by
+        :meth:`_compiled_run`); otherwise the reason, which the result's ``info["loop"]``
+        gives.
+        """
+        from lumptrack.sim import mujoco_loop
+
+        return mujoco_loop.refusal(self, controller, sensor)
+
+    def _compiled_run(self, controller, t, Ts, references, q0, v0, progress):
+        """The periods of ``simulate`` in :mod:`lumptrack.sim.mujoco_loop` (see there)."""
+        from lumptrack.sim import mujoco_loop
+
+        return mujoco_loop.run(self, controller, t, Ts, references, q0, v0, progress)
 
     def _integrate(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         """The integrator's step after ``mj_forward`` (what ``mj_step`` does next)."""

@@ -461,8 +461,12 @@ def simulate(
     controller.reset()
     sensor = IdealSensor() if sensor is None else sensor
     sensor.reset()
+    refused = None  # why a plant's own compiled loop does not run
+    own_loop = getattr(plant, "_compiled_loop", None)
     if compiled_loop_runs(plant, controller, sensor):
         loop = _robust_run
+    elif own_loop is not None and (refused := own_loop(controller, sensor)) is None:
+        loop = type(plant)._compiled_run  # called with the plant first, as the others
     else:
         loop = functools.partial(_general_loop, sensor=sensor)
     records, measured, info = loop(plant, controller, t, Ts, run.references, run.q0, run.v0,
@@ -477,6 +481,8 @@ def simulate(
             ),
         )
     )  # fmt: skip
+    if refused is not None:
+        info["loop"] = f"general: {refused}"
     if loop is not _robust_run and has_mimic(robot.model):
         info["loop"] = (
             "general: the robot has mimic joints, whose dynamics (M q̈ = τ − b) have no "
