@@ -536,46 +536,83 @@ def _batched(indices, duration: float) -> int:
     return len(indices)
 
 
+_POOLS: dict[int, ProcessPoolExecutor] = {}
+"""Worker pools kept for the whole run (warm: forked after the kernels were loaded)."""
+
+
+def warm_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes kept across measurements, each worker warmed.
+
+    The workers are forked from this process after :func:`warm_up`, so they hold its
+    compiled kernels and native library; a small batch on each loads what is left
+    before anything is timed. Every measurement then reuses the same workers.
+    """
+    pool = _POOLS.get(workers)
+    if pool is None:
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
+        list(pool.map(_batched, [range(2)] * 2 * workers, [0.01] * 2 * workers))
+        _POOLS[workers] = pool
+    return pool
+
+
 def _on_workers(fn, runs: int, duration: float, workers: int) -> None:
     chunks = [list(c) for c in np.array_split(np.arange(runs), workers)]
-    context = multiprocessing.get_context("fork")
-    with ProcessPoolExecutor(workers, mp_context=context) as pool:
-        assert sum(pool.map(fn, chunks, [duration] * workers)) == runs
+    pool = warm_pool(workers)
+    assert sum(pool.map(fn, chunks, [duration] * workers)) == runs
 
 
 def bench_monte_carlo(runs: int, duration: float, repeats: int, sequential_runs: int) -> None:
     print(f"\n== Monte Carlo: {runs} RR paper runs of {duration:g} s ==")
-    print("target: >= 700 simulated s per wall s on 2 workers with the batched mode")
+    print("target: >= 700 simulated s per wall s on 2 workers with the batched mode;")
+    print("        batched >= 85 % of its aba floor (CPU); 2 workers >= 1.7x one process (wall)")
+    print("(one warm pool of 2 workers for the whole run; 1 process and 2 workers in turns,")
+    print(" the batch and its floor in turns; best of the repeats, and their medians below)")
+    print(f"load {load_average()}")
+    warm_pool(2)
     total = runs * duration
     seq = min(runs, sequential_runs)
     wall = time.perf_counter
+    sequential, sequential_2 = best_of(
+        1,
+        lambda: _sequential(range(seq), duration),
+        lambda: _on_workers(_sequential, 2 * seq, duration, 2),
+        clock=wall,
+    )
+    one, two = best_and_median(
+        repeats,
+        lambda: _batched(range(runs), duration),
+        lambda: _on_workers(_batched, runs, duration, 2),
+        clock=wall,
+    )
     rows = [
-        (f"sequential ({seq} runs)", seq * duration,
-         best_of(1, lambda: _sequential(range(seq), duration), clock=wall)),
-        (f"sequential, 2 workers ({2 * seq} runs)", 2 * seq * duration,
-         best_of(1, lambda: _on_workers(_sequential, 2 * seq, duration, 2), clock=wall)),
-        ("batched, 1 process", total,
-         best_of(repeats, lambda: _batched(range(runs), duration), clock=wall)),
-        ("batched, 2 workers", total,
-         best_of(repeats, lambda: _on_workers(_batched, runs, duration, 2), clock=wall)),
-    ]  # fmt: skip
+        (f"sequential ({seq} runs)", seq * duration, sequential),
+        (f"sequential, 2 workers ({2 * seq} runs)", 2 * seq * duration, sequential_2),
+        ("batched, 1 process", total, one[0]),
+        ("batched, 2 workers", total, two[0]),
+    ]
     robot = load_robot("rr")
     periods = int(round(duration / TS))
     model = perturbed_model(robot, mass_scale=1.2)
     calls = periods * 4 * PAPER_SUBSTEPS["literal"]  # the substeps of rr_paper_plant
-    cpu, floor = best_of(
+    cpu, floor = best_and_median(
         repeats,
         lambda: _batched(range(runs), duration),
         batch_aba_floor(model, robot.home(), runs, calls),
     )
-    for label, simulated, wall in rows:
-        print(f"{label:>34}: {simulated / wall:8.1f} simulated s / wall s")
-        FIGURES[f"mc/{label}"] = simulated / wall
-    FIGURES["mc/floor"] = total / floor
-    FIGURES["mc/cpu"] = total / cpu
-    print(f"{'batched, 1 process':>34}: {total / cpu:8.1f} simulated s / CPU s")
+    for label, simulated, spent in rows:
+        print(f"{label:>34}: {simulated / spent:8.1f} simulated s / wall s")
+        FIGURES[f"mc/{label}"] = simulated / spent
+    FIGURES["mc/floor"] = total / floor[0]
+    FIGURES["mc/cpu"] = total / cpu[0]
+    FIGURES["mc/share"] = floor[0] / cpu[0]
+    FIGURES["mc/speedup"] = one[0] / two[0]
+    print(f"{'batched, 1 process':>34}: {total / cpu[0]:8.1f} simulated s / CPU s")
     label = "floor: the batch's aba calls alone"
-    print(f"{label:>34}: {total / floor:8.1f} simulated s / CPU s (1 core)")
+    print(f"{label:>34}: {total / floor[0]:8.1f} simulated s / CPU s (1 core)")
+    print(
+        f"batched at {floor[0] / cpu[0]:.0%} of its floor (medians: {floor[1] / cpu[1]:.0%}); "
+        f"2 workers {one[0] / two[0]:.2f}x one process (medians: {one[1] / two[1]:.2f}x)"
+    )
 
 
 # -- scaling with the number of joints ---------------------------------------------------------
@@ -815,7 +852,12 @@ def page_table(repeats: int, load: str, when: str, machine: str) -> str:
             "|---|---|",
         ]
         for key, value in FIGURES.items():
-            if key.startswith("mc/") and key not in ("mc/floor", "mc/cpu"):
+            if key.startswith("mc/") and key not in (
+                "mc/floor",
+                "mc/cpu",
+                "mc/share",
+                "mc/speedup",
+            ):
                 label = key[3:]
                 if label == "batched, 2 workers":
                     rows.append(f"| **{label}** (target ≥ 700) | **{value:.0f}** |")
@@ -825,6 +867,13 @@ def page_table(repeats: int, load: str, when: str, machine: str) -> str:
         rows.append(
             f"| floor: the batch's `aba` calls alone, per CPU s | {FIGURES['mc/floor']:.0f} |"
         )
+        if "mc/share" in FIGURES:
+            rows.append(
+                f"| batched share of its floor (target ≥ 85 %) | {FIGURES['mc/share']:.0%} |"
+            )
+            rows.append(
+                f"| 2 workers / 1 process, wall (target ≥ 1.7×) | {FIGURES['mc/speedup']:.2f}× |"
+            )
     chains = [(int(k.split("/")[1]), v) for k, v in FIGURES.items() if k.startswith("chain/")]
     if chains:
         rows += [
@@ -893,6 +942,9 @@ def main(argv=None) -> None:
     for name, section in sections.items():
         if args.only is None or name in args.only:
             section()
+    for pool in _POOLS.values():
+        pool.shutdown()
+    _POOLS.clear()
     if args.page is not None:
         load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
         table = page_table(repeats, f"{load} at the end (1, 5, 15 min)", today(), machine())

@@ -20,7 +20,7 @@ mujoco = pytest.importorskip("mujoco", reason="MuJoCo is optional: pip install '
 from lumptrack import MujocoPlant  # noqa: E402
 from lumptrack.control.controllers import ReferenceSample  # noqa: E402
 from lumptrack.errors import SimulationDivergedError  # noqa: E402
-from lumptrack.sim import mujoco_loop  # noqa: E402
+from lumptrack.sim import _mujoco_loop as mujoco_loop  # noqa: E402
 from lumptrack.sim.disturbances import SinusoidalDisturbance  # noqa: E402
 from lumptrack.sim.mujoco_plant import robot_from_mjcf  # noqa: E402
 from lumptrack.sim.plant import ModelChange, Payload, perturbed_model  # noqa: E402
@@ -146,4 +146,4 @@ def test_where_the_compiled_loop_cannot_run_the_result_says_why():
     result = simulate(turning, sk.robust(), sk.reference, duration=0.02)
     assert result.info["loop"].startswith("general: continuous joints")
     assert np.all(np.isfinite(result.q))
-    assert mujoco_loop.refusal(plant, sc.robust(), None) is None
+    assert mujoco_loop.refusal(plant, sc.robust(), None, MujocoPlant) is None

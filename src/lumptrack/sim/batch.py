@@ -48,8 +48,9 @@ from lumptrack.sim._robust_loop import Diverged, run_robust_loop
 from lumptrack.sim.plant import Plant, forward_dynamics
 from lumptrack.sim.simulate import SimulationResult, torque_info
 
-FOREST_JOINTS = 128
-"""Most joints in one forest model (one ``aba`` call per forest and RK4 stage)."""
+FOREST_JOINTS = 64
+"""Most joints in one forest model (one ``aba`` call per forest and RK4 stage): Pinocchio's
+``createData`` took 0.56 s for 128 joints and 0.07 s for 64 on the benchmark machine."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -57,9 +57,9 @@ from lumptrack.model.mimic import fix_joint as _fix_joint
 from lumptrack.model.mimic import has_mimic
 from lumptrack.model.mjcf import compile_mjcf, couplings, joint_torque_limits
 from lumptrack.model.robots import Robot
+from lumptrack.sim._mujoco_loop import simpson_forcing
 from lumptrack.sim.disturbances import Disturbance, NoDisturbance
 from lumptrack.sim.friction import JointFriction
-from lumptrack.sim.mujoco_loop import simpson_forcing
 from lumptrack.sim.plant import ModelChange, SampledPlant
 
 INTEGRATORS = {
@@ -426,7 +426,7 @@ class MujocoPlant(SampledPlant):
 
     With the robust law and exact measurements :func:`~lumptrack.sim.simulate.simulate`
     runs it in a compiled loop of its own that calls MuJoCo's C API
-    (:mod:`lumptrack.sim.mujoco_loop`, the same bits as the general loop); otherwise, or
+    (:mod:`lumptrack.sim._mujoco_loop`, the same bits as the general loop); otherwise, or
     where that loop cannot run (``result.info["loop"]`` says why), in the general loop.
     It is refused by :func:`~lumptrack.sim.batch.simulate_batch`.
 
@@ -785,17 +785,17 @@ class MujocoPlant(SampledPlant):
     def _compiled_loop(self, controller, sensor) -> str | None:
         """Why :func:`~lumptrack.sim.simulate.simulate` cannot run this plant compiled.
 
-        ``None`` where it can (:mod:`lumptrack.sim.mujoco_loop`, run by
+        ``None`` where it can (:mod:`lumptrack.sim._mujoco_loop`, run by
         :meth:`_compiled_run`); otherwise the reason, which the result's ``info["loop"]``
         gives.
         """
-        from lumptrack.sim import mujoco_loop
+        from lumptrack.sim import _mujoco_loop as mujoco_loop
 
-        return mujoco_loop.refusal(self, controller, sensor)
+        return mujoco_loop.refusal(self, controller, sensor, MujocoPlant)
 
     def _compiled_run(self, controller, t, Ts, references, q0, v0, progress):
-        """The periods of ``simulate`` in :mod:`lumptrack.sim.mujoco_loop` (see there)."""
-        from lumptrack.sim import mujoco_loop
+        """The periods of ``simulate`` in :mod:`lumptrack.sim._mujoco_loop` (see there)."""
+        from lumptrack.sim import _mujoco_loop as mujoco_loop
 
         return mujoco_loop.run(self, controller, t, Ts, references, q0, v0, progress)
 

@@ -89,29 +89,29 @@ def _time_address(data: mujoco.MjData) -> int | None:
     """Address of ``data.time`` in the ``mjData`` struct, or ``None`` if not located.
 
     The bindings give no view of a scalar field. In the struct, ``time`` lies a few words
-    before the ``qpos`` pointer, whose value is known; the word is found by writing two
-    values through the bindings and reading them back there.
+    before the ``qpos`` pointer, whose value is known; the word is found (once per
+    process) by writing values through the bindings and reading them back there, and
+    checked so on every data.
     """
-    words = 1 << 16
     base = data._address
-    view = (ctypes.c_uint64 * words).from_address(base)
-    qpos = data.qpos.ctypes.data
-    end = next((i for i in range(words) if view[i] == qpos), None)
-    if end is None:
-        return None
+    offsets = _LIBRARY.get("time_offsets")
+    if offsets is None:
+        words = 1 << 16
+        view = (ctypes.c_uint64 * words).from_address(base)
+        qpos = data.qpos.ctypes.data
+        end = next((i for i in range(words) if view[i] == qpos), None)
+        offsets = [] if end is None else [8 * i for i in range(max(0, end - 16), end)]
     saved = data.time
     try:
-        data.time = 1234.5678
-        candidates = [
-            base + 8 * i
-            for i in range(max(0, end - 16), end)
-            if ctypes.c_double.from_address(base + 8 * i).value == 1234.5678
-        ]
-        data.time = -0.0625
-        candidates = [a for a in candidates if ctypes.c_double.from_address(a).value == -0.0625]
+        for probe in (1234.5678, -0.0625):
+            data.time = probe
+            offsets = [o for o in offsets if ctypes.c_double.from_address(base + o).value == probe]
     finally:
         data.time = saved
-    return candidates[0] if len(candidates) == 1 else None
+    if len(offsets) != 1:
+        return None
+    _LIBRARY["time_offsets"] = offsets
+    return base + offsets[0]
 
 
 # -- the kernel -------------------------------------------------------------------------------
@@ -122,7 +122,7 @@ def _call_mj(typingctx, function, model, data):
     """``function(model, data)``: a ``void f(const mjModel *, mjData *)`` at an address."""
 
     def codegen(context, builder, signature, args):
-        pointer = ir_pointer()
+        pointer = _ir_pointer()
         kind = ir.FunctionType(ir.VoidType(), [pointer, pointer])
         callee = builder.inttoptr(args[0], kind.as_pointer())
         builder.call(callee, [builder.inttoptr(x, pointer) for x in args[1:]])
@@ -136,7 +136,7 @@ def _call_mj_n(typingctx, function, model, data, n):
     """``function(model, data, n)``: ``void f(const mjModel *, mjData *, int)``."""
 
     def codegen(context, builder, signature, args):
-        pointer = ir_pointer()
+        pointer = _ir_pointer()
         kind = ir.FunctionType(ir.VoidType(), [pointer, pointer, ir.IntType(32)])
         callee = builder.inttoptr(args[0], kind.as_pointer())
         n32 = builder.trunc(args[3], ir.IntType(32))
@@ -155,7 +155,7 @@ def _int32_pointer(typingctx, address):
     return types.CPointer(types.int32)(types.intp), codegen
 
 
-def ir_pointer():
+def _ir_pointer():
     """LLVM's ``i8*``: every pointer argument of a MuJoCo function."""
     return ir.IntType(8).as_pointer()
 
@@ -304,10 +304,13 @@ def mujoco_run(address, k, stop, model, data, functions, fields, sizes, qadr, da
 # -- when it runs, and the run ----------------------------------------------------------------
 
 
-def refusal(plant, controller, sensor) -> str | None:
-    """Why the compiled MuJoCo loop cannot run these, or ``None`` if it can."""
-    from lumptrack.sim.mujoco_plant import MujocoPlant
+def refusal(plant, controller, sensor, base: type) -> str | None:
+    """Why the compiled MuJoCo loop cannot run these, or ``None`` if it can.
 
+    ``base``: :class:`~lumptrack.sim.mujoco_plant.MujocoPlant`, whose step this loop
+    reproduces (a subclass that changes it runs in the general loop).
+    """
+    MujocoPlant = base  # noqa: N806 (the class, passed in: the plant's module imports this one)
     if not getattr(controller, "runs_compiled", False):
         return "the controller is not the robust law of the compiled loop (runs_compiled)"
     if sensor is not None and not getattr(sensor, "exact", False):
@@ -325,6 +328,8 @@ def refusal(plant, controller, sensor) -> str | None:
     functions = _functions()
     if isinstance(functions, str):
         return functions
+    if not all(hasattr(x, "_address") for x in (plant._data, plant.mujoco_model(0.0))):
+        return f"mujoco {mujoco.__version__}'s bindings give no struct addresses (_address)"
     if _time_address(plant._data) is None:
         return "this mujoco version's mjData layout is not the one the loop reads time from"
     return None
