@@ -104,12 +104,20 @@ def test_the_page_block_is_rewritten_with_the_date_and_the_machine(tmp_path, mon
     assert bench.TABLE_START in guide.read_text() and bench.TABLE_END in guide.read_text()
     page = tmp_path / "performance.md"
     page.write_text(f"before\n{bench.TABLE_START}\nold figures\n{bench.TABLE_END}\nafter\n")
-    monkeypatch.setattr(bench, "FIGURES", {"native": True, "update/6": 1.8, "late": 0.97})
+    figures = {"native": True, "update/6": 1.8, "late": 0.97}
+    figures["peer/ur5"] = ((10.0, 11.0), (20.0, 21.0), (8.0, 8.5), (22.0, 25.0))
+    figures["mjplant/ur5"] = ((12.0, 13.0), (18.0, 19.0), (20.0, 26.0))
+    figures.update({"mc/batched, 2 workers": 800.0, "mc/cpu": 400.0, "mc/floor": 500.0,
+                    "mc/share": 0.8, "mc/speedup": 1.9})  # fmt: skip
+    monkeypatch.setattr(bench, "FIGURES", figures)
     table = bench.page_table(3, "1.0, 0.5, 0.2", bench.today(), bench.machine())
     bench.write_page(page, table)
     text = page.read_text()
     assert text.startswith("before\n") and text.endswith("after\n")
     assert "old figures" not in text and "1.8 µs for n = 6" in text and "0.97×" in text
+    assert "**0.44×**" in text  # the strict ratio: median 11 over the loop's median 25
+    assert "| 0.50× |" in text  # the MuJoCo plant's strict ratio, 13 / 26
+    assert "80%" in text and "1.90×" in text  # the batch's share of its floor, 2 workers
     assert re.search(r"Measured on \d{4}-\d\d-\d\d by one", text)
     assert f"({__import__('os').cpu_count()} cores" in text
     page.write_text("no markers\n")
