@@ -46,11 +46,12 @@ from lumptrack.control.tuning import (
     STABILITY_MARGIN,
     AECertificate,
     TaskRegion,
+    _certificate,
     _inverse_inertia,
     as_region,
     certify_A_e,
-    frozen_loops,
     gain_window,
+    loop_factors,
     reference_region,
 )
 from lumptrack.errors import SettingsError, TuningError
@@ -150,15 +151,23 @@ class TunedSettings:
         )
 
 
-def _stable_on(batches, A_e, lam, K1, K2, Ts, kappa, delay, hold, chunk: int = 24) -> bool:
-    """The frozen loop is stable on every inertia of every batch (stops at the first not)."""
-    for minv in batches:
+def _radii_on(batches, factors, chunk: int = 32) -> np.ndarray | None:
+    """Spectral radii of the frozen loop on every inertia of every batch, ``(len(batches), N)``.
+
+    ``factors`` is the loop's ``A0 + C B T`` (:func:`~lumptrack.control.tuning.loop_factors`);
+    stops at the first unstable loop (``None``), the batches' worst configurations first.
+    """
+    zero, C, T = factors
+    radii = np.empty((len(batches), len(batches[0])))
+    for b, minv in enumerate(batches):
         for k in range(0, len(minv), chunk):
-            loops = frozen_loops(minv[k : k + chunk], A_e, lam, K1, K2, Ts, kappa=kappa,
-                                 delay=delay, hold=hold)  # fmt: skip
-            if np.max(np.abs(np.linalg.eigvals(loops))) >= STABILITY_MARGIN:
-                return False
-    return True
+            loops = zero[None] + np.einsum("an,knm,mb->kab", C, minv[k : k + chunk], T,
+                                           optimize=True)  # fmt: skip
+            rho = np.max(np.abs(np.linalg.eigvals(loops)), axis=1)
+            if np.max(rho) >= STABILITY_MARGIN:
+                return None
+            radii[b, k : k + chunk] = rho
+    return radii
 
 
 def _region_for(robot: Robot, reference, region, allowance) -> TaskRegion:
@@ -176,21 +185,21 @@ def _diagonal_shape(minv: np.ndarray) -> np.ndarray:
     return np.sqrt(diag.min(axis=0) * diag.max(axis=0))
 
 
-def _g_spread(minv: np.ndarray, A_e: np.ndarray) -> tuple[float, float, int, int]:
-    """Smallest real part and largest modulus of eig(M⁻¹ A_e⁻¹) over the region, and where."""
+def _g_spread(minv: np.ndarray, A_e: np.ndarray) -> tuple[float, float]:
+    """Smallest real part and largest modulus of eig(M⁻¹ A_e⁻¹) over the region."""
     eig = np.linalg.eigvals(minv @ np.linalg.inv(A_e))
-    lo, hi = eig.real.min(axis=1), np.abs(eig).max(axis=1)
-    i, j = int(np.argmin(lo)), int(np.argmax(hi))
-    return float(lo[i]), float(hi[j]), i, j
+    return float(eig.real.min()), float(np.abs(eig).max())
 
 
-def _centred(minv: np.ndarray, shape: np.ndarray, window: tuple[float, float]) -> np.ndarray:
-    """The A_e of this shape whose G spread sits at the log-centre of the window."""
-    g_lo, g_hi, _, _ = _g_spread(minv, shape)
+def _centring(spread: tuple[float, float], window) -> float:
+    """The factor c on an A_e whose G spread is ``spread`` that puts it at the window's log-centre.
+
+    G = M⁻¹ (c A)⁻¹ = G_A / c: scaling A_e scales the spread, so the centring is closed form.
+    """
+    g_lo, g_hi = spread
     if not g_lo > 0:
-        return shape
-    centre = np.sqrt(window[0] * window[1])
-    return shape * (np.sqrt(g_lo * g_hi) / centre)
+        return 1.0
+    return float(np.sqrt(g_lo * g_hi) / np.sqrt(window[0] * window[1]))
 
 
 def tune(
@@ -269,6 +278,9 @@ def tune(
     scales = (1.0, margin, 1.0 / margin)
     batches = [minv[order] / s for s in scales]
     mean = np.mean(minv, axis=0)
+    # the spread of G for each structure, once: centring only rescales it
+    structures = [(False, np.diag(shape)), (True, mean)]
+    spreads = [_g_spread(minv, structure) for _, structure in structures]
     tried = 0
     last = None
     for omega in omegas:
@@ -283,23 +295,31 @@ def tune(
             )
             if np.isnan(window[0]):
                 continue
-            for structure in (np.diag(shape), mean):
-                A_e = check_A_e(_centred(minv, structure, window), robot.nv)
-                g_lo, g_hi, _, _ = _g_spread(minv, A_e)
+            for (full, structure), spread in zip(structures, spreads, strict=True):
+                c = _centring(spread, window)
+                A_e = check_A_e(structure * c, robot.nv)
+                g_lo, g_hi = spread[0] / c, spread[1] / c
                 screen = min(g_lo / window[0], window[1] / g_hi) if g_lo > 0 else 0.0
-                ranked.append((structure is mean, -screen, lam, A_e))
+                ranked.append((full, -screen, lam, A_e))
         # diagonal first (by its screen), then full symmetric, at most SCREENED of each
         ranked.sort(key=lambda c: (c[0], c[1]))
         kept = [c for c in ranked if not c[0]][:SCREENED] + [c for c in ranked if c[0]][:1]
         for _, _, lam, A_e in kept:
             tried += 1
             last = (lam, omega, A_e)
-            if _stable_on(batches, A_e, lam, K1, K2, Ts, kappa, delay, hold):
+            factors = loop_factors(robot.nv, A_e, lam, K1, K2, Ts, kappa=kappa, delay=delay,
+                                   hold=hold)  # fmt: skip
+            radii = _radii_on(batches, factors)
+            if radii is not None:
                 gains = EstimatorGains(lam, kappa)
                 tracking = TrackingGains.from_bandwidth(omega)
-                cert = certify_A_e(
-                    robot, A_e=A_e, estimator_gains=gains, tracking_gains=tracking, Ts=Ts,
-                    model=model, delay=delay, hold=hold, region=task,
+                nominal = np.empty(len(order))
+                nominal[order] = radii[0]  # back to the region's order
+                g_window = gain_window(lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold)
+                cert = _certificate(
+                    A_e, minv, task.configurations, task.description, gains.for_joints(robot.nv),
+                    *tracking.for_joints(robot.nv), Ts, kappa=gains.kappa, delay=delay,
+                    hold=hold, g_window=g_window, radii=nominal,
                 )  # fmt: skip
                 return TunedSettings(
                     A_e=A_e, estimator_gains=gains, tracking_gains=tracking, Ts=Ts,

@@ -166,7 +166,31 @@ def frozen_loops(
         return np.array(
             [closed_loop_matrix(b, A_e, lam, K1, K2, Ts, damping=damping, **options) for b in B]
         )
-    n = B.shape[1]
+    zero, C, T = loop_factors(B.shape[1], A_e, lam, K1, K2, Ts, **options)
+    return zero[None] + np.einsum("an,knm,mb->kab", C, B, T, optimize=True)
+
+
+def loop_factors(
+    n: int,
+    A_e: np.ndarray,
+    lam: np.ndarray,
+    K1: np.ndarray,
+    K2: np.ndarray,
+    Ts: float,
+    *,
+    kappa: tuple[float, float, float] | np.ndarray = DEFAULT_KAPPA,
+    delay: int = 0,
+    hold: str = "linear",
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The undamped frozen loop as ``A(B) = A0 + C B T`` (see :func:`frozen_loops`).
+
+    Built once (``n + 2`` loop matrices) and reused for any number of input matrices B:
+    ``A0 + C @ B @ T`` is :func:`closed_loop_matrix` of B without damping.
+
+    Returns:
+        ``A0`` ``(m, m)``, ``C`` ``(m, n)`` and ``T`` ``(n, m)``, with m = (5 + delay) n.
+    """
+    options = {"kappa": kappa, "delay": delay, "hold": hold}
     zero = closed_loop_matrix(np.zeros((n, n)), A_e, lam, K1, K2, Ts, **options)
     unit = closed_loop_matrix(np.eye(n), A_e, lam, K1, K2, Ts, **options)
     # τ = T x (the law, read off the first plant row block: q⁺ − q⁰⁺ = ½Ts² B τ at B = I)
@@ -177,7 +201,7 @@ def frozen_loops(
         Bj[j, j] = 1.0
         Cj = closed_loop_matrix(Bj, A_e, lam, K1, K2, Ts, **options) - zero
         C[:, j] = Cj @ np.linalg.pinv(T[j : j + 1]).ravel()
-    return zero[None] + np.einsum("an,knm,mb->kab", C, B, T, optimize=True)
+    return zero, C, T
 
 
 @lru_cache(maxsize=4096)
@@ -320,11 +344,29 @@ def gain_window(
     Returns ``(nan, nan)`` when the loop is unstable even at g = 1; an end that is not
     reached within 10⁻⁴ … 10⁴ is reported as that bound. ``rel_tol`` is the relative
     accuracy of each end (the last stable value is returned, so the window is inner).
+
+    The joint's loop is affine in g (:func:`frozen_loops`), ``A(g) = A(0) + g (A(1) − A(0))``:
+    two loop matrices are built once, each trial is one small eigenvalue problem, the
+    coarse grid is one batch, and the answer is memoized (the tuner and the diagnosis ask
+    the same windows again and again).
     """
+    Ts = check_period(Ts)
+    delay = _check_delay(delay)
+    kappa = tuple(float(k) for k in check_kappa(kappa))
+    return _gain_window(float(lam), float(K1), float(K2), Ts, kappa, delay, hold, float(rel_tol))
+
+
+@lru_cache(maxsize=4096)
+def _gain_window(lam, K1, K2, Ts, kappa, delay, hold, rel_tol) -> tuple[float, float]:
+    options = {"kappa": kappa, "delay": delay, "hold": hold}
+    zero = closed_loop_matrix([[0.0]], [[1.0]], [lam], [K1], [K2], Ts, **options)
+    slope = closed_loop_matrix([[1.0]], [[1.0]], [lam], [K1], [K2], Ts, **options) - zero
+
+    def radii(g: np.ndarray) -> np.ndarray:
+        return np.max(np.abs(np.linalg.eigvals(zero + g[:, None, None] * slope)), axis=1)
 
     def stable(g: float) -> bool:
-        rho = joint_spectral_radius(g, lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold)
-        return rho < STABILITY_MARGIN
+        return bool(radii(np.array([g]))[0] < STABILITY_MARGIN)
 
     if not stable(1.0):
         return (np.nan, np.nan)
@@ -333,8 +375,10 @@ def gain_window(
     for direction in (-1, 1):
         prev = 1.0
         end = lo_bound if direction < 0 else hi_bound
-        for g in np.geomspace(1.0, end, 41)[1:]:
-            if not stable(g):
+        grid = np.geomspace(1.0, end, 41)[1:]
+        inside = radii(grid) < STABILITY_MARGIN
+        for g, ok in zip(grid, inside, strict=True):
+            if not ok:
                 if direction > 0:
                     end = geometric_bisection(stable, prev, g, rel_tol=rel_tol)[0]
                 else:  # bisect in 1/g so that the stable side is the lower one
@@ -887,11 +931,26 @@ def certify_A_e(
         g_window = (float(np.max(windows[:, 0])), float(np.min(windows[:, 1])))
     else:
         g_window = (np.nan, np.nan)
+    data = model.createData()
+    minv = np.array([_inverse_inertia(model, data, q) for q in configurations]) / scale
+    return _certificate(
+        A_e, minv, configurations, described, lam, K1, K2, Ts, kappa=kappa, delay=delay,
+        hold=hold, damping=damping, g_window=g_window,
+    )  # fmt: skip
+
+
+def _certificate(
+    A_e, minv, configurations, described, lam, K1, K2, Ts, *, kappa, delay, hold,
+    damping=None, g_window=(np.nan, np.nan), radii=None,
+) -> AECertificate:  # fmt: skip
+    """The certificate from the inverse inertias ``minv`` ``(N, n, n)`` of ``configurations``.
+
+    ``radii``: the frozen loops' spectral radii when already known (the tuner's check).
+    """
+    nv = A_e.shape[0]
     A_e_inv = np.linalg.inv(A_e)
     sign_of = np.sign(A_e)
     checked = sign_of != 0
-    data = model.createData()
-    minv = np.array([_inverse_inertia(model, data, q) for q in configurations]) / scale
     signs = np.sign(minv)[:, checked] != sign_of[checked]
     bad_sign = np.flatnonzero(np.any(signs, axis=1))
     violations = int(bad_sign.size)
@@ -901,12 +960,13 @@ def certify_A_e(
     i_min, i_max = int(np.argmin(low)), int(np.argmax(high))
     g_min, g_min_q = float(low[i_min]), configurations[i_min]
     g_max, g_max_q = float(high[i_max]), configurations[i_max]
-    loops = frozen_loops(
-        minv, A_e, lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold, damping=damping
-    )
-    radii = np.max(np.abs(np.linalg.eigvals(loops)), axis=1)
+    options = {"kappa": kappa, "delay": delay, "hold": hold, "damping": damping}
+    if radii is None:
+        loops = frozen_loops(minv, A_e, lam, K1, K2, Ts, **options)
+        radii = np.max(np.abs(np.linalg.eigvals(loops)), axis=1)
     worst = int(np.argmax(radii))
-    rho_max, worst_q, worst_loop = float(radii[worst]), configurations[worst], loops[worst]
+    worst_loop = closed_loop_matrix(minv[worst], A_e, lam, K1, K2, Ts, **options)
+    rho_max, worst_q = float(radii[worst]), configurations[worst]
     return AECertificate(
         A_e=A_e, Ts=Ts, delay=delay, samples=len(configurations),
         sign_consistent=violations == 0, sign_violations=violations, worst_sign_q=sign_q,
