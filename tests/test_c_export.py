@@ -96,7 +96,7 @@ def _scenario(name):
         s = paper_scenario()
         return s.plant, s.robust(), s.reference, 10.0
     r = robot(name)
-    s = arm_tracking_scenario(r)
+    s = arm_tracking_scenario(r, tuned=False)
     c = RobustTrackingController(
         r, A_e=s.A_e, estimator_gains=s.estimator_gains, tracking_gains=s.tracking_gains,
         Ts=s.Ts,

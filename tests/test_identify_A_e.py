@@ -21,7 +21,8 @@ def _true_inverse_inertia(plant, q):
 @pytest.mark.parametrize("name", ["ur5", "panda"])
 def test_identify_A_e_recovers_inverse_inertia_and_its_certificate_agrees(name, tmp_path):
     robot = load_robot(name)
-    scenario = arm_tracking_scenario(robot, duration=3.0)  # the true arm is 20 % heavier
+    # the true arm is 20 % heavier
+    scenario = arm_tracking_scenario(robot, duration=3.0, tuned=False)
     dithered = DitheredController(scenario.robust(), 0.1 * torque_scale(robot), seed=1)
     run = simulate(scenario.plant, dithered, scenario.reference, duration=3.0)
     saved = type(run).load(run.save(tmp_path / "run.npz"))
@@ -55,7 +56,7 @@ def test_identify_A_e_recovers_inverse_inertia_and_its_certificate_agrees(name, 
 
 def test_a_run_without_dither_is_refused_with_the_remedy():
     robot = load_robot("ur5")
-    scenario = arm_tracking_scenario(robot, duration=2.0)
+    scenario = arm_tracking_scenario(robot, duration=2.0, tuned=False)
     run = simulate(scenario.plant, scenario.robust(), scenario.reference, duration=2.0)
     with pytest.raises(SettingsError, match="dither"):
         identify_A_e(run, robot)

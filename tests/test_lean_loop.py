@@ -86,7 +86,7 @@ def reference_run(plant, ctrl, reference, duration, Ts):
 
 def _paper_rr_plant(substeps=2):
     r = robot("rr")
-    sc = arm_tracking_scenario(r)
+    sc = arm_tracking_scenario(r, tuned=False)
     plant = Plant(
         r,
         model=sc.plant.model,
@@ -100,7 +100,7 @@ def _paper_rr_plant(substeps=2):
 @pytest.mark.parametrize("name", ["rr", "ur5", "kinova"])  # kinova: continuous joints
 def test_plant_step_is_bit_identical_to_plain_rk4(name):
     r = robot(name)
-    plant = arm_tracking_scenario(r, substeps=3).plant
+    plant = arm_tracking_scenario(r, substeps=3, tuned=False).plant
     rng = np.random.default_rng(3)
     q, v = r.home(), rng.normal(size=r.nv)
     for k in range(20):
@@ -119,7 +119,7 @@ def test_closed_loop_matches_the_plain_loop(name, duration):
     if name == "rr":
         sc, plant = _paper_rr_plant()
     else:
-        sc = arm_tracking_scenario(robot(name))
+        sc = arm_tracking_scenario(robot(name), tuned=False)
         plant = sc.plant
     ctrl = RobustTrackingController(
         plant.robot,
@@ -139,7 +139,7 @@ def test_closed_loop_matches_the_plain_loop(name, duration):
 def _decay_to_rest(v0, progress=None):
     """The RR arm without gravity, friction or disturbance, at rest with a tiny speed."""
     r = robot("rr")
-    sc = arm_tracking_scenario(r)
+    sc = arm_tracking_scenario(r, tuned=False)
     model = pin.Model(r.model)
     model.gravity.linear[:] = 0.0
     plant = Plant(r, model=model, substeps=2)

@@ -94,7 +94,7 @@ def test_the_native_loop_gives_the_bits_of_the_python_one(library, monkeypatch, 
         s = paper_scenario()
         plant, ctrl, ref, duration = s.plant, s.robust(), s.reference, 1.5
     else:
-        s = arm_tracking_scenario(robot(name), substeps=2)
+        s = arm_tracking_scenario(robot(name), substeps=2, tuned=False)
         plant, ctrl, ref, duration = s.plant, s.robust(), s.reference, 1.2
     payload = ModelChange(0.7, perturbed_model(plant.robot, mass_scale=1.3))
     plant = dataclasses.replace(plant, changes=(payload,))  # a switch of the true model
@@ -106,7 +106,7 @@ def test_the_native_loop_gives_the_bits_of_the_python_one(library, monkeypatch, 
 
 def test_a_batch_over_several_forests_runs_native(library, monkeypatch):
     monkeypatch.setattr(batch, "FOREST_JOINTS", 12)  # the UR5 has 6 joints: 2 per forest
-    s = arm_tracking_scenario(robot("ur5"))
+    s = arm_tracking_scenario(robot("ur5"), tuned=False)
     cases = [
         BatchCase(dataclasses.replace(s.plant, model=perturbed_model(s.robot, mass_scale=m)),
                   s.robust(), s.reference)

@@ -29,7 +29,7 @@ EE_BOUND = 15e-3  # [m]
 @cache
 def _run(name: str):
     r = robot(name)
-    sc = arm_tracking_scenario(r, reference="duffing", duration=DURATION)
+    sc = arm_tracking_scenario(r, reference="duffing", duration=DURATION, tuned=False)
     ctrl = RobustTrackingController(
         r,
         A_e=sc.A_e,

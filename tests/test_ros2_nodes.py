@@ -55,7 +55,8 @@ def _simulated_rms(robot_name: str, online, start: float = TRANSIENT) -> float:
     period = float(np.mean(np.diff(online.t)))
     robot = load_robot(robot_name)
     settings = replace(ControllerSettings(robot=robot_name, **SETTINGS), Ts=period)
-    plant = arm_tracking_scenario(robot, duration=1.0).plant  # the simulated robot's plant
+    # the simulated robot's plant
+    plant = arm_tracking_scenario(robot, duration=1.0, tuned=False).plant
     controller, reference = build_controller(robot, settings), builtin_reference(robot, settings)
     return _rms(simulate(plant, controller, reference, duration=float(online.t[-1])), start)
 

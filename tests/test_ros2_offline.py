@@ -99,7 +99,7 @@ def test_trajectory_interpolation_meets_its_points_and_is_consistent(ur5, given)
 
 def _run_loop(robot, settings, *, seconds, nan_from=None, nan_count=0):
     """The loop against the scenario's plant in simulated time; the samples it took."""
-    plant = arm_tracking_scenario(robot, duration=1.0).plant
+    plant = arm_tracking_scenario(robot, duration=1.0, tuned=False).plant
     loop = TrackingLoop(robot, settings)
     q = np.array(loop.reference.sample(0.0).q)
     v = np.zeros(robot.nv)

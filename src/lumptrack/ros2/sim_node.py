@@ -59,7 +59,7 @@ class SimulatedRobot:
         self.robot = robot = load_robot(settings.robot)
         scenario = arm_tracking_scenario(
             robot, mass_scale=settings.mass_scale, friction_scale=settings.friction_scale,
-            amplitude=settings.amplitude, duration=1.0,
+            amplitude=settings.amplitude, duration=1.0, tuned=False,  # its plant only
         )  # fmt: skip
         self.plant = scenario.plant
         self.q = np.array(scenario.reference.sample(0.0).q)

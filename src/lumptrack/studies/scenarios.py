@@ -16,9 +16,11 @@ comparable trouble. The numbers and their reasons:
   as fast (time scale 2), shifted in time by 2π i / n and scaled so its largest excursion
   is the same amplitude (at most 90 % of the room to the nearer limit)
   (:class:`~lumptrack.references.trajectories.DuffingJointReference`);
-- A_e: ``diag(M⁻¹(home))`` of the *nominal* URDF — the true plant is never consulted;
-  with ``tuned=True`` the A_e, λ and ω_c of :func:`lumptrack.tune` for this reference
-  (also from the nominal model only).
+- A_e, λ and ω_c: by default those of :func:`lumptrack.tune` for this reference and
+  period, from the *nominal* model only — the true plant is never consulted. Gains given
+  win: with both λ and ω_c given (or ``tuned=False``) the scenario's fixed settings,
+  A_e = ``diag(M⁻¹(start pose))`` of the nominal URDF, λ = 400 rad/s and ω_c = 10 rad/s
+  for what is not given.
 - start pose: the description's home unless it is singular or at a joint limit
   (:func:`start_pose`); ``home=`` overrides it.
 """
@@ -151,7 +153,8 @@ class ArmScenario:
         robot: Nominal robot (what the controller designer has).
         plant: True plant (mass error, friction, disturbance).
         reference: Joint-space reference.
-        A_e: Diagonal estimate of M⁻¹ from the nominal model [1/(kg·m²)], ``(nv, nv)``.
+        A_e: The controller's constant estimate of M⁻¹ from the nominal model (the
+            tuner's, or the diagonal at the start pose) [1/(kg·m²)], ``(nv, nv)``.
         estimator_gains: λ and κ.
         tracking_gains: K1, K2.
         Ts: Control period [s].
@@ -204,7 +207,7 @@ def arm_tracking_scenario(
     duration: float = 60.0,
     friction_scale: float = 1.0,
     mass_error=_UNSET,
-    tuned: bool = False,
+    tuned: bool | None = None,
     home=None,
 ) -> ArmScenario:
     """The standard joint-space tracking experiment for any arm (see module docstring).
@@ -212,9 +215,9 @@ def arm_tracking_scenario(
     Args:
         robot: The nominal robot.
         mass_scale: True masses and inertias relative to the nominal (1.2: 20 % heavier).
-        lam: Estimator gain λ [rad/s], all joints (default 400, or the tuner's).
-        omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c; default 10, or
-            the tuner's).
+        lam: Estimator gain λ [rad/s], all joints (default the tuner's; 400 when not tuned).
+        omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c; default the
+            tuner's; 10 when not tuned).
         Ts: Control period [s].
         substeps: Plant RK4 steps per period.
         amplitude: Reference amplitude of revolute joints [rad].
@@ -224,9 +227,18 @@ def arm_tracking_scenario(
         mass_error: Deprecated: ``mass_scale = 1 + mass_error``.
         tuned: Take A_e, λ and ω_c from :func:`lumptrack.tune` for this reference and
             period (a λ or ω_c given overrides the tuner's, with the nominal diagonal A_e
-            kept only when both are given).
+            kept only when both are given). Default ``None``: tuned unless both λ and
+            ω_c are given; ``False``: the fixed settings (nominal diagonal A_e, λ = 400,
+            ω_c = 10 for what is not given) without running the tuner.
+
         home: Start pose θ [rad or m], ``(nv,)``; default :func:`start_pose` (the home
             pose unless it is singular or at a limit).
+
+    Raises:
+        TuningError: Tuned, and no stable choice on the reference's region (the message
+            names the joint and configuration; give ``lam`` and ``omega_c``, or
+            ``tuned=False``, to run with fixed gains anyway).
+        SettingsError: A bad setting.
     """
     if mass_error is not _UNSET:
         deprecated("arm_tracking_scenario(mass_error=e) is now arm_tracking_scenario("
@@ -282,6 +294,8 @@ def arm_tracking_scenario(
             center=theta_home,
         )
     A_e, tuning = nominal_diagonal_A_e(model, q_home), None
+    if tuned is None:
+        tuned = lam is None or omega_c is None
     if tuned:
         from lumptrack.control.tuner import tune
 
