@@ -230,7 +230,6 @@ def arm_tracking_scenario(
             kept only when both are given). Default ``None``: tuned unless both λ and
             ω_c are given; ``False``: the fixed settings (nominal diagonal A_e, λ = 400,
             ω_c = 10 for what is not given) without running the tuner.
-
         home: Start pose θ [rad or m], ``(nv,)``; default :func:`start_pose` (the home
             pose unless it is singular or at a limit).
 
