@@ -182,16 +182,62 @@ def test_a_singular_home_gets_a_warning_and_a_start_pose_that_works(tmp_path):
     assert np.all(np.ptp(theta_ref, axis=0) > 0.01)
     assert with_start.verdict.tracked
     assert with_start.rms_joint_error.max() < 10e-3 and with_start.rms_ee_error < 5e-3
-    # home= overrides it without a warning; the error about the singular pose, for the record
+    # home= overrides it without a warning
     with warnings.catch_warnings():
         warnings.simplefilter("error", StartPoseWarning)
         at_zero = arm_tracking_scenario(r, tuned=True, duration=3.0, home=np.zeros(4))
     np.testing.assert_array_equal(at_zero.home, np.zeros(4))
-    _, without = _run(at_zero, r)
+    # what the singular home degrades, measured by forward kinematics (not the Jacobian):
+    # a 10 mrad joint error along j1 − j3 does not move the end effector at all (the two
+    # turns about one line cancel), so no end-effector criterion can see it; at the start
+    # pose every 10 mrad error moves it by millimetres
+    blind = _end_effector_shift(r, np.zeros(4), 0.01 * np.array([1, 0, -1, 0]) / np.sqrt(2))
+    sensitivity = min(_end_effector_shift(r, sc.home, 0.01 * d) for d in _directions(r, sc.home))
+    assert blind < 1e-6 and sensitivity > 100 * blind and sensitivity > 1e-4
+    # what it does not degrade, and the start pose does not either: the inertia's conditioning,
+    # the tuned certificate's margin, the joint tracking at the fixed, untuned 400 / 10 gains
+    cond_zero, cond_start = (_inertia_condition(r, theta) for theta in (np.zeros(4), sc.home))
+    assert cond_start < 1.5 * cond_zero
+    assert sc.tuning.certificate.margin > 0.5 * at_zero.tuning.certificate.margin > 0
+    fixed = [
+        _run(arm_tracking_scenario(r, tuned=False, duration=3.0, home=home), r)[1]
+        for home in (sc.home, np.zeros(4))
+    ]
+    assert all(m.verdict.tracked and m.rms_joint_error.max() < 10e-3 for m in fixed)
     print(
-        f"RMS joint error about the start pose {1e3 * with_start.rms_joint_error.max():.3f} "
-        f"mrad, about the singular zero pose {1e3 * without.rms_joint_error.max():.3f} mrad"
+        f"end effector moved by a 10 mrad joint error: ≥ {1e6 * sensitivity:.0f} µm about the "
+        f"start pose, {1e6 * blind:.3f} µm along j1 − j3 about zero; cond M {cond_start:.3g} "
+        f"vs {cond_zero:.3g}; tuned margin {sc.tuning.certificate.margin:.3g} vs "
+        f"{at_zero.tuning.certificate.margin:.3g}; RMS joint error at 400 / 10 "
+        f"{1e3 * fixed[0].rms_joint_error.max():.2f} vs "
+        f"{1e3 * fixed[1].rms_joint_error.max():.2f} mrad"
     )
+
+
+def _end_effector_shift(r, theta, delta) -> float:
+    """How far a joint error δ moves the end effector's frame at θ (twist norm [m and rad])."""
+    import pinocchio as pin
+
+    model, data = r.model, r.model.createData()
+    frame = r.frame_id(r.end_effector)
+    placements = []
+    for t in (theta, theta + delta):
+        pin.framesForwardKinematics(model, data, r.configuration(t))
+        placements.append(data.oMf[frame].copy())
+    return float(np.linalg.norm(pin.log6(placements[0].actInv(placements[1])).vector))
+
+
+def _directions(r, theta, count: int = 64) -> np.ndarray:
+    """Unit joint-error directions: the axes, and seeded random ones."""
+    rng = np.random.default_rng(0)
+    random = rng.normal(size=(count, r.nv))
+    return np.vstack([np.eye(r.nv), random / np.linalg.norm(random, axis=1, keepdims=True)])
+
+
+def _inertia_condition(r, theta) -> float:
+    import pinocchio as pin
+
+    return float(np.linalg.cond(pin.crba(r.model, r.model.createData(), r.configuration(theta))))
 
 
 def test_a_home_at_a_joint_limit_is_moved_inside(tmp_path):
