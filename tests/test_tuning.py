@@ -295,3 +295,27 @@ def test_closed_loop_matrix_refuses_mismatched_shapes():
         closed_loop_matrix(M_INV, np.eye(2), [400.0, 300.0, 200.0], 400.0, 40.0, TS)
     with pytest.raises(SettingsError, match="delay"):
         closed_loop_matrix(M_INV, np.eye(2), 400.0, 400.0, 40.0, TS, delay=-1)
+
+
+def test_the_damped_plant_step_in_closed_form_is_the_matrix_exponential():
+    """q̈ = B (τ − D q̇) over one held period: the eigen closed form against scipy's expm."""
+    from lumptrack.control.tuning import _plant_step
+
+    rng = np.random.default_rng(1)
+    for n in (1, 2, 7):
+        for _ in range(5):
+            A = rng.normal(size=(n, n))
+            B = (A @ A.T + 0.1 * np.eye(n)) * 10 ** rng.uniform(-2, 4)
+            D = np.abs(rng.normal(size=n)) * 10 ** rng.uniform(-6, 2)
+            F = np.zeros((3 * n, 3 * n))
+            F[:n, n : 2 * n] = np.eye(n)
+            F[n : 2 * n, n : 2 * n] = -B @ np.diag(D)
+            F[n : 2 * n, 2 * n :] = B
+            exact = scipy.linalg.expm(F * 1e-3)[: 2 * n]
+            step = _plant_step(B, D, 1e-3)
+            assert np.abs(step - exact).max() <= 1e-12 * np.abs(exact).max()
+    # a D that is not symmetric takes the exponential itself
+    B, D = np.eye(2), np.array([[1.0, 0.5], [0.0, 1.0]])
+    F = np.zeros((6, 6))
+    F[:2, 2:4], F[2:4, 2:4], F[2:4, 4:] = np.eye(2), -B @ D, B
+    np.testing.assert_allclose(_plant_step(B, D, 0.01), scipy.linalg.expm(F * 0.01)[:4])

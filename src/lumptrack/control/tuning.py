@@ -211,14 +211,35 @@ def _discretized(lam: float, kappa: tuple, Ts: float, hold: str) -> tuple[np.nda
 
 
 def _plant_step(B: np.ndarray, damping: np.ndarray | None, Ts: float) -> np.ndarray:
-    """``[q⁺; v⁺] = P [q; v; τ]`` for q̈ = B (τ − D q̇) with τ held, ``(2n, 3n)``."""
+    """``[q⁺; v⁺] = P [q; v; τ]`` for q̈ = B (τ − D q̇) with τ held, ``(2n, 3n)``.
+
+    With B symmetric positive definite and D symmetric (friction), ``A = −B D`` is similar
+    to the symmetric ``−K = −S D S`` (S = B^½), so the step is in closed form through the
+    eigenvalues k of K: ``e^{A Ts} = S V e^{−k Ts} Vᵀ S⁻¹``, ``q⁺ = q + Ts φ1 v + Ts² φ2 B τ``
+    and ``v⁺ = e^{A Ts} v + Ts φ1 B τ`` with φ1(z) = (e^z − 1)/z, φ2(z) = (e^z − 1 − z)/z²
+    of A Ts. Otherwise the matrix exponential of the augmented system.
+    """
     n = B.shape[0]
+    eye = np.eye(n)
     if damping is None:  # the double integrator in closed form
-        eye = np.eye(n)
         return np.block([[eye, Ts * eye, 0.5 * Ts**2 * B], [0 * eye, eye, Ts * B]])
     D = np.asarray(damping, dtype=float)
     if D.ndim == 1:
         D = np.diag(np.broadcast_to(D, (n,)))
+    b_values, b_vectors = np.linalg.eigh(B)
+    if np.allclose(B, B.T, rtol=0, atol=1e-12 * np.abs(B).max()) and np.allclose(D, D.T) \
+            and b_values.min() > 0:  # fmt: skip
+        S = (b_vectors * np.sqrt(b_values)) @ b_vectors.T
+        S_inv = (b_vectors / np.sqrt(b_values)) @ b_vectors.T
+        k, V = np.linalg.eigh(S @ D @ S)
+        z = -k * Ts
+        small = np.abs(z) < 1e-4  # series: φ1 = 1 + z/2 + z²/6, φ2 = 1/2 + z/6 + z²/24
+        safe = np.where(small, 1.0, z)
+        phi1 = np.where(small, 1 + z / 2 + z**2 / 6, np.expm1(safe) / safe)
+        phi2 = np.where(small, 0.5 + z / 6 + z**2 / 24, (np.expm1(safe) - safe) / safe**2)
+        left, right = S @ V, V.T @ S_inv
+        E, F1, F2 = ((left * f) @ right for f in (np.exp(z), phi1, phi2))
+        return np.block([[eye, Ts * F1, Ts**2 * F2 @ B], [0 * eye, E, Ts * F1 @ B]])
     F = np.zeros((3 * n, 3 * n))
     F[:n, n : 2 * n] = np.eye(n)
     F[n : 2 * n, n : 2 * n] = -B @ D
