@@ -15,7 +15,7 @@ import pytest
 
 from lumptrack import cli, tune
 from lumptrack.control.tuner import MAX_OMEGA_TS, TunedSettings
-from lumptrack.control.tuning import certify_A_e
+from lumptrack.control.tuning import certify_A_e, reference_region
 from lumptrack.errors import SettingsError, StartPoseWarning, TuningError
 from lumptrack.model.robots import load_robot
 from lumptrack.sim.metrics import tracking_metrics
@@ -195,20 +195,29 @@ def test_a_singular_home_gets_a_warning_and_a_start_pose_that_works(tmp_path):
     sensitivity = min(_end_effector_shift(r, sc.home, 0.01 * d) for d in _directions(r, sc.home))
     assert blind < 1e-6 and sensitivity > 100 * blind and sensitivity > 1e-4
     # what it does not degrade, and the start pose does not either: the inertia's conditioning,
-    # the tuned certificate's margin, the joint tracking at the fixed, untuned 400 / 10 gains
+    # and at the fixed, untuned 400 / 10 gains the certificate's margin and the joint tracking
     cond_zero, cond_start = (_inertia_condition(r, theta) for theta in (np.zeros(4), sc.home))
     assert cond_start < 1.5 * cond_zero
-    assert sc.tuning.certificate.margin > 0.5 * at_zero.tuning.certificate.margin > 0
-    fixed = [
-        _run(arm_tracking_scenario(r, tuned=False, duration=3.0, home=home), r)[1]
+    assert sc.tuning.certificate.stable and at_zero.tuning.certificate.stable
+    scenarios = [
+        arm_tracking_scenario(r, tuned=False, duration=3.0, home=home)
         for home in (sc.home, np.zeros(4))
     ]
+    margins = [
+        certify_A_e(
+            r, A_e=s.A_e, estimator_gains=s.estimator_gains, tracking_gains=s.tracking_gains,
+            Ts=s.Ts, region=reference_region(r, s.reference),
+        ).margin
+        for s in scenarios
+    ]  # fmt: skip
+    assert margins[0] > 0.5 * margins[1] > 0
+    fixed = [_run(s, r)[1] for s in scenarios]
     assert all(m.verdict.tracked and m.rms_joint_error.max() < 10e-3 for m in fixed)
     print(
         f"end effector moved by a 10 mrad joint error: ≥ {1e6 * sensitivity:.0f} µm about the "
         f"start pose, {1e6 * blind:.3f} µm along j1 − j3 about zero; cond M {cond_start:.3g} "
-        f"vs {cond_zero:.3g}; tuned margin {sc.tuning.certificate.margin:.3g} vs "
-        f"{at_zero.tuning.certificate.margin:.3g}; RMS joint error at 400 / 10 "
+        f"vs {cond_zero:.3g}; at 400 / 10 margin {margins[0]:.3g} vs {margins[1]:.3g}, RMS joint "
+        "error "
         f"{1e3 * fixed[0].rms_joint_error.max():.2f} vs "
         f"{1e3 * fixed[1].rms_joint_error.max():.2f} mrad"
     )

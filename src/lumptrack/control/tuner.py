@@ -170,6 +170,22 @@ def _radii_on(batches, factors, chunk: int = 32) -> np.ndarray | None:
     return radii
 
 
+def _full_structures(minv: np.ndarray) -> list[np.ndarray]:
+    """Full symmetric A_e candidates: centres of M⁻¹ over the region.
+
+    The arithmetic mean of M⁻¹, the inverse of the mean of M (the harmonic mean) and the
+    log-Euclidean mean ``exp(mean log M⁻¹)``; G = M⁻¹ A_e⁻¹ spreads multiplicatively,
+    so the last centres it best where the inertia varies by large factors.
+    """
+    values, vectors = np.linalg.eigh(0.5 * (minv + np.swapaxes(minv, 1, 2)))
+    if not np.all(values > 0):
+        return [np.mean(minv, axis=0)]
+    logs = np.einsum("kij,kj,klj->il", vectors, np.log(values), vectors) / len(minv)
+    w, V = np.linalg.eigh(0.5 * (logs + logs.T))
+    inertia = np.einsum("kij,kj,klj->il", vectors, 1.0 / values, vectors) / len(minv)
+    return [np.mean(minv, axis=0), np.linalg.inv(inertia), (V * np.exp(w)) @ V.T]
+
+
 def _region_for(robot: Robot, reference, region, allowance) -> TaskRegion:
     if reference is not None and region is not None:
         raise SettingsError("give either a reference or a region, not both")
@@ -277,9 +293,8 @@ def tune(
     order = np.argsort(-extremity)
     scales = (1.0, margin, 1.0 / margin)
     batches = [minv[order] / s for s in scales]
-    mean = np.mean(minv, axis=0)
     # the spread of G for each structure, once: centring only rescales it
-    structures = [(False, np.diag(shape)), (True, mean)]
+    structures = [(False, np.diag(shape))] + [(True, full) for full in _full_structures(minv)]
     spreads = [_g_spread(minv, structure) for _, structure in structures]
     tried = 0
     last = None

@@ -68,6 +68,10 @@ LIMIT_ROOM = 0.05
 START_STEPS = (0.2, 0.4, 0.8)
 """Distances from the home pose at which other start poses are tried [rad or m]."""
 
+START_CONDITION = 0.1
+"""Jacobian condition a moved start pose aims for [-]: five times the singular threshold,
+so that the start pose is not at the edge of the singularity it leaves."""
+
 START_CANDIDATES = 24
 """Seeded directions tried at each distance."""
 
@@ -102,7 +106,8 @@ def start_pose(robot: Robot, *, warn: bool = True) -> np.ndarray:
     :data:`SINGULAR_CONDITION` or a joint within :data:`LIMIT_ROOM` of its range from a
     limit, the start pose is the best-conditioned of :data:`START_CANDIDATES` seeded
     poses at the nearest of the distances :data:`START_STEPS` from home (each joint moved
-    by up to that much, kept inside the limits by the same room) that is well conditioned,
+    by up to that much, kept inside the limits by the same room) where one reaches the
+    condition :data:`START_CONDITION` (else the best-conditioned of them all),
     with a :class:`~lumptrack.errors.StartPoseWarning` naming both poses. ``robot.home()``
     itself is never changed.
     """
@@ -123,7 +128,7 @@ def start_pose(robot: Robot, *, warn: bool = True) -> np.ndarray:
             c = pose_condition(robot, theta)
             if c > best_condition:
                 best, best_condition = theta, c
-        if best is not None and best_condition >= SINGULAR_CONDITION:
+        if best is not None and best_condition >= START_CONDITION:
             break
     if best is None:
         best = np.clip(home, inner_lo, inner_hi)
