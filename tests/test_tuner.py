@@ -99,9 +99,21 @@ def test_tuned_scenario_tracks_with_its_certificate():
     result = simulate(sc.plant, sc.robust(), sc.reference, duration=2.0)
     m = tracking_metrics(result, ur5, transient=1.0, controller=sc.robust())
     assert m.verdict.tracked and m.rms_joint_error.max() < 10e-3 and m.rms_ee_error < 5e-3
-    # gains given keep the nominal diagonal A_e; only the missing one comes from the tuner
+    # the default is the tuned scenario; both gains given (or tuned=False) keep the nominal
+    # diagonal A_e and run no tuner; one gain given: the other and A_e are the tuner's
+    default = arm_tracking_scenario(ur5, duration=2.0)
+    assert np.array_equal(default.A_e, sc.A_e) and default.tuning.lam == sc.tuning.lam
+    fixed = arm_tracking_scenario(ur5, tuned=False)
+    assert fixed.tuning is None and np.allclose(fixed.A_e, np.diag(np.diag(fixed.A_e)))
+    assert fixed.estimator_gains.lam[0] == 400.0 and fixed.tracking_gains.K2[0] == 20.0
+    given = arm_tracking_scenario(ur5, lam=300.0, omega_c=15.0)
+    assert given.tuning is None and np.array_equal(given.A_e, fixed.A_e)
+    assert given.estimator_gains.lam[0] == 300.0 and given.tracking_gains.K2[0] == 30.0
     both = arm_tracking_scenario(ur5, tuned=True, lam=400.0, omega_c=10.0)
-    assert np.array_equal(both.A_e, arm_tracking_scenario(ur5).A_e)
+    assert both.tuning is not None and np.array_equal(both.A_e, fixed.A_e)
+    one = arm_tracking_scenario(ur5, lam=300.0)
+    assert one.estimator_gains.lam[0] == 300.0 and np.array_equal(one.A_e, sc.A_e)
+    assert one.tracking_gains.K2[0] == 2.0 * sc.tuning.omega_c
 
 
 def test_export_c_refuses_an_unstable_controller_unless_forced(tmp_path, capsys):
