@@ -319,3 +319,28 @@ def test_the_damped_plant_step_in_closed_form_is_the_matrix_exponential():
     F = np.zeros((6, 6))
     F[:2, 2:4], F[2:4, 2:4], F[2:4, 4:] = np.eye(2), -B @ D, B
     np.testing.assert_allclose(_plant_step(B, D, 0.01), scipy.linalg.expm(F * 0.01)[:4])
+
+
+@pytest.mark.parametrize("name", ["rr", "panda", "so101"])
+def test_modal_radii_are_the_whole_loops_radii(name):
+    """Same gains on every joint: the loop splits into one-joint loops of eig(M⁻¹ A_e⁻¹)."""
+    from lumptrack.control.tuning import frozen_loops, modal_radii, sample_configurations
+    from lumptrack.model.mimic import mass_matrix
+
+    r = robot(name)
+    data = r.model.createData()
+    minv = np.array(
+        [np.linalg.inv(mass_matrix(r.model, data, q)) for q in sample_configurations(r, 20)]
+    )
+    minv = 0.5 * (minv + np.swapaxes(minv, 1, 2))  # symmetric to round-off: exactly
+    for A_e in (nominal_diagonal_A_e(r), 0.7 * minv.mean(axis=0)):
+        for lam, w, delay, hold in [(400, 10, 0, "linear"), (900, 60, 1, "zero")]:
+            modal = modal_radii(minv, A_e, lam, w * w, 2 * w, 1e-3, delay=delay, hold=hold)
+            loops = frozen_loops(minv, A_e, lam, w * w, 2 * w, 1e-3, delay=delay, hold=hold)
+            whole = np.max(np.abs(np.linalg.eigvals(loops)), axis=1)
+            np.testing.assert_allclose(modal, whole, atol=1e-9)
+    # gains that differ between joints, or an A_e that is not positive definite: no modes
+    A_e = nominal_diagonal_A_e(r)
+    lam = np.linspace(300, 500, r.nv)
+    assert modal_radii(minv, A_e, lam, 100.0, 20.0, 1e-3) is None
+    assert modal_radii(minv, -A_e, 400.0, 100.0, 20.0, 1e-3) is None

@@ -52,6 +52,7 @@ from lumptrack.control.tuning import (
     certify_A_e,
     gain_window,
     loop_factors,
+    modal_radii,
     reference_region,
 )
 from lumptrack.errors import SettingsError, TuningError
@@ -168,6 +169,23 @@ def _radii_on(batches, factors, chunk: int = 32) -> np.ndarray | None:
                 return None
             radii[b, k : k + chunk] = rho
     return radii
+
+
+def _modal_radii_on(batches, A_e, lam, K1, K2, Ts, kappa, delay, hold):
+    """:func:`_radii_on` through the loop's modes (:func:`~lumptrack.control.tuning.modal_radii`).
+
+    Returns the radii, ``None`` when a loop is unstable, ``False`` when the modes do not
+    decouple the loop (then :func:`_radii_on` it is).
+    """
+    radii = []
+    for minv in batches:
+        rho = modal_radii(minv, A_e, lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold)
+        if rho is None:
+            return False
+        if np.max(rho) >= STABILITY_MARGIN:
+            return None
+        radii.append(rho)
+    return np.array(radii)
 
 
 def _full_structures(minv: np.ndarray) -> list[np.ndarray]:
@@ -322,9 +340,11 @@ def tune(
         for _, _, lam, A_e in kept:
             tried += 1
             last = (lam, omega, A_e)
-            factors = loop_factors(robot.nv, A_e, lam, K1, K2, Ts, kappa=kappa, delay=delay,
-                                   hold=hold)  # fmt: skip
-            radii = _radii_on(batches, factors)
+            radii = _modal_radii_on(batches, A_e, lam, K1, K2, Ts, kappa, delay, hold)
+            if radii is False:  # not decoupled by modes: the whole loops
+                factors = loop_factors(robot.nv, A_e, lam, K1, K2, Ts, kappa=kappa,
+                                       delay=delay, hold=hold)  # fmt: skip
+                radii = _radii_on(batches, factors)
             if radii is not None:
                 gains = EstimatorGains(lam, kappa)
                 tracking = TrackingGains.from_bandwidth(omega)

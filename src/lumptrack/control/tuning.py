@@ -378,10 +378,57 @@ def gain_window(
 
 
 @lru_cache(maxsize=4096)
-def _gain_window(lam, K1, K2, Ts, kappa, delay, hold, rel_tol) -> tuple[float, float]:
+def _joint_loop(lam, K1, K2, Ts, kappa, delay, hold) -> tuple[np.ndarray, np.ndarray]:
+    """One joint's loop as ``A(g) = zero + g · slope`` (it is affine in g = b/b̂)."""
     options = {"kappa": kappa, "delay": delay, "hold": hold}
     zero = closed_loop_matrix([[0.0]], [[1.0]], [lam], [K1], [K2], Ts, **options)
     slope = closed_loop_matrix([[1.0]], [[1.0]], [lam], [K1], [K2], Ts, **options) - zero
+    return zero, slope
+
+
+def modal_radii(
+    minv: np.ndarray,
+    A_e: np.ndarray,
+    lam: np.ndarray,
+    K1: np.ndarray,
+    K2: np.ndarray,
+    Ts: float,
+    *,
+    kappa: tuple[float, float, float] | np.ndarray = DEFAULT_KAPPA,
+    delay: int = 0,
+    hold: str = "linear",
+) -> np.ndarray | None:
+    """Spectral radii of the undamped frozen loops of ``minv`` ``(N, n, n)``, mode by mode.
+
+    With the same λ, K1, K2 on every joint the joints' loops differ only through
+    G = M⁻¹ A_e⁻¹, and with M⁻¹ and A_e symmetric positive definite G is similar to a
+    symmetric positive definite matrix: in its eigenvector coordinates the loop is ``n``
+    one-joint loops with g the eigenvalues of G. The radius of the whole loop is the
+    largest of theirs, from ``n`` small eigenvalue problems instead of one of size
+    (5 + d) n.
+
+    Returns:
+        The radii ``(N,)``, or ``None`` when the gains differ between joints or A_e is
+        not symmetric positive definite (use :func:`frozen_loops`).
+    """
+    lam, K1, K2 = (np.atleast_1d(np.asarray(x, dtype=float)) for x in (lam, K1, K2))
+    if any(np.ptp(x) > 0 for x in (lam, K1, K2)):
+        return None
+    if not np.allclose(A_e, A_e.T, rtol=1e-12, atol=0) or np.linalg.eigvalsh(A_e).min() <= 0:
+        return None
+    kappa = tuple(float(k) for k in check_kappa(kappa))
+    zero, slope = _joint_loop(float(lam[0]), float(K1[0]), float(K2[0]), check_period(Ts),
+                              kappa, _check_delay(delay), hold)  # fmt: skip
+    # eig(M⁻¹ A_e⁻¹) = eig(R M⁻¹ Rᵀ) with A_e⁻¹ = Rᵀ R: symmetric, so real
+    R = np.linalg.cholesky(np.linalg.inv(A_e)).T
+    g = np.linalg.eigvalsh(R @ minv @ R.T)  # (N, n)
+    loops = zero + g.reshape(-1)[:, None, None] * slope
+    return np.max(np.abs(np.linalg.eigvals(loops)), axis=1).reshape(g.shape).max(axis=1)
+
+
+@lru_cache(maxsize=4096)
+def _gain_window(lam, K1, K2, Ts, kappa, delay, hold, rel_tol) -> tuple[float, float]:
+    zero, slope = _joint_loop(lam, K1, K2, Ts, kappa, delay, hold)
 
     def radii(g: np.ndarray) -> np.ndarray:
         return np.max(np.abs(np.linalg.eigvals(zero + g[:, None, None] * slope)), axis=1)
@@ -982,6 +1029,8 @@ def _certificate(
     g_min, g_min_q = float(low[i_min]), configurations[i_min]
     g_max, g_max_q = float(high[i_max]), configurations[i_max]
     options = {"kappa": kappa, "delay": delay, "hold": hold, "damping": damping}
+    if radii is None and damping is None:
+        radii = modal_radii(minv, A_e, lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold)
     if radii is None:
         loops = frozen_loops(minv, A_e, lam, K1, K2, Ts, **options)
         radii = np.max(np.abs(np.linalg.eigvals(loops)), axis=1)
