@@ -3,13 +3,15 @@
     PYTHONPATH=src python benchmarks/arm_table.py          # registry, example-robot-data, variants
     PYTHONPATH=src python benchmarks/arm_table.py --short  # the registry arms, 2 s each (tests)
 
-For each description: ``arm_tracking_scenario(robot, tuned=True)`` (the tuner's A_e, λ and
+For each description: ``arm_tracking_scenario(robot)`` (the tuner's A_e, λ and
 ω_c for the scenario's reference, a heavier true plant with friction and a disturbance,
 the start pose of ``start_pose``), one run, and the verdict with the demo's tolerances
 (RMS joint error ≤ 10 mrad and end effector ≤ 5 mm after 1 s). Prints per arm the tuned
 λ and ω_c, the certificate's margin 1 − ρ, the tuner's time, the RMS errors and the
 verdict, then the counts. Descriptions that do not load (floating bases, no movable
-joint, …) are counted apart: they are not arms lumptrack can load.
+joint, …) are counted apart: they are not arms lumptrack can load. Those the scenario
+refuses because a joint cannot hold the start pose within its effort limits
+(``TorqueBudgetError``) are counted apart too, with the share of the others.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lumptrack.errors import LumptrackError, StartPoseWarning, TuningError
+from lumptrack.errors import LumptrackError, StartPoseWarning, TorqueBudgetError, TuningError
 from lumptrack.model.robots import load_robot, robot_names
 from lumptrack.sim.metrics import tracking_metrics
 from lumptrack.sim.simulate import simulate
@@ -59,7 +61,9 @@ def run_one(load, duration: float) -> dict:
             return {"status": "not loadable", "detail": str(exc).split(":")[0][:80]}
         row["joints"] = robot.nv
         try:
-            sc = arm_tracking_scenario(robot, tuned=True, duration=duration)
+            sc = arm_tracking_scenario(robot, duration=duration)
+        except TorqueBudgetError as exc:
+            return {**row, "status": "refused: effort limits", "detail": str(exc)[:160]}
         except TuningError as exc:
             return {**row, "status": "tuner refused", "detail": str(exc)[:160]}
         except LumptrackError as exc:
@@ -147,12 +151,16 @@ def main(argv=None) -> dict:
         loaded = [r for r in mine.values() if r["status"] not in ("not loadable", "error")]
         tracked = [r for r in loaded if r["status"] == "tracked"]
         flagged = [r for r in loaded if r["status"].startswith("not tracked")]
-        other = len(loaded) - len(tracked) - len(flagged)
+        budget = sum(r["status"] == "refused: effort limits" for r in loaded)
+        other = len(loaded) - len(tracked) - len(flagged) - budget
         times = [r["tune_s"] for r in loaded if "tune_s" in r]
         print(
             f"{group}: {len(mine)} descriptions, {len(loaded)} load, {len(tracked)} track "
             f"({100 * len(tracked) / max(1, len(loaded)):.0f} %), {len(flagged)} flagged by "
-            f"the verdict, {other} refused or diverged, "
+            f"the verdict, {budget} refused (cannot hold the start pose within the effort "
+            f"limits), {other} refused by the tuner or diverged "
+            f"({100 * len(tracked) / max(1, len(loaded) - budget):.0f} % of those not "
+            "refused for their limits), "
             f"{sum(r['status'] == 'error' for r in mine.values())} errors; tuner "
             f"{np.median(times) if times else float('nan'):.2f} s median, "
             f"{max(times) if times else float('nan'):.2f} s max"

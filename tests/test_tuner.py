@@ -296,3 +296,30 @@ def test_an_end_effector_named_like_a_joint_still_has_its_link_frame():
     assert pose_condition(so100, so100.home_theta) > 0
     positions = frame_positions(so100, np.array([so100.home()]))
     assert positions.shape == (1, 3) and np.all(np.isfinite(positions))
+
+
+def test_an_arm_that_cannot_hold_its_start_pose_is_refused_with_the_joint(tmp_path):
+    """Effort limits below the gravity of the heavier plant: refused, typed, with a remedy."""
+    from lumptrack.errors import TorqueBudgetError
+    from lumptrack.studies.scenarios import holding_torque
+
+    r = _collinear(tmp_path)
+    home = np.array([0.0, 0.8, 0.0, 0.3])  # j2 carries the arm sideways
+    sc = arm_tracking_scenario(r, home=home, tuned=False, duration=1.0)
+    need = holding_torque(sc.plant, r.configuration(home))
+    assert np.all(need > 0) and need[1] == need.max()
+    path = tmp_path / "weak.urdf"
+    path.write_text(
+        COLLINEAR_URDF.replace(
+            'lower="-1.7" upper="1.7" effort="80"',
+            f'lower="-1.7" upper="1.7" effort="{0.5 * need[1]}"',
+        )
+    )
+    weak = load_robot(str(path), end_effector="tip")
+    with pytest.raises(TorqueBudgetError, match=r"joint 'j2' needs .* effort limit") as caught:
+        arm_tracking_scenario(weak, home=home, duration=1.0)
+    assert caught.value.joint == "j2" and caught.value.need == pytest.approx(need[1])
+    assert caught.value.limit == pytest.approx(0.5 * need[1])
+    # the remedy it names works: check_torque=False builds the scenario anyway
+    built = arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0, check_torque=False)
+    assert built.plant.model is not None

@@ -45,6 +45,22 @@ class TuningError(SettingsError):
         self.configuration = configuration
 
 
+class TorqueBudgetError(SettingsError):
+    """The arm cannot hold a task's pose within its effort limits, so it cannot track it.
+
+    Attributes:
+        joint: Name of the joint most over its limit.
+        need: Torque that joint needs [N·m].
+        limit: Its effort limit [N·m].
+    """
+
+    def __init__(self, message: str, *, joint: str, need: float, limit: float):
+        super().__init__(message)
+        self.joint = joint
+        self.need = need
+        self.limit = limit
+
+
 class ReferenceTrackingError(LumptrackError):
     """A reference trajectory cannot be produced (out of reach, singular, wrong size)."""
 

@@ -40,7 +40,7 @@ from lumptrack.control.controllers import (
     nominal_diagonal_A_e,
 )
 from lumptrack.control.estimator import EstimatorGains
-from lumptrack.errors import SettingsError, StartPoseWarning
+from lumptrack.errors import SettingsError, StartPoseWarning, TorqueBudgetError
 from lumptrack.model.robots import Robot
 from lumptrack.references.trajectories import (
     DuffingJointReference,
@@ -199,6 +199,44 @@ def torque_scale(robot: Robot, q: np.ndarray | None = None) -> np.ndarray:
     return np.abs(gravity) + np.diag(M) * REFERENCE_ACCELERATION
 
 
+def holding_torque(plant: Plant, q: np.ndarray) -> np.ndarray:
+    """Torque the scenario's true plant needs to hold ``q`` [N·m], ``(nv,)``.
+
+    ``|G_true(q)|`` (the heavier plant's gravity) plus the amplitudes of its disturbance
+    and of its Coulomb and Stribeck friction: what the actuator must give at rest, before
+    any motion.
+    """
+    model = plant.model
+    nv = plant.robot.nv
+    gravity = np.abs(pin.computeGeneralizedGravity(model, model.createData(), q))
+    friction = plant.friction.for_joints(nv)
+    amplitudes = [np.asarray(friction.coulomb, dtype=float), np.asarray(friction.stribeck)]
+    disturbance = np.broadcast_to(np.asarray(plant.disturbance.amplitude, dtype=float), (nv,))
+    return (
+        gravity + np.abs(disturbance) + sum(np.abs(np.broadcast_to(a, (nv,))) for a in amplitudes)
+    )
+
+
+def _check_torque_budget(robot: Robot, plant: Plant, q: np.ndarray) -> None:
+    """:class:`~lumptrack.errors.TorqueBudgetError` when a joint cannot hold the start pose."""
+    limits = np.asarray(robot.effort_limits, dtype=float)
+    need = holding_torque(plant, q)
+    over = np.where(np.isfinite(limits) & (limits > 0), need / limits, 0.0)
+    k = int(np.argmax(over))
+    if over[k] <= 1.0:
+        return
+    name = robot.joint_names[k]
+    raise TorqueBudgetError(
+        f"robot '{robot.name}': joint '{name}' needs {need[k]:.3g} N·m to hold the start pose "
+        f"{np.round(robot.joint_coordinates(q), 3).tolist()} (the heavier plant's gravity, "
+        f"the disturbance and the friction of the scenario) but its effort limit is "
+        f"{limits[k]:.3g} N·m ({over[k]:.2g}×): the arm cannot track here; give a start pose "
+        "where it carries less (home=...), a lighter plant (mass_scale=...) or less friction "
+        "(friction_scale=...), or check_torque=False to build the scenario anyway",
+        joint=name, need=float(need[k]), limit=float(limits[k]),
+    )  # fmt: skip
+
+
 def arm_tracking_scenario(
     robot: Robot,
     *,
@@ -214,6 +252,7 @@ def arm_tracking_scenario(
     mass_error=_UNSET,
     tuned: bool | None = None,
     home=None,
+    check_torque: bool = True,
 ) -> ArmScenario:
     """The standard joint-space tracking experiment for any arm (see module docstring).
 
@@ -237,8 +276,13 @@ def arm_tracking_scenario(
             ω_c = 10 for what is not given) without running the tuner.
         home: Start pose θ [rad or m], ``(nv,)``; default :func:`start_pose` (the home
             pose unless it is singular or at a limit).
+        check_torque: Refuse an arm that cannot hold the start pose within its effort
+            limits (:func:`holding_torque`); ``False`` builds the scenario anyway (its
+            runs then saturate).
 
     Raises:
+        TorqueBudgetError: The true plant needs more than a joint's effort limit to hold
+            the start pose against the scenario's disturbance and friction.
         TuningError: Tuned, and no stable choice on the reference's region (the message
             names the joint and configuration; give ``lam`` and ``omega_c``, or
             ``tuned=False``, to run with fixed gains anyway).
@@ -277,6 +321,8 @@ def arm_tracking_scenario(
         disturbance=disturbance,
         substeps=substeps,
     )
+    if check_torque:
+        _check_torque_budget(robot, plant, q_home)
     prismatic = np.array([j.kind == "prismatic" for j in robot.joints])
     amp = np.where(prismatic, 0.02, amplitude)
     room = np.minimum(theta_home - robot.lower_limits, robot.upper_limits - theta_home)
