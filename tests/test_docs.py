@@ -93,7 +93,7 @@ def test_the_readme_first_result_runs(capsys):
     assert block is not None and len(block.group(1).strip().splitlines()) <= 6
     exec(compile(block.group(1), "README.md", "exec"), {})
     error = float(capsys.readouterr().out.strip())
-    assert 1e-3 < error < 3e-3  # [m]: the README says about 2 mm
+    assert 1e-4 < error < 4e-4  # [m]: the README says about 0.2 mm (the tuned scenario)
 
 
 def _check_math_renders_offline(html: Path) -> None:
