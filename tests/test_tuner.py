@@ -307,7 +307,14 @@ def test_an_arm_that_cannot_hold_its_start_pose_is_refused_with_the_joint(tmp_pa
     home = np.array([0.0, 0.8, 0.0, 0.3])  # j2 carries the arm sideways
     sc = arm_tracking_scenario(r, home=home, tuned=False, duration=1.0)
     need = holding_torque(sc.plant, r.configuration(home))
-    assert np.all(need > 0) and need[1] == need.max()
+    import pinocchio as pin
+
+    model = sc.plant.model  # the heavier plant's gravity: RNEA at rest, an independent route
+    rest = np.zeros(r.nv)
+    np.testing.assert_allclose(
+        need, np.abs(pin.rnea(model, model.createData(), r.configuration(home), rest, rest))
+    )
+    assert need[1] == need.max() > 0
     path = tmp_path / "weak.urdf"
     path.write_text(
         COLLINEAR_URDF.replace(
@@ -320,6 +327,9 @@ def test_an_arm_that_cannot_hold_its_start_pose_is_refused_with_the_joint(tmp_pa
         arm_tracking_scenario(weak, home=home, duration=1.0)
     assert caught.value.joint == "j2" and caught.value.need == pytest.approx(need[1])
     assert caught.value.limit == pytest.approx(0.5 * need[1])
-    # the remedy it names works: check_torque=False builds the scenario anyway
+    # the remedies it names work: a lighter plant holds the pose; check_torque=False builds
+    # the scenario anyway
+    assert "mass_scale=" in str(caught.value) and "check_torque=False" in str(caught.value)
+    arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0, mass_scale=0.5)
     built = arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0, check_torque=False)
     assert built.plant.model is not None

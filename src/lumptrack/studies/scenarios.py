@@ -200,21 +200,15 @@ def torque_scale(robot: Robot, q: np.ndarray | None = None) -> np.ndarray:
 
 
 def holding_torque(plant: Plant, q: np.ndarray) -> np.ndarray:
-    """Torque the scenario's true plant needs to hold ``q`` [N·m], ``(nv,)``.
+    """Torque the scenario's true plant needs to hold ``q`` still [N·m], ``(nv,)``.
 
-    ``|G_true(q)|`` (the heavier plant's gravity) plus the amplitudes of its disturbance
-    and of its Coulomb and Stribeck friction: what the actuator must give at rest, before
-    any motion.
+    ``|G_true(q)|``: the gravity of the heavier plant alone. A joint whose effort limit
+    is below it cannot even hold the pose, let alone reject the scenario's disturbance
+    and friction (those come on top, but with signs and phases that vary, so they are
+    not counted: an arm that holds its pose may still track).
     """
     model = plant.model
-    nv = plant.robot.nv
-    gravity = np.abs(pin.computeGeneralizedGravity(model, model.createData(), q))
-    friction = plant.friction.for_joints(nv)
-    amplitudes = [np.asarray(friction.coulomb, dtype=float), np.asarray(friction.stribeck)]
-    disturbance = np.broadcast_to(np.asarray(plant.disturbance.amplitude, dtype=float), (nv,))
-    return (
-        gravity + np.abs(disturbance) + sum(np.abs(np.broadcast_to(a, (nv,))) for a in amplitudes)
-    )
+    return np.abs(pin.computeGeneralizedGravity(model, model.createData(), q))
 
 
 def _check_torque_budget(robot: Robot, plant: Plant, q: np.ndarray) -> None:
@@ -228,8 +222,8 @@ def _check_torque_budget(robot: Robot, plant: Plant, q: np.ndarray) -> None:
     name = robot.joint_names[k]
     raise TorqueBudgetError(
         f"robot '{robot.name}': joint '{name}' needs {need[k]:.3g} N·m to hold the start pose "
-        f"{np.round(robot.joint_coordinates(q), 3).tolist()} (the heavier plant's gravity, "
-        f"the disturbance and the friction of the scenario) but its effort limit is "
+        f"{np.round(robot.joint_coordinates(q), 3).tolist()} against the gravity of the "
+        f"scenario's heavier plant, but its effort limit is "
         f"{limits[k]:.3g} N·m ({over[k]:.2g}×): the arm cannot track here; give a start pose "
         "where it carries less (home=...), a lighter plant (mass_scale=...) or less friction "
         "(friction_scale=...), or check_torque=False to build the scenario anyway",
@@ -281,8 +275,8 @@ def arm_tracking_scenario(
             runs then saturate).
 
     Raises:
-        TorqueBudgetError: The true plant needs more than a joint's effort limit to hold
-            the start pose against the scenario's disturbance and friction.
+        TorqueBudgetError: A joint's effort limit is below the true plant's gravity
+            torque at the start pose (the arm cannot hold it).
         TuningError: Tuned, and no stable choice on the reference's region (the message
             names the joint and configuration; give ``lam`` and ``omega_c``, or
             ``tuned=False``, to run with fixed gains anyway).
