@@ -15,7 +15,7 @@ import pytest
 
 from lumptrack import cli, tune
 from lumptrack.control.tuner import MAX_OMEGA_TS, TunedSettings
-from lumptrack.control.tuning import certify_A_e
+from lumptrack.control.tuning import certify_A_e, reference_region
 from lumptrack.errors import SettingsError, StartPoseWarning, TuningError
 from lumptrack.model.robots import load_robot
 from lumptrack.sim.metrics import tracking_metrics
@@ -99,9 +99,21 @@ def test_tuned_scenario_tracks_with_its_certificate():
     result = simulate(sc.plant, sc.robust(), sc.reference, duration=2.0)
     m = tracking_metrics(result, ur5, transient=1.0, controller=sc.robust())
     assert m.verdict.tracked and m.rms_joint_error.max() < 10e-3 and m.rms_ee_error < 5e-3
-    # gains given keep the nominal diagonal A_e; only the missing one comes from the tuner
+    # the default is the tuned scenario; both gains given (or tuned=False) keep the nominal
+    # diagonal A_e and run no tuner; one gain given: the other and A_e are the tuner's
+    default = arm_tracking_scenario(ur5, duration=2.0)
+    assert np.array_equal(default.A_e, sc.A_e) and default.tuning.lam == sc.tuning.lam
+    fixed = arm_tracking_scenario(ur5, tuned=False)
+    assert fixed.tuning is None and np.allclose(fixed.A_e, np.diag(np.diag(fixed.A_e)))
+    assert fixed.estimator_gains.lam[0] == 400.0 and fixed.tracking_gains.K2[0] == 20.0
+    given = arm_tracking_scenario(ur5, lam=300.0, omega_c=15.0)
+    assert given.tuning is None and np.array_equal(given.A_e, fixed.A_e)
+    assert given.estimator_gains.lam[0] == 300.0 and given.tracking_gains.K2[0] == 30.0
     both = arm_tracking_scenario(ur5, tuned=True, lam=400.0, omega_c=10.0)
-    assert np.array_equal(both.A_e, arm_tracking_scenario(ur5).A_e)
+    assert both.tuning is not None and np.array_equal(both.A_e, fixed.A_e)
+    one = arm_tracking_scenario(ur5, lam=300.0)
+    assert one.estimator_gains.lam[0] == 300.0 and np.array_equal(one.A_e, sc.A_e)
+    assert one.tracking_gains.K2[0] == 2.0 * sc.tuning.omega_c
 
 
 def test_export_c_refuses_an_unstable_controller_unless_forced(tmp_path, capsys):
@@ -182,16 +194,71 @@ def test_a_singular_home_gets_a_warning_and_a_start_pose_that_works(tmp_path):
     assert np.all(np.ptp(theta_ref, axis=0) > 0.01)
     assert with_start.verdict.tracked
     assert with_start.rms_joint_error.max() < 10e-3 and with_start.rms_ee_error < 5e-3
-    # home= overrides it without a warning; the error about the singular pose, for the record
+    # home= overrides it without a warning
     with warnings.catch_warnings():
         warnings.simplefilter("error", StartPoseWarning)
         at_zero = arm_tracking_scenario(r, tuned=True, duration=3.0, home=np.zeros(4))
     np.testing.assert_array_equal(at_zero.home, np.zeros(4))
-    _, without = _run(at_zero, r)
+    # what the singular home degrades, measured by forward kinematics (not the Jacobian):
+    # a 10 mrad joint error along j1 − j3 does not move the end effector at all (the two
+    # turns about one line cancel), so no end-effector criterion can see it; at the start
+    # pose every 10 mrad error moves it by millimetres
+    blind = _end_effector_shift(r, np.zeros(4), 0.01 * np.array([1, 0, -1, 0]) / np.sqrt(2))
+    sensitivity = min(_end_effector_shift(r, sc.home, 0.01 * d) for d in _directions(r, sc.home))
+    assert blind < 1e-6 and sensitivity > 100 * blind and sensitivity > 1e-4
+    # what it does not degrade, and the start pose does not either: the inertia's conditioning,
+    # and at the fixed, untuned 400 / 10 gains the certificate's margin and the joint tracking
+    cond_zero, cond_start = (_inertia_condition(r, theta) for theta in (np.zeros(4), sc.home))
+    assert cond_start < 1.5 * cond_zero
+    assert sc.tuning.certificate.stable and at_zero.tuning.certificate.stable
+    scenarios = [
+        arm_tracking_scenario(r, tuned=False, duration=3.0, home=home)
+        for home in (sc.home, np.zeros(4))
+    ]
+    margins = [
+        certify_A_e(
+            r, A_e=s.A_e, estimator_gains=s.estimator_gains, tracking_gains=s.tracking_gains,
+            Ts=s.Ts, region=reference_region(r, s.reference),
+        ).margin
+        for s in scenarios
+    ]  # fmt: skip
+    assert margins[0] > 0.5 * margins[1] > 0
+    fixed = [_run(s, r)[1] for s in scenarios]
+    assert all(m.verdict.tracked and m.rms_joint_error.max() < 10e-3 for m in fixed)
     print(
-        f"RMS joint error about the start pose {1e3 * with_start.rms_joint_error.max():.3f} "
-        f"mrad, about the singular zero pose {1e3 * without.rms_joint_error.max():.3f} mrad"
+        f"end effector moved by a 10 mrad joint error: ≥ {1e6 * sensitivity:.0f} µm about the "
+        f"start pose, {1e6 * blind:.3f} µm along j1 − j3 about zero; cond M {cond_start:.3g} "
+        f"vs {cond_zero:.3g}; at 400 / 10 margin {margins[0]:.3g} vs {margins[1]:.3g}, RMS joint "
+        "error "
+        f"{1e3 * fixed[0].rms_joint_error.max():.2f} vs "
+        f"{1e3 * fixed[1].rms_joint_error.max():.2f} mrad"
     )
+
+
+def _end_effector_shift(r, theta, delta) -> float:
+    """How far a joint error δ moves the end effector's frame at θ (twist norm [m and rad])."""
+    import pinocchio as pin
+
+    model, data = r.model, r.model.createData()
+    frame = r.frame_id(r.end_effector)
+    placements = []
+    for t in (theta, theta + delta):
+        pin.framesForwardKinematics(model, data, r.configuration(t))
+        placements.append(data.oMf[frame].copy())
+    return float(np.linalg.norm(pin.log6(placements[0].actInv(placements[1])).vector))
+
+
+def _directions(r, theta, count: int = 64) -> np.ndarray:
+    """Unit joint-error directions: the axes, and seeded random ones."""
+    rng = np.random.default_rng(0)
+    random = rng.normal(size=(count, r.nv))
+    return np.vstack([np.eye(r.nv), random / np.linalg.norm(random, axis=1, keepdims=True)])
+
+
+def _inertia_condition(r, theta) -> float:
+    import pinocchio as pin
+
+    return float(np.linalg.cond(pin.crba(r.model, r.model.createData(), r.configuration(theta))))
 
 
 def test_a_home_at_a_joint_limit_is_moved_inside(tmp_path):
@@ -229,3 +296,40 @@ def test_an_end_effector_named_like_a_joint_still_has_its_link_frame():
     assert pose_condition(so100, so100.home_theta) > 0
     positions = frame_positions(so100, np.array([so100.home()]))
     assert positions.shape == (1, 3) and np.all(np.isfinite(positions))
+
+
+def test_an_arm_that_cannot_hold_its_start_pose_is_refused_with_the_joint(tmp_path):
+    """Effort limits below the gravity of the heavier plant: refused, typed, with a remedy."""
+    from lumptrack.errors import TorqueBudgetError
+    from lumptrack.studies.scenarios import holding_torque
+
+    r = _collinear(tmp_path)
+    home = np.array([0.0, 0.8, 0.0, 0.3])  # j2 carries the arm sideways
+    sc = arm_tracking_scenario(r, home=home, tuned=False, duration=1.0)
+    need = holding_torque(sc.plant, r.configuration(home))
+    import pinocchio as pin
+
+    model = sc.plant.model  # the heavier plant's gravity: RNEA at rest, an independent route
+    rest = np.zeros(r.nv)
+    np.testing.assert_allclose(
+        need, np.abs(pin.rnea(model, model.createData(), r.configuration(home), rest, rest))
+    )
+    assert need[1] == need.max() > 0
+    path = tmp_path / "weak.urdf"
+    path.write_text(
+        COLLINEAR_URDF.replace(
+            'lower="-1.7" upper="1.7" effort="80"',
+            f'lower="-1.7" upper="1.7" effort="{0.5 * need[1]}"',
+        )
+    )
+    weak = load_robot(str(path), end_effector="tip")
+    with pytest.raises(TorqueBudgetError, match=r"joint 'j2' needs .* effort limit") as caught:
+        arm_tracking_scenario(weak, home=home, duration=1.0)
+    assert caught.value.joint == "j2" and caught.value.need == pytest.approx(need[1])
+    assert caught.value.limit == pytest.approx(0.5 * need[1])
+    # the remedies it names work: a lighter plant holds the pose; check_torque=False builds
+    # the scenario anyway
+    assert "mass_scale=" in str(caught.value) and "check_torque=False" in str(caught.value)
+    arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0, mass_scale=0.5)
+    built = arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0, check_torque=False)
+    assert built.plant.model is not None

@@ -16,9 +16,11 @@ comparable trouble. The numbers and their reasons:
   as fast (time scale 2), shifted in time by 2π i / n and scaled so its largest excursion
   is the same amplitude (at most 90 % of the room to the nearer limit)
   (:class:`~lumptrack.references.trajectories.DuffingJointReference`);
-- A_e: ``diag(M⁻¹(home))`` of the *nominal* URDF — the true plant is never consulted;
-  with ``tuned=True`` the A_e, λ and ω_c of :func:`lumptrack.tune` for this reference
-  (also from the nominal model only).
+- A_e, λ and ω_c: by default those of :func:`lumptrack.tune` for this reference and
+  period, from the *nominal* model only — the true plant is never consulted. Gains given
+  win: with both λ and ω_c given (or ``tuned=False``) the scenario's fixed settings,
+  A_e = ``diag(M⁻¹(start pose))`` of the nominal URDF, λ = 400 rad/s and ω_c = 10 rad/s
+  for what is not given.
 - start pose: the description's home unless it is singular or at a joint limit
   (:func:`start_pose`); ``home=`` overrides it.
 """
@@ -38,7 +40,7 @@ from lumptrack.control.controllers import (
     nominal_diagonal_A_e,
 )
 from lumptrack.control.estimator import EstimatorGains
-from lumptrack.errors import SettingsError, StartPoseWarning
+from lumptrack.errors import SettingsError, StartPoseWarning, TorqueBudgetError
 from lumptrack.model.robots import Robot
 from lumptrack.references.trajectories import (
     DuffingJointReference,
@@ -65,6 +67,10 @@ LIMIT_ROOM = 0.05
 
 START_STEPS = (0.2, 0.4, 0.8)
 """Distances from the home pose at which other start poses are tried [rad or m]."""
+
+START_CONDITION = 0.1
+"""Jacobian condition a moved start pose aims for [-]: five times the singular threshold,
+so that the start pose is not at the edge of the singularity it leaves."""
 
 START_CANDIDATES = 24
 """Seeded directions tried at each distance."""
@@ -100,7 +106,8 @@ def start_pose(robot: Robot, *, warn: bool = True) -> np.ndarray:
     :data:`SINGULAR_CONDITION` or a joint within :data:`LIMIT_ROOM` of its range from a
     limit, the start pose is the best-conditioned of :data:`START_CANDIDATES` seeded
     poses at the nearest of the distances :data:`START_STEPS` from home (each joint moved
-    by up to that much, kept inside the limits by the same room) that is well conditioned,
+    by up to that much, kept inside the limits by the same room) where one reaches the
+    condition :data:`START_CONDITION` (else the best-conditioned of them all),
     with a :class:`~lumptrack.errors.StartPoseWarning` naming both poses. ``robot.home()``
     itself is never changed.
     """
@@ -121,7 +128,7 @@ def start_pose(robot: Robot, *, warn: bool = True) -> np.ndarray:
             c = pose_condition(robot, theta)
             if c > best_condition:
                 best, best_condition = theta, c
-        if best is not None and best_condition >= SINGULAR_CONDITION:
+        if best is not None and best_condition >= START_CONDITION:
             break
     if best is None:
         best = np.clip(home, inner_lo, inner_hi)
@@ -151,7 +158,8 @@ class ArmScenario:
         robot: Nominal robot (what the controller designer has).
         plant: True plant (mass error, friction, disturbance).
         reference: Joint-space reference.
-        A_e: Diagonal estimate of M⁻¹ from the nominal model [1/(kg·m²)], ``(nv, nv)``.
+        A_e: The controller's constant estimate of M⁻¹ from the nominal model (the
+            tuner's, or the diagonal at the start pose) [1/(kg·m²)], ``(nv, nv)``.
         estimator_gains: λ and κ.
         tracking_gains: K1, K2.
         Ts: Control period [s].
@@ -191,6 +199,38 @@ def torque_scale(robot: Robot, q: np.ndarray | None = None) -> np.ndarray:
     return np.abs(gravity) + np.diag(M) * REFERENCE_ACCELERATION
 
 
+def holding_torque(plant: Plant, q: np.ndarray) -> np.ndarray:
+    """Torque the scenario's true plant needs to hold ``q`` still [N·m], ``(nv,)``.
+
+    ``|G_true(q)|``: the gravity of the heavier plant alone. A joint whose effort limit
+    is below it cannot even hold the pose, let alone reject the scenario's disturbance
+    and friction (those come on top, but with signs and phases that vary, so they are
+    not counted: an arm that holds its pose may still track).
+    """
+    model = plant.model
+    return np.abs(pin.computeGeneralizedGravity(model, model.createData(), q))
+
+
+def _check_torque_budget(robot: Robot, plant: Plant, q: np.ndarray) -> None:
+    """:class:`~lumptrack.errors.TorqueBudgetError` when a joint cannot hold the start pose."""
+    limits = np.asarray(robot.effort_limits, dtype=float)
+    need = holding_torque(plant, q)
+    over = np.where(np.isfinite(limits) & (limits > 0), need / limits, 0.0)
+    k = int(np.argmax(over))
+    if over[k] <= 1.0:
+        return
+    name = robot.joint_names[k]
+    raise TorqueBudgetError(
+        f"robot '{robot.name}': joint '{name}' needs {need[k]:.3g} N·m to hold the start pose "
+        f"{np.round(robot.joint_coordinates(q), 3).tolist()} against the gravity of the "
+        f"scenario's heavier plant, but its effort limit is "
+        f"{limits[k]:.3g} N·m ({over[k]:.2g}×): the arm cannot track here; give a start pose "
+        "where it carries less (home=...), a lighter plant (mass_scale=...) or less friction "
+        "(friction_scale=...), or check_torque=False to build the scenario anyway",
+        joint=name, need=float(need[k]), limit=float(limits[k]),
+    )  # fmt: skip
+
+
 def arm_tracking_scenario(
     robot: Robot,
     *,
@@ -204,17 +244,18 @@ def arm_tracking_scenario(
     duration: float = 60.0,
     friction_scale: float = 1.0,
     mass_error=_UNSET,
-    tuned: bool = False,
+    tuned: bool | None = None,
     home=None,
+    check_torque: bool = True,
 ) -> ArmScenario:
     """The standard joint-space tracking experiment for any arm (see module docstring).
 
     Args:
         robot: The nominal robot.
         mass_scale: True masses and inertias relative to the nominal (1.2: 20 % heavier).
-        lam: Estimator gain λ [rad/s], all joints (default 400, or the tuner's).
-        omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c; default 10, or
-            the tuner's).
+        lam: Estimator gain λ [rad/s], all joints (default the tuner's; 400 when not tuned).
+        omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c; default the
+            tuner's; 10 when not tuned).
         Ts: Control period [s].
         substeps: Plant RK4 steps per period.
         amplitude: Reference amplitude of revolute joints [rad].
@@ -224,9 +265,22 @@ def arm_tracking_scenario(
         mass_error: Deprecated: ``mass_scale = 1 + mass_error``.
         tuned: Take A_e, λ and ω_c from :func:`lumptrack.tune` for this reference and
             period (a λ or ω_c given overrides the tuner's, with the nominal diagonal A_e
-            kept only when both are given).
+            kept only when both are given). Default ``None``: tuned unless both λ and
+            ω_c are given; ``False``: the fixed settings (nominal diagonal A_e, λ = 400,
+            ω_c = 10 for what is not given) without running the tuner.
         home: Start pose θ [rad or m], ``(nv,)``; default :func:`start_pose` (the home
             pose unless it is singular or at a limit).
+        check_torque: Refuse an arm that cannot hold the start pose within its effort
+            limits (:func:`holding_torque`); ``False`` builds the scenario anyway (its
+            runs then saturate).
+
+    Raises:
+        TorqueBudgetError: A joint's effort limit is below the true plant's gravity
+            torque at the start pose (the arm cannot hold it).
+        TuningError: Tuned, and no stable choice on the reference's region (the message
+            names the joint and configuration; give ``lam`` and ``omega_c``, or
+            ``tuned=False``, to run with fixed gains anyway).
+        SettingsError: A bad setting.
     """
     if mass_error is not _UNSET:
         deprecated("arm_tracking_scenario(mass_error=e) is now arm_tracking_scenario("
@@ -261,6 +315,8 @@ def arm_tracking_scenario(
         disturbance=disturbance,
         substeps=substeps,
     )
+    if check_torque:
+        _check_torque_budget(robot, plant, q_home)
     prismatic = np.array([j.kind == "prismatic" for j in robot.joints])
     amp = np.where(prismatic, 0.02, amplitude)
     room = np.minimum(theta_home - robot.lower_limits, robot.upper_limits - theta_home)
@@ -282,6 +338,8 @@ def arm_tracking_scenario(
             center=theta_home,
         )
     A_e, tuning = nominal_diagonal_A_e(model, q_home), None
+    if tuned is None:
+        tuned = lam is None or omega_c is None
     if tuned:
         from lumptrack.control.tuner import tune
 
