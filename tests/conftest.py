@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import os
 from functools import cache
 
 import pytest
 
-from lumptrack.model.robots import Robot, load_robot
+# Two workers share two cores (`pytest -n 2`): BLAS threads on the suite's small matrices only
+# contend with the other worker (set before numpy loads; subprocesses inherit it).
+for _threads in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_threads, "1")
+
+from lumptrack.model.robots import Robot, load_robot  # noqa: E402
 
 # The generated RR arm, arms from example-robot-data (one with continuous joints, one
 # with locked fingers) and a degenerate 2-link pendulum without limits.
