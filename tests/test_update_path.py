@@ -1,9 +1,9 @@
 """The robust controller's lean ``update``: one dispatch-free compiled call per sample.
 
 ``update`` reaches the controller's fixed arrays through an address table
-(:func:`lumptrack._kernels.guarded_update_at`), calls machine code compiled for any 1-D
+(:func:`lumptrack._kernels.law_update_at`), calls machine code compiled for any 1-D
 float64 vector without numba's dispatch, and learns from the kernel's status that a run
-of bad samples is too long. References: the kernel :func:`~lumptrack._kernels.guarded_update`
+of bad samples is too long. References: the kernel :func:`~lumptrack._kernels.law_update`
 called with every array (the bits must be the same), a contiguous copy of every vector,
 and a twin controller that tolerates longer runs of bad samples.
 """
@@ -70,8 +70,8 @@ def _plain_joint(c):
 
 
 @pytest.mark.parametrize("name", ROBOTS)
-def test_the_table_kernel_gives_guarded_updates_bits_and_the_too_many_bad_status(name):
-    """Same state and torque as guarded_update given every array; TOO_MANY_BAD at the m-th."""
+def test_the_table_kernel_gives_law_updates_bits_and_the_too_many_bad_status(name):
+    """Same state and torque as law_update given every array; TOO_MANY_BAD at the m-th."""
     r = robot(name)
     c = _controller(r, sample_guard=SampleGuard(jump_speed=5.0, max_consecutive=3))
     e = c.estimator
@@ -88,14 +88,13 @@ def test_the_table_kernel_gives_guarded_updates_bits_and_the_too_many_bad_status
         dt, nominal = (TS, True) if k % 4 else (1.3 * TS, False)
         out, twin_out = np.empty(r.nv), np.empty(r.nv)
         vectors = (y, *refs[k], taus[k], tau_last)
-        status = kernels.guarded_update_at(c._address, *vectors, mode, dt, nominal, out)
+        status = kernels.law_update_at(c._address, *vectors, mode, dt, nominal, out)
         E, Z, W, G, C_period = twins
-        twin = kernels.guarded_update(
-            E, Z, W, *vectors, c.law_parameters, e.coefficients, C_period, c.A_e[None],
-            c.A_e_inv[None], e.layout, mode, dt, nominal, e.lam, c._kappa, True,
-            c._jump_speed, G, twin_out,
+        twin = kernels.law_update(
+            E, Z, W, G, *vectors, c.law_parameters, e.coefficients, C_period, c.A_e[None],
+            c.A_e_inv[None], c._kappa, True, e.layout, mode, dt, nominal, twin_out,
         )  # fmt: skip
-        assert twin == kernels.UPDATED
+        assert twin == status
         assert status == (kernels.TOO_MANY_BAD if k >= 12 else kernels.UPDATED)
         np.testing.assert_array_equal(out, twin_out)
         for x, x_twin in zip(arrays, twins, strict=True):
@@ -110,17 +109,16 @@ def test_the_table_refuses_arrays_the_kernel_cannot_address():
     r = robot("rr")
     c = _controller(r)
     e = c.estimator
-    arrays = [e.workspace, e.positions, c._scratch, c.law_parameters, e.coefficients,
-              c._C_period, c.A_e, c.A_e_inv, e.layout, e.lam, c._kappa, c._jump_speed,
-              c._guard]  # fmt: skip
+    arrays = [e.workspace, e.positions, c._scratch, c._guard, c.law_parameters,
+              e.coefficients, c._C_period, c.A_e, c.A_e_inv, c._kappa, e.layout]  # fmt: skip
     strided = list(arrays)
     strided[0] = np.zeros((kernels.ESTIMATOR_ROWS, 4))[:, ::2]
     with pytest.raises(ValueError, match="C-contiguous float64"):
-        kernels.update_table(*strided, True, 20)
+        kernels.update_table(*strided, True)
     wrong_layout = list(arrays)
-    wrong_layout[8] = e.layout.astype(np.int32)
+    wrong_layout[10] = e.layout.astype(np.int32)
     with pytest.raises(ValueError, match="layout"):
-        kernels.update_table(*wrong_layout, True, 20)
+        kernels.update_table(*wrong_layout, True)
 
 
 # -- too many bad samples: the kernel's status, the same error at the same sample -------------
@@ -333,8 +331,8 @@ def test_the_dispatcher_fallback_gives_the_same_bits(monkeypatch):
     a, b = _controller(r), _controller(r)
     ys, refs, taus = _samples(r, 12)
     fast = [a.update(k * TS, ys[k], refs[k], applied_torque=taus[k]) for k in range(12)]
-    monkeypatch.setattr(controllers, "_UPDATE", kernels.guarded_update_at)
+    monkeypatch.setattr(controllers, "_UPDATE", kernels.law_update_at)
     for k in range(12):
         y = ys[k][::-1].copy()[::-1] if k % 2 else ys[k]
         np.testing.assert_array_equal(b.update(k * TS, y, refs[k], applied_torque=taus[k]), fast[k])
-    assert controllers._UPDATE is kernels.guarded_update_at
+    assert controllers._UPDATE is kernels.law_update_at

@@ -329,9 +329,14 @@ Z2, ETA, INNOVATION, INCREMENT, INPUT, DZ1 = 0, 1, 2, 3, 4, 5
 ESTIMATOR_ROWS = 6
 # Rows of the estimator's configuration workspace ``Z`` (each ``(B·nq,)``).
 Z1, Y_PREVIOUS = 0, 1
-# Rows of the law's parameters ``P`` (each ``(B·nv,)``).
-K1, K2, V_MAX, ETA_MAX, USE_ETA = 0, 1, 2, 3, 4
-LAW_ROWS = 5
+# Rows of the law's settings ``P`` (each ``(B·nv,)``): the tracking gains, the
+# anti-peaking bounds (inf for none), 1 or 0 for cancelling η̂, the sample guard's jump
+# speed (inf for none) and its run of bad samples that ends the update, the estimator's
+# λ (for measured periods), the command limits: torque [N·m] and torque rate
+# [N·m/s] (inf for none), and 1 where the estimator is fed the unlimited command (the
+# anti-windup off: only to show what it buys).
+K1, K2, V_MAX, ETA_MAX, USE_ETA, JUMP_SPEED, MAX_BAD, LAM, TAU_MAX, RATE_MAX, WINDUP = range(11)
+LAW_ROWS = 11
 
 
 @_jit
@@ -387,56 +392,20 @@ def _clip(x, bound):
     return x
 
 
-@_jit
-def robust_update(E, Z, y, q_r, v_r, a_r, tau_applied, P, C, A_e, A_e_inv, layout, first, out):
-    """The robust controller's update: estimator, then τ = A_e⁻¹(−η̂ + q̈_r + ν).
-
-    ``ν = −K1 (y ⊖ q_r) − K2 (ẑ2 − q̇_r)``, with ẑ2 and η̂ clipped to the estimate limits
-    (anti-peaking) and η̂ left out where ``USE_ETA`` is 0 (the ablation).
-
-    Args:
-        E: Estimator workspace; ``E[INPUT]`` is overwritten.
-        Z: ``(2, B·nq)``: ẑ1 and the previous measurement.
-        y: Measured configuration, ``(B·nq,)``.
-        q_r: Reference configuration, ``(B·nq,)``.
-        v_r: Reference velocity [rad/s], ``(B·nv,)``.
-        a_r: Reference acceleration [rad/s²], ``(B·nv,)``.
-        tau_applied: Torque applied over the previous period [N·m], ``(B·nv,)``.
-        P: Law parameters ``(LAW_ROWS, B·nv)``.
-        C: Estimator coefficients ``(5, 3, B·nv)``.
-        A_e: ``(B, nv, nv)``.
-        A_e_inv: ``(B, nv, nv)``.
-        layout: :func:`joint_layout`.
-        first: Start the estimator at ``y`` (ẑ2 = η̂ = 0) instead of advancing it.
-        out: The torque command [N·m], ``(B·nv,)``.
-
-    Returns:
-        False, with nothing touched, if a vector has the wrong size; True otherwise.
-    """
-    nq, nv = Z.shape[1], out.size
-    if y.size != nq or q_r.size != nq or v_r.size != nv or a_r.size != nv:
-        return False
-    if tau_applied.size != nv:
-        return False
-    if not first:
-        matvec(A_e, tau_applied, E[INPUT])
-    _estimate_and_law(
-        E, Z, y, q_r, v_r, a_r, P, C, A_e_inv, layout, START if first else ADVANCE, out
-    )
-    return True
-
-
 # How :func:`_estimate_and_law` treats the estimator at this sample.
 ADVANCE, START, BUMPLESS = 0, 1, 2
 
 
 @_jit
-def _estimate_and_law(E, Z, y, q_r, v_r, a_r, P, C, A_e_inv, layout, mode, out):
+def _estimate_and_law(
+    E, Z, y, q_r, v_r, a_r, P, C, A_e_inv, layout, mode, tau_last, dt, out, unlimited
+):
     """The estimator step and the law, ``E[INPUT]`` holding ``A_e τ`` of the last period.
 
     ``mode`` is ``ADVANCE`` (one period with the coefficients ``C``), ``START`` (ẑ1 = y,
     ẑ2 = η̂ = 0) or ``BUMPLESS`` (ẑ1 = y, ẑ2 as it is, and η̂ chosen so that the command
-    equals the torque whose ``A_e τ`` is in ``E[INPUT]``).
+    equals the torque whose ``A_e τ`` is in ``E[INPUT]``). The command is then limited
+    (:func:`limit_command`); ``unlimited`` is left holding it before the limits.
     """
     if mode == START:
         Z[Z1, :] = y
@@ -463,6 +432,32 @@ def _estimate_and_law(E, Z, y, q_r, v_r, a_r, P, C, A_e_inv, layout, mode, out):
             demand[k] = a_r[k] + nu
     matvec(A_e_inv, demand, out)
     flush_tiny(out)
+    unlimited[:] = out
+    limit_command(out, tau_last, P, dt, mode == ADVANCE)
+
+
+@_jit
+def limit_command(out, tau_last, P, dt, rate_limited):
+    """The command limits, in place: first the rate, then the torque.
+
+    When ``rate_limited`` (an advancing update: the last command is the torque the
+    drives hold), ``τ ← clip(τ, τ_last − r dt, τ_last + r dt)`` with ``r = P[RATE_MAX]``
+    [N·m/s] and ``dt`` the period [s]; then
+    ``τ ← clip(τ, −τ_max, τ_max)`` with ``τ_max = P[TAU_MAX]`` [N·m]; an infinite bound
+    leaves the command as it is (bit for bit). The torque clip comes last, so the
+    command is always within ``±τ_max``, even where the last command was not. A NaN
+    stays NaN (the callers guarantee finite inputs).
+    """
+    for k in range(out.size):
+        x = out[k]
+        rate = P[RATE_MAX, k]
+        if rate_limited and rate < np.inf:
+            step = rate * dt
+            x = min(max(x, tau_last[k] - step), tau_last[k] + step)
+        bound = P[TAU_MAX, k]
+        if bound < np.inf:
+            x = min(max(x, -bound), bound)
+        out[k] = x
 
 
 # -- measured periods ---------------------------------------------------------------------
@@ -587,78 +582,93 @@ def period_coefficients(lam, kappa, dt, linear, C):
             _joint_coefficients(lam[k], kappa, dt, linear, C, k)
 
 
-# -- the guarded update of a controller on a robot ----------------------------------------
+# -- the law: the guarded update, the one definition every caller runs ----------------------
 
-# Rows of the sample guard's counters ``G`` (each ``(nv,)``).
-CONSECUTIVE_BAD, BAD_SAMPLES, SINCE_GOOD, TORQUE_FALLBACKS = 0, 1, 2, 3
-GUARD_ROWS = 4
-# What :func:`guarded_update` returns.
-UPDATED, WRONG_SIZE, BAD_REFERENCE, BAD_FIRST_SAMPLE = 0, 1, 2, 3
+# Rows of the law's state ``G`` besides the estimator (each ``(B·nv,)``): the sample
+# guard's counters and the last command before its limits (what the estimator is fed
+# when the anti-windup is off).
+CONSECUTIVE_BAD, BAD_SAMPLES, SINCE_GOOD, TORQUE_FALLBACKS, UNLIMITED = 0, 1, 2, 3, 4
+GUARD_ROWS = 5
+# What :func:`law_update` returns: the update is done (``UPDATED``, or ``TOO_MANY_BAD``
+# when a joint's run of bad samples has reached ``P[MAX_BAD]`` after it), or refused with
+# the state untouched.
+UPDATED, WRONG_SIZE, BAD_REFERENCE, BAD_FIRST_SAMPLE, TOO_MANY_BAD = 0, 1, 2, 3, 4
 
 
 @_jit
-def guarded_update(
-    E, Z, W, y, q_r, v_r, a_r, tau_applied, tau_last, P, C, C_period, A_e, A_e_inv, layout,
-    mode, dt, nominal, lam, kappa, linear, jump_speed, G, out,
+def law_update(
+    E, Z, W, G, y, q_r, v_r, a_r, tau_applied, tau_last, P, C, C_period, A_e, A_e_inv, kappa,
+    linear, layout, mode, dt, nominal, out,
 ):  # fmt: skip
-    """:func:`robust_update` for a real robot: bad samples replaced, the period measured.
+    """The robust law on a robot: sample guard, estimator, law and command limits.
 
-    In order: a non-finite reference refuses the call with nothing touched; a non-finite
-    applied torque is replaced joint by joint by the last command; when advancing, the
-    estimator predicts each joint's sample, ``ŷ = ẑ1 ⊕ (ẑ2 dt + ½ (η̂ + A_e τ) dt²)``, and a
-    sample that is not finite or differs from ``ŷ`` by more than
-    ``jump_speed · (time since the joint's last good sample)`` is replaced by ``ŷ`` and
-    counted; the estimator advances over ``dt`` with the construction-time coefficients
-    ``C`` when ``nominal``, else with :func:`period_coefficients` written into
-    ``C_period``.
+    The one compiled definition of the controller: ``RobustTrackingController.update``
+    (through :func:`law_update_at`), the compiled closed loop and the batch all call it.
+    In order: a non-finite reference refuses the call with nothing touched; the torque
+    the estimator is fed is the applied one (``tau_applied``: what the drives held, after
+    every limit — the anti-windup), joint by joint replaced by the last command where it
+    is not finite, or, where ``P[WINDUP]`` is 1, the last command before its limits (the
+    estimator then absorbs the clipping: kept only to show what the anti-windup buys);
+    when advancing, the estimator predicts each joint's sample,
+    ``ŷ = ẑ1 ⊕ (ẑ2 dt + ½ (η̂ + A_e τ) dt²)``, and a sample that is not finite or differs
+    from ``ŷ`` by more than ``P[JUMP_SPEED] · (time since the joint's last good sample)``
+    is replaced by ``ŷ`` and counted; the estimator advances over ``dt`` with the
+    construction-time coefficients ``C`` when ``nominal``, else with
+    :func:`period_coefficients` written into ``C_period``; then the law
+    τ = A_e⁻¹(−η̂ + q̈_r + ν) and :func:`limit_command`.
+
+    Arrays hold ``B`` arms one after another (the module's convention); ``kappa`` and
+    ``linear`` (used for a measured period only) are those of every arm.
 
     Args:
-        E: Estimator workspace (as :func:`robust_update`).
-        Z: ``(2, nq)``: ẑ1 and the previous sample used.
-        W: ``(2, nq)`` scratch; ``W[0]`` is left holding the sample used.
-        y: Measured configuration, ``(nq,)``.
-        q_r: Reference configuration, ``(nq,)``.
-        v_r: Reference velocity, ``(nv,)``.
-        a_r: Reference acceleration, ``(nv,)``.
-        tau_applied: Torque applied over the last period [N·m], ``(nv,)``.
-        tau_last: The last command [N·m], ``(nv,)``.
-        P: Law parameters ``(LAW_ROWS, nv)``.
-        C: Estimator coefficients for the nominal period ``(5, 3, nv)``.
-        C_period: Scratch ``(5, 3, nv)`` for another period's coefficients.
-        A_e: ``(1, nv, nv)``.
-        A_e_inv: ``(1, nv, nv)``.
-        layout: :func:`joint_layout`.
+        E: Estimator workspace ``(ESTIMATOR_ROWS, B·nv)``.
+        Z: ``(2, B·nq)``: ẑ1 and the previous sample used.
+        W: ``(2, B·nq)`` scratch; ``W[0]`` is left holding the sample used.
+        G: The rest of the state ``(GUARD_ROWS, B·nv)``, updated.
+        y: Measured configuration, ``(B·nq,)``.
+        q_r: Reference configuration, ``(B·nq,)``.
+        v_r: Reference velocity [rad/s], ``(B·nv,)``.
+        a_r: Reference acceleration [rad/s²], ``(B·nv,)``.
+        tau_applied: Torque applied over the last period [N·m], ``(B·nv,)``.
+        tau_last: The last command [N·m], ``(B·nv,)``; must not be ``out``.
+        P: Law settings ``(LAW_ROWS, B·nv)``.
+        C: Estimator coefficients for the nominal period ``(5, 3, B·nv)``.
+        C_period: Scratch ``(5, 3, B·nv)`` for another period's coefficients.
+        A_e: ``(B, nv, nv)``.
+        A_e_inv: ``(B, nv, nv)``.
+        kappa: (κ1, κ2, κ3).
+        linear: Linear measurement hold (else zero-order).
+        layout: One arm's :func:`joint_layout`.
         mode: ``ADVANCE``, ``START`` or ``BUMPLESS`` (see :func:`_estimate_and_law`).
         dt: Period since the previous call [s] (used only when advancing).
         nominal: Whether ``dt`` is the nominal period.
-        lam: λ per joint [rad/s], ``(nv,)``.
-        kappa: (κ1, κ2, κ3).
-        linear: Linear measurement hold (else zero-order).
-        jump_speed: [rad/s or m/s] per joint, ``(nv,)``; inf for no jump check.
-        G: Counters ``(GUARD_ROWS, nv)``, updated.
-        out: The torque command [N·m], ``(nv,)``.
+        out: The torque command [N·m], ``(B·nv,)``.
 
     Returns:
-        ``UPDATED``, or ``WRONG_SIZE``, ``BAD_REFERENCE``, ``BAD_FIRST_SAMPLE`` with the
-        state untouched.
+        ``UPDATED`` or ``TOO_MANY_BAD``; or ``WRONG_SIZE``, ``BAD_REFERENCE``,
+        ``BAD_FIRST_SAMPLE`` with the state untouched.
     """
     nq, nv = Z.shape[1], out.size
     if y.size != nq or q_r.size != nq or v_r.size != nv or a_r.size != nv:
         return WRONG_SIZE
-    if tau_applied.size != nv:
+    if tau_applied.size != nv or tau_last.size != nv:
         return WRONG_SIZE
     if not (all_finite(q_r) and all_finite(v_r) and all_finite(a_r)):
         return BAD_REFERENCE
     if mode != ADVANCE and not all_finite(y):
         return BAD_FIRST_SAMPLE
     for k in range(nv):  # the torque the estimator is fed, held in ``out`` for now
-        if math.isfinite(tau_applied[k]):
+        if P[WINDUP, k] != 0.0 and mode == ADVANCE:
+            out[k] = G[UNLIMITED, k]
+        elif math.isfinite(tau_applied[k]):
             out[k] = tau_applied[k]
         else:
             out[k] = tau_last[k]
             G[TORQUE_FALLBACKS, k] += 1.0
     matvec(A_e, out, E[INPUT])
     W[0, :] = y
+    joints = layout.shape[0]
+    arm_nq = nq // (nv // joints)
     if mode == ADVANCE:
         step = E[DZ1]  # scratch until the estimator writes it
         for k in range(nv):
@@ -667,8 +677,9 @@ def guarded_update(
         deviation = E[INNOVATION]  # scratch too
         difference(W[1], y, deviation, layout)
         for k in range(nv):
-            iq, width = layout[k, 0], 1 + layout[k, 1]
-            good = abs(deviation[k]) <= jump_speed[k] * (G[SINCE_GOOD, k] + dt)
+            j = k % joints
+            iq, width = (k // joints) * arm_nq + layout[j, 0], 1 + layout[j, 1]
+            good = abs(deviation[k]) <= P[JUMP_SPEED, k] * (G[SINCE_GOOD, k] + dt)
             for i in range(iq, iq + width):
                 good = good and math.isfinite(y[i])
             if good:
@@ -681,38 +692,37 @@ def guarded_update(
                 G[BAD_SAMPLES, k] += 1.0
                 G[SINCE_GOOD, k] += dt
         if not nominal:
-            period_coefficients(lam, kappa, dt, linear, C_period)
+            period_coefficients(P[LAM], kappa, dt, linear, C_period)
             C = C_period
     else:
         for k in range(nv):
             G[CONSECUTIVE_BAD, k] = 0.0
             G[SINCE_GOOD, k] = 0.0
-    _estimate_and_law(E, Z, W[0], q_r, v_r, a_r, P, C, A_e_inv, layout, mode, out)
+    _estimate_and_law(
+        E, Z, W[0], q_r, v_r, a_r, P, C, A_e_inv, layout, mode, tau_last, dt, out, G[UNLIMITED]
+    )
+    for k in range(nv):
+        if G[CONSECUTIVE_BAD, k] >= P[MAX_BAD, k]:
+            return TOO_MANY_BAD
     return UPDATED
 
 
-# A controller's :func:`guarded_update` through one address (what ``update`` calls per
+# A controller's :func:`law_update` through one address (what ``update`` calls per
 # sample): the int table :func:`update_table` builds holds the sizes, two settings and the
 # addresses of the arrays that stay fixed for the controller's life, so a call passes
 # only the sample's vectors (each array argument costs the interpreter more than the
 # arithmetic of a joint) and the kernel's views of the fixed arrays count no references.
-U_JOINTS, U_COORDINATES, U_LINEAR, U_MAX_BAD = 0, 1, 2, 3
-U_E, U_Z, U_W, U_P, U_C, U_C_PERIOD, U_A_E, U_A_E_INV = 4, 5, 6, 7, 8, 9, 10, 11
-U_LAYOUT, U_LAM, U_KAPPA, U_JUMP, U_G = 12, 13, 14, 15, 16
-UPDATE_TABLE = 17
-# What :func:`guarded_update_at` returns beyond :func:`guarded_update`'s statuses: the
-# update is done (state advanced, ``out`` written) and a joint's run of bad samples has
-# reached ``max_consecutive``.
-TOO_MANY_BAD = 4
+U_JOINTS, U_COORDINATES, U_LINEAR = 0, 1, 2
+U_E, U_Z, U_W, U_G, U_P, U_C, U_C_PERIOD, U_A_E, U_A_E_INV = 3, 4, 5, 6, 7, 8, 9, 10, 11
+U_KAPPA, U_LAYOUT = 12, 13
+UPDATE_TABLE = 14
 
 
-def update_table(E, Z, W, P, C, C_period, A_e, A_e_inv, layout, lam, kappa, jump_speed, G,
-                 linear, max_consecutive):  # fmt: skip
-    """The int64 table :func:`guarded_update_at` reads, and the arrays it points into.
+def update_table(E, Z, W, G, P, C, C_period, A_e, A_e_inv, kappa, layout, linear):
+    """The int64 table :func:`law_update_at` reads, and the arrays it points into.
 
-    Args: as :func:`guarded_update` (``A_e`` and ``A_e_inv`` ``(nv, nv)``), plus
-    ``max_consecutive``, the run of bad samples on one joint that ends the update in
-    ``TOO_MANY_BAD``.
+    Args: the state and settings of :func:`law_update` for one arm (``A_e`` and
+    ``A_e_inv`` ``(nv, nv)``).
 
     Returns:
         ``(table, arrays)``: the table ``(UPDATE_TABLE,)``, valid while ``arrays`` (the
@@ -722,23 +732,23 @@ def update_table(E, Z, W, P, C, C_period, A_e, A_e_inv, layout, lam, kappa, jump
     Raises:
         ValueError: An array that is not C-contiguous of the kernel's dtype.
     """
-    floats = (E, Z, W, P, C, C_period, A_e, A_e_inv)
-    for x in (*floats, lam, kappa, jump_speed, G):
+    floats = (E, Z, W, G, P, C, C_period, A_e, A_e_inv, kappa)
+    for x in floats:
         if x.dtype != np.float64 or not x.flags.c_contiguous:
             raise ValueError("the controller's arrays must be C-contiguous float64")
     if layout.dtype != np.int64 or not layout.flags.c_contiguous:
         raise ValueError("the joint layout must be C-contiguous int64")
-    arrays = (*floats, layout, lam, kappa, jump_speed, G)
+    arrays = (*floats, layout)
     table = np.zeros(UPDATE_TABLE, dtype=np.int64)
     table[U_JOINTS], table[U_COORDINATES] = layout.shape[0], Z.shape[1]
-    table[U_LINEAR], table[U_MAX_BAD] = 1 if linear else 0, max_consecutive
-    table[U_E : U_G + 1] = [x.ctypes.data for x in arrays]
+    table[U_LINEAR] = 1 if linear else 0
+    table[U_E : U_LAYOUT + 1] = [x.ctypes.data for x in arrays]
     return table, arrays
 
 
 @_jit
-def guarded_update_at(address, y, q_r, v_r, a_r, tau_applied, tau_last, mode, dt, nominal, out):
-    """:func:`guarded_update` on the fixed arrays of an :func:`update_table` at ``address``.
+def law_update_at(address, y, q_r, v_r, a_r, tau_applied, tau_last, mode, dt, nominal, out):
+    """:func:`law_update` on the fixed arrays of an :func:`update_table` at ``address``.
 
     Args:
         address: ``table.ctypes.data`` of :func:`update_table`.
@@ -754,33 +764,25 @@ def guarded_update_at(address, y, q_r, v_r, a_r, tau_applied, tau_last, mode, dt
         out: The torque command [N·m], ``(nv,)``.
 
     Returns:
-        :func:`guarded_update`'s status; ``TOO_MANY_BAD`` instead of ``UPDATED`` when,
-        after the update, a joint has ``max_consecutive`` bad samples in a row.
+        :func:`law_update`'s status.
     """
     head = numba.carray(_int_pointer(address), (UPDATE_TABLE,))
     nv, nq = head[U_JOINTS], head[U_COORDINATES]
     E = numba.carray(_float_pointer(head[U_E]), (ESTIMATOR_ROWS, nv))
     Z = numba.carray(_float_pointer(head[U_Z]), (2, nq))
     W = numba.carray(_float_pointer(head[U_W]), (2, nq))
+    G = numba.carray(_float_pointer(head[U_G]), (GUARD_ROWS, nv))
     P = numba.carray(_float_pointer(head[U_P]), (LAW_ROWS, nv))
     C = numba.carray(_float_pointer(head[U_C]), (5, 3, nv))
     C_period = numba.carray(_float_pointer(head[U_C_PERIOD]), (5, 3, nv))
     A_e = numba.carray(_float_pointer(head[U_A_E]), (1, nv, nv))
     A_e_inv = numba.carray(_float_pointer(head[U_A_E_INV]), (1, nv, nv))
-    layout = numba.carray(_int_pointer(head[U_LAYOUT]), (nv, 2))
-    lam = numba.carray(_float_pointer(head[U_LAM]), (nv,))
     kappa = numba.carray(_float_pointer(head[U_KAPPA]), (3,))
-    jump_speed = numba.carray(_float_pointer(head[U_JUMP]), (nv,))
-    G = numba.carray(_float_pointer(head[U_G]), (GUARD_ROWS, nv))
-    status = guarded_update(
-        E, Z, W, y, q_r, v_r, a_r, tau_applied, tau_last, P, C, C_period, A_e, A_e_inv, layout,
-        mode, dt, nominal, lam, kappa, head[U_LINEAR] != 0, jump_speed, G, out,
+    layout = numba.carray(_int_pointer(head[U_LAYOUT]), (nv, 2))
+    return law_update(
+        E, Z, W, G, y, q_r, v_r, a_r, tau_applied, tau_last, P, C, C_period, A_e, A_e_inv, kappa,
+        head[U_LINEAR] != 0, layout, mode, dt, nominal, out,
     )  # fmt: skip
-    if status == UPDATED:
-        for k in range(nv):
-            if G[CONSECUTIVE_BAD, k] >= head[U_MAX_BAD]:
-                return TOO_MANY_BAD
-    return status
 
 
 # -- the robust closed loop, a whole period between two aba calls ----------------------------
@@ -797,27 +799,34 @@ def guarded_update_at(address, y, q_r, v_r, a_r, tau_applied, tau_last, mode, dt
 # ``ddq`` of the Pinocchio data), so no array passes from Python per call.
 #
 # The velocity-sized buffer ``F`` ``(·, B·nv)`` holds, from row 0 on, the plant workspace
-# ``S``, the estimator workspace, the law parameters, the estimator coefficients (15 rows),
+# ``S``, the estimator workspace, the law settings, the estimator coefficients (15 rows),
 # A_e and A_e⁻¹ (``nv`` rows each, ``(B, nv, nv)`` in C order), the torque limits, the
-# rows of :data:`F_SCRATCH`, the substep [s] (in column 0) and the divergence speed
-# (column 0 of the last row); ``G`` ``(G_ROWS, B·nq)`` holds the configuration workspace,
-# the estimator's configurations and the reference configuration of the period.
+# rest of the law's state (:data:`GUARD_ROWS`), the rows of :data:`F_SCRATCH`, the
+# substep [s] (in column 0) and the divergence speed (column 0 of the last row); ``G``
+# ``(G_ROWS, B·nq)`` holds the configuration workspace, the estimator's configurations,
+# the reference configuration of the period, the law's scratch and the sample the law
+# reads. ``M`` ``(chunk, 2 + B·nv)`` holds per period of the chunk the measured period
+# ``t_k − t_{k−1}`` [s], 1 where a sample has a fault, and the faults: per joint an
+# offset along the joint [rad or m] added to the true position (0: exact; NaN: a
+# dropout, the joint's last sample held).
 # Header of the int buffer (then the :func:`joint_layout`, ``(nv, 2)``):
 ARMS, JOINTS, COORDINATES, SUBSTEPS, PERIODS, CHUNK, F_ROWS = 0, 1, 2, 3, 4, 5, 6
 F_ADDRESS, G_ADDRESS, R_ADDRESS, D_ADDRESS, ACCELERATION_ADDRESS = 7, 8, 9, 10, 11
-HEADER = 12
-# Scratch rows of ``F`` (offsets from the first) and of ``G``: the period's command,
-# applied torque and reference velocity and acceleration; its reference configuration.
-COMMAND_ROW, APPLIED_ROW, V_REF_ROW, A_REF_ROW = 0, 1, 2, 3
-F_SCRATCH = 4
-Q_REF_ROW, G_ROWS = 4, 5
+M_ADDRESS, FAULTS = 12, 13
+HEADER = 14
+# Scratch rows of ``F`` (offsets from the first) and rows of ``G``: the period's command,
+# applied torque, reference velocity and acceleration, and the last command; the
+# reference configuration, the law's scratch and the sample.
+COMMAND_ROW, APPLIED_ROW, V_REF_ROW, A_REF_ROW, LAST_ROW = 0, 1, 2, 3, 4
+F_SCRATCH = 5
+Q_REF_ROW, W_ROW, SAMPLE_ROW, G_ROWS = 4, 5, 7, 8
 # Rows of the records ``R`` ``(RECORD_ROWS, B, N + 1, nq)``: arm-major, so that each arm's
 # record is one block (velocity-sized records use the first ``nv`` columns; the references
 # have N rows of use).
 R_Q, R_V, R_TAU, R_COMMAND, R_QDD, R_V_HAT, R_ETA_HAT, R_Q_REF, R_V_REF, R_A_REF = range(10)
 RECORD_ROWS = 10
 # What :func:`loop_begin`, :func:`loop_period` and :func:`loop_run` return.
-LOOP_OK, LOOP_BAD_COMMAND, LOOP_BAD_STATE, LOOP_DYNAMICS_FAILED = 0, 1, 2, 3
+LOOP_OK, LOOP_BAD_COMMAND, LOOP_BAD_STATE, LOOP_DYNAMICS_FAILED, LOOP_TOO_MANY_BAD = range(5)
 
 
 class LoopBuffers:
@@ -845,6 +854,8 @@ class LoopBuffers:
             caller (and row 0 of ``R_Q`` and ``R_V``).
         D: τ_d at the stage times of ``chunk`` periods, period ``k`` in row ``k % chunk``,
             ``(chunk, 3 substeps, B·nv)``, to be filled by the caller.
+        M: The measured periods and the sample faults of ``chunk`` periods (see above),
+            to be filled by the caller.
         stage_inputs: ``(q_s, v_s, τ_total)``, views of the buffers to call ``aba`` with.
         acceleration: ``(B·nv,)``, where the kernels read q̈ of a stage unless
             :meth:`read_acceleration_from` points them elsewhere.
@@ -860,18 +871,29 @@ class LoopBuffers:
         scalars[:, 0] = h, speed
         blocks = [S, np.zeros((ESTIMATOR_ROWS, bv)), law, C.reshape(15, bv)]
         blocks += [A_e.reshape(nv, bv), A_e_inv.reshape(nv, bv), limits.reshape(1, bv)]
-        blocks += [np.zeros((F_SCRATCH, bv)), scalars]
+        blocks += [np.zeros((GUARD_ROWS + F_SCRATCH, bv)), scalars]
         self.F = np.ascontiguousarray(np.concatenate(blocks), dtype=float)
         self.G = np.zeros((G_ROWS, bq))
         self.R = np.empty((RECORD_ROWS, B, periods + 1, nq))
         self.D = np.zeros((chunk, 3 * substeps, bv))
+        self.M = np.zeros((chunk, 2 + bv))
         self.acceleration = np.zeros(bv)
         self._source = self.acceleration
         header = [B, nv, nq, substeps, periods, chunk, self.F.shape[0]]
         header += [x.ctypes.data for x in (self.F, self.G, self.R, self.D, self.acceleration)]
+        header += [self.M.ctypes.data, 0]
         self._I = np.array(header + list(layout.ravel()), dtype=np.int64)
         self.address = self._I.ctypes.data
         self.stage_inputs = self.G[QS], self.F[VS], self.F[TOTAL]
+
+    def expect_faults(self) -> None:
+        """Have the law read its samples with the faults of :attr:`M` (else the true q)."""
+        self._I[FAULTS] = 1
+
+    @property
+    def has_faults(self) -> bool:
+        """Whether the law reads its samples with the faults of :attr:`M`."""
+        return bool(self._I[FAULTS])
 
     def read_acceleration_from(self, source: np.ndarray) -> None:
         """Have the kernels read each stage's q̈ from ``source``, ``(B·nv,)`` float64.
@@ -891,6 +913,13 @@ class LoopBuffers:
         """Copies of the estimator workspace and its configurations ``(ẑ1, last y)``."""
         o = BASE + 3 * int(self._I[SUBSTEPS])
         return self.F[o : o + ESTIMATOR_ROWS].copy(), self.G[2:4].copy()
+
+    @property
+    def guard(self) -> np.ndarray:
+        """A copy of the rest of the law's state, ``(GUARD_ROWS, B·nv)``."""
+        nv = int(self._I[JOINTS])
+        o = BASE + 3 * int(self._I[SUBSTEPS]) + ESTIMATOR_ROWS + LAW_ROWS + 15 + 2 * nv + 1
+        return self.F[o : o + GUARD_ROWS].copy()
 
 
 @intrinsic
@@ -920,6 +949,56 @@ def _loop_arrays(address):
     D = numba.carray(_float_pointer(head[D_ADDRESS]), (head[CHUNK], 3 * head[SUBSTEPS], B * nv))
     layout = numba.carray(_int_pointer(address + 8 * HEADER), (nv, 2))
     return F, G, R, D, layout, head
+
+
+@_jit
+def _measurements(head):
+    """The view ``M`` of a :class:`LoopBuffers`."""
+    width = 2 + head[ARMS] * head[JOINTS]
+    return numba.carray(_float_pointer(head[M_ADDRESS]), (head[CHUNK], width))
+
+
+@_jit
+def faulty_sample(q, offsets, out, layout, hold):
+    """``out ← q ⊕ offsets`` joint by joint, for every arm: a sample with faults.
+
+    An offset of 0 copies the joint's coordinates of ``q`` (bit for bit); a NaN offset
+    is a dropout: with ``hold`` the joint's coordinates of ``out`` (the last sample) are
+    kept, else they become NaN; another offset moves the joint along itself (on a
+    continuous joint, the arithmetic of :func:`integrate`).
+
+    Args:
+        q: True configuration, ``(B·nq,)``.
+        offsets: Per joint [rad or m], ``(B·nv,)``.
+        out: The sample, ``(B·nq,)``; ``out`` may not be ``q``.
+        layout: :func:`joint_layout`.
+        hold: Keep a dropped-out joint's last sample (else NaN).
+    """
+    nv = layout.shape[0]
+    nq = _configuration_size(layout)
+    for b in range(offsets.size // nv):
+        for j in range(nv):
+            iq = b * nq + layout[j, 0]
+            w = offsets[b * nv + j]
+            if w == 0.0:
+                out[iq] = q[iq]
+                if layout[j, 1]:
+                    out[iq + 1] = q[iq + 1]
+            elif math.isnan(w):
+                if not hold:
+                    out[iq] = math.nan
+                    if layout[j, 1]:
+                        out[iq + 1] = math.nan
+            elif layout[j, 1]:
+                c, s = q[iq], q[iq + 1]
+                cw, sw = math.cos(w), math.sin(w)
+                x = cw * c - sw * s
+                y = sw * c + cw * s
+                renormalize = (3.0 - (x * x + y * y)) / 2.0
+                out[iq] = x * renormalize
+                out[iq + 1] = y * renormalize
+            else:
+                out[iq] = q[iq] + w
 
 
 @_jit
@@ -966,22 +1045,37 @@ def _begin(F, G, R, D, layout, head, k):
     A_e_inv = _rows_as(head, o + nv, (B, nv, nv))
     limits = F[o + 2 * nv]
     o += 2 * nv + 1
-    command, applied = F[o + COMMAND_ROW], F[o + APPLIED_ROW]
+    state = F[o : o + GUARD_ROWS]
+    o += GUARD_ROWS
+    command, applied, last = F[o + COMMAND_ROW], F[o + APPLIED_ROW], F[o + LAST_ROW]
     v_ref, a_ref, q_ref = F[o + V_REF_ROW], F[o + A_REF_ROW], G[Q_REF_ROW]
     y = G[Q]  # the period's start state, where the last period (or the caller) left it
+    M = _measurements(head)
+    row = M[k % M.shape[0]]
+    if head[FAULTS] != 0:  # the sample the sensor gives: y with its faults
+        if row[1] != 0.0:
+            faulty_sample(y, row[2:], G[SAMPLE_ROW], layout, True)
+        else:
+            G[SAMPLE_ROW, :] = y
+        y = G[SAMPLE_ROW]
     _gather(R, R_Q_REF, k, q_ref, nq)
     _gather(R, R_V_REF, k, v_ref, nv)
     _gather(R, R_A_REF, k, a_ref, nv)
-    robust_update(
-        E, G[2:4], y, q_ref, v_ref, a_ref, applied, law, C, A_e, A_e_inv, layout, k == 0,
+    last[:] = command
+    # a nominal period: neither C_period, κ nor the hold is read
+    status = law_update(
+        E, G[2:4], G[W_ROW : W_ROW + 2], state, y, q_ref, v_ref, a_ref, applied, last, law, C,
+        C, A_e, A_e_inv, F[-1], False, layout, START if k == 0 else ADVANCE, row[0], True,
         command,
     )  # fmt: skip
     _scatter(command, R, R_COMMAND, k, nv)
     _scatter(E[Z2], R, R_V_HAT, k, nv)
     _scatter(E[ETA], R, R_ETA_HAT, k, nv)
-    finite = rk4_begin(S, G[:2], y, S[V], command, limits, D[k % D.shape[0]], applied)
+    finite = rk4_begin(S, G[:2], G[Q], S[V], command, limits, D[k % D.shape[0]], applied)
     _scatter(applied, R, R_TAU, k, nv)
-    return LOOP_OK if finite else LOOP_BAD_COMMAND
+    if not finite:
+        return LOOP_BAD_COMMAND
+    return LOOP_TOO_MANY_BAD if status == TOO_MANY_BAD else LOOP_OK
 
 
 @_jit
@@ -996,7 +1090,8 @@ def loop_begin(address, k):
         k: Period index.
 
     Returns:
-        ``LOOP_OK`` or ``LOOP_BAD_COMMAND`` (a non-finite command).
+        ``LOOP_OK``, ``LOOP_BAD_COMMAND`` (a non-finite command) or ``LOOP_TOO_MANY_BAD``
+        (a joint's run of bad samples reached the guard's ``max_consecutive``).
     """
     F, G, R, D, layout, head = _loop_arrays(address)
     return _begin(F, G, R, D, layout, head, k)
@@ -1029,7 +1124,7 @@ def loop_period(address, k):
 
     Returns:
         ``LOOP_OK``, ``LOOP_BAD_STATE`` (the state at ``t_{k+1}`` is not finite or too
-        fast) or ``LOOP_BAD_COMMAND`` (period ``k + 1``'s command is not finite).
+        fast), or :func:`loop_begin`'s status for period ``k + 1``.
     """
     F, G, R, D, layout, head = _loop_arrays(address)
     return _finish(F, G, R, D, layout, head, k)

@@ -20,6 +20,7 @@ with a constant estimate :math:`A_e` of :math:`M^{-1}`; no nominal model is used
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from abc import ABC, abstractmethod
@@ -32,7 +33,12 @@ import pinocchio as pin
 from lumptrack import _kernels as kernels
 from lumptrack._compat import deprecated, missing, positional_settings
 from lumptrack._numbers import real_array
-from lumptrack.control.estimator import EstimatorGains, HighGainEstimator, check_period
+from lumptrack.control.estimator import (
+    MEASUREMENT_HOLDS,
+    EstimatorGains,
+    HighGainEstimator,
+    check_period,
+)
 from lumptrack.errors import (
     BadReferenceError,
     ControllerStateError,
@@ -377,6 +383,233 @@ class SampleGuard:
         return np.broadcast_to(self.jump_speed, (nv,)).copy()
 
 
+@dataclass(frozen=True)
+class CommandLimits:
+    """Limits on the robust law's torque command, applied inside the law.
+
+    Every update limits the law's torque first by rate, then by size (see
+    ``docs/design/the-law.md``): ``τ ← clip(τ, τ_last − rate·dt, τ_last + rate·dt)``,
+    then ``τ ← clip(τ, −torque, torque)``, where ``τ_last`` is the last command and
+    ``dt`` the measured period. The first command after a (re)start is only clipped by
+    size (the torque the drives held before is unknown; :meth:`RobustTrackingController.activate`
+    takes over without a jump). The estimator is fed the torque actually applied (the
+    anti-windup): η̂ does not absorb the clipping.
+
+    Attributes:
+        torque: Bound on ``|τ|`` per joint [N·m], ``(nv,)`` or scalar; ``inf`` for none.
+        rate: Bound on ``|dτ/dt|`` per joint [N·m/s], ``(nv,)`` or scalar; ``inf`` for
+            none (the default: a description states no torque rate, and a rate limit
+            adds a lag inside the loop that the gain window does not account for, so it
+            must be chosen for the drive).
+        anti_windup: Feed the estimator the applied torque (True, always on a robot);
+            False feeds it the law's torque before the limits, so η̂ absorbs the
+            clipping — kept only to show what the anti-windup buys.
+    """
+
+    torque: np.ndarray = np.inf
+    rate: np.ndarray = np.inf
+    anti_windup: bool = True
+
+    def __post_init__(self):
+        for name, unit in (("torque", "N·m"), ("rate", "N·m/s")):
+            value = np.atleast_1d(real_array(getattr(self, name), f"command limit {name}"))
+            if value.ndim != 1 or np.any(np.isnan(value)) or np.any(value <= 0):
+                raise SettingsError(
+                    f"command limit {name} must be > 0 per joint [{unit}] (inf for none), "
+                    f"got {value}"
+                )
+            object.__setattr__(self, name, value)
+        if not isinstance(self.anti_windup, (bool, np.bool_)):
+            raise SettingsError(f"anti_windup must be True or False, got {self.anti_windup!r}")
+        object.__setattr__(self, "anti_windup", bool(self.anti_windup))
+
+    @classmethod
+    def from_robot(
+        cls, robot: Robot, *, rate: float | np.ndarray = np.inf, margin: float = 1.0
+    ) -> CommandLimits:
+        """``torque = margin ×`` the description's effort limits, ``rate`` as given.
+
+        A joint whose effort limit is missing, zero or not finite gets no torque limit
+        (``inf``): a description that states none cannot be guessed from. Pass
+        ``CommandLimits(torque=...)`` to bound such a joint.
+
+        Args:
+            robot: The robot (its description's effort limits).
+            rate: Torque-rate bound [N·m/s], scalar or ``(nv,)``; inf for none.
+            margin: Factor on the effort limits, > 0.
+        """
+        if not (np.isfinite(margin) and margin > 0):
+            raise SettingsError(f"margin must be finite and > 0, got {margin}")
+        model = robot.model if isinstance(robot, Robot) else robot
+        effort = np.asarray(model.effortLimit, dtype=float)
+        torque = np.where(np.isfinite(effort) & (effort > 0), margin * effort, np.inf)
+        return cls(torque=torque, rate=rate)
+
+    def for_joints(self, nv: int) -> tuple[np.ndarray, np.ndarray]:
+        """(torque, rate) as arrays of shape ``(nv,)``."""
+        out = []
+        for name in ("torque", "rate"):
+            value = getattr(self, name)
+            if value.size not in (1, nv):
+                raise SettingsError(
+                    f"command limit {name} has {value.size} entries for {nv} joints"
+                )
+            out.append(np.broadcast_to(value, (nv,)).copy())
+        return out[0], out[1]
+
+    @property
+    def off(self) -> bool:
+        """Whether no limit is set (and the anti-windup is on)."""
+        return bool(np.all(np.isinf(self.torque)) and np.all(np.isinf(self.rate)))
+
+
+@dataclass(frozen=True, eq=False)
+class RobustLawSettings:
+    """Every setting of the robust law, checked once, as one object.
+
+    What the controller takes (``settings=``) and reports (``controller.settings``),
+    and what a result saves (``to_dict``).
+
+    Attributes:
+        A_e: Constant estimate of M⁻¹ [1/(kg·m²)], ``(nv, nv)`` or its diagonal ``(nv,)``.
+        estimator_gains: λ per joint [rad/s] and κ.
+        tracking_gains: K1 [1/s²], K2 [1/s] (``TrackingGains.from_bandwidth(ω_c)``).
+        Ts: Control period [s], > 0.
+        hold: Measurement hold of the estimator's discretization, ``"linear"`` or
+            ``"zero"``.
+        use_eta: Cancel η̂ in the law (the paper); False is the ablation.
+        estimate_limits: Anti-peaking bounds on ẑ2 and η̂ (:class:`EstimateLimits`), or
+            ``None`` for none.
+        sample_guard: Bad-sample rule (:class:`SampleGuard`); ``None``: the robot's
+            default (``SampleGuard.from_robot``).
+        command_limits: Torque and torque-rate limits (:class:`CommandLimits`), or
+            ``None`` for none.
+        max_period: Longest measured period before a warning [s]; ``None``:
+            ``MAX_PERIOD_RATIO · Ts``.
+        monitor: Safety-monitor bounds, or ``None`` for no monitor (reserved: the
+            controller refuses a monitor it does not run yet).
+    """
+
+    A_e: np.ndarray
+    estimator_gains: EstimatorGains
+    tracking_gains: TrackingGains
+    Ts: float
+    hold: str = "linear"
+    use_eta: bool = True
+    estimate_limits: EstimateLimits | None = None
+    sample_guard: SampleGuard | None = None
+    command_limits: CommandLimits | None = None
+    max_period: float | None = None
+    monitor: object | None = None
+
+    def __post_init__(self):
+        A_e = real_array(self.A_e, "A_e")
+        object.__setattr__(self, "A_e", check_A_e(A_e, A_e.shape[0] if A_e.ndim else 0))
+        object.__setattr__(self, "Ts", check_period(self.Ts))
+        for name, kind in (("estimator_gains", EstimatorGains),
+                           ("tracking_gains", TrackingGains)):  # fmt: skip
+            if not isinstance(getattr(self, name), kind):
+                raise SettingsError(
+                    f"{name} must be {kind.__name__}, got {type(getattr(self, name)).__name__}"
+                )
+        for name, kind in (("estimate_limits", EstimateLimits), ("sample_guard", SampleGuard),
+                           ("command_limits", CommandLimits)):  # fmt: skip
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, kind):
+                raise SettingsError(f"{name} must be {kind.__name__} or None, got {value!r}")
+        if self.hold not in MEASUREMENT_HOLDS:
+            raise SettingsError(
+                f"measurement hold must be one of {MEASUREMENT_HOLDS}, got {self.hold!r}"
+            )
+        if self.monitor is not None:
+            raise SettingsError("the safety monitor is not available yet: leave monitor=None")
+        if self.max_period is not None:
+            period = self.max_period
+            if isinstance(period, bool) or not isinstance(period, (int, float, np.floating)):
+                raise SettingsError(f"max_period must be a number [s], got {period!r}")
+            if not period >= self.Ts:
+                raise SettingsError(f"max_period must be ≥ Ts = {self.Ts} [s], got {period!r}")
+            object.__setattr__(self, "max_period", float(period))
+        object.__setattr__(self, "use_eta", bool(self.use_eta))
+
+    @property
+    def nv(self) -> int:
+        """Number of joints (the size of ``A_e``)."""
+        return int(self.A_e.shape[0])
+
+    def replace(self, **changes) -> RobustLawSettings:
+        """A copy with ``changes`` (checked again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """The settings as JSON-ready numbers (saved with results)."""
+
+        def listed(x):
+            return None if x is None else np.asarray(x, dtype=float).tolist()
+
+        limits, guard, command = self.estimate_limits, self.sample_guard, self.command_limits
+        return {
+            "A_e": listed(self.A_e),
+            "lam": listed(self.estimator_gains.lam),
+            "kappa": list(self.estimator_gains.kappa),
+            "K1": listed(self.tracking_gains.K1),
+            "K2": listed(self.tracking_gains.K2),
+            "Ts": self.Ts,
+            "hold": self.hold,
+            "use_eta": self.use_eta,
+            "estimate_limits": None if limits is None else {
+                "velocity": _json_numbers(limits.velocity), "eta": _json_numbers(limits.eta)},
+            "sample_guard": None if guard is None else {
+                "jump_speed": _json_numbers(guard.jump_speed),
+                "max_consecutive": guard.max_consecutive},
+            "command_limits": None if command is None else {
+                "torque": _json_numbers(command.torque), "rate": _json_numbers(command.rate),
+                "anti_windup": command.anti_windup},
+            "max_period": self.max_period,
+        }  # fmt: skip
+
+    @classmethod
+    def from_dict(cls, data: dict) -> RobustLawSettings:
+        """The settings :meth:`to_dict` wrote."""
+        try:
+            names = ("estimate_limits", "sample_guard", "command_limits")
+            limits, guard, command = (data.get(k) for k in names)
+            return cls(
+                A_e=np.array(data["A_e"], dtype=float),
+                estimator_gains=EstimatorGains(
+                    lam=np.array(data["lam"]), kappa=tuple(data["kappa"])
+                ),
+                tracking_gains=TrackingGains(K1=np.array(data["K1"]), K2=np.array(data["K2"])),
+                Ts=float(data["Ts"]),
+                hold=data.get("hold", "linear"),
+                use_eta=bool(data.get("use_eta", True)),
+                estimate_limits=None if limits is None else EstimateLimits(
+                    velocity=_from_json(limits["velocity"]), eta=_from_json(limits["eta"])),
+                sample_guard=None if guard is None else SampleGuard(
+                    jump_speed=_from_json(guard["jump_speed"]),
+                    max_consecutive=int(guard["max_consecutive"])),
+                command_limits=None if command is None else CommandLimits(
+                    torque=_from_json(command["torque"]), rate=_from_json(command["rate"]),
+                    anti_windup=bool(command["anti_windup"])),
+                max_period=data.get("max_period"),
+            )  # fmt: skip
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SettingsError(
+                f"saved robust-law settings are incomplete or malformed: {exc}"
+            ) from None
+
+
+def _json_numbers(x) -> list:
+    """Floats for JSON, ``inf`` as the string ``"inf"``."""
+    return [
+        v if np.isfinite(v) else ("inf" if v > 0 else "-inf") for v in np.atleast_1d(x).tolist()
+    ]
+
+
+def _from_json(values) -> np.ndarray:
+    return np.array([float(v) for v in values])
+
+
 PERIOD_TOLERANCE = 1e-6
 """Measured periods within this fraction of ``Ts`` use the construction-time coefficients."""
 
@@ -413,10 +646,16 @@ class RobustTrackingController(Controller):
             none. The estimator is always fed the applied torque (anti-windup).
         sample_guard: Bad-sample rule (:class:`SampleGuard`); default
             ``SampleGuard.from_robot(model)``.
+        command_limits: Torque and torque-rate limits applied to the command inside the
+            law (:class:`CommandLimits`, e.g. ``CommandLimits.from_robot(robot,
+            rate=...)``); default none.
         max_period: Longest measured period [s] accepted without a
             :class:`~lumptrack.errors.ControlPeriodWarning`; default
             ``MAX_PERIOD_RATIO · Ts``.
         name: Name in tables.
+        settings: All of the above but the name as one :class:`RobustLawSettings`
+            (``tune(...).settings``, a saved result's); then give none of them
+            separately.
 
     On a robot, call :meth:`update` once per period with the time ``t`` of the sample
     [s] from a monotonic clock. The estimator advances over the period that really
@@ -468,37 +707,67 @@ class RobustTrackingController(Controller):
         sample_guard: SampleGuard | None = None,
         max_period: float | None = None,
         name: str = "robust",
+        command_limits: CommandLimits | None = None,
+        settings: RobustLawSettings | None = None,
     ):
-        settings = positional_settings(
-            "RobustTrackingController", args, ("A_e", "estimator_gains", "tracking_gains", "Ts"),
-            {"A_e": A_e, "estimator_gains": estimator_gains, "tracking_gains": tracking_gains,
-             "Ts": Ts},
-        )  # fmt: skip
-        missing("RobustTrackingController", settings)
-        A_e, estimator_gains, tracking_gains, Ts = settings.values()
+        # the settings are checked once, by RobustLawSettings; below only their fit to
+        # the robot
+        if settings is None:
+            given = positional_settings(
+                "RobustTrackingController", args,
+                ("A_e", "estimator_gains", "tracking_gains", "Ts"),
+                {"A_e": A_e, "estimator_gains": estimator_gains,
+                 "tracking_gains": tracking_gains, "Ts": Ts},
+            )  # fmt: skip
+            missing("RobustTrackingController", given)
+            settings = RobustLawSettings(
+                **given, hold=hold, use_eta=use_eta, estimate_limits=estimate_limits,
+                sample_guard=sample_guard, command_limits=command_limits,
+                max_period=max_period,
+            )  # fmt: skip
+        else:
+            separate = (A_e, estimator_gains, tracking_gains, Ts, estimate_limits,
+                        sample_guard, max_period, command_limits)  # fmt: skip
+            if args or any(x is not None for x in separate) or not use_eta or hold != "linear":
+                raise SettingsError(
+                    "RobustTrackingController: give settings=RobustLawSettings(...) or the "
+                    "separate settings (A_e=..., Ts=...), not both"
+                )
+            if not isinstance(settings, RobustLawSettings):
+                raise SettingsError(f"settings must be RobustLawSettings, got {settings!r}")
         model = robot_model("RobustTrackingController", robot)
         self.nv = nv = model.nv
         self.nq = model.nq
-        self.Ts = check_period(Ts)
+        if settings.nv != nv:
+            raise SettingsError(
+                f"A_e must be an ({nv}, {nv}) matrix (or {nv} diagonal entries), got shape "
+                f"{settings.A_e.shape}"
+            )
+        if settings.sample_guard is None:
+            settings = settings.replace(sample_guard=SampleGuard.from_robot(model))
+        self._settings = settings
+        self.Ts = settings.Ts
+        A_e, estimator_gains, tracking_gains = (
+            settings.A_e, settings.estimator_gains, settings.tracking_gains)  # fmt: skip
+        hold, use_eta, estimate_limits = settings.hold, settings.use_eta, settings.estimate_limits
+        sample_guard, command_limits = settings.sample_guard, settings.command_limits
         self.joint_names = _velocity_joint_names(model)
-        if sample_guard is None:
-            sample_guard = SampleGuard.from_robot(model)
-        if not isinstance(sample_guard, SampleGuard):
-            raise SettingsError(f"sample_guard must be a SampleGuard, got {sample_guard!r}")
         self._sample_guard = sample_guard
         self._jump_speed = _frozen(sample_guard.for_joints(nv))
+        max_period = settings.max_period
         self.max_period = MAX_PERIOD_RATIO * self.Ts if max_period is None else max_period
-        if not (isinstance(self.max_period, (int, float)) and self.max_period >= self.Ts):
-            raise SettingsError(
-                f"max_period must be a number ≥ Ts = {self.Ts} [s], got {self.max_period!r}"
-            )
-        self.max_period = float(self.max_period)
-        self._A_e = _frozen(check_A_e(A_e, nv))
+        self._A_e = _frozen(A_e.copy())
         self._A_e_inv = _frozen(np.linalg.inv(self._A_e))
         self._K1, self._K2 = (_frozen(K) for K in tracking_gains.for_joints(nv))
         self.estimator = HighGainEstimator(model, estimator_gains, self.Ts, hold)
         self._use_eta = bool(use_eta)
         self._estimate_limits = estimate_limits
+        if command_limits is None:
+            command_limits = CommandLimits()
+        if not isinstance(command_limits, CommandLimits):
+            raise SettingsError(f"command_limits must be CommandLimits, got {command_limits!r}")
+        command_limits.for_joints(nv)
+        self._command_limits = command_limits
         self.name = name
         self.law_parameters = _frozen(law_parameters(self))
         estimator = self.estimator
@@ -521,10 +790,9 @@ class RobustTrackingController(Controller):
         """
         estimator = self.estimator
         self._table, self._table_arrays = kernels.update_table(
-            estimator.workspace, estimator.positions, self._scratch, self.law_parameters,
-            estimator.coefficients, self._C_period, self._A_e, self._A_e_inv,
-            estimator.layout, estimator.lam, self._kappa, self._jump_speed, self._guard,
-            self._linear, self._sample_guard.max_consecutive,
+            estimator.workspace, estimator.positions, self._scratch, self._guard,
+            self.law_parameters, estimator.coefficients, self._C_period, self._A_e,
+            self._A_e_inv, self._kappa, estimator.layout, self._linear,
         )  # fmt: skip
         self._address = int(self._table.ctypes.data)
 
@@ -549,6 +817,12 @@ class RobustTrackingController(Controller):
         lambda self: self._estimate_limits, doc="Anti-peaking bounds, or ``None``."
     )
     sample_guard = property(lambda self: self._sample_guard, doc="The bad-sample rule.")
+    command_limits = property(
+        lambda self: self._command_limits, doc="Torque and torque-rate limits of the command."
+    )
+    settings = property(
+        lambda self: self._settings, doc="Every setting of the law (:class:`RobustLawSettings`)."
+    )
 
     @property
     def active(self) -> bool:
@@ -715,6 +989,7 @@ class RobustTrackingController(Controller):
         last_command: np.ndarray,
         *,
         time: float | None = None,
+        guard: np.ndarray | None = None,
     ) -> None:
         """Take the state :meth:`update` would have reached, computed elsewhere.
 
@@ -726,8 +1001,15 @@ class RobustTrackingController(Controller):
             positions: ẑ1 and the last measurement, ``(2, nq)``.
             last_command: The last torque returned [N·m], ``(nv,)``.
             time: Time of the last sample [s]; ``None``: the next period is taken as ``Ts``.
+            guard: The rest of the law's state (bad-sample counters, the command before
+                its limits), ``(GUARD_ROWS, nv)``; default unchanged.
         """
         tau_last = kernels.vector(np.array(last_command, dtype=float), self.nv, "last command")
+        if guard is not None:
+            guard = np.asarray(guard, dtype=float)
+            if guard.shape != self._guard.shape:
+                raise SettingsError(f"guard must have shape {self._guard.shape}, got {guard.shape}")
+            self._guard[:] = guard
         self.estimator.load_state(estimator_workspace, positions)
         self._tau_prev = tau_last
         self._mode = _ACTIVE
@@ -754,8 +1036,8 @@ class RobustTrackingController(Controller):
     ) -> np.ndarray:
         """τ = A_e⁻¹(−η̂ + q̈_r + ν) [N·m] from the measured configuration ``y``.
 
-        One compiled call (:func:`lumptrack._kernels.guarded_update`, reached through
-        :func:`lumptrack._kernels.guarded_update_at` without numba's dispatch) checks
+        One compiled call (:func:`lumptrack._kernels.law_update`, the law every loop runs,
+        reached through :func:`lumptrack._kernels.law_update_at` without numba's dispatch) checks
         the sample (the rule of :class:`SampleGuard`), advances the estimator over the
         measured period with the applied torque, evaluates the law and reports a run of
         bad samples that is too long. The returned torque (a new array) and the state
@@ -884,11 +1166,26 @@ class RobustTrackingController(Controller):
         )
 
     def _too_many_bad(self, y: np.ndarray) -> None:
-        count = self._guard[kernels.CONSECUTIVE_BAD]
+        raise self.bad_sample_error(y)
+
+    def bad_sample_error(
+        self, y: np.ndarray, consecutive: np.ndarray | None = None
+    ) -> MeasurementError:
+        """The error of a run of bad samples that reached ``max_consecutive``.
+
+        Args:
+            y: The last sample ``(nq,)``.
+            consecutive: Bad samples in a row per joint; default this controller's.
+
+        Returns:
+            The :class:`~lumptrack.errors.MeasurementError` naming the joint, its count,
+            its last value and the jump limit (the compiled loop raises it too).
+        """
+        count = self._guard[kernels.CONSECUTIVE_BAD] if consecutive is None else consecutive
         k = int(np.argmax(count))
         i = int(self.estimator.layout[k, 0])
         joint = self.joint_names[k]
-        raise MeasurementError(
+        return MeasurementError(
             f"{int(count[k])} consecutive bad samples of joint '{joint}' (last value "
             f"{y[i]!r}, jump limit {self._jump_speed[k]:g} per second since its last good "
             "sample): the controller has run on its own prediction too long; stop the "
@@ -906,11 +1203,11 @@ _BUMPLESS_AGAIN = -3  # the second sample of a take-over without a velocity
 
 _FLOAT = np.dtype(float)
 _ARRAY = np.ndarray
-_UPDATE = None  # guarded_update_at's machine code for the types update passes
+_UPDATE = None  # law_update_at's machine code for the types update passes
 
 
 def _update_kernel():
-    """:func:`lumptrack._kernels.guarded_update_at` for any 1-D float64 sample vectors.
+    """:func:`lumptrack._kernels.law_update_at` for any 1-D float64 sample vectors.
 
     Compiled once for strided read-only vectors, numba's most general 1-D float64 array
     type, so any 1-D float64 ndarray (contiguous or not, writeable or not) is a valid
@@ -924,7 +1221,7 @@ def _update_kernel():
         any_vector.flags.writeable = False
         vectors = (any_vector,) * 6
         _UPDATE = kernels.compiled(
-            kernels.guarded_update_at, 0, *vectors, kernels.ADVANCE, 1.0, True, np.empty(1)
+            kernels.law_update_at, 0, *vectors, kernels.ADVANCE, 1.0, True, np.empty(1)
         )
     return _UPDATE
 
@@ -939,16 +1236,24 @@ def law_parameters(controller: RobustTrackingController) -> np.ndarray:
     """The robust law's per-joint settings as the rows of :mod:`lumptrack._kernels`.
 
     Returns:
-        ``(LAW_ROWS, nv)``: K1, K2, the anti-peaking bounds (inf for none) and 1 or 0
-        for cancelling η̂.
+        ``(LAW_ROWS, nv)``: K1, K2, the anti-peaking bounds (inf for none), 1 or 0 for
+        cancelling η̂, the sample guard's jump speed and run of bad samples, λ, the
+        command limits (inf for none) and 1 where the anti-windup is off.
     """
-    P = np.empty((kernels.LAW_ROWS, controller.nv))
+    nv = controller.nv
+    P = np.empty((kernels.LAW_ROWS, nv))
     P[kernels.K1], P[kernels.K2] = controller.K1, controller.K2
     if controller.estimate_limits is None:
         P[kernels.V_MAX] = P[kernels.ETA_MAX] = np.inf
     else:
-        P[kernels.V_MAX], P[kernels.ETA_MAX] = controller.estimate_limits.for_joints(controller.nv)
+        P[kernels.V_MAX], P[kernels.ETA_MAX] = controller.estimate_limits.for_joints(nv)
     P[kernels.USE_ETA] = 1.0 if controller.use_eta else 0.0
+    P[kernels.JUMP_SPEED] = controller.sample_guard.for_joints(nv)
+    P[kernels.MAX_BAD] = controller.sample_guard.max_consecutive
+    P[kernels.LAM] = controller.estimator.lam
+    limits = controller.command_limits
+    P[kernels.TAU_MAX], P[kernels.RATE_MAX] = limits.for_joints(nv)
+    P[kernels.WINDUP] = 0.0 if limits.anti_windup else 1.0
     return P
 
 

@@ -57,6 +57,7 @@ class LoopRecords:
         eta_hat: η̂ [rad/s²], ``(B, N, nv)``.
         estimator: Final estimator workspace (:data:`lumptrack._kernels.ESTIMATOR_ROWS`
             rows) and configurations ``(ẑ1, last y)``.
+        guard: Final rest of the law's state (:data:`lumptrack._kernels.GUARD_ROWS` rows).
     """
 
     q: np.ndarray
@@ -67,6 +68,24 @@ class LoopRecords:
     v_hat: np.ndarray
     eta_hat: np.ndarray
     estimator: tuple[np.ndarray, np.ndarray]
+    guard: np.ndarray
+
+
+class TooManyBadSamples(Exception):
+    """Raised inside the loop when an arm's sample guard ends the run.
+
+    Attributes:
+        period: Index of the sample [-].
+        guard: The law's state besides the estimator then, ``(GUARD_ROWS, B·nv)``.
+        sample: The samples then, ``(B·nq,)``.
+        estimator: The estimator's workspace and configurations then.
+        command: The command of that sample [N·m], ``(B·nv,)``.
+    """
+
+    def __init__(self, period, guard, sample, estimator, command):
+        super().__init__("too many bad samples")
+        self.period, self.guard, self.sample = period, guard, sample.copy()
+        self.estimator, self.command = estimator, command.copy()
 
 
 class Diverged(Exception):
@@ -96,6 +115,7 @@ def run_robust_loop(
     v0: np.ndarray,
     dynamics_at: Callable[[float], Dynamics],
     progress: Callable[[float], None] | None = None,
+    sensors: Sequence | None = None,
 ) -> LoopRecords:
     """Run ``B`` robust closed loops on the same arm, stepped together.
 
@@ -111,14 +131,20 @@ def run_robust_loop(
         dynamics_at: Time [s] → ``(q, v, τ) → q̈`` of all arms with the true models in
             force then; asked again only when some plant's model changes.
         progress: Called with the fraction done (0–1) about every 2 % of the run.
+        sensors: Per arm ``None`` (exact) or a sensor whose samples are the true
+            positions with faults (:func:`sample_faults`); none at the first sample.
 
     Returns:
         The :class:`LoopRecords`.
 
     Raises:
         Diverged: A command was not finite, or a state was not finite or too fast.
+        TooManyBadSamples: An arm's sample guard reached its ``max_consecutive``.
     """
     loop = prepare_loop(controllers, plants, t, Ts, references, q0, v0)
+    faulty = sensors is not None and any(s is not None for s in sensors)
+    if faulty:
+        loop.expect_faults()
     n, nv, substeps = t.size, v0.size // len(plants), plants[0].substeps
     qs, vs, total = loop.stage_inputs
     R, D, address = loop.R, loop.D, loop.address
@@ -151,9 +177,10 @@ def run_robust_loop(
             D[: times.size] = np.concatenate(
                 [p.disturbance_at_stages(times, Ts) for p in plants], 2
             )
+            _load_measurements(loop.M, t, k, times.size, Ts, sensors if faulty else None, nv)
             status = kernels.loop_begin(address, k)
             if status != kernels.LOOP_OK:
-                _diverged(status, k, t, Ts, R, nv)
+                _diverged(status, k, t, Ts, R, nv, loop=loop)
         if native is not None:  # the dynamics called from the compiled code
             status, k = kernels.loop_run(address, k, stop, aba_native, native)
             if status == kernels.LOOP_DYNAMICS_FAILED:
@@ -162,7 +189,7 @@ def run_robust_loop(
                     "LUMPTRACK_NATIVE=off (pin.aba from Python) and report it"
                 )
             if status:
-                _diverged(status, k, t, Ts, R, nv, finishing=True)
+                _diverged(status, k, t, Ts, R, nv, finishing=True, loop=loop)
         elif not direct:
             for k in range(k, stop):  # noqa: B020 (k is the loop's period counter)
                 for s in stages:
@@ -171,20 +198,7 @@ def run_robust_loop(
                 acceleration[:] = dynamics(qs, vs, total)
                 status = finish(address, k)
                 if status:  # not LOOP_OK (0)
-                    _diverged(status, k, t, Ts, R, nv, finishing=True)
-        elif substeps == 1:  # pin.aba and the compiled code, nothing else
-            model, data = dynamics.model, dynamics.data
-            for k in range(k, stop):  # noqa: B020
-                aba(model, data, qs, vs, total, convention)
-                stage(address, 0)
-                aba(model, data, qs, vs, total, convention)
-                stage(address, 1)
-                aba(model, data, qs, vs, total, convention)
-                stage(address, 2)
-                aba(model, data, qs, vs, total, convention)
-                status = finish(address, k)
-                if status:  # not LOOP_OK (0)
-                    _diverged(status, k, t, Ts, R, nv, finishing=True)
+                    _diverged(status, k, t, Ts, R, nv, finishing=True, loop=loop)
         else:
             model, data = dynamics.model, dynamics.data
             for k in range(k, stop):  # noqa: B020
@@ -194,14 +208,14 @@ def run_robust_loop(
                 aba(model, data, qs, vs, total, convention)
                 status = finish(address, k)
                 if status:  # not LOOP_OK (0)
-                    _diverged(status, k, t, Ts, R, nv, finishing=True)
+                    _diverged(status, k, t, Ts, R, nv, finishing=True, loop=loop)
         k = stop
         if progress is not None and k < n and k % report_every == 0:
             progress(k / n)
     if progress is not None:
         progress(1.0)
     rows = [R[kernels.R_Q, :, :n]] + [R[row, :, :n, :nv] for row in range(1, kernels.R_Q_REF)]
-    return LoopRecords(*rows, loop.estimator)
+    return LoopRecords(*rows, loop.estimator, loop.guard)
 
 
 def prepare_loop(
@@ -252,6 +266,66 @@ def prepare_loop(
     return loop
 
 
+def sample_faults(sensor, times: np.ndarray, nv: int) -> np.ndarray | None:
+    """A sensor's faults at ``times`` [s], ``(N, nv)`` [rad or m; NaN: a dropout]; or None.
+
+    ``None`` for an exact sensor (or none); the faults of a sensor that declares
+    ``faults_only`` (its samples are the true positions moved by them).
+    """
+    if sensor is None or getattr(sensor, "exact", False):
+        return None
+    offsets = np.asarray(sensor.faults(times), dtype=float)
+    if offsets.shape != (times.size, nv):
+        raise ValueError(f"sensor faults must have shape {(times.size, nv)}")
+    return offsets
+
+
+def measured_samples(sensor, t: np.ndarray, Q: np.ndarray, layout: np.ndarray):
+    """The samples a faults-only sensor gave in a run, and its dropouts.
+
+    The same samples the loop's law read: the true configurations ``Q`` ``(N, nq)``
+    moved by the sensor's faults, a dropped-out joint holding its last sample.
+
+    Returns:
+        ``(y, dropouts, dropouts_per_joint)``: ``(N, nq)``, the samples with any
+        dropout, and per joint.
+    """
+    nv = layout.shape[0]
+    y = np.array(Q, dtype=float)
+    offsets = sample_faults(sensor, t, nv)
+    if offsets is None:
+        return y, 0, np.zeros(nv, dtype=int)
+    for k in np.flatnonzero(np.any(offsets != 0.0, axis=1)):
+        if k > 0:
+            y[k] = y[k - 1]  # the held coordinates; faulty_sample writes the others
+        kernels.faulty_sample(np.ascontiguousarray(Q[k]), offsets[k], y[k], layout, k > 0)
+    dropped = np.isnan(offsets)
+    return y, int(np.count_nonzero(dropped.any(axis=1))), dropped.sum(axis=0)
+
+
+def compiled_sensor(sensor, t0: float, nv: int) -> bool:
+    """Whether the compiled loop takes ``sensor``: exact, or faults only (none at ``t0``)."""
+    if sensor is None or getattr(sensor, "exact", False):
+        return True
+    if not getattr(sensor, "faults_only", False):
+        return False
+    return bool(np.all(np.isfinite(sample_faults(sensor, np.array([t0]), nv))))
+
+
+def _load_measurements(M, t, k, size, Ts, sensors, nv) -> None:
+    """Row ``i`` of ``M`` ← period ``k + i``: its measured period and its sample faults."""
+    previous = t[k - 1 : k - 1 + size] if k > 0 else np.r_[t[0] - Ts, t[: size - 1]]
+    M[:size, 0] = t[k : k + size] - previous  # as the controller measures it
+    if sensors is None:
+        return
+    M[:size, 1:] = 0.0
+    for b, sensor in enumerate(sensors):
+        offsets = sample_faults(sensor, t[k : k + size], nv)
+        if offsets is not None:
+            M[:size, 2 + b * nv : 2 + (b + 1) * nv] = offsets
+    M[:size, 1] = np.any(M[:size, 2:] != 0.0, axis=1)
+
+
 def _take(dynamics: Dynamics, loop: kernels.LoopBuffers) -> tuple[bool, np.ndarray | None]:
     """Point ``loop`` at where ``dynamics`` leaves q̈; (calls ``pin.aba`` directly, segments).
 
@@ -267,12 +341,17 @@ def _take(dynamics: Dynamics, loop: kernels.LoopBuffers) -> tuple[bool, np.ndarr
     return direct, native
 
 
-def _diverged(status, k, t, Ts, R, nv, *, finishing=False):
+def _diverged(status, k, t, Ts, R, nv, *, finishing=False, loop=None):
     """Raise :class:`Diverged` for what a loop kernel reported at period ``k``.
 
     ``finishing``: the status is :func:`lumptrack._kernels.loop_period`'s, whose bad
     command is that of the next period.
     """
+    if status == kernels.LOOP_TOO_MANY_BAD:
+        j = k + 1 if finishing else k
+        sample = loop.G[kernels.SAMPLE_ROW] if loop.has_faults else R[kernels.R_Q, :, j].ravel()
+        command = R[kernels.R_COMMAND, :, j, :nv].ravel()
+        raise TooManyBadSamples(j, loop.guard, sample, loop.estimator, command)
     if status == kernels.LOOP_BAD_STATE:
         q, v = R[kernels.R_Q, :, k].ravel(), R[kernels.R_V, :, k + 1, :nv].ravel()
         raise Diverged("state", t[k] + Ts, q, v, t[k])

@@ -18,7 +18,8 @@ each case gets the bits :func:`~lumptrack.sim.simulate.simulate` gives it. Use s
 processes (one batch each) to use several cores.
 
 Scope: the robust controller (:class:`~lumptrack.control.controllers.RobustTrackingController`)
-with exact position measurements (no :class:`~lumptrack.sim.sensors.Sensor`); cases share
+with exact position measurements, or exact but for faults known in advance
+(:class:`~lumptrack.sim.sensors.GlitchSensor`); cases share
 the robot, the plant substeps and the period; anything else may differ per case.
 """
 
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from lumptrack import _kernels as kernels
 from lumptrack.control.controllers import RobustTrackingController
 from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.references.trajectories import Reference
@@ -44,8 +46,15 @@ from lumptrack.sim._preparation import (
     sample_times,
     warn_if_limits_left,
 )
-from lumptrack.sim._robust_loop import Diverged, run_robust_loop
+from lumptrack.sim._robust_loop import (
+    Diverged,
+    TooManyBadSamples,
+    compiled_sensor,
+    measured_samples,
+    run_robust_loop,
+)
 from lumptrack.sim.plant import Plant, forward_dynamics
+from lumptrack.sim.sensors import Sensor
 from lumptrack.sim.simulate import SimulationResult, torque_info
 
 FOREST_JOINTS = 128
@@ -64,6 +73,10 @@ class BatchCase:
         q0: Initial configuration ``(nq,)``; default the reference at t = 0.
         v0: Initial velocity [rad/s], ``(nv,)``; default zero.
         A_e: The A_e used to report the true η; default the controller's.
+        sensor: ``None`` (exact positions) or a sensor whose samples are the true
+            positions with faults known in advance (``faults_only``, e.g.
+            :class:`~lumptrack.sim.sensors.GlitchSensor`), with no dropout at the first
+            sample.
     """
 
     plant: Plant
@@ -72,6 +85,7 @@ class BatchCase:
     q0: np.ndarray | None = None
     v0: np.ndarray | None = None
     A_e: np.ndarray | None = None
+    sensor: Sensor | None = None
 
 
 def forest_model(models: Sequence[pin.Model]) -> pin.Model:
@@ -180,7 +194,8 @@ def simulate_batch(
     """Run every case's closed loop, all stepped together.
 
     Each result equals what ``simulate(case.plant, case.controller, case.reference,
-    duration=duration, Ts=Ts, q0=case.q0, v0=case.v0, A_e=case.A_e)`` returns.
+    duration=duration, Ts=Ts, q0=case.q0, v0=case.v0, A_e=case.A_e, sensor=case.sensor)``
+    returns.
 
     Args:
         cases: The runs, all on the same robot with the same plant substeps.
@@ -212,6 +227,17 @@ def simulate_batch(
                                 v0=c.v0, A_e=c.A_e, stacklevel=2))  # fmt: skip
     plants = [c.plant for c in cases]
     ctrls = [c.controller for c in cases]
+    for i, c in enumerate(cases):
+        if not compiled_sensor(c.sensor, t[0], nv):
+            raise SettingsError(
+                f"case {i}: the batch mode takes exact samples, or samples with faults known "
+                f"in advance (GlitchSensor) and none dropped at t = 0; got "
+                f"{type(c.sensor).__name__}: run it with lumptrack.simulate"
+            )
+    sensors = [None if c.sensor is None or c.sensor.exact else c.sensor for c in cases]
+    for sensor in sensors:
+        if sensor is not None:
+            sensor.reset()
 
     # every case's state stacked along one axis: case i holds entries i·nv … (i+1)·nv
     q = np.concatenate([r.q0 for r in runs])
@@ -227,8 +253,25 @@ def simulate_batch(
 
     try:
         records = run_robust_loop(
-            ctrls, plants, t, Ts, [r.references for r in runs], q, v, forest_at, progress
+            ctrls,
+            plants,
+            t,
+            Ts,
+            [r.references for r in runs],
+            q,
+            v,
+            forest_at,
+            progress,
+            sensors,
         )
+    except TooManyBadSamples as bad:
+        runs_of_bad = bad.guard[kernels.CONSECUTIVE_BAD].reshape(B, nv)
+        most = np.array([[c.sample_guard.max_consecutive] for c in ctrls])
+        i = int(np.flatnonzero(np.any(runs_of_bad >= most, axis=1))[0])
+        error = ctrls[i].bad_sample_error(_per_case(bad.sample, B)[i], runs_of_bad[i])
+        raise type(error)(
+            f"batch case {i}: {error}", joint=error.joint, value=error.value, count=error.count
+        ) from None
     except Diverged as bad:
         what = "the controller's torque command" if bad.what == "command" else "the joint velocity"
         _batch_diverged(cases, bad.time, _per_case(bad.q_last, B), _per_case(bad.values, B),
@@ -239,10 +282,12 @@ def simulate_batch(
                   records.v_hat, records.eta_hat)
     )  # fmt: skip
 
+    layout = kernels.joint_layout(robot.model)
     results = []
     for i, case in enumerate(cases):
         A_rep, refs = runs[i].A_e, runs[i].references
         plant = case.plant
+        y, dropouts, per_joint = measured_samples(sensors[i], t, Q[i], layout)
         warn_if_limits_left(plant.robot, t, Q[i], stacklevel=2)
         results.append(
             SimulationResult(
@@ -260,13 +305,13 @@ def simulate_batch(
                 qdd=QDD[i],
                 friction=plant.friction.torque(V[i]),
                 disturbance=plant.disturbance.torque(t),
-                y=Q[i].copy(),
+                y=y,
                 Ts=Ts,
                 robot=robot.name,
                 controller=case.controller.name,
                 joint_names=robot.joint_names,
                 info={
-                    **run_info(nv, batch_index=i),
+                    **run_info(nv, dropouts=dropouts, dropouts_per_joint=per_joint, batch_index=i),
                     **torque_info(robot, TAU[i], CMD[i], plant.torque_limits),
                 },
             )  # fmt: skip

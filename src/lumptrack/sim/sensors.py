@@ -11,9 +11,11 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections import deque
+from typing import NamedTuple
 
 import numpy as np
 
+from lumptrack import _kernels as kernels
 from lumptrack.errors import SettingsError
 from lumptrack.model._configuration import ConfigurationSpace
 from lumptrack.model.robots import Robot
@@ -26,14 +28,20 @@ class Sensor(ABC):
         exact: The measurement is the true configuration itself, so the simulator may
             skip calling :meth:`measure` (only :class:`IdealSensor`; a subclass that
             overrides :meth:`measure` loses it unless it sets it again).
+        faults_only: The measurement is the true configuration moved by faults known in
+            advance (a ``faults(times)`` method gives them), so the compiled loop can
+            take them (:class:`GlitchSensor`; lost like ``exact``).
     """
 
     exact: bool = False
+    faults_only: bool = False
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
         if "measure" in cls.__dict__ and "exact" not in cls.__dict__:
             cls.exact = False
+        if "measure" in cls.__dict__ and "faults_only" not in cls.__dict__:
+            cls.faults_only = False
 
     def reset(self) -> None:  # noqa: B027 - optional hook
         """Restart (noise generators from their seed, delay lines emptied)."""
@@ -201,3 +209,87 @@ class SensorChain(Sensor):
         for stage in self.stages:
             q = stage.measure(t, q)
         return q
+
+
+class Glitch(NamedTuple):
+    """A fault of one joint's position samples.
+
+    Attributes:
+        joint: The joint (its name, or its index among the velocity joints).
+        start: First sample time it affects [s].
+        end: Samples before this time are affected [s] (a single sample at ``t_k``:
+            ``start = t_k``, ``end = t_k + Ts / 2``).
+        offset: Added along the joint [rad or m], finite and non-zero; NaN for a dropout
+            (the sample of that joint is missing: the simulator holds its last one).
+    """
+
+    joint: str | int
+    start: float
+    end: float
+    offset: float
+
+
+class GlitchSensor(Sensor):
+    """Exact positions but for glitches: single bad samples, steps or dropouts.
+
+    What a flaky encoder or link does to a real controller, on chosen joints and
+    samples. Its samples are the true positions moved by the glitches (a glitch on a
+    continuous joint turns its angle), so every loop (the general one, the compiled
+    one, the batch) takes them, and the robust controller's sample guard sees exactly
+    the same samples on each.
+
+    Args:
+        robot: The robot (joint names and kinds).
+        glitches: The faults (:class:`Glitch`); several on one joint and sample add.
+    """
+
+    faults_only = True
+
+    def __init__(self, robot: Robot, glitches):
+        self.robot = robot
+        self._layout = kernels.joint_layout(robot.model)
+        names = list(robot.joint_names)
+        rows = []
+        for g in glitches:
+            g = Glitch(*g)
+            if isinstance(g.joint, str):
+                if g.joint not in names:
+                    raise SettingsError(f"glitch on unknown joint {g.joint!r}; joints: {names}")
+                k = names.index(g.joint)
+            elif isinstance(g.joint, (int, np.integer)) and 0 <= g.joint < robot.nv:
+                k = int(g.joint)
+            else:
+                raise SettingsError(
+                    f"glitch joint must be a name or an index < {robot.nv}, got {g.joint!r}"
+                )
+            offset = float(g.offset)
+            if not (np.isnan(offset) or (np.isfinite(offset) and offset != 0.0)):
+                raise SettingsError(
+                    f"glitch offset must be finite and non-zero, or NaN, got {offset}"
+                )
+            start, end = float(g.start), float(g.end)
+            if not (np.isfinite(start) and np.isfinite(end) and end > start):
+                raise SettingsError(
+                    f"glitch times must be finite with end > start, got {start}, {end}"
+                )
+            rows.append((k, start, end, offset))
+        self.glitches = tuple(rows)
+
+    def faults(self, times: np.ndarray) -> np.ndarray:
+        """The offsets at the sample ``times`` [s], ``(N, nv)`` [rad or m]; NaN: a dropout."""
+        times = np.atleast_1d(np.asarray(times, dtype=float))
+        out = np.zeros((times.size, self.robot.nv))
+        for k, start, end, offset in self.glitches:
+            hit = (times >= start) & (times < end)
+            out[hit, k] = out[hit, k] + offset
+        return out
+
+    def measure(self, t: float, q: np.ndarray) -> np.ndarray:
+        """``q`` moved by the glitches at ``t``, ``(nq,)`` (NaN on a dropped-out joint)."""
+        offsets = self.faults(np.array([t]))[0]
+        if not np.any(offsets != 0.0):
+            return q.copy()
+        q = np.ascontiguousarray(q, dtype=float)
+        out = q.copy()
+        kernels.faulty_sample(q, offsets, out, self._layout, False)
+        return out

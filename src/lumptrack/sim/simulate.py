@@ -72,6 +72,9 @@ from lumptrack.sim._robust_loop import (
     DISTURBANCE_CHUNK,
     DIVERGENCE_SPEED,
     Diverged,
+    TooManyBadSamples,
+    compiled_sensor,
+    measured_samples,
     run_robust_loop,
 )
 from lumptrack.sim.diagnosis import run_saturation_evidence
@@ -461,8 +464,8 @@ def simulate(
     controller.reset()
     sensor = IdealSensor() if sensor is None else sensor
     sensor.reset()
-    if compiled_loop_runs(plant, controller, sensor):
-        loop = _robust_run
+    if compiled_loop_runs(plant, controller, sensor) and compiled_sensor(sensor, t[0], nv):
+        loop = functools.partial(_robust_run, sensor=sensor)
     else:
         loop = functools.partial(_general_loop, sensor=sensor)
     records, measured, info = loop(plant, controller, t, Ts, run.references, run.q0, run.v0,
@@ -477,11 +480,12 @@ def simulate(
             ),
         )
     )  # fmt: skip
-    if loop is not _robust_run and has_mimic(robot.model):
-        info["loop"] = (
-            "general: the robot has mimic joints, whose dynamics (M q̈ = τ − b) have no "
-            "compiled form"
-        )
+    if not isinstance(loop, functools.partial) or loop.func is not _robust_run:
+        if has_mimic(robot.model):
+            info["loop"] = (
+                "general: the robot has mimic joints, whose dynamics (M q̈ = τ − b) have no "
+                "compiled form"
+            )
     eta = QDD - TAU @ A_e.T if A_e is not None else np.full((n, nv), np.nan)
     return SimulationResult(
         t=t, q=Q, v=V, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, tau=TAU, tau_command=CMD,
@@ -553,42 +557,58 @@ def torque_info(
 def compiled_loop_runs(plant, controller: Controller, sensor: Sensor | None) -> bool:
     """Whether the compiled loop can run this plant, controller and sensor.
 
-    Each declares it (``runs_compiled``; an exact sensor has ``exact``): the robust law,
-    lumptrack's Pinocchio plant and exact measurements do, unless a subclass changes how
-    they behave (see :class:`~lumptrack.control.controllers.Controller`).
+    Each declares it (``runs_compiled``; an exact sensor has ``exact``, one whose
+    samples are the true positions with faults known in advance ``faults_only``): the
+    robust law, lumptrack's Pinocchio plant and such sensors do, unless a subclass
+    changes how they behave (see :class:`~lumptrack.control.controllers.Controller`).
     """
     return (
         getattr(controller, "runs_compiled", False)
         and getattr(plant, "runs_compiled", False)
-        and (sensor is None or getattr(sensor, "exact", False))
+        and (
+            sensor is None
+            or getattr(sensor, "exact", False)
+            or getattr(sensor, "faults_only", False)
+        )
     )
 
 
-def _robust_run(plant, controller, t, Ts, references, q, v, progress):
-    """The robust law with exact measurements: :mod:`lumptrack.sim._robust_loop` for one arm.
+def _robust_run(plant, controller, t, Ts, references, q, v, progress, *, sensor=None):
+    """The robust law on :mod:`lumptrack.sim._robust_loop` for one arm.
 
-    The controller ends in the state :meth:`RobustTrackingController.update` would have
-    left it in.
+    The sensor is exact or gives the true positions with faults (none at the first
+    sample). The controller ends in the state :meth:`RobustTrackingController.update`
+    would have left it in.
     """
+    faulty = None if sensor is None or sensor.exact else [sensor]
     try:
         records = run_robust_loop(
             [controller], [plant], t, Ts, [references], q, v,
-            lambda time: plant._dynamics[id(plant.model_at(time))], progress,
+            lambda time: plant._dynamics[id(plant.model_at(time))], progress, faulty,
         )  # fmt: skip
     except Diverged as bad:
         what = "the controller's torque command" if bad.what == "command" else "the joint velocity"
         raise_diverged(plant, controller, bad.time, bad.q_last, bad.values, what,
                   model_time=bad.model_time, Ts=Ts,
                   dropouts=(np.zeros(plant.nv, dtype=int), 1 + round(bad.time / Ts)))  # fmt: skip
+    except TooManyBadSamples as bad:
+        controller.load_state(*bad.estimator, bad.command, time=float(t[bad.period]),
+                              guard=bad.guard)  # fmt: skip
+        raise controller.bad_sample_error(bad.sample) from None
     estimates, positions = records.estimator
-    controller.load_state(estimates, positions, records.command[0, -1], time=float(t[-1]))
-    info = run_info(plant.nv)
+    controller.load_state(estimates, positions, records.command[0, -1], time=float(t[-1]),
+                          guard=records.guard)  # fmt: skip
     arrays = tuple(
         np.ascontiguousarray(x[0])
         for x in (records.q, records.v, records.tau, records.command, records.qdd,
                   records.v_hat, records.eta_hat)
     )  # fmt: skip
-    return arrays, arrays[0].copy(), info
+    layout = kernels.joint_layout(plant.robot.model)
+    measured, dropouts, per_joint = measured_samples(
+        None if faulty is None else sensor, t, arrays[0], layout
+    )
+    info = run_info(plant.nv, dropouts=dropouts, dropouts_per_joint=per_joint)
+    return arrays, measured, info
 
 
 def _general_loop(plant, controller, t, Ts, references, q, v, progress, *, sensor):
