@@ -15,11 +15,13 @@ from importlib.util import find_spec as _find_spec
 
 from lumptrack.control.c_export import export_c
 from lumptrack.control.controllers import (
+    CommandLimits,
     ComputedTorqueController,
     Controller,
     EstimateLimits,
     PerfectController,
     ReferenceSample,
+    RobustLawSettings,
     RobustTrackingController,
     SampleGuard,
     TrackingGains,
@@ -43,7 +45,14 @@ from lumptrack.sim.disturbances import NoDisturbance, SinusoidalDisturbance
 from lumptrack.sim.friction import JointFriction
 from lumptrack.sim.metrics import TrackingMetrics, tracking_metrics
 from lumptrack.sim.plant import ModelChange, Payload, Plant, perturbed_model
-from lumptrack.sim.sensors import DelayedSensor, NoisySensor, QuantizedSensor, SensorChain
+from lumptrack.sim.sensors import (
+    DelayedSensor,
+    Glitch,
+    GlitchSensor,
+    NoisySensor,
+    QuantizedSensor,
+    SensorChain,
+)
 from lumptrack.sim.simulate import SimulationResult, simulate
 
 try:
@@ -109,6 +118,10 @@ __all__ = [
     "MujocoPlant",
     "NoDisturbance",
     "NoisySensor",
+    "Glitch",
+    "GlitchSensor",
+    "CommandLimits",
+    "RobustLawSettings",
     "Payload",
     "PerfectController",
     "Plant",

@@ -40,7 +40,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lumptrack.control.controllers import RobustTrackingController, TrackingGains, check_A_e
+from lumptrack.control.controllers import (
+    RobustLawSettings,
+    RobustTrackingController,
+    TrackingGains,
+    check_A_e,
+)
 from lumptrack.control.estimator import DEFAULT_KAPPA, EstimatorGains, check_period
 from lumptrack.control.tuning import (
     STABILITY_MARGIN,
@@ -122,11 +127,29 @@ class TunedSettings:
         "the largest tracking bandwidth ω_c that the certificate allows within the torque limits"
     )
 
+    @property
+    def settings(self) -> RobustLawSettings:
+        """The law's settings chosen (:class:`~lumptrack.control.controllers.RobustLawSettings`).
+
+        Add guards and limits with ``settings.replace(command_limits=..., ...)``.
+        """
+        return RobustLawSettings(
+            A_e=self.A_e, estimator_gains=self.estimator_gains,
+            tracking_gains=self.tracking_gains, Ts=self.Ts,
+        )  # fmt: skip
+
     def controller(self, robot: Robot, **options) -> RobustTrackingController:
-        """The robust controller with these settings (``options`` go to its constructor)."""
+        """The robust controller with these settings (``options`` go to its constructor).
+
+        ``options`` are the constructor's other settings (``sample_guard=``,
+        ``command_limits=``, ``name=`` ...).
+        """
+        name = options.pop("name", "robust")
+        if not options:
+            return RobustTrackingController(robot, settings=self.settings, name=name)
         return RobustTrackingController(
             robot, A_e=self.A_e, estimator_gains=self.estimator_gains,
-            tracking_gains=self.tracking_gains, Ts=self.Ts, **options,
+            tracking_gains=self.tracking_gains, Ts=self.Ts, name=name, **options,
         )  # fmt: skip
 
     def describe(self) -> str:

@@ -10,8 +10,10 @@ Where the native dynamics is available (:mod:`lumptrack.sim._native`), one kerne
 :func:`lumptrack._kernels.loop_run`, runs all those periods, calling Pinocchio's ``aba``
 itself. Python runs only every :data:`DISTURBANCE_CHUNK` periods, at a progress report
 or at a switch of the true model. The kernels are those the controller's ``update`` and the
-plant's ``step`` call, so the general loop of :func:`~lumptrack.sim.simulate.simulate`
-gives the same bits (tested).
+plant's ``step`` call — the law is :func:`lumptrack._kernels.law_update`, sample guard
+included, fed each period's measured period and sample (the true configuration, or moved
+by a faults-only sensor's faults) — so the general loop of
+:func:`~lumptrack.sim.simulate.simulate` gives the same bits (tested).
 
 Arrays of all arms are stacked along one axis (see :mod:`lumptrack._kernels`); the
 records are arm-major, one block per case.
@@ -258,6 +260,7 @@ def prepare_loop(
     R = loop.R
     R[kernels.R_Q, :, 0], R[kernels.R_V, :, 0, :nv] = q0.reshape(B, nq), v0.reshape(B, nv)
     loop.G[kernels.Q], loop.F[kernels.V] = q0, v0  # where the first period starts
+    loop.M[:, 0] = Ts  # the measured periods, until the loop loads each chunk's own
     for b, arm in enumerate(references):
         for row, values in zip(
             (kernels.R_Q_REF, kernels.R_V_REF, kernels.R_A_REF), arm, strict=True

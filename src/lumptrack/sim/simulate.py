@@ -5,11 +5,13 @@ sample instant) and returns a torque; the torque is saturated and held (zero-ord
 while the plant integrates its RK4 substeps. The torque actually applied is handed back
 to the controller at the next sample, so its estimator sees what the plant felt.
 
-Two loops run it. The robust law with exact measurements (the common case) runs on the
-compiled loop of :mod:`lumptrack.sim._robust_loop`, which the batch mode shares; every other
-controller, sensor or plant runs in the general loop below, which calls
-``controller.update``, ``sensor.measure`` and the plant's step once per period. Both
-give the same bits for the robust law (``tests/test_batch.py``).
+Two loops run it. The robust law with exact measurements, or exact but for faults known
+in advance (:class:`~lumptrack.sim.sensors.GlitchSensor`), runs on the compiled loop of
+:mod:`lumptrack.sim._robust_loop`, which the batch mode shares; every other controller,
+sensor or plant runs in the general loop below, which calls ``controller.update``,
+``sensor.measure`` and the plant's step once per period. Both run the one law
+(:func:`lumptrack._kernels.law_update`: sample guard, estimator, law, command limits) and
+give the same bits for the robust law (``tests/test_batch.py``, ``tests/test_one_law.py``).
 
 Faults the loop survives or reports:
 
