@@ -172,3 +172,21 @@ def test_the_loop_and_update_share_one_law_kernel():
     """No second copy of the law: the loop's period begins with law_update."""
     assert not hasattr(kernels, "robust_update")
     assert not hasattr(kernels, "guarded_update")
+
+
+def test_a_continuous_joint_pair_off_the_unit_circle_is_renormalized():
+    """A (cos, sin) pair of norm 3 in every sample: finite, and the run of the unit pair."""
+    r = robot("kinova")
+    s = arm_tracking_scenario(r)
+    k = next(i for i, j in enumerate(r.joints) if j.kind == "continuous")
+    iq = r.joints[k].idx_q
+    scaled, unit = _controller(s, lt.SampleGuard()), _controller(s, lt.SampleGuard())
+    t = np.arange(40) * s.Ts
+    Q, V, A = s.reference.evaluate(t)
+    for i in range(t.size):
+        ref = lt.ReferenceSample(Q[i], V[i], A[i])
+        y = Q[i].copy()
+        y[iq : iq + 2] *= 3.0
+        out = scaled.update(t[i], y, ref)
+        assert np.all(np.isfinite(out)) and np.all(np.isfinite(scaled.state))
+        np.testing.assert_allclose(out, unit.update(t[i], Q[i], ref), rtol=1e-9, atol=1e-9)

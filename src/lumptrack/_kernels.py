@@ -595,6 +595,11 @@ GUARD_ROWS = 5
 UPDATED, WRONG_SIZE, BAD_REFERENCE, BAD_FIRST_SAMPLE, TOO_MANY_BAD = 0, 1, 2, 3, 4
 
 
+UNIT_TOLERANCE = 1e-9
+"""A continuous joint's sample ``(cos, sin)`` whose norm is further than this from 1 is
+renormalized by the law (a pair of norm 3 would otherwise grow through ẑ1)."""
+
+
 @_jit
 def law_update(
     E, Z, W, G, y, q_r, v_r, a_r, tau_applied, tau_last, P, C, C_period, A_e, A_e_inv, kappa,
@@ -604,7 +609,9 @@ def law_update(
 
     The one compiled definition of the controller: ``RobustTrackingController.update``
     (through :func:`law_update_at`), the compiled closed loop and the batch all call it.
-    In order: a non-finite reference refuses the call with nothing touched; the torque
+    In order: a non-finite reference refuses the call with nothing touched; a
+    continuous joint's sample pair off the unit circle (beyond :data:`UNIT_TOLERANCE`) is
+    renormalized; the torque
     the estimator is fed is the applied one (``tau_applied``: what the drives held, after
     every limit — the anti-windup), joint by joint replaced by the last command where it
     is not finite, or, where ``P[WINDUP]`` is 1, the last command before its limits (the
@@ -669,6 +676,15 @@ def law_update(
     W[0, :] = y
     joints = layout.shape[0]
     arm_nq = nq // (nv // joints)
+    for k in range(nv):  # a continuous joint's (cos, sin) pair off the unit circle
+        j = k % joints
+        if layout[j, 1]:
+            iq = (k // joints) * arm_nq + layout[j, 0]
+            c, s = W[0, iq], W[0, iq + 1]
+            norm = math.sqrt(c * c + s * s)
+            if not abs(norm - 1.0) <= UNIT_TOLERANCE and norm > 0.0 and math.isfinite(norm):
+                W[0, iq] = c / norm  # renormalized; a pair within the tolerance keeps its bits
+                W[0, iq + 1] = s / norm
     if mode == ADVANCE:
         step = E[DZ1]  # scratch until the estimator writes it
         for k in range(nv):
