@@ -220,7 +220,8 @@ def mujoco_run(address, k, stop, model, data, functions, fields, sizes, qadr, da
         times: Sample times [s], ``(N,)``.
 
     Returns:
-        ``(status, period)``: ``LOOP_OK`` and ``stop``, or ``LOOP_BAD_COMMAND`` (period's
+        ``(status, period)``: ``LOOP_OK`` and ``stop``, or ``LOOP_TOO_MANY_BAD`` (the law's
+        sample guard ended the run), ``LOOP_BAD_COMMAND`` (period's
         command not finite, nothing stepped) or ``LOOP_BAD_STATE`` (the state at its end
         is not finite or too fast, or MuJoCo found a bad acceleration) and the period.
     """
@@ -236,6 +237,10 @@ def mujoco_run(address, k, stop, model, data, functions, fields, sizes, qadr, da
     A_e = kernels._rows_as(head, o, (1, nv, nv))
     A_e_inv = kernels._rows_as(head, o + nv, (1, nv, nv))
     limits = F[o + 2 * nv]
+    o += 2 * nv + 1
+    state = F[o : o + kernels.GUARD_ROWS]
+    last = F[o + kernels.GUARD_ROWS + kernels.LAST_ROW]
+    M = kernels._measurements(head)
     speed = F[-1, 0]
     qpos, qvel = _doubles(fields[QPOS], sizes[0]), _doubles(fields[QVEL], sizes[1])
     qacc, qfrc = _doubles(fields[QACC], sizes[1]), _doubles(fields[QFRC_APPLIED], sizes[1])
@@ -249,13 +254,19 @@ def mujoco_run(address, k, stop, model, data, functions, fields, sizes, qadr, da
         command = R[kernels.R_COMMAND, 0, period, :nv]
         applied = R[kernels.R_TAU, 0, period, :nv]
         previous = R[kernels.R_TAU, 0, period - 1, :nv] if period > 0 else applied
-        kernels.robust_update(
-            E, G[2:4], y, R[kernels.R_Q_REF, 0, period], R[kernels.R_V_REF, 0, period, :nv],
-            R[kernels.R_A_REF, 0, period, :nv], previous, law, C, A_e, A_e_inv, layout,
-            period == 0, command,
+        if period > 0:
+            last[:] = R[kernels.R_COMMAND, 0, period - 1, :nv]
+        mode = kernels.START if period == 0 else kernels.ADVANCE
+        status = kernels.law_update(  # the one law; a nominal period (no C_period, κ, hold)
+            E, G[2:4], G[kernels.W_ROW : kernels.W_ROW + 2], state, y,
+            R[kernels.R_Q_REF, 0, period], R[kernels.R_V_REF, 0, period, :nv],
+            R[kernels.R_A_REF, 0, period, :nv], previous, last, law, C, C, A_e, A_e_inv,
+            F[-1], False, layout, mode, M[period % M.shape[0], 0], True, command,
         )  # fmt: skip
         R[kernels.R_V_HAT, 0, period, :nv] = E[kernels.Z2]
         R[kernels.R_ETA_HAT, 0, period, :nv] = E[kernels.ETA]
+        if status == kernels.TOO_MANY_BAD:
+            return kernels.LOOP_TOO_MANY_BAD, period
         if not kernels.all_finite(command):
             return kernels.LOOP_BAD_COMMAND, period
         for i in range(nv):
@@ -358,6 +369,7 @@ def run(plant, controller, t, Ts, references, q0, v0, progress):
     )  # fmt: skip
     R = loop.R
     R[kernels.R_Q, 0, 0], R[kernels.R_V, 0, 0, :nv] = q0, v0
+    loop.M[:, 0] = Ts  # every period nominal: the plant's clock is the controller's
     for row, values in zip((kernels.R_Q_REF, kernels.R_V_REF, kernels.R_A_REF), references,
                            strict=True):  # fmt: skip
         R[row, 0, :n, : values.shape[1]] = values
@@ -399,6 +411,10 @@ def run(plant, controller, t, Ts, references, q0, v0, progress):
             loop.address, k, stop, model._address, data._address, calls, fields, sizes,
             qadr, dadr, motors, gears, forcing, t,
         )  # fmt: skip
+        if status == kernels.LOOP_TOO_MANY_BAD:  # as update would: the state, then the error
+            controller.load_state(*loop.estimator, R[kernels.R_COMMAND, 0, k, :nv].copy(),
+                                  time=float(t[k]), guard=loop.guard)  # fmt: skip
+            raise controller.bad_sample_error(R[kernels.R_Q, 0, k].copy())
         if status != kernels.LOOP_OK:
             held = (np.zeros(nv, dtype=int), k + 1)
             q = R[kernels.R_Q, 0, k].copy()
@@ -414,7 +430,7 @@ def run(plant, controller, t, Ts, references, q0, v0, progress):
         progress(1.0)
     estimates, positions = loop.estimator
     controller.load_state(estimates, positions, R[kernels.R_COMMAND, 0, n - 1, :nv],
-                          time=float(t[-1]))  # fmt: skip
+                          time=float(t[-1]), guard=loop.guard)  # fmt: skip
     arrays = tuple(
         np.ascontiguousarray(R[row, 0, :n, : (plant.robot.nq if row == kernels.R_Q else nv)])
         for row in (kernels.R_Q, kernels.R_V, kernels.R_TAU, kernels.R_COMMAND, kernels.R_QDD,

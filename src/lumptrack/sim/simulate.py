@@ -5,11 +5,13 @@ sample instant) and returns a torque; the torque is saturated and held (zero-ord
 while the plant integrates its RK4 substeps. The torque actually applied is handed back
 to the controller at the next sample, so its estimator sees what the plant felt.
 
-Two loops run it. The robust law with exact measurements (the common case) runs on the
-compiled loop of :mod:`lumptrack.sim._robust_loop`, which the batch mode shares; every other
-controller, sensor or plant runs in the general loop below, which calls
-``controller.update``, ``sensor.measure`` and the plant's step once per period. Both
-give the same bits for the robust law (``tests/test_batch.py``).
+Two loops run it. The robust law with exact measurements, or exact but for faults known
+in advance (:class:`~lumptrack.sim.sensors.GlitchSensor`), runs on the compiled loop of
+:mod:`lumptrack.sim._robust_loop`, which the batch mode shares; every other controller,
+sensor or plant runs in the general loop below, which calls ``controller.update``,
+``sensor.measure`` and the plant's step once per period. Both run the one law
+(:func:`lumptrack._kernels.law_update`: sample guard, estimator, law, command limits) and
+give the same bits for the robust law (``tests/test_batch.py``, ``tests/test_one_law.py``).
 
 Faults the loop survives or reports:
 
@@ -73,6 +75,9 @@ from lumptrack.sim._robust_loop import (
     DISTURBANCE_CHUNK,
     DIVERGENCE_SPEED,
     Diverged,
+    TooManyBadSamples,
+    compiled_sensor,
+    measured_samples,
     run_robust_loop,
 )
 from lumptrack.sim.diagnosis import run_saturation_evidence
@@ -463,8 +468,8 @@ def simulate(
     sensor.reset()
     refused = None  # why a plant's own compiled loop does not run
     own_loop = getattr(plant, "_compiled_loop", None)
-    if compiled_loop_runs(plant, controller, sensor):
-        loop = _robust_run
+    if compiled_loop_runs(plant, controller, sensor) and compiled_sensor(sensor, t[0], nv):
+        loop = functools.partial(_robust_run, sensor=sensor)
     elif own_loop is not None and (refused := own_loop(controller, sensor)) is None:
         loop = type(plant)._compiled_run  # called with the plant first, as the others
     else:
@@ -483,7 +488,8 @@ def simulate(
     )  # fmt: skip
     if refused is not None:
         info["loop"] = f"general: {refused}"
-    if loop is not _robust_run and has_mimic(robot.model):
+    ran_robust_loop = isinstance(loop, functools.partial) and loop.func is _robust_run
+    if not ran_robust_loop and has_mimic(robot.model):
         info["loop"] = (
             "general: the robot has mimic joints, whose dynamics (M q̈ = τ − b) have no "
             "compiled form"
@@ -559,42 +565,58 @@ def torque_info(
 def compiled_loop_runs(plant, controller: Controller, sensor: Sensor | None) -> bool:
     """Whether the compiled loop can run this plant, controller and sensor.
 
-    Each declares it (``runs_compiled``; an exact sensor has ``exact``): the robust law,
-    lumptrack's Pinocchio plant and exact measurements do, unless a subclass changes how
-    they behave (see :class:`~lumptrack.control.controllers.Controller`).
+    Each declares it (``runs_compiled``; an exact sensor has ``exact``, one whose
+    samples are the true positions with faults known in advance ``faults_only``): the
+    robust law, lumptrack's Pinocchio plant and such sensors do, unless a subclass
+    changes how they behave (see :class:`~lumptrack.control.controllers.Controller`).
     """
     return (
         getattr(controller, "runs_compiled", False)
         and getattr(plant, "runs_compiled", False)
-        and (sensor is None or getattr(sensor, "exact", False))
+        and (
+            sensor is None
+            or getattr(sensor, "exact", False)
+            or getattr(sensor, "faults_only", False)
+        )
     )
 
 
-def _robust_run(plant, controller, t, Ts, references, q, v, progress):
-    """The robust law with exact measurements: :mod:`lumptrack.sim._robust_loop` for one arm.
+def _robust_run(plant, controller, t, Ts, references, q, v, progress, *, sensor=None):
+    """The robust law on :mod:`lumptrack.sim._robust_loop` for one arm.
 
-    The controller ends in the state :meth:`RobustTrackingController.update` would have
-    left it in.
+    The sensor is exact or gives the true positions with faults (none at the first
+    sample). The controller ends in the state :meth:`RobustTrackingController.update`
+    would have left it in.
     """
+    faulty = None if sensor is None or sensor.exact else [sensor]
     try:
         records = run_robust_loop(
             [controller], [plant], t, Ts, [references], q, v,
-            lambda time: plant._dynamics[id(plant.model_at(time))], progress,
+            lambda time: plant._dynamics[id(plant.model_at(time))], progress, faulty,
         )  # fmt: skip
     except Diverged as bad:
         what = "the controller's torque command" if bad.what == "command" else "the joint velocity"
         raise_diverged(plant, controller, bad.time, bad.q_last, bad.values, what,
                   model_time=bad.model_time, Ts=Ts,
                   dropouts=(np.zeros(plant.nv, dtype=int), 1 + round(bad.time / Ts)))  # fmt: skip
+    except TooManyBadSamples as bad:
+        controller.load_state(*bad.estimator, bad.command, time=float(t[bad.period]),
+                              guard=bad.guard)  # fmt: skip
+        raise controller.bad_sample_error(bad.sample) from None
     estimates, positions = records.estimator
-    controller.load_state(estimates, positions, records.command[0, -1], time=float(t[-1]))
-    info = run_info(plant.nv)
+    controller.load_state(estimates, positions, records.command[0, -1], time=float(t[-1]),
+                          guard=records.guard)  # fmt: skip
     arrays = tuple(
         np.ascontiguousarray(x[0])
         for x in (records.q, records.v, records.tau, records.command, records.qdd,
                   records.v_hat, records.eta_hat)
     )  # fmt: skip
-    return arrays, arrays[0].copy(), info
+    layout = kernels.joint_layout(plant.robot.model)
+    measured, dropouts, per_joint = measured_samples(
+        None if faulty is None else sensor, t, arrays[0], layout
+    )
+    info = run_info(plant.nv, dropouts=dropouts, dropouts_per_joint=per_joint)
+    return arrays, measured, info
 
 
 def _general_loop(plant, controller, t, Ts, references, q, v, progress, *, sensor):
