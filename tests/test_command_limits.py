@@ -98,7 +98,7 @@ def test_the_rr_paper_glitch_stays_within_the_limits_and_recovers():
 def test_the_ur5_glitch_keeps_the_shoulder_torque_near_its_steady_peak():
     """5 mrad on the shoulder passes the guard; a rate limit keeps the torque near steady."""
     r = robot("ur5")
-    s = arm_tracking_scenario(r)
+    s = arm_tracking_scenario(r, tuned=False)  # 400/10: the guard lets 5 mrad through
     base = s.robust()
     glitch = GlitchSensor(r, [Glitch(1, 1.0, 1.0005, 0.005)])
     limits = CommandLimits.from_robot(r, rate=2000.0)
@@ -115,7 +115,7 @@ def test_the_ur5_glitch_keeps_the_shoulder_torque_near_its_steady_peak():
 def _saturating_run(anti_windup):
     """RR: half the torque the task needs for 1.5 s, then the limit lifted."""
     r = robot("rr")
-    s = arm_tracking_scenario(r)
+    s = arm_tracking_scenario(r, tuned=False)
     base = s.robust().settings
     n, lift = 3000, 1500
     t = np.arange(n) * s.Ts
