@@ -5,7 +5,9 @@ DDS domain of their own (from this process's id), with discovery limited to this
 machine, lets the controller track the built-in reference for ``--duration`` seconds (it
 then stops by itself and writes its log), ends the simulated robot with SIGTERM (as a
 launch system would) and prints what the controller logged: the achieved period, the
-take-over and the RMS joint error. Needs the ``ros`` extra (``pip install
+take-over and the RMS joint error. The controller runs its defaults: the tuner's gains
+for the rate. ``--lockstep`` makes the simulated robot wait for each command (the same
+experiment on a loaded machine, only slower). Needs the ``ros`` extra (``pip install
 "lumptrack[ros]"``). Run::
 
     python examples/ros2_rehearsal.py --robot ur5 --duration 5
@@ -29,17 +31,20 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robot", default="ur5", help="registry name or URDF path")
     parser.add_argument("--duration", type=float, default=5.0, help="control time [s]")
-    parser.add_argument("--rate", type=float, default=100.0, help="joint-state rate [Hz]")
+    parser.add_argument("--rate", type=float, default=200.0, help="joint-state rate [Hz]")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="the simulated robot waits for each command")  # fmt: skip
     args = parser.parse_args(argv)
-    settings = ["--set", f"Ts={1.0 / args.rate}", "--set", "lam=60", "--set", "omega_c=6"]
+    settings = ["--set", f"Ts={1.0 / args.rate}"]  # the tuner's gains for this period
     env = dict(os.environ, ROS_DOMAIN_ID=str(1 + os.getpid() % 100),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")  # fmt: skip
     folder = Path(tempfile.mkdtemp(prefix="lumptrack-ros2-"))
     out = folder / "controller.npz"
     lumptrack = [sys.executable, "-m", "lumptrack", "ros2"]
     sim = subprocess.Popen(
-        [*lumptrack, "sim", "--robot", args.robot, "--set", f"rate={args.rate}"], env=env
-    )
+        [*lumptrack, "sim", "--robot", args.robot, "--set", f"rate={args.rate}",
+         "--set", f"lockstep={str(args.lockstep).lower()}"], env=env,
+    )  # fmt: skip
     controller = subprocess.Popen(
         [*lumptrack, "controller", "--robot", args.robot, "--out", str(out),
          "--duration", str(args.duration), *settings], env=env,

@@ -14,7 +14,7 @@ from lumptrack.errors import SettingsError
 from lumptrack.model.robots import load_robot
 from lumptrack.ros2.joints import JointMap, check_joints
 from lumptrack.ros2.loop import TAKEOVER, TrackingLoop, unpack_row
-from lumptrack.ros2.settings import ControllerSettings, read_yaml, settings_from
+from lumptrack.ros2.settings import ControllerSettings, SimSettings, read_yaml, settings_from
 from lumptrack.ros2.trajectory import TrajectoryReference
 from lumptrack.studies.scenarios import arm_tracking_scenario
 
@@ -57,15 +57,32 @@ def test_joint_states_are_read_by_name_and_commands_written_in_joint_order(ur5):
 def test_settings_from_a_ros_parameter_file_and_unknown_names(tmp_path):
     pytest.importorskip("yaml", reason="YAML settings need the 'ros' extra (pyyaml)")
     path = tmp_path / "params.yaml"
-    path.write_text("lumptrack_controller:\n  ros__parameters:\n    robot: rr\n    lam: 80.0\n"
-                    "    joints: [joint1, joint2]\n")  # fmt: skip
+    path.write_text("lumptrack_controller:\n  ros__parameters:\n    robot: rr\n    lam: 80\n"
+                    "    omega_c: 8.0\n    joints: [joint1, joint2]\n")  # fmt: skip
     settings = settings_from(ControllerSettings, read_yaml(path))
     assert (settings.robot, settings.lam, settings.joints) == ("rr", 80.0, ("joint1", "joint2"))
+    assert isinstance(settings.lam, float)
     assert settings.command_topic == "/effort_controller/commands"
     with pytest.raises(SettingsError, match="unknown setting"):
         settings_from(ControllerSettings, {"lamda": 3})
     with pytest.raises(SettingsError, match="reference must be one of"):
         ControllerSettings(reference="file")
+    with pytest.raises(SettingsError, match="lam is set but omega_c is not"):
+        settings_from(ControllerSettings, {"lam": 80})
+    with pytest.raises(SettingsError, match="A_e is set .* but lam and omega_c are not"):
+        settings_from(ControllerSettings, {"A_e": "tune"})
+    with pytest.raises(SettingsError, match="lockstep must be true or false"):
+        settings_from(SimSettings, {"lockstep": "sometimes"})
+
+
+def test_given_gains_are_used_as_given_with_the_nominal_A_e():
+    from lumptrack.control.controllers import nominal_diagonal_A_e
+    from lumptrack.ros2.loop import loop_gains
+
+    robot = load_robot("rr")
+    given = loop_gains(robot, ControllerSettings(robot="rr", lam=100.0, omega_c=8.0))
+    assert (given.source, given.lam, given.omega_c) == ("given", 100.0, 8.0)
+    np.testing.assert_array_equal(given.A_e, nominal_diagonal_A_e(robot))
 
 
 @pytest.mark.parametrize("given", ["positions", "velocities", "accelerations"])

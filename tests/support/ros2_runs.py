@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +21,7 @@ import lumptrack
 
 SRC = Path(lumptrack.__file__).resolve().parents[1]
 _RUNS = itertools.count()
+_LOCK = threading.Lock()
 NODE_NAMES = ("lumptrack_sim", "lumptrack_controller")
 
 
@@ -39,11 +41,13 @@ class Run:
     nodes_left: list
     controller_log: str
     sim_log: str
+    robot_name: str = ""
 
 
 def domain_id() -> int:
     """A DDS domain of its own for each run (1 … 100)."""
-    return 1 + (os.getpid() * 7 + next(_RUNS)) % 100
+    with _LOCK:
+        return 1 + (os.getpid() * 7 + next(_RUNS)) % 100
 
 
 def ros_environment(domain: int) -> dict:
@@ -55,9 +59,36 @@ def ros_environment(domain: int) -> dict:
     return env
 
 
-def run_nodes(folder: Path, robot: str, *, seconds: float = 3.0, sim=(), controller=(),
-              startup_timeout: float = 120.0) -> Run:  # fmt: skip
-    """Start the simulated robot and the controller, record, then SIGTERM both."""
+def run_arms(folder: Path, robots, **options) -> dict:
+    """:func:`run_nodes` for several arms at once, each on its own domain: ``{robot: Run}``.
+
+    The runs overlap (their processes load at the same time), which is what saves the
+    time; each run's recorder spins in a thread of its own.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # the recorders' discovery
+    try:
+        with ThreadPoolExecutor(len(robots)) as pool:
+            futures = {r: pool.submit(run_nodes, folder / r, r, **options) for r in robots}
+            return {r: future.result() for r, future in futures.items()}
+    finally:
+        if previous is None:
+            os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
+        else:
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
+
+
+def run_nodes(folder: Path, robot: str, *, updates: int = 600, sim=(), controller=(),
+              startup_timeout: float = 120.0, run_timeout: float = 120.0) -> Run:  # fmt: skip
+    """Start the simulated robot and the controller, record, then SIGTERM both.
+
+    Both are stopped once the recorder has ``updates`` of the controller's state rows
+    (or after ``run_timeout`` of wall clock): a count of samples, not a wall-clock time,
+    so a slow machine runs the same experiment, only slower. The caller sets
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` for the recorder (:func:`run_arms` does).
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
@@ -81,12 +112,10 @@ def run_nodes(folder: Path, robot: str, *, seconds: float = 3.0, sim=(), control
             env=env, stdout=c_out, stderr=subprocess.STDOUT,
         ))  # fmt: skip
     sim_process, ctrl_process = processes
-    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     try:
-        node = rclpy.create_node("lumptrack_test_recorder", context=context)
+        node = rclpy.create_node(f"lumptrack_test_recorder_{robot}", context=context)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         bag = folder / "run_bag"
@@ -101,8 +130,9 @@ def run_nodes(folder: Path, robot: str, *, seconds: float = 3.0, sim=(), control
                 if time.monotonic() > deadline or any(p.poll() is not None for p in processes):
                     break
                 executor.spin_once(timeout_sec=0.05)
-            stop = time.monotonic() + seconds
-            while time.monotonic() < stop and all(p.poll() is None for p in processes):
+            stop = time.monotonic() + run_timeout
+            while (recorder.counts[state] < updates and time.monotonic() < stop
+                   and all(p.poll() is None for p in processes)):  # fmt: skip
                 executor.spin_once(timeout_sec=0.02)
             for process in processes:
                 if process.poll() is None:
@@ -129,10 +159,6 @@ def run_nodes(folder: Path, robot: str, *, seconds: float = 3.0, sim=(), control
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
-        if previous is None:
-            os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
-        else:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
         for process in processes:
             if process.poll() is None:
                 process.kill()
@@ -143,5 +169,5 @@ def run_nodes(folder: Path, robot: str, *, seconds: float = 3.0, sim=(), control
         sim_report=json.loads(report.read_text()) if report.exists() else {},
         controller_code=codes[1], sim_code=codes[0], controller_pid=ctrl_process.pid,
         sim_pid=sim_process.pid, recorded=recorded, nodes_left=list(left),
-        controller_log=ctrl_log.read_text(), sim_log=sim_log.read_text(),
+        controller_log=ctrl_log.read_text(), sim_log=sim_log.read_text(), robot_name=robot,
     )  # fmt: skip

@@ -165,7 +165,7 @@ def replay_bag(path: str | os.PathLike[str], settings: dict):
     from lumptrack.control.controllers import ReferenceSample
     from lumptrack.model.robots import load_robot
     from lumptrack.ros2._runtime import stamp_ns
-    from lumptrack.ros2.loop import FRESH, TrackingLoop, unpack_row
+    from lumptrack.ros2.loop import FRESH, TrackingLoop, loop_gains, unpack_row
     from lumptrack.ros2.settings import ControllerSettings, replace, settings_from
 
     config = settings_from(ControllerSettings, settings, where="replay settings")
@@ -179,8 +179,9 @@ def replay_bag(path: str | os.PathLike[str], settings: dict):
         )
     rows = [unpack_row(m.data, robot.nq, robot.nv) for _, m in topics.get(config.state_topic, [])]
     held = _HeldReference()
+    gains = loop_gains(robot, config)  # the recorded run's (tuned for its reference kind)
     loop = TrackingLoop(robot, replace(config, reference="builtin") if config.reference ==
-                        "topic" else config, reference=held)  # fmt: skip
+                        "topic" else config, reference=held, gains=gains)  # fmt: skip
     loop.arm()
     joints = loop.joints
     by_stamp = {}

@@ -84,6 +84,7 @@ class ControllerNode(LifecycleNode):
         self._on_tripped = on_tripped
         self._reported_trip = None
         self._entities = []
+        self.trajectories_received = 0
 
     # -- life cycle --------------------------------------------------------------------
 
@@ -139,7 +140,7 @@ class ControllerNode(LifecycleNode):
             ))  # fmt: skip
         self.get_logger().info(
             f"configured: robot {robot.name}, joints {loop.joints.joints}, Ts = {settings.Ts:g} s, "
-            f"commands on {settings.command_topic}"
+            f"commands on {settings.command_topic}; gains {loop.gains.description}"
         )
         return TransitionCallbackReturn.SUCCESS
 
@@ -225,24 +226,36 @@ class ControllerNode(LifecycleNode):
                                  stamp_ns=row.stamp_ns)  # fmt: skip
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
+        """Take a new trajectory from its stamp (or the last sample's instant), or refuse it.
+
+        The answer goes to the status topic: ``trajectory accepted`` (its points and
+        duration) or ``trajectory refused`` (why; the reference goes on as it was).
+        """
+        self.trajectories_received += 1
         loop = self.loop
         if loop is None or loop.origin_ns is None:
-            self.get_logger().warning("a trajectory before the take-over is ignored")
+            reason = ("the controller has not taken over yet (activate it; a trajectory then "
+                      "starts from the held position)")  # fmt: skip
+            self.get_logger().warning(f"trajectory refused: {reason}")
+            self._publish_status("trajectory refused", message=reason)
             return
         from lumptrack.errors import SettingsError
 
         start_ns = stamp_ns(msg.header.stamp) or (loop._last_ns or loop.origin_ns)
         points = msg.points
+        times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in points]
         try:
             loop.reference.set_trajectory(
-                loop.time_of(start_ns), msg.joint_names,
-                [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in points],
+                loop.time_of(start_ns), msg.joint_names, times,
                 [list(p.positions) for p in points], [list(p.velocities) for p in points],
                 [list(p.accelerations) for p in points],
             )  # fmt: skip
         except SettingsError as exc:
             self.get_logger().error(f"trajectory refused: {exc}")
             self._publish_status("trajectory refused", message=str(exc))
+            return
+        self._publish_status("trajectory accepted", points=len(points),
+                             start_s=loop.time_of(start_ns), duration_s=times[-1])  # fmt: skip
 
 
 def run_controller(settings: dict, *, ros_args=(), autostart: bool = True,

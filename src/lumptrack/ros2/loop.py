@@ -58,8 +58,10 @@ fresh start (ẑ2 = η̂ = 0, a replay without the controller's take-over)."""
 
 
 def controller_A_e(robot: Robot, settings: ControllerSettings) -> np.ndarray:
-    """The A_e the settings ask for, ``(nv, nv)``."""
+    """The A_e the settings ask for with given gains, ``(nv, nv)`` (unset: nominal)."""
     value = settings.A_e
+    if value is None:
+        value = "nominal"
     if isinstance(value, str):
         if value == "nominal":
             return nominal_diagonal_A_e(robot)
@@ -77,15 +79,78 @@ def controller_A_e(robot: Robot, settings: ControllerSettings) -> np.ndarray:
     return check_A_e(np.asarray(value, dtype=float), robot.nv)
 
 
-def build_controller(robot: Robot, settings: ControllerSettings) -> RobustTrackingController:
-    """The robust controller the settings describe (anti-peaking and sample guard on)."""
-    A_e = controller_A_e(robot, settings)
+@dataclass(frozen=True, eq=False)
+class LoopGains:
+    """The gains the loop runs with.
+
+    Attributes:
+        A_e: The constant estimate of M⁻¹ [1/(kg·m²)], ``(nv, nv)``.
+        lam: Estimator gain λ [rad/s].
+        omega_c: Tracking bandwidth ω_c [rad/s].
+        source: ``"tuned"`` (:func:`lumptrack.tune`'s for ``Ts``) or ``"given"``.
+        description: One phrase for the log.
+    """
+
+    A_e: np.ndarray
+    lam: float
+    omega_c: float
+    source: str
+    description: str
+
+    def info(self) -> dict:
+        """The gains as JSON-serializable numbers."""
+        return {"source": self.source, "lam": self.lam, "omega_c": self.omega_c,
+                "A_e": np.asarray(self.A_e).tolist()}  # fmt: skip
+
+
+def loop_gains(robot: Robot, settings: ControllerSettings) -> LoopGains:
+    """The gains the settings ask for: the user's, or the tuner's for ``Ts``.
+
+    With ``lam`` and ``omega_c`` unset, :func:`lumptrack.tune` chooses A_e, λ and ω_c
+    for the period ``Ts``, certified on the built-in reference's region (widened by the
+    tuner's error allowance) or, for ``reference: topic``, on the whole joint space.
+
+    Raises:
+        TuningError: The tuner finds no stable gains at this period (the message says
+            what to relax).
+        SettingsError: A bad A_e.
+    """
+    if settings.lam is not None:
+        lam, omega_c = float(settings.lam), float(settings.omega_c)
+        return LoopGains(
+            A_e=controller_A_e(robot, settings), lam=lam, omega_c=omega_c, source="given",
+            description=f"given: λ = {lam:g} rad/s, ω_c = {omega_c:g} rad/s",
+        )  # fmt: skip
+    from lumptrack.control.tuner import tune
+
+    if settings.reference == "builtin":
+        tuned = tune(robot, builtin_reference(robot, settings), Ts=settings.Ts)
+    else:
+        tuned = tune(robot, region="global", Ts=settings.Ts)
+    return LoopGains(
+        A_e=tuned.A_e, lam=tuned.lam, omega_c=tuned.omega_c, source="tuned",
+        description=f"tuned for Ts = {settings.Ts:g} s: {tuned.describe()}",
+    )  # fmt: skip
+
+
+def build_controller(
+    robot: Robot, settings: ControllerSettings, gains: LoopGains | None = None
+) -> RobustTrackingController:
+    """The robust controller the settings describe (anti-peaking and sample guard on).
+
+    Args:
+        robot: The robot.
+        settings: The settings (``Ts``, limits, monitor bounds).
+        gains: The gains; default :func:`loop_gains` of the settings.
+    """
+    gains = loop_gains(robot, settings) if gains is None else gains
+    A_e = gains.A_e
     limits = torque_limits(robot, settings)
     return RobustTrackingController(
         robot,
         A_e=A_e,
-        estimator_gains=EstimatorGains(settings.lam),
-        tracking_gains=TrackingGains.from_bandwidth(settings.omega_c),
+        estimator_gains=EstimatorGains(gains.lam),
+        tracking_gains=TrackingGains.from_bandwidth(gains.omega_c),
         Ts=settings.Ts,
         estimate_limits=EstimateLimits.from_limits(
             robot,
@@ -203,12 +268,16 @@ class TrackingLoop:
         reference: An object with ``sample(t) -> ReferenceSample`` (t [s] since the
             take-over); default from ``settings.reference`` (``"builtin"``; ``"topic"``
             needs a :class:`~lumptrack.ros2.trajectory.TrajectoryReference` passed here).
+        gains: The gains; default :func:`loop_gains` of the settings (the tuner's unless
+            ``lam`` and ``omega_c`` are set).
     """
 
-    def __init__(self, robot: Robot, settings: ControllerSettings, *, reference=None):
+    def __init__(self, robot: Robot, settings: ControllerSettings, *, reference=None,
+                 gains: LoopGains | None = None):  # fmt: skip
         self.robot, self.settings = robot, settings
         self.joints = JointMap(robot, settings.joints)
-        self.controller = build_controller(robot, settings)
+        self.gains = loop_gains(robot, settings) if gains is None else gains
+        self.controller = build_controller(robot, settings, self.gains)
         self.limits = torque_limits(robot, settings)
         if reference is None:
             if settings.reference != "builtin":
@@ -229,7 +298,7 @@ class TrackingLoop:
         The compiled update is loaded (or built) on its first call, which can take
         seconds: better at configuration than at the take-over.
         """
-        spare = build_controller(self.robot, self.settings)
+        spare = build_controller(self.robot, self.settings, self.gains)
         q = self.robot.home()
         sample = ReferenceSample(q, np.zeros(self.robot.nv), np.zeros(self.robot.nv))
         effort = np.zeros(self.robot.nv)
@@ -362,6 +431,7 @@ class TrackingLoop:
             "bad_samples": (rows[-1].bad_samples.tolist() if rows else [0] * self.robot.nv),
             "mean_period_s": float(periods.mean()) if periods.size else None,
             "max_period_s": float(periods.max()) if periods.size else None,
+            "gains": self.gains.info(),
         }
 
     def result(self, *, source: str):

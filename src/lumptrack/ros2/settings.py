@@ -19,6 +19,8 @@ import numpy as np
 from lumptrack.errors import SettingsError
 
 REFERENCES = ("builtin", "topic")
+OPTIONAL_NUMBERS = ("lam", "omega_c")
+"""Settings that are numbers or unset (``None``)."""
 TAKEOVER_VELOCITIES = ("measured", "estimate")
 AFTER_GAP = ("update", "activate")
 
@@ -35,11 +37,16 @@ class ControllerSettings:
             to ``/<controller_name>/commands``.
         joint_states_topic: Where ``sensor_msgs/JointState`` comes from.
         Ts: Nominal control period [s]: the rate at which joint states arrive.
-        A_e: ``"nominal"`` (diag M⁻¹ at home of the URDF), ``"tune"`` (the certified
-            proposal of :func:`~lumptrack.control.tuning.propose_diagonal_A_e`), or
-            numbers: ``nv`` diagonal entries or an ``nv × nv`` matrix [1/(kg·m²)].
-        lam: Estimator gain λ [rad/s].
-        omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c).
+        A_e: With ``lam`` and ``omega_c`` given: ``"nominal"`` (diag M⁻¹ at home of the
+            URDF; the default), ``"tune"`` (the certified proposal of
+            :func:`~lumptrack.control.tuning.propose_diagonal_A_e`), or numbers: ``nv``
+            diagonal entries or an ``nv × nv`` matrix [1/(kg·m²)]. Unset with the gains
+            unset: the tuner's.
+        lam: Estimator gain λ [rad/s]. Unset (and ``omega_c`` unset): λ, ω_c and A_e are
+            :func:`lumptrack.tune`'s for the robot, the reference (its region, or the
+            whole joint space for ``reference: topic``) and ``Ts``, certified.
+        omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c); give it with
+            ``lam``, or leave both unset for the tuner's.
         torque_limits: Command limits [N·m], ``nv`` numbers or empty for the URDF's.
         velocity_margin: Anti-peaking bound on ẑ2, as a factor on the velocity limits.
         eta_margin: Anti-peaking bound on η̂, as a factor on |A_e| τ_max.
@@ -68,9 +75,9 @@ class ControllerSettings:
     controller_name: str = "effort_controller"
     joint_states_topic: str = "/joint_states"
     Ts: float = 0.005
-    A_e: object = "nominal"
-    lam: float = 100.0
-    omega_c: float = 8.0
+    A_e: object = None
+    lam: float | None = None
+    omega_c: float | None = None
     torque_limits: tuple[float, ...] = ()
     velocity_margin: float = 1.5
     eta_margin: float = 1.0
@@ -89,8 +96,22 @@ class ControllerSettings:
         _check_choice(self.reference, REFERENCES, "reference")
         _check_choice(self.takeover_velocity, TAKEOVER_VELOCITIES, "takeover_velocity")
         _check_choice(self.after_gap, AFTER_GAP, "after_gap")
-        for name in ("Ts", "lam", "omega_c", "amplitude", "max_period_ratio"):
+        for name in ("Ts", "amplitude", "max_period_ratio"):
             _positive(getattr(self, name), name)
+        for name in ("lam", "omega_c"):
+            if getattr(self, name) is not None:
+                _positive(getattr(self, name), name)
+        if (self.lam is None) != (self.omega_c is None):
+            given, unset = ("lam", "omega_c") if self.omega_c is None else ("omega_c", "lam")
+            raise SettingsError(
+                f"{given} is set but {unset} is not: give both (your own gains, with A_e "
+                "'nominal' unless set) or neither (the tuner's λ, ω_c and A_e for Ts)"
+            )
+        if self.lam is None and self.A_e is not None:
+            raise SettingsError(
+                f"A_e is set ({self.A_e!r}) but lam and omega_c are not: the tuner chooses "
+                "A_e with the gains; give lam and omega_c with your A_e, or unset A_e"
+            )
         for name in ("velocity_margin", "jump_margin"):
             if not _positive(getattr(self, name), name) >= 1.0:
                 raise SettingsError(f"{name} must be ≥ 1, got {getattr(self, name)}")
@@ -148,6 +169,13 @@ class SimSettings:
             negative for none.
         stall_duration: Length of the stall [s] (the plant runs on, holding the command).
         seed: Seed of the drops.
+        lockstep: ``False``: the plant runs in wall-clock time. ``True``: after the
+            first command, the plant advances exactly one period per sample and waits
+            for the command that answers it (up to ``answer_timeout``), pacing no faster
+            than the wall clock: the loop's timing is exact however loaded the machine
+            is (rehearsals and tests; a real robot does not wait).
+        answer_timeout: In lockstep, how long to wait for a command [s] before going
+            on with the held one (and without waiting until the next command comes).
     """
 
     robot: str = "ur5"
@@ -164,9 +192,11 @@ class SimSettings:
     stall_at: float = -1.0
     stall_duration: float = 0.1
     seed: int = 0
+    lockstep: bool = False
+    answer_timeout: float = 1.0
 
     def __post_init__(self):
-        for name in ("rate", "mass_scale", "amplitude", "stall_duration"):
+        for name in ("rate", "mass_scale", "amplitude", "stall_duration", "answer_timeout"):
             _positive(getattr(self, name), name)
         if not (np.isfinite(self.latency) and self.latency >= 0):
             raise SettingsError(f"latency must be ≥ 0 [s], got {self.latency}")
@@ -244,11 +274,17 @@ def settings_from(cls, values: Mapping, *, where: str = "settings"):
         if value is None:
             continue
         default = known[name].default
+        if name in OPTIONAL_NUMBERS:
+            default = 0.0
         if isinstance(default, tuple):
             if isinstance(value, str):
                 value = [part for part in value.replace(",", " ").split() if part]
             value = tuple(value)
         elif isinstance(default, bool):
+            if isinstance(value, str) and value.lower() in ("true", "false"):
+                value = value.lower() == "true"
+            if not isinstance(value, bool | int):
+                raise SettingsError(f"{where}: {name} must be true or false, got {value!r}")
             value = bool(value)
         elif isinstance(default, int):
             try:

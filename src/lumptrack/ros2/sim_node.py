@@ -75,7 +75,8 @@ class SimulatedRobot:
         self.t = 0.0
         self.pending: collections.deque = collections.deque()
         self.counts = {"published": 0, "dropped": 0, "nan_samples": 0, "stalled": 0,
-                       "commands": 0, "non_finite_commands": 0, "bad_commands": 0}  # fmt: skip
+                       "commands": 0, "non_finite_commands": 0, "bad_commands": 0,
+                       "answer_timeouts": 0}  # fmt: skip
         self._nan_left = int(settings.nan_samples) if settings.nan_at >= 0 else 0
         self._rng = np.random.default_rng(settings.seed)
         self.plant.step(0.0, self.q, self.v, self.tau, 1e-4)  # compile before the clock runs
@@ -170,28 +171,49 @@ def run_sim(settings: SimSettings, *, ros_args=(), duration: float | None = None
         publisher = node.create_publisher(JointState, settings.joint_states_topic, history)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        clock = {"t0": monotonic()}
+        clock = {"t0": monotonic(), "waiting": True}
 
         def on_command(msg: Float64MultiArray) -> None:
-            sim.command(msg.data, monotonic() - clock["t0"])
+            # in lockstep the command answers the sample just published: it applies from
+            # that sample's instant, as a zero-order hold does
+            sim.command(msg.data, sim.t if settings.lockstep else monotonic() - clock["t0"])
+            clock["waiting"] = True
+
+        def take_commands() -> None:
+            for _ in range(10):  # late or not, take every command that has arrived
+                before = sim.counts["commands"]
+                executor.spin_once(timeout_sec=0.0)
+                if sim.counts["commands"] == before:
+                    break
+
+        def await_answer(before: int) -> None:
+            limit = monotonic() + settings.answer_timeout
+            while clock["waiting"] and sim.counts["commands"] == before and stop["signal"] is None:
+                remaining = limit - monotonic()
+                if remaining <= 0:
+                    sim.counts["answer_timeouts"] += 1
+                    clock["waiting"] = False  # go on unpaced by the controller until it answers
+                    return
+                executor.spin_once(timeout_sec=min(remaining, 0.05))
 
         node.create_subscription(Float64MultiArray, settings.command_topic, on_command, 10)
         try:
             origin_ns = node.get_clock().now().nanoseconds
             clock["t0"] = t0 = monotonic()
+            deadline = t0
             k = 0
             while (duration is None or sim.t < duration) and stop["signal"] is None:
                 k += 1
-                deadline = t0 + k * period
+                deadline = deadline + period if settings.lockstep else t0 + k * period
                 while (remaining := deadline - monotonic()) > 0 and stop["signal"] is None:
                     executor.spin_once(timeout_sec=min(remaining, 0.002))
-                for _ in range(10):  # late or not, take every command that has arrived
-                    before = sim.counts["commands"]
-                    executor.spin_once(timeout_sec=0.0)
-                    if sim.counts["commands"] == before:
-                        break
-                now = monotonic() - t0
-                k = max(k, int(now / period))  # late: the next deadline ahead
+                take_commands()
+                if settings.lockstep:
+                    now = k * period  # plant time: one period per sample, however late
+                    deadline = max(deadline, monotonic() - period)  # no debt to catch up
+                else:
+                    now = monotonic() - t0
+                    k = max(k, int(now / period))  # late: the next deadline ahead
                 sim.advance(now)
                 sample = sim.sample()
                 if sample is None:
@@ -202,11 +224,16 @@ def run_sim(settings: SimSettings, *, ros_args=(), duration: float | None = None
                 msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
                 msg.name = names
                 msg.position, msg.velocity, msg.effort = theta.tolist(), v.tolist(), tau.tolist()
+                before = sim.counts["commands"]
                 publisher.publish(msg)
+                if settings.lockstep and sim.commanded:
+                    await_answer(before)
         finally:
             executor.remove_node(node)
             node.destroy_node()
             if report:
                 with atomic_write(report, "w") as file:
-                    file.write(json.dumps({**sim.counts, "plant_time_s": sim.t}) + "\n")
+                    wall = monotonic() - clock["t0"]
+                    counts = {**sim.counts, "plant_time_s": sim.t, "wall_time_s": wall}
+                    file.write(json.dumps(counts) + "\n")
     return dict(sim.counts)

@@ -1,0 +1,209 @@
+"""The controller node over DDS in the test process: its life cycle, trajectories, faults.
+
+One rig (a context, an executor, a node playing the robot) serves the module; each test
+adds a controller node and a simulated RR arm behind its own topics, advanced in
+lockstep (each sample waits for its command), so the assertions hold on a loaded
+machine. The gains are given (the tuner's for 200 Hz: λ = 180 rad/s, ω_c = 12 rad/s),
+which saves the tuning at each configuration; the processes' end-to-end test runs the
+tuned defaults.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+pytest.importorskip(
+    "rclpy", reason="the ROS 2 tests need the 'ros' extra: pip install 'lumptrack[ros]'"
+)
+with warnings.catch_warnings():  # rclpy's message generator imports lark, which imports sre_parse
+    warnings.simplefilter("ignore", DeprecationWarning)
+    import rosidl_generator_py  # noqa: F401
+
+from support.ros2_inprocess import Rig  # noqa: E402
+
+GAINS = {"Ts": 0.005, "lam": 180.0, "omega_c": 12.0}
+
+
+@pytest.fixture(scope="module")
+def rig():
+    rig = Rig()
+    yield rig
+    rig.close()
+
+
+@pytest.fixture
+def arm(rig, request):
+    made = []
+
+    def make(settings=None, **sim):
+        arm = rig.arm("rr", {**GAINS, **(settings or {})}, **sim)
+        made.append(arm)
+        return arm
+
+    yield make
+    for arm in made:
+        arm.close()
+
+
+def _publishers(arm) -> int:
+    return arm.rig.node.count_publishers(arm.config.command_topic)
+
+
+def _events(arm) -> list[str]:
+    return [s["event"] for s in arm.status]
+
+
+def _rms(error) -> float:
+    return float(np.sqrt(np.mean(np.sum(np.asarray(error) ** 2, axis=1))))
+
+
+def test_life_cycle_through_its_services_and_what_each_state_publishes(arm):
+    from rclpy.parameter import Parameter
+
+    a = arm()
+    rig, node = a.rig, a.controller
+    assert a.state() == "unconfigured" and _publishers(a) == 0
+    assert a.step(5, answered=False) == 0
+
+    # a bad setting fails the configuration with its message, and the node stays put
+    node.set_parameters([Parameter("joints", value=["joint1"])])
+    assert not a.transition("configure")
+    assert a.state() == "unconfigured" and "missing ['joint2']" in str(node.error)
+    node.set_parameters([Parameter("joints", value=["joint2", "joint1"])])  # command order
+    assert a.transition("configure") and a.state() == "inactive"
+    assert rig.spin_until(lambda: _publishers(a) == 1)
+    assert a.step(10, answered=False) == 0 and a.rows == []  # inactive: silent
+
+    assert a.transition("activate") and a.state() == "active"
+    a.take_over()
+    # bumpless: the first command is the effort the arm held, in the joints' order
+    first = a.rows[0]
+    assert first.kind == 1
+    np.testing.assert_allclose(a.commands[0][1], first.effort[::-1], rtol=1e-12, atol=1e-12)
+    assert a.step(100) == 100
+    assert rig.spin_until(lambda: "took over" in _events(a))
+
+    assert a.transition("deactivate") and a.state() == "inactive"
+    assert rig.spin_until(lambda: "deactivated" in _events(a))
+    held = a.commands[-1][1]
+    assert a.step(20, answered=False) == 0  # inactive: no command; the arm holds the last
+    np.testing.assert_array_equal(a.sim.tau, held[::-1])
+
+    rows_before = len(a.rows)
+    assert a.transition("activate") and a.state() == "active"
+    a.step(1)  # taken over again at the next sample, from the effort held
+    again = a.rows[rows_before]
+    assert again.kind == 1
+    np.testing.assert_allclose(a.commands[-1][1], held, rtol=1e-12, atol=1e-12)
+    assert a.step(20) == 20
+    assert rig.spin_until(lambda: _events(a).count("took over") == 2)
+
+    assert a.transition("deactivate") and a.transition("cleanup")
+    assert a.state() == "unconfigured" and node.loop is None
+    assert rig.spin_until(lambda: _publishers(a) == 0)  # cleanup drops the topics
+    assert a.transition("shutdown") and a.state() == "finalized"
+    assert a.step(5, answered=False) == 0
+    assert all(np.all(np.isfinite(c)) for _, c in a.commands)
+
+
+def test_a_trajectory_on_the_topic_is_tracked_preempted_and_refused_when_misnamed(arm):
+    a = arm({"reference": "topic"})
+    node = a.controller
+    node.trigger_configure()
+    assert node.error is None
+    node.trigger_activate()
+    a.take_over()
+    a.step(20)
+    start = a.sim.robot.joint_coordinates(a.rows[0].y)
+    np.testing.assert_allclose(a.rows[-1].reference.q, start, atol=1e-12)  # holds at take-over
+    names = list(a.sim.robot.joint_names)
+
+    # a move of 1 s with zero end velocity (a cubic), tracked to its end
+    goal = start + np.array([0.3, -0.2])
+    n0 = len(a.rows)
+    a.send_trajectory(names, [1.0], [goal], velocities=[np.zeros(2)])
+    assert a.status[-1]["event"] == "trajectory accepted"
+    a.step(300)
+    move = a.rows[n0:]
+    error = [r.y - r.reference.q for r in move]
+    np.testing.assert_allclose(move[-1].reference.q, goal, atol=1e-12)
+    print(f"trajectory: RMS error over the move {_rms(error) * 1e3:.2f} mrad, final "
+          f"{np.abs(move[-1].y - goal).max() * 1e3:.2f} mrad")  # fmt: skip
+    assert _rms(error) < 0.02 and np.abs(move[-1].y - goal).max() < 0.005
+
+    # a new trajectory preempts the old from its start, without a jump of the reference
+    far, near = goal + np.array([-0.5, 0.4]), goal + np.array([0.1, 0.1])
+    n1 = len(a.rows)
+    a.send_trajectory(list(reversed(names)), [2.0], [far[::-1]])  # any order of names
+    a.step(100)
+    a.send_trajectory(names, [0.5, 1.0], [near - 0.05, near], velocities=[[0.1, 0.1], [0, 0]])
+    assert a.status[-1]["event"] == "trajectory accepted"
+    a.step(300)
+    q_ref = np.array([r.reference.q for r in a.rows[n1:]])
+    steps = np.abs(np.diff(q_ref, axis=0)).max()
+    assert steps < 0.01, f"the reference jumped by {steps:.4f} rad"  # 0.5 rad/s at most
+    np.testing.assert_allclose(q_ref[-1], near, atol=1e-12)
+    assert np.abs(a.rows[-1].y - near).max() < 0.01
+
+    # a trajectory that does not name the arm's joints is refused with the reason
+    before = len(a.rows)
+    a.send_trajectory(["joint1", "wrist"], [1.0], [[0.0, 0.0]])
+    refusal = a.status[-1]
+    assert refusal["event"] == "trajectory refused" and "['joint2']" in refusal["message"]
+    assert a.step(40) == 40  # the controller goes on with the reference it had
+    np.testing.assert_allclose(a.rows[-1].reference.q, near, atol=1e-12)
+    assert len(a.rows) == before + 40 and a.controller.loop.tripped is None
+
+
+def test_a_nan_burst_and_a_stall_are_ridden_out_without_a_non_finite_command(arm):
+    from lumptrack.model.robots import load_robot
+    from lumptrack.ros2.loop import LoopGains, build_controller, builtin_reference
+    from lumptrack.sim.simulate import simulate
+    from lumptrack.studies.scenarios import arm_tracking_scenario
+
+    faults = {"nan_at": 0.5, "nan_samples": 10, "stall_at": 1.0, "stall_duration": 0.1}
+    a = arm(**faults)
+    a.controller.trigger_configure()
+    a.controller.trigger_activate()
+    a.take_over()
+    a.step(400)  # 2 s
+    loop = a.controller.loop
+    info = loop.info()
+    assert a.sim.counts["nan_samples"] == 10 and a.sim.counts["stalled"] in (20, 21)
+    assert a.sim.counts["non_finite_commands"] == 0
+    assert all(np.all(np.isfinite(c)) for _, c in a.commands)
+    # 10 NaN samples in a row are fewer than the guard's 20: replaced by the estimator's
+    # prediction, no trip; the 100 ms stall is a gap (longer than 5 Ts), advanced through
+    assert info["tripped"] is None and min(info["bad_samples"]) == 10 and info["gaps"] == 1
+    result = loop.result(source="test")
+    after = result.t >= 1.5
+    error = _rms((result.q - result.q_ref)[after])
+    robot = load_robot("rr")
+    gains = loop.gains
+    assert isinstance(gains, LoopGains)
+    plant = arm_tracking_scenario(robot, duration=1.0).plant
+    clean = simulate(plant, build_controller(robot, loop.settings, gains),
+                     builtin_reference(robot, loop.settings), duration=2.0)  # fmt: skip
+    baseline = _rms((clean.q - clean.q_ref)[clean.t >= 1.5])
+    print(f"faults: RMS error after them {error * 1e3:.2f} mrad, fault-free simulate "
+          f"{baseline * 1e3:.2f} mrad")  # fmt: skip
+    assert error <= 4.0 * baseline and error < 0.03
+
+
+def test_bad_settings_and_a_missing_bag_are_one_line_errors_with_exit_2(capsys, tmp_path):
+    from lumptrack.cli import main
+
+    cases = [
+        (["ros2", "controller", "--robot", "rr", "--set", "joints=[joint1]"], "missing ['joint2']"),
+        (["ros2", "controller", "--robot", "rr", "--set", "lam=80"], "omega_c is not"),
+        (["ros2", "sim", "--robot", "rr", "--set", "lockstep=maybe"], "lockstep must be"),
+        (["replay", str(tmp_path / "no_bag"), "--robot", "rr"], "not a readable rosbag2 folder"),
+    ]
+    for argv, message in cases:
+        code = main(argv)
+        err = capsys.readouterr().err
+        assert code == 2 and "Traceback" not in err, (argv, err)
+        assert "lumptrack: error:" in err and message in err, (argv, err)
