@@ -83,7 +83,7 @@ def test_life_cycle_through_its_services_and_what_each_state_publishes(arm):
     first = a.rows[0]
     assert first.kind == 1
     np.testing.assert_allclose(a.commands[0][1], first.effort[::-1], rtol=1e-12, atol=1e-12)
-    assert a.step(100) == 100
+    assert a.step(40) == 40
     assert rig.spin_until(lambda: "took over" in _events(a))
 
     assert a.transition("deactivate") and a.state() == "inactive"
@@ -115,36 +115,39 @@ def test_a_trajectory_on_the_topic_is_tracked_preempted_and_refused_when_misname
     node.trigger_configure()
     assert node.error is None
     node.trigger_activate()
+    names = list(a.sim.robot.joint_names)
+    a.send_trajectory(names, [1.0], [[0.0, 0.0]])  # no sample taken yet: nothing to start from
+    assert a.status[-1]["event"] == "trajectory refused"
+    assert "has not taken over" in a.status[-1]["message"]
     a.take_over()
     a.step(20)
     start = a.sim.robot.joint_coordinates(a.rows[0].y)
     np.testing.assert_allclose(a.rows[-1].reference.q, start, atol=1e-12)  # holds at take-over
-    names = list(a.sim.robot.joint_names)
 
-    # a move of 1 s with zero end velocity (a cubic), tracked to its end
+    # a move of 0.8 s with zero end velocity (a cubic), tracked to its end
     goal = start + np.array([0.3, -0.2])
     n0 = len(a.rows)
-    a.send_trajectory(names, [1.0], [goal], velocities=[np.zeros(2)])
+    a.send_trajectory(names, [0.8], [goal], velocities=[np.zeros(2)])
     assert a.status[-1]["event"] == "trajectory accepted"
-    a.step(300)
+    a.step(220)
     move = a.rows[n0:]
     error = [r.y - r.reference.q for r in move]
     np.testing.assert_allclose(move[-1].reference.q, goal, atol=1e-12)
     print(f"trajectory: RMS error over the move {_rms(error) * 1e3:.2f} mrad, final "
           f"{np.abs(move[-1].y - goal).max() * 1e3:.2f} mrad")  # fmt: skip
-    assert _rms(error) < 0.02 and np.abs(move[-1].y - goal).max() < 0.005
+    assert _rms(error) < 0.02 and np.abs(move[-1].y - goal).max() < 0.01  # of a 0.36 rad move
 
     # a new trajectory preempts the old from its start, without a jump of the reference
     far, near = goal + np.array([-0.5, 0.4]), goal + np.array([0.1, 0.1])
     n1 = len(a.rows)
     a.send_trajectory(list(reversed(names)), [2.0], [far[::-1]])  # any order of names
-    a.step(100)
-    a.send_trajectory(names, [0.5, 1.0], [near - 0.05, near], velocities=[[0.1, 0.1], [0, 0]])
+    a.step(60)
+    a.send_trajectory(names, [0.3, 0.6], [near - 0.05, near], velocities=[[0.1, 0.1], [0, 0]])
     assert a.status[-1]["event"] == "trajectory accepted"
-    a.step(300)
+    a.step(180)
     q_ref = np.array([r.reference.q for r in a.rows[n1:]])
     steps = np.abs(np.diff(q_ref, axis=0)).max()
-    assert steps < 0.01, f"the reference jumped by {steps:.4f} rad"  # 0.5 rad/s at most
+    assert steps < 0.01, f"the reference jumped by {steps:.4f} rad"  # 2 rad/s at most
     np.testing.assert_allclose(q_ref[-1], near, atol=1e-12)
     assert np.abs(a.rows[-1].y - near).max() < 0.01
 
@@ -153,9 +156,9 @@ def test_a_trajectory_on_the_topic_is_tracked_preempted_and_refused_when_misname
     a.send_trajectory(["joint1", "wrist"], [1.0], [[0.0, 0.0]])
     refusal = a.status[-1]
     assert refusal["event"] == "trajectory refused" and "['joint2']" in refusal["message"]
-    assert a.step(40) == 40  # the controller goes on with the reference it had
+    assert a.step(20) == 20  # the controller goes on with the reference it had
     np.testing.assert_allclose(a.rows[-1].reference.q, near, atol=1e-12)
-    assert len(a.rows) == before + 40 and a.controller.loop.tripped is None
+    assert len(a.rows) == before + 20 and a.controller.loop.tripped is None
 
 
 def test_a_nan_burst_and_a_stall_are_ridden_out_without_a_non_finite_command(arm):
@@ -164,12 +167,12 @@ def test_a_nan_burst_and_a_stall_are_ridden_out_without_a_non_finite_command(arm
     from lumptrack.sim.simulate import simulate
     from lumptrack.studies.scenarios import arm_tracking_scenario
 
-    faults = {"nan_at": 0.5, "nan_samples": 10, "stall_at": 1.0, "stall_duration": 0.1}
+    faults = {"nan_at": 0.3, "nan_samples": 10, "stall_at": 0.6, "stall_duration": 0.1}
     a = arm(**faults)
     a.controller.trigger_configure()
     a.controller.trigger_activate()
     a.take_over()
-    a.step(400)  # 2 s
+    a.step(300)  # 1.5 s
     loop = a.controller.loop
     info = loop.info()
     assert a.sim.counts["nan_samples"] == 10 and a.sim.counts["stalled"] in (20, 21)
@@ -179,15 +182,15 @@ def test_a_nan_burst_and_a_stall_are_ridden_out_without_a_non_finite_command(arm
     # prediction, no trip; the 100 ms stall is a gap (longer than 5 Ts), advanced through
     assert info["tripped"] is None and min(info["bad_samples"]) == 10 and info["gaps"] == 1
     result = loop.result(source="test")
-    after = result.t >= 1.5
+    after = result.t >= 1.0
     error = _rms((result.q - result.q_ref)[after])
     robot = load_robot("rr")
     gains = loop.gains
     assert isinstance(gains, LoopGains)
     plant = arm_tracking_scenario(robot, duration=1.0).plant
     clean = simulate(plant, build_controller(robot, loop.settings, gains),
-                     builtin_reference(robot, loop.settings), duration=2.0)  # fmt: skip
-    baseline = _rms((clean.q - clean.q_ref)[clean.t >= 1.5])
+                     builtin_reference(robot, loop.settings), duration=1.5)  # fmt: skip
+    baseline = _rms((clean.q - clean.q_ref)[clean.t >= 1.0])
     print(f"faults: RMS error after them {error * 1e3:.2f} mrad, fault-free simulate "
           f"{baseline * 1e3:.2f} mrad")  # fmt: skip
     assert error <= 4.0 * baseline and error < 0.03

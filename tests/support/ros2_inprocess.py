@@ -231,6 +231,7 @@ class Arm:
             msg.points.append(point)
         events = len(self.status)
         received = self.controller.trajectories_received
+        assert self.rig.spin_until(lambda: self._trajectory.get_subscription_count() > 0)
         self._trajectory.publish(msg)
         assert self.rig.spin_until(
             lambda: self.controller.trajectories_received > received and len(self.status) > events
