@@ -109,6 +109,44 @@ def test_life_cycle_through_its_services_and_what_each_state_publishes(arm):
     assert all(np.all(np.isfinite(c)) for _, c in a.commands)
 
 
+def test_the_managed_command_waits_for_a_life_cycle_manager(rig, monkeypatch, tmp_path):
+    import threading
+
+    from lumptrack.cli import main
+    from lumptrack.sim.simulate import SimulationResult
+
+    settings = {**GAINS, "controller_name": "managed", "joint_states_topic": "/managed/js"}
+    a = rig.arm("rr", settings, external="lumptrack_controller")
+    out = tmp_path / "managed.npz"
+    argv = ["ros2", "controller", "--managed", "--robot", "rr", "--duration", "0.3",
+            "--out", str(out)]  # fmt: skip
+    for name, value in settings.items():
+        argv += ["--set", f"{name}={value}"]
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(rig.domain))  # the command's own context
+    codes = []
+    command = threading.Thread(target=lambda: codes.append(main(argv)))
+    command.start()
+    try:
+        assert a.state() == "unconfigured"  # --managed: nothing until a manager says so
+        assert a.step(5, answered=False) == 0
+        assert a.transition("configure") and a.state() == "inactive"
+        assert a.step(5, answered=False) == 0
+        assert a.transition("activate") and a.state() == "active"
+        a.take_over()
+        a.step(55)  # the command stops 0.3 s after its take-over (61 updates)
+        while command.is_alive() and a.sim.t < 5.0:
+            a.step(answered=False)
+    finally:
+        command.join(timeout=60)
+        a.close()
+    assert codes == [0]
+    run = SimulationResult.load(out)
+    assert 0.3 <= run.t[-1] < 0.32 and run.info["gains"]["source"] == "given"
+    np.testing.assert_allclose(run.tau_command[0], run.tau[0], rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(run.tau_command, np.array([c for _, c in a.commands]))
+    assert rig.spin_until(lambda: "lumptrack_controller" not in rig.node.get_node_names(), 15)
+
+
 def test_a_trajectory_on_the_topic_is_tracked_preempted_and_refused_when_misnamed(arm):
     a = arm({"reference": "topic"})
     node = a.controller

@@ -32,7 +32,8 @@ class Rig:
         self._previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         self.context = rclpy.context.Context()
-        rclpy.init(context=self.context, domain_id=domain_id(),
+        self.domain = domain_id()
+        rclpy.init(context=self.context, domain_id=self.domain,
                    signal_handler_options=SignalHandlerOptions.NO)  # fmt: skip
         try:  # rclpy's C++ executor takes a third of the time per message
             from rclpy.experimental import EventsExecutor as Executor
@@ -63,24 +64,30 @@ class Rig:
             self.executor.spin_once(timeout_sec=0.01)
         return True
 
-    def arm(self, robot: str, settings: dict, **sim) -> Arm:
-        """A controller node (not configured yet) and a simulated robot behind its topics."""
+    def arm(self, robot: str, settings: dict, *, external: str = "", **sim) -> Arm:
+        """A controller node (not configured yet) and a simulated robot behind its topics.
+
+        With ``external`` (a node name), no node is made: the arm talks to that node,
+        run elsewhere (``lumptrack ros2 controller --managed`` in a thread, say), with
+        the settings given.
+        """
         name = f"rig_{next(self._names)}"
         return Arm(self, robot, {"robot": robot, "controller_name": name,
                                  "joint_states_topic": f"/{name}/joint_states", **settings},
-                   sim)  # fmt: skip
+                   sim, external=external)  # fmt: skip
 
 
 class Arm:
     """One controller node and its simulated robot on the rig."""
 
-    def __init__(self, rig: Rig, robot: str, settings: dict, sim: dict):
+    def __init__(self, rig: Rig, robot: str, settings: dict, sim: dict, external: str = ""):
         from lifecycle_msgs.srv import ChangeState, GetState
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray, String
         from trajectory_msgs.msg import JointTrajectory
 
         from lumptrack.ros2.controller_node import ControllerNode
+        from lumptrack.ros2.joints import JointMap
         from lumptrack.ros2.settings import ControllerSettings, SimSettings, settings_from
         from lumptrack.ros2.sim_node import SimulatedRobot
 
@@ -88,9 +95,14 @@ class Arm:
         self.config = settings_from(ControllerSettings, settings)
         self.sim = SimulatedRobot(SimSettings(robot=robot, rate=1.0 / self.config.Ts, **sim))
         self.period = self.config.Ts
-        self.controller = ControllerNode(settings, node_name=self.config.controller_name,
-                                         context=rig.context)  # fmt: skip
-        rig.executor.add_node(self.controller)
+        self.settings = settings
+        self.joint_map = JointMap(self.sim.robot, self.config.joints)
+        self.node_name = external or self.config.controller_name
+        self.controller = None
+        if not external:
+            self.controller = ControllerNode(settings, node_name=self.node_name,
+                                             context=rig.context)  # fmt: skip
+            rig.executor.add_node(self.controller)
         node, c = rig.node, self.config
         self.commands: list[tuple[float, np.ndarray]] = []  # (plant time, message data)
         self.status: list[dict] = []
@@ -104,27 +116,30 @@ class Arm:
         self._joint_states = node.create_publisher(JointState, c.joint_states_topic, 10)
         self._trajectory = node.create_publisher(JointTrajectory, c.reference_topic, 10)
         self._entities += [self._joint_states, self._trajectory]
-        self._change = node.create_client(ChangeState, f"/{c.controller_name}/change_state")
-        self._get = node.create_client(GetState, f"/{c.controller_name}/get_state")
+        self._change = node.create_client(ChangeState, f"/{self.node_name}/change_state")
+        self._get = node.create_client(GetState, f"/{self.node_name}/get_state")
         self._entities += [self._change, self._get]
         self._origin_ns = 1_800_000_000 * 10**9
 
     @property
     def rows(self) -> list:
         """The controller's updates (its loop's rows; the state topic carries the same)."""
-        loop = self.controller.loop
+        loop = None if self.controller is None else self.controller.loop
         return [] if loop is None else loop.rows
 
     def _on_command(self, msg) -> None:
         self.commands.append((self.sim.t, np.array(msg.data)))
         # the effort controller's joints are the node's: back to the robot's order, then
         # a zero-order hold from the sample answered
-        self.sim.command(self.controller.loop.joints.from_message(msg.data), self.sim.t)
+        loop = None if self.controller is None else self.controller.loop
+        joints = self.joint_map if loop is None else loop.joints
+        self.sim.command(joints.from_message(msg.data), self.sim.t)
 
     def close(self) -> None:
         rig = self.rig
-        rig.executor.remove_node(self.controller)
-        self.controller.destroy_node()
+        if self.controller is not None:
+            rig.executor.remove_node(self.controller)
+            self.controller.destroy_node()
         for entity in self._entities:
             for destroy in ("destroy_subscription", "destroy_publisher", "destroy_client"):
                 try:
