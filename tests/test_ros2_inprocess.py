@@ -107,6 +107,9 @@ def test_life_cycle_through_its_services_and_what_each_state_publishes(arm):
     assert a.transition("shutdown") and a.state() == "finalized"
     assert a.step(5, answered=False) == 0
     assert all(np.all(np.isfinite(c)) for _, c in a.commands)
+    name = a.node_name
+    a.close()
+    assert rig.spin_until(lambda: name not in rig.node.get_node_names())  # destroyed: gone
 
 
 def test_the_managed_command_waits_for_a_life_cycle_manager(rig, monkeypatch, tmp_path):
@@ -144,7 +147,9 @@ def test_the_managed_command_waits_for_a_life_cycle_manager(rig, monkeypatch, tm
     assert 0.3 <= run.t[-1] < 0.32 and run.info["gains"]["source"] == "given"
     np.testing.assert_allclose(run.tau_command[0], run.tau[0], rtol=1e-9, atol=1e-9)
     np.testing.assert_array_equal(run.tau_command, np.array([c for _, c in a.commands]))
-    assert rig.spin_until(lambda: "lumptrack_controller" not in rig.node.get_node_names(), 15)
+    # the command's node left the graph (rclpy's destroy_node alone would leave it there)
+    gone = rig.spin_until(lambda: "lumptrack_controller" not in rig.node.get_node_names(), 15)
+    assert gone, rig.node.get_node_names()
 
 
 def test_a_trajectory_on_the_topic_is_tracked_preempted_and_refused_when_misnamed(arm):

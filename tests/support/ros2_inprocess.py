@@ -120,6 +120,7 @@ class Arm:
         self._get = node.create_client(GetState, f"/{self.node_name}/get_state")
         self._entities += [self._change, self._get]
         self._origin_ns = 1_800_000_000 * 10**9
+        self._closed = False
 
     @property
     def rows(self) -> list:
@@ -136,6 +137,10 @@ class Arm:
         self.sim.command(joints.from_message(msg.data), self.sim.t)
 
     def close(self) -> None:
+        """Destroy the controller node (if the rig made it) and the rig's entities of it."""
+        if self._closed:
+            return
+        self._closed = True
         rig = self.rig
         if self.controller is not None:
             rig.executor.remove_node(self.controller)

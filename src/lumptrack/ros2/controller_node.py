@@ -174,6 +174,18 @@ class ControllerNode(LifecycleNode):
             self.loop.disarm()
         return TransitionCallbackReturn.SUCCESS
 
+    def destroy_node(self) -> None:
+        """Destroy the node and its life-cycle state machine, so it leaves the graph now.
+
+        rclpy's ``LifecycleNode.destroy_node`` leaves the state machine, which holds the
+        node's handle: the node stayed in the graph (and its context's DDS participant
+        alive) until the garbage collector came by.
+        """
+        super().destroy_node()
+        machine = getattr(self, "_state_machine", None)
+        if machine is not None:
+            machine.destroy_when_not_in_use()
+
     # -- topics ------------------------------------------------------------------------
 
     def _publish_status(self, event: str, **fields) -> None:
