@@ -253,3 +253,20 @@ def test_bad_settings_and_a_missing_bag_are_one_line_errors_with_exit_2(capsys, 
         err = capsys.readouterr().err
         assert code == 2 and "Traceback" not in err, (argv, err)
         assert "lumptrack: error:" in err and message in err, (argv, err)
+
+
+def test_a_nan_run_longer_than_the_guard_allows_trips_the_node_and_it_says_so(arm):
+    a = arm(nan_at=0.1, nan_samples=30)
+    a.controller.trigger_configure()
+    a.controller.trigger_activate()
+    a.take_over()
+    while a.sim.counts["nan_samples"] < 19:  # 19 bad samples in a row are replaced
+        assert a.step(1) == 1
+    before = len(a.commands)
+    assert a.step(1, answered=False) == 0  # the 20th trips: no command for it
+    assert a.rig.spin_until(lambda: "tripped" in _events(a))
+    trip = next(s for s in a.status if s["event"] == "tripped")
+    assert "20 consecutive bad samples" in trip["message"] and trip["tripped"]
+    assert a.step(20, answered=False) == 0 and len(a.commands) == before  # silent after
+    assert all(np.all(np.isfinite(c)) for _, c in a.commands)
+    assert a.sim.counts["non_finite_commands"] == 0
