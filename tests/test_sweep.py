@@ -160,3 +160,36 @@ def test_paper_runner_refuses_other_robots_and_unknown_parameters():
         run_paper_case(Case("ur5", {}))
     with pytest.raises(SettingsError, match="unknown case parameters \\['gain'\\]"):
         run_paper_case(Case("rr", {"gain": 1.0}))
+
+
+def test_batched_sweep_equals_the_case_by_case_sweep():
+    # Two robots, a case whose substeps differ (it cannot share a batch: run alone) and a
+    # failing case inside a chunk: the batched rows equal the per-case rows bit for bit.
+    cases = [
+        *grid_cases(["rr", "ur5"], {"mass_scale": [0.8, 1.2, 1.4]}, fixed=SHORT),
+        Case("rr", {**SHORT, "substeps": 2, "mass_scale": 1.1}),
+        Case("rr", {**SHORT, "mass_scale": -1.0}),
+    ]
+    one_by_one = run_sweep(cases, max_workers=1, progress=False, batch=False)
+    batched = run_sweep(cases, max_workers=1, progress=False)
+    assert batched.rows == one_by_one.rows and batched.columns == one_by_one.columns
+    assert [r["status"] for r in batched.rows] == ["ok"] * 7 + ["failed"]
+    assert one_by_one.info == {"batched": 0, "alone": 8, "alone_why": {"batch=False": 8}}
+    assert batched.info["batched"] == 6 and batched.info["alone"] == 2
+    assert set(batched.info["alone_why"]) == {
+        "no other case of its chunk shares its robot, duration, period and substeps",
+        "its set-up failed (SettingsError)",
+    }
+
+
+def test_batched_sweep_on_two_workers_is_the_same():
+    cases = grid_cases("rr", {"mass_scale": [0.8, 1.0, 1.2, 1.4]}, fixed=SHORT)
+    two = run_sweep(cases, max_workers=2, progress=False)
+    assert two.rows == run_sweep(cases, max_workers=1, progress=False, batch=False).rows
+    assert two.info["batched"] == 4
+
+
+def test_a_runner_without_batch_form_runs_alone_and_says_why():
+    cases = grid_cases("rr", {"mass_scale": [0.9, 1.1]}, fixed={"duration": 0.2})
+    table = run_sweep(cases, run_paper_case, max_workers=1, progress=False)
+    assert table.info["alone_why"] == {"the runner has no batch form (a batch attribute)": 2}

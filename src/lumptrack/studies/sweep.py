@@ -226,7 +226,78 @@ def run_arm_case(case: Case) -> dict[str, float]:
     tuned = bool(kwargs.pop("tuned", no_gains))
     sc = arm_tracking_scenario(robot, duration=duration, tuned=tuned, **kwargs)
     result = simulate(sc.plant, sc.robust(), sc.reference, duration=duration)
-    m = tracking_metrics(result, robot, transient=transient)
+    return _arm_metrics(tracking_metrics(result, robot, transient=transient))
+
+
+def run_arm_cases(cases: Sequence[Case]) -> list[dict[str, float] | str]:
+    """:func:`run_arm_case` for many cases, stepped together where they can be.
+
+    The cases that share a robot, a duration, a control period and plant substeps (and
+    run the compiled robust loop) are run by one
+    :func:`~lumptrack.sim.batch.simulate_batch` call, which gives each case the bits
+    :func:`~lumptrack.sim.simulate.simulate` gives it, so the metrics equal
+    :func:`run_arm_case`'s.
+
+    Args:
+        cases: The cases.
+
+    Returns:
+        Per case, its metrics, or the reason it was not batched (a string): the sweep
+        then runs it alone with :func:`run_arm_case` (which also reports its error).
+    """
+    from lumptrack.sim.batch import BatchCase, simulate_batch
+    from lumptrack.sim.metrics import tracking_metrics
+    from lumptrack.sim.plant import Plant
+    from lumptrack.studies.scenarios import arm_tracking_scenario
+
+    out: list[dict[str, float] | str] = []
+    groups: dict[tuple, list[tuple[int, BatchCase, float]]] = {}
+    for i, case in enumerate(cases):
+        try:
+            kwargs, run = case_parameters(
+                case, arm_tracking_scenario, run={"duration": 3.0, "transient": 1.0},
+                runner="run_arm_case",
+            )  # fmt: skip
+            robot = _robot(case.robot)
+            no_gains = "lam" not in kwargs and "omega_c" not in kwargs
+            tuned = bool(kwargs.pop("tuned", no_gains))
+            sc = arm_tracking_scenario(robot, duration=run["duration"], tuned=tuned, **kwargs)
+            controller = sc.robust()
+        except Exception as exc:  # noqa: BLE001 - run alone, which records the error
+            out.append(f"its set-up failed ({type(exc).__name__})")
+            continue
+        plant = sc.plant
+        if not (
+            getattr(controller, "runs_compiled", False)
+            and isinstance(plant, Plant)
+            and plant.runs_compiled
+        ):
+            out.append("its controller or plant does not run the compiled loop")
+            continue
+        out.append("")
+        key = (case.robot, run["duration"], getattr(controller, "Ts", None), plant.substeps)
+        groups.setdefault(key, []).append(
+            (i, BatchCase(plant, controller, sc.reference), run["transient"])
+        )
+    for (name, duration, _, _), members in groups.items():
+        if len(members) < 2:
+            out[members[0][0]] = (
+                "no other case of its chunk shares its robot, duration, period and substeps"
+            )
+            continue
+        try:
+            results = simulate_batch([m[1] for m in members], duration=duration)
+        except Exception as exc:  # noqa: BLE001 - each case alone, which isolates the failure
+            for i, _, _ in members:
+                out[i] = f"its batch failed ({type(exc).__name__})"
+            continue
+        robot = _robot(name)
+        for (i, _, transient), result in zip(members, results, strict=True):
+            out[i] = _arm_metrics(tracking_metrics(result, robot, transient=transient))
+    return out
+
+
+def _arm_metrics(m) -> dict[str, float]:
     return {
         "rms_joint_error": float(m.rms_joint_error.max()),
         "max_joint_error": float(m.max_joint_error.max()),
@@ -234,6 +305,11 @@ def run_arm_case(case: Case) -> dict[str, float]:
         "max_ee_error": m.max_ee_error,
         "peak_torque": float(m.peak_torque.max()),
     }
+
+
+run_arm_case.batch = run_arm_cases
+"""The batch form a sweep uses: a runner's ``batch`` attribute, ``batch(cases) -> [metrics
+or the reason a case was not batched]``."""
 
 
 # -- running ---------------------------------------------------------------------------------
@@ -286,9 +362,44 @@ def _run_one(runner: Callable[[Case], Mapping[str, float]], index: int, case: Ca
     """
     if _STARTED is not None:
         _STARTED.put(index)
+    return _row(index, case, lambda: runner(case))
+
+
+def _run_chunk(runner: Callable[[Case], Mapping[str, float]], indices: list[int],
+               cases: list[Case]) -> list[tuple[dict, str]]:  # fmt: skip
+    """Rows of a chunk of cases run by ``runner.batch``, each with how it ran.
+
+    A case the batch form did not run (it returns the reason) runs alone with ``runner``.
+    A batch form that raises runs every case of the chunk alone. Returns ``(row, how)``
+    per case, ``how`` being ``""`` for a batched case, else why it ran alone.
+    """
+    if _STARTED is not None:
+        for index in indices:
+            _STARTED.put(index)
+    try:
+        outcomes = list(runner.batch(cases))
+        if len(outcomes) != len(cases):
+            raise SettingsError(
+                f"the runner's batch form returned {len(outcomes)} results for {len(cases)} cases"
+            )
+    except BaseException as exc:  # noqa: BLE001 - every case alone then, which records errors
+        if _is_the_users_interrupt(exc):
+            raise
+        outcomes = [f"the runner's batch form failed ({type(exc).__name__})"] * len(cases)
+    rows = []
+    for index, case, outcome in zip(indices, cases, outcomes, strict=True):
+        if isinstance(outcome, str):
+            rows.append((_row(index, case, lambda case=case: runner(case)), outcome or "?"))
+        else:
+            rows.append((_row(index, case, lambda outcome=outcome: outcome), ""))
+    return rows
+
+
+def _row(index: int, case: Case, compute: Callable[[], Mapping[str, float]]) -> dict:
+    """One row from ``compute()``'s metrics; a failure is recorded, never raised."""
     row: dict = {"index": index, "robot": case.robot, "seed": case.seed, **case.params}
     try:
-        metrics = {str(name): _metric(name, value) for name, value in dict(runner(case)).items()}
+        metrics = {str(name): _metric(name, value) for name, value in dict(compute()).items()}
     except BaseException as exc:  # noqa: BLE001 - recorded in the row, with its type and place
         if _is_the_users_interrupt(exc):
             raise
@@ -348,6 +459,7 @@ def run_sweep(
     max_workers: int | None = None,
     progress: bool = True,
     label: str = "sweep",
+    batch: bool = True,
 ) -> SweepTable:
     """Run every case and gather one row per case; every completed row is kept.
 
@@ -371,6 +483,12 @@ def run_sweep(
         progress: Show progress on stderr (a tqdm bar on a terminal or in a notebook,
             a few plain lines in a log).
         label: Text in front of the progress bar.
+        batch: Run the cases that share a robot in chunks, each stepped together by the
+            runner's batch form (its ``batch`` attribute, as :func:`run_arm_case` has:
+            :func:`run_arm_cases`), about one chunk per worker and robot (at most
+            :data:`BATCH_CHUNK` cases). The rows equal those of the cases run one by one;
+            ``False`` runs every case alone. Which cases ran alone, and why, is in the
+            table's ``info``.
 
     Returns:
         The :class:`SweepTable`, ordered by case index.
@@ -404,9 +522,27 @@ def run_sweep(
     failed = [0]
     workers = int(max_workers or os.cpu_count() or 1)
     rows: list[dict | None] = [None] * len(cases)
+    alone: dict[int, str] = {}
+    if not batch:
+        why = "batch=False"
+    elif getattr(runner, "batch", None) is None:
+        why = "the runner has no batch form (a batch attribute)"
+    else:
+        why = None
 
-    def record(index: int, row: dict) -> None:
+    def chunks(pending: list[int]) -> list[list[int]]:
+        if why is not None:
+            return [[i] for i in pending]
+        return _chunks(cases, pending, workers)
+
+    def record(index: int, row: dict, how: str | None = None) -> None:
         rows[index] = row
+        if how is None:
+            how = why or "the only case of its robot in its chunk"
+        if how:
+            alone[index] = how
+        else:
+            alone.pop(index, None)
         if bar is not None:
             failed[0] += row["status"] != "ok"
             bar.update_to(bar.n + 1, postfix=f"{failed[0]} failed" if failed[0] else "")
@@ -416,9 +552,9 @@ def run_sweep(
     try:
         pending = list(range(len(cases)))
         if executor is not None:
-            pending = _run_on(executor, runner, cases, pending, record, None)
+            pending = _run_on(executor, runner, cases, chunks(pending), record, None)
         while pending:  # the default pool, fresh after every worker death
-            pending = _run_isolating_deaths(runner, cases, pending, record, workers)
+            pending = _run_isolating_deaths(runner, cases, pending, record, workers, chunks)
     except (KeyboardInterrupt, Interrupted) as stop:  # Ctrl-C, or SIGTERM made an exception
         table = SweepTable(rows=tuple(_interrupted_rows(rows, cases)))
         raise SweepInterrupted(table) from stop
@@ -437,7 +573,29 @@ def run_sweep(
         _CALLER = caller
         if bar is not None:
             bar.close(stopped=bar.n < bar.total)
-    return SweepTable(rows=tuple(rows))
+    reasons: dict[str, int] = {}
+    for how in alone.values():
+        reasons[how] = reasons.get(how, 0) + 1
+    info = {"batched": len(cases) - len(alone), "alone": len(alone), "alone_why": reasons}
+    return SweepTable(rows=tuple(rows), info=info)
+
+
+BATCH_CHUNK = 64
+"""Most cases in one chunk of a batched sweep (one ``simulate_batch`` call)."""
+
+
+def _chunks(cases: list[Case], pending: list[int], workers: int) -> list[list[int]]:
+    """``pending`` split into chunks of one robot each, about one per worker and robot."""
+    by_robot: dict[str, list[int]] = {}
+    for i in pending:
+        by_robot.setdefault(cases[i].robot, []).append(i)
+    out = []
+    for indices in by_robot.values():
+        size = min(BATCH_CHUNK, max(1, math.ceil(len(indices) / workers)))
+        if size < 2 and len(indices) > 1:
+            size = 2  # fewer cases than workers: pairs still batch
+        out += [indices[k : k + size] for k in range(0, len(indices), size)]
+    return out
 
 
 class _ExecutorLost(Exception):  # noqa: N818 - internal signal, turned into SweepExecutorError
@@ -490,8 +648,10 @@ def _died_row(index: int, case: Case) -> dict:
     }  # fmt: skip
 
 
-def _run_on(pool, runner, cases, pending, record, started) -> list[int]:
-    """Run ``pending`` on ``pool``; returns the cases lost to a broken pool.
+def _run_on(pool, runner, cases, chunks, record, started) -> list[int]:
+    """Run the chunks of case indices on ``pool``; returns the cases lost to a broken pool.
+
+    A chunk of one case runs that case alone; a longer one runs by ``runner.batch``.
 
     Without ``started`` (a user's executor, whose running cases are unknown) the lost
     cases are recorded as failed here and none is returned.
@@ -499,21 +659,25 @@ def _run_on(pool, runner, cases, pending, record, started) -> list[int]:
     futures = {}
     lost = []
     try:
-        for i in pending:
+        for chunk in chunks:
             try:
-                futures[pool.submit(_run_one, runner, i, cases[i])] = i
+                if len(chunk) == 1:
+                    future = pool.submit(_run_one, runner, chunk[0], cases[chunk[0]])
+                else:
+                    future = pool.submit(_run_chunk, runner, chunk, [cases[i] for i in chunk])
+                futures[future] = chunk
             except concurrent.futures.BrokenExecutor:
-                lost.append(i)
+                lost += chunk
             except Exception as exc:  # a user's executor that is shut down or gone
                 if started is not None:
                     raise
                 raise _ExecutorLost(f"{type(exc).__name__}: {exc}") from exc
         for future in concurrent.futures.as_completed(futures):
-            index = futures[future]
+            chunk = futures[future]
             try:
                 row = future.result()
             except concurrent.futures.BrokenExecutor:
-                lost.append(index)
+                lost += chunk
                 continue
             except BaseException as exc:
                 # _run_one never raises: this is the executor's own failure (a Dask
@@ -522,7 +686,11 @@ def _run_on(pool, runner, cases, pending, record, started) -> list[int]:
                     raise
                 reason = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
                 raise _ExecutorLost(reason) from exc
-            record(index, row)
+            if len(chunk) == 1:
+                record(chunk[0], row)
+            else:
+                for index, (one, how) in zip(chunk, row, strict=True):
+                    record(index, one, how)
     finally:
         for future in futures:
             future.cancel()
@@ -533,7 +701,7 @@ def _run_on(pool, runner, cases, pending, record, started) -> list[int]:
     return sorted(lost)
 
 
-def _run_isolating_deaths(runner, cases, pending, record, workers) -> list[int]:
+def _run_isolating_deaths(runner, cases, pending, record, workers, chunks) -> list[int]:
     """One default pool over ``pending``; after a worker death, the cases it lost.
 
     The cases that had started when the pool broke are each rerun alone on a one-worker
@@ -544,8 +712,9 @@ def _run_isolating_deaths(runner, cases, pending, record, workers) -> list[int]:
 
     context = multiprocessing.get_context()
     started = context.SimpleQueue()
-    lost = _with_pool(workers, started, lambda pool: _run_on(pool, runner, cases, pending,
-                                                               record, started))  # fmt: skip
+    lost = _with_pool(workers, started, lambda pool: _run_on(pool, runner, cases,
+                                                               chunks(pending), record,
+                                                               started))  # fmt: skip
     if not lost:
         return []
     began = set()
@@ -554,7 +723,7 @@ def _run_isolating_deaths(runner, cases, pending, record, workers) -> list[int]:
     suspects = [i for i in lost if i in began] or lost[:1]
     for index in suspects:
         alone = _with_pool(1, started, lambda pool, index=index: _run_on(
-            pool, runner, cases, [index], record, started))  # fmt: skip
+            pool, runner, cases, [[index]], record, started))  # fmt: skip
         if alone:
             record(index, _died_row(index, cases[index]))
     return [i for i in lost if i not in suspects]
@@ -600,10 +769,14 @@ class SweepTable:
             ``status = "failed"``, its error text, and no metric values.
         columns: Column names: index, robot, seed, parameters (sorted), status, error,
             then the metrics in the order the runner gave them.
+        info: How :func:`run_sweep` ran the cases: ``batched`` (cases stepped together),
+            ``alone`` (cases run one by one) and ``alone_why`` (reason → number of cases).
+            Not written to files.
     """
 
     rows: tuple[dict, ...]
     columns: tuple[str, ...] = field(default=())
+    info: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self):
         if not self.columns:
