@@ -29,7 +29,8 @@ from lumptrack import _kernels as kernels
 from lumptrack.control.controllers import RobustTrackingController, law_parameters
 from lumptrack.errors import NativeBuildError
 from lumptrack.sim import _native
-from lumptrack.sim.plant import ABA_CONVENTION, AbaDynamics, Plant
+from lumptrack.sim.disturbances import torques_at
+from lumptrack.sim.plant import ABA_CONVENTION, AbaDynamics, Plant, stage_times
 
 DISTURBANCE_CHUNK = 1000
 """Periods whose disturbance torques at the RK4 stages (and reference samples) are
@@ -148,9 +149,7 @@ def run_robust_loop(
             stop = min(stop, switch_periods[0])
         if k % DISTURBANCE_CHUNK == 0:  # a new chunk: the loop begins its first period here
             times = t[k : k + DISTURBANCE_CHUNK]
-            D[: times.size] = np.concatenate(
-                [p.disturbance_at_stages(times, Ts) for p in plants], 2
-            )
+            D[: times.size] = _stage_disturbances(plants, times, Ts)
             status = kernels.loop_begin(address, k)
             if status != kernels.LOOP_OK:
                 _diverged(status, k, t, Ts, R, nv)
@@ -202,6 +201,23 @@ def run_robust_loop(
         progress(1.0)
     rows = [R[kernels.R_Q, :, :n]] + [R[row, :, :n, :nv] for row in range(1, kernels.R_Q_REF)]
     return LoopRecords(*rows, loop.estimator)
+
+
+def _stage_disturbances(plants: Sequence[Plant], times: np.ndarray, Ts: float) -> np.ndarray:
+    """τ_d of every plant at the RK4 stages of the periods at ``times`` [N·m].
+
+    ``(N, 3 substeps, B·nv)``: each plant's block is its
+    :meth:`~lumptrack.sim.plant.Plant.disturbance_at_stages`, to the bit; the stage times
+    are computed once and sines shared between plants (:func:`torques_at`).
+    """
+    own = any(type(p).disturbance_at_stages is not Plant.disturbance_at_stages for p in plants)
+    if len(plants) == 1 or own:  # a plant with its own stage disturbances: ask each
+        return np.concatenate([p.disturbance_at_stages(times, Ts) for p in plants], 2)
+    substeps = plants[0].substeps  # a batch shares them
+    stages = stage_times(times, Ts / substeps, substeps)
+    flat = torques_at([p.disturbance for p in plants], stages.reshape(-1))
+    return np.concatenate([d.reshape(*stages.shape, p.nv) for d, p in
+                           zip(flat, plants, strict=True)], 2)  # fmt: skip
 
 
 def prepare_loop(

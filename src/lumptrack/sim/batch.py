@@ -45,6 +45,7 @@ from lumptrack.sim._preparation import (
     warn_if_limits_left,
 )
 from lumptrack.sim._robust_loop import Diverged, run_robust_loop
+from lumptrack.sim.disturbances import torques_at
 from lumptrack.sim.plant import Plant, forward_dynamics
 from lumptrack.sim.simulate import SimulationResult, torque_info
 
@@ -240,6 +241,7 @@ def simulate_batch(
                   records.v_hat, records.eta_hat)
     )  # fmt: skip
 
+    disturbances = torques_at([c.plant.disturbance for c in cases], t)
     results = []
     for i, case in enumerate(cases):
         A_rep, refs = runs[i].A_e, runs[i].references
@@ -260,7 +262,7 @@ def simulate_batch(
                 eta=QDD[i] - TAU[i] @ A_rep.T,
                 qdd=QDD[i],
                 friction=plant.friction.torque(V[i]),
-                disturbance=plant.disturbance.torque(t),
+                disturbance=disturbances[i],
                 y=Q[i].copy(),
                 Ts=Ts,
                 robot=robot.name,

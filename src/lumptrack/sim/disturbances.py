@@ -71,3 +71,32 @@ class NoDisturbance(Disturbance):
         """Zeros [N·m]."""
         t = np.asarray(t, dtype=float)
         return np.zeros(t.shape + (self.nv,))
+
+
+def torques_at(disturbances: list[Disturbance], t: np.ndarray) -> list[np.ndarray]:
+    """τ_d of many disturbances at the same times [N·m], each as its own ``torque(t)``.
+
+    A batch's cases often share a sinusoid's frequency and phase (only the amplitude
+    drawn): the sines are then evaluated once for all of them. Each result equals
+    ``d.torque(t)`` to the bit (the same expression on the same numbers).
+
+    Args:
+        disturbances: One disturbance per case.
+        t: Times [s], any shape.
+
+    Returns:
+        ``d.torque(t)`` per disturbance, in order.
+    """
+    t = np.asarray(t, dtype=float)
+    sines: dict[tuple[bytes, bytes], np.ndarray] = {}
+    out = []
+    for d in disturbances:
+        if type(d) is not SinusoidalDisturbance:
+            out.append(d.torque(t))
+            continue
+        key = (d.frequency.tobytes(), d.phase.tobytes())
+        sine = sines.get(key)
+        if sine is None:
+            sine = sines[key] = np.sin(d.frequency * t[..., None] + d.phase)
+        out.append(d.amplitude * sine + d.offset)
+    return out
