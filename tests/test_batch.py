@@ -295,3 +295,18 @@ def test_compiled_and_general_loops_report_the_same_divergence():
     assert errors[0].time == errors[1].time
     assert errors[0].joint == errors[1].joint
     assert str(errors[0]) == str(errors[1])
+
+
+def test_cases_sharing_a_disturbance_sine_get_their_own_bits():
+    # Only the amplitude (and offset) drawn: the batch evaluates the sine once for them.
+    r = robot("rr")
+    sc = arm_tracking_scenario(r)
+    shapes = [([8.0, 7.0], 0.0), ([4.0, 9.0], 0.5), ([2.0, 1.0], 0.0)]
+    cases = []
+    for i, (amplitude, offset) in enumerate(shapes):
+        phase = 0.3 if i < 2 else 0.4  # the third its own sine
+        disturbance = SinusoidalDisturbance(amplitude, frequency=1.7, phase=phase, offset=offset)
+        plant = Plant(r, model=perturbed_model(r, mass_scale=0.9 + 0.2 * i),
+                      disturbance=disturbance, substeps=2)  # fmt: skip
+        cases.append(BatchCase(plant, sc.robust(), sc.reference))
+    _assert_identical(cases, simulate_batch(cases, duration=0.3), 0.3, None)
