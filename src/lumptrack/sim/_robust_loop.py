@@ -149,7 +149,7 @@ def run_robust_loop(
             stop = min(stop, switch_periods[0])
         if k % DISTURBANCE_CHUNK == 0:  # a new chunk: the loop begins its first period here
             times = t[k : k + DISTURBANCE_CHUNK]
-            D[: times.size] = _stage_disturbances(plants, times, Ts)
+            _stage_disturbances(plants, times, Ts, D[: times.size])
             status = kernels.loop_begin(address, k)
             if status != kernels.LOOP_OK:
                 _diverged(status, k, t, Ts, R, nv)
@@ -203,21 +203,26 @@ def run_robust_loop(
     return LoopRecords(*rows, loop.estimator)
 
 
-def _stage_disturbances(plants: Sequence[Plant], times: np.ndarray, Ts: float) -> np.ndarray:
-    """τ_d of every plant at the RK4 stages of the periods at ``times`` [N·m].
+def _stage_disturbances(
+    plants: Sequence[Plant], times: np.ndarray, Ts: float, out: np.ndarray
+) -> None:
+    """τ_d of every plant at the RK4 stages of the periods at ``times`` [N·m], into ``out``.
 
-    ``(N, 3 substeps, B·nv)``: each plant's block is its
+    ``out`` is ``(N, 3 substeps, B·nv)``: each plant's block gets its
     :meth:`~lumptrack.sim.plant.Plant.disturbance_at_stages`, to the bit; the stage times
     are computed once and sines shared between plants (:func:`torques_at`).
     """
     own = any(type(p).disturbance_at_stages is not Plant.disturbance_at_stages for p in plants)
     if len(plants) == 1 or own:  # a plant with its own stage disturbances: ask each
-        return np.concatenate([p.disturbance_at_stages(times, Ts) for p in plants], 2)
+        out[...] = np.concatenate([p.disturbance_at_stages(times, Ts) for p in plants], 2)
+        return
     substeps = plants[0].substeps  # a batch shares them
     stages = stage_times(times, Ts / substeps, substeps)
-    flat = torques_at([p.disturbance for p in plants], stages.reshape(-1))
-    return np.concatenate([d.reshape(*stages.shape, p.nv) for d, p in
-                           zip(flat, plants, strict=True)], 2)  # fmt: skip
+    column = 0
+    for d, p in zip(torques_at([p.disturbance for p in plants], stages.reshape(-1)), plants,
+                    strict=True):  # fmt: skip
+        out[:, :, column : column + p.nv] = d.reshape(*stages.shape, p.nv)
+        column += p.nv
 
 
 def prepare_loop(
