@@ -58,7 +58,7 @@ def _simulated_rms(robot_name: str, online, start: float = TRANSIENT) -> float:
     gains = LoopGains(A_e=np.array(used["A_e"]), lam=used["lam"], omega_c=used["omega_c"],
                       source=used["source"], description="the run's")  # fmt: skip
     settings = ControllerSettings(robot=robot_name, Ts=period)
-    plant = arm_tracking_scenario(robot, duration=1.0, tuned=False).plant  # the simulated robot's plant
+    plant = arm_tracking_scenario(robot, duration=1.0, tuned=False).plant  # the simulated robot
     controller = build_controller(robot, settings, gains)
     reference = builtin_reference(robot, settings)
     return _rms(simulate(plant, controller, reference, duration=float(online.t[-1])), start)

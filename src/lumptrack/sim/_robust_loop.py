@@ -31,7 +31,8 @@ from lumptrack import _kernels as kernels
 from lumptrack.control.controllers import RobustTrackingController, law_parameters
 from lumptrack.errors import NativeBuildError
 from lumptrack.sim import _native
-from lumptrack.sim.plant import ABA_CONVENTION, AbaDynamics, Plant
+from lumptrack.sim.disturbances import torques_at
+from lumptrack.sim.plant import ABA_CONVENTION, AbaDynamics, Plant, stage_times
 
 DISTURBANCE_CHUNK = 1000
 """Periods whose disturbance torques at the RK4 stages (and reference samples) are
@@ -176,9 +177,7 @@ def run_robust_loop(
             stop = min(stop, switch_periods[0])
         if k % DISTURBANCE_CHUNK == 0:  # a new chunk: the loop begins its first period here
             times = t[k : k + DISTURBANCE_CHUNK]
-            D[: times.size] = np.concatenate(
-                [p.disturbance_at_stages(times, Ts) for p in plants], 2
-            )
+            _stage_disturbances(plants, times, Ts, D[: times.size])
             _load_measurements(loop.M, t, k, times.size, Ts, sensors if faulty else None, nv)
             status = kernels.loop_begin(address, k)
             if status != kernels.LOOP_OK:
@@ -218,6 +217,28 @@ def run_robust_loop(
         progress(1.0)
     rows = [R[kernels.R_Q, :, :n]] + [R[row, :, :n, :nv] for row in range(1, kernels.R_Q_REF)]
     return LoopRecords(*rows, loop.estimator, loop.guard)
+
+
+def _stage_disturbances(
+    plants: Sequence[Plant], times: np.ndarray, Ts: float, out: np.ndarray
+) -> None:
+    """τ_d of every plant at the RK4 stages of the periods at ``times`` [N·m], into ``out``.
+
+    ``out`` is ``(N, 3 substeps, B·nv)``: each plant's block gets its
+    :meth:`~lumptrack.sim.plant.Plant.disturbance_at_stages`, to the bit; the stage times
+    are computed once and sines shared between plants (:func:`torques_at`).
+    """
+    own = any(type(p).disturbance_at_stages is not Plant.disturbance_at_stages for p in plants)
+    if len(plants) == 1 or own:  # a plant with its own stage disturbances: ask each
+        out[...] = np.concatenate([p.disturbance_at_stages(times, Ts) for p in plants], 2)
+        return
+    substeps = plants[0].substeps  # a batch shares them
+    stages = stage_times(times, Ts / substeps, substeps)
+    column = 0
+    for d, p in zip(torques_at([p.disturbance for p in plants], stages.reshape(-1)), plants,
+                    strict=True):  # fmt: skip
+        out[:, :, column : column + p.nv] = d.reshape(*stages.shape, p.nv)
+        column += p.nv
 
 
 def prepare_loop(

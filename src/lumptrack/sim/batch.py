@@ -53,6 +53,7 @@ from lumptrack.sim._robust_loop import (
     measured_samples,
     run_robust_loop,
 )
+from lumptrack.sim.disturbances import torques_at
 from lumptrack.sim.plant import Plant, forward_dynamics
 from lumptrack.sim.sensors import Sensor
 from lumptrack.sim.simulate import SimulationResult, torque_info
@@ -284,6 +285,7 @@ def simulate_batch(
     )  # fmt: skip
 
     layout = kernels.joint_layout(robot.model)
+    disturbances = torques_at([c.plant.disturbance for c in cases], t)
     results = []
     for i, case in enumerate(cases):
         A_rep, refs = runs[i].A_e, runs[i].references
@@ -305,7 +307,7 @@ def simulate_batch(
                 eta=QDD[i] - TAU[i] @ A_rep.T,
                 qdd=QDD[i],
                 friction=plant.friction.torque(V[i]),
-                disturbance=plant.disturbance.torque(t),
+                disturbance=disturbances[i],
                 y=y,
                 Ts=Ts,
                 robot=robot.name,
