@@ -310,6 +310,8 @@ def _snapshot(args: argparse.Namespace) -> int:
     from lumptrack.sim.simulate import SimulationResult
     from lumptrack.viz import SnapshotSettings, write_snapshot
 
+    if args.video:
+        return _snapshot_video(args)
     out = Path(args.out) if args.out else Path(args.result).with_suffix(".html")
     check_output_file(out, inputs=[args.result])  # before any work
     result = SimulationResult.load(args.result)
@@ -324,6 +326,53 @@ def _snapshot(args: argparse.Namespace) -> int:
     )
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, robot {robot.name})")
     return 0
+
+
+def _snapshot_video(args: argparse.Namespace) -> int:
+    """``snapshot --video``: the snapshot's scene rendered in headless Chromium, encoded."""
+    from pathlib import Path
+
+    from lumptrack.model.robots import robot_for_result
+    from lumptrack.sim.io import check_output_file
+    from lumptrack.sim.simulate import SimulationResult
+    from lumptrack.viz import SnapshotSettings, write_snapshot
+    from lumptrack.viz.video import VideoSettings, video_format, write_video
+
+    video = Path(args.video)
+    video_format(video)
+    width, height = _frame_size(args.video_size)
+    settings = VideoSettings(fps=args.video_fps, width=width, height=height)
+    check_output_file(video, inputs=[args.result])  # before any work
+    if args.out:
+        check_output_file(Path(args.out), inputs=[args.result])
+    result = SimulationResult.load(args.result)
+    robot, how = robot_for_result(
+        result.info, result.robot, result.joint_names, robot=args.robot,
+        package_dirs=args.package_dir or (),
+    )  # fmt: skip
+    print(f"robot {robot.name} from {how}", file=sys.stderr)
+    scene = SnapshotSettings(fps=args.fps, max_frames=args.max_frames, ghost=args.ghost)
+    if args.out:
+        page = write_snapshot(result, args.out, robot=robot, settings=scene, timeout=args.timeout)
+        print(f"wrote {page} ({page.stat().st_size / 1e6:.2f} MB, robot {robot.name})")
+    path = write_video(
+        result, video, robot=robot, settings=settings, snapshot=scene, timeout=args.timeout
+    )
+    print(
+        f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, {width} × {height} px at "
+        f"{settings.fps:g} frames/s, robot {robot.name})"
+    )
+    return 0
+
+
+def _frame_size(text: str) -> tuple[int, int]:
+    """``"1280x720"`` -> ``(1280, 720)``; anything else is refused with the form it takes."""
+    parts = text.lower().replace("×", "x").split("x")
+    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+        raise SettingsError(
+            f"--video-size takes WIDTHxHEIGHT in pixels (e.g. 1280x720), got {text!r}"
+        )
+    return int(parts[0]), int(parts[1])
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -725,6 +774,13 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     snap.add_argument("--zmq-url", help="use this running meshcat server (default: start one)")
     snap.add_argument("--timeout", type=float, default=60.0, help="server answer wait [s]")
+    snap.add_argument(
+        "--video", metavar="FILE",
+        help="write a video instead (.mp4: needs the 'video' extra; .gif: Pillow), rendered "
+        "in headless Chromium; with --out the HTML is written too",
+    )  # fmt: skip
+    snap.add_argument("--video-fps", type=float, default=30.0, help="video frame rate [1/s]")
+    snap.add_argument("--video-size", default="1280x720", help="video frame size [px], WxH")
     snap.set_defaults(run=_snapshot)
     _add_export_c(command)
     _add_ros2(command)
