@@ -580,3 +580,12 @@ def run_paper_case(case) -> dict[str, float]:
         "max_workspace_error_mm": row["max_workspace_error_mm"],
         "peak_torque_nm": max(row["peak_torque_nm"]),
     }
+
+
+run_paper_case.units = {
+    "rms_workspace_error_mm": "mm",
+    "max_workspace_error_mm": "mm",
+    "peak_torque_nm": "N m",
+    "payload_mass": "kg",
+    "payload_time": "s",
+}  # the units of its sweep columns, read by run_sweep

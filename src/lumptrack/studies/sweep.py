@@ -347,6 +347,7 @@ def run_sweep(
     max_workers: int | None = None,
     progress: bool = True,
     label: str = "sweep",
+    units: Mapping[str, str] | None = None,
 ) -> SweepTable:
     """Run every case and gather one row per case; every completed row is kept.
 
@@ -370,9 +371,11 @@ def run_sweep(
         progress: Show progress on stderr (a tqdm bar on a terminal or in a notebook,
             a few plain lines in a log).
         label: Text in front of the progress bar.
+        units: Units of the runner's own columns (name → pint-readable unit), over
+            those the runner declares in a ``units`` attribute and :data:`COLUMN_UNITS`.
 
     Returns:
-        The :class:`SweepTable`, ordered by case index.
+        The :class:`SweepTable`, ordered by case index, with the units of its columns.
 
     Raises:
         SettingsError: A case is not a :class:`Case`, or the runner or a case cannot be
@@ -399,6 +402,7 @@ def run_sweep(
         raise SettingsError(f"runner must be a function case -> metrics, got {runner!r}")
     if executor is None or isinstance(executor, concurrent.futures.ProcessPoolExecutor):
         _check_picklable(runner, cases)  # others (Dask: cloudpickle) serialize their own way
+    declared = {**dict(getattr(runner, "units", None) or {}), **dict(units or {})}
     bar = Progress(label, len(cases), unit="case") if progress else None
     failed = [0]
     workers = int(max_workers or os.cpu_count() or 1)
@@ -419,11 +423,13 @@ def run_sweep(
         while pending:  # the default pool, fresh after every worker death
             pending = _run_isolating_deaths(runner, cases, pending, record, workers)
     except (KeyboardInterrupt, Interrupted) as stop:  # Ctrl-C, or SIGTERM made an exception
-        table = SweepTable(rows=tuple(_interrupted_rows(rows, cases)))
+        table = SweepTable(rows=tuple(_interrupted_rows(rows, cases)), units=declared)
         raise SweepInterrupted(table) from stop
     except _ExecutorLost as lost:
         error = f"the executor was lost: {lost.reason}"
-        table = SweepTable(rows=tuple(_interrupted_rows(rows, cases, status="lost", error=error)))
+        table = SweepTable(
+            rows=tuple(_interrupted_rows(rows, cases, status="lost", error=error)), units=declared
+        )
         done = sum(row["status"] != "lost" for row in table.rows)
         raise SweepExecutorError(
             f"the sweep's executor was lost after {done} of {len(table)} cases "
@@ -436,7 +442,7 @@ def run_sweep(
         _CALLER = caller
         if bar is not None:
             bar.close(stopped=bar.n < bar.total)
-    return SweepTable(rows=tuple(rows))
+    return SweepTable(rows=tuple(rows), units=declared)
 
 
 class _ExecutorLost(Exception):  # noqa: N818 - internal signal, turned into SweepExecutorError
@@ -588,6 +594,38 @@ def _stop_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:
 
 _LEADING = ("index", "robot", "seed")
 _STATUS = ("status", "error")
+_TEXT = (*_LEADING, *_STATUS)  # columns that never carry a unit
+
+COLUMN_UNITS = {
+    "mass_scale": "1",
+    "friction_scale": "1",
+    "armature_ratio": "1",
+    "lam": "rad/s",
+    "omega_c": "rad/s",
+    "Ts": "s",
+    "substeps": "1",
+    "amplitude": "rad",
+    "duration": "s",
+    "transient": "s",
+    "rms_joint_error": "rad",
+    "max_joint_error": "rad",
+    "rms_ee_error": "m",
+    "max_ee_error": "m",
+    "peak_torque": "N m",
+}
+"""Units of the columns the package's runners read and write, as pint and UDUNITS (CF
+tools) parse them (``"1"``: dimensionless). A joint-space column is in the unit of a
+revolute joint; :data:`COLUMN_UNITS_PRISMATIC` gives the unit it has when the worst joint
+is prismatic. Columns without a unit (index, robot, seed, status, error, text
+parameters) have none here."""
+
+COLUMN_UNITS_PRISMATIC = {
+    "amplitude": "m",
+    "rms_joint_error": "m",
+    "max_joint_error": "m",
+    "peak_torque": "N",
+}
+"""Unit of a joint-space column where the joint that sets it is prismatic."""
 
 
 @dataclass(frozen=True)
@@ -599,10 +637,16 @@ class SweepTable:
             ``status = "failed"``, its error text, and no metric values.
         columns: Column names: index, robot, seed, parameters (sorted), status, error,
             then the metrics in the order the runner gave them.
+        units: Unit of each numeric column that has one, as pint and UDUNITS parse it
+            (``"1"``: dimensionless): the given ones over :data:`COLUMN_UNITS`, for the
+            columns of the table only. A column of a runner's own is without a unit
+            unless the runner declares it (a ``units`` mapping on the runner function,
+            read by :func:`run_sweep`) or it is given here.
     """
 
     rows: tuple[dict, ...]
     columns: tuple[str, ...] = field(default=())
+    units: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
         if not self.columns:
@@ -616,6 +660,19 @@ class SweepTable:
                     if key not in params and key not in metrics:
                         target.append(key)
             object.__setattr__(self, "columns", (*_LEADING, *sorted(params), *_STATUS, *metrics))
+        given = dict(self.units)
+        for name, unit in given.items():
+            if not isinstance(unit, str):
+                raise SettingsError(f"the unit of column {name!r} must be text, got {unit!r}")
+        known = {**COLUMN_UNITS, **given}
+        units = {c: known[c] for c in self.columns if c in known and c not in _TEXT}
+        object.__setattr__(self, "units", units)
+
+    def unit(self, name: str) -> str | None:
+        """The unit of one column (``None``: it has none, e.g. a count or text)."""
+        if name not in self.columns:
+            raise SettingsError(f"no column {name!r}; columns are {', '.join(self.columns)}")
+        return self.units.get(name)
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -635,16 +692,21 @@ class SweepTable:
         return np.array(values, dtype=object)
 
     def to_json(self, path: str | os.PathLike[str]) -> Path:
-        """Write the table as JSON (``columns`` and ``rows``), atomically."""
+        """Write the table as JSON (``columns``, ``units`` and ``rows``), atomically."""
         return write_json(
-            path, {"kind": "sweep", "columns": list(self.columns), "rows": list(self.rows)}
-        )
+            path,
+            {"kind": "sweep", "columns": list(self.columns), "units": dict(self.units),
+             "rows": list(self.rows)},
+        )  # fmt: skip
 
     @classmethod
     def from_json(cls, path: str | os.PathLike[str]) -> SweepTable:
-        """Read a table written by :meth:`to_json`."""
+        """Read a table written by :meth:`to_json` (a file without ``units`` reads too)."""
         document = read_json(path)
-        return cls(rows=tuple(document["rows"]), columns=tuple(document["columns"]))
+        return cls(
+            rows=tuple(document["rows"]), columns=tuple(document["columns"]),
+            units=document.get("units") or {},
+        )  # fmt: skip
 
     def to_csv(self, path: str | os.PathLike[str]) -> Path:
         """Write the table as CSV (one header line, empty cells where a row has no value)."""
@@ -658,8 +720,10 @@ class SweepTable:
     def to_pandas(self):
         """The table as a :class:`pandas.DataFrame`, one row per case, in column order.
 
-        A failed case has ``NaN`` metrics; ``index`` is the frame's index. Needs pandas
-        (the ``data`` extra).
+        A failed case has ``NaN`` metrics; ``index`` is the frame's index;
+        ``attrs["units"]`` holds :attr:`units` (and ``attrs["units_prismatic"]`` the
+        prismatic alternatives), as a result's ``to_pandas`` does. Needs pandas (the
+        ``data`` extra).
 
         Raises:
             MissingDependencyError: pandas is not installed.
@@ -681,10 +745,55 @@ class SweepTable:
             values = frame[c]
             if values.map(lambda v: v is None or isinstance(v, int | float)).all():
                 frame[c] = pd.to_numeric(values.astype(object).where(values.notna(), np.nan))
-        return frame.set_index("index")
+        frame = frame.set_index("index")
+        frame.attrs["units"] = dict(self.units)
+        frame.attrs["units_prismatic"] = self._prismatic_units()
+        return frame
+
+    def _prismatic_units(self) -> dict[str, str]:
+        return {
+            c: COLUMN_UNITS_PRISMATIC[c]
+            for c in self.units
+            if c in COLUMN_UNITS_PRISMATIC and self.units[c] == COLUMN_UNITS[c]
+        }
+
+    def to_xarray(self):
+        """The table as an :class:`xarray.Dataset` on a ``case`` dimension (``data`` extra).
+
+        One variable per column but ``index``; a numeric column with a unit carries it as
+        its ``units`` attribute (and ``units_prismatic`` for a joint-space metric), so
+        pint and CF tools read it; failed cases hold ``NaN``.
+
+        Raises:
+            MissingDependencyError: xarray is not installed.
+        """
+        try:
+            import xarray as xr
+        except ImportError as exc:
+            raise MissingDependencyError(
+                "SweepTable.to_xarray needs xarray, which is not installed: "
+                "pip install 'lumptrack[data]'"
+            ) from exc
+        prismatic = self._prismatic_units()
+        data_vars = {}
+        for c in self.columns:
+            if c == "index":
+                continue
+            values = self.column(c)
+            if values.dtype == object:
+                values = np.array(["" if v is None else str(v) for v in values], dtype=str)
+            attrs = {"units": self.units[c]} if c in self.units else {}
+            if c in prismatic:
+                attrs["units_prismatic"] = prismatic[c]
+            data_vars[c] = (("case",), values, attrs)
+        index = self.column("index") if self.rows else np.zeros(0)
+        return xr.Dataset(
+            data_vars, coords={"case": ("case", index.astype(int), {"long_name": "case index"})},
+            attrs={"Conventions": "CF-1.10", "kind": "sweep"},
+        )  # fmt: skip
 
     def to_markdown(self, columns: Sequence[str] | None = None, *, digits: int = 4) -> str:
-        """A Markdown table of some columns (default all but ``error``)."""
+        """A Markdown table of some columns (default all but ``error``), units in the header."""
         columns = [c for c in self.columns if c != "error"] if columns is None else list(columns)
         for c in columns:
             if c not in self.columns:
@@ -697,6 +806,7 @@ class SweepTable:
                 return f"{v:.{digits}g}"
             return str(v)
 
-        lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+        heads = [f"{c} [{self.units[c]}]" if c in self.units else c for c in columns]
+        lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(columns)]
         lines += ["| " + " | ".join(cell(row.get(c)) for c in columns) + " |" for row in self.rows]
         return "\n".join(lines)

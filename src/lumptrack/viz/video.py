@@ -39,6 +39,15 @@ from lumptrack.sim.io import check_output_file
 from lumptrack.sim.simulate import SimulationResult
 from lumptrack.viz.meshcat import SnapshotSettings, write_snapshot
 
+__all__ = [
+    "VIDEO_FORMATS",
+    "VideoSettings",
+    "frame_times",
+    "render_video",
+    "video_format",
+    "write_video",
+]
+
 VIDEO_FORMATS = (".mp4", ".gif")
 """File extensions :func:`write_video` writes, each in its own format."""
 
