@@ -7,6 +7,12 @@ disturbance torques, control torques), η̂ against η and the λ study.
 Curves that coincide are kept apart: each controller has its own line style and
 z-order (the robust controller, the subject, on top), and where two curves lie within a
 line width of each other a difference panel beneath shows how far apart they are.
+Colours are Okabe and Ito's colour-blind-safe ones (:data:`lumptrack.plot.PALETTE`),
+legends sit below the panels, outside the data, and every panel is scaled to its own
+data (Fig. 4 draws the friction torque beside the disturbance, not on its ±8 N·m scale).
+
+Sizes: every figure takes ``size=`` — ``"column"`` (3.5 in wide), ``"page"`` (7 in, the
+default) or ``"slide"`` (10 in), or (width, height) [in].
 """
 
 from __future__ import annotations
@@ -18,7 +24,17 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from lumptrack.model.rr_arm import PAPER_RR, forward_kinematics
-from lumptrack.plot import TRUE_STYLE, eta_estimate, figure, lambda_study, save_figure
+from lumptrack.plot import (
+    PALETTE,
+    TRUE_STYLE,
+    _handles,
+    _size,
+    eta_estimate,
+    figure,
+    lambda_study,
+    legend_outside,
+    save_figure,
+)
 from lumptrack.sim.simulate import SimulationResult
 from lumptrack.studies.paper import LambdaPoint, workspace_error
 
@@ -32,11 +48,11 @@ LABELS = {
 """Legend label of each controller."""
 
 STYLES = {
-    "robust": {"color": "tab:blue", "ls": "-", "lw": 1.6, "zorder": 4},
-    "perfect": {"color": "tab:green", "ls": (0, (5, 3)), "lw": 1.2, "zorder": 5},
-    "no_eta": {"color": "tab:purple", "ls": "-.", "lw": 1.0, "zorder": 2},
-    "computed_torque": {"color": "tab:orange", "ls": ":", "lw": 1.4, "zorder": 3},
-    "robust_payload": {"color": "tab:red", "ls": (0, (2, 2)), "lw": 1.2, "zorder": 6},
+    "robust": {"color": PALETTE[0], "ls": "-", "lw": 1.6, "zorder": 4},
+    "perfect": {"color": PALETTE[2], "ls": (0, (5, 3)), "lw": 1.2, "zorder": 5},
+    "no_eta": {"color": PALETTE[3], "ls": "-.", "lw": 1.0, "zorder": 2},
+    "computed_torque": {"color": PALETTE[1], "ls": ":", "lw": 1.4, "zorder": 3},
+    "robust_payload": {"color": PALETTE[5], "ls": (0, (2, 2)), "lw": 1.2, "zorder": 6},
 }
 """Line style of each controller: colour, dash pattern, width and z-order.
 
@@ -44,6 +60,18 @@ The robust run is a wide solid line; the runs that can lie on it (perfect, paylo
 dashed and drawn above it, so it shows through their gaps wherever they coincide."""
 
 JOINTS = ("joint 1", "joint 2")
+
+SizeOption = str | tuple[float, float] | None
+
+
+def _paper_size(size: SizeOption, rows: float) -> tuple[float, float]:
+    """A paper figure's size [in] for ``rows`` rows of panels: ``size`` or a page width."""
+    return _size("page" if size is None else size, (0.0, 0.0), rows)
+
+
+def _legend_below(fig: Figure) -> None:
+    """The figure's one legend, below its panels (none sits on the data)."""
+    legend_outside(fig, *_handles(fig.axes))
 
 
 def _label(name: str) -> str:
@@ -58,31 +86,35 @@ def _joint(j: int) -> str:
     return JOINTS[j] if j < len(JOINTS) else f"joint {j + 1}"
 
 
-def reference_figure(result: SimulationResult) -> Figure:
+def reference_figure(result: SimulationResult, *, size: SizeOption = None) -> Figure:
     """Figure 1: the reference, Cartesian Y_R(t) [m] and joint q_r(t) [rad]."""
-    fig, axes = figure(2, 1, figsize=(8, 6), sharex=True)
+    fig, axes = figure(2, 1, figsize=_paper_size(size, 2), sharex=True)
     ax_y, ax_q = axes[:, 0]
     Y = forward_kinematics(result.q_ref, PAPER_RR)
-    ax_y.plot(result.t, Y[:, 0], label="x_R")
-    ax_y.plot(result.t, Y[:, 1], ls="--", label="z_R")
+    ax_y.plot(result.t, Y[:, 0], color=PALETTE[0], label="x_R")
+    ax_y.plot(result.t, Y[:, 1], color=PALETTE[1], ls="--", label="z_R")
     ax_y.set_ylabel("tip reference [m]")
     ax_y.set_title("Fig. 1: Duffing reference")
     ax_y.legend()
     for j in range(result.q_ref.shape[1]):
-        ax_q.plot(result.t, result.q_ref[:, j], ls=("-", "--")[j % 2], label=f"q_r,{j + 1}")
+        ax_q.plot(result.t, result.q_ref[:, j], color=PALETTE[j % len(PALETTE)],
+                  ls=("-", "--")[j % 2], label=f"q_r,{j + 1}")  # fmt: skip
     ax_q.set_ylabel("joint reference [rad]")
     ax_q.set_xlabel("time [s]")
     ax_q.legend()
     return fig
 
 
-def cartesian_tracking_figure(results: Mapping[str, SimulationResult]) -> Figure:
+def cartesian_tracking_figure(
+    results: Mapping[str, SimulationResult], *, size: SizeOption = None
+) -> Figure:
     """Figure 2: tip path Y against Y_R in the arm's (x, z) plane [m], and |Y − Y_R| [mm].
 
     At the scale of the path the robust and the perfect runs lie on the reference, so
     the lower panel shows each run's distance from it against time.
     """
-    fig, axes = figure(2, 1, figsize=(7, 8.5), height_ratios=(2.2, 1))
+    width, height = _paper_size(size, 2.5)
+    fig, axes = figure(2, 1, figsize=(width, height), height_ratios=(2.2, 1))
     ax, ax_d = axes[:, 0]
     first = next(iter(results.values()))
     Y_R = forward_kinematics(first.q_ref, PAPER_RR)
@@ -96,15 +128,17 @@ def cartesian_tracking_figure(results: Mapping[str, SimulationResult]) -> Figure
     ax.set_ylabel("z [m]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title("Fig. 2: Cartesian tracking")
-    ax.legend(fontsize="small")
     ax_d.set_xlabel("time [s]")
     ax_d.set_ylabel("|Y − Y_R| [mm]")
     ax_d.grid(True, which="both", alpha=0.3)
     ax_d.set_title("distance from the reference (the curves above coincide)", fontsize="small")
+    _legend_below(fig)
     return fig
 
 
-def workspace_error_figure(results: Mapping[str, SimulationResult]) -> Figure:
+def workspace_error_figure(
+    results: Mapping[str, SimulationResult], *, size: SizeOption = None
+) -> Figure:
     """Figure 3: workspace error |Y − Y_R| [mm] against time, log scale.
 
     With a payload run, a lower panel shows its difference from the robust run, which
@@ -112,7 +146,7 @@ def workspace_error_figure(results: Mapping[str, SimulationResult]) -> Figure:
     """
     loaded = "robust_payload" in results and "robust" in results
     fig, axes = figure(
-        2 if loaded else 1, 1, figsize=(8, 7 if loaded else 4.5), sharex=True,
+        2 if loaded else 1, 1, figsize=_paper_size(size, 1.5 if loaded else 1), sharex=True,
         **({"height_ratios": (2, 1)} if loaded else {}),
     )  # fmt: skip
     ax = axes[0, 0]
@@ -123,7 +157,6 @@ def workspace_error_figure(results: Mapping[str, SimulationResult]) -> Figure:
     ax.set_ylabel("workspace error |Y − Y_R| [mm]")
     ax.set_title("Fig. 3: workspace error")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize="small", ncols=2)
     if loaded:
         ax_d = axes[1, 0]
         t = results["robust"].t
@@ -136,24 +169,38 @@ def workspace_error_figure(results: Mapping[str, SimulationResult]) -> Figure:
             "payload run minus robust run (identical before the pick-up)", fontsize="small"
         )
     axes[-1, 0].set_xlabel("time [s]")
+    _legend_below(fig)
     return fig
 
 
-def friction_disturbance_figure(result: SimulationResult) -> Figure:
-    """Figure 4: friction B(q̇) and disturbance τ_d per joint [N·m]."""
+def friction_disturbance_figure(result: SimulationResult, *, size: SizeOption = None) -> Figure:
+    """Figure 4: friction B(q̇) and disturbance τ_d per joint [N·m], each on its own scale.
+
+    The friction torque (tenths of a N·m to a few N·m) and the disturbance (±8 and ±7 N·m
+    in the paper) sit side by side, one row per joint, so the friction is not a flat
+    line on the disturbance's scale.
+    """
     n = result.friction.shape[1]
-    fig, axes = figure(n, 1, figsize=(8, 2.6 * n), sharex=True)
-    for j, (ax,) in enumerate(axes):
-        ax.plot(result.t, result.friction[:, j], label="friction B(q̇)")
-        ax.plot(result.t, result.disturbance[:, j], ls="--", label="disturbance τ_d")
-        ax.set_ylabel(f"{_joint(j)} [N·m]")
-        ax.legend(fontsize="small")
-    axes[0, 0].set_title(f"Fig. 4: friction and disturbance torques, {_label(result.controller)}")
-    axes[-1, 0].set_xlabel("time [s]")
+    fig, axes = figure(n, 2, figsize=_paper_size(size, n), sharex=True)
+    for j in range(n):
+        ax_f, ax_d = axes[j]
+        ax_f.plot(result.t, result.friction[:, j], color=PALETTE[0], label="friction B(q̇)")
+        ax_d.plot(result.t, result.disturbance[:, j], color=PALETTE[1], ls="--",
+                  label="disturbance τ_d")  # fmt: skip
+        ax_f.set_ylabel(f"B, {_joint(j)} [N·m]")
+        ax_d.set_ylabel(f"τ_d, {_joint(j)} [N·m]")
+    axes[0, 0].set_title("friction B(q̇)", fontsize="medium")
+    axes[0, 1].set_title("disturbance τ_d", fontsize="medium")
+    fig.suptitle(f"Fig. 4: friction and disturbance torques, {_label(result.controller)}")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    _legend_below(fig)
     return fig
 
 
-def control_torque_figure(results: Mapping[str, SimulationResult]) -> Figure:
+def control_torque_figure(
+    results: Mapping[str, SimulationResult], *, size: SizeOption = None
+) -> Figure:
     """Figure 5: applied control torques per joint [N·m], and their difference from robust.
 
     The controllers need nearly the same torque (the arm's own dynamics dominate), so
@@ -163,8 +210,8 @@ def control_torque_figure(results: Mapping[str, SimulationResult]) -> Figure:
     others = [k for k in results if k != "robust"] if "robust" in results else []
     rows = 2 * n if others else n
     ratios = (2, 1) * n if others else None
-    fig, axes = figure(rows, 1, figsize=(8, 2.6 * n * (1.5 if others else 1)), sharex=True,
-                       **({"height_ratios": ratios} if ratios else {}))  # fmt: skip
+    fig, axes = figure(rows, 1, figsize=_paper_size(size, n * (1.5 if others else 1)),
+                       sharex=True, **({"height_ratios": ratios} if ratios else {}))  # fmt: skip
     for j in range(n):
         ax = axes[2 * j if others else j, 0]
         for name, result in results.items():
@@ -178,9 +225,9 @@ def control_torque_figure(results: Mapping[str, SimulationResult]) -> Figure:
                 ax_d.plot(results[name].t[: len(tau)], tau - base[: len(tau)], **_style(name))
             ax_d.axhline(0.0, color="k", lw=0.5)
             ax_d.set_ylabel("minus robust [N·m]")
-    axes[0, 0].legend(fontsize="small", ncols=2)
     axes[0, 0].set_title("Fig. 5: control torques")
     axes[-1, 0].set_xlabel("time [s]")
+    _legend_below(fig)  # outside the panels: the t ≈ 0 transient stays in view
     return fig
 
 
@@ -215,22 +262,27 @@ FIGURES = (
 
 
 def paper_figures(
-    results: Mapping[str, SimulationResult], points: Sequence[LambdaPoint] | None = None
+    results: Mapping[str, SimulationResult],
+    points: Sequence[LambdaPoint] | None = None,
+    *,
+    size: SizeOption = None,
 ) -> dict[str, Figure]:
     """All figures of the reproduction, by file name (:data:`FIGURES`).
 
     Args:
         results: Runs by controller name; ``"robust"`` must be among them.
         points: The λ study; its figure is left out when ``None``.
+        size: ``"column"``, ``"page"`` (default) or ``"slide"``, or (width, height) [in],
+            for Figures 1–5.
     """
     robust = results["robust"]
     compared = {k: v for k, v in results.items() if k in ("robust", "perfect", "computed_torque")}
     figures = {
-        FIGURES[0]: reference_figure(robust),
-        FIGURES[1]: cartesian_tracking_figure(compared),
-        FIGURES[2]: workspace_error_figure(results),
-        FIGURES[3]: friction_disturbance_figure(robust),
-        FIGURES[4]: control_torque_figure(compared),
+        FIGURES[0]: reference_figure(robust, size=size),
+        FIGURES[1]: cartesian_tracking_figure(compared, size=size),
+        FIGURES[2]: workspace_error_figure(results, size=size),
+        FIGURES[3]: friction_disturbance_figure(robust, size=size),
+        FIGURES[4]: control_torque_figure(compared, size=size),
         FIGURES[5]: eta_figure(robust),
     }
     if points is not None:
