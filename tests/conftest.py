@@ -37,4 +37,4 @@ def native_dynamics():
     """
     from lumptrack.sim import _native
 
-    return _native.library()
+    return _native.library(wait=True)

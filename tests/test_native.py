@@ -34,7 +34,7 @@ FIELDS = ("q", "v", "q_ref", "v_ref", "a_ref", "tau", "tau_command", "v_hat", "e
 @pytest.fixture(scope="module")
 def library():
     """The library of this environment (built into the user's cache on first use)."""
-    lib = _native.library()
+    lib = _native.library(wait=True)
     if lib is None and os.environ.get("LUMPTRACK_REQUIRE_NATIVE") != "1":
         # Where no toolchain is installed the fallback is what runs; its tests below
         # still run. CI installs the toolchain and requires the library.
@@ -46,7 +46,7 @@ def library():
 def test_the_library_builds_where_ci_requires_it():
     """CI installs a compiler and Eigen (the `native` extra) and sets this variable."""
     if os.environ.get("LUMPTRACK_REQUIRE_NATIVE") == "1":
-        assert _native.library() is not None, _native.status()
+        assert _native.library(wait=True) is not None, _native.status()
     else:  # a developer's machine: the outcome is either a library or a stated reason
         status = _native.status()
         assert status.startswith(("in use:", "unavailable:", "off")), status
@@ -258,8 +258,9 @@ def _copying_compiler(monkeypatch, tmp_path, library_file) -> None:
 
 
 def _fresh(monkeypatch):
+    """The library as a fresh process would build it in the foreground."""
     monkeypatch.setattr(_native, "_loaded", {})
-    return _native.library()
+    return _native.library(wait=True)
 
 
 def _other_library(tmp_path):
@@ -339,7 +340,7 @@ def test_a_truncated_library_never_gives_a_bus_error(library, monkeypatch, tmp_p
     assert _fresh(monkeypatch) is not None
     target = _cached(tmp_path)
     _rewrite(target, target.read_bytes()[: target.stat().st_size // 3])
-    code = "from lumptrack.sim import _native; print(_native.status())"
+    code = "from lumptrack.sim import _native; _native.library(wait=True); print(_native.status())"
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=300)  # fmt: skip
     assert run.returncode == 0, run.stderr
@@ -474,3 +475,41 @@ def test_a_build_waiting_on_another_process_says_so(monkeypatch, tmp_path, capsy
     assert done and done[0].exists()
     err = capsys.readouterr().err
     assert "lumptrack: waiting for another process building the native dynamics" in err
+
+
+def test_a_first_run_builds_in_the_background_and_does_not_wait(monkeypatch, tmp_path, capsys):
+    """auto: a missing library is built by a process of its own; the run goes on at once."""
+    _fake_compiler(monkeypatch, tmp_path, "sleep 1\n" + _WRITES_OUTPUT)
+    monkeypatch.setenv("LUMPTRACK_NATIVE", "auto")
+    started = time.monotonic()
+    assert _native.library() is None  # not built yet: pin.aba meanwhile
+    assert time.monotonic() - started < 5.0  # the fake build alone takes 1 s more than that
+    err = capsys.readouterr().err
+    assert "building it once, in the background" in err and "pin.aba" in err
+    assert "being built in the background" in _native.status()
+    target, built = _native.cached()
+    assert not built
+    for _ in range(600):  # the background process writes the library and its digest
+        if _native.cached()[1]:
+            break
+        time.sleep(0.05)
+    else:
+        pytest.fail((tmp_path / "cache" / _native.BUILD_LOG).read_text())
+    assert target.read_text().strip() == "built"
+    assert "built" in (tmp_path / "cache" / _native.BUILD_LOG).read_text()
+    # the same process takes it up on its next call (here: a fake file that does not load)
+    assert _native.library() is None and "does not load" in _native.status()
+
+
+def test_a_build_under_way_elsewhere_is_not_started_twice(monkeypatch, tmp_path, capsys):
+    import fcntl
+
+    runs = tmp_path / "runs"
+    _fake_compiler(monkeypatch, tmp_path, f"echo run >> {runs}\n" + _WRITES_OUTPUT)
+    (tmp_path / "cache").mkdir()
+    with open(tmp_path / "cache" / "native-aba.lock", "w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)  # as the background build of another run would
+        assert _native.library() is None
+        time.sleep(0.5)
+    assert "being built by another process" in capsys.readouterr().err
+    assert not runs.exists()  # nothing was started here

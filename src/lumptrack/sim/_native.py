@@ -31,8 +31,18 @@ small guard process that kills the compiler's whole process group and removes th
 scratch folder when the caller dies, even by SIGKILL; a scratch folder left by a machine
 crash is removed by the next build.
 
-``LUMPTRACK_NATIVE``: ``auto`` (default: build if needed, fall back quietly), ``off``
-(never), ``require`` (a run that cannot use it is an error, for CI and benchmarks).
+``LUMPTRACK_NATIVE``: ``auto`` (default: use the library when it is built; when it is not,
+build it in the background and run on ``pin.aba`` meanwhile), ``off`` (never), ``require``
+(build it now if needed; a run that cannot use it is an error, for CI and benchmarks).
+
+First use, in ``auto``: a run does not wait for the build. :func:`library` starts it in a
+background process of its own (``python -m lumptrack.sim._native``, at a lower priority,
+its output in ``native-build.log`` in the cache), says so in one line, and the run goes on
+with ``pin.aba`` from Python — the same bits, only slower. A later call in the same
+process, or the next run, finds the library and uses it. The background build outlives the
+command that started it (it ends by itself when the library is written, after 1–10
+minutes), and concurrent runs start one build, not one each (the cache's lock says one is
+under way).
 """
 
 from __future__ import annotations
@@ -547,14 +557,96 @@ def _same_bits(
     return True
 
 
-_loaded: dict[str, NativeLibrary | str] = {}
+_loaded: dict[str, NativeLibrary | str | Path] = {}
+
+BUILD_LOG = "native-build.log"
+"""File in the cache folder that holds the output of a background build."""
 
 
-def library() -> NativeLibrary | None:
-    """The native library, built if needed; ``None`` where it is off or unavailable.
+def cached() -> tuple[Path, bool]:
+    """Where this environment's library is kept, and whether it is built there.
 
-    The outcome is kept for the process (see :func:`status` for the reason of a
-    ``None``).
+    Nothing is built; a library is "built" only if it passes the checks of the module's
+    description.
+
+    Raises:
+        NativeBuildError: No toolchain, an unsafe cache folder, or an earlier build with
+            this toolchain failed (its output is in the message).
+    """
+    tools = find_toolchain()
+    folder = cache_dir()
+    _prepare_folder(folder)
+    target = folder / f"native-aba-{tools.key()}{_suffix()}"
+    if os.path.lexists(target) and _verify(target) is None:
+        return target, True
+    failed = target.with_suffix(".failed")
+    if failed.exists():
+        raise NativeBuildError(
+            f"{failed.read_text().strip()}\n(an earlier build with this toolchain; "
+            f"delete {failed} to try again)"
+        )
+    return target, False
+
+
+def _building(folder: Path) -> bool:
+    """Whether another process holds the build lock of ``folder`` (a build under way)."""
+    import fcntl
+
+    with open(folder / "native-aba.lock", "a") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(lock, fcntl.LOCK_UN)
+    return False
+
+
+def build_in_background(target: Path) -> None:
+    """Start a build of ``target`` in a process of its own, unless one is under way.
+
+    The process runs ``python -m lumptrack.sim._native`` with this interpreter and this
+    ``lumptrack`` (``PYTHONPATH``), in a session of its own (a Ctrl-C of the run does not
+    stop it), at a lower priority, with its output in :data:`BUILD_LOG`; it ends when the
+    library is written.
+    """
+    folder = target.parent
+    log = folder / BUILD_LOG
+    if _building(folder):
+        print(
+            f"lumptrack: the native dynamics is being built by another process (log: {log}); "
+            "this run uses pin.aba from Python meanwhile (the same results, slower)",
+            file=sys.stderr, flush=True,
+        )  # fmt: skip
+        return
+    package_root = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
+    with open(log, "w") as output:  # a shell starts it and ends at once: no child is left
+        subprocess.run(
+            ["/bin/sh", "-c", 'exec "$@" &', "sh", sys.executable, "-m", "lumptrack.sim._native"],
+            stdin=subprocess.DEVNULL, stdout=output, stderr=subprocess.STDOUT, env=env,
+            cwd=folder, start_new_session=True, check=False, timeout=30,
+        )  # fmt: skip
+    print(
+        f"lumptrack: the native dynamics (Pinocchio's ABA compiled against pin "
+        f"{pin.__version__}) is not built yet: building it once, in the background (1-10 min "
+        f"on 2 cores, by the load; log: {log}); this run uses pin.aba from Python meanwhile "
+        "(the same results, slower), later runs use the library",
+        file=sys.stderr, flush=True,
+    )  # fmt: skip
+
+
+def library(*, wait: bool = False) -> NativeLibrary | None:
+    """The native library; ``None`` where it is off, unavailable or not built yet.
+
+    In ``auto`` mode a library that is not built yet is built in the background
+    (:func:`build_in_background`) and this call returns ``None`` at once; a later call
+    returns the library once it is there. The outcome is otherwise kept for the process
+    (see :func:`status` for the reason of a ``None``).
+
+    Args:
+        wait: Build it now if needed and wait for it (``LUMPTRACK_NATIVE=require`` always
+            does), as the test suite does before its first test.
 
     Raises:
         NativeBuildError: ``LUMPTRACK_NATIVE=require`` and it is unavailable.
@@ -562,6 +654,21 @@ def library() -> NativeLibrary | None:
     setting = mode()
     if setting == "off":
         return None
+    pending = _loaded.get("result")
+    if isinstance(pending, Path):  # building in the background: is it there now?
+        if not (wait or setting == "require") and _verify(pending) is not None:
+            return None
+        del _loaded["result"]
+    if "result" not in _loaded and not (wait or setting == "require"):
+        try:
+            target, built = cached()
+        except NativeBuildError as exc:
+            _loaded["result"] = str(exc)
+        else:
+            if not built:  # a missing (or corrupt) library: the background build replaces it
+                _loaded["result"] = target
+                build_in_background(target)
+                return None
     if "result" not in _loaded:
         try:
             _loaded["result"] = NativeLibrary(build())
@@ -582,7 +689,11 @@ def status() -> str:
     if mode() == "off":
         return "off (LUMPTRACK_NATIVE=off)"
     lib = library()
-    return f"in use: {lib.path}" if lib is not None else f"unavailable: {_loaded['result']}"
+    if lib is not None:
+        return f"in use: {lib.path}"
+    if isinstance(_loaded.get("result"), Path):
+        return f"being built in the background (log: {cache_dir() / BUILD_LOG})"
+    return f"unavailable: {_loaded['result']}"
 
 
 def native_model(model: pin.Model, data: pin.Data | None = None) -> NativeModel | None:
@@ -604,3 +715,13 @@ def native_model(model: pin.Model, data: pin.Data | None = None) -> NativeModel 
             f"the model {model.name!r}"
         )
     return native
+
+
+if __name__ == "__main__":  # the background build (build_in_background)
+    with contextlib.suppress(OSError):
+        os.nice(10)
+    try:
+        print(f"built {build()}", flush=True)
+    except NativeBuildError as exc:
+        print(f"lumptrack: the native dynamics could not be built: {exc}", flush=True)
+        sys.exit(1)
