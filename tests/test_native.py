@@ -496,7 +496,8 @@ def test_a_first_run_builds_in_the_background_and_does_not_wait(monkeypatch, tmp
     else:
         pytest.fail((tmp_path / "cache" / _native.BUILD_LOG).read_text())
     assert target.read_text().strip() == "built"
-    assert "built" in (tmp_path / "cache" / _native.BUILD_LOG).read_text()
+    log = (tmp_path / "cache" / _native.BUILD_LOG).read_text()
+    assert "built" in log and "Warning" not in log, log
     # the same process takes it up on its next call (here: a fake file that does not load)
     assert _native.library() is None and "does not load" in _native.status()
 

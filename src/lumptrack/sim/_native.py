@@ -36,7 +36,7 @@ build it in the background and run on ``pin.aba`` meanwhile), ``off`` (never), `
 (build it now if needed; a run that cannot use it is an error, for CI and benchmarks).
 
 First use, in ``auto``: a run does not wait for the build. :func:`library` starts it in a
-background process of its own (``python -m lumptrack.sim._native``, at a lower priority,
+background process of its own (:func:`background_build`, at a lower priority,
 its output in ``native-build.log`` in the cache), says so in one line, and the run goes on
 with ``pin.aba`` from Python — the same bits, only slower. A later call in the same
 process, or the next run, finds the library and uses it. The background build outlives the
@@ -562,6 +562,8 @@ _loaded: dict[str, NativeLibrary | str | Path] = {}
 BUILD_LOG = "native-build.log"
 """File in the cache folder that holds the output of a background build."""
 
+_BACKGROUND = "import sys; from lumptrack.sim import _native; sys.exit(_native.background_build())"
+
 
 def cached() -> tuple[Path, bool]:
     """Where this environment's library is kept, and whether it is built there.
@@ -604,7 +606,7 @@ def _building(folder: Path) -> bool:
 def build_in_background(target: Path) -> None:
     """Start a build of ``target`` in a process of its own, unless one is under way.
 
-    The process runs ``python -m lumptrack.sim._native`` with this interpreter and this
+    The process runs :func:`background_build` with this interpreter and this
     ``lumptrack`` (``PYTHONPATH``), in a session of its own (a Ctrl-C of the run does not
     stop it), at a lower priority, with its output in :data:`BUILD_LOG`; it ends when the
     library is written.
@@ -623,7 +625,7 @@ def build_in_background(target: Path) -> None:
     env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
     with open(log, "w") as output:  # a shell starts it and ends at once: no child is left
         subprocess.run(
-            ["/bin/sh", "-c", 'exec "$@" &', "sh", sys.executable, "-m", "lumptrack.sim._native"],
+            ["/bin/sh", "-c", 'exec "$@" &', "sh", sys.executable, "-c", _BACKGROUND],
             stdin=subprocess.DEVNULL, stdout=output, stderr=subprocess.STDOUT, env=env,
             cwd=folder, start_new_session=True, check=False, timeout=30,
         )  # fmt: skip
@@ -717,11 +719,17 @@ def native_model(model: pin.Model, data: pin.Data | None = None) -> NativeModel 
     return native
 
 
-if __name__ == "__main__":  # the background build (build_in_background)
+def background_build() -> int:
+    """The background build's process (:func:`build_in_background`): build, say how it went.
+
+    Returns:
+        The process's exit code: 0 when the library is built, 1 when it cannot be.
+    """
     with contextlib.suppress(OSError):
         os.nice(10)
     try:
         print(f"built {build()}", flush=True)
     except NativeBuildError as exc:
         print(f"lumptrack: the native dynamics could not be built: {exc}", flush=True)
-        sys.exit(1)
+        return 1
+    return 0
