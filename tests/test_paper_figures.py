@@ -74,3 +74,14 @@ def test_the_controllers_use_the_colour_blind_safe_palette():
     assert len({str(style["ls"]) for style in paper_plots.STYLES.values()}) == len(
         paper_plots.STYLES
     )
+
+
+@pytest.mark.parametrize("size", ["column", "page", "slide"])
+def test_the_legend_fits_inside_the_figure(size, tmp_path):
+    from lumptrack.plot import save_figure
+
+    fig = paper_plots.cartesian_tracking_figure(runs(), size=size)
+    save_figure(fig, tmp_path / "fig2.png")  # drawn: the layout has placed the legend
+    box = fig.legends[0].get_window_extent()
+    width = fig.get_figwidth() * fig.dpi
+    assert box.x0 >= -1 and box.x1 <= width + 1, (size, box.x0, box.x1, width)

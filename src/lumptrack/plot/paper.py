@@ -69,9 +69,22 @@ def _paper_size(size: SizeOption, rows: float) -> tuple[float, float]:
     return _size("page" if size is None else size, (0.0, 0.0), rows)
 
 
+LEGEND_ENTRY_WIDTH = 3.2
+"""Width one legend entry takes below a figure [in] (the longest labels, small font)."""
+
+
 def _legend_below(fig: Figure) -> None:
-    """The figure's one legend, below its panels (none sits on the data)."""
+    """The figure's one legend, below its panels (none sits on the data), as wide as it."""
     legend_outside(fig, *_handles(fig.axes))
+    legend = fig.legends[0]
+    entries = len(legend.get_texts())
+    columns = max(1, min(entries, int(fig.get_figwidth() // LEGEND_ENTRY_WIDTH)))
+    legend.remove()
+    handles, labels = legend.legend_handles, [t.get_text() for t in legend.get_texts()]
+    fig.legend(
+        handles, labels, loc="outside lower center", fontsize="small", ncols=columns,
+        frameon=False,
+    )  # fmt: skip
 
 
 def _label(name: str) -> str:
