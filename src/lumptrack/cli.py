@@ -333,8 +333,8 @@ def _snapshot_video(args: argparse.Namespace) -> int:
     """``snapshot --video``: the snapshot's scene rendered in headless Chromium, encoded."""
     from pathlib import Path
 
+    from lumptrack.files import check_output_file
     from lumptrack.model.robots import robot_for_result
-    from lumptrack.sim.io import check_output_file
     from lumptrack.sim.simulate import SimulationResult
     from lumptrack.viz import SnapshotSettings, write_snapshot
     from lumptrack.viz.video import VideoSettings, video_format, write_video

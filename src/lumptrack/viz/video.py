@@ -34,8 +34,8 @@ import numpy as np
 
 from lumptrack._progress import Progress
 from lumptrack.errors import MissingDependencyError, SettingsError, VisualizationError
+from lumptrack.files import check_output_file
 from lumptrack.model.robots import Robot, robot_for_result
-from lumptrack.sim.io import check_output_file
 from lumptrack.sim.simulate import SimulationResult
 from lumptrack.viz.meshcat import SnapshotSettings, write_snapshot
 
