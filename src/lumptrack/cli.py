@@ -341,8 +341,18 @@ def _version() -> str:
     return version("lumptrack")
 
 
+def _bounds(text: str) -> list[float]:
+    """A per-joint bound of ``export-c``: one number or comma-separated numbers (inf: none)."""
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a number or comma-separated numbers per joint (inf for none), got {text!r}"
+        ) from None
+
+
 def _export_c(args: argparse.Namespace) -> int:
-    from lumptrack.control.c_export import check_prefix, export_c
+    from lumptrack.control.c_export import check_prefix, export_c, safeguards, with_safeguards
     from lumptrack.control.controllers import (
         RobustTrackingController,
         TrackingGains,
@@ -415,7 +425,22 @@ def _export_c(args: argparse.Namespace) -> int:
         sys.stderr.write(
             f"lumptrack: WARNING: writing an UNSTABLE controller (--force): {problem}\n"
         )
+    controller = with_safeguards(
+        controller, robot, v_max=args.v_max, eta_max=args.eta_max, jump_speed=args.jump_speed,
+        max_consecutive=args.max_consecutive,
+    )  # fmt: skip
+    off = []
+    for _, symbol, values in safeguards(controller):
+        if values.size == controller.nv and not np.all(np.isfinite(values)):
+            joints = [j for j, v in zip(controller.joint_names, values, strict=True) if v == np.inf]
+            off.append(f"{symbol} on {', '.join(joints)}")
     header, source_file = export_c(controller, args.out, prefix=args.prefix)
+    if off:
+        sys.stderr.write(
+            f"lumptrack: WARNING: safeguards OFF in the export: {'; '.join(off)} (given as "
+            "inf, or the description has no limit there: give --v-max, --eta-max, "
+            "--jump-speed); the header lists every safeguard\n"
+        )
     lam = float(controller.estimator.lam[0])
     print(
         f"wrote {header} and {source_file} ({controller.nv} joints, Ts = {controller.Ts:g} s, "
@@ -433,7 +458,9 @@ def _add_export_c(command) -> None:
         "write one configured robust controller as dependency-free C99",
         "Write <prefix>.h and <prefix>.c: the robust controller's update in C99 (only "
         "math.h, no allocation, coefficients baked in) with its bad-sample rules, measured "
-        "periods and take-over; compile with -ffp-contract=off. --paper exports the "
+        "periods and take-over, and the safeguards the header lists (anti-peaking bounds and "
+        "jump check from the description's limits unless given; off where it has none); "
+        "compile with -std=c99 -O2 -ffp-contract=off, never -ffast-math. --paper exports the "
         "paper's RR controller, otherwise --robot with the tuner's A_e, λ and ω_c for the "
         "standard scenario (lumptrack.tune), or A_e = diag M⁻¹(home) with the gains given. "
         "A controller whose certificate on the task region is unstable is refused (exit 2) "
@@ -453,6 +480,25 @@ def _add_export_c(command) -> None:
     export.add_argument(
         "--force", action="store_true",
         help="write the controller even when its certificate finds it unstable (warns)",
+    )  # fmt: skip
+    for flag, default in (
+        ("--v-max", "1.5 × the description's velocity limit"),
+        ("--eta-max", "|A_e| × the description's effort limits"),
+        ("--jump-speed", "2 × the description's velocity limit"),
+    ):
+        what = {
+            "--v-max": "anti-peaking bound on the |ẑ2| the law uses [rad/s]",
+            "--eta-max": "anti-peaking bound on the |η̂| the law uses [rad/s²]",
+            "--jump-speed": "sample guard's jump-check speed [rad/s]",
+        }[flag]
+        export.add_argument(
+            flag, type=_bounds, default=None,
+            help=f"{what}: one number or one per joint, comma-separated, inf for none "
+            f"(default: {default}; off where the description has no limit)",
+        )  # fmt: skip
+    export.add_argument(
+        "--max-consecutive", type=int, default=None,
+        help="bad samples in a row that stop the controller (default: 20)",
     )  # fmt: skip
     export.add_argument("--out", default=".", help="output folder")
     export.add_argument("--prefix", default="lumptrack", help="file and symbol prefix")

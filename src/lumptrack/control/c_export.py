@@ -11,8 +11,19 @@ joints (``(cos θ, sin θ)`` pairs, as Pinocchio's SO(2)), and the same take-ove
 coefficient is baked in as a ``static const double`` printed to round trip exactly;
 arrays are of fixed size; nothing is allocated. It needs only ``<math.h>``.
 
-Compile without floating-point contraction (``-ffp-contract=off``, no ``-ffast-math``)
-to get Python's bits up to the rounding of ``atan2``/``cos``/``sin`` in the C library.
+Compile with :data:`COMPILE_FLAGS` (``-std=c99 -O2 -ffp-contract=off``; link with
+``-lm``): without floating-point contraction the C gives Python's bits up to the rounding
+of ``atan2``/``cos``/``sin`` in the C library. The guards against NaN and infinity need
+IEEE arithmetic, so the source refuses to compile (``#error``) under ``-ffast-math``,
+``-Ofast`` or ``-ffinite-math-only``, which let the compiler assume every number finite
+and delete the guards.
+
+The header lists every safeguard of the exported controller with its value per joint and
+says which are off (:func:`safeguards`): the anti-peaking bounds on the ẑ2 and η̂ the law
+uses (``V_MAX``, ``ETA_MAX``), the jump check of the sample guard (``JUMP_SPEED``), the run
+of bad samples that ends in status ``-4`` and the longest period before status ``1``.
+:func:`with_safeguards` rebuilds a controller with the description's safeguards (or given
+ones) before an export; ``lumptrack export-c`` does so by default.
 
 The C interface (``PREFIX`` is the ``prefix`` argument, ``lumptrack`` by default)::
 
@@ -46,13 +57,33 @@ from __future__ import annotations
 import os
 import re
 import tempfile
+import textwrap
 from pathlib import Path
 
 import numpy as np
 
 from lumptrack import _kernels as kernels
-from lumptrack.control.controllers import PERIOD_TOLERANCE, RobustTrackingController
+from lumptrack._numbers import real_array
+from lumptrack.control.controllers import (
+    PERIOD_TOLERANCE,
+    EstimateLimits,
+    RobustTrackingController,
+    SampleGuard,
+    TrackingGains,
+    robot_model,
+)
 from lumptrack.errors import SettingsError
+
+COMPILE_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off")
+"""The flags the exported source is written for (then link with ``-lm``)."""
+
+VELOCITY_MARGIN = 1.5
+"""Default anti-peaking bound on |ẑ2|: this factor times the description's velocity limit
+(:meth:`EstimateLimits.from_limits`)."""
+
+JUMP_MARGIN = 2.0
+"""Default jump speed: this factor times the description's velocity limit
+(:meth:`SampleGuard.from_robot`)."""
 
 _C_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
@@ -236,6 +267,127 @@ def _ints(values) -> str:
     return "{" + ", ".join(str(int(v)) for v in values) + "}"
 
 
+def _per_joint(value, nv: int, what: str) -> np.ndarray:
+    """A bound given as one number or one per joint, > 0 (inf for none), as ``(nv,)``."""
+    array = np.atleast_1d(real_array(value, what)).astype(float)
+    if array.ndim != 1 or array.size not in (1, nv):
+        raise SettingsError(f"{what} must be one number or {nv} (one per joint), got {value!r}")
+    if np.any(np.isnan(array)) or np.any(array <= 0):
+        raise SettingsError(f"{what} must be > 0 per joint (inf for none), got {value!r}")
+    return np.broadcast_to(array, (nv,)).copy()
+
+
+def with_safeguards(
+    controller: RobustTrackingController,
+    robot,
+    *,
+    v_max=None,
+    eta_max=None,
+    jump_speed=None,
+    max_consecutive: int | None = None,
+) -> RobustTrackingController:
+    """A new controller with ``controller``'s settings and the safeguards given or defaulted.
+
+    Every bound not given is the description's: ``v_max`` = :data:`VELOCITY_MARGIN` × the
+    velocity limit and ``eta_max`` = ``|A_e|`` × the effort limits
+    (:meth:`EstimateLimits.from_limits`), ``jump_speed`` = :data:`JUMP_MARGIN` × the
+    velocity limit (:meth:`SampleGuard.from_robot`), ``max_consecutive`` the controller's.
+    Where the description has no limit (a URDF without ``velocity``/``effort``, such as the
+    RR arm's) that safeguard stays off on that joint; :func:`safeguards` and the exported
+    header say so. ``inf`` turns a bound off on purpose.
+
+    Args:
+        controller: The configured controller (only its settings are used).
+        robot: The description (:class:`~lumptrack.model.robots.Robot`) whose limits give
+            the defaults.
+        v_max: Bound on the |ẑ2| the law uses [rad/s or m/s], one number or one per joint.
+        eta_max: Bound on the |η̂| the law uses [rad/s² or m/s²], one or one per joint.
+        jump_speed: Jump-check speed [rad/s or m/s], one or one per joint.
+        max_consecutive: Bad samples in a row that stop the controller, ≥ 1.
+
+    Returns:
+        The new controller (fresh state).
+
+    Raises:
+        SettingsError: A bound that is not > 0 or of the wrong size, or a robot whose
+            joints are not the controller's.
+    """
+    if not isinstance(controller, RobustTrackingController):
+        raise SettingsError(
+            f"with_safeguards needs a RobustTrackingController, got {type(controller).__name__}"
+        )
+    model = robot_model("with_safeguards", robot)
+    nv = controller.nv
+    if model.nv != nv or model.nq != controller.nq:
+        raise SettingsError(
+            f"the robot has nq = {model.nq}, nv = {model.nv}; the controller {controller.nq}, "
+            f"{nv}: give the description the controller was built for"
+        )
+    defaults = EstimateLimits.from_limits(robot, controller.A_e, velocity_margin=VELOCITY_MARGIN)
+    limits = EstimateLimits(
+        velocity=defaults.velocity if v_max is None else _per_joint(v_max, nv, "v_max"),
+        eta=defaults.eta if eta_max is None else _per_joint(eta_max, nv, "eta_max"),
+    )
+    guard = controller.sample_guard
+    count = guard.max_consecutive if max_consecutive is None else max_consecutive
+    if jump_speed is None:
+        guard = SampleGuard.from_robot(model, margin=JUMP_MARGIN, max_consecutive=count)
+    else:
+        guard = SampleGuard(jump_speed=_per_joint(jump_speed, nv, "jump_speed"),
+                            max_consecutive=count)  # fmt: skip
+    estimator = controller.estimator
+    return RobustTrackingController(
+        robot, A_e=controller.A_e, estimator_gains=estimator.gains,
+        tracking_gains=TrackingGains(controller.K1, controller.K2), Ts=controller.Ts,
+        use_eta=controller.use_eta, hold=estimator.hold, estimate_limits=limits,
+        sample_guard=guard, max_period=controller.max_period, name=controller.name,
+    )  # fmt: skip
+
+
+def safeguards(controller: RobustTrackingController) -> list[tuple[str, str, np.ndarray]]:
+    """Every safeguard of ``controller``'s update, as the exported header lists them.
+
+    Returns:
+        ``(description, C name, values)`` rows; ``values`` is per joint ``(nv,)`` (``inf``
+        where that joint's safeguard is off) or one number.
+    """
+    P = controller.law_parameters
+    return [
+        ("anti-peaking bound on the |z2| the law uses [rad/s or m/s]", "V_MAX",
+         np.array(P[kernels.V_MAX])),
+        ("anti-peaking bound on the |eta| the law uses [rad/s^2 or m/s^2]", "ETA_MAX",
+         np.array(P[kernels.ETA_MAX])),
+        ("jump check: a sample further from the prediction than this speed times the time "
+         "since the joint's last good sample is replaced [rad/s or m/s]", "JUMP_SPEED",
+         np.array(controller._jump_speed)),
+        ("bad samples in a row on one joint before status -4 (stop the robot)",
+         "MAX_CONSECUTIVE", np.array([float(controller.sample_guard.max_consecutive)])),
+        ("longest period before status 1 [s]", "MAX_PERIOD", np.array([controller.max_period])),
+    ]  # fmt: skip
+
+
+def _safeguard_lines(controller: RobustTrackingController) -> tuple[str, int]:
+    """The header's comment lines on the safeguards and how many joint bounds are off."""
+    names = [comment_text(j) for j in controller.joint_names]
+    lines, off = [], 0
+    for text, symbol, values in safeguards(controller):
+        wrapped = textwrap.wrap(f"{symbol}: {text}:", 84)
+        lines += [f" *   {wrapped[0]}"] + [f" *     {part}" for part in wrapped[1:]]
+        if values.size == 1:
+            value = int(values[0]) if symbol == "MAX_CONSECUTIVE" else _number(values[0])
+            lines.append(f" *       {value}")
+            continue
+        missing = ~np.isfinite(values)
+        off += int(missing.sum())
+        if missing.all():
+            lines.append(" *       OFF on every joint (INFINITY: no bound)")
+            continue
+        for name, value in zip(names, values, strict=True):
+            shown = "OFF (INFINITY: no bound)" if not np.isfinite(value) else _number(value)
+            lines.append(f" *       {name}: {shown}")
+    return "\n".join(lines), off
+
+
 def c_source(controller: RobustTrackingController, *, prefix: str = "lumptrack") -> tuple[str, str]:
     """The C99 header and source of ``controller``'s update.
 
@@ -263,10 +415,12 @@ def c_source(controller: RobustTrackingController, *, prefix: str = "lumptrack")
         f"#define {macro} {k}  /* {comment_text(joint)} */\n"
         for k, (macro, joint) in enumerate(macros)
     )
+    listing, off = _safeguard_lines(c)
     header = _HEADER.format(
         P=prefix, U=prefix.upper(), NQ=c.nq, NV=c.nv, name=comment_text(c.name),
         joints=", ".join(comment_text(j) for j in c.joint_names), Ts=_number(c.Ts),
-        joint_macros=joints,
+        joint_macros=joints, safeguards=listing, OFF=off, FLAGS=" ".join(COMPILE_FLAGS),
+        NONE="none" if off == 0 else f"{off} joint bound(s) OFF, listed above",
     )  # fmt: skip
     source = _SOURCE.format(
         P=prefix,
@@ -291,6 +445,7 @@ def c_source(controller: RobustTrackingController, *, prefix: str = "lumptrack")
         TOL=_number(PERIOD_TOLERANCE),
         FLUSH=_number(kernels.FLUSH_BELOW),
         DEGREE=kernels.TAYLOR_DEGREE,
+        FLAGS=" ".join(COMPILE_FLAGS),
         NAME=c_string(c.name),
         JOINT_NAMES="{" + ", ".join(c_string(j) for j in c.joint_names) + "}",
     )
@@ -394,9 +549,20 @@ def _naming(exc: OSError, path: Path) -> OSError:
 _HEADER = """\
 /* The robust tracking controller "{name}" exported by lumptrack (C99, no allocation).
  * Joints (velocity order): {joints}. Control period Ts = {Ts} s.
- * Compile with -ffp-contract=off (no -ffast-math); link with -lm. */
+ * Compile with: cc {FLAGS} -c {P}.c   and link with -lm.
+ * Never with -ffast-math, -Ofast or -ffinite-math-only: they delete the NaN and
+ * infinity guards ({P}.c refuses to compile under them).
+ *
+ * Safeguards (per joint in velocity order; OFF: that joint has none):
+{safeguards}
+ * Safeguards off: {NONE}.
+ * Not in this export: limits on the torque or its rate, a safety monitor, a limiter of
+ * the reference: the command is the law's, unclipped; the drives must limit it. */
 #ifndef {U}_H
 #define {U}_H
+
+/* Joint bounds above that are OFF (0: every anti-peaking bound and jump check is on). */
+#define {U}_SAFEGUARDS_OFF {OFF}
 
 #define {U}_NQ {NQ}
 #define {U}_NV {NV}
@@ -450,6 +616,10 @@ const char *{P}_name(void);
 
 _SOURCE = """\
 /* Generated by lumptrack: the robust controller's update, operation for operation. */
+#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
+#error "{P}.c needs IEEE arithmetic for its NaN and infinity guards: compile it \\
+without -ffast-math, -Ofast or -ffinite-math-only, with cc {FLAGS} -c {P}.c (link with -lm)"
+#endif
 #include <math.h>
 #include <string.h>
 #include "{P}.h"
