@@ -10,7 +10,8 @@ prints:
    ``t`` ignored (what the controller did before it measured periods).
 2. The bumpless take-over of the RR arm moving at 1 rad/s with 3 N·m applied.
 3. The Python update's cost per call, at the nominal period and at measured periods.
-4. The exported C update's cost per call for n = 2 and n = 6, compiled with ``cc -O2``.
+4. The exported C update's cost per call for n = 2 and n = 6, compiled with ``cc -O2``, at
+   the nominal period and with a clock that jitters by ±0.1 %, ±1 %, ±5 % and ±20 %.
 """
 
 from __future__ import annotations
@@ -125,36 +126,48 @@ TIMER = r"""
 #include <stdio.h>
 #include <time.h>
 #include "ctl.h"
+#define MODES 5
+static const double JITTER[MODES] = {0.0, 0.001, 0.01, 0.05, 0.2};  /* relative, uniform +- */
 int main(void) {
     ctl_state s;
     double y[CTL_NQ] = {0}, q_r[CTL_NQ] = {0}, v_r[CTL_NV] = {0}, a_r[CTL_NV] = {0};
     double tau[CTL_NV] = {0}, applied[CTL_NV] = {0};
     long n = CALLS;
-    double best[2] = {1e300, 1e300};
-    for (int mode = 0; mode < 2; ++mode)
-        for (int r = 0; r < 5; ++r) {
+    double best[MODES];
+    for (int mode = 0; mode < MODES; ++mode) best[mode] = 1e300;
+    for (int r = 0; r < 7; ++r)  /* the modes take turns, so a noisy spell hits all */
+        for (int mode = 0; mode < MODES; ++mode) {
             ctl_init(&s);
             struct timespec a, b;
-            clock_gettime(CLOCK_MONOTONIC, &a);
+            clock_gettime(CLOCK_THREAD_CPUTIME_ID, &a);
             double t = 0.0;
             for (long k = 0; k < n; ++k) {
-                t += mode == 0 ? 1e-3 : 1e-3 * (1.0 + 0.2 * ((k * 7919) % 101 - 50) / 50.0);
+                t += 1e-3 * (1.0 + JITTER[mode] * ((k * 7919) % 101 - 50) / 50.0);
                 y[0] = 1e-3 * (k % 17);
                 ctl_update(&s, t, y, q_r, v_r, a_r, applied, tau);
                 applied[0] = tau[0];
             }
-            clock_gettime(CLOCK_MONOTONIC, &b);
-            double wall = (b.tv_sec - a.tv_sec) + 1e-9 * (b.tv_nsec - a.tv_nsec);
-            if (wall < best[mode]) best[mode] = wall;
+            clock_gettime(CLOCK_THREAD_CPUTIME_ID, &b);
+            double cpu = (b.tv_sec - a.tv_sec) + 1e-9 * (b.tv_nsec - a.tv_nsec);
+            if (cpu < best[mode]) best[mode] = cpu;
         }
-    printf("%.6g %.6g %g\n", best[0] / n * 1e9, best[1] / n * 1e9, tau[0]);
+    for (int mode = 0; mode < MODES; ++mode) printf("%.6g ", best[mode] / n * 1e9);
+    printf("%g\n", tau[0]);
     return 0;
 }
 """
 
+JITTERS = ("±0.1 %", "±1 %", "±5 %", "±20 %")
+
 
 def c_update_cost(calls: int) -> None:
-    print("\n== exported C update cost per call (cc -O2 -ffp-contract=off, best of 5) ==")
+    """The exported update's cost per call: nominal period, and clocks that jitter.
+
+    The jitter is uniform over the stated range (a deterministic sequence). Within the
+    controller's near-nominal band (printed: ±12 % of Ts here, λ = 400 rad/s) a period
+    costs a Taylor polynomial; beyond it, a 6 × 6 matrix exponential.
+    """
+    print("\n== exported C update cost per call (cc -O2 -ffp-contract=off, CPU time, best of 7) ==")
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         print("no C compiler on PATH")
@@ -171,13 +184,19 @@ def c_update_cost(calls: int) -> None:
                  str(folder / "timer.c"), str(folder / "ctl.c"), "-lm"],
                 check=True,
             )  # fmt: skip
-            nominal, measured, _ = subprocess.run(
+            *costs, _ = subprocess.run(
                 [str(exe)], check=True, capture_output=True, text=True
             ).stdout.split()
+            nominal, *jittered = (float(x) for x in costs)
             print(
-                f"{name:>4} n = {c.nv}: nominal period {float(nominal):7.1f} ns/call, "
-                f"measured ±20 % {float(measured):7.1f} ns/call"
+                f"{name:>4} n = {c.nv}: nominal period {nominal:7.1f} ns/call "
+                f"(near-nominal band ±{c.near_nominal_band / c.Ts:.1%} of Ts)"
             )
+            for label, cost in zip(JITTERS, jittered, strict=True):
+                print(
+                    f"{'':>4} n = {c.nv}: jitter {label:>7} {cost:7.1f} ns/call, "
+                    f"{cost / nominal:5.2f}x nominal"
+                )
 
 
 def main(argv=None) -> None:

@@ -85,7 +85,10 @@ def test_the_table_kernel_gives_guarded_updates_bits_and_the_too_many_bad_status
         if k >= 10:
             y[iq] += 1.0  # 1 rad in a period: beyond 5 rad/s, a bad sample
         mode = kernels.START if k == 0 else kernels.ADVANCE
-        dt, nominal = (TS, True) if k % 4 else (1.3 * TS, False)
+        dt, nominal = (TS, True) if k % 4 else (1.3 * TS, False)  # off the near-nominal band
+        if k % 4 == 2:
+            dt, nominal = 1.01 * TS, False  # near-nominal
+            assert abs(dt - TS) <= c.near_nominal_band
         out, twin_out = np.empty(r.nv), np.empty(r.nv)
         vectors = (y, *refs[k], taus[k], tau_last)
         status = kernels.guarded_update_at(c._address, *vectors, mode, dt, nominal, out)
@@ -93,7 +96,7 @@ def test_the_table_kernel_gives_guarded_updates_bits_and_the_too_many_bad_status
         twin = kernels.guarded_update(
             E, Z, W, *vectors, c.law_parameters, e.coefficients, C_period, c.A_e[None],
             c.A_e_inv[None], e.layout, mode, dt, nominal, e.lam, c._kappa, True,
-            c._jump_speed, G, twin_out,
+            c._jump_speed, G, twin_out, c._near,
         )  # fmt: skip
         assert twin == kernels.UPDATED
         assert status == (kernels.TOO_MANY_BAD if k >= 12 else kernels.UPDATED)
@@ -112,15 +115,15 @@ def test_the_table_refuses_arrays_the_kernel_cannot_address():
     e = c.estimator
     arrays = [e.workspace, e.positions, c._scratch, c.law_parameters, e.coefficients,
               c._C_period, c.A_e, c.A_e_inv, e.layout, e.lam, c._kappa, c._jump_speed,
-              c._guard]  # fmt: skip
+              c._guard, c._near]  # fmt: skip
     strided = list(arrays)
     strided[0] = np.zeros((kernels.ESTIMATOR_ROWS, 4))[:, ::2]
     with pytest.raises(ValueError, match="C-contiguous float64"):
-        kernels.update_table(*strided, True, 20)
+        kernels.update_table(*strided[:-1], True, 20, strided[-1])
     wrong_layout = list(arrays)
     wrong_layout[8] = e.layout.astype(np.int32)
     with pytest.raises(ValueError, match="layout"):
-        kernels.update_table(*wrong_layout, True, 20)
+        kernels.update_table(*wrong_layout[:-1], True, 20, wrong_layout[-1])
 
 
 # -- too many bad samples: the kernel's status, the same error at the same sample -------------

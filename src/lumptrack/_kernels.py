@@ -587,6 +587,195 @@ def period_coefficients(lam, kappa, dt, linear, C):
             _joint_coefficients(lam[k], kappa, dt, linear, C, k)
 
 
+# -- near-nominal periods ------------------------------------------------------------------
+
+NEAR_ORDER = 8
+"""Degree of the Taylor polynomial in ``dt − Ts`` of :func:`near_nominal_coefficients`."""
+
+NEAR_ERROR = 1e-15
+"""Bound on the truncation error of :func:`near_nominal_coefficients` (see
+:func:`near_nominal_table`), relative to the column of the exact discretization it
+approximates, in the λ-scaled coordinates."""
+
+NEAR_LARGEST = 0.5
+"""Widest near-nominal band [fractions of ``Ts``]: ``|dt − Ts| ≤ 0.5 Ts`` at most."""
+
+# Rows of the near-nominal table ``T`` (each ``(nv,)``): Ts [s] and the band's half-width
+# [s] (the same in every column), then the Taylor coefficients, order m, input b, row r
+# in row NEAR_COEFFICIENTS + (5 m + b) 3 + r.
+NEAR_TS, NEAR_BAND, NEAR_COEFFICIENTS = 0, 1, 2
+NEAR_ROWS = NEAR_COEFFICIENTS + 15 * (NEAR_ORDER + 1)
+
+
+def _scaled_generator(kappa) -> np.ndarray:
+    """``N`` with ``F = λ D N D⁻¹``: the estimator's augmented generator, λ-scaled.
+
+    ``F`` acts on ``(ẑ1, ẑ2, η̂, y, ẏ, u)``; ``D = diag(1, λ, λ², 1, λ, λ²)``.
+    """
+    N = np.zeros((6, 6))
+    for r in range(3):
+        N[r, 0], N[r, 3] = -kappa[r], kappa[r]
+    N[0, 1] = N[1, 2] = N[1, 5] = N[3, 4] = 1.0
+    return N
+
+
+def near_nominal_bound(kappa, x) -> float:
+    """Truncation bound of :func:`near_nominal_coefficients` at ``x = λ |dt − Ts|``.
+
+    ``exp(F (Ts + δ)) = exp(F δ) exp(F Ts)``, so the coefficients for ``Ts + δ`` are a
+    power series in ``x = λ δ`` whose terms are ``(N^m / m!) Φ̂(Ts) x^m`` (``Φ̂`` the
+    λ-scaled ``exp(F Ts)``). Cut after degree ``M =`` :data:`NEAR_ORDER`, the rest of each
+    column ``j`` is at most ``‖N^(M+1)‖₁ x^(M+1) / (M+1)! · exp(‖N‖₁ x) · ‖Φ̂[:, j]‖₁``;
+    this returns the factor before ``‖Φ̂[:, j]‖₁``.
+    """
+    N = _scaled_generator(np.asarray(kappa, dtype=float))
+    power = np.linalg.matrix_power(N, NEAR_ORDER + 1)
+    norm = np.abs(N).sum(axis=0).max()
+    return float(
+        np.abs(power).sum(axis=0).max() * x ** (NEAR_ORDER + 1)
+        / math.factorial(NEAR_ORDER + 1) * math.exp(norm * x)
+    )  # fmt: skip
+
+
+def near_nominal_table(lam, kappa, Ts, C, linear) -> np.ndarray:
+    """The table of :func:`near_nominal_coefficients` for one controller.
+
+    The band is the widest ``|dt − Ts| ≤ x / max λ`` whose :func:`near_nominal_bound` is
+    at most :data:`NEAR_ERROR`, and at most :data:`NEAR_LARGEST` ``Ts``. The degree-0 terms
+    are the nominal coefficients ``C`` themselves (the ``y_{k+1} − y_k`` column times
+    ``Ts``), so the near-nominal path tends to the nominal one.
+
+    Args:
+        lam: λ per joint [rad/s], ``(nv,)``.
+        kappa: (κ1, κ2, κ3).
+        Ts: Nominal period [s].
+        C: The nominal coefficients ``(5, 3, nv)``.
+        linear: Linear measurement hold (else zero-order).
+
+    Returns:
+        ``(NEAR_ROWS, nv)``.
+    """
+    lam = np.asarray(lam, dtype=float)
+    N = _scaled_generator(np.asarray(kappa, dtype=float))
+    low, high = 0.0, 1.0
+    for _ in range(60):  # bisection: the bound grows with x
+        middle = 0.5 * (low + high)
+        within = near_nominal_bound(kappa, middle) <= NEAR_ERROR
+        low, high = (middle, high) if within else (low, middle)
+    T = np.zeros((NEAR_ROWS, lam.size))
+    T[NEAR_TS] = Ts
+    T[NEAR_BAND] = min(low / lam.max(), NEAR_LARGEST * Ts)
+    for k, lam_k in enumerate(lam):
+        D = np.array([1.0, lam_k, lam_k**2, 1.0, lam_k, lam_k**2])
+        Phi = np.zeros((6, 5))  # the columns of ẑ2, η̂, y, ẏ, u of exp(F Ts)
+        Phi[:3] = C[:, :, k].T
+        Phi[:3, 3] = C[3, :, k] * Ts if linear else 0.0
+        Phi[3, 2] = 1.0
+        Phi[3, 3], Phi[4, 3] = (Ts, 1.0) if linear else (0.0, 0.0)
+        Phi[5, 4] = 1.0
+        R = Phi * D[1:][None, :] / D[:, None]  # Φ̂, λ-scaled
+        for m in range(NEAR_ORDER + 1):
+            if m > 0:
+                R = N @ R / m
+            term = Phi[:3] if m == 0 else R[:3] * D[:3, None] / D[1:][None, :]
+            for b in range(5):
+                for r in range(3):
+                    T[NEAR_COEFFICIENTS + (5 * m + b) * 3 + r, k] = term[r, b]
+    return T
+
+
+@_jit
+def near_nominal_coefficients(T, lam, dt, C):
+    """The coefficients for a period ``dt`` [s] near ``Ts``, if within the band.
+
+    A Taylor polynomial of degree :data:`NEAR_ORDER` in ``x = λ (dt − Ts)`` per joint
+    (Horner's rule), its coefficients from :func:`near_nominal_table`; the
+    ``y_{k+1} − y_k`` column is then divided by ``dt``. A few dozen operations per run of
+    equal λ, against a 6 × 6 exponential for :func:`period_coefficients`, whose result it
+    equals to :data:`NEAR_ERROR` (plus rounding; tested).
+
+    Args:
+        T: :func:`near_nominal_table` ``(NEAR_ROWS, nv)``.
+        lam: λ per joint [rad/s], ``(nv,)``.
+        dt: The period [s].
+        C: Out, ``(5, 3, nv)``.
+
+    Returns:
+        Whether ``|dt − Ts|`` is within the band (else ``C`` is untouched).
+    """
+    delta = dt - T[NEAR_TS, 0]
+    if not abs(delta) <= T[NEAR_BAND, 0]:
+        return False
+    for k in range(lam.size):
+        if k > 0 and lam[k] == lam[k - 1]:
+            C[:, :, k] = C[:, :, k - 1]
+            continue
+        x = lam[k] * delta
+        for b in range(5):
+            for r in range(3):
+                C[b, r, k] = T[NEAR_COEFFICIENTS + (5 * NEAR_ORDER + b) * 3 + r, k]
+        for m in range(NEAR_ORDER - 1, -1, -1):  # Horner's rule, the 15 side by side
+            for b in range(5):
+                for r in range(3):
+                    row = NEAR_COEFFICIENTS + (5 * m + b) * 3 + r
+                    C[b, r, k] = C[b, r, k] * x + T[row, k]
+        for r in range(3):
+            C[3, r, k] = C[3, r, k] / dt
+    return True
+
+
+# -- inputs that no arm produces ------------------------------------------------------------
+
+SAMPLE_LIMIT = 1e6
+"""Largest |entry| of a sample [rad or m]: a larger one is treated as a non-finite one."""
+
+REFERENCE_LIMIT = 1e6
+"""Largest |entry| of a reference [rad, rad/s, rad/s²]: a larger one is refused."""
+
+TORQUE_LIMIT = 1e9
+"""Largest |applied torque| [N·m]: a larger one is treated as a non-finite one."""
+
+LONGEST_PERIOD = 1e6
+"""Longest period the estimator advances over [periods Ts]; a longer one is cut to it."""
+
+PAIR_TOLERANCE = 1e-9
+"""A continuous joint's ``(cos θ, sin θ)`` sample whose norm is off 1 by more is rescaled."""
+
+
+@_jit
+def all_within(x, bound):
+    """Whether every ``|x_i| ≤ bound`` (NaN is not)."""
+    for value in x:
+        if not abs(value) <= bound:
+            return False
+    return True
+
+
+@_jit
+def unit_pairs(y, layout):
+    """Rescale each continuous joint's ``(cos, sin)`` of ``y`` onto the unit circle, in place.
+
+    Only a pair whose norm is off 1 by more than :data:`PAIR_TOLERANCE` is touched (so a
+    sample that is already one keeps its bits).
+
+    Returns:
+        False, with ``y`` untouched, if a pair is ``(0, 0)`` or not finite.
+    """
+    for j in range(layout.shape[0]):
+        if layout[j, 1]:
+            norm = math.hypot(y[layout[j, 0]], y[layout[j, 0] + 1])
+            if not (norm > 0.0 and norm < math.inf):
+                return False
+    for j in range(layout.shape[0]):
+        if layout[j, 1]:
+            iq = layout[j, 0]
+            norm = math.hypot(y[iq], y[iq + 1])
+            if abs(norm - 1.0) > PAIR_TOLERANCE:
+                y[iq] = y[iq] / norm
+                y[iq + 1] = y[iq + 1] / norm
+    return True
+
+
 # -- the guarded update of a controller on a robot ----------------------------------------
 
 # Rows of the sample guard's counters ``G`` (each ``(nv,)``).
@@ -599,18 +788,23 @@ UPDATED, WRONG_SIZE, BAD_REFERENCE, BAD_FIRST_SAMPLE = 0, 1, 2, 3
 @_jit
 def guarded_update(
     E, Z, W, y, q_r, v_r, a_r, tau_applied, tau_last, P, C, C_period, A_e, A_e_inv, layout,
-    mode, dt, nominal, lam, kappa, linear, jump_speed, G, out,
+    mode, dt, nominal, lam, kappa, linear, jump_speed, G, out, near,
 ):  # fmt: skip
     """:func:`robust_update` for a real robot: bad samples replaced, the period measured.
 
-    In order: a non-finite reference refuses the call with nothing touched; a non-finite
-    applied torque is replaced joint by joint by the last command; when advancing, the
+    In order: a reference entry that is not finite or beyond :data:`REFERENCE_LIMIT`
+    refuses the call with nothing touched, and so does a first sample (not advancing)
+    beyond :data:`SAMPLE_LIMIT` or with a continuous joint's pair ``(0, 0)``; an applied
+    torque that is not finite or beyond :data:`TORQUE_LIMIT` is replaced joint by joint by
+    the last command; a sample entry beyond :data:`SAMPLE_LIMIT` counts as non-finite, and
+    a continuous joint's pair is rescaled onto the unit circle (:func:`unit_pairs`);
+    when advancing, the
     estimator predicts each joint's sample, ``ŷ = ẑ1 ⊕ (ẑ2 dt + ½ (η̂ + A_e τ) dt²)``, and a
     sample that is not finite or differs from ``ŷ`` by more than
     ``jump_speed · (time since the joint's last good sample)`` is replaced by ``ŷ`` and
     counted; the estimator advances over ``dt`` with the construction-time coefficients
-    ``C`` when ``nominal``, else with :func:`period_coefficients` written into
-    ``C_period``.
+    ``C`` when ``nominal``, else with :func:`near_nominal_coefficients` (within its band)
+    or :func:`period_coefficients` written into ``C_period``.
 
     Args:
         E: Estimator workspace (as :func:`robust_update`).
@@ -637,6 +831,7 @@ def guarded_update(
         jump_speed: [rad/s or m/s] per joint, ``(nv,)``; inf for no jump check.
         G: Counters ``(GUARD_ROWS, nv)``, updated.
         out: The torque command [N·m], ``(nv,)``.
+        near: :func:`near_nominal_table` ``(NEAR_ROWS, nv)``.
 
     Returns:
         ``UPDATED``, or ``WRONG_SIZE``, ``BAD_REFERENCE``, ``BAD_FIRST_SAMPLE`` with the
@@ -647,18 +842,19 @@ def guarded_update(
         return WRONG_SIZE
     if tau_applied.size != nv:
         return WRONG_SIZE
-    if not (all_finite(q_r) and all_finite(v_r) and all_finite(a_r)):
+    bound = REFERENCE_LIMIT
+    if not (all_within(q_r, bound) and all_within(v_r, bound) and all_within(a_r, bound)):
         return BAD_REFERENCE
-    if mode != ADVANCE and not all_finite(y):
+    W[0, :] = y
+    if mode != ADVANCE and not (all_within(y, SAMPLE_LIMIT) and unit_pairs(W[0], layout)):
         return BAD_FIRST_SAMPLE
     for k in range(nv):  # the torque the estimator is fed, held in ``out`` for now
-        if math.isfinite(tau_applied[k]):
+        if abs(tau_applied[k]) <= TORQUE_LIMIT:
             out[k] = tau_applied[k]
         else:
             out[k] = tau_last[k]
             G[TORQUE_FALLBACKS, k] += 1.0
     matvec(A_e, out, E[INPUT])
-    W[0, :] = y
     if mode == ADVANCE:
         step = E[DZ1]  # scratch until the estimator writes it
         for k in range(nv):
@@ -670,7 +866,9 @@ def guarded_update(
             iq, width = layout[k, 0], 1 + layout[k, 1]
             good = abs(deviation[k]) <= jump_speed[k] * (G[SINCE_GOOD, k] + dt)
             for i in range(iq, iq + width):
-                good = good and math.isfinite(y[i])
+                good = good and abs(y[i]) <= SAMPLE_LIMIT
+            if width == 2:  # a continuous joint's pair must have a direction
+                good = good and math.hypot(y[iq], y[iq + 1]) > 0.0
             if good:
                 G[CONSECUTIVE_BAD, k] = 0.0
                 G[SINCE_GOOD, k] = 0.0
@@ -680,8 +878,10 @@ def guarded_update(
                 G[CONSECUTIVE_BAD, k] += 1.0
                 G[BAD_SAMPLES, k] += 1.0
                 G[SINCE_GOOD, k] += dt
+        unit_pairs(W[0], layout)
         if not nominal:
-            period_coefficients(lam, kappa, dt, linear, C_period)
+            if not near_nominal_coefficients(near, lam, dt, C_period):
+                period_coefficients(lam, kappa, dt, linear, C_period)
             C = C_period
     else:
         for k in range(nv):
@@ -698,8 +898,8 @@ def guarded_update(
 # arithmetic of a joint) and the kernel's views of the fixed arrays count no references.
 U_JOINTS, U_COORDINATES, U_LINEAR, U_MAX_BAD = 0, 1, 2, 3
 U_E, U_Z, U_W, U_P, U_C, U_C_PERIOD, U_A_E, U_A_E_INV = 4, 5, 6, 7, 8, 9, 10, 11
-U_LAYOUT, U_LAM, U_KAPPA, U_JUMP, U_G = 12, 13, 14, 15, 16
-UPDATE_TABLE = 17
+U_LAYOUT, U_LAM, U_KAPPA, U_JUMP, U_G, U_NEAR = 12, 13, 14, 15, 16, 17
+UPDATE_TABLE = 18
 # What :func:`guarded_update_at` returns beyond :func:`guarded_update`'s statuses: the
 # update is done (state advanced, ``out`` written) and a joint's run of bad samples has
 # reached ``max_consecutive``.
@@ -707,12 +907,12 @@ TOO_MANY_BAD = 4
 
 
 def update_table(E, Z, W, P, C, C_period, A_e, A_e_inv, layout, lam, kappa, jump_speed, G,
-                 linear, max_consecutive):  # fmt: skip
+                 linear, max_consecutive, near):  # fmt: skip
     """The int64 table :func:`guarded_update_at` reads, and the arrays it points into.
 
     Args: as :func:`guarded_update` (``A_e`` and ``A_e_inv`` ``(nv, nv)``), plus
     ``max_consecutive``, the run of bad samples on one joint that ends the update in
-    ``TOO_MANY_BAD``.
+    ``TOO_MANY_BAD``, and ``near``, the :func:`near_nominal_table`.
 
     Returns:
         ``(table, arrays)``: the table ``(UPDATE_TABLE,)``, valid while ``arrays`` (the
@@ -723,16 +923,16 @@ def update_table(E, Z, W, P, C, C_period, A_e, A_e_inv, layout, lam, kappa, jump
         ValueError: An array that is not C-contiguous of the kernel's dtype.
     """
     floats = (E, Z, W, P, C, C_period, A_e, A_e_inv)
-    for x in (*floats, lam, kappa, jump_speed, G):
+    for x in (*floats, lam, kappa, jump_speed, G, near):
         if x.dtype != np.float64 or not x.flags.c_contiguous:
             raise ValueError("the controller's arrays must be C-contiguous float64")
     if layout.dtype != np.int64 or not layout.flags.c_contiguous:
         raise ValueError("the joint layout must be C-contiguous int64")
-    arrays = (*floats, layout, lam, kappa, jump_speed, G)
+    arrays = (*floats, layout, lam, kappa, jump_speed, G, near)
     table = np.zeros(UPDATE_TABLE, dtype=np.int64)
     table[U_JOINTS], table[U_COORDINATES] = layout.shape[0], Z.shape[1]
     table[U_LINEAR], table[U_MAX_BAD] = 1 if linear else 0, max_consecutive
-    table[U_E : U_G + 1] = [x.ctypes.data for x in arrays]
+    table[U_E : U_NEAR + 1] = [x.ctypes.data for x in arrays]
     return table, arrays
 
 
@@ -772,9 +972,10 @@ def guarded_update_at(address, y, q_r, v_r, a_r, tau_applied, tau_last, mode, dt
     kappa = numba.carray(_float_pointer(head[U_KAPPA]), (3,))
     jump_speed = numba.carray(_float_pointer(head[U_JUMP]), (nv,))
     G = numba.carray(_float_pointer(head[U_G]), (GUARD_ROWS, nv))
+    near = numba.carray(_float_pointer(head[U_NEAR]), (NEAR_ROWS, nv))
     status = guarded_update(
         E, Z, W, y, q_r, v_r, a_r, tau_applied, tau_last, P, C, C_period, A_e, A_e_inv, layout,
-        mode, dt, nominal, lam, kappa, head[U_LINEAR] != 0, jump_speed, G, out,
+        mode, dt, nominal, lam, kappa, head[U_LINEAR] != 0, jump_speed, G, out, near,
     )  # fmt: skip
     if status == UPDATED:
         for k in range(nv):

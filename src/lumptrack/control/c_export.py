@@ -5,11 +5,13 @@ The exported update is :meth:`RobustTrackingController.update
 the same sample guard (bad samples replaced by the estimator's prediction and counted,
 non-finite applied torques replaced by the last command, a non-finite reference refused),
 the same measured-period path (the construction-time coefficients within the period
-tolerance, else the exact discretization for the measured period by the same 6 × 6
-scaling-and-squaring exponential), the configuration-space arithmetic of continuous
-joints (``(cos θ, sin θ)`` pairs, as Pinocchio's SO(2)), and the same take-over. Every
-coefficient is baked in as a ``static const double`` printed to round trip exactly;
-arrays are of fixed size; nothing is allocated. It needs only ``<math.h>``.
+tolerance, the near-nominal Taylor polynomial within its band
+(:func:`~lumptrack._kernels.near_nominal_coefficients`), else the exact discretization for
+the measured period by the same 6 × 6 scaling-and-squaring exponential), the
+configuration-space arithmetic of continuous joints (``(cos θ, sin θ)`` pairs, as
+Pinocchio's SO(2)), and the same take-over. Every coefficient is baked in as a ``static
+const double`` printed to round trip exactly; arrays are of fixed size; nothing is
+allocated. It needs only ``<math.h>``.
 
 Compile with :data:`COMPILE_FLAGS` (``-std=c99 -O2 -ffp-contract=off``; link with
 ``-lm``): without floating-point contraction the C gives Python's bits up to the rounding
@@ -45,7 +47,8 @@ names are C string literals of escaped bytes. The prefix is checked by
 
 Statuses: ``0`` done; ``1`` done, but the period was longer than ``max_period`` (the
 warning of the Python controller); negative values are refusals with the state untouched
-(``-1`` non-finite reference, ``-2`` non-finite first sample, ``-3`` time not after the
+(``-1`` a reference entry not finite or beyond ±1e6, ``-2`` a first sample not finite,
+beyond ±1e6 or with a continuous joint's pair (0, 0), ``-3`` time not after the
 previous sample, ``-5`` deactivated, ``-6`` non-finite applied torque or velocity given to
 activate or a non-finite state), except ``-4``: the command was computed but a joint has
 had ``max_consecutive`` bad samples in a row: stop the robot (the Python controller's
@@ -388,12 +391,16 @@ def _safeguard_lines(controller: RobustTrackingController) -> tuple[str, int]:
     return "\n".join(lines), off
 
 
-def c_source(controller: RobustTrackingController, *, prefix: str = "lumptrack") -> tuple[str, str]:
+def c_source(
+    controller: RobustTrackingController, *, prefix: str = "lumptrack", limiter=None
+) -> tuple[str, str]:
     """The C99 header and source of ``controller``'s update.
 
     Args:
         controller: A configured :class:`RobustTrackingController`.
         prefix: Prefix of every exported name (a C identifier).
+        limiter: A :class:`~lumptrack.references.limiter.ReferenceLimiter` of the same
+            robot and period to export too (``PREFIX_limit_reference``), or None.
 
     Returns:
         ``(header, source)`` texts; the source includes ``"<prefix>.h"``.
@@ -416,11 +423,16 @@ def c_source(controller: RobustTrackingController, *, prefix: str = "lumptrack")
         for k, (macro, joint) in enumerate(macros)
     )
     listing, off = _safeguard_lines(c)
+    limiter_header, limiter_source = _limiter_texts(c, limiter, prefix)
     header = _HEADER.format(
         P=prefix, U=prefix.upper(), NQ=c.nq, NV=c.nv, name=comment_text(c.name),
         joints=", ".join(comment_text(j) for j in c.joint_names), Ts=_number(c.Ts),
         joint_macros=joints, safeguards=listing, OFF=off, FLAGS=" ".join(COMPILE_FLAGS),
         NONE="none" if off == 0 else f"{off} joint bound(s) OFF, listed above",
+        TOLTEXT=f"{PERIOD_TOLERANCE:g} Ts", BAND=_number(c.near_nominal_band),
+        ORDER=kernels.NEAR_ORDER, ERROR=f"{kernels.NEAR_ERROR:g}",
+        LIMITER=limiter_header,
+        NOTLIMITEDEND=", a limiter of the reference:" if limiter is None else ":",
     )  # fmt: skip
     source = _SOURCE.format(
         P=prefix,
@@ -445,15 +457,117 @@ def c_source(controller: RobustTrackingController, *, prefix: str = "lumptrack")
         TOL=_number(PERIOD_TOLERANCE),
         FLUSH=_number(kernels.FLUSH_BELOW),
         DEGREE=kernels.TAYLOR_DEGREE,
+        NEARORDER=kernels.NEAR_ORDER,
+        NEARBAND=_number(c._near[kernels.NEAR_BAND, 0]),
+        TAYLOR=_array(
+            c._near[kernels.NEAR_COEFFICIENTS :]
+            .reshape(kernels.NEAR_ORDER + 1, 15, c.nv)
+            .T.transpose(0, 2, 1)
+        ),
         FLAGS=" ".join(COMPILE_FLAGS),
+        SAMPLELIMIT=_number(kernels.SAMPLE_LIMIT),
+        REFERENCELIMIT=_number(kernels.REFERENCE_LIMIT),
+        TORQUELIMIT=_number(kernels.TORQUE_LIMIT),
+        LONGEST=_number(kernels.LONGEST_PERIOD * c.Ts),
+        PAIRTOL=_number(kernels.PAIR_TOLERANCE),
         NAME=c_string(c.name),
         JOINT_NAMES="{" + ", ".join(c_string(j) for j in c.joint_names) + "}",
     )
+    return header, source + limiter_source
+
+
+def _limiter_texts(c, limiter, prefix: str) -> tuple[str, str]:
+    """The header and source parts of ``PREFIX_limit_reference`` (empty without one)."""
+    if limiter is None:
+        return "", ""
+    from lumptrack.references.limiter import ReferenceLimiter
+
+    if not isinstance(limiter, ReferenceLimiter):
+        raise SettingsError(f"limiter must be a ReferenceLimiter, got {type(limiter).__name__}")
+    if (limiter.nq, limiter.nv, limiter.Ts) != (c.nq, c.nv, c.Ts):
+        raise SettingsError(
+            f"the limiter is for nq = {limiter.nq}, nv = {limiter.nv}, Ts = {limiter.Ts:g} s, "
+            f"the controller for {c.nq}, {c.nv}, {c.Ts:g} s: build it for the same robot and Ts"
+        )
+    names = [comment_text(j) for j in c.joint_names]
+    values = ", ".join(
+        f"{n} {_number(v)}/{_number(a)}"
+        for n, v, a in zip(names, limiter.velocity, limiter.acceleration, strict=True)
+    )
+    U = prefix.upper()
+    header = _LIMITER_HEADER.format(P=prefix, U=U, values=values)
+    source = _LIMITER_SOURCE.format(
+        P=prefix, U=U, VLIM=_array(limiter.velocity), ALIM=_array(limiter.acceleration),
+        H=_number(limiter.Ts),
+    )  # fmt: skip
     return header, source
 
 
+_LIMITER_HEADER = """
+/* The reference limiter (lumptrack.references.limiter): per joint |velocity| and
+ * |acceleration| bounds (INFINITY: none), {values}.
+ * PREFIX_limiter_reset once with the arm's configuration (velocity NULL: at rest), then
+ * PREFIX_limit_reference once per period with the newest target: it writes the reference
+ * sample to give PREFIX_update; -1 (nothing changed) for a target that is not finite. */
+typedef struct {{
+    double q[{U}_NQ];
+    double v[{U}_NV];
+}} {P}_limiter;
+
+void {P}_limiter_reset({P}_limiter *l, const double q[{U}_NQ], const double *velocity);
+int {P}_limit_reference({P}_limiter *l, const double target[{U}_NQ], double q_r[{U}_NQ],
+    double v_r[{U}_NV], double a_r[{U}_NV]);
+"""
+
+_LIMITER_SOURCE = """
+/* -- the reference limiter -- */
+
+static const double LIMIT_V[NV] = {VLIM};
+static const double LIMIT_A[NV] = {ALIM};
+static const double LIMIT_H = {H};
+
+void {P}_limiter_reset({P}_limiter *l, const double q[NQ], const double *velocity) {{
+    memcpy(l->q, q, sizeof l->q);
+    for (int k = 0; k < NV; ++k) l->v[k] = velocity != NULL ? velocity[k] : 0.0;
+}}
+
+int {P}_limit_reference({P}_limiter *l, const double target[NQ], double q_r[NQ],
+    double v_r[NV], double a_r[NV]) {{
+    double e[NV], step[NV];
+    if (!all_finite(target, NQ)) return {U}_BAD_REFERENCE;
+    difference(l->q, target, e);
+    for (int k = 0; k < NV; ++k) {{
+        double distance = fabs(e[k]), wanted = distance / LIMIT_H;
+        if (LIMIT_A[k] < INFINITY) {{
+            double change = LIMIT_A[k] * LIMIT_H;
+            double n = floor(sqrt(0.25 + 2.0 * distance / (change * LIMIT_H)) - 0.5);
+            double brake = distance / (LIMIT_H * (n + 1)) + change * n / 2.0;
+            wanted = brake < wanted ? brake : wanted;
+        }}
+        wanted = LIMIT_V[k] < wanted ? LIMIT_V[k] : wanted;
+        if (e[k] < 0.0) wanted = -wanted;
+        double change = LIMIT_A[k] * LIMIT_H;
+        double low = l->v[k] - change, high = l->v[k] + change;
+        double next = low > wanted ? low : wanted;
+        next = high < next ? high : next;
+        a_r[k] = (next - l->v[k]) / LIMIT_H;
+        l->v[k] = next;
+        v_r[k] = next;
+        step[k] = next * LIMIT_H;
+    }}
+    integrate(l->q, step, l->q);
+    memcpy(q_r, l->q, sizeof l->q);
+    return {U}_OK;
+}}
+"""
+
+
 def export_c(
-    controller: RobustTrackingController, directory: str | Path, *, prefix: str = "lumptrack"
+    controller: RobustTrackingController,
+    directory: str | Path,
+    *,
+    prefix: str = "lumptrack",
+    limiter=None,
 ) -> tuple[Path, Path]:
     """Write ``<prefix>.h`` and ``<prefix>.c`` for ``controller`` into ``directory``.
 
@@ -465,6 +579,7 @@ def export_c(
         controller: A configured :class:`RobustTrackingController`.
         directory: Output folder (created if missing).
         prefix: File and symbol prefix (see :func:`check_prefix`).
+        limiter: A reference limiter to export too (see :func:`c_source`).
 
     Returns:
         The paths of the header and the source.
@@ -473,7 +588,7 @@ def export_c(
         SettingsError: See :func:`c_source`.
         OSError: Writing failed (it names the file); nothing was replaced.
     """
-    header, source = c_source(controller, prefix=prefix)
+    header, source = c_source(controller, prefix=prefix, limiter=limiter)
     h, s = _write_together(directory, {f"{prefix}.h": header, f"{prefix}.c": source})
     return h, s
 
@@ -556,8 +671,13 @@ _HEADER = """\
  * Safeguards (per joint in velocity order; OFF: that joint has none):
 {safeguards}
  * Safeguards off: {NONE}.
- * Not in this export: limits on the torque or its rate, a safety monitor, a limiter of
- * the reference: the command is the law's, unclipped; the drives must limit it. */
+ *
+ * Measured periods: within {TOLTEXT} of Ts the nominal coefficients; within {BAND} s of Ts
+ * a degree-{ORDER} Taylor polynomial of the exact discretization (truncation error below
+ * {ERROR} of each coefficient's scale); beyond, one 6 x 6 matrix exponential per run of
+ * equal gains.
+ * Not in this export: limits on the torque or its rate, a safety monitor{NOTLIMITEDEND}
+ * the command is the law's, unclipped; the drives must limit it. */
 #ifndef {U}_H
 #define {U}_H
 
@@ -610,7 +730,7 @@ int {P}_set_state({P}_state *s, const double x[{U}_STATE_SIZE]);
 int {P}_bad_joint(const {P}_state *s);
 const char *{P}_joint_name(int k);
 const char *{P}_name(void);
-
+{LIMITER}
 #endif
 """
 
@@ -647,7 +767,15 @@ static const double TS = {Ts};
 static const double MAX_PERIOD = {MAXPERIOD};
 static const double PERIOD_TOLERANCE = {TOL};
 static const double FLUSH_BELOW = {FLUSH};
+static const double SAMPLE_LIMIT = {SAMPLELIMIT};
+static const double REFERENCE_LIMIT = {REFERENCELIMIT};
+static const double TORQUE_LIMIT = {TORQUELIMIT};
+static const double LONGEST_PERIOD = {LONGEST};
+static const double PAIR_TOLERANCE = {PAIRTOL};
 #define TAYLOR_DEGREE {DEGREE}
+#define NEAR_ORDER {NEARORDER}
+static const double NEAR_BAND = {NEARBAND};
+static const double TAYLOR[NV][NEAR_ORDER + 1][15] = {TAYLOR};
 static const char *const NAME = {NAME};
 static const char *const JOINT_NAMES[NV] = {JOINT_NAMES};
 
@@ -657,6 +785,31 @@ const char *{P}_name(void) {{ return NAME; }}
 
 static int all_finite(const double *x, int n) {{
     for (int i = 0; i < n; ++i) if (!isfinite(x[i])) return 0;
+    return 1;
+}}
+
+static int all_within(const double *x, int n, double bound) {{
+    for (int i = 0; i < n; ++i) if (!(fabs(x[i]) <= bound)) return 0;
+    return 1;
+}}
+
+/* each continuous joint's (cos, sin) rescaled onto the unit circle where its norm is off
+ * 1 by more than PAIR_TOLERANCE; 0 (y untouched) if a pair is (0, 0) or not finite */
+static int unit_pairs(double y[NQ]) {{
+    for (int j = 0; j < NV; ++j) {{
+        if (!layout_c[j]) continue;
+        double norm = hypot(y[layout_q[j]], y[layout_q[j] + 1]);
+        if (!(norm > 0.0 && norm < INFINITY)) return 0;
+    }}
+    for (int j = 0; j < NV; ++j) {{
+        if (!layout_c[j]) continue;
+        int iq = layout_q[j];
+        double norm = hypot(y[iq], y[iq + 1]);
+        if (fabs(norm - 1.0) > PAIR_TOLERANCE) {{
+            y[iq] = y[iq] / norm;
+            y[iq + 1] = y[iq + 1] / norm;
+        }}
+    }}
     return 1;
 }}
 
@@ -794,6 +947,29 @@ static void period_coefficients(double dt, double C[5][3][NV]) {{
     }}
 }}
 
+/* a period near TS: the Taylor polynomial in LAM (dt - TS) of the exact coefficients,
+ * TAYLOR[k][m][3 b + r] the coefficient of order m of C[b][r][k] (Horner's rule, the 15
+ * coefficients side by side) */
+static int near_nominal_coefficients(double dt, double C[5][3][NV]) {{
+    double delta = dt - TS;
+    if (!(fabs(delta) <= NEAR_BAND)) return 0;
+    for (int k = 0; k < NV; ++k) {{
+        if (k > 0 && LAM[k] == LAM[k - 1]) {{
+            for (int b = 0; b < 5; ++b)
+                for (int r = 0; r < 3; ++r) C[b][r][k] = C[b][r][k - 1];
+            continue;
+        }}
+        double x = LAM[k] * delta, value[15];
+        for (int i = 0; i < 15; ++i) value[i] = TAYLOR[k][NEAR_ORDER][i];
+        for (int m = NEAR_ORDER - 1; m >= 0; --m)
+            for (int i = 0; i < 15; ++i) value[i] = value[i] * x + TAYLOR[k][m][i];
+        for (int b = 0; b < 5; ++b)
+            for (int r = 0; r < 3; ++r) C[b][r][k] = value[3 * b + r];
+        for (int r = 0; r < 3; ++r) C[3][r][k] = C[3][r][k] / dt;
+    }}
+    return 1;
+}}
+
 /* -- the estimator and the law -- */
 
 static void estimate_and_law({P}_state *s, const double y[NQ], const double q_r[NQ],
@@ -869,20 +1045,24 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
         dt = t - s->t_prev;
         if (!(dt > 0.0)) return {U}_BAD_TIME;
         if (dt > MAX_PERIOD) status = {U}_LONG_PERIOD;
+        if (dt > LONGEST_PERIOD) dt = LONGEST_PERIOD;  /* the estimate has long converged */
         nominal = fabs(dt - TS) <= PERIOD_TOLERANCE * TS;
     }}
-    if (!(all_finite(q_r, NQ) && all_finite(v_r, NV) && all_finite(a_r, NV)))
+    double applied[NV], u[NV], sample[NQ];
+    if (!(all_within(q_r, NQ, REFERENCE_LIMIT) && all_within(v_r, NV, REFERENCE_LIMIT)
+          && all_within(a_r, NV, REFERENCE_LIMIT)))
         return {U}_BAD_REFERENCE;
-    if (mode != ADVANCE && !all_finite(y, NQ)) return {U}_BAD_FIRST_SAMPLE;
+    memcpy(sample, y, sizeof sample);
+    if (mode != ADVANCE && !(all_within(y, NQ, SAMPLE_LIMIT) && unit_pairs(sample)))
+        return {U}_BAD_FIRST_SAMPLE;
     if (mode == BUMPLESS_AGAIN) {{  /* second take-over sample: z2 from the difference */
         double step[NV];
         difference(s->y_prev, y, step);
         for (int k = 0; k < NV; ++k) s->z2[k] = step[k] / dt;
         mode = BUMPLESS;
     }}
-    double applied[NV], u[NV], sample[NQ];
     for (int k = 0; k < NV; ++k) {{
-        if (isfinite(tau_applied[k])) {{
+        if (fabs(tau_applied[k]) <= TORQUE_LIMIT) {{
             applied[k] = tau_applied[k];
         }} else {{
             applied[k] = s->tau_last[k];
@@ -890,7 +1070,6 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
         }}
     }}
     matvec(A_E, applied, u);
-    memcpy(sample, y, sizeof sample);
     const double (*C)[3][NV] = C_NOMINAL;
     if (mode == ADVANCE) {{
         double step[NV], predicted[NQ], deviation[NV];
@@ -901,7 +1080,8 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
         for (int k = 0; k < NV; ++k) {{
             int iq = layout_q[k], width = 1 + layout_c[k];
             int good = fabs(deviation[k]) <= JUMP_SPEED[k] * (s->since_good[k] + dt);
-            for (int i = iq; i < iq + width; ++i) good = good && isfinite(y[i]);
+            for (int i = iq; i < iq + width; ++i) good = good && fabs(y[i]) <= SAMPLE_LIMIT;
+            if (width == 2) good = good && hypot(y[iq], y[iq + 1]) > 0.0;
             if (good) {{
                 s->consecutive_bad[k] = 0.0;
                 s->since_good[k] = 0.0;
@@ -912,8 +1092,10 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
                 s->since_good[k] += dt;
             }}
         }}
+        unit_pairs(sample);
         if (!nominal) {{
-            period_coefficients(dt, s->coefficients);
+            if (!near_nominal_coefficients(dt, s->coefficients))
+                period_coefficients(dt, s->coefficients);
             C = (const double (*)[3][NV])s->coefficients;
         }}
     }} else {{
@@ -931,12 +1113,15 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
 int {P}_activate({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
     const double v_r[NV], const double a_r[NV], const double tau_applied[NV],
     const double *velocity, double tau[NV]) {{
-    if (!all_finite(tau_applied, NV)) return {U}_BAD_ARGUMENT;
-    if (velocity != NULL && !all_finite(velocity, NV)) return {U}_BAD_ARGUMENT;
+    double pairs[NQ];
+    if (!all_within(tau_applied, NV, TORQUE_LIMIT)) return {U}_BAD_ARGUMENT;
+    if (velocity != NULL && !all_within(velocity, NV, REFERENCE_LIMIT)) return {U}_BAD_ARGUMENT;
     if (!isfinite(t)) return {U}_BAD_TIME;
-    if (!(all_finite(q_r, NQ) && all_finite(v_r, NV) && all_finite(a_r, NV)))
+    if (!(all_within(q_r, NQ, REFERENCE_LIMIT) && all_within(v_r, NV, REFERENCE_LIMIT)
+          && all_within(a_r, NV, REFERENCE_LIMIT)))
         return {U}_BAD_REFERENCE;
-    if (!all_finite(y, NQ)) return {U}_BAD_FIRST_SAMPLE;
+    memcpy(pairs, y, sizeof pairs);
+    if (!(all_within(y, NQ, SAMPLE_LIMIT) && unit_pairs(pairs))) return {U}_BAD_FIRST_SAMPLE;
     for (int k = 0; k < NV; ++k) s->z2[k] = velocity != NULL ? velocity[k] : 0.0;
     s->mode = BUMPLESS;
     int status = {P}_update(s, t, y, q_r, v_r, a_r, tau_applied, tau);

@@ -511,6 +511,11 @@ class RobustTrackingController(Controller):
         self._t_prev: float | None = None
         self._tau_prev = np.zeros(nv)
         self._period_tolerance = PERIOD_TOLERANCE * self.Ts
+        self._near = _frozen(kernels.near_nominal_table(
+            estimator.lam, self._kappa, self.Ts, estimator.coefficients, self._linear
+        ))  # fmt: skip
+        self.near_nominal_band = float(self._near[kernels.NEAR_BAND, 0])
+        """Measured periods with ``|dt − Ts|`` up to this [s] take the near-nominal path."""
         self._point_kernel_at_arrays()
 
     def _point_kernel_at_arrays(self) -> None:
@@ -524,7 +529,7 @@ class RobustTrackingController(Controller):
             estimator.workspace, estimator.positions, self._scratch, self.law_parameters,
             estimator.coefficients, self._C_period, self._A_e, self._A_e_inv,
             estimator.layout, estimator.lam, self._kappa, self._jump_speed, self._guard,
-            self._linear, self._sample_guard.max_consecutive,
+            self._linear, self._sample_guard.max_consecutive, self._near,
         )  # fmt: skip
         self._address = int(self._table.ctypes.data)
 
@@ -613,13 +618,13 @@ class RobustTrackingController(Controller):
             The first torque command [N·m], ``(nv,)``.
         """
         tau = kernels.vector(applied_torque, self.nv, "applied torque τ")
-        self._check_finite(tau, "applied torque τ", SettingsError)
+        self._check_finite(tau, "applied torque τ", SettingsError, kernels.TORQUE_LIMIT)
         if velocity is None:
             estimated, velocity = True, np.zeros(self.nv)
         else:
             estimated = False
             velocity = kernels.vector(velocity, self.nv, "velocity")
-            self._check_finite(velocity, "velocity", SettingsError)
+            self._check_finite(velocity, "velocity", SettingsError, kernels.REFERENCE_LIMIT)
         z2 = self.estimator.workspace[kernels.Z2]
         before = z2.copy()
         z2[:] = velocity
@@ -681,13 +686,15 @@ class RobustTrackingController(Controller):
         self.estimator._started = True
         self._mode = _ACTIVE
 
-    def _check_finite(self, x: np.ndarray, what: str, error: type) -> None:
-        """Raise ``error`` naming the first non-finite entry of ``x`` and its joint."""
-        if np.all(np.isfinite(x)):
+    def _check_finite(self, x: np.ndarray, what: str, error: type, bound=np.inf) -> None:
+        """Raise ``error`` naming the first entry of ``x`` not finite or beyond ``bound``."""
+        bad = ~np.isfinite(x) | (np.abs(x) > bound)
+        if not np.any(bad):
             return
-        i = int(np.argmax(~np.isfinite(x)))
+        i = int(np.argmax(bad))
         joint = self._joint_of(i, x.size)
-        raise error(f"{what} of joint '{joint}' is {x[i]} (entry {i}); it must be finite")
+        within = "" if bound == np.inf else f" and within ±{bound:g}"
+        raise error(f"{what} of joint '{joint}' is {x[i]} (entry {i}); it must be finite{within}")
 
     def _joint_of(self, i: int, size: int) -> str:
         """Name of the joint of entry ``i`` of a configuration or velocity vector."""
@@ -845,11 +852,12 @@ class RobustTrackingController(Controller):
                 ControlPeriodWarning,
                 stacklevel=3,
             )
+        dt = min(dt, kernels.LONGEST_PERIOD * self.Ts)  # the estimate has long converged
         return t, dt, abs(dt - self.Ts) <= PERIOD_TOLERANCE * self.Ts
 
     def _velocity_from_difference(self, y: np.ndarray, dt: float) -> int:
         """ẑ2 = (y ⊖ y_prev) / dt for the second sample of a take-over; its mode."""
-        if not np.all(np.isfinite(y)):
+        if not np.all(np.abs(y) <= kernels.SAMPLE_LIMIT):
             return _BUMPLESS  # the kernel refuses it by name
         estimator = self.estimator
         step = np.empty(self.nv)
@@ -864,20 +872,30 @@ class RobustTrackingController(Controller):
         y, q_r, v_r, a_r, _ = vectors
         if status == kernels.BAD_REFERENCE:
             for x, what in ((q_r, "reference q_r"), (v_r, "reference q̇_r"), (a_r, "reference q̈_r")):
-                if not np.all(np.isfinite(x)):
-                    i = int(np.argmax(~np.isfinite(x)))
+                beyond = ~(np.abs(x) <= kernels.REFERENCE_LIMIT)
+                if np.any(beyond):
+                    i = int(np.argmax(beyond))
                     joint = self._joint_of(i, x.size)
                     raise BadReferenceError(
                         f"{what} of joint '{joint}' is {x[i]} (entry {i}): the reference "
-                        "must be finite; stop the robot and fix the trajectory generator",
+                        f"must be finite and within ±{kernels.REFERENCE_LIMIT:g}; stop the "
+                        "robot and fix the trajectory generator",
                         joint=joint,
                         value=float(x[i]),
                     )
-        i = int(np.argmax(~np.isfinite(y)))
+        beyond = ~(np.abs(y) <= kernels.SAMPLE_LIMIT)
+        if not np.any(beyond):  # a continuous joint's pair (0, 0)
+            layout = self.estimator.layout
+            beyond = np.zeros(y.size, dtype=bool)
+            for iq, continuous in layout:
+                if continuous and y[iq] == 0.0 and y[iq + 1] == 0.0:
+                    beyond[iq] = True
+        i = int(np.argmax(beyond))
         joint = self._joint_of(i, y.size)
         raise MeasurementError(
             f"the first measurement of joint '{joint}' is {y[i]} (entry {i}): the "
-            "controller cannot start without a finite sample of every joint",
+            "controller cannot start without a finite sample of every joint (within "
+            f"±{kernels.SAMPLE_LIMIT:g}, a continuous joint's (cos, sin) not (0, 0))",
             joint=joint,
             value=float(y[i]),
             count=1,
