@@ -167,7 +167,9 @@ def run(name: str, sequences: int, length: int, folder: Path, cc: str) -> None:
     worst = 0.0
     for a, b in zip(starts[:-1], starts[1:], strict=True):
         scale = max(np.abs(p_tau[a:b]).max(), 1e-300)
-        worst = max(worst, float(np.abs(c_tau[a:b] - p_tau[a:b]).max() / scale))
+        with np.errstate(invalid="ignore"):
+            difference = np.abs(c_tau[a:b] - p_tau[a:b]).max() / scale
+        worst = max(worst, float(difference) if np.isfinite(difference) else np.inf)
     print(
         f"{name:>7} n = {nv}: {sequences} sequences, {len(calls) - sequences} calls; "
         f"non-finite commands or states: C {c_bad}, Python {p_bad}; "

@@ -1058,7 +1058,11 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
     if (mode == BUMPLESS_AGAIN) {{  /* second take-over sample: z2 from the difference */
         double step[NV];
         difference(s->y_prev, y, step);
-        for (int k = 0; k < NV; ++k) s->z2[k] = step[k] / dt;
+        for (int k = 0; k < NV; ++k) {{
+            double velocity = step[k] / dt;  /* within +-REFERENCE_LIMIT, as Python's */
+            velocity = velocity > -REFERENCE_LIMIT ? velocity : -REFERENCE_LIMIT;
+            s->z2[k] = velocity < REFERENCE_LIMIT ? velocity : REFERENCE_LIMIT;
+        }}
         mode = BUMPLESS;
     }}
     for (int k = 0; k < NV; ++k) {{

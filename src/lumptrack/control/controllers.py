@@ -856,13 +856,16 @@ class RobustTrackingController(Controller):
         return t, dt, abs(dt - self.Ts) <= PERIOD_TOLERANCE * self.Ts
 
     def _velocity_from_difference(self, y: np.ndarray, dt: float) -> int:
-        """ẑ2 = (y ⊖ y_prev) / dt for the second sample of a take-over; its mode."""
+        """ẑ2 = (y ⊖ y_prev) / dt (within ±REFERENCE_LIMIT) for a take-over's second sample."""
         if not np.all(np.abs(y) <= kernels.SAMPLE_LIMIT):
             return _BUMPLESS  # the kernel refuses it by name
         estimator = self.estimator
         step = np.empty(self.nv)
         kernels.difference(estimator.positions[kernels.Y_PREVIOUS], y, step, estimator.layout)
-        estimator.workspace[kernels.Z2] = step / dt
+        with np.errstate(over="ignore"):  # a period of 5e-324 s: cut to the bound below
+            velocity = step / dt
+        bound = kernels.REFERENCE_LIMIT
+        estimator.workspace[kernels.Z2] = np.minimum(np.maximum(velocity, -bound), bound)
         return _BUMPLESS
 
     def _refuse(self, status: int, vectors: tuple) -> None:
