@@ -582,6 +582,203 @@ def period_coefficients(lam, kappa, dt, linear, C):
             _joint_coefficients(lam[k], kappa, dt, linear, C, k)
 
 
+# -- near-nominal periods ------------------------------------------------------------------
+
+NEAR_ORDER = 8
+"""Degree of the Taylor polynomial in ``dt − Ts`` of :func:`near_nominal_coefficients`."""
+
+NEAR_ERROR = 1e-15
+"""Bound on the truncation error of :func:`near_nominal_coefficients` (see
+:func:`near_nominal_table`), relative to the column of the exact discretization it
+approximates, in the λ-scaled coordinates."""
+
+NEAR_LARGEST = 0.5
+"""Widest near-nominal band [fractions of ``Ts``]: ``|dt − Ts| ≤ 0.5 Ts`` at most."""
+
+# Rows of the near-nominal table ``T`` (each ``(nv,)``): Ts [s] and the band's half-width
+# [s] (the same in every column), then the Taylor coefficients, order m, input b, row r
+# in row NEAR_COEFFICIENTS + (5 m + b) 3 + r.
+NEAR_TS, NEAR_BAND, NEAR_COEFFICIENTS = 0, 1, 2
+NEAR_ROWS = NEAR_COEFFICIENTS + 15 * (NEAR_ORDER + 1)
+
+
+def _scaled_generator(kappa) -> np.ndarray:
+    """``N`` with ``F = λ D N D⁻¹``: the estimator's augmented generator, λ-scaled.
+
+    ``F`` acts on ``(ẑ1, ẑ2, η̂, y, ẏ, u)``; ``D = diag(1, λ, λ², 1, λ, λ²)``.
+    """
+    N = np.zeros((6, 6))
+    for r in range(3):
+        N[r, 0], N[r, 3] = -kappa[r], kappa[r]
+    N[0, 1] = N[1, 2] = N[1, 5] = N[3, 4] = 1.0
+    return N
+
+
+def near_nominal_bound(kappa, x) -> float:
+    """Truncation bound of :func:`near_nominal_coefficients` at ``x = λ |dt − Ts|``.
+
+    ``exp(F (Ts + δ)) = exp(F δ) exp(F Ts)``, so the coefficients for ``Ts + δ`` are a
+    power series in ``x = λ δ`` whose terms are ``(N^m / m!) Φ̂(Ts) x^m`` (``Φ̂`` the
+    λ-scaled ``exp(F Ts)``). Cut after degree ``M =`` :data:`NEAR_ORDER`, the rest of each
+    column ``j`` is at most ``‖N^(M+1)‖₁ x^(M+1) / (M+1)! · exp(‖N‖₁ x) · ‖Φ̂[:, j]‖₁``;
+    this returns the factor before ``‖Φ̂[:, j]‖₁``.
+    """
+    N = _scaled_generator(np.asarray(kappa, dtype=float))
+    power = np.linalg.matrix_power(N, NEAR_ORDER + 1)
+    norm = np.abs(N).sum(axis=0).max()
+    return float(
+        np.abs(power).sum(axis=0).max() * x ** (NEAR_ORDER + 1)
+        / math.factorial(NEAR_ORDER + 1) * math.exp(norm * x)
+    )  # fmt: skip
+
+
+def near_nominal_table(lam, kappa, Ts, C, linear) -> np.ndarray:
+    """The table of :func:`near_nominal_coefficients` for one controller.
+
+    The band is the widest ``|dt − Ts| ≤ x / max λ`` whose :func:`near_nominal_bound` is
+    at most :data:`NEAR_ERROR`, and at most :data:`NEAR_LARGEST` ``Ts``. The degree-0 terms
+    are the nominal coefficients ``C`` themselves (the ``y_{k+1} − y_k`` column times
+    ``Ts``), so the near-nominal path tends to the nominal one.
+
+    Args:
+        lam: λ per joint [rad/s], ``(nv,)``.
+        kappa: (κ1, κ2, κ3).
+        Ts: Nominal period [s].
+        C: The nominal coefficients ``(5, 3, nv)``.
+        linear: Linear measurement hold (else zero-order).
+
+    Returns:
+        ``(NEAR_ROWS, nv)``.
+    """
+    lam = np.asarray(lam, dtype=float)
+    N = _scaled_generator(np.asarray(kappa, dtype=float))
+    low, high = 0.0, 1.0
+    for _ in range(60):  # bisection: the bound grows with x
+        middle = 0.5 * (low + high)
+        within = near_nominal_bound(kappa, middle) <= NEAR_ERROR
+        low, high = (middle, high) if within else (low, middle)
+    T = np.zeros((NEAR_ROWS, lam.size))
+    T[NEAR_TS] = Ts
+    T[NEAR_BAND] = min(low / lam.max(), NEAR_LARGEST * Ts)
+    for k, lam_k in enumerate(lam):
+        D = np.array([1.0, lam_k, lam_k**2, 1.0, lam_k, lam_k**2])
+        Phi = np.zeros((6, 5))  # the columns of ẑ2, η̂, y, ẏ, u of exp(F Ts)
+        Phi[:3] = C[:, :, k].T
+        Phi[:3, 3] = C[3, :, k] * Ts if linear else 0.0
+        Phi[3, 2] = 1.0
+        Phi[3, 3], Phi[4, 3] = (Ts, 1.0) if linear else (0.0, 0.0)
+        Phi[5, 4] = 1.0
+        R = Phi * D[1:][None, :] / D[:, None]  # Φ̂, λ-scaled
+        for m in range(NEAR_ORDER + 1):
+            if m > 0:
+                R = N @ R / m
+            term = Phi[:3] if m == 0 else R[:3] * D[:3, None] / D[1:][None, :]
+            for b in range(5):
+                for r in range(3):
+                    T[NEAR_COEFFICIENTS + (5 * m + b) * 3 + r, k] = term[r, b]
+    return T
+
+
+@_jit
+def near_nominal_coefficients(T, lam, dt, C):
+    """The coefficients for a period ``dt`` [s] near ``Ts``, if within the band.
+
+    A Taylor polynomial of degree :data:`NEAR_ORDER` in ``x = λ (dt − Ts)`` per joint
+    (Horner's rule), its coefficients from :func:`near_nominal_table`; the
+    ``y_{k+1} − y_k`` column is then divided by ``dt``. A few dozen operations per run of
+    equal λ, against a 6 × 6 exponential for :func:`period_coefficients`, whose result it
+    equals to :data:`NEAR_ERROR` (plus rounding; tested).
+
+    Args:
+        T: :func:`near_nominal_table` ``(NEAR_ROWS, nv)``.
+        lam: λ per joint [rad/s], ``(nv,)``.
+        dt: The period [s].
+        C: Out, ``(5, 3, nv)``.
+
+    Returns:
+        Whether ``|dt − Ts|`` is within the band (else ``C`` is untouched).
+    """
+    delta = dt - T[NEAR_TS, 0]
+    if not abs(delta) <= T[NEAR_BAND, 0]:
+        return False
+    for k in range(lam.size):
+        if k > 0 and lam[k] == lam[k - 1]:
+            C[:, :, k] = C[:, :, k - 1]
+            continue
+        x = lam[k] * delta
+        for b in range(5):
+            for r in range(3):
+                C[b, r, k] = T[NEAR_COEFFICIENTS + (5 * NEAR_ORDER + b) * 3 + r, k]
+        for m in range(NEAR_ORDER - 1, -1, -1):  # Horner's rule, the 15 side by side
+            for b in range(5):
+                for r in range(3):
+                    row = NEAR_COEFFICIENTS + (5 * m + b) * 3 + r
+                    C[b, r, k] = C[b, r, k] * x + T[row, k]
+        for r in range(3):
+            C[3, r, k] = C[3, r, k] / dt
+    return True
+
+
+# -- inputs that no arm produces ------------------------------------------------------------
+
+SAMPLE_LIMIT = 1e6
+"""Largest |entry| of a sample [rad or m]: a larger one is treated as a non-finite one."""
+
+REFERENCE_LIMIT = 1e6
+"""Largest |entry| of a reference [rad, rad/s, rad/s²]: a larger one is refused."""
+
+TORQUE_LIMIT = 1e9
+"""Largest |applied torque| [N·m]: a larger one is treated as a non-finite one."""
+
+LONGEST_PERIOD = 1e6
+"""Longest period the estimator advances over [periods Ts]; a longer one is cut to it."""
+
+PAIR_TOLERANCE = 1e-9
+"""A continuous joint's ``(cos θ, sin θ)`` sample whose norm is off 1 by more is rescaled."""
+
+
+@_jit
+def all_within(x, bound):
+    """Whether every ``|x_i| ≤ bound`` (NaN is not)."""
+    for value in x:
+        if not abs(value) <= bound:
+            return False
+    return True
+
+
+@_jit
+def unit_pairs(y, layout):
+    """Rescale each continuous joint's ``(cos, sin)`` of ``y`` onto the unit circle, in place.
+
+    Only a pair whose norm is off 1 by more than :data:`PAIR_TOLERANCE` is touched (so a
+    sample that is already one keeps its bits). ``y`` may hold ``B`` arms one after
+    another (``layout`` is one arm's); each arm is treated on its own.
+
+    Returns:
+        False if an arm has a pair ``(0, 0)`` or not finite (that arm's ``y`` untouched).
+    """
+    arm_nq = _configuration_size(layout)
+    every = True
+    for b in range(y.size // arm_nq):
+        base, usable = b * arm_nq, True
+        for j in range(layout.shape[0]):
+            if layout[j, 1]:
+                norm = math.hypot(y[base + layout[j, 0]], y[base + layout[j, 0] + 1])
+                if not (norm > 0.0 and norm < math.inf):
+                    usable = False
+        if not usable:
+            every = False
+            continue
+        for j in range(layout.shape[0]):
+            if layout[j, 1]:
+                iq = base + layout[j, 0]
+                norm = math.hypot(y[iq], y[iq + 1])
+                if abs(norm - 1.0) > PAIR_TOLERANCE:
+                    y[iq] = y[iq] / norm
+                    y[iq + 1] = y[iq + 1] / norm
+    return every
+
+
 # -- the law: the guarded update, the one definition every caller runs ----------------------
 
 # Rows of the law's state ``G`` besides the estimator (each ``(B·nv,)``): the sample
@@ -595,32 +792,34 @@ GUARD_ROWS = 5
 UPDATED, WRONG_SIZE, BAD_REFERENCE, BAD_FIRST_SAMPLE, TOO_MANY_BAD = 0, 1, 2, 3, 4
 
 
-UNIT_TOLERANCE = 1e-9
-"""A continuous joint's sample ``(cos, sin)`` whose norm is further than this from 1 is
-renormalized by the law (a pair of norm 3 would otherwise grow through ẑ1)."""
+UNIT_TOLERANCE = PAIR_TOLERANCE
+"""The same tolerance as :data:`PAIR_TOLERANCE` (the law renormalizes with :func:`unit_pairs`)."""
 
 
 @_jit
 def law_update(
     E, Z, W, G, y, q_r, v_r, a_r, tau_applied, tau_last, P, C, C_period, A_e, A_e_inv, kappa,
-    linear, layout, mode, dt, nominal, out,
+    linear, layout, mode, dt, nominal, out, near,
 ):  # fmt: skip
     """The robust law on a robot: sample guard, estimator, law and command limits.
 
     The one compiled definition of the controller: ``RobustTrackingController.update``
     (through :func:`law_update_at`), the compiled closed loop and the batch all call it.
-    In order: a non-finite reference refuses the call with nothing touched; a
-    continuous joint's sample pair off the unit circle (beyond :data:`UNIT_TOLERANCE`) is
-    renormalized; the torque
+    In order: a reference entry that is not finite or beyond :data:`REFERENCE_LIMIT`
+    refuses the call with nothing touched, and so does a first sample (not advancing)
+    beyond :data:`SAMPLE_LIMIT` or with a continuous joint's pair ``(0, 0)``; the torque
     the estimator is fed is the applied one (``tau_applied``: what the drives held, after
     every limit — the anti-windup), joint by joint replaced by the last command where it
-    is not finite, or, where ``P[WINDUP]`` is 1, the last command before its limits (the
-    estimator then absorbs the clipping: kept only to show what the anti-windup buys);
-    when advancing, the estimator predicts each joint's sample,
-    ``ŷ = ẑ1 ⊕ (ẑ2 dt + ½ (η̂ + A_e τ) dt²)``, and a sample that is not finite or differs
-    from ``ŷ`` by more than ``P[JUMP_SPEED] · (time since the joint's last good sample)``
-    is replaced by ``ŷ`` and counted; the estimator advances over ``dt`` with the
-    construction-time coefficients ``C`` when ``nominal``, else with
+    is not finite or beyond :data:`TORQUE_LIMIT`, or, where ``P[WINDUP]`` is 1, the last
+    command before its limits (the estimator then absorbs the clipping: kept only to show
+    what the anti-windup buys); when advancing, the estimator predicts each joint's
+    sample, ``ŷ = ẑ1 ⊕ (ẑ2 dt + ½ (η̂ + A_e τ) dt²)``, and a sample beyond
+    :data:`SAMPLE_LIMIT` (or not finite, or a continuous joint's pair ``(0, 0)``) or
+    differing from ``ŷ`` by more than ``P[JUMP_SPEED] · (time since the joint's last good
+    sample)`` is replaced by ``ŷ`` and counted; a continuous joint's pair off the unit
+    circle (beyond :data:`PAIR_TOLERANCE`) is rescaled onto it (:func:`unit_pairs`); the
+    estimator advances over ``dt`` with the construction-time coefficients ``C`` when
+    ``nominal``, else with :func:`near_nominal_coefficients` (within its band) or
     :func:`period_coefficients` written into ``C_period``; then the law
     τ = A_e⁻¹(−η̂ + q̈_r + ν) and :func:`limit_command`.
 
@@ -650,6 +849,9 @@ def law_update(
         dt: Period since the previous call [s] (used only when advancing).
         nominal: Whether ``dt`` is the nominal period.
         out: The torque command [N·m], ``(B·nv,)``.
+        near: The arms' :func:`near_nominal_table` side by side ``(NEAR_ROWS, B·nv)``,
+            read only for a period that is not nominal; an array with another number of
+            rows is no table (every measured period then takes the exponential).
 
     Returns:
         ``UPDATED`` or ``TOO_MANY_BAD``; or ``WRONG_SIZE``, ``BAD_REFERENCE``,
@@ -660,31 +862,23 @@ def law_update(
         return WRONG_SIZE
     if tau_applied.size != nv or tau_last.size != nv:
         return WRONG_SIZE
-    if not (all_finite(q_r) and all_finite(v_r) and all_finite(a_r)):
+    bound = REFERENCE_LIMIT
+    if not (all_within(q_r, bound) and all_within(v_r, bound) and all_within(a_r, bound)):
         return BAD_REFERENCE
-    if mode != ADVANCE and not all_finite(y):
+    W[0, :] = y
+    if mode != ADVANCE and not (all_within(y, SAMPLE_LIMIT) and unit_pairs(W[0], layout)):
         return BAD_FIRST_SAMPLE
     for k in range(nv):  # the torque the estimator is fed, held in ``out`` for now
         if P[WINDUP, k] != 0.0 and mode == ADVANCE:
             out[k] = G[UNLIMITED, k]
-        elif math.isfinite(tau_applied[k]):
+        elif abs(tau_applied[k]) <= TORQUE_LIMIT:
             out[k] = tau_applied[k]
         else:
             out[k] = tau_last[k]
             G[TORQUE_FALLBACKS, k] += 1.0
     matvec(A_e, out, E[INPUT])
-    W[0, :] = y
     joints = layout.shape[0]
     arm_nq = nq // (nv // joints)
-    for k in range(nv):  # a continuous joint's (cos, sin) pair off the unit circle
-        j = k % joints
-        if layout[j, 1]:
-            iq = (k // joints) * arm_nq + layout[j, 0]
-            c, s = W[0, iq], W[0, iq + 1]
-            norm = math.sqrt(c * c + s * s)
-            if not abs(norm - 1.0) <= UNIT_TOLERANCE and norm > 0.0 and math.isfinite(norm):
-                W[0, iq] = c / norm  # renormalized; a pair within the tolerance keeps its bits
-                W[0, iq + 1] = s / norm
     if mode == ADVANCE:
         step = E[DZ1]  # scratch until the estimator writes it
         for k in range(nv):
@@ -697,7 +891,9 @@ def law_update(
             iq, width = (k // joints) * arm_nq + layout[j, 0], 1 + layout[j, 1]
             good = abs(deviation[k]) <= P[JUMP_SPEED, k] * (G[SINCE_GOOD, k] + dt)
             for i in range(iq, iq + width):
-                good = good and math.isfinite(y[i])
+                good = good and abs(y[i]) <= SAMPLE_LIMIT
+            if width == 2:  # a continuous joint's pair must have a direction
+                good = good and math.hypot(y[iq], y[iq + 1]) > 0.0
             if good:
                 G[CONSECUTIVE_BAD, k] = 0.0
                 G[SINCE_GOOD, k] = 0.0
@@ -707,8 +903,17 @@ def law_update(
                 G[CONSECUTIVE_BAD, k] += 1.0
                 G[BAD_SAMPLES, k] += 1.0
                 G[SINCE_GOOD, k] += dt
+        unit_pairs(W[0], layout)
         if not nominal:
-            period_coefficients(P[LAM], kappa, dt, linear, C_period)
+            for b in range(nv // joints):  # each arm: its band, else the exponential
+                arm = slice(b * joints, (b + 1) * joints)
+                if not (
+                    near.shape[0] == NEAR_ROWS
+                    and near_nominal_coefficients(
+                        near[:, arm], P[LAM, arm], dt, C_period[:, :, arm]
+                    )
+                ):
+                    period_coefficients(P[LAM, arm], kappa, dt, linear, C_period[:, :, arm])
             C = C_period
     else:
         for k in range(nv):
@@ -730,15 +935,15 @@ def law_update(
 # arithmetic of a joint) and the kernel's views of the fixed arrays count no references.
 U_JOINTS, U_COORDINATES, U_LINEAR = 0, 1, 2
 U_E, U_Z, U_W, U_G, U_P, U_C, U_C_PERIOD, U_A_E, U_A_E_INV = 3, 4, 5, 6, 7, 8, 9, 10, 11
-U_KAPPA, U_LAYOUT = 12, 13
-UPDATE_TABLE = 14
+U_KAPPA, U_LAYOUT, U_NEAR = 12, 13, 14
+UPDATE_TABLE = 15
 
 
-def update_table(E, Z, W, G, P, C, C_period, A_e, A_e_inv, kappa, layout, linear):
+def update_table(E, Z, W, G, P, C, C_period, A_e, A_e_inv, kappa, layout, linear, near):
     """The int64 table :func:`law_update_at` reads, and the arrays it points into.
 
     Args: the state and settings of :func:`law_update` for one arm (``A_e`` and
-    ``A_e_inv`` ``(nv, nv)``).
+    ``A_e_inv`` ``(nv, nv)``, ``near`` its :func:`near_nominal_table`).
 
     Returns:
         ``(table, arrays)``: the table ``(UPDATE_TABLE,)``, valid while ``arrays`` (the
@@ -749,16 +954,16 @@ def update_table(E, Z, W, G, P, C, C_period, A_e, A_e_inv, kappa, layout, linear
         ValueError: An array that is not C-contiguous of the kernel's dtype.
     """
     floats = (E, Z, W, G, P, C, C_period, A_e, A_e_inv, kappa)
-    for x in floats:
+    for x in (*floats, near):
         if x.dtype != np.float64 or not x.flags.c_contiguous:
             raise ValueError("the controller's arrays must be C-contiguous float64")
     if layout.dtype != np.int64 or not layout.flags.c_contiguous:
         raise ValueError("the joint layout must be C-contiguous int64")
-    arrays = (*floats, layout)
+    arrays = (*floats, layout, near)
     table = np.zeros(UPDATE_TABLE, dtype=np.int64)
     table[U_JOINTS], table[U_COORDINATES] = layout.shape[0], Z.shape[1]
     table[U_LINEAR] = 1 if linear else 0
-    table[U_E : U_LAYOUT + 1] = [x.ctypes.data for x in arrays]
+    table[U_E : U_NEAR + 1] = [x.ctypes.data for x in arrays]
     return table, arrays
 
 
@@ -795,9 +1000,10 @@ def law_update_at(address, y, q_r, v_r, a_r, tau_applied, tau_last, mode, dt, no
     A_e_inv = numba.carray(_float_pointer(head[U_A_E_INV]), (1, nv, nv))
     kappa = numba.carray(_float_pointer(head[U_KAPPA]), (3,))
     layout = numba.carray(_int_pointer(head[U_LAYOUT]), (nv, 2))
+    near = numba.carray(_float_pointer(head[U_NEAR]), (NEAR_ROWS, nv))
     return law_update(
         E, Z, W, G, y, q_r, v_r, a_r, tau_applied, tau_last, P, C, C_period, A_e, A_e_inv, kappa,
-        head[U_LINEAR] != 0, layout, mode, dt, nominal, out,
+        head[U_LINEAR] != 0, layout, mode, dt, nominal, out, near,
     )  # fmt: skip
 
 
@@ -1078,11 +1284,12 @@ def _begin(F, G, R, D, layout, head, k):
     _gather(R, R_V_REF, k, v_ref, nv)
     _gather(R, R_A_REF, k, a_ref, nv)
     last[:] = command
-    # a nominal period: neither C_period, κ nor the hold is read
+    # a nominal period: neither C_period, κ, the hold nor a near-nominal table is read
+    # (``law`` has LAW_ROWS rows, so it is no table)
     status = law_update(
         E, G[2:4], G[W_ROW : W_ROW + 2], state, y, q_ref, v_ref, a_ref, applied, last, law, C,
         C, A_e, A_e_inv, F[-1], False, layout, START if k == 0 else ADVANCE, row[0], True,
-        command,
+        command, law,
     )  # fmt: skip
     _scatter(command, R, R_COMMAND, k, nv)
     _scatter(E[Z2], R, R_V_HAT, k, nv)

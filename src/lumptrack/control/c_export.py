@@ -5,14 +5,27 @@ The exported update is :meth:`RobustTrackingController.update
 the same sample guard (bad samples replaced by the estimator's prediction and counted,
 non-finite applied torques replaced by the last command, a non-finite reference refused),
 the same measured-period path (the construction-time coefficients within the period
-tolerance, else the exact discretization for the measured period by the same 6 × 6
-scaling-and-squaring exponential), the configuration-space arithmetic of continuous
-joints (``(cos θ, sin θ)`` pairs, as Pinocchio's SO(2)), and the same take-over. Every
-coefficient is baked in as a ``static const double`` printed to round trip exactly;
-arrays are of fixed size; nothing is allocated. It needs only ``<math.h>``.
+tolerance, the near-nominal Taylor polynomial within its band
+(:func:`~lumptrack._kernels.near_nominal_coefficients`), else the exact discretization for
+the measured period by the same 6 × 6 scaling-and-squaring exponential), the
+configuration-space arithmetic of continuous joints (``(cos θ, sin θ)`` pairs, as
+Pinocchio's SO(2)), and the same take-over. Every coefficient is baked in as a ``static
+const double`` printed to round trip exactly; arrays are of fixed size; nothing is
+allocated. It needs only ``<math.h>``.
 
-Compile without floating-point contraction (``-ffp-contract=off``, no ``-ffast-math``)
-to get Python's bits up to the rounding of ``atan2``/``cos``/``sin`` in the C library.
+Compile with :data:`COMPILE_FLAGS` (``-std=c99 -O2 -ffp-contract=off``; link with
+``-lm``): without floating-point contraction the C gives Python's bits up to the rounding
+of ``atan2``/``cos``/``sin`` in the C library. The guards against NaN and infinity need
+IEEE arithmetic, so the source refuses to compile (``#error``) under ``-ffast-math``,
+``-Ofast`` or ``-ffinite-math-only``, which let the compiler assume every number finite
+and delete the guards.
+
+The header lists every safeguard of the exported controller with its value per joint and
+says which are off (:func:`safeguards`): the anti-peaking bounds on the ẑ2 and η̂ the law
+uses (``V_MAX``, ``ETA_MAX``), the jump check of the sample guard (``JUMP_SPEED``), the run
+of bad samples that ends in status ``-4`` and the longest period before status ``1``.
+:func:`with_safeguards` rebuilds a controller with the description's safeguards (or given
+ones) before an export; ``lumptrack export-c`` does so by default.
 
 The C interface (``PREFIX`` is the ``prefix`` argument, ``lumptrack`` by default)::
 
@@ -34,7 +47,8 @@ names are C string literals of escaped bytes. The prefix is checked by
 
 Statuses: ``0`` done; ``1`` done, but the period was longer than ``max_period`` (the
 warning of the Python controller); negative values are refusals with the state untouched
-(``-1`` non-finite reference, ``-2`` non-finite first sample, ``-3`` time not after the
+(``-1`` a reference entry not finite or beyond ±1e6, ``-2`` a first sample not finite,
+beyond ±1e6 or with a continuous joint's pair (0, 0), ``-3`` time not after the
 previous sample, ``-5`` deactivated, ``-6`` non-finite applied torque or velocity given to
 activate or a non-finite state), except ``-4``: the command was computed but a joint has
 had ``max_consecutive`` bad samples in a row: stop the robot (the Python controller's
@@ -46,13 +60,33 @@ from __future__ import annotations
 import os
 import re
 import tempfile
+import textwrap
 from pathlib import Path
 
 import numpy as np
 
 from lumptrack import _kernels as kernels
-from lumptrack.control.controllers import PERIOD_TOLERANCE, RobustTrackingController
+from lumptrack._numbers import real_array
+from lumptrack.control.controllers import (
+    PERIOD_TOLERANCE,
+    EstimateLimits,
+    RobustTrackingController,
+    SampleGuard,
+    TrackingGains,
+    robot_model,
+)
 from lumptrack.errors import SettingsError
+
+COMPILE_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off")
+"""The flags the exported source is written for (then link with ``-lm``)."""
+
+VELOCITY_MARGIN = 1.5
+"""Default anti-peaking bound on |ẑ2|: this factor times the description's velocity limit
+(:meth:`EstimateLimits.from_limits`)."""
+
+JUMP_MARGIN = 2.0
+"""Default jump speed: this factor times the description's velocity limit
+(:meth:`SampleGuard.from_robot`)."""
 
 _C_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
@@ -236,12 +270,137 @@ def _ints(values) -> str:
     return "{" + ", ".join(str(int(v)) for v in values) + "}"
 
 
-def c_source(controller: RobustTrackingController, *, prefix: str = "lumptrack") -> tuple[str, str]:
+def _per_joint(value, nv: int, what: str) -> np.ndarray:
+    """A bound given as one number or one per joint, > 0 (inf for none), as ``(nv,)``."""
+    array = np.atleast_1d(real_array(value, what)).astype(float)
+    if array.ndim != 1 or array.size not in (1, nv):
+        raise SettingsError(f"{what} must be one number or {nv} (one per joint), got {value!r}")
+    if np.any(np.isnan(array)) or np.any(array <= 0):
+        raise SettingsError(f"{what} must be > 0 per joint (inf for none), got {value!r}")
+    return np.broadcast_to(array, (nv,)).copy()
+
+
+def with_safeguards(
+    controller: RobustTrackingController,
+    robot,
+    *,
+    v_max=None,
+    eta_max=None,
+    jump_speed=None,
+    max_consecutive: int | None = None,
+) -> RobustTrackingController:
+    """A new controller with ``controller``'s settings and the safeguards given or defaulted.
+
+    Every bound not given is the description's: ``v_max`` = :data:`VELOCITY_MARGIN` × the
+    velocity limit and ``eta_max`` = ``|A_e|`` × the effort limits
+    (:meth:`EstimateLimits.from_limits`), ``jump_speed`` = :data:`JUMP_MARGIN` × the
+    velocity limit (:meth:`SampleGuard.from_robot`), ``max_consecutive`` the controller's.
+    Where the description has no limit (a URDF without ``velocity``/``effort``, such as the
+    RR arm's) that safeguard stays off on that joint; :func:`safeguards` and the exported
+    header say so. ``inf`` turns a bound off on purpose.
+
+    Args:
+        controller: The configured controller (only its settings are used).
+        robot: The description (:class:`~lumptrack.model.robots.Robot`) whose limits give
+            the defaults.
+        v_max: Bound on the |ẑ2| the law uses [rad/s or m/s], one number or one per joint.
+        eta_max: Bound on the |η̂| the law uses [rad/s² or m/s²], one or one per joint.
+        jump_speed: Jump-check speed [rad/s or m/s], one or one per joint.
+        max_consecutive: Bad samples in a row that stop the controller, ≥ 1.
+
+    Returns:
+        The new controller (fresh state).
+
+    Raises:
+        SettingsError: A bound that is not > 0 or of the wrong size, or a robot whose
+            joints are not the controller's.
+    """
+    if not isinstance(controller, RobustTrackingController):
+        raise SettingsError(
+            f"with_safeguards needs a RobustTrackingController, got {type(controller).__name__}"
+        )
+    model = robot_model("with_safeguards", robot)
+    nv = controller.nv
+    if model.nv != nv or model.nq != controller.nq:
+        raise SettingsError(
+            f"the robot has nq = {model.nq}, nv = {model.nv}; the controller {controller.nq}, "
+            f"{nv}: give the description the controller was built for"
+        )
+    defaults = EstimateLimits.from_limits(robot, controller.A_e, velocity_margin=VELOCITY_MARGIN)
+    limits = EstimateLimits(
+        velocity=defaults.velocity if v_max is None else _per_joint(v_max, nv, "v_max"),
+        eta=defaults.eta if eta_max is None else _per_joint(eta_max, nv, "eta_max"),
+    )
+    guard = controller.sample_guard
+    count = guard.max_consecutive if max_consecutive is None else max_consecutive
+    if jump_speed is None:
+        guard = SampleGuard.from_robot(model, margin=JUMP_MARGIN, max_consecutive=count)
+    else:
+        guard = SampleGuard(jump_speed=_per_joint(jump_speed, nv, "jump_speed"),
+                            max_consecutive=count)  # fmt: skip
+    estimator = controller.estimator
+    return RobustTrackingController(
+        robot, A_e=controller.A_e, estimator_gains=estimator.gains,
+        tracking_gains=TrackingGains(controller.K1, controller.K2), Ts=controller.Ts,
+        use_eta=controller.use_eta, hold=estimator.hold, estimate_limits=limits,
+        sample_guard=guard, max_period=controller.max_period, name=controller.name,
+    )  # fmt: skip
+
+
+def safeguards(controller: RobustTrackingController) -> list[tuple[str, str, np.ndarray]]:
+    """Every safeguard of ``controller``'s update, as the exported header lists them.
+
+    Returns:
+        ``(description, C name, values)`` rows; ``values`` is per joint ``(nv,)`` (``inf``
+        where that joint's safeguard is off) or one number.
+    """
+    P = controller.law_parameters
+    return [
+        ("anti-peaking bound on the |z2| the law uses [rad/s or m/s]", "V_MAX",
+         np.array(P[kernels.V_MAX])),
+        ("anti-peaking bound on the |eta| the law uses [rad/s^2 or m/s^2]", "ETA_MAX",
+         np.array(P[kernels.ETA_MAX])),
+        ("jump check: a sample further from the prediction than this speed times the time "
+         "since the joint's last good sample is replaced [rad/s or m/s]", "JUMP_SPEED",
+         np.array(controller._jump_speed)),
+        ("bad samples in a row on one joint before status -4 (stop the robot)",
+         "MAX_CONSECUTIVE", np.array([float(controller.sample_guard.max_consecutive)])),
+        ("longest period before status 1 [s]", "MAX_PERIOD", np.array([controller.max_period])),
+    ]  # fmt: skip
+
+
+def _safeguard_lines(controller: RobustTrackingController) -> tuple[str, int]:
+    """The header's comment lines on the safeguards and how many joint bounds are off."""
+    names = [comment_text(j) for j in controller.joint_names]
+    lines, off = [], 0
+    for text, symbol, values in safeguards(controller):
+        wrapped = textwrap.wrap(f"{symbol}: {text}:", 84)
+        lines += [f" *   {wrapped[0]}"] + [f" *     {part}" for part in wrapped[1:]]
+        if values.size == 1:
+            value = int(values[0]) if symbol == "MAX_CONSECUTIVE" else _number(values[0])
+            lines.append(f" *       {value}")
+            continue
+        missing = ~np.isfinite(values)
+        off += int(missing.sum())
+        if missing.all():
+            lines.append(" *       OFF on every joint (INFINITY: no bound)")
+            continue
+        for name, value in zip(names, values, strict=True):
+            shown = "OFF (INFINITY: no bound)" if not np.isfinite(value) else _number(value)
+            lines.append(f" *       {name}: {shown}")
+    return "\n".join(lines), off
+
+
+def c_source(
+    controller: RobustTrackingController, *, prefix: str = "lumptrack", limiter=None
+) -> tuple[str, str]:
     """The C99 header and source of ``controller``'s update.
 
     Args:
         controller: A configured :class:`RobustTrackingController`.
         prefix: Prefix of every exported name (a C identifier).
+        limiter: A :class:`~lumptrack.references.limiter.ReferenceLimiter` of the same
+            robot and period to export too (``PREFIX_limit_reference``), or None.
 
     Returns:
         ``(header, source)`` texts; the source includes ``"<prefix>.h"``.
@@ -263,10 +422,17 @@ def c_source(controller: RobustTrackingController, *, prefix: str = "lumptrack")
         f"#define {macro} {k}  /* {comment_text(joint)} */\n"
         for k, (macro, joint) in enumerate(macros)
     )
+    listing, off = _safeguard_lines(c)
+    limiter_header, limiter_source = _limiter_texts(c, limiter, prefix)
     header = _HEADER.format(
         P=prefix, U=prefix.upper(), NQ=c.nq, NV=c.nv, name=comment_text(c.name),
         joints=", ".join(comment_text(j) for j in c.joint_names), Ts=_number(c.Ts),
-        joint_macros=joints,
+        joint_macros=joints, safeguards=listing, OFF=off, FLAGS=" ".join(COMPILE_FLAGS),
+        NONE="none" if off == 0 else f"{off} joint bound(s) OFF, listed above",
+        TOLTEXT=f"{PERIOD_TOLERANCE:g} Ts", BAND=_number(c.near_nominal_band),
+        ORDER=kernels.NEAR_ORDER, ERROR=f"{kernels.NEAR_ERROR:g}",
+        LIMITER=limiter_header,
+        NOTLIMITEDEND=", a limiter of the reference:" if limiter is None else ":",
     )  # fmt: skip
     source = _SOURCE.format(
         P=prefix,
@@ -291,14 +457,116 @@ def c_source(controller: RobustTrackingController, *, prefix: str = "lumptrack")
         TOL=_number(PERIOD_TOLERANCE),
         FLUSH=_number(kernels.FLUSH_BELOW),
         DEGREE=kernels.TAYLOR_DEGREE,
+        NEARORDER=kernels.NEAR_ORDER,
+        NEARBAND=_number(c._near[kernels.NEAR_BAND, 0]),
+        TAYLOR=_array(
+            c._near[kernels.NEAR_COEFFICIENTS :]
+            .reshape(kernels.NEAR_ORDER + 1, 15, c.nv)
+            .T.transpose(0, 2, 1)
+        ),
+        FLAGS=" ".join(COMPILE_FLAGS),
+        SAMPLELIMIT=_number(kernels.SAMPLE_LIMIT),
+        REFERENCELIMIT=_number(kernels.REFERENCE_LIMIT),
+        TORQUELIMIT=_number(kernels.TORQUE_LIMIT),
+        LONGEST=_number(kernels.LONGEST_PERIOD * c.Ts),
+        PAIRTOL=_number(kernels.PAIR_TOLERANCE),
         NAME=c_string(c.name),
         JOINT_NAMES="{" + ", ".join(c_string(j) for j in c.joint_names) + "}",
     )
+    return header, source + limiter_source
+
+
+def _limiter_texts(c, limiter, prefix: str) -> tuple[str, str]:
+    """The header and source parts of ``PREFIX_limit_reference`` (empty without one)."""
+    if limiter is None:
+        return "", ""
+    # what a ReferenceLimiter has (references sit above control: no import of it here)
+    if not all(hasattr(limiter, name) for name in ("nq", "nv", "Ts", "velocity", "acceleration")):
+        raise SettingsError(f"limiter must be a ReferenceLimiter, got {type(limiter).__name__}")
+    if (limiter.nq, limiter.nv, limiter.Ts) != (c.nq, c.nv, c.Ts):
+        raise SettingsError(
+            f"the limiter is for nq = {limiter.nq}, nv = {limiter.nv}, Ts = {limiter.Ts:g} s, "
+            f"the controller for {c.nq}, {c.nv}, {c.Ts:g} s: build it for the same robot and Ts"
+        )
+    names = [comment_text(j) for j in c.joint_names]
+    values = ", ".join(
+        f"{n} {_number(v)}/{_number(a)}"
+        for n, v, a in zip(names, limiter.velocity, limiter.acceleration, strict=True)
+    )
+    U = prefix.upper()
+    header = _LIMITER_HEADER.format(P=prefix, U=U, values=values)
+    source = _LIMITER_SOURCE.format(
+        P=prefix, U=U, VLIM=_array(limiter.velocity), ALIM=_array(limiter.acceleration),
+        H=_number(limiter.Ts),
+    )  # fmt: skip
     return header, source
 
 
+_LIMITER_HEADER = """
+/* The reference limiter (lumptrack.references.limiter): per joint |velocity| and
+ * |acceleration| bounds (INFINITY: none), {values}.
+ * PREFIX_limiter_reset once with the arm's configuration (velocity NULL: at rest), then
+ * PREFIX_limit_reference once per period with the newest target: it writes the reference
+ * sample to give PREFIX_update; -1 (nothing changed) for a target that is not finite. */
+typedef struct {{
+    double q[{U}_NQ];
+    double v[{U}_NV];
+}} {P}_limiter;
+
+void {P}_limiter_reset({P}_limiter *l, const double q[{U}_NQ], const double *velocity);
+int {P}_limit_reference({P}_limiter *l, const double target[{U}_NQ], double q_r[{U}_NQ],
+    double v_r[{U}_NV], double a_r[{U}_NV]);
+"""
+
+_LIMITER_SOURCE = """
+/* -- the reference limiter -- */
+
+static const double LIMIT_V[NV] = {VLIM};
+static const double LIMIT_A[NV] = {ALIM};
+static const double LIMIT_H = {H};
+
+void {P}_limiter_reset({P}_limiter *l, const double q[NQ], const double *velocity) {{
+    memcpy(l->q, q, sizeof l->q);
+    for (int k = 0; k < NV; ++k) l->v[k] = velocity != NULL ? velocity[k] : 0.0;
+}}
+
+int {P}_limit_reference({P}_limiter *l, const double target[NQ], double q_r[NQ],
+    double v_r[NV], double a_r[NV]) {{
+    double e[NV], step[NV];
+    if (!all_finite(target, NQ)) return {U}_BAD_REFERENCE;
+    difference(l->q, target, e);
+    for (int k = 0; k < NV; ++k) {{
+        double distance = fabs(e[k]), wanted = distance / LIMIT_H;
+        if (LIMIT_A[k] < INFINITY) {{
+            double change = LIMIT_A[k] * LIMIT_H;
+            double n = floor(sqrt(0.25 + 2.0 * distance / (change * LIMIT_H)) - 0.5);
+            double brake = distance / (LIMIT_H * (n + 1)) + change * n / 2.0;
+            wanted = brake < wanted ? brake : wanted;
+        }}
+        wanted = LIMIT_V[k] < wanted ? LIMIT_V[k] : wanted;
+        if (e[k] < 0.0) wanted = -wanted;
+        double change = LIMIT_A[k] * LIMIT_H;
+        double low = l->v[k] - change, high = l->v[k] + change;
+        double next = low > wanted ? low : wanted;
+        next = high < next ? high : next;
+        a_r[k] = (next - l->v[k]) / LIMIT_H;
+        l->v[k] = next;
+        v_r[k] = next;
+        step[k] = next * LIMIT_H;
+    }}
+    integrate(l->q, step, l->q);
+    memcpy(q_r, l->q, sizeof l->q);
+    return {U}_OK;
+}}
+"""
+
+
 def export_c(
-    controller: RobustTrackingController, directory: str | Path, *, prefix: str = "lumptrack"
+    controller: RobustTrackingController,
+    directory: str | Path,
+    *,
+    prefix: str = "lumptrack",
+    limiter=None,
 ) -> tuple[Path, Path]:
     """Write ``<prefix>.h`` and ``<prefix>.c`` for ``controller`` into ``directory``.
 
@@ -310,6 +578,7 @@ def export_c(
         controller: A configured :class:`RobustTrackingController`.
         directory: Output folder (created if missing).
         prefix: File and symbol prefix (see :func:`check_prefix`).
+        limiter: A reference limiter to export too (see :func:`c_source`).
 
     Returns:
         The paths of the header and the source.
@@ -318,7 +587,7 @@ def export_c(
         SettingsError: See :func:`c_source`.
         OSError: Writing failed (it names the file); nothing was replaced.
     """
-    header, source = c_source(controller, prefix=prefix)
+    header, source = c_source(controller, prefix=prefix, limiter=limiter)
     h, s = _write_together(directory, {f"{prefix}.h": header, f"{prefix}.c": source})
     return h, s
 
@@ -394,9 +663,25 @@ def _naming(exc: OSError, path: Path) -> OSError:
 _HEADER = """\
 /* The robust tracking controller "{name}" exported by lumptrack (C99, no allocation).
  * Joints (velocity order): {joints}. Control period Ts = {Ts} s.
- * Compile with -ffp-contract=off (no -ffast-math); link with -lm. */
+ * Compile with: cc {FLAGS} -c {P}.c   and link with -lm.
+ * Never with -ffast-math, -Ofast or -ffinite-math-only: they delete the NaN and
+ * infinity guards ({P}.c refuses to compile under them).
+ *
+ * Safeguards (per joint in velocity order; OFF: that joint has none):
+{safeguards}
+ * Safeguards off: {NONE}.
+ *
+ * Measured periods: within {TOLTEXT} of Ts the nominal coefficients; within {BAND} s of Ts
+ * a degree-{ORDER} Taylor polynomial of the exact discretization (truncation error below
+ * {ERROR} of each coefficient's scale); beyond, one 6 x 6 matrix exponential per run of
+ * equal gains.
+ * Not in this export: limits on the torque or its rate, a safety monitor{NOTLIMITEDEND}
+ * the command is the law's, unclipped; the drives must limit it. */
 #ifndef {U}_H
 #define {U}_H
+
+/* Joint bounds above that are OFF (0: every anti-peaking bound and jump check is on). */
+#define {U}_SAFEGUARDS_OFF {OFF}
 
 #define {U}_NQ {NQ}
 #define {U}_NV {NV}
@@ -444,12 +729,16 @@ int {P}_set_state({P}_state *s, const double x[{U}_STATE_SIZE]);
 int {P}_bad_joint(const {P}_state *s);
 const char *{P}_joint_name(int k);
 const char *{P}_name(void);
-
+{LIMITER}
 #endif
 """
 
 _SOURCE = """\
 /* Generated by lumptrack: the robust controller's update, operation for operation. */
+#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
+#error "{P}.c needs IEEE arithmetic for its NaN and infinity guards: compile it \\
+without -ffast-math, -Ofast or -ffinite-math-only, with cc {FLAGS} -c {P}.c (link with -lm)"
+#endif
 #include <math.h>
 #include <string.h>
 #include "{P}.h"
@@ -477,7 +766,15 @@ static const double TS = {Ts};
 static const double MAX_PERIOD = {MAXPERIOD};
 static const double PERIOD_TOLERANCE = {TOL};
 static const double FLUSH_BELOW = {FLUSH};
+static const double SAMPLE_LIMIT = {SAMPLELIMIT};
+static const double REFERENCE_LIMIT = {REFERENCELIMIT};
+static const double TORQUE_LIMIT = {TORQUELIMIT};
+static const double LONGEST_PERIOD = {LONGEST};
+static const double PAIR_TOLERANCE = {PAIRTOL};
 #define TAYLOR_DEGREE {DEGREE}
+#define NEAR_ORDER {NEARORDER}
+static const double NEAR_BAND = {NEARBAND};
+static const double TAYLOR[NV][NEAR_ORDER + 1][15] = {TAYLOR};
 static const char *const NAME = {NAME};
 static const char *const JOINT_NAMES[NV] = {JOINT_NAMES};
 
@@ -487,6 +784,31 @@ const char *{P}_name(void) {{ return NAME; }}
 
 static int all_finite(const double *x, int n) {{
     for (int i = 0; i < n; ++i) if (!isfinite(x[i])) return 0;
+    return 1;
+}}
+
+static int all_within(const double *x, int n, double bound) {{
+    for (int i = 0; i < n; ++i) if (!(fabs(x[i]) <= bound)) return 0;
+    return 1;
+}}
+
+/* each continuous joint's (cos, sin) rescaled onto the unit circle where its norm is off
+ * 1 by more than PAIR_TOLERANCE; 0 (y untouched) if a pair is (0, 0) or not finite */
+static int unit_pairs(double y[NQ]) {{
+    for (int j = 0; j < NV; ++j) {{
+        if (!layout_c[j]) continue;
+        double norm = hypot(y[layout_q[j]], y[layout_q[j] + 1]);
+        if (!(norm > 0.0 && norm < INFINITY)) return 0;
+    }}
+    for (int j = 0; j < NV; ++j) {{
+        if (!layout_c[j]) continue;
+        int iq = layout_q[j];
+        double norm = hypot(y[iq], y[iq + 1]);
+        if (fabs(norm - 1.0) > PAIR_TOLERANCE) {{
+            y[iq] = y[iq] / norm;
+            y[iq + 1] = y[iq + 1] / norm;
+        }}
+    }}
     return 1;
 }}
 
@@ -624,6 +946,29 @@ static void period_coefficients(double dt, double C[5][3][NV]) {{
     }}
 }}
 
+/* a period near TS: the Taylor polynomial in LAM (dt - TS) of the exact coefficients,
+ * TAYLOR[k][m][3 b + r] the coefficient of order m of C[b][r][k] (Horner's rule, the 15
+ * coefficients side by side) */
+static int near_nominal_coefficients(double dt, double C[5][3][NV]) {{
+    double delta = dt - TS;
+    if (!(fabs(delta) <= NEAR_BAND)) return 0;
+    for (int k = 0; k < NV; ++k) {{
+        if (k > 0 && LAM[k] == LAM[k - 1]) {{
+            for (int b = 0; b < 5; ++b)
+                for (int r = 0; r < 3; ++r) C[b][r][k] = C[b][r][k - 1];
+            continue;
+        }}
+        double x = LAM[k] * delta, value[15];
+        for (int i = 0; i < 15; ++i) value[i] = TAYLOR[k][NEAR_ORDER][i];
+        for (int m = NEAR_ORDER - 1; m >= 0; --m)
+            for (int i = 0; i < 15; ++i) value[i] = value[i] * x + TAYLOR[k][m][i];
+        for (int b = 0; b < 5; ++b)
+            for (int r = 0; r < 3; ++r) C[b][r][k] = value[3 * b + r];
+        for (int r = 0; r < 3; ++r) C[3][r][k] = C[3][r][k] / dt;
+    }}
+    return 1;
+}}
+
 /* -- the estimator and the law -- */
 
 static void estimate_and_law({P}_state *s, const double y[NQ], const double q_r[NQ],
@@ -699,20 +1044,28 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
         dt = t - s->t_prev;
         if (!(dt > 0.0)) return {U}_BAD_TIME;
         if (dt > MAX_PERIOD) status = {U}_LONG_PERIOD;
+        if (dt > LONGEST_PERIOD) dt = LONGEST_PERIOD;  /* the estimate has long converged */
         nominal = fabs(dt - TS) <= PERIOD_TOLERANCE * TS;
     }}
-    if (!(all_finite(q_r, NQ) && all_finite(v_r, NV) && all_finite(a_r, NV)))
+    double applied[NV], u[NV], sample[NQ];
+    if (!(all_within(q_r, NQ, REFERENCE_LIMIT) && all_within(v_r, NV, REFERENCE_LIMIT)
+          && all_within(a_r, NV, REFERENCE_LIMIT)))
         return {U}_BAD_REFERENCE;
-    if (mode != ADVANCE && !all_finite(y, NQ)) return {U}_BAD_FIRST_SAMPLE;
+    memcpy(sample, y, sizeof sample);
+    if (mode != ADVANCE && !(all_within(y, NQ, SAMPLE_LIMIT) && unit_pairs(sample)))
+        return {U}_BAD_FIRST_SAMPLE;
     if (mode == BUMPLESS_AGAIN) {{  /* second take-over sample: z2 from the difference */
         double step[NV];
         difference(s->y_prev, y, step);
-        for (int k = 0; k < NV; ++k) s->z2[k] = step[k] / dt;
+        for (int k = 0; k < NV; ++k) {{
+            double velocity = step[k] / dt;  /* within +-REFERENCE_LIMIT, as Python's */
+            velocity = velocity > -REFERENCE_LIMIT ? velocity : -REFERENCE_LIMIT;
+            s->z2[k] = velocity < REFERENCE_LIMIT ? velocity : REFERENCE_LIMIT;
+        }}
         mode = BUMPLESS;
     }}
-    double applied[NV], u[NV], sample[NQ];
     for (int k = 0; k < NV; ++k) {{
-        if (isfinite(tau_applied[k])) {{
+        if (fabs(tau_applied[k]) <= TORQUE_LIMIT) {{
             applied[k] = tau_applied[k];
         }} else {{
             applied[k] = s->tau_last[k];
@@ -720,7 +1073,6 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
         }}
     }}
     matvec(A_E, applied, u);
-    memcpy(sample, y, sizeof sample);
     const double (*C)[3][NV] = C_NOMINAL;
     if (mode == ADVANCE) {{
         double step[NV], predicted[NQ], deviation[NV];
@@ -731,7 +1083,8 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
         for (int k = 0; k < NV; ++k) {{
             int iq = layout_q[k], width = 1 + layout_c[k];
             int good = fabs(deviation[k]) <= JUMP_SPEED[k] * (s->since_good[k] + dt);
-            for (int i = iq; i < iq + width; ++i) good = good && isfinite(y[i]);
+            for (int i = iq; i < iq + width; ++i) good = good && fabs(y[i]) <= SAMPLE_LIMIT;
+            if (width == 2) good = good && hypot(y[iq], y[iq + 1]) > 0.0;
             if (good) {{
                 s->consecutive_bad[k] = 0.0;
                 s->since_good[k] = 0.0;
@@ -742,8 +1095,10 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
                 s->since_good[k] += dt;
             }}
         }}
+        unit_pairs(sample);
         if (!nominal) {{
-            period_coefficients(dt, s->coefficients);
+            if (!near_nominal_coefficients(dt, s->coefficients))
+                period_coefficients(dt, s->coefficients);
             C = (const double (*)[3][NV])s->coefficients;
         }}
     }} else {{
@@ -761,12 +1116,15 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
 int {P}_activate({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
     const double v_r[NV], const double a_r[NV], const double tau_applied[NV],
     const double *velocity, double tau[NV]) {{
-    if (!all_finite(tau_applied, NV)) return {U}_BAD_ARGUMENT;
-    if (velocity != NULL && !all_finite(velocity, NV)) return {U}_BAD_ARGUMENT;
+    double pairs[NQ];
+    if (!all_within(tau_applied, NV, TORQUE_LIMIT)) return {U}_BAD_ARGUMENT;
+    if (velocity != NULL && !all_within(velocity, NV, REFERENCE_LIMIT)) return {U}_BAD_ARGUMENT;
     if (!isfinite(t)) return {U}_BAD_TIME;
-    if (!(all_finite(q_r, NQ) && all_finite(v_r, NV) && all_finite(a_r, NV)))
+    if (!(all_within(q_r, NQ, REFERENCE_LIMIT) && all_within(v_r, NV, REFERENCE_LIMIT)
+          && all_within(a_r, NV, REFERENCE_LIMIT)))
         return {U}_BAD_REFERENCE;
-    if (!all_finite(y, NQ)) return {U}_BAD_FIRST_SAMPLE;
+    memcpy(pairs, y, sizeof pairs);
+    if (!(all_within(y, NQ, SAMPLE_LIMIT) && unit_pairs(pairs))) return {U}_BAD_FIRST_SAMPLE;
     for (int k = 0; k < NV; ++k) s->z2[k] = velocity != NULL ? velocity[k] : 0.0;
     s->mode = BUMPLESS;
     int status = {P}_update(s, t, y, q_r, v_r, a_r, tau_applied, tau);
