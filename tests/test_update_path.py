@@ -85,14 +85,17 @@ def test_the_table_kernel_gives_law_updates_bits_and_the_too_many_bad_status(nam
         if k >= 10:
             y[iq] += 1.0  # 1 rad in a period: beyond 5 rad/s, a bad sample
         mode = kernels.START if k == 0 else kernels.ADVANCE
-        dt, nominal = (TS, True) if k % 4 else (1.3 * TS, False)
+        dt, nominal = (TS, True) if k % 4 else (1.3 * TS, False)  # off the near-nominal band
+        if k % 4 == 2:
+            dt, nominal = 1.01 * TS, False  # near-nominal
+            assert abs(dt - TS) <= c.near_nominal_band
         out, twin_out = np.empty(r.nv), np.empty(r.nv)
         vectors = (y, *refs[k], taus[k], tau_last)
         status = kernels.law_update_at(c._address, *vectors, mode, dt, nominal, out)
         E, Z, W, G, C_period = twins
         twin = kernels.law_update(
             E, Z, W, G, *vectors, c.law_parameters, e.coefficients, C_period, c.A_e[None],
-            c.A_e_inv[None], c._kappa, True, e.layout, mode, dt, nominal, twin_out,
+            c.A_e_inv[None], c._kappa, True, e.layout, mode, dt, nominal, twin_out, c._near,
         )  # fmt: skip
         assert twin == status
         assert status == (kernels.TOO_MANY_BAD if k >= 12 else kernels.UPDATED)
@@ -114,11 +117,13 @@ def test_the_table_refuses_arrays_the_kernel_cannot_address():
     strided = list(arrays)
     strided[0] = np.zeros((kernels.ESTIMATOR_ROWS, 4))[:, ::2]
     with pytest.raises(ValueError, match="C-contiguous float64"):
-        kernels.update_table(*strided, True)
+        kernels.update_table(*strided, True, c._near)
+    with pytest.raises(ValueError, match="C-contiguous float64"):
+        kernels.update_table(*arrays, True, np.asfortranarray(c._near))
     wrong_layout = list(arrays)
     wrong_layout[10] = e.layout.astype(np.int32)
     with pytest.raises(ValueError, match="layout"):
-        kernels.update_table(*wrong_layout, True)
+        kernels.update_table(*wrong_layout, True, c._near)
 
 
 # -- too many bad samples: the kernel's status, the same error at the same sample -------------
@@ -336,3 +341,37 @@ def test_the_dispatcher_fallback_gives_the_same_bits(monkeypatch):
         y = ys[k][::-1].copy()[::-1] if k % 2 else ys[k]
         np.testing.assert_array_equal(b.update(k * TS, y, refs[k], applied_torque=taus[k]), fast[k])
     assert controllers._UPDATE is kernels.law_update_at
+
+
+@pytest.mark.parametrize("name", ["ur5", "kinova"])
+def test_two_stacked_arms_get_one_arms_bits_on_measured_periods(name):
+    """law_update on B = 2 identical arms: each arm's command is the arm alone's, bit for
+    bit, on nominal, near-nominal (Taylor table per arm) and far (exponential) periods."""
+    r = robot(name)
+    c = _controller(r)
+    e = c.estimator
+    ys, refs, taus = _samples(r, 6)
+    fixed = (e.workspace, e.positions, c._scratch, c._guard, c.law_parameters,
+             e.coefficients, c._C_period, c._near)  # fmt: skip
+    commands = {}
+    for B in (1, 2):
+        E, Z, W, G, P, C, C_period, near = (np.concatenate([x] * B, axis=-1) for x in fixed)
+        A_e, A_e_inv = np.stack([c.A_e] * B), np.stack([c.A_e_inv] * B)
+        tau_last, rows = np.zeros(B * r.nv), []
+        for k in range(6):
+            dt = (TS, 1.01 * TS, 1.3 * TS)[k % 3]
+            assert (abs(dt - TS) <= c.near_nominal_band) == (k % 3 != 2)  # 1.3 Ts: beyond
+            out = np.empty(B * r.nv)
+            tile = [np.tile(x, B) for x in (ys[k], *refs[k], taus[k])]
+            mode = kernels.START if k == 0 else kernels.ADVANCE
+            status = kernels.law_update(
+                E, Z, W, G, *tile, tau_last, P, C, C_period, A_e, A_e_inv, c._kappa, True,
+                e.layout, mode, dt, k % 3 == 0, out, near,
+            )  # fmt: skip
+            assert status == kernels.UPDATED
+            rows.append(out.reshape(B, r.nv))
+            tau_last = out
+        commands[B] = np.array(rows)
+    assert np.all(np.isfinite(commands[1]))
+    for b in range(2):
+        np.testing.assert_array_equal(commands[2][:, b], commands[1][:, 0])

@@ -257,11 +257,13 @@ def mujoco_run(address, k, stop, model, data, functions, fields, sizes, qadr, da
         if period > 0:
             last[:] = R[kernels.R_COMMAND, 0, period - 1, :nv]
         mode = kernels.START if period == 0 else kernels.ADVANCE
-        status = kernels.law_update(  # the one law; a nominal period (no C_period, κ, hold)
+        # the one law; a nominal period: no C_period, κ, hold or near-nominal table is read
+        # (``law``, of LAW_ROWS rows, stands for none)
+        status = kernels.law_update(
             E, G[2:4], G[kernels.W_ROW : kernels.W_ROW + 2], state, y,
             R[kernels.R_Q_REF, 0, period], R[kernels.R_V_REF, 0, period, :nv],
             R[kernels.R_A_REF, 0, period, :nv], previous, last, law, C, C, A_e, A_e_inv,
-            F[-1], False, layout, mode, M[period % M.shape[0], 0], True, command,
+            F[-1], False, layout, mode, M[period % M.shape[0], 0], True, command, law,
         )  # fmt: skip
         R[kernels.R_V_HAT, 0, period, :nv] = E[kernels.Z2]
         R[kernels.R_ETA_HAT, 0, period, :nv] = E[kernels.ETA]
