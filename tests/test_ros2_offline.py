@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lumptrack.errors import SettingsError
+from lumptrack.errors import ResultFileError, SettingsError
 from lumptrack.model.robots import load_robot
 from lumptrack.ros2.joints import JointMap, check_joints
 from lumptrack.ros2.loop import TAKEOVER, TrackingLoop, unpack_row
@@ -156,33 +156,15 @@ def test_take_over_is_bumpless_and_a_long_nan_run_trips_without_a_bad_command():
 
 def test_a_bag_of_the_loop_replays_its_estimates_to_the_bit(tmp_path):
     pytest.importorskip("rosbags", reason="bag replay needs the 'ros' extra")
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
 
-    from lumptrack.ros2.bag import FLOAT64_ARRAY, JOINT_STATE, replay_bag
+    from lumptrack.ros2.bag import replay_bag
 
     robot = load_robot("rr")
     values = {"robot": "rr", "Ts": 0.005, "lam": 100.0, "omega_c": 8.0}
     settings = settings_from(ControllerSettings, values)
     loop, samples, _ = _run_loop(robot, settings, seconds=1.5, nan_from=150, nan_count=5)
     assert loop.tripped is None and loop.rows[-1].bad_samples.sum() == 10
-    store = get_typestore(Stores.LATEST)
-    types = store.types
-    Time, Header = types["builtin_interfaces/msg/Time"], types["std_msgs/msg/Header"]
-    Layout, Array = types["std_msgs/msg/MultiArrayLayout"], types[FLOAT64_ARRAY]
-    with Writer(tmp_path / "bag", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        states = writer.add_connection("/joint_states", JOINT_STATE, typestore=store)
-        rows = writer.add_connection(settings.state_topic, FLOAT64_ARRAY, typestore=store)
-        for stamp, y, v, tau in samples:
-            sec, nsec = divmod(stamp, 10**9)
-            message = types[JOINT_STATE](
-                header=Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=""),
-                name=list(robot.joint_names), position=y, velocity=v, effort=tau,
-            )  # fmt: skip
-            writer.write(states, stamp, store.serialize_cdr(message, JOINT_STATE))
-        for row in loop.rows:
-            message = Array(layout=Layout(dim=[], data_offset=0), data=np.array(row.pack()))
-            writer.write(rows, row.stamp_ns + 1, store.serialize_cdr(message, FLOAT64_ARRAY))
+    _write_bag(tmp_path / "bag", robot, settings, samples, loop.rows)
     unpacked = unpack_row(loop.rows[3].pack(), robot.nq, robot.nv)
     np.testing.assert_array_equal(unpacked.eta_hat, loop.rows[3].eta_hat)
     online = loop.result(source="test")
@@ -196,3 +178,51 @@ def test_a_bag_of_the_loop_replays_its_estimates_to_the_bit(tmp_path):
     np.testing.assert_allclose(fresh.eta_hat[-50:], online.eta_hat[-50:], rtol=1e-6, atol=1e-6)
     path = fresh.save(tmp_path / "fresh.npz")
     assert len(type(fresh).load(path)) == len(fresh)
+
+
+def _write_bag(path, robot, settings, samples, rows, *, left_out=()):
+    """A bag of the joint states (but those stamped ``left_out``) and the state rows."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from lumptrack.ros2.bag import FLOAT64_ARRAY, JOINT_STATE
+
+    store = get_typestore(Stores.LATEST)
+    types = store.types
+    Time, Header = types["builtin_interfaces/msg/Time"], types["std_msgs/msg/Header"]
+    Layout, Array = types["std_msgs/msg/MultiArrayLayout"], types[FLOAT64_ARRAY]
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        states = writer.add_connection("/joint_states", JOINT_STATE, typestore=store)
+        connection = writer.add_connection(settings.state_topic, FLOAT64_ARRAY, typestore=store)
+        for stamp, y, v, tau in samples:
+            if stamp in left_out:
+                continue
+            sec, nsec = divmod(stamp, 10**9)
+            message = types[JOINT_STATE](
+                header=Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=""),
+                name=list(robot.joint_names), position=y, velocity=v, effort=tau,
+            )  # fmt: skip
+            writer.write(states, stamp, store.serialize_cdr(message, JOINT_STATE))
+        for row in rows:
+            message = Array(layout=Layout(dim=[], data_offset=0), data=np.array(row.pack()))
+            writer.write(connection, row.stamp_ns + 1, store.serialize_cdr(message, FLOAT64_ARRAY))
+
+
+def test_a_recording_cut_before_its_last_joint_states_replays_up_to_them(tmp_path):
+    """The last state rows may arrive without their joint states; a hole is refused."""
+    pytest.importorskip("rosbags", reason="bag replay needs the 'ros' extra")
+    from lumptrack.ros2.bag import replay_bag
+
+    robot = load_robot("rr")
+    values = {"robot": "rr", "Ts": 0.005, "lam": 100.0, "omega_c": 8.0}
+    settings = settings_from(ControllerSettings, values)
+    loop, samples, _ = _run_loop(robot, settings, seconds=0.5)
+    stamps = [row.stamp_ns for row in loop.rows]
+    _write_bag(tmp_path / "cut", robot, settings, samples, loop.rows, left_out=stamps[-2:])
+    replayed = replay_bag(tmp_path / "cut", values)
+    online = loop.result(source="test")
+    assert len(replayed) == len(online) - 2
+    np.testing.assert_array_equal(replayed.eta_hat, online.eta_hat[:-2])
+    _write_bag(tmp_path / "hole", robot, settings, samples, loop.rows, left_out=stamps[10:11])
+    with pytest.raises(ResultFileError, match="lacks on /joint_states"):
+        replay_bag(tmp_path / "hole", values)

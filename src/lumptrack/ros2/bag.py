@@ -190,7 +190,13 @@ def replay_bag(path: str | os.PathLike[str], settings: dict):
                                    message.effort)  # fmt: skip
         by_stamp[stamp_ns(message.header.stamp)] = (y, v, effort)
     if rows:
-        for row in rows:
+        # a recording stopped mid-run may hold the last state rows but not yet their joint
+        # states (the two topics arrive independently): those rows end the replay; a hole
+        # before the end is refused
+        last = rows[-1]
+        while rows and rows[-1].stamp_ns not in by_stamp:
+            rows.pop()
+        for row in rows or [last]:
             sample = by_stamp.get(row.stamp_ns)
             if sample is None:
                 raise ResultFileError(
