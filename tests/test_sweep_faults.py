@@ -109,7 +109,9 @@ SCRIPT = textwrap.dedent(
 
 def slow_runner(case: Case) -> dict:
     if case.params["slow"]:
-        print("slow", case.seed, flush=True)
+        # one write: with PYTHONUNBUFFERED print's pieces of two workers can interleave
+        sys.stdout.write(f"slow {case.seed}\n")
+        sys.stdout.flush()
         time.sleep(60)
     return {"x": float(case.seed)}
 
@@ -132,6 +134,8 @@ def test_ctrl_c_keeps_completed_rows_and_leaves_no_worker():
     finally:
         if proc.poll() is None:
             proc.kill()
+            proc.wait(10)
+        proc.stdout.close()
     statuses = eval(out.split("rows", 1)[1])  # noqa: S307 - our own script's output
     assert statuses[:2] == ["ok", "ok"] and set(statuses[2:]) <= {"interrupted", "ok"}
     assert "interrupted" in statuses
