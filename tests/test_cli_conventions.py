@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lumptrack.cli import EXIT_USAGE, main
@@ -31,6 +32,25 @@ def test_demo_json_parses_and_holds_the_metrics(capsys, tmp_path):
     assert len(data["rms_joint_error_rad"]) == 2 and 0 < data["rms_ee_error_m"] < 0.05
     assert data["result_file"] == str(out) and out.exists()
     assert data["settings"]["duration_s"] == 0.3
+
+
+def test_tune_json_is_the_demos_tuning_and_its_file_reads_back(capsys, tmp_path):
+    from lumptrack.control.controllers import RobustLawSettings
+    from lumptrack.model.robots import load_robot
+    from lumptrack.studies.scenarios import arm_tracking_scenario
+
+    out = tmp_path / "rr.json"
+    assert main(["tune", "--robot", "rr", "--duration", "0.3", "--json", "--out", str(out)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    demo = arm_tracking_scenario(load_robot("rr"), duration=0.3, tuned=True).tuning
+    assert (data["lambda_rad_s"], data["omega_c_rad_s"]) == (demo.lam, demo.omega_c)
+    assert data["certificate"]["stable"] and data["certificate"]["margin"] > 0
+    assert data["limited_by"] == demo.limited_by and data["settings_file"] == str(out)
+    read = RobustLawSettings.from_dict(json.loads(out.read_text()))
+    np.testing.assert_array_equal(read.A_e, demo.A_e)
+    assert read.to_dict() == demo.settings.to_dict() == data["settings"]
+    assert main(["tune", "--robot", "rr", "--out", str(tmp_path / "x.yaml")]) == EXIT_USAGE
+    assert "x.json" in capsys.readouterr().err
 
 
 @pytest.mark.slow

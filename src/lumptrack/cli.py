@@ -668,6 +668,87 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _tune(args: argparse.Namespace) -> int:
+    from lumptrack.model.robots import load_robot
+    from lumptrack.studies.scenarios import arm_tracking_scenario
+
+    if args.out:
+        from lumptrack.files import check_output_file
+
+        check_output_file(args.out)  # before any work
+    robot = load_robot(args.robot)
+    sc = arm_tracking_scenario(
+        robot, Ts=args.Ts, duration=args.duration, tuned=True, home=args.home,
+        mass_scale=args.mass_scale,
+    )  # fmt: skip
+    tuning = sc.tuning
+    settings = tuning.settings.to_dict()
+    if args.out:
+        import json
+
+        from lumptrack.files import atomic_write
+
+        with atomic_write(args.out, "w") as file:
+            json.dump(settings, file, indent=2, allow_nan=False)
+            file.write("\n")
+    if getattr(args, "json", False):
+        cert = tuning.certificate
+        _print_json({
+            "robot": robot.name, "joints": list(robot.joint_names),
+            "start_pose": sc.home, "Ts_s": tuning.Ts, "lambda_rad_s": tuning.lam,
+            "omega_c_rad_s": tuning.omega_c, "limited_by": tuning.limited_by,
+            "maximized": tuning.objective,
+            "certificate": {
+                "region": cert.region, "stable": cert.stable, "margin": cert.margin,
+                "spectral_radius": cert.spectral_radius, "g_window": list(cert.g_window),
+                "inertia_margin": tuning.inertia_margin, "worst_q": cert.worst_q,
+            },
+            "candidates": tuning.tried, "seconds": tuning.seconds, "settings": settings,
+            "settings_file": args.out,
+        })  # fmt: skip
+        return EXIT_OK
+    print(f"robot {robot.name}: {robot.nv} joints, start pose {np.round(sc.home, 4).tolist()}")
+    print(tuning.summary())
+    if args.out:
+        print(
+            f"wrote {args.out}: RobustLawSettings.from_dict(json.load(open({args.out!r}))) "
+            "reads it back"
+        )
+    return EXIT_OK
+
+
+def _add_tune(command) -> None:
+    """The ``tune`` subcommand."""
+    tune = command(
+        "tune",
+        "choose A_e, λ and ω_c for an arm and its task, with their certificate",
+        "Tune the robust controller for an arm and the standard arm scenario's reference "
+        "(the task `lumptrack demo` runs, about the same start pose): A_e, λ and ω_c, the "
+        "largest tracking bandwidth whose frozen sampled loop the certificate finds stable "
+        "on the task's region within the torque limits. Prints the choice, what bounded it "
+        "and the certificate; --out writes the law's settings as JSON "
+        "(RobustLawSettings.to_dict).",
+    )
+    tune.add_argument("--robot", default="ur5", help="registry name or URDF path")
+    tune.add_argument("--Ts", type=float, default=1e-3, help="control period [s]")
+    tune.add_argument(
+        "--duration", type=float, default=5.0, help="length of the task's reference [s]"
+    )
+    tune.add_argument(
+        "--home", type=float, nargs="+", metavar="THETA",
+        help="start pose, one value per joint [rad or m] (default: as `lumptrack demo`)",
+    )  # fmt: skip
+    tune.add_argument(
+        "--mass-scale", type=float, default=1.2,
+        help="true/nominal masses of the plant whose torque budget is checked",
+    )  # fmt: skip
+    tune.add_argument("--out", help="write the settings to this .json file")
+    tune.add_argument(
+        "--json", action="store_true", help="print the choice and certificate as one JSON object"
+    )
+    tune.set_defaults(run=_tune)
+
+
 def _add_replay(command) -> None:
     """The ``replay`` subcommand."""
     replay = command(
@@ -829,6 +910,7 @@ def build_parser() -> argparse.ArgumentParser:
     snap.add_argument("--video-fps", type=float, default=30.0, help="video frame rate [1/s]")
     snap.add_argument("--video-size", default="1280x720", help="video frame size [px], WxH")
     snap.set_defaults(run=_snapshot)
+    _add_tune(command)
     _add_export_c(command)
     _add_ros2(command)
     _add_replay(command)
@@ -896,7 +978,7 @@ def _demo_summary(robot, args: argparse.Namespace, m, path, lam, omega, source) 
     }  # fmt: skip
 
 
-_OUTPUT_SUFFIXES = {"demo": (".npz",), "snapshot": (".html",)}
+_OUTPUT_SUFFIXES = {"demo": (".npz",), "snapshot": (".html",), "tune": (".json",)}
 """The file formats a command writes with ``--out``, by extension."""
 
 
