@@ -41,6 +41,10 @@ def test_paper_json_is_metrics_json(tmp_path):
     printed = json.loads(done.stdout)
     assert printed == json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert "robust" in printed["controllers"] or "robust" in json.dumps(printed)
+    # in a pipe: a line or two per run, not a bar redrawn ~50 times
+    bars = [line for line in done.stderr.splitlines() if "%" in line]
+    assert 4 <= len(bars) <= 2 * 4, done.stderr  # robust, perfect, no_eta, computed torque
+    assert len(done.stderr.splitlines()) <= 25, done.stderr
 
 
 def test_warnings_print_as_one_line():

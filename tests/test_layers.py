@@ -3,9 +3,11 @@
 From the ground up: ``errors``, ``files``, the compiled ``_kernels``, ``_compat``, ``_progress``;
 ``model``; ``control``; ``references``; ``sim``; ``studies``; ``plot``; ``viz``; ``ros2``;
 ``cli``. The package's ``__init__`` (the public API) sits on top. Every import counts,
-function-level ones included. A private name (a module or a name that starts with one
-underscore) is private to the package that holds it: ``lumptrack.model._inertia`` may be
-imported inside ``lumptrack.model`` only, ``lumptrack._kernels`` anywhere in the package.
+function-level ones included, and so does a module named as a literal to
+``importlib.import_module`` or ``__import__``. A private name (a module or a name that
+starts with one underscore) is private to the package that holds it:
+``lumptrack.model._inertia`` may be imported inside ``lumptrack.model`` only,
+``lumptrack._kernels`` anywhere in the package.
 """
 
 import ast
@@ -56,7 +58,23 @@ def imported_names(module: str, source: str, known: set[str]) -> set[str]:
                 anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
                 base = ".".join([*anchor, base] if base else anchor)
             found.update(f"{base}.{alias.name}" for alias in node.names)
+        elif _imports_by_name(node):  # importlib.import_module("lumptrack.plot") counts too
+            found.add(node.args[0].value)
     return found
+
+
+def _imports_by_name(node: ast.AST) -> bool:
+    """``import_module("a.b")`` or ``__import__("a.b")`` with the module named as a literal."""
+    if not (isinstance(node, ast.Call) and node.args):
+        return False
+    func = node.func
+    name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", None)
+    first = node.args[0]
+    return (
+        name in ("import_module", "__import__")
+        and isinstance(first, ast.Constant)
+        and isinstance(first.value, str)
+    )
 
 
 def _package_of(module: str, known: set[str]) -> str:
@@ -190,6 +208,22 @@ def test_the_checks_can_fail():
         "lumptrack.control.tuning imports lumptrack.model._inertia.x, private to lumptrack.model",
         "lumptrack.sim.plant imports lumptrack.model.robots._home, private to lumptrack.model",
     ]
+
+
+def test_a_result_that_imported_plotting_by_name_would_be_caught():
+    # the seam of SimulationResult.plot: the core must not reach lumptrack.plot by any
+    # route, an import statement or a module named as data to importlib
+    sources = package_sources()
+    assert "lumptrack.plot" in import_graph(sources)["lumptrack"]  # the top may
+    for call in (
+        'importlib.import_module("lumptrack.plot")',
+        '__import__("lumptrack.plot.paper")',
+        "import_module('lumptrack.plot')",
+    ):
+        changed = dict(sources)
+        changed["lumptrack.sim.simulate"] += f"\ndef plot(result):\n    return {call}\n"
+        violations = upward_imports(import_graph(changed))
+        assert violations and all("lumptrack.sim.simulate (layer 4)" in v for v in violations)
 
 
 @pytest.mark.parametrize(

@@ -59,6 +59,20 @@ def test_changelog_and_license_are_there():
     assert f"## {version('lumptrack')}" in changelog
 
 
+def test_the_classifiers_are_pypis_and_declare_the_platform():
+    import tomllib
+
+    from trove_classifiers import classifiers as known
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    unknown = [c for c in project["classifiers"] if c not in known]
+    assert unknown == [], unknown  # PyPI refuses an upload with any of these
+    assert "Operating System :: POSIX :: Linux" in project["classifiers"]
+    assert not any(c.startswith("Operating System :: Microsoft") for c in project["classifiers"])
+    assert any(d.startswith("trimesh") for d in project["dependencies"])  # imported directly
+    assert "urls" not in project  # no public address to give (getting-started says so)
+
+
 @pytest.mark.slow
 def test_the_wheel_and_the_sdist_carry_the_license(tmp_path):
     source = tmp_path / "source"

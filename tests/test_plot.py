@@ -13,6 +13,7 @@ from lumptrack.cli import main
 from lumptrack.errors import SaturationWarning, SettingsError, TorqueLimitWarning
 from lumptrack.plot import paper as paper_plots
 from lumptrack.sim.metrics import frame_positions, joint_errors
+from lumptrack.studies import paper as paper_module
 from lumptrack.studies.paper import paper_scenario
 
 from conftest import robot
@@ -238,3 +239,107 @@ def test_sizes_for_a_column_and_a_slide():
     assert tuple(plot.joint_tracking(result, size="slide").get_size_inches())[0] == 10.0
     with pytest.raises(SettingsError, match="size must be one of"):
         plot.torques(result, size="poster")
+
+
+def test_a_result_plots_itself_and_overlays_a_second_run_on_the_same_axes():
+    first, second = _run("rr"), dataclasses.replace(_run("rr", duration=0.2), controller="other")
+    for kind in plot.KINDS:
+        fig = first.plot(kind)
+        assert isinstance(fig, Figure)
+        reference = plot.plot(first, kind)  # the method is lumptrack.plot.plot
+        assert [len(a.lines) for a in fig.axes] == [len(a.lines) for a in reference.axes]
+        before = [len(a.lines) for a in fig.axes]
+        assert second.plot(kind, ax=fig.axes) is fig
+        after = [len(a.lines) for a in fig.axes]
+        assert all(n > m for n, m in zip(after, before, strict=True)), (kind, before, after)
+        drawn = {tuple(np.round(line.get_xdata()[-1:], 6)) for a in fig.axes for line in a.lines}
+        if kind != "end_effector":  # the second, shorter run ends at its own time
+            ends = {(round(float(r.t[-1]), 6),) for r in (first, second)}
+            assert ends <= drawn, (kind, drawn)
+    with pytest.raises(SettingsError, match="kind must be one of"):
+        first.plot("nyquist")
+
+
+def test_import_lumptrack_leaves_matplotlib_out_until_a_result_is_plotted():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np, lumptrack as lt\n"
+        "before = 'matplotlib' in sys.modules\n"
+        "z = np.zeros((3, 2)); t = np.arange(3) * 1e-3\n"
+        "r = lt.SimulationResult(t=t, q=z, v=z, q_ref=z, v_ref=z, a_ref=z, tau=z,\n"
+        "    tau_command=z, v_hat=z, eta_hat=z, eta=z, qdd=z, friction=z, disturbance=z,\n"
+        "    y=z, Ts=1e-3, robot='rr', controller='robust', joint_names=['joint1', 'joint2'])\n"
+        "fig = r.plot('torques')\n"
+        "print(before, 'matplotlib' in sys.modules, type(fig).__name__, len(fig.axes))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["False", "True", "Figure", "2"]
+
+
+def _figure_functions():
+    import inspect
+
+    found = []
+    for module in (plot, paper_plots):
+        for name in module.__all__:
+            fn = getattr(module, name)
+            if inspect.isfunction(fn) and inspect.signature(fn).return_annotation in (
+                "Figure", Figure, "dict[str, Figure]",
+            ):  # fmt: skip
+                found.append((module.__name__, name, fn))
+    return found
+
+
+def test_every_figure_function_takes_ax_and_draws_into_the_callers_axes():
+    import inspect
+
+    functions = _figure_functions()
+    assert len(functions) >= 15  # a run's four, λ, plot, the two sets; Figs. 1-5, η̂, λ
+    for module, name, fn in functions:
+        if inspect.signature(fn).return_annotation == "dict[str, Figure]":
+            continue  # several figures at once (result_figures, paper_figures)
+        assert "ax" in inspect.signature(fn).parameters, f"{module}.{name} has no ax="
+    s = paper_scenario(duration=0.5)
+    controllers = s.controllers()
+    runs = {n: s.run(controllers[n], duration=0.3) for n in ("robust", "perfect")}
+    robust = runs["robust"]
+    points = [
+        paper_module.LambdaPoint(lam, err, None if err else 0.1)
+        for lam, err in ((50.0, 1.0), (100.0, 0.5), (200.0, None))
+    ]
+    calls = {
+        "reference_figure": (lambda ax: paper_plots.reference_figure(robust, ax=ax), (2, 1)),
+        "cartesian_tracking_figure": (
+            lambda ax: paper_plots.cartesian_tracking_figure(runs, ax=ax), (2, 1)),
+        "workspace_error_figure": (
+            lambda ax: paper_plots.workspace_error_figure(runs, ax=ax), (1, 1)),
+        "friction_disturbance_figure": (
+            lambda ax: paper_plots.friction_disturbance_figure(robust, ax=ax), (2, 2)),
+        "control_torque_figure": (
+            lambda ax: paper_plots.control_torque_figure(runs, ax=ax), (4, 1)),
+        "eta_figure": (lambda ax: paper_plots.eta_figure(robust, ax=ax), (2, 2)),
+        "lambda_study_figure": (
+            lambda ax: paper_plots.lambda_study_figure(points, Ts=1e-3, ax=ax), (1, 1)),
+        "lambda_study": (lambda ax: plot.lambda_study(points, Ts=1e-3, ax=ax), (1, 1)),
+        "joint_tracking": (lambda ax: plot.joint_tracking(robust, ax=ax), (2, 2)),
+        "end_effector": (lambda ax: plot.end_effector(robust, ax=ax), (1, 2)),
+        "torques": (lambda ax: plot.torques(robust, ax=ax), (2, 1)),
+        "eta_estimate": (lambda ax: plot.eta_estimate(robust, ax=ax), (2, 2)),
+        "plot": (lambda ax: plot.plot(robust, "torques", ax=ax), (2, 1)),
+    }  # fmt: skip
+    named = {name for _, name, fn in functions if "ax" in str(inspect.signature(fn))}
+    assert named == set(calls), named ^ set(calls)  # each one is drawn below
+    for name, (draw, shape) in calls.items():
+        own = Figure(figsize=(6, 4))
+        axes = own.subplots(*shape, squeeze=False)
+        assert draw(axes) is own, name
+        assert all(a.lines for a in own.axes), name  # every given axes was drawn into
+        assert len(own.axes) == shape[0] * shape[1], name  # and none was added
+    with pytest.raises(SettingsError, match="ax= holds 1"):
+        paper_plots.friction_disturbance_figure(robust, ax=Figure().subplots(1, 1))
+    overlaid = paper_plots.workspace_error_figure({"robust": robust})
+    paper_plots.workspace_error_figure({"perfect": runs["perfect"]}, ax=overlaid.axes)
+    assert len(overlaid.axes[0].lines) == 2

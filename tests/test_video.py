@@ -1,10 +1,16 @@
-"""Videos of a run: the snapshot's scene rendered in headless Chromium, encoded as MP4 or GIF."""
+"""Videos of a run: the snapshot's scene rendered in headless Chromium, encoded as MP4 or GIF.
+
+The browser tests render small, few frames (240 × 180 px, 2 frames per second) and share
+one 3 s video of the RR arm, written once through ``lumptrack snapshot --video``: the
+scene costs what it costs, the pixels and frames are what can be cut. The GIF encoder is
+checked on that video's frames. The 3 s UR5 video
+(its meshes take seconds to simplify and load) is written and checked the same way by
+``benchmarks/ur5_video.py``.
+"""
 
 from __future__ import annotations
 
 import os
-import re
-import subprocess
 import sys
 import tempfile
 import warnings
@@ -16,9 +22,10 @@ from PIL import Image
 
 from lumptrack.cli import main
 from lumptrack.errors import MissingDependencyError, SettingsError
-from lumptrack.viz import SnapshotSettings, write_snapshot
-from lumptrack.viz.video import VideoSettings, frame_times, render_video, write_video
+from lumptrack.viz.video import VideoSettings, frame_times, write_video
 from support.browser import find_chromium
+from support.video import changed_share, check_frames, mp4_frames
+from support.video import kinematic_run as _kinematic_run
 
 from conftest import robot
 
@@ -35,19 +42,7 @@ def require_browser() -> None:
 
 def kinematic_run(name: str, duration: float):
     """A result that follows the scenario's reference exactly (no dynamics needed)."""
-    from lumptrack.sim.simulate import SimulationResult
-    from lumptrack.studies.scenarios import arm_tracking_scenario
-
-    arm = robot(name)
-    Ts = 1e-3
-    t = np.arange(int(round(duration / Ts)) + 1) * Ts
-    q, v, a = arm_tracking_scenario(arm).reference.evaluate(t)
-    zeros = np.zeros_like(v)
-    return SimulationResult(
-        t=t, q=q, v=v, q_ref=q, v_ref=v, a_ref=a, tau=zeros, tau_command=zeros, v_hat=v,
-        eta_hat=zeros, eta=zeros, qdd=a, friction=zeros, disturbance=zeros, y=q, Ts=Ts,
-        robot=arm.name, controller="kinematic", joint_names=arm.joint_names,
-    )  # fmt: skip
+    return _kinematic_run(robot(name), duration)
 
 
 def processes_naming(text: str) -> list[int]:
@@ -68,28 +63,6 @@ def private_tmp(tmp_path, monkeypatch):
     """Temporary folders (Chromium's profile among them) inside this test's own folder."""
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     return tmp_path
-
-
-def mp4_frames(path: Path) -> tuple[list[np.ndarray], tuple[int, int], float]:
-    """The decoded frames of a video, its frame size [px] and rate [1/s], read by ffmpeg."""
-    import imageio_ffmpeg
-
-    ffmpeg = imageio_ffmpeg.get_ffmpeg_exe()
-    probe = subprocess.run([ffmpeg, "-hide_banner", "-i", str(path)], capture_output=True)
-    stream = re.search(rb"Video: h264.*?, (\d+)x(\d+).*?, ([\d.]+) fps", probe.stderr)
-    assert stream, probe.stderr.decode(errors="replace")
-    width, height, fps = int(stream[1]), int(stream[2]), float(stream[3])
-    raw = subprocess.run(
-        [ffmpeg, "-v", "error", "-i", str(path), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"],
-        capture_output=True, check=True,
-    ).stdout  # fmt: skip
-    assert len(raw) % (width * height * 3) == 0
-    frames = np.frombuffer(raw, np.uint8).reshape(-1, height, width, 3).astype(int)
-    return list(frames), (width, height), fps
-
-
-def changed_share(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.mean(np.max(np.abs(a - b), axis=-1) > 24))
 
 
 def test_frame_times_cover_the_run_at_the_frame_rate():
@@ -124,58 +97,72 @@ def test_an_mp4_without_imageio_ffmpeg_names_the_extra(tmp_path, monkeypatch):
     assert not (tmp_path / "run.mp4").exists()
 
 
-@pytest.mark.browser
-def test_a_3_s_ur5_video_has_its_frames_and_they_show_the_motion(private_tmp):
-    """Frame count and size as asked, frames that are not blank, and frames that change."""
+@pytest.fixture(scope="module")
+def rr_video(tmp_path_factory):
+    """A 3 s RR video, 2 frames per second, written once by ``lumptrack snapshot --video``."""
     require_browser()
-    run = kinematic_run("ur5", 3.0)
-    settings = VideoSettings(fps=5.0, width=WIDTH, height=HEIGHT)
-    scene = SnapshotSettings(fps=settings.fps, max_frames=16)
-    page = write_snapshot(run, private_tmp / "ur5.html", robot=robot("ur5"), settings=scene)
-    times = frame_times(run, settings.fps)
-    assert len(times) == 16
-    path = render_video(page, private_tmp / "ur5.mp4", times, settings=settings)
-    assert path.read_bytes()[4:8] == b"ftyp"  # an MP4 (ISO base media) file
-    frames, size, fps = mp4_frames(path)
-    assert size == (WIDTH, HEIGHT)
-    assert fps == pytest.approx(5.0)
-    assert len(frames) == 16
-    background = np.median(np.stack([f.reshape(-1, 3) for f in frames]), axis=0)
-    for k, frame in enumerate(frames):  # the robot covers part of every frame
-        drawn = np.mean(np.max(np.abs(frame.reshape(-1, 3) - background), axis=-1) > 24)
-        assert frame.std() > 10, f"frame {k} is blank"
-        assert drawn > 0.005, f"frame {k}: the robot covers {drawn:.2%}"
-    moved = [changed_share(frames[0], f) for f in frames[1:]]
-    print(f"ur5 video: {len(frames)} frames, {max(moved):.1%} of the pixels change at most")
-    assert max(moved) > 0.01
-    assert changed_share(frames[3], frames[-1]) > 0.005
-    assert processes_naming(str(private_tmp)) == []  # Chromium and ffmpeg are gone
-    assert not [p.name for p in private_tmp.iterdir() if p.name.startswith(".")]
-
-
-@pytest.mark.browser
-def test_snapshot_video_command_writes_a_gif(private_tmp):
-    require_browser()
-    result = private_tmp / "rr.npz"
-    kinematic_run("rr", 0.5).save(result)
-    out = private_tmp / "rr.gif"
-    code = main(
-        ["-q", "snapshot", str(result), "--video", str(out), "--video-fps", "8",
-         "--video-size", f"{WIDTH}x{HEIGHT}"]
-    )  # fmt: skip
+    folder = tmp_path_factory.mktemp("video")
+    result = folder / "rr.npz"
+    kinematic_run("rr", 3.0).save(result)
+    out = folder / "rr.mp4"
+    with pytest.MonkeyPatch.context() as patch:  # Chromium's profile inside the test folder
+        patch.setattr(tempfile, "tempdir", str(folder))
+        code = main(
+            ["-q", "snapshot", str(result), "--video", str(out), "--video-fps", "2",
+             "--video-size", f"{WIDTH}x{HEIGHT}"]
+        )  # fmt: skip
     assert code == 0
+    return out
+
+
+@pytest.mark.browser
+def test_a_3_s_video_has_its_frames_and_they_show_the_motion(rr_video):
+    """Frame count and size as asked, frames that are not blank, and frames that change."""
+    assert rr_video.read_bytes()[4:8] == b"ftyp"  # an MP4 (ISO base media) file
+    frames, size, fps = mp4_frames(rr_video)
+    assert size == (WIDTH, HEIGHT)
+    assert fps == pytest.approx(2.0)
+    assert len(frames) == len(frame_times(kinematic_run("rr", 3.0), 2.0)) == 7  # 0, 0.5, … 3 s
+    seen = check_frames(frames)
+    print(f"rr video: {len(frames)} frames, {seen['moved']:.1%} of the pixels change at most")
+    folder = rr_video.parent
+    assert processes_naming(str(folder)) == []  # Chromium and ffmpeg are gone
+    assert not [p.name for p in folder.iterdir() if p.name.startswith(".")]  # no partial file
+    assert not (folder / "rr.html").exists()  # only the video was asked for
+
+
+@pytest.mark.browser
+def test_a_gif_holds_the_rendered_frames_at_its_rate(rr_video, tmp_path):
+    """The GIF encoder on the frames Chromium drew: size, count, timing, the motion kept."""
+    from lumptrack.viz.video import _GifWriter
+
+    frames, size, _ = mp4_frames(rr_video)
+    out = tmp_path / "rr.gif"
+    writer = _GifWriter(out, VideoSettings(fps=4.0, width=WIDTH, height=HEIGHT))
+    for frame in frames:
+        writer.add(frame.astype(np.uint8))
+    writer.close()
     with Image.open(out) as gif:
-        assert gif.format == "GIF" and gif.size == (WIDTH, HEIGHT)
-        assert gif.n_frames == 5  # 0, 1/8, ..., 1/2 s
-        assert abs(gif.info["duration"] - 125) <= 5  # [ms], in whole hundredths
+        assert gif.format == "GIF" and gif.size == size == (WIDTH, HEIGHT)
+        assert gif.n_frames == len(frames) == 7
+        assert abs(gif.info["duration"] - 250) <= 5  # [ms], in whole hundredths
         gif.seek(0)
         first = np.asarray(gif.convert("RGB")).astype(int)
-        gif.seek(4)
+        gif.seek(gif.n_frames - 1)
         last = np.asarray(gif.convert("RGB")).astype(int)
     assert first.std() > 10
     assert changed_share(first, last) > 0.005
-    assert not result.with_suffix(".html").exists()  # only the video was asked for
-    assert processes_naming(str(private_tmp)) == []
+    assert np.abs(first - frames[0]).mean() < 8  # 256 colours: close to what was drawn
+
+
+def test_the_meshcat_server_imports_no_lumptrack():
+    """The server loads its own file only: no Pinocchio, no numba, seconds off each snapshot."""
+    from lumptrack.viz.meshcat import MeshcatServer
+
+    with MeshcatServer() as server:
+        maps = Path(f"/proc/{server.pid}/maps").read_text()
+    assert "zmq" in maps  # meshcat's bridge is loaded: the map is the server's
+    assert "pinocchio" not in maps and "numba" not in maps
 
 
 def test_snapshot_video_size_is_checked(tmp_path):

@@ -45,6 +45,7 @@ from lumptrack.sim.disturbances import NoDisturbance, SinusoidalDisturbance
 from lumptrack.sim.friction import JointFriction
 from lumptrack.sim.metrics import TrackingMetrics, tracking_metrics
 from lumptrack.sim.plant import ModelChange, Payload, Plant, perturbed_model
+from lumptrack.sim.plotting_hook import register_result_plotter as _register_result_plotter
 from lumptrack.sim.sensors import (
     DelayedSensor,
     Glitch,
@@ -61,6 +62,19 @@ try:
 except PackageNotFoundError:  # pragma: no cover - source tree on sys.path, not installed
     __version__ = "0+unknown"
 
+
+def _plot_result(result, kind, *, ax=None, **options):
+    """``SimulationResult.plot``: :func:`lumptrack.plot.plot`, imported on the first call.
+
+    Registered here, above every layer, so that the core never imports plotting
+    (:mod:`lumptrack.sim.plotting_hook`) and ``import lumptrack`` never imports matplotlib.
+    """
+    from lumptrack.plot import plot
+
+    return plot(result, kind, ax=ax, **options)
+
+
+_register_result_plotter(_plot_result)
 
 _LAZY = {"MujocoPlant": "lumptrack.sim.mujoco_plant"}
 """Names whose module needs an optional extra, imported on first use only."""

@@ -298,7 +298,9 @@ def _plot(args: argparse.Namespace) -> int:
     check_output_folder(out, replace=False)  # before any work
     result = SimulationResult.load(args.result)
     with status(f"drawing the figures of {args.result} (PNG)"):
-        paths = save_result_figures(result, out, robot=args.robot)
+        paths = save_result_figures(
+            result, out, robot=args.robot, transient=args.transient, size=args.size
+        )
     print(f"wrote {', '.join(p.name for p in paths)} to {out}/")
     return 0
 
@@ -797,6 +799,16 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("result", help="result file written by SimulationResult.save")
     plot.add_argument("--robot", help="registry name or URDF path (default: the result's)")
     plot.add_argument("--out", help="output folder (default: the result's path without .npz)")
+    plot.add_argument(
+        "--size", choices=("column", "page", "slide"),
+        help="figure width: a paper column (3.5 in), a page (7 in) or a 16:9 slide (10 in) "
+        "(default: 10-11 in wide, one 2.1 in row per joint)",
+    )  # fmt: skip
+    plot.add_argument(
+        "--transient", type=float,
+        help="start-up window [s] the η̂ error's RMS leaves out and the error panels' scale "
+        "may leave out (default: 1 s, or half a run shorter than 2 s, as `lumptrack demo`)",
+    )  # fmt: skip
     plot.set_defaults(run=_plot)
     snap = command(
         "snapshot",

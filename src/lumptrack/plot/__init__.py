@@ -19,6 +19,7 @@ This package is imported only when asked for (``import lumptrack.plot`` or
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -51,6 +52,39 @@ ERROR_COLOR = "#D55E00"
 SIZES = {"column": (3.5, 2.6), "page": (7.0, 4.5), "slide": (10.0, 5.6)}
 """Figure sizes [in] (width, height of a one-row figure): a paper column, a page width, a
 16:9 slide. Rows beyond the first add :data:`PER_JOINT_HEIGHT` scaled to the width."""
+
+
+SMALL_FONTS = {
+    "font.size": 7.0, "axes.titlesize": 7.5, "axes.labelsize": 7.0, "xtick.labelsize": 6.5,
+    "ytick.labelsize": 6.5, "legend.fontsize": 7.0, "figure.titlesize": 8.0,
+}  # fmt: skip
+"""Font sizes [pt] of a figure less than 5 in wide (a paper column): a column's own text
+size, so that labels neither overlap nor run off the figure."""
+
+
+def sized(draw):
+    """Decorate a figure function: below 5 in wide it draws in :data:`SMALL_FONTS`.
+
+    ``size="column"`` is such a width. Fonts are fixed when the text is made, so the
+    function runs inside ``matplotlib.rc_context`` (restored when it returns). Drawing
+    into given axes (``ax=``) keeps the fonts of the figure they belong to.
+    """
+
+    @functools.wraps(draw)
+    def drawn(*args, **kwargs):
+        size = kwargs.get("size")
+        if isinstance(size, str):
+            width = SIZES.get(size, (float("inf"),))[0]  # an unknown name: the function says
+        else:
+            width = float("inf") if size is None else float(size[0])
+        if kwargs.get("ax") is None and width < 5.0:
+            import matplotlib
+
+            with matplotlib.rc_context(SMALL_FONTS):
+                return draw(*args, **kwargs)
+        return draw(*args, **kwargs)
+
+    return drawn
 
 
 def style(k: int) -> dict:
@@ -142,6 +176,34 @@ def _fit(ax, *series, limits=(), margin: float = 0.08) -> None:
     ax.set_ylim(low - pad, high + pad)
 
 
+def _scale_past_transient(axes, t: np.ndarray, transient: float) -> float | None:
+    """Scale each of ``axes`` to its curves after the start-up, when the start-up dwarfs them.
+
+    The start-up is ``t < max(transient, T / 10)``; each axes is rescaled only where its
+    curves' start-up peak exceeds three times their peak after it. Returns the time the
+    scale starts from, or ``None`` when no axes was rescaled.
+    """
+    t = np.asarray(t)
+    start = max(float(transient), 0.1 * float(t[-1] - t[0]) + float(t[0]))
+    late = t >= start
+    if late.all() or not late.any():
+        return None
+    rescaled = False
+    for ax in np.ravel(axes):
+        curves = [np.asarray(line.get_ydata(), dtype=float) for line in ax.lines]
+        curves = [c for c in curves if c.shape == t.shape]
+        if not curves:
+            continue
+        after = np.concatenate([c[late] for c in curves])
+        before = np.concatenate([c[~late] for c in curves])
+        peak_after = float(np.nanmax(np.abs(after))) if np.isfinite(after).any() else 0.0
+        peak_before = float(np.nanmax(np.abs(before))) if np.isfinite(before).any() else 0.0
+        if peak_after > 0.0 and peak_before > 3.0 * peak_after:
+            _fit(ax, after)
+            rescaled = True
+    return start if rescaled else None
+
+
 def save_figure(fig: Figure, path: str | Path, *, dpi: int = 120) -> Path:
     """Write ``fig`` as PNG atomically (no half-written file is left); returns the path."""
     path = Path(path)
@@ -173,6 +235,7 @@ def _title(result: SimulationResult) -> str:
     return f"{result.robot}, {result.controller} controller"
 
 
+@sized
 def joint_tracking(
     result: SimulationResult,
     robot: Robot | str | None = None,
@@ -180,8 +243,14 @@ def joint_tracking(
     ax=None,
     label: str | None = None,
     size: str | tuple[float, float] | None = None,
+    transient: float = 0.0,
 ) -> Figure:
     """Each joint against its reference (left) and the tracking error ``q ⊖ q_r`` (right).
+
+    Where the start-up transient (before ``transient`` and the first tenth of the run)
+    is more than three times larger than the error after it, the error panels are scaled
+    to the error after it, and their title says from when: the settled error is what a
+    reader compares, and the transient would squash it into a flat line.
 
     Args:
         result: The run.
@@ -193,6 +262,7 @@ def joint_tracking(
         label: Legend label of this run's curves; default ``"joint"`` on a new figure,
             the controller's name when overlaid.
         size: A name of :data:`SIZES` or (width, height) [in]; default 10 in wide.
+        transient: Start-up window the error panels' scale may leave out [s].
 
     Returns:
         One row per joint: position [rad or m] and error [mrad or mm].
@@ -223,9 +293,13 @@ def joint_tracking(
         if not overlay:
             ax_e.axhline(0.0, color="k", lw=0.5)
         ax_e.set_ylabel(f"error [m{unit}]")
+    scaled_from = _scale_past_transient(axes[:, 1], result.t, transient)
     legend_outside(fig, *_handles(axes))
     axes[0, 0].set_title("joint and reference")
-    axes[0, 1].set_title("tracking error q ⊖ q_r")
+    axes[0, 1].set_title(
+        "tracking error q ⊖ q_r"
+        + (f" (axis scaled to t ≥ {scaled_from:.3g} s)" if scaled_from is not None else "")
+    )
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     fig.suptitle(_title(result))
@@ -239,6 +313,7 @@ def _path_axes(reference: np.ndarray) -> tuple[int, int]:
     return int(a), int(b)
 
 
+@sized
 def end_effector(
     result: SimulationResult,
     robot: Robot | str | None = None,
@@ -328,6 +403,7 @@ def saturated_samples(result: SimulationResult) -> np.ndarray:
         return np.abs(command - applied) > 1e-9 * scale
 
 
+@sized
 def torques(
     result: SimulationResult,
     robot: Robot | str | None = None,
@@ -403,6 +479,7 @@ def torques(
     return fig
 
 
+@sized
 def eta_estimate(
     result: SimulationResult,
     *,
@@ -463,8 +540,10 @@ def eta_estimate(
         ax_e.set_ylabel("η̂ − η [rad/s²]")
         settled = err[window & (result.t >= scale_from)]
         _fit(ax_e, settled if settled.size else err[window])
+        low, high = ax_e.get_ylim()
+        ax_e.set_ylim(low, high + 0.22 * (high - low))  # a band above the data for the RMS
     axes[0, 0].set_title("η and its estimate η̂")
-    axes[0, 1].set_title(f"estimation error (axis scaled to t ≥ {scale_from:.3g} s)")
+    axes[0, 1].set_title(f"η̂ − η (axis: t ≥ {scale_from:.3g} s)")
     legend_outside(fig, *_handles(axes))
     axes[-1, 0].set_xlabel("time [s]")
     axes[-1, 1].set_xlabel("time [s]")
@@ -472,26 +551,45 @@ def eta_estimate(
     return fig
 
 
-def lambda_study(points: Sequence[LambdaPoint], *, Ts: float) -> Figure:
-    """RMS workspace error [mm] against λ [rad/s], log-log, a 1/λ guide, the divergence."""
-    fig, axes = figure(figsize=(7, 4.5))
+@sized
+def lambda_study(
+    points: Sequence[LambdaPoint],
+    *,
+    Ts: float,
+    ax=None,
+    label: str = "robust controller",
+    size: str | tuple[float, float] | None = None,
+) -> Figure:
+    """RMS workspace error [mm] against λ [rad/s], log-log, a 1/λ guide, the divergence.
+
+    Args:
+        points: The study's points (:func:`lumptrack.studies.paper.lambda_study`).
+        Ts: Control period of the study [s].
+        ax: One axes to draw into (another study's overlays on it); default a new figure.
+        label: Legend label of this study's curve.
+        size: A name of :data:`SIZES` or (width, height) [in]; default 7 × 4.5 in.
+    """
+    overlay = ax is not None
+    fig, axes = _axes(ax, 1, 1, figsize=_size(size, (7, 4.5), 1), what="lambda_study")
     ax = axes[0, 0]
+    k = len([x for x in ax.lines if x.get_marker() == "o"]) if overlay else 0
     ok = [p for p in points if p.rms_workspace_error_mm is not None]
     lam = np.array([p.lam for p in ok])
     err = np.array([p.rms_workspace_error_mm for p in ok])
-    ax.loglog(lam, err, "o-", label="robust controller")
-    if lam.size:
+    ax.loglog(lam, err, marker="o", label=label, **{**style(k), "ls": "-"})
+    if lam.size and not overlay:
         ax.loglog(lam, err[0] * lam[0] / lam, "k--", lw=0.8, label="∝ 1/λ")
     diverged = [p.lam for p in points if p.rms_workspace_error_mm is None]
     if diverged:
         ax.axvline(
-            min(diverged), color="r", ls=":", label=f"diverges at λ·Ts = {min(diverged) * Ts:g}"
-        )
+            min(diverged), color=ERROR_COLOR if not overlay else style(k)["color"], ls=":",
+            label=f"diverges at λ·Ts = {min(diverged) * Ts:g}",
+        )  # fmt: skip
     ax.set_xlabel("estimator gain λ [rad/s]")
     ax.set_ylabel("RMS workspace error [mm]")
     ax.set_title(f"λ study, Ts = {Ts * 1e3:g} ms")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize="small")
+    legend_outside(fig, *_handles(axes))
     return fig
 
 
@@ -499,7 +597,9 @@ KINDS = ("joint_tracking", "end_effector", "torques", "eta_estimate")
 """The figures of one run that :func:`plot` draws, by name."""
 
 
-def plot(result: SimulationResult, kind: str = "joint_tracking", *, ax=None, robot=None, **options):
+def plot(
+    result: SimulationResult, kind: str = "joint_tracking", *, ax=None, robot=None, **options
+) -> Figure:
     """Draw one figure of a run by name, into new axes or into ``ax`` (overlays).
 
     ``plot(second, "torques", ax=plot(first, "torques").axes)`` draws two runs on the same
@@ -530,31 +630,66 @@ RESULT_FIGURES = ("joint_tracking.png", "end_effector.png", "torques.png", "eta_
 """File names :func:`save_result_figures` writes (the η̂ one only when the run has η̂)."""
 
 
-def result_figures(result: SimulationResult, robot: Robot | str | None = None) -> dict[str, Figure]:
-    """The figures of one run, by file name (:data:`RESULT_FIGURES`)."""
+def default_transient(result: SimulationResult) -> float:
+    """The start-up window ``lumptrack demo`` leaves out of its metrics [s].
+
+    1 s, or half of a run shorter than 2 s.
+    """
+    return min(1.0, float(result.t[-1] - result.t[0]) / 2)
+
+
+def result_figures(
+    result: SimulationResult,
+    robot: Robot | str | None = None,
+    *,
+    transient: float | None = None,
+    size: str | tuple[float, float] | None = None,
+) -> dict[str, Figure]:
+    """The figures of one run, by file name (:data:`RESULT_FIGURES`).
+
+    Args:
+        result: The run.
+        robot: As in :func:`joint_tracking`.
+        transient: Start of the η̂ error's RMS window and of the error panels' scale [s];
+            default :func:`default_transient` (the window of ``lumptrack demo``'s metrics).
+        size: A name of :data:`SIZES` or (width, height) [in] for every figure.
+    """
     robot = _robot(result, robot)
+    transient = default_transient(result) if transient is None else float(transient)
+    if not (np.isfinite(transient) and 0.0 <= transient < float(result.t[-1] - result.t[0])):
+        raise SettingsError(
+            f"transient must be in [0, {float(result.t[-1] - result.t[0]):g}) s, the run's "
+            f"length, got {transient:g}"
+        )
     figures = {
-        RESULT_FIGURES[0]: joint_tracking(result, robot),
-        RESULT_FIGURES[1]: end_effector(result, robot),
-        RESULT_FIGURES[2]: torques(result, robot),
+        RESULT_FIGURES[0]: joint_tracking(result, robot, size=size, transient=transient),
+        RESULT_FIGURES[1]: end_effector(result, robot, size=size),
+        RESULT_FIGURES[2]: torques(result, robot, size=size),
     }
     if np.isfinite(result.eta_hat).any() and np.isfinite(result.eta).any():
-        figures[RESULT_FIGURES[3]] = eta_estimate(result)
+        figures[RESULT_FIGURES[3]] = eta_estimate(result, transient=transient, size=size)
     return figures
 
 
 def save_result_figures(
-    result: SimulationResult, out_dir: str | Path, robot: Robot | str | None = None
+    result: SimulationResult,
+    out_dir: str | Path,
+    robot: Robot | str | None = None,
+    *,
+    transient: float | None = None,
+    size: str | tuple[float, float] | None = None,
 ) -> list[Path]:
     """Write :func:`result_figures` as PNG into ``out_dir``; returns the paths."""
     out_dir = Path(out_dir)
-    return [save_figure(f, out_dir / n) for n, f in result_figures(result, robot).items()]
+    figures = result_figures(result, robot, transient=transient, size=size)
+    return [save_figure(f, out_dir / n) for n, f in figures.items()]
 
 
 __all__ = [
     "KINDS",
     "PALETTE",
     "SIZES",
+    "default_transient",
     "end_effector",
     "eta_estimate",
     "figure",
@@ -567,6 +702,7 @@ __all__ = [
     "save_result_figures",
     "saturated_samples",
     "saturated_spans",
+    "sized",
     "style",
     "torques",
 ]

@@ -27,13 +27,14 @@ from lumptrack.model.rr_arm import PAPER_RR, forward_kinematics
 from lumptrack.plot import (
     PALETTE,
     TRUE_STYLE,
+    _axes,
     _handles,
     _size,
     eta_estimate,
-    figure,
     lambda_study,
     legend_outside,
     save_figure,
+    sized,
 )
 from lumptrack.sim.simulate import SimulationResult
 from lumptrack.studies.paper import LambdaPoint, workspace_error
@@ -52,12 +53,14 @@ STYLES = {
     "perfect": {"color": PALETTE[2], "ls": (0, (5, 3)), "lw": 1.2, "zorder": 5},
     "no_eta": {"color": PALETTE[3], "ls": "-.", "lw": 1.0, "zorder": 2},
     "computed_torque": {"color": PALETTE[1], "ls": ":", "lw": 1.4, "zorder": 3},
-    "robust_payload": {"color": PALETTE[5], "ls": (0, (2, 2)), "lw": 1.2, "zorder": 6},
+    "robust_payload": {"color": PALETTE[7], "ls": (0, (2, 2)), "lw": 1.2, "zorder": 6},
 }
 """Line style of each controller: colour, dash pattern, width and z-order.
 
 The robust run is a wide solid line; the runs that can lie on it (perfect, payload) are
-dashed and drawn above it, so it shows through their gaps wherever they coincide."""
+dashed and drawn above it, so it shows through their gaps wherever they coincide. The
+payload run is black: it sits beside computed torque (orange, dotted) in Fig. 3, and
+vermilion was too near that orange to tell the two apart."""
 
 JOINTS = ("joint 1", "joint 2")
 
@@ -99,35 +102,47 @@ def _joint(j: int) -> str:
     return JOINTS[j] if j < len(JOINTS) else f"joint {j + 1}"
 
 
-def reference_figure(result: SimulationResult, *, size: SizeOption = None) -> Figure:
-    """Figure 1: the reference, Cartesian Y_R(t) [m] and joint q_r(t) [rad]."""
-    fig, axes = figure(2, 1, figsize=_paper_size(size, 2), sharex=True)
+@sized
+def reference_figure(result: SimulationResult, *, size: SizeOption = None, ax=None) -> Figure:
+    """Figure 1: the reference, Cartesian Y_R(t) [m] and joint q_r(t) [rad].
+
+    ``ax``: two axes to draw into (tip, joints); default a new figure.
+    """
+    fig, axes = _axes(ax, 2, 1, figsize=_paper_size(size, 2), what="reference_figure",
+                      sharex=True)  # fmt: skip
     ax_y, ax_q = axes[:, 0]
     Y = forward_kinematics(result.q_ref, PAPER_RR)
     ax_y.plot(result.t, Y[:, 0], color=PALETTE[0], label="x_R")
     ax_y.plot(result.t, Y[:, 1], color=PALETTE[1], ls="--", label="z_R")
     ax_y.set_ylabel("tip reference [m]")
     ax_y.set_title("Fig. 1: Duffing reference")
-    ax_y.legend()
+    _legend_right(ax_y)
     for j in range(result.q_ref.shape[1]):
         ax_q.plot(result.t, result.q_ref[:, j], color=PALETTE[j % len(PALETTE)],
                   ls=("-", "--")[j % 2], label=f"q_r,{j + 1}")  # fmt: skip
     ax_q.set_ylabel("joint reference [rad]")
     ax_q.set_xlabel("time [s]")
-    ax_q.legend()
+    _legend_right(ax_q)
     return fig
 
 
+def _legend_right(ax) -> None:
+    """The panel's legend to the right of it, outside the data."""
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize="small", frameon=False)
+
+
+@sized
 def cartesian_tracking_figure(
-    results: Mapping[str, SimulationResult], *, size: SizeOption = None
+    results: Mapping[str, SimulationResult], *, size: SizeOption = None, ax=None
 ) -> Figure:
     """Figure 2: tip path Y against Y_R in the arm's (x, z) plane [m], and |Y − Y_R| [mm].
 
     At the scale of the path the robust and the perfect runs lie on the reference, so
-    the lower panel shows each run's distance from it against time.
+    the lower panel shows each run's distance from it against time. ``ax``: two axes to
+    draw into (path, distance); default a new figure.
     """
-    width, height = _paper_size(size, 2.5)
-    fig, axes = figure(2, 1, figsize=(width, height), height_ratios=(2.2, 1))
+    fig, axes = _axes(ax, 2, 1, figsize=_paper_size(size, 2.5), what="cartesian_tracking_figure",
+                      height_ratios=(2.2, 1))  # fmt: skip
     ax, ax_d = axes[:, 0]
     first = next(iter(results.values()))
     Y_R = forward_kinematics(first.q_ref, PAPER_RR)
@@ -149,17 +164,20 @@ def cartesian_tracking_figure(
     return fig
 
 
+@sized
 def workspace_error_figure(
-    results: Mapping[str, SimulationResult], *, size: SizeOption = None
+    results: Mapping[str, SimulationResult], *, size: SizeOption = None, ax=None
 ) -> Figure:
     """Figure 3: workspace error |Y − Y_R| [mm] against time, log scale.
 
     With a payload run, a lower panel shows its difference from the robust run, which
-    it follows exactly until the payload is picked up.
+    it follows exactly until the payload is picked up. ``ax``: the axes to draw into
+    (two with a payload run, else one); default a new figure.
     """
     loaded = "robust_payload" in results and "robust" in results
-    fig, axes = figure(
-        2 if loaded else 1, 1, figsize=_paper_size(size, 1.5 if loaded else 1), sharex=True,
+    fig, axes = _axes(
+        ax, 2 if loaded else 1, 1, figsize=_paper_size(size, 1.5 if loaded else 1),
+        what="workspace_error_figure", sharex=True,
         **({"height_ratios": (2, 1)} if loaded else {}),
     )  # fmt: skip
     ax = axes[0, 0]
@@ -186,15 +204,20 @@ def workspace_error_figure(
     return fig
 
 
-def friction_disturbance_figure(result: SimulationResult, *, size: SizeOption = None) -> Figure:
+@sized
+def friction_disturbance_figure(
+    result: SimulationResult, *, size: SizeOption = None, ax=None
+) -> Figure:
     """Figure 4: friction B(q̇) and disturbance τ_d per joint [N·m], each on its own scale.
 
     The friction torque (tenths of a N·m to a few N·m) and the disturbance (±8 and ±7 N·m
     in the paper) sit side by side, one row per joint, so the friction is not a flat
-    line on the disturbance's scale.
+    line on the disturbance's scale. ``ax``: ``n × 2`` axes to draw into; default a new
+    figure.
     """
     n = result.friction.shape[1]
-    fig, axes = figure(n, 2, figsize=_paper_size(size, n), sharex=True)
+    fig, axes = _axes(ax, n, 2, figsize=_paper_size(size, n),
+                      what="friction_disturbance_figure", sharex=True)  # fmt: skip
     for j in range(n):
         ax_f, ax_d = axes[j]
         ax_f.plot(result.t, result.friction[:, j], color=PALETTE[0], label="friction B(q̇)")
@@ -211,20 +234,24 @@ def friction_disturbance_figure(result: SimulationResult, *, size: SizeOption = 
     return fig
 
 
+@sized
 def control_torque_figure(
-    results: Mapping[str, SimulationResult], *, size: SizeOption = None
+    results: Mapping[str, SimulationResult], *, size: SizeOption = None, ax=None
 ) -> Figure:
     """Figure 5: applied control torques per joint [N·m], and their difference from robust.
 
     The controllers need nearly the same torque (the arm's own dynamics dominate), so
-    the lower panel of each joint shows each one minus the robust controller's.
+    the lower panel of each joint shows each one minus the robust controller's. ``ax``:
+    the axes to draw into (two per joint when runs other than robust are given, else
+    one); default a new figure.
     """
     n = next(iter(results.values())).tau.shape[1]
     others = [k for k in results if k != "robust"] if "robust" in results else []
     rows = 2 * n if others else n
     ratios = (2, 1) * n if others else None
-    fig, axes = figure(rows, 1, figsize=_paper_size(size, n * (1.5 if others else 1)),
-                       sharex=True, **({"height_ratios": ratios} if ratios else {}))  # fmt: skip
+    fig, axes = _axes(ax, rows, 1, figsize=_paper_size(size, n * (1.5 if others else 1)),
+                      what="control_torque_figure", sharex=True,
+                      **({"height_ratios": ratios} if ratios else {}))  # fmt: skip
     for j in range(n):
         ax = axes[2 * j if others else j, 0]
         for name, result in results.items():
@@ -237,29 +264,37 @@ def control_torque_figure(
                 tau = results[name].tau[: len(base), j]
                 ax_d.plot(results[name].t[: len(tau)], tau - base[: len(tau)], **_style(name))
             ax_d.axhline(0.0, color="k", lw=0.5)
-            ax_d.set_ylabel("minus robust [N·m]")
+            ax_d.set_ylabel("Δτ [N·m]")
+            ax_d.set_title(f"Δτ, {_joint(j)}: each run minus robust", fontsize="small")
     axes[0, 0].set_title("Fig. 5: control torques")
     axes[-1, 0].set_xlabel("time [s]")
     _legend_below(fig)  # outside the panels: the t ≈ 0 transient stays in view
     return fig
 
 
-def eta_figure(result: SimulationResult) -> Figure:
+def eta_figure(result: SimulationResult, *, size: SizeOption = None, ax=None) -> Figure:
     """η̂ against the true η = q̈ − A_e τ per joint [rad/s²], the error on its own panel.
 
     The error's RMS is taken over metrics.json's window (after the paper's transient).
+    ``size`` and ``ax`` as in :func:`lumptrack.plot.eta_estimate`.
     """
     from lumptrack.studies.paper import TRANSIENT
 
     return eta_estimate(
-        result, title=f"lumped uncertainty η and its estimate η̂, {_label(result.controller)}",
+        result, title=f"η and its estimate η̂, {_label(result.controller)}",
         transient=min(TRANSIENT, float(result.t[-1]) / 2),  # metrics.json's RMS window
+        size=size, ax=ax,
     )  # fmt: skip
 
 
-def lambda_study_figure(points: Sequence[LambdaPoint], *, Ts: float) -> Figure:
-    """RMS workspace error [mm] against λ [rad/s], log-log, with a 1/λ guide."""
-    return lambda_study(points, Ts=Ts)
+def lambda_study_figure(
+    points: Sequence[LambdaPoint], *, Ts: float, size: SizeOption = None, ax=None
+) -> Figure:
+    """RMS workspace error [mm] against λ [rad/s], log-log, with a 1/λ guide.
+
+    ``size`` and ``ax`` as in :func:`lumptrack.plot.lambda_study`.
+    """
+    return lambda_study(points, Ts=Ts, size=size, ax=ax)
 
 
 FIGURES = (
@@ -286,7 +321,7 @@ def paper_figures(
         results: Runs by controller name; ``"robust"`` must be among them.
         points: The λ study; its figure is left out when ``None``.
         size: ``"column"``, ``"page"`` (default) or ``"slide"``, or (width, height) [in],
-            for Figures 1–5.
+            for every figure.
     """
     robust = results["robust"]
     compared = {k: v for k, v in results.items() if k in ("robust", "perfect", "computed_torque")}
@@ -296,10 +331,10 @@ def paper_figures(
         FIGURES[2]: workspace_error_figure(results, size=size),
         FIGURES[3]: friction_disturbance_figure(robust, size=size),
         FIGURES[4]: control_torque_figure(compared, size=size),
-        FIGURES[5]: eta_figure(robust),
+        FIGURES[5]: eta_figure(robust, size=_paper_size(size, 2)),
     }
     if points is not None:
-        figures[FIGURES[6]] = lambda_study_figure(points, Ts=robust.Ts)
+        figures[FIGURES[6]] = lambda_study_figure(points, Ts=robust.Ts, size=size or "page")
     return figures
 
 

@@ -168,6 +168,30 @@ class SimulationResult:
         ]  # fmt: skip
         return "\n".join(lines)
 
+    def plot(self, kind: str = "joint_tracking", *, ax=None, **options):
+        """Draw one figure of this run (:func:`lumptrack.plot.plot`; needs matplotlib).
+
+        ``second.plot("torques", ax=first.plot("torques").axes)`` overlays two runs on
+        the same axes, as python-control's ``response.plot(ax=...)`` does.
+
+        Args:
+            kind: ``"joint_tracking"``, ``"end_effector"``, ``"torques"`` or
+                ``"eta_estimate"`` (:data:`lumptrack.plot.KINDS`).
+            ax: Axes to draw into (``fig.axes`` of an earlier figure of the same kind);
+                default a new figure.
+            **options: Passed to the figure function (``robot=``, ``size=``,
+                ``label=``, ...).
+
+        Returns:
+            The :class:`matplotlib.figure.Figure` drawn into.
+
+        Raises:
+            SettingsError: ``kind`` names no figure, or ``ax`` holds too few axes.
+        """
+        from lumptrack.sim.plotting_hook import result_plotter
+
+        return result_plotter()(self, kind, ax=ax, **options)
+
     def to_pandas(self, layout: str = "wide"):
         """The result as a :class:`pandas.DataFrame` (needs the ``data`` extra).
 

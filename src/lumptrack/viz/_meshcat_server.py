@@ -11,7 +11,10 @@ ties its life to the starting process (see :mod:`lumptrack._lifetime`):
 
 :class:`~lumptrack.viz.meshcat.MeshcatServer` starts it through :data:`BOOTSTRAP`, which
 sets both ties before anything is imported: importing lumptrack takes seconds, and a
-parent killed meanwhile must not leave a server behind.
+parent killed meanwhile must not leave a server behind. It then loads this file by its
+path, not through the package, so the server never imports lumptrack (Pinocchio, numba)
+at all: only meshcat's bridge, which is what it runs. That takes seconds off every
+snapshot and video.
 """
 
 from __future__ import annotations
@@ -43,11 +46,20 @@ if "--watchdog-fd" in argv:
     threading.Thread(target=watch, daemon=True).start()
 if parent is not None and os.getppid() != parent:
     os._exit(0)
-from lumptrack.viz._meshcat_server import main
-sys.exit(main(argv))
+import importlib.util
+at = argv.index("--server-file")
+spec = importlib.util.spec_from_file_location("lumptrack_meshcat_server", argv[at + 1])
+del argv[at : at + 2]
+server = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(server)
+sys.exit(server.main(argv))
 """
-"""``python -c BOOTSTRAP ARGS``: the server with its ties to the parent set first (see the
+"""``python -c BOOTSTRAP --server-file PATH ARGS``: the server with its ties to the parent
+set first, this file (``PATH``, :data:`SERVER_FILE`) loaded without the package (see the
 module's description)."""
+
+SERVER_FILE = os.path.abspath(__file__)
+"""This file's path, given to :data:`BOOTSTRAP` as ``--server-file``."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,12 +70,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--watchdog-fd", type=int, default=None)
     args = parser.parse_args(argv)
 
-    from lumptrack._lifetime import die_with_parent, watch_parent_pipe
+    if args.pdeathsig or args.watchdog_fd is not None:  # run as a module: tie it here
+        from lumptrack._lifetime import die_with_parent, watch_parent_pipe
 
-    if args.pdeathsig:
-        die_with_parent(signal.SIGTERM, parent=args.parent)
-    if args.watchdog_fd is not None:
-        watch_parent_pipe(args.watchdog_fd)
+        if args.pdeathsig:
+            die_with_parent(signal.SIGTERM, parent=args.parent)
+        if args.watchdog_fd is not None:
+            watch_parent_pipe(args.watchdog_fd)
     signal.signal(signal.SIGTERM, lambda *_: os._exit(0))
     signal.signal(signal.SIGHUP, lambda *_: os._exit(0))
 

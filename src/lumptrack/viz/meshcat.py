@@ -162,9 +162,10 @@ class MeshcatServer:
         if self._proc is not None:
             raise VisualizationError("this MeshcatServer is already started")
         env = dict(os.environ, **{OWNER_ENV: str(os.getpid())})
-        from lumptrack.viz._meshcat_server import BOOTSTRAP
+        from lumptrack.viz._meshcat_server import BOOTSTRAP, SERVER_FILE
 
         command = [sys.executable, "-u", "-c", BOOTSTRAP]  # the ties first, then the imports
+        command += ["--server-file", SERVER_FILE]
         command += ["--host", self._host, "--parent", str(os.getpid())]
         pass_fds: tuple[int, ...] = ()
         if "pdeathsig" in self._lifetime:
