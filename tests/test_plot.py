@@ -209,6 +209,9 @@ def test_the_eta_error_has_its_own_panel_scaled_to_it_with_its_rms_window():
         late = np.abs(err[result.t >= 0.5]).max()
         low, high = ax.get_ylim()
         assert high - low < 3 * late < np.abs(err).max()  # the t = 0 spike is off the scale
+        settled = err[result.t >= 0.5]
+        assert high - settled.max() > 0.15 * (high - low)  # a band above the data for the RMS
+        assert ax.texts[0].get_position()[1] > 0.85  # [axes fraction]: the text is in it
         rms = np.sqrt(np.mean(err[result.t >= 0.5] ** 2))
         text = ax.texts[0].get_text()
         assert f"RMS {rms:.3g} rad/s²" in text and "(0.5–" in text
@@ -343,3 +346,26 @@ def test_every_figure_function_takes_ax_and_draws_into_the_callers_axes():
     overlaid = paper_plots.workspace_error_figure({"robust": robust})
     paper_plots.workspace_error_figure({"perfect": runs["perfect"]}, ax=overlaid.axes)
     assert len(overlaid.axes[0].lines) == 2
+
+
+def test_a_start_up_spike_does_not_squash_the_error_panels_and_the_title_says_so():
+    from support.video import kinematic_run
+
+    r = robot("rr")
+    calm = kinematic_run(r, 2.0)
+    t = calm.t
+    error = np.outer(1e-4 * np.sin(3 * t) + 1e-2 * np.exp(-t / 0.02), [1.0, -1.0])  # [rad]
+    spiky = dataclasses.replace(calm, q=calm.q_ref + error)
+    fig = plot.joint_tracking(spiky, r, transient=1.0)
+    assert "(axis scaled to t ≥ 1 s)" in fig.axes[1].get_title()
+    for j in range(2):
+        low, high = fig.axes[2 * j + 1].get_ylim()
+        late = np.abs(error[t >= 1.0, j]).max() * 1e3  # [mrad]
+        assert late < high - low < 3 * late, (j, low, high, late)
+        assert np.allclose(fig.axes[2 * j + 1].lines[0].get_ydata(), error[:, j] * 1e3)
+    steady = dataclasses.replace(calm, q=calm.q_ref + np.outer(1e-4 * np.sin(3 * t), [1, 1]))
+    assert "axis scaled" not in plot.joint_tracking(steady, r).axes[1].get_title()
+    figures = plot.result_figures(spiky, r)  # the default window: 1 s, as lumptrack demo's
+    assert "t ≥ 1 s" in figures["joint_tracking.png"].axes[1].get_title()
+    with pytest.raises(SettingsError, match="transient must be in"):
+        plot.result_figures(spiky, r, transient=5.0)

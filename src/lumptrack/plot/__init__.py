@@ -689,6 +689,7 @@ __all__ = [
     "KINDS",
     "PALETTE",
     "SIZES",
+    "SMALL_FONTS",
     "default_transient",
     "end_effector",
     "eta_estimate",

@@ -29,6 +29,7 @@ from lumptrack.plot import (
     TRUE_STYLE,
     _axes,
     _handles,
+    _scale_past_transient,
     _size,
     eta_estimate,
     lambda_study,
@@ -185,7 +186,7 @@ def workspace_error_figure(
     for name, result in results.items():
         errors[name] = np.linalg.norm(workspace_error(result), axis=1) * 1e3
         ax.semilogy(result.t, np.maximum(errors[name], 1e-6), **_style(name), label=_label(name))
-    ax.set_ylabel("workspace error |Y − Y_R| [mm]")
+    ax.set_ylabel("|Y − Y_R| [mm]")
     ax.set_title("Fig. 3: workspace error")
     ax.grid(True, which="both", alpha=0.3)
     if loaded:
@@ -195,9 +196,9 @@ def workspace_error_figure(
         diff = errors["robust_payload"][:n] - errors["robust"][:n]
         ax_d.plot(t[:n], diff, **_style("robust_payload"))
         ax_d.axhline(0.0, color="k", lw=0.5)
-        ax_d.set_ylabel("payload − robust [mm]")
+        ax_d.set_ylabel("Δ [mm]")
         ax_d.set_title(
-            "payload run minus robust run (identical before the pick-up)", fontsize="small"
+            "Δ: payload run minus robust run (identical before the pick-up)", fontsize="small"
         )
     axes[-1, 0].set_xlabel("time [s]")
     _legend_below(fig)
@@ -212,8 +213,9 @@ def friction_disturbance_figure(
 
     The friction torque (tenths of a N·m to a few N·m) and the disturbance (±8 and ±7 N·m
     in the paper) sit side by side, one row per joint, so the friction is not a flat
-    line on the disturbance's scale. ``ax``: ``n × 2`` axes to draw into; default a new
-    figure.
+    line on the disturbance's scale; where the start-up spike of the friction dwarfs the
+    rest, its axis is scaled past it (the title says from when). ``ax``: ``n × 2`` axes to
+    draw into; default a new figure.
     """
     n = result.friction.shape[1]
     fig, axes = _axes(ax, n, 2, figsize=_paper_size(size, n),
@@ -225,7 +227,11 @@ def friction_disturbance_figure(
                   label="disturbance τ_d")  # fmt: skip
         ax_f.set_ylabel(f"B, {_joint(j)} [N·m]")
         ax_d.set_ylabel(f"τ_d, {_joint(j)} [N·m]")
-    axes[0, 0].set_title("friction B(q̇)", fontsize="medium")
+    scaled_from = _scale_past_transient(axes[:, 0], result.t, 0.0)  # the start-up spike
+    axes[0, 0].set_title(
+        "friction B(q̇)" + (f" (axis: t ≥ {scaled_from:.3g} s)" if scaled_from else ""),
+        fontsize="medium",
+    )
     axes[0, 1].set_title("disturbance τ_d", fontsize="medium")
     fig.suptitle(f"Fig. 4: friction and disturbance torques, {_label(result.controller)}")
     for ax in axes[-1]:
