@@ -214,16 +214,19 @@ def test_a_result_that_imported_plotting_by_name_would_be_caught():
     # the seam of SimulationResult.plot: the core must not reach lumptrack.plot by any
     # route, an import statement or a module named as data to importlib
     sources = package_sources()
-    assert "lumptrack.plot" in import_graph(sources)["lumptrack"]  # the top may
-    for call in (
-        'importlib.import_module("lumptrack.plot")',
-        '__import__("lumptrack.plot.paper")',
-        "import_module('lumptrack.plot')",
+    known = set(sources)
+    assert "lumptrack.plot" in imported_modules("lumptrack", sources["lumptrack"], known)
+    core = "lumptrack.sim.simulate"
+    assert upward_imports({core: imported_modules(core, sources[core], known)}) == []
+    for call, target in (
+        ('importlib.import_module("lumptrack.plot")', "lumptrack.plot"),
+        ('__import__("lumptrack.plot.paper")', "lumptrack.plot.paper"),
+        ("import_module('lumptrack.plot')", "lumptrack.plot"),
     ):
-        changed = dict(sources)
-        changed["lumptrack.sim.simulate"] += f"\ndef plot(result):\n    return {call}\n"
-        violations = upward_imports(import_graph(changed))
-        assert violations and all("lumptrack.sim.simulate (layer 4)" in v for v in violations)
+        changed = sources[core] + f"\ndef plot(result):\n    return {call}\n"
+        assert upward_imports({core: imported_modules(core, changed, known)}) == [
+            f"{core} (layer 4) imports {target} (layer 6)"
+        ]
 
 
 @pytest.mark.parametrize(

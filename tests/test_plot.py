@@ -132,6 +132,15 @@ def test_lumptrack_plot_writes_the_figures_of_a_ur5_and_an_rr_result(tmp_path, c
             assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, (folder, name)
     out = capsys.readouterr().out
     assert "wrote joint_tracking.png" in out
+    column = tmp_path / "rr_column"
+    assert main(["plot", str(rr), "--out", str(column), "--size", "column"]) == 0
+    from PIL import Image
+
+    with Image.open(column / "torques.png") as png:
+        assert png.size[0] == 420  # 3.5 in at 120 dpi
+    assert main(["plot", str(rr), "--out", str(tmp_path / "no"), "--transient", "9"]) == 2
+    assert "transient must be in [0, " in capsys.readouterr().err
+    assert not (tmp_path / "no").exists()
 
 
 def test_lumptrack_plot_of_a_missing_file_is_a_clear_error(tmp_path, capsys):
