@@ -14,6 +14,7 @@ ENTRY_POINTS = (
     lumptrack.RobustTrackingController,
     lumptrack.tracking_metrics,
     lumptrack.JointFriction,
+    lumptrack.SimulationResult.plot,
 )
 
 

@@ -187,6 +187,18 @@ class SimulationResult:
 
         Raises:
             SettingsError: ``kind`` names no figure, or ``ax`` holds too few axes.
+
+        Examples:
+            >>> import dataclasses
+            >>> import lumptrack as lt
+            >>> from lumptrack.studies.scenarios import arm_tracking_scenario
+            >>> s = arm_tracking_scenario(lt.load_robot("rr"))
+            >>> first = lt.simulate(s.plant, s.robust(), s.reference, duration=0.2, Ts=s.Ts)
+            >>> second = dataclasses.replace(first, controller="copy")
+            >>> fig = first.plot("joint_tracking")
+            >>> second.plot("joint_tracking", ax=fig.axes) is fig  # overlaid
+            True
+            >>> fig.savefig("rr_joints.png")  # doctest: +SKIP
         """
         from lumptrack.sim.plotting_hook import result_plotter
 
