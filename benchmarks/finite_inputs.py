@@ -75,11 +75,25 @@ def controller(robot) -> RobustTrackingController:
     )  # fmt: skip
 
 
-def sequence(robot, layout, rng, length: int) -> list:
-    """One sequence of calls ``(t, op, y, q_r, v_r, a_r, τ)``, from a fresh controller."""
+def sequence(robot, layout, rng, length: int, *, take_over=0.05, reset=True) -> list:
+    """One sequence of calls ``(t, op, y, q_r, v_r, a_r, τ)``, from a fresh controller.
+
+    The one generator of random finite inputs (``tests/test_c_finite.py`` draws its
+    streams from it too).
+
+    Args:
+        robot: The arm.
+        layout: Its controller's joint layout (``controller.estimator.layout``).
+        rng: The random generator.
+        length: Calls after the first reset.
+        take_over: Probability of a take-over (``ACTIVATE``) instead of an update; the
+            first call is always one.
+        reset: Start with a ``RESET`` call (the benchmark's driver starts a fresh
+            controller on it); False for one long stream.
+    """
     home, t = robot.home(), 0.0
     zeros_q, zeros_v = np.zeros(robot.nq), np.zeros(robot.nv)
-    calls = [(0.0, RESET, zeros_q, zeros_q, zeros_v, zeros_v, zeros_v)]
+    calls = [(0.0, RESET, zeros_q, zeros_q, zeros_v, zeros_v, zeros_v)] if reset else []
     for k in range(length):
         kind = rng.random()
         if kind < 0.6:
@@ -109,7 +123,7 @@ def sequence(robot, layout, rng, length: int) -> list:
             tau[:] = 1e308
         if rng.random() < 0.03:
             [q_r, v_r, a_r][rng.integers(3)][0] = rng.choice(HUGE)
-        op = ACTIVATE if k == 0 or rng.random() < 0.05 else UPDATE
+        op = ACTIVATE if k == 0 or rng.random() < take_over else UPDATE
         if op == ACTIVATE:
             tau = np.clip(tau, -50.0, 50.0)
         calls.append((t, op, y, q_r, v_r, a_r, tau))

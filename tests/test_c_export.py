@@ -11,84 +11,37 @@ with the run's torque scale as the floor for entries crossing zero).
 """
 
 import re
-import shutil
-import subprocess
 import warnings
 
 import numpy as np
 import pytest
 
 from lumptrack.cli import main as cli_main
-from lumptrack.control.c_export import c_identifier, c_source, check_prefix, export_c
+from lumptrack.control.c_export import c_identifier, c_source, check_prefix
 from lumptrack.control.controllers import (
-    ReferenceSample,
     RobustTrackingController,
     TrackingGains,
     nominal_diagonal_A_e,
 )
 from lumptrack.control.estimator import EstimatorGains
 from lumptrack.errors import (
-    BadReferenceError,
-    ControllerStateError,
-    ControlPeriodWarning,
-    ControlTimingError,
-    MeasurementError,
     SettingsError,
 )
 from lumptrack.sim.simulate import simulate
 from lumptrack.studies.paper import paper_scenario
 from lumptrack.studies.scenarios import arm_tracking_scenario
+from support.c_build import (
+    ACTIVATE,
+    DEACTIVATE,
+    UPDATE,
+    Compiled,
+    compile_c,
+    recorded_calls,
+)
+from support.c_build import close as _close
+from support.c_build import python_replay as _python
 
 from conftest import robot
-
-CC = shutil.which("cc") or shutil.which("gcc")
-
-UPDATE, ACTIVATE, DEACTIVATE = 0, 1, 2
-STATUS = {"ok": 0, "long": 1, "reference": -1, "first": -2, "time": -3, "bad": -4, "inactive": -5}
-
-DRIVER = r"""
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include "ctl.h"
-#define NQ CTL_NQ
-#define NV CTL_NV
-int main(int argc, char **argv) {
-    if (argc != 3 && argc != 4) return 3;
-    FILE *in = fopen(argv[1], "rb"), *out = fopen(argv[2], "wb");
-    double n;
-    if (!in || !out || fread(&n, sizeof n, 1, in) != 1) return 1;
-    ctl_state s;
-    ctl_init(&s);
-    double row[2 + 2 * NQ + 3 * NV], tau[NV], state[CTL_STATE_SIZE], status;
-    for (long k = 0; k < (long)n; ++k) {
-        if (fread(row, sizeof row, 1, in) != 1) return 2;
-        double t = row[0];
-        int op = (int)row[1];
-        const double *y = row + 2, *q_r = y + NQ, *v_r = q_r + NQ, *a_r = v_r + NV;
-        const double *applied = a_r + NV;
-        for (int i = 0; i < NV; ++i) tau[i] = 0.0;
-        if (op == 0) status = ctl_update(&s, t, y, q_r, v_r, a_r, applied, tau);
-        else if (op == 1) status = ctl_activate(&s, t, y, q_r, v_r, a_r, applied, NULL, tau);
-        else { ctl_deactivate(&s); status = 0; }
-        ctl_get_state(&s, state);
-        fwrite(&status, sizeof status, 1, out);
-        fwrite(tau, sizeof tau, 1, out);
-        fwrite(state, sizeof state, 1, out);
-    }
-    fclose(out);
-    if (argc == 4) {  /* the names, each ended by a NUL */
-        FILE *names = fopen(argv[3], "wb");
-        if (!names) return 1;
-        fwrite(ctl_name(), 1, strlen(ctl_name()) + 1, names);
-        for (int k = 0; k < NV; ++k)
-            fwrite(ctl_joint_name(k), 1, strlen(ctl_joint_name(k)) + 1, names);
-        if (ctl_joint_name(NV) != NULL || ctl_joint_name(-1) != NULL) return 4;
-        fclose(names);
-    }
-    return 0;
-}
-"""
 
 
 def _scenario(name):
@@ -104,39 +57,6 @@ def _scenario(name):
     return s.plant, c, s.reference, 10.0 if name == "ur5" else 3.0
 
 
-class Compiled:
-    """One robot's controller compiled with the driver."""
-
-    def __init__(self, name, controller, folder, checks=""):
-        assert CC, "the C export tests need a C compiler on PATH (cc or gcc; .ci/run installs gcc)"
-        self.controller, self.folder = controller, folder
-        export_c(controller, folder, prefix="ctl")
-        (folder / "driver.c").write_text(DRIVER + checks)
-        self.exe = folder / "driver"
-        built = subprocess.run(
-            [CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror",
-             "-ffp-contract=off", "-o", str(self.exe), str(folder / "driver.c"),
-             str(folder / "ctl.c"), "-lm"],
-            capture_output=True, text=True,
-        )  # fmt: skip
-        assert built.returncode == 0, built.stderr
-
-    def names(self) -> list[str]:
-        """What ``ctl_name()`` and ``ctl_joint_name(k)`` returned in the last run."""
-        return (self.folder / "names.bin").read_bytes().decode().split("\0")[:-1]
-
-    def run(self, calls):
-        """``calls``: rows ``(t, op, y, q_r, v_r, a_r, τ)``; returns status, τ, state."""
-        c = self.controller
-        rows = np.array([np.concatenate([[t, op], *vectors]) for t, op, *vectors in calls])
-        data = np.concatenate([[len(rows)], rows.ravel()])
-        data.tofile(self.folder / "in.bin")
-        subprocess.run([str(self.exe), str(self.folder / "in.bin"), str(self.folder / "out.bin"),
-                        str(self.folder / "names.bin")], check=True)  # fmt: skip
-        out = np.fromfile(self.folder / "out.bin").reshape(len(rows), -1)
-        return out[:, 0].astype(int), out[:, 1 : 1 + c.nv], out[:, 1 + c.nv :]
-
-
 @pytest.fixture(scope="module", params=["rr", "ur5", "kinova"])
 def case(request, tmp_path_factory):
     name = request.param
@@ -147,58 +67,11 @@ def case(request, tmp_path_factory):
     return name, result, compiled
 
 
-def _close(c, p):
-    scale = np.abs(p).max()
-    return np.all(np.abs(c - p) <= 1e-12 * (np.abs(p) + scale))
-
-
 def test_recorded_run_gives_pythons_torques(case):
     name, result, compiled = case
-    n = result.t.size
-    applied = np.vstack([np.zeros(result.tau.shape[1]), result.tau[:-1]])
-    calls = [
-        (result.t[k], UPDATE, result.y[k], result.q_ref[k], result.v_ref[k], result.a_ref[k],
-         applied[k])
-        for k in range(n)
-    ]  # fmt: skip
-    status, tau, _ = compiled.run(calls)
+    status, tau, _ = compiled.run(recorded_calls(result))
     assert np.all(status == 0)
     assert _close(tau, result.tau_command), np.abs(tau - result.tau_command).max()
-
-
-def _python(controller, calls):
-    """The Python controller on a stream of calls: statuses, commands and states as C's."""
-    statuses, taus, states = [], [], []
-    for t, op, y, q_r, v_r, a_r, applied in calls:
-        tau, status = np.zeros(controller.nv), STATUS["ok"]
-        ref = ReferenceSample(q_r, v_r, a_r)
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", ControlPeriodWarning)
-            try:
-                if op == UPDATE:
-                    tau = controller.update(t, y, ref, applied_torque=applied)
-                elif op == ACTIVATE:
-                    tau = controller.activate(t, y, ref, applied_torque=applied)
-                else:
-                    controller.deactivate()
-            except BadReferenceError:
-                status = STATUS["reference"]
-            except MeasurementError as exc:
-                status = STATUS["bad"] if exc.count > 1 else STATUS["first"]
-                tau = controller._tau_prev if exc.count > 1 else tau
-            except ControlTimingError:
-                status = STATUS["time"]
-            except ControllerStateError:
-                status = STATUS["inactive"]
-        if status == STATUS["ok"] and any(w.category is ControlPeriodWarning for w in caught):
-            status = STATUS["long"]
-        statuses.append(status)
-        taus.append(np.array(tau, dtype=float))
-        try:
-            states.append(controller.state)
-        except ControllerStateError:
-            states.append(None)
-    return np.array(statuses), np.array(taus), states
 
 
 def _fault_stream(c, result, n=1500):
@@ -253,6 +126,7 @@ def _compare(python, compiled, calls):
             assert _close(state[k][:-1], p_state[k][:-1]), k
             assert state[k][-1] == p_state[k][-1] or np.isnan(p_state[k][-1])
     assert np.all(np.isfinite(tau))
+    return p_tau
 
 
 def test_a_stream_with_every_real_time_fault_gives_pythons_torques_and_states(case):
@@ -265,6 +139,7 @@ VARIANTS = {
     "estimate limits": dict(estimate_limits="tight"),
     "no η̂, zero hold": dict(use_eta=False, hold="zero"),
     "full A_e, distinct λ, jump check": dict(A_e="full", lam="distinct", guard=True),
+    "command limits": dict(command_limits=True),
 }
 
 
@@ -273,7 +148,7 @@ def test_every_setting_of_the_law_is_exported(variant, tmp_path):
     """UR5 controllers with the options the scenario's does not use, on the fault stream."""
     import pinocchio as pin
 
-    from lumptrack.control.controllers import EstimateLimits, SampleGuard
+    from lumptrack.control.controllers import CommandLimits, EstimateLimits, SampleGuard
 
     r = robot("ur5")
     plant, base, reference, _ = _scenario("ur5")
@@ -293,6 +168,11 @@ def test_every_setting_of_the_law_is_exported(variant, tmp_path):
             kw["estimate_limits"] = EstimateLimits(velocity=0.05, eta=2.0)
         if options.get("guard"):
             kw["sample_guard"] = SampleGuard(jump_speed=3.0, max_consecutive=12)
+        if options.get("command_limits"):  # tight: at work on the take-overs and faults
+            kw["command_limits"] = CommandLimits(
+                torque=[20.0, 30.0, 8.0, 2.0, 1.0, 0.5],
+                rate=[300.0, 500.0, np.inf, 100.0, 50.0, 20.0],
+            )
         for key in ("use_eta", "hold"):
             if key in options:
                 kw[key] = options[key]
@@ -302,7 +182,12 @@ def test_every_setting_of_the_law_is_exported(variant, tmp_path):
         )  # fmt: skip
 
     compiled = Compiled("ur5", build(), tmp_path)
-    _compare(build(), compiled, _fault_stream(compiled.controller, result))
+    commands = _compare(build(), compiled, _fault_stream(compiled.controller, result))
+    if options.get("command_limits"):  # the limits were at work, by size and by rate
+        limit = compiled.controller.command_limits.torque
+        assert np.sum(np.abs(commands) == limit) > 100
+        steps = np.abs(np.diff(commands, axis=0))
+        assert np.sum(np.isclose(steps[:, 5], 20.0 * 1e-3, rtol=0.25)) > 100
 
 
 def test_export_refuses_what_it_cannot_write(tmp_path):
@@ -323,11 +208,9 @@ def test_export_refuses_what_it_cannot_write(tmp_path):
 def test_cli_export_c_writes_a_compilable_pair(tmp_path, capsys):
     assert cli_main(["export-c", "--paper", "--out", str(tmp_path), "--prefix", "rr_paper"]) == 0
     assert "wrote" in capsys.readouterr().out
-    subprocess.run(
-        [CC, "-std=c99", "-pedantic", "-Wall", "-Werror", "-c", str(tmp_path / "rr_paper.c"),
-         "-o", str(tmp_path / "rr_paper.o")],
-        check=True, capture_output=True,
-    )  # fmt: skip
+    built = compile_c([tmp_path / "rr_paper.c"], tmp_path / "rr_paper.o",
+                      ["-std=c99", "-pedantic", "-Wall", "-Werror"], link=False)  # fmt: skip
+    assert built.returncode == 0, built.stderr
     assert cli_main(["export-c", "--robot", "no-such-robot", "--out", str(tmp_path)]) == 2
 
 

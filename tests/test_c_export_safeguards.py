@@ -2,8 +2,6 @@
 source refuses the compiler flags that would delete its NaN guards."""
 
 import re
-import shutil
-import subprocess
 import warnings
 
 import numpy as np
@@ -19,6 +17,7 @@ from lumptrack.control.c_export import (
     with_safeguards,
 )
 from lumptrack.control.controllers import (
+    CommandLimits,
     EstimateLimits,
     RobustTrackingController,
     TrackingGains,
@@ -26,10 +25,9 @@ from lumptrack.control.controllers import (
 )
 from lumptrack.control.estimator import EstimatorGains
 from lumptrack.errors import SettingsError
+from support.c_build import compile_c
 
 from conftest import robot
-
-CC = shutil.which("cc") or shutil.which("gcc")
 
 
 def _plain(name, **kw):
@@ -50,6 +48,8 @@ def _listed(header: str) -> dict[str, list[str]]:
         if head and line.startswith(" *   ") and not line.startswith(" *     "):
             current = head.group(1)
             listed[current] = []
+        elif line.startswith(" *         ") and current:  # a long value goes on
+            listed[current][-1] += " " + text
         elif line.startswith(" *       ") and current:
             listed[current].append(text)
     return listed
@@ -107,31 +107,40 @@ def test_the_header_lists_each_safeguard_with_the_exported_value():
     c = with_safeguards(plain, r, eta_max=[np.inf, 200.0, 300.0, 400.0, 500.0, 600.0])
     header, source = c_source(c, prefix="ctl")
     listed = _listed(header)
-    assert set(listed) == {"V_MAX", "ETA_MAX", "JUMP_SPEED", "MAX_CONSECUTIVE", "MAX_PERIOD"}
+    assert set(listed) == {"V_MAX", "ETA_MAX", "JUMP_SPEED", "MAX_CONSECUTIVE", "MAX_PERIOD",
+                           "TAU_MAX", "RATE_MAX"}  # fmt: skip
     for _, symbol, values in safeguards(c):
         if values.size == 1:
             assert float(listed[symbol][0]) == values[0]
             continue
         assert np.array_equal(_source_array(source, symbol), values)  # what the C runs
+        if np.all(np.isinf(values)):
+            assert len(listed[symbol]) == 1 and listed[symbol][0].startswith("OFF on every")
+            continue
         for joint, line, value in zip(c.joint_names, listed[symbol], values, strict=True):
             name, shown = line.split(": ", 1)
             assert name == joint
             assert shown.startswith("OFF") if np.isinf(value) else float(shown) == value
     assert listed["ETA_MAX"][0] == "shoulder_pan_joint: OFF (INFINITY: no bound)"
     assert "#define CTL_SAFEGUARDS_OFF 1" in header
-    assert "Not in this export: limits on the torque" in header
+    assert "Command limits (TAU_MAX, RATE_MAX above), inside the update" in header
+    # the default command limits: the effort limits, and no rate limit, saying why
+    assert np.array_equal(_source_array(source, "TAU_MAX"), r.model.effortLimit)
+    assert listed["RATE_MAX"] == [
+        "OFF on every joint (INFINITY: off by default: no description states a torque rate, "
+        "and a rate limit adds a lag the gain window does not account for; choose one for the "
+        "drive: export-c --rate-limit or CommandLimits(rate=...))"
+    ]
+    assert "#define CTL_TORQUE_LIMITS_OFF 0" in header
+    assert "#define CTL_RATE_LIMITS_OFF 6" in header
 
 
 def _compile(folder, flags, prefix="ctl"):
-    return subprocess.run(
-        [CC, *flags, "-c", str(folder / f"{prefix}.c"), "-o", str(folder / f"{prefix}.o")],
-        capture_output=True, text=True,
-    )  # fmt: skip
+    return compile_c([folder / f"{prefix}.c"], folder / f"{prefix}.o", flags, link=False)
 
 
 @pytest.mark.parametrize("flag", ["-ffast-math", "-Ofast", "-ffinite-math-only"])
 def test_fast_math_refuses_to_compile_with_a_message(flag, tmp_path):
-    assert CC, "the C export tests need a C compiler on PATH"
     export_c(_plain("rr")[1], tmp_path, prefix="ctl")
     built = _compile(tmp_path, ["-std=c99", flag])
     assert built.returncode != 0
@@ -140,7 +149,6 @@ def test_fast_math_refuses_to_compile_with_a_message(flag, tmp_path):
 
 
 def test_the_documented_flags_compile_cleanly(tmp_path):
-    assert CC, "the C export tests need a C compiler on PATH"
     r, plain = _plain("kinova")
     header, _ = export_c(with_safeguards(plain, r), tmp_path, prefix="ctl")
     line = re.search(r"Compile with: cc (.*) -c ctl\.c", header.read_text()).group(1)
@@ -177,10 +185,54 @@ def test_cli_paper_export_says_its_safeguards_are_off_and_takes_them_given(tmp_p
     assert cli_main(["export-c", "--paper", "--out", str(tmp_path), "--prefix", "p"]) == 0
     err = capsys.readouterr().err
     assert "V_MAX on joint1, joint2; ETA_MAX on joint1, joint2; JUMP_SPEED on joint1" in err
+    assert "TAU_MAX on joint1, joint2" in err  # the RR URDF states no effort limit
     assert "#define P_SAFEGUARDS_OFF 6" in (tmp_path / "p.h").read_text()
-    flags = ["--v-max", "8", "--eta-max", "2000", "--jump-speed", "10"]
+    assert "#define P_TORQUE_LIMITS_OFF 2" in (tmp_path / "p.h").read_text()
+    flags = ["--v-max", "8", "--eta-max", "2000", "--jump-speed", "10", "--torque-limit", "20,10"]
     assert cli_main(["export-c", "--paper", *flags, "--out", str(tmp_path), "--prefix", "q"]) == 0
     assert "WARNING" not in capsys.readouterr().err
     header, source = (tmp_path / "q.h").read_text(), (tmp_path / "q.c").read_text()
     assert "#define Q_SAFEGUARDS_OFF 0" in header
     assert _source_array(source, "JUMP_SPEED").tolist() == [10.0, 10.0]
+    assert "#define Q_TORQUE_LIMITS_OFF 0" in header
+    assert _source_array(source, "TAU_MAX").tolist() == [20.0, 10.0]
+
+
+def test_cli_export_takes_the_command_limits(tmp_path, capsys):
+    """Default: the effort limits, no rate limit; --torque-limit off, --rate-limit given."""
+    given = ["export-c", "--robot", "ur5", "--lam", "400", "--omega-c", "10"]
+    effort = robot("ur5").model.effortLimit
+    assert cli_main([*given, "--out", str(tmp_path), "--prefix", "a"]) == 0
+    assert "WARNING" not in capsys.readouterr().err  # the rate limit is off by default
+    source, header = (tmp_path / "a.c").read_text(), (tmp_path / "a.h").read_text()
+    assert np.array_equal(_source_array(source, "TAU_MAX"), effort)
+    assert np.all(np.isinf(_source_array(source, "RATE_MAX")))
+    assert "#define A_RATE_LIMITS_OFF 6" in header
+    flags = ["--torque-limit", "off,1,2,3,4,5", "--rate-limit", "500"]
+    assert cli_main([*given, *flags, "--out", str(tmp_path), "--prefix", "b"]) == 0
+    assert "TAU_MAX on shoulder_pan_joint" in capsys.readouterr().err
+    source, header = (tmp_path / "b.c").read_text(), (tmp_path / "b.h").read_text()
+    assert _source_array(source, "TAU_MAX").tolist() == [np.inf, 1, 2, 3, 4, 5]
+    assert _source_array(source, "RATE_MAX").tolist() == [500.0] * 6
+    assert "#define B_TORQUE_LIMITS_OFF 1" in header and "#define B_RATE_LIMITS_OFF 0" in header
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        assert cli_main([*given, "--rate-limit", "0", "--out", str(tmp_path)]) == 2
+    assert "rate_limit must be > 0" in capsys.readouterr().err
+
+
+def test_with_safeguards_keeps_the_controllers_command_limits():
+    r, plain = _plain("ur5", command_limits=CommandLimits(torque=[10.0, np.inf, 3, 4, 5, 6],
+                                                          rate=800.0))  # fmt: skip
+    c = with_safeguards(plain, r)
+    P = c.law_parameters
+    assert P[kernels.TAU_MAX].tolist() == [10.0, r.model.effortLimit[1], 3, 4, 5, 6]
+    assert P[kernels.RATE_MAX].tolist() == [800.0] * 6
+    off = with_safeguards(plain, r, torque_limit=np.inf, rate_limit=np.inf)
+    assert off.command_limits.off
+
+
+def test_a_controller_without_the_anti_windup_is_not_exported():
+    r, plain = _plain("rr", command_limits=CommandLimits(torque=5.0, anti_windup=False))
+    with pytest.raises(SettingsError, match="anti-windup off"):
+        c_source(plain)

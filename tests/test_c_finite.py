@@ -7,117 +7,34 @@ ordinary samples with finite but absurd ones: entries of ±1e308, ±1e7, continu
 give the same statuses, commands and states, and every command and state must be finite.
 """
 
-import warnings
-
 import numpy as np
 import pytest
 
 from lumptrack import _kernels as kernels
-from lumptrack.control.controllers import (
-    ReferenceSample,
-    RobustTrackingController,
-    TrackingGains,
-    nominal_diagonal_A_e,
-)
-from lumptrack.control.estimator import EstimatorGains
+from lumptrack.control.controllers import ReferenceSample
 from lumptrack.errors import (
     BadReferenceError,
-    ControllerStateError,
     ControlPeriodWarning,
-    ControlTimingError,
     MeasurementError,
     SettingsError,
 )
-from test_c_export import ACTIVATE, STATUS, UPDATE, Compiled, _close
+from support.benchmarks import load_benchmark
+from support.c_build import Compiled, close, python_replay
 
 from conftest import robot
 
 CALLS = 2500
+BENCH = load_benchmark("finite_inputs")  # the one generator of random finite inputs
 
 
 def _controller(r):
-    return RobustTrackingController(
-        r, A_e=nominal_diagonal_A_e(r), estimator_gains=EstimatorGains(400.0),
-        tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3,
-    )  # fmt: skip
+    return BENCH.controller(r)
 
 
 def _stream(r, seed):
+    layout = _controller(r).estimator.layout
     rng = np.random.default_rng(seed)
-    c = _controller(r)
-    layout, home, Ts = c.estimator.layout, r.home(), c.Ts
-    huge = np.array([1e308, -1e308, 1e7, -1e7, 1e200, 5e5])
-    t, calls = 0.0, []
-    for k in range(CALLS):
-        kind = rng.random()
-        if kind < 0.6:
-            dt = Ts * (1 + rng.uniform(-0.05, 0.05))
-        elif kind < 0.8:
-            dt = Ts * rng.uniform(0.5, 30.0)
-        else:
-            dt = rng.choice([1e-300, 5e-324, 1e-9, 1e154, 1e200, 0.0, 1e3])
-        t = t + dt
-        y = home + 0.3 * np.sin(1e-3 * k + np.arange(r.nq))
-        for iq, continuous in layout:
-            if continuous:
-                y[iq : iq + 2] /= np.hypot(*y[iq : iq + 2])
-        tau = rng.normal(0.0, 5.0, r.nv)
-        q_r, v_r, a_r = home.copy(), rng.normal(0, 0.5, r.nv), rng.normal(0, 2.0, r.nv)
-        if rng.random() < 0.15:
-            y[rng.integers(r.nq)] = rng.choice(huge)
-        if rng.random() < 0.15:
-            j = rng.integers(r.nv)
-            iq, continuous = layout[j]
-            if continuous:
-                angle = rng.uniform(-np.pi, np.pi)
-                y[iq : iq + 2] = rng.choice([0.0, 3.0, 1e-300, 1e5]) * np.array(
-                    [np.cos(angle), np.sin(angle)]
-                )
-        if rng.random() < 0.1:
-            tau[rng.integers(r.nv)] = rng.choice(huge)
-        if rng.random() < 0.1:
-            tau[:] = 1e308  # every joint at once, repeatedly below
-        if rng.random() < 0.03:
-            [q_r, v_r, a_r][rng.integers(3)][0] = rng.choice(huge)
-        op = ACTIVATE if k == 0 or rng.random() < 0.02 else UPDATE
-        if op == ACTIVATE:
-            tau = np.clip(tau, -50.0, 50.0)
-        calls.append((t, op, y, q_r, v_r, a_r, tau))
-    return calls
-
-
-def _python(controller, calls):
-    statuses, taus, states = [], [], []
-    for t, op, y, q_r, v_r, a_r, applied in calls:
-        tau, status = np.zeros(controller.nv), STATUS["ok"]
-        ref = ReferenceSample(q_r, v_r, a_r)
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", ControlPeriodWarning)
-            try:
-                if op == UPDATE:
-                    tau = controller.update(t, y, ref, applied_torque=applied)
-                else:
-                    tau = controller.activate(t, y, ref, applied_torque=applied)
-            except BadReferenceError:
-                status = STATUS["reference"]
-            except MeasurementError as exc:
-                status = STATUS["bad"] if exc.count > 1 else STATUS["first"]
-                tau = controller._tau_prev if exc.count > 1 else tau
-            except ControlTimingError:
-                status = STATUS["time"]
-            except ControllerStateError:
-                status = STATUS["inactive"]
-            except SettingsError:
-                status = -6
-        if status == STATUS["ok"] and any(w.category is ControlPeriodWarning for w in caught):
-            status = STATUS["long"]
-        statuses.append(status)
-        taus.append(np.array(tau, dtype=float))
-        try:
-            states.append(controller.state)
-        except ControllerStateError:
-            states.append(None)
-    return np.array(statuses), np.array(taus), states
+    return BENCH.sequence(r, layout, rng, CALLS, take_over=0.02, reset=False)
 
 
 @pytest.mark.parametrize("name", ["rr", "ur5", "kinova"])
@@ -126,17 +43,17 @@ def test_random_finite_inputs_give_finite_commands_and_states_in_c_and_python(na
     compiled = Compiled(name, _controller(r), tmp_path)
     for seed in (0, 1):
         calls = _stream(r, seed)
-        p_status, p_tau, p_state = _python(_controller(r), calls)
+        p_status, p_tau, p_state = python_replay(_controller(r), calls)
         status, tau, state = compiled.run(calls)
         assert status.tolist() == p_status.tolist()
         assert {0, 1, -1, -3} <= set(status.tolist())
         assert np.all(np.isfinite(tau)) and np.all(np.isfinite(p_tau))
-        assert _close(tau, p_tau), np.abs(tau - p_tau).max()
+        assert close(tau, p_tau), np.abs(tau - p_tau).max()
         for k in range(len(calls)):
             if p_state[k] is not None:
                 assert np.all(np.isfinite(p_state[k])), k
                 assert np.all(np.isfinite(state[k])), k
-                assert _close(state[k][:-1], p_state[k][:-1]), k
+                assert close(state[k][:-1], p_state[k][:-1]), k
 
 
 def test_a_pair_off_the_unit_circle_is_rescaled_and_a_zero_pair_is_no_sample():

@@ -13,7 +13,7 @@ from lumptrack.control.controllers import (
 from lumptrack.control.estimator import EstimatorGains
 from lumptrack.errors import SettingsError
 from lumptrack.references.limiter import ReferenceLimiter
-from test_c_export import CC
+from support.c_build import build_program
 
 from conftest import robot
 
@@ -143,7 +143,6 @@ int main(int argc, char **argv) {
 def test_the_exported_limiter_gives_pythons_bits(name, tmp_path):
     import subprocess
 
-    assert CC, "the C export tests need a C compiler on PATH"
     r = robot(name)
     c = RobustTrackingController(
         r, A_e=nominal_diagonal_A_e(r), estimator_gains=EstimatorGains(400.0),
@@ -161,12 +160,7 @@ def test_the_exported_limiter_gives_pythons_bits(name, tmp_path):
             base = pin.integrate(r.model, q0, rng.uniform(-2.0, 2.0, r.nv))
         targets.append(pin.integrate(r.model, base, rng.normal(0, 1e-3, r.nv)))
     targets[1500] = np.full(r.nq, np.nan)  # refused: nothing changes
-    (tmp_path / "d.c").write_text(DRIVER)
-    exe = tmp_path / "d"
-    subprocess.run(
-        [CC, "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Werror", "-o", str(exe),
-         str(tmp_path / "d.c"), str(tmp_path / "ctl.c"), "-lm"], check=True,
-    )  # fmt: skip
+    exe = build_program(tmp_path, DRIVER, "d", extra=("-Wall", "-Werror"))
     np.concatenate([[len(targets)], q0, np.ravel(targets)]).tofile(tmp_path / "in.bin")
     subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")], check=True)
     out = np.fromfile(tmp_path / "out.bin").reshape(len(targets), -1)

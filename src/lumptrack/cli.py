@@ -392,12 +392,13 @@ def _version() -> str:
 
 
 def _bounds(text: str) -> list[float]:
-    """A per-joint bound of ``export-c``: one number or comma-separated numbers (inf: none)."""
+    """A per-joint bound of ``export-c``: one number or several, comma-separated (off: none)."""
     try:
-        return [float(x) for x in text.split(",")]
+        return [np.inf if x.strip().lower() == "off" else float(x) for x in text.split(",")]
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"expected a number or comma-separated numbers per joint (inf for none), got {text!r}"
+            f"expected a number or comma-separated numbers per joint (inf or off for none), "
+            f"got {text!r}"
         ) from None
 
 
@@ -477,10 +478,13 @@ def _export_c(args: argparse.Namespace) -> int:
         )
     controller = with_safeguards(
         controller, robot, v_max=args.v_max, eta_max=args.eta_max, jump_speed=args.jump_speed,
-        max_consecutive=args.max_consecutive,
+        max_consecutive=args.max_consecutive, torque_limit=args.torque_limit,
+        rate_limit=args.rate_limit,
     )  # fmt: skip
     off = []
     for _, symbol, values in safeguards(controller):
+        if symbol == "RATE_MAX":  # off by default (see --rate-limit); the header says so
+            continue
         if values.size == controller.nv and not np.all(np.isfinite(values)):
             joints = [j for j, v in zip(controller.joint_names, values, strict=True) if v == np.inf]
             off.append(f"{symbol} on {', '.join(joints)}")
@@ -489,7 +493,7 @@ def _export_c(args: argparse.Namespace) -> int:
         sys.stderr.write(
             f"lumptrack: WARNING: safeguards OFF in the export: {'; '.join(off)} (given as "
             "inf, or the description has no limit there: give --v-max, --eta-max, "
-            "--jump-speed); the header lists every safeguard\n"
+            "--jump-speed, --torque-limit); the header lists every safeguard\n"
         )
     lam = float(controller.estimator.lam[0])
     print(
@@ -508,8 +512,9 @@ def _add_export_c(command) -> None:
         "write one configured robust controller as dependency-free C99",
         "Write <prefix>.h and <prefix>.c: the robust controller's update in C99 (only "
         "math.h, no allocation, coefficients baked in) with its bad-sample rules, measured "
-        "periods and take-over, and the safeguards the header lists (anti-peaking bounds and "
-        "jump check from the description's limits unless given; off where it has none); "
+        "periods and take-over, and the safeguards the header lists (anti-peaking bounds, "
+        "jump check and torque limits from the description's limits unless given, off where "
+        "it has none; a torque-rate limit only if given); "
         "compile with -std=c99 -O2 -ffp-contract=off, never -ffast-math. --paper exports the "
         "paper's RR controller, otherwise --robot with the tuner's A_e, λ and ω_c for the "
         "standard scenario (lumptrack.tune), or A_e = diag M⁻¹(home) with the gains given. "
@@ -549,6 +554,18 @@ def _add_export_c(command) -> None:
     export.add_argument(
         "--max-consecutive", type=int, default=None,
         help="bad samples in a row that stop the controller (default: 20)",
+    )  # fmt: skip
+    export.add_argument(
+        "--torque-limit", type=_bounds, default=None,
+        help="torque limit on the command [N·m]: one number or one per joint, comma-separated, "
+        "off for none (default: the description's effort limits; off where it has none)",
+    )  # fmt: skip
+    export.add_argument(
+        "--rate-limit", type=_bounds, default=None,
+        help="torque-rate limit on the command [N·m/s]: one number or one per joint, "
+        "comma-separated (default: off, because no description states a torque rate and a "
+        "rate limit adds a lag inside the loop that the gain window does not account for: "
+        "choose it for the drive, several times the steepest torque the task needs)",
     )  # fmt: skip
     export.add_argument("--out", default=".", help="output folder")
     export.add_argument("--prefix", default="lumptrack", help="file and symbol prefix")

@@ -23,9 +23,12 @@ and delete the guards.
 The header lists every safeguard of the exported controller with its value per joint and
 says which are off (:func:`safeguards`): the anti-peaking bounds on the ẑ2 and η̂ the law
 uses (``V_MAX``, ``ETA_MAX``), the jump check of the sample guard (``JUMP_SPEED``), the run
-of bad samples that ends in status ``-4`` and the longest period before status ``1``.
-:func:`with_safeguards` rebuilds a controller with the description's safeguards (or given
-ones) before an export; ``lumptrack export-c`` does so by default.
+of bad samples that ends in status ``-4``, the longest period before status ``1`` and the
+command limits (``TAU_MAX``, ``RATE_MAX``: the controller's
+:class:`~lumptrack.control.controllers.CommandLimits`, applied as ``law_update`` does, rate
+first, then size, the estimator fed the applied torque). :func:`with_safeguards` rebuilds
+a controller with the description's safeguards (or given ones) before an export;
+``lumptrack export-c`` does so by default.
 
 The C interface (``PREFIX`` is the ``prefix`` argument, ``lumptrack`` by default)::
 
@@ -69,6 +72,7 @@ from lumptrack import _kernels as kernels
 from lumptrack._numbers import real_array
 from lumptrack.control.controllers import (
     PERIOD_TOLERANCE,
+    CommandLimits,
     EstimateLimits,
     RobustTrackingController,
     SampleGuard,
@@ -288,6 +292,8 @@ def with_safeguards(
     eta_max=None,
     jump_speed=None,
     max_consecutive: int | None = None,
+    torque_limit=None,
+    rate_limit=None,
 ) -> RobustTrackingController:
     """A new controller with ``controller``'s settings and the safeguards given or defaulted.
 
@@ -295,6 +301,11 @@ def with_safeguards(
     velocity limit and ``eta_max`` = ``|A_e|`` × the effort limits
     (:meth:`EstimateLimits.from_limits`), ``jump_speed`` = :data:`JUMP_MARGIN` × the
     velocity limit (:meth:`SampleGuard.from_robot`), ``max_consecutive`` the controller's.
+    The command limits (:class:`~lumptrack.control.controllers.CommandLimits`):
+    ``torque_limit`` is the controller's torque limit where it has one, else the
+    description's effort limit (:meth:`CommandLimits.from_robot`); ``rate_limit`` is the
+    controller's (none by default: no description states a torque rate, and a rate limit
+    adds a lag the gain window does not account for, so it is chosen for the drive).
     Where the description has no limit (a URDF without ``velocity``/``effort``, such as the
     RR arm's) that safeguard stays off on that joint; :func:`safeguards` and the exported
     header say so. ``inf`` turns a bound off on purpose.
@@ -307,6 +318,9 @@ def with_safeguards(
         eta_max: Bound on the |η̂| the law uses [rad/s² or m/s²], one or one per joint.
         jump_speed: Jump-check speed [rad/s or m/s], one or one per joint.
         max_consecutive: Bad samples in a row that stop the controller, ≥ 1.
+        torque_limit: Bound on the |command| [N·m or N], one or one per joint.
+        rate_limit: Bound on the command's rate of change [N·m/s or N/s], one or one per
+            joint.
 
     Returns:
         The new controller (fresh state).
@@ -338,12 +352,23 @@ def with_safeguards(
     else:
         guard = SampleGuard(jump_speed=_per_joint(jump_speed, nv, "jump_speed"),
                             max_consecutive=count)  # fmt: skip
+    own_torque, own_rate = controller.command_limits.for_joints(nv)
+    if torque_limit is None:
+        described = CommandLimits.from_robot(model).torque
+        torque = np.where(np.isfinite(own_torque), own_torque, described)
+    else:
+        torque = _per_joint(torque_limit, nv, "torque_limit")
+    rate = own_rate if rate_limit is None else _per_joint(rate_limit, nv, "rate_limit")
+    command = CommandLimits(
+        torque=torque, rate=rate, anti_windup=controller.command_limits.anti_windup
+    )
     estimator = controller.estimator
     return RobustTrackingController(
         robot, A_e=controller.A_e, estimator_gains=estimator.gains,
         tracking_gains=TrackingGains(controller.K1, controller.K2), Ts=controller.Ts,
         use_eta=controller.use_eta, hold=estimator.hold, estimate_limits=limits,
         sample_guard=guard, max_period=controller.max_period, name=controller.name,
+        command_limits=command,
     )  # fmt: skip
 
 
@@ -366,13 +391,33 @@ def safeguards(controller: RobustTrackingController) -> list[tuple[str, str, np.
         ("bad samples in a row on one joint before status -4 (stop the robot)",
          "MAX_CONSECUTIVE", np.array([float(controller.sample_guard.max_consecutive)])),
         ("longest period before status 1 [s]", "MAX_PERIOD", np.array([controller.max_period])),
+        ("torque limit: the command is clipped to +-this [N.m or N]", "TAU_MAX",
+         np.array(P[kernels.TAU_MAX])),
+        ("torque-rate limit: the command moves at most this times the period from the last "
+         "command [N.m/s or N/s]", "RATE_MAX", np.array(P[kernels.RATE_MAX])),
     ]  # fmt: skip
 
 
-def _safeguard_lines(controller: RobustTrackingController) -> tuple[str, int]:
-    """The header's comment lines on the safeguards and how many joint bounds are off."""
+ESTIMATE_SAFEGUARDS = ("V_MAX", "ETA_MAX", "JUMP_SPEED")
+"""The joint bounds that ``PREFIX_SAFEGUARDS_OFF`` counts when off."""
+
+_OFF_REASONS = {
+    "TAU_MAX": "OFF (INFINITY: no torque limit: the description states no effort limit there, "
+    "or it was turned off; export-c --torque-limit or CommandLimits(torque=...) sets one)",
+    "RATE_MAX": "OFF (INFINITY: off by default: no description states a torque rate, and a rate "
+    "limit adds a lag the gain window does not account for; choose one for the drive: "
+    "export-c --rate-limit or CommandLimits(rate=...))",
+}
+
+
+def _safeguard_lines(controller: RobustTrackingController) -> tuple[str, dict[str, int]]:
+    """The header's comment lines on the safeguards and how many joint bounds are off.
+
+    Returns:
+        The lines, and per C name of a per-joint bound the number of joints where it is off.
+    """
     names = [comment_text(j) for j in controller.joint_names]
-    lines, off = [], 0
+    lines, off = [], {}
     for text, symbol, values in safeguards(controller):
         wrapped = textwrap.wrap(f"{symbol}: {text}:", 84)
         lines += [f" *   {wrapped[0]}"] + [f" *     {part}" for part in wrapped[1:]]
@@ -381,13 +426,15 @@ def _safeguard_lines(controller: RobustTrackingController) -> tuple[str, int]:
             lines.append(f" *       {value}")
             continue
         missing = ~np.isfinite(values)
-        off += int(missing.sum())
-        if missing.all():
-            lines.append(" *       OFF on every joint (INFINITY: no bound)")
-            continue
-        for name, value in zip(names, values, strict=True):
-            shown = "OFF (INFINITY: no bound)" if not np.isfinite(value) else _number(value)
-            lines.append(f" *       {name}: {shown}")
+        off[symbol] = int(missing.sum())
+        reason = _OFF_REASONS.get(symbol, "OFF (INFINITY: no bound)")
+        shown = [reason.replace("OFF", "OFF on every joint", 1)] if missing.all() else [
+            f"{name}: {reason if not np.isfinite(value) else _number(value)}"
+            for name, value in zip(names, values, strict=True)
+        ]  # fmt: skip
+        for line in shown:  # a long line goes on, indented two more
+            wrapped = textwrap.wrap(line, 80, break_long_words=False, break_on_hyphens=False)
+            lines += [f" *       {wrapped[0]}"] + [f" *         {part}" for part in wrapped[1:]]
     return "\n".join(lines), off
 
 
@@ -415,6 +462,12 @@ def c_source(
         )
     check_prefix(prefix)
     c = controller
+    if not c.command_limits.anti_windup:
+        raise SettingsError(
+            "this controller's command limits have the anti-windup off (the estimator fed "
+            "the command before its limits), which is kept only for comparisons and is not "
+            "exported: build it with CommandLimits(..., anti_windup=True)"
+        )
     est = c.estimator
     P = c.law_parameters
     macros = _joint_macros(prefix, c.joint_names)
@@ -422,17 +475,19 @@ def c_source(
         f"#define {macro} {k}  /* {comment_text(joint)} */\n"
         for k, (macro, joint) in enumerate(macros)
     )
-    listing, off = _safeguard_lines(c)
+    listing, off_by_symbol = _safeguard_lines(c)
+    off = sum(off_by_symbol[symbol] for symbol in ESTIMATE_SAFEGUARDS)
     limiter_header, limiter_source = _limiter_texts(c, limiter, prefix)
     header = _HEADER.format(
         P=prefix, U=prefix.upper(), NQ=c.nq, NV=c.nv, name=comment_text(c.name),
         joints=", ".join(comment_text(j) for j in c.joint_names), Ts=_number(c.Ts),
         joint_macros=joints, safeguards=listing, OFF=off, FLAGS=" ".join(COMPILE_FLAGS),
+        TORQUEOFF=off_by_symbol["TAU_MAX"], RATEOFF=off_by_symbol["RATE_MAX"],
         NONE="none" if off == 0 else f"{off} joint bound(s) OFF, listed above",
         TOLTEXT=f"{PERIOD_TOLERANCE:g} Ts", BAND=_number(c.near_nominal_band),
         ORDER=kernels.NEAR_ORDER, ERROR=f"{kernels.NEAR_ERROR:g}",
         LIMITER=limiter_header,
-        NOTLIMITEDEND=", a limiter of the reference:" if limiter is None else ":",
+        NOTLIMITEDEND=", a limiter of the reference." if limiter is None else ".",
     )  # fmt: skip
     source = _SOURCE.format(
         P=prefix,
@@ -444,6 +499,8 @@ def c_source(
         VMAX=_array(P[kernels.V_MAX]),
         ETAMAX=_array(P[kernels.ETA_MAX]),
         USEETA=_array(P[kernels.USE_ETA]),
+        TAUMAX=_array(P[kernels.TAU_MAX]),
+        RATEMAX=_array(P[kernels.RATE_MAX]),
         C=_array(est.coefficients),
         AE=_array(c.A_e),
         AEI=_array(c.A_e_inv),
@@ -675,13 +732,19 @@ _HEADER = """\
  * a degree-{ORDER} Taylor polynomial of the exact discretization (truncation error below
  * {ERROR} of each coefficient's scale); beyond, one 6 x 6 matrix exponential per run of
  * equal gains.
- * Not in this export: limits on the torque or its rate, a safety monitor{NOTLIMITEDEND}
- * the command is the law's, unclipped; the drives must limit it. */
+ * Command limits (TAU_MAX, RATE_MAX above), inside the update: first the rate, from the
+ * last command (not on the first command after a start or a take-over), then the size;
+ * the estimator is fed the applied torque, so it does not absorb the clipping.
+ * Not in this export: a safety monitor{NOTLIMITEDEND}
+ * The drives must still enforce their own limits. */
 #ifndef {U}_H
 #define {U}_H
 
 /* Joint bounds above that are OFF (0: every anti-peaking bound and jump check is on). */
 #define {U}_SAFEGUARDS_OFF {OFF}
+/* Joints without a torque limit, and without a torque-rate limit (0: every joint has one). */
+#define {U}_TORQUE_LIMITS_OFF {TORQUEOFF}
+#define {U}_RATE_LIMITS_OFF {RATEOFF}
 
 #define {U}_NQ {NQ}
 #define {U}_NV {NV}
@@ -754,6 +817,8 @@ static const double K2[NV] = {K2};
 static const double V_MAX[NV] = {VMAX};
 static const double ETA_MAX[NV] = {ETAMAX};
 static const double USE_ETA[NV] = {USEETA};
+static const double TAU_MAX[NV] = {TAUMAX};
+static const double RATE_MAX[NV] = {RATEMAX};
 static const double C_NOMINAL[5][3][NV] = {C};
 static const double A_E[NV][NV] = {AE};
 static const double A_E_INV[NV][NV] = {AEI};
@@ -971,9 +1036,30 @@ static int near_nominal_coefficients(double dt, double C[5][3][NV]) {{
 
 /* -- the estimator and the law -- */
 
+/* the command limits, in place: first the rate (advancing only: tau_last is then the
+ * torque the drives hold), then the size, so the command is within +-TAU_MAX even where
+ * tau_last was not; an infinite bound skips its step */
+static void limit_command(double tau[NV], const double tau_last[NV], double dt,
+                          int rate_limited) {{
+    for (int k = 0; k < NV; ++k) {{
+        double x = tau[k];
+        if (rate_limited && RATE_MAX[k] < INFINITY) {{
+            double step = RATE_MAX[k] * dt;
+            double low = tau_last[k] - step, high = tau_last[k] + step;
+            x = low > x ? low : x;
+            x = high < x ? high : x;
+        }}
+        if (TAU_MAX[k] < INFINITY) {{
+            x = -TAU_MAX[k] > x ? -TAU_MAX[k] : x;
+            x = TAU_MAX[k] < x ? TAU_MAX[k] : x;
+        }}
+        tau[k] = x;
+    }}
+}}
+
 static void estimate_and_law({P}_state *s, const double y[NQ], const double q_r[NQ],
                              const double v_r[NV], const double a_r[NV], double u[NV],
-                             const double C[5][3][NV], int mode, double out[NV]) {{
+                             const double C[5][3][NV], int mode, double dt, double out[NV]) {{
     if (mode == START) {{
         memcpy(s->z1, y, sizeof s->z1);
         for (int k = 0; k < NV; ++k) {{ s->z2[k] = 0.0; s->eta[k] = 0.0; }}
@@ -1015,6 +1101,7 @@ static void estimate_and_law({P}_state *s, const double y[NQ], const double q_r[
     }}
     matvec(A_E_INV, u, out);
     flush_tiny(out, NV);
+    limit_command(out, s->tau_last, dt, mode == ADVANCE);
 }}
 
 void {P}_init({P}_state *s) {{
@@ -1104,7 +1191,7 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
     }} else {{
         for (int k = 0; k < NV; ++k) {{ s->consecutive_bad[k] = 0.0; s->since_good[k] = 0.0; }}
     }}
-    estimate_and_law(s, sample, q_r, v_r, a_r, u, C, mode, tau);
+    estimate_and_law(s, sample, q_r, v_r, a_r, u, C, mode, dt, tau);
     s->t_prev = t;
     s->mode = ADVANCE;
     memcpy(s->tau_last, tau, sizeof s->tau_last);
