@@ -140,6 +140,7 @@ VARIANTS = {
     "no η̂, zero hold": dict(use_eta=False, hold="zero"),
     "full A_e, distinct λ, jump check": dict(A_e="full", lam="distinct", guard=True),
     "command limits": dict(command_limits=True),
+    "jump check with an acceleration allowance": dict(guard="acceleration"),
 }
 
 
@@ -166,8 +167,13 @@ def test_every_setting_of_the_law_is_exported(variant, tmp_path):
             lam = EstimatorGains(np.array([300.0, 300.0, 400.0, 500.0, 500.0, 600.0]))
         if options.get("estimate_limits") == "tight":
             kw["estimate_limits"] = EstimateLimits(velocity=0.05, eta=2.0)
-        if options.get("guard"):
+        if options.get("guard") is True:
             kw["sample_guard"] = SampleGuard(jump_speed=3.0, max_consecutive=12)
+        if options.get("guard") == "acceleration":
+            kw["sample_guard"] = SampleGuard(  # believes 468 wrist-3 samples the speed refuses
+                jump_speed=2.0, max_consecutive=12,
+                jump_acceleration=[0.0, 50.0, 300.0, 1000.0, 3000.0, 1e4],
+            )  # fmt: skip
         if options.get("command_limits"):  # tight: at work on the take-overs and faults
             kw["command_limits"] = CommandLimits(
                 torque=[20.0, 30.0, 8.0, 2.0, 1.0, 0.5],

@@ -20,6 +20,7 @@ from lumptrack.control.controllers import (
     CommandLimits,
     EstimateLimits,
     RobustTrackingController,
+    SampleGuard,
     TrackingGains,
     nominal_diagonal_A_e,
 )
@@ -48,8 +49,6 @@ def _listed(header: str) -> dict[str, list[str]]:
         if head and line.startswith(" *   ") and not line.startswith(" *     "):
             current = head.group(1)
             listed[current] = []
-        elif line.startswith(" *         ") and current:  # a long value goes on
-            listed[current][-1] += " " + text
         elif line.startswith(" *       ") and current:
             listed[current].append(text)
     return listed
@@ -107,15 +106,20 @@ def test_the_header_lists_each_safeguard_with_the_exported_value():
     c = with_safeguards(plain, r, eta_max=[np.inf, 200.0, 300.0, 400.0, 500.0, 600.0])
     header, source = c_source(c, prefix="ctl")
     listed = _listed(header)
-    assert set(listed) == {"V_MAX", "ETA_MAX", "JUMP_SPEED", "MAX_CONSECUTIVE", "MAX_PERIOD",
-                           "TAU_MAX", "RATE_MAX"}  # fmt: skip
+    assert set(listed) == {"V_MAX", "ETA_MAX", "JUMP_SPEED", "JUMP_ACCELERATION",
+                           "MAX_CONSECUTIVE", "MAX_PERIOD", "TAU_MAX", "RATE_MAX"}  # fmt: skip
+    guard = SampleGuard.from_robot(r)
+    assert np.array_equal(_source_array(source, "JUMP_ACCELERATION"), guard.jump_acceleration)
     for _, symbol, values in safeguards(c):
         if values.size == 1:
             assert float(listed[symbol][0]) == values[0]
             continue
         assert np.array_equal(_source_array(source, symbol), values)  # what the C runs
         if np.all(np.isinf(values)):
-            assert len(listed[symbol]) == 1 and listed[symbol][0].startswith("OFF on every")
+            assert listed[symbol] == ["OFF on every joint (INFINITY: no bound)"]
+            continue
+        if np.all(values == values[0]):
+            assert listed[symbol] == [f"{values[0]!r} on every joint"]
             continue
         for joint, line, value in zip(c.joint_names, listed[symbol], values, strict=True):
             name, shown = line.split(": ", 1)
@@ -126,11 +130,10 @@ def test_the_header_lists_each_safeguard_with_the_exported_value():
     assert "Command limits (TAU_MAX, RATE_MAX above), inside the update" in header
     # the default command limits: the effort limits, and no rate limit, saying why
     assert np.array_equal(_source_array(source, "TAU_MAX"), r.model.effortLimit)
-    assert listed["RATE_MAX"] == [
-        "OFF on every joint (INFINITY: off by default: no description states a torque rate, "
-        "and a rate limit adds a lag the gain window does not account for; choose one for the "
-        "drive: export-c --rate-limit or CommandLimits(rate=...))"
-    ]
+    assert listed["RATE_MAX"] == ["OFF on every joint (INFINITY: no bound)"]
+    assert "OFF by default: no description states a torque rate" in " ".join(
+        w for w in header.split() if w != "*"
+    )
     assert "#define CTL_TORQUE_LIMITS_OFF 0" in header
     assert "#define CTL_RATE_LIMITS_OFF 6" in header
 
@@ -167,7 +170,10 @@ def test_cli_export_takes_the_description_limits_and_the_flags(tmp_path, capsys)
     assert np.array_equal(_source_array(source, "JUMP_SPEED"), 2.0 * limit)
     assert np.all(np.isfinite(_source_array(source, "ETA_MAX")))
     assert "#define A_SAFEGUARDS_OFF 0" in (tmp_path / "a.h").read_text()
-    flags = ["--v-max", "inf", "--eta-max", "50", "--jump-speed", "1,2,3,4,5,6"]
+    guard = SampleGuard.from_robot(robot("ur5"))
+    assert np.array_equal(_source_array(source, "JUMP_ACCELERATION"), guard.jump_acceleration)
+    flags = ["--v-max", "inf", "--eta-max", "50", "--jump-speed", "1,2,3,4,5,6",
+             "--jump-acceleration", "0"]  # fmt: skip
     assert cli_main([*given, *flags, "--out", str(tmp_path), "--prefix", "b"]) == 0
     err = capsys.readouterr().err
     assert "WARNING: safeguards OFF in the export: V_MAX on shoulder_pan_joint" in err
@@ -175,6 +181,7 @@ def test_cli_export_takes_the_description_limits_and_the_flags(tmp_path, capsys)
     assert np.all(np.isinf(_source_array(source, "V_MAX")))
     assert _source_array(source, "ETA_MAX").tolist() == [50.0] * 6
     assert _source_array(source, "JUMP_SPEED").tolist() == [1, 2, 3, 4, 5, 6]
+    assert _source_array(source, "JUMP_ACCELERATION").tolist() == [0.0] * 6
     with warnings.catch_warnings():
         warnings.simplefilter("always")
         assert cli_main([*given, "--v-max", "1,2", "--out", str(tmp_path)]) == 2

@@ -25,7 +25,7 @@ import pinocchio as pin
 import pytest
 from PIL import Image
 
-from lumptrack.control.controllers import RobustTrackingController, SampleGuard, TrackingGains
+from lumptrack.control.controllers import RobustTrackingController, TrackingGains
 from lumptrack.control.estimator import EstimatorGains
 from lumptrack.errors import (
     InertiaRepairWarning,
@@ -79,12 +79,12 @@ def run_closed_loop(robot) -> dict:
     """One second of closed loop; the facts the test checks."""
     A_e = pin.computeMinverse(robot.model, robot.model.createData(), robot.home())
     A_e = np.triu(A_e) + np.triu(A_e, 1).T  # M⁻¹(home): coupled trees need the full one
-    # finiteness only: the untuned start lets heavy prismatic joints (TIAGo's torso) fall
-    # faster than twice their velocity limit before η̂ holds them, which the default jump
-    # check rightly takes for a broken encoder; this test is about loading and running
+    # the default sample guard: its jump check allows for the acceleration the torque range
+    # gives, so the untuned start that lets TIAGo's torso fall faster than twice its
+    # velocity limit before η̂ holds it is not taken for a broken encoder
     controller = RobustTrackingController(
         robot, A_e=A_e, estimator_gains=EstimatorGains(LAM),
-        tracking_gains=TrackingGains.from_bandwidth(OMEGA), Ts=TS, sample_guard=SampleGuard(),
+        tracking_gains=TrackingGains.from_bandwidth(OMEGA), Ts=TS,
     )  # fmt: skip
     prismatic = np.array([j.kind == "prismatic" for j in robot.joints])
     room = np.minimum(robot.home_theta - robot.lower_limits, robot.upper_limits - robot.home_theta)

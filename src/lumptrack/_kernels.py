@@ -333,10 +333,12 @@ Z1, Y_PREVIOUS = 0, 1
 # anti-peaking bounds (inf for none), 1 or 0 for cancelling η̂, the sample guard's jump
 # speed (inf for none) and its run of bad samples that ends the update, the estimator's
 # λ (for measured periods), the command limits: torque [N·m] and torque rate
-# [N·m/s] (inf for none), and 1 where the estimator is fed the unlimited command (the
-# anti-windup off: only to show what it buys).
+# [N·m/s] (inf for none), 1 where the estimator is fed the unlimited command (the
+# anti-windup off: only to show what it buys), and the sample guard's jump acceleration
+# (0 for none: the jump check is then the speed alone).
 K1, K2, V_MAX, ETA_MAX, USE_ETA, JUMP_SPEED, MAX_BAD, LAM, TAU_MAX, RATE_MAX, WINDUP = range(11)
-LAW_ROWS = 11
+JUMP_ACCELERATION = 11
+LAW_ROWS = 12
 
 
 @_jit
@@ -889,7 +891,11 @@ def law_update(
         for k in range(nv):
             j = k % joints
             iq, width = (k // joints) * arm_nq + layout[j, 0], 1 + layout[j, 1]
-            good = abs(deviation[k]) <= P[JUMP_SPEED, k] * (G[SINCE_GOOD, k] + dt)
+            elapsed = G[SINCE_GOOD, k] + dt
+            allowed = P[JUMP_SPEED, k] * elapsed + 0.5 * P[JUMP_ACCELERATION, k] * (
+                elapsed * elapsed
+            )
+            good = abs(deviation[k]) <= allowed
             for i in range(iq, iq + width):
                 good = good and abs(y[i]) <= SAMPLE_LIMIT
             if width == 2:  # a continuous joint's pair must have a direction

@@ -479,7 +479,7 @@ def _export_c(args: argparse.Namespace) -> int:
     controller = with_safeguards(
         controller, robot, v_max=args.v_max, eta_max=args.eta_max, jump_speed=args.jump_speed,
         max_consecutive=args.max_consecutive, torque_limit=args.torque_limit,
-        rate_limit=args.rate_limit,
+        rate_limit=args.rate_limit, jump_acceleration=args.jump_acceleration,
     )  # fmt: skip
     off = []
     for _, symbol, values in safeguards(controller):
@@ -554,6 +554,12 @@ def _add_export_c(command) -> None:
     export.add_argument(
         "--max-consecutive", type=int, default=None,
         help="bad samples in a row that stop the controller (default: 20)",
+    )  # fmt: skip
+    export.add_argument(
+        "--jump-acceleration", type=_bounds, default=None,
+        help="the jump check's allowance for the prediction's acceleration error [rad/s²]: "
+        "one number or one per joint, 0 for none (default: twice the acceleration the "
+        "description's effort limits give at the neutral configuration, 0 where it has none)",
     )  # fmt: skip
     export.add_argument(
         "--torque-limit", type=_bounds, default=None,

@@ -274,12 +274,17 @@ def _ints(values) -> str:
     return "{" + ", ".join(str(int(v)) for v in values) + "}"
 
 
-def _per_joint(value, nv: int, what: str) -> np.ndarray:
-    """A bound given as one number or one per joint, > 0 (inf for none), as ``(nv,)``."""
+def _per_joint(value, nv: int, what: str, *, allowance: bool = False) -> np.ndarray:
+    """A bound given as one number or one per joint, > 0 (inf for none), as ``(nv,)``.
+
+    An ``allowance`` is finite and ≥ 0 instead (0 for none).
+    """
     array = np.atleast_1d(real_array(value, what)).astype(float)
     if array.ndim != 1 or array.size not in (1, nv):
         raise SettingsError(f"{what} must be one number or {nv} (one per joint), got {value!r}")
-    if np.any(np.isnan(array)) or np.any(array <= 0):
+    if allowance and not np.all(np.isfinite(array) & (array >= 0)):
+        raise SettingsError(f"{what} must be finite and ≥ 0 per joint (0 for none), got {value!r}")
+    if not allowance and (np.any(np.isnan(array)) or np.any(array <= 0)):
         raise SettingsError(f"{what} must be > 0 per joint (inf for none), got {value!r}")
     return np.broadcast_to(array, (nv,)).copy()
 
@@ -294,13 +299,15 @@ def with_safeguards(
     max_consecutive: int | None = None,
     torque_limit=None,
     rate_limit=None,
+    jump_acceleration=None,
 ) -> RobustTrackingController:
     """A new controller with ``controller``'s settings and the safeguards given or defaulted.
 
     Every bound not given is the description's: ``v_max`` = :data:`VELOCITY_MARGIN` × the
     velocity limit and ``eta_max`` = ``|A_e|`` × the effort limits
     (:meth:`EstimateLimits.from_limits`), ``jump_speed`` = :data:`JUMP_MARGIN` × the
-    velocity limit (:meth:`SampleGuard.from_robot`), ``max_consecutive`` the controller's.
+    velocity limit and ``jump_acceleration`` twice the torque range's acceleration
+    (:meth:`SampleGuard.from_robot`), ``max_consecutive`` the controller's.
     The command limits (:class:`~lumptrack.control.controllers.CommandLimits`):
     ``torque_limit`` is the controller's torque limit where it has one, else the
     description's effort limit (:meth:`CommandLimits.from_robot`); ``rate_limit`` is the
@@ -321,6 +328,8 @@ def with_safeguards(
         torque_limit: Bound on the |command| [N·m or N], one or one per joint.
         rate_limit: Bound on the command's rate of change [N·m/s or N/s], one or one per
             joint.
+        jump_acceleration: The jump check's acceleration allowance [rad/s² or m/s²], ≥ 0
+            (0: the speed alone), one or one per joint.
 
     Returns:
         The new controller (fresh state).
@@ -347,11 +356,16 @@ def with_safeguards(
     )
     guard = controller.sample_guard
     count = guard.max_consecutive if max_consecutive is None else max_consecutive
-    if jump_speed is None:
-        guard = SampleGuard.from_robot(model, margin=JUMP_MARGIN, max_consecutive=count)
+    described = SampleGuard.from_robot(model, margin=JUMP_MARGIN, max_consecutive=count)
+    if jump_acceleration is None:
+        acceleration = described.jump_acceleration
     else:
-        guard = SampleGuard(jump_speed=_per_joint(jump_speed, nv, "jump_speed"),
-                            max_consecutive=count)  # fmt: skip
+        acceleration = _per_joint(jump_acceleration, nv, "jump_acceleration", allowance=True)
+    guard = SampleGuard(
+        jump_speed=described.jump_speed if jump_speed is None else _per_joint(
+            jump_speed, nv, "jump_speed"),
+        max_consecutive=count, jump_acceleration=acceleration,
+    )  # fmt: skip
     own_torque, own_rate = controller.command_limits.for_joints(nv)
     if torque_limit is None:
         described = CommandLimits.from_robot(model).torque
@@ -385,29 +399,28 @@ def safeguards(controller: RobustTrackingController) -> list[tuple[str, str, np.
          np.array(P[kernels.V_MAX])),
         ("anti-peaking bound on the |eta| the law uses [rad/s^2 or m/s^2]", "ETA_MAX",
          np.array(P[kernels.ETA_MAX])),
-        ("jump check: a sample further from the prediction than this speed times the time "
-         "since the joint's last good sample is replaced [rad/s or m/s]", "JUMP_SPEED",
-         np.array(controller._jump_speed)),
+        ("jump check: a sample further from the prediction than this speed times the time T "
+         "since the joint's last good sample (plus the next term) is replaced [rad/s or m/s]",
+         "JUMP_SPEED", np.array(controller._jump_speed)),
+        ("jump check's allowance for the prediction's acceleration error: 1/2 this times T^2 "
+         "is added (0: the speed alone) [rad/s^2 or m/s^2]", "JUMP_ACCELERATION",
+         np.array(controller._jump_acceleration)),
         ("bad samples in a row on one joint before status -4 (stop the robot)",
          "MAX_CONSECUTIVE", np.array([float(controller.sample_guard.max_consecutive)])),
         ("longest period before status 1 [s]", "MAX_PERIOD", np.array([controller.max_period])),
-        ("torque limit: the command is clipped to +-this [N.m or N]", "TAU_MAX",
-         np.array(P[kernels.TAU_MAX])),
+        ("torque limit: the command is clipped to +-this [N.m or N]; OFF where the "
+         "description states no effort limit or it was turned off (export-c --torque-limit "
+         "or CommandLimits(torque=...) sets one)", "TAU_MAX", np.array(P[kernels.TAU_MAX])),
         ("torque-rate limit: the command moves at most this times the period from the last "
-         "command [N.m/s or N/s]", "RATE_MAX", np.array(P[kernels.RATE_MAX])),
+         "command [N.m/s or N/s]; OFF by default: no description states a torque rate, and a "
+         "rate limit adds a lag the gain window does not account for, so choose one for the "
+         "drive (export-c --rate-limit or CommandLimits(rate=...))", "RATE_MAX",
+         np.array(P[kernels.RATE_MAX])),
     ]  # fmt: skip
 
 
 ESTIMATE_SAFEGUARDS = ("V_MAX", "ETA_MAX", "JUMP_SPEED")
 """The joint bounds that ``PREFIX_SAFEGUARDS_OFF`` counts when off."""
-
-_OFF_REASONS = {
-    "TAU_MAX": "OFF (INFINITY: no torque limit: the description states no effort limit there, "
-    "or it was turned off; export-c --torque-limit or CommandLimits(torque=...) sets one)",
-    "RATE_MAX": "OFF (INFINITY: off by default: no description states a torque rate, and a rate "
-    "limit adds a lag the gain window does not account for; choose one for the drive: "
-    "export-c --rate-limit or CommandLimits(rate=...))",
-}
 
 
 def _safeguard_lines(controller: RobustTrackingController) -> tuple[str, dict[str, int]]:
@@ -427,14 +440,14 @@ def _safeguard_lines(controller: RobustTrackingController) -> tuple[str, dict[st
             continue
         missing = ~np.isfinite(values)
         off[symbol] = int(missing.sum())
-        reason = _OFF_REASONS.get(symbol, "OFF (INFINITY: no bound)")
-        shown = [reason.replace("OFF", "OFF on every joint", 1)] if missing.all() else [
-            f"{name}: {reason if not np.isfinite(value) else _number(value)}"
-            for name, value in zip(names, values, strict=True)
-        ]  # fmt: skip
-        for line in shown:  # a long line goes on, indented two more
-            wrapped = textwrap.wrap(line, 80, break_long_words=False, break_on_hyphens=False)
-            lines += [f" *       {wrapped[0]}"] + [f" *         {part}" for part in wrapped[1:]]
+        if missing.all():
+            lines.append(" *       OFF on every joint (INFINITY: no bound)")
+        elif np.all(values == values[0]):
+            lines.append(f" *       {_number(values[0])} on every joint")
+        else:
+            for name, value in zip(names, values, strict=True):
+                shown = "OFF (INFINITY: no bound)" if not np.isfinite(value) else _number(value)
+                lines.append(f" *       {name}: {shown}")
     return "\n".join(lines), off
 
 
@@ -508,6 +521,7 @@ def c_source(
         KAPPA=_array(c._kappa),
         LINEAR=1 if c._linear else 0,
         JUMP=_array(c._jump_speed),
+        JUMPACC=_array(c._jump_acceleration),
         MAXBAD=c.sample_guard.max_consecutive,
         Ts=_number(c.Ts),
         MAXPERIOD=_number(c.max_period),
@@ -826,6 +840,7 @@ static const double LAM[NV] = {LAM};
 static const double KAPPA[3] = {KAPPA};
 static const int LINEAR = {LINEAR};
 static const double JUMP_SPEED[NV] = {JUMP};
+static const double JUMP_ACCELERATION[NV] = {JUMPACC};
 static const double MAX_CONSECUTIVE = {MAXBAD};
 static const double TS = {Ts};
 static const double MAX_PERIOD = {MAXPERIOD};
@@ -1169,7 +1184,10 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
         difference(predicted, y, deviation);
         for (int k = 0; k < NV; ++k) {{
             int iq = layout_q[k], width = 1 + layout_c[k];
-            int good = fabs(deviation[k]) <= JUMP_SPEED[k] * (s->since_good[k] + dt);
+            double elapsed = s->since_good[k] + dt;
+            double allowed = JUMP_SPEED[k] * elapsed
+                             + 0.5 * JUMP_ACCELERATION[k] * (elapsed * elapsed);
+            int good = fabs(deviation[k]) <= allowed;
             for (int i = iq; i < iq + width; ++i) good = good && fabs(y[i]) <= SAMPLE_LIMIT;
             if (width == 2) good = good && hypot(y[iq], y[iq + 1]) > 0.0;
             if (good) {{

@@ -322,28 +322,41 @@ class EstimateLimits:
         return cls(velocity=velocity_margin * vel, eta=eta_margin * eta)
 
 
+JUMP_ACCELERATION_MARGIN = 2.0
+"""Default factor of :meth:`SampleGuard.from_robot` on the torque range's acceleration."""
+
+
 @dataclass(frozen=True)
 class SampleGuard:
     """What the robust controller does with a measurement it cannot believe.
 
     The rule, per joint and per sample: the estimator predicts the sample from its own
     state, ``ŷ = ẑ1 ⊕ (ẑ2 dt + ½ (η̂ + A_e τ) dt²)``. A sample that is not finite, or
-    differs from ``ŷ`` by more than ``jump_speed · T`` (``T`` the time since that joint's
-    last good sample, at least one period) is a *bad sample*: no physical motion within
-    ``T`` can explain it when the joint's speed stays below ``jump_speed`` and the
-    estimate is good. A bad sample is replaced by ``ŷ`` (the estimator runs on its own
-    prediction) and counted; the first good sample ends the run of bad ones.
-    ``max_consecutive`` bad samples in a row on one joint raise
+    differs from ``ŷ`` by more than ``jump_speed · T + ½ jump_acceleration · T²`` (``T``
+    the time since that joint's last good sample, at least one period) is a *bad sample*:
+    no physical motion within ``T`` can explain it. The prediction's error over ``T`` is
+    its velocity error times ``T`` plus its acceleration error times ``T²/2``; the first
+    term is bounded by ``jump_speed`` (the estimate's velocity error stays below it when
+    the joint's speed does), the second by ``jump_acceleration`` (what the torque range
+    can do to the joint, against what the estimate assumed). Without the second term a
+    joint that truly moves faster than ``jump_speed`` for a while (an untuned start that
+    lets a heavy joint fall) is taken for a broken encoder: coasting on its prediction,
+    the estimate falls further behind each period. A bad sample is replaced by ``ŷ``
+    (the estimator runs on its own prediction) and counted; the first good sample ends
+    the run of bad ones. ``max_consecutive`` bad samples in a row on one joint raise
     :class:`~lumptrack.errors.MeasurementError`: the robot should stop.
 
     Attributes:
         jump_speed: Per joint [rad/s or m/s], ``(nv,)`` or scalar; ``inf`` checks only
             finiteness.
         max_consecutive: Bad samples in a row that end in the error, ≥ 1.
+        jump_acceleration: Per joint [rad/s² or m/s²], ``(nv,)`` or scalar, ≥ 0; 0 (the
+            default) for a check on the speed alone.
     """
 
     jump_speed: np.ndarray = np.inf
     max_consecutive: int = 20
+    jump_acceleration: np.ndarray = 0.0
 
     def __post_init__(self):
         speed = np.atleast_1d(np.asarray(self.jump_speed, dtype=float))
@@ -351,6 +364,14 @@ class SampleGuard:
             raise SettingsError(
                 f"jump_speed must be > 0 per joint [rad/s] (inf for no jump check), got {speed}"
             )
+        acceleration = np.atleast_1d(real_array(self.jump_acceleration, "jump_acceleration"))
+        acceleration = acceleration.astype(float)
+        if acceleration.ndim != 1 or not np.all(np.isfinite(acceleration) & (acceleration >= 0)):
+            raise SettingsError(
+                f"jump_acceleration must be finite and ≥ 0 per joint [rad/s²] (0 for none), "
+                f"got {acceleration}"
+            )
+        object.__setattr__(self, "jump_acceleration", acceleration)
         count = self.max_consecutive
         if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
             raise SettingsError(f"max_consecutive must be an integer ≥ 1, got {count!r}")
@@ -359,28 +380,77 @@ class SampleGuard:
 
     @classmethod
     def from_robot(
-        cls, robot: Robot | pin.Model, *, margin: float = 2.0, max_consecutive: int = 20
+        cls,
+        robot: Robot | pin.Model,
+        *,
+        margin: float = 2.0,
+        max_consecutive: int = 20,
+        acceleration_margin: float = JUMP_ACCELERATION_MARGIN,
     ) -> SampleGuard:
-        """``jump_speed = margin ×`` the URDF velocity limits (no jump check without one).
+        """The guard from the description's velocity and effort limits.
+
+        ``jump_speed = margin ×`` the URDF velocity limits (no jump check without one).
+
+        ``jump_acceleration = acceleration_margin × |M⁻¹(q_0)| τ_max`` per joint
+        (:func:`torque_range_acceleration`): the acceleration the whole torque range gives
+        the joint at the neutral configuration by the description's inertia (``|·|``
+        entrywise, so every joint's torque adds up). It bounds the true acceleration and
+        the one the estimate predicts (η̂ + A_e τ); their difference, the prediction's
+        acceleration error, is within twice it (the default margin), up to the inertia's
+        change away from ``q_0``. A joint whose sum needs a missing effort limit gets 0
+        (the speed alone).
 
         Args:
             robot: The robot (or its Pinocchio model).
             margin: Factor on the velocity limits, ≥ 1 (the estimate's own velocity error
                 and the joint's acceleration within the period need room).
             max_consecutive: See the class.
+            acceleration_margin: Factor on the torque range's acceleration, ≥ 0 (0: the
+                speed alone, the check before it had an acceleration term).
         """
         if not (np.isfinite(margin) and margin >= 1.0):
             raise SettingsError(f"margin must be finite and ≥ 1, got {margin}")
+        if not (np.isfinite(acceleration_margin) and acceleration_margin >= 0.0):
+            raise SettingsError(
+                f"acceleration_margin must be finite and ≥ 0, got {acceleration_margin}"
+            )
         model = robot.model if isinstance(robot, Robot) else robot
         limit = np.asarray(model.velocityLimit, dtype=float)
         speed = np.where(np.isfinite(limit) & (limit > 0), margin * limit, np.inf)
-        return cls(jump_speed=speed, max_consecutive=max_consecutive)
+        return cls(
+            jump_speed=speed, max_consecutive=max_consecutive,
+            jump_acceleration=acceleration_margin * torque_range_acceleration(model),
+        )  # fmt: skip
 
     def for_joints(self, nv: int) -> np.ndarray:
         """``jump_speed`` as ``(nv,)``."""
         if self.jump_speed.size not in (1, nv):
             raise SettingsError(f"jump_speed has {self.jump_speed.size} entries for {nv} joints")
         return np.broadcast_to(self.jump_speed, (nv,)).copy()
+
+    def acceleration_for_joints(self, nv: int) -> np.ndarray:
+        """``jump_acceleration`` as ``(nv,)``."""
+        if self.jump_acceleration.size not in (1, nv):
+            raise SettingsError(
+                f"jump_acceleration has {self.jump_acceleration.size} entries for {nv} joints"
+            )
+        return np.broadcast_to(self.jump_acceleration, (nv,)).copy()
+
+
+def torque_range_acceleration(model: pin.Model) -> np.ndarray:
+    """``|M⁻¹(q_0)| τ_max`` per joint [rad/s² or m/s²] at the neutral configuration ``q_0``.
+
+    0 where an effort limit it needs is missing (zero, negative or not finite).
+
+    Args:
+        model: The Pinocchio model.
+    """
+    effort = np.asarray(model.effortLimit, dtype=float)
+    known = np.isfinite(effort) & (effort > 0)
+    M_inv = np.abs(inverse_mass_matrix(model, model.createData(), pin.neutral(model)))
+    reach = M_inv @ np.where(known, effort, 0.0)
+    needs_unknown = (M_inv > 0) @ (~known).astype(float) > 0
+    return np.where(needs_unknown, 0.0, reach)
 
 
 @dataclass(frozen=True)
@@ -561,7 +631,8 @@ class RobustLawSettings:
                 "velocity": _json_numbers(limits.velocity), "eta": _json_numbers(limits.eta)},
             "sample_guard": None if guard is None else {
                 "jump_speed": _json_numbers(guard.jump_speed),
-                "max_consecutive": guard.max_consecutive},
+                "max_consecutive": guard.max_consecutive,
+                "jump_acceleration": _json_numbers(guard.jump_acceleration)},
             "command_limits": None if command is None else {
                 "torque": _json_numbers(command.torque), "rate": _json_numbers(command.rate),
                 "anti_windup": command.anti_windup},
@@ -587,7 +658,8 @@ class RobustLawSettings:
                     velocity=_from_json(limits["velocity"]), eta=_from_json(limits["eta"])),
                 sample_guard=None if guard is None else SampleGuard(
                     jump_speed=_from_json(guard["jump_speed"]),
-                    max_consecutive=int(guard["max_consecutive"])),
+                    max_consecutive=int(guard["max_consecutive"]),
+                    jump_acceleration=_from_json(guard.get("jump_acceleration", 0.0))),
                 command_limits=None if command is None else CommandLimits(
                     torque=_from_json(command["torque"]), rate=_from_json(command["rate"]),
                     anti_windup=bool(command["anti_windup"])),
@@ -754,6 +826,7 @@ class RobustTrackingController(Controller):
         self.joint_names = _velocity_joint_names(model)
         self._sample_guard = sample_guard
         self._jump_speed = _frozen(sample_guard.for_joints(nv))
+        self._jump_acceleration = _frozen(sample_guard.acceleration_for_joints(nv))
         max_period = settings.max_period
         self.max_period = MAX_PERIOD_RATIO * self.Ts if max_period is None else max_period
         self._A_e = _frozen(A_e.copy())
@@ -1206,10 +1279,12 @@ class RobustTrackingController(Controller):
         k = int(np.argmax(count))
         i = int(self.estimator.layout[k, 0])
         joint = self.joint_names[k]
+        acceleration = self._jump_acceleration[k]
+        allowance = f" plus ½ × {acceleration:g} per second² × its square" if acceleration else ""
         return MeasurementError(
             f"{int(count[k])} consecutive bad samples of joint '{joint}' (last value "
             f"{y[i]!r}, jump limit {self._jump_speed[k]:g} per second since its last good "
-            "sample): the controller has run on its own prediction too long; stop the "
+            f"sample{allowance}): the controller has run on its own prediction too long; stop the "
             "robot, check the encoder and the link, then activate() again",
             joint=joint,
             value=float(y[i]),
@@ -1270,6 +1345,7 @@ def law_parameters(controller: RobustTrackingController) -> np.ndarray:
         P[kernels.V_MAX], P[kernels.ETA_MAX] = controller.estimate_limits.for_joints(nv)
     P[kernels.USE_ETA] = 1.0 if controller.use_eta else 0.0
     P[kernels.JUMP_SPEED] = controller.sample_guard.for_joints(nv)
+    P[kernels.JUMP_ACCELERATION] = controller.sample_guard.acceleration_for_joints(nv)
     P[kernels.MAX_BAD] = controller.sample_guard.max_consecutive
     P[kernels.LAM] = controller.estimator.lam
     limits = controller.command_limits
