@@ -88,10 +88,7 @@ def _explicit_gains_warning(sc, robot) -> None:
     from lumptrack.errors import SampledStabilityWarning
 
     tuning = sc.tuning
-    cert = certify_A_e(
-        robot, A_e=sc.A_e, estimator_gains=sc.estimator_gains,
-        tracking_gains=sc.tracking_gains, Ts=sc.Ts, region=tuning.region,
-    )  # fmt: skip
+    cert = certify_A_e(robot, sc.settings, region=tuning.region)
     if cert.stable:
         return
     theta = np.round(robot.joint_coordinates(cert.worst_q), 3).tolist()
@@ -445,11 +442,7 @@ def _export_c(args: argparse.Namespace) -> int:
             source = "given"
         else:
             controller, source = sc.robust(), "tuned"
-    cert = certify_A_e(
-        robot, A_e=controller.A_e, estimator_gains=controller.estimator.gains,
-        tracking_gains=TrackingGains(controller.K1, controller.K2), Ts=controller.Ts,
-        region=reference_region(robot, reference),
-    )  # fmt: skip
+    cert = certify_A_e(robot, controller.settings, region=reference_region(robot, reference))
     if not cert.stable:
         theta = np.round(robot.joint_coordinates(cert.worst_q), 3).tolist()
         problem = (
@@ -459,10 +452,7 @@ def _export_c(args: argparse.Namespace) -> int:
         )
         from lumptrack.sim.diagnosis import lambda_beyond_limit
 
-        beyond = lambda_beyond_limit(
-            controller.estimator.lam, controller.Ts, controller.K1, controller.K2,
-            controller.estimator.gains.kappa, controller.estimator.hold,
-        )  # fmt: skip
+        beyond = lambda_beyond_limit(controller.settings)
         if beyond is not None and beyond[1] > 0:
             problem += (
                 f"; λ is beyond the largest stable λ of the sampled loop, {beyond[1]:.4g} rad/s"

@@ -70,6 +70,7 @@ from lumptrack._numbers import real_array
 from lumptrack.control.controllers import (
     PERIOD_TOLERANCE,
     EstimateLimits,
+    RobustLawSettings,
     RobustTrackingController,
     SampleGuard,
     TrackingGains,
@@ -391,16 +392,37 @@ def _safeguard_lines(controller: RobustTrackingController) -> tuple[str, int]:
     return "\n".join(lines), off
 
 
+def _exported(controller, robot) -> RobustTrackingController:
+    """The controller to export: ``controller``, or one built from settings for ``robot``."""
+    if isinstance(controller, RobustLawSettings):
+        if robot is None:
+            raise SettingsError(
+                "exporting RobustLawSettings needs the robot they are for: give robot=..."
+            )
+        return RobustTrackingController(robot, settings=controller)
+    if robot is not None:
+        raise SettingsError("robot=... goes with settings only; a controller has its robot")
+    return controller
+
+
 def c_source(
-    controller: RobustTrackingController, *, prefix: str = "lumptrack", limiter=None
+    controller: RobustTrackingController | RobustLawSettings,
+    *,
+    prefix: str = "lumptrack",
+    limiter=None,
+    robot=None,
 ) -> tuple[str, str]:
     """The C99 header and source of ``controller``'s update.
 
     Args:
-        controller: A configured :class:`RobustTrackingController`.
+        controller: A configured :class:`RobustTrackingController`, or the law's
+            :class:`RobustLawSettings` (with ``robot``): the C of the controller
+            ``RobustTrackingController(robot, settings=...)``.
         prefix: Prefix of every exported name (a C identifier).
         limiter: A :class:`~lumptrack.references.limiter.ReferenceLimiter` of the same
             robot and period to export too (``PREFIX_limit_reference``), or None.
+        robot: The :class:`~lumptrack.model.robots.Robot` settings are for (with
+            settings only).
 
     Returns:
         ``(header, source)`` texts; the source includes ``"<prefix>.h"``.
@@ -409,6 +431,7 @@ def c_source(
         SettingsError: Not a robust controller, a prefix :func:`check_prefix` refuses,
             or joint names that collide (or are too long) once mapped to C names.
     """
+    controller = _exported(controller, robot)
     if not isinstance(controller, RobustTrackingController):
         raise SettingsError(
             f"only a RobustTrackingController can be exported to C, got {type(controller).__name__}"
@@ -562,11 +585,12 @@ int {P}_limit_reference({P}_limiter *l, const double target[NQ], double q_r[NQ],
 
 
 def export_c(
-    controller: RobustTrackingController,
+    controller: RobustTrackingController | RobustLawSettings,
     directory: str | Path,
     *,
     prefix: str = "lumptrack",
     limiter=None,
+    robot=None,
 ) -> tuple[Path, Path]:
     """Write ``<prefix>.h`` and ``<prefix>.c`` for ``controller`` into ``directory``.
 
@@ -575,10 +599,12 @@ def export_c(
     earlier export as it was, and its error names the file.
 
     Args:
-        controller: A configured :class:`RobustTrackingController`.
+        controller: A configured :class:`RobustTrackingController`, or the law's
+            :class:`RobustLawSettings` with ``robot`` (``tune(...).settings``).
         directory: Output folder (created if missing).
         prefix: File and symbol prefix (see :func:`check_prefix`).
         limiter: A reference limiter to export too (see :func:`c_source`).
+        robot: The robot the settings are for (with settings only).
 
     Returns:
         The paths of the header and the source.
@@ -587,7 +613,7 @@ def export_c(
         SettingsError: See :func:`c_source`.
         OSError: Writing failed (it names the file); nothing was replaced.
     """
-    header, source = c_source(controller, prefix=prefix, limiter=limiter)
+    header, source = c_source(controller, prefix=prefix, limiter=limiter, robot=robot)
     h, s = _write_together(directory, {f"{prefix}.h": header, f"{prefix}.c": source})
     return h, s
 

@@ -31,7 +31,8 @@ import numpy as np
 import pinocchio as pin
 
 from lumptrack import _kernels as kernels
-from lumptrack._compat import deprecated, missing, positional_settings
+from lumptrack._compat import deprecated
+from lumptrack._deprecations import positional_kept
 from lumptrack._numbers import real_array
 from lumptrack.control.estimator import (
     MEASUREMENT_HOLDS,
@@ -693,10 +694,13 @@ class RobustTrackingController(Controller):
 
     runs_compiled = True
 
+    @positional_kept(
+        "RobustTrackingController", ("A_e", "estimator_gains", "tracking_gains", "Ts"), after=2
+    )
     def __init__(
         self,
         robot: Robot,
-        *args,
+        *,
         A_e: np.ndarray | None = None,
         estimator_gains: EstimatorGains | None = None,
         tracking_gains: TrackingGains | None = None,
@@ -713,13 +717,14 @@ class RobustTrackingController(Controller):
         # the settings are checked once, by RobustLawSettings; below only their fit to
         # the robot
         if settings is None:
-            given = positional_settings(
-                "RobustTrackingController", args,
-                ("A_e", "estimator_gains", "tracking_gains", "Ts"),
-                {"A_e": A_e, "estimator_gains": estimator_gains,
-                 "tracking_gains": tracking_gains, "Ts": Ts},
-            )  # fmt: skip
-            missing("RobustTrackingController", given)
+            given = {"A_e": A_e, "estimator_gains": estimator_gains,
+                     "tracking_gains": tracking_gains, "Ts": Ts}  # fmt: skip
+            absent = [f"{name}=..." for name, value in given.items() if value is None]
+            if absent:
+                raise SettingsError(
+                    f"RobustTrackingController needs settings=RobustLawSettings(...) or "
+                    f"{', '.join(absent)}"
+                )
             settings = RobustLawSettings(
                 **given, hold=hold, use_eta=use_eta, estimate_limits=estimate_limits,
                 sample_guard=sample_guard, command_limits=command_limits,
@@ -728,7 +733,7 @@ class RobustTrackingController(Controller):
         else:
             separate = (A_e, estimator_gains, tracking_gains, Ts, estimate_limits,
                         sample_guard, max_period, command_limits)  # fmt: skip
-            if args or any(x is not None for x in separate) or not use_eta or hold != "linear":
+            if any(x is not None for x in separate) or not use_eta or hold != "linear":
                 raise SettingsError(
                     "RobustTrackingController: give settings=RobustLawSettings(...) or the "
                     "separate settings (A_e=..., Ts=...), not both"
@@ -1291,14 +1296,8 @@ class PerfectController(Controller):
 
     requires_true_state = True
 
-    def __init__(
-        self, plant, *args, tracking_gains: TrackingGains | None = None, name: str = "perfect"
-    ):
-        settings = positional_settings(
-            "PerfectController", args, ("tracking_gains",), {"tracking_gains": tracking_gains}
-        )
-        missing("PerfectController", settings)
-        (tracking_gains,) = settings.values()
+    @positional_kept("PerfectController", ("tracking_gains",), after=2)
+    def __init__(self, plant, *, tracking_gains: TrackingGains, name: str = "perfect"):
         self.plant = plant
         self.nv = plant.nv
         self.K1, self.K2 = tracking_gains.for_joints(self.nv)
@@ -1354,20 +1353,15 @@ class ComputedTorqueController(Controller):
         name: Name in tables.
     """
 
+    @positional_kept("ComputedTorqueController", ("tracking_gains", "Ts"), after=2)
     def __init__(
         self,
         model: pin.Model | Robot,
-        *args,
-        tracking_gains: TrackingGains | None = None,
-        Ts: float | None = None,
+        *,
+        tracking_gains: TrackingGains,
+        Ts: float,
         name: str = "computed_torque",
     ):
-        settings = positional_settings(
-            "ComputedTorqueController", args, ("tracking_gains", "Ts"),
-            {"tracking_gains": tracking_gains, "Ts": Ts},
-        )  # fmt: skip
-        missing("ComputedTorqueController", settings)
-        tracking_gains, Ts = settings.values()
         if isinstance(model, Robot):
             model = model.model
         elif not isinstance(model, pin.Model):

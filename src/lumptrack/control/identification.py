@@ -270,13 +270,14 @@ def identify_A_e(
     configurations = q[pick]
     certificate = full_certificate = None
     if estimator_gains is not None and tracking_gains is not None and Ts is not None:
+        from lumptrack.control.controllers import RobustLawSettings
         from lumptrack.control.tuning import certify_A_e
 
         def certified(A_e):
-            return certify_A_e(
-                robot, A_e=A_e, estimator_gains=estimator_gains, tracking_gains=tracking_gains,
-                Ts=Ts, model=model, configurations=configurations,
-            )  # fmt: skip
+            settings = RobustLawSettings(
+                A_e=A_e, estimator_gains=estimator_gains, tracking_gains=tracking_gains, Ts=Ts
+            )
+            return certify_A_e(robot, settings, model=model, configurations=configurations)
 
         certificate = certified(np.diag(diag))
         full_certificate = None if full is None else certified(full)

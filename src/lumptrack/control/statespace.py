@@ -31,7 +31,9 @@ import importlib
 
 import numpy as np
 
-from lumptrack.control.estimator import DEFAULT_KAPPA, check_kappa, check_period, discretize
+from lumptrack.control.controllers import RobustLawSettings
+from lumptrack.control.estimator import DEFAULT_KAPPA, check_period, discretize
+from lumptrack.control.old_forms import law_settings_kept
 from lumptrack.control.tuning import _plant_step, closed_loop_matrix
 from lumptrack.errors import MissingDependencyError, SettingsError
 
@@ -177,14 +179,13 @@ def loop_transfer(
     return -(K * P)
 
 
+@law_settings_kept("frozen_loop_statespace", at=1, new="B, settings")
 def frozen_loop_statespace(
     B: np.ndarray,
-    A_e: np.ndarray,
-    lam: np.ndarray,
-    K1: np.ndarray,
-    K2: np.ndarray,
-    Ts: float,
-    **options,
+    settings: RobustLawSettings,
+    *,
+    delay: int = 0,
+    damping: np.ndarray | None = None,
 ):
     """The frozen sampled loop of :func:`~lumptrack.control.tuning.closed_loop_matrix`.
 
@@ -194,14 +195,15 @@ def frozen_loop_statespace(
     sample k reads ``y_{k+1}`` (the linear hold's increment), which the disturbance of
     period k has already moved. Output: the joint positions [rad].
 
+    The old form ``frozen_loop_statespace(B, A_e, lam, K1, K2, Ts, kappa=..., hold=...)``
+    still works, with a :class:`DeprecationWarning`.
+
     Args:
         B: Frozen M⁻¹(q) [1/(kg·m²)], ``(n, n)``.
-        A_e: The controller's estimate of M⁻¹, ``(n, n)``.
-        lam: λ per joint [rad/s].
-        K1: Position gain per joint [1/s²].
-        K2: Velocity gain per joint [1/s].
-        Ts: Control period [s].
-        **options: ``kappa``, ``delay``, ``hold``, ``damping`` of ``closed_loop_matrix``.
+        settings: The law's settings (A_e, λ and κ, K1 and K2, Ts, hold):
+            :class:`~lumptrack.control.controllers.RobustLawSettings`.
+        delay: Measurement delay [samples].
+        damping: Linear friction of the frozen plant (see ``closed_loop_matrix``).
 
     Returns:
         ``control.StateSpace`` with ``dt = Ts``; its poles' largest modulus is the
@@ -209,16 +211,17 @@ def frozen_loop_statespace(
         it up), as in the controller itself.
     """
     control = _control()
-    A = closed_loop_matrix(B, A_e, lam, K1, K2, Ts, **options)
+    A = closed_loop_matrix(B, settings, delay=delay, damping=damping)
+    Ts = settings.Ts
     B = np.atleast_2d(np.asarray(B, dtype=float))
     n = B.shape[0]
-    P = _plant_step(B, options.get("damping"), Ts)
+    P = _plant_step(B, damping, Ts)
     Bd = np.zeros((A.shape[0], n))
     Bd[: 2 * n] = P[:, 2 * n :]  # q_{k+1}, v_{k+1}
-    if options.get("delay", 0) == 0:  # the estimator's y_{k+1} − y_k includes the disturbance
-        lam = np.broadcast_to(np.asarray(lam, dtype=float), (n,))
-        kappa = check_kappa(options.get("kappa", DEFAULT_KAPPA))
-        hold = options.get("hold", "linear")
+    if delay == 0:  # the estimator's y_{k+1} − y_k includes the disturbance
+        lam = np.broadcast_to(settings.estimator_gains.lam, (n,))
+        kappa = np.asarray(settings.estimator_gains.kappa)
+        hold = settings.hold
         increment = np.array([discretize(float(x), kappa, Ts, hold)[1][:, 1] for x in lam])
         estimator = Bd[2 * n :].reshape(3, n, n)  # rows (ẑ1, ẑ2, η̂) × joint
         estimator += increment.T[:, :, None] * P[None, :n, 2 * n :]

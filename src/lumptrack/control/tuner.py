@@ -398,12 +398,12 @@ def _refusal(robot, task, last, Ts, margin, model, kappa, hold, delay) -> Tuning
         )  # fmt: skip
     lam, omega, A_e = last
     worst = None
+    settings = RobustLawSettings(
+        A_e=A_e, estimator_gains=EstimatorGains(lam, kappa),
+        tracking_gains=TrackingGains.from_bandwidth(omega), Ts=Ts, hold=hold,
+    )  # fmt: skip
     for s in (1.0, margin, 1.0 / margin):
-        cert = certify_A_e(
-            robot, A_e=A_e, estimator_gains=EstimatorGains(lam, kappa),
-            tracking_gains=TrackingGains.from_bandwidth(omega), Ts=Ts, model=model,
-            delay=delay, hold=hold, region=task, inertia_scale=s,
-        )  # fmt: skip
+        cert = certify_A_e(robot, settings, model=model, delay=delay, region=task, inertia_scale=s)
         if worst is None or cert.spectral_radius > worst[1].spectral_radius:
             worst = (s, cert)
     s, cert = worst

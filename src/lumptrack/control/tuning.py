@@ -31,8 +31,8 @@ import pinocchio as pin
 import scipy.linalg
 import scipy.optimize
 
-from lumptrack._compat import missing, positional_settings
-from lumptrack.control.controllers import TrackingGains, check_A_e
+from lumptrack._deprecations import positional_kept
+from lumptrack.control.controllers import RobustLawSettings, TrackingGains, check_A_e
 from lumptrack.control.estimator import (
     DEFAULT_KAPPA,
     MEASUREMENT_HOLDS,
@@ -41,6 +41,7 @@ from lumptrack.control.estimator import (
     check_period,
     discretize,
 )
+from lumptrack.control.old_forms import OBJECTS, law_settings_kept
 from lumptrack.errors import SampledStabilityWarning, SettingsError
 from lumptrack.model.robots import Robot
 
@@ -63,7 +64,48 @@ def _check_delay(delay: int) -> int:
 # -- the frozen loop -----------------------------------------------------------------------
 
 
+def _unpacked(settings: RobustLawSettings) -> tuple:
+    """``(A_e, lam, K1, K2, Ts)`` and ``{kappa, hold}`` of the settings, for the loop matrices."""
+    gains = settings.estimator_gains
+    tracking = settings.tracking_gains
+    return (settings.A_e, gains.lam, tracking.K1, tracking.K2, settings.Ts), {
+        "kappa": gains.kappa, "hold": settings.hold}  # fmt: skip
+
+
+@law_settings_kept("closed_loop_matrix", at=1, new="B, settings")
 def closed_loop_matrix(
+    B: np.ndarray,
+    settings: RobustLawSettings,
+    *,
+    delay: int = 0,
+    damping: np.ndarray | None = None,
+) -> np.ndarray:
+    r"""Transition matrix of the frozen, linearized, sampled closed loop of ``n`` joints.
+
+    The state at sample k (just after :math:`\tau_k` is computed) is
+    ``(q_k, v_k, q_{k-1}, …, q_{k-d}, ẑ1_k, ẑ2_k, η̂_k)``, each block ``(n,)``; the
+    measurement is :math:`y_k = q_{k-d}`.
+
+    The old form ``closed_loop_matrix(B, A_e, lam, K1, K2, Ts, kappa=..., hold=...)``
+    still works, with a :class:`DeprecationWarning`.
+
+    Args:
+        B: Frozen plant input matrix M⁻¹(q) [1/(kg·m²)], ``(n, n)``.
+        settings: The law's settings (A_e, λ and κ, K1 and K2, Ts, hold): a
+            :class:`~lumptrack.control.controllers.RobustLawSettings` for ``n`` joints.
+        delay: Measurement delay d [samples], ≥ 0.
+        damping: Linear friction D [N·m·s/rad], ``(n, n)`` or ``(n,)`` for a diagonal,
+            making the plant q̈ = B (τ − D q̇); default none. The estimator lumps
+            friction into η, but its damping still acts on the loop's fast modes.
+
+    Returns:
+        The ``((5 + d) n, (5 + d) n)`` matrix mapping the state at k to the state at k + 1.
+    """
+    law, options = _unpacked(settings)
+    return _loop_matrix(B, *law, delay=delay, damping=damping, **options)
+
+
+def _loop_matrix(
     B: np.ndarray,
     A_e: np.ndarray,
     lam: np.ndarray,
@@ -76,29 +118,7 @@ def closed_loop_matrix(
     hold: str = "linear",
     damping: np.ndarray | None = None,
 ) -> np.ndarray:
-    r"""Transition matrix of the frozen, linearized, sampled closed loop of ``n`` joints.
-
-    The state at sample k (just after :math:`\tau_k` is computed) is
-    ``(q_k, v_k, q_{k-1}, …, q_{k-d}, ẑ1_k, ẑ2_k, η̂_k)``, each block ``(n,)``; the
-    measurement is :math:`y_k = q_{k-d}`.
-
-    Args:
-        B: Frozen plant input matrix M⁻¹(q) [1/(kg·m²)], ``(n, n)``.
-        A_e: The controller's estimate of M⁻¹, ``(n, n)``.
-        lam: Estimator gain λ per joint [rad/s], ``(n,)``.
-        K1: Position gain per joint [1/s²], ``(n,)``.
-        K2: Velocity gain per joint [1/s], ``(n,)``.
-        Ts: Control period [s].
-        kappa: Estimator polynomial (κ1, κ2, κ3).
-        delay: Measurement delay d [samples], ≥ 0.
-        hold: Measurement hold of the estimator (``"linear"`` or ``"zero"``).
-        damping: Linear friction D [N·m·s/rad], ``(n, n)`` or ``(n,)`` for a diagonal,
-            making the plant q̈ = B (τ − D q̇); default none. The estimator lumps
-            friction into η, but its damping still acts on the loop's fast modes.
-
-    Returns:
-        The ``((5 + d) n, (5 + d) n)`` matrix mapping the state at k to the state at k + 1.
-    """
+    """:func:`closed_loop_matrix` of the settings unpacked (the form the searches use)."""
     B = np.atleast_2d(np.asarray(B, dtype=float))
     n = B.shape[0]
     if B.shape != (n, n) or not np.all(np.isfinite(B)):
@@ -136,17 +156,12 @@ def closed_loop_matrix(
     return np.vstack([q_next, v_next, *hist_next, x_next.reshape(3 * n, dim)])
 
 
+@law_settings_kept("frozen_loops", at=1, new="B, settings")
 def frozen_loops(
     B: np.ndarray,
-    A_e: np.ndarray,
-    lam: np.ndarray,
-    K1: np.ndarray,
-    K2: np.ndarray,
-    Ts: float,
+    settings: RobustLawSettings,
     *,
-    kappa: tuple[float, float, float] | np.ndarray = DEFAULT_KAPPA,
     delay: int = 0,
-    hold: str = "linear",
     damping: np.ndarray | None = None,
 ) -> np.ndarray:
     """:func:`closed_loop_matrix` for many frozen input matrices ``B`` ``(N, n, n)`` at once.
@@ -155,16 +170,30 @@ def frozen_loops(
     only, and the plant step feeds the estimator linearly): ``A(B) = A(0) + C B T`` with T
     the law's map from the state to τ, so two evaluations give every loop.
 
+    Args:
+        B: Frozen input matrices M⁻¹(q) [1/(kg·m²)], ``(N, n, n)`` (or one ``(n, n)``).
+        settings: The law's settings (:class:`~lumptrack.control.controllers.RobustLawSettings`).
+        delay: Measurement delay [samples].
+        damping: Linear friction D [N·m·s/rad] (see :func:`closed_loop_matrix`).
+
     Returns:
         The transition matrices, ``(N, (5 + d) n, (5 + d) n)``.
     """
+    law, options = _unpacked(settings)
+    return _frozen_loops(B, *law, delay=delay, damping=damping, **options)
+
+
+def _frozen_loops(
+    B, A_e, lam, K1, K2, Ts, *, kappa=DEFAULT_KAPPA, delay=0, hold="linear", damping=None
+) -> np.ndarray:
+    """:func:`frozen_loops` of the settings unpacked."""
     B = np.asarray(B, dtype=float)
     if B.ndim == 2:
         B = B[None]
     options = {"kappa": kappa, "delay": delay, "hold": hold}
     if damping is not None or len(B) <= B.shape[1] + 2:  # damped, or fewer than it costs
         return np.array(
-            [closed_loop_matrix(b, A_e, lam, K1, K2, Ts, damping=damping, **options) for b in B]
+            [_loop_matrix(b, A_e, lam, K1, K2, Ts, damping=damping, **options) for b in B]
         )
     zero, C, T = loop_factors(B.shape[1], A_e, lam, K1, K2, Ts, **options)
     return zero[None] + np.einsum("an,knm,mb->kab", C, B, T, optimize=True)
@@ -191,15 +220,15 @@ def loop_factors(
         ``A0`` ``(m, m)``, ``C`` ``(m, n)`` and ``T`` ``(n, m)``, with m = (5 + delay) n.
     """
     options = {"kappa": kappa, "delay": delay, "hold": hold}
-    zero = closed_loop_matrix(np.zeros((n, n)), A_e, lam, K1, K2, Ts, **options)
-    unit = closed_loop_matrix(np.eye(n), A_e, lam, K1, K2, Ts, **options)
+    zero = _loop_matrix(np.zeros((n, n)), A_e, lam, K1, K2, Ts, **options)
+    unit = _loop_matrix(np.eye(n), A_e, lam, K1, K2, Ts, **options)
     # τ = T x (the law, read off the first plant row block: q⁺ − q⁰⁺ = ½Ts² B τ at B = I)
     T = (unit[:n] - zero[:n]) / (0.5 * Ts**2)
     C = np.zeros((zero.shape[0], n))
     for j in range(n):  # the response of the loop to a unit B e_j eᵀ_j… column by column
         Bj = np.zeros((n, n))
         Bj[j, j] = 1.0
-        Cj = closed_loop_matrix(Bj, A_e, lam, K1, K2, Ts, **options) - zero
+        Cj = _loop_matrix(Bj, A_e, lam, K1, K2, Ts, **options) - zero
         C[:, j] = Cj @ np.linalg.pinv(T[j : j + 1]).ravel()
     return zero, C, T
 
@@ -276,9 +305,7 @@ def joint_spectral_radius(
         hold: Measurement hold of the estimator.
     """
     return spectral_radius(
-        closed_loop_matrix(
-            [[g]], [[1.0]], [lam], [K1], [K2], Ts, kappa=kappa, delay=delay, hold=hold
-        )
+        _loop_matrix([[g]], [[1.0]], [lam], [K1], [K2], Ts, kappa=kappa, delay=delay, hold=hold)
     )
 
 
@@ -381,8 +408,8 @@ def gain_window(
 def _joint_loop(lam, K1, K2, Ts, kappa, delay, hold) -> tuple[np.ndarray, np.ndarray]:
     """One joint's loop as ``A(g) = zero + g · slope`` (it is affine in g = b/b̂)."""
     options = {"kappa": kappa, "delay": delay, "hold": hold}
-    zero = closed_loop_matrix([[0.0]], [[1.0]], [lam], [K1], [K2], Ts, **options)
-    slope = closed_loop_matrix([[1.0]], [[1.0]], [lam], [K1], [K2], Ts, **options) - zero
+    zero = _loop_matrix([[0.0]], [[1.0]], [lam], [K1], [K2], Ts, **options)
+    slope = _loop_matrix([[1.0]], [[1.0]], [lam], [K1], [K2], Ts, **options) - zero
     return zero, slope
 
 
@@ -890,17 +917,14 @@ def _friction_damping(friction, nv: int) -> np.ndarray | None:
     return np.asarray(friction.for_joints(nv).viscous, dtype=float)
 
 
+@law_settings_kept("certify_A_e", at=1, names=OBJECTS, new="robot, settings")
 def certify_A_e(
     robot: Robot,
-    *args,
-    A_e: np.ndarray | None = None,
-    estimator_gains: EstimatorGains | None = None,
-    tracking_gains: TrackingGains | None = None,
-    Ts: float | None = None,
+    settings: RobustLawSettings,
+    *,
     model: pin.Model | None = None,
     friction=None,
     delay: int = 0,
-    hold: str = "linear",
     samples: int = 200,
     seed: int = 0,
     configurations: np.ndarray | None = None,
@@ -916,19 +940,20 @@ def certify_A_e(
     arm. A task's region (:func:`reference_region`, :func:`box_region`, configurations)
     answers for the task.
 
+    The old form, the settings unpacked (``A_e=..., estimator_gains=...,
+    tracking_gains=..., Ts=..., hold=...``, by name or in that order), still works with a
+    :class:`DeprecationWarning`.
+
     Args:
         robot: The robot (joint limits, configuration space).
-        *args: Deprecated: the settings below in their old positional order (warns).
-        A_e: Constant estimate of M⁻¹, ``(nv, nv)`` or ``(nv,)``.
-        estimator_gains: λ per joint and κ.
-        tracking_gains: K1, K2.
-        Ts: Control period [s].
+        settings: The law's settings (A_e, λ and κ, K1 and K2, Ts, hold):
+            :class:`~lumptrack.control.controllers.RobustLawSettings`, e.g.
+            ``tune(...).settings`` or ``controller.settings``.
         model: Model whose M(q) is used (the true one if known, else the nominal);
             default ``robot.model``.
         friction: Optional :class:`~lumptrack.sim.friction.JointFriction`; its viscous
             slope damps the frozen plant (default: none, the conservative choice).
         delay: Measurement delay [samples].
-        hold: Measurement hold of the estimator.
         samples: Random configurations to check (the home pose is the first).
         seed: Seed of the configuration sampler.
         configurations: Explicit configurations ``(N, nq)`` instead of random ones.
@@ -944,27 +969,11 @@ def certify_A_e(
         The :class:`AECertificate`, with the worst configuration of each test, its margin
         and its region.
     """
-    settings = positional_settings(
-        "certify_A_e",
-        args,
-        ("A_e", "estimator_gains", "tracking_gains", "Ts"),
-        {
-            "A_e": A_e,
-            "estimator_gains": estimator_gains,
-            "tracking_gains": tracking_gains,
-            "Ts": Ts,
-        },
-    )
-    missing("certify_A_e", settings)
-    (
-        A_e,
-        estimator_gains,
-        tracking_gains,
-        Ts,
-    ) = settings.values()
+    # the settings are checked (RobustLawSettings); here only their fit to the robot
     nv = robot.nv
-    A_e = check_A_e(A_e, nv)
-    Ts = check_period(Ts)
+    A_e = check_A_e(settings.A_e, nv)
+    estimator_gains, tracking_gains = settings.estimator_gains, settings.tracking_gains
+    Ts, hold = settings.Ts, settings.hold
     delay = _check_delay(delay)
     model = robot.model if model is None else model
     if model.nv != nv or model.nq != robot.nq:
@@ -1032,10 +1041,10 @@ def _certificate(
     if radii is None and damping is None:
         radii = modal_radii(minv, A_e, lam, K1, K2, Ts, kappa=kappa, delay=delay, hold=hold)
     if radii is None:
-        loops = frozen_loops(minv, A_e, lam, K1, K2, Ts, **options)
+        loops = _frozen_loops(minv, A_e, lam, K1, K2, Ts, **options)
         radii = np.max(np.abs(np.linalg.eigvals(loops)), axis=1)
     worst = int(np.argmax(radii))
-    worst_loop = closed_loop_matrix(minv[worst], A_e, lam, K1, K2, Ts, **options)
+    worst_loop = _loop_matrix(minv[worst], A_e, lam, K1, K2, Ts, **options)
     rho_max, worst_q = float(radii[worst]), configurations[worst]
     return AECertificate(
         A_e=A_e, Ts=Ts, delay=delay, samples=len(configurations),
@@ -1055,12 +1064,13 @@ def _mode_joint(loop: np.ndarray | None, nv: int) -> int:
     return int(np.argmax(np.abs(mode[:nv])))
 
 
+@positional_kept("propose_diagonal_A_e", ("estimator_gains", "tracking_gains", "Ts"), after=1)
 def propose_diagonal_A_e(
     robot: Robot,
-    *args,
-    estimator_gains: EstimatorGains | None = None,
-    tracking_gains: TrackingGains | None = None,
-    Ts: float | None = None,
+    *,
+    estimator_gains: EstimatorGains,
+    tracking_gains: TrackingGains,
+    Ts: float,
     model: pin.Model | None = None,
     friction=None,
     delay: int = 0,
@@ -1078,18 +1088,6 @@ def propose_diagonal_A_e(
         ``(A_e, certificate)``: the proposal ``(nv, nv)`` and its certificate on the
         same configurations.
     """
-    settings = positional_settings(
-        "propose_diagonal_A_e",
-        args,
-        ("estimator_gains", "tracking_gains", "Ts"),
-        {"estimator_gains": estimator_gains, "tracking_gains": tracking_gains, "Ts": Ts},
-    )
-    missing("propose_diagonal_A_e", settings)
-    (
-        estimator_gains,
-        tracking_gains,
-        Ts,
-    ) = settings.values()
     model = robot.model if model is None else model
     configurations = sample_configurations(robot, samples, seed=seed)
     data = model.createData()
@@ -1097,18 +1095,14 @@ def propose_diagonal_A_e(
     shape = np.exp(np.mean(np.log(diag), axis=0))
 
     def certificate(log_scale: float) -> AECertificate:
+        settings = RobustLawSettings(
+            A_e=np.exp(log_scale) * shape, estimator_gains=estimator_gains,
+            tracking_gains=tracking_gains, Ts=Ts, hold=hold,
+        )  # fmt: skip
         return certify_A_e(
-            robot,
-            A_e=np.exp(log_scale) * shape,
-            estimator_gains=estimator_gains,
-            tracking_gains=tracking_gains,
-            Ts=Ts,
-            model=model,
-            friction=friction,
-            delay=delay,
-            hold=hold,
+            robot, settings, model=model, friction=friction, delay=delay,
             configurations=configurations,
-        )
+        )  # fmt: skip
 
     grid = np.linspace(np.log(1 / 30), np.log(30), 25)
     radii = [certificate(s).spectral_radius for s in grid]

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lumptrack import _deprecations
 from lumptrack._numbers import real_number
-from lumptrack.control.controllers import Controller, check_A_e
+from lumptrack.control.controllers import Controller, RobustLawSettings, check_A_e
 from lumptrack.control.estimator import check_period
 from lumptrack.errors import (
     JointLimitWarning,
@@ -73,15 +74,42 @@ def check_plant(plant) -> None:
         )
 
 
-def run_period(controller: Controller, Ts: float | None) -> float:
-    """The run's period: ``Ts`` if given, else the controller's own [s]."""
+def run_period(
+    controller: Controller, Ts: float | None, *, where: str = "simulate", stacklevel: int = 3
+) -> float:
+    """The run's period [s]: the controller's own; ``Ts`` only for a controller without one.
+
+    The one place a run's period is checked: a robust controller's period was checked by
+    its settings (:class:`~lumptrack.control.controllers.RobustLawSettings`), so it is
+    taken as it is; any other controller's, or a ``Ts`` given, is checked here. ``Ts``
+    given for a controller with a period of its own is the deprecated redundant form
+    (honoured when equal, with a :class:`DeprecationWarning`; refused when different).
+
+    Args:
+        controller: The run's controller (or the first case's, in a batch).
+        Ts: The ``Ts=`` the caller gave, or ``None``.
+        where: The caller, for messages.
+        stacklevel: Of the warning, counted from this function's caller.
+    """
+    own = getattr(controller, "Ts", None)
     if Ts is None:
-        Ts = getattr(controller, "Ts", None)
-        if Ts is None:
+        if own is None:
             raise SettingsError(
                 f"controller '{controller.name}' has no period of its own: give Ts=... [s]"
             )
-    return check_period(Ts)
+        if isinstance(getattr(controller, "settings", None), RobustLawSettings):
+            return own  # checked once, by the settings
+        return check_period(own)
+    Ts = check_period(Ts)
+    if own is not None:
+        if not np.isclose(own, Ts, rtol=1e-9, atol=0.0):
+            raise SettingsError(
+                f"{where}(Ts={Ts:g}): controller '{controller.name}' was discretized for "
+                f"Ts = {own:g} s, and a run takes its controller's period: leave Ts out, or "
+                f"build the controller with Ts = {Ts:g}"
+            )
+        _deprecations.warn("simulate-Ts", where=where, stacklevel=stacklevel + 1)
+    return Ts
 
 
 def bytes_per_sample(nq: int, nv: int, arms: int = 1) -> int:
@@ -223,17 +251,19 @@ def raise_diverged(
     recent = np.arange(max(0, round(start / Ts) - 4), round(start / Ts) + 1) * Ts
     stages = stage_times(recent, Ts / plant.substeps, plant.substeps).reshape(-1)
     slope = np.abs(plant.friction.slope(np.zeros(plant.nv)))  # the tanh terms peak at rest
+    settings = getattr(controller, "settings", None)
+    law = {"settings": settings} if isinstance(settings, RobustLawSettings) else {
+        "A_e": getattr(controller, "A_e", None), "lam": getattr(estimator, "lam", None),
+        "Ts": getattr(controller, "Ts", None), "K1": getattr(controller, "K1", None),
+        "K2": getattr(controller, "K2", None),
+        "kappa": None if gains is None else tuple(gains.kappa),
+        "hold": getattr(estimator, "hold", "linear"),
+    }  # fmt: skip
     causes = divergence_causes(
         plant.model_at(time if model_time is None else model_time),
         q_last,
         robot.joint_names,
-        A_e=getattr(controller, "A_e", None),
-        lam=getattr(estimator, "lam", None),
-        Ts=getattr(controller, "Ts", None),
-        K1=getattr(controller, "K1", None),
-        K2=getattr(controller, "K2", None),
-        kappa=None if gains is None else tuple(gains.kappa),
-        hold=getattr(estimator, "hold", "linear"),
+        **law,
         disturbance=(stages, np.asarray(plant.disturbance.torque(stages), dtype=float)),
         dropouts=dropouts,
         friction_slope=slope,
@@ -279,8 +309,8 @@ def _check_controller(controller: Controller, robot, Ts: float) -> None:
             f"controller '{controller.name}' is built for {nv} joints; robot '{robot.name}' "
             f"has {robot.nv} ({', '.join(robot.joint_names)})"
         )
-    period = getattr(controller, "Ts", None)
-    if period is not None and not np.isclose(period, Ts, rtol=1e-9, atol=0.0):
+    period = getattr(controller, "Ts", None)  # a batch's other cases against the first's
+    if period is not None and period != Ts and not np.isclose(period, Ts, rtol=1e-9, atol=0.0):
         raise SettingsError(
             f"controller '{controller.name}' was discretized for Ts = {period:g} s but the run "
             f"uses Ts = {Ts:g} s; its estimator would be wrong: build it with Ts = {Ts:g}"

@@ -56,7 +56,7 @@ from lumptrack.sim._robust_loop import (
 from lumptrack.sim.disturbances import torques_at
 from lumptrack.sim.plant import Plant, forward_dynamics
 from lumptrack.sim.sensors import Sensor
-from lumptrack.sim.simulate import SimulationResult, torque_info
+from lumptrack.sim.simulate import SimulationResult, law_settings, torque_info
 
 FOREST_JOINTS = 64
 """Most joints in one forest model (one ``aba`` call per forest and RK4 stage): Pinocchio's
@@ -196,7 +196,7 @@ def simulate_batch(
     """Run every case's closed loop, all stepped together.
 
     Each result equals what ``simulate(case.plant, case.controller, case.reference,
-    duration=duration, Ts=Ts, q0=case.q0, v0=case.v0, A_e=case.A_e, sensor=case.sensor)``
+    duration=duration, q0=case.q0, v0=case.v0, A_e=case.A_e, sensor=case.sensor)``
     returns.
 
     Args:
@@ -221,7 +221,7 @@ def simulate_batch(
     robot = cases[0].plant.robot
     nq, nv, B = robot.nq, robot.nv, len(cases)
     _check_cases(cases)
-    Ts = run_period(cases[0].controller, Ts)
+    Ts = run_period(cases[0].controller, Ts, where="simulate_batch")
     t = sample_times(duration, Ts, sample_bytes=bytes_per_sample(nq, nv, arms=B))
     runs = []
     for c in cases:  # a loop, not a comprehension: its frame would shift the warnings' caller
@@ -317,6 +317,7 @@ def simulate_batch(
                     **run_info(nv, dropouts=dropouts, dropouts_per_joint=per_joint, batch_index=i),
                     **torque_info(robot, TAU[i], CMD[i], plant.torque_limits),
                 },
+                settings=law_settings(case.controller),
             )  # fmt: skip
         )
     return results

@@ -47,6 +47,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from lumptrack import _deprecations
+from lumptrack.control.controllers import RobustLawSettings
 from lumptrack.control.tuning import gain_window, lambda_limit
 from lumptrack.errors import SettingsError
 
@@ -94,6 +96,7 @@ def divergence_causes(
     q: np.ndarray,
     joint_names: list[str],
     *,
+    settings: RobustLawSettings | None = None,
     A_e: np.ndarray | None = None,
     lam: np.ndarray | None = None,
     Ts: float | None = None,
@@ -112,6 +115,10 @@ def divergence_causes(
         model: True model in force at the failure.
         q: Last finite configuration, shape ``(nq,)``.
         joint_names: Joint names in velocity order.
+        settings: The robust law's settings (:class:`RobustLawSettings`): A_e, λ, Ts,
+            K1, K2, κ and the hold at once. Exclusive with the separate ones below,
+            which are for a controller that has only some of them (a computed-torque
+            baseline has K1, K2 and Ts).
         A_e: The controller's A_e ``(nv, nv)``, if it has one.
         lam: The estimator's λ per joint [rad/s], ``(nv,)``, if it has one.
         Ts: Control period [s].
@@ -128,6 +135,18 @@ def divergence_causes(
         One sentence per cause found; when no check flags, one sentence naming the
         checks that ran and those that could not.
     """
+    if settings is not None:
+        separate = (A_e, lam, Ts, K1, K2, kappa)
+        if not isinstance(settings, RobustLawSettings) or any(x is not None for x in separate):
+            raise SettingsError(
+                "divergence_causes: give settings=RobustLawSettings(...) or the separate "
+                "A_e, lam, Ts, K1, K2, kappa, not both"
+            )
+        nv = settings.nv
+        A_e, Ts, hold = settings.A_e, settings.Ts, settings.hold
+        lam = settings.estimator_gains.for_joints(nv)
+        kappa = tuple(settings.estimator_gains.kappa)
+        K1, K2 = settings.tracking_gains.for_joints(nv)
     causes: list[str] = []
     ran: list[str] = []
     skipped: list[str] = []
@@ -443,15 +462,40 @@ def error_envelope(
     return ErrorEnvelope(times, env, exceeded, growth, onset)
 
 
-def lambda_beyond_limit(
-    lam: np.ndarray, Ts: float, K1: np.ndarray, K2: np.ndarray, kappa, hold: str = "linear"
-) -> tuple[int, float] | None:
+def lambda_beyond_limit(settings: RobustLawSettings, *old) -> tuple[int, float] | None:
     """The first joint whose λ is at or beyond the largest stable λ of its sampled loop.
+
+    Args:
+        settings: The law's settings (:class:`RobustLawSettings`; its λ, K1, K2, κ, Ts
+            and hold are read). The old form ``lambda_beyond_limit(lam, Ts, K1, K2,
+            kappa, hold)`` still works, with a :class:`DeprecationWarning`.
+        *old: The old form's ``Ts, K1, K2, kappa[, hold]`` (``settings`` is then λ).
 
     Returns:
         ``(joint index, largest stable λ [rad/s])``, the limit 0 when the tracking gains
         have no stable λ at all; ``None`` when every λ is below its limit.
     """
+    if isinstance(settings, RobustLawSettings) and not old:
+        nv = settings.nv
+        lam = settings.estimator_gains.for_joints(nv)
+        K1, K2 = settings.tracking_gains.for_joints(nv)
+        Ts, kappa, hold = settings.Ts, tuple(settings.estimator_gains.kappa), settings.hold
+    else:  # the old form (no A_e in it: the numbers are used as given)
+        if not 4 <= 1 + len(old) <= 6:
+            raise SettingsError(
+                "lambda_beyond_limit takes settings=RobustLawSettings(...) (or, the old form, "
+                "lam, Ts, K1, K2, kappa[, hold])"
+            )
+        _deprecations.warn(
+            "unpacked-law", where="lambda_beyond_limit", old="lam, Ts, K1, K2, kappa, hold",
+            new="settings",
+        )  # fmt: skip
+        lam, Ts, K1, K2, kappa, hold = (settings, *old, "linear")[:6]
+    return _lambda_beyond(lam, Ts, K1, K2, kappa, hold)
+
+
+def _lambda_beyond(lam, Ts, K1, K2, kappa, hold) -> tuple[int, float] | None:
+    """:func:`lambda_beyond_limit` of the numbers unpacked."""
     lam = np.asarray(lam, dtype=float)
     for k in range(lam.size):
         try:
@@ -544,7 +588,9 @@ def run_saturation_evidence(
     estimator = getattr(controller, "estimator", None)
     if estimator is not None and getattr(controller, "K1", None) is not None:
         try:
-            found = lambda_beyond_limit(
+            settings = getattr(controller, "settings", None)
+            found = lambda_beyond_limit(settings) if isinstance(
+                settings, RobustLawSettings) else _lambda_beyond(
                 estimator.lam, float(controller.Ts), controller.K1, controller.K2,
                 tuple(estimator.gains.kappa), estimator.hold,
             )  # fmt: skip

@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pinocchio as pin
 
+from lumptrack.control.controllers import RobustLawSettings, TrackingGains
 from lumptrack.errors import SettingsError
 from lumptrack.model.configuration import ConfigurationSpace
 from lumptrack.model.robots import Robot
@@ -163,7 +164,7 @@ def tracking_metrics(
         >>> import lumptrack as lt
         >>> from lumptrack.studies.scenarios import arm_tracking_scenario
         >>> s = arm_tracking_scenario(lt.load_robot("rr"))
-        >>> result = lt.simulate(s.plant, s.robust(), s.reference, duration=0.5, Ts=s.Ts)
+        >>> result = lt.simulate(s.plant, s.robust(), s.reference, duration=0.5)
         >>> metrics = lt.tracking_metrics(result, s.robot, transient=0.2)
         >>> bool(metrics.rms_ee_error < 0.01)  # [m]
         True
@@ -201,17 +202,20 @@ def tracking_metrics(
 
 
 def _controller_settings(controller):
-    """``(λ, K1, K2, κ, hold, A_e, Ts)`` of a robust controller, or ``None``."""
+    """The :class:`RobustLawSettings` of a robust controller (or one like it), or ``None``."""
+    settings = getattr(controller, "settings", None)
+    if isinstance(settings, RobustLawSettings):
+        return settings
     estimator = getattr(controller, "estimator", None)
     if estimator is None or getattr(controller, "A_e", None) is None:
         return None
-    try:
-        return (
-            np.asarray(estimator.lam, dtype=float), np.asarray(controller.K1, dtype=float),
-            np.asarray(controller.K2, dtype=float), tuple(estimator.gains.kappa),
-            estimator.hold, np.asarray(controller.A_e, dtype=float), float(controller.Ts),
+    try:  # a controller of its own with the robust law's parts
+        return RobustLawSettings(
+            A_e=np.asarray(controller.A_e, dtype=float), estimator_gains=estimator.gains,
+            tracking_gains=TrackingGains(controller.K1, controller.K2),
+            Ts=float(controller.Ts), hold=estimator.hold,
         )  # fmt: skip
-    except AttributeError:
+    except (AttributeError, SettingsError):
         return None
 
 
@@ -284,8 +288,8 @@ def tracking_verdict(
     figures = f"{figures}: {'; '.join(failures)}"
     settings = _controller_settings(controller)
     if settings is not None:
-        lam, K1, K2, kappa, hold, A_e, Ts = settings
-        beyond = lambda_beyond_limit(lam, Ts, K1, K2, kappa, hold)
+        lam, Ts = settings.estimator_gains.for_joints(settings.nv), settings.Ts
+        beyond = lambda_beyond_limit(settings)
         if beyond is not None:
             k, limit = beyond
             what = (
@@ -352,16 +356,10 @@ def _period(result: SimulationResult) -> float:
 
 def _unstable_on_visited(robot: Robot, result: SimulationResult, settings) -> str | None:
     """A sentence when the frozen loop is unstable on a configuration the run visited."""
-    from lumptrack.control.controllers import TrackingGains
-    from lumptrack.control.estimator import EstimatorGains
     from lumptrack.control.tuning import certify_A_e
 
-    lam, K1, K2, kappa, hold, A_e, Ts = settings
     picks = result.q_ref[:: max(1, len(result.q_ref) // 24)]
-    cert = certify_A_e(
-        robot, A_e=A_e, estimator_gains=EstimatorGains(lam, kappa),
-        tracking_gains=TrackingGains(K1, K2), Ts=Ts, hold=hold, configurations=picks,
-    )  # fmt: skip
+    cert = certify_A_e(robot, settings, configurations=picks)
     if cert.stable:
         return None
     return (

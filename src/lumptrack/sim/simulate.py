@@ -49,6 +49,7 @@ from lumptrack import _kernels as kernels
 from lumptrack.control.controllers import (
     Controller,
     ReferenceSample,
+    RobustLawSettings,
     TrueState,
 )
 from lumptrack.errors import (
@@ -117,6 +118,9 @@ class SimulationResult:
         controller: Controller name.
         joint_names: Joint names in velocity order.
         info: Free-form metadata (JSON-serializable).
+        settings: The robust law's settings of the run
+            (:class:`~lumptrack.control.controllers.RobustLawSettings`), ``None`` for
+            another controller; saved with the result (``meta["settings"]``) and read back.
     """
 
     t: np.ndarray
@@ -139,6 +143,7 @@ class SimulationResult:
     controller: str
     joint_names: list[str] = field(default_factory=list)
     info: dict = field(default_factory=dict)
+    settings: RobustLawSettings | None = None
 
     _ARRAYS = (
         "t", "q", "v", "q_ref", "v_ref", "a_ref", "tau", "tau_command",
@@ -220,6 +225,8 @@ class SimulationResult:
             "joint_names": list(self.joint_names),
             "info": self.info,
         }
+        if self.settings is not None:  # a robust-law run: its settings, read back by load
+            meta["settings"] = self.settings.to_dict()
         arrays = {name: getattr(self, name) for name in self._ARRAYS}
         with atomic_write(path) as file:
             np.savez_compressed(file, meta=np.array(json.dumps(meta)), **arrays)
@@ -280,9 +287,31 @@ class SimulationResult:
             ) from exc
         _check_loaded_shapes(arrays, meta, path)
         check_time_axis(arrays["t"], path)
-        names = {f.name for f in fields(cls)}
+        names = {f.name for f in fields(cls)} - {"settings"}
         kwargs = {k: v for k, v in meta.items() if k in names}
-        return cls(**arrays, **kwargs)
+        return cls(**arrays, **kwargs, settings=_read_settings(meta, path))
+
+
+def _read_settings(meta: dict, path: Path) -> RobustLawSettings | None:
+    """The robust law's settings a result saved (``None`` in a file without: older ones too)."""
+    saved = meta.get("settings")
+    if saved is None:
+        return None
+    if not isinstance(saved, dict):
+        raise ResultFileError(
+            f"result file '{path}': meta field 'settings' is {type(saved).__name__}, not a "
+            "dict; the file is tampered with or foreign"
+        )
+    try:
+        return RobustLawSettings.from_dict(saved)
+    except SettingsError as exc:
+        raise ResultFileError(f"result file '{path}': {exc}") from None
+
+
+def law_settings(controller) -> RobustLawSettings | None:
+    """The settings a result saves: the controller's robust-law settings, if it has them."""
+    settings = getattr(controller, "settings", None)
+    return settings if isinstance(settings, RobustLawSettings) else None
 
 
 META_BYTES = 64 * 2**20
@@ -417,7 +446,10 @@ def simulate(
             it declares ``requires_true_state``.
         reference: The reference, evaluated on the sample grid before the run.
         duration: Simulated time [s], > 0.
-        Ts: Control period [s], > 0; default the controller's own (``controller.Ts``).
+        Ts: Control period [s], > 0, for a controller without a period of its own. A
+            controller with one (``controller.Ts``: the robust law, computed torque)
+            sets the run's period; giving ``Ts`` for it is deprecated (a
+            :class:`DeprecationWarning` when equal, a :class:`SettingsError` when not).
         q0: Initial configuration ``(nq,)``; default the reference at t = 0.
         v0: Initial velocity [rad/s] ``(nv,)``; default zero.
         A_e: The A_e used to report the true η = q̈ − A_e τ; default the controller's.
@@ -451,7 +483,7 @@ def simulate(
         >>> import lumptrack as lt
         >>> from lumptrack.studies.scenarios import arm_tracking_scenario
         >>> s = arm_tracking_scenario(lt.load_robot("rr"))
-        >>> result = lt.simulate(s.plant, s.robust(), s.reference, duration=0.5, Ts=s.Ts)
+        >>> result = lt.simulate(s.plant, s.robust(), s.reference, duration=0.5)
         >>> result.q.shape  # one row per period, one column per joint [rad]
         (500, 2)
     """
@@ -500,7 +532,7 @@ def simulate(
         v_hat=VHAT, eta_hat=EHAT, eta=eta, qdd=QDD,
         friction=plant.friction.torque(V), disturbance=plant.disturbance.torque(t),
         y=measured, Ts=Ts, robot=robot.name, controller=controller.name,
-        joint_names=robot.joint_names, info=info,
+        joint_names=robot.joint_names, info=info, settings=law_settings(controller),
     )  # fmt: skip
 
 

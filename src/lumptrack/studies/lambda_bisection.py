@@ -7,12 +7,15 @@ complete nonlinear runs, and :func:`run_growth` is its stability test.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from lumptrack.control.controllers import RobustTrackingController, TrackingGains
+from lumptrack import _deprecations
+from lumptrack.control.controllers import RobustLawSettings, RobustTrackingController
 from lumptrack.control.estimator import DEFAULT_KAPPA, EstimatorGains
+from lumptrack.control.old_forms import settings_from
 from lumptrack.control.tuning import geometric_bisection
 from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.sim.simulate import simulate
@@ -61,17 +64,43 @@ def run_growth(result) -> float:
     return float((late + floor) / (early + floor))
 
 
+def _old_unpacked_form(func):
+    """The old form, ``A_e=..., tracking_gains=..., Ts=..., kappa=..., hold=...``, warns."""
+    old_names = ("A_e", "tracking_gains", "Ts", "kappa", "hold")
+
+    @functools.wraps(func)
+    def call(plant, reference, settings=None, **kwargs):
+        given = [name for name in old_names if name in kwargs]
+        if given:
+            if settings is not None:
+                raise SettingsError(
+                    "simulated_lambda_limit: give settings=RobustLawSettings(...) or the old "
+                    f"unpacked settings ({', '.join(given)}), not both"
+                )
+            values = {name: kwargs.pop(name) for name in given}
+            kappa = values.pop("kappa", DEFAULT_KAPPA)
+            if "lam_low" not in kwargs:
+                raise SettingsError("simulated_lambda_limit needs lam_low=... [rad/s]")
+            values["estimator_gains"] = EstimatorGains(kwargs["lam_low"], kappa)  # λ is searched
+            settings = settings_from("simulated_lambda_limit", values)
+            _deprecations.warn(
+                "unpacked-law", where="simulated_lambda_limit",
+                old=f"plant, reference, {', '.join(f'{n}=...' for n in given)}",
+                new="plant, reference, settings",
+            )  # fmt: skip
+        return func(plant, reference, settings, **kwargs)
+
+    return call
+
+
+@_old_unpacked_form
 def simulated_lambda_limit(
     plant,
     reference,
+    settings: RobustLawSettings,
     *,
-    A_e: np.ndarray,
-    tracking_gains: TrackingGains,
-    Ts: float,
     lam_low: float,
     lam_high: float,
-    kappa: tuple[float, float, float] = DEFAULT_KAPPA,
-    hold: str = "linear",
     duration: float = 3.0,
     q0: np.ndarray | None = None,
     sensor=None,
@@ -81,18 +110,17 @@ def simulated_lambda_limit(
 
     A run is stable when it does not diverge and its :func:`run_growth` is below 1.
     Each run builds a fresh :class:`~lumptrack.control.controllers.RobustTrackingController`
-    with the pieces given, so any scenario (plant, reference, A_e, gains) can be re-run.
+    from ``settings`` with only λ changed, so any scenario (plant, reference, settings) can
+    be re-run. The old form, the settings unpacked (``A_e=..., tracking_gains=...,
+    Ts=..., kappa=..., hold=...``), still works with a :class:`DeprecationWarning`.
 
     Args:
         plant: The true :class:`~lumptrack.sim.plant.Plant`.
         reference: The :class:`~lumptrack.references.trajectories.Reference`.
-        A_e: The controller's A_e.
-        tracking_gains: K1, K2.
-        Ts: Control period [s].
+        settings: The law's settings (:class:`RobustLawSettings`, e.g. a scenario's);
+            their λ is the one searched, κ is kept.
         lam_low: A λ [rad/s] expected stable (checked).
         lam_high: A λ [rad/s] expected unstable (checked).
-        kappa: Estimator polynomial.
-        hold: Measurement hold.
         duration: Length of each run [s].
         q0: Initial configuration; default the reference's.
         sensor: Measurement model; default exact.
@@ -101,22 +129,17 @@ def simulated_lambda_limit(
     Raises:
         SettingsError: ``lam_low`` is unstable or ``lam_high`` stable (the bracket is wrong).
     """
+    if not isinstance(settings, RobustLawSettings):
+        raise SettingsError(f"settings must be RobustLawSettings, got {settings!r}")
     robot = plant.robot
     runs: list[tuple[float, bool, float]] = []
+    kappa = settings.estimator_gains.kappa
 
     def stable(lam: float) -> bool:
-        controller = RobustTrackingController(
-            robot,
-            A_e=A_e,
-            estimator_gains=EstimatorGains(lam, kappa),
-            tracking_gains=tracking_gains,
-            Ts=Ts,
-            hold=hold,
-        )
+        trial = settings.replace(estimator_gains=EstimatorGains(lam, kappa))
+        controller = RobustTrackingController(robot, settings=trial)
         try:
-            result = simulate(
-                plant, controller, reference, duration=duration, Ts=Ts, q0=q0, sensor=sensor
-            )
+            result = simulate(plant, controller, reference, duration=duration, q0=q0, sensor=sensor)
             growth = run_growth(result)
         except SimulationDivergedError:
             growth = np.inf

@@ -217,7 +217,7 @@ def run_arm_on_mujoco(case) -> dict[str, float]:
     else:
         raise SettingsError(f"engine must be 'mujoco' or 'pinocchio', got {engine!r}")
     controller = arm_controller(sc, str(params.get("controller", "robust")))
-    result = simulate(plant, controller, sc.reference, duration=duration, Ts=sc.Ts, A_e=sc.A_e)
+    result = simulate(plant, controller, sc.reference, duration=duration, A_e=sc.A_e)
     m = tracking_metrics(result, robot, transient=float(params.get("transient", 1.0)))
     return {
         "rms_joint_error": float(m.rms_joint_error.max()),

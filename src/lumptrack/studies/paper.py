@@ -31,8 +31,8 @@ the paper prints nothing, and the reason is given with it (``docs/theory/paper-r
   ``payload_time`` (a :class:`~lumptrack.sim.plant.ModelChange`), with nothing retuned.
 
 The baselines, under identical plant, reference, initial state and sampling
-(:meth:`PaperScenario.controllers`): the perfect controller (true model, velocity and
-disturbance), the η̂ = 0 ablation (same estimator and law, η̂ not cancelled) and a
+(:meth:`~lumptrack.studies.scenarios.Scenario.controllers`): the perfect controller (true
+model, velocity and disturbance), the η̂ = 0 ablation (same estimator and law, η̂ not cancelled) and a
 computed-torque controller on the URDF with a 30 % mass error and finite-difference
 velocities.
 """
@@ -44,15 +44,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lumptrack import _deprecations
 from lumptrack._compat import _UNSET, renamed
-from lumptrack.control.controllers import (
-    ComputedTorqueController,
-    Controller,
-    PerfectController,
-    RobustTrackingController,
-    TrackingGains,
-    nominal_diagonal_A_e,
-)
+from lumptrack.control.controllers import RobustLawSettings, TrackingGains, nominal_diagonal_A_e
 from lumptrack.control.estimator import EstimatorGains
 from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.model.robots import Robot, load_robot
@@ -62,7 +56,8 @@ from lumptrack.sim.disturbances import SinusoidalDisturbance
 from lumptrack.sim.friction import JointFriction
 from lumptrack.sim.metrics import tracking_metrics
 from lumptrack.sim.plant import ModelChange, Payload, Plant, perturbed_model
-from lumptrack.sim.simulate import SimulationResult, simulate
+from lumptrack.sim.simulate import SimulationResult
+from lumptrack.studies.scenarios import Scenario
 
 SUBSTEPS = {"literal": 1, "sharp": 12}
 """Plant RK4 substeps per period for each friction reading (module docstring)."""
@@ -74,85 +69,16 @@ INITIAL_OFFSET = (0.05, -0.05)
 """Initial joint offset from the reference [rad]."""
 
 CONTROLLER_NAMES = ("robust", "perfect", "no_eta", "computed_torque")
-"""The controllers :meth:`PaperScenario.controllers` builds, in table order."""
+"""The controllers :meth:`~lumptrack.studies.scenarios.Scenario.controllers` builds, in order."""
 
 
-@dataclass(frozen=True, eq=False)
-class PaperScenario:
-    """The paper's RR experiment, everything fixed except the controller.
-
-    Attributes:
-        robot: The nominal RR robot (the URDF).
-        plant: The true plant (friction, disturbance, optional payload change).
-        reference: The Cartesian Duffing reference.
-        friction: Friction reading, ``"literal"`` or ``"sharp"``.
-        A_e: Diagonal estimate of M⁻¹ [1/(kg·m²)], ``(2, 2)``.
-        estimator_gains: λ [rad/s] and κ.
-        tracking_gains: K1 [1/s²], K2 [1/s].
-        Ts: Control period [s].
-        q0: Initial configuration [rad], ``(2,)``.
-        v0: Initial velocity [rad/s], ``(2,)``.
-        ct_mass_scale: Masses of the computed-torque baseline's model relative to the URDF
-            (1.3: +30 %).
-    """
-
-    robot: Robot
-    plant: Plant
-    reference: RRDuffingReference
-    friction_reading: str
-    A_e: np.ndarray
-    estimator_gains: EstimatorGains
-    tracking_gains: TrackingGains
-    Ts: float
-    q0: np.ndarray
-    v0: np.ndarray
-    ct_mass_scale: float = 1.3
-
-    def robust(
-        self, *, lam: float | None = None, use_eta: bool = True, name: str = "robust"
-    ) -> RobustTrackingController:
-        """The paper's controller (optionally another λ [rad/s] or the η̂ = 0 ablation)."""
-        gains = self.estimator_gains if lam is None else EstimatorGains(lam)
-        return RobustTrackingController(
-            self.robot,
-            A_e=self.A_e,
-            estimator_gains=gains,
-            tracking_gains=self.tracking_gains,
-            Ts=self.Ts,
-            use_eta=use_eta,
-            name=name,
-        )
-
-    def controllers(self) -> dict[str, Controller]:
-        """Fresh instances of the robust controller and every baseline, by name."""
-        ct_model = perturbed_model(self.robot, mass_scale=self.ct_mass_scale)
-        return {
-            "robust": self.robust(),
-            "perfect": PerfectController(self.plant, tracking_gains=self.tracking_gains),
-            "no_eta": self.robust(use_eta=False, name="no_eta"),
-            "computed_torque": ComputedTorqueController(
-                ct_model, tracking_gains=self.tracking_gains, Ts=self.Ts
-            ),
-        }
-
-    def run(
-        self,
-        controller: Controller,
-        *,
-        duration: float,
-        plant: Plant | None = None,
-        progress: Callable[[float], None] | None = None,
-    ) -> SimulationResult:
-        """Simulate ``controller`` for ``duration`` [s] on the scenario's plant (or ``plant``).
-
-        The true η is always reported against the scenario's A_e, so every controller's
-        result holds the same lumped state definition.
-        """
-        return simulate(
-            self.plant if plant is None else plant, controller, self.reference,
-            duration=duration, Ts=self.Ts, q0=self.q0, v0=self.v0, A_e=self.A_e,
-            progress=progress,
-        )  # fmt: skip
+def __getattr__(name: str):
+    """The old name of :class:`~lumptrack.studies.scenarios.Scenario` (``PaperScenario``)."""
+    if name == "PaperScenario":
+        _deprecations.warn("scenario-type", old="lumptrack.studies.paper.PaperScenario",
+                           stacklevel=3)  # fmt: skip
+        return Scenario
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def paper_scenario(
@@ -169,7 +95,7 @@ def paper_scenario(
     friction_scale: float = 1.0,
     friction=_UNSET,
     horizon=_UNSET,
-) -> PaperScenario:
+) -> Scenario:
     """The paper's RR experiment with the defaults of the module docstring.
 
     Args:
@@ -221,18 +147,16 @@ def paper_scenario(
     reference = RRDuffingReference(duration=duration)
     q_mid = inverse_kinematics(np.asarray(DEFAULT_CENTER), PAPER_RR, elbow=reference.elbow)
     q0 = reference.sample(0.0).q + np.asarray(INITIAL_OFFSET)
-    return PaperScenario(
-        robot=robot,
-        plant=plant,
-        reference=reference,
-        friction_reading=friction,
+    settings = RobustLawSettings(
         A_e=nominal_diagonal_A_e(robot.model, q_mid),
         estimator_gains=EstimatorGains(lam),
         tracking_gains=TrackingGains.from_bandwidth(omega_c),
         Ts=Ts,
-        q0=q0,
-        v0=np.zeros(2),
     )
+    return Scenario(
+        robot=robot, plant=plant, reference=reference, settings=settings, q0=q0,
+        v0=np.zeros(2), friction_reading=friction,
+    )  # fmt: skip
 
 
 def workspace_error(result: SimulationResult) -> np.ndarray:
@@ -286,7 +210,7 @@ class LambdaPoint:
 
 
 def lambda_study(
-    scenario: PaperScenario,
+    scenario: Scenario,
     lambdas: Sequence[float] = LAMBDAS,
     *,
     duration: float = LAMBDA_DURATION,
@@ -353,7 +277,7 @@ class SubstepCheck:
 
 
 def substep_check(
-    scenario: PaperScenario, *, duration: float, transient: float = TRANSIENT
+    scenario: Scenario, *, duration: float, transient: float = TRANSIENT
 ) -> SubstepCheck:
     """Run the robust controller with the scenario's plant substeps and with twice as many.
 
@@ -396,7 +320,7 @@ class Reproduction:
         payload_time: When the payload is picked up [s].
     """
 
-    scenario: PaperScenario
+    scenario: Scenario
     results: dict[str, SimulationResult]
     lambda_points: list[LambdaPoint]
     transient: float
@@ -532,8 +456,8 @@ __all__ = [
     "DEFAULT_SCALE",
     "LAMBDAS",
     "LambdaPoint",
-    "PaperScenario",
     "Reproduction",
+    "Scenario",
     "decrease_per_doubling",
     "lambda_study",
     "paper_scenario",

@@ -28,13 +28,19 @@ comparable trouble. The numbers and their reasons:
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
+from lumptrack import _deprecations
 from lumptrack._compat import _UNSET, deprecated
 from lumptrack.control.controllers import (
+    ComputedTorqueController,
+    Controller,
+    PerfectController,
+    RobustLawSettings,
     RobustTrackingController,
     TrackingGains,
     nominal_diagonal_A_e,
@@ -50,6 +56,7 @@ from lumptrack.references.trajectories import (
 from lumptrack.sim.disturbances import SinusoidalDisturbance
 from lumptrack.sim.friction import PAPER_OMEGA1, PAPER_OMEGA2, JointFriction
 from lumptrack.sim.plant import Plant, perturbed_model
+from lumptrack.sim.simulate import SimulationResult, simulate
 
 REFERENCE_ACCELERATION = 10.0  # [rad/s²] used for the torque scale
 REFERENCES = ("sinusoid", "duffing")
@@ -151,42 +158,103 @@ def start_pose(robot: Robot, *, warn: bool = True) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class ArmScenario:
-    """A tracking experiment on one arm.
+class Scenario:
+    """A tracking experiment: the true plant, the reference and the robust law's settings.
+
+    One type for every experiment (:func:`arm_tracking_scenario`,
+    :func:`~lumptrack.studies.paper.paper_scenario`); ``ArmScenario`` and
+    ``PaperScenario`` are its deprecated old names.
 
     Attributes:
         robot: Nominal robot (what the controller designer has).
-        plant: True plant (mass error, friction, disturbance).
-        reference: Joint-space reference.
-        A_e: The controller's constant estimate of M⁻¹ from the nominal model (the
-            tuner's, or the diagonal at the start pose) [1/(kg·m²)], ``(nv, nv)``.
-        estimator_gains: λ and κ.
-        tracking_gains: K1, K2.
-        Ts: Control period [s].
-        home: The start pose θ the reference moves about [rad or m], ``(nv,)``.
+        plant: True plant (mass error, friction, disturbance, payload change).
+        reference: Joint-space or Cartesian reference.
+        settings: The robust law's settings (:class:`RobustLawSettings`): A_e from the
+            nominal model, λ and κ, K1 and K2, Ts.
+        home: The start pose θ the reference moves about [rad or m], ``(nv,)``, if any.
         tuning: The tuner's settings when the scenario is tuned, else ``None``.
+        q0: Initial configuration ``(nq,)``; ``None``: the reference's at t = 0.
+        v0: Initial velocity [rad/s] ``(nv,)``; ``None``: zero.
+        friction_reading: The paper's friction reading (``"literal"`` or ``"sharp"``),
+            or ``None`` for an arm scenario.
+        ct_mass_scale: Masses of the computed-torque baseline's model relative to the
+            URDF (1.3: +30 %).
     """
 
     robot: Robot
     plant: Plant
     reference: Reference
-    A_e: np.ndarray
-    estimator_gains: EstimatorGains
-    tracking_gains: TrackingGains
-    Ts: float
+    settings: RobustLawSettings
     home: np.ndarray | None = None
     tuning: object | None = None
+    q0: np.ndarray | None = None
+    v0: np.ndarray | None = None
+    friction_reading: str | None = None
+    ct_mass_scale: float = 1.3
 
-    def robust(self, *, name: str = "robust") -> RobustTrackingController:
-        """The robust controller with the scenario's settings."""
-        return RobustTrackingController(
-            self.robot,
-            A_e=self.A_e,
-            estimator_gains=self.estimator_gains,
-            tracking_gains=self.tracking_gains,
-            Ts=self.Ts,
-            name=name,
-        )
+    def __post_init__(self):
+        if not isinstance(self.settings, RobustLawSettings):
+            raise SettingsError(f"settings must be RobustLawSettings, got {self.settings!r}")
+
+    A_e = property(lambda self: self.settings.A_e, doc="A_e [1/(kg·m²)], ``(nv, nv)``.")
+    estimator_gains = property(lambda self: self.settings.estimator_gains, doc="λ and κ.")
+    tracking_gains = property(lambda self: self.settings.tracking_gains, doc="K1, K2.")
+    Ts = property(lambda self: self.settings.Ts, doc="Control period [s].")
+
+    def robust(
+        self, *, lam: float | None = None, use_eta: bool = True, name: str = "robust"
+    ) -> RobustTrackingController:
+        """The robust controller with the scenario's settings.
+
+        Optionally another λ [rad/s] (with the default κ), or the η̂ = 0 ablation.
+        """
+        settings = self.settings
+        if lam is not None:
+            settings = settings.replace(estimator_gains=EstimatorGains(lam))
+        if not use_eta:
+            settings = settings.replace(use_eta=False)
+        return RobustTrackingController(self.robot, settings=settings, name=name)
+
+    def controllers(self) -> dict[str, Controller]:
+        """Fresh instances of the robust controller and every baseline, by name."""
+        ct_model = perturbed_model(self.robot, mass_scale=self.ct_mass_scale)
+        tracking, Ts = self.tracking_gains, self.Ts
+        return {
+            "robust": self.robust(),
+            "perfect": PerfectController(self.plant, tracking_gains=tracking),
+            "no_eta": self.robust(use_eta=False, name="no_eta"),
+            "computed_torque": ComputedTorqueController(ct_model, tracking_gains=tracking, Ts=Ts),
+        }
+
+    def run(
+        self,
+        controller: Controller,
+        *,
+        duration: float,
+        plant: Plant | None = None,
+        progress: Callable[[float], None] | None = None,
+    ) -> SimulationResult:
+        """Simulate ``controller`` for ``duration`` [s] on the scenario's plant (or ``plant``).
+
+        The true η is always reported against the scenario's A_e, so every controller's
+        result holds the same lumped state definition. A controller without a period of
+        its own (the perfect one) runs at the scenario's Ts.
+        """
+        own = getattr(controller, "Ts", None) is not None
+        return simulate(
+            self.plant if plant is None else plant, controller, self.reference,
+            duration=duration, Ts=None if own else self.Ts, q0=self.q0, v0=self.v0,
+            A_e=self.A_e, progress=progress,
+        )  # fmt: skip
+
+
+def __getattr__(name: str):
+    """The old names of :class:`Scenario` (``ArmScenario``), with a deprecation warning."""
+    if name == "ArmScenario":
+        _deprecations.warn("scenario-type", old="lumptrack.studies.scenarios.ArmScenario",
+                           stacklevel=3)  # fmt: skip
+        return Scenario
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def torque_scale(robot: Robot, q: np.ndarray | None = None) -> np.ndarray:
@@ -247,7 +315,7 @@ def arm_tracking_scenario(
     tuned: bool | None = None,
     home=None,
     check_torque: bool = True,
-) -> ArmScenario:
+) -> Scenario:
     """The standard joint-space tracking experiment for any arm (see module docstring).
 
     Args:
@@ -348,14 +416,13 @@ def arm_tracking_scenario(
             A_e = tuning.A_e
         lam = tuning.lam if lam is None else lam
         omega_c = tuning.omega_c if omega_c is None else omega_c
-    return ArmScenario(
-        robot=robot,
-        plant=plant,
-        reference=path,
+    settings = RobustLawSettings(
         A_e=A_e,
         estimator_gains=EstimatorGains(400.0 if lam is None else lam),
         tracking_gains=TrackingGains.from_bandwidth(10.0 if omega_c is None else omega_c),
         Ts=Ts,
-        home=theta_home,
-        tuning=tuning,
     )
+    return Scenario(
+        robot=robot, plant=plant, reference=path, settings=settings, home=theta_home,
+        tuning=tuning,
+    )  # fmt: skip

@@ -27,7 +27,8 @@ import numpy as np
 from lumptrack.control.controllers import ReferenceSample
 from lumptrack.errors import SettingsError
 from lumptrack.model.rr_arm import PAPER_RR, forward_kinematics
-from lumptrack.studies.paper import TRANSIENT, PaperScenario, paper_scenario
+from lumptrack.studies.paper import TRANSIENT, paper_scenario
+from lumptrack.studies.scenarios import Scenario
 
 SCHEDULES = ("fixed", "jitter", "gap")
 
@@ -84,7 +85,7 @@ class TimingRun:
 def timing_run(
     t: np.ndarray,
     *,
-    scenario: PaperScenario | None = None,
+    scenario: Scenario | None = None,
     measured_periods: bool = True,
     transient: float = TRANSIENT,
 ) -> TimingRun:
