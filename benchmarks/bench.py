@@ -182,7 +182,7 @@ def bench_single(names, duration: float, repeats: int) -> None:
         robot, plant, ctrl, ref, q0 = single_run_setup(name)
         wall, floor = best_of(
             repeats,
-            lambda: simulate(plant, ctrl, ref, duration=duration, Ts=TS, q0=q0),  # noqa: B023
+            lambda: simulate(plant, ctrl, ref, duration=duration, q0=q0),  # noqa: B023
             aba_floor(plant.model, robot.home(), periods * 4 * plant.substeps),
         )
         FIGURES[f"single/{name}"] = (plant.substeps, wall / periods * 1e6, floor / periods * 1e6)
@@ -286,7 +286,7 @@ def simulation(plant, make_controller, reference, q0, duration: float):
     """``(prepare, run)`` for :func:`timings`: ``simulate`` with a fresh controller."""
 
     def run(ctrl):
-        simulate(plant, ctrl, reference, duration=duration, Ts=TS, q0=q0)
+        simulate(plant, ctrl, reference, duration=duration, q0=q0)
 
     return make_controller, run
 
@@ -355,7 +355,7 @@ def bench_mujoco_plant(names, duration: float, repeats: int) -> None:
         plant = MujocoPlant(robot, joint_limits=False, substeps=1)
         model = copy.deepcopy(plant.mujoco_model())
         model.opt.timestep = TS
-        probe = simulate(plant, make(), ref, duration=0.01, Ts=TS, q0=q0)
+        probe = simulate(plant, make(), ref, duration=0.01, q0=q0)
         kind = probe.info.get("loop", "general").split(":")[0]  # which loop simulate runs
         runs = [
             simulation(plant, make, ref, q0, duration),
@@ -444,7 +444,7 @@ def bench_breakdown(names, duration: float, repeats: int) -> None:
         ctrl = make()
         times = np.arange(periods) * TS
         runs = [
-            lambda: simulate(plant, ctrl, ref, duration=duration, Ts=TS, q0=q0),  # noqa: B023
+            lambda: simulate(plant, ctrl, ref, duration=duration, q0=q0),  # noqa: B023
             aba_floor(plant.model, robot.home(), periods * 4),
             kernel_calls(plant, ctrl, ref, q0, periods, native=native),
             lambda: ref.evaluate(times),  # noqa: B023
@@ -467,7 +467,7 @@ def bench_late_slowdown(duration: float, window: float) -> None:
     robot, plant, ctrl, ref, q0 = single_run_setup("rr")
     marks = []
     simulate(
-        plant, ctrl, ref, duration=duration, Ts=TS, q0=q0,
+        plant, ctrl, ref, duration=duration, q0=q0,
         progress=lambda f: marks.append((f * duration, time.process_time())),
     )  # fmt: skip
     t, w = np.array(marks).T
@@ -527,12 +527,12 @@ def rr_cases(indices, seed: int = 0) -> list[BatchCase]:
 
 def _sequential(indices, duration: float) -> int:
     for case in rr_cases(indices):
-        simulate(case.plant, case.controller, case.reference, duration=duration, Ts=TS)
+        simulate(case.plant, case.controller, case.reference, duration=duration)
     return len(indices)
 
 
 def _batched(indices, duration: float) -> int:
-    simulate_batch(rr_cases(indices), duration=duration, Ts=TS)
+    simulate_batch(rr_cases(indices), duration=duration)
     return len(indices)
 
 
@@ -678,12 +678,12 @@ def bench_scaling(sizes, duration: float, repeats: int, batch: int) -> None:
             )
 
             def single(plant=plant, ctrl=ctrl, ref=sc.reference):
-                simulate(plant, ctrl, ref, duration=duration, Ts=TS)
+                simulate(plant, ctrl, ref, duration=duration)
 
             cases = [BatchCase(plant, ctrl, sc.reference)] * batch
 
             def batched(cases=cases):
-                simulate_batch(cases, duration=duration, Ts=TS)
+                simulate_batch(cases, duration=duration)
 
             calls = periods * 4 * SUBSTEPS
             wall, floor, bwall, bfloor = best_of(
@@ -710,8 +710,8 @@ def bench_scaling(sizes, duration: float, repeats: int, batch: int) -> None:
 def warm_up() -> None:
     """Load the compiled kernels (numba's cache) before anything is timed."""
     robot, plant, ctrl, ref, q0 = single_run_setup("rr")
-    simulate(plant, ctrl, ref, duration=0.01, Ts=TS, q0=q0)
-    simulate_batch(rr_cases(range(2)), duration=0.01, Ts=TS)
+    simulate(plant, ctrl, ref, duration=0.01, q0=q0)
+    simulate_batch(rr_cases(range(2)), duration=0.01)
 
 
 def today() -> str:

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from lumptrack import EstimatorGains
+from lumptrack import EstimatorGains, RobustLawSettings
 from lumptrack.control.tuning import certify_A_e, design_gains
 from lumptrack.studies.lambda_bisection import simulated_lambda_limit
 from lumptrack.studies.paper import paper_scenario
@@ -45,10 +45,12 @@ def main() -> None:
         print(f"  simulated λ = {lam:8.1f} rad/s: {verdict} growth {growth:.3g}")
     cert = certify_A_e(
         robot,
-        A_e=A_e,
-        estimator_gains=EstimatorGains(found.lam_limit),
-        tracking_gains=tracking,
-        Ts=scenario.Ts,
+        RobustLawSettings(
+            A_e=A_e,
+            estimator_gains=EstimatorGains(found.lam_limit),
+            tracking_gains=tracking,
+            Ts=scenario.Ts,
+        ),
         friction=plant.friction,
         configurations=[robot.home()],
     )

@@ -61,7 +61,7 @@ def closed_loop(plant, sc, duration: float) -> float:
         tracking_gains=sc.tracking_gains, Ts=sc.Ts,
     )  # fmt: skip
     start = time.perf_counter()
-    simulate(plant, ctrl, sc.reference, duration=duration, Ts=sc.Ts)
+    simulate(plant, ctrl, sc.reference, duration=duration)
     return time.perf_counter() - start
 
 

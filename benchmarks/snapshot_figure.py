@@ -42,9 +42,7 @@ def main() -> None:
             tracking_gains=sc.tracking_gains,
             Ts=sc.Ts,
         )
-        result = simulate(
-            sc.plant, controller, sc.reference, duration=args.duration, Ts=sc.Ts, A_e=sc.A_e
-        )
+        result = simulate(sc.plant, controller, sc.reference, duration=args.duration, A_e=sc.A_e)
         start = time.perf_counter()
         html = write_snapshot(result, out / f"{name}_snapshot.html", robot=robot)
         elapsed = time.perf_counter() - start

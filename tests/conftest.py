@@ -29,6 +29,17 @@ def robot(name: str) -> Robot:
     return load_robot(name)
 
 
+def law(A_e, lam, K1, K2, Ts, *, kappa=(3.0, 3.0, 1.0), hold="linear"):
+    """The robust law's settings from the numbers unpacked (the linear analysis' tests)."""
+    from lumptrack.control.controllers import RobustLawSettings, TrackingGains
+    from lumptrack.control.estimator import EstimatorGains
+
+    return RobustLawSettings(
+        A_e=A_e, estimator_gains=EstimatorGains(lam, kappa),
+        tracking_gains=TrackingGains(K1=K1, K2=K2), Ts=Ts, hold=hold,
+    )  # fmt: skip
+
+
 @pytest.fixture(params=CORE_ROBOTS)
 def any_robot(request) -> Robot:
     return robot(request.param)

@@ -307,7 +307,6 @@ def _run(**overrides):
         "controller": _controller(r),
         "reference": _reference(r),
         "duration": 0.05,
-        "Ts": TS,
     } | overrides
     return simulate(**args)
 
@@ -531,7 +530,7 @@ def test_dropout_of_a_continuous_joint_holds_both_of_its_coordinates():
     )
     ref = SinusoidalJointReference(r, np.full(r.nv, 0.05), 1.0)
     res = simulate(
-        Plant(r), ctrl, ref, duration=0.03, Ts=TS, sensor=_Sensor(range(10, 13), [0])
+        Plant(r), ctrl, ref, duration=0.03, sensor=_Sensor(range(10, 13), [0])
     )  # only the cosine of the continuous first joint is lost
     assert res.info["dropouts_per_joint"] == [3, 0, 0, 0, 0, 0]
     assert np.array_equal(res.y[10:13, :2], np.tile(res.y[9, :2], (3, 1)))

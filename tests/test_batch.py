@@ -97,7 +97,7 @@ def _rr_cases():
 def _assert_identical(cases, batch, duration, Ts):
     for case, got in zip(cases, batch, strict=True):
         want = simulate(
-            case.plant, case.controller, case.reference, duration=duration, Ts=Ts,
+            case.plant, case.controller, case.reference, duration=duration,
             q0=case.q0, v0=case.v0, A_e=case.A_e,
         )  # fmt: skip
         for name in FIELDS:
@@ -126,7 +126,7 @@ def test_forest_aba_is_the_aba_of_each_tree_to_the_bit():
 def test_rr_batch_matches_single_runs():
     cases = _rr_cases()
     with pytest.warns(SaturationWarning, match="'joint"):
-        batch = simulate_batch(cases, duration=1.0, Ts=1e-3)
+        batch = simulate_batch(cases, duration=1.0)
     assert max(batch[3].info["saturated_fraction"]) > 0.05
     assert np.any(np.abs(batch[3].tau) == 3.0)  # the saturating case saturates
     assert np.any(np.abs(batch[5].v_hat) > 0.2) or np.any(np.abs(batch[5].eta_hat) > 20.0)
@@ -139,7 +139,7 @@ def test_rr_batch_matches_single_runs():
 def test_batch_split_over_several_forests_matches_too(monkeypatch):
     monkeypatch.setattr(batch, "FOREST_JOINTS", 4)  # two RR arms per forest
     cases = _rr_cases()
-    _assert_identical(cases, simulate_batch(cases, duration=0.3, Ts=1e-3), 0.3, 1e-3)
+    _assert_identical(cases, simulate_batch(cases, duration=0.3), 0.3, 1e-3)
 
 
 def _kinova_cases():
@@ -169,7 +169,7 @@ def _kinova_cases():
 def test_batch_on_continuous_joints_with_a_payload_change(monkeypatch):
     monkeypatch.setattr(batch, "FOREST_JOINTS", 12)  # the kinova has 6: two forests
     cases, Ts = _kinova_cases()
-    _assert_identical(cases, simulate_batch(cases, duration=0.2, Ts=Ts), 0.2, Ts)
+    _assert_identical(cases, simulate_batch(cases, duration=0.2), 0.2, Ts)
 
 
 class ExactSensor(IdealSensor):
@@ -190,7 +190,6 @@ def test_compiled_robust_loop_gives_the_bits_of_the_general_loop(arm):
                     case.controller,
                     case.reference,
                     duration=duration,
-                    Ts=Ts,
                     v0=case.v0,
                     sensor=sensor,
                 )  # fmt: skip
@@ -208,18 +207,18 @@ def test_compiled_robust_loop_gives_the_bits_of_the_general_loop(arm):
 def test_batch_refuses_what_it_cannot_vectorize():
     cases = _rr_cases()
     with pytest.raises(SettingsError, match="at least one case"):
-        simulate_batch([], duration=1.0, Ts=1e-3)
+        simulate_batch([], duration=1.0)
     perfect = BatchCase(
         cases[0].plant,
         PerfectController(cases[0].plant, tracking_gains=TrackingGains(1, 1)),
         cases[0].reference,
     )
     with pytest.raises(SettingsError, match="RobustTrackingController only"):
-        simulate_batch([cases[0], perfect], duration=1.0, Ts=1e-3)
+        simulate_batch([cases[0], perfect], duration=1.0)
     other = Plant(cases[0].plant.robot, substeps=3)
     with pytest.raises(SettingsError, match="substeps"):
         simulate_batch([cases[0], BatchCase(other, cases[0].controller, cases[0].reference)],
-                       duration=1.0, Ts=1e-3)  # fmt: skip
+                       duration=1.0)  # fmt: skip
     ur5 = arm_tracking_scenario(robot("ur5"))
     ur5_case = BatchCase(
         ur5.plant,
@@ -233,7 +232,7 @@ def test_batch_refuses_what_it_cannot_vectorize():
         ur5.reference,
     )
     with pytest.raises(SettingsError, match="one robot"):
-        simulate_batch([cases[0], ur5_case], duration=1.0, Ts=1e-3)
+        simulate_batch([cases[0], ur5_case], duration=1.0)
 
 
 def test_a_diverging_case_is_named():
@@ -248,7 +247,7 @@ def test_a_diverging_case_is_named():
     )
     cases[1] = BatchCase(cases[1].plant, wild, cases[1].reference)
     with pytest.raises(SimulationDivergedError, match="batch case 1"):
-        simulate_batch(cases, duration=2.0, Ts=1e-3)
+        simulate_batch(cases, duration=2.0)
 
 
 def test_compiled_loop_bits_do_not_depend_on_where_python_steps_in():
@@ -267,7 +266,6 @@ def test_compiled_loop_bits_do_not_depend_on_where_python_steps_in():
                 case.controller,
                 case.reference,
                 duration=2.5,
-                Ts=1e-3,
                 v0=case.v0,
                 sensor=sensor,
                 progress=progress,
@@ -290,7 +288,7 @@ def test_compiled_and_general_loops_report_the_same_divergence():
     errors = []
     for sensor in (None, ExactSensor()):
         with pytest.raises(SimulationDivergedError) as caught:
-            simulate(case.plant, wild, case.reference, duration=2.0, Ts=1e-3, sensor=sensor)
+            simulate(case.plant, wild, case.reference, duration=2.0, sensor=sensor)
         errors.append(caught.value)
     assert errors[0].time == errors[1].time
     assert errors[0].joint == errors[1].joint

@@ -40,7 +40,7 @@ def test_with_an_exact_model_and_no_uncertainty_it_tracks_like_computed_torque_s
     exact = ComputedTorqueController(
         r.model, tracking_gains=TrackingGains.from_bandwidth(20.0), Ts=1e-3
     )
-    res = simulate(plant, exact, ref, duration=2.0, Ts=1e-3)
+    res = simulate(plant, exact, ref, duration=2.0)
     err = np.abs(res.q - res.q_ref)[500:]
     assert err.max() < 2e-4  # only the one-sample lag of the finite-difference velocity
     wrong = ComputedTorqueController(
@@ -48,7 +48,7 @@ def test_with_an_exact_model_and_no_uncertainty_it_tracks_like_computed_torque_s
         tracking_gains=TrackingGains.from_bandwidth(20.0),
         Ts=1e-3,
     )
-    res_wrong = simulate(plant, wrong, ref, duration=2.0, Ts=1e-3)
+    res_wrong = simulate(plant, wrong, ref, duration=2.0)
     assert np.abs(res_wrong.q - res_wrong.q_ref)[500:].max() > 100 * err.max()
 
 

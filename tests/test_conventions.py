@@ -32,7 +32,7 @@ def _run(name: str) -> lt.SimulationResult:
         tracking_gains=lt.TrackingGains.from_bandwidth(10.0), Ts=1e-3,
     )  # fmt: skip
     reference = lt.SinusoidalJointReference(r, np.full(r.nv, 0.05), 1.0)
-    return lt.simulate(lt.Plant(r), controller, reference, duration=0.02, Ts=1e-3)
+    return lt.simulate(lt.Plant(r), controller, reference, duration=0.02)
 
 
 @pytest.fixture(scope="module")

@@ -92,7 +92,7 @@ def test_a_link_and_a_joint_of_one_name_never_crash_a_run(tmp_path):
     ctrl = ComputedTorqueController(
         robot, tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3
     )
-    run = simulate(Plant(robot), ctrl, ref, duration=0.2, Ts=1e-3)
+    run = simulate(Plant(robot), ctrl, ref, duration=0.2)
     metrics = tracking_metrics(run, robot, transient=0.1)
     assert np.isfinite(metrics.rms_joint_error).all()
     expected = robot.frame_position(robot.configuration([0.0, 0.0]))
@@ -143,7 +143,7 @@ def test_plot_rebuilds_the_results_robot_and_refuses_other_joints(tmp_path):
     ctrl = ComputedTorqueController(
         robot, tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3
     )
-    saved = simulate(Plant(robot), ctrl, ref, duration=0.1, Ts=1e-3).save(tmp_path / "r.npz")
+    saved = simulate(Plant(robot), ctrl, ref, duration=0.1).save(tmp_path / "r.npz")
     result = SimulationResult.load(saved)
     figure = plot.end_effector(result)  # rebuilt from the result's file, not by its name
     assert figure is not None
@@ -169,7 +169,7 @@ def test_an_unreadable_mesh_is_drawn_as_a_stand_in(tmp_path):
     ctrl = ComputedTorqueController(
         robot, tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3
     )
-    run = simulate(Plant(robot), ctrl, ref, duration=0.1, Ts=1e-3)
+    run = simulate(Plant(robot), ctrl, ref, duration=0.1)
     with pytest.warns(MissingMeshWarning, match="stand-in"):
         out = write_snapshot(run, tmp_path / "garbage.html", robot=robot)
     assert out.stat().st_size > 10_000

@@ -44,8 +44,9 @@ def _robust(r, *, lam=300.0, A_e=None, omega_c=10.0):
 def _diverge(r, controller, *, plant=None, sensor=None, duration=1.0):
     reference = SinusoidalJointReference(r, [0.2, 0.1], [1.0, 2.0])
     with pytest.raises(SimulationDivergedError) as info:
-        simulate(plant or Plant(r), controller, reference, duration=duration, Ts=TS,
-                 sensor=sensor)  # fmt: skip
+        own = getattr(controller, "Ts", None) is not None  # else it has no period of its own
+        simulate(plant or Plant(r), controller, reference, duration=duration,
+                 Ts=None if own else TS, sensor=sensor)  # fmt: skip
     return info.value.causes
 
 
@@ -98,7 +99,7 @@ def test_too_few_rk4_substeps_for_stiff_friction_are_named(rr):
     assert rk4 and "lightest joint 'joint2'" in rk4[0], causes
     reference = SinusoidalJointReference(rr, [0.2, 0.1], [1.0, 2.0])
     fine = simulate(Plant(rr, friction=stiff, substeps=8), _robust(rr), reference,
-                    duration=0.5, Ts=TS)  # fmt: skip
+                    duration=0.5)  # fmt: skip
     assert np.all(np.isfinite(fine.q))  # resolved by the substeps the message asks for
     slope = np.abs(stiff.for_joints(2).slope(np.zeros(2)))
     assert not any(

@@ -128,7 +128,7 @@ def test_closed_loop_matches_the_plain_loop(name, duration):
         tracking_gains=sc.tracking_gains,
         Ts=sc.Ts,
     )
-    res = simulate(plant, ctrl, sc.reference, duration=duration, Ts=sc.Ts)
+    res = simulate(plant, ctrl, sc.reference, duration=duration)
     plain = reference_run(plant, ctrl, sc.reference, duration, sc.Ts)
     for field, value in plain.items():
         got = getattr(res, field)

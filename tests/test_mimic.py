@@ -174,7 +174,7 @@ def test_the_controller_tracks_on_the_parallelogram_arm(tmp_path):
         estimator_gains=EstimatorGains(400.0), tracking_gains=TrackingGains.from_bandwidth(10.0),
         Ts=1e-3,
     )  # fmt: skip
-    run = simulate(Plant(robot), ctrl, ref, duration=1.5, Ts=1e-3, q0=robot.configuration(home))
+    run = simulate(Plant(robot), ctrl, ref, duration=1.5, q0=robot.configuration(home))
     error = tracking_metrics(run, robot, transient=1.0).rms_joint_error.max()
     assert error < 0.01, error
     assert "mimic joints" in run.info["loop"]

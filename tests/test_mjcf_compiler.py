@@ -170,7 +170,7 @@ def test_a_closed_loop_tracks_on_the_scene_in_mujoco(corpus):
         estimator_gains=EstimatorGains(400.0), tracking_gains=TrackingGains.from_bandwidth(10.0),
         Ts=1e-3,
     )  # fmt: skip
-    run = simulate(plant, ctrl, ref, duration=1.5, Ts=1e-3, q0=robot.configuration(home))
+    run = simulate(plant, ctrl, ref, duration=1.5, q0=robot.configuration(home))
     error = tracking_metrics(run, robot, transient=1.0).rms_joint_error.max()
     assert error < 0.02, error
 
@@ -209,7 +209,6 @@ def test_every_geom_mujoco_compiles_is_drawn_and_a_saved_run_renders(corpus, tmp
         ComputedTorqueController(robot, tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3),
         ref,
         duration=0.2,
-        Ts=1e-3,
     )
     saved = run.save(tmp_path / "run.npz")
     with warnings.catch_warnings():

@@ -265,7 +265,7 @@ def test_the_batch_mode_refuses_a_mujoco_plant_by_type():
     ref = SinusoidalJointReference(r, [[0.1, 0.1]], [[1.0, 1.0]], center=r.home_theta)
     cases = [BatchCase(Plant(r), ctrl, ref), BatchCase(MujocoPlant(r), ctrl, ref)]
     with pytest.raises(SettingsError, match="MujocoPlant"):
-        simulate_batch(cases, duration=0.01, Ts=1e-3)
+        simulate_batch(cases, duration=0.01)
 
 
 # -- refused or repaired by name ---------------------------------------------------------------
@@ -372,7 +372,7 @@ def test_mjcf_saved_by_mujoco_loads_in_lumptrack_and_runs_on_both_engines(name, 
             r, A_e=A_e, estimator_gains=EstimatorGains(400.0),
             tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3,
         )  # fmt: skip
-        runs.append(simulate(engine, ctrl, ref, duration=1.5, Ts=1e-3, q0=r.configuration(home)))
+        runs.append(simulate(engine, ctrl, ref, duration=1.5, q0=r.configuration(home)))
     errors = [tracking_metrics(run, r, transient=1.0).rms_joint_error.max() for run in runs]
     assert max(errors) < 0.05, errors
     assert np.abs(runs[0].q - runs[1].q).max() < 1e-6

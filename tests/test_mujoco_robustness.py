@@ -140,7 +140,7 @@ def test_mujoco_plant_is_a_plant_for_simulate():
     assert isinstance(twin, MujocoPlant)
     from lumptrack.sim.simulate import simulate
 
-    result = simulate(twin, arm_controller(sc, "robust"), sc.reference, duration=0.2, Ts=sc.Ts)
+    result = simulate(twin, arm_controller(sc, "robust"), sc.reference, duration=0.2)
     assert np.all(np.isfinite(result.q)) and np.allclose(
         result.friction, result.v * sc.plant.friction.viscous
     )

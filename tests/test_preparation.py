@@ -50,8 +50,6 @@ def _bad_inputs():
     r, plant, ref = _good()
     upper = r.joints[0].upper
     return {
-        "controller discretized for 2 ms in a 1 ms run": (
-            dict(controller=_controller(r, Ts=2e-3)), dict(duration=0.05, Ts=1e-3)),
         "reference outside the joint limits": (
             dict(reference=_Constant([upper + 0.5, 0.0], 2)), dict(duration=0.05)),
         "non-finite reference": (dict(reference=_Constant([np.nan, 0.0], 2)), dict(duration=0.05)),
@@ -95,6 +93,14 @@ def test_the_batch_refuses_what_simulate_refuses(name):
     with pytest.raises(type(single.value)) as batched:
         _batched(case, run)
     assert str(batched.value) == str(single.value)
+
+
+def test_a_batch_refuses_a_case_discretized_for_another_period():
+    """A run takes its controller's period; a batch's cases must share the first one's."""
+    r, plant, ref = _good()
+    slow = BatchCase(Plant(r, substeps=1), _controller(r, Ts=2e-3), ref)
+    with pytest.raises(SettingsError, match="discretized for Ts = 0.002 s but the run uses"):
+        simulate_batch([BatchCase(plant, _controller(r), ref), slow], duration=0.05)
 
 
 def test_the_batch_warns_of_a_reference_jump_as_simulate_does():

@@ -10,6 +10,7 @@ from lumptrack import (
     EstimatorGains,
     JointFriction,
     Plant,
+    RobustLawSettings,
     RobustTrackingController,
     SinusoidalDisturbance,
     SinusoidalJointReference,
@@ -85,9 +86,7 @@ LIMITS = np.array([7.5, 6.5])  # [N·m], below the 8 and 7 N·m disturbance ampl
 @pytest.fixture(scope="module")
 def saturated_run():
     with pytest.warns(SaturationWarning, match="clipped at the effort limits") as caught:
-        result = simulate(
-            rr_plant(LIMITS), robust(400.0, 20.0), rr_reference(), duration=3.3, Ts=TS
-        )
+        result = simulate(rr_plant(LIMITS), robust(400.0, 20.0), rr_reference(), duration=3.3)
     # the warning and the info give the share of clipped samples, per joint
     clipped = np.abs(result.tau_command - result.tau) > 1e-9 * np.maximum(
         1.0, np.abs(result.tau_command)
@@ -140,7 +139,7 @@ def test_anti_peaking_lowers_the_first_50_ms_torque_peak():
     for estimate_limits in (None, limits):
         r = simulate(
             rr_plant(), robust(1000.0, 20.0, estimate_limits=estimate_limits), rr_reference(),
-            duration=0.06, Ts=TS, v0=np.array([4.0, -4.0]),
+            duration=0.06, v0=np.array([4.0, -4.0]),
         )  # fmt: skip
         peaks.append(np.abs(r.tau[window(r, 0.0, 0.05)]).max(axis=0))
     off, on = peaks
@@ -181,7 +180,7 @@ def test_16_bit_encoder_and_noise_keep_tracking_within_twice_the_noise_free_erro
     sensor = SensorChain(NoisySensor(rr, 1e-4, seed=1), QuantizedSensor.from_bits(rr, 16))
     errors = []
     for s in (None, sensor):
-        r = simulate(rr_plant(), robust(400.0, 20.0), rr_reference(), duration=2.0, Ts=TS, sensor=s)
+        r = simulate(rr_plant(), robust(400.0, 20.0), rr_reference(), duration=2.0, sensor=s)
         errors.append(tracking_metrics(r, rr, transient=0.5).rms_ee_error)
     clean, noisy = errors
     assert noisy < 2.0 * clean
@@ -190,7 +189,7 @@ def test_16_bit_encoder_and_noise_keep_tracking_within_twice_the_noise_free_erro
 
 def stable_run(controller, duration=2.0):
     try:
-        r = simulate(rr_plant(), controller, rr_reference(), duration=duration, Ts=TS)
+        r = simulate(rr_plant(), controller, rr_reference(), duration=duration)
     except SimulationDivergedError:
         return False
     return run_growth(r) < 1.0
@@ -216,10 +215,12 @@ def test_certificate_predicts_which_scaled_A_e_runs_go_unstable(factor, expected
     q = rr_reference().evaluate(np.linspace(0.0, 2.0, 30))[0]
     cert = certify_A_e(
         rr,
-        A_e=A_e,
-        estimator_gains=EstimatorGains(400.0),
-        tracking_gains=TrackingGains.from_bandwidth(40.0),
-        Ts=TS,
+        RobustLawSettings(
+            A_e=A_e,
+            estimator_gains=EstimatorGains(400.0),
+            tracking_gains=TrackingGains.from_bandwidth(40.0),
+            Ts=TS,
+        ),
         friction=rr_plant().friction,
         configurations=q,
     )
@@ -241,7 +242,7 @@ def test_design_lambda_limit_holds_on_the_paper_scenario():
         try:
             result = simulate(
                 scenario.plant, scenario.robust(lam=lam), scenario.reference,
-                duration=2.0, Ts=scenario.Ts, q0=scenario.q0,
+                duration=2.0, q0=scenario.q0,
             )  # fmt: skip
         except SimulationDivergedError:
             return False

@@ -37,7 +37,7 @@ def _run(name: str):
         tracking_gains=sc.tracking_gains,
         Ts=sc.Ts,
     )
-    result = simulate(sc.plant, ctrl, sc.reference, duration=DURATION, Ts=sc.Ts)
+    result = simulate(sc.plant, ctrl, sc.reference, duration=DURATION)
     return sc, result, tracking_metrics(result, r, transient=1.0)
 
 

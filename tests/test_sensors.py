@@ -162,7 +162,7 @@ def test_simulate_sees_the_delayed_noisy_measurement_and_replays_it():
             tracking_gains=TrackingGains.from_bandwidth(10.0),
             Ts=1e-3,
         )
-        return simulate(plant, controller, reference, duration=0.1, Ts=1e-3, sensor=sensor)
+        return simulate(plant, controller, reference, duration=0.1, sensor=sensor)
 
     delayed = run(DelayedSensor(2))
     np.testing.assert_array_equal(delayed.y[2:], delayed.q[:-2])

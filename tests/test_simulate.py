@@ -33,7 +33,7 @@ def _setup(lam=300.0, A_scale=1.0):
 
 def test_result_is_time_major_with_documented_shapes():
     r, plant, ctrl, ref = _setup()
-    res = simulate(plant, ctrl, ref, duration=0.5, Ts=1e-3)
+    res = simulate(plant, ctrl, ref, duration=0.5)
     n = 500
     assert res.t.shape == (n,) and np.allclose(np.diff(res.t), 1e-3)
     for name in ("q", "q_ref", "y"):
@@ -59,7 +59,7 @@ def test_result_is_time_major_with_documented_shapes():
 
 def test_eta_estimate_follows_the_true_eta():
     r, plant, ctrl, ref = _setup(lam=400.0)
-    res = simulate(plant, ctrl, ref, duration=2.0, Ts=1e-3)
+    res = simulate(plant, ctrl, ref, duration=2.0)
     m = tracking_metrics(res, r, transient=0.5)
     scale = np.sqrt(np.mean(res.eta[500:] ** 2, axis=0))
     assert np.all(m.rms_eta_error < 0.1 * scale)
@@ -69,13 +69,13 @@ def test_eta_estimate_follows_the_true_eta():
 def test_divergence_names_the_time_and_the_joint():
     r, plant, ctrl, ref = _setup(A_scale=1 / 50)  # A_e far too small: the loop is unstable
     with pytest.raises(SimulationDivergedError, match=r"t = \d+\.\d+ s.*joint '") as info:
-        simulate(plant, ctrl, ref, duration=2.0, Ts=1e-3)
+        simulate(plant, ctrl, ref, duration=2.0)
     assert 0 < info.value.time < 2.0 and info.value.joint in r.joint_names
 
 
 def test_save_and_load_round_trip(tmp_path):
     r, plant, ctrl, ref = _setup()
-    res = simulate(plant, ctrl, ref, duration=0.2, Ts=1e-3)
+    res = simulate(plant, ctrl, ref, duration=0.2)
     path = res.save(tmp_path / "run.npz")
     back = SimulationResult.load(path)
     assert back.robot == "rr" and back.controller == "robust" and back.Ts == 1e-3
@@ -101,7 +101,7 @@ def test_dropouts_are_held_and_counted():
             return np.full_like(q, np.nan) if 100 <= round(t * 1e3) < 105 else q.copy()
 
     r, plant, ctrl, ref = _setup()
-    res = simulate(plant, ctrl, ref, duration=0.3, Ts=1e-3, sensor=Dropping())
+    res = simulate(plant, ctrl, ref, duration=0.3, sensor=Dropping())
     assert res.info["dropouts"] == 5
     assert np.all(np.isfinite(res.tau)) and np.array_equal(res.y[100], res.y[99])
 
@@ -109,7 +109,7 @@ def test_dropouts_are_held_and_counted():
 @pytest.mark.parametrize("kw, match", [({"duration": 0.0}, "duration"), ({"Ts": -1.0}, "Ts")])
 def test_bad_run_settings_are_refused(kw, match):
     r, plant, ctrl, ref = _setup()
-    args = {"duration": 1.0, "Ts": 1e-3} | kw
+    args = {"duration": 1.0} | kw
     with pytest.raises(SettingsError, match=match):
         simulate(plant, ctrl, ref, **args)
 
@@ -117,7 +117,7 @@ def test_bad_run_settings_are_refused(kw, match):
 def test_wrong_initial_state_is_refused():
     r, plant, ctrl, ref = _setup()
     with pytest.raises(SettingsError, match=r"q0 must have shape \(2,\)"):
-        simulate(plant, ctrl, ref, duration=0.1, Ts=1e-3, q0=np.zeros(3))
+        simulate(plant, ctrl, ref, duration=0.1, q0=np.zeros(3))
 
 
 def test_json_files_are_atomic_and_versioned(tmp_path):

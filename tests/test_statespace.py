@@ -21,7 +21,7 @@ from lumptrack.control.tuning import (
 )
 from lumptrack.errors import SettingsError
 
-from conftest import robot
+from conftest import law, robot
 
 TS = 1e-3
 
@@ -88,10 +88,10 @@ def test_frozen_loop_statespace_has_the_closed_loop_matrix_spectral_radius(name)
     M_inv = np.triu(M_inv) + np.triu(M_inv, 1).T
     A_e = nominal_diagonal_A_e(r)
     n = r.nv
-    args = (M_inv, A_e, np.full(n, 400.0), np.full(n, 400.0), np.full(n, 40.0), TS)
-    F = frozen_loop_statespace(*args, damping=np.full(n, 0.5))
+    settings = law(A_e, np.full(n, 400.0), np.full(n, 400.0), np.full(n, 40.0), TS)
+    F = frozen_loop_statespace(M_inv, settings, damping=np.full(n, 0.5))
     assert F.dt == TS and F.ninputs == n and F.noutputs == n
-    expected = spectral_radius(closed_loop_matrix(*args, damping=np.full(n, 0.5)))
+    expected = spectral_radius(closed_loop_matrix(M_inv, settings, damping=np.full(n, 0.5)))
     assert abs(_radius(F) - expected) <= 1e-9
 
 
@@ -166,7 +166,7 @@ def _rr_frozen_loop_statespace():
     r, M_inv, A_e, lam, omega_c = _frozen_rr_loop()
     n = r.nv
     return frozen_loop_statespace(
-        M_inv, A_e, np.full(n, lam), np.full(n, omega_c**2), np.full(n, 2 * omega_c), TS
+        M_inv, law(A_e, np.full(n, lam), np.full(n, omega_c**2), np.full(n, 2 * omega_c), TS)
     )
 
 

@@ -27,7 +27,7 @@ def _run(name: str, duration: float = 0.05) -> lt.SimulationResult:
         Ts=1e-3,
     )
     reference = lt.SinusoidalJointReference(r, np.full(r.nv, 0.1), 1.0)
-    return lt.simulate(lt.Plant(r), controller, reference, duration=duration, Ts=1e-3)
+    return lt.simulate(lt.Plant(r), controller, reference, duration=duration)
 
 
 @pytest.fixture(scope="module", params=["rr", "kinova"])  # kinova: continuous joints, nq > nv

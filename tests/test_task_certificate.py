@@ -14,6 +14,7 @@ import zlib
 import numpy as np
 import pytest
 
+from lumptrack import RobustLawSettings
 from lumptrack.control.controllers import TrackingGains, nominal_diagonal_A_e
 from lumptrack.control.estimator import EstimatorGains, discretize
 from lumptrack.control.tuning import (
@@ -30,17 +31,11 @@ from lumptrack.errors import SettingsError
 from lumptrack.model.robots import robot_names
 from lumptrack.studies.scenarios import arm_tracking_scenario
 
-from conftest import robot
+from conftest import law, robot
 
 TS = 1e-3
 GAIN_SETS = 20
 UNDECIDED = 8e-3  # |ρ − 1| below this is not decidable in the simulated 1000 samples
-
-
-def _settings(sc):
-    return dict(
-        A_e=sc.A_e, estimator_gains=sc.estimator_gains, tracking_gains=sc.tracking_gains, Ts=sc.Ts
-    )
 
 
 def test_batched_loops_are_the_loop_matrix_of_each_pose():
@@ -50,9 +45,9 @@ def test_batched_loops_are_the_loop_matrix_of_each_pose():
     B = X @ X.transpose(0, 2, 1) + 0.1 * np.eye(n)
     A_e = np.diag(rng.uniform(0.5, 2.0, n))
     for delay in (0, 1):
-        batch = frozen_loops(B, A_e, 500.0, 400.0, 40.0, TS, delay=delay)
+        batch = frozen_loops(B, law(A_e, 500.0, 400.0, 40.0, TS), delay=delay)
         for b, loop in zip(B, batch, strict=True):
-            expected = closed_loop_matrix(b, A_e, 500.0, 400.0, 40.0, TS, delay=delay)
+            expected = closed_loop_matrix(b, law(A_e, 500.0, 400.0, 40.0, TS), delay=delay)
             np.testing.assert_allclose(
                 loop, expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max()
             )
@@ -61,15 +56,15 @@ def test_batched_loops_are_the_loop_matrix_of_each_pose():
 def test_the_global_certificate_says_it_is_global_and_a_region_says_what_it_is():
     ur5 = robot("ur5")
     sc = arm_tracking_scenario(ur5)
-    glob = certify_A_e(ur5, samples=30, **_settings(sc))
+    glob = certify_A_e(ur5, sc.settings, samples=30)
     assert glob.is_global and glob.region == GLOBAL_REGION and "(global)" in glob.summary()
-    task = certify_A_e(ur5, region=reference_region(ur5, sc.reference), **_settings(sc))
+    task = certify_A_e(ur5, sc.settings, region=reference_region(ur5, sc.reference))
     assert not task.is_global and "reference's 80 samples" in task.summary()
     assert task.samples == 160  # the samples and as many displaced by the allowance
     box = box_region(ur5, ur5.home_theta - 0.1, ur5.home_theta + 0.1, samples=12)
     assert len(box.configurations) == 12 and "joint box" in box.description
     with pytest.raises(SettingsError, match="either configurations or region"):
-        certify_A_e(ur5, region=box, configurations=box.configurations, **_settings(sc))
+        certify_A_e(ur5, sc.settings, region=box, configurations=box.configurations)
     with pytest.raises(SettingsError, match="lower ≤ upper"):
         box_region(ur5, ur5.home_theta + 0.1, ur5.home_theta - 0.1)
     with pytest.raises(SettingsError, match="region must be"):
@@ -81,21 +76,21 @@ def test_ur5_demo_is_stable_on_its_region_though_not_globally():
     ur5 = robot("ur5")
     sc = arm_tracking_scenario(ur5, lam=400.0, omega_c=10.0)
     region = reference_region(ur5, sc.reference)
-    task = certify_A_e(ur5, region=region, **_settings(sc))
-    glob = certify_A_e(ur5, **_settings(sc))
+    task = certify_A_e(ur5, sc.settings, region=region)
+    glob = certify_A_e(ur5, sc.settings)
     assert task.stable and task.margin > 0 and not glob.stable
     # the worst configuration is one of the region's, and its radius is the reported one
     assert any(np.allclose(task.worst_q, q) for q in region.configurations)
     # the tuned demo's settings are certified on the same region
     tuned = arm_tracking_scenario(ur5, tuned=True)
-    assert certify_A_e(ur5, region=tuned.tuning.region, **_settings(tuned)).stable
+    assert certify_A_e(ur5, tuned.settings, region=tuned.tuning.region).stable
 
 
 def test_the_papers_rr_scenario_is_stable_on_its_region():
     from lumptrack.studies.paper import paper_scenario
 
     ps = paper_scenario()
-    cert = certify_A_e(ps.robot, region=reference_region(ps.robot, ps.reference), **_settings(ps))
+    cert = certify_A_e(ps.robot, ps.settings, region=reference_region(ps.robot, ps.reference))
     assert cert.stable and cert.margin > 0 and cert.g_margin > 1
 
 
@@ -103,7 +98,7 @@ def test_panda_at_lam_200_omega_20_about_home_is_unstable_as_the_run_shows():
     """The run grows from the start (tests/test_verdict.py); the task's certificate agrees."""
     panda = robot("panda")
     sc = arm_tracking_scenario(panda, lam=200.0, omega_c=20.0)
-    cert = certify_A_e(panda, region=reference_region(panda, sc.reference), **_settings(sc))
+    cert = certify_A_e(panda, sc.settings, region=reference_region(panda, sc.reference))
     assert not cert.stable and cert.margin < 0
     assert panda.joint_names[cert.worst_joint] in panda.joint_names
 
@@ -156,11 +151,11 @@ def test_certificate_prediction_agrees_with_the_simulated_frozen_loop(name):
         omega = float(np.exp(rng.uniform(np.log(15.0), np.log(60.0))))
         lam = min(omega * float(np.exp(rng.uniform(np.log(4.0), np.log(60.0)))), 2.0 / TS)
         A_e = bases[len(lams) % 2] * np.exp(rng.uniform(np.log(0.2), np.log(5.0)))
-        cert = certify_A_e(
-            r, A_e=A_e, estimator_gains=EstimatorGains(lam),
-            tracking_gains=TrackingGains.from_bandwidth(omega), Ts=TS, configurations=[home],
-            window=False,
+        settings = RobustLawSettings(
+            A_e=A_e, estimator_gains=EstimatorGains(lam),
+            tracking_gains=TrackingGains.from_bandwidth(omega), Ts=TS,
         )  # fmt: skip
+        cert = certify_A_e(r, settings, configurations=[home], window=False)
         if abs(cert.spectral_radius - 1.0) < UNDECIDED:
             continue
         lams.append(lam)

@@ -32,7 +32,7 @@ def _rms_error(name: str, lam: float) -> float:
         tracking_gains=sc.tracking_gains,
         Ts=sc.Ts,
     )
-    res = simulate(sc.plant, ctrl, sc.reference, duration=3.0, Ts=sc.Ts)
+    res = simulate(sc.plant, ctrl, sc.reference, duration=3.0)
     return float(tracking_metrics(res, r, transient=1.0).rms_joint_error.max())
 
 

@@ -33,11 +33,7 @@ TS = 1e-3
 
 
 def _certify(r, settings: TunedSettings, **options):
-    return certify_A_e(
-        r, A_e=settings.A_e, estimator_gains=settings.estimator_gains,
-        tracking_gains=settings.tracking_gains, Ts=settings.Ts, region=settings.region,
-        **options,
-    )  # fmt: skip
+    return certify_A_e(r, settings.settings, region=settings.region, **options)
 
 
 @pytest.mark.parametrize("name", ["rr", "ur5", "panda"])
@@ -216,10 +212,7 @@ def test_a_singular_home_gets_a_warning_and_a_start_pose_that_works(tmp_path):
         for home in (sc.home, np.zeros(4))
     ]
     margins = [
-        certify_A_e(
-            r, A_e=s.A_e, estimator_gains=s.estimator_gains, tracking_gains=s.tracking_gains,
-            Ts=s.Ts, region=reference_region(r, s.reference),
-        ).margin
+        certify_A_e(r, s.settings, region=reference_region(r, s.reference)).margin
         for s in scenarios
     ]  # fmt: skip
     assert margins[0] > 0.5 * margins[1] > 0

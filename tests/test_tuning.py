@@ -8,7 +8,7 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 
-from lumptrack import EstimatorGains, RobustTrackingController, TrackingGains
+from lumptrack import EstimatorGains, RobustLawSettings, RobustTrackingController, TrackingGains
 from lumptrack.control.controllers import ReferenceSample, nominal_diagonal_A_e
 from lumptrack.control.tuning import (
     SampledStabilityWarning,
@@ -25,7 +25,7 @@ from lumptrack.control.tuning import (
 )
 from lumptrack.errors import SettingsError
 
-from conftest import robot
+from conftest import law, robot
 
 TS = 1e-3
 M_INV = np.array([[20.0, -41.7], [-41.7, 176.0]])  # M⁻¹ of the RR arm near home
@@ -38,7 +38,7 @@ def test_frozen_loop_reproduces_the_real_controller_on_a_linear_plant(delay):
     A_e = nominal_diagonal_A_e(rr)
     lam, K1 = np.array([900.0, 700.0]), np.array([400.0, 900.0])
     K2 = 2 * np.sqrt(K1)
-    Phi = closed_loop_matrix(M_INV, A_e, lam, K1, K2, TS, delay=delay)
+    Phi = closed_loop_matrix(M_INV, law(A_e, lam, K1, K2, TS), delay=delay)
     controller = RobustTrackingController(
         rr,
         A_e=A_e,
@@ -97,13 +97,17 @@ def test_sampled_poles_tend_to_separated_continuous_poles():
         np.sort(np.linalg.eigvals(A).real), [-3 * lam, -2 * lam, -lam, -b, -a], rtol=1e-6
     )
     Ts = 1e-5
-    discrete = np.linalg.eigvals(closed_loop_matrix([[1.0]], [[1.0]], lam, K1, K2, Ts, kappa=kappa))
+    discrete = np.linalg.eigvals(
+        closed_loop_matrix([[1.0]], law([[1.0]], lam, K1, K2, Ts, kappa=kappa))
+    )
     np.testing.assert_allclose(
         np.sort(np.log(np.abs(discrete)) / Ts), [-3 * lam, -2 * lam, -lam, -b, -a], rtol=1e-3
     )
     # off g = 1 it is the continuous loop's poles that the sampled one approaches
     A = continuous_loop(2.5, lam, kappa, K1, K2)
-    discrete = np.linalg.eigvals(closed_loop_matrix([[2.5]], [[1.0]], lam, K1, K2, Ts, kappa=kappa))
+    discrete = np.linalg.eigvals(
+        closed_loop_matrix([[2.5]], law([[1.0]], lam, K1, K2, Ts, kappa=kappa))
+    )
     expected = np.exp(np.linalg.eigvals(A) * Ts)
     for z in expected:
         assert np.min(np.abs(discrete - z)) < 1e-3 * Ts * np.abs(np.log(z)).max() / Ts
@@ -112,7 +116,7 @@ def test_sampled_poles_tend_to_separated_continuous_poles():
 def test_joint_loop_depends_only_on_the_ratio_b_over_b_hat():
     args = (500.0, 1600.0, 80.0, TS)
     rho = joint_spectral_radius(2.0, *args)
-    scaled = spectral_radius(closed_loop_matrix([[6.0]], [[3.0]], *args[:1], 1600.0, 80.0, TS))
+    scaled = spectral_radius(closed_loop_matrix([[6.0]], law([[3.0]], *args[:1], 1600.0, 80.0, TS)))
     assert scaled == pytest.approx(rho, rel=1e-10)
 
 
@@ -205,7 +209,9 @@ def test_certificate_of_the_nominal_diagonal_A_e_on_the_rr_arm():
     A_e = nominal_diagonal_A_e(rr)
     gains, tracking = EstimatorGains(400.0), TrackingGains.from_bandwidth(40.0)
     cert = certify_A_e(
-        rr, A_e=A_e, estimator_gains=gains, tracking_gains=tracking, Ts=TS, samples=40
+        rr,
+        RobustLawSettings(A_e=A_e, estimator_gains=gains, tracking_gains=tracking, Ts=TS),
+        samples=40,
     )
     assert cert.stable and cert.sign_consistent and cert.samples == 40
     # positive diagonal A_e: G is similar to a symmetric positive definite matrix
@@ -214,7 +220,7 @@ def test_certificate_of_the_nominal_diagonal_A_e_on_the_rr_arm():
     data = rr.model.createData()
     Minv = pin.computeMinverse(rr.model, data, cert.worst_q)
     Minv = np.triu(Minv) + np.triu(Minv, 1).T
-    rho = spectral_radius(closed_loop_matrix(Minv, A_e, 400.0, 1600.0, 80.0, TS))
+    rho = spectral_radius(closed_loop_matrix(Minv, law(A_e, 400.0, 1600.0, 80.0, TS)))
     assert rho == pytest.approx(cert.spectral_radius)
     assert "STABLE" in cert.summary() and "worst spectral radius" in cert.summary()
 
@@ -225,7 +231,9 @@ def test_certificate_detects_a_sign_violation():
     A_e[0, 1] = A_e[1, 0] = 5.0  # M⁻¹ has a negative off-diagonal near home
     gains, tracking = EstimatorGains(400.0), TrackingGains.from_bandwidth(40.0)
     cert = certify_A_e(
-        rr, A_e=A_e, estimator_gains=gains, tracking_gains=tracking, Ts=TS, samples=20
+        rr,
+        RobustLawSettings(A_e=A_e, estimator_gains=gains, tracking_gains=tracking, Ts=TS),
+        samples=20,
     )
     assert not cert.sign_consistent and cert.sign_violations > 0
     assert cert.worst_sign_q is not None and "VIOLATED" in cert.summary()
@@ -240,10 +248,9 @@ def test_certificate_and_window_shrink_to_signs_only_at_both_ends():
     for factor, stable in ((1 / 20, False), (1.0, True), (20.0, False)):
         cert = certify_A_e(
             rr,
-            A_e=factor * A_e,
-            estimator_gains=gains,
-            tracking_gains=tracking,
-            Ts=TS,
+            RobustLawSettings(
+                A_e=factor * A_e, estimator_gains=gains, tracking_gains=tracking, Ts=TS
+            ),
             configurations=q,
         )
         assert cert.sign_consistent
@@ -273,28 +280,29 @@ def test_proposed_diagonal_A_e_has_at_least_the_nominal_margin():
     q = sample_configurations(rr, 15, seed=0)
     nominal = certify_A_e(
         rr,
-        A_e=nominal_diagonal_A_e(rr),
-        estimator_gains=gains,
-        tracking_gains=tracking,
-        Ts=TS,
+        RobustLawSettings(
+            A_e=nominal_diagonal_A_e(rr), estimator_gains=gains, tracking_gains=tracking, Ts=TS
+        ),
         configurations=q,
     )
     assert cert.margin >= nominal.margin - 1e-9
     scaled_away = certify_A_e(
-        rr, A_e=3.0 * A_e, estimator_gains=gains, tracking_gains=tracking, Ts=TS, configurations=q
+        rr,
+        RobustLawSettings(A_e=3.0 * A_e, estimator_gains=gains, tracking_gains=tracking, Ts=TS),
+        configurations=q,
     )
     assert cert.margin > scaled_away.margin
 
 
 def test_closed_loop_matrix_refuses_mismatched_shapes():
     with pytest.raises(SettingsError, match="square"):
-        closed_loop_matrix(np.ones((2, 3)), np.eye(2), 400.0, 400.0, 40.0, TS)
+        closed_loop_matrix(np.ones((2, 3)), law(np.eye(2), 400.0, 400.0, 40.0, TS))
     with pytest.raises(SettingsError, match="A_e"):
-        closed_loop_matrix(M_INV, np.eye(3), 400.0, 400.0, 40.0, TS)
+        closed_loop_matrix(M_INV, law(np.eye(3), 400.0, 400.0, 40.0, TS))
     with pytest.raises(SettingsError, match="entries"):
-        closed_loop_matrix(M_INV, np.eye(2), [400.0, 300.0, 200.0], 400.0, 40.0, TS)
+        closed_loop_matrix(M_INV, law(np.eye(2), [400.0, 300.0, 200.0], 400.0, 40.0, TS))
     with pytest.raises(SettingsError, match="delay"):
-        closed_loop_matrix(M_INV, np.eye(2), 400.0, 400.0, 40.0, TS, delay=-1)
+        closed_loop_matrix(M_INV, law(np.eye(2), 400.0, 400.0, 40.0, TS), delay=-1)
 
 
 def test_the_damped_plant_step_in_closed_form_is_the_matrix_exponential():
@@ -336,7 +344,7 @@ def test_modal_radii_are_the_whole_loops_radii(name):
     for A_e in (nominal_diagonal_A_e(r), 0.7 * minv.mean(axis=0)):
         for lam, w, delay, hold in [(400, 10, 0, "linear"), (900, 60, 1, "zero")]:
             modal = modal_radii(minv, A_e, lam, w * w, 2 * w, 1e-3, delay=delay, hold=hold)
-            loops = frozen_loops(minv, A_e, lam, w * w, 2 * w, 1e-3, delay=delay, hold=hold)
+            loops = frozen_loops(minv, law(A_e, lam, w * w, 2 * w, 1e-3, hold=hold), delay=delay)
             whole = np.max(np.abs(np.linalg.eigvals(loops)), axis=1)
             np.testing.assert_allclose(modal, whole, atol=1e-9)
     # gains that differ between joints, or an A_e that is not positive definite: no modes

@@ -48,16 +48,16 @@ def test_a_run_that_cannot_fit_is_refused_with_the_figure(scenario, duration):
     if available_memory() is None:
         pytest.skip("this system does not report its available memory")
     with pytest.raises(SettingsError, match=r"needs about [0-9.]+ [GTP]iB of memory; .* available"):
-        simulate(sc.plant, controller, sc.reference, duration=duration, Ts=sc.Ts)
+        simulate(sc.plant, controller, sc.reference, duration=duration)
 
 
 def test_the_memory_estimate_covers_what_a_run_takes(scenario, rr):
     sc, controller = scenario
-    simulate(sc.plant, controller, sc.reference, duration=0.01, Ts=sc.Ts)  # compiled, warm
+    simulate(sc.plant, controller, sc.reference, duration=0.01)  # compiled, warm
     peaks = []
     for duration in (0.5, 2.0):
         tracemalloc.start()
-        result = simulate(sc.plant, controller, sc.reference, duration=duration, Ts=sc.Ts)
+        result = simulate(sc.plant, controller, sc.reference, duration=duration)
         peaks.append((result.t.size, tracemalloc.get_traced_memory()[1]))
         tracemalloc.stop()
         del result
@@ -92,10 +92,10 @@ def test_bool_string_and_complex_numbers_are_refused_by_name(make, what):
 def test_complex_q0_and_boolean_duration_are_refused(scenario, rr):
     sc, controller = scenario
     with pytest.raises(SettingsError, match="q0 .* complex"):
-        simulate(sc.plant, controller, sc.reference, duration=0.01, Ts=sc.Ts,
+        simulate(sc.plant, controller, sc.reference, duration=0.01,
                  q0=rr.home() + 0j)  # fmt: skip
     with pytest.raises(SettingsError, match="duration .* boolean"):
-        simulate(sc.plant, controller, sc.reference, duration=True, Ts=sc.Ts)
+        simulate(sc.plant, controller, sc.reference, duration=True)
     with pytest.raises(SettingsError, match="A_e .* complex"):
         RobustTrackingController(
             rr, A_e=sc.A_e + 0j, estimator_gains=sc.estimator_gains,
@@ -141,7 +141,7 @@ def test_equal_joint_limits_are_refused_unless_the_joint_is_locked(tmp_path):
 @pytest.fixture(scope="module")
 def saved(tmp_path_factory, scenario):
     sc, controller = scenario
-    result = simulate(sc.plant, controller, sc.reference, duration=0.05, Ts=sc.Ts)
+    result = simulate(sc.plant, controller, sc.reference, duration=0.05)
     return result, result.save(tmp_path_factory.mktemp("files") / "r.npz")
 
 

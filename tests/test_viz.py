@@ -51,9 +51,7 @@ def run(name: str) -> SimulationResult:
         tracking_gains=sc.tracking_gains,
         Ts=sc.Ts,
     )
-    return simulate(
-        sc.plant, controller, sc.reference, duration=DURATION[name], Ts=sc.Ts, A_e=sc.A_e
-    )
+    return simulate(sc.plant, controller, sc.reference, duration=DURATION[name], A_e=sc.A_e)
 
 
 def kinematic_run(name: str, duration: float) -> SimulationResult:

@@ -111,7 +111,7 @@ def test_a_saved_xacro_run_rebuilds_its_robot_and_renders(package, tmp_path):
     ctrl = ComputedTorqueController(
         robot, tracking_gains=TrackingGains.from_bandwidth(10.0), Ts=1e-3
     )
-    run = simulate(Plant(robot), ctrl, ref, duration=0.1, Ts=1e-3)
+    run = simulate(Plant(robot), ctrl, ref, duration=0.1)
     result = SimulationResult.load(run.save(tmp_path / "run.npz"))
     rebuilt, how = robot_from_source(result.info["robot_source"])
     assert "recorded arguments" in how and rebuilt.joint_names == ["r_shoulder", "r_elbow"]

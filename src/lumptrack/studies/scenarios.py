@@ -248,6 +248,19 @@ class Scenario:
         )  # fmt: skip
 
 
+def _check_given_settings(settings, robot: Robot, Ts, **gains) -> None:
+    """Refuse settings given with gains of their own, for another robot or another period."""
+    if not isinstance(settings, RobustLawSettings):
+        raise SettingsError(f"settings must be RobustLawSettings, got {settings!r}")
+    given = [f"{k}=..." for k, v in gains.items() if v is not None and v is not False]
+    if given:
+        raise SettingsError(f"give settings=... or {', '.join(given)}, not both")
+    if settings.nv != robot.nv:
+        raise SettingsError(f"settings are for {settings.nv} joints; '{robot.name}' has {robot.nv}")
+    if Ts is not None and Ts != settings.Ts:
+        raise SettingsError(f"Ts = {Ts:g} s differs from the settings' Ts = {settings.Ts:g} s")
+
+
 def __getattr__(name: str):
     """The old names of :class:`Scenario` (``ArmScenario``), with a deprecation warning."""
     if name == "ArmScenario":
@@ -305,7 +318,7 @@ def arm_tracking_scenario(
     mass_scale: float = 1.2,
     lam: float | None = None,
     omega_c: float | None = None,
-    Ts: float = 1e-3,
+    Ts: float | None = None,
     substeps: int = 2,
     amplitude: float = 0.3,
     reference: str = "sinusoid",
@@ -315,6 +328,7 @@ def arm_tracking_scenario(
     tuned: bool | None = None,
     home=None,
     check_torque: bool = True,
+    settings: RobustLawSettings | None = None,
 ) -> Scenario:
     """The standard joint-space tracking experiment for any arm (see module docstring).
 
@@ -324,7 +338,7 @@ def arm_tracking_scenario(
         lam: Estimator gain λ [rad/s], all joints (default the tuner's; 400 when not tuned).
         omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c; default the
             tuner's; 10 when not tuned).
-        Ts: Control period [s].
+        Ts: Control period [s]; default ``settings.Ts`` with settings, else 1 ms.
         substeps: Plant RK4 steps per period.
         amplitude: Reference amplitude of revolute joints [rad].
         reference: ``"sinusoid"`` or ``"duffing"`` (see module docstring).
@@ -341,6 +355,10 @@ def arm_tracking_scenario(
         check_torque: Refuse an arm that cannot hold the start pose within its effort
             limits (:func:`holding_torque`); ``False`` builds the scenario anyway (its
             runs then saturate).
+        settings: The robust law's settings to use as they are
+            (:class:`RobustLawSettings`, e.g. ``tune(...).settings`` or a saved result's):
+            no tuner, and no ``lam``, ``omega_c`` or ``tuned=True`` with them; ``Ts``, if
+            given, must be theirs.
 
     Raises:
         TorqueBudgetError: A joint's effort limit is below the true plant's gravity
@@ -405,6 +423,11 @@ def arm_tracking_scenario(
             phases=np.stack([phases, 2 * phases]),
             center=theta_home,
         )
+    if settings is not None:
+        _check_given_settings(settings, robot, Ts, lam=lam, omega_c=omega_c, tuned=tuned)
+        return Scenario(robot=robot, plant=plant, reference=path, settings=settings,
+                        home=theta_home)  # fmt: skip
+    Ts = 1e-3 if Ts is None else Ts
     A_e, tuning = nominal_diagonal_A_e(model, q_home), None
     if tuned is None:
         tuned = lam is None or omega_c is None
