@@ -1,11 +1,12 @@
 """The package's layers: nothing imports upward, and no modules import each other in a circle.
 
-From the ground up: ``errors``, ``files``, the compiled ``_kernels``, ``_compat``, ``_progress``;
-``model``; ``control``; ``references``; ``sim``; ``studies``; ``plot``; ``viz``; ``ros2``;
-``cli``. The package's ``__init__`` (the public API) sits on top. Every import counts,
-function-level ones included. A private name (a module or a name that starts with one
-underscore) is private to the package that holds it: ``lumptrack.model._inertia`` may be
-imported inside ``lumptrack.model`` only, ``lumptrack._kernels`` anywhere in the package.
+From the ground up: ``errors``, ``files``, the compiled ``_kernels``, ``_compat``,
+``_deprecations``, ``_progress``; ``model``; ``control``; ``references``; ``sim``;
+``studies``; ``plot``; ``viz``; ``ros2``; ``cli``. The package's ``__init__`` (the public
+API) sits on top. Every import counts, function-level ones included. A private name (a
+module or a name that starts with one underscore) is private to the package that holds it:
+``lumptrack.model._inertia`` may be imported inside ``lumptrack.model`` only,
+``lumptrack._kernels`` anywhere in the package.
 """
 
 import ast
@@ -16,7 +17,16 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "lumptrack"
 
 LAYERS = (
-    ("errors", "files", "_kernels", "_compat", "_progress", "_lifetime", "_numbers"),
+    (
+        "errors",
+        "files",
+        "_kernels",
+        "_compat",
+        "_deprecations",
+        "_progress",
+        "_lifetime",
+        "_numbers",
+    ),
     ("model",),
     ("control",),
     ("references",),

@@ -1,56 +1,20 @@
-"""Old call forms kept working for one release, each with a :class:`DeprecationWarning`."""
+"""Renamed keywords kept working for one release, each with a :class:`DeprecationWarning`.
+
+Old call forms that are more than a rename (settings by position, the law's settings
+unpacked, a redundant ``Ts``) are in the deprecation table, ``lumptrack._deprecations``.
+"""
 
 from __future__ import annotations
 
 import warnings
-from typing import Any
 
 from lumptrack.errors import SettingsError
-
-
-def positional_settings(
-    where: str, args: tuple, names: tuple[str, ...], given: dict[str, Any]
-) -> dict[str, Any]:
-    """Merge settings passed positionally (the old form) into the keyword ones.
-
-    Args:
-        where: The callable, for messages (``"RobustTrackingController"``).
-        args: The extra positional arguments.
-        names: Their names, in the old positional order.
-        given: The keyword values (``None`` where not given); updated and returned.
-    """
-    if not args:
-        return given
-    if len(args) > len(names):
-        raise SettingsError(
-            f"{where} takes at most {len(names)} settings positionally "
-            f"({', '.join(names)}), got {len(args)}: pass them by name"
-        )
-    for name, value in zip(names, args, strict=False):
-        if given.get(name) is not None:
-            raise SettingsError(f"{where}: {name} given both by position and by name")
-        given[name] = value
-    warnings.warn(
-        f"{where}: pass {', '.join(names[: len(args)])} by name "
-        f"({', '.join(f'{n}=...' for n in names[: len(args)])}); positional settings "
-        "will stop working in the next release",
-        DeprecationWarning,
-        stacklevel=3,
-    )
-    return given
 
 
 def deprecated(message: str, *, stacklevel: int = 3) -> None:
     """Warn that an old call form is deprecated."""
     warnings.warn(message + "; it will stop working in the next release", DeprecationWarning,
                   stacklevel=stacklevel)  # fmt: skip
-
-
-def missing(where: str, given: dict[str, Any]) -> None:
-    """Refuse a call that left required settings out, naming them."""
-    absent = [name for name, value in given.items() if value is None]
-    if absent:
-        raise SettingsError(f"{where} needs {', '.join(f'{n}=...' for n in absent)}")
 
 
 _UNSET = object()

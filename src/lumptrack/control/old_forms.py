@@ -6,7 +6,7 @@ unpacked (``A_e, lam, K1, K2, Ts, kappa=..., hold=...``, or ``A_e=..., estimator
 tracking_gains=..., Ts=...``), keeps working for one release through
 :func:`law_settings_kept`, which builds the settings object (checked once, there) and
 warns with the entry ``"unpacked-law"`` of the deprecation table
-(:data:`lumptrack._deprecations.OLD_FORMS`).
+(``lumptrack._deprecations.OLD_FORMS``).
 """
 
 from __future__ import annotations
