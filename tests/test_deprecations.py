@@ -199,6 +199,18 @@ def test_one_scenario_type_and_its_old_names_warn():
         arm_tracking_scenario(robot("rr"), settings=given, Ts=1e-3)
     with pytest.raises(SettingsError, match="RobustLawSettings"):
         Scenario(robot=ps.robot, plant=ps.plant, reference=ps.reference, settings=None)
+    fields = dict(robot=ps.robot, plant=ps.plant, reference=ps.reference)
+    with _old(r"Scenario\(A_e=\.\.\., estimator_gains=.* is deprecated: write Scenario\(settings="):
+        old = Scenario(**fields, A_e=ps.A_e, estimator_gains=ps.estimator_gains,
+                       tracking_gains=ps.tracking_gains, Ts=ps.Ts)  # fmt: skip
+    assert old.settings.to_dict() == ps.settings.to_dict()
+    with _old("Scenario"):
+        heavier = Scenario(**fields, settings=ps.settings, A_e=2 * ps.A_e)
+    assert np.array_equal(heavier.A_e, 2 * ps.A_e) and heavier.Ts == ps.Ts
+    import dataclasses
+
+    moved = dataclasses.replace(ps, q0=None)
+    assert moved.settings is ps.settings and moved.q0 is None
 
 
 def test_a_result_saves_its_settings_and_reads_them_back(tmp_path):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -48,7 +50,7 @@ def test_identify_A_e_recovers_inverse_inertia_and_its_certificate_agrees(name, 
     assert found.configurations.shape == (50, robot.nq)
     assert certified, (found.certificate.summary(), found.full_certificate.summary())
     for A_e, _ in certified:
-        with_A_e = type(scenario)(**{**scenario.__dict__, "A_e": A_e})
+        with_A_e = dataclasses.replace(scenario, settings=scenario.settings.replace(A_e=A_e))
         check = simulate(scenario.plant, with_A_e.robust(), scenario.reference, duration=2.0)
         error = check.q[check.t > 1.0] - check.q_ref[check.t > 1.0]
         assert np.sqrt(np.mean(error**2)) < 0.01

@@ -302,6 +302,7 @@ def _read_settings(meta: dict, path: Path) -> RobustLawSettings | None:
             f"result file '{path}': meta field 'settings' is {type(saved).__name__}, not a "
             "dict; the file is tampered with or foreign"
         )
+    check_nesting(saved, path, "settings")
     try:
         return RobustLawSettings.from_dict(saved)
     except SettingsError as exc:

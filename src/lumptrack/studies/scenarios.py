@@ -157,7 +157,7 @@ def start_pose(robot: Robot, *, warn: bool = True) -> np.ndarray:
     return best
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class Scenario:
     """A tracking experiment: the true plant, the reference and the robust law's settings.
 
@@ -179,6 +179,10 @@ class Scenario:
             or ``None`` for an arm scenario.
         ct_mass_scale: Masses of the computed-torque baseline's model relative to the
             URDF (1.3: +30 %).
+
+    The old constructor fields ``A_e``, ``estimator_gains``, ``tracking_gains`` and ``Ts``
+    still work, with a :class:`DeprecationWarning`: they make the settings (or replace
+    those of ``settings``).
     """
 
     robot: Robot
@@ -192,9 +196,29 @@ class Scenario:
     friction_reading: str | None = None
     ct_mass_scale: float = 1.3
 
-    def __post_init__(self):
-        if not isinstance(self.settings, RobustLawSettings):
-            raise SettingsError(f"settings must be RobustLawSettings, got {self.settings!r}")
+    def __init__(
+        self,
+        robot: Robot,
+        plant: Plant,
+        reference: Reference,
+        settings: RobustLawSettings | None = None,
+        home: np.ndarray | None = None,
+        tuning: object | None = None,
+        q0: np.ndarray | None = None,
+        v0: np.ndarray | None = None,
+        friction_reading: str | None = None,
+        ct_mass_scale: float = 1.3,
+        **old_fields,
+    ):
+        if old_fields:
+            settings = _settings_of_old_fields(settings, old_fields)
+        if not isinstance(settings, RobustLawSettings):
+            raise SettingsError(f"settings must be RobustLawSettings, got {settings!r}")
+        values = dict(robot=robot, plant=plant, reference=reference, settings=settings,
+                      home=home, tuning=tuning, q0=q0, v0=v0, friction_reading=friction_reading,
+                      ct_mass_scale=ct_mass_scale)  # fmt: skip
+        for name, value in values.items():
+            object.__setattr__(self, name, value)
 
     A_e = property(lambda self: self.settings.A_e, doc="A_e [1/(kg·m²)], ``(nv, nv)``.")
     estimator_gains = property(lambda self: self.settings.estimator_gains, doc="λ and κ.")
@@ -246,6 +270,25 @@ class Scenario:
             duration=duration, Ts=None if own else self.Ts, q0=self.q0, v0=self.v0,
             A_e=self.A_e, progress=progress,
         )  # fmt: skip
+
+
+_OLD_FIELDS = ("A_e", "estimator_gains", "tracking_gains", "Ts")
+
+
+def _settings_of_old_fields(settings, old_fields: dict) -> RobustLawSettings:
+    """The settings of the old constructor fields (``A_e=...`` ...), through the table."""
+    unknown = sorted(set(old_fields) - set(_OLD_FIELDS))
+    if unknown:
+        raise SettingsError(f"Scenario has no field {', '.join(unknown)}")
+    _deprecations.warn("scenario-fields", where="Scenario", stacklevel=4)
+    if isinstance(settings, RobustLawSettings):
+        return settings.replace(**old_fields)
+    missing = [f"{name}=..." for name in _OLD_FIELDS if name not in old_fields]
+    if missing or settings is not None:
+        raise SettingsError(
+            f"Scenario needs settings=RobustLawSettings(...) (or {', '.join(missing)})"
+        )
+    return RobustLawSettings(**old_fields)
 
 
 def _check_given_settings(settings, robot: Robot, Ts, **gains) -> None:
