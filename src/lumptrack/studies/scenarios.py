@@ -28,13 +28,19 @@ comparable trouble. The numbers and their reasons:
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
+from lumptrack import _deprecations
 from lumptrack._compat import _UNSET, deprecated
 from lumptrack.control.controllers import (
+    ComputedTorqueController,
+    Controller,
+    PerfectController,
+    RobustLawSettings,
     RobustTrackingController,
     TrackingGains,
     nominal_diagonal_A_e,
@@ -50,6 +56,7 @@ from lumptrack.references.trajectories import (
 from lumptrack.sim.disturbances import SinusoidalDisturbance
 from lumptrack.sim.friction import PAPER_OMEGA1, PAPER_OMEGA2, JointFriction
 from lumptrack.sim.plant import Plant, perturbed_model
+from lumptrack.sim.simulate import SimulationResult, simulate
 
 REFERENCE_ACCELERATION = 10.0  # [rad/s²] used for the torque scale
 REFERENCES = ("sinusoid", "duffing")
@@ -150,43 +157,160 @@ def start_pose(robot: Robot, *, warn: bool = True) -> np.ndarray:
     return best
 
 
-@dataclass(frozen=True, eq=False)
-class ArmScenario:
-    """A tracking experiment on one arm.
+@dataclass(frozen=True, eq=False, init=False)
+class Scenario:
+    """A tracking experiment: the true plant, the reference and the robust law's settings.
+
+    One type for every experiment (:func:`arm_tracking_scenario`,
+    :func:`~lumptrack.studies.paper.paper_scenario`); ``ArmScenario`` and
+    ``PaperScenario`` are its deprecated old names.
 
     Attributes:
         robot: Nominal robot (what the controller designer has).
-        plant: True plant (mass error, friction, disturbance).
-        reference: Joint-space reference.
-        A_e: The controller's constant estimate of M⁻¹ from the nominal model (the
-            tuner's, or the diagonal at the start pose) [1/(kg·m²)], ``(nv, nv)``.
-        estimator_gains: λ and κ.
-        tracking_gains: K1, K2.
-        Ts: Control period [s].
-        home: The start pose θ the reference moves about [rad or m], ``(nv,)``.
+        plant: True plant (mass error, friction, disturbance, payload change).
+        reference: Joint-space or Cartesian reference.
+        settings: The robust law's settings (:class:`RobustLawSettings`): A_e from the
+            nominal model, λ and κ, K1 and K2, Ts.
+        home: The start pose θ the reference moves about [rad or m], ``(nv,)``, if any.
         tuning: The tuner's settings when the scenario is tuned, else ``None``.
+        q0: Initial configuration ``(nq,)``; ``None``: the reference's at t = 0.
+        v0: Initial velocity [rad/s] ``(nv,)``; ``None``: zero.
+        friction_reading: The paper's friction reading (``"literal"`` or ``"sharp"``),
+            or ``None`` for an arm scenario.
+        ct_mass_scale: Masses of the computed-torque baseline's model relative to the
+            URDF (1.3: +30 %).
+
+    The old constructor fields ``A_e``, ``estimator_gains``, ``tracking_gains`` and ``Ts``
+    still work, with a :class:`DeprecationWarning`: they make the settings (or replace
+    those of ``settings``).
     """
 
     robot: Robot
     plant: Plant
     reference: Reference
-    A_e: np.ndarray
-    estimator_gains: EstimatorGains
-    tracking_gains: TrackingGains
-    Ts: float
+    settings: RobustLawSettings
     home: np.ndarray | None = None
     tuning: object | None = None
+    q0: np.ndarray | None = None
+    v0: np.ndarray | None = None
+    friction_reading: str | None = None
+    ct_mass_scale: float = 1.3
 
-    def robust(self, *, name: str = "robust") -> RobustTrackingController:
-        """The robust controller with the scenario's settings."""
-        return RobustTrackingController(
-            self.robot,
-            A_e=self.A_e,
-            estimator_gains=self.estimator_gains,
-            tracking_gains=self.tracking_gains,
-            Ts=self.Ts,
-            name=name,
+    def __init__(
+        self,
+        robot: Robot,
+        plant: Plant,
+        reference: Reference,
+        settings: RobustLawSettings | None = None,
+        home: np.ndarray | None = None,
+        tuning: object | None = None,
+        q0: np.ndarray | None = None,
+        v0: np.ndarray | None = None,
+        friction_reading: str | None = None,
+        ct_mass_scale: float = 1.3,
+        **old_fields,
+    ):
+        if old_fields:
+            settings = _settings_of_old_fields(settings, old_fields)
+        if not isinstance(settings, RobustLawSettings):
+            raise SettingsError(f"settings must be RobustLawSettings, got {settings!r}")
+        values = dict(robot=robot, plant=plant, reference=reference, settings=settings,
+                      home=home, tuning=tuning, q0=q0, v0=v0, friction_reading=friction_reading,
+                      ct_mass_scale=ct_mass_scale)  # fmt: skip
+        for name, value in values.items():
+            object.__setattr__(self, name, value)
+
+    A_e = property(lambda self: self.settings.A_e, doc="A_e [1/(kg·m²)], ``(nv, nv)``.")
+    estimator_gains = property(lambda self: self.settings.estimator_gains, doc="λ and κ.")
+    tracking_gains = property(lambda self: self.settings.tracking_gains, doc="K1, K2.")
+    Ts = property(lambda self: self.settings.Ts, doc="Control period [s].")
+
+    def robust(
+        self, *, lam: float | None = None, use_eta: bool = True, name: str = "robust"
+    ) -> RobustTrackingController:
+        """The robust controller with the scenario's settings.
+
+        Optionally another λ [rad/s] (with the default κ), or the η̂ = 0 ablation.
+        """
+        settings = self.settings
+        if lam is not None:
+            settings = settings.replace(estimator_gains=EstimatorGains(lam))
+        if not use_eta:
+            settings = settings.replace(use_eta=False)
+        return RobustTrackingController(self.robot, settings=settings, name=name)
+
+    def controllers(self) -> dict[str, Controller]:
+        """Fresh instances of the robust controller and every baseline, by name."""
+        ct_model = perturbed_model(self.robot, mass_scale=self.ct_mass_scale)
+        tracking, Ts = self.tracking_gains, self.Ts
+        return {
+            "robust": self.robust(),
+            "perfect": PerfectController(self.plant, tracking_gains=tracking),
+            "no_eta": self.robust(use_eta=False, name="no_eta"),
+            "computed_torque": ComputedTorqueController(ct_model, tracking_gains=tracking, Ts=Ts),
+        }
+
+    def run(
+        self,
+        controller: Controller,
+        *,
+        duration: float,
+        plant: Plant | None = None,
+        progress: Callable[[float], None] | None = None,
+    ) -> SimulationResult:
+        """Simulate ``controller`` for ``duration`` [s] on the scenario's plant (or ``plant``).
+
+        The true η is always reported against the scenario's A_e, so every controller's
+        result holds the same lumped state definition. A controller without a period of
+        its own (the perfect one) runs at the scenario's Ts.
+        """
+        own = getattr(controller, "Ts", None) is not None
+        return simulate(
+            self.plant if plant is None else plant, controller, self.reference,
+            duration=duration, Ts=None if own else self.Ts, q0=self.q0, v0=self.v0,
+            A_e=self.A_e, progress=progress,
+        )  # fmt: skip
+
+
+_OLD_FIELDS = ("A_e", "estimator_gains", "tracking_gains", "Ts")
+
+
+def _settings_of_old_fields(settings, old_fields: dict) -> RobustLawSettings:
+    """The settings of the old constructor fields (``A_e=...`` ...), through the table."""
+    unknown = sorted(set(old_fields) - set(_OLD_FIELDS))
+    if unknown:
+        raise SettingsError(f"Scenario has no field {', '.join(unknown)}")
+    _deprecations.warn("scenario-fields", where="Scenario", stacklevel=4)
+    if isinstance(settings, RobustLawSettings):
+        return settings.replace(**old_fields)
+    missing = [f"{name}=..." for name in _OLD_FIELDS if name not in old_fields]
+    if missing or settings is not None:
+        raise SettingsError(
+            f"Scenario needs settings=RobustLawSettings(...) (or {', '.join(missing)})"
         )
+    return RobustLawSettings(**old_fields)
+
+
+def _check_given_settings(settings, robot: Robot, Ts, **gains) -> None:
+    """Refuse settings given with gains of their own, for another robot or another period."""
+    if not isinstance(settings, RobustLawSettings):
+        raise SettingsError(f"settings must be RobustLawSettings, got {settings!r}")
+    given = [f"{k}=..." for k, v in gains.items() if v is not None and v is not False]
+    if given:
+        raise SettingsError(f"give settings=... or {', '.join(given)}, not both")
+    if settings.nv != robot.nv:
+        raise SettingsError(f"settings are for {settings.nv} joints; '{robot.name}' has {robot.nv}")
+    if Ts is not None and Ts != settings.Ts:
+        raise SettingsError(f"Ts = {Ts:g} s differs from the settings' Ts = {settings.Ts:g} s")
+
+
+def __getattr__(name: str):
+    """The old names of :class:`Scenario` (``ArmScenario``), with a deprecation warning."""
+    if name == "ArmScenario":
+        _deprecations.warn("scenario-type", old="lumptrack.studies.scenarios.ArmScenario",
+                           stacklevel=3)  # fmt: skip
+        return Scenario
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def torque_scale(robot: Robot, q: np.ndarray | None = None) -> np.ndarray:
@@ -237,7 +361,7 @@ def arm_tracking_scenario(
     mass_scale: float = 1.2,
     lam: float | None = None,
     omega_c: float | None = None,
-    Ts: float = 1e-3,
+    Ts: float | None = None,
     substeps: int = 2,
     amplitude: float = 0.3,
     reference: str = "sinusoid",
@@ -247,7 +371,8 @@ def arm_tracking_scenario(
     tuned: bool | None = None,
     home=None,
     check_torque: bool = True,
-) -> ArmScenario:
+    settings: RobustLawSettings | None = None,
+) -> Scenario:
     """The standard joint-space tracking experiment for any arm (see module docstring).
 
     Args:
@@ -256,7 +381,7 @@ def arm_tracking_scenario(
         lam: Estimator gain λ [rad/s], all joints (default the tuner's; 400 when not tuned).
         omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c; default the
             tuner's; 10 when not tuned).
-        Ts: Control period [s].
+        Ts: Control period [s]; default ``settings.Ts`` with settings, else 1 ms.
         substeps: Plant RK4 steps per period.
         amplitude: Reference amplitude of revolute joints [rad].
         reference: ``"sinusoid"`` or ``"duffing"`` (see module docstring).
@@ -273,6 +398,10 @@ def arm_tracking_scenario(
         check_torque: Refuse an arm that cannot hold the start pose within its effort
             limits (:func:`holding_torque`); ``False`` builds the scenario anyway (its
             runs then saturate).
+        settings: The robust law's settings to use as they are
+            (:class:`RobustLawSettings`, e.g. ``tune(...).settings`` or a saved result's):
+            no tuner, and no ``lam``, ``omega_c`` or ``tuned=True`` with them; ``Ts``, if
+            given, must be theirs.
 
     Raises:
         TorqueBudgetError: A joint's effort limit is below the true plant's gravity
@@ -337,6 +466,11 @@ def arm_tracking_scenario(
             phases=np.stack([phases, 2 * phases]),
             center=theta_home,
         )
+    if settings is not None:
+        _check_given_settings(settings, robot, Ts, lam=lam, omega_c=omega_c, tuned=tuned)
+        return Scenario(robot=robot, plant=plant, reference=path, settings=settings,
+                        home=theta_home)  # fmt: skip
+    Ts = 1e-3 if Ts is None else Ts
     A_e, tuning = nominal_diagonal_A_e(model, q_home), None
     if tuned is None:
         tuned = lam is None or omega_c is None
@@ -348,14 +482,13 @@ def arm_tracking_scenario(
             A_e = tuning.A_e
         lam = tuning.lam if lam is None else lam
         omega_c = tuning.omega_c if omega_c is None else omega_c
-    return ArmScenario(
-        robot=robot,
-        plant=plant,
-        reference=path,
+    settings = RobustLawSettings(
         A_e=A_e,
         estimator_gains=EstimatorGains(400.0 if lam is None else lam),
         tracking_gains=TrackingGains.from_bandwidth(10.0 if omega_c is None else omega_c),
         Ts=Ts,
-        home=theta_home,
-        tuning=tuning,
     )
+    return Scenario(
+        robot=robot, plant=plant, reference=path, settings=settings, home=theta_home,
+        tuning=tuning,
+    )  # fmt: skip
