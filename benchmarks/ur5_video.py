@@ -53,9 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         tracking_gains=sc.tracking_gains, Ts=sc.Ts,
     )  # fmt: skip
     start = time.perf_counter()
-    result = simulate(
-        sc.plant, controller, sc.reference, duration=args.duration, Ts=sc.Ts, A_e=sc.A_e
-    )
+    result = simulate(sc.plant, controller, sc.reference, duration=args.duration, A_e=sc.A_e)
     simulated = time.perf_counter() - start
     start = time.perf_counter()
     write_video(result, out, robot=robot, settings=settings)

@@ -198,7 +198,7 @@ class SimulationResult:
             >>> import lumptrack as lt
             >>> from lumptrack.studies.scenarios import arm_tracking_scenario
             >>> s = arm_tracking_scenario(lt.load_robot("rr"))
-            >>> first = lt.simulate(s.plant, s.robust(), s.reference, duration=0.2, Ts=s.Ts)
+            >>> first = lt.simulate(s.plant, s.robust(), s.reference, duration=0.2)
             >>> second = dataclasses.replace(first, controller="copy")
             >>> fig = first.plot("joint_tracking")
             >>> second.plot("joint_tracking", ax=fig.axes) is fig  # overlaid
