@@ -336,7 +336,15 @@ Z1, Y_PREVIOUS = 0, 1
 # [N·m/s] (inf for none), and 1 where the estimator is fed the unlimited command (the
 # anti-windup off: only to show what it buys).
 K1, K2, V_MAX, ETA_MAX, USE_ETA, JUMP_SPEED, MAX_BAD, LAM, TAU_MAX, RATE_MAX, WINDUP = range(11)
-LAW_ROWS = 11
+# Then the safety monitor's (:func:`monitor_update`): 1 where the arm has a monitor (else
+# nothing below is read), the bounds on the following error |y ⊖ q_r| [rad or m], on
+# the time without a good sample [s], on |ẑ2| [rad/s] and |η̂| [rad/s²], the reference's
+# and the sample's position bounds [rad or m] (a continuous joint has none), and the
+# safe command's decay time constant [s] (0: zero torque at once); inf (−inf for a lower
+# bound) for none.
+MONITOR, FOLLOW_MAX, GOOD_TIMEOUT, Z2_BOUND, ETA_BOUND = 11, 12, 13, 14, 15
+REF_LOW, REF_HIGH, POS_LOW, POS_HIGH, DECAY = 16, 17, 18, 19, 20
+LAW_ROWS = 21
 
 
 @_jit
@@ -785,11 +793,20 @@ def unit_pairs(y, layout):
 # guard's counters and the last command before its limits (what the estimator is fed
 # when the anti-windup is off).
 CONSECUTIVE_BAD, BAD_SAMPLES, SINCE_GOOD, TORQUE_FALLBACKS, UNLIMITED = 0, 1, 2, 3, 4
-GUARD_ROWS = 5
-# What :func:`law_update` returns: the update is done (``UPDATED``, or ``TOO_MANY_BAD``
-# when a joint's run of bad samples has reached ``P[MAX_BAD]`` after it), or refused with
-# the state untouched.
-UPDATED, WRONG_SIZE, BAD_REFERENCE, BAD_FIRST_SAMPLE, TOO_MANY_BAD = 0, 1, 2, 3, 4
+# Then the safety monitor's trip (:func:`monitor_update`): the reason (a ``TRIP_*`` code)
+# in the column of the joint that tripped (0 elsewhere and before a trip), the value and
+# the bound there, and in every column of the arm the updates made since the trip.
+TRIP_REASON, TRIP_VALUE, TRIP_BOUND, TRIP_UPDATES = 5, 6, 7, 8
+GUARD_ROWS = 9
+# What :func:`law_update` returns: the update is done (``UPDATED``; ``TOO_MANY_BAD``
+# when a joint's run of bad samples has reached ``P[MAX_BAD]`` after it on an arm without
+# a monitor; ``TRIPPED`` when an arm's monitor has tripped, now or before, and the
+# command is the safe one), or refused with the state untouched.
+UPDATED, WRONG_SIZE, BAD_REFERENCE, BAD_FIRST_SAMPLE, TOO_MANY_BAD, TRIPPED = range(6)
+# Why the monitor tripped (``lumptrack.control.controllers.TripReason``; the exported C
+# numbers its reasons alike), in the order the checks run.
+TRIP_NONE, TRIP_REFERENCE, TRIP_NO_GOOD_SAMPLE, TRIP_BAD_SAMPLE_RUN = 0, 1, 2, 3
+TRIP_POSITION, TRIP_FOLLOWING, TRIP_VELOCITY, TRIP_ETA = 4, 5, 6, 7
 
 
 UNIT_TOLERANCE = PAIR_TOLERANCE
@@ -821,7 +838,10 @@ def law_update(
     estimator advances over ``dt`` with the construction-time coefficients ``C`` when
     ``nominal``, else with :func:`near_nominal_coefficients` (within its band) or
     :func:`period_coefficients` written into ``C_period``; then the law
-    τ = A_e⁻¹(−η̂ + q̈_r + ν) and :func:`limit_command`.
+    τ = A_e⁻¹(−η̂ + q̈_r + ν) and :func:`limit_command`; last, on an arm with a
+    monitor (``P[MONITOR]``), :func:`monitor_update`: its checks, and the safe command
+    in place of the law's once it has tripped (a run of bad samples then trips it
+    instead of ending the update with ``TOO_MANY_BAD``).
 
     Arrays hold ``B`` arms one after another (the module's convention); ``kappa`` and
     ``linear`` (used for a measured period only) are those of every arm.
@@ -854,8 +874,8 @@ def law_update(
             rows is no table (every measured period then takes the exponential).
 
     Returns:
-        ``UPDATED`` or ``TOO_MANY_BAD``; or ``WRONG_SIZE``, ``BAD_REFERENCE``,
-        ``BAD_FIRST_SAMPLE`` with the state untouched.
+        ``UPDATED``, ``TOO_MANY_BAD`` or ``TRIPPED``; or ``WRONG_SIZE``,
+        ``BAD_REFERENCE``, ``BAD_FIRST_SAMPLE`` with the state untouched.
     """
     nq, nv = Z.shape[1], out.size
     if y.size != nq or q_r.size != nq or v_r.size != nv or a_r.size != nv:
@@ -922,10 +942,145 @@ def law_update(
     _estimate_and_law(
         E, Z, W[0], q_r, v_r, a_r, P, C, A_e_inv, layout, mode, tau_last, dt, out, G[UNLIMITED]
     )
+    status = UPDATED
+    for b in range(nv // joints):
+        first = b * joints
+        if P[MONITOR, first] != 0.0:
+            if monitor_update(
+                E, G, W[0], q_r, tau_applied, tau_last, P, layout, b, arm_nq, mode, dt, out
+            ):
+                status = TRIPPED
     for k in range(nv):
-        if G[CONSECUTIVE_BAD, k] >= P[MAX_BAD, k]:
+        if G[CONSECUTIVE_BAD, k] >= P[MAX_BAD, k] and P[MONITOR, k] == 0.0:
             return TOO_MANY_BAD
-    return UPDATED
+    return status
+
+
+@_jit
+def _tripped(G, first, joints):
+    for k in range(first, first + joints):
+        if G[TRIP_REASON, k] != 0.0:
+            return True
+    return False
+
+
+@_jit
+def _trip(G, k, reason, value, bound):
+    G[TRIP_REASON, k] = reason
+    G[TRIP_VALUE, k] = value
+    G[TRIP_BOUND, k] = bound
+
+
+@_jit
+def _joint_error(y, q_r, iq, continuous):
+    """``y ⊖ q_r`` of one joint (the arithmetic of :func:`difference`)."""
+    if continuous:
+        c0, s0, c1, s1 = q_r[iq], q_r[iq + 1], y[iq], y[iq + 1]
+        return math.atan2(c0 * s1 - s0 * c1, c0 * c1 + s0 * s1)
+    return y[iq] - q_r[iq]
+
+
+@_jit
+def monitor_checks(E, G, y, q_r, P, layout, b, arm_nq):
+    """The safety monitor's checks on arm ``b``, in order; the first failure trips it.
+
+    Each check runs joint by joint; in order: the reference's position within
+    ``[P[REF_LOW], P[REF_HIGH]]`` (``TRIP_REFERENCE``), the time since the joint's last
+    good sample within ``P[GOOD_TIMEOUT]`` (``TRIP_NO_GOOD_SAMPLE``), the run of bad
+    samples below ``P[MAX_BAD]`` (``TRIP_BAD_SAMPLE_RUN``), the sample's position within
+    ``[P[POS_LOW], P[POS_HIGH]]`` (``TRIP_POSITION``), the following error ``|y ⊖ q_r|``
+    within ``P[FOLLOW_MAX]`` (``TRIP_FOLLOWING``), ``|ẑ2|`` within ``P[Z2_BOUND]``
+    (``TRIP_VELOCITY``) and ``|η̂|`` within ``P[ETA_BOUND]`` (``TRIP_ETA``). A NaN fails
+    every check. Continuous joints have no position bounds.
+
+    Returns:
+        The reason (``TRIP_NONE`` if every check passed; else written into ``G``).
+    """
+    joints = layout.shape[0]
+    first = b * joints
+    for j in range(joints):
+        k, iq = first + j, b * arm_nq + layout[j, 0]
+        if layout[j, 1] == 0:
+            x = q_r[iq]
+            if not x >= P[REF_LOW, k]:
+                _trip(G, k, TRIP_REFERENCE, x, P[REF_LOW, k])
+                return TRIP_REFERENCE
+            if not x <= P[REF_HIGH, k]:
+                _trip(G, k, TRIP_REFERENCE, x, P[REF_HIGH, k])
+                return TRIP_REFERENCE
+    for k in range(first, first + joints):
+        if not G[SINCE_GOOD, k] <= P[GOOD_TIMEOUT, k]:
+            _trip(G, k, TRIP_NO_GOOD_SAMPLE, G[SINCE_GOOD, k], P[GOOD_TIMEOUT, k])
+            return TRIP_NO_GOOD_SAMPLE
+    for k in range(first, first + joints):
+        if not G[CONSECUTIVE_BAD, k] < P[MAX_BAD, k]:
+            _trip(G, k, TRIP_BAD_SAMPLE_RUN, G[CONSECUTIVE_BAD, k], P[MAX_BAD, k])
+            return TRIP_BAD_SAMPLE_RUN
+    for j in range(joints):
+        k, iq = first + j, b * arm_nq + layout[j, 0]
+        if layout[j, 1] == 0:
+            x = y[iq]
+            if not x >= P[POS_LOW, k]:
+                _trip(G, k, TRIP_POSITION, x, P[POS_LOW, k])
+                return TRIP_POSITION
+            if not x <= P[POS_HIGH, k]:
+                _trip(G, k, TRIP_POSITION, x, P[POS_HIGH, k])
+                return TRIP_POSITION
+    for j in range(joints):
+        k, iq = first + j, b * arm_nq + layout[j, 0]
+        x = _joint_error(y, q_r, iq, layout[j, 1] != 0)
+        if not abs(x) <= P[FOLLOW_MAX, k]:
+            _trip(G, k, TRIP_FOLLOWING, x, P[FOLLOW_MAX, k])
+            return TRIP_FOLLOWING
+    for k in range(first, first + joints):
+        x = E[Z2, k]
+        if not abs(x) <= P[Z2_BOUND, k]:
+            _trip(G, k, TRIP_VELOCITY, x, P[Z2_BOUND, k])
+            return TRIP_VELOCITY
+    for k in range(first, first + joints):
+        x = E[ETA, k]
+        if not abs(x) <= P[ETA_BOUND, k]:
+            _trip(G, k, TRIP_ETA, x, P[ETA_BOUND, k])
+            return TRIP_ETA
+    return TRIP_NONE
+
+
+@_jit
+def monitor_update(E, G, y, q_r, tau_applied, tau_last, P, layout, b, arm_nq, mode, dt, out):
+    """The safety monitor of arm ``b`` after the law; the safe command if it has tripped.
+
+    An arm that has not tripped runs :func:`monitor_checks`; an arm that has (now or at
+    an earlier update, until the caller clears the ``TRIP_*`` rows: the re-arm) gets
+    the safe command in ``out``: the torque applied over the last period (``tau_applied``,
+    the last command where that is not finite or beyond :data:`TORQUE_LIMIT`) times
+    ``exp(−dt / P[DECAY])`` (0 where ``P[DECAY]`` is 0), then the command limits of
+    :func:`limit_command` (the rate only when advancing). So after a trip the torque
+    decays to zero from what the drives held, with the time constant ``P[DECAY]`` [s].
+
+    Returns:
+        Whether the arm is tripped.
+    """
+    joints = layout.shape[0]
+    first = b * joints
+    if _tripped(G, first, joints):
+        for k in range(first, first + joints):
+            G[TRIP_UPDATES, k] += 1.0
+    elif monitor_checks(E, G, y, q_r, P, layout, b, arm_nq) != TRIP_NONE:
+        for k in range(first, first + joints):
+            G[TRIP_UPDATES, k] = 0.0
+    else:
+        return False
+    for k in range(first, first + joints):
+        held = tau_applied[k] if abs(tau_applied[k]) <= TORQUE_LIMIT else tau_last[k]
+        decay = P[DECAY, k]
+        x = held * math.exp(-dt / decay) if decay > 0.0 else 0.0
+        if mode == ADVANCE and P[RATE_MAX, k] < np.inf:
+            step = P[RATE_MAX, k] * dt
+            x = min(max(x, tau_last[k] - step), tau_last[k] + step)
+        if P[TAU_MAX, k] < np.inf:
+            x = min(max(x, -P[TAU_MAX, k]), P[TAU_MAX, k])
+        out[k] = 0.0 if abs(x) < FLUSH_BELOW else x
+    return True
 
 
 # A controller's :func:`law_update` through one address (what ``update`` calls per

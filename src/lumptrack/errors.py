@@ -107,6 +107,25 @@ class MeasurementError(SensorError):
         self.joint, self.value, self.count = joint, value, count
 
 
+class SafetyTripError(LumptrackError):
+    """The robust law's safety monitor tripped (raised only with ``on_trip="raise"``).
+
+    Attributes:
+        reason: Why (``lumptrack.control.controllers.TripReason``).
+        joint: Name of the joint whose check failed.
+        time: Time of the sample that tripped it [s].
+        value: The value checked.
+        bound: The bound it broke.
+        command: The safe command of this update [N·m], ``(nv,)``: apply it.
+    """
+
+    def __init__(self, message: str, *, reason, joint: str, time: float, value: float,
+                 bound: float, command):  # fmt: skip
+        super().__init__(message)
+        self.reason, self.joint, self.time = reason, joint, time
+        self.value, self.bound, self.command = value, bound, command
+
+
 class BadReferenceError(ReferenceTrackingError, ValueError):
     """A reference sample handed to a controller is not finite.
 

@@ -21,6 +21,7 @@ with a constant estimate :math:`A_e` of :math:`M^{-1}`; no nominal model is used
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 import warnings
 from abc import ABC, abstractmethod
@@ -45,6 +46,7 @@ from lumptrack.errors import (
     ControlPeriodWarning,
     ControlTimingError,
     MeasurementError,
+    SafetyTripError,
     SettingsError,
 )
 from lumptrack.model.configuration import ConfigurationSpace
@@ -463,6 +465,255 @@ class CommandLimits:
         return bool(np.all(np.isinf(self.torque)) and np.all(np.isinf(self.rate)))
 
 
+class TripReason(enum.IntEnum):
+    """Why the safety monitor tripped, in the order its checks run.
+
+    The exported C numbers its ``<PREFIX>_TRIP_*`` reasons alike (the kernel's
+    ``lumptrack._kernels.TRIP_*``).
+    """
+
+    NONE = kernels.TRIP_NONE
+    REFERENCE_OUT_OF_LIMITS = kernels.TRIP_REFERENCE
+    """The reference position left ``reference_bounds`` [rad or m]."""
+    NO_GOOD_SAMPLE = kernels.TRIP_NO_GOOD_SAMPLE
+    """No good sample of the joint for longer than ``no_good_sample`` [s]."""
+    BAD_SAMPLE_RUN = kernels.TRIP_BAD_SAMPLE_RUN
+    """The sample guard's ``max_consecutive`` bad samples in a row (value and bound: counts)."""
+    POSITION_OUT_OF_BOUNDS = kernels.TRIP_POSITION
+    """The sample's position left ``position_bounds`` [rad or m]."""
+    FOLLOWING_ERROR = kernels.TRIP_FOLLOWING
+    """``|y ⊖ q_r|`` beyond ``following_error`` [rad or m]."""
+    VELOCITY_OUT_OF_BOUNDS = kernels.TRIP_VELOCITY
+    """``|ẑ2|`` beyond ``velocity_estimate`` [rad/s]."""
+    ESTIMATE_OUT_OF_BOUNDS = kernels.TRIP_ETA
+    """``|η̂|`` beyond ``eta_estimate`` [rad/s²]."""
+
+
+class Trip(NamedTuple):
+    """A trip of the safety monitor.
+
+    Attributes:
+        reason: Why (:class:`TripReason`).
+        joint: Name of the joint whose check failed.
+        time: Time of the sample that tripped it [s].
+        value: The value checked (units of the reason: rad or m, s, rad/s, rad/s², or
+            a count of samples).
+        bound: The bound it broke (same units).
+    """
+
+    reason: TripReason
+    joint: str
+    time: float
+    value: float
+    bound: float
+
+    def to_dict(self) -> dict:
+        """JSON-ready: the reason by name."""
+        return {"reason": self.reason.name, "joint": self.joint, "time": self.time,
+                "value": self.value, "bound": self.bound}  # fmt: skip
+
+    def describe(self) -> str:
+        """One sentence: what tripped, where, when, with the numbers."""
+        return (
+            f"the safety monitor tripped at t = {self.time:g} s: {self.reason.name} on joint "
+            f"'{self.joint}' (value {self.value:.6g}, bound {self.bound:.6g})"
+        )
+
+
+ON_TRIP = ("command", "raise")
+"""What :meth:`RobustTrackingController.update` does on a trip: return the safe command,
+or raise :class:`~lumptrack.errors.SafetyTripError` (carrying it)."""
+
+SAFE_DECAY = 0.05
+"""Default time constant of the safe command's decay to zero [s]."""
+
+
+@dataclass(frozen=True)
+class SafetyMonitor:
+    """Bounds whose breach stops the robust law, and the command it gives then.
+
+    The monitor runs inside the compiled law, after the command limits, on every path
+    (``update``, the compiled loops, the batch, the MuJoCo loop, the exported C). Its
+    checks, in order (see ``docs/design/the-law.md``): the reference position within
+    ``reference_bounds``, the time since a joint's last good sample within
+    ``no_good_sample``, the sample guard's run of bad samples below its
+    ``max_consecutive`` (with a monitor the run trips it instead of raising
+    :class:`~lumptrack.errors.MeasurementError`), the sample's position within
+    ``position_bounds``, the following error ``|y ⊖ q_r|`` (``y`` the sample the law
+    used, a bad one replaced by the prediction) within ``following_error``, ``|ẑ2|``
+    within ``velocity_estimate`` and ``|η̂|`` within ``eta_estimate``. The first check
+    that fails trips it (a NaN fails every check).
+
+    After a trip the law returns the **safe command** until the controller is
+    activated again: the torque applied over the last period decaying to zero,
+    ``τ ← τ_applied · exp(−dt / decay)`` per update, within the command limits. A step to
+    zero torque would drop a loaded arm at once and jolt it; the decay gives the
+    brakes or a supervisor ``decay`` seconds to take over while the torque falls off
+    from one the law had already commanded within its limits. ``decay = 0`` gives zero
+    torque at once.
+
+    Every bound is per joint (or a scalar for all), ``None`` or ``inf`` for none.
+
+    Attributes:
+        following_error: Bound on ``|y ⊖ q_r|`` [rad or m].
+        no_good_sample: Longest time without a good sample of a joint [s].
+        velocity_estimate: Bound on ``|ẑ2|`` [rad/s].
+        eta_estimate: Bound on ``|η̂|`` [rad/s²].
+        reference_bounds: ``(lower, upper)`` on the reference position [rad or m]; a
+            continuous joint has none.
+        position_bounds: ``(lower, upper)`` on the sampled position [rad or m]; a
+            continuous joint has none.
+        decay: Time constant of the safe command [s], finite, ≥ 0.
+        on_trip: ``"command"`` (return the safe command, the default: nothing raises
+            inside a real-time loop) or ``"raise"``
+            (:class:`~lumptrack.errors.SafetyTripError`, which carries it).
+    """
+
+    following_error: np.ndarray | float | None = None
+    no_good_sample: np.ndarray | float | None = None
+    velocity_estimate: np.ndarray | float | None = None
+    eta_estimate: np.ndarray | float | None = None
+    reference_bounds: tuple | None = None
+    position_bounds: tuple | None = None
+    decay: float = SAFE_DECAY
+    on_trip: str = "command"
+
+    def __post_init__(self):
+        for name, unit in (("following_error", "rad or m"), ("no_good_sample", "s"),
+                           ("velocity_estimate", "rad/s"), ("eta_estimate", "rad/s²")):  # fmt: skip
+            value = getattr(self, name)
+            value = np.inf if value is None else value
+            value = np.atleast_1d(real_array(value, f"monitor bound {name}")).astype(float)
+            if value.ndim != 1 or np.any(np.isnan(value)) or np.any(value <= 0):
+                raise SettingsError(
+                    f"monitor bound {name} must be > 0 per joint [{unit}] (None or inf for "
+                    f"none), got {value}"
+                )
+            object.__setattr__(self, name, value)
+        for name in ("reference_bounds", "position_bounds"):
+            value = getattr(self, name)
+            if value is None:
+                value = (-np.inf, np.inf)
+            if not (isinstance(value, (tuple, list)) and len(value) == 2):
+                raise SettingsError(
+                    f"monitor {name} must be (lower, upper) [rad or m] or None, got {value!r}"
+                )
+            lower, upper = (np.atleast_1d(real_array(x, f"monitor {name}")).astype(float)
+                            for x in value)  # fmt: skip
+            if (
+                lower.ndim != 1
+                or upper.ndim != 1
+                or np.any(np.isnan(lower))
+                or np.any(np.isnan(upper))
+            ):
+                raise SettingsError(f"monitor {name} must be numbers per joint, got {value!r}")
+            if lower.size == upper.size and np.any(lower >= upper):
+                raise SettingsError(f"monitor {name} need lower < upper per joint, got {value!r}")
+            object.__setattr__(self, name, (lower, upper))
+        decay = self.decay
+        if isinstance(decay, bool) or not isinstance(decay, (int, float, np.floating)):
+            raise SettingsError(f"monitor decay must be a number [s], got {decay!r}")
+        if not (np.isfinite(decay) and decay >= 0):
+            raise SettingsError(f"monitor decay must be finite and ≥ 0 [s], got {decay!r}")
+        object.__setattr__(self, "decay", float(decay))
+        if self.on_trip not in ON_TRIP:
+            raise SettingsError(f"on_trip must be one of {ON_TRIP}, got {self.on_trip!r}")
+
+    @classmethod
+    def from_robot(
+        cls,
+        robot: Robot,
+        *,
+        reference_margin: float = 0.0,
+        position_margin: float | None = 0.05,
+        velocity_margin: float | None = 2.0,
+        following_error: np.ndarray | float | None = None,
+        no_good_sample: float | None = None,
+        eta_estimate: np.ndarray | float | None = None,
+        decay: float = SAFE_DECAY,
+        on_trip: str = "command",
+    ) -> SafetyMonitor:
+        """Bounds from the description: its joint limits and velocity limits.
+
+        The reference must stay within the joint limits widened by ``reference_margin``,
+        the sample within them widened by ``position_margin``, and ``|ẑ2|`` within
+        ``velocity_margin ×`` the velocity limits. A joint whose description states no
+        limit (or a continuous joint) gets no bound from it.
+
+        Args:
+            robot: The robot.
+            reference_margin: Widening of the limits for the reference [rad or m], ≥ 0.
+            position_margin: Widening for the sample [rad or m], ≥ 0; ``None``: no
+                position bound.
+            velocity_margin: Factor on the velocity limits, ≥ 1; ``None``: no ẑ2 bound.
+            following_error: See the class; default none.
+            no_good_sample: See the class [s]; default none.
+            eta_estimate: See the class; default none (no description states one).
+            decay: See the class [s].
+            on_trip: See the class.
+        """
+        model = robot_model("SafetyMonitor.from_robot", robot)
+        for name, margin, least in (("reference_margin", reference_margin, 0.0),
+                                    ("position_margin", position_margin, 0.0),
+                                    ("velocity_margin", velocity_margin, 1.0)):  # fmt: skip
+            if margin is not None and not (np.isfinite(margin) and margin >= least):
+                raise SettingsError(f"{name} must be finite and ≥ {least:g}, got {margin!r}")
+        if not isinstance(robot, Robot):
+            raise SettingsError("SafetyMonitor.from_robot needs a Robot (its joint limits)")
+        lower = np.array([j.lower for j in robot.joints], dtype=float)
+        upper = np.array([j.upper for j in robot.joints], dtype=float)
+        speed = np.asarray(model.velocityLimit, dtype=float)
+        speed = np.where(np.isfinite(speed) & (speed > 0), speed, np.inf)
+        return cls(
+            following_error=following_error,
+            no_good_sample=no_good_sample,
+            velocity_estimate=None if velocity_margin is None else velocity_margin * speed,
+            eta_estimate=eta_estimate,
+            reference_bounds=(lower - reference_margin, upper + reference_margin),
+            position_bounds=None if position_margin is None else (
+                lower - position_margin, upper + position_margin),
+            decay=decay,
+            on_trip=on_trip,
+        )  # fmt: skip
+
+    def for_joints(self, nv: int) -> dict[str, np.ndarray]:
+        """Every bound as ``(nv,)``: the kernel's ``P`` rows by name."""
+
+        def joints(value, name):
+            if value.size not in (1, nv):
+                raise SettingsError(f"monitor {name} has {value.size} entries for {nv} joints")
+            return np.broadcast_to(value, (nv,)).astype(float)
+
+        out = {name: joints(getattr(self, name), name) for name in (
+            "following_error", "no_good_sample", "velocity_estimate", "eta_estimate")}  # fmt: skip
+        for name in ("reference_bounds", "position_bounds"):
+            lower, upper = getattr(self, name)
+            out[name] = (joints(lower, name), joints(upper, name))
+            if np.any(out[name][0] >= out[name][1]):
+                raise SettingsError(f"monitor {name} need lower < upper per joint")
+        return out
+
+    def to_dict(self) -> dict:
+        """JSON-ready numbers (``inf`` as ``"inf"``)."""
+        out = {name: _json_numbers(getattr(self, name)) for name in (
+            "following_error", "no_good_sample", "velocity_estimate", "eta_estimate")}  # fmt: skip
+        for name in ("reference_bounds", "position_bounds"):
+            out[name] = [_json_numbers(x) for x in getattr(self, name)]
+        out["decay"], out["on_trip"] = self.decay, self.on_trip
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SafetyMonitor:
+        """The monitor :meth:`to_dict` wrote."""
+        return cls(
+            **{name: _from_json(data[name]) for name in (
+                "following_error", "no_good_sample", "velocity_estimate", "eta_estimate")},
+            **{name: tuple(_from_json(x) for x in data[name])
+               for name in ("reference_bounds", "position_bounds")},
+            decay=float(data["decay"]), on_trip=data["on_trip"],
+        )  # fmt: skip
+
+
 @dataclass(frozen=True, eq=False)
 class RobustLawSettings:
     """Every setting of the robust law, checked once, as one object.
@@ -486,8 +737,8 @@ class RobustLawSettings:
             ``None`` for none.
         max_period: Longest measured period before a warning [s]; ``None``:
             ``MAX_PERIOD_RATIO · Ts``.
-        monitor: Safety-monitor bounds, or ``None`` for no monitor (reserved: the
-            controller refuses a monitor it does not run yet).
+        monitor: The safety monitor (:class:`SafetyMonitor`), or ``None`` for none (a run
+            of bad samples then raises :class:`~lumptrack.errors.MeasurementError`).
     """
 
     A_e: np.ndarray
@@ -500,7 +751,7 @@ class RobustLawSettings:
     sample_guard: SampleGuard | None = None
     command_limits: CommandLimits | None = None
     max_period: float | None = None
-    monitor: object | None = None
+    monitor: SafetyMonitor | None = None
 
     def __post_init__(self):
         A_e = real_array(self.A_e, "A_e")
@@ -513,7 +764,8 @@ class RobustLawSettings:
                     f"{name} must be {kind.__name__}, got {type(getattr(self, name)).__name__}"
                 )
         for name, kind in (("estimate_limits", EstimateLimits), ("sample_guard", SampleGuard),
-                           ("command_limits", CommandLimits)):  # fmt: skip
+                           ("command_limits", CommandLimits),
+                           ("monitor", SafetyMonitor)):  # fmt: skip
             value = getattr(self, name)
             if value is not None and not isinstance(value, kind):
                 raise SettingsError(f"{name} must be {kind.__name__} or None, got {value!r}")
@@ -521,8 +773,6 @@ class RobustLawSettings:
             raise SettingsError(
                 f"measurement hold must be one of {MEASUREMENT_HOLDS}, got {self.hold!r}"
             )
-        if self.monitor is not None:
-            raise SettingsError("the safety monitor is not available yet: leave monitor=None")
         if self.max_period is not None:
             period = self.max_period
             if isinstance(period, bool) or not isinstance(period, (int, float, np.floating)):
@@ -566,6 +816,7 @@ class RobustLawSettings:
                 "torque": _json_numbers(command.torque), "rate": _json_numbers(command.rate),
                 "anti_windup": command.anti_windup},
             "max_period": self.max_period,
+            "monitor": None if self.monitor is None else self.monitor.to_dict(),
         }  # fmt: skip
 
     @classmethod
@@ -592,6 +843,8 @@ class RobustLawSettings:
                     torque=_from_json(command["torque"]), rate=_from_json(command["rate"]),
                     anti_windup=bool(command["anti_windup"])),
                 max_period=data.get("max_period"),
+                monitor=None if data.get("monitor") is None else SafetyMonitor.from_dict(
+                    data["monitor"]),
             )  # fmt: skip
         except (KeyError, TypeError, ValueError) as exc:
             raise SettingsError(
@@ -649,6 +902,10 @@ class RobustTrackingController(Controller):
         command_limits: Torque and torque-rate limits applied to the command inside the
             law (:class:`CommandLimits`, e.g. ``CommandLimits.from_robot(robot,
             rate=...)``); default none.
+        monitor: The safety monitor (:class:`SafetyMonitor`, e.g.
+            ``SafetyMonitor.from_robot(robot, following_error=...)``); default none. After
+            a trip :meth:`update` returns the safe command and :attr:`trip` says why,
+            until :meth:`activate`.
         max_period: Longest measured period [s] accepted without a
             :class:`~lumptrack.errors.ControlPeriodWarning`; default
             ``MAX_PERIOD_RATIO · Ts``.
@@ -709,6 +966,7 @@ class RobustTrackingController(Controller):
         name: str = "robust",
         command_limits: CommandLimits | None = None,
         settings: RobustLawSettings | None = None,
+        monitor: SafetyMonitor | None = None,
     ):
         # the settings are checked once, by RobustLawSettings; below only their fit to
         # the robot
@@ -723,11 +981,11 @@ class RobustTrackingController(Controller):
             settings = RobustLawSettings(
                 **given, hold=hold, use_eta=use_eta, estimate_limits=estimate_limits,
                 sample_guard=sample_guard, command_limits=command_limits,
-                max_period=max_period,
+                max_period=max_period, monitor=monitor,
             )  # fmt: skip
         else:
             separate = (A_e, estimator_gains, tracking_gains, Ts, estimate_limits,
-                        sample_guard, max_period, command_limits)  # fmt: skip
+                        sample_guard, max_period, command_limits, monitor)  # fmt: skip
             if args or any(x is not None for x in separate) or not use_eta or hold != "linear":
                 raise SettingsError(
                     "RobustTrackingController: give settings=RobustLawSettings(...) or the "
@@ -768,6 +1026,11 @@ class RobustTrackingController(Controller):
             raise SettingsError(f"command_limits must be CommandLimits, got {command_limits!r}")
         command_limits.for_joints(nv)
         self._command_limits = command_limits
+        self._monitor = settings.monitor
+        if self._monitor is not None:
+            self._monitor.for_joints(nv)
+        self._raise_on_trip = self._monitor is not None and self._monitor.on_trip == "raise"
+        self._trip_time = math.nan
         self.name = name
         self.law_parameters = _frozen(law_parameters(self))
         estimator = self.estimator
@@ -828,6 +1091,15 @@ class RobustTrackingController(Controller):
     settings = property(
         lambda self: self._settings, doc="Every setting of the law (:class:`RobustLawSettings`)."
     )
+    monitor = property(lambda self: self._monitor, doc="The safety monitor, or ``None``.")
+
+    @property
+    def trip(self) -> Trip | None:
+        """The safety monitor's trip (:class:`Trip`), or ``None`` while it has not tripped.
+
+        A trip stays until :meth:`activate` (or :meth:`reset`, :meth:`set_state`).
+        """
+        return trip_of(self._guard, self.joint_names, self._trip_time)
 
     @property
     def active(self) -> bool:
@@ -888,6 +1160,9 @@ class RobustTrackingController(Controller):
             applied_torque: The torque the actuators hold now [N·m], ``(nv,)``, finite.
             velocity: The joint velocity if known [rad/s], ``(nv,)``.
 
+        It also re-arms the safety monitor: a trip is cleared, and this sample is
+        checked again.
+
         Returns:
             The first torque command [N·m], ``(nv,)``.
         """
@@ -901,13 +1176,19 @@ class RobustTrackingController(Controller):
             self._check_finite(velocity, "velocity", SettingsError, kernels.REFERENCE_LIMIT)
         z2 = self.estimator.workspace[kernels.Z2]
         before = z2.copy()
+        trip_before = self._guard[_TRIP_ROWS].copy()
         z2[:] = velocity
+        self._guard[_TRIP_ROWS] = 0.0  # the re-arm of the safety monitor
         mode, self._mode = self._mode, _BUMPLESS
         try:
             command = self.update(t, y, reference, applied_torque=tau)
+        except SafetyTripError:  # the take-over itself tripped: the trip stands
+            self._mode = _ACTIVE
+            raise
         except BaseException:  # refused: leave the controller as it was
             self._mode = mode
             z2[:] = before
+            self._guard[_TRIP_ROWS] = trip_before
             raise
         if estimated:
             self._mode = _BUMPLESS_AGAIN
@@ -997,6 +1278,7 @@ class RobustTrackingController(Controller):
         *,
         time: float | None = None,
         guard: np.ndarray | None = None,
+        trip_time: float | None = None,
     ) -> None:
         """Take the state :meth:`update` would have reached, computed elsewhere.
 
@@ -1009,7 +1291,9 @@ class RobustTrackingController(Controller):
             last_command: The last torque returned [N·m], ``(nv,)``.
             time: Time of the last sample [s]; ``None``: the next period is taken as ``Ts``.
             guard: The rest of the law's state (bad-sample counters, the command before
-                its limits), ``(GUARD_ROWS, nv)``; default unchanged.
+                its limits, the monitor's trip), ``(GUARD_ROWS, nv)``; default unchanged.
+            trip_time: Time of the monitor's trip [s], if ``guard`` holds one; default
+                ``time`` less the updates since the trip times ``Ts``.
         """
         tau_last = kernels.vector(np.array(last_command, dtype=float), self.nv, "last command")
         if guard is not None:
@@ -1021,6 +1305,10 @@ class RobustTrackingController(Controller):
         self._tau_prev = tau_last
         self._mode = _ACTIVE
         self._t_prev = None if time is None else float(time)
+        if trip_time is None:
+            since = self._guard[kernels.TRIP_UPDATES, 0]
+            trip_time = math.nan if time is None else float(time) - since * self.Ts
+        self._trip_time = float(trip_time)
 
     @property
     def velocity_estimate(self) -> np.ndarray:
@@ -1094,7 +1382,17 @@ class RobustTrackingController(Controller):
         status = (_UPDATE or _update_kernel())(
             self._address, y, q_r, v_r, a_r, tau_in, tau_last, mode, dt, nominal, tau
         )
-        if status != kernels.UPDATED and status != kernels.TOO_MANY_BAD:
+        if status > kernels.TOO_MANY_BAD:  # TRIPPED: the command is the safe one
+            if self._guard[kernels.TRIP_UPDATES, 0] == 0.0:
+                self._trip_time = float(t)
+            if self._raise_on_trip:
+                self._t_prev = t
+                self._tau_prev = tau
+                if mode != _ACTIVE:
+                    self.estimator._started = True
+                    self._mode = _ACTIVE
+                raise self.trip_error(tau)
+        elif status != kernels.UPDATED and status != kernels.TOO_MANY_BAD:
             if self._mode == _BUMPLESS_AGAIN:
                 self.estimator.workspace[kernels.Z2] = z2_before
             self._refuse(status, (y, q_r, v_r, a_r, tau_in))
@@ -1189,6 +1487,21 @@ class RobustTrackingController(Controller):
     def _too_many_bad(self, y: np.ndarray) -> None:
         raise self.bad_sample_error(y)
 
+    def trip_error(self, command: np.ndarray) -> SafetyTripError:
+        """The :class:`~lumptrack.errors.SafetyTripError` of the current trip.
+
+        Args:
+            command: The safe command of the update [N·m], ``(nv,)``.
+        """
+        trip = self.trip
+        return SafetyTripError(
+            f"{trip.describe()}; the law returns the safe command (the applied torque "
+            f"decaying to zero, time constant {self._monitor.decay:g} s) until activate() "
+            "again: stop the robot and find the cause",
+            reason=trip.reason, joint=trip.joint, time=trip.time, value=trip.value,
+            bound=trip.bound, command=np.array(command, dtype=float),
+        )  # fmt: skip
+
     def bad_sample_error(
         self, y: np.ndarray, consecutive: np.ndarray | None = None
     ) -> MeasurementError:
@@ -1215,6 +1528,28 @@ class RobustTrackingController(Controller):
             value=float(y[i]),
             count=int(count[k]),
         )
+
+
+_TRIP_ROWS = slice(kernels.TRIP_REASON, kernels.TRIP_UPDATES + 1)
+
+
+def trip_of(guard: np.ndarray, joint_names, time: float) -> Trip | None:
+    """The :class:`Trip` held in one arm's law state, or ``None``.
+
+    Args:
+        guard: The rest of the law's state, ``(GUARD_ROWS, nv)``.
+        joint_names: The arm's joint per velocity index.
+        time: Time of the trip [s].
+    """
+    reasons = guard[kernels.TRIP_REASON]
+    tripped = np.flatnonzero(reasons)
+    if tripped.size == 0:
+        return None
+    k = int(tripped[0])
+    return Trip(
+        reason=TripReason(int(reasons[k])), joint=joint_names[k], time=float(time),
+        value=float(guard[kernels.TRIP_VALUE, k]), bound=float(guard[kernels.TRIP_BOUND, k]),
+    )  # fmt: skip
 
 
 _FRESH, _ACTIVE, _INACTIVE = kernels.START, kernels.ADVANCE, -2
@@ -1259,7 +1594,8 @@ def law_parameters(controller: RobustTrackingController) -> np.ndarray:
     Returns:
         ``(LAW_ROWS, nv)``: K1, K2, the anti-peaking bounds (inf for none), 1 or 0 for
         cancelling η̂, the sample guard's jump speed and run of bad samples, λ, the
-        command limits (inf for none) and 1 where the anti-windup is off.
+        command limits (inf for none), 1 where the anti-windup is off, and the safety
+        monitor's settings (``P[MONITOR]`` 0 without one).
     """
     nv = controller.nv
     P = np.empty((kernels.LAW_ROWS, nv))
@@ -1275,6 +1611,21 @@ def law_parameters(controller: RobustTrackingController) -> np.ndarray:
     limits = controller.command_limits
     P[kernels.TAU_MAX], P[kernels.RATE_MAX] = limits.for_joints(nv)
     P[kernels.WINDUP] = 0.0 if limits.anti_windup else 1.0
+    monitor = controller.monitor
+    if monitor is None:
+        P[kernels.MONITOR :] = np.inf
+        P[kernels.MONITOR] = P[kernels.DECAY] = 0.0
+        P[kernels.REF_LOW] = P[kernels.POS_LOW] = -np.inf
+        return P
+    bounds = monitor.for_joints(nv)
+    P[kernels.MONITOR] = 1.0
+    P[kernels.FOLLOW_MAX] = bounds["following_error"]
+    P[kernels.GOOD_TIMEOUT] = bounds["no_good_sample"]
+    P[kernels.Z2_BOUND] = bounds["velocity_estimate"]
+    P[kernels.ETA_BOUND] = bounds["eta_estimate"]
+    P[kernels.REF_LOW], P[kernels.REF_HIGH] = bounds["reference_bounds"]
+    P[kernels.POS_LOW], P[kernels.POS_HIGH] = bounds["position_bounds"]
+    P[kernels.DECAY] = monitor.decay
     return P
 
 

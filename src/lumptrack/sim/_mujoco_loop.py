@@ -35,7 +35,7 @@ from numba.extending import intrinsic
 
 from lumptrack import _kernels as kernels
 from lumptrack.control.controllers import law_parameters
-from lumptrack.sim._robust_loop import DISTURBANCE_CHUNK, DIVERGENCE_SPEED
+from lumptrack.sim._robust_loop import DISTURBANCE_CHUNK, DIVERGENCE_SPEED, trip_time
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
@@ -432,7 +432,8 @@ def run(plant, controller, t, Ts, references, q0, v0, progress):
         progress(1.0)
     estimates, positions = loop.estimator
     controller.load_state(estimates, positions, R[kernels.R_COMMAND, 0, n - 1, :nv],
-                          time=float(t[-1]), guard=loop.guard)  # fmt: skip
+                          time=float(t[-1]), guard=loop.guard,
+                          trip_time=trip_time(loop.guard, t))  # fmt: skip
     arrays = tuple(
         np.ascontiguousarray(R[row, 0, :n, : (plant.robot.nq if row == kernels.R_Q else nv)])
         for row in (kernels.R_Q, kernels.R_V, kernels.R_TAU, kernels.R_COMMAND, kernels.R_QDD,

@@ -108,6 +108,16 @@ class Diverged(Exception):
         self.q_last, self.values = q_last.copy(), values.copy()
 
 
+def trip_time(guard: np.ndarray, t: np.ndarray) -> float:
+    """Time [s] of the monitor's trip in one arm's law state after a whole compiled run.
+
+    The law ran at every sample ``t``; ``guard[TRIP_UPDATES]`` counts those after the
+    trip (any value when the arm has not tripped).
+    """
+    since = int(guard[kernels.TRIP_UPDATES, 0])
+    return float(t[max(0, t.size - 1 - since)])
+
+
 def run_robust_loop(
     controllers: Sequence[RobustTrackingController],
     plants: Sequence[Plant],

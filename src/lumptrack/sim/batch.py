@@ -32,7 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 from lumptrack import _kernels as kernels
-from lumptrack.control.controllers import RobustTrackingController
+from lumptrack.control.controllers import RobustTrackingController, trip_of
 from lumptrack.errors import SettingsError, SimulationDivergedError
 from lumptrack.references.trajectories import Reference
 from lumptrack.sim._preparation import (
@@ -52,6 +52,7 @@ from lumptrack.sim._robust_loop import (
     compiled_sensor,
     measured_samples,
     run_robust_loop,
+    trip_time,
 )
 from lumptrack.sim.disturbances import torques_at
 from lumptrack.sim.plant import Plant, forward_dynamics
@@ -286,6 +287,15 @@ def simulate_batch(
 
     layout = kernels.joint_layout(robot.model)
     disturbances = torques_at([c.plant.disturbance for c in cases], t)
+    trips = []
+    for i, controller in enumerate(ctrls):  # each case's safety monitor
+        guard = records.guard[:, i * nv : (i + 1) * nv]
+        trip = trip_of(guard, controller.joint_names, trip_time(guard, t))
+        trips.append(trip)
+        if trip is not None and controller.monitor.on_trip == "raise":
+            error = controller.trip_error(CMD[i][int(np.searchsorted(t, trip.time))])
+            error.args = (f"batch case {i}: {error}",)
+            raise error
     results = []
     for i, case in enumerate(cases):
         A_rep, refs = runs[i].A_e, runs[i].references
@@ -316,6 +326,7 @@ def simulate_batch(
                 info={
                     **run_info(nv, dropouts=dropouts, dropouts_per_joint=per_joint, batch_index=i),
                     **torque_info(robot, TAU[i], CMD[i], plant.torque_limits),
+                    **({} if trips[i] is None else {"trip": trips[i].to_dict()}),
                 },
             )  # fmt: skip
         )

@@ -26,11 +26,12 @@ from lumptrack.sim.diagnosis import (
 )
 from lumptrack.sim.simulate import SimulationResult
 
-VERDICT_CAUSES = ("tracked", "lambda", "gains", "saturation", "error")
+VERDICT_CAUSES = ("tracked", "lambda", "gains", "saturation", "error", "trip")
 """What a verdict can name: tracked; λ beyond the largest stable λ of the sampled loop;
 gains unstable for the arm (an error growing before any clipping, or a frozen loop that
 the region's certificate finds unstable); the torque limits (the clipping came first);
-a steady error above the tolerance (too low a bandwidth for the disturbance)."""
+a steady error above the tolerance (too low a bandwidth for the disturbance); the safety
+monitor tripped (the law gave the safe command from then on)."""
 
 
 @dataclass(frozen=True)
@@ -227,7 +228,9 @@ def tracking_verdict(
 ) -> TrackingVerdict:
     """Whether the arm tracked, by evidence in time order.
 
-    The run tracked when, after the transient, every joint's RMS error is within
+    A run whose safety monitor tripped (``result.info["trip"]``) did not track: from the
+    trip on the law gave its safe command, not the tracking one (cause ``trip``, first).
+    Otherwise the run tracked when, after the transient, every joint's RMS error is within
     :data:`RELATIVE_TOLERANCE` of the reference's own amplitude (and within the absolute
     tolerances, if given) and the error envelope did not grow. When it did not track, the
     cause is named by the first of these that holds:
@@ -279,6 +282,14 @@ def tracking_verdict(
             suggestion=suggestion,
         )  # fmt: skip
 
+    trip = result.info.get("trip")
+    if trip is not None:
+        reason = (
+            f"the safety monitor tripped at t = {seconds(trip['time'])} s ({trip['reason']} on "
+            f"joint '{trip['joint']}': value {trip['value']:.4g}, bound {trip['bound']:.4g}); "
+            f"the law gave its safe command from then on. {figures}"
+        )
+        return verdict(False, "trip", reason, "find the cause of the trip, then activate() again")
     if not failures:
         return verdict(True, "tracked", figures)
     figures = f"{figures}: {'; '.join(failures)}"

@@ -79,6 +79,7 @@ from lumptrack.sim._robust_loop import (
     compiled_sensor,
     measured_samples,
     run_robust_loop,
+    trip_time,
 )
 from lumptrack.sim.diagnosis import run_saturation_evidence
 from lumptrack.sim.io import (
@@ -494,6 +495,11 @@ def simulate(
             "general: the robot has mimic joints, whose dynamics (M q̈ = τ − b) have no "
             "compiled form"
         )
+    trip = getattr(controller, "trip", None)
+    if trip is not None:
+        info["trip"] = trip.to_dict()
+        if controller.monitor.on_trip == "raise":  # the compiled loops run to the end
+            raise controller.trip_error(CMD[int(np.searchsorted(t, trip.time))])
     eta = QDD - TAU @ A_e.T if A_e is not None else np.full((n, nv), np.nan)
     return SimulationResult(
         t=t, q=Q, v=V, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, tau=TAU, tau_command=CMD,
@@ -605,7 +611,7 @@ def _robust_run(plant, controller, t, Ts, references, q, v, progress, *, sensor=
         raise controller.bad_sample_error(bad.sample) from None
     estimates, positions = records.estimator
     controller.load_state(estimates, positions, records.command[0, -1], time=float(t[-1]),
-                          guard=records.guard)  # fmt: skip
+                          guard=records.guard, trip_time=trip_time(records.guard, t))  # fmt: skip
     arrays = tuple(
         np.ascontiguousarray(x[0])
         for x in (records.q, records.v, records.tau, records.command, records.qdd,
