@@ -481,9 +481,21 @@ def _export_c(args: argparse.Namespace) -> int:
         max_consecutive=args.max_consecutive, torque_limit=args.torque_limit,
         rate_limit=args.rate_limit,
     )  # fmt: skip
+    monitored = (args.monitor or args.following_error is not None
+                 or args.no_good_sample is not None)  # fmt: skip
+    if monitored:  # the description's monitor, with the bounds given
+        from lumptrack.control.controllers import SafetyMonitor
+
+        monitor = SafetyMonitor.from_robot(
+            robot, following_error=args.following_error, no_good_sample=args.no_good_sample,
+            decay=args.decay,
+        )  # fmt: skip
+        controller = RobustTrackingController(
+            robot, settings=controller.settings.replace(monitor=monitor), name=controller.name
+        )
     off = []
     for _, symbol, values in safeguards(controller):
-        if symbol == "RATE_MAX":  # off by default (see --rate-limit); the header says so
+        if symbol == "RATE_MAX" or symbol in MONITOR_SYMBOLS:  # the header says why
             continue
         if values.size == controller.nv and not np.all(np.isfinite(values)):
             joints = [j for j, v in zip(controller.joint_names, values, strict=True) if v == np.inf]
@@ -567,9 +579,36 @@ def _add_export_c(command) -> None:
         "rate limit adds a lag inside the loop that the gain window does not account for: "
         "choose it for the drive, several times the steepest torque the task needs)",
     )  # fmt: skip
+    export.add_argument(
+        "--monitor", action="store_true",
+        help="export a safety monitor: the reference and the sample within the description's "
+        "joint limits (the sample 0.05 rad or m beyond), |ẑ2| within 2 × its velocity limits, "
+        "and the bounds below if given (implied by either of them)",
+    )  # fmt: skip
+    export.add_argument(
+        "--following-error", type=_bounds, default=None,
+        help="safety monitor: bound on the following error |y ⊖ q_r| [rad or m], one number "
+        "or one per joint (default: none)",
+    )  # fmt: skip
+    export.add_argument(
+        "--no-good-sample", type=float, default=None,
+        help="safety monitor: longest time without a good sample of a joint [s] (default: none)",
+    )  # fmt: skip
+    export.add_argument(
+        "--decay", type=float, default=0.05,
+        help="safety monitor: time constant of the safe command's decay to zero after a trip "
+        "[s], 0 for zero torque at once (default: 0.05)",
+    )  # fmt: skip
     export.add_argument("--out", default=".", help="output folder")
     export.add_argument("--prefix", default="lumptrack", help="file and symbol prefix")
     export.set_defaults(run=_export_c)
+
+
+MONITOR_SYMBOLS = frozenset(
+    ("REF_LOW", "REF_HIGH", "GOOD_TIMEOUT", "POS_LOW", "POS_HIGH", "FOLLOW_MAX", "Z2_BOUND",
+     "ETA_BOUND", "DECAY")
+)  # fmt: skip
+"""The safety monitor's rows of ``safeguards``: off where not asked for, not warned about."""
 
 
 def _settings_overrides(pairs) -> dict:

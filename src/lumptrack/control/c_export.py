@@ -56,6 +56,14 @@ previous sample, ``-5`` deactivated, ``-6`` non-finite applied torque or velocit
 activate or a non-finite state), except ``-4``: the command was computed but a joint has
 had ``max_consecutive`` bad samples in a row: stop the robot (the Python controller's
 :class:`~lumptrack.errors.MeasurementError`). ``PREFIX_bad_joint(&s)`` is then that joint.
+
+With a safety monitor (:class:`~lumptrack.control.controllers.SafetyMonitor`) the export
+runs its checks in ``law_update``'s order, and ``2`` (``PREFIX_TRIPPED``) says the monitor
+has tripped (at this update or before): the command is the safe one, the applied torque
+decaying to zero, until ``PREFIX_activate`` re-arms it; ``PREFIX_trip(&s, &joint, &time,
+&value, &bound)`` returns the reason, numbered as
+:class:`~lumptrack.control.controllers.TripReason` (``PREFIX_TRIP_*``). A run of bad
+samples is then a trip, not status ``-4``.
 """
 
 from __future__ import annotations
@@ -77,6 +85,7 @@ from lumptrack.control.controllers import (
     RobustTrackingController,
     SampleGuard,
     TrackingGains,
+    TripReason,
     robot_model,
 )
 from lumptrack.errors import SettingsError
@@ -368,7 +377,7 @@ def with_safeguards(
         tracking_gains=TrackingGains(controller.K1, controller.K2), Ts=controller.Ts,
         use_eta=controller.use_eta, hold=estimator.hold, estimate_limits=limits,
         sample_guard=guard, max_period=controller.max_period, name=controller.name,
-        command_limits=command,
+        command_limits=command, monitor=controller.monitor,
     )  # fmt: skip
 
 
@@ -395,7 +404,26 @@ def safeguards(controller: RobustTrackingController) -> list[tuple[str, str, np.
          np.array(P[kernels.TAU_MAX])),
         ("torque-rate limit: the command moves at most this times the period from the last "
          "command [N.m/s or N/s]", "RATE_MAX", np.array(P[kernels.RATE_MAX])),
-    ]  # fmt: skip
+    ] + ([] if controller.monitor is None else [
+        ("safety monitor, reference position: lower bound [rad or m]", "REF_LOW",
+         np.array(P[kernels.REF_LOW])),
+        ("safety monitor, reference position: upper bound [rad or m]", "REF_HIGH",
+         np.array(P[kernels.REF_HIGH])),
+        ("safety monitor, longest time without a good sample [s]", "GOOD_TIMEOUT",
+         np.array(P[kernels.GOOD_TIMEOUT])),
+        ("safety monitor, sampled position: lower bound [rad or m]", "POS_LOW",
+         np.array(P[kernels.POS_LOW])),
+        ("safety monitor, sampled position: upper bound [rad or m]", "POS_HIGH",
+         np.array(P[kernels.POS_HIGH])),
+        ("safety monitor, bound on the following error |y - q_r| [rad or m]", "FOLLOW_MAX",
+         np.array(P[kernels.FOLLOW_MAX])),
+        ("safety monitor, bound on |z2| [rad/s or m/s]", "Z2_BOUND",
+         np.array(P[kernels.Z2_BOUND])),
+        ("safety monitor, bound on |eta| [rad/s^2 or m/s^2]", "ETA_BOUND",
+         np.array(P[kernels.ETA_BOUND])),
+        ("safety monitor, time constant of the safe command's decay to zero [s]", "DECAY",
+         np.array([controller.monitor.decay])),
+    ])  # fmt: skip
 
 
 ESTIMATE_SAFEGUARDS = ("V_MAX", "ETA_MAX", "JUMP_SPEED")
@@ -404,6 +432,10 @@ ESTIMATE_SAFEGUARDS = ("V_MAX", "ETA_MAX", "JUMP_SPEED")
 _OFF_REASONS = {
     "TAU_MAX": "OFF (INFINITY: no torque limit: the description states no effort limit there, "
     "or it was turned off; export-c --torque-limit or CommandLimits(torque=...) sets one)",
+    "REF_LOW": "OFF (-INFINITY: no bound: a continuous joint, or no limit in the description)",
+    "REF_HIGH": "OFF (INFINITY: no bound: a continuous joint, or no limit in the description)",
+    "POS_LOW": "OFF (-INFINITY: no bound: a continuous joint, or no limit in the description)",
+    "POS_HIGH": "OFF (INFINITY: no bound: a continuous joint, or no limit in the description)",
     "RATE_MAX": "OFF (INFINITY: off by default: no description states a torque rate, and a rate "
     "limit adds a lag the gain window does not account for; choose one for the drive: "
     "export-c --rate-limit or CommandLimits(rate=...))",
@@ -483,11 +515,13 @@ def c_source(
         joints=", ".join(comment_text(j) for j in c.joint_names), Ts=_number(c.Ts),
         joint_macros=joints, safeguards=listing, OFF=off, FLAGS=" ".join(COMPILE_FLAGS),
         TORQUEOFF=off_by_symbol["TAU_MAX"], RATEOFF=off_by_symbol["RATE_MAX"],
+        MONITOR=0 if c.monitor is None else 1, TRIP_REASONS=_trip_reasons(prefix),
+        MONITORTEXT=_MONITOR_TEXT[c.monitor is not None].replace("PREFIX", prefix),
+        NOTINEXPORT=_not_in_export(c.monitor is None, limiter is None),
         NONE="none" if off == 0 else f"{off} joint bound(s) OFF, listed above",
         TOLTEXT=f"{PERIOD_TOLERANCE:g} Ts", BAND=_number(c.near_nominal_band),
         ORDER=kernels.NEAR_ORDER, ERROR=f"{kernels.NEAR_ERROR:g}",
         LIMITER=limiter_header,
-        NOTLIMITEDEND=", a limiter of the reference." if limiter is None else ".",
     )  # fmt: skip
     source = _SOURCE.format(
         P=prefix,
@@ -501,6 +535,16 @@ def c_source(
         USEETA=_array(P[kernels.USE_ETA]),
         TAUMAX=_array(P[kernels.TAU_MAX]),
         RATEMAX=_array(P[kernels.RATE_MAX]),
+        MONITOR=0 if c.monitor is None else 1,
+        REFLOW=_array(P[kernels.REF_LOW]),
+        REFHIGH=_array(P[kernels.REF_HIGH]),
+        GOODTIMEOUT=_array(P[kernels.GOOD_TIMEOUT]),
+        POSLOW=_array(P[kernels.POS_LOW]),
+        POSHIGH=_array(P[kernels.POS_HIGH]),
+        FOLLOWMAX=_array(P[kernels.FOLLOW_MAX]),
+        Z2BOUND=_array(P[kernels.Z2_BOUND]),
+        ETABOUND=_array(P[kernels.ETA_BOUND]),
+        DECAY=_number(P[kernels.DECAY, 0]),
         C=_array(est.coefficients),
         AE=_array(c.A_e),
         AEI=_array(c.A_e_inv),
@@ -531,6 +575,28 @@ def c_source(
         JOINT_NAMES="{" + ", ".join(c_string(j) for j in c.joint_names) + "}",
     )
     return header, source + limiter_source
+
+
+_MONITOR_TEXT = {
+    False: "Safety monitor: none (no MONITOR bounds above; a run of bad samples is status -4).",
+    True: "Safety monitor (the bounds REF_LOW ... DECAY above), after the command limits, in\n"
+    " * the order listed; once tripped (status 2, PREFIX_trip says why) the command is the\n"
+    " * applied torque decaying to zero, tau <- tau_applied * exp(-dt / DECAY), until\n"
+    " * PREFIX_activate re-arms it; a run of bad samples is then a trip, not status -4.",
+}
+
+
+def _not_in_export(no_monitor: bool, no_limiter: bool) -> str:
+    """What the header says the export leaves out."""
+    parts = (("a safety monitor", no_monitor), ("a limiter of the reference", no_limiter))
+    missing = [name for name, out in parts if out]
+    return ", ".join(missing) + "." if missing else "none of the optional parts (both are in)."
+
+
+def _trip_reasons(prefix: str) -> str:
+    """The C enum's lines of :class:`~lumptrack.control.controllers.TripReason`."""
+    U = prefix.upper()
+    return ",\n".join(f"    {U}_TRIP_{reason.name} = {int(reason)}" for reason in TripReason)
 
 
 def _limiter_texts(c, limiter, prefix: str) -> tuple[str, str]:
@@ -735,7 +801,8 @@ _HEADER = """\
  * Command limits (TAU_MAX, RATE_MAX above), inside the update: first the rate, from the
  * last command (not on the first command after a start or a take-over), then the size;
  * the estimator is fed the applied torque, so it does not absorb the clipping.
- * Not in this export: a safety monitor{NOTLIMITEDEND}
+ * {MONITORTEXT}
+ * Not in this export: {NOTINEXPORT}
  * The drives must still enforce their own limits. */
 #ifndef {U}_H
 #define {U}_H
@@ -749,6 +816,8 @@ _HEADER = """\
 #define {U}_NQ {NQ}
 #define {U}_NV {NV}
 #define {U}_STATE_SIZE (2 * {U}_NQ + 3 * {U}_NV + 1)
+/* 1: the update runs the safety monitor listed above (0: none). */
+#define {U}_MONITOR {MONITOR}
 
 /* Velocity index of each joint (names mapped to C identifiers; see lumptrack's
  * c_export.c_identifier). */
@@ -761,7 +830,14 @@ enum {{
     {U}_BAD_TIME = -3,
     {U}_TOO_MANY_BAD = -4,
     {U}_INACTIVE = -5,
-    {U}_BAD_ARGUMENT = -6
+    {U}_BAD_ARGUMENT = -6,
+    {U}_TRIPPED = 2  /* the monitor has tripped: tau is the safe command */
+}};
+
+/* Why the safety monitor tripped ({P}_trip), in the order its checks run (lumptrack's
+ * TripReason, the same numbers). */
+enum {{
+{TRIP_REASONS}
 }};
 
 typedef struct {{
@@ -776,6 +852,9 @@ typedef struct {{
     double bad_samples[{U}_NV];
     double since_good[{U}_NV];
     double torque_fallbacks[{U}_NV];
+    int trip_reason;          /* {U}_TRIP_NONE until the monitor trips */
+    int trip_joint;           /* the joint whose check failed */
+    double trip_value, trip_bound, trip_time;
     double coefficients[5][3][{U}_NV]; /* scratch for a measured period */
 }} {P}_state;
 
@@ -790,6 +869,7 @@ void {P}_deactivate({P}_state *s);
 int {P}_get_state(const {P}_state *s, double x[{U}_STATE_SIZE]);
 int {P}_set_state({P}_state *s, const double x[{U}_STATE_SIZE]);
 int {P}_bad_joint(const {P}_state *s);
+int {P}_trip(const {P}_state *s, int *joint, double *time, double *value, double *bound);
 const char *{P}_joint_name(int k);
 const char *{P}_name(void);
 {LIMITER}
@@ -819,6 +899,16 @@ static const double ETA_MAX[NV] = {ETAMAX};
 static const double USE_ETA[NV] = {USEETA};
 static const double TAU_MAX[NV] = {TAUMAX};
 static const double RATE_MAX[NV] = {RATEMAX};
+static const int MONITOR = {MONITOR};
+static const double REF_LOW[NV] = {REFLOW};
+static const double REF_HIGH[NV] = {REFHIGH};
+static const double GOOD_TIMEOUT[NV] = {GOODTIMEOUT};
+static const double POS_LOW[NV] = {POSLOW};
+static const double POS_HIGH[NV] = {POSHIGH};
+static const double FOLLOW_MAX[NV] = {FOLLOWMAX};
+static const double Z2_BOUND[NV] = {Z2BOUND};
+static const double ETA_BOUND[NV] = {ETABOUND};
+static const double DECAY = {DECAY};
 static const double C_NOMINAL[5][3][NV] = {C};
 static const double A_E[NV][NV] = {AE};
 static const double A_E_INV[NV][NV] = {AEI};
@@ -1104,6 +1194,77 @@ static void estimate_and_law({P}_state *s, const double y[NQ], const double q_r[
     limit_command(out, s->tau_last, dt, mode == ADVANCE);
 }}
 
+/* -- the safety monitor -- */
+
+static int trip(
+    {P}_state *s, int reason, int k, double value, double bound, double t) {{
+    s->trip_reason = reason;
+    s->trip_joint = k;
+    s->trip_value = value;
+    s->trip_bound = bound;
+    s->trip_time = t;
+    return reason;
+}}
+
+/* the checks, in order; the first failure trips the monitor (a NaN fails every one) */
+static int monitor_checks({P}_state *s, const double y[NQ], const double q_r[NQ], double t) {{
+    for (int k = 0; k < NV; ++k) {{
+        if (layout_c[k]) continue;
+        double x = q_r[layout_q[k]];
+        if (!(x >= REF_LOW[k]))
+            return trip(s, {U}_TRIP_REFERENCE_OUT_OF_LIMITS, k, x, REF_LOW[k], t);
+        if (!(x <= REF_HIGH[k]))
+            return trip(s, {U}_TRIP_REFERENCE_OUT_OF_LIMITS, k, x, REF_HIGH[k], t);
+    }}
+    for (int k = 0; k < NV; ++k)
+        if (!(s->since_good[k] <= GOOD_TIMEOUT[k]))
+            return trip(s, {U}_TRIP_NO_GOOD_SAMPLE, k, s->since_good[k], GOOD_TIMEOUT[k], t);
+    for (int k = 0; k < NV; ++k)
+        if (!(s->consecutive_bad[k] < MAX_CONSECUTIVE))
+            return trip(s, {U}_TRIP_BAD_SAMPLE_RUN, k, s->consecutive_bad[k], MAX_CONSECUTIVE, t);
+    for (int k = 0; k < NV; ++k) {{
+        if (layout_c[k]) continue;
+        double x = y[layout_q[k]];
+        if (!(x >= POS_LOW[k]))
+            return trip(s, {U}_TRIP_POSITION_OUT_OF_BOUNDS, k, x, POS_LOW[k], t);
+        if (!(x <= POS_HIGH[k]))
+            return trip(s, {U}_TRIP_POSITION_OUT_OF_BOUNDS, k, x, POS_HIGH[k], t);
+    }}
+    double e[NV];
+    difference(q_r, y, e);
+    for (int k = 0; k < NV; ++k)
+        if (!(fabs(e[k]) <= FOLLOW_MAX[k]))
+            return trip(s, {U}_TRIP_FOLLOWING_ERROR, k, e[k], FOLLOW_MAX[k], t);
+    for (int k = 0; k < NV; ++k)
+        if (!(fabs(s->z2[k]) <= Z2_BOUND[k]))
+            return trip(s, {U}_TRIP_VELOCITY_OUT_OF_BOUNDS, k, s->z2[k], Z2_BOUND[k], t);
+    for (int k = 0; k < NV; ++k)
+        if (!(fabs(s->eta[k]) <= ETA_BOUND[k]))
+            return trip(s, {U}_TRIP_ESTIMATE_OUT_OF_BOUNDS, k, s->eta[k], ETA_BOUND[k], t);
+    return {U}_TRIP_NONE;
+}}
+
+/* after the law: the checks, then, once tripped, the safe command in tau: the applied
+ * torque times exp(-dt / DECAY) (0 for DECAY 0), within the command limits */
+static int monitor(
+    {P}_state *s, const double y[NQ], const double q_r[NQ], const double applied[NV],
+    double dt, int mode, double t, double tau[NV]) {{
+    if (s->trip_reason == {U}_TRIP_NONE && monitor_checks(s, y, q_r, t) == {U}_TRIP_NONE)
+        return 0;
+    for (int k = 0; k < NV; ++k) tau[k] = DECAY > 0.0 ? applied[k] * exp(-dt / DECAY) : 0.0;
+    limit_command(tau, s->tau_last, dt, mode == ADVANCE);
+    flush_tiny(tau, NV);
+    return 1;
+}}
+
+int {P}_trip(const {P}_state *s, int *joint, double *time, double *value, double *bound) {{
+    if (joint != NULL) *joint = s->trip_joint;
+    if (time != NULL) *time = s->trip_time;
+    if (value != NULL) *value = s->trip_value;
+    if (bound != NULL) *bound = s->trip_bound;
+    return s->trip_reason;
+}}
+
 void {P}_init({P}_state *s) {{
     memset(s, 0, sizeof *s);
     s->mode = START;
@@ -1194,9 +1355,11 @@ int {P}_update({P}_state *s, double t, const double y[NQ], const double q_r[NQ],
     estimate_and_law(s, sample, q_r, v_r, a_r, u, C, mode, dt, tau);
     s->t_prev = t;
     s->mode = ADVANCE;
+    int tripped = MONITOR && monitor(s, sample, q_r, applied, dt, mode, t, tau);
     memcpy(s->tau_last, tau, sizeof s->tau_last);
+    if (tripped) return {U}_TRIPPED;
     for (int k = 0; k < NV; ++k)
-        if (s->consecutive_bad[k] >= MAX_CONSECUTIVE) return {U}_TOO_MANY_BAD;
+        if (!MONITOR && s->consecutive_bad[k] >= MAX_CONSECUTIVE) return {U}_TOO_MANY_BAD;
     return status;
 }}
 
@@ -1214,6 +1377,7 @@ int {P}_activate({P}_state *s, double t, const double y[NQ], const double q_r[NQ
     if (!(all_within(y, NQ, SAMPLE_LIMIT) && unit_pairs(pairs))) return {U}_BAD_FIRST_SAMPLE;
     for (int k = 0; k < NV; ++k) s->z2[k] = velocity != NULL ? velocity[k] : 0.0;
     s->mode = BUMPLESS;
+    s->trip_reason = {U}_TRIP_NONE;  /* the re-arm of the safety monitor */
     int status = {P}_update(s, t, y, q_r, v_r, a_r, tau_applied, tau);
     if (velocity == NULL) s->mode = BUMPLESS_AGAIN;
     return status;
@@ -1244,6 +1408,7 @@ int {P}_set_state({P}_state *s, const double x[{U}_STATE_SIZE]) {{
         s->consecutive_bad[k] = s->bad_samples[k] = s->since_good[k] = 0.0;
         s->torque_fallbacks[k] = 0.0;
     }}
+    s->trip_reason = {U}_TRIP_NONE;
     s->mode = ADVANCE;
     return {U}_OK;
 }}
