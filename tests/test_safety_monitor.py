@@ -259,11 +259,16 @@ def test_monitor_settings_are_checked_and_round_trip():
     assert np.isinf(bounds[0][0]) and np.isfinite(bounds[0][1])
 
 
-def _tripping_run_parts():
+def _tripping_run_parts(reason=TripReason.NO_GOOD_SAMPLE):
+    """A run whose sample of joint 2 jumps by 0.4 rad from 0.101 s on, held: the guard
+    refuses it, and the monitor trips at 0.105 s (five bad samples: 5 ms > 4.5 ms, or the
+    guard's run of five)."""
     r = robot("rr")
     s = arm_tracking_scenario(r)
-    monitor = SafetyMonitor(no_good_sample=4.5e-3, decay=DECAY)
-    guard = lt.SampleGuard(jump_speed=5.0, max_consecutive=100)
+    timeout = 4.5e-3 if reason is TripReason.NO_GOOD_SAMPLE else None
+    monitor = SafetyMonitor(no_good_sample=timeout, decay=DECAY)
+    run = 100 if reason is TripReason.NO_GOOD_SAMPLE else 5
+    guard = lt.SampleGuard(jump_speed=5.0, max_consecutive=run)
     settings = s.robust().settings.replace(monitor=monitor, sample_guard=guard)
     glitch = [Glitch(r.joint_names[1], 0.1005, 0.2, 0.4)]  # held: no good sample
     return r, s, settings, glitch
@@ -276,8 +281,11 @@ class GeneralGlitchSensor(GlitchSensor):
         return super().measure(t, q)
 
 
-def test_a_tripped_run_is_the_same_on_every_path_and_the_verdict_says_so(monkeypatch):
-    r, s, settings, glitch = _tripping_run_parts()
+@pytest.mark.parametrize(
+    "reason", [TripReason.NO_GOOD_SAMPLE, TripReason.BAD_SAMPLE_RUN], ids=lambda r: r.name
+)
+def test_a_tripped_run_is_the_same_on_every_path_and_the_verdict_says_so(monkeypatch, reason):
+    r, s, settings, glitch = _tripping_run_parts(reason)
     runs = {}
     for path, native in (("general", "off"), ("compiled", "off"), ("native", "auto")):
         if path == "native" and _native.library() is None:
@@ -286,16 +294,17 @@ def test_a_tripped_run_is_the_same_on_every_path_and_the_verdict_says_so(monkeyp
             patch.setenv("LUMPTRACK_NATIVE", native)
             sensor = (GeneralGlitchSensor if path == "general" else GlitchSensor)(r, glitch)
             c = lt.RobustTrackingController(r, settings=settings)
-            runs[path] = simulate(s.plant, c, s.reference, duration=0.3, sensor=sensor), c
+            runs[path] = simulate(s.plant, c, s.reference, duration=0.2, sensor=sensor), c
     batch = simulate_batch(
         [BatchCase(s.plant, lt.RobustTrackingController(r, settings=settings), s.reference,
                    sensor=GlitchSensor(r, glitch)),
-         BatchCase(s.plant, s.robust(), s.reference)], duration=0.3,
+         BatchCase(s.plant, s.robust(), s.reference)], duration=0.2,
     )  # fmt: skip
     general, c = runs["general"]
     trip = general.info["trip"]
-    assert trip["reason"] == "NO_GOOD_SAMPLE" and trip["joint"] == r.joint_names[1]
-    assert trip["time"] == pytest.approx(0.105) and trip["bound"] == 4.5e-3
+    assert trip["reason"] == reason.name and trip["joint"] == r.joint_names[1]
+    assert trip["time"] == pytest.approx(0.105)
+    assert trip["bound"] == (4.5e-3 if reason is TripReason.NO_GOOD_SAMPLE else 5)
     k = int(round(trip["time"] / s.Ts))
     dt = general.t[k + 1] - general.t[k]
     np.testing.assert_array_equal(general.tau_command[k + 1],
@@ -309,9 +318,9 @@ def test_a_tripped_run_is_the_same_on_every_path_and_the_verdict_says_so(monkeyp
     assert "trip" not in batch[1].info
     verdict = tracking_metrics(general, r, transient=0.05).verdict
     assert not verdict.tracked and verdict.cause == "trip"
-    assert "NO_GOOD_SAMPLE" in verdict.reason
+    assert reason.name in verdict.reason
     # the next run starts re-armed (simulate resets the controller) and tracks
-    again = simulate(s.plant, c, s.reference, duration=0.3)
+    again = simulate(s.plant, c, s.reference, duration=0.2)
     assert "trip" not in again.info and c.trip is None
 
 
