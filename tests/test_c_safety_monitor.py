@@ -165,13 +165,16 @@ def test_a_continuous_joint_trip_in_c(tmp_path):
 
 
 def test_the_header_numbers_the_reasons_as_python(tmp_path):
-    from lumptrack.control.c_export import export_c
+    from lumptrack.control.c_export import export_c, with_safeguards
 
     r = robot("rr")
     settings = arm_tracking_scenario(r).robust().settings
     header, _ = export_c(lt.RobustTrackingController(r, settings=settings.replace(
         monitor=SafetyMonitor(following_error=0.1))), tmp_path, prefix="ctl")  # fmt: skip
     text = header.read_text()
+    monitored = lt.RobustTrackingController(r, settings=settings.replace(
+        monitor=SafetyMonitor(following_error=0.1)))  # fmt: skip
+    assert with_safeguards(monitored, r).monitor is monitored.monitor  # kept for the export
     for reason in TripReason:
         assert f"CTL_TRIP_{reason.name} = {int(reason)}" in text
     assert "#define CTL_MONITOR 1" in text and "CTL_TRIPPED = 2" in text

@@ -284,7 +284,9 @@ class GeneralGlitchSensor(GlitchSensor):
 @pytest.mark.parametrize(
     "reason", [TripReason.NO_GOOD_SAMPLE, TripReason.BAD_SAMPLE_RUN], ids=lambda r: r.name
 )
-def test_a_tripped_run_is_the_same_on_every_path_and_the_verdict_says_so(monkeypatch, reason):
+def test_a_tripped_run_is_the_same_on_every_path_and_the_verdict_says_so(
+    monkeypatch, reason, tmp_path
+):
     r, s, settings, glitch = _tripping_run_parts(reason)
     runs = {}
     for path, native in (("general", "off"), ("compiled", "off"), ("native", "auto")):
@@ -316,6 +318,8 @@ def test_a_tripped_run_is_the_same_on_every_path_and_the_verdict_says_so(monkeyp
     for _, controller in runs.values():
         assert controller.trip == c.trip
     assert "trip" not in batch[1].info
+    saved = lt.SimulationResult.load(general.save(tmp_path / "tripped.npz"))
+    assert saved.info["trip"] == trip
     verdict = tracking_metrics(general, r, transient=0.05).verdict
     assert not verdict.tracked and verdict.cause == "trip"
     assert reason.name in verdict.reason
