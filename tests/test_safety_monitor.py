@@ -338,6 +338,10 @@ def test_simulate_with_on_trip_raise_raises_on_every_path():
             simulate(s.plant, c, s.reference, duration=0.3, sensor=kind(r, glitch))
         messages.append(str(caught.value))
     assert messages[0] == messages[1]
+    case = BatchCase(s.plant, lt.RobustTrackingController(r, settings=settings), s.reference,
+                     sensor=GlitchSensor(r, glitch))  # fmt: skip
+    with pytest.raises(SafetyTripError, match="batch case 0: the safety monitor tripped"):
+        simulate_batch([case], duration=0.3)
 
 
 def test_the_compiled_mujoco_loop_trips_as_the_general_loop():

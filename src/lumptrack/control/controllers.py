@@ -1487,13 +1487,14 @@ class RobustTrackingController(Controller):
     def _too_many_bad(self, y: np.ndarray) -> None:
         raise self.bad_sample_error(y)
 
-    def trip_error(self, command: np.ndarray) -> SafetyTripError:
-        """The :class:`~lumptrack.errors.SafetyTripError` of the current trip.
+    def trip_error(self, command: np.ndarray, trip: Trip | None = None) -> SafetyTripError:
+        """The :class:`~lumptrack.errors.SafetyTripError` of a trip.
 
         Args:
             command: The safe command of the update [N·m], ``(nv,)``.
+            trip: The trip; default this controller's (:attr:`trip`).
         """
-        trip = self.trip
+        trip = self.trip if trip is None else trip
         return SafetyTripError(
             f"{trip.describe()}; the law returns the safe command (the applied torque "
             f"decaying to zero, time constant {self._monitor.decay:g} s) until activate() "

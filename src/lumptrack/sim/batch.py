@@ -208,9 +208,12 @@ def simulate_batch(
 
     Returns:
         One :class:`~lumptrack.sim.simulate.SimulationResult` per case, in order. Their
-        arrays are views into shared ``(B, N, ·)`` blocks.
+        arrays are views into shared ``(B, N, ·)`` blocks. A case whose safety monitor
+        tripped ran on with the safe command; its ``info["trip"]`` holds the trip.
 
     Raises:
+        SafetyTripError: A case's monitor tripped with ``on_trip="raise"`` (the message
+            names the case).
         SettingsError: The cases do not fit one batch (the message says why).
         SimulationDivergedError: A case diverged; the message names the case.
     """
@@ -293,7 +296,7 @@ def simulate_batch(
         trip = trip_of(guard, controller.joint_names, trip_time(guard, t))
         trips.append(trip)
         if trip is not None and controller.monitor.on_trip == "raise":
-            error = controller.trip_error(CMD[i][int(np.searchsorted(t, trip.time))])
+            error = controller.trip_error(CMD[i][int(np.searchsorted(t, trip.time))], trip)
             error.args = (f"batch case {i}: {error}",)
             raise error
     results = []

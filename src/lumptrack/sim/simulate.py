@@ -429,9 +429,13 @@ def simulate(
         progress: Called with the fraction done (0–1) about every 2 % of the run.
 
     Returns:
-        The :class:`SimulationResult`.
+        The :class:`SimulationResult`. A run whose controller's safety monitor tripped
+        (:class:`~lumptrack.control.controllers.SafetyMonitor`) ran to its end with the
+        safe command on the plant; ``result.info["trip"]`` holds the trip (reason, joint,
+        time [s], value, bound).
 
     Raises:
+        SafetyTripError: The monitor tripped and its ``on_trip`` is ``"raise"``.
         SimulationDivergedError: The state became non-finite or a joint exceeded
             :data:`DIVERGENCE_SPEED`; the message names the time, the joint and the
             likely causes (also in its ``causes`` attribute).
@@ -498,7 +502,7 @@ def simulate(
     trip = getattr(controller, "trip", None)
     if trip is not None:
         info["trip"] = trip.to_dict()
-        if controller.monitor.on_trip == "raise":  # the compiled loops run to the end
+        if controller.monitor.on_trip == "raise":  # the compiled loops ran to the end
             raise controller.trip_error(CMD[int(np.searchsorted(t, trip.time))])
     eta = QDD - TAU @ A_e.T if A_e is not None else np.full((n, nv), np.nan)
     return SimulationResult(
