@@ -333,18 +333,20 @@ Z1, Y_PREVIOUS = 0, 1
 # anti-peaking bounds (inf for none), 1 or 0 for cancelling η̂, the sample guard's jump
 # speed (inf for none) and its run of bad samples that ends the update, the estimator's
 # λ (for measured periods), the command limits: torque [N·m] and torque rate
-# [N·m/s] (inf for none), and 1 where the estimator is fed the unlimited command (the
-# anti-windup off: only to show what it buys).
+# [N·m/s] (inf for none), 1 where the estimator is fed the unlimited command (the
+# anti-windup off: only to show what it buys), and the sample guard's jump acceleration
+# (0 for none: the jump check is then the speed alone).
 K1, K2, V_MAX, ETA_MAX, USE_ETA, JUMP_SPEED, MAX_BAD, LAM, TAU_MAX, RATE_MAX, WINDUP = range(11)
+JUMP_ACCELERATION = 11
 # Then the safety monitor's (:func:`monitor_update`): 1 where the arm has a monitor (else
 # nothing below is read), the bounds on the following error |y ⊖ q_r| [rad or m], on
 # the time without a good sample [s], on |ẑ2| [rad/s] and |η̂| [rad/s²], the reference's
 # and the sample's position bounds [rad or m] (a continuous joint has none), and the
 # safe command's decay time constant [s] (0: zero torque at once); inf (−inf for a lower
 # bound) for none.
-MONITOR, FOLLOW_MAX, GOOD_TIMEOUT, Z2_BOUND, ETA_BOUND = 11, 12, 13, 14, 15
-REF_LOW, REF_HIGH, POS_LOW, POS_HIGH, DECAY = 16, 17, 18, 19, 20
-LAW_ROWS = 21
+MONITOR, FOLLOW_MAX, GOOD_TIMEOUT, Z2_BOUND, ETA_BOUND = 12, 13, 14, 15, 16
+REF_LOW, REF_HIGH, POS_LOW, POS_HIGH, DECAY = 17, 18, 19, 20, 21
+LAW_ROWS = 22
 
 
 @_jit
@@ -909,7 +911,11 @@ def law_update(
         for k in range(nv):
             j = k % joints
             iq, width = (k // joints) * arm_nq + layout[j, 0], 1 + layout[j, 1]
-            good = abs(deviation[k]) <= P[JUMP_SPEED, k] * (G[SINCE_GOOD, k] + dt)
+            elapsed = G[SINCE_GOOD, k] + dt
+            allowed = P[JUMP_SPEED, k] * elapsed + 0.5 * P[JUMP_ACCELERATION, k] * (
+                elapsed * elapsed
+            )
+            good = abs(deviation[k]) <= allowed
             for i in range(iq, iq + width):
                 good = good and abs(y[i]) <= SAMPLE_LIMIT
             if width == 2:  # a continuous joint's pair must have a direction
