@@ -80,6 +80,7 @@ from lumptrack.sim._robust_loop import (
     compiled_sensor,
     measured_samples,
     run_robust_loop,
+    trip_time,
 )
 from lumptrack.sim.diagnosis import run_saturation_evidence
 from lumptrack.sim.io import (
@@ -497,9 +498,13 @@ def simulate(
         progress: Called with the fraction done (0–1) about every 2 % of the run.
 
     Returns:
-        The :class:`SimulationResult`.
+        The :class:`SimulationResult`. A run whose controller's safety monitor tripped
+        (:class:`~lumptrack.control.controllers.SafetyMonitor`) ran to its end with the
+        safe command on the plant; ``result.info["trip"]`` holds the trip (reason, joint,
+        time [s], value, bound).
 
     Raises:
+        SafetyTripError: The monitor tripped and its ``on_trip`` is ``"raise"``.
         SimulationDivergedError: The state became non-finite or a joint exceeded
             :data:`DIVERGENCE_SPEED`; the message names the time, the joint and the
             likely causes (also in its ``causes`` attribute).
@@ -563,6 +568,11 @@ def simulate(
             "general: the robot has mimic joints, whose dynamics (M q̈ = τ − b) have no "
             "compiled form"
         )
+    trip = getattr(controller, "trip", None)
+    if trip is not None:
+        info["trip"] = trip.to_dict()
+        if controller.monitor.on_trip == "raise":  # the compiled loops ran to the end
+            raise controller.trip_error(CMD[int(np.searchsorted(t, trip.time))])
     eta = QDD - TAU @ A_e.T if A_e is not None else np.full((n, nv), np.nan)
     return SimulationResult(
         t=t, q=Q, v=V, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, tau=TAU, tau_command=CMD,
@@ -674,7 +684,7 @@ def _robust_run(plant, controller, t, Ts, references, q, v, progress, *, sensor=
         raise controller.bad_sample_error(bad.sample) from None
     estimates, positions = records.estimator
     controller.load_state(estimates, positions, records.command[0, -1], time=float(t[-1]),
-                          guard=records.guard)  # fmt: skip
+                          guard=records.guard, trip_time=trip_time(records.guard, t))  # fmt: skip
     arrays = tuple(
         np.ascontiguousarray(x[0])
         for x in (records.q, records.v, records.tau, records.command, records.qdd,
