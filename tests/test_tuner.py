@@ -8,6 +8,7 @@ the bandwidth, bounded by what it says; it refuses with the joint and the config
 from __future__ import annotations
 
 import dataclasses
+import re
 import warnings
 
 import numpy as np
@@ -329,7 +330,9 @@ def test_an_arm_that_cannot_hold_its_start_pose_is_refused_with_the_joint(tmp_pa
     assert caught.value.limit == pytest.approx(0.5 * need[1])
     # the remedies it names work: a lighter plant holds the pose; check_torque=False builds
     # the scenario anyway
-    assert "mass_scale=" in str(caught.value) and "check_torque=False" in str(caught.value)
-    arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0, mass_scale=0.5)
+    assert "check_torque=False" in str(caught.value)
+    bound = float(re.search(r"mass_scale ≤ ([\d.]+)", str(caught.value)).group(1))
+    assert bound == pytest.approx(0.5 * 1.2 * 0.5, rel=1e-2)
+    arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0, mass_scale=bound)
     built = arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0, check_torque=False)
     assert built.plant.model is not None

@@ -22,7 +22,10 @@ comparable trouble. The numbers and their reasons:
   A_e = ``diag(M⁻¹(start pose))`` of the nominal URDF, λ = 400 rad/s and ω_c = 10 rad/s
   for what is not given.
 - start pose: the description's home unless it is singular or at a joint limit
-  (:func:`start_pose`); ``home=`` overrides it.
+  (:func:`start_pose`), or a joint cannot hold it against the true plant's gravity
+  within its effort limit (:func:`holdable_start_pose` then searches for one it holds);
+  ``home=`` overrides it. When the reference about it would take a joint beyond its
+  effort limit against gravity, its amplitude is reduced until none does (with a warning).
 """
 
 from __future__ import annotations
@@ -40,7 +43,12 @@ from lumptrack.control.controllers import (
     nominal_diagonal_A_e,
 )
 from lumptrack.control.estimator import EstimatorGains
-from lumptrack.errors import SettingsError, StartPoseWarning, TorqueBudgetError
+from lumptrack.errors import (
+    SettingsError,
+    StartPoseWarning,
+    TorqueBudgetError,
+    TorqueLimitWarning,
+)
 from lumptrack.model.robots import Robot
 from lumptrack.references.trajectories import (
     DuffingJointReference,
@@ -50,6 +58,13 @@ from lumptrack.references.trajectories import (
 from lumptrack.sim.disturbances import SinusoidalDisturbance
 from lumptrack.sim.friction import PAPER_OMEGA1, PAPER_OMEGA2, JointFriction
 from lumptrack.sim.plant import Plant, perturbed_model
+from lumptrack.studies.holding import (
+    HOLD_TARGET,
+    holdable_amplitude,
+    holdable_pose,
+    holding_ratios,
+    reference_holding_ratio,
+)
 
 REFERENCE_ACCELERATION = 10.0  # [rad/s²] used for the torque scale
 REFERENCES = ("sinusoid", "duffing")
@@ -211,7 +226,7 @@ def holding_torque(plant: Plant, q: np.ndarray) -> np.ndarray:
     return np.abs(pin.computeGeneralizedGravity(model, model.createData(), q))
 
 
-def _check_torque_budget(robot: Robot, plant: Plant, q: np.ndarray) -> None:
+def _check_torque_budget(robot: Robot, plant: Plant, q: np.ndarray, mass_scale=None) -> None:
     """:class:`~lumptrack.errors.TorqueBudgetError` when a joint cannot hold the start pose."""
     limits = np.asarray(robot.effort_limits, dtype=float)
     need = holding_torque(plant, q)
@@ -220,15 +235,168 @@ def _check_torque_budget(robot: Robot, plant: Plant, q: np.ndarray) -> None:
     if over[k] <= 1.0:
         return
     name = robot.joint_names[k]
+    theta = robot.joint_coordinates(q)
+    search = _search_holdable(robot, plant.model, theta)
+    if search.holds:
+        where = (
+            f"the pose {np.round(search.theta, 3).tolist()} (found by the scenario's own "
+            "search when home= is not given) is one every joint holds"
+        )
+    else:
+        where = "no pose the scenario's search reached is one every joint holds"
     raise TorqueBudgetError(
         f"robot '{robot.name}': joint '{name}' needs {need[k]:.3g} N·m to hold the start pose "
-        f"{np.round(robot.joint_coordinates(q), 3).tolist()} against the gravity of the "
-        f"scenario's heavier plant, but its effort limit is "
-        f"{limits[k]:.3g} N·m ({over[k]:.2g}×): the arm cannot track here; give a start pose "
-        "where it carries less (home=...), a lighter plant (mass_scale=...) or less friction "
-        "(friction_scale=...), or check_torque=False to build the scenario anyway",
+        f"{np.round(theta, 3).tolist()} against the gravity of the scenario's heavier plant, "
+        f"but its effort limit is {limits[k]:.3g} N·m ({over[k]:.2g}×): the arm cannot track "
+        f"here; {where}; give a start pose where it carries less (home=...), "
+        f"{_lighter_plant(mass_scale, over[k])} or check_torque=False to build the scenario "
+        "anyway",
         joint=name, need=float(need[k]), limit=float(limits[k]),
     )  # fmt: skip
+
+
+def _lighter_plant(mass_scale, over: float) -> str:
+    """The mass_scale remedy: gravity is proportional to a uniform mass scale.
+
+    The bound puts gravity at :data:`~lumptrack.studies.holding.HOLD_TARGET` of the limit,
+    leaving the rest for the reference's swing.
+    """
+    if isinstance(mass_scale, (int, float)) and np.isfinite(over) and over > 0:
+        bound = HOLD_TARGET * float(mass_scale) / over
+        return f"a lighter plant (mass_scale ≤ {bound:.3g}, gravity at half the limit)"
+    return "a lighter plant (mass_scale=...)"
+
+
+def _search_holdable(robot: Robot, model: pin.Model, theta: np.ndarray):
+    """:func:`~lumptrack.studies.holding.holdable_pose` with the scenario's pose rules."""
+    return holdable_pose(
+        robot, model, theta, room=LIMIT_ROOM,
+        condition=lambda pose: pose_condition(robot, pose), condition_floor=SINGULAR_CONDITION,
+    )  # fmt: skip
+
+
+def holdable_start_pose(
+    robot: Robot, model: pin.Model, theta: np.ndarray, *, mass_scale=None, warn: bool = True
+) -> np.ndarray:
+    """The start pose θ, or one the joints can hold against ``model``'s gravity [rad or m].
+
+    Where a joint's effort limit is below the gravity torque it carries at θ, the joint
+    box is searched (:func:`~lumptrack.studies.holding.holdable_pose`: from θ, the home,
+    the zero pose and the limits' mid-points, keeping the room to the limits and a
+    Jacobian condition of at least :data:`SINGULAR_CONDITION`) for a pose where gravity
+    is at most half of every limit, else as far below the limits as it gets, with a
+    :class:`~lumptrack.errors.StartPoseWarning` naming both poses.
+
+    Args:
+        robot: The nominal robot.
+        model: The true plant's model (the gravity the joints hold).
+        theta: The start pose [rad or m], ``(nv,)``.
+        mass_scale: The scenario's mass scale (for the remedy of the refusal).
+        warn: Warn when the pose is moved.
+
+    Raises:
+        TorqueBudgetError: No pose the search reaches is one every joint holds (the message
+            names the joint, its need and limit, and what would make it hold).
+    """
+    theta = np.asarray(theta, dtype=float)
+    ratios = holding_ratios(robot, model, theta)
+    if np.max(ratios, initial=0.0) <= 1.0:
+        return theta
+    search = _search_holdable(robot, model, theta)
+    if not search.holds:
+        k = search.joint
+        limit = float(robot.effort_limits[k])
+        name = robot.joint_names[k]
+        raise TorqueBudgetError(
+            f"robot '{robot.name}': no pose the search reached is one every joint holds "
+            f"against the gravity of the scenario's heavier plant: at the start pose "
+            f"{np.round(theta, 3).tolist()} joint '{robot.joint_names[search.start_joint]}' "
+            f"needs {search.start_ratio:.2g}× its effort limit, and at the best pose found, "
+            f"{np.round(search.theta, 3).tolist()}, joint '{name}' still needs "
+            f"{search.ratio * limit:.3g} N·m, over its effort limit {limit:.3g} N·m "
+            f"({search.ratio:.2g}×): give "
+            f"{_lighter_plant(mass_scale, search.ratio)}, a start pose you know it holds "
+            "(home=...), or check_torque=False to build the scenario anyway",
+            joint=name, need=float(search.ratio * limit), limit=limit,
+        )  # fmt: skip
+    if warn:
+        k = search.start_joint
+        warnings.warn(
+            f"robot '{robot.name}': joint '{robot.joint_names[k]}' cannot hold the start pose "
+            f"{np.round(theta, 3).tolist()} (gravity of the scenario's heavier plant "
+            f"{search.start_ratio:.2g}× its effort limit); the scenario starts from "
+            f"{np.round(search.theta, 3).tolist()} (largest share of an effort limit "
+            f"{search.ratio:.2g}, joint '{robot.joint_names[search.joint]}'), the pose "
+            f"nearest it of those the search found holdable; give home=... to choose another",
+            StartPoseWarning,
+            stacklevel=3,
+        )
+    return search.theta
+
+
+def _scenario_reference(robot: Robot, kind: str, amp: np.ndarray, center: np.ndarray,
+                        duration: float, phases: np.ndarray) -> Reference:  # fmt: skip
+    """The scenario's reference of amplitude ``amp`` [rad or m] about ``center``."""
+    if kind == "duffing":
+        return DuffingJointReference(
+            robot,
+            amplitude=amp,
+            duration=duration,
+            time_scale=DUFFING_TIME_SCALE,
+            center=center,
+        )
+    room = np.minimum(center - robot.lower_limits, robot.upper_limits - center)
+    amp = np.minimum(amp, 0.45 * room)  # two components, each below half the room
+    nv = robot.nv
+    return SinusoidalJointReference(
+        robot,
+        np.stack([0.6 * amp, 0.4 * amp]),
+        np.stack([np.full(nv, 1.3), np.full(nv, 2.9)]),
+        phases=np.stack([phases, 2 * phases]),
+        center=center,
+    )
+
+
+def _holdable_reference(robot: Robot, model: pin.Model, path: Reference, kind: str,
+                        amp: np.ndarray, center: np.ndarray, duration: float,
+                        phases: np.ndarray) -> Reference:  # fmt: skip
+    """The reference, its amplitude shrunk (with a warning) until every joint holds it all.
+
+    Gravity of the true plant over the whole reference (its samples over 10 s) is kept
+    within every effort limit by the largest factor of
+    :data:`~lumptrack.studies.holding.AMPLITUDE_FACTORS` that does it; when even the
+    smallest does not, the reference is left as it is and the warning says so (the run
+    then saturates).
+    """
+    ratio, joint = reference_holding_ratio(robot, model, path)
+    if ratio <= 1.0:
+        return path
+
+    def build(factor: float) -> Reference:
+        return _scenario_reference(robot, kind, factor * amp, center, duration, phases)
+
+    factor, smaller, new_ratio, new_joint = holdable_amplitude(robot, model, build)
+    name = robot.joint_names[joint]
+    if new_ratio > 1.0:
+        warnings.warn(
+            f"robot '{robot.name}': joint '{name}' cannot hold the reference about the start "
+            f"pose against gravity (up to {ratio:.2g}× its effort limit), and not even at "
+            f"{factor:g} of its amplitude (joint '{robot.joint_names[new_joint]}' "
+            f"{new_ratio:.2g}×): the reference is kept and its runs will saturate; give "
+            "home=... where the arm carries less or a lighter plant (mass_scale=...)",
+            TorqueLimitWarning,
+            stacklevel=3,
+        )
+        return path
+    warnings.warn(
+        f"robot '{robot.name}': joint '{name}' cannot hold the reference about the start pose "
+        f"against gravity (up to {ratio:.2g}× its effort limit): its amplitude is reduced to "
+        f"{factor:g} of the one asked for (largest share of a limit {new_ratio:.2g}); give "
+        "check_torque=False to keep the full amplitude",
+        TorqueLimitWarning,
+        stacklevel=3,
+    )
+    return smaller
 
 
 def arm_tracking_scenario(
@@ -269,14 +437,17 @@ def arm_tracking_scenario(
             ω_c are given; ``False``: the fixed settings (nominal diagonal A_e, λ = 400,
             ω_c = 10 for what is not given) without running the tuner.
         home: Start pose θ [rad or m], ``(nv,)``; default :func:`start_pose` (the home
-            pose unless it is singular or at a limit).
-        check_torque: Refuse an arm that cannot hold the start pose within its effort
-            limits (:func:`holding_torque`); ``False`` builds the scenario anyway (its
-            runs then saturate).
+            pose unless it is singular or at a limit), moved by :func:`holdable_start_pose`
+            where a joint cannot hold it.
+        check_torque: Keep the start pose and the reference within what the effort
+            limits hold against gravity (:func:`holding_torque`): search a holdable start
+            pose, shrink the amplitude, refuse an arm that holds no pose; ``False``
+            builds the scenario as asked (its runs then saturate).
 
     Raises:
         TorqueBudgetError: A joint's effort limit is below the true plant's gravity
-            torque at the start pose (the arm cannot hold it).
+            torque at the start pose given (``home=``), or at every pose the search
+            reaches (the arm cannot hold them).
         TuningError: Tuned, and no stable choice on the reference's region (the message
             names the joint and configuration; give ``lam`` and ``omega_c``, or
             ``tuned=False``, to run with fixed gains anyway).
@@ -290,8 +461,11 @@ def arm_tracking_scenario(
         raise SettingsError(f"reference must be one of {REFERENCES}, got {reference!r}")
     if not (np.isfinite(friction_scale) and friction_scale >= 0):
         raise SettingsError(f"friction_scale must be finite and ≥ 0, got {friction_scale}")
+    true_model = perturbed_model(robot, mass_scale=mass_scale)
     if home is None:
         theta_home = start_pose(robot)
+        if check_torque:
+            theta_home = holdable_start_pose(robot, true_model, theta_home, mass_scale=mass_scale)
     else:
         theta_home = robot.check_velocity_vector(home, "home")
     q_home = robot.configuration(theta_home)
@@ -310,33 +484,19 @@ def arm_tracking_scenario(
     disturbance = SinusoidalDisturbance(amplitude=0.5 * scale, frequency=1.0, phase=phases)
     plant = Plant(
         robot,
-        model=perturbed_model(robot, mass_scale=mass_scale),
+        model=true_model,
         friction=friction,
         disturbance=disturbance,
         substeps=substeps,
     )
     if check_torque:
-        _check_torque_budget(robot, plant, q_home)
+        _check_torque_budget(robot, plant, q_home, mass_scale)
     prismatic = np.array([j.kind == "prismatic" for j in robot.joints])
     amp = np.where(prismatic, 0.02, amplitude)
-    room = np.minimum(theta_home - robot.lower_limits, robot.upper_limits - theta_home)
-    if reference == "duffing":
-        path: Reference = DuffingJointReference(
-            robot,
-            amplitude=amp,
-            duration=duration,
-            time_scale=DUFFING_TIME_SCALE,
-            center=theta_home,
-        )
-    else:
-        amp = np.minimum(amp, 0.45 * room)  # two components, each below half the room
-        path = SinusoidalJointReference(
-            robot,
-            np.stack([0.6 * amp, 0.4 * amp]),
-            np.stack([np.full(nv, 1.3), np.full(nv, 2.9)]),
-            phases=np.stack([phases, 2 * phases]),
-            center=theta_home,
-        )
+    path = _scenario_reference(robot, reference, amp, theta_home, duration, phases)
+    if check_torque:
+        path = _holdable_reference(robot, true_model, path, reference, amp, theta_home,
+                                   duration, phases)  # fmt: skip
     A_e, tuning = nominal_diagonal_A_e(model, q_home), None
     if tuned is None:
         tuned = lam is None or omega_c is None
