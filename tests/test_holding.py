@@ -3,8 +3,8 @@
 Small generated descriptions, each built so that the fact tested is known in closed form:
 a two-link arm stretched out horizontally at its home (zero) pose with a shoulder too weak
 to hold it there but strong enough upright; a vertical prismatic joint that carries more
-than its limit whatever the pose; a pendulum that holds its start pose but not the swing
-of the reference towards the horizontal.
+than its limit whatever the pose; a pendulum that holds its start pose but cannot follow
+the swing of the reference towards the horizontal.
 """
 
 from __future__ import annotations
@@ -25,9 +25,11 @@ from lumptrack.studies.holding import _Search, holding_ratios, reference_holding
 from lumptrack.studies.scenarios import (
     LIMIT_ROOM,
     SINGULAR_CONDITION,
+    _budgeted_scale,
     arm_tracking_scenario,
     holding_torque,
     pose_condition,
+    torque_scale,
 )
 
 G = 9.81  # [m/s²]
@@ -91,9 +93,14 @@ def test_a_home_the_shoulder_cannot_hold_is_replaced_by_one_it_holds(tmp_path):
     np.testing.assert_array_equal(r.home_theta, np.zeros(2))
     model = perturbed_model(r, mass_scale=1.2)
     assert holding_ratios(r, model, r.home_theta)[0] == pytest.approx(1 / 0.7)
-    with pytest.warns(StartPoseWarning) as caught:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         sc = arm_tracking_scenario(r, duration=3.0, tuned=False)
-    message = str(caught[0].message)
+    moved = [w for w in caught if w.category is StartPoseWarning]
+    assert len(moved) == 1
+    # the shoulder's budget also bounds the swing about the pose: at most a shrunk amplitude
+    assert {w.category for w in caught} <= {StartPoseWarning, TorqueLimitWarning}
+    message = str(moved[0].message)
     assert "joint 'shoulder' cannot hold the start pose [0.0, 0.0]" in message
     assert str(np.round(sc.home, 3).tolist()) in message  # names both poses
     # the pose kept holds: gravity of the heavier plant by RNEA at rest, an independent route
@@ -105,7 +112,8 @@ def test_a_home_the_shoulder_cannot_hold_is_replaced_by_one_it_holds(tmp_path):
     assert pose_condition(r, sc.home) >= SINGULAR_CONDITION
     assert np.all(sc.home > r.lower_limits + LIMIT_ROOM * 5.0 - 1e-12)
     assert np.all(sc.home < r.upper_limits - LIMIT_ROOM * 5.0 + 1e-12)
-    assert reference_holding_ratio(r, sc.plant.model, sc.reference)[0] <= 1.0
+    scale = _budgeted_scale(r, torque_scale(r, q))
+    assert reference_holding_ratio(r, sc.plant.model, sc.reference, 0.7 * scale)[0] <= 1.0
     # it tracks from there (and the arm falls from home: the verdict says so)
     controller = sc.robust()
     result = simulate(sc.plant, controller, sc.reference, duration=2.0)
@@ -125,12 +133,18 @@ def test_a_home_the_shoulder_cannot_hold_is_replaced_by_one_it_holds(tmp_path):
 def test_home_given_is_kept_and_its_refusal_names_a_pose_that_holds(tmp_path):
     need = 1.2 * G * 1.2
     r = _two_link(tmp_path, 0.7 * need)
-    with pytest.raises(TorqueBudgetError, match=r"joint 'shoulder' needs .* effort limit") as err:
+    with (
+        pytest.raises(TorqueBudgetError, match=r"joint 'shoulder' needs .* effort limit") as err,
+        warnings.catch_warnings(),
+    ):
+        warnings.simplefilter("ignore", TorqueLimitWarning)
         arm_tracking_scenario(r, duration=3.0, tuned=False, home=np.zeros(2))
     found = re.search(r"the pose (\[[^\]]+\]) \(found by the scenario's own search", str(err.value))
     assert found, str(err.value)
     pose = np.array(eval(found.group(1)))  # the remedy names a pose: it holds
-    sc = arm_tracking_scenario(r, duration=3.0, tuned=False, home=pose)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TorqueLimitWarning)  # the uncertainty sized to it
+        sc = arm_tracking_scenario(r, duration=3.0, tuned=False, home=pose)
     np.testing.assert_allclose(sc.home, pose)
 
 
@@ -164,34 +178,73 @@ def test_an_arm_that_holds_no_pose_is_refused_and_its_remedies_work(tmp_path):
     assert bound == pytest.approx(0.5 * 1.2 * 0.8, rel=1e-2)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", StartPoseWarning)
+        warnings.simplefilter("ignore", TorqueLimitWarning)
         light = arm_tracking_scenario(r, duration=3.0, tuned=False, mass_scale=bound)
     assert holding_ratios(r, light.plant.model, light.home).max() <= 1.0
     built = arm_tracking_scenario(r, duration=3.0, tuned=False, check_torque=False)
     assert holding_ratios(r, built.plant.model, built.home).max() > 1.0
 
 
-def test_a_reference_the_joint_cannot_hold_is_shrunk_with_a_warning(tmp_path):
-    """A pendulum held at −0.6 rad (below the horizontal) by 95 % of its horizontal need."""
+def _pendulum(tmp_path, effort: float):
     xml = (
         '<?xml version="1.0"?><robot name="pend"><link name="base"/>'
         + _link("bob", 1.0, "0.5 0 0")
-        + _revolute("swing", "base", "bob", "0 0 0", 0.95 * 1.2 * G * 0.5, -2.0, 2.0)
+        + _revolute("swing", "base", "bob", "0 0 0", effort, -2.0, 2.0)
         + "</robot>"
     )  # fmt: skip
-    path = tmp_path / "pend.urdf"
+    path = tmp_path / f"pend{effort:g}.urdf"
     path.write_text(xml)
-    r = load_robot(str(path), end_effector="bob")
-    home = np.array([-0.6])  # |G| ∝ cos θ: 0.83 of the horizontal need, held
-    with pytest.warns(TorqueLimitWarning, match=r"amplitude is reduced to ([\d.]+)") as caught:
+    return load_robot(str(path), end_effector="bob")
+
+
+def test_a_reference_the_joint_cannot_follow_is_shrunk_with_a_warning(tmp_path):
+    """A pendulum at −0.6 rad whose limit is its need held horizontal, uncertainty included.
+
+    Need at a sample: ``|RNEA| + 0.7 s`` (the scenario's disturbance and friction bound);
+    the limit is that of the horizontal at rest, so the pose holds (|G| ∝ cos θ) and the
+    asked swing, which comes near the horizontal with some acceleration, does not.
+    """
+    home = np.array([-0.6])
+    probe = _pendulum(tmp_path, 1e3)
+    s = torque_scale(probe, probe.configuration(home))[0]
+    limit = 1.2 * G * 0.5 + 0.7 * s  # horizontal, at rest, with the uncertainty bound
+    r = _pendulum(tmp_path, limit)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         sc = arm_tracking_scenario(r, duration=3.0, tuned=False, home=home, amplitude=0.6)
-    factor = float(re.search(r"reduced to ([\d.]+)", str(caught[0].message)).group(1))
+    messages = [str(w.message) for w in caught if w.category is TorqueLimitWarning]
+    shrunk = [m for m in messages if "amplitude is reduced to" in m]
+    assert len(caught) == len(messages) == len(shrunk) == 1, messages
+    factor = float(re.search(r"reduced to ([\d.]+)", shrunk[0]).group(1))
     assert 0 < factor < 1
-    assert reference_holding_ratio(r, sc.plant.model, sc.reference)[0] <= 1.0
-    t = np.linspace(0.0, 10.0, 2001)
-    swing = sc.reference.evaluate(t)[0][:, 0] - home[0]
-    # the asked swing reaches the horizontal (cos θ = 1 > 0.95): the kept one stays below it
-    assert np.max(swing) < 0.6 and np.max(np.cos(home[0] + swing)) < 0.95
+    # the kept reference stays within the limit: RNEA at each sample, by hand
+    t = np.linspace(0.0, 10.0, 200)
+    model = sc.plant.model
+    data = model.createData()
+
+    def peak(reference):
+        q, v, a = reference.evaluate(t)
+        return max(abs(pin.rnea(model, data, *x)[0]) for x in zip(q, v, a, strict=True))
+
+    assert peak(sc.reference) + 0.7 * s <= limit
     kept = arm_tracking_scenario(
         r, duration=3.0, tuned=False, home=home, amplitude=0.6, check_torque=False
     )
-    assert reference_holding_ratio(r, kept.plant.model, kept.reference)[0] > 1.0
+    assert peak(kept.reference) + 0.7 * s > limit
+    assert reference_holding_ratio(r, model, kept.reference, np.array([0.7 * s]))[0] > 1.0
+
+
+def test_an_uncertainty_beyond_the_actuator_is_sized_to_its_limit(tmp_path):
+    """Torque scale above the effort limit: disturbance and friction sized to half the limit."""
+    home = np.array([-1.2])
+    probe = _pendulum(tmp_path, 1e3)
+    s = torque_scale(probe, probe.configuration(home))[0]
+    r = _pendulum(tmp_path, 0.8 * s)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sc = arm_tracking_scenario(r, duration=3.0, tuned=False, home=home)
+    assert any("exceeds their effort limits" in str(w.message) for w in caught)
+    assert sc.plant.disturbance.amplitude[0] == pytest.approx(0.5 * 0.5 * 0.8 * s)
+    assert sc.plant.friction.coulomb[0] == pytest.approx(0.1 * 0.5 * 0.8 * s)
+    kept = arm_tracking_scenario(r, duration=3.0, tuned=False, home=home, check_torque=False)
+    assert kept.plant.disturbance.amplitude[0] == pytest.approx(0.5 * s)

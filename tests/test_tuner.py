@@ -301,7 +301,7 @@ def test_an_end_effector_named_like_a_joint_still_has_its_link_frame():
 
 def test_an_arm_that_cannot_hold_its_start_pose_is_refused_with_the_joint(tmp_path):
     """Effort limits below the gravity of the heavier plant: refused, typed, with a remedy."""
-    from lumptrack.errors import TorqueBudgetError
+    from lumptrack.errors import TorqueBudgetError, TorqueLimitWarning
     from lumptrack.studies.scenarios import holding_torque
 
     r = _collinear(tmp_path)
@@ -333,6 +333,11 @@ def test_an_arm_that_cannot_hold_its_start_pose_is_refused_with_the_joint(tmp_pa
     assert "check_torque=False" in str(caught.value)
     bound = float(re.search(r"mass_scale ≤ ([\d.]+)", str(caught.value)).group(1))
     assert bound == pytest.approx(0.5 * 1.2 * 0.5, rel=1e-2)
-    arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0, mass_scale=bound)
+    with warnings.catch_warnings():
+        # the weak joint's disturbance and friction are sized to its limit: said, not refused
+        warnings.simplefilter("ignore", TorqueLimitWarning)
+        light = arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0,
+                                      mass_scale=bound)  # fmt: skip
+    assert np.all(holding_torque(light.plant, weak.configuration(home)) <= weak.effort_limits)
     built = arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0, check_torque=False)
     assert built.plant.model is not None

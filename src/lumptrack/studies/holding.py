@@ -7,15 +7,17 @@ minimizes the largest *holding ratio* ``max_i |G_i(θ)| / τ_max,i`` (gravity of
 plant over the effort limit) from a few seeds — the start pose, the description's home,
 the zero pose and the mid-points of the joint limits, each kept inside the limits by the
 scenario's room — with projected gradient steps (the gradient of a smooth p-norm of the
-ratios, from Pinocchio's derivative of the gravity torque) and a few coordinate steps on
-the joints that carry the most. Every pose it moves to keeps the scenario's conditioning
-rule (Jacobian condition at least the singular threshold) and the room to the limits.
+ratios, from Pinocchio's derivative of the gravity torque), and a coordinate step (each
+joint moved alone) where the gradient stops. Every pose it moves to keeps the scenario's
+conditioning rule (Jacobian condition at least the singular threshold) and the room to
+the limits.
 A seed's descent stops once the ratio is below :data:`HOLD_TARGET` (room for the
 reference's swing, the friction and the disturbance on top of gravity); the pose kept is
 the one nearest the start pose among those below the target, else the lowest.
 
 :func:`holdable_amplitude` then shrinks the reference's amplitude about that pose until
-gravity stays within the limits over the whole reference.
+the torque it needs (gravity, inertia and Coriolis of the true plant, plus a bound on
+the scenario's disturbance and friction) stays within the limits over the whole reference.
 """
 
 from __future__ import annotations
@@ -246,23 +248,45 @@ def holdable_pose(
     )  # fmt: skip
 
 
-def reference_holding_ratio(robot: Robot, model: pin.Model, reference) -> tuple[float, int]:
-    """Largest holding ratio over the reference's samples (10 s) and its joint [-]."""
+def reference_holding_ratio(
+    robot: Robot, model: pin.Model, reference, extra: np.ndarray | None = None
+) -> tuple[float, int]:
+    """Largest share of an effort limit the reference needs, over its samples (10 s), and its joint.
+
+    The need of joint i at a sample is ``|RNEA(q_r, v_r, a_r)_i| + extra_i``: the torque
+    ``model`` needs to follow the reference exactly (gravity, inertia, Coriolis) plus a
+    bound on what comes on top (the scenario's disturbance and friction) [N·m].
+
+    Args:
+        robot: The robot (effort limits).
+        model: The true plant's model.
+        reference: The reference.
+        extra: Torque added to every sample's need [N·m], ``(nv,)``; default 0.
+
+    Returns:
+        ``(ratio, joint)`` [-].
+    """
     horizon = getattr(reference, "duration", None)
     horizon = 10.0 if horizon is None else min(float(horizon), 10.0)
-    q = np.asarray(reference.evaluate(np.linspace(0.0, horizon, REFERENCE_SAMPLES))[0])
+    qs, vs, accs = reference.evaluate(np.linspace(0.0, horizon, REFERENCE_SAMPLES))
     limits = np.asarray(robot.effort_limits, dtype=float)
     finite = np.isfinite(limits) & (limits > 0)
     inv = np.where(finite, 1.0 / np.where(finite, limits, 1.0), 0.0)
+    extra = np.zeros(robot.nv) if extra is None else np.asarray(extra, dtype=float)
     data = model.createData()
-    worst = np.max([np.abs(pin.computeGeneralizedGravity(model, data, qk)) * inv for qk in q],
-                   axis=0)  # fmt: skip
+    need = np.array(
+        [np.abs(pin.rnea(model, data, q, v, a)) for q, v, a in zip(qs, vs, accs, strict=True)]
+    )
+    worst = np.max(need + extra, axis=0) * inv
     k = int(np.argmax(worst))
     return float(worst[k]), k
 
 
 def holdable_amplitude(
-    robot: Robot, model: pin.Model, build: Callable[[float], object]
+    robot: Robot,
+    model: pin.Model,
+    build: Callable[[float], object],
+    extra: np.ndarray | None = None,
 ) -> tuple[float, object, float, int]:
     """The largest factor of :data:`AMPLITUDE_FACTORS` whose reference stays holdable.
 
@@ -270,6 +294,7 @@ def holdable_amplitude(
         robot: The nominal robot.
         model: Model whose gravity the joints must hold.
         build: The reference for a factor on the scenario's amplitude.
+        extra: Torque on top of the reference's own [N·m] (:func:`reference_holding_ratio`).
 
     Returns:
         ``(factor, reference, ratio, joint)``: the factor kept, its reference, and the
@@ -278,7 +303,7 @@ def holdable_amplitude(
     """
     for factor in AMPLITUDE_FACTORS:
         reference = build(factor)
-        ratio, joint = reference_holding_ratio(robot, model, reference)
+        ratio, joint = reference_holding_ratio(robot, model, reference, extra)
         if ratio <= 1.0:
             break
     return factor, reference, ratio, joint

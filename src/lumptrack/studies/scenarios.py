@@ -73,6 +73,9 @@ ROBOT_MATRIX = ("rr", "ur3", "ur5", "ur10", "panda", "kinova", "xarm7", "z1", "s
 """The arms every scaling study runs on: the paper's RR and eight from example-robot-data."""
 
 
+UNCERTAINTY_SHARE = 0.7
+"""Bound of the scenario's disturbance and friction in torque scales: 0.5 + 0.1 + 0.1 [-]."""
+
 SINGULAR_CONDITION = 0.02
 """Smallest singular value over the largest of the end effector's Jacobian below which a
 pose counts as singular [-] (two collinear axes give 0)."""
@@ -226,17 +229,20 @@ def holding_torque(plant: Plant, q: np.ndarray) -> np.ndarray:
     return np.abs(pin.computeGeneralizedGravity(model, model.createData(), q))
 
 
-def _check_torque_budget(robot: Robot, plant: Plant, q: np.ndarray, mass_scale=None) -> None:
-    """:class:`~lumptrack.errors.TorqueBudgetError` when a joint cannot hold the start pose."""
+def _check_torque_budget(robot: Robot, model: pin.Model, q: np.ndarray, mass_scale=None) -> None:
+    """:class:`~lumptrack.errors.TorqueBudgetError` when a joint cannot hold the start pose.
+
+    ``model`` is the true plant's (its gravity is :func:`holding_torque`).
+    """
     limits = np.asarray(robot.effort_limits, dtype=float)
-    need = holding_torque(plant, q)
+    need = np.abs(pin.computeGeneralizedGravity(model, model.createData(), q))
     over = np.where(np.isfinite(limits) & (limits > 0), need / limits, 0.0)
     k = int(np.argmax(over))
     if over[k] <= 1.0:
         return
     name = robot.joint_names[k]
     theta = robot.joint_coordinates(q)
-    search = _search_holdable(robot, plant.model, theta)
+    search = _search_holdable(robot, model, theta)
     if search.holds:
         where = (
             f"the pose {np.round(search.theta, 3).tolist()} (found by the scenario's own "
@@ -357,30 +363,57 @@ def _scenario_reference(robot: Robot, kind: str, amp: np.ndarray, center: np.nda
     )
 
 
+def _budgeted_scale(robot: Robot, scale: np.ndarray) -> np.ndarray:
+    """The torque scale, sized to the actuator where it exceeds the joint's effort limit.
+
+    The scenario's uncertainty (disturbance and friction) is scaled to the joint's torque
+    scale; a joint whose effort limit is below that scale could not reject it even at
+    rest. Its scale becomes :data:`~lumptrack.studies.holding.HOLD_TARGET` of its limit
+    (the uncertainty then takes :data:`UNCERTAINTY_SHARE` of that), with a
+    :class:`~lumptrack.errors.TorqueLimitWarning` naming the joints.
+    """
+    limits = np.asarray(robot.effort_limits, dtype=float)
+    over = np.isfinite(limits) & (limits > 0) & (scale > limits)
+    if not np.any(over):
+        return scale
+    names = [robot.joint_names[k] for k in np.flatnonzero(over)]
+    warnings.warn(
+        f"robot '{robot.name}': the scenario's torque scale of joints {names} "
+        f"({np.round(scale[over], 3).tolist()} N·m) exceeds their effort limits "
+        f"({np.round(limits[over], 3).tolist()} N·m); their disturbance and friction are "
+        f"sized to {HOLD_TARGET:g} of the limit instead; give check_torque=False to keep them",
+        TorqueLimitWarning,
+        stacklevel=3,
+    )
+    return np.where(over, HOLD_TARGET * limits, scale)
+
+
 def _holdable_reference(robot: Robot, model: pin.Model, path: Reference, kind: str,
                         amp: np.ndarray, center: np.ndarray, duration: float,
-                        phases: np.ndarray) -> Reference:  # fmt: skip
-    """The reference, its amplitude shrunk (with a warning) until every joint holds it all.
+                        phases: np.ndarray, extra: np.ndarray) -> Reference:  # fmt: skip
+    """The reference, its amplitude shrunk (with a warning) until every joint can follow it.
 
-    Gravity of the true plant over the whole reference (its samples over 10 s) is kept
-    within every effort limit by the largest factor of
-    :data:`~lumptrack.studies.holding.AMPLITUDE_FACTORS` that does it; when even the
-    smallest does not, the reference is left as it is and the warning says so (the run
-    then saturates).
+    The torque the true plant needs to follow the whole reference (its samples over
+    10 s: gravity, inertia and Coriolis by RNEA) plus ``extra`` (the bound of the
+    scenario's disturbance and friction [N·m]) is kept within every effort limit by the
+    largest factor of :data:`~lumptrack.studies.holding.AMPLITUDE_FACTORS` that does it;
+    when even the smallest does not, the reference is left as it is and the warning says
+    so (the run then saturates).
     """
-    ratio, joint = reference_holding_ratio(robot, model, path)
+    ratio, joint = reference_holding_ratio(robot, model, path, extra)
     if ratio <= 1.0:
         return path
 
     def build(factor: float) -> Reference:
         return _scenario_reference(robot, kind, factor * amp, center, duration, phases)
 
-    factor, smaller, new_ratio, new_joint = holdable_amplitude(robot, model, build)
+    factor, smaller, new_ratio, new_joint = holdable_amplitude(robot, model, build, extra)
     name = robot.joint_names[joint]
     if new_ratio > 1.0:
         warnings.warn(
-            f"robot '{robot.name}': joint '{name}' cannot hold the reference about the start "
-            f"pose against gravity (up to {ratio:.2g}× its effort limit), and not even at "
+            f"robot '{robot.name}': joint '{name}' cannot follow the reference about the start "
+            f"pose with the scenario's disturbance and friction (up to {ratio:.2g}× its "
+            f"effort limit), and not even at "
             f"{factor:g} of its amplitude (joint '{robot.joint_names[new_joint]}' "
             f"{new_ratio:.2g}×): the reference is kept and its runs will saturate; give "
             "home=... where the arm carries less or a lighter plant (mass_scale=...)",
@@ -389,8 +422,9 @@ def _holdable_reference(robot: Robot, model: pin.Model, path: Reference, kind: s
         )
         return path
     warnings.warn(
-        f"robot '{robot.name}': joint '{name}' cannot hold the reference about the start pose "
-        f"against gravity (up to {ratio:.2g}× its effort limit): its amplitude is reduced to "
+        f"robot '{robot.name}': joint '{name}' cannot follow the reference about the start pose "
+        f"with the scenario's disturbance and friction (up to {ratio:.2g}× its effort "
+        f"limit): its amplitude is reduced to "
         f"{factor:g} of the one asked for (largest share of a limit {new_ratio:.2g}); give "
         "check_torque=False to keep the full amplitude",
         TorqueLimitWarning,
@@ -469,9 +503,13 @@ def arm_tracking_scenario(
     else:
         theta_home = robot.check_velocity_vector(home, "home")
     q_home = robot.configuration(theta_home)
+    if check_torque:
+        _check_torque_budget(robot, true_model, q_home, mass_scale)
     model = robot.model
     M = pin.crba(model, model.createData(), q_home)
     scale = torque_scale(robot, q_home)
+    if check_torque:
+        scale = _budgeted_scale(robot, scale)
     nv = robot.nv
     friction = JointFriction(
         viscous=friction_scale * 2.0 * np.diag(M),
@@ -489,14 +527,12 @@ def arm_tracking_scenario(
         disturbance=disturbance,
         substeps=substeps,
     )
-    if check_torque:
-        _check_torque_budget(robot, plant, q_home, mass_scale)
     prismatic = np.array([j.kind == "prismatic" for j in robot.joints])
     amp = np.where(prismatic, 0.02, amplitude)
     path = _scenario_reference(robot, reference, amp, theta_home, duration, phases)
     if check_torque:
         path = _holdable_reference(robot, true_model, path, reference, amp, theta_home,
-                                   duration, phases)  # fmt: skip
+                                   duration, phases, UNCERTAINTY_SHARE * scale)  # fmt: skip
     A_e, tuning = nominal_diagonal_A_e(model, q_home), None
     if tuned is None:
         tuned = lam is None or omega_c is None
