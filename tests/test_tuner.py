@@ -91,6 +91,28 @@ def test_the_tuner_refuses_with_the_joint_and_the_configuration():
     assert error.joint in rr.joint_names and error.configuration.shape == (rr.nq,)
     assert f"mostly in joint '{error.joint}'" in str(error) and "θ = [" in str(error)
     assert isinstance(error, SettingsError)  # the CLI maps it to a usage error
+    assert re.search(r"inverse inertia of joint '\w+' varies ×[\d.]+", str(error))
+
+
+def test_full_candidates_are_exactly_symmetric_so_their_modes_decide():
+    """The full A_e candidates go to the modal check, which agrees with the whole loops."""
+    from lumptrack.control.tuner import _full_structures, _radii_on
+    from lumptrack.control.tuning import _inverse_inertia, loop_factors, modal_radii
+
+    panda = robot("panda")
+    region = reference_region(panda, arm_tracking_scenario(panda, tuned=False).reference,
+                              samples=6)  # fmt: skip
+    data = panda.model.createData()
+    minv = np.array([_inverse_inertia(panda.model, data, q) for q in region.configurations])
+    lam, omega = 300.0, 10.0
+    for A_e in _full_structures(minv):
+        assert np.array_equal(A_e, A_e.T)
+        modal = modal_radii(minv, A_e, lam, omega**2, 2 * omega, TS)
+        assert modal is not None
+        factors = loop_factors(panda.nv, A_e, lam, omega**2, 2 * omega, TS)
+        whole = _radii_on([minv], factors)
+        assert whole is not None  # stable at these slow gains
+        np.testing.assert_allclose(modal, whole[0], rtol=1e-7)
 
 
 def test_tuned_scenario_tracks_with_its_certificate():

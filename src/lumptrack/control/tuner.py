@@ -224,7 +224,10 @@ def _full_structures(minv: np.ndarray) -> list[np.ndarray]:
     logs = np.einsum("kij,kj,klj->il", vectors, np.log(values), vectors) / len(minv)
     w, V = np.linalg.eigh(0.5 * (logs + logs.T))
     inertia = np.einsum("kij,kj,klj->il", vectors, 1.0 / values, vectors) / len(minv)
-    return [np.mean(minv, axis=0), np.linalg.inv(inertia), (V * np.exp(w)) @ V.T]
+    centres = [np.mean(minv, axis=0), np.linalg.inv(inertia), (V * np.exp(w)) @ V.T]
+    # exactly symmetric: the round-off of an inverse would send the decisive check from
+    # the loop's modes (n small eigenvalue problems) to the whole loops (one of size ~5n)
+    return [0.5 * (c + c.T) for c in centres]
 
 
 def _region_for(robot: Robot, reference, region, allowance) -> TaskRegion:
@@ -385,10 +388,22 @@ def tune(
                     inertia_margin=margin, region=task, limited_by=limited_by, tried=tried,
                     seconds=time.perf_counter() - start,
                 )  # fmt: skip
-    raise _refusal(robot, task, last, Ts, margin, model, kappa, hold, delay)
+    raise _refusal(robot, task, last, Ts, margin, model, kappa, hold, delay,
+                   spread=_inertia_spread(robot, minv))  # fmt: skip
 
 
-def _refusal(robot, task, last, Ts, margin, model, kappa, hold, delay) -> TuningError:
+def _inertia_spread(robot: Robot, minv: np.ndarray) -> str:
+    """What makes a constant A_e hard on the region: the joint whose M⁻¹ varies the most."""
+    diag = np.diagonal(minv, axis1=1, axis2=2)
+    ratio = diag.max(axis=0) / diag.min(axis=0)
+    k = int(np.argmax(ratio))
+    return (
+        f"; over the region the inverse inertia of joint '{robot.joint_names[k]}' varies "
+        f"×{ratio[k]:.3g} (a constant A_e has to cover it, times the inertia margin either way)"
+    )
+
+
+def _refusal(robot, task, last, Ts, margin, model, kappa, hold, delay, spread="") -> TuningError:
     """The typed refusal: which joint and configuration prevent the slowest candidate."""
     if last is None:
         return TuningError(
@@ -413,6 +428,6 @@ def _refusal(robot, task, last, Ts, margin, model, kappa, hold, delay) -> Tuning
         f"robot '{robot.name}': no stable choice on {task.description} at Ts = {Ts:g} s; the "
         f"slowest candidate (λ = {lam:.4g} rad/s, ω_c = {omega:.4g} rad/s) has spectral radius "
         f"{cert.spectral_radius:.4f} with the inertia ×{s:.3g}, mostly in joint '{joint}', at "
-        f"θ = {q}: lower inertia_margin, shrink the region, or raise the sampling rate",
+        f"θ = {q}{spread}: lower inertia_margin, shrink the region, or raise the sampling rate",
         joint=joint, configuration=cert.worst_q,
     )  # fmt: skip
