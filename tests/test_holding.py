@@ -248,3 +248,38 @@ def test_an_uncertainty_beyond_the_actuator_is_sized_to_its_limit(tmp_path):
     assert sc.plant.friction.coulomb[0] == pytest.approx(0.1 * 0.5 * 0.8 * s)
     kept = arm_tracking_scenario(r, duration=3.0, tuned=False, home=home, check_torque=False)
     assert kept.plant.disturbance.amplitude[0] == pytest.approx(0.5 * s)
+
+
+def test_a_tuner_refusal_is_retried_on_a_smaller_reference(tmp_path, monkeypatch):
+    """The scenario takes the tuner's remedy "shrink the region": half, then a quarter."""
+    import lumptrack.control.tuner as tuner
+    from lumptrack.errors import LumptrackWarning, TuningError
+
+    r = _two_link(tmp_path, 200.0)
+    real = tuner.tune
+    asked = []
+
+    def picky(robot, reference, **options):  # refuses swings above 0.2 rad
+        swing = np.ptp(reference.evaluate(np.linspace(0, 10, 400))[0], axis=0).max() / 2
+        asked.append(swing)
+        if swing > 0.2:
+            raise TuningError("no stable choice (test)", joint="shoulder", configuration=None)
+        return real(robot, reference, **options)
+
+    monkeypatch.setattr(tuner, "tune", picky)
+    with pytest.warns(LumptrackWarning, match=r"amplitude is reduced to 0.5 of the one"):
+        sc = arm_tracking_scenario(r, duration=3.0)
+    assert len(asked) == 2 and asked[1] == pytest.approx(asked[0] / 2, rel=1e-9)
+    assert sc.tuning is not None
+    full = arm_tracking_scenario(r, duration=3.0, tuned=False).reference
+    t = np.array([0.7, 1.9])
+    np.testing.assert_allclose(
+        sc.reference.evaluate(t)[0] - sc.home, 0.5 * (full.evaluate(t)[0] - sc.home)
+    )
+
+    def never(robot, reference, **options):
+        raise TuningError("never (test)", joint="shoulder", configuration=None)
+
+    monkeypatch.setattr(tuner, "tune", never)
+    with pytest.raises(TuningError, match="never"):
+        arm_tracking_scenario(r, duration=3.0)

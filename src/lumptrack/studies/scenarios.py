@@ -398,11 +398,11 @@ def _holdable_reference(robot: Robot, model: pin.Model, path: Reference, kind: s
     scenario's disturbance and friction [N·m]) is kept within every effort limit by the
     largest factor of :data:`~lumptrack.studies.holding.AMPLITUDE_FACTORS` that does it;
     when even the smallest does not, the reference is left as it is and the warning says
-    so (the run then saturates).
+    so (the run then saturates). Returns the reference and the factor kept.
     """
     ratio, joint = reference_holding_ratio(robot, model, path, extra)
     if ratio <= 1.0:
-        return path
+        return path, 1.0
 
     def build(factor: float) -> Reference:
         return _scenario_reference(robot, kind, factor * amp, center, duration, phases)
@@ -420,7 +420,7 @@ def _holdable_reference(robot: Robot, model: pin.Model, path: Reference, kind: s
             TorqueLimitWarning,
             stacklevel=3,
         )
-        return path
+        return path, 1.0
     warnings.warn(
         f"robot '{robot.name}': joint '{name}' cannot follow the reference about the start pose "
         f"with the scenario's disturbance and friction (up to {ratio:.2g}× its effort "
@@ -430,7 +430,45 @@ def _holdable_reference(robot: Robot, model: pin.Model, path: Reference, kind: s
         TorqueLimitWarning,
         stacklevel=3,
     )
-    return smaller
+    return smaller, factor
+
+
+TUNING_SHRINK = (0.5, 0.25)
+"""Factors on the reference's amplitude the scenario retries the tuner with when it refuses."""
+
+
+def _tune_or_shrink(robot: Robot, path: Reference, kind: str, amp: np.ndarray,
+                    center: np.ndarray, duration: float, phases: np.ndarray,
+                    Ts: float):  # fmt: skip
+    """The tuner's settings for the reference, shrinking its amplitude while the tuner refuses.
+
+    A constant A_e has to cover how much M⁻¹ varies over the task's region (near a
+    three-axis shoulder's alignment it varies tenfold within a few tenths of a radian):
+    the tuner's remedy "shrink the region" is taken with the amplitude factors of
+    :data:`TUNING_SHRINK`, with a warning; the last refusal is raised when none tunes.
+    """
+    from lumptrack.control.tuner import tune
+    from lumptrack.errors import LumptrackWarning, TuningError
+
+    try:
+        return tune(robot, path, Ts=Ts), path
+    except TuningError as refusal:
+        first = refusal
+    for factor in TUNING_SHRINK:
+        smaller = _scenario_reference(robot, kind, factor * amp, center, duration, phases)
+        try:
+            tuning = tune(robot, smaller, Ts=Ts)
+        except TuningError:
+            continue
+        warnings.warn(
+            f"robot '{robot.name}': the tuner finds no stable choice on the scenario's "
+            f"reference ({first}); the reference's amplitude is reduced to {factor:g} of the "
+            "one asked for, where it does: give lam= and omega_c= to keep it",
+            LumptrackWarning,
+            stacklevel=3,
+        )
+        return tuning, smaller
+    raise first
 
 
 def arm_tracking_scenario(
@@ -531,15 +569,15 @@ def arm_tracking_scenario(
     amp = np.where(prismatic, 0.02, amplitude)
     path = _scenario_reference(robot, reference, amp, theta_home, duration, phases)
     if check_torque:
-        path = _holdable_reference(robot, true_model, path, reference, amp, theta_home,
-                                   duration, phases, UNCERTAINTY_SHARE * scale)  # fmt: skip
+        path, factor = _holdable_reference(robot, true_model, path, reference, amp, theta_home,
+                                           duration, phases, UNCERTAINTY_SHARE * scale)  # fmt: skip
+        amp = factor * amp
     A_e, tuning = nominal_diagonal_A_e(model, q_home), None
     if tuned is None:
         tuned = lam is None or omega_c is None
     if tuned:
-        from lumptrack.control.tuner import tune
-
-        tuning = tune(robot, path, Ts=Ts)
+        tuning, path = _tune_or_shrink(robot, path, reference, amp, theta_home, duration,
+                                       phases, Ts)  # fmt: skip
         if lam is None or omega_c is None:
             A_e = tuning.A_e
         lam = tuning.lam if lam is None else lam
