@@ -8,6 +8,7 @@ the bandwidth, bounded by what it says; it refuses with the joint and the config
 from __future__ import annotations
 
 import dataclasses
+import re
 import warnings
 
 import numpy as np
@@ -86,6 +87,28 @@ def test_the_tuner_refuses_with_the_joint_and_the_configuration():
     assert error.joint in rr.joint_names and error.configuration.shape == (rr.nq,)
     assert f"mostly in joint '{error.joint}'" in str(error) and "θ = [" in str(error)
     assert isinstance(error, SettingsError)  # the CLI maps it to a usage error
+    assert re.search(r"inverse inertia of joint '\w+' varies ×[\d.]+", str(error))
+
+
+def test_full_candidates_are_exactly_symmetric_so_their_modes_decide():
+    """The full A_e candidates go to the modal check, which agrees with the whole loops."""
+    from lumptrack.control.tuner import _full_structures, _radii_on
+    from lumptrack.control.tuning import _inverse_inertia, loop_factors, modal_radii
+
+    panda = robot("panda")
+    region = reference_region(panda, arm_tracking_scenario(panda, tuned=False).reference,
+                              samples=6)  # fmt: skip
+    data = panda.model.createData()
+    minv = np.array([_inverse_inertia(panda.model, data, q) for q in region.configurations])
+    lam, omega = 300.0, 10.0
+    for A_e in _full_structures(minv):
+        assert np.array_equal(A_e, A_e.T)
+        modal = modal_radii(minv, A_e, lam, omega**2, 2 * omega, TS)
+        assert modal is not None
+        factors = loop_factors(panda.nv, A_e, lam, omega**2, 2 * omega, TS)
+        whole = _radii_on([minv], factors)
+        assert whole is not None  # stable at these slow gains
+        np.testing.assert_allclose(modal, whole[0], rtol=1e-7)
 
 
 def test_tuned_scenario_tracks_with_its_certificate():
@@ -293,7 +316,7 @@ def test_an_end_effector_named_like_a_joint_still_has_its_link_frame():
 
 def test_an_arm_that_cannot_hold_its_start_pose_is_refused_with_the_joint(tmp_path):
     """Effort limits below the gravity of the heavier plant: refused, typed, with a remedy."""
-    from lumptrack.errors import TorqueBudgetError
+    from lumptrack.errors import TorqueBudgetError, TorqueLimitWarning
     from lumptrack.studies.scenarios import holding_torque
 
     r = _collinear(tmp_path)
@@ -322,7 +345,14 @@ def test_an_arm_that_cannot_hold_its_start_pose_is_refused_with_the_joint(tmp_pa
     assert caught.value.limit == pytest.approx(0.5 * need[1])
     # the remedies it names work: a lighter plant holds the pose; check_torque=False builds
     # the scenario anyway
-    assert "mass_scale=" in str(caught.value) and "check_torque=False" in str(caught.value)
-    arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0, mass_scale=0.5)
+    assert "check_torque=False" in str(caught.value)
+    bound = float(re.search(r"mass_scale ≤ ([\d.]+)", str(caught.value)).group(1))
+    assert bound == pytest.approx(0.5 * 1.2 * 0.5, rel=1e-2)
+    with warnings.catch_warnings():
+        # the weak joint's disturbance and friction are sized to its limit: said, not refused
+        warnings.simplefilter("ignore", TorqueLimitWarning)
+        light = arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0,
+                                      mass_scale=bound)  # fmt: skip
+    assert np.all(holding_torque(light.plant, weak.configuration(home)) <= weak.effort_limits)
     built = arm_tracking_scenario(weak, home=home, tuned=False, duration=1.0, check_torque=False)
     assert built.plant.model is not None
