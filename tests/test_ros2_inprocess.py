@@ -239,6 +239,31 @@ def test_a_nan_burst_and_a_stall_are_ridden_out_without_a_non_finite_command(arm
     assert error <= 4.0 * baseline and error < 0.03
 
 
+def test_command_limits_from_a_yaml_file_bound_the_published_commands(arm, tmp_path):
+    from lumptrack.ros2.settings import read_yaml
+
+    # unlimited, this run commands up to 3.0 and 0.17 N·m, at up to 42 N·m/s on joint1
+    path = tmp_path / "limits.yaml"
+    path.write_text("lumptrack_controller:\n  ros__parameters:\n    torque_limits: [2.8, 0.15]\n"
+                    "    rate_limits: [20.0, .inf]\n")  # fmt: skip
+    a = arm(read_yaml(path))
+    a.controller.trigger_configure()
+    assert a.controller.error is None
+    a.controller.trigger_activate()
+    a.take_over()
+    a.step(200)
+    commands = np.array([c for _, c in a.commands])
+    assert np.all(np.isfinite(commands))
+    np.testing.assert_allclose(commands[0], a.rows[0].effort, rtol=1e-12, atol=1e-12)  # bumpless
+    limit = np.array([2.8, 0.15])
+    assert np.all(np.abs(commands) <= limit * (1 + 1e-12)), np.abs(commands).max(axis=0)
+    np.testing.assert_allclose(np.abs(commands).max(axis=0), limit, rtol=1e-12)  # they bind
+    periods = np.diff([r.t for r in a.rows])
+    rate = np.abs(np.diff(commands[:, 0])) / periods
+    assert rate.max() <= 20.0 * (1 + 1e-6) and rate.max() >= 20.0 * (1 - 1e-6), rate.max()
+    assert a.controller.loop.tripped is None
+
+
 def test_bad_settings_and_a_missing_bag_are_one_line_errors_with_exit_2(capsys, tmp_path):
     from lumptrack.cli import main
 

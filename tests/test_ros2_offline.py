@@ -75,6 +75,46 @@ def test_settings_from_a_ros_parameter_file_and_unknown_names(tmp_path):
         settings_from(SimSettings, {"lockstep": "sometimes"})
 
 
+def test_command_limits_anti_peaking_and_guard_from_yaml_reach_the_law(tmp_path):
+    pytest.importorskip("yaml", reason="YAML settings need the 'ros' extra (pyyaml)")
+    from lumptrack.control.controllers import CommandLimits, EstimateLimits, nominal_diagonal_A_e
+    from lumptrack.ros2.loop import build_controller
+
+    ur5 = load_robot("ur5")
+    path = tmp_path / "limits.yaml"
+    path.write_text("robot: ur5\nlam: 150\nomega_c: 10\ntorque_limits: [50, 50, 40, 10, 10, .inf]\n"
+                    "rate_limits: 2000\nvelocity_margin: 2.0\neta_margin: 0.5\n"
+                    "jump_margin: 3.0\nmax_consecutive: 7\n")  # fmt: skip
+    law = build_controller(ur5, settings_from(ControllerSettings, read_yaml(path))).settings
+    np.testing.assert_array_equal(law.command_limits.torque, [50, 50, 40, 10, 10, np.inf])
+    np.testing.assert_array_equal(law.command_limits.rate, np.full(6, 2000.0))
+    A_e = nominal_diagonal_A_e(ur5)
+    tau_max = np.array([50, 50, 40, 10, 10, ur5.effort_limits[5]])  # inf: the URDF's for η̂
+    expected = EstimateLimits.from_limits(ur5, A_e, torque_limits=tau_max, velocity_margin=2.0,
+                                          eta_margin=0.5)  # fmt: skip
+    np.testing.assert_allclose(law.estimate_limits.eta, expected.eta, rtol=1e-12)
+    np.testing.assert_allclose(law.estimate_limits.velocity, 2.0 * ur5.model.velocityLimit)
+    np.testing.assert_allclose(law.sample_guard.jump_speed, 3.0 * ur5.model.velocityLimit)
+    assert law.sample_guard.max_consecutive == 7
+
+    # the defaults: the description's effort limits, no rate limit; YAML's off (false) and
+    # the string "off" switch the torque limits off
+    default = build_controller(ur5, ControllerSettings(lam=150.0, omega_c=10.0)).settings
+    np.testing.assert_array_equal(default.command_limits.torque,
+                                  CommandLimits.from_robot(ur5).torque)  # fmt: skip
+    assert np.all(np.isinf(default.command_limits.rate))
+    path.write_text("lam: 150\nomega_c: 10\ntorque_limits: off\n")
+    for values in (read_yaml(path), {"lam": 150, "omega_c": 10, "torque_limits": "off"}):
+        off = build_controller(ur5, settings_from(ControllerSettings, values)).settings
+        assert off.command_limits.off
+    with pytest.raises(SettingsError, match=r"torque_limits must be one number per joint \(6"):
+        build_controller(ur5, ControllerSettings(lam=150.0, omega_c=10.0, torque_limits=(1, 2)))
+    for bad in ([5, -1], "fast", [True]):
+        with pytest.raises(SettingsError, match="rate_limits must be numbers > 0|rate_limits "
+                           "must be a list"):  # fmt: skip
+            settings_from(ControllerSettings, {"rate_limits": bad})
+
+
 def test_given_gains_are_used_as_given_with_the_nominal_A_e():
     from lumptrack.control.controllers import nominal_diagonal_A_e
     from lumptrack.ros2.loop import loop_gains

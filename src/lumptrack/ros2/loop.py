@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lumptrack.control.controllers import (
+    CommandLimits,
     EstimateLimits,
     ReferenceSample,
     RobustTrackingController,
@@ -49,7 +50,7 @@ from lumptrack.errors import (
 )
 from lumptrack.model.robots import Robot
 from lumptrack.ros2.joints import JointMap
-from lumptrack.ros2.settings import ControllerSettings
+from lumptrack.ros2.settings import OFF, ControllerSettings
 from lumptrack.ros2.trajectory import TrajectoryReference
 
 UPDATE, TAKEOVER, RETAKEOVER, FRESH = 0, 1, 2, 3
@@ -136,7 +137,11 @@ def loop_gains(robot: Robot, settings: ControllerSettings) -> LoopGains:
 def build_controller(
     robot: Robot, settings: ControllerSettings, gains: LoopGains | None = None
 ) -> RobustTrackingController:
-    """The robust controller the settings describe (anti-peaking and sample guard on).
+    """The robust controller the settings describe.
+
+    Its command limits (:func:`command_limits`: torque and rate, applied inside the
+    law), anti-peaking bounds (:func:`estimate_limits`) and sample guard
+    (``jump_margin``, ``max_consecutive``) come from the settings.
 
     Args:
         robot: The robot.
@@ -145,39 +150,72 @@ def build_controller(
     """
     gains = loop_gains(robot, settings) if gains is None else gains
     A_e = gains.A_e
-    limits = torque_limits(robot, settings)
     return RobustTrackingController(
         robot,
         A_e=A_e,
         estimator_gains=EstimatorGains(gains.lam),
         tracking_gains=TrackingGains.from_bandwidth(gains.omega_c),
         Ts=settings.Ts,
-        estimate_limits=EstimateLimits.from_limits(
-            robot,
-            A_e,
-            torque_limits=np.where(np.isfinite(limits), limits, 0.0),
-            velocity_margin=settings.velocity_margin,
-            eta_margin=settings.eta_margin,
-        ),  # fmt: skip
+        estimate_limits=estimate_limits(robot, settings, A_e),
         sample_guard=SampleGuard.from_robot(
             robot, margin=settings.jump_margin, max_consecutive=int(settings.max_consecutive)
         ),
+        command_limits=command_limits(robot, settings),
         max_period=settings.max_period_ratio * settings.Ts,
         name="robust",
     )
 
 
+def _per_joint(robot: Robot, values: tuple, name: str, unit: str) -> np.ndarray:
+    limits = np.asarray(values, dtype=float)
+    if limits.size == 1:
+        limits = np.full(robot.nv, float(limits[0]))
+    if limits.shape != (robot.nv,):
+        raise SettingsError(
+            f"{name} must be one number per joint ({robot.nv} for {robot.name}: "
+            f"{list(robot.joint_names)}) [{unit}], .inf for none, or off; got {list(values)}"
+        )
+    return limits
+
+
 def torque_limits(robot: Robot, settings: ControllerSettings) -> np.ndarray:
-    """Command limits [N·m], ``(nv,)`` (inf where none)."""
+    """Bounds on the command [N·m], ``(nv,)`` (inf where none).
+
+    Empty ``torque_limits``: the description's effort limits (inf where it states none);
+    ``off``: inf.
+    """
+    if settings.torque_limits == OFF:
+        return np.full(robot.nv, np.inf)
     if settings.torque_limits:
-        limits = np.asarray(settings.torque_limits, dtype=float)
-        if limits.shape != (robot.nv,) or np.any(~(limits > 0)):
-            raise SettingsError(
-                f"torque_limits must be {robot.nv} numbers > 0 [N·m] (inf for none), got "
-                f"{list(settings.torque_limits)}"
-            )
-        return limits
-    return np.asarray(robot.effort_limits, dtype=float)
+        return _per_joint(robot, settings.torque_limits, "torque_limits", "N·m")
+    return np.asarray(CommandLimits.from_robot(robot).torque, dtype=float)
+
+
+def rate_limits(robot: Robot, settings: ControllerSettings) -> np.ndarray:
+    """Bounds on the command's rate [N·m/s], ``(nv,)`` (inf where none; default none)."""
+    if settings.rate_limits in ((), OFF):
+        return np.full(robot.nv, np.inf)
+    return _per_joint(robot, settings.rate_limits, "rate_limits", "N·m/s")
+
+
+def command_limits(robot: Robot, settings: ControllerSettings) -> CommandLimits:
+    """The law's :class:`~lumptrack.control.controllers.CommandLimits` from the settings."""
+    return CommandLimits(torque=torque_limits(robot, settings), rate=rate_limits(robot, settings))
+
+
+def estimate_limits(robot: Robot, settings: ControllerSettings, A_e) -> EstimateLimits:
+    """The anti-peaking bounds (:class:`~lumptrack.control.controllers.EstimateLimits`).
+
+    ``velocity_margin`` × the velocity limits on ẑ2 and ``eta_margin`` × |A_e| τ_max on
+    η̂, τ_max the torque limits (the description's effort limits where they are off).
+    """
+    limits = torque_limits(robot, settings)
+    effort = np.asarray(robot.effort_limits, dtype=float)
+    limits = np.where(np.isfinite(limits), limits, effort)
+    return EstimateLimits.from_limits(
+        robot, A_e, torque_limits=np.where(np.isfinite(limits), limits, 0.0),
+        velocity_margin=settings.velocity_margin, eta_margin=settings.eta_margin,
+    )  # fmt: skip
 
 
 def builtin_reference(robot: Robot, settings: ControllerSettings):
@@ -202,7 +240,7 @@ class StateRow:
         velocity: Measured velocity ``(nv,)`` [rad/s] (NaN where none).
         effort: Reported effort fed as the applied torque ``(nv,)`` [N·m].
         reference: The reference sample used.
-        command: The command published [N·m], ``(nv,)`` (clipped at the limits).
+        command: The command published [N·m], ``(nv,)`` (within the command limits).
         v_hat: ẑ2 after the update [rad/s].
         eta_hat: η̂ after the update [rad/s²].
         bad_samples: Bad samples replaced so far, per joint.
@@ -278,7 +316,6 @@ class TrackingLoop:
         self.joints = JointMap(robot, settings.joints)
         self.gains = loop_gains(robot, settings) if gains is None else gains
         self.controller = build_controller(robot, settings, self.gains)
-        self.limits = torque_limits(robot, settings)
         if reference is None:
             if settings.reference != "builtin":
                 raise SettingsError("reference 'topic' needs a TrajectoryReference")
@@ -403,7 +440,7 @@ class TrackingLoop:
             self.counts["out_of_order"] += 1
             return None
         self._last_ns = int(stamp_ns)
-        command = np.minimum(np.maximum(tau, -self.limits), self.limits)
+        command = tau  # limited inside the law (its CommandLimits)
         if not np.all(np.isfinite(command)):  # the controller's contract; never publish it
             self.tripped = f"non-finite command {command.tolist()} at t = {t:.4f} s"
             return None

@@ -22,6 +22,10 @@ REFERENCES = ("builtin", "topic")
 OPTIONAL_NUMBERS = ("lam", "omega_c")
 """Settings that are numbers or unset (``None``)."""
 TAKEOVER_VELOCITIES = ("measured", "estimate")
+LIMIT_SETTINGS = ("torque_limits", "rate_limits")
+"""Settings that are lists of bounds per joint, or ``off``."""
+OFF = ("off",)
+"""A limit setting that is switched off (YAML's ``off`` reads as false: both mean it)."""
 AFTER_GAP = ("update", "activate")
 
 
@@ -47,9 +51,17 @@ class ControllerSettings:
             whole joint space for ``reference: topic``) and ``Ts``, certified.
         omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c); give it with
             ``lam``, or leave both unset for the tuner's.
-        torque_limits: Command limits [N·m], ``nv`` numbers or empty for the URDF's.
+        torque_limits: Bound on each command [N·m], applied inside the law
+            (:class:`~lumptrack.control.controllers.CommandLimits`): empty for the
+            description's effort limits (a joint without one unbounded), ``off`` for
+            none, or one number per joint (``.inf`` for none on that joint).
+        rate_limits: Bound on each command's rate [N·m/s], applied inside the law before
+            the torque bound: empty or ``off`` for none, one number for every joint, or
+            one per joint. The drive's own rate limit, if it has one: a rate limit adds a
+            lag the gains' certificate does not include.
         velocity_margin: Anti-peaking bound on ẑ2, as a factor on the velocity limits.
-        eta_margin: Anti-peaking bound on η̂, as a factor on |A_e| τ_max.
+        eta_margin: Anti-peaking bound on η̂, as a factor on |A_e| τ_max (τ_max the
+            torque limits, or the description's effort limits when they are ``off``).
         jump_margin: Sample guard: a jump faster than this factor times the velocity
             limit is a bad sample.
         max_consecutive: Sample guard: this many bad samples in a row trip the node.
@@ -79,6 +91,7 @@ class ControllerSettings:
     lam: float | None = None
     omega_c: float | None = None
     torque_limits: tuple[float, ...] = ()
+    rate_limits: tuple[float, ...] = ()
     velocity_margin: float = 1.5
     eta_margin: float = 1.0
     jump_margin: float = 2.0
@@ -112,6 +125,8 @@ class ControllerSettings:
                 f"A_e is set ({self.A_e!r}) but lam and omega_c are not: the tuner chooses "
                 "A_e with the gains; give lam and omega_c with your A_e, or unset A_e"
             )
+        for name in LIMIT_SETTINGS:
+            object.__setattr__(self, name, _limits(getattr(self, name), name))
         for name in ("velocity_margin", "jump_margin"):
             if not _positive(getattr(self, name), name) >= 1.0:
                 raise SettingsError(f"{name} must be ≥ 1, got {getattr(self, name)}")
@@ -228,6 +243,36 @@ def _positive(value, name) -> float:
     return number
 
 
+def _limits(value, name) -> tuple:
+    """A limit setting as a tuple: ``()`` (the default), :data:`OFF`, or numbers > 0."""
+    if value is False or (isinstance(value, str) and value.strip().lower() in ("off", "none")):
+        return OFF
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        value = (value,)
+    if isinstance(value, str):  # "1, 2" or "1 2" from a command line
+        value = [part for part in value.replace(",", " ").split() if part]
+    if not isinstance(value, tuple | list):
+        raise SettingsError(
+            f"{name} must be a list of numbers [N·m or N·m/s] (.inf for none), empty, or "
+            f"off; got {value!r}"
+        )
+    if tuple(str(x).strip().lower() for x in value) in (OFF, ("none",), ("false",)):
+        return OFF
+    numbers = []
+    for x in value:
+        try:
+            number = float(x)
+        except (TypeError, ValueError):
+            number = np.nan
+        if isinstance(x, bool) or not number > 0:
+            raise SettingsError(
+                f"{name} must be numbers > 0 (.inf for none on a joint), empty, or off; got "
+                f"{list(value)!r}"
+            )
+        numbers.append(number)
+    return tuple(numbers)
+
+
 def read_yaml(path: str | os.PathLike[str]) -> dict:
     """The settings mapping of a YAML file (flat, or ROS's ``ros__parameters`` form).
 
@@ -276,6 +321,9 @@ def settings_from(cls, values: Mapping, *, where: str = "settings"):
         default = known[name].default
         if name in OPTIONAL_NUMBERS:
             default = 0.0
+        if name in LIMIT_SETTINGS:
+            kwargs[name] = _limits(value, f"{where}: {name}")
+            continue
         if isinstance(default, tuple):
             if isinstance(value, str):
                 value = [part for part in value.replace(",", " ").split() if part]
