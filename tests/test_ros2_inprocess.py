@@ -264,6 +264,38 @@ def test_command_limits_from_a_yaml_file_bound_the_published_commands(arm, tmp_p
     assert a.controller.loop.tripped is None
 
 
+def test_the_mujoco_twin_behind_the_topics_with_a_nan_burst_and_a_stall(rig):
+    pytest.importorskip("mujoco", reason="plant: mujoco needs the 'mujoco' extra")
+    from lumptrack.ros2.loop import build_controller, builtin_reference
+    from lumptrack.sim.mujoco_plant import MujocoPlant
+    from lumptrack.sim.simulate import simulate
+
+    faults = {"nan_at": 0.2, "nan_samples": 5, "stall_at": 0.4, "stall_duration": 0.1}
+    a = rig.arm("ur5", GAINS, plant="mujoco", **faults)
+    try:
+        assert isinstance(a.sim.plant, MujocoPlant) and np.all(a.sim.plant.armature > 0)
+        a.controller.trigger_configure()
+        a.controller.trigger_activate()
+        a.take_over()
+        a.step(200)  # 1 s
+        loop = a.controller.loop
+        info = loop.info()
+    finally:
+        a.close()
+    assert a.sim.counts["nan_samples"] == 5 and a.sim.counts["stalled"] in (20, 21)
+    assert a.sim.counts["non_finite_commands"] == 0
+    assert all(np.all(np.isfinite(c)) for _, c in a.commands)
+    assert info["tripped"] is None and min(info["bad_samples"]) == 5 and info["gaps"] == 1
+    result = loop.result(source="test")
+    error = _rms((result.q - result.q_ref)[result.t >= 0.7])
+    clean = simulate(a.sim.plant, build_controller(a.sim.robot, loop.settings, loop.gains),
+                     builtin_reference(a.sim.robot, loop.settings), duration=1.0)  # fmt: skip
+    baseline = _rms((clean.q - clean.q_ref)[clean.t >= 0.7])
+    print(f"MuJoCo UR5 over DDS with faults: RMS error {error * 1e3:.2f} mrad after 0.7 s, "
+          f"fault-free simulate on the twin {baseline * 1e3:.2f} mrad")  # fmt: skip
+    assert error <= 4.0 * baseline and error < 0.03
+
+
 def test_bad_settings_and_a_missing_bag_are_one_line_errors_with_exit_2(capsys, tmp_path):
     from lumptrack.cli import main
 

@@ -115,6 +115,43 @@ def test_command_limits_anti_peaking_and_guard_from_yaml_reach_the_law(tmp_path)
             settings_from(ControllerSettings, {"rate_limits": bad})
 
 
+def test_the_simulated_robot_on_mujoco_moves_as_the_pinocchio_plant_without_drive_effects():
+    pytest.importorskip("mujoco", reason="plant: mujoco needs the 'mujoco' extra")
+    from lumptrack.ros2.sim_node import SimulatedRobot
+    from lumptrack.sim.mujoco_plant import MujocoPlant
+
+    # without friction and rotor inertia the two engines integrate the same true arm: the
+    # same hold, the same command (saturated at the same limits), the same motion
+    sims = {}
+    for plant in ("pinocchio", "mujoco"):
+        settings = SimSettings(robot="ur5", plant=plant, armature_ratio=0.0,
+                               friction_scale=0.0, nan_at=0.1, nan_samples=2)  # fmt: skip
+        sim = SimulatedRobot(settings)
+        sim.advance(0.05)  # held by its PD until the first command
+        sim.command(sim.tau + np.array([0.5, -0.5, 0.5, 0.2, -0.2, 0.1]), sim.t)
+        published = []
+        for k in range(1, 61):
+            sim.advance(0.05 + k * 0.005)
+            published.append(sim.sample())
+        sims[plant] = sim, published
+    (pin_sim, _), (mj_sim, _) = sims["pinocchio"], sims["mujoco"]
+    assert isinstance(mj_sim.plant, MujocoPlant) and not isinstance(pin_sim.plant, MujocoPlant)
+    np.testing.assert_array_equal(mj_sim.plant.torque_limits, pin_sim.plant.torque_limits)
+    for sim, _ in sims.values():  # a command beyond the limits is saturated alike
+        assert sim.plant.saturate(np.full(6, 500.0))[5] == load_robot("ur5").effort_limits[5]
+    assert np.abs(mj_sim.q - pin_sim.q).max() < 1e-5, np.abs(mj_sim.q - pin_sim.q).max()
+    assert np.abs(mj_sim.v - pin_sim.v).max() < 1e-4
+    assert np.abs(mj_sim.q - mj_sim.robot.home()).max() > 0.05  # it moved
+    for sim, samples in sims.values():  # the same faults: two NaN samples 0.1 s in
+        assert sim.counts["nan_samples"] == 2
+        assert [k for k, (y, _, _) in enumerate(samples) if np.isnan(y).all()] == [19, 20]
+    # the drive effects make the twin another arm
+    twin = SimulatedRobot(SimSettings(robot="ur5", plant="mujoco"))
+    assert np.all(twin.plant.armature > 0) and np.all(twin.plant.frictionloss > 0)
+    with pytest.raises(SettingsError, match="plant must be one of"):
+        SimSettings(plant="bullet")
+
+
 def test_given_gains_are_used_as_given_with_the_nominal_A_e():
     from lumptrack.control.controllers import nominal_diagonal_A_e
     from lumptrack.ros2.loop import loop_gains

@@ -27,6 +27,8 @@ LIMIT_SETTINGS = ("torque_limits", "rate_limits")
 OFF = ("off",)
 """A limit setting that is switched off (YAML's ``off`` reads as false: both mean it)."""
 AFTER_GAP = ("update", "activate")
+PLANTS = ("pinocchio", "mujoco")
+"""Engines of the simulated robot: lumptrack's ``Plant`` or the ``MujocoPlant`` twin."""
 
 
 @dataclass(frozen=True)
@@ -168,6 +170,13 @@ class SimSettings:
 
     Attributes:
         robot: Registry name or URDF path.
+        plant: ``"pinocchio"`` (lumptrack's :class:`~lumptrack.sim.plant.Plant`) or
+            ``"mujoco"`` (its MuJoCo twin,
+            :func:`~lumptrack.studies.mujoco_study.mujoco_arm_plant`: the same true
+            model, disturbance and torque limits, with the friction as MuJoCo's damping
+            and dry friction and a rotor inertia; needs the ``mujoco`` extra).
+        armature_ratio: With ``plant: mujoco``, the rotor inertia reflected through the
+            gear, as a fraction of each joint's nominal M_ii at home (0 for none).
         rate: Joint-state publishing rate [Hz].
         controller_name: Commands are read from ``/<controller_name>/commands``.
         joint_states_topic: Where the joint states go.
@@ -194,6 +203,8 @@ class SimSettings:
     """
 
     robot: str = "ur5"
+    plant: str = "pinocchio"
+    armature_ratio: float = 0.5
     rate: float = 200.0
     controller_name: str = "effort_controller"
     joint_states_topic: str = "/joint_states"
@@ -211,6 +222,9 @@ class SimSettings:
     answer_timeout: float = 1.0
 
     def __post_init__(self):
+        _check_choice(self.plant, PLANTS, "plant")
+        if not (np.isfinite(self.armature_ratio) and self.armature_ratio >= 0):
+            raise SettingsError(f"armature_ratio must be ≥ 0, got {self.armature_ratio}")
         for name in ("rate", "mass_scale", "amplitude", "stall_duration", "answer_timeout"):
             _positive(getattr(self, name), name)
         if not (np.isfinite(self.latency) and self.latency >= 0):

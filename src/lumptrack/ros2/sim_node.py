@@ -2,7 +2,10 @@
 
 The node integrates the standard scenario's true plant
 (:func:`~lumptrack.studies.scenarios.arm_tracking_scenario`: heavier than the URDF, with
-friction and a disturbance) over the wall-clock time that really elapses, holding the
+friction and a disturbance), or its MuJoCo twin (``plant: mujoco``: the same true
+model, disturbance and torque limits, the friction as MuJoCo's damping and dry-friction
+constraint, a rotor inertia, joint-limit constraints), over the wall-clock time that
+really elapses, holding the
 last command it received on ``/<controller_name>/commands`` (saturated at the effort
 limits), and publishes ``sensor_msgs/JointState`` (positions, velocities and the applied
 efforts) on ``/joint_states`` at ``rate``, stamped with the plant's own time (the
@@ -42,6 +45,21 @@ HOLD_BANDWIDTH = 20.0
 first command (the robot's previous controller)."""
 
 
+def _mujoco_twin(scenario, armature_ratio: float):
+    """The MuJoCo twin of the scenario's plant (its limits, disturbance and true model)."""
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        from lumptrack.errors import MissingDependencyError
+
+        raise MissingDependencyError(
+            'plant: mujoco needs MuJoCo: pip install "lumptrack[mujoco]" (or plant: pinocchio)'
+        ) from None
+    from lumptrack.studies.mujoco_study import mujoco_arm_plant
+
+    return mujoco_arm_plant(scenario, armature_ratio=armature_ratio)
+
+
 class SimulatedRobot:
     """The plant, its held command and its faults, advanced to wall-clock times.
 
@@ -61,7 +79,9 @@ class SimulatedRobot:
             robot, mass_scale=settings.mass_scale, friction_scale=settings.friction_scale,
             amplitude=settings.amplitude, duration=1.0, tuned=False,  # its plant only
         )  # fmt: skip
-        self.plant = scenario.plant
+        self.plant = scenario.plant if settings.plant == "pinocchio" else _mujoco_twin(
+            scenario, settings.armature_ratio
+        )
         self.q = np.array(scenario.reference.sample(0.0).q)
         self.v = np.zeros(robot.nv)
         model = self.plant.model
