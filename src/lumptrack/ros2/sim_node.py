@@ -79,9 +79,9 @@ class SimulatedRobot:
             robot, mass_scale=settings.mass_scale, friction_scale=settings.friction_scale,
             amplitude=settings.amplitude, duration=1.0, tuned=False,  # its plant only
         )  # fmt: skip
-        self.plant = scenario.plant if settings.plant == "pinocchio" else _mujoco_twin(
-            scenario, settings.armature_ratio
-        )
+        self.plant = scenario.plant
+        if settings.plant == "mujoco":
+            self.plant = _mujoco_twin(scenario, settings.armature_ratio)
         self.q = np.array(scenario.reference.sample(0.0).q)
         self.v = np.zeros(robot.nv)
         model = self.plant.model
