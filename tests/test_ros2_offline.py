@@ -303,3 +303,61 @@ def test_a_recording_cut_before_its_last_joint_states_replays_up_to_them(tmp_pat
     _write_bag(tmp_path / "hole", robot, settings, samples, loop.rows, left_out=stamps[10:11])
     with pytest.raises(ResultFileError, match="lacks on /joint_states"):
         replay_bag(tmp_path / "hole", values)
+
+
+def test_A_e_is_identified_from_a_bag_as_from_the_run_it_recorded(tmp_path):
+    pytest.importorskip("rosbags", reason="bags need the 'ros' extra")
+    from types import SimpleNamespace
+
+    import pinocchio as pin
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    import lumptrack
+    from lumptrack.ros2 import identify_A_e
+    from lumptrack.ros2.bag import FLOAT64_ARRAY, JOINT_STATE
+    from lumptrack.studies.scenarios import torque_scale
+
+    robot = load_robot("rr")
+    scenario = arm_tracking_scenario(robot, duration=1.0, tuned=False)
+    dithered = lumptrack.DitheredController(scenario.robust(), 0.1 * torque_scale(robot), seed=1)
+    run = lumptrack.simulate(scenario.plant, dithered, scenario.reference, duration=1.0)
+    # a bag as ros2_control records it: each joint state reports the effort applied over
+    # the period that just ended; every third one has none, and the command answering
+    # each sample arrives 0.1 ms after it
+    store = get_typestore(Stores.LATEST)
+    types = store.types
+    Time, Header = types["builtin_interfaces/msg/Time"], types["std_msgs/msg/Header"]
+    Layout, Array = types["std_msgs/msg/MultiArrayLayout"], types[FLOAT64_ARRAY]
+    stamp0 = 1_700_000_000 * 10**9
+    with Writer(tmp_path / "bag", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        states = writer.add_connection("/joint_states", JOINT_STATE, typestore=store)
+        topic = ControllerSettings().command_topic
+        commands = writer.add_connection(topic, FLOAT64_ARRAY, typestore=store)
+        for k, t in enumerate(run.t):
+            stamp = stamp0 + round(t * 1e9)
+            effort = run.tau[k - 1] if k % 3 and k > 0 else np.zeros(0)
+            message = types[JOINT_STATE](
+                header=Header(stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id=""),
+                name=list(robot.joint_names), position=run.q[k], velocity=run.v[k],
+                effort=np.asarray(effort, dtype=float),
+            )  # fmt: skip
+            writer.write(states, stamp, store.serialize_cdr(message, JOINT_STATE))
+            command = Array(layout=Layout(dim=[], data_offset=0), data=run.tau_command[k].copy())
+            writer.write(commands, stamp + 100_000, store.serialize_cdr(command, FLOAT64_ARRAY))
+    assert np.array_equal(run.tau_command, run.tau)  # the RR states no effort limits
+    expected = lumptrack.identify_A_e(
+        SimpleNamespace(t=run.t[:-1], q=run.q[:-1], v=run.v[:-1], tau=run.tau[:-1]), robot
+    )
+    from_bag = identify_A_e(tmp_path / "bag", "rr")
+    assert from_bag.samples == expected.samples
+    np.testing.assert_allclose(from_bag.A_e, expected.A_e, rtol=1e-6)
+    np.testing.assert_allclose(from_bag.full, expected.full, rtol=1e-6)
+    model = scenario.plant.model
+    true = np.diag(np.linalg.inv(pin.crba(model, model.createData(), from_bag.mean_q)))
+    assert np.all(np.abs(np.diag(from_bag.A_e) / true - 1) < 0.2)
+    # a result file's path works too, to the bit
+    from_file = identify_A_e(run.save(tmp_path / "run.npz"), robot)
+    np.testing.assert_array_equal(from_file.A_e, lumptrack.identify_A_e(run, robot).A_e)
+    with pytest.raises(SettingsError, match="takes a result file's path or a rosbag2 folder"):
+        lumptrack.identify_A_e(str(tmp_path / "bag"), robot)

@@ -29,6 +29,7 @@ from lumptrack.control.controllers import (
     positive_diagonal_A_e,
 )
 from lumptrack.control.estimator import EstimatorGains, HighGainEstimator
+from lumptrack.control.identification import DitheredController, identify_A_e
 from lumptrack.control.tuner import TunedSettings, tune
 from lumptrack.control.tuning import certify_A_e, design_gains, propose_diagonal_A_e
 from lumptrack.model.robots import ROBOTS, Robot, load_robot, robot_names
@@ -109,6 +110,7 @@ __all__ = [
     "ComputedTorqueController",
     "Controller",
     "DelayedSensor",
+    "DitheredController",
     "DuffingJointReference",
     "EstimateLimits",
     "EstimatorGains",
@@ -144,6 +146,7 @@ __all__ = [
     "certify_A_e",
     "design_gains",
     "export_c",
+    "identify_A_e",
     "load_robot",
     "nominal_diagonal_A_e",
     "perturbed_model",

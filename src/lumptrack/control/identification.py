@@ -190,9 +190,10 @@ def identify_A_e(
     Args:
         data: A :class:`~lumptrack.sim.simulate.SimulationResult` (of a simulation, a
             file read with ``SimulationResult.load``, or a bag replayed with
-            :func:`lumptrack.ros2.bag.replay_bag`, or both at once with
-            :func:`lumptrack.ros2.bag.identify_A_e_from_bag`). Its applied torques
-            (``tau``) must be known, and its velocities ``v`` or positions ``q``.
+            :func:`lumptrack.ros2.bag.replay_bag`), or anything with ``t``, ``q``, ``v``
+            and ``tau``. Its applied torques (``tau``) must be known, and its velocities
+            ``v`` or positions ``q``. A result file's path or a rosbag2 folder is taken
+            by :func:`lumptrack.ros2.identify_A_e` (the ``ros`` extra for a bag).
         robot: The robot the run is of.
         window: Width of the high-pass's moving average [s]: longer than a few samples,
             shorter than the motion's periods.
@@ -338,6 +339,6 @@ def _as_result(data):
         return data
     raise SettingsError(
         f"identify_A_e takes a run with t, q, v and tau (a SimulationResult: load a file with "
-        f"SimulationResult.load, replay a bag with lumptrack.ros2.bag.replay_bag), got "
-        f"{type(data).__name__}"
+        f"SimulationResult.load), got {type(data).__name__}; lumptrack.ros2.identify_A_e "
+        "takes a result file's path or a rosbag2 folder too"
     )

@@ -12,42 +12,14 @@ lumptrack never imports this package.
 - :mod:`lumptrack.ros2.trajectory`: a ``JointTrajectory`` interpolated as a joint
   trajectory controller would;
 - :mod:`lumptrack.ros2.controller_node` and :mod:`lumptrack.ros2.sim_node`: the nodes;
-- :mod:`lumptrack.ros2.bag`: record a bag (rosbags' writer) and replay one offline.
+- :mod:`lumptrack.ros2.bag`: record a bag (rosbags' writer), replay one offline, and
+  identify A_e from one (:func:`lumptrack.ros2.identify_A_e`: a result, a result file or
+  a bag folder).
 """
 
 from __future__ import annotations
 
-from lumptrack.errors import MissingDependencyError
-
-INSTALL_HINT = 'pip install "lumptrack[ros]"'
-
-
-def require_rclpy():
-    """Import and return ``rclpy``, or raise :class:`MissingDependencyError` with the fix."""
-    try:
-        import rclpy
-        import rclpy.lifecycle  # noqa: F401 - the controller is a managed node
-        import sensor_msgs.msg  # noqa: F401
-        import std_msgs.msg  # noqa: F401
-        import trajectory_msgs.msg  # noqa: F401
-    except ImportError as exc:
-        raise MissingDependencyError(
-            f"the ROS 2 nodes need rclpy and the ROS message packages ({exc}); install "
-            f"them with: {INSTALL_HINT}"
-        ) from None
-    return rclpy
-
-
-def require_rosbags():
-    """Import and return ``rosbags``, or raise :class:`MissingDependencyError` with the fix."""
-    try:
-        import rosbags.rosbag2  # noqa: F401
-        import rosbags.typesys  # noqa: F401
-    except ImportError as exc:
-        raise MissingDependencyError(
-            f"reading or writing a rosbag2 file needs rosbags ({exc}); install it with: "
-            f"{INSTALL_HINT}"
-        ) from None
-    import rosbags
-
-    return rosbags
+from lumptrack.ros2._extras import INSTALL_HINT as INSTALL_HINT
+from lumptrack.ros2._extras import require_rclpy as require_rclpy
+from lumptrack.ros2._extras import require_rosbags as require_rosbags
+from lumptrack.ros2.bag import identify_A_e as identify_A_e

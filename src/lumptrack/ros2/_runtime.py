@@ -12,7 +12,7 @@ import contextlib
 import time
 from collections.abc import Iterator, Sequence
 
-from lumptrack.ros2 import require_rclpy
+from lumptrack.ros2._extras import require_rclpy
 
 
 @contextlib.contextmanager

@@ -19,12 +19,13 @@ stamps, with the recorded efforts as the applied torques:
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from lumptrack.errors import ResultFileError, SettingsError
-from lumptrack.ros2 import require_rosbags
+from lumptrack.ros2._extras import require_rosbags
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 FLOAT64_ARRAY = "std_msgs/msg/Float64MultiArray"
@@ -257,19 +258,143 @@ class _HeldReference:
         return self._sample
 
 
-def identify_A_e_from_bag(path: str | os.PathLike[str], settings: dict, **options):
-    """:func:`~lumptrack.control.identification.identify_A_e` on a bag's replayed run.
+@dataclass(frozen=True)
+class RecordedRun:
+    """A bag's joint-state samples as arrays, as a robot recorded them (no estimator run).
+
+    What :func:`~lumptrack.control.identification.identify_A_e` reads, under the names
+    of a :class:`~lumptrack.sim.simulate.SimulationResult` and with its convention:
+    ``tau[k]`` is the torque applied from sample ``k`` to sample ``k + 1``.
+
+    Attributes:
+        t: Time of each sample since the first [s], ``(K,)``, from the stamps.
+        q: Measured configuration ``(K, nq)`` (NaN where a sample had none).
+        v: Measured velocity ``(K, nv)`` [rad/s] (NaN where none).
+        tau: Torque applied from each sample to the next [N·m], ``(K, nv)``: the effort
+            the *next* sample reports (a joint state reports the effort being applied as
+            it is read, i.e. the command of the period that just ended), or where it has
+            none the last command recorded before that next sample. The last sample's
+            is unknown and its row is left out of every array.
+        stamp_ns: The stamps [ns], ``(K,)``.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+    stamp_ns: np.ndarray
+
+
+def recorded_run(path: str | os.PathLike[str], settings: dict | None = None, *,
+                 robot=None) -> RecordedRun:  # fmt: skip
+    """The joint states of a bag, in stamp order, with the torque applied after each.
+
+    Args:
+        path: The rosbag2 folder.
+        settings: The controller's settings by name (``robot``, ``joint_states_topic``,
+            ``joints``, ``controller_name`` for the command topic); the defaults otherwise.
+        robot: The robot, if loaded already (default ``settings["robot"]``).
+
+    Raises:
+        ResultFileError: Not a bag, or fewer than two joint states on the topic.
+        SettingsError: A sample without effort and no command recorded before it.
+    """
+    from lumptrack.model.robots import load_robot
+    from lumptrack.ros2._runtime import stamp_ns
+    from lumptrack.ros2.joints import JointMap
+    from lumptrack.ros2.settings import ControllerSettings, settings_from
+
+    values = dict(settings or {})
+    if robot is not None:
+        values.setdefault("robot", robot.name)
+    config = settings_from(ControllerSettings, values, where="bag settings")
+    robot = load_robot(config.robot) if robot is None else robot
+    topics = read_bag(path)
+    samples = topics.get(config.joint_states_topic, [])
+    if len(samples) < 2:
+        raise ResultFileError(
+            f"bag '{path}' has {len(samples)} {JOINT_STATE} on {config.joint_states_topic} "
+            f"(topics: {sorted(topics)}); set joint_states_topic to the one it has"
+        )
+    joints = JointMap(robot, config.joints)
+    commands = [(t, joints.from_message(m.data)) for t, m in topics.get(config.command_topic, [])]
+    times = np.array([t for t, _ in commands], dtype=np.int64)
+    by_stamp = {}
+    for receive_ns, message in samples:
+        y, v, effort = joints.read(message.name, message.position, message.velocity,
+                                   message.effort)  # fmt: skip
+        if not np.all(np.isfinite(effort)):
+            k = int(np.searchsorted(times, receive_ns, side="right")) - 1
+            if k >= 0:
+                effort = np.where(np.isfinite(effort), effort, commands[k][1])
+        by_stamp.setdefault(stamp_ns(message.header.stamp), (y, v, effort))
+    stamps = np.array(sorted(by_stamp), dtype=np.int64)
+    y, v, effort = (np.array([by_stamp[s][i] for s in stamps], dtype=float) for i in range(3))
+    applied = effort[1:]  # reported by the next sample
+    unknown = np.flatnonzero(~np.all(np.isfinite(applied), axis=1))
+    if unknown.size:
+        raise SettingsError(
+            f"bag '{path}': the joint state stamped {stamps[unknown[0] + 1]} ns carries no "
+            f"effort and no command was recorded before it on {config.command_topic}: the "
+            "applied torque is unknown; record the efforts or the command topic"
+        )
+    stamps = stamps[:-1]
+    return RecordedRun(t=(stamps - stamps[0]) * 1e-9, q=y[:-1], v=v[:-1], tau=applied,
+                       stamp_ns=stamps)  # fmt: skip
+
+
+def identify_A_e_from_bag(path: str | os.PathLike[str], settings: dict | None = None, *,
+                          robot=None, **options):  # fmt: skip
+    """:func:`~lumptrack.control.identification.identify_A_e` on a bag's recorded samples.
+
+    The fit reads the recorded positions, velocities and efforts (:func:`recorded_run`);
+    no estimator runs, so no gains are needed to read the bag.
 
     Args:
         path: The rosbag2 folder of a run with a torque dither (see the identification's
             excitation).
-        settings: The controller's settings by name (the robot at least).
+        settings: The controller's settings by name: the robot (unless ``robot`` is
+            given) and the topics if not the defaults.
+        robot: The robot, if loaded already.
         **options: Passed to ``identify_A_e`` (``estimator_gains``, ``tracking_gains``,
             ``Ts`` to certify the estimate, ``window``, ...).
     """
-    from lumptrack.control.identification import identify_A_e
+    from lumptrack.control.identification import identify_A_e as identify
     from lumptrack.model.robots import load_robot
     from lumptrack.ros2.settings import ControllerSettings, settings_from
 
-    robot = load_robot(settings_from(ControllerSettings, settings).robot)
-    return identify_A_e(replay_bag(path, settings), robot, **options)
+    if robot is None:
+        robot = load_robot(settings_from(ControllerSettings, dict(settings or {})).robot)
+    return identify(recorded_run(path, settings, robot=robot), robot, **options)
+
+
+def identify_A_e(data, robot, *, settings: dict | None = None, **options):
+    """:func:`~lumptrack.control.identification.identify_A_e` of a run, a result file or a bag.
+
+    Also reachable as ``lumptrack.ros2.identify_A_e``.
+
+    Args:
+        data: A :class:`~lumptrack.sim.simulate.SimulationResult` (or anything with
+            ``t``, ``q``, ``v``, ``tau``), the path of a result ``.npz``
+            (``lumptrack simulate``'s, ``lumptrack replay``'s, the controller node's
+            ``out``), or a rosbag2 folder (its joint states: :func:`recorded_run`).
+        robot: The robot the run is of (a :class:`~lumptrack.model.robots.Robot`, or a
+            registry name or URDF path).
+        settings: For a bag, the controller's settings by name (its topics).
+        **options: Passed to ``identify_A_e``.
+
+    Raises:
+        ResultFileError: A path that is neither a result file nor a bag.
+    """
+    from lumptrack.control.identification import identify_A_e as identify
+    from lumptrack.model.robots import Robot, load_robot
+
+    robot = robot if isinstance(robot, Robot) else load_robot(robot)
+    if isinstance(data, str | os.PathLike):
+        path = Path(data)
+        if path.is_dir():
+            return identify_A_e_from_bag(path, settings, robot=robot, **options)
+        from lumptrack.sim.simulate import SimulationResult
+
+        data = SimulationResult.load(path)
+    return identify(data, robot, **options)

@@ -26,7 +26,7 @@ import json
 
 import numpy as np
 
-from lumptrack.ros2 import require_rclpy
+from lumptrack.ros2._extras import require_rclpy
 from lumptrack.ros2._runtime import now_stamp, stamp_ns
 from lumptrack.ros2.loop import TAKEOVER, StateRow, TrackingLoop
 from lumptrack.ros2.settings import ControllerSettings, defaults, settings_from

@@ -27,7 +27,7 @@ import json
 
 import numpy as np
 
-from lumptrack.ros2 import require_rclpy
+from lumptrack.ros2._extras import require_rclpy
 from lumptrack.ros2._runtime import monotonic
 from lumptrack.ros2.settings import SimSettings
 
