@@ -356,6 +356,19 @@ def test_A_e_is_identified_from_a_bag_as_from_the_run_it_recorded(tmp_path):
     model = scenario.plant.model
     true = np.diag(np.linalg.inv(pin.crba(model, model.createData(), from_bag.mean_q)))
     assert np.all(np.abs(np.diag(from_bag.A_e) / true - 1) < 0.2)
+    # the replay's result (each tau the effort a sample reported, the period before it)
+    from lumptrack.ros2.bag import replay_bag
+
+    replayed = replay_bag(tmp_path / "bag", {"robot": "rr", "Ts": 1e-3, "lam": 400.0,
+                                             "omega_c": 10.0})  # fmt: skip
+    assert replayed.info["tau_period"] == "previous" and len(replayed) == len(run) - 1
+    # sample 0 reported no effort: the replay starts at sample 1, which reports run.tau[0]
+    np.testing.assert_array_equal(replayed.tau, run.tau[:-1])
+    shifted = lumptrack.identify_A_e(replayed, robot)
+    direct = lumptrack.identify_A_e(
+        SimpleNamespace(t=run.t[1:-1], q=run.q[1:-1], v=run.v[1:-1], tau=run.tau[1:-1]), robot
+    )
+    np.testing.assert_allclose(shifted.A_e, direct.A_e, rtol=1e-6)
     # a result file's path works too, to the bit
     from_file = identify_A_e(run.save(tmp_path / "run.npz"), robot)
     np.testing.assert_array_equal(from_file.A_e, lumptrack.identify_A_e(run, robot).A_e)

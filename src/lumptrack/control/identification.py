@@ -40,6 +40,10 @@ from lumptrack.control.controllers import Controller, ReferenceSample, TrueState
 from lumptrack.errors import SettingsError
 from lumptrack.model.robots import Robot
 
+TAU_OF_PREVIOUS_PERIOD = "previous"
+"""``info["tau_period"]`` of a run whose ``tau[k]`` was applied *before* sample ``k`` (a
+robot's reported effort), not from it on as in a simulation's result."""
+
 MAX_TORQUE_CORRELATION = 0.5
 """Largest lag-one correlation of a joint's high-passed applied torque accepted as a dither."""
 
@@ -193,7 +197,10 @@ def identify_A_e(
             :func:`lumptrack.ros2.bag.replay_bag`), or anything with ``t``, ``q``, ``v``
             and ``tau``. Its applied torques (``tau``) must be known, and its velocities
             ``v`` or positions ``q``. A result file's path or a rosbag2 folder is taken
-            by :func:`lumptrack.ros2.identify_A_e` (the ``ros`` extra for a bag).
+            by :func:`lumptrack.ros2.identify_A_e` (the ``ros`` extra for a bag). A run
+            whose ``info["tau_period"]`` is ``"previous"`` (a ROS controller's or replay's:
+            each sample reports the effort of the period before it) is paired with the
+            torque of the next sample.
         robot: The robot the run is of.
         window: Width of the high-pass's moving average [s]: longer than a few samples,
             shorter than the motion's periods.
@@ -328,14 +335,26 @@ def _full(A: np.ndarray, A_std: np.ndarray, conditioning: float):
     return symmetric, std, ""
 
 
+@dataclass(frozen=True)
+class _Run:
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+
+
 def _mean_configuration(robot: Robot, q: np.ndarray) -> np.ndarray:
     theta = np.array([robot.joint_coordinates(x) for x in q])
     return robot.configuration(theta.mean(axis=0))
 
 
 def _as_result(data):
-    """``data`` if it has what the fit needs (a SimulationResult or alike)."""
+    """The run the fit reads: ``tau[k]`` the torque applied from sample ``k`` on."""
     if all(hasattr(data, name) for name in ("t", "q", "v", "tau")):
+        info = getattr(data, "info", None)
+        if isinstance(info, dict) and info.get("tau_period") == TAU_OF_PREVIOUS_PERIOD:
+            return _Run(t=np.asarray(data.t)[:-1], q=np.asarray(data.q)[:-1],
+                        v=np.asarray(data.v)[:-1], tau=np.asarray(data.tau)[1:])  # fmt: skip
         return data
     raise SettingsError(
         f"identify_A_e takes a run with t, q, v and tau (a SimulationResult: load a file with "

@@ -41,6 +41,7 @@ from lumptrack.control.controllers import (
     nominal_diagonal_A_e,
 )
 from lumptrack.control.estimator import EstimatorGains
+from lumptrack.control.identification import TAU_OF_PREVIOUS_PERIOD
 from lumptrack.errors import (
     BadReferenceError,
     ControlPeriodWarning,
@@ -476,7 +477,11 @@ class TrackingLoop:
 
         ``q`` and ``y`` are the measured configuration, ``v`` the measured velocity,
         ``tau`` the reported effort and ``tau_command`` the command; ``eta``, ``qdd``,
-        ``friction`` and ``disturbance`` are unknown on a robot (NaN).
+        ``friction`` and ``disturbance`` are unknown on a robot (NaN). A joint state
+        reports the effort of the period that ended at its sample, not of the one that
+        begins there as in a simulation's result: ``info["tau_period"]`` is
+        ``"previous"`` to say so (:func:`~lumptrack.control.identification.identify_A_e`
+        reads it).
 
         Raises:
             SettingsError: No update was made (nothing to write).
@@ -495,7 +500,8 @@ class TrackingLoop:
         y = stack(lambda r: r.y)
         info = self.info()
         info.update(source=source, takeover_stamp_ns=int(self.origin_ns or rows[0].stamp_ns),
-                    kinds=[r.kind for r in rows], measured_q=True)  # fmt: skip
+                    kinds=[r.kind for r in rows], measured_q=True,
+                    tau_period=TAU_OF_PREVIOUS_PERIOD)  # fmt: skip
         return SimulationResult(
             t=stack(lambda r: r.t), q=y, v=stack(lambda r: r.velocity),
             q_ref=stack(lambda r: r.reference.q), v_ref=stack(lambda r: r.reference.v),
