@@ -255,6 +255,17 @@ def test_a_bag_of_the_loop_replays_its_estimates_to_the_bit(tmp_path):
     np.testing.assert_allclose(fresh.eta_hat[-50:], online.eta_hat[-50:], rtol=1e-6, atol=1e-6)
     path = fresh.save(tmp_path / "fresh.npz")
     assert len(type(fresh).load(path)) == len(fresh)
+    # the command line writes the same replay
+    from lumptrack.cli import main
+
+    out = tmp_path / "replayed.npz"
+    argv = ["replay", str(tmp_path / "bag"), "--robot", "rr", "--out", str(out)]
+    for name, value in values.items():
+        argv += ["--set", f"{name}={value}"]
+    assert main(argv) == 0
+    written = type(replayed).load(out)
+    np.testing.assert_array_equal(written.eta_hat, online.eta_hat)
+    assert written.info["replay"] == "controller"
 
 
 def _write_bag(path, robot, settings, samples, rows, *, left_out=()):
@@ -374,3 +385,48 @@ def test_A_e_is_identified_from_a_bag_as_from_the_run_it_recorded(tmp_path):
     np.testing.assert_array_equal(from_file.A_e, lumptrack.identify_A_e(run, robot).A_e)
     with pytest.raises(SettingsError, match="takes a result file's path or a rosbag2 folder"):
         lumptrack.identify_A_e(str(tmp_path / "bag"), robot)
+
+
+def test_the_simulated_robot_applies_commands_after_their_latency_and_drops_samples():
+    from lumptrack.ros2.sim_node import SimulatedRobot
+
+    sim = SimulatedRobot(SimSettings(robot="rr", latency=0.012, drop_rate=0.3, seed=3))
+    held = sim.tau.copy()
+    sim.advance(0.1)
+    command = np.array([1.5, -0.25])
+    sim.command(command, sim.t)  # received at 0.1 s: applies at 0.112 s
+    sim.command([np.nan, 0.0], sim.t)  # a drive refuses a non-finite command
+    sim.command([1.0], sim.t)  # and one of the wrong size
+    sim.advance(0.111)
+    assert not sim.commanded and not np.array_equal(sim.tau, command)  # still its PD hold
+    assert np.abs(sim.tau - held).max() < 5.0
+    sim.advance(0.1125)
+    assert sim.commanded and sim.first_command == pytest.approx(0.112, abs=1e-12)
+    np.testing.assert_array_equal(sim.tau, command)
+    assert sim.counts["non_finite_commands"] == 1 and sim.counts["bad_commands"] == 1
+    published = sum(sim.sample() is not None for _ in range(2000))
+    assert sim.counts["dropped"] == 2000 - published
+    assert abs(sim.counts["dropped"] / 2000 - 0.3) < 0.04  # 3 σ of a binomial draw
+
+
+def test_A_e_settings_of_the_node_nominal_tuned_and_given():
+    from lumptrack.control.controllers import TrackingGains, nominal_diagonal_A_e
+    from lumptrack.control.estimator import EstimatorGains
+    from lumptrack.control.tuning import propose_diagonal_A_e
+    from lumptrack.ros2.loop import loop_gains
+
+    robot = load_robot("rr")
+    given = {"robot": "rr", "Ts": 0.005, "lam": 180.0, "omega_c": 12.0}
+    tuned = loop_gains(robot, settings_from(ControllerSettings, {**given, "A_e": "tune"}))
+    proposal, _ = propose_diagonal_A_e(robot, estimator_gains=EstimatorGains(180.0),
+                                       tracking_gains=TrackingGains.from_bandwidth(12.0),
+                                       Ts=0.005)  # fmt: skip
+    np.testing.assert_array_equal(tuned.A_e, proposal)
+    assert not np.allclose(tuned.A_e, nominal_diagonal_A_e(robot))
+    diagonal = loop_gains(robot, settings_from(ControllerSettings, {**given, "A_e": [2.0, 9.0]}))
+    np.testing.assert_array_equal(diagonal.A_e, np.diag([2.0, 9.0]))
+    matrix = [[2.0, 0.5], [0.5, 9.0]]
+    full = loop_gains(robot, settings_from(ControllerSettings, {**given, "A_e": matrix}))
+    np.testing.assert_array_equal(full.A_e, matrix)
+    with pytest.raises(SettingsError, match="A_e must be 'nominal', 'tune' or numbers"):
+        loop_gains(robot, settings_from(ControllerSettings, {**given, "A_e": "guess"}))
