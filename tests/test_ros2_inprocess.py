@@ -296,6 +296,43 @@ def test_the_mujoco_twin_behind_the_topics_with_a_nan_burst_and_a_stall(rig):
     assert error <= 4.0 * baseline and error < 0.03
 
 
+def test_the_sim_command_ends_on_ctrl_c_and_leaves_the_graph(rig, monkeypatch, tmp_path, capsys):
+    import os
+    import signal
+    import threading
+    import time
+
+    from lumptrack.cli import main
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(rig.domain))  # the command's own context
+    report = tmp_path / "sim.json"
+    seen = []
+
+    def interrupt() -> None:  # once the node is up (its signal handling is then in place)
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            if "lumptrack_sim" in rig.node.get_node_names():
+                seen.append(True)
+                time.sleep(0.3)
+                break
+            time.sleep(0.05)
+        os.kill(os.getpid(), signal.SIGINT if seen else signal.SIGTERM)
+
+    thread = threading.Thread(target=interrupt)
+    thread.start()
+    try:
+        code = main(["ros2", "sim", "--robot", "rr", "--report", str(report)])
+    finally:
+        thread.join()
+    assert seen and code == 130, (seen, code)
+    assert "stopped by SIGINT" in capsys.readouterr().err
+    import json
+
+    assert json.loads(report.read_text())["published"] > 0  # it ran, and reported on its way out
+    gone = rig.spin_until(lambda: "lumptrack_sim" not in rig.node.get_node_names(), 15)
+    assert gone, rig.node.get_node_names()
+
+
 def test_bad_settings_and_a_missing_bag_are_one_line_errors_with_exit_2(capsys, tmp_path):
     from lumptrack.cli import main
 
