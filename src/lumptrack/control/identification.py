@@ -197,7 +197,7 @@ def identify_A_e(
             :func:`lumptrack.ros2.bag.replay_bag`), or anything with ``t``, ``q``, ``v``
             and ``tau``. Its applied torques (``tau``) must be known, and its velocities
             ``v`` or positions ``q``. A result file's path or a rosbag2 folder is taken
-            by :func:`lumptrack.ros2.identify_A_e` (the ``ros`` extra for a bag). A run
+            by :func:`lumptrack.ros2.bag.identify_A_e` (the ``ros`` extra for a bag). A run
             whose ``info["tau_period"]`` is ``"previous"`` (a ROS controller's or replay's:
             each sample reports the effort of the period before it) is paired with the
             torque of the next sample.

@@ -13,8 +13,8 @@ lumptrack never imports this package.
   trajectory controller would;
 - :mod:`lumptrack.ros2.controller_node` and :mod:`lumptrack.ros2.sim_node`: the nodes;
 - :mod:`lumptrack.ros2.bag`: record a bag (rosbags' writer), replay one offline, and
-  identify A_e from one (:func:`lumptrack.ros2.identify_A_e`: a result, a result file or
-  a bag folder).
+  identify A_e from a bag, a result or a result file
+  (:func:`lumptrack.ros2.bag.identify_A_e`, also ``lumptrack.ros2.identify_A_e``).
 """
 
 from __future__ import annotations
