@@ -296,6 +296,64 @@ def test_the_mujoco_twin_behind_the_topics_with_a_nan_burst_and_a_stall(rig):
     assert error <= 4.0 * baseline and error < 0.03
 
 
+def test_the_safety_monitor_from_yaml_rides_out_or_trips_on_a_nan_burst_and_re_arms(arm, tmp_path):
+    from lumptrack.ros2.settings import read_yaml
+
+    # a burst of 10 NaN samples (50 ms) at 0.1 s and a stall of 100 ms at 0.25 s
+    faults = {"nan_at": 0.1, "nan_samples": 10, "stall_at": 0.25, "stall_duration": 0.1}
+    runs = {}
+    for bound in (0.2, 0.03):  # the longest time without a good sample [s]
+        path = tmp_path / f"monitor_{bound}.yaml"
+        path.write_text(f"monitor: true\nmonitor_no_good_sample: {bound}\nmonitor_decay: 0.05\n")
+        a = arm(read_yaml(path), **faults)
+        a.controller.trigger_configure()
+        assert a.controller.error is None and a.controller.loop.controller.monitor is not None
+        a.controller.trigger_activate()
+        a.take_over()
+        a.step(90)  # 0.45 s
+        runs[bound] = a
+        assert a.sim.counts["nan_samples"] == 10 and a.sim.counts["stalled"] in (20, 21)
+        assert a.controller.loop.info()["gaps"] == 1  # the stall: advanced through
+        assert all(np.all(np.isfinite(c)) for _, c in a.commands)
+        assert a.sim.counts["non_finite_commands"] == 0
+
+    # 50 ms of NaN samples are within 0.2 s: replaced by the prediction, no trip
+    calm = runs[0.2]
+    loop = calm.controller.loop
+    assert loop.trip is None and "tripped" not in _events(calm)
+    assert loop.info()["bad_samples"] == [10, 10]
+
+    # beyond 30 ms the monitor trips, says why on the status topic, and from that sample on
+    # the command is the safe one: the applied torque decaying with a 50 ms time constant
+    # (through the stall's long period too)
+    a = runs[0.03]
+    loop = a.controller.loop
+    assert a.rig.spin_until(lambda: "tripped" in _events(a))
+    event = next(s for s in a.status if s["event"] == "tripped")
+    assert event["reason"] == "NO_GOOD_SAMPLE" and "NO_GOOD_SAMPLE" in event["message"]
+    assert event["trip"]["value"] == pytest.approx(0.035) and event["trip"]["bound"] == 0.03
+    k = next(i for i, r in enumerate(loop.rows) if r.t == loop.trip.time)
+    assert 0 < k < len(loop.rows) - 40
+    rows = loop.rows[k:]
+    for before, row in zip(loop.rows[k - 1 :], rows, strict=False):
+        np.testing.assert_allclose(row.command, row.effort * np.exp(-(row.t - before.t) / 0.05),
+                                   rtol=1e-9, atol=1e-12)  # fmt: skip
+    np.testing.assert_array_equal(rows[0].effort, loop.rows[k - 1].command)  # the applied one
+    assert np.abs(rows[-1].command).max() < 2e-3 * np.abs(rows[0].effort).max()  # e^-6.4
+
+    # the life cycle's activate re-arms it: a bumpless take-over, and the law tracks again
+    assert a.transition("deactivate") and a.transition("activate")
+    n = len(loop.rows)
+    a.step(1)
+    again = loop.rows[n]
+    assert again.kind == 1 and loop.trip is None and loop.controller.trip is None
+    a.step(60)
+    assert loop.trip is None and _events(a).count("took over") == 2
+    error = [np.abs(r.y - r.reference.q).max() for r in loop.rows[n:]]
+    assert error[-1] < 0.2 * error[0], (error[0], error[-1])  # the sagged arm comes back
+    assert all(np.all(np.isfinite(c)) for _, c in a.commands)
+
+
 def test_the_sim_command_ends_on_ctrl_c_and_leaves_the_graph(rig, monkeypatch, tmp_path, capsys):
     import os
     import signal

@@ -625,6 +625,8 @@ def _ros2(args: argparse.Namespace) -> int:
         print(f"controller stopped: {info}")
         if info.get("tripped"):
             return _error(f"the controller tripped: {info['tripped']}", EXIT_FAILURE)
+        if info.get("trip"):
+            return _error(f"the controller ended tripped: {info['trip']['message']}", EXIT_FAILURE)
         return 0
     from lumptrack.ros2.sim_node import run_sim
 

@@ -9,12 +9,15 @@ Topics (``<c>`` is ``controller_name``):
   the order of the ``joints`` parameter: what ``effort_controllers/
   JointGroupEffortController`` takes), ``/<c>/lumptrack_state`` (one
   :class:`~lumptrack.ros2.loop.StateRow` per update, packed as numbers) and
-  ``/<c>/lumptrack_status`` (``std_msgs/String``, JSON: take-over, gaps, trips).
+  ``/<c>/lumptrack_status`` (``std_msgs/String``, JSON: take-over, gaps, trips; a trip
+  of the safety monitor as ``tripped`` with its ``reason`` and ``trip``: joint, time,
+  value, bound).
 
 Life cycle (``rclpy.lifecycle``): *configure* reads the parameters, loads the robot,
 matches the joints and builds the controller (a bad setting fails the transition with
 its message); *activate* arms the take-over: the next complete joint state, once the
-command topic has a subscriber, is taken over bumplessly from its efforts;
+command topic has a subscriber, is taken over bumplessly from its efforts (which
+re-arms the safety monitor after a trip);
 *deactivate* stops publishing commands; *cleanup* drops the topics. The effort
 controller holds the last command it received when this node stops publishing (that is
 ros2_control's behaviour, not this node's).
@@ -213,6 +216,16 @@ class ControllerNode(LifecycleNode):
         row = loop.step(stamp, y, v, effort)
         if row is not None:
             self._publish(row)
+            if loop.trip is not None and self._reported_trip is None:
+                self._reported_trip = message = loop.trip.describe()
+                self.get_logger().error(
+                    f"{message}; publishing the safe command (the applied torque decaying to "
+                    "zero) until activated again"
+                )
+                self._publish_status("tripped", message=message,
+                                     reason=loop.trip.reason.name)  # fmt: skip
+                if self._on_tripped is not None:
+                    self._on_tripped(message)
         elif loop.tripped is not None and self._reported_trip != loop.tripped:
             self._reported_trip = loop.tripped
             self.get_logger().error(f"tripped, no more commands: {loop.tripped}")

@@ -15,9 +15,14 @@ run the same code on the same numbers:
 - a sample stamped no later than the previous one is skipped and counted; a period
   longer than ``max_period_ratio · Ts`` is a *gap*, counted, and either advanced
   through or taken over again (``after_gap``);
-- a measurement error the sample guard cannot ride out (too many bad samples in a
-  row), or a non-finite reference, *trips* the loop: it commands nothing more until it
-  is armed again.
+- without a safety monitor, a measurement error the sample guard cannot ride out (too
+  many bad samples in a row), or a non-finite reference, *trips* the loop: it commands
+  nothing more until it is armed again;
+- with the law's safety monitor (``monitor: true``), a breached bound (a run of bad
+  samples among them) trips the monitor: :attr:`TrackingLoop.trip` holds its reason,
+  and every later sample's command is the monitor's safe one (the applied torque
+  decaying to zero) until the loop is armed again, whose take-over re-arms it; a gap
+  after a trip is advanced through, never taken over again.
 
 Every update is kept as a :class:`StateRow` (the node publishes it); :meth:`result`
 gives the run as a :class:`~lumptrack.sim.simulate.SimulationResult`.
@@ -35,8 +40,10 @@ from lumptrack.control.controllers import (
     EstimateLimits,
     ReferenceSample,
     RobustTrackingController,
+    SafetyMonitor,
     SampleGuard,
     TrackingGains,
+    Trip,
     check_A_e,
     nominal_diagonal_A_e,
 )
@@ -163,8 +170,37 @@ def build_controller(
         ),
         command_limits=command_limits(robot, settings),
         max_period=settings.max_period_ratio * settings.Ts,
+        monitor=safety_monitor(robot, settings),
         name="robust",
     )
+
+
+def safety_monitor(robot: Robot, settings: ControllerSettings) -> SafetyMonitor | None:
+    """The law's safety monitor from the ``monitor_*`` settings (``None``: ``monitor`` off).
+
+    A :class:`~lumptrack.control.controllers.SafetyMonitor`: its bounds are the
+    description's limits widened by the margins, and the bounds given; it returns the
+    safe command on a trip (a node never raises in its loop).
+    """
+    if not settings.monitor:
+        return None
+
+    def bound(values: tuple, name: str, unit: str):
+        return None if values in ((), OFF) else _per_joint(robot, values, name, unit)
+
+    position = settings.monitor_position_margin
+    return SafetyMonitor.from_robot(
+        robot,
+        reference_margin=settings.monitor_reference_margin,
+        position_margin=None if position < 0 else position,
+        velocity_margin=settings.monitor_velocity_margin or None,
+        following_error=bound(settings.monitor_following_error, "monitor_following_error",
+                              "rad or m"),
+        no_good_sample=settings.monitor_no_good_sample or None,
+        eta_estimate=bound(settings.monitor_eta_estimate, "monitor_eta_estimate", "rad/s²"),
+        decay=settings.monitor_decay,
+        on_trip="command",
+    )  # fmt: skip
 
 
 def _per_joint(robot: Robot, values: tuple, name: str, unit: str) -> np.ndarray:
@@ -326,6 +362,8 @@ class TrackingLoop:
         self.origin_ns: int | None = None
         self.armed = False
         self.tripped: str | None = None
+        self.trip: Trip | None = None
+        """The safety monitor's trip since the last take-over, or ``None``."""
         self.counts = {"samples": 0, "out_of_order": 0, "gaps": 0, "skipped_inactive": 0}
         self._last_ns: int | None = None
         self._max_period_ns = settings.max_period_ratio * settings.Ts * 1e9
@@ -348,7 +386,7 @@ class TrackingLoop:
 
     def arm(self) -> None:
         """Take over at the next complete sample (the node's activation)."""
-        self.armed, self.tripped = True, None
+        self.armed, self.tripped, self.trip = True, None, None
         self.origin_ns = self._last_ns = None
 
     def disarm(self) -> None:
@@ -411,7 +449,9 @@ class TrackingLoop:
             kind = UPDATE
             if gap:
                 self.counts["gaps"] += 1
-                if self.settings.after_gap == "activate" and np.all(np.isfinite(y)):
+                # a take-over re-arms the monitor: after a trip, only the life cycle does
+                retake = self.settings.after_gap == "activate" and self.trip is None
+                if retake and np.all(np.isfinite(y)):
                     kind = RETAKEOVER
         elif kind == RETAKEOVER:
             self.counts["gaps"] += 1
@@ -441,6 +481,8 @@ class TrackingLoop:
             self.counts["out_of_order"] += 1
             return None
         self._last_ns = int(stamp_ns)
+        if self.trip is None and controller.monitor is not None:
+            self.trip = controller.trip  # the command is now the safe one
         command = tau  # limited inside the law (its CommandLimits)
         if not np.all(np.isfinite(command)):  # the controller's contract; never publish it
             self.tripped = f"non-finite command {command.tolist()} at t = {t:.4f} s"
@@ -466,6 +508,9 @@ class TrackingLoop:
             **self.counts,
             "updates": len(rows),
             "tripped": self.tripped,
+            "trip": None
+            if self.trip is None
+            else {**self.trip.to_dict(), "message": self.trip.describe()},
             "bad_samples": (rows[-1].bad_samples.tolist() if rows else [0] * self.robot.nv),
             "mean_period_s": float(periods.mean()) if periods.size else None,
             "max_period_s": float(periods.max()) if periods.size else None,

@@ -22,7 +22,7 @@ REFERENCES = ("builtin", "topic")
 OPTIONAL_NUMBERS = ("lam", "omega_c")
 """Settings that are numbers or unset (``None``)."""
 TAKEOVER_VELOCITIES = ("measured", "estimate")
-LIMIT_SETTINGS = ("torque_limits", "rate_limits")
+LIMIT_SETTINGS = ("torque_limits", "rate_limits", "monitor_following_error", "monitor_eta_estimate")
 """Settings that are lists of bounds per joint, or ``off``."""
 OFF = ("off",)
 """A limit setting that is switched off (YAML's ``off`` reads as false: both mean it)."""
@@ -68,6 +68,26 @@ class ControllerSettings:
             limit is a bad sample.
         max_consecutive: Sample guard: this many bad samples in a row trip the node.
         max_period_ratio: A measured period longer than this many ``Ts`` is a gap.
+        monitor: Run the law's safety monitor
+            (:class:`~lumptrack.control.controllers.SafetyMonitor`, from the description's
+            limits and the ``monitor_*`` bounds below). Its trip goes to the status topic
+            with its reason; the node then publishes the monitor's safe command (the
+            applied torque decaying to zero) until it is activated again (the life
+            cycle's *activate* re-arms it). A run of ``max_consecutive`` bad samples is
+            then a trip too. Off: such a run stops the node's commands.
+        monitor_reference_margin: The reference must stay within the joint limits
+            widened by this [rad or m].
+        monitor_position_margin: The sampled position must stay within the joint limits
+            widened by this [rad or m]; negative for no position bound.
+        monitor_velocity_margin: ``|ẑ2|`` must stay within this factor on the velocity
+            limits (≥ 1); 0 for no bound.
+        monitor_following_error: Bound on ``|y − q_r|`` [rad or m]: empty or ``off`` for
+            none, one number for every joint, or one per joint.
+        monitor_no_good_sample: Longest time without a good sample of a joint [s]; 0 for
+            no bound (a stall longer than this trips the monitor).
+        monitor_eta_estimate: Bound on ``|η̂|`` [rad/s²], as ``monitor_following_error``.
+        monitor_decay: Time constant of the safe command's decay to zero [s] (0: zero at
+            once).
         after_gap: After a gap: ``"update"`` (advance through it) or ``"activate"``
             (take over again from the new sample, bumplessly).
         reference: ``"topic"`` (a ``JointTrajectory`` on ``trajectory_topic``) or
@@ -99,6 +119,14 @@ class ControllerSettings:
     jump_margin: float = 2.0
     max_consecutive: int = 20
     max_period_ratio: float = 5.0
+    monitor: bool = False
+    monitor_reference_margin: float = 0.0
+    monitor_position_margin: float = 0.05
+    monitor_velocity_margin: float = 2.0
+    monitor_following_error: tuple[float, ...] = ()
+    monitor_no_good_sample: float = 0.0
+    monitor_eta_estimate: tuple[float, ...] = ()
+    monitor_decay: float = 0.05
     after_gap: str = "update"
     reference: str = "builtin"
     amplitude: float = 0.3
@@ -133,6 +161,22 @@ class ControllerSettings:
             if not _positive(getattr(self, name), name) >= 1.0:
                 raise SettingsError(f"{name} must be ≥ 1, got {getattr(self, name)}")
         _positive(self.eta_margin, "eta_margin")
+        if not isinstance(self.monitor, bool | np.bool_):
+            raise SettingsError(f"monitor must be true or false, got {self.monitor!r}")
+        for name in ("monitor_reference_margin", "monitor_no_good_sample", "monitor_decay"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (np.isfinite(value) and value >= 0):
+                raise SettingsError(f"{name} must be finite and ≥ 0, got {value!r}")
+        if not np.isfinite(self.monitor_position_margin):
+            raise SettingsError(
+                f"monitor_position_margin must be finite (negative: no position bound), got "
+                f"{self.monitor_position_margin!r}"
+            )
+        velocity = self.monitor_velocity_margin
+        if not (np.isfinite(velocity) and (velocity == 0 or velocity >= 1)):
+            raise SettingsError(
+                f"monitor_velocity_margin must be ≥ 1 (0: no bound), got {velocity!r}"
+            )
         for name in ("max_consecutive", "state_subscribers"):
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 0:
@@ -267,8 +311,8 @@ def _limits(value, name) -> tuple:
         value = [part for part in value.replace(",", " ").split() if part]
     if not isinstance(value, tuple | list):
         raise SettingsError(
-            f"{name} must be a list of numbers [N·m or N·m/s] (.inf for none), empty, or "
-            f"off; got {value!r}"
+            f"{name} must be a list of numbers > 0 (.inf for none on a joint), empty, or off; "
+            f"got {value!r}"
         )
     if tuple(str(x).strip().lower() for x in value) in (OFF, ("none",), ("false",)):
         return OFF
