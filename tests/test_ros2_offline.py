@@ -152,6 +152,45 @@ def test_the_simulated_robot_on_mujoco_moves_as_the_pinocchio_plant_without_driv
         SimSettings(plant="bullet")
 
 
+def test_monitor_settings_from_yaml_build_the_laws_safety_monitor(tmp_path):
+    pytest.importorskip("yaml", reason="YAML settings need the 'ros' extra (pyyaml)")
+    from lumptrack.control.controllers import SafetyMonitor
+    from lumptrack.ros2.loop import build_controller
+
+    ur5 = load_robot("ur5")
+    gains = "lam: 150\nomega_c: 10\n"
+    assert build_controller(ur5, ControllerSettings(lam=150.0, omega_c=10.0)).monitor is None
+    path = tmp_path / "monitor.yaml"
+    path.write_text(gains + "monitor: true\nmonitor_following_error: 0.1\n"
+                    "monitor_no_good_sample: 0.05\nmonitor_position_margin: 0.02\n"
+                    "monitor_velocity_margin: 1.5\n"
+                    "monitor_eta_estimate: [900, 900, 900, 1e4, 1e4, .inf]\n"
+                    "monitor_decay: 0.1\n")  # fmt: skip
+    monitor = build_controller(ur5, settings_from(ControllerSettings, read_yaml(path))).monitor
+    expected = SafetyMonitor.from_robot(
+        ur5, position_margin=0.02, velocity_margin=1.5, following_error=np.full(6, 0.1),
+        no_good_sample=0.05, eta_estimate=np.array([900, 900, 900, 1e4, 1e4, np.inf]),
+        decay=0.1,
+    )  # fmt: skip
+    assert monitor.to_dict() == expected.to_dict() and monitor.on_trip == "command"
+    # a negative position margin and a zero velocity margin leave those bounds out
+    path.write_text(gains + "monitor: true\nmonitor_position_margin: -1\n"
+                    "monitor_velocity_margin: 0\n")  # fmt: skip
+    loose = build_controller(ur5, settings_from(ControllerSettings, read_yaml(path))).monitor
+    assert np.all(np.isinf(loose.velocity_estimate)) and np.all(np.isinf(loose.position_bounds[1]))
+    assert np.all(np.isfinite(loose.reference_bounds[1]))  # the UR5's joint limits
+    cases = [("monitor", "maybe", "monitor must be true or false"),
+             ("monitor_velocity_margin", 0.5, "monitor_velocity_margin must be"),
+             ("monitor_decay", -1.0, "monitor_decay must be finite"),
+             ("monitor_following_error", [0.1, -1], "monitor_following_error must be")]  # fmt: skip
+    for name, value, message in cases:
+        with pytest.raises(SettingsError, match=message):
+            settings_from(ControllerSettings, {name: value})
+    with pytest.raises(SettingsError, match=r"monitor_following_error must be one number per"):
+        build_controller(ur5, ControllerSettings(lam=150.0, omega_c=10.0, monitor=True,
+                                                 monitor_following_error=(0.1, 0.2)))  # fmt: skip
+
+
 def test_given_gains_are_used_as_given_with_the_nominal_A_e():
     from lumptrack.control.controllers import nominal_diagonal_A_e
     from lumptrack.ros2.loop import loop_gains
