@@ -335,6 +335,23 @@ def _write_bag(path, robot, settings, samples, rows, *, left_out=()):
             writer.write(connection, row.stamp_ns + 1, store.serialize_cdr(message, FLOAT64_ARRAY))
 
 
+def test_a_monitor_trip_and_its_safe_commands_replay_to_the_bit(tmp_path):
+    pytest.importorskip("rosbags", reason="bag replay needs the 'ros' extra")
+    from lumptrack.ros2.bag import replay_bag
+
+    robot = load_robot("rr")
+    values = {"robot": "rr", "Ts": 0.005, "lam": 100.0, "omega_c": 8.0, "monitor": True}
+    settings = settings_from(ControllerSettings, values)
+    loop, samples, commands = _run_loop(robot, settings, seconds=0.8, nan_from=100, nan_count=30)
+    assert loop.tripped is None and loop.trip.reason.name == "BAD_SAMPLE_RUN"
+    assert len(loop.rows) == len(samples) and all(np.all(np.isfinite(c)) for c in commands)
+    _write_bag(tmp_path / "bag", robot, settings, samples, loop.rows)
+    online = loop.result(source="test")
+    replayed = replay_bag(tmp_path / "bag", values)
+    np.testing.assert_array_equal(replayed.tau_command, online.tau_command)
+    assert replayed.info["trip"] == online.info["trip"]
+
+
 def test_a_recording_cut_before_its_last_joint_states_replays_up_to_them(tmp_path):
     """The last state rows may arrive without their joint states; a hole is refused."""
     pytest.importorskip("rosbags", reason="bag replay needs the 'ros' extra")
