@@ -15,9 +15,14 @@ run the same code on the same numbers:
 - a sample stamped no later than the previous one is skipped and counted; a period
   longer than ``max_period_ratio · Ts`` is a *gap*, counted, and either advanced
   through or taken over again (``after_gap``);
-- a measurement error the sample guard cannot ride out (too many bad samples in a
-  row), or a non-finite reference, *trips* the loop: it commands nothing more until it
-  is armed again.
+- without a safety monitor, a measurement error the sample guard cannot ride out (too
+  many bad samples in a row), or a non-finite reference, *trips* the loop: it commands
+  nothing more until it is armed again;
+- with the law's safety monitor (``monitor: true``), a breached bound (a run of bad
+  samples among them) trips the monitor: :attr:`TrackingLoop.trip` holds its reason,
+  and every later sample's command is the monitor's safe one (the applied torque
+  decaying to zero) until the loop is armed again, whose take-over re-arms it; a gap
+  after a trip is advanced through, never taken over again.
 
 Every update is kept as a :class:`StateRow` (the node publishes it); :meth:`result`
 gives the run as a :class:`~lumptrack.sim.simulate.SimulationResult`.
@@ -31,15 +36,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from lumptrack.control.controllers import (
+    CommandLimits,
     EstimateLimits,
     ReferenceSample,
     RobustTrackingController,
+    SafetyMonitor,
     SampleGuard,
     TrackingGains,
+    Trip,
     check_A_e,
     nominal_diagonal_A_e,
 )
 from lumptrack.control.estimator import EstimatorGains
+from lumptrack.control.identification import TAU_OF_PREVIOUS_PERIOD
 from lumptrack.errors import (
     BadReferenceError,
     ControlPeriodWarning,
@@ -49,7 +58,7 @@ from lumptrack.errors import (
 )
 from lumptrack.model.robots import Robot
 from lumptrack.ros2.joints import JointMap
-from lumptrack.ros2.settings import ControllerSettings
+from lumptrack.ros2.settings import OFF, ControllerSettings
 from lumptrack.ros2.trajectory import TrajectoryReference
 
 UPDATE, TAKEOVER, RETAKEOVER, FRESH = 0, 1, 2, 3
@@ -136,7 +145,11 @@ def loop_gains(robot: Robot, settings: ControllerSettings) -> LoopGains:
 def build_controller(
     robot: Robot, settings: ControllerSettings, gains: LoopGains | None = None
 ) -> RobustTrackingController:
-    """The robust controller the settings describe (anti-peaking and sample guard on).
+    """The robust controller the settings describe.
+
+    Its command limits (:func:`command_limits`: torque and rate, applied inside the
+    law), anti-peaking bounds (:func:`estimate_limits`) and sample guard
+    (``jump_margin``, ``max_consecutive``) come from the settings.
 
     Args:
         robot: The robot.
@@ -145,39 +158,101 @@ def build_controller(
     """
     gains = loop_gains(robot, settings) if gains is None else gains
     A_e = gains.A_e
-    limits = torque_limits(robot, settings)
     return RobustTrackingController(
         robot,
         A_e=A_e,
         estimator_gains=EstimatorGains(gains.lam),
         tracking_gains=TrackingGains.from_bandwidth(gains.omega_c),
         Ts=settings.Ts,
-        estimate_limits=EstimateLimits.from_limits(
-            robot,
-            A_e,
-            torque_limits=np.where(np.isfinite(limits), limits, 0.0),
-            velocity_margin=settings.velocity_margin,
-            eta_margin=settings.eta_margin,
-        ),  # fmt: skip
+        estimate_limits=estimate_limits(robot, settings, A_e),
         sample_guard=SampleGuard.from_robot(
             robot, margin=settings.jump_margin, max_consecutive=int(settings.max_consecutive)
         ),
+        command_limits=command_limits(robot, settings),
         max_period=settings.max_period_ratio * settings.Ts,
+        monitor=safety_monitor(robot, settings),
         name="robust",
     )
 
 
+def safety_monitor(robot: Robot, settings: ControllerSettings) -> SafetyMonitor | None:
+    """The law's safety monitor from the ``monitor_*`` settings (``None``: ``monitor`` off).
+
+    A :class:`~lumptrack.control.controllers.SafetyMonitor`: its bounds are the
+    description's limits widened by the margins, and the bounds given; it returns the
+    safe command on a trip (a node never raises in its loop).
+    """
+    if not settings.monitor:
+        return None
+
+    def bound(values: tuple, name: str, unit: str):
+        return None if values in ((), OFF) else _per_joint(robot, values, name, unit)
+
+    position = settings.monitor_position_margin
+    return SafetyMonitor.from_robot(
+        robot,
+        reference_margin=settings.monitor_reference_margin,
+        position_margin=None if position < 0 else position,
+        velocity_margin=settings.monitor_velocity_margin or None,
+        following_error=bound(settings.monitor_following_error, "monitor_following_error",
+                              "rad or m"),
+        no_good_sample=settings.monitor_no_good_sample or None,
+        eta_estimate=bound(settings.monitor_eta_estimate, "monitor_eta_estimate", "rad/s²"),
+        decay=settings.monitor_decay,
+        on_trip="command",
+    )  # fmt: skip
+
+
+def _per_joint(robot: Robot, values: tuple, name: str, unit: str) -> np.ndarray:
+    limits = np.asarray(values, dtype=float)
+    if limits.size == 1:
+        limits = np.full(robot.nv, float(limits[0]))
+    if limits.shape != (robot.nv,):
+        raise SettingsError(
+            f"{name} must be one number per joint ({robot.nv} for {robot.name}: "
+            f"{list(robot.joint_names)}) [{unit}], .inf for none, or off; got {list(values)}"
+        )
+    return limits
+
+
 def torque_limits(robot: Robot, settings: ControllerSettings) -> np.ndarray:
-    """Command limits [N·m], ``(nv,)`` (inf where none)."""
+    """Bounds on the command [N·m], ``(nv,)`` (inf where none).
+
+    Empty ``torque_limits``: the description's effort limits (inf where it states none);
+    ``off``: inf.
+    """
+    if settings.torque_limits == OFF:
+        return np.full(robot.nv, np.inf)
     if settings.torque_limits:
-        limits = np.asarray(settings.torque_limits, dtype=float)
-        if limits.shape != (robot.nv,) or np.any(~(limits > 0)):
-            raise SettingsError(
-                f"torque_limits must be {robot.nv} numbers > 0 [N·m] (inf for none), got "
-                f"{list(settings.torque_limits)}"
-            )
-        return limits
-    return np.asarray(robot.effort_limits, dtype=float)
+        return _per_joint(robot, settings.torque_limits, "torque_limits", "N·m")
+    return np.asarray(CommandLimits.from_robot(robot).torque, dtype=float)
+
+
+def rate_limits(robot: Robot, settings: ControllerSettings) -> np.ndarray:
+    """Bounds on the command's rate [N·m/s], ``(nv,)`` (inf where none; default none)."""
+    if settings.rate_limits in ((), OFF):
+        return np.full(robot.nv, np.inf)
+    return _per_joint(robot, settings.rate_limits, "rate_limits", "N·m/s")
+
+
+def command_limits(robot: Robot, settings: ControllerSettings) -> CommandLimits:
+    """The law's :class:`~lumptrack.control.controllers.CommandLimits` from the settings."""
+    return CommandLimits(torque=torque_limits(robot, settings), rate=rate_limits(robot, settings))
+
+
+def estimate_limits(robot: Robot, settings: ControllerSettings, A_e) -> EstimateLimits:
+    """The anti-peaking bounds (:class:`~lumptrack.control.controllers.EstimateLimits`).
+
+    ``velocity_margin`` × the velocity limits on ẑ2 and ``eta_margin`` × |A_e| τ_max on
+    η̂, τ_max the torque limits (the description's effort limits where they are off).
+    """
+    limits = torque_limits(robot, settings)
+    effort = np.asarray(robot.effort_limits, dtype=float)
+    limits = np.where(np.isfinite(limits), limits, effort)
+    return EstimateLimits.from_limits(
+        robot, A_e, torque_limits=np.where(np.isfinite(limits), limits, 0.0),
+        velocity_margin=settings.velocity_margin, eta_margin=settings.eta_margin,
+    )  # fmt: skip
 
 
 def builtin_reference(robot: Robot, settings: ControllerSettings):
@@ -202,7 +277,7 @@ class StateRow:
         velocity: Measured velocity ``(nv,)`` [rad/s] (NaN where none).
         effort: Reported effort fed as the applied torque ``(nv,)`` [N·m].
         reference: The reference sample used.
-        command: The command published [N·m], ``(nv,)`` (clipped at the limits).
+        command: The command published [N·m], ``(nv,)`` (within the command limits).
         v_hat: ẑ2 after the update [rad/s].
         eta_hat: η̂ after the update [rad/s²].
         bad_samples: Bad samples replaced so far, per joint.
@@ -278,7 +353,6 @@ class TrackingLoop:
         self.joints = JointMap(robot, settings.joints)
         self.gains = loop_gains(robot, settings) if gains is None else gains
         self.controller = build_controller(robot, settings, self.gains)
-        self.limits = torque_limits(robot, settings)
         if reference is None:
             if settings.reference != "builtin":
                 raise SettingsError("reference 'topic' needs a TrajectoryReference")
@@ -288,6 +362,8 @@ class TrackingLoop:
         self.origin_ns: int | None = None
         self.armed = False
         self.tripped: str | None = None
+        self.trip: Trip | None = None
+        """The safety monitor's trip since the last take-over, or ``None``."""
         self.counts = {"samples": 0, "out_of_order": 0, "gaps": 0, "skipped_inactive": 0}
         self._last_ns: int | None = None
         self._max_period_ns = settings.max_period_ratio * settings.Ts * 1e9
@@ -310,7 +386,7 @@ class TrackingLoop:
 
     def arm(self) -> None:
         """Take over at the next complete sample (the node's activation)."""
-        self.armed, self.tripped = True, None
+        self.armed, self.tripped, self.trip = True, None, None
         self.origin_ns = self._last_ns = None
 
     def disarm(self) -> None:
@@ -373,7 +449,9 @@ class TrackingLoop:
             kind = UPDATE
             if gap:
                 self.counts["gaps"] += 1
-                if self.settings.after_gap == "activate" and np.all(np.isfinite(y)):
+                # a take-over re-arms the monitor: after a trip, only the life cycle does
+                retake = self.settings.after_gap == "activate" and self.trip is None
+                if retake and np.all(np.isfinite(y)):
                     kind = RETAKEOVER
         elif kind == RETAKEOVER:
             self.counts["gaps"] += 1
@@ -403,7 +481,9 @@ class TrackingLoop:
             self.counts["out_of_order"] += 1
             return None
         self._last_ns = int(stamp_ns)
-        command = np.minimum(np.maximum(tau, -self.limits), self.limits)
+        if self.trip is None and controller.monitor is not None:
+            self.trip = controller.trip  # the command is now the safe one
+        command = tau  # limited inside the law (its CommandLimits)
         if not np.all(np.isfinite(command)):  # the controller's contract; never publish it
             self.tripped = f"non-finite command {command.tolist()} at t = {t:.4f} s"
             return None
@@ -428,6 +508,9 @@ class TrackingLoop:
             **self.counts,
             "updates": len(rows),
             "tripped": self.tripped,
+            "trip": None
+            if self.trip is None
+            else {**self.trip.to_dict(), "message": self.trip.describe()},
             "bad_samples": (rows[-1].bad_samples.tolist() if rows else [0] * self.robot.nv),
             "mean_period_s": float(periods.mean()) if periods.size else None,
             "max_period_s": float(periods.max()) if periods.size else None,
@@ -439,7 +522,11 @@ class TrackingLoop:
 
         ``q`` and ``y`` are the measured configuration, ``v`` the measured velocity,
         ``tau`` the reported effort and ``tau_command`` the command; ``eta``, ``qdd``,
-        ``friction`` and ``disturbance`` are unknown on a robot (NaN).
+        ``friction`` and ``disturbance`` are unknown on a robot (NaN). A joint state
+        reports the effort of the period that ended at its sample, not of the one that
+        begins there as in a simulation's result: ``info["tau_period"]`` is
+        ``"previous"`` to say so (:func:`~lumptrack.control.identification.identify_A_e`
+        reads it).
 
         Raises:
             SettingsError: No update was made (nothing to write).
@@ -458,7 +545,8 @@ class TrackingLoop:
         y = stack(lambda r: r.y)
         info = self.info()
         info.update(source=source, takeover_stamp_ns=int(self.origin_ns or rows[0].stamp_ns),
-                    kinds=[r.kind for r in rows], measured_q=True)  # fmt: skip
+                    kinds=[r.kind for r in rows], measured_q=True,
+                    tau_period=TAU_OF_PREVIOUS_PERIOD)  # fmt: skip
         return SimulationResult(
             t=stack(lambda r: r.t), q=y, v=stack(lambda r: r.velocity),
             q_ref=stack(lambda r: r.reference.q), v_ref=stack(lambda r: r.reference.v),

@@ -22,7 +22,13 @@ REFERENCES = ("builtin", "topic")
 OPTIONAL_NUMBERS = ("lam", "omega_c")
 """Settings that are numbers or unset (``None``)."""
 TAKEOVER_VELOCITIES = ("measured", "estimate")
+LIMIT_SETTINGS = ("torque_limits", "rate_limits", "monitor_following_error", "monitor_eta_estimate")
+"""Settings that are lists of bounds per joint, or ``off``."""
+OFF = ("off",)
+"""A limit setting that is switched off (YAML's ``off`` reads as false: both mean it)."""
 AFTER_GAP = ("update", "activate")
+PLANTS = ("pinocchio", "mujoco")
+"""Engines of the simulated robot: lumptrack's ``Plant`` or the ``MujocoPlant`` twin."""
 
 
 @dataclass(frozen=True)
@@ -47,13 +53,41 @@ class ControllerSettings:
             whole joint space for ``reference: topic``) and ``Ts``, certified.
         omega_c: Tracking bandwidth ω_c [rad/s] (K1 = ω_c², K2 = 2 ω_c); give it with
             ``lam``, or leave both unset for the tuner's.
-        torque_limits: Command limits [N·m], ``nv`` numbers or empty for the URDF's.
+        torque_limits: Bound on each command [N·m], applied inside the law
+            (:class:`~lumptrack.control.controllers.CommandLimits`): empty for the
+            description's effort limits (a joint without one unbounded), ``off`` for
+            none, or one number per joint (``.inf`` for none on that joint).
+        rate_limits: Bound on each command's rate [N·m/s], applied inside the law before
+            the torque bound: empty or ``off`` for none, one number for every joint, or
+            one per joint. The drive's own rate limit, if it has one: a rate limit adds a
+            lag the gains' certificate does not include.
         velocity_margin: Anti-peaking bound on ẑ2, as a factor on the velocity limits.
-        eta_margin: Anti-peaking bound on η̂, as a factor on |A_e| τ_max.
+        eta_margin: Anti-peaking bound on η̂, as a factor on |A_e| τ_max (τ_max the
+            torque limits, or the description's effort limits when they are ``off``).
         jump_margin: Sample guard: a jump faster than this factor times the velocity
             limit is a bad sample.
         max_consecutive: Sample guard: this many bad samples in a row trip the node.
         max_period_ratio: A measured period longer than this many ``Ts`` is a gap.
+        monitor: Run the law's safety monitor
+            (:class:`~lumptrack.control.controllers.SafetyMonitor`, from the description's
+            limits and the ``monitor_*`` bounds below). Its trip goes to the status topic
+            with its reason; the node then publishes the monitor's safe command (the
+            applied torque decaying to zero) until it is activated again (the life
+            cycle's *activate* re-arms it). A run of ``max_consecutive`` bad samples is
+            then a trip too. Off: such a run stops the node's commands.
+        monitor_reference_margin: The reference must stay within the joint limits
+            widened by this [rad or m].
+        monitor_position_margin: The sampled position must stay within the joint limits
+            widened by this [rad or m]; negative for no position bound.
+        monitor_velocity_margin: ``|ẑ2|`` must stay within this factor on the velocity
+            limits (≥ 1); 0 for no bound.
+        monitor_following_error: Bound on ``|y − q_r|`` [rad or m]: empty or ``off`` for
+            none, one number for every joint, or one per joint.
+        monitor_no_good_sample: Longest time without a good sample of a joint [s]; 0 for
+            no bound (a stall longer than this trips the monitor).
+        monitor_eta_estimate: Bound on ``|η̂|`` [rad/s²], as ``monitor_following_error``.
+        monitor_decay: Time constant of the safe command's decay to zero [s] (0: zero at
+            once).
         after_gap: After a gap: ``"update"`` (advance through it) or ``"activate"``
             (take over again from the new sample, bumplessly).
         reference: ``"topic"`` (a ``JointTrajectory`` on ``trajectory_topic``) or
@@ -79,11 +113,20 @@ class ControllerSettings:
     lam: float | None = None
     omega_c: float | None = None
     torque_limits: tuple[float, ...] = ()
+    rate_limits: tuple[float, ...] = ()
     velocity_margin: float = 1.5
     eta_margin: float = 1.0
     jump_margin: float = 2.0
     max_consecutive: int = 20
     max_period_ratio: float = 5.0
+    monitor: bool = False
+    monitor_reference_margin: float = 0.0
+    monitor_position_margin: float = 0.05
+    monitor_velocity_margin: float = 2.0
+    monitor_following_error: tuple[float, ...] = ()
+    monitor_no_good_sample: float = 0.0
+    monitor_eta_estimate: tuple[float, ...] = ()
+    monitor_decay: float = 0.05
     after_gap: str = "update"
     reference: str = "builtin"
     amplitude: float = 0.3
@@ -112,10 +155,28 @@ class ControllerSettings:
                 f"A_e is set ({self.A_e!r}) but lam and omega_c are not: the tuner chooses "
                 "A_e with the gains; give lam and omega_c with your A_e, or unset A_e"
             )
+        for name in LIMIT_SETTINGS:
+            object.__setattr__(self, name, _limits(getattr(self, name), name))
         for name in ("velocity_margin", "jump_margin"):
             if not _positive(getattr(self, name), name) >= 1.0:
                 raise SettingsError(f"{name} must be ≥ 1, got {getattr(self, name)}")
         _positive(self.eta_margin, "eta_margin")
+        if not isinstance(self.monitor, bool | np.bool_):
+            raise SettingsError(f"monitor must be true or false, got {self.monitor!r}")
+        for name in ("monitor_reference_margin", "monitor_no_good_sample", "monitor_decay"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (np.isfinite(value) and value >= 0):
+                raise SettingsError(f"{name} must be finite and ≥ 0, got {value!r}")
+        if not np.isfinite(self.monitor_position_margin):
+            raise SettingsError(
+                f"monitor_position_margin must be finite (negative: no position bound), got "
+                f"{self.monitor_position_margin!r}"
+            )
+        velocity = self.monitor_velocity_margin
+        if not (np.isfinite(velocity) and (velocity == 0 or velocity >= 1)):
+            raise SettingsError(
+                f"monitor_velocity_margin must be ≥ 1 (0: no bound), got {velocity!r}"
+            )
         for name in ("max_consecutive", "state_subscribers"):
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 0:
@@ -153,6 +214,13 @@ class SimSettings:
 
     Attributes:
         robot: Registry name or URDF path.
+        plant: ``"pinocchio"`` (lumptrack's :class:`~lumptrack.sim.plant.Plant`) or
+            ``"mujoco"`` (its MuJoCo twin,
+            :func:`~lumptrack.studies.mujoco_study.mujoco_arm_plant`: the same true
+            model, disturbance and torque limits, with the friction as MuJoCo's damping
+            and dry friction and a rotor inertia; needs the ``mujoco`` extra).
+        armature_ratio: With ``plant: mujoco``, the rotor inertia reflected through the
+            gear, as a fraction of each joint's nominal M_ii at home (0 for none).
         rate: Joint-state publishing rate [Hz].
         controller_name: Commands are read from ``/<controller_name>/commands``.
         joint_states_topic: Where the joint states go.
@@ -179,6 +247,8 @@ class SimSettings:
     """
 
     robot: str = "ur5"
+    plant: str = "pinocchio"
+    armature_ratio: float = 0.5
     rate: float = 200.0
     controller_name: str = "effort_controller"
     joint_states_topic: str = "/joint_states"
@@ -196,6 +266,9 @@ class SimSettings:
     answer_timeout: float = 1.0
 
     def __post_init__(self):
+        _check_choice(self.plant, PLANTS, "plant")
+        if not (np.isfinite(self.armature_ratio) and self.armature_ratio >= 0):
+            raise SettingsError(f"armature_ratio must be ≥ 0, got {self.armature_ratio}")
         for name in ("rate", "mass_scale", "amplitude", "stall_duration", "answer_timeout"):
             _positive(getattr(self, name), name)
         if not (np.isfinite(self.latency) and self.latency >= 0):
@@ -226,6 +299,36 @@ def _positive(value, name) -> float:
     if not (np.isfinite(number) and number > 0):
         raise SettingsError(f"{name} must be finite and > 0, got {value!r}")
     return number
+
+
+def _limits(value, name) -> tuple:
+    """A limit setting as a tuple: ``()`` (the default), :data:`OFF`, or numbers > 0."""
+    if value is False or (isinstance(value, str) and value.strip().lower() in ("off", "none")):
+        return OFF
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        value = (value,)
+    if isinstance(value, str):  # "1, 2" or "1 2" from a command line
+        value = [part for part in value.replace(",", " ").split() if part]
+    if not isinstance(value, tuple | list):
+        raise SettingsError(
+            f"{name} must be a list of numbers > 0 (.inf for none on a joint), empty, or off; "
+            f"got {value!r}"
+        )
+    if tuple(str(x).strip().lower() for x in value) in (OFF, ("none",), ("false",)):
+        return OFF
+    numbers = []
+    for x in value:
+        try:
+            number = float(x)
+        except (TypeError, ValueError):
+            number = np.nan
+        if isinstance(x, bool) or not number > 0:
+            raise SettingsError(
+                f"{name} must be numbers > 0 (.inf for none on a joint), empty, or off; got "
+                f"{list(value)!r}"
+            )
+        numbers.append(number)
+    return tuple(numbers)
 
 
 def read_yaml(path: str | os.PathLike[str]) -> dict:
@@ -276,6 +379,9 @@ def settings_from(cls, values: Mapping, *, where: str = "settings"):
         default = known[name].default
         if name in OPTIONAL_NUMBERS:
             default = 0.0
+        if name in LIMIT_SETTINGS:
+            kwargs[name] = _limits(value, f"{where}: {name}")
+            continue
         if isinstance(default, tuple):
             if isinstance(value, str):
                 value = [part for part in value.replace(",", " ").split() if part]
