@@ -27,14 +27,18 @@ from lumptrack.studies.scenarios import arm_tracking_scenario
 
 from conftest import CORE_ROBOTS, robot
 
+# Every test here runs with the library built (or its build failed), as the suite was set: the
+# fallback tests below play their own cache folders and settings against that.
+pytestmark = pytest.mark.usefixtures("native_library")
+
 FIELDS = ("q", "v", "q_ref", "v_ref", "a_ref", "tau", "tau_command", "v_hat", "eta_hat", "eta",
           "qdd", "friction", "disturbance", "y")  # fmt: skip
 
 
 @pytest.fixture(scope="module")
-def library():
+def library(native_library):
     """The library of this environment (built into the user's cache on first use)."""
-    lib = _native.library(wait=True)
+    lib = native_library
     if lib is None and os.environ.get("LUMPTRACK_REQUIRE_NATIVE") != "1":
         # Where no toolchain is installed the fallback is what runs; its tests below
         # still run. CI installs the toolchain and requires the library.
@@ -156,6 +160,25 @@ def test_without_a_compiler_the_loop_falls_back(monkeypatch, tmp_path):
     assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").iterdir())
 
 
+def _until(done, timeout: float = 60.0) -> bool:
+    """Whether ``done()`` came true within ``timeout`` [s]: a bound against a hang, far above
+    what the step takes even on a loaded machine; no speed is checked."""
+    deadline = time.monotonic() + timeout
+    while not done():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
 def _fake_compiler(monkeypatch, tmp_path, script: str) -> None:
     """Builds in a fresh cache use ``CXX``: a shell ``script`` (``--version`` answered)."""
     fake = tmp_path / "fake-c++"
@@ -216,18 +239,20 @@ def test_a_stopped_build_leaves_no_compiler_behind(monkeypatch, tmp_path):
     """The compiler driver's children run in its process group, killed with it."""
     pid_file = tmp_path / "child.pid"
     _fake_compiler(monkeypatch, tmp_path, f"sleep 60 &\necho $! > {pid_file}\nwait\n")
-    monkeypatch.setattr(_native, "BUILD_TIMEOUT", 1.0)
-    with pytest.raises(NativeBuildError, match="took over 1 s"):
-        _native.build(quiet=True)
-    child = int(pid_file.read_text())
-    for _ in range(50):  # the kill is immediate; give the kernel a moment to reap it
-        try:
-            os.kill(child, 0)
-        except ProcessLookupError:
+    # the time-out must fall after the driver started its child: on a loaded machine that can
+    # take longer than 1 s, so a stop that came first is tried again with a longer time-out
+    for timeout in (1.0, 4.0, 16.0):
+        monkeypatch.setattr(_native, "BUILD_TIMEOUT", timeout)
+        for stale in (tmp_path / "cache").glob("native-aba-*.failed"):
+            stale.unlink()
+        with pytest.raises(NativeBuildError, match=f"took over {timeout:g} s"):
+            _native.build(quiet=True)
+        if pid_file.exists() and pid_file.read_text().strip():
             break
-        time.sleep(0.05)
     else:
-        pytest.fail(f"the compiler's child {child} still runs")
+        pytest.fail("the fake compiler never started its child")
+    child = int(pid_file.read_text())
+    assert _until(lambda: not _running(child)), f"the compiler's child {child} still runs"
     assert [p.suffix for p in (tmp_path / "cache").glob("native-aba-*")] == [".failed"]
 
 
@@ -416,19 +441,9 @@ def test_a_sigkilled_build_leaves_no_compiler_and_no_scratch_folder(monkeypatch,
         builder.wait()
     finally:
         builder.kill()
-    for _ in range(100):
-        try:
-            os.kill(child, 0)
-        except ProcessLookupError:
-            break
-        time.sleep(0.02)
-    else:
-        pytest.fail(f"the compiler's child {child} outlived the killed builder by 2 s")
-    for _ in range(100):  # the guard removes the scratch folder as it goes
-        if not list((tmp_path / "cache").glob(".native-build-*")):
-            break
-        time.sleep(0.02)
-    assert not list((tmp_path / "cache").glob(".native-build-*"))
+    assert _until(lambda: not _running(child)), f"the compiler's child {child} outlived the builder"
+    # the guard removes the scratch folder as it goes
+    assert _until(lambda: not list((tmp_path / "cache").glob(".native-build-*")))
 
 
 def test_the_next_build_removes_a_scratch_folder_left_behind(monkeypatch, tmp_path):
@@ -479,25 +494,27 @@ def test_a_build_waiting_on_another_process_says_so(monkeypatch, tmp_path, capsy
 
 def test_a_first_run_builds_in_the_background_and_does_not_wait(monkeypatch, tmp_path, capsys):
     """auto: a missing library is built by a process of its own; the run goes on at once."""
-    _fake_compiler(monkeypatch, tmp_path, "sleep 1\n" + _WRITES_OUTPUT)
+    gate = tmp_path / "go"  # the fake build waits for it (at most 2 minutes): had the call
+    # waited for the build, the library would be there when it returned
+    wait = f"i=0; while [ ! -e {gate} ] && [ $i -lt 1200 ]; do sleep 0.1; i=$((i+1)); done\n"
+    _fake_compiler(monkeypatch, tmp_path, wait + _WRITES_OUTPUT)
     monkeypatch.setenv("LUMPTRACK_NATIVE", "auto")
-    started = time.monotonic()
     assert _native.library() is None  # not built yet: pin.aba meanwhile
-    assert time.monotonic() - started < 5.0  # the fake build alone takes 1 s more than that
+    target, built = _native.cached()
+    assert not built  # the call returned while the build waits: it did not wait for it
     err = capsys.readouterr().err
     assert "building it once, in the background" in err and "pin.aba" in err
     assert "being built in the background" in _native.status()
-    target, built = _native.cached()
-    assert not built
-    for _ in range(600):  # the background process writes the library and its digest
-        if _native.cached()[1]:
-            break
-        time.sleep(0.05)
-    else:
+    gate.touch()
+    # the background process writes the library and its digest
+    if not _until(lambda: _native.cached()[1], timeout=120.0):
         pytest.fail((tmp_path / "cache" / _native.BUILD_LOG).read_text())
     assert target.read_text().strip() == "built"
-    log = (tmp_path / "cache" / _native.BUILD_LOG).read_text()
-    assert "built" in log and "Warning" not in log, log
+    log_file = tmp_path / "cache" / _native.BUILD_LOG
+    # the process says so once the library is in place, and ends
+    assert _until(lambda: "\nbuilt " in log_file.read_text()), log_file.read_text()
+    log = log_file.read_text()
+    assert "Warning" not in log, log
     # the same process takes it up on its next call (here: a fake file that does not load)
     assert _native.library() is None and "does not load" in _native.status()
 

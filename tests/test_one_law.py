@@ -16,7 +16,6 @@ import pytest
 import lumptrack as lt
 from lumptrack import _kernels as kernels
 from lumptrack.errors import MeasurementError, SettingsError
-from lumptrack.sim import _native
 from lumptrack.sim.batch import BatchCase, simulate_batch
 from lumptrack.sim.sensors import Glitch, GlitchSensor, NoisySensor
 from lumptrack.sim.simulate import compiled_loop_runs, simulate
@@ -75,7 +74,7 @@ def _run(sensor_type, s, ctrl, monkeypatch, native):
 
 @pytest.mark.filterwarnings("ignore::lumptrack.errors.SaturationWarning")
 @pytest.mark.parametrize("name", ["rr", "kinova"])
-def test_a_bad_sample_gives_the_same_guarded_run_on_every_path(monkeypatch, name):
+def test_a_bad_sample_gives_the_same_guarded_run_on_every_path(monkeypatch, name, native_library):
     s, ctrl = _scenario(name)
     r = s.plant.robot
     general_sensor = GeneralGlitchSensor(r, _glitches(r))
@@ -90,7 +89,7 @@ def test_a_bad_sample_gives_the_same_guarded_run_on_every_path(monkeypatch, name
     compiled_off, bad_off = _run(GlitchSensor, s, ctrl, monkeypatch, "off")
     _same(general, compiled_off)
     assert np.array_equal(bad_general, bad_off)
-    if _native.library() is not None:
+    if native_library is not None:  # where it builds (CI requires it: tests/test_native.py)
         compiled_on, bad_on = _run(GlitchSensor, s, ctrl, monkeypatch, "auto")
         _same(general, compiled_on)
         assert np.array_equal(bad_general, bad_on)

@@ -269,9 +269,16 @@ KILLED_IN_START_UP = textwrap.dedent(
     """
     import os, signal, subprocess, sys
     from lumptrack.viz import meshcat
+    from lumptrack.viz._meshcat_server import BOOTSTRAP
+    IMPORTS = "from lumptrack.viz._meshcat_server import main"
+    assert IMPORTS in BOOTSTRAP, "the bootstrap no longer imports the server this way"
+    NEVER = "import time; time.sleep(600)"
     real = subprocess.Popen
-    def popen(*args, **kwargs):  # the server is starting: the parent dies now
-        server = real(*args, **kwargs)
+    def popen(command, *args, **kwargs):  # the server is starting: the parent dies now
+        assert BOOTSTRAP in command, command
+        # the server's imports never end: only a tie set before them can end it
+        command = [NEVER.join(c.split(IMPORTS)) if c == BOOTSTRAP else c for c in command]
+        server = real(command, *args, **kwargs)
         print(server.pid, flush=True)
         os.kill(os.getpid(), signal.SIGKILL)
     meshcat.subprocess.Popen = popen
@@ -281,8 +288,12 @@ KILLED_IN_START_UP = textwrap.dedent(
 
 
 @pytest.mark.parametrize("tie", ["pdeathsig", "pipe", "pdeathsig,pipe"])
-def test_a_server_whose_parent_dies_during_its_start_up_ends_at_once(tie):
-    """The ties are set before the server imports anything (which takes seconds)."""
+def test_a_server_whose_parent_dies_during_its_start_up_ends_before_its_imports(tie):
+    """The ties are set before the server imports anything (which takes seconds).
+
+    The server's imports are made to never end (the bootstrap's import of the server becomes
+    a long sleep): it ends only if a tie was set before them, whatever the machine's load.
+    """
     proc = subprocess.Popen(
         [sys.executable, "-c", KILLED_IN_START_UP, tie], stdout=subprocess.PIPE, text=True,
         start_new_session=True,
@@ -295,10 +306,6 @@ def test_a_server_whose_parent_dies_during_its_start_up_ends_at_once(tie):
         assert _gone(server, set(), timeout=30.0), f"server {server} outlived its parent"
         outlived = time.monotonic() - died
         print(f"the server outlived its parent by {outlived:.2f} s ({tie})")
-        # the ties hold as soon as the interpreter runs the bootstrap's first lines; the
-        # bound leaves room for a loaded machine, and is far below the seconds that
-        # importing lumptrack takes
-        assert outlived < 2.0, outlived
     finally:
         _stop(proc)
         if server is not None:

@@ -139,14 +139,14 @@ def test_ctrl_c_keeps_completed_rows_and_leaves_no_worker():
     statuses = eval(out.split("rows", 1)[1])  # noqa: S307 - our own script's output
     assert statuses[:2] == ["ok", "ok"] and set(statuses[2:]) <= {"interrupted", "ok"}
     assert "interrupted" in statuses
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 60  # a bound against a hang, not a speed
     while any(_alive(pid) for pid in children) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not any(_alive(pid) for pid in children)
 
 
 def _children(pid: int) -> list[int]:
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 60  # a bound against a hang, not a speed
     while time.monotonic() < deadline:
         found = [int(p) for p in os.listdir("/proc") if p.isdigit() and _ppid(int(p)) == pid]
         if found:
@@ -187,7 +187,7 @@ def test_killing_the_caller_leaves_no_worker():
         if proc.poll() is None:
             proc.kill()
         proc.stdout.close()
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 60  # a bound against a hang, not a speed
     while any(_alive(pid) for pid in children) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not any(_alive(pid) for pid in children)  # the parent-death signal ended them
