@@ -63,8 +63,9 @@ _native_folder: Path | None = None
 def pytest_configure(config):
     if hasattr(config, "workerinput") or _NATIVE_BUILT in os.environ:
         return  # an xdist worker: the controller builds and compiles
-    _start_native_build()
-    if config.getoption("numprocesses", None):
+    workers = bool(config.getoption("numprocesses", None))
+    _start_native_build(workers)
+    if workers:
         _compile_kernels_once()
 
 
@@ -77,14 +78,23 @@ def _compile_kernels_once() -> None:
     takes the other core, and the workers load them. Kernels of a kind this leaves out are
     compiled where first used, as before. With a warm cache this takes seconds.
     """
+    print("lumptrack suite: loading (or compiling, once) the numba kernels", file=sys.stderr)
+    _run_each_loop(general=True, batch=True)
+
+
+def _run_each_loop(*, general: bool = False, batch: bool = False) -> None:
+    """A short run of the compiled loop (native where in use), and of the others asked for."""
     import warnings
 
     from lumptrack.sim.batch import BatchCase, simulate_batch
+    from lumptrack.sim.sensors import IdealSensor
     from lumptrack.sim.simulate import simulate
     from lumptrack.studies.paper import paper_scenario
     from lumptrack.studies.scenarios import arm_tracking_scenario
 
-    print("lumptrack suite: loading (or compiling, once) the numba kernels", file=sys.stderr)
+    class GeneralSensor(IdealSensor):
+        """The ideal sensor under another type: simulate takes its general loop."""
+
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -92,13 +102,22 @@ def _compile_kernels_once() -> None:
             arm = arm_tracking_scenario(robot("ur5"), tuned=False)  # six joints, two substeps
             for s in (paper, arm):
                 simulate(s.plant, s.robust(), s.reference, duration=0.02)
-            case = BatchCase(paper.plant, paper.robust(), paper.reference)
-            simulate_batch([case, case], duration=0.02)
+            if general:  # controller.update, called from Python
+                simulate(paper.plant, paper.robust(), paper.reference, duration=0.02,
+                         sensor=GeneralSensor())  # fmt: skip
+            if batch:
+                case = BatchCase(paper.plant, paper.robust(), paper.reference)
+                simulate_batch([case, case], duration=0.02)
     except Exception as exc:  # noqa: BLE001 - the tests that simulate say what is wrong
         print(f"lumptrack suite: the kernels did not compile here: {exc}", file=sys.stderr)
 
 
-def _start_native_build() -> None:
+def _start_native_build(workers: bool) -> None:
+    """Start the native build in a thread of this process, if the library is not built.
+
+    Args:
+        workers: Whether xdist's workers run the tests (this process runs none).
+    """
     global _native_build, _native_folder
     from lumptrack.errors import LumptrackError
     from lumptrack.sim import _native
@@ -119,6 +138,10 @@ def _start_native_build() -> None:
             outcome = f"built {_native.build(quiet=True)}"
         except Exception as exc:  # noqa: BLE001 - the tests that need it report it
             outcome = f"not built: {exc}"
+        else:
+            if workers:  # xdist's controller runs no test: it compiles the native loop once
+                _restore_native_setting()
+                _run_each_loop()
         built.write_text(outcome)
 
     print(

@@ -129,17 +129,18 @@ def test_a_3_s_ur5_video_has_its_frames_and_they_show_the_motion(private_tmp):
     """Frame count and size as asked, frames that are not blank, and frames that change."""
     require_browser()
     run = kinematic_run("ur5", 3.0)
-    settings = VideoSettings(fps=5.0, width=WIDTH, height=HEIGHT)
+    # 8 frames over the 3 s (each frame is a draw in a software-rendered browser)
+    settings = VideoSettings(fps=2.5, width=WIDTH, height=HEIGHT)
     scene = SnapshotSettings(fps=settings.fps, max_frames=16)
     page = write_snapshot(run, private_tmp / "ur5.html", robot=robot("ur5"), settings=scene)
     times = frame_times(run, settings.fps)
-    assert len(times) == 16
+    assert len(times) == 8
     path = render_video(page, private_tmp / "ur5.mp4", times, settings=settings)
     assert path.read_bytes()[4:8] == b"ftyp"  # an MP4 (ISO base media) file
     frames, size, fps = mp4_frames(path)
     assert size == (WIDTH, HEIGHT)
-    assert fps == pytest.approx(5.0)
-    assert len(frames) == 16
+    assert fps == pytest.approx(2.5)
+    assert len(frames) == 8
     background = np.median(np.stack([f.reshape(-1, 3) for f in frames]), axis=0)
     for k, frame in enumerate(frames):  # the robot covers part of every frame
         drawn = np.mean(np.max(np.abs(frame.reshape(-1, 3) - background), axis=-1) > 24)
