@@ -270,7 +270,7 @@ KILLED_IN_START_UP = textwrap.dedent(
     import os, signal, subprocess, sys
     from lumptrack.viz import meshcat
     from lumptrack.viz._meshcat_server import BOOTSTRAP
-    IMPORTS = "from lumptrack.viz._meshcat_server import main"
+    IMPORTS = "import importlib.util"  # the first import after the ties: the server file
     assert IMPORTS in BOOTSTRAP, "the bootstrap no longer imports the server this way"
     NEVER = "import time; time.sleep(600)"
     real = subprocess.Popen
