@@ -8,6 +8,7 @@ task needs, and a steady error from too low a bandwidth.
 
 from __future__ import annotations
 
+import copy
 import warnings
 from functools import cache
 
@@ -117,6 +118,26 @@ def test_a_steady_error_is_named_as_such():
     assert v.cause in VERDICT_CAUSES
     assert not v.tracked and v.cause == "error" and v.relative_error > 0.1
     assert v.growth_onset is None and v.saturation_onset is None
+
+
+def test_a_clip_or_two_does_not_make_the_limits_the_cause():
+    """The same steady error with a few clipped samples is still an error; with clipping
+    on a tenth of the measured window it is the limits."""
+    result, _, _ = _run("double_pendulum", 400.0, 10.0, 3.0)
+    r = robot("double_pendulum")
+
+    def clipped(share):
+        run = copy.copy(result)
+        run.tau = result.tau.copy()
+        rows = np.flatnonzero(result.t >= 1.5)[: max(1, int(share * np.sum(result.t >= 1.0)))]
+        run.tau[rows, 0] = 0.5 * result.tau_command[rows, 0]
+        return tracking_metrics(run, r, transient=1.0).verdict
+
+    few = clipped(0.0)  # one sample
+    assert few.saturation_onset == pytest.approx(1.5, abs=1e-3)
+    assert not few.tracked and few.cause == "error", few.reason
+    many = clipped(0.1)
+    assert not many.tracked and many.cause == "saturation" and "10%" in many.reason, many.reason
 
 
 def test_absolute_tolerances_are_part_of_the_verdict():

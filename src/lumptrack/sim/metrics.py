@@ -244,8 +244,10 @@ def tracking_verdict(
     2. ``gains``: the error grew (by :data:`~lumptrack.sim.diagnosis.GROWTH_FACTOR` to
        above the tolerance) before any torque was clipped, or no torque was clipped and
        the frozen loop is unstable on a configuration the run visited;
-    3. ``saturation``: the clipping began before the error grew: the limits;
-    4. ``error``: a steady error above the tolerance, with no growth and no clipping.
+    3. ``saturation``: the clipping began before the error grew and holds on at least
+       :data:`CLIPPED_SHARE` of a joint's samples after the transient: the limits;
+    4. ``error``: a steady error above the tolerance, with no growth and (almost) no
+       clipping where it was measured.
 
     Args:
         result: The run.
@@ -323,11 +325,12 @@ def tracking_verdict(
             f"{before}: the gains are unstable for this arm, not the limits. {figures}"
         )
         return verdict(False, "gains", reason, _suggest(robot, result, controller))
-    if sat is not None:
-        share = max(result.info.get("saturated_fraction", [0.0]) or [0.0])
+    share = _clipped_share(result, metrics.transient)
+    if sat is not None and share >= CLIPPED_SHARE:
         reason = (
             f"the torque was clipped from t = {seconds(sat)} s (up to {share:.0%} of the "
-            f"samples on a joint), before the error grew: the limits. {figures}"
+            f"samples after {metrics.transient:g} s on a joint), before the error grew: the "
+            f"limits. {figures}"
         )
         return verdict(
             False, "saturation", reason,
@@ -344,6 +347,22 @@ def tracking_verdict(
         f"low for the disturbance or the model error{_estimate_note(result, metrics)}. {figures}"
     )
     return verdict(False, "error", reason, _suggest(robot, result, controller))
+
+
+CLIPPED_SHARE = 0.01
+"""Share of a joint's samples after the transient that must be clipped for the limits to be
+named as the cause of an error measured there [-]: a clip or two at start-up cannot hold
+an error over the measured window."""
+
+
+def _clipped_share(result: SimulationResult, transient: float) -> float:
+    """Largest share over the joints of the samples after ``transient`` whose torque was clipped."""
+    keep = result.t >= transient - 1e-12
+    command, tau = result.tau_command[keep], result.tau[keep]
+    if not len(tau):
+        return 0.0
+    clipped = np.abs(command - tau) > 1e-9 * np.maximum(1.0, np.abs(command))
+    return float(np.max(np.mean(clipped, axis=0)))
 
 
 def _estimate_note(result: SimulationResult, metrics: TrackingMetrics) -> str:
