@@ -79,6 +79,25 @@ def warn(key: str, *, stacklevel: int = 3, **fields) -> None:
     warnings.warn(message(key, **fields), DeprecationWarning, stacklevel=stacklevel)
 
 
+def old_attribute(module: str, old: str, new: object, *, key: str):
+    """A module's ``__getattr__`` that still gives ``new`` under its old name, with a warning.
+
+    Args:
+        module: The module's ``__name__``.
+        old: The old attribute name (``"ArmScenario"``).
+        new: What it now is.
+        key: The table's entry for the warning.
+    """
+
+    def __getattr__(name: str):
+        if name == old:
+            warn(key, old=f"{module}.{old}", stacklevel=3)
+            return new
+        raise AttributeError(f"module {module!r} has no attribute {name!r}")
+
+    return __getattr__
+
+
 def positional_kept(where: str, names: tuple[str, ...], *, after: int):
     """Decorator: keyword-only ``names`` still accepted by position, with a warning.
 

@@ -987,6 +987,27 @@ def _joint_error(y, q_r, iq, continuous):
 
 
 @_jit
+def _outside(G, q, P, low, high, reason, layout, b, arm_nq):
+    """Whether a position of ``q`` (arm ``b``) leaves ``[P[low], P[high]]``; if so, trip.
+
+    Joint by joint, the lower bound first; continuous joints have no position bounds, and
+    a NaN is outside.
+    """
+    first = b * layout.shape[0]
+    for j in range(layout.shape[0]):
+        k, iq = first + j, b * arm_nq + layout[j, 0]
+        if layout[j, 1] == 0:
+            x = q[iq]
+            if not x >= P[low, k]:
+                _trip(G, k, reason, x, P[low, k])
+                return True
+            if not x <= P[high, k]:
+                _trip(G, k, reason, x, P[high, k])
+                return True
+    return False
+
+
+@_jit
 def monitor_checks(E, G, y, q_r, P, layout, b, arm_nq):
     """The safety monitor's checks on arm ``b``, in order; the first failure trips it.
 
@@ -1004,16 +1025,8 @@ def monitor_checks(E, G, y, q_r, P, layout, b, arm_nq):
     """
     joints = layout.shape[0]
     first = b * joints
-    for j in range(joints):
-        k, iq = first + j, b * arm_nq + layout[j, 0]
-        if layout[j, 1] == 0:
-            x = q_r[iq]
-            if not x >= P[REF_LOW, k]:
-                _trip(G, k, TRIP_REFERENCE, x, P[REF_LOW, k])
-                return TRIP_REFERENCE
-            if not x <= P[REF_HIGH, k]:
-                _trip(G, k, TRIP_REFERENCE, x, P[REF_HIGH, k])
-                return TRIP_REFERENCE
+    if _outside(G, q_r, P, REF_LOW, REF_HIGH, TRIP_REFERENCE, layout, b, arm_nq):
+        return TRIP_REFERENCE
     for k in range(first, first + joints):
         if not G[SINCE_GOOD, k] <= P[GOOD_TIMEOUT, k]:
             _trip(G, k, TRIP_NO_GOOD_SAMPLE, G[SINCE_GOOD, k], P[GOOD_TIMEOUT, k])
@@ -1022,16 +1035,8 @@ def monitor_checks(E, G, y, q_r, P, layout, b, arm_nq):
         if not G[CONSECUTIVE_BAD, k] < P[MAX_BAD, k]:
             _trip(G, k, TRIP_BAD_SAMPLE_RUN, G[CONSECUTIVE_BAD, k], P[MAX_BAD, k])
             return TRIP_BAD_SAMPLE_RUN
-    for j in range(joints):
-        k, iq = first + j, b * arm_nq + layout[j, 0]
-        if layout[j, 1] == 0:
-            x = y[iq]
-            if not x >= P[POS_LOW, k]:
-                _trip(G, k, TRIP_POSITION, x, P[POS_LOW, k])
-                return TRIP_POSITION
-            if not x <= P[POS_HIGH, k]:
-                _trip(G, k, TRIP_POSITION, x, P[POS_HIGH, k])
-                return TRIP_POSITION
+    if _outside(G, y, P, POS_LOW, POS_HIGH, TRIP_POSITION, layout, b, arm_nq):
+        return TRIP_POSITION
     for j in range(joints):
         k, iq = first + j, b * arm_nq + layout[j, 0]
         x = _joint_error(y, q_r, iq, layout[j, 1] != 0)

@@ -72,13 +72,7 @@ CONTROLLER_NAMES = ("robust", "perfect", "no_eta", "computed_torque")
 """The controllers :meth:`~lumptrack.studies.scenarios.Scenario.controllers` builds, in order."""
 
 
-def __getattr__(name: str):
-    """The old name of :class:`~lumptrack.studies.scenarios.Scenario` (``PaperScenario``)."""
-    if name == "PaperScenario":
-        _deprecations.warn("scenario-type", old="lumptrack.studies.paper.PaperScenario",
-                           stacklevel=3)  # fmt: skip
-        return Scenario
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = _deprecations.old_attribute(__name__, "PaperScenario", Scenario, key="scenario-type")
 
 
 def paper_scenario(

@@ -322,13 +322,7 @@ def _check_given_settings(settings, robot: Robot, Ts, **gains) -> None:
         raise SettingsError(f"Ts = {Ts:g} s differs from the settings' Ts = {settings.Ts:g} s")
 
 
-def __getattr__(name: str):
-    """The old names of :class:`Scenario` (``ArmScenario``), with a deprecation warning."""
-    if name == "ArmScenario":
-        _deprecations.warn("scenario-type", old="lumptrack.studies.scenarios.ArmScenario",
-                           stacklevel=3)  # fmt: skip
-        return Scenario
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = _deprecations.old_attribute(__name__, "ArmScenario", Scenario, key="scenario-type")
 
 
 def torque_scale(robot: Robot, q: np.ndarray | None = None) -> np.ndarray:
